@@ -1,0 +1,320 @@
+"""Calibrating a robot: the public API around the identification methods, and model.json.
+
+    >>> cal = calibrate(robot, poses)                         # doctest: +SKIP
+    >>> cal = calibrate(robot, poses, effects="backlash:joints=6", method="adaptive")
+    >>> T = cal.predict(configs)                              # (n, 4, 4)
+    >>> cal.save("out/model.json"); cal = Calibration.load("out/model.json")
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import se3
+from .effects import Chebyshev, Effect
+from .effects.registry import parse_effects
+from .errors import IdentifiabilityError, InputError
+from .fileio import atomic_write_json, read_json
+from .identify import Identifiability, Iteration, Problem, analyse, get_method
+from .model import Model
+
+MODEL_FORMAT = "elastocal-model"
+MODEL_VERSION = 1
+
+
+def build_model(robot, effects=None, order: int | None = 2, chebyshev: bool = True) -> Model:
+    """The paper's model (geometry + Chebyshev of ``order``) plus extra ``effects``.
+
+    ``effects`` may be an Effect, a list, or a spec string; a ``chebyshev`` spec among them
+    replaces the default Chebyshev term. ``chebyshev=False`` leaves it out.
+    """
+    if effects is None:
+        extra: list[Effect] = []
+    elif isinstance(effects, str):
+        extra = parse_effects(effects)
+    elif isinstance(effects, Effect):
+        extra = [effects]
+    else:
+        extra = list(effects)
+    terms = []
+    if chebyshev and not any(e.name == "chebyshev" for e in extra):
+        terms.append(Chebyshev(order=2 if order is None else int(order)))
+    try:
+        return Model(robot, terms + extra)
+    except ValueError as e:
+        raise InputError(f"effects: {e}") from e
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """An identified model: structure, parameter values, and how they were obtained.
+
+    Fields
+    ------
+    model : Model (bound to the training data)
+    params : (P,) identified error parameters, in ``model.param_names`` order
+    method : name of the identification method
+    history : per-iteration records of the method
+    converged, message, n_iter, elapsed_s : the method's outcome
+    identifiability : rank / conditioning / std report at the estimate
+    residuals_before, residuals_after : residual statistics on the training data
+    sigma_pos_mm, sigma_rot_rad : measurement 1-sigma used for weighting
+    first_step : estimate after a single linear step (paper's "one step"), or None
+    settings : everything else worth keeping (data source, order, options)
+    """
+
+    model: Model
+    params: np.ndarray
+    method: str
+    history: tuple[Iteration, ...]
+    converged: bool
+    message: str
+    n_iter: int
+    elapsed_s: float
+    identifiability: Identifiability | None
+    residuals_before: dict
+    residuals_after: dict
+    sigma_pos_mm: float
+    sigma_rot_rad: float
+    first_step: np.ndarray | None = None
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def robot(self):
+        return self.model.robot
+
+    @property
+    def param_names(self) -> list[str]:
+        return self.model.param_names
+
+    def named(self) -> dict[str, float]:
+        """Parameter name -> value."""
+        return dict(zip(self.model.param_names, self.params.tolist()))
+
+    def value(self, name: str) -> float:
+        return float(self.params[self.model.index(name)])
+
+    def predict(self, configs, params: np.ndarray | None = None) -> np.ndarray:
+        """Predicted poses (n, 4, 4) of the measured frame for a configurations table."""
+        p = self.params if params is None else params
+        return self.model.predict(p, configs)
+
+    def residuals(self, poses, params: np.ndarray | None = None) -> np.ndarray:
+        """Pose errors (n, 6) (mm, rad) of measured ``poses`` against the model."""
+        p = self.params if params is None else params
+        return self.model.residuals(p, poses)
+
+    def parameter_table(self, max_rows: int | None = None) -> str:
+        """Named parameters with units and 1-sigma, as text."""
+        std = self.identifiability.std if self.identifiability else np.full(self.params.size, np.nan)
+        lines = [f"{'parameter':<34s} {'value':>14s} {'1-sigma':>12s}  unit"]
+        for i, (p, v) in enumerate(zip(self.model.params, self.params)):
+            if max_rows is not None and i >= max_rows:
+                lines.append(f"... {self.params.size - max_rows} more in model.json")
+                break
+            lines.append(f"{p.name:<34s} {v:14.6g} {std[i]:12.3g}  {p.unit}")
+        return "\n".join(lines)
+
+    # -- persistence -----------------------------------------------------------------
+    def to_dict(self) -> dict:
+        ident = self.identifiability
+        std = ident.std if ident is not None else np.full(self.params.size, np.nan)
+        return {
+            "format": MODEL_FORMAT,
+            "version": MODEL_VERSION,
+            "model": self.model.to_dict(),
+            "method": self.method,
+            "converged": self.converged,
+            "message": self.message,
+            "n_iter": self.n_iter,
+            "elapsed_s": self.elapsed_s,
+            "sigma_pos_mm": self.sigma_pos_mm,
+            "sigma_rot_rad": self.sigma_rot_rad,
+            "settings": self.settings,
+            "residuals": {"before": self.residuals_before, "after": self.residuals_after},
+            "parameters": [
+                {
+                    "name": p.name,
+                    "unit": p.unit,
+                    "value": float(v),
+                    "std": float(s),
+                    "effect": p.effect,
+                    "group": p.group,
+                    "load_dependent": p.load_dependent,
+                }
+                for p, v, s in zip(self.model.params, self.params, std)
+            ],
+            "first_step": None if self.first_step is None else self.first_step.tolist(),
+            "history": [h.to_dict() for h in self.history],
+            "identifiability": None if ident is None else ident.to_dict(self.model.param_names),
+        }
+
+    def save(self, path) -> None:
+        """Write model.json atomically."""
+        atomic_write_json(path, self.to_dict())
+
+    @classmethod
+    def from_dict(cls, d: dict, source: str = "model file") -> Calibration:
+        if d.get("format") != MODEL_FORMAT:
+            raise InputError(f"not an elastocal model file (format={d.get('format')!r})",
+                             path=source)
+        try:
+            model = Model.from_dict(d["model"])
+            by_name = {p["name"]: p for p in d["parameters"]}
+            missing = [n for n in model.param_names if n not in by_name]
+            if missing:
+                raise InputError(f"parameter '{missing[0]}' missing", path=source)
+            params = np.array([float(by_name[n]["value"]) for n in model.param_names])
+            std = np.array(
+                [np.nan if by_name[n]["std"] is None else float(by_name[n]["std"])
+                 for n in model.param_names]
+            )
+            ident = None
+            if d.get("identifiability"):
+                idd = d["identifiability"]
+                ident = Identifiability(
+                    rank=int(idd["rank"]),
+                    n_params=int(idd["n_params"]),
+                    condition_number=float(idd["condition_number"] or np.inf),
+                    singular_values=np.array(idd["singular_values_min_max"][::-1]),
+                    combinations=tuple(
+                        (c["relative_singular_value"], [tuple(t) for t in c["terms"]])
+                        for c in idd["combinations"]
+                    ),
+                    std=std,
+                    noise_scale=float(idd["noise_scale"]),
+                    std_from=idd["std_from"],
+                )
+            history = tuple(
+                Iteration(**{**h, "weights": tuple(h.get("weights", ()))})
+                for h in d.get("history", [])
+            )
+            first = d.get("first_step")
+            return cls(
+                model=model,
+                params=params,
+                method=d["method"],
+                history=history,
+                converged=bool(d["converged"]),
+                message=d.get("message", ""),
+                n_iter=int(d["n_iter"]),
+                elapsed_s=float(d["elapsed_s"]),
+                identifiability=ident,
+                residuals_before=d["residuals"]["before"],
+                residuals_after=d["residuals"]["after"],
+                sigma_pos_mm=float(d["sigma_pos_mm"]),
+                sigma_rot_rad=float(d["sigma_rot_rad"]),
+                first_step=None if first is None else np.array(first, dtype=float),
+                settings=d.get("settings", {}),
+            )
+        except (KeyError, TypeError, ValueError) as e:
+            if isinstance(e, InputError):
+                raise
+            raise InputError(f"malformed model file ({type(e).__name__}: {e})",
+                             path=source) from e
+
+    @classmethod
+    def load(cls, path) -> Calibration:
+        """Read model.json written by :meth:`save`."""
+        return cls.from_dict(read_json(path, "model file"), source=str(path))
+
+
+def calibrate(
+    robot,
+    poses,
+    effects=None,
+    *,
+    method: str = "default",
+    order: int | None = 2,
+    chebyshev: bool = True,
+    model: Model | None = None,
+    sigma_pos_mm: float | None = None,
+    sigma_rot_rad: float | None = None,
+    noise_known: bool = False,
+    x0: np.ndarray | None = None,
+    require_full_rank: bool = True,
+    **method_options,
+) -> Calibration:
+    """Identify the elasto-geometric model of ``robot`` from a pose table.
+
+    Parameters
+    ----------
+    robot : Robot
+    poses : PoseTable with measured poses
+    effects : extra effects (Effect, list, or spec string); see :func:`build_model`
+    method : identification method name (``calib.identify.available_methods()``)
+    order : Chebyshev order of the default joint-angle model (paper: 2)
+    model : use this model instead of building one (``effects``/``order`` ignored)
+    sigma_pos_mm, sigma_rot_rad : measurement 1-sigma for weighting (defaults in
+        calib.identify.problem); per-row table columns take precedence
+    noise_known : take the sigmas as true in the parameter standard deviations
+    require_full_rank : raise IdentifiabilityError when the data cannot determine the model
+    method_options : passed to the method (for example ``max_iter``)
+    """
+    if poses.k != robot.k:
+        raise InputError(
+            f"table has {poses.k} joints but the robot has {robot.k}", path=poses.source
+        )
+    if model is None:
+        model = build_model(robot, effects, order=order, chebyshev=chebyshev)
+    model = model.bind(poses)
+    problem = Problem(model, poses, sigma_pos_mm, sigma_rot_rad)
+    solver = get_method(method)
+    x_start = model.zeros() if x0 is None else np.asarray(x0, dtype=float)
+    t0 = time.perf_counter()
+    before = problem.summary(x_start)
+    # rank check at the start: an unidentifiable model is reported before iterating
+    r0, J0 = problem.residual_and_jacobian(x_start)
+    ident0 = analyse(J0, r0, model.param_names, noise_known)
+    if require_full_rank and not ident0.full_rank:
+        combos = "; ".join(
+            " ".join(f"{c:+.2f}*{n}" for c, n in terms[:3]) for _, terms in ident0.combinations[:3]
+        )
+        raise IdentifiabilityError(
+            f"{poses.source}: the model is not identifiable from these {poses.n} configurations "
+            f"(rank {ident0.rank} of {ident0.n_params}); inseparable: {combos}"
+        )
+    res = solver(problem, x_start, **method_options)
+    if not np.all(np.isfinite(res.params)):
+        raise IdentifiabilityError(f"method '{method}' diverged (non-finite parameters)")
+    r, J = problem.residual_and_jacobian(res.params)
+    ident = analyse(J, r, model.param_names, noise_known)
+    after = problem.summary(res.params)
+    return Calibration(
+        model=model,
+        params=res.params,
+        method=method,
+        history=res.history,
+        converged=res.converged,
+        message=res.message,
+        n_iter=res.n_iter,
+        elapsed_s=time.perf_counter() - t0,
+        identifiability=ident,
+        residuals_before=before,
+        residuals_after=after,
+        sigma_pos_mm=problem.sigma_pos_mm,
+        sigma_rot_rad=problem.sigma_rot_rad,
+        first_step=res.first_step,
+        settings={
+            "data_source": poses.source,
+            "n_configurations": poses.n,
+            "loads_kg": sorted(set(np.round(poses.load_kg, 9).tolist())),
+            "order": order,
+            "effects": [e.spec() for e in model.effects],
+            "normalisation": "eq. 3 with the joint limits of the robot description",
+            "method_options": {k: v for k, v in method_options.items() if _jsonable(v)},
+            **res.extra,
+        },
+    )
+
+
+def _jsonable(v) -> bool:
+    return isinstance(v, int | float | str | bool | type(None) | list | tuple)
+
+
+def position_errors_mm(T_pred: np.ndarray, T_true: np.ndarray) -> np.ndarray:
+    """Euclidean position error (n,) in mm between two pose stacks (paper eq. 31)."""
+    return np.linalg.norm(se3.pose_error(T_pred, T_true)[:, :3], axis=1)

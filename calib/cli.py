@@ -1,0 +1,80 @@
+"""The ``elastocal`` command: one subcommand per job, each with ``--help``.
+
+Each package contributes its subcommands from a ``commands`` module with a
+``register(subparsers)`` function; command functions only parse arguments and call the
+public API. User errors (:class:`calib.errors.ElastocalError`) print one line and exit 2;
+anything else is a bug and prints one line plus a hint (``--debug`` shows the traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+from .errors import ElastocalError
+
+#: modules that register subcommands, in the order they appear in --help
+COMMAND_MODULES = (
+    "calib.commands",
+    "synthetic_images.commands",
+    "vision.commands",
+    "handeye.commands",
+    "calib.lab_commands",
+    "calib.pipeline_commands",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="elastocal",
+        description="Calibrate serial robot arms with highly elastic joints from camera images.",
+    )
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars or info")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        try:
+            mod = importlib.import_module(name)
+        except ModuleNotFoundError as e:
+            if e.name == name:  # that part of the package is not there (yet)
+                continue
+            raise
+        mod.register(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.WARNING if args.quiet else logging.INFO,
+        format="%(message)s",
+        stream=sys.stderr,
+    )
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 1
+    try:
+        rc = args.func(args)
+        return 0 if rc is None else int(rc)
+    except ElastocalError as e:
+        print(f"elastocal {args.command}: error: {e}", file=sys.stderr)
+        return e.exit_code
+    except KeyboardInterrupt:
+        print(f"elastocal {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:
+        if args.debug:
+            raise
+        print(
+            f"elastocal {args.command}: internal error: {type(e).__name__}: {e} "
+            "(run with --debug for the traceback, and please report it)",
+            file=sys.stderr,
+        )
+        return 3
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,207 @@
+"""The effect interface: one small class per physical effect, composed with ``+``.
+
+An effect owns named parameters (with units) and contributes to the model in one or both
+of two channels:
+
+1. **joint channel** -- additive offsets of every joint's MDH parameters
+   ``[alpha (rad), a (mm), theta (rad), d (mm)]`` per configuration (``mdh_offsets``), with
+   their pose Jacobian (``pose_jacobian``). Geometry errors, the paper's Chebyshev term,
+   backlash, compliance... live here.
+2. **pose channel** -- a map applied to the predicted pose of the measured frame after the
+   forward kinematics (``map_pose``), e.g. a residual hand-eye error or a camera scale, with
+   its Jacobian (``map_pose_jacobian``) and the way it transforms upstream twists
+   (``map_twist``).
+
+Subclasses write a few methods; the shared base does naming, composition, validation and
+serialisation. The constructor only stores its arguments (scikit-learn style); anything
+learned from data goes through :meth:`Effect.bind`, which returns a new effect.
+
+Twist convention: body twists ``[v (mm), w (rad)]`` of the measured frame (see calib.se3).
+"""
+
+from __future__ import annotations
+
+import copy
+import inspect
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+__all__ = ["Effect", "EffectSum", "Param"]
+
+
+@dataclass(frozen=True)
+class Param:
+    """One named parameter of an effect.
+
+    ``name`` is local to the effect (``"j3.z0_rad"``); the model prefixes the effect's label
+    (``"chebyshev.j3.z0_rad"``). ``unit`` is a human unit string. ``group`` tells the paper's
+    adaptive method which weight it gets (``"alpha"``, ``"theta"``, ``"length"``).
+    ``load_dependent`` marks elastic terms that change with the payload (paper Step 5).
+    """
+
+    name: str
+    unit: str
+    group: str = "theta"
+    load_dependent: bool = False
+    description: str = ""
+
+
+class Effect:
+    """Base class of model terms. Subclass, set ``name`` and ``explanation``, and implement
+    :meth:`parameters` plus the channel methods you use."""
+
+    #: registry name (what ``--effects`` accepts), e.g. ``"backlash"``
+    name: ClassVar[str] = ""
+    #: one sentence a robot engineer understands
+    explanation: ClassVar[str] = ""
+    #: data it needs besides joint angles: any of ``"seq"``, ``"time_s"``, ``"load_kg"``
+    needs: ClassVar[tuple[str, ...]] = ()
+    #: whether ``mdh_offsets`` is linear in the parameters (enables shortcuts)
+    linear: ClassVar[bool] = True
+
+    # -- identity -----------------------------------------------------------------
+    @property
+    def label(self) -> str:
+        """Namespace of this effect's parameters (``name`` unless an instance sets more)."""
+        return self.name
+
+    def get_params(self) -> dict:
+        """Constructor arguments (scikit-learn's ``get_params``), for specs and saving."""
+        sig = inspect.signature(type(self).__init__)
+        return {
+            p: getattr(self, p)
+            for p in sig.parameters
+            if p != "self" and sig.parameters[p].kind is inspect.Parameter.POSITIONAL_OR_KEYWORD
+        }
+
+    def spec(self) -> str:
+        """The string ``--effects`` accepts for this effect (``name:key=value:...``)."""
+        from .registry import format_spec
+
+        return format_spec(self)
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
+        return f"{type(self).__name__}({args})"
+
+    def __eq__(self, other) -> bool:
+        return type(self) is type(other) and _params_equal(self.get_params(), other.get_params())
+
+    def __hash__(self) -> int:
+        return hash((type(self).__name__, repr(self.get_params())))
+
+    def __add__(self, other) -> EffectSum:
+        return EffectSum([self]) + other
+
+    def __radd__(self, other) -> EffectSum:
+        if other == 0:  # sum([...]) support
+            return EffectSum([self])
+        return EffectSum([other]) + self
+
+    # -- to implement ---------------------------------------------------------------
+    def parameters(self, robot) -> list[Param]:
+        """Named parameters for ``robot`` (list of :class:`Param`)."""
+        raise NotImplementedError(f"{type(self).__name__}.parameters")
+
+    def bind(self, robot, data) -> Effect:
+        """Copy of the effect with settings that depend on the training data fixed
+        (for example a time origin). The default needs nothing and returns ``self``."""
+        return self
+
+    def check_data(self, data) -> None:
+        """Raise :class:`calib.errors.InputError` if ``data`` lacks what the effect needs."""
+        from ..errors import InputError
+
+        for need in self.needs:
+            if need == "time_s" and data.time_s is None:
+                raise InputError(
+                    f"effect '{self.spec()}' needs the 'time_s' column", path=data.source
+                )
+
+    # joint channel
+    def mdh_offsets(self, robot, data, p: np.ndarray) -> np.ndarray | None:
+        """Offsets (n, k, 4) of ``[alpha, a, theta, d]`` (rad, mm, rad, mm), or None."""
+        return None
+
+    def mdh_jacobian(self, robot, data, p: np.ndarray) -> np.ndarray | None:
+        """Dense derivative (n, k, 4, P) of :meth:`mdh_offsets` (used by the default
+        :meth:`pose_jacobian`). Large effects override :meth:`pose_jacobian` instead."""
+        return None
+
+    def pose_jacobian(self, robot, data, p: np.ndarray, J_mdh: np.ndarray) -> np.ndarray:
+        """Twist Jacobian (n, 6, P) of the measured frame w.r.t. this effect's parameters.
+
+        ``J_mdh`` (n, 6, k, 4) is the twist Jacobian w.r.t. every joint's MDH parameters.
+        """
+        D = self.mdh_jacobian(robot, data, p)
+        if D is None:
+            return np.zeros((J_mdh.shape[0], 6, p.size))
+        D = np.broadcast_to(D, (J_mdh.shape[0],) + D.shape[-3:])
+        return np.einsum("nrkc,nkcp->nrp", J_mdh, D)
+
+    # pose channel
+    has_pose_map: ClassVar[bool] = False
+
+    def map_pose(self, robot, data, p: np.ndarray, T: np.ndarray) -> np.ndarray:
+        """Measured-frame poses (n, 4, 4) after this effect (default: unchanged)."""
+        return T
+
+    def map_pose_jacobian(self, robot, data, p: np.ndarray, T: np.ndarray) -> np.ndarray:
+        """Twist Jacobian (n, 6, P) of :meth:`map_pose` w.r.t. this effect's parameters."""
+        return np.zeros((T.shape[0], 6, p.size))
+
+    def map_twist(self, robot, data, p: np.ndarray, T: np.ndarray, J: np.ndarray) -> np.ndarray:
+        """How a twist (n, 6, M) of the input pose appears in the output of :meth:`map_pose`
+        (default: unchanged, exact for maps that multiply on the left)."""
+        return J
+
+
+def _params_equal(a: dict, b: dict) -> bool:
+    if a.keys() != b.keys():
+        return False
+    for key in a:
+        va, vb = a[key], b[key]
+        if isinstance(va, np.ndarray) or isinstance(vb, np.ndarray):
+            if not np.array_equal(np.asarray(va), np.asarray(vb)):
+                return False
+        elif va != vb:
+            return False
+    return True
+
+
+class EffectSum:
+    """A flat, duplicate-free sequence of effects (``a + b + c`` has three terms)."""
+
+    def __init__(self, effects=()):
+        flat: list[Effect] = []
+        for e in effects:
+            flat.extend(e.effects if isinstance(e, EffectSum) else [e])
+        for e in flat:
+            if not isinstance(e, Effect):
+                raise TypeError(f"not an effect: {e!r}")
+        labels = [e.label for e in flat]
+        dup = sorted({lab for lab in labels if labels.count(lab) > 1})
+        if dup:
+            raise ValueError(
+                f"effect(s) {dup} appear twice; merge their options into one term "
+                "(for example joints=2+6)"
+            )
+        self.effects: tuple[Effect, ...] = tuple(flat)
+
+    def __add__(self, other) -> EffectSum:
+        others = other.effects if isinstance(other, EffectSum) else (other,)
+        return EffectSum(self.effects + tuple(others))
+
+    def __iter__(self):
+        return iter(self.effects)
+
+    def __len__(self) -> int:
+        return len(self.effects)
+
+    def __repr__(self) -> str:
+        return " + ".join(repr(e) for e in self.effects) or "EffectSum()"
+
+    def copy(self) -> EffectSum:
+        return EffectSum([copy.deepcopy(e) for e in self.effects])

@@ -1,0 +1,43 @@
+"""Registry of identification methods, selectable by name.
+
+A method is a function ``solve(problem, x0, **options) -> SolverResult``; register it with
+``@register_method("name", summary="...")``.
+"""
+
+from __future__ import annotations
+
+from ..errors import InputError
+
+_METHODS: dict = {}
+_SUMMARIES: dict = {}
+
+
+def register_method(name: str, summary: str = ""):
+    def deco(fn):
+        _METHODS[name] = fn
+        _SUMMARIES[name] = summary or (fn.__doc__ or "").strip().split("\n")[0]
+        return fn
+
+    return deco
+
+
+def _load_builtin():
+    from . import default  # noqa: F401
+
+    try:  # the paper's methods, when present
+        from . import paper_methods  # noqa: F401
+    except ImportError:
+        pass
+
+
+def available_methods() -> dict[str, str]:
+    """Name -> one-line summary of every identification method."""
+    _load_builtin()
+    return dict(_SUMMARIES)
+
+
+def get_method(name: str):
+    _load_builtin()
+    if name not in _METHODS:
+        raise InputError(f"unknown method '{name}' (available: {', '.join(_METHODS)})")
+    return _METHODS[name]

@@ -1,0 +1,317 @@
+"""Pose tables and configuration tables (CSV), in the format fixed by DESIGN.md.
+
+Columns, one row per configuration:
+``config`` (text id), ``seq`` (integer measurement order), optional ``time_s`` and
+``load_kg`` (default 0), ``q1_deg ... qK_deg`` (commanded joint angles) and, in a pose
+table, ``x_mm, y_mm, z_mm, qw, qx, qy, qz`` (pose of the measured frame in the base frame,
+unit quaternion, scalar first). Optional per-row uncertainty columns ``sigma_pos_mm`` and
+``sigma_rot_rad`` (1-sigma per component) are read when present. A configurations table is
+the same without the pose columns. Any other column is an error (it is most often a typo).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import re
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from . import se3
+from .errors import InputError
+from .fileio import atomic_write_text
+
+POSE_COLUMNS = ("x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz")
+OPTIONAL_COLUMNS = ("time_s", "load_kg", "sigma_pos_mm", "sigma_rot_rad")
+_Q_RE = re.compile(r"^q(\d+)_deg$")
+QUAT_NORM_TOL = 1e-6
+
+
+@dataclass(frozen=True)
+class PoseTable:
+    """Configurations (and optionally their measured poses) of one data set.
+
+    Attributes
+    ----------
+    config : tuple of str, (n,)
+    seq : ndarray (n,) int, measurement order
+    q_rad : ndarray (n, k), commanded joint angles
+    load_kg : ndarray (n,)
+    time_s : ndarray (n,) or None
+    T_0_K : ndarray (n, 4, 4) or None, measured pose of the measured frame (mm)
+    sigma_pos_mm, sigma_rot_rad : ndarray (n,) or None, per-row measurement 1-sigma
+    source : str, where the table came from (for messages)
+    """
+
+    config: tuple[str, ...]
+    seq: np.ndarray
+    q_rad: np.ndarray
+    load_kg: np.ndarray = None
+    time_s: np.ndarray | None = None
+    T_0_K: np.ndarray | None = None
+    sigma_pos_mm: np.ndarray | None = None
+    sigma_rot_rad: np.ndarray | None = None
+    source: str = "<memory>"
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        q = np.atleast_2d(np.asarray(self.q_rad, dtype=float))
+        n = q.shape[0]
+        object.__setattr__(self, "q_rad", q)
+        object.__setattr__(self, "config", tuple(str(c) for c in self.config))
+        object.__setattr__(self, "seq", np.asarray(self.seq, dtype=np.int64).reshape(n))
+        load = np.zeros(n) if self.load_kg is None else np.asarray(self.load_kg, float)
+        object.__setattr__(self, "load_kg", np.broadcast_to(load, (n,)).copy())
+        for f in ("time_s", "sigma_pos_mm", "sigma_rot_rad"):
+            v = getattr(self, f)
+            if v is not None:
+                object.__setattr__(self, f, np.broadcast_to(np.asarray(v, float), (n,)).copy())
+        if self.T_0_K is not None:
+            object.__setattr__(self, "T_0_K", np.asarray(self.T_0_K, float).reshape(n, 4, 4))
+        if len(self.config) != n:
+            raise ValueError(f"{len(self.config)} config ids for {n} rows")
+
+    @property
+    def n(self) -> int:
+        """Number of configurations (rows)."""
+        return self.q_rad.shape[0]
+
+    @property
+    def k(self) -> int:
+        """Number of joints."""
+        return self.q_rad.shape[1]
+
+    @property
+    def has_poses(self) -> bool:
+        return self.T_0_K is not None
+
+    def approach_direction(self) -> np.ndarray:
+        """Approach direction ``sign(q_j - q_j,previous)`` per row and joint, (n, k) in {-1,0,1}.
+
+        Rows are visited in ``seq`` order, the first from the all-zero home pose.
+        """
+        order = np.argsort(self.seq, kind="stable")
+        q = self.q_rad[order]
+        prev = np.vstack([np.zeros((1, self.k)), q[:-1]])
+        s = np.sign(q - prev)
+        out = np.empty_like(s)
+        out[order] = s
+        return out
+
+    def subset(self, index) -> PoseTable:
+        """Rows selected by a boolean mask or integer index array."""
+        idx = np.arange(self.n)[index]
+
+        def pick(v):
+            return None if v is None else v[idx]
+
+        return replace(
+            self,
+            config=tuple(self.config[i] for i in idx),
+            seq=self.seq[idx],
+            q_rad=self.q_rad[idx],
+            load_kg=self.load_kg[idx],
+            time_s=pick(self.time_s),
+            T_0_K=pick(self.T_0_K),
+            sigma_pos_mm=pick(self.sigma_pos_mm),
+            sigma_rot_rad=pick(self.sigma_rot_rad),
+            extra={key: np.asarray(v)[idx] for key, v in self.extra.items()},
+        )
+
+    def with_poses(self, T_0_K: np.ndarray | None) -> PoseTable:
+        """Copy with the measured poses replaced (``None`` makes a configurations table)."""
+        return replace(self, T_0_K=None if T_0_K is None else np.asarray(T_0_K, float))
+
+    def to_csv_text(self, with_poses: bool | None = None) -> str:
+        """CSV text in the interchange format (angles 10 decimals, positions 9)."""
+        with_poses = self.has_poses if with_poses is None else with_poses
+        header = ["config", "seq", "load_kg"]
+        if self.time_s is not None:
+            header.append("time_s")
+        header += [f"q{j + 1}_deg" for j in range(self.k)]
+        if with_poses:
+            header += list(POSE_COLUMNS)
+        for f in ("sigma_pos_mm", "sigma_rot_rad"):
+            if getattr(self, f) is not None:
+                header.append(f)
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(header)
+        q_deg = np.degrees(self.q_rad)
+        if with_poses:
+            quat = se3.quat_wxyz_from_matrix(self.T_0_K[:, :3, :3])
+            pos = self.T_0_K[:, :3, 3]
+        for i in range(self.n):
+            row = [self.config[i], int(self.seq[i]), f"{self.load_kg[i]:.6f}"]
+            if self.time_s is not None:
+                row.append(f"{self.time_s[i]:.6f}")
+            row += [f"{v:.10f}" for v in q_deg[i]]
+            if with_poses:
+                row += [f"{v:.9f}" for v in pos[i]] + [f"{v:.12f}" for v in quat[i]]
+            for f in ("sigma_pos_mm", "sigma_rot_rad"):
+                v = getattr(self, f)
+                if v is not None:
+                    row.append(f"{v[i]:.6g}")
+            w.writerow(row)
+        return buf.getvalue()
+
+
+def _parse_float(text: str, path, row: int, col: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise InputError(f"'{text}' is not a number", path=path, row=row, column=col) from None
+    if not math.isfinite(v):
+        raise InputError(f"value is {text} (must be finite)", path=path, row=row, column=col)
+    return v
+
+
+def read_pose_table(
+    path, k: int | None = None, require_poses: bool | None = True, allow_pose_columns=True
+) -> PoseTable:
+    """Read a pose table (``require_poses=True``), a configurations table (``False``) or either.
+
+    ``k`` is the robot's joint count (the q columns must match it). Raises
+    :class:`InputError` naming the file, row (1-based data row, header = row 0) and column
+    for missing or extra columns, NaN, non-numbers, non-unit quaternions, duplicate
+    ``seq`` or ``config``, and joint-count mismatches.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("table not found", path=path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise InputError(f"not a text file ({e})", path=path) from e
+    rows = list(csv.reader(io.StringIO(text)))
+    rows = [r for r in rows if any(c.strip() for c in r)]
+    if not rows:
+        raise InputError("empty file (expected a header line)", path=path)
+    header = [h.strip() for h in rows[0]]
+    data = rows[1:]
+    if len(set(header)) != len(header):
+        dup = sorted({h for h in header if header.count(h) > 1})
+        raise InputError(f"duplicate column(s) {dup}", path=path, row=0)
+    for req in ("config", "seq"):
+        if req not in header:
+            raise InputError("missing column", path=path, row=0, column=req)
+    qcols = {}
+    for h in header:
+        m = _Q_RE.match(h)
+        if m:
+            qcols[int(m.group(1))] = h
+    kk = max(qcols) if qcols else 0
+    if kk == 0:
+        raise InputError("no joint columns q1_deg ... qK_deg", path=path, row=0)
+    missing_q = [f"q{j}_deg" for j in range(1, kk + 1) if j not in qcols]
+    if missing_q:
+        raise InputError("missing column", path=path, row=0, column=missing_q[0])
+    if k is not None and kk != k:
+        raise InputError(
+            f"table has {kk} joint columns (q1_deg..q{kk}_deg) but the robot has {k} joints",
+            path=path,
+            row=0,
+        )
+    present_pose = [c for c in POSE_COLUMNS if c in header]
+    if present_pose and len(present_pose) != len(POSE_COLUMNS):
+        miss = [c for c in POSE_COLUMNS if c not in header][0]
+        raise InputError("missing pose column", path=path, row=0, column=miss)
+    has_poses = bool(present_pose)
+    if require_poses and not has_poses:
+        raise InputError("missing pose column", path=path, row=0, column="x_mm")
+    if has_poses and not allow_pose_columns:
+        raise InputError("a configurations table must not have pose columns", path=path, row=0)
+    known = {"config", "seq", *qcols.values(), *POSE_COLUMNS, *OPTIONAL_COLUMNS}
+    extra = [h for h in header if h not in known]
+    if extra:
+        raise InputError(
+            f"unknown column (known optional columns: {', '.join(OPTIONAL_COLUMNS)})",
+            path=path,
+            row=0,
+            column=extra[0],
+        )
+    if not data:
+        raise InputError("no data rows", path=path)
+    col = {h: i for i, h in enumerate(header)}
+    n = len(data)
+    config, seq = [], np.empty(n, dtype=np.int64)
+    q = np.empty((n, kk))
+    opt = {c: np.empty(n) for c in OPTIONAL_COLUMNS if c in col}
+    pose = np.empty((n, 7)) if has_poses else None
+    for r, line in enumerate(data, start=1):
+        if len(line) != len(header):
+            raise InputError(
+                f"has {len(line)} fields, header has {len(header)}", path=path, row=r
+            )
+        cid = line[col["config"]].strip()
+        if not cid:
+            raise InputError("empty config id", path=path, row=r, column="config")
+        config.append(cid)
+        s = line[col["seq"]].strip()
+        try:
+            seq[r - 1] = int(s)
+        except ValueError:
+            raise InputError(
+                f"'{s}' is not an integer", path=path, row=r, column="seq"
+            ) from None
+        for j in range(kk):
+            c = qcols[j + 1]
+            q[r - 1, j] = _parse_float(line[col[c]], path, r, c)
+        for c, arr in opt.items():
+            arr[r - 1] = _parse_float(line[col[c]], path, r, c)
+        if has_poses:
+            for m, c in enumerate(POSE_COLUMNS):
+                pose[r - 1, m] = _parse_float(line[col[c]], path, r, c)
+            nq = np.linalg.norm(pose[r - 1, 3:])
+            if abs(nq - 1.0) > QUAT_NORM_TOL:
+                raise InputError(
+                    f"quaternion (qw, qx, qy, qz) has norm {nq:.9g}, expected 1",
+                    path=path,
+                    row=r,
+                    column="qw",
+                )
+    _, first = np.unique(seq, return_index=True)
+    if first.size != n:
+        dup_rows = sorted(set(range(n)) - set(first.tolist()))
+        r = dup_rows[0] + 1
+        raise InputError(f"duplicate seq {seq[r - 1]}", path=path, row=r, column="seq")
+    seen = {}
+    for r, cid in enumerate(config, start=1):
+        if cid in seen:
+            raise InputError(
+                f"duplicate config id '{cid}' (also row {seen[cid]})",
+                path=path,
+                row=r,
+                column="config",
+            )
+        seen[cid] = r
+    for c in ("sigma_pos_mm", "sigma_rot_rad"):
+        if c in opt and np.any(opt[c] <= 0):
+            r = int(np.argmax(opt[c] <= 0)) + 1
+            raise InputError("uncertainty must be positive", path=path, row=r, column=c)
+    if "load_kg" in opt and np.any(opt["load_kg"] < 0):
+        r = int(np.argmax(opt["load_kg"] < 0)) + 1
+        raise InputError("negative load", path=path, row=r, column="load_kg")
+    T = None
+    if has_poses:
+        quat = pose[:, 3:] / np.linalg.norm(pose[:, 3:], axis=1, keepdims=True)
+        T = se3.make_T(se3.matrix_from_quat_wxyz(quat), pose[:, :3])
+    return PoseTable(
+        config=tuple(config),
+        seq=seq,
+        q_rad=np.radians(q),
+        load_kg=opt.get("load_kg"),
+        time_s=opt.get("time_s"),
+        T_0_K=T,
+        sigma_pos_mm=opt.get("sigma_pos_mm"),
+        sigma_rot_rad=opt.get("sigma_rot_rad"),
+        source=str(path),
+    )
+
+
+def write_pose_table(path, table: PoseTable, with_poses: bool | None = None) -> Path:
+    """Write ``table`` as CSV atomically (pose columns when it has poses, unless told)."""
+    return atomic_write_text(path, table.to_csv_text(with_poses))
