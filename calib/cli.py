@@ -18,6 +18,7 @@ from .errors import ElastocalError
 #: modules that register subcommands, in the order they appear in --help
 COMMAND_MODULES = (
     "calib.commands",
+    "calib.design_commands",
     "synthetic_images.commands",
     "vision.commands",
     "handeye.commands",
