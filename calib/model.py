@@ -208,7 +208,7 @@ class Model:
             if s.stop > s.start:
                 J[:, :, s] = e.pose_jacobian(self.robot, data, p[s], J_mdh)
         # pose-channel maps, in order: each transforms the twists of what came before
-        for idx, (e, s) in enumerate(zip(self.terms, self._slices)):
+        for e, s in zip(self.terms, self._slices):
             if not e.has_pose_map:
                 continue
             J_own = e.map_pose_jacobian(self.robot, data, p[s], T)

@@ -68,7 +68,7 @@ def solve_default(problem, x0, *, max_iter=100, xtol=1e-12, ftol=1e-15, rcond=RA
     first = None
     converged, message = False, f"stopped after max_iter={max_iter} iterations"
     n_iter = 0
-    for n_iter in range(1, max_iter + 1):
+    for n_iter in range(1, max_iter + 1):  # noqa: B007 (kept after the loop)
         D = column_scale(J)
         U, s, Vt = np.linalg.svd(J / D, full_matrices=False)
         g = U.T @ r
