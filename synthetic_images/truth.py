@@ -142,13 +142,11 @@ class TrueRobot:
         n, k = ctx.q_rad.shape
         xhat = 2.0 * (ctx.q_rad - r.min_rad) / (r.max_rad - r.min_rad) - 1.0
         T = _chebyshev_T(xhat, self.order)  # (n, k, order): T[c, j, o]
-        dth = np.tile(self.z0_rad, (n, 1))
-        for c in range(n):
-            Z = self.elastic_rad
-            if self.elastic_per_kg is not None:
-                Z = Z + ctx.load_kg[c] * self.elastic_per_kg
-            for i in range(k):
-                dth[c, i] += float(np.sum(Z[i] * T[c]))
+        Z = np.broadcast_to(self.elastic_rad, (n, k, k, self.order))
+        if self.elastic_per_kg is not None:
+            Z = Z + ctx.load_kg[:, None, None, None] * self.elastic_per_kg
+        # dth[c, i] = z0[i] + sum_j sum_o Z[c, i, j, o] T[c, j, o]
+        dth = self.z0_rad[None, :] + np.sum(Z * T[:, None, :, :], axis=(2, 3))
         for h in self.hidden:
             dth = dth + h.joint_offsets(ctx)
         return dth
@@ -164,19 +162,17 @@ class TrueRobot:
             lo = h.link_offsets(ctx)
             if lo is not None:
                 link = link + lo
-        out = np.empty((n, 4, 4))
-        for c in range(n):
-            T = np.eye(4)
-            for i in range(k):
-                alpha = r.alpha_rad[i] + self.d_alpha_rad[i] + link[c, i, 0]
-                a = r.a_mm[i] + self.d_a_mm[i] + link[c, i, 1]
-                theta = ctx.q_rad[c, i] + r.theta_rad[i] + dth[c, i] + link[c, i, 2]
-                d = r.d_mm[i] + self.d_d_mm[i] + link[c, i, 3]
-                Rx = se3.make_T(se3.rot_x(alpha))
-                Rz = se3.make_T(se3.rot_z(theta))
-                T = T @ Rx @ se3.make_T(p=[a, 0.0, 0.0]) @ Rz @ se3.make_T(p=[0.0, 0.0, d])
-            out[c] = T @ r.T_K_tool
-        return out
+        T = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+        for i in range(k):  # explicit elementary motions Rx Dx Rz Dz (eq. 2)
+            alpha = r.alpha_rad[i] + self.d_alpha_rad[i] + link[:, i, 0]
+            a = r.a_mm[i] + self.d_a_mm[i] + link[:, i, 1]
+            theta = ctx.q_rad[:, i] + r.theta_rad[i] + dth[:, i] + link[:, i, 2]
+            d = r.d_mm[i] + self.d_d_mm[i] + link[:, i, 3]
+            zero = np.zeros(n)
+            Dx = se3.make_T(p=np.column_stack([a, zero, zero]))
+            Dz = se3.make_T(p=np.column_stack([zero, zero, d]))
+            T = T @ se3.make_T(se3.rot_x(alpha)) @ Dx @ se3.make_T(se3.rot_z(theta)) @ Dz
+        return T @ r.T_K_tool
 
     def measured_poses(self, table, sigma_pos_mm=0.0, sigma_rot_rad=0.0, rng=None) -> np.ndarray:
         """True poses after measurement-side hidden effects and Gaussian noise.

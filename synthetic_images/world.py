@@ -1,0 +1,200 @@
+"""The synthetic world of the paper's experiment: arm, camera, marker-1, marker-2, tracker.
+
+Geometry only (poses of everything, field-of-view and facing checks); rendering lives in
+``render.py`` and occlusion by the arm's links in ``visibility.py``. All poses follow
+``T_a_b`` = pose of frame b in frame a, in mm.
+
+Layout of :func:`default_world` (base frame F0: x along the arm at home, z up):
+the camera stands in front of the arm at about (760, 0, 240) mm looking back at the
+working region around (300, 0, 0), so marker-1 is 350-650 mm away (the paper quotes its
+camera accuracy at 400 mm); marker-2 stands on a post beside the base facing the camera;
+the laser tracker stands off to the side.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from calib import se3
+from calib.robot import Robot, paper8_robot
+from vision.camera import Camera, paper_camera
+from vision.markers import MarkerSet, default_markers
+
+from .truth import TrueRobot, random_truth
+
+
+def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """Pose ``T_0_c`` of a camera at ``eye`` looking at ``target`` (OpenCV axes: z forward,
+    x right, y down; image 'up' as close to ``up`` as possible)."""
+    eye, target, up = (np.asarray(v, dtype=float) for v in (eye, target, up))
+    z = target - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, up)
+    if np.linalg.norm(x) < 1e-9:
+        x = np.cross(z, [1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    return se3.make_T(np.column_stack([x, y, z]), eye)
+
+
+def facing(T_0_target, eye, target_normal_axis=2) -> np.ndarray:
+    """Rotate a frame in place so that its axis ``target_normal_axis`` points at ``eye``."""
+    T = np.array(T_0_target, dtype=float)
+    p = T[:3, 3]
+    z = np.asarray(eye, float) - p
+    z /= np.linalg.norm(z)
+    x = np.cross([0.0, 0.0, 1.0], z)
+    if np.linalg.norm(x) < 1e-9:
+        x = np.array([1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    T[:3, :3] = np.column_stack([x, y, z])
+    return T
+
+
+@dataclass
+class World:
+    """Everything the synthetic experiment knows (see docs/DATASET.md)."""
+
+    truth: TrueRobot
+    camera: Camera
+    markers: MarkerSet
+    T_c_0: np.ndarray
+    T_8_m1: np.ndarray
+    T_8_m1_nominal: np.ndarray
+    T_0_m2: np.ndarray
+    T_m2_0_known: np.ndarray
+    T_L_0: np.ndarray
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def robot(self) -> Robot:
+        """Nominal robot description (what the user has)."""
+        return self.truth.robot
+
+    @property
+    def T_0_c(self) -> np.ndarray:
+        return se3.inv(self.T_c_0)
+
+    def T_0_8(self, table) -> np.ndarray:
+        """True flange poses (n, 4, 4) of the configurations of ``table``."""
+        return self.truth.flange_poses(table)
+
+    def T_c_m1(self, table) -> np.ndarray:
+        """True marker-1 poses in the camera frame (n, 4, 4)."""
+        return self.T_c_0 @ self.T_0_8(table) @ self.T_8_m1
+
+    def T_c_m2(self) -> np.ndarray:
+        """True marker-2 pose in the camera frame (4, 4)."""
+        return self.T_c_0 @ self.T_0_m2
+
+    def view_geometry(self, T_c_m: np.ndarray, size_mm: float, margin_px: float = 40.0):
+        """Field-of-view and facing test of markers at poses ``T_c_m`` (n, 4, 4).
+
+        Returns a dict of arrays (n,): ``in_view`` (all four corners inside the image with
+        ``margin_px``, in front of the camera), ``depth_mm`` (marker centre along the
+        optical axis), ``tilt_deg`` (angle between the marker normal and the line of sight),
+        ``facing`` (the printed face is towards the camera, tilt below 70 deg), and
+        ``side_px`` (mean projected side length).
+        """
+        T_c_m = np.asarray(T_c_m, dtype=float).reshape(-1, 4, 4)
+        h = size_mm / 2.0
+        corners = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], dtype=float)
+        P = np.einsum("nij,cj->nci", T_c_m[:, :3, :3], corners) + T_c_m[:, None, :3, 3]
+        depth = T_c_m[:, 2, 3]
+        in_front = np.all(P[..., 2] > 50.0, axis=1)
+        uv = self.camera.project(np.where(in_front[:, None, None], P, 1.0 + 0 * P))
+        inside = np.all(
+            (uv[..., 0] >= margin_px)
+            & (uv[..., 0] <= self.camera.width - 1 - margin_px)
+            & (uv[..., 1] >= margin_px)
+            & (uv[..., 1] <= self.camera.height - 1 - margin_px),
+            axis=1,
+        )
+        normal = T_c_m[:, :3, 2]
+        to_cam = -T_c_m[:, :3, 3]
+        cos_t = np.einsum("ni,ni->n", normal, to_cam) / np.linalg.norm(to_cam, axis=1)
+        tilt = np.degrees(np.arccos(np.clip(cos_t, -1, 1)))
+        side = np.mean(np.linalg.norm(np.diff(np.concatenate([uv, uv[:, :1]], 1), axis=1),
+                                      axis=2), axis=1)
+        return {
+            "in_view": in_front & inside,
+            "depth_mm": depth,
+            "tilt_deg": tilt,
+            "facing": tilt < 70.0,
+            "side_px": side,
+        }
+
+    def marker1_visible(self, table, max_tilt_deg: float = 60.0,
+                        depth_range_mm=(250.0, 800.0)) -> np.ndarray:
+        """Boolean (n,): marker-1 in view, facing the camera within ``max_tilt_deg`` and at
+        a usable depth (link occlusion is checked separately, see visibility.py)."""
+        m1 = self.markers.by_role("marker-1")
+        g = self.view_geometry(self.T_c_m1(table), m1.size_mm)
+        return (g["in_view"] & (g["tilt_deg"] < max_tilt_deg)
+                & (g["depth_mm"] > depth_range_mm[0]) & (g["depth_mm"] < depth_range_mm[1]))
+
+    def to_dict(self) -> dict:
+        """Ground truth of the set-up (for truth/truth.json)."""
+        return {
+            "T_c_0": self.T_c_0,
+            "T_8_m1": self.T_8_m1,
+            "T_8_m1_nominal": self.T_8_m1_nominal,
+            "T_0_m2": self.T_0_m2,
+            "T_m2_0_known": self.T_m2_0_known,
+            "T_L_0": self.T_L_0,
+            "settings": self.settings,
+        }
+
+
+def default_world(
+    seed: int = 0,
+    robot: Robot | None = None,
+    truth: TrueRobot | None = None,
+    camera: Camera | None = None,
+    markers: MarkerSet | None = None,
+    m2_known_error: tuple[float, float] = (0.0, 0.0),
+) -> World:
+    """The paper's experiment: Table 4 arm with Table-3-sized random errors (seeded), the
+    Table 5 camera, 50 mm ArUco markers, a tracker.
+
+    ``m2_known_error`` (mm, rad) perturbs the ``T_m2_0`` the user is told, to study a
+    marker-2 that was not measured perfectly (default exact).
+    """
+    rng = np.random.default_rng(seed)
+    robot = robot or paper8_robot()
+    truth = truth or random_truth(robot, rng)
+    camera = camera or paper_camera()
+    markers = markers or default_markers()
+    eye = np.array([760.0, 0.0, 240.0])
+    T_0_c = look_at(eye, [300.0, 0.0, 0.0])
+    T_c_0 = se3.inv(T_0_c)
+    # marker-1 on the side of the last link: 30 mm along x8, 25 mm along y8, its face
+    # looking along +y8 (the mounting that sees the camera most often, ~20 % of the space)
+    R_8_m1 = se3.rot_x(-np.pi / 2)
+    T_8_m1_nominal = se3.make_T(R_8_m1, [30.0, 25.0, 0.0])
+    dT = se3.make_T(se3.exp_so3(rng.normal(scale=np.radians(1.0) / np.sqrt(3), size=3)),
+                    rng.normal(scale=1.0 / np.sqrt(3), size=3))
+    T_8_m1 = T_8_m1_nominal @ dT
+    # marker-2 on a post beside the base, turned towards the camera
+    T_0_m2 = facing(se3.make_T(p=[230.0, -150.0, -60.0]), eye)
+    err_mm, err_rad = m2_known_error
+    dK = se3.make_T(se3.exp_so3(rng.normal(scale=err_rad / np.sqrt(3), size=3)),
+                    rng.normal(scale=err_mm / np.sqrt(3), size=3))
+    T_m2_0_known = se3.inv(T_0_m2 @ dK)
+    # tracker 1.5 m away to the side, turned arbitrarily
+    T_L_0 = se3.make_T(se3.exp_so3([0.05, -0.03, 2.1]), [900.0, -1200.0, -300.0])
+    return World(
+        truth=truth,
+        camera=camera,
+        markers=markers,
+        T_c_0=T_c_0,
+        T_8_m1=T_8_m1,
+        T_8_m1_nominal=T_8_m1_nominal,
+        T_0_m2=T_0_m2,
+        T_m2_0_known=T_m2_0_known,
+        T_L_0=T_L_0,
+        settings={"seed": seed, "camera_eye_mm": eye.tolist()},
+    )
