@@ -98,19 +98,94 @@ class Camera:
             d["focal_length_mm"] = float(self.focal_length_mm)
         return d
 
+    def distort_normalized(self, xy: np.ndarray) -> np.ndarray:
+        """Distorted pixels (..., 2) of ideal normalised image coordinates ``x/z, y/z`` (..., 2)."""
+        import cv2
+
+        xy = np.asarray(xy, dtype=float)
+        P = np.concatenate([xy.reshape(-1, 2), np.ones((xy.size // 2, 1))], axis=1)
+        uv, _ = cv2.projectPoints(P, np.zeros(3), np.zeros(3), self.K, self.dist_coeffs)
+        return uv.reshape(xy.shape)
+
+    def distort_pixels(self, uv_ideal: np.ndarray) -> np.ndarray:
+        """Inverse of :meth:`undistort_pixels`: distorted pixels (..., 2) of ideal pixels."""
+        uv_ideal = np.asarray(uv_ideal, dtype=float)
+        xy = np.stack([(uv_ideal[..., 0] - self.cx) / self.fx,
+                       (uv_ideal[..., 1] - self.cy) / self.fy], axis=-1)
+        return self.distort_normalized(xy)
+
+    @property
+    def has_distortion(self) -> bool:
+        return bool(np.any(self.dist_coeffs != 0.0))
+
+    def scaled(self, factor: float) -> Camera:
+        """The same lens on a sensor with ``factor`` times as many pixels per side (e.g.
+        0.25 for a 1280 x 1280 stand-in of the 5120 x 5120 camera): focal lengths in pixels
+        scale by ``factor``, the principal point keeps its place on the sensor (pixel
+        centres at integers), distortion (normalised coordinates) is unchanged."""
+        w = int(round(self.width * factor))
+        h = int(round(self.height * factor))
+        sx, sy = w / self.width, h / self.height
+        pix = None if self.pixel_size_um is None else self.pixel_size_um / sx
+        return Camera(w, h, self.fx * sx, self.fy * sy, (self.cx + 0.5) * sx - 0.5,
+                      (self.cy + 0.5) * sy - 0.5, tuple(self.dist), pix, self.focal_length_mm)
+
     def to_colmap(self) -> dict:
-        """Parameters for a pycolmap ``Camera`` (model OPENCV: fx, fy, cx, cy, k1, k2, p1, p2),
-        principal point shifted by +0.5 px to COLMAP's pixel-corner origin. COLMAP's OPENCV
-        model has no k3: a non-zero k3 raises."""
-        k1, k2, p1, p2, *rest = list(self.dist) + [0.0] * 5
-        if rest and abs(rest[0]) > 0:
-            raise ValueError("COLMAP's OPENCV model has no k3; use FULL_OPENCV")
-        return {
-            "model": "OPENCV",
-            "width": int(self.width),
-            "height": int(self.height),
-            "params": [self.fx, self.fy, self.cx + 0.5, self.cy + 0.5, k1, k2, p1, p2],
-        }
+        """Parameters for a pycolmap ``Camera``, principal point shifted by +0.5 px to
+        COLMAP's pixel-corner origin.
+
+        Model ``OPENCV`` (fx, fy, cx, cy, k1, k2, p1, p2) when k3..k6 are zero, else
+        ``FULL_OPENCV`` (fx, fy, cx, cy, k1, k2, p1, p2, k3, k4, k5, k6, the same rational
+        model as OpenCV's 8 coefficients). OpenCV's thin-prism and tilt terms (12 or 14
+        coefficients) have no COLMAP counterpart: non-zero ones raise ``InputError``.
+        """
+        d = list(self.dist) + [0.0] * (14 - len(self.dist))
+        if any(abs(x) > 0 for x in d[8:]):
+            raise InputError("COLMAP has no thin-prism / tilted-sensor distortion "
+                             "(OpenCV coefficients s1..s4, tx, ty must be zero)")
+        k1, k2, p1, p2, k3, k4, k5, k6 = d[:8]
+        base = [self.fx, self.fy, self.cx + 0.5, self.cy + 0.5, k1, k2, p1, p2]
+        if any(abs(x) > 0 for x in (k3, k4, k5, k6)):
+            return {"model": "FULL_OPENCV", "width": int(self.width), "height": int(self.height),
+                    "params": base + [k3, k4, k5, k6]}
+        return {"model": "OPENCV", "width": int(self.width), "height": int(self.height),
+                "params": base}
+
+    def to_pycolmap(self):
+        """A ``pycolmap.Camera`` (see :meth:`to_colmap`)."""
+        import pycolmap
+
+        d = self.to_colmap()
+        return pycolmap.Camera(model=d["model"], width=d["width"], height=d["height"],
+                               params=d["params"])
+
+    @classmethod
+    def from_colmap(cls, model: str, width: int, height: int, params) -> Camera:
+        """Inverse of :meth:`to_colmap` for COLMAP models SIMPLE_PINHOLE, PINHOLE,
+        SIMPLE_RADIAL, RADIAL, OPENCV and FULL_OPENCV (principal point shifted by -0.5)."""
+        p = [float(x) for x in params]
+        model = str(model).upper()
+        if model == "SIMPLE_PINHOLE":
+            f, cx, cy = p
+            fx, fy, dist = f, f, (0.0,) * 5
+        elif model == "PINHOLE":
+            fx, fy, cx, cy = p
+            dist = (0.0,) * 5
+        elif model == "SIMPLE_RADIAL":
+            f, cx, cy, k1 = p
+            fx, fy, dist = f, f, (k1, 0.0, 0.0, 0.0, 0.0)
+        elif model == "RADIAL":
+            f, cx, cy, k1, k2 = p
+            fx, fy, dist = f, f, (k1, k2, 0.0, 0.0, 0.0)
+        elif model == "OPENCV":
+            fx, fy, cx, cy, k1, k2, p1, p2 = p
+            dist = (k1, k2, p1, p2, 0.0)
+        elif model == "FULL_OPENCV":
+            fx, fy, cx, cy, k1, k2, p1, p2, k3, k4, k5, k6 = p
+            dist = (k1, k2, p1, p2, k3, k4, k5, k6)
+        else:
+            raise InputError(f"COLMAP camera model {model!r} is not supported")
+        return cls(int(width), int(height), fx, fy, cx - 0.5, cy - 0.5, tuple(dist))
 
     def save(self, path) -> None:
         atomic_write_json(path, self.to_dict())
