@@ -734,10 +734,13 @@ def render_frame(camera: Camera, markers: MarkerSet, T_c_m: dict, rng,
 
 
 def render_roi(camera: Camera, markers: MarkerSet, T_c_m: dict, rng,
-               settings: RenderSettings | None = None, jitter: bool = False):
+               settings: RenderSettings | None = None, jitter: bool = False,
+               margin_px: int = 32):
     """Only the region around the markers: ``(image (h, w), (u0, v0))`` where pixel (r, c) of
     the crop is frame pixel (u0 + c, v0 + r). Same noise model as :func:`render_frame`
-    (noise drawn for the crop only). Raises InputError when no marker is in view."""
+    (noise drawn for the crop only); ``margin_px`` of background around the plates (clipped
+    at the image border; detectors reject quads near the border). Raises InputError when no
+    marker is in view."""
     import cv2
 
     settings = settings or RenderSettings()
@@ -745,10 +748,11 @@ def render_roi(camera: Camera, markers: MarkerSet, T_c_m: dict, rng,
     scene = render_scene(camera, markers, _poses(T_c_m, rng, settings, jitter), settings)
     if not scene.patches:
         raise InputError("no marker is in view")
-    u0 = min(p[0] for p in scene.patches)
-    v0 = min(p[1] for p in scene.patches)
-    u1 = max(p[0] + p[2].shape[1] for p in scene.patches)
-    v1 = max(p[1] + p[2].shape[0] for p in scene.patches)
+    m = int(margin_px)
+    u0 = max(0, min(p[0] for p in scene.patches) - m)
+    v0 = max(0, min(p[1] for p in scene.patches) - m)
+    u1 = min(camera.width, max(p[0] + p[2].shape[1] for p in scene.patches) + m)
+    v1 = min(camera.height, max(p[1] + p[2].shape[0] for p in scene.patches) + m)
     E = np.array(background_irradiance(camera, settings)[v0:v1, u0:u1])
     for pu, pv, P in scene.patches:
         E[pv - v0:pv - v0 + P.shape[0], pu - u0:pu - u0 + P.shape[1]] = P

@@ -151,8 +151,9 @@ class TrueRobot:
             dth = dth + h.joint_offsets(ctx)
         return dth
 
-    def flange_poses(self, table) -> np.ndarray:
-        """True pose of the measured frame (n, 4, 4) for the configurations of ``table``."""
+    def frame_poses(self, table) -> np.ndarray:
+        """True poses of every joint frame, (n, k + 1, 4, 4): ``[:, 0]`` is the base (identity),
+        ``[:, i]`` frame i (after joint i's elementary motions, tool not applied)."""
         ctx = self.context(table)
         r = self.robot
         n, k = ctx.q_rad.shape
@@ -162,7 +163,9 @@ class TrueRobot:
             lo = h.link_offsets(ctx)
             if lo is not None:
                 link = link + lo
+        out = np.empty((n, k + 1, 4, 4))
         T = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+        out[:, 0] = T
         for i in range(k):  # explicit elementary motions Rx Dx Rz Dz (eq. 2)
             alpha = r.alpha_rad[i] + self.d_alpha_rad[i] + link[:, i, 0]
             a = r.a_mm[i] + self.d_a_mm[i] + link[:, i, 1]
@@ -172,7 +175,12 @@ class TrueRobot:
             Dx = se3.make_T(p=np.column_stack([a, zero, zero]))
             Dz = se3.make_T(p=np.column_stack([zero, zero, d]))
             T = T @ se3.make_T(se3.rot_x(alpha)) @ Dx @ se3.make_T(se3.rot_z(theta)) @ Dz
-        return T @ r.T_K_tool
+            out[:, i + 1] = T
+        return out
+
+    def flange_poses(self, table) -> np.ndarray:
+        """True pose of the measured frame (n, 4, 4) for the configurations of ``table``."""
+        return self.frame_poses(table)[:, -1] @ self.robot.T_K_tool
 
     def measured_poses(self, table, sigma_pos_mm=0.0, sigma_rot_rad=0.0, rng=None) -> np.ndarray:
         """True poses after measurement-side hidden effects and Gaussian noise.

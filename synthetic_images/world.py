@@ -20,9 +20,39 @@ import numpy as np
 from calib import se3
 from calib.robot import Robot, paper8_robot
 from vision.camera import Camera, paper_camera
-from vision.markers import MarkerSet, default_markers
+from vision.markers import MarkerDef, MarkerSet, default_markers
 
 from .truth import TrueRobot, random_truth
+
+MARKER_FAMILIES = ("aruco", "apriltag", "charuco")
+
+
+def marker_set(family: str = "aruco", size_mm: float = 50.0) -> MarkerSet:
+    """Marker-1 and marker-2 of one family, ``size_mm`` each (printable, see render.py).
+
+    aruco: DICT_4X4_50 ids 1 and 2 (vision/markers.py default). apriltag:
+    DICT_APRILTAG_36h11 ids 1 and 2 (OpenCV's 8x8-cell tag; the white quiet zone makes it
+    the printed 10x10 AprilTag). charuco: two 4 x 4-square boards of ``size_mm`` (squares
+    of size/4, ArUco markers of 3/4 of a square, DICT_4X4_50); the entry ``id`` names the
+    board (1, 2), ``marker_ids`` lists the ArUco ids printed on it (10-17 and 20-27).
+    """
+    if family == "aruco":
+        return default_markers(size_mm)
+    if family == "apriltag":
+        return MarkerSet("apriltag", "DICT_APRILTAG_36h11",
+                         (MarkerDef("marker-1", 1, size_mm), MarkerDef("marker-2", 2, size_mm)))
+    if family == "charuco":
+        sq = size_mm / 4.0
+        defs = tuple(
+            MarkerDef(role, bid, size_mm, {"squares_x": 4, "squares_y": 4, "square_mm": sq,
+                                           "marker_mm": 0.75 * sq,
+                                           "marker_ids": list(range(10 * bid, 10 * bid + 8))})
+            for role, bid in (("marker-1", 1), ("marker-2", 2))
+        )
+        return MarkerSet("charuco", "DICT_4X4_50", defs)
+    from calib.errors import InputError
+
+    raise InputError(f"unknown marker family '{family}' (expected one of {MARKER_FAMILIES})")
 
 
 def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
@@ -90,6 +120,13 @@ class World:
         """True marker-2 pose in the camera frame (4, 4)."""
         return self.T_c_0 @ self.T_0_m2
 
+    def marker_poses(self, table) -> dict[int, np.ndarray]:
+        """True camera-frame poses {marker id: (n, 4, 4)} of marker-1 and marker-2."""
+        m1, m2 = self.markers.by_role("marker-1"), self.markers.by_role("marker-2")
+        n = table.n
+        return {m1.id: self.T_c_m1(table),
+                m2.id: np.broadcast_to(self.T_c_m2(), (n, 4, 4)).copy()}
+
     def view_geometry(self, T_c_m: np.ndarray, size_mm: float, margin_px: float = 40.0):
         """Field-of-view and facing test of markers at poses ``T_c_m`` (n, 4, 4).
 
@@ -156,18 +193,30 @@ def default_world(
     camera: Camera | None = None,
     markers: MarkerSet | None = None,
     m2_known_error: tuple[float, float] = (0.0, 0.0),
+    marker_family: str = "aruco",
+    elastic_per_kg_rel: float = 0.5,
+    hidden=(),
 ) -> World:
     """The paper's experiment: Table 4 arm with Table-3-sized random errors (seeded), the
     Table 5 camera, 50 mm ArUco markers, a tracker.
 
     ``m2_known_error`` (mm, rad) perturbs the ``T_m2_0`` the user is told, to study a
-    marker-2 that was not measured perfectly (default exact).
+    marker-2 that was not measured perfectly (default exact). ``marker_family`` picks the
+    markers when ``markers`` is not given (:func:`marker_set`). When the truth is drawn here,
+    its elastic coefficients grow with the payload by ``elastic_per_kg_rel`` of their
+    zero-load value per kg (a payload adds gravity torque, so the joints bend more;
+    0.5 = +50 % per kg), and ``hidden`` effects are planted.
     """
     rng = np.random.default_rng(seed)
     robot = robot or paper8_robot()
-    truth = truth or random_truth(robot, rng)
+    if truth is None:
+        truth = random_truth(robot, rng, hidden=hidden)
+        if elastic_per_kg_rel:
+            truth.elastic_per_kg = elastic_per_kg_rel * truth.elastic_rad
+    elif hidden:
+        truth.hidden = list(truth.hidden) + list(hidden)
     camera = camera or paper_camera()
-    markers = markers or default_markers()
+    markers = markers or marker_set(marker_family)
     eye = np.array([760.0, 0.0, 240.0])
     T_0_c = look_at(eye, [300.0, 0.0, 0.0])
     T_c_0 = se3.inv(T_0_c)
@@ -196,5 +245,6 @@ def default_world(
         T_0_m2=T_0_m2,
         T_m2_0_known=T_m2_0_known,
         T_L_0=T_L_0,
-        settings={"seed": seed, "camera_eye_mm": eye.tolist()},
+        settings={"seed": seed, "camera_eye_mm": eye.tolist(),
+                  "camera_target_mm": [300.0, 0.0, 0.0], "elastic_per_kg_rel": elastic_per_kg_rel},
     )
