@@ -1,0 +1,194 @@
+"""Coarse-to-fine marker detection on full frames.
+
+1. ``cv2.aruco.ArucoDetector`` (OpenCV 5 API) finds the markers on a reduced copy of the
+   frame (``cv2.resize(..., INTER_AREA)`` by an integer factor, default: the largest that
+   keeps the reduced image at least 640 px wide, 8 for 5120 x 5120).
+2. Each marker whose id is in markers.json is refined at full resolution inside thin bands
+   along its edges only (vision/corners.py): corners free of the inward bias of sub-pixel
+   corner refinement, with their covariance. Ids not in markers.json are reported, not used.
+
+``refine`` selects the refinement: ``"edges"`` (default, unbiased), ``"subpix"`` (OpenCV's
+``CORNER_REFINE_SUBPIX`` run on a full-resolution crop around the marker: the plain
+cv2.aruco result, kept as a baseline), ``"apriltag"`` (``CORNER_REFINE_APRILTAG`` on the
+crop, slow) or ``"none"`` (coarse corners scaled up).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from calib.errors import InputError
+
+from .camera import Camera
+from .corners import RefinementError, refine_corners
+from .markers import MarkerSet
+
+REFINE_METHODS = ("edges", "subpix", "apriltag", "none")
+
+
+@dataclass(frozen=True)
+class DetectorSettings:
+    """``downscale``: integer reduction for the coarse pass (None = automatic);
+    ``refine``: one of ``REFINE_METHODS``; ``column_step``: use every n-th pixel line along
+    the edges in the edge fit (1 = all; larger is faster and noisier, not biased);
+    ``crop_margin_px``: margin of the full-resolution crop for the subpix/apriltag baselines."""
+
+    downscale: int | None = None
+    refine: str = "edges"
+    column_step: int = 1
+    crop_margin_px: int = 40
+
+    def __post_init__(self):
+        if self.refine not in REFINE_METHODS:
+            raise InputError(f"unknown corner refinement '{self.refine}' (expected one of "
+                             f"{', '.join(REFINE_METHODS)})")
+        if self.downscale is not None and int(self.downscale) < 1:
+            raise InputError("downscale must be a positive integer")
+
+
+@dataclass(frozen=True)
+class MarkerObservation:
+    """One marker in one frame. ``corners_px`` (4, 2) distorted pixels (OpenCV convention,
+    TL TR BR BL), ``corners_ideal`` (4, 2) undistorted pixels, ``cov_ideal`` (8, 8) px^2 or
+    None (methods without an error model), ``coarse_px`` (4, 2) the coarse corners,
+    ``blur_px`` mean fitted edge blur (sigma) or NaN."""
+
+    marker_id: int
+    corners_px: np.ndarray
+    corners_ideal: np.ndarray
+    cov_ideal: np.ndarray | None
+    coarse_px: np.ndarray
+    blur_px: float = float("nan")
+    method: str = "edges"
+
+
+@dataclass(frozen=True)
+class FrameDetections:
+    """Markers of one frame: ``observations`` by id (known ids only), ``unknown_ids``
+    (detected ids that are not in markers.json), ``failed`` id -> reason (a known marker was
+    seen but its refinement failed), ``duplicate_ids`` (a known id seen twice: not used)."""
+
+    observations: dict = field(default_factory=dict)
+    unknown_ids: tuple = ()
+    failed: dict = field(default_factory=dict)
+    duplicate_ids: tuple = ()
+
+
+def auto_downscale(width: int, height: int, min_size_px: int = 640) -> int:
+    """Largest integer factor keeping the reduced image at least ``min_size_px`` on its
+    shorter side (1 for small images)."""
+    return max(1, int(min(width, height) // min_size_px))
+
+
+def to_uint8(image: np.ndarray) -> np.ndarray:
+    """8-bit copy of a grey image for the detector (16-bit: scaled by its maximum)."""
+    if image.dtype == np.uint8:
+        return image
+    img = image.astype(np.float32)
+    top = float(img.max()) if img.size else 1.0
+    return np.clip(img * (255.0 / max(top, 1e-12)), 0, 255).astype(np.uint8)
+
+
+class MarkerDetector:
+    """Detector for the markers of ``markers`` in frames of ``camera``.
+
+    The detector keeps OpenCV objects: build one per process (it is cheap) rather than
+    pickling it.
+    """
+
+    def __init__(self, camera: Camera, markers: MarkerSet, settings: DetectorSettings | None = None):
+        import cv2
+
+        self.camera = camera
+        self.markers = markers
+        self.settings = settings or DetectorSettings()
+        if markers.family == "charuco":
+            raise InputError("marker family 'charuco' is not supported by the frame detector yet "
+                             "(use 'aruco' or 'apriltag')")
+        self._dictionary = markers.cv_dictionary()
+        params = cv2.aruco.DetectorParameters()
+        params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
+        self._coarse = cv2.aruco.ArucoDetector(self._dictionary, params)
+        self.downscale = (int(self.settings.downscale) if self.settings.downscale
+                          else auto_downscale(camera.width, camera.height))
+        self._cells = {m.id: self._dictionary.markerSize + 2 for m in markers.markers}
+
+    def coarse(self, image: np.ndarray) -> tuple[list[np.ndarray], list[int]]:
+        """Coarse corners (list of (4, 2), full-resolution distorted px) and ids."""
+        import cv2
+
+        f = self.downscale
+        img8 = to_uint8(image)
+        if f > 1:
+            h, w = img8.shape[:2]
+            small = cv2.resize(img8, (w // f, h // f), interpolation=cv2.INTER_AREA)
+            sx, sy = w / (w // f), h / (h // f)
+        else:
+            small, sx, sy = img8, 1.0, 1.0
+        corners, ids, _ = self._coarse.detectMarkers(small)
+        if ids is None:
+            return [], []
+        out = []
+        for c in corners:
+            c = np.asarray(c, float).reshape(4, 2)
+            out.append(np.column_stack([(c[:, 0] + 0.5) * sx - 0.5, (c[:, 1] + 0.5) * sy - 0.5]))
+        return out, [int(i) for i in np.asarray(ids).ravel()]
+
+    def detect(self, image: np.ndarray) -> FrameDetections:
+        """Detect and refine the markers of one grey frame (H, W) of the camera's size."""
+        if image.ndim != 2:
+            raise InputError(f"expected a grey image, got shape {image.shape}")
+        coarse, ids = self.coarse(image)
+        known = {m.id for m in self.markers.markers}
+        unknown = sorted({i for i in ids if i not in known})
+        counts = {i: ids.count(i) for i in set(ids)}
+        dup = sorted(i for i in known if counts.get(i, 0) > 1)
+        obs, failed = {}, {}
+        for c, i in zip(coarse, ids):
+            if i not in known or i in dup:
+                continue
+            try:
+                obs[i] = self._refine(image, c, i)
+            except RefinementError as e:
+                failed[i] = str(e)
+        return FrameDetections(obs, tuple(unknown), failed, tuple(dup))
+
+    def _refine(self, image: np.ndarray, coarse: np.ndarray, marker_id: int) -> MarkerObservation:
+        method = self.settings.refine
+        cam = self.camera
+        if method == "edges":
+            side = np.mean(np.linalg.norm(coarse - np.roll(coarse, -1, axis=0), axis=1))
+            r = refine_corners(image, cam, coarse, cell_px=side / self._cells[marker_id],
+                               first_half_width_px=max(6.0, 1.5 * self.downscale),
+                               column_step=self.settings.column_step)
+            return MarkerObservation(marker_id, r.corners_px, r.corners_ideal, r.cov_ideal, coarse,
+                                     float(np.mean(r.sigma_px)), "edges")
+        if method == "none":
+            px = coarse
+        else:
+            px = self._opencv_refine(image, coarse, marker_id, method)
+        ideal = cam.undistort_pixels(px) if cam.has_distortion else px
+        return MarkerObservation(marker_id, px, ideal, None, coarse, float("nan"), method)
+
+    def _opencv_refine(self, image, coarse, marker_id, method) -> np.ndarray:
+        import cv2
+
+        m = self.settings.crop_margin_px + 4 * self.downscale
+        H, W = image.shape
+        x0 = max(int(np.floor(coarse[:, 0].min())) - m, 0)
+        y0 = max(int(np.floor(coarse[:, 1].min())) - m, 0)
+        x1 = min(int(np.ceil(coarse[:, 0].max())) + m + 1, W)
+        y1 = min(int(np.ceil(coarse[:, 1].max())) + m + 1, H)
+        crop = to_uint8(np.ascontiguousarray(image[y0:y1, x0:x1]))
+        params = cv2.aruco.DetectorParameters()
+        params.cornerRefinementMethod = (cv2.aruco.CORNER_REFINE_SUBPIX if method == "subpix"
+                                         else cv2.aruco.CORNER_REFINE_APRILTAG)
+        det = cv2.aruco.ArucoDetector(self._dictionary, params)
+        corners, ids, _ = det.detectMarkers(crop)
+        if ids is not None:
+            for c, i in zip(corners, np.asarray(ids).ravel()):
+                if int(i) == marker_id:
+                    return np.asarray(c, float).reshape(4, 2) + [x0, y0]
+        raise RefinementError(f"{method}: marker {marker_id} not found again in its crop")
