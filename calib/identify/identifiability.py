@@ -3,12 +3,22 @@ and parameter standard deviations, from the column-scaled Jacobian."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-#: a singular value below RANK_RTOL * s_max counts as zero (column-scaled Jacobian)
-RANK_RTOL = 1e-9
+from .linalg import RANK_RTOL, column_scale, decompose
+
+__all__ = [
+    "RANK_RTOL",
+    "WEAK_RTOL",
+    "Identifiability",
+    "analyse",
+    "analyse_linearisation",
+    "column_scale",
+    "parameter_covariance",
+]
+
 #: a singular value below WEAK_RTOL * s_max is reported as weakly determined
 WEAK_RTOL = 1e-5
 
@@ -36,6 +46,7 @@ class Identifiability:
     std: np.ndarray
     noise_scale: float
     std_from: str
+    covariance_factor: tuple | None = field(default=None, repr=False, compare=False)
 
     @property
     def full_rank(self) -> bool:
@@ -66,18 +77,15 @@ class Identifiability:
             f"{self.condition_number:.3g} (column-scaled)"
         ]
         for s, terms in self.combinations[:max_combinations]:
-            kind = "cannot be separated" if s < RANK_RTOL else "are hardly separated"
-            combo = " ".join(f"{c:+.2f}*{n}" for c, n in terms[:4])
-            lines.append(f"  {kind} (s/s_max = {s:.1e}): {combo}")
+            kind = "not determined" if s < RANK_RTOL else "hardly determined"
+            combo = " ".join(f"{c:+.3g}*{n}" for c, n in terms[:4])
+            lines.append(
+                f"  {kind} (s/s_max = {s:.1e}): changing {combo} together leaves the "
+                "predictions (almost) unchanged"
+            )
         if len(self.combinations) > max_combinations:
             lines.append(f"  ... and {len(self.combinations) - max_combinations} more")
         return "\n".join(lines)
-
-
-def column_scale(J: np.ndarray) -> np.ndarray:
-    """Column norms of J (zero columns get 1 so that they stay visible as rank loss)."""
-    s = np.linalg.norm(J, axis=0)
-    return np.where(s > 0, s, 1.0)
 
 
 def analyse(J: np.ndarray, r: np.ndarray, names, noise_known: bool = False) -> Identifiability:
@@ -86,16 +94,30 @@ def analyse(J: np.ndarray, r: np.ndarray, names, noise_known: bool = False) -> I
     With ``noise_known`` the sigmas used for whitening are taken as true; otherwise the
     standard deviations are scaled by the residual's ``sqrt(chi^2 / dof)``.
     """
-    m, P = J.shape
-    D = column_scale(J)
-    Js = J / D
-    U, s, Vt = np.linalg.svd(Js, full_matrices=False)
+    from .problem import Linearisation
+
+    J = np.asarray(J, dtype=float)
+    r = np.asarray(r, dtype=float)
+    return analyse_linearisation(Linearisation(r=r, N=J.T @ J, g=J.T @ r, J=J), names,
+                                 noise_known)
+
+
+def analyse_linearisation(lin, names, noise_known: bool = False, problem=None, p=None,
+                          decomposition=None) -> Identifiability:
+    """:func:`analyse` from a :class:`~calib.identify.problem.Linearisation` (normal
+    equations, optionally chunk-assembled). Well-conditioned problems are analysed from
+    the normal equations; ill-conditioned ones from an SVD of the Jacobian (or of its QR
+    factor, recomputed through ``problem`` at ``p`` when the Jacobian was not kept)."""
+    m = lin.r.size
+    dec = decomposition or decompose(lin, RANK_RTOL, problem=problem, p=p)
+    D, s, Vt = dec.D, dec.s, dec.Vt
+    P = D.size
     s_max = s[0] if s.size else 0.0
-    rank = int(np.sum(s > RANK_RTOL * s_max))
-    cond = float(s_max / s[-1]) if s[-1] > 0 and rank == P else float("inf")
+    rank = dec.rank
+    cond = dec.condition_number
     combos = []
     for i in range(P - 1, -1, -1):
-        rel = s[i] / s_max
+        rel = s[i] / s_max if s_max > 0 else 0.0
         if rel >= WEAK_RTOL:
             break
         v = Vt[i] / D  # direction in unscaled parameters
@@ -104,16 +126,17 @@ def analyse(J: np.ndarray, r: np.ndarray, names, noise_known: bool = False) -> I
         terms = [(float(v[j]), names[j]) for j in order if abs(Vt[i][j]) > 0.1][:8]
         combos.append((float(rel), terms))
     dof = max(m - rank, 1)
-    chi2 = float(r @ r)
+    chi2 = float(lin.r @ lin.r)
     noise_scale = float(np.sqrt(chi2 / dof))
     inv_s2 = np.zeros_like(s)
-    inv_s2[:rank] = 1.0 / s[:rank] ** 2
+    keep = dec.keep
+    inv_s2[keep] = 1.0 / s[keep] ** 2
     var_scaled = np.einsum("ij,i,ij->j", Vt, inv_s2, Vt)
     std = np.sqrt(var_scaled) / D
     if not noise_known:
         std = std * noise_scale
     if rank < P:
-        null = Vt[rank:]
+        null = Vt[~keep]
         touched = np.max(np.abs(null), axis=0) > 1e-6
         std = np.where(touched, np.inf, std)
     return Identifiability(
@@ -125,4 +148,17 @@ def analyse(J: np.ndarray, r: np.ndarray, names, noise_known: bool = False) -> I
         std=std,
         noise_scale=noise_scale,
         std_from="given noise" if noise_known else "residual",
+        covariance_factor=(Vt, inv_s2, D),
     )
+
+
+def parameter_covariance(ident: Identifiability) -> np.ndarray:
+    """Covariance (P, P) of the estimate (units of the parameters squared), with the same
+    noise assumption as ``ident.std``; rank-deficient directions are left out."""
+    if ident.covariance_factor is None:
+        raise ValueError("this report carries no covariance (loaded from a file?)")
+    Vt, inv_s2, D = ident.covariance_factor
+    C = (Vt.T * inv_s2) @ Vt / np.outer(D, D)
+    if ident.std_from == "residual":
+        C = C * ident.noise_scale**2
+    return C

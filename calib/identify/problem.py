@@ -7,6 +7,8 @@ by their measurement 1-sigma (per row when the table has ``sigma_pos_mm`` /
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..errors import IdentifiabilityError
@@ -14,6 +16,27 @@ from ..errors import IdentifiabilityError
 #: default 1-sigma of a measured pose when the table gives none (the paper's camera class)
 DEFAULT_SIGMA_POS_MM = 0.05
 DEFAULT_SIGMA_ROT_RAD = 1e-4
+#: Jacobian memory (MB) above which :meth:`Problem.linearise` assembles in row chunks
+CHUNK_MB = 32.0
+
+
+@dataclass(frozen=True)
+class Linearisation:
+    """Whitened residual and normal equations at one parameter vector.
+
+    r : (m,) whitened residual; N : (P, P) ``J^T J``; g : (P,) ``J^T r``;
+    J : (m, P) whitened Jacobian of the prediction, or None when assembled in chunks.
+    """
+
+    r: np.ndarray
+    N: np.ndarray
+    g: np.ndarray
+    J: np.ndarray | None = None
+
+    @property
+    def cost(self) -> float:
+        """Half the sum of squared whitened residuals."""
+        return 0.5 * float(self.r @ self.r)
 
 
 class Problem:
@@ -80,10 +103,79 @@ class Problem:
         J = (J / self.sigma[:, :, None]).reshape(self.n_obs, self.n_params)
         return r, J
 
+    @property
+    def row_separable(self) -> bool:
+        """Whether residual rows of a configuration depend only on that configuration once
+        the model is bound (no effect reads the measurement order ``seq``), so that the
+        Jacobian may be assembled in chunks of rows."""
+        return not any("seq" in getattr(e, "needs", ()) for e in self.model.terms)
+
+    def linearise(self, p, chunk_mb: float = CHUNK_MB, keep_jacobian: bool | None = None):
+        """Residual and Gauss-Newton normal equations at ``p``, assembled in row chunks.
+
+        Returns a :class:`Linearisation` with ``r`` (6n,), ``N = J^T J`` (P, P),
+        ``g = J^T r`` (P,), and ``J`` (6n, P) when it was assembled whole (small problems,
+        ``keep_jacobian=True``, or models that are not row-separable). Chunks hold about
+        ``chunk_mb`` MB of Jacobian, so the peak memory of a large problem stays near
+        ``chunk_mb`` plus the (P, P) matrices.
+        """
+        P = self.n_params
+        rows_per_config = 6 * P * 8
+        whole_mb = self.data.n * rows_per_config / 1e6
+        if keep_jacobian is None:
+            keep_jacobian = whole_mb <= chunk_mb
+        if keep_jacobian or not self.row_separable or whole_mb <= chunk_mb:
+            r, J = self.residual_and_jacobian(p)
+            return Linearisation(r=r, N=J.T @ J, g=J.T @ r, J=J)
+        N = np.zeros((P, P))
+        g = np.zeros(P)
+        r_parts = []
+        self.n_evals += 1
+        for r_c, J_c in self._chunks(p, chunk_mb):
+            N += J_c.T @ J_c
+            g += J_c.T @ r_c
+            r_parts.append(r_c)
+        return Linearisation(r=np.concatenate(r_parts), N=N, g=g, J=None)
+
+    def _chunks(self, p, chunk_mb):
+        P = self.n_params
+        step = max(1, int(chunk_mb * 1e6 // (6 * P * 8)))
+        for start in range(0, self.data.n, step):
+            idx = np.arange(start, min(start + step, self.data.n))
+            err, dE = self.model.residuals_and_jacobian(p, self.data.subset(idx))
+            sig = self.sigma[idx]
+            J_c = (dE / sig[:, :, None]).reshape(6 * idx.size, P)
+            J_c *= -1.0
+            yield (err / sig).ravel(), J_c
+
+    def triangular_factor(self, p, chunk_mb: float = CHUNK_MB):
+        """``(R, c)`` with ``|J x - r|^2 = |R x - c|^2 + const`` from a QR of ``[J r]``
+        accumulated over row chunks (R upper triangular (P, P), c (P,))."""
+        from scipy.linalg import qr
+
+        P = self.n_params
+        if not self.row_separable:
+            r, J = self.residual_and_jacobian(p)
+            chunks = [(r, J)]
+        else:
+            self.n_evals += 1
+            chunks = self._chunks(p, chunk_mb)
+        Ra = np.zeros((0, P + 1))
+        for r_c, J_c in chunks:
+            A = np.vstack([Ra, np.column_stack([J_c, r_c])])
+            Ra = qr(A, mode="r", check_finite=False)[0][: P + 1]
+        return np.triu(Ra[:P, :P]), Ra[:P, P].copy()
+
+    def summary_from_residual(self, r) -> dict:
+        """:meth:`summary` from a whitened residual vector (no model evaluation)."""
+        return self._stats(np.asarray(r).reshape(-1, 6) * self.sigma)
+
     def summary(self, p) -> dict:
         """Residual statistics of ``p``: RMS and median of the position error (mm), RMS of
         the rotation error (rad), and the whitened cost."""
-        e = self.errors(p)
+        return self._stats(self.errors(p))
+
+    def _stats(self, e) -> dict:
         pos = np.linalg.norm(e[:, :3], axis=1)
         rot = np.linalg.norm(e[:, 3:], axis=1)
         return {

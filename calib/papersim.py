@@ -1,0 +1,457 @@
+"""The paper's simulation study (Section 5) reproduced: ``elastocal paper-sim``.
+
+k = 12 arm of Table 2 (joint limits +/-90 deg, our choice: the paper gives none), true errors
+of Table 3 from the independent simulator (``synthetic_images.truth.paper12_truth``),
+``n_configs`` calibration configurations chosen by DETMAX (``calib.design.detmax``) from a
+random candidate pool, ``n_test`` random test configurations. For every method: the
+per-parameter accuracy (eq. 30) after one linear step and after convergence, the position
+residual (eq. 31) at the test configurations uncalibrated / after one step / after
+convergence, iterations and time, and per-iteration ``||dU_q||`` and test residual
+(Fig. 7-8). A noisy variant (camera-sized noise) shows the held-out error against the
+number of configurations, DETMAX against random choice, measured against predicted.
+
+    >>> res = run_paper_sim(PaperSimConfig(n_test=300))        # doctest: +SKIP
+    >>> paths = write_outputs(res, "out/paper-sim"); print(format_table(res))
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+#: the paper's reported figures (Section 5, MATLAB R2023b, 2.10 GHz CPU)
+PAPER = {
+    "accuracy_converged_max_pct": 0.025,
+    "accuracy_first_step_pct": "1e3 - 9e3 for some parameters",
+    "median_one_step_mm": 28.629,
+    "median_converged_mm": 1.051e-4,
+    "runtime_s": 40.534,
+}
+
+METHOD_LABELS = {
+    "adaptive": "M1 adaptive",
+    "iterative": "M2 iterative",
+    "lm": "M3 LM",
+    "default": "default",
+    "gn": "plain GN",
+}
+
+
+@dataclass(frozen=True)
+class PaperSimConfig:
+    """Settings of the study (defaults: the paper's).
+
+    n_configs : calibration configurations; n_test : random test configurations
+    n_candidates : DETMAX candidate pool size; design : "detmax" or "random"
+    methods : identification methods compared (names of ``calib.identify``)
+    seed : seed of every random draw
+    noisy : run the noisy variant; sigma_pos_mm, sigma_rot_rad : its 1-sigma per component
+    noisy_configs : numbers of configurations of the noisy variant
+    noisy_methods : methods fitted at every size of the noisy variant (all ``methods`` are
+        fitted at ``n_configs``)
+    limit_deg : joint limits +/- (deg)
+    """
+
+    n_configs: int = 60
+    n_test: int = 1000
+    n_candidates: int = 3000
+    design: str = "detmax"
+    methods: tuple = ("adaptive", "iterative", "lm", "default")
+    seed: int = 0
+    noisy: bool = True
+    sigma_pos_mm: float = 0.06
+    sigma_rot_rad: float = 2e-4
+    noisy_configs: tuple = (60, 120, 300)
+    noisy_methods: tuple = ("default", "gn")
+    limit_deg: float = 90.0
+    extra: dict = field(default_factory=dict)
+
+
+def _stats(e: np.ndarray) -> dict:
+    e = np.asarray(e, dtype=float)
+    return {
+        "median": float(np.median(e)),
+        "mean": float(np.mean(e)),
+        "p25": float(np.percentile(e, 25)),
+        "p75": float(np.percentile(e, 75)),
+        "p95": float(np.percentile(e, 95)),
+        "max": float(np.max(e)),
+        "rms": float(np.sqrt(np.mean(e**2))),
+    }
+
+
+def _table(prefix: str, q: np.ndarray):
+    from .posetable import PoseTable
+
+    n = q.shape[0]
+    width = max(3, len(str(n)))
+    return PoseTable(config=tuple(f"{prefix}{i + 1:0{width}d}" for i in range(n)),
+                     seq=np.arange(1, n + 1), q_rad=q, source=f"<paper-sim {prefix}>")
+
+
+def _choose(model, pool, n, rng, design, sigma_pos_mm=None, sigma_rot_rad=None, test_q=None):
+    """(q (n, k), description dict) of the calibration configurations."""
+    if design == "detmax":
+        try:
+            from .design import detmax
+        except ImportError:
+            detmax = None
+        if detmax is not None:
+            d = detmax(model, pool, n, rng=rng, sigma_pos_mm=sigma_pos_mm,
+                       sigma_rot_rad=sigma_rot_rad, test_q=test_q)
+            return d.q_rad, {
+                "design": "detmax",
+                "logdet": d.logdet,
+                "n_candidates": d.n_candidates,
+                "predicted": d.accuracy.to_dict(),
+                "elapsed_s": d.elapsed_s,
+                "message": d.message,
+            }
+        log.warning("calib.design is not available: random configurations instead of DETMAX")
+        design = "random (calib.design.detmax not available)"
+    idx = rng.choice(pool.shape[0], size=n, replace=False)
+    info = {"design": design if design != "detmax" else "random"}
+    try:
+        from .design import predict_accuracy
+
+        info["predicted"] = predict_accuracy(model, pool[idx], sigma_pos_mm=sigma_pos_mm,
+                                             sigma_rot_rad=sigma_rot_rad,
+                                             test_q=test_q).to_dict()
+    except ImportError:
+        pass
+    return pool[idx], info
+
+
+def _accuracy_pct(est, true):
+    return 100.0 * np.abs((np.asarray(est) - true) / true)
+
+
+def _fit(model, data, method, sigma_pos_mm=None, sigma_rot_rad=None, keep_iterates=False):
+    from .identify import Problem, get_method
+
+    pb = Problem(model, data, sigma_pos_mm, sigma_rot_rad)
+    xs = []
+
+    def cb(rec, x):
+        if keep_iterates:
+            xs.append(np.array(x, copy=True))
+
+    res = get_method(method)(pb, model.zeros(), callback=cb)
+    return res, xs
+
+
+def run_paper_sim(cfg: PaperSimConfig | None = None, progress: bool = False) -> dict:
+    """Run the study; returns a JSON-ready dict (see :func:`write_outputs`)."""
+    from synthetic_images.truth import paper12_truth
+
+    from .calibration import build_model, position_errors_mm
+    from .identify import available_methods
+    from .robot import paper12_robot
+
+    cfg = cfg or PaperSimConfig()
+    unknown = [m for m in (*cfg.methods, *cfg.noisy_methods) if m not in available_methods()]
+    if unknown:
+        from .errors import InputError
+
+        raise InputError(f"unknown method '{unknown[0]}' (available: "
+                         f"{', '.join(available_methods())})")
+    t_start = time.perf_counter()
+    rng = np.random.default_rng(cfg.seed)
+    robot = paper12_robot(cfg.limit_deg)
+    truth = paper12_truth(robot)
+    model = build_model(robot, order=2)
+    names = model.param_names
+    true_named = truth.named_parameters()
+    tv = np.array([true_named[n] for n in names])
+    pool = robot.random_configurations(cfg.n_candidates, rng)
+    test_q = robot.random_configurations(cfg.n_test, rng)
+    test = _table("t", test_q)
+    T_test = truth.flange_poses(test)
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        n_steps = len(cfg.methods) + (len(cfg.noisy_configs) if cfg.noisy else 0) + 1
+        bar = tqdm(total=n_steps, desc="paper-sim", unit="step", leave=False)
+
+    def tick(what):
+        if bar is not None:
+            bar.set_postfix_str(what)
+            bar.update(1)
+
+    q_cal, design_info = _choose(model, pool, cfg.n_configs, rng, cfg.design, test_q=test_q)
+    data = truth.pose_table(_table("c", q_cal))
+    bound = model.bind(data)
+    tick("design")
+
+    def test_err(p):
+        return position_errors_mm(bound.predict(p, test), T_test)
+
+    uncal = test_err(bound.zeros())
+    methods = {}
+    for m in cfg.methods:
+        res, xs = _fit(bound, data, m, keep_iterates=True)
+        e_conv = test_err(res.params)
+        first = res.first_step if res.first_step is not None else res.params
+        e_first = test_err(first)
+        per_iter = [float(np.median(uncal))] + [float(np.median(test_err(x))) for x in xs]
+        acc_c = _accuracy_pct(res.params, tv)
+        acc_f = _accuracy_pct(first, tv)
+        methods[m] = {
+            "label": METHOD_LABELS.get(m, m),
+            "converged": res.converged,
+            "message": res.message,
+            "n_iter": res.n_iter,
+            "time_s": res.elapsed_s,
+            "extra": {k: v for k, v in res.extra.items()},
+            "accuracy_converged_pct": acc_c.tolist(),
+            "accuracy_first_step_pct": acc_f.tolist(),
+            "accuracy_converged_max_pct": float(np.max(acc_c)),
+            "accuracy_first_step_max_pct": float(np.max(acc_f)),
+            "max_rel_error": float(np.max(acc_c) / 100.0),
+            "test_first_step_mm": _stats(e_first),
+            "test_converged_mm": _stats(e_conv),
+            "test_first_step_samples_mm": e_first.tolist(),
+            "test_converged_samples_mm": e_conv.tolist(),
+            "history": {
+                "step_norm": [h.step_norm for h in res.history],
+                "train_pos_rms_mm": [h.pos_rms_mm for h in res.history],
+                "test_median_mm": per_iter,
+                "weights": [list(h.weights) for h in res.history],
+                "damping": [h.damping for h in res.history],
+                "accepted": [h.accepted for h in res.history],
+                "elapsed_s": [h.elapsed_s for h in res.history],
+            },
+        }
+        tick(m)
+
+    noisy = None
+    if cfg.noisy:
+        noisy = _noisy_study(cfg, model, truth, pool, test, T_test, rng, tick)
+    if bar is not None:
+        bar.close()
+    return {
+        "format": "elastocal-paper-sim",
+        "version": 1,
+        "settings": {**asdict(cfg), "methods": list(cfg.methods),
+                     "noisy_configs": list(cfg.noisy_configs),
+                     "noisy_methods": list(cfg.noisy_methods),
+                     "joint_limits": f"+/-{cfg.limit_deg:g} deg (the paper gives none)",
+                     "weighting": "whitened residuals, 0.05 mm / 1e-4 rad (noise-free study)"},
+        "paper": PAPER,
+        "robot": robot.name,
+        "n_params": len(names),
+        "param_names": names,
+        "true_params": tv.tolist(),
+        "design": design_info,
+        "test_uncalibrated_mm": _stats(uncal),
+        "test_uncalibrated_samples_mm": uncal.tolist(),
+        "methods": methods,
+        "noisy": noisy,
+        "elapsed_s": time.perf_counter() - t_start,
+    }
+
+
+def _noisy_study(cfg, model, truth, pool, test, T_test, rng, tick) -> dict:
+    """Held-out error against the number of configurations with camera-sized noise."""
+    from .calibration import position_errors_mm
+
+    sp, sr = cfg.sigma_pos_mm, cfg.sigma_rot_rad
+    rows = []
+    methods_at_n = {}
+    for n in cfg.noisy_configs:
+        entry = {"n_configs": int(n)}
+        designs = [cfg.design, "random"] if cfg.design == "detmax" else [cfg.design]
+        for design in dict.fromkeys(designs):
+            q, info = _choose(model, pool, n, rng, design, sp, sr, test_q=test.q_rad)
+            data = truth.pose_table(_table("c", q), sp, sr, rng=rng)
+            bound = model.bind(data)
+            key = "detmax" if design == "detmax" else "random"
+            res_d = {"design": info.get("design"),
+                     "predicted_median_mm": info.get("predicted", {}).get("pos_median_mm"),
+                     "predicted_rms_mm": info.get("predicted", {}).get("pos_rms_mm")}
+            which = cfg.methods if (n == cfg.n_configs and key == "detmax") else cfg.noisy_methods
+            for m in dict.fromkeys([*cfg.noisy_methods, *which]):
+                res, _ = _fit(bound, data, m, sp, sr)
+                e = position_errors_mm(bound.predict(res.params, test), T_test)
+                res_d[m] = {"median_mm": float(np.median(e)),
+                            "rms_mm": float(np.sqrt(np.mean(e**2))),
+                            "p95_mm": float(np.percentile(e, 95)),
+                            "n_iter": res.n_iter, "time_s": res.elapsed_s,
+                            "converged": res.converged}
+                if n == cfg.n_configs and key == "detmax":
+                    methods_at_n[m] = res_d[m]
+            entry[key] = res_d
+        rows.append(entry)
+        tick(f"noisy n={n}")
+    return {"sigma_pos_mm": sp, "sigma_rot_rad": sr, "by_n": rows,
+            "methods_at_n_configs": methods_at_n}
+
+
+# ------------------------------------------------------------------------------ output
+def _fmt(v, spec=".4g"):
+    if v is None:
+        return "-"
+    return format(v, spec)
+
+
+def format_table(res: dict) -> str:
+    """Side-by-side table of the methods (text, also valid markdown)."""
+    u = res["test_uncalibrated_mm"]
+    lines = [
+        f"paper-sim: k=12, {res['n_params']} parameters, {res['settings']['n_configs']} "
+        f"configurations ({res['design']['design']}), {res['settings']['n_test']} test "
+        f"configurations; uncalibrated median {u['median']:.4g} mm",
+        "",
+        "| method | converged | iterations | time (s) | max accuracy err one step (%) | "
+        "max accuracy err converged (%) | median one step (mm) | median converged (mm) | "
+        "p95 converged (mm) |",
+        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for r in res["methods"].values():
+        lines.append(
+            f"| {r['label']} | {'yes' if r['converged'] else 'NO'} | {r['n_iter']} | "
+            f"{r['time_s']:.3f} | {r['accuracy_first_step_max_pct']:.4g} | "
+            f"{r['accuracy_converged_max_pct']:.3g} | {r['test_first_step_mm']['median']:.4g} | "
+            f"{r['test_converged_mm']['median']:.3g} | {r['test_converged_mm']['p95']:.3g} |"
+        )
+    p = res["paper"]
+    lines.append(
+        f"| paper (M1, MATLAB) | yes | - | {p['runtime_s']} | {p['accuracy_first_step_pct']} | "
+        f"< {p['accuracy_converged_max_pct']} | {p['median_one_step_mm']} | "
+        f"{p['median_converged_mm']} | - |"
+    )
+    nz = res.get("noisy")
+    if nz:
+        lines += [
+            "",
+            f"noisy variant: {nz['sigma_pos_mm']} mm / {nz['sigma_rot_rad']} rad per component; "
+            "held-out median position error (mm)",
+            "",
+        ]
+        meths = res["settings"]["noisy_methods"]
+        head = ["n configs", "design"] + [f"{m}" for m in meths] + ["predicted"]
+        lines.append("| " + " | ".join(head) + " |")
+        lines.append("| " + " | ".join(["---"] * 2 + ["---:"] * (len(head) - 2)) + " |")
+        for row in nz["by_n"]:
+            for key in ("detmax", "random"):
+                if key not in row:
+                    continue
+                d = row[key]
+                cells = [str(row["n_configs"]), d["design"]]
+                cells += [_fmt(d[m]["median_mm"]) if m in d else "-" for m in meths]
+                cells.append(_fmt(d.get("predicted_median_mm")))
+                lines.append("| " + " | ".join(cells) + " |")
+        at = nz.get("methods_at_n_configs") or {}
+        if at:
+            lines += ["", f"noisy, {res['settings']['n_configs']} DETMAX configurations, "
+                      "all methods on the same data:", "",
+                      "| method | median (mm) | RMS (mm) | iterations | time (s) | converged |",
+                      "| --- | ---: | ---: | ---: | ---: | --- |"]
+            for m, d in at.items():
+                lines.append(f"| {METHOD_LABELS.get(m, m)} | {d['median_mm']:.4g} | "
+                             f"{d['rms_mm']:.4g} | {d['n_iter']} | {d['time_s']:.3f} | "
+                             f"{'yes' if d['converged'] else 'NO'} |")
+    return "\n".join(lines)
+
+
+def figures(res: dict) -> dict:
+    """File name -> matplotlib Figure of the study (paper Fig. 4, 6, 7, 8, noisy)."""
+    from . import plotting
+
+    out = {}
+    meths = res["methods"]
+    series = {}
+    for m in ("default", "adaptive"):
+        if m in meths:
+            series[f"{meths[m]['label']}: after one step"] = meths[m]["accuracy_first_step_pct"]
+            series[f"{meths[m]['label']}: converged"] = meths[m]["accuracy_converged_pct"]
+    if not series:
+        for r in meths.values():
+            series[f"{r['label']}: converged"] = r["accuracy_converged_pct"]
+    out["fig4_accuracy_per_parameter.png"] = plotting.accuracy_per_parameter(
+        series, res["param_names"], threshold_pct=res["paper"]["accuracy_converged_max_pct"],
+        title="Identification accuracy per parameter (eq. 30), noise-free k=12")
+    groups = {"uncalibrated": res["test_uncalibrated_samples_mm"]}
+    for r in meths.values():
+        groups[f"{r['label']}\none step"] = r["test_first_step_samples_mm"]
+    for r in meths.values():
+        groups[f"{r['label']}\nconverged"] = r["test_converged_samples_mm"]
+    out["fig6_residual_boxplots.png"] = plotting.residual_boxplots(
+        groups, title=f"Position residual at {res['settings']['n_test']} test configurations "
+        "(eq. 31; whiskers 5-95 %)")
+    markers = {m: r["extra"].get("restarts_at", []) for m, r in meths.items()}
+    out["fig7_step_norm.png"] = plotting.convergence(
+        {r["label"]: r["history"]["step_norm"][1:] for r in meths.values()},
+        "||dU_q|| (mixed units)", title="Step norm per iteration (Fig. 7)",
+        markers={meths[m]["label"]: [i - 1 for i in v] for m, v in markers.items()},
+        threshold=1e-5, threshold_label="eps_U = 1e-5")
+    out["fig8_test_residual_per_iteration.png"] = plotting.convergence(
+        {r["label"]: r["history"]["test_median_mm"] for r in meths.values()},
+        "median test position residual (mm)",
+        title="Test residual per iteration (Fig. 8; iteration 0 = uncalibrated)")
+    nz = res.get("noisy")
+    if nz:
+        ns = [row["n_configs"] for row in nz["by_n"]]
+        ser = {}
+        for key in ("detmax", "random"):
+            rows = [row.get(key) for row in nz["by_n"]]
+            if not all(rows):
+                continue
+            for m in res["settings"]["noisy_methods"]:
+                ser[f"{key} {m}"] = [r[m]["median_mm"] for r in rows]
+            if all(r.get("predicted_median_mm") is not None for r in rows):
+                ser[f"{key} predicted"] = [r["predicted_median_mm"] for r in rows]
+        out["noisy_error_vs_configs.png"] = plotting.error_vs_configurations(
+            ns, ser, ylabel="held-out median position error (mm)",
+            title=f"Noise {nz['sigma_pos_mm']} mm / {nz['sigma_rot_rad']} rad: error vs "
+            "number of configurations")
+    return out
+
+
+def summary_markdown(res: dict, command: str = "") -> str:
+    lines = ["# The paper's simulation study (Section 5), reproduced", ""]
+    if command:
+        lines += ["Produced by:", "", f"    {command}", ""]
+    lines += [format_table(res), "",
+              f"Total run time {res['elapsed_s']:.1f} s. Figures: "
+              + ", ".join(sorted(figures_names(res))) + "."]
+    return "\n".join(lines) + "\n"
+
+
+def figures_names(res: dict) -> list[str]:
+    names = ["fig4_accuracy_per_parameter.png", "fig6_residual_boxplots.png",
+             "fig7_step_norm.png", "fig8_test_residual_per_iteration.png"]
+    if res.get("noisy"):
+        names.append("noisy_error_vs_configs.png")
+    return names
+
+
+def write_outputs(res: dict, out_dir, command: str = "") -> list[Path]:
+    """Write ``paper_sim.json``, ``summary.md`` and the PNG figures into ``out_dir``.
+
+    Everything is rendered in memory first and each file is written atomically, so a
+    failure leaves no half-written file.
+    """
+    from . import plotting
+    from .fileio import atomic_write_bytes, atomic_write_json, atomic_write_text
+
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        from .errors import InputError
+
+        raise InputError("exists and is not a folder", path=out_dir)
+    pngs = {name: plotting.png_bytes(fig) for name, fig in figures(res).items()}
+    md = summary_markdown(res, command)
+    paths = [atomic_write_json(out_dir / "paper_sim.json", res),
+             atomic_write_text(out_dir / "summary.md", md)]
+    for name, data in pngs.items():
+        paths.append(atomic_write_bytes(out_dir / name, data))
+    return paths
