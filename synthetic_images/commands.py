@@ -1,0 +1,183 @@
+"""``elastocal synth``: render a synthetic dataset folder (docs/DATASET.md).
+
+Command functions only parse arguments and call the API (``synthetic_images.dataset``);
+heavy modules are imported inside them.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def _parse_loads(text: str) -> list[float]:
+    from calib.errors import InputError
+
+    try:
+        vals = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise InputError(f"--loads: '{text}' is not a comma-separated list of masses (kg)") from None
+    if not vals or any(not (v >= 0) or v != v or v == float("inf") for v in vals):
+        raise InputError(f"--loads: expected non-negative masses in kg, got '{text}'")
+    if len(set(vals)) != len(vals):
+        raise InputError(f"--loads: repeated mass in '{text}'")
+    return vals
+
+
+def _value(text: str):
+    if "+" in text:
+        return tuple(_value(t) for t in text.split("+") if t)
+    low = text.lower()
+    if low in ("true", "yes", "on", "false", "no", "off"):
+        return low in ("true", "yes", "on")
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    return text
+
+
+def parse_hidden(spec: str):
+    """``name`` or ``name:key=value:key=value`` (lists joined by ``+``) -> a HiddenEffect."""
+    from calib.errors import InputError
+
+    from .truth import HIDDEN_EFFECTS
+
+    try:  # the model lab's planted effects register themselves on import
+        from . import planted  # noqa: F401
+    except ImportError:
+        pass
+    name, *opts = spec.split(":")
+    name = name.strip()
+    if name not in HIDDEN_EFFECTS:
+        avail = ", ".join(sorted(HIDDEN_EFFECTS)) or "none registered"
+        raise InputError(f"--hidden: unknown hidden effect '{name}' (available: {avail})")
+    kw = {}
+    for o in opts:
+        key, sep, val = o.partition("=")
+        if not sep or not key.strip():
+            raise InputError(f"--hidden {spec}: option '{o}' is not KEY=VALUE")
+        kw[key.strip()] = _value(val.strip())
+    try:
+        return HIDDEN_EFFECTS[name](**kw)
+    except TypeError as e:
+        raise InputError(f"--hidden {spec}: {e}") from None
+
+
+def cmd_synth(args) -> int:
+    import numpy as np
+
+    from calib.errors import InputError
+    from calib.posetable import PoseTable
+
+    from .dataset import config_ids, write_dataset
+    from .render import RenderSettings, scaled_camera
+    from .visibility import design_configurations, visible_pool
+    from .world import default_world
+
+    if args.configs < 1:
+        raise InputError(f"--configs must be at least 1, got {args.configs}")
+    if args.frames < 1:
+        raise InputError(f"--frames must be at least 1, got {args.frames}")
+    if args.validation < 0:
+        raise InputError(f"--validation must be >= 0, got {args.validation}")
+    if args.workers < 1:
+        raise InputError(f"--workers must be at least 1, got {args.workers}")
+    loads = _parse_loads(args.loads)
+    robot = None
+    if args.robot is not None:
+        from calib.robot import load_robot
+
+        robot = load_robot(args.robot)
+    hidden = [parse_hidden(h) for h in (args.hidden or [])]
+    settings = RenderSettings(
+        blur_sigma_px=args.blur_px, vignetting=args.vignetting,
+        jitter_pos_mm=args.jitter_um / 1000.0, jitter_rot_rad=args.jitter_urad * 1e-6,
+        bit_depth=args.bit_depth, png_compression=args.png_compression,
+        full_well_e=args.full_well_e, read_noise_e=args.read_noise_e,
+    )
+    world = default_world(args.seed, robot=robot, marker_family=args.marker, hidden=hidden)
+    camera = world.camera if args.scale == 1 else scaled_camera(world.camera, args.scale)
+    rng = np.random.default_rng(args.seed)
+    q, info = design_configurations(world, args.configs, rng, loads_kg=loads, method=args.design,
+                                    progress=not args.quiet)
+    n = q.shape[0]
+    period = args.seconds_per_config
+    configs = PoseTable(config_ids(n, loads), np.arange(1, n * len(loads) + 1),
+                        np.tile(q, (len(loads), 1)), load_kg=np.repeat(loads, n),
+                        time_s=np.arange(n * len(loads)) * period)
+    validation = None
+    if args.validation:
+        qv = visible_pool(world, args.validation, rng, loads_kg=loads)
+        try:
+            from calib.design import measuring_order
+
+            qv = qv[measuring_order(qv)]
+        except ImportError:
+            pass
+        nv = qv.shape[0]
+        t0 = configs.n * period
+        validation = PoseTable(config_ids(nv, loads, prefix="v"), np.arange(1, nv * len(loads) + 1),
+                               np.tile(qv, (len(loads), 1)), load_kg=np.repeat(loads, nv),
+                               time_s=t0 + np.arange(nv * len(loads)) * period)
+    summary = write_dataset(
+        world, configs, args.out, frames=args.frames, validation=validation, settings=settings,
+        camera=camera, seed=args.seed, workers=args.workers, force=args.force,
+        progress=not args.quiet,
+        extra={"design": info, "loads_kg": loads, "scale": args.scale,
+               "hidden_effects": [h.name for h in hidden], "marker_family": args.marker},
+    )
+    if not args.quiet:
+        print(summary.describe())
+        if summary.not_rendered:
+            print(f"{len(summary.not_rendered)} configurations have a marker that is not in the "
+                  f"pictures (see truth/visibility.csv)")
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "synth", help="render a synthetic dataset (images, camera, markers, configurations, truth)",
+        description="Render the paper's experiment in the synthetic world: configurations "
+        "chosen with marker-1 visible, N frames per configuration of the 5120 x 5120 camera, "
+        "tracker files, and the ground truth in DIR/truth/. The folder layout is the one a "
+        "real user gives (docs/DATASET.md).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--out", required=True, type=Path, help="dataset folder to create")
+    p.add_argument("--robot", type=Path, default=None,
+                   help="nominal robot.toml (default: the paper's 8-joint arm of Table 4)")
+    p.add_argument("--configs", type=int, default=60, help="calibration configurations per load")
+    p.add_argument("--frames", type=int, default=5, help="pictures per configuration")
+    p.add_argument("--loads", default="0", help="payload masses in kg, comma-separated")
+    p.add_argument("--validation", type=int, default=20,
+                   help="held-out configurations per load (rendered too)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the world, design and noise")
+    p.add_argument("--marker", choices=("aruco", "apriltag", "charuco"), default="aruco",
+                   help="marker family")
+    p.add_argument("--hidden", action="append", metavar="NAME:KEY=VALUE",
+                   help="plant a hidden effect in the true arm (repeatable)")
+    p.add_argument("--design", choices=("detmax", "random"), default="detmax",
+                   help="how the calibration configurations are chosen (among visible ones)")
+    p.add_argument("--scale", type=float, default=1.0,
+                   help="render with FACTOR times the pixels per side (e.g. 0.25 for fast runs)")
+    p.add_argument("--workers", type=int, default=2, help="rendering processes")
+    p.add_argument("--force", action="store_true", help="replace a non-empty --out folder")
+    g = p.add_argument_group("camera and rendering")
+    g.add_argument("--blur-px", type=float, default=1.0, help="Gaussian PSF sigma (px)")
+    g.add_argument("--vignetting", type=float, default=0.3,
+                   help="relative irradiance loss at the image corner")
+    g.add_argument("--jitter-um", type=float, default=0.0,
+                   help="per-frame vibration of marker-1, 1-sigma per axis (um)")
+    g.add_argument("--jitter-urad", type=float, default=0.0,
+                   help="per-frame vibration of marker-1, 1-sigma per axis (urad)")
+    g.add_argument("--bit-depth", type=int, choices=(8, 16), default=8, help="PNG bit depth")
+    g.add_argument("--png-compression", type=int, default=1,
+                   help="zlib level 0-9 (0: stored, fastest, 2x larger)")
+    g.add_argument("--full-well-e", type=float, default=12000.0,
+                   help="electrons at the top code value (shot noise)")
+    g.add_argument("--read-noise-e", type=float, default=8.0, help="read noise (electrons)")
+    g.add_argument("--seconds-per-config", type=float, default=8.0,
+                   help="time between configurations written to time_s")
+    p.set_defaults(func=cmd_synth)

@@ -1,0 +1,435 @@
+"""Write a synthetic dataset folder exactly as docs/DATASET.md describes.
+
+:func:`write_dataset` renders every configuration's frames (in parallel over
+configurations, deterministic for a seed whatever the number of workers), writes the
+files a real user would have (robot.toml, camera.json, markers.json, setup.json,
+configs.csv, validation_configs.csv, images/, tracker/) and the ground truth (truth/).
+The folder is written into a temporary sibling and renamed at the end: an interrupted
+run leaves nothing half-written, and an existing non-empty folder is only replaced with
+``force=True``.
+
+What is rendered per configuration: marker-1 and marker-2 at their true camera-frame
+poses (marker-1 through the true arm, after any measurement-side hidden effect), unless
+the arm's links hide them (visibility.py: an occluded marker is left out of the picture,
+since the arm itself is not drawn); markers outside the image or seen from the back do
+not appear either. Per-frame vibration (``settings.jitter_*``) moves marker-1 only.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from calib import se3
+from calib.errors import InputError
+from calib.fileio import atomic_directory, atomic_write_json, atomic_write_text
+from calib.posetable import PoseTable, write_pose_table
+from calib.robot import robot_toml_text
+
+from .render import (
+    RenderSettings,
+    charuco_corners_px,
+    expose,
+    jitter_pose,
+    marker_corners_px,
+    render_scene,
+    write_png,
+)
+
+log = logging.getLogger(__name__)
+
+__all__ = ["DatasetSummary", "config_ids", "estimate_bytes", "write_dataset"]
+
+FORMAT = "elastocal-dataset"
+VERSION = 1
+_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
+
+
+@dataclass(frozen=True)
+class DatasetSummary:
+    """What :func:`write_dataset` wrote."""
+
+    path: Path
+    n_configs: int
+    n_validation: int
+    n_setup: int
+    frames_per_config: int
+    n_images: int
+    bytes_written: int
+    elapsed_s: float
+    tracker_written: bool
+    not_rendered: dict = field(default_factory=dict)
+
+    def describe(self) -> str:
+        rate = self.n_images / self.elapsed_s if self.elapsed_s > 0 else float("nan")
+        return (f"{self.path}: {self.n_configs} configurations + {self.n_validation} validation"
+                f" + {self.n_setup} set-up, {self.frames_per_config} frames each, "
+                f"{self.n_images} images, {self.bytes_written / 1e6:.1f} MB in "
+                f"{self.elapsed_s:.1f} s ({rate:.2f} frames/s); tracker files "
+                f"{'written' if self.tracker_written else 'not written'}")
+
+
+def config_ids(n: int, loads_kg, prefix: str = "c") -> list[str]:
+    """Configuration ids: ``c001..`` for one payload; ``c001-0p5kg`` style for several."""
+    width = max(3, len(str(n)))
+    loads = list(loads_kg)
+    if len(loads) == 1:
+        return [f"{prefix}{i + 1:0{width}d}" for i in range(n)]
+    return [f"{prefix}{i + 1:0{width}d}-{_load_tag(m)}" for m in loads for i in range(n)]
+
+
+def _load_tag(m: float) -> str:
+    return f"{m:g}kg".replace(".", "p").replace("-", "m")
+
+
+def estimate_bytes(camera, n_images: int, settings: RenderSettings) -> int:
+    """Rough size (bytes) of ``n_images`` PNG frames (measured: ~0.45 byte/px at 8 bits with
+    the default Huffman coding, 1 byte/px stored; twice that at 16 bits)."""
+    per_px = 1.0 if settings.png_compression == 0 else 0.5
+    per_px *= settings.bit_depth / 8
+    return int(n_images * camera.width * camera.height * per_px) + 10_000_000
+
+
+def _check_ids(tables: dict[str, PoseTable]):
+    seen = {}
+    for what, t in tables.items():
+        if t is None:
+            continue
+        for c in t.config:
+            if not _ID_RE.match(c):
+                raise InputError(f"configuration id '{c}' ({what}) cannot be a folder name "
+                                 "(letters, digits, '_', '.', '+', '-')")
+            if c in seen:
+                raise InputError(f"configuration id '{c}' is used twice ({seen[c]} and {what})")
+            seen[c] = what
+
+
+def _prepare_out(out_dir: Path, force: bool):
+    if out_dir.exists():
+        if not out_dir.is_dir():
+            raise InputError("exists and is not a folder", path=out_dir)
+        if any(out_dir.iterdir()) and not force:
+            raise InputError("folder is not empty (use --force to replace it)", path=out_dir)
+
+
+# --------------------------------------------------------------------------- workers
+
+_WORKER = {}
+
+
+def _worker_init(camera_d, markers_d, settings_d):
+    import cv2
+
+    from vision.camera import Camera
+    from vision.markers import MarkerSet
+
+    cv2.setNumThreads(1)
+    _WORKER["camera"] = Camera.from_dict(camera_d)
+    _WORKER["markers"] = MarkerSet.from_dict(markers_d)
+    _WORKER["settings"] = RenderSettings.from_dict(settings_d)
+
+
+def _corners(camera, markers, mid, T):
+    m = markers.by_id(mid)
+    if markers.family == "charuco":
+        return charuco_corners_px(camera, markers, m, T)
+    return marker_corners_px(camera, T, m.size_mm)
+
+
+def _render_config(task):
+    """Render and write the frames of one configuration (runs in a worker)."""
+    camera, markers, settings = _WORKER["camera"], _WORKER["markers"], _WORKER["settings"]
+    folder = Path(task["folder"])
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(np.random.SeedSequence(task["seed"]))
+    poses = {int(k): np.asarray(v, float) for k, v in task["poses"].items()}
+    jitter_ids = set(task["jitter_ids"])
+    moving = bool(jitter_ids) and (settings.jitter_pos_mm > 0 or settings.jitter_rot_rad > 0)
+    scene = None if moving else render_scene(camera, markers, poses, settings)
+    width = task["name_width"]
+    frames_T, frames_uv, nbytes = [], [], 0
+    for f in range(task["frames"]):
+        T_f = {mid: (jitter_pose(T, rng, settings) if mid in jitter_ids and moving else T)
+               for mid, T in poses.items()}
+        sc = render_scene(camera, markers, T_f, settings) if moving else scene
+        img = expose(camera, sc, rng, settings)
+        path = folder / f"{f:0{width}d}.png"
+        write_png(path, img, settings)
+        nbytes += path.stat().st_size
+        frames_T.append({mid: T for mid, T in T_f.items()})
+        frames_uv.append({mid: _corners(camera, markers, mid, T) for mid, T in T_f.items()})
+    return {"config": task["config"], "T": frames_T, "uv": frames_uv, "bytes": nbytes,
+            "rendered": sorted(poses)}
+
+
+# --------------------------------------------------------------------------- writer
+
+
+def _pose_row(T):
+    q = se3.quat_wxyz_from_matrix(T[:3, :3])
+    return [f"{v:.9f}" for v in T[:3, 3]] + [f"{v:.12f}" for v in q]
+
+
+def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
+                  validation: PoseTable | None = None, setup: PoseTable | None = None,
+                  settings: RenderSettings | None = None, camera=None, seed: int = 0,
+                  workers: int = 2, force: bool = False, progress: bool = True,
+                  tracker: bool = True, jitter_roles=("marker-1",), extra: dict | None = None,
+                  check_space: bool = True) -> DatasetSummary:
+    """Render and write a dataset folder.
+
+    world : :class:`synthetic_images.world.World`
+    configs, validation, setup : configurations tables (PoseTable without poses) of the
+        calibration, held-out and set-up configurations (set-up ones get images but no row
+        in configs.csv; they are listed in dataset.json)
+    frames : pictures per configuration (>= 1)
+    settings : render settings (default :class:`RenderSettings`); camera : the camera that
+        takes the pictures (default ``world.camera``; a reduced-scale copy for fast runs)
+    seed : all noise and jitter come from it (same seed, same dataset, any ``workers``)
+    workers : processes rendering configurations in parallel (1 = in this process)
+    force : replace a non-empty ``out_dir``; tracker : call
+        ``synthetic_images.tracker.write_tracker_files(world, dataset_dir, rng)`` if present
+    extra : more entries for dataset.json (e.g. the design summary)
+    """
+    t_start = time.perf_counter()
+    out_dir = Path(out_dir)
+    frames = int(frames)
+    if frames < 1:
+        raise InputError(f"frames must be at least 1, got {frames}")
+    if configs is None or configs.n == 0:
+        raise InputError("no configurations to render")
+    if workers < 1:
+        raise InputError(f"workers must be at least 1, got {workers}")
+    k = world.robot.k
+    for what, t in (("configs", configs), ("validation", validation), ("setup", setup)):
+        if t is not None and t.k != k:
+            raise InputError(f"{what} table has {t.k} joints, the robot has {k}")
+    _check_ids({"configs": configs, "validation": validation, "setup": setup})
+    settings = settings or RenderSettings()
+    camera = camera or world.camera
+    _prepare_out(out_dir, force)
+    tables = [("configs", configs), ("validation", validation), ("setup", setup)]
+    tables = [(w, t) for w, t in tables if t is not None and t.n > 0]
+    n_images = sum(t.n for _, t in tables) * frames
+    if check_space:
+        need = estimate_bytes(camera, n_images, settings)
+        out_dir.parent.mkdir(parents=True, exist_ok=True)
+        free = shutil.disk_usage(out_dir.parent).free
+        if need > free:
+            raise InputError(f"the dataset needs about {need / 1e9:.1f} GB, only "
+                             f"{free / 1e9:.1f} GB free", path=out_dir.parent)
+
+    from .visibility import visibility
+
+    ss = np.random.SeedSequence(seed)
+    seed_render, seed_tracker = ss.spawn(2)
+    m1 = world.markers.by_role("marker-1")
+    m2 = world.markers.by_role("marker-2")
+    jitter_ids = [world.markers.by_role(r).id for r in jitter_roles]
+
+    with atomic_directory(out_dir) as tmp:
+        # ---- what a real user has
+        atomic_write_text(tmp / "robot.toml", robot_toml_text(world.robot))
+        camera.save(tmp / "camera.json")
+        world.markers.save(tmp / "markers.json")
+        atomic_write_json(tmp / "setup.json", {
+            "T_m2_0": world.T_m2_0_known, "T_8_m1_nominal": world.T_8_m1_nominal,
+            "note": "T_m2_0: pose of the robot base in the marker-2 frame (known, measured "
+                    "at installation); T_8_m1_nominal: design pose of marker-1 on the last "
+                    "link (its true value is found with the tracker). Units mm.",
+        })
+        write_pose_table(tmp / "configs.csv", configs, with_poses=False)
+        if validation is not None and validation.n:
+            write_pose_table(tmp / "validation_configs.csv", validation, with_poses=False)
+        if setup is not None and setup.n:
+            write_pose_table(tmp / "setup_configs.csv", setup, with_poses=False)
+
+        # ---- poses, visibility, tasks
+        tasks, truth_rows, vis_rows, not_rendered = [], [], [], {}
+        child_seeds = iter(seed_render.spawn(sum(t.n for _, t in tables)))
+        width = max(3, len(str(frames - 1)))
+        for what, t in tables:
+            T_0_8 = world.T_0_8(t)
+            T_0_8_seen = T_0_8
+            ctx = world.truth.context(t)
+            for h in world.truth.hidden:
+                T_0_8_seen = h.map_measured(ctx, T_0_8_seen)
+            T_c_m1 = world.T_c_0 @ T_0_8_seen @ world.T_8_m1
+            rep = visibility(world, t)
+            for r in rep.rows():
+                r["table"] = what
+                vis_rows.append(r)
+            j1, j2 = rep.column("marker-1"), rep.column("marker-2")
+            truth_rows.append((what, t, T_0_8, T_0_8_seen))
+            for i, c in enumerate(t.config):
+                poses = {}
+                if not rep.occluded[i, j1]:
+                    poses[m1.id] = T_c_m1[i]
+                if not rep.occluded[i, j2]:
+                    poses[m2.id] = world.T_c_m2()
+                missing = [rep.roles[j] + ": " + rep.reason(i, j) for j in (j1, j2)
+                           if not rep.visible[i, j]]
+                if missing:
+                    not_rendered[c] = missing
+                tasks.append({
+                    "config": c, "folder": str(tmp / "images" / c), "frames": frames,
+                    "poses": {mid: T.tolist() for mid, T in poses.items()},
+                    "jitter_ids": jitter_ids, "name_width": width,
+                    "seed": [int(x) for x in next(child_seeds).generate_state(4)],
+                })
+
+        # ---- render
+        results = _run(tasks, camera, world.markers, settings, workers, progress, frames)
+
+        # ---- truth
+        tdir = tmp / "truth"
+        tdir.mkdir()
+        for what, t, T_0_8, T_seen in truth_rows:
+            name = {"configs": "poses_true.csv", "validation": "validation_poses_true.csv",
+                    "setup": "setup_poses_true.csv"}[what]
+            write_pose_table(tdir / name, t.with_poses(T_0_8))
+            if world.truth.hidden and not np.allclose(T_seen, T_0_8):
+                write_pose_table(tdir / name.replace("_true", "_apparent"), t.with_poses(T_seen))
+        _write_frame_truth(tdir, tasks, results, world.markers)
+        _write_visibility(tdir / "visibility.csv", vis_rows)
+        atomic_write_json(tdir / "truth.json", {
+            "note": "ground truth of the synthetic world; never read by vision, handeye or "
+                    "the identifier",
+            "world": world.to_dict(),
+            "truth": world.truth.to_dict(),
+            "render_settings": settings.to_dict(),
+            "render_camera": camera.to_dict(),
+            "seed": seed,
+            "T_c_m2": world.T_c_m2(),
+            "not_rendered": not_rendered,
+        })
+
+        # ---- tracker
+        tracker_written, tracker_note = False, "tracker files not requested"
+        if tracker:
+            try:
+                from . import tracker as tracker_mod
+            except ImportError as e:
+                tracker_mod = None
+                tracker_note = f"synthetic_images.tracker not available ({e})"
+            if tracker_mod is not None:
+                tracker_mod.write_tracker_files(world, tmp, np.random.default_rng(seed_tracker))
+                tracker_written = (tmp / "tracker").is_dir() and any((tmp / "tracker").iterdir())
+                tracker_note = "written" if tracker_written else "write_tracker_files wrote nothing"
+
+        nbytes = sum(r["bytes"] for r in results.values())
+        elapsed = time.perf_counter() - t_start
+        manifest = {
+            "format": FORMAT, "version": VERSION,
+            "robot": "robot.toml", "camera": "camera.json", "markers": "markers.json",
+            "setup": "setup.json", "configs": "configs.csv",
+            "images": "images", "frames_per_config": frames,
+            "image_bit_depth": settings.bit_depth,
+            "synthetic": True, "truth": "truth",
+            "created_by": f"elastocal synth {_version()}",
+            "seed": seed,
+            "tracker_files_written": tracker_written, "tracker_note": tracker_note,
+            "n_configs": configs.n,
+            "render_elapsed_s": round(elapsed, 3),
+        }
+        if validation is not None and validation.n:
+            manifest["validation_configs"] = "validation_configs.csv"
+            manifest["n_validation"] = validation.n
+        if setup is not None and setup.n:
+            manifest["setup_configs"] = "setup_configs.csv"
+        if tracker_written:
+            manifest["tracker"] = "tracker"
+        if extra:
+            manifest.update(extra)
+        atomic_write_json(tmp / "dataset.json", manifest)
+    return DatasetSummary(
+        path=out_dir, n_configs=configs.n, n_validation=0 if validation is None else validation.n,
+        n_setup=0 if setup is None else setup.n, frames_per_config=frames,
+        n_images=n_images, bytes_written=nbytes, elapsed_s=time.perf_counter() - t_start,
+        tracker_written=tracker_written, not_rendered=not_rendered,
+    )
+
+
+def _version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("elastocal")
+    except Exception:
+        return "0.1.0"
+
+
+def _run(tasks, camera, markers, settings, workers, progress, frames):
+    from tqdm import tqdm
+
+    init = (camera.to_dict(), markers.to_dict(), settings.to_dict())
+    results = {}
+    bar = tqdm(total=len(tasks) * frames, unit="frame", desc="rendering", disable=not progress,
+               smoothing=0.1)
+    try:
+        if workers == 1 or len(tasks) == 1:
+            _worker_init(*init)
+            for t in tasks:
+                r = _render_config(t)
+                results[r["config"]] = r
+                bar.update(frames)
+        else:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+
+            ctx = mp.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx,
+                                     initializer=_worker_init, initargs=init) as ex:
+                futs = [ex.submit(_render_config, t) for t in tasks]
+                try:
+                    for fut in as_completed(futs):
+                        r = fut.result()
+                        results[r["config"]] = r
+                        bar.update(frames)
+                except BaseException:
+                    for f in futs:
+                        f.cancel()
+                    raise
+    finally:
+        bar.close()
+    return results
+
+
+def _write_frame_truth(tdir: Path, tasks, results, markers):
+    import io
+
+    roles = {m.id: m.role for m in markers.markers}
+    pose_buf = io.StringIO()
+    pose_buf.write("config,frame,marker_id,role,x_mm,y_mm,z_mm,qw,qx,qy,qz\n")
+    uv_buf = io.StringIO()
+    uv_buf.write("config,frame,marker_id,corner,u_px,v_px\n")
+    for t in tasks:
+        r = results[t["config"]]
+        for f, (Tf, uvf) in enumerate(zip(r["T"], r["uv"])):
+            for mid in sorted(Tf):
+                pose_buf.write(",".join([t["config"], str(f), str(mid), roles[mid],
+                                         *_pose_row(Tf[mid])]) + "\n")
+                for ci, (u, v) in enumerate(uvf[mid]):
+                    uv_buf.write(f"{t['config']},{f},{mid},{ci},{u:.6f},{v:.6f}\n")
+    atomic_write_text(tdir / "marker_poses_true.csv", pose_buf.getvalue())
+    atomic_write_text(tdir / "corners_true.csv", uv_buf.getvalue())
+
+
+def _write_visibility(path: Path, rows):
+    import csv
+    import io
+
+    buf = io.StringIO()
+    cols = ["table", "config", "marker_id", "role", "visible", "in_view", "facing", "occluded",
+            "occluder", "depth_mm", "tilt_deg", "side_px", "reason"]
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(cols)
+    for r in rows:
+        w.writerow([r[c] if not isinstance(r[c], float) else f"{r[c]:.3f}" for c in cols])
+    atomic_write_text(path, buf.getvalue())
