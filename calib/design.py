@@ -388,9 +388,9 @@ def predict_accuracy(model, q_design, p=None, sigma_pos_mm=None, sigma_rot_rad=N
         test_q = model.robot.random_configurations(n_test, rng)
     test_q = np.atleast_2d(np.asarray(test_q, dtype=float))
     Jt = design_jacobian(model, test_q, p, 1.0, 1.0, load_kg)  # unwhitened (T, 6, P)
-    G = np.einsum("tcp,qp->tcq", Jt, H)  # (T, 6, P'): error = G z, z ~ N(0, I)
-    Sp = np.einsum("tcq,tdq->tcd", G[:, :3], G[:, :3])
-    Sr = np.einsum("tcq,tdq->tcd", G[:, 3:], G[:, 3:])
+    G = Jt @ H.T  # (T, 6, P'): error = G z, z ~ N(0, I)
+    Sp = G[:, :3] @ np.swapaxes(G[:, :3], 1, 2)
+    Sr = G[:, 3:] @ np.swapaxes(G[:, 3:], 1, 2)
     pos_ms = np.trace(Sp, axis1=1, axis2=2)
     rot_ms = np.trace(Sr, axis1=1, axis2=2)
     # Monte Carlo of |e| with e ~ N(0, Sp_t): median / p95 over configurations and noise
@@ -574,7 +574,7 @@ def detmax(
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=n + max_iter, desc="DETMAX", unit="step", leave=False)
+        bar = tqdm(total=n, desc="DETMAX start", unit="point", leave=False)
 
     # -- start design
     if init is not None:
@@ -595,6 +595,9 @@ def detmax(
                 bar.update(1)
         ex.refresh()
         start = "greedy start"
+    if bar is not None:
+        bar.close()
+        bar = tqdm(desc="DETMAX excursions", unit="excursion", leave=False)
     history.append(DesignStep(0, ex.logdet, start, time.perf_counter() - t0))
 
     # -- excursions
