@@ -98,54 +98,26 @@ def _intersect(l1: np.ndarray, l2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 @dataclass
-class _EdgeFit:
-    theta: float
-    rho: float
-    cov: np.ndarray  # (2, 2) of (theta, rho about the origin)
-    sigma: float
-    contrast: float
-    n: int
-    rms: float
+class _Window:
+    """Pixel windows across one edge: one row of ``V`` per pixel line (column or row)."""
+
+    V: np.ndarray  # (n, 2Rg+1) grey levels, ordered black -> white
+    xy: np.ndarray  # (n, 2Rg+1, 2) distorted pixel coordinates of V
+    U0: np.ndarray  # (n, 2) ideal px of the anchor (window centre line)
+    J1: np.ndarray  # (n, 2) d ideal / d (window offset), per px
+    c: np.ndarray  # (n,) minor coordinate of the anchor
+    ci: np.ndarray  # (n,) integer window centre
+    flip: bool  # window runs towards decreasing minor index
+    R: int  # summed half-window
+    Rg: int  # gathered half-window (levels from R+1..Rg)
+    n_out: np.ndarray
 
 
-def _line_fit(P: np.ndarray, n_hint: np.ndarray, D: np.ndarray | None = None,
-              cov_common: np.ndarray | None = None):
-    """Orthogonal-regression line through points P (N, 2) with the normal's sign of
-    ``n_hint``; returns (theta, rho, cov (2, 2), residuals).
-
-    The covariance has two parts: independent point scatter (from the residuals) and, when
-    given, a common-mode error of the points' normal offsets ``D @ x`` with ``cov(x) =
-    cov_common`` (the grey-level estimates shared by all columns).
-    """
-    c = P.mean(axis=0)
-    Q = P - c
-    _, _, Vt = np.linalg.svd(Q, full_matrices=False)
-    n = Vt[1]
-    if n @ n_hint < 0:
-        n = -n
-    t = np.array([-n[1], n[0]])
-    r = Q @ n
-    N = len(P)
-    s2 = float(r @ r) / max(N - 2, 1)
-    A = np.column_stack([Q @ t, -np.ones(N)])  # d r / d(theta, rho_c)
-    AtAi = np.linalg.inv(A.T @ A)
-    cov_c = s2 * AtAi
-    if D is not None:
-        Hm = AtAi @ A.T @ D  # line parameters from a common-mode offset of the points
-        cov_c = cov_c + Hm @ cov_common @ Hm.T
-    # rho about the origin: rho = rho_c + n . c, d rho = d rho_c + (t . c) d theta
-    G = np.array([[1.0, 0.0], [t @ c, 1.0]])
-    return float(np.arctan2(n[1], n[0])), float(n @ c), G @ cov_c @ G.T, r
-
-
-def _fit_edge(image, camera: Camera, a_id, b_id, line, half_width, level_width, neighbours,
-              keep_off, step) -> _EdgeFit:
-    """Partial-area edge points of the edge a->b (ideal px): sums over windows of normal
-    half-width ``half_width`` about the current ``line`` (theta, rho), grey levels from the
-    pixels between ``half_width`` and ``level_width`` on either side; then a line fit."""
+def _gather(image, camera: Camera, a_id, b_id, line, half_width, level_width, neighbours,
+            keep_off, step) -> _Window:
+    """Windows across the edge a->b (ideal px) about the current ``line`` (theta, rho)."""
     H, W = image.shape[:2]
     n_out = np.array([np.cos(line[0]), np.sin(line[0])])
-    # the current line, clipped to the segment, in distorted pixels
     L = float(np.linalg.norm(b_id - a_id))
     tdir = (b_id - a_id) / L
     foot = a_id - (a_id @ n_out - line[1]) * n_out
@@ -167,10 +139,7 @@ def _fit_edge(image, camera: Camera, a_id, b_id, line, half_width, level_width, 
     stretch = np.sqrt(1.0 + (d[minor] / d[major]) ** 2)
     R = int(np.ceil(half_width * stretch))
     Rg = max(int(np.ceil(level_width * stretch)), R + 2)
-    offs = np.arange(-Rg, Rg + 1)
     ci = np.rint(c).astype(np.intp)
-    rows = ci[:, None] + offs[None, :]
-    # anchors on the edge with the undistortion Jacobian along the window
     anchor = np.zeros((len(m), 2))
     anchor[:, major] = m
     anchor[:, minor] = c
@@ -183,70 +152,143 @@ def _fit_edge(image, camera: Camera, a_id, b_id, line, half_width, level_width, 
         U0 = anchor
         J1 = np.zeros((len(m), 2))
         J1[:, minor] = 1.0
-    u = U0[:, None, :] + (rows - c[:, None])[..., None] * J1[:, None, :]
-    ok = np.all((rows >= 0) & (rows <= n_minor - 1), axis=1)
+    # distances are linear in the offset along a window: testing its two ends is enough
+    lo_off, hi_off = ci - Rg - c, ci + Rg - c
+    ok = (ci - Rg >= 0) & (ci + Rg <= n_minor - 1)
     for n_nb, r_nb in neighbours:
-        ok &= np.all((u @ n_nb - r_nb) < -keep_off, axis=1)
+        d0, dg = U0 @ n_nb - r_nb, J1 @ n_nb
+        ok &= np.maximum(d0 + lo_off * dg, d0 + hi_off * dg) < -keep_off
     if ok.sum() < 8:
         raise RefinementError("too few clean pixel lines along an edge")
-    m, c, ci, rows, u, U0, J1 = m[ok], c[ok], ci[ok], rows[ok], u[ok], U0[ok], J1[ok]
+    m, c, ci, U0, J1 = m[ok], c[ok], ci[ok], U0[ok], J1[ok]
+    jn = J1 @ n_out
+    if np.any(jn > 0) and np.any(jn < 0):
+        raise RefinementError("edge direction ambiguous (folded distortion?)")
+    flip = bool(jn[0] < 0)  # order each window from black to white
+    offs = np.arange(-Rg, Rg + 1)
+    if flip:
+        offs = offs[::-1]
+    rows = ci[:, None] + offs[None, :]
     mi = np.broadcast_to(m.astype(np.intp)[:, None], rows.shape)
     V = (image[rows, mi] if major == 0 else image[mi, rows]).astype(np.float64)
-    s = u @ n_out - line[1]  # signed normal distance (ideal px), white outside (> 0)
-    tau = ((U0 - foot) @ tdir) / L * 2.0 - 1.0  # -1..1 along the edge
-    inner = slice(Rg - R, Rg + R + 1)  # the summed window
-    tails = np.zeros(s.shape, bool)
-    tails[:, : Rg - R] = True
-    tails[:, Rg + R + 1:] = True
-    levels, lev_cov = [], []
-    for mask in (tails & (s < 0), tails & (s > 0)):
-        if (mask.sum(axis=1) > 0).sum() < 8:
-            raise RefinementError("edge window has no flat black or white part")
-        tt = np.broadcast_to(tau[:, None], s.shape)[mask]
-        A = np.column_stack([np.ones_like(tt), tt])
-        coef, *_ = np.linalg.lstsq(A, V[mask], rcond=None)
-        res = V[mask] - A @ coef
-        lev_cov.append(float(res @ res) / max(len(res) - 2, 1) * np.linalg.inv(A.T @ A))
-        levels.append(coef[0] + coef[1] * tau)
-    black, white = levels
+    xy = np.stack([mi, rows] if major == 0 else [rows, mi], axis=-1).astype(np.float64)
+    return _Window(V, xy, U0, J1, c, ci, flip, R, Rg, n_out)
+
+
+def _basis(xy: np.ndarray, centre: np.ndarray, scale: float) -> np.ndarray:
+    """Quadratic polynomial basis (..., 6) in normalised image coordinates."""
+    x = (xy[..., 0] - centre[0]) / scale
+    y = (xy[..., 1] - centre[1]) / scale
+    return np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=-1)
+
+
+def _fit_levels(wins: list[_Window], centre, scale):
+    """Black and white levels of the marker as quadratic surfaces in the image (vignetting,
+    uneven light), from the window tails of all four edges; returns per level
+    (coef (6,), cov (6, 6))."""
+    out = []
+    for side in (0, 1):
+        Vs, Bs = [], []
+        for w in wins:
+            nt = w.Rg - w.R
+            sl = slice(0, nt) if side == 0 else slice(w.Rg + w.R + 1, 2 * w.Rg + 1)
+            Vs.append(w.V[:, sl].ravel())
+            Bs.append(_basis(w.xy[:, sl], centre, scale).reshape(-1, 6))
+        v, A = np.concatenate(Vs), np.concatenate(Bs)
+        N = A.T @ A
+        coef = np.linalg.solve(N, A.T @ v)
+        r = v - A @ coef
+        mad = 1.4826 * np.median(np.abs(r))
+        keep = np.abs(r) <= max(6.0 * mad, 1e-6)
+        if not keep.all():  # one refit without outliers (dust, a data bit in the window)
+            A, v = A[keep], v[keep]
+            N = A.T @ A
+            coef = np.linalg.solve(N, A.T @ v)
+            r = v - A @ coef
+        var = float(r @ r) / max(len(r) - 6, 1)
+        out.append((coef, var * np.linalg.inv(N)))
+    return out
+
+
+@dataclass
+class _EdgeFit:
+    theta: float
+    rho: float
+    cov: np.ndarray  # (2, 2) of (theta, rho about the origin), point scatter only
+    H: np.ndarray  # (2, 12) d (theta, rho) / d level coefficients [black 6, white 6]
+    sigma: float
+    contrast: float
+    n: int
+    rms: float
+
+
+def _line_fit(P: np.ndarray, n_hint: np.ndarray, D: np.ndarray):
+    """Orthogonal-regression line through points P (N, 2), normal sign of ``n_hint``.
+
+    Returns (theta, rho, cov (2, 2) from the point scatter, H = d(theta, rho)/d x for a
+    common-mode offset ``D @ x`` of the points' normal positions, residuals).
+    """
+    c = P.mean(axis=0)
+    Q = P - c
+    _, _, Vt = np.linalg.svd(Q, full_matrices=False)
+    n = Vt[1]
+    if n @ n_hint < 0:
+        n = -n
+    t = np.array([-n[1], n[0]])
+    r = Q @ n
+    N = len(P)
+    s2 = float(r @ r) / max(N - 2, 1)
+    A = np.column_stack([Q @ t, -np.ones(N)])  # d r / d(theta, rho_c)
+    AtAi = np.linalg.inv(A.T @ A)
+    # rho about the origin: rho = rho_c + n . c, d rho = d rho_c + (t . c) d theta
+    G = np.array([[1.0, 0.0], [t @ c, 1.0]])
+    # a point displaced by +dn along n changes r by +dn, so the line follows with -AtAi A^T
+    H = -G @ AtAi @ A.T @ D
+    return float(np.arctan2(n[1], n[0])), float(n @ c), G @ (s2 * AtAi) @ G.T, H, r
+
+
+def _measure(w: _Window, levels, centre, scale) -> _EdgeFit:
+    """Partial-area edge points of one edge's windows with the marker's level surfaces,
+    then a robust line fit."""
+    (cb, _), (cw, _) = levels
+    nt = w.Rg - w.R
+    inner = slice(nt, w.Rg + w.R + 1)
+    Bi = _basis(w.xy[:, inner], centre, scale)
+    black, white = Bi @ cb, Bi @ cw
     C = white - black
     if np.any(C <= 0):
         raise RefinementError("no dark-to-light edge (marker border not darker than surround)")
-    f = (V[:, inner] - black[:, None]) / C[:, None]
+    f = (w.V[:, inner] - black) / C
     S = f.sum(axis=1)
-    # white lies towards larger minor index where the outward normal points that way
-    jn = J1 @ n_out
-    sgn = np.where(jn > 0, 1.0, -1.0)
-    e = np.where(jn > 0, ci + R + 0.5 - S, ci - R - 0.5 + S)
-    P = U0 + (e - c)[:, None] * J1
-    # sensitivity of each point's normal offset to the levels [b0, b1, w0, w1]
-    nb = (1.0 - f).sum(axis=1)
-    nw = S
-    Dm = (sgn * np.abs(jn) / C)[:, None] * np.column_stack([nb, nb * tau, nw, nw * tau])
-    Dm = Dm * sgn[:, None]
-    cov_lev = np.zeros((4, 4))
-    cov_lev[:2, :2], cov_lev[2:, 2:] = lev_cov
+    o = w.R + 0.5 - S  # edge offset from the window centre towards white (minor-axis px)
+    e = w.ci - o if w.flip else w.ci + o
+    P = w.U0 + (e - w.c)[:, None] * w.J1
+    # sensitivity of each point's normal position to the level coefficients:
+    # d o / d black_ij = (1 - f_ij) / C_ij, d o / d white_ij = f_ij / C_ij
+    jn = np.abs(w.J1 @ w.n_out)
+    D = jn[:, None] * np.concatenate([np.einsum("ij,ijk->ik", (1.0 - f) / C, Bi),
+                                      np.einsum("ij,ijk->ik", f / C, Bi)], axis=1)
     # transition width -> blur: sum f (1 - f) across a blurred step = sigma / sqrt(pi)
     fc = np.clip(f, 0.0, 1.0)
-    sig = float(np.sqrt(np.pi) * np.median((fc * (1 - fc)).sum(axis=1) * np.abs(jn)
-                                           / np.linalg.norm(J1, axis=1) ** 2))
+    sig = float(np.sqrt(np.pi) * np.median((fc * (1 - fc)).sum(axis=1) * jn
+                                           / np.einsum("ij,ij->i", w.J1, w.J1)))
     keep = np.ones(len(P), bool)
-    theta, rho, cov, r = _line_fit(P, n_out, Dm, cov_lev)
-    for _ in range(2):  # drop outlier columns (dust, a stray object), refit
+    theta, rho, cov, H, r = _line_fit(P, w.n_out, D)
+    for _ in range(2):  # drop outlier lines (dust, a stray object), refit
         mad = 1.4826 * np.median(np.abs(r - np.median(r)))
         bad = np.abs(r) > max(5.0 * mad, 1e-6)
         if not bad.any() or (~bad).sum() < 8:
             break
         idx = np.flatnonzero(keep)
         keep[idx[bad]] = False
-        theta, rho, cov, r = _line_fit(P[keep], n_out, Dm[keep], cov_lev)
-    return _EdgeFit(theta, rho, cov, sig, float(np.mean(C)), int(keep.sum()),
+        theta, rho, cov, H, r = _line_fit(P[keep], w.n_out, D[keep])
+    return _EdgeFit(theta, rho, cov, H, sig, float(np.mean(C)), int(keep.sum()),
                     float(np.sqrt(np.mean(r * r))))
 
 
 def refine_corners(image: np.ndarray, camera: Camera, coarse_px: np.ndarray,
                    cell_px: float | None = None, first_half_width_px: float = 8.0,
-                   column_step: int = 1, passes: int = 3) -> EdgeCorners:
+                   column_step: int = 1, passes: int = 2) -> EdgeCorners:
     """Unbiased corners of a dark square from coarse corners (4, 2) (distorted px, TL TR BR
     BL) on ``image`` (2-D array, any dtype; full resolution); see the module docstring.
 
@@ -254,7 +296,8 @@ def refine_corners(image: np.ndarray, camera: Camera, coarse_px: np.ndarray,
     black border and the white quiet zone: at most 0.45 cell; default side / 6).
     ``first_half_width_px``: half-width of the first window (larger than the coarse corner
     error plus the blur). ``column_step`` > 1 uses every n-th pixel line (faster, noisier,
-    not biased). Raises :class:`RefinementError` when an edge cannot be measured.
+    not biased). ``passes``: the first uses every 4th line in a wide window, the last all.
+    Raises :class:`RefinementError` when an edge cannot be measured.
     """
     coarse = np.asarray(coarse_px, float).reshape(4, 2)
     a = _ideal(camera, coarse)
@@ -262,21 +305,23 @@ def refine_corners(image: np.ndarray, camera: Camera, coarse_px: np.ndarray,
     if side < 16:
         raise RefinementError(f"marker too small ({side:.0f} px side)")
     cell = cell_px if cell_px is not None else side / 6.0
-    centre = a.mean(axis=0)
+    centre_id = a.mean(axis=0)
+    centre = coarse.mean(axis=0)
+    scale = max(side, 1.0)
     lines = []  # [theta, rho] ideal px, outward normal
     for k in range(4):
         p, q = a[k], a[(k + 1) % 4]
         n = np.array([-(q - p)[1], (q - p)[0]])
         n /= np.linalg.norm(n)
-        if n @ (p - centre) < 0:
+        if n @ (p - centre_id) < 0:
             n = -n
         lines.append(np.array([np.arctan2(n[1], n[0]), n @ p]))
     sig = np.full(4, 2.0)
-    fits = [None] * 4
     max_hw = 0.45 * cell
     for pas in range(passes):
+        step = column_step if pas == passes - 1 else max(column_step, 4)
         corners = np.array([_intersect(lines[k - 1], lines[k])[0] for k in range(4)])
-        new_lines = list(lines)
+        wins = []
         for k in range(4):
             hw = max(first_half_width_px, 3 * sig[k] + 2) if pas == 0 else 3.0 * sig[k] + 2.0
             hw = min(hw, 0.6 * max_hw)
@@ -286,19 +331,24 @@ def refine_corners(image: np.ndarray, camera: Camera, coarse_px: np.ndarray,
                 th, rh = lines[j]
                 nbs.append((np.array([np.cos(th), np.sin(th)]), rh))
             keep_off = 3.0 * max(sig[(k - 1) % 4], sig[(k + 1) % 4]) + 1.5
-            fit = _fit_edge(image, camera, corners[k], corners[(k + 1) % 4], lines[k], hw, lw,
-                            nbs, keep_off, column_step)
+            wins.append(_gather(image, camera, corners[k], corners[(k + 1) % 4], lines[k], hw,
+                                lw, nbs, keep_off, step))
+        levels = _fit_levels(wins, centre, scale)
+        fits = [_measure(w, levels, centre, scale) for w in wins]
+        for k, fit in enumerate(fits):
             if not np.isfinite(fit.rho) or not (0.05 < fit.sigma < max_hw):
                 raise RefinementError(f"edge {k}: implausible fit (blur {fit.sigma:.2f} px)")
-            new_lines[k] = np.array([fit.theta, fit.rho])
-            fits[k] = fit
-        lines = new_lines
+        lines = [np.array([f.theta, f.rho]) for f in fits]
         sig = np.array([f.sigma for f in fits])
-    corners = np.zeros((4, 2))
-    Cl = np.zeros((8, 8))
-    G = np.zeros((8, 8))
+    # line covariance: independent point scatter per edge + the shared level surfaces
+    cov_lev = np.zeros((12, 12))
+    cov_lev[:6, :6], cov_lev[6:, 6:] = levels[0][1], levels[1][1]
+    Hall = np.concatenate([f.H for f in fits], axis=0)  # (8, 12)
+    Cl = Hall @ cov_lev @ Hall.T
     for k in range(4):
-        Cl[2 * k:2 * k + 2, 2 * k:2 * k + 2] = fits[k].cov
+        Cl[2 * k:2 * k + 2, 2 * k:2 * k + 2] += fits[k].cov
+    corners = np.zeros((4, 2))
+    G = np.zeros((8, 8))
     for k in range(4):
         i, j = (k - 1) % 4, k
         x, D = _intersect(lines[i], lines[j])
