@@ -247,7 +247,8 @@ def _params_for_loads(source, loads, outside):
 
 
 def compensate(source, targets: PoseTable, method: str = "classified", load_kg=None,
-               outside: str = "error", **ik_options) -> CompensationResult:
+               outside: str = "error", nominal_ik: bool = False,
+               **ik_options) -> CompensationResult:
     """Compensated commands for the target poses of ``targets``.
 
     Parameters
@@ -259,6 +260,8 @@ def compensate(source, targets: PoseTable, method: str = "classified", load_kg=N
     load_kg : payload for all rows (default: the table's ``load_kg`` column)
     outside : for a MultiLoadCalibration, what to do with loads outside the measured
         range: ``"error"``, ``"clamp"`` or ``"extrapolate"``
+    nominal_ik : the q columns are only rough guesses: first solve the nominal robot's IK
+        from them (with restarts) and use that as seed and rest posture
     ik_options : passed to :func:`calib.ik.solve_ik`
     """
     if method not in METHODS:
@@ -269,6 +272,13 @@ def compensate(source, targets: PoseTable, method: str = "classified", load_kg=N
     loads = targets.load_kg.copy() if load_kg is None else np.full(n, float(load_kg))
     if np.any(loads < 0) or not np.all(np.isfinite(loads)):
         raise InputError("load must be a non-negative number of kg")
+    notes: list[str] = []
+    if nominal_ik:
+        nom = solve_ik(robot, targets.T_0_K, targets.q_rad, restarts=5, rng=0)
+        if not nom.all_converged:
+            notes.append(f"the nominal robot reaches only {int(nom.converged.sum())} of "
+                         f"{n} targets; the others start from its best attempt")
+        targets = replace(targets, q_rad=nom.q_rad)
     tg = replace(targets, load_kg=loads)
     q_cmd = np.zeros((n, robot.k))
     ok = np.zeros(n, dtype=bool)
@@ -278,7 +288,6 @@ def compensate(source, targets: PoseTable, method: str = "classified", load_kg=N
     at_lim = np.zeros((n, robot.k), dtype=bool)
     ik_conv = np.zeros(n, dtype=bool)
     ik_pos, ik_rot = np.zeros(n), np.zeros(n)
-    notes: list[str] = []
     for rows, model, p, note in _params_for_loads(source, loads, outside):
         if note:
             notes.append(note)

@@ -73,6 +73,9 @@ def register(sub) -> None:
                    help="classified (paper Step 6) or full (IK of the complete model)")
     p.add_argument("--outside", default="error", choices=("error", "clamp", "extrapolate"),
                    help="multi-load: loads outside the measured range (default error)")
+    p.add_argument("--nominal-ik", action="store_true",
+                   help="the q columns are rough guesses: solve the nominal robot's IK from "
+                   "them first and start from that")
     p.add_argument("--allow-unreachable", action="store_true",
                    help="write the output even if some targets fail (flagged in the status)")
     p.set_defaults(func=cmd_compensate)
@@ -178,7 +181,7 @@ def cmd_compensate(args) -> int:
     robot = source.model.robot
     targets = read_pose_table(args.targets, k=robot.k, require_poses=True)
     res = compensate(source, targets, method=args.method, load_kg=args.load_kg,
-                     outside=args.outside)
+                     outside=args.outside, nominal_ik=args.nominal_ik)
     bad = res.failed_rows()
     if bad.size and not args.allow_unreachable:
         r = int(bad[0])

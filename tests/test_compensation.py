@@ -4,6 +4,8 @@ the `elastocal compensate` command and its bad inputs."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -162,3 +164,17 @@ def test_cli_compensate_bad_input(cli_files, tmp_path, capsys):
     err = _fails(["compensate", "--model", model, "--targets", str(tmp_path / "noposes.csv"),
                   "--out", str(out)], capsys, out)
     assert "x_mm" in err
+
+
+def test_rough_seeds_with_nominal_ik(paper_world):
+    _, truth, cal, targets = paper_world
+    sub = targets.subset(np.arange(30))
+    rough = replace(sub, q_rad=np.clip(sub.q_rad + 0.3, cal.robot.min_rad, cal.robot.max_rad))
+    res = compensate(cal, rough, method="full", nominal_ik=True)
+    assert res.ok.mean() > 0.9
+    e, _ = _true_errors(truth, rough, res.q_cmd_rad)
+    assert np.max(e[res.ok]) < 1e-5
+    # corrections are measured from the nominal IK solution: as small as with exact seeds
+    exact = compensate(cal, sub, method="full")
+    assert (np.median(np.abs(res.correction_rad[res.ok]))
+            < 1.5 * np.median(np.abs(exact.correction_rad[exact.ok])))
