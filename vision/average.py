@@ -1,0 +1,179 @@
+"""Multi-frame averaging of one marker in one configuration.
+
+Steps (:func:`average_marker`):
+
+1. Every frame's corners are solved alone (IPPE_SQUARE, both planar solutions refined).
+2. Flips: the reference attitude is the chordal mean of the best solutions of the frames
+   that are not ambiguous (all frames if every one is); each frame keeps the solution
+   closer to it. Frames where that is the second-best solution are counted as
+   ``flip-corrected``; if every frame is ambiguous the row is flagged ``ambiguous-pose``.
+3. Rejection: frames whose corners disagree with the per-corner median (vibration, a wrong
+   detection) are rejected. A frame's score is its chi-square against the median with its
+   own corner covariance; the threshold is ``reject_chi2`` (8 dof, p ~ 1e-5) times the
+   robust inflation ``max(1, median(score) / 7.34)`` of the whole set (7.34 = median of
+   chi-square with 8 dof), so common vibration does not reject everything. Needs 3 frames.
+4. The corners of the frames kept are averaged and solved once (the pose).
+5. Spread: 1-sigma of that pose from the per-frame pose scatter / sqrt(N) (N >= 3), else
+   from the corner covariance (flag ``spread-from-model``); the prediction from corner
+   noise alone is kept as ``predicted_std`` for comparison.
+6. Check: the pose-space mean (chordal rotation mean, mean translation) of the per-frame
+   poses must agree with the corner-averaged pose within 3 sigma (else
+   ``pose-mean-mismatch``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from calib import se3
+
+from .camera import Camera
+from .pose import SquarePose, solve_square
+
+REJECT_CHI2 = 40.0
+_CHI2_8_MEDIAN = 7.344
+
+
+@dataclass(frozen=True)
+class FrameCorners:
+    """Corners of one marker in one frame: ideal px (4, 2), covariance (8, 8) or None."""
+
+    frame: str
+    corners_ideal: np.ndarray
+    cov_ideal: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class AveragedPose:
+    """Pose of one marker from the frames of one configuration.
+
+    ``T_c_m`` (4, 4) mm or None; ``std`` (6,) [x, y, z mm, rx, ry, rz rad] 1-sigma of the
+    averaged pose (camera frame); ``predicted_std`` (6,) the same from the corner noise
+    alone; ``cov`` (6, 6) (scatter-based when N >= 3); ``frames_used``/``frames_rejected``
+    names; ``reproj_rms_px`` mean per-frame reprojection RMS (ideal px); ``T_c_m_pose_mean``
+    pose-space mean; ``frame_poses`` (N, 4, 4) per-frame poses of the frames used."""
+
+    T_c_m: np.ndarray | None
+    std: np.ndarray | None
+    predicted_std: np.ndarray | None
+    cov: np.ndarray | None
+    frames_used: tuple = ()
+    frames_rejected: tuple = ()
+    reproj_rms_px: float = float("nan")
+    flags: tuple = ()
+    T_c_m_pose_mean: np.ndarray | None = None
+    frame_poses: np.ndarray | None = None
+    rejected_reasons: dict = field(default_factory=dict)
+
+    @property
+    def std_rot_rad(self) -> float:
+        """RMS of the three rotation sigmas (rad), the ``std_rot_rad`` of poses_cam.csv."""
+        return float("nan") if self.std is None else float(np.sqrt(np.mean(self.std[3:] ** 2)))
+
+
+def _rot_angle(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    return float(np.linalg.norm(se3.log_so3(Ra @ Rb.T)))
+
+
+def _pose_deviation(T: np.ndarray, T_ref: np.ndarray) -> np.ndarray:
+    """[dt, dw] (6,) with T = [exp(dw) R_ref, t_ref + dt] (camera-frame perturbation)."""
+    return np.concatenate([T[:3, 3] - T_ref[:3, 3], se3.log_so3(T[:3, :3] @ T_ref[:3, :3].T)])
+
+
+def choose_consistent(sols: list[SquarePose]) -> tuple[list[int], np.ndarray, bool]:
+    """Index (0 best, 1 alternative) of the solution kept for each frame, the reference
+    rotation (3, 3), and whether every frame was ambiguous."""
+    clear = [s for s in sols if not s.ambiguous]
+    all_ambiguous = not clear
+    ref_set = clear if clear else sols
+    R_ref = se3.chordal_mean_rotation(np.array([s.best.T_c_m[:3, :3] for s in ref_set]))
+    # one refinement of the reference with the majority's choice
+    choice = []
+    for s in sols:
+        opts = s.solutions()
+        d = [_rot_angle(o.T_c_m[:3, :3], R_ref) for o in opts]
+        choice.append(int(np.argmin(d)))
+    R_ref = se3.chordal_mean_rotation(np.array(
+        [s.solutions()[k].T_c_m[:3, :3] for s, k in zip(sols, choice)]))
+    choice = [int(np.argmin([_rot_angle(o.T_c_m[:3, :3], R_ref) for o in s.solutions()]))
+              for s in sols]
+    return choice, R_ref, all_ambiguous
+
+
+def average_marker(camera: Camera, size_mm: float, frames: list[FrameCorners],
+                   reject_chi2: float = REJECT_CHI2,
+                   nominal_sigma_px: float = 0.05) -> AveragedPose:
+    """Averaged pose of one square marker (side ``size_mm``) from its corners in several
+    frames; see the module docstring. ``nominal_sigma_px`` stands in for a missing corner
+    covariance (e.g. OpenCV's refinements)."""
+    if not frames:
+        return AveragedPose(None, None, None, None, flags=("no-marker",))
+    covs = [f.cov_ideal if f.cov_ideal is not None else np.eye(8) * nominal_sigma_px**2
+            for f in frames]
+    C = np.array([np.asarray(f.corners_ideal, float).reshape(8) for f in frames])
+    flags = []
+    sols: list[SquarePose] = []
+    good = []
+    for i in range(len(frames)):
+        try:
+            sols.append(solve_square(camera, C[i].reshape(4, 2), size_mm, covs[i]))
+            good.append(i)
+        except (ValueError, np.linalg.LinAlgError):
+            pass
+    rejected = {frames[i].frame: "no-pose" for i in range(len(frames)) if i not in good}
+    if not sols:
+        return AveragedPose(None, None, None, None, frames_rejected=tuple(rejected),
+                            flags=("no-pose",), rejected_reasons=rejected)
+    choice, R_ref, all_amb = choose_consistent(sols)
+    if all_amb and len(sols) > 0:
+        flags.append("ambiguous-pose")
+    if any(k == 1 for k in choice):
+        flags.append("flip-corrected")
+    # corner-based rejection
+    idx = np.array(good)
+    keep = np.ones(len(idx), bool)
+    if len(idx) >= 3:
+        med = np.median(C[idx], axis=0)
+        score = np.array([(C[i] - med) @ np.linalg.pinv(covs[i]) @ (C[i] - med) for i in idx])
+        infl = max(1.0, float(np.median(score)) / _CHI2_8_MEDIAN)
+        keep = score <= reject_chi2 * infl
+        for i in idx[~keep]:
+            rejected[frames[i].frame] = "outlier"
+    if rejected:
+        flags.append("rejected-frames")
+    used = idx[keep]
+    sols_used = [s for s, k in zip(sols, keep) if k]
+    choice_used = [c for c, k in zip(choice, keep) if k]
+    N = len(used)
+    Cm = C[used].mean(axis=0).reshape(4, 2)
+    cov_mean = np.mean([covs[i] for i in used], axis=0) / N
+    sq = solve_square(camera, Cm, size_mm, cov_mean)
+    k = int(np.argmin([_rot_angle(o.T_c_m[:3, :3], R_ref) for o in sq.solutions()]))
+    final = sq.solutions()[k]
+    if k == 1 or (sq.ambiguous and "ambiguous-pose" not in flags and all_amb):
+        flags.append("flip-corrected")
+    # per-frame poses of the frames used (their chosen solution)
+    Tf = np.array([s.solutions()[c].T_c_m for s, c in zip(sols_used, choice_used)])
+    rms = float(np.mean([s.solutions()[c].rms_px for s, c in zip(sols_used, choice_used)]))
+    pred_cov = final.cov
+    pred_std = np.sqrt(np.diag(pred_cov))
+    if N >= 3:
+        dev = np.array([_pose_deviation(T, final.T_c_m) for T in Tf])
+        cov = np.cov(dev.T, ddof=1) / N
+    else:
+        cov = pred_cov
+        flags.append("spread-from-model")
+    std = np.sqrt(np.diag(cov))
+    # pose-space mean as a check
+    T_pm = se3.make_T(se3.chordal_mean_rotation(Tf[:, :3, :3]), Tf[:, :3, 3].mean(axis=0))
+    dv = _pose_deviation(T_pm, final.T_c_m)
+    tol = 3.0 * np.maximum(std, pred_std) + np.array([1e-6] * 3 + [1e-9] * 3)
+    if np.any(np.abs(dv) > tol):
+        flags.append("pose-mean-mismatch")
+    return AveragedPose(final.T_c_m, std, pred_std, cov,
+                        frames_used=tuple(frames[i].frame for i in used),
+                        frames_rejected=tuple(rejected), reproj_rms_px=rms,
+                        flags=tuple(dict.fromkeys(flags)), T_c_m_pose_mean=T_pm,
+                        frame_poses=Tf, rejected_reasons=rejected)

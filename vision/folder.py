@@ -1,0 +1,413 @@
+"""Image folders to marker poses: one configuration (:func:`process_config`, a pure function
+of picklable arguments, usable from a process pool or Dask) and a whole dataset
+(:func:`process_dataset` / :func:`process_images`, parallel over configurations).
+
+Bad input never stops a run: an unreadable or truncated image, an image of the wrong size,
+a frame without a marker, an unknown marker id, a configuration without a folder, a folder
+that is in no configuration table -- each is reported by name (``issues`` of the result,
+row ``flags`` in poses_cam.csv, a summary on stderr from the command) and the run goes on
+with what is valid. A configuration with no usable frame still gets one row per marker
+with empty pose fields and a flag saying why.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from calib import se3
+from calib.errors import InputError
+from calib.fileio import atomic_write_text, read_json
+
+from .average import AveragedPose, FrameCorners, average_marker
+from .camera import Camera
+from .detect import DetectorSettings, MarkerDetector
+from .markers import MarkerSet
+
+log = logging.getLogger(__name__)
+
+IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".pgm", ".bmp", ".jpg", ".jpeg")
+
+POSES_CAM_COLUMNS = (
+    "config", "marker_id", "role", "frames_found", "frames_used", "frames_rejected",
+    "x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz",
+    "std_x_mm", "std_y_mm", "std_z_mm", "std_rot_rad", "reproj_rms_px", "flags",
+)
+
+
+@dataclass(frozen=True)
+class Issue:
+    """Something skipped or suspicious: ``kind`` (a flag word), ``where`` (config/frame
+    name or path), ``detail`` (one line)."""
+
+    kind: str
+    where: str
+    detail: str = ""
+
+    def __str__(self) -> str:
+        return f"{self.where}: {self.kind}" + (f" ({self.detail})" if self.detail else "")
+
+
+@dataclass(frozen=True)
+class MarkerResult:
+    """One row of poses_cam.csv: a marker in a configuration."""
+
+    config: str
+    marker_id: int
+    role: str
+    frames_found: int
+    pose: AveragedPose
+    flags: tuple
+
+    def row(self) -> dict:
+        p = self.pose
+        d = {"config": self.config, "marker_id": self.marker_id, "role": self.role,
+             "frames_found": self.frames_found, "frames_used": len(p.frames_used),
+             "frames_rejected": len(p.frames_rejected)}
+        if p.T_c_m is not None:
+            q = se3.quat_wxyz_from_matrix(p.T_c_m[:3, :3])
+            d.update(x_mm=p.T_c_m[0, 3], y_mm=p.T_c_m[1, 3], z_mm=p.T_c_m[2, 3],
+                     qw=q[0], qx=q[1], qy=q[2], qz=q[3], std_x_mm=p.std[0], std_y_mm=p.std[1],
+                     std_z_mm=p.std[2], std_rot_rad=p.std_rot_rad, reproj_rms_px=p.reproj_rms_px)
+        d["flags"] = ";".join(self.flags)
+        return d
+
+
+@dataclass(frozen=True)
+class ConfigResult:
+    """Result of one configuration: its markers and what was skipped."""
+
+    config: str
+    folder: str
+    n_frames: int
+    markers: tuple[MarkerResult, ...]
+    issues: tuple[Issue, ...] = ()
+
+    @property
+    def usable(self) -> bool:
+        return any(m.pose.T_c_m is not None for m in self.markers)
+
+
+def read_frame(path, camera: Camera) -> np.ndarray:
+    """Grey frame (H, W) uint8/uint16 of an image file; raises ``InputError`` with the kind
+    (``unreadable-image``, ``wrong-size``) as the message's first word."""
+    import cv2
+
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise InputError("unreadable-image: cannot decode (truncated or not an image)", path=path)
+    if img.ndim == 3:
+        code = cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY
+        img = cv2.cvtColor(img, code)
+    if img.dtype not in (np.uint8, np.uint16):
+        raise InputError(f"unreadable-image: pixel type {img.dtype} (expected 8 or 16 bit)",
+                         path=path)
+    if img.shape != (camera.height, camera.width):
+        raise InputError(f"wrong-size: {img.shape[1]}x{img.shape[0]} px, camera.json says "
+                         f"{camera.width}x{camera.height}", path=path)
+    return img
+
+
+def list_frames(folder) -> list[Path]:
+    """Image files of a configuration folder in capture (name) order."""
+    folder = Path(folder)
+    return sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+
+
+def process_config(config: str, folder, camera: Camera, markers: MarkerSet,
+                   settings: DetectorSettings | None = None, in_table: bool = True) -> ConfigResult:
+    """Poses of every marker of ``markers`` in the frames of ``folder`` (one configuration).
+
+    Never raises for bad frames: they become :class:`Issue` s and row flags.
+    """
+    folder = Path(folder)
+    issues: list[Issue] = []
+    cfg_flags: list[str] = [] if in_table else ["not-in-table"]
+    frames: list[Path] = []
+    if not folder.is_dir():
+        issues.append(Issue("missing-folder", config, f"no image folder {folder}"))
+        cfg_flags.append("missing-folder")
+    else:
+        frames = list_frames(folder)
+        if not frames:
+            issues.append(Issue("empty-folder", config, f"no image files in {folder}"))
+            cfg_flags.append("empty-folder")
+    det = MarkerDetector(camera, markers, settings) if frames else None
+    per_marker: dict[int, list[FrameCorners]] = {m.id: [] for m in markers.markers}
+    failed_refine: dict[int, int] = {m.id: 0 for m in markers.markers}
+    n_read = 0
+    for path in frames:
+        name = f"{config}/{path.name}"
+        try:
+            img = read_frame(path, camera)
+        except InputError as e:
+            kind = str(e).split(": ")[1].split(":")[0] if ": " in str(e) else "unreadable-image"
+            kind = kind if kind in ("unreadable-image", "wrong-size") else "unreadable-image"
+            issues.append(Issue(kind, name, str(e).split(f"{kind}: ", 1)[-1]))
+            cfg_flags.append(kind)
+            continue
+        n_read += 1
+        fd = det.detect(img)
+        if fd.unknown_ids:
+            issues.append(Issue("wrong-id", name, "marker id(s) not in markers.json: "
+                                + ", ".join(map(str, fd.unknown_ids))))
+            cfg_flags.append("wrong-id")
+        if fd.duplicate_ids:
+            issues.append(Issue("duplicate-id", name, "marker id(s) seen twice (not used): "
+                                + ", ".join(map(str, fd.duplicate_ids))))
+            cfg_flags.append("duplicate-id")
+        for mid, why in fd.failed.items():
+            issues.append(Issue("refine-failed", name, f"marker {mid}: {why}"))
+            failed_refine[mid] += 1
+        if not fd.observations and not fd.failed:
+            issues.append(Issue("no-marker", name, "no known marker in the frame"))
+        for mid, ob in fd.observations.items():
+            per_marker[mid].append(FrameCorners(path.name, ob.corners_ideal, ob.cov_ideal))
+    rows = []
+    for m in markers.markers:
+        obs = per_marker[m.id]
+        pose = average_marker(camera, m.size_mm, obs)
+        flags = list(pose.flags)
+        if not obs:
+            if "no-marker" not in flags:
+                flags.insert(0, "no-marker")
+            if n_read == 0 and frames:
+                flags.append("no-readable-frame")
+        elif len(obs) < n_read:
+            flags.append("partial")
+        if failed_refine[m.id]:
+            flags.append("refine-failed")
+        flags += [f for f in dict.fromkeys(cfg_flags) if f not in flags]
+        if pose.T_c_m is not None and not flags:
+            flags = ["ok"]
+        elif pose.T_c_m is not None:
+            flags.insert(0, "ok")
+        rows.append(MarkerResult(config, m.id, m.role, len(obs), pose, tuple(flags)))
+    for m, r in zip(markers.markers, rows):
+        for fr, why in r.pose.rejected_reasons.items():
+            issues.append(Issue("rejected-frame", f"{config}/{fr}", f"marker {m.id}: {why}"))
+    return ConfigResult(config, str(folder), len(frames), tuple(rows), tuple(issues))
+
+
+def _process_task(args) -> ConfigResult:
+    return process_config(*args)
+
+
+@dataclass
+class VisionResult:
+    """All configurations of a run, in table order (extra folders last), plus
+    folder-level issues."""
+
+    configs: list[ConfigResult]
+    issues: list[Issue] = field(default_factory=list)
+
+    def rows(self) -> list[dict]:
+        return [m.row() for c in self.configs for m in c.markers]
+
+    def all_issues(self) -> list[Issue]:
+        return list(self.issues) + [i for c in self.configs for i in c.issues]
+
+    def unusable(self) -> list[str]:
+        """Configurations without any usable marker pose."""
+        return [c.config for c in self.configs if not c.usable]
+
+    def to_csv(self) -> str:
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=POSES_CAM_COLUMNS, lineterminator="\n")
+        w.writeheader()
+        for r in self.rows():
+            w.writerow({k: (_fmt(r[k]) if k in r else "") for k in POSES_CAM_COLUMNS})
+        return buf.getvalue()
+
+    def write(self, path) -> Path:
+        """Write poses_cam.csv atomically."""
+        return atomic_write_text(path, self.to_csv())
+
+    def summary(self) -> str:
+        """A few lines for people: counts, then every issue by name."""
+        n = len(self.configs)
+        frames = sum(c.n_frames for c in self.configs)
+        bad = self.unusable()
+        lines = [f"{n} configurations, {frames} frames; {n - len(bad)} with a marker pose"]
+        if bad:
+            lines.append(f"no usable frame in {len(bad)}: " + ", ".join(bad))
+        issues = self.all_issues()
+        if issues:
+            kinds: dict[str, int] = {}
+            for i in issues:
+                kinds[i.kind] = kinds.get(i.kind, 0) + 1
+            lines.append("skipped/flagged: " + ", ".join(f"{k} x{v}" for k, v in kinds.items()))
+            lines += [f"  {i}" for i in issues]
+        return "\n".join(lines)
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float | np.floating):
+        return "" if not np.isfinite(v) else repr(float(v))
+    return str(v)
+
+
+def process_images(images_dir, camera: Camera, markers: MarkerSet, configs=None,
+                   settings: DetectorSettings | None = None, workers: int = 2,
+                   progress: bool = True, extra_folders: bool = True) -> VisionResult:
+    """Process ``images_dir/<config>/`` for each configuration id of ``configs`` (all
+    sub-folders when None). Folders not in ``configs`` are processed too when
+    ``extra_folders`` (flag ``not-in-table``; set-up configurations may live there) and
+    reported either way. ``workers`` > 1 uses a process pool (one configuration per task).
+    """
+    images_dir = Path(images_dir)
+    if not images_dir.is_dir():
+        raise InputError("image folder not found", path=images_dir)
+    folders = sorted(p.name for p in images_dir.iterdir() if p.is_dir())
+    issues: list[Issue] = []
+    if configs is None:
+        tasks = [(c, images_dir / c, camera, markers, settings, True) for c in folders]
+    else:
+        configs = [str(c) for c in configs]
+        known = set(configs)
+        tasks = [(c, images_dir / c, camera, markers, settings, True) for c in configs]
+        extra = [f for f in folders if f not in known]
+        for f in extra:
+            issues.append(Issue("not-in-table", f, "image folder is in no configuration table"
+                                + ("" if extra_folders else "; skipped")))
+        if extra_folders:
+            tasks += [(f, images_dir / f, camera, markers, settings, False) for f in extra]
+    if not tasks:
+        raise InputError("no configuration folders to process", path=images_dir)
+    results: dict[int, ConfigResult] = {}
+    bar = _progress(len(tasks), progress)
+    if workers <= 1 or len(tasks) == 1:
+        for i, t in enumerate(tasks):
+            results[i] = _process_task(t)
+            bar.update(1)
+    else:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(max_workers=int(workers)) as ex:
+            futs = {ex.submit(_process_task, t): i for i, t in enumerate(tasks)}
+            for fut in as_completed(futs):
+                results[futs[fut]] = fut.result()
+                bar.update(1)
+    bar.close()
+    return VisionResult([results[i] for i in range(len(tasks))], issues)
+
+
+def _progress(total: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="config", desc="vision", disable=not enabled, leave=False)
+
+
+@dataclass(frozen=True)
+class DatasetInputs:
+    """Paths and objects of a dataset folder needed by vision."""
+
+    camera: Camera
+    markers: MarkerSet
+    images_dir: Path
+    configs: list[str] | None
+
+
+def dataset_inputs(dataset_dir) -> DatasetInputs:
+    """Camera, markers, images folder and configuration ids (configs.csv, then
+    validation_configs.csv, then the tracker set-up configurations
+    ``tracker/setup_configs.csv``) of a dataset folder (docs/DATASET.md)."""
+    from calib.posetable import read_pose_table
+
+    d = Path(dataset_dir)
+    if not d.is_dir():
+        raise InputError("dataset folder not found", path=d)
+    manifest = read_json(d / "dataset.json", "dataset manifest") if (d / "dataset.json").is_file() else {}
+    camera = Camera.load(d / manifest.get("camera", "camera.json"))
+    markers = MarkerSet.load(d / manifest.get("markers", "markers.json"))
+    images = d / manifest.get("images", "images")
+    configs: list[str] = []
+    tracker = manifest.get("tracker", "tracker")
+    for key, default in (("configs", "configs.csv"), ("validation_configs", "validation_configs.csv"),
+                         ("setup_configs", f"{tracker}/setup_configs.csv")):
+        p = d / manifest.get(key, default)
+        if p.is_file():
+            t = read_pose_table(p, require_poses=False)
+            configs += [c for c in t.config if c not in configs]
+        elif key == "configs" and key in manifest:
+            raise InputError("configurations table listed in dataset.json not found", path=p)
+    return DatasetInputs(camera, markers, images, configs or None)
+
+
+def process_dataset(dataset_dir, settings: DetectorSettings | None = None, workers: int = 2,
+                    progress: bool = True) -> VisionResult:
+    """Marker poses of every configuration of a dataset folder (see :func:`process_images`)."""
+    inp = dataset_inputs(dataset_dir)
+    return process_images(inp.images_dir, inp.camera, inp.markers, inp.configs, settings,
+                          workers, progress)
+
+
+@dataclass(frozen=True)
+class PosesCam:
+    """poses_cam.csv in memory. Arrays have one entry per row; missing poses are NaN.
+    ``T_c_m`` (n, 4, 4), ``std_pos_mm`` (n, 3), ``std_rot_rad`` (n,)."""
+
+    config: list
+    marker_id: np.ndarray
+    role: list
+    frames_found: np.ndarray
+    frames_used: np.ndarray
+    frames_rejected: np.ndarray
+    T_c_m: np.ndarray
+    std_pos_mm: np.ndarray
+    std_rot_rad: np.ndarray
+    reproj_rms_px: np.ndarray
+    flags: list
+
+    def index(self, config: str, role: str) -> int | None:
+        for i, (c, r) in enumerate(zip(self.config, self.role)):
+            if c == config and r == role:
+                return i
+        return None
+
+    def has_pose(self) -> np.ndarray:
+        return np.isfinite(self.T_c_m[:, 0, 3])
+
+
+def read_poses_cam(path) -> PosesCam:
+    """Read poses_cam.csv (docs/DATASET.md) with one clear error per bad row."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("poses_cam table not found", path=path)
+    rows = list(csv.DictReader(io.StringIO(path.read_text(encoding="utf-8-sig"))))
+    if not rows:
+        raise InputError("no rows", path=path)
+    missing = [c for c in POSES_CAM_COLUMNS if c not in rows[0]]
+    if missing:
+        raise InputError("missing column", path=path, row=0, column=missing[0])
+    n = len(rows)
+    T = np.full((n, 4, 4), np.nan)
+    std = np.full((n, 3), np.nan)
+    srot, rms = np.full(n, np.nan), np.full(n, np.nan)
+    ints = {k: np.zeros(n, dtype=int) for k in ("marker_id", "frames_found", "frames_used",
+                                                  "frames_rejected")}
+    for i, r in enumerate(rows, start=1):
+        try:
+            for k in ints:
+                ints[k][i - 1] = int(r[k])
+            if r["x_mm"].strip():
+                q = np.array([float(r[k]) for k in ("qw", "qx", "qy", "qz")])
+                if abs(np.linalg.norm(q) - 1) > 1e-6:
+                    raise InputError("quaternion is not unit", path=path, row=i, column="qw")
+                T[i - 1] = se3.make_T(se3.matrix_from_quat_wxyz(q),
+                                      [float(r[k]) for k in ("x_mm", "y_mm", "z_mm")])
+                std[i - 1] = [float(r[k]) for k in ("std_x_mm", "std_y_mm", "std_z_mm")]
+                srot[i - 1] = float(r["std_rot_rad"])
+                rms[i - 1] = float(r["reproj_rms_px"]) if r["reproj_rms_px"] else np.nan
+        except ValueError as e:
+            if isinstance(e, InputError):
+                raise
+            raise InputError(f"bad value ({e})", path=path, row=i) from None
+    return PosesCam([r["config"] for r in rows], ints["marker_id"], [r["role"] for r in rows],
+                    ints["frames_found"], ints["frames_used"], ints["frames_rejected"], T, std,
+                    srot, rms, [tuple(f for f in r["flags"].split(";") if f) for r in rows])
