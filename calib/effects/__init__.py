@@ -1,12 +1,27 @@
 """Model terms ("effects"): the paper's geometry and Chebyshev terms and the model-lab library.
 
 Compose with ``+`` (``Chebyshev(order=2) + Backlash(joints=6)``), or parse specs
-(``parse_effects("chebyshev:order=1,backlash:joints=6")``).
+(``parse_effects("chebyshev:order=1,backlash:joints=6")``). The library (one module per
+physical idea): harmonic, backlash, friction, coupling, compliance, payload, drift,
+camera-scale, handeye, marker, plus the empirical ``lookup`` table. Write your own by
+subclassing :class:`Effect` and decorating it with :func:`register_effect` (or publish it
+under the entry-point group ``elastocal.effects``); docs/readme/model_lab.md has an example.
 """
 
+from .backlash import Backlash
 from .base import Effect, EffectSum, Param
+from .camera_scale import CameraScale
 from .chebyshev import Chebyshev, chebyshev_basis
+from .compliance import Compliance, gravity_torques
+from .coupling import Coupling
+from .drift import Drift
+from .friction import Friction
 from .geometry import Geometry
+from .handeye import HandEye
+from .harmonic import Harmonic
+from .lookup import Lookup
+from .marker import Marker
+from .payload import Payload
 from .registry import (
     available_effects,
     effect_from_dict,
@@ -18,18 +33,35 @@ from .registry import (
     register_effect,
 )
 
+#: the physical effects of the model lab (names fixed by the project)
+LIBRARY = ("harmonic", "backlash", "friction", "coupling", "compliance", "payload", "drift",
+           "camera-scale", "handeye", "marker")
+
 __all__ = [
+    "LIBRARY",
+    "Backlash",
+    "CameraScale",
     "Chebyshev",
+    "Compliance",
+    "Coupling",
+    "Drift",
     "Effect",
     "EffectSum",
+    "Friction",
     "Geometry",
+    "HandEye",
+    "Harmonic",
+    "Lookup",
+    "Marker",
     "Param",
+    "Payload",
     "available_effects",
     "chebyshev_basis",
     "effect_from_dict",
     "effect_to_dict",
     "format_spec",
     "get_effect_class",
+    "gravity_torques",
     "parse_effects",
     "parse_spec",
     "register_effect",

@@ -60,6 +60,9 @@ class Effect:
     needs: ClassVar[tuple[str, ...]] = ()
     #: whether ``mdh_offsets`` is linear in the parameters (enables shortcuts)
     linear: ClassVar[bool] = True
+    #: how the model lab forms held-out folds for this effect: ``"configuration"`` (rows
+    #: grouped by configuration) or ``"time"`` (contiguous blocks in time, for drifts)
+    cv_groups: ClassVar[str] = "configuration"
 
     # -- identity -----------------------------------------------------------------
     @property
@@ -140,6 +143,63 @@ class Effect:
             return np.zeros((J_mdh.shape[0], 6, p.size))
         D = np.broadcast_to(D, (J_mdh.shape[0],) + D.shape[-3:])
         return np.einsum("nrkc,nkcp->nrp", J_mdh, D)
+
+    # -- model-lab hooks (optional; the defaults suit most effects) -------------------
+    @classmethod
+    def candidates(cls, robot, data) -> list[Effect]:
+        """Instances the model lab tries on ``data``: by default one per joint when the
+        constructor takes ``joints``, else the default instance (``[]`` if that fails).
+        Return ``[]`` when the data cannot show the effect (e.g. a single payload)."""
+        params = inspect.signature(cls.__init__).parameters
+        try:
+            if "joints" in params:
+                return [cls(joints=j) for j in range(1, robot.k + 1)]
+            return [cls()]
+        except (TypeError, ValueError):
+            return []
+
+    @classmethod
+    def search(cls, robot, data, score) -> list[Effect]:
+        """Candidates whose options must be estimated from the residual (default none).
+
+        ``score(effect) -> float`` rates an instance on the current residual (larger is
+        better); see CameraScale for an example that estimates the camera axis.
+        """
+        return []
+
+    def refine(self, robot, data) -> list[Effect]:
+        """Nearby variants of a promising candidate (finer shape options) to try."""
+        return []
+
+    def joints_of(self, robot) -> list[int]:
+        """1-based joints this instance acts on (``[]`` for measurement-side effects)."""
+        if "joints" not in self.get_params():
+            return []
+        from ._support import joint_list
+
+        return joint_list(self.joints, robot.k)
+
+    def merge(self, other: Effect) -> Effect:
+        """One term doing the work of ``self`` and ``other`` (same effect, e.g. joints 2
+        and 6 -> ``joints=2+6``). Raises ValueError when the options conflict."""
+        a, b = self.get_params(), other.get_params()
+        if type(other) is not type(self) or a.keys() != b.keys():
+            raise ValueError(f"cannot merge '{self.spec()}' with '{other.spec()}'")
+        rest_a = {k: v for k, v in a.items() if k != "joints"}
+        rest_b = {k: v for k, v in b.items() if k != "joints"}
+        if not _params_equal(rest_a, rest_b) or "joints" not in a:
+            raise ValueError(f"cannot merge '{self.spec()}' with '{other.spec()}'")
+        if a["joints"] is None or b["joints"] is None:
+            return type(self)(**{**a, "joints": None})
+        from ._support import as_tuple, joints_value
+
+        return type(self)(**{**a, "joints": joints_value(as_tuple(a["joints"]) + as_tuple(b["joints"]))})
+
+    def restrict(self, robot, keep: list[str]) -> Effect | None:
+        """Variant with only the parameters named in ``keep`` (local names), or None when
+        the effect cannot drop parameters. The lab uses it to leave out directions the
+        model already has (e.g. hand-eye components the base geometry absorbs)."""
+        return None
 
     # pose channel
     has_pose_map: ClassVar[bool] = False

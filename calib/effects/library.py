@@ -1,3 +1,17 @@
 """Imports every built-in effect so that it registers itself."""
 
-from . import chebyshev, geometry  # noqa: F401
+from . import (  # noqa: F401
+    backlash,
+    camera_scale,
+    chebyshev,
+    compliance,
+    coupling,
+    drift,
+    friction,
+    geometry,
+    handeye,
+    harmonic,
+    lookup,
+    marker,
+    payload,
+)

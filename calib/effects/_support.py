@@ -1,0 +1,91 @@
+"""Small helpers shared by the model-lab effects (joint lists, approach directions, ...)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import se3
+
+
+def as_tuple(v) -> tuple:
+    """``None`` -> ``()``, scalar -> ``(v,)``, iterable -> tuple."""
+    if v is None:
+        return ()
+    if isinstance(v, str | int | float | np.integer | np.floating):
+        return (v,)
+    return tuple(v)
+
+
+def joint_list(joints, k: int) -> list[int]:
+    """Sorted 1-based joint numbers from an int, an iterable or None (= all joints)."""
+    if joints is None:
+        return list(range(1, k + 1))
+    out = []
+    for j in as_tuple(joints):
+        if isinstance(j, bool) or not isinstance(j, int | np.integer):
+            raise ValueError(f"joint numbers must be integers, got {j!r}")
+        if not 1 <= int(j) <= k:
+            raise ValueError(f"joint {j} outside 1..{k}")
+        out.append(int(j))
+    if not out:
+        raise ValueError("empty joint list")
+    return sorted(set(out))
+
+
+def joints_value(js) -> int | tuple[int, ...]:
+    """Canonical ``joints`` option: a single int for one joint, a tuple otherwise."""
+    js = sorted(set(int(j) for j in js))
+    return js[0] if len(js) == 1 else tuple(js)
+
+
+def approach_direction(data) -> np.ndarray:
+    """Approach direction (n, k) in {-1, 0, +1}: sign of the move from the previous row in
+    ``seq`` order (the first row from the all-zero home pose)."""
+    return data.approach_direction()
+
+
+def previous_angles(data) -> np.ndarray:
+    """Commanded angles (n, k) rad of the configuration visited before each row (``seq``
+    order; the all-zero home pose before the first)."""
+    order = np.argsort(data.seq, kind="stable")
+    q = data.q_rad[order]
+    prev = np.vstack([np.zeros((1, data.k)), q[:-1]])
+    out = np.empty_like(prev)
+    out[order] = prev
+    return out
+
+
+def theta_columns(J_mdh: np.ndarray, joints_idx, basis: np.ndarray) -> np.ndarray:
+    """Twist columns (n, 6, m*b) of joint-angle terms ``dth_j = sum_b c_jb * basis[:, j, b]``.
+
+    ``joints_idx`` are 0-based joints (m,), ``basis`` (n, m, b) the per-row multipliers.
+    """
+    Jt = J_mdh[:, :, joints_idx, 2]  # (n, 6, m)
+    n = Jt.shape[0]
+    return (Jt[..., None] * basis[:, None, :, :]).reshape(n, 6, -1)
+
+
+def theta_offsets(n: int, k: int, joints_idx, values: np.ndarray) -> np.ndarray:
+    """MDH offsets (n, k, 4) with ``values`` (n, m) added to theta of ``joints_idx``."""
+    off = np.zeros((n, k, 4))
+    off[:, joints_idx, 2] = values
+    return off
+
+
+def right_jacobian_so3(w: np.ndarray) -> np.ndarray:
+    """Right Jacobian of SO(3) at rotation vectors ``w`` (..., 3): ``exp(w + dw) ~= exp(w)
+    exp(Jr(w) dw)``."""
+    return np.linalg.inv(se3.right_jacobian_inv_so3(w))
+
+
+def unit(v, what: str) -> np.ndarray:
+    v = np.asarray(v, dtype=float).reshape(-1)
+    if v.shape != (3,) or not np.all(np.isfinite(v)) or np.linalg.norm(v) == 0:
+        raise ValueError(f"{what} must be a non-zero 3-vector, got {v!r}")
+    return v / np.linalg.norm(v)
+
+
+def fmt_num(x: float) -> str:
+    """Short number for names (``2``, ``2p5``)."""
+    s = f"{float(x):g}"
+    return s.replace(".", "p").replace("-", "m")

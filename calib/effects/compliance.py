@@ -1,0 +1,119 @@
+"""Compliance: joint deflection proportional to the gravity torque of a link-mass model."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..kinematics import frames_of
+from ._support import as_tuple, joint_list, joints_value, theta_columns, theta_offsets, unit
+from .base import Effect, Param
+from .registry import register_effect
+
+G_MPS2 = 9.80665
+
+
+def gravity_torques(robot, q_rad, load_kg, link_kg=1.0, centre=0.5, gravity=(0.0, 0.0, -1.0)):
+    """Gravity torque (n, k) N*m about every joint axis, from the nominal kinematics.
+
+    Link i (moved by joint i) carries ``link_kg[i]`` kg at ``centre`` (0 = at joint i's
+    origin, 1 = at the next joint's origin; the last link ends at the measured frame);
+    the payload ``load_kg`` (n,) sits at the measured frame's origin. ``gravity`` is the
+    direction of gravity in the base frame.
+    """
+    q = np.atleast_2d(q_rad)
+    n, k = q.shape
+    m = np.broadcast_to(np.asarray(link_kg, dtype=float), (k,))
+    F = frames_of(robot, q)  # (n, k+1, 4, 4)
+    tool = (F[:, -1] @ robot.T_K_tool)[:, :3, 3]
+    o = F[:, 1:, :3, 3]  # joint i origin (n, k)
+    z = F[:, 1:, :3, 2]
+    o_next = np.concatenate([o[:, 1:], tool[:, None]], axis=1)
+    c = o + centre * (o_next - o)  # link mass centres (n, k, 3)
+    w = G_MPS2 * unit(gravity, "gravity")  # N per kg
+    # force moments about the base origin, summed from the distal end: M_i = sum_{l>=i} c_l x f_l
+    f = m[None, :, None] * w[None, None, :]
+    mom = np.cross(c, f)
+    mom_cum = np.cumsum(mom[:, ::-1], axis=1)[:, ::-1]
+    f_cum = np.cumsum(np.broadcast_to(f, mom.shape)[:, ::-1], axis=1)[:, ::-1]
+    f_pay = np.asarray(load_kg, dtype=float).reshape(n)[:, None] * w[None, :]
+    mom_tot = mom_cum + np.cross(tool, f_pay)[:, None, :]
+    f_tot = f_cum + f_pay[:, None, :]
+    # moment about joint j's origin: M - o_j x F
+    tau_vec = mom_tot - np.cross(o, f_tot)
+    return np.einsum("nkc,nkc->nk", tau_vec, z) / 1000.0  # N*mm -> N*m
+
+
+@register_effect
+class Compliance(Effect):
+    """``dth_j = kappa_j * tau_j(q, load)``: deflection under the gravity torque.
+
+    ``tau_j`` (N*m) is the torque of the weight of the links beyond joint j and of the
+    payload (``load_kg``) about joint j's axis, computed on the nominal arm with
+    ``link_kg`` per link (a number or one per link) at fraction ``centre`` along each
+    link, gravity along ``gravity`` (base frame, default -z). ``kappa_j``
+    (``compliance.j<j>.rad_per_Nm``) is the joint's compliance (1 / stiffness). Only the
+    ratio of link masses to payload matters; a vertical joint axis sees no torque.
+    """
+
+    name = "compliance"
+    explanation = (
+        "The joint gives way in proportion to the torque gravity puts on it (the weight of "
+        "the links beyond it and of the payload, times their lever arms): a spring-like "
+        "joint, the physical alternative to the Chebyshev term."
+    )
+    needs = ("load_kg",)
+
+    def __init__(self, joints=None, link_kg=1.0, centre=0.5, gravity=(0.0, 0.0, -1.0)):
+        self.joints = joints
+        self.link_kg = link_kg
+        self.centre = centre
+        self.gravity = gravity
+
+    def _check(self, robot):
+        js = joint_list(self.joints, robot.k)
+        m = as_tuple(self.link_kg)
+        if len(m) not in (1, robot.k) or any(not isinstance(v, int | float) or v < 0 for v in m):
+            raise ValueError(f"link_kg must be one non-negative mass or {robot.k}, got {self.link_kg!r}")
+        c = self.centre
+        if isinstance(c, bool) or not isinstance(c, int | float) or not 0 <= c <= 1:
+            raise ValueError(f"centre must be in [0, 1], got {c!r}")
+        unit(self.gravity, "gravity")
+        return js
+
+    def parameters(self, robot):
+        return [Param(f"j{j}.rad_per_Nm", "rad/(N*m)", group="theta", load_dependent=False,
+                      description=f"compliance of joint {j}")
+                for j in self._check(robot)]
+
+    def torques(self, robot, data) -> np.ndarray:
+        """Gravity torques (n, m) N*m of this effect's joints."""
+        js = np.array(self._check(robot)) - 1
+        m = as_tuple(self.link_kg)
+        tau = gravity_torques(robot, data.q_rad, data.load_kg,
+                              m[0] if len(m) == 1 else np.array(m), float(self.centre), self.gravity)
+        return tau[:, js]
+
+    def mdh_offsets(self, robot, data, p):
+        js = np.array(self._check(robot)) - 1
+        return theta_offsets(data.n, robot.k, js, self.torques(robot, data) * p[None, :])
+
+    def pose_jacobian(self, robot, data, p, J_mdh):
+        js = np.array(self._check(robot)) - 1
+        return theta_columns(J_mdh, js, self.torques(robot, data)[:, :, None])
+
+    @classmethod
+    def candidates(cls, robot, data):
+        tau = gravity_torques(robot, data.q_rad, data.load_kg)
+        out = []
+        for j in range(1, robot.k + 1):
+            if np.ptp(tau[:, j - 1]) < 1e-9:  # vertical axis: no gravity torque
+                continue
+            out += [cls(joints=j), cls(joints=j, centre=1.0)]
+            if np.ptp(data.load_kg) > 0:
+                out.append(cls(joints=j, link_kg=0.0))
+        return out
+
+    def restrict(self, robot, keep):
+        js = [j for j in joint_list(self.joints, robot.k) if f"j{j}.rad_per_Nm" in keep]
+        return type(self)(joints=joints_value(js), link_kg=self.link_kg, centre=self.centre,
+                          gravity=self.gravity) if js else None
