@@ -140,7 +140,8 @@ def test_flip_is_detected_and_resolved_by_other_frames():
     av = average_marker(cam, 50.0, frames)
     assert np.linalg.norm(se3.log_so3(av.T_c_m[:3, :3] @ T[:3, :3].T)) < 0.02
     assert "flip-corrected" in av.flags
-    assert all(np.linalg.norm(se3.log_so3(Tf[:3, :3] @ T[:3, :3].T)) < 0.05
+    # the flipped solution is 2 x 8 deg away: no frame keeps it
+    assert all(np.linalg.norm(se3.log_so3(Tf[:3, :3] @ T[:3, :3].T)) < 0.14
                for Tf in av.frame_poses)
 
 
