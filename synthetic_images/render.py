@@ -13,8 +13,10 @@ What a frame is made of (all in "irradiance" E = fraction of the sensor's full w
    plane homography). Blocks and pixels whose four corners fall in the same texture cell
    are uniform (cells are convex); a pixel crossed by one cell edge gets its exact covered
    area from the closed-form box filter of a half-plane (pixel preimage treated as a
-   parallelogram: error about 1e-4 px at 50 deg tilt); a pixel where two edges meet
-   (a cell corner) is supersampled ``supersampling x supersampling``.
+   parallelogram: error about 1e-4 px at 50 deg tilt); a pixel that holds a cell corner
+   gets the exact areas of its four quadrants (the pixel clipped by the two edges as
+   polygons); only a pixel larger than a cell
+   (tiny test renders) is supersampled ``supersampling x supersampling``.
 3. Lens blur: Gaussian PSF of ``blur_sigma_px``, or a uniform disc with the same
    per-axis second moment (radius ``2 * blur_sigma_px``), applied to the marker regions
    (the background is smooth on the PSF's scale, so the rest of the frame is unchanged).
@@ -87,12 +89,13 @@ class RenderSettings:
         centre, before vignetting); background_level, background_texture : mean grey of
         the scene and the relative amplitude of its smooth texture; background_seed.
     vignetting : relative irradiance loss at the image corner (0 = none); falls off as
-        ``1 - vignetting * (rho / rho_corner)^2`` with rho the distance from (cx, cy).
+        ``1 - vignetting * (rho / rho_corner)^2`` with rho the distance from (cx, cy)
+        (default 0.3, about the cos^4 law of a 44 deg lens with some mechanical help).
     jitter_pos_mm, jitter_rot_rad : per-frame vibration of a marker (1-sigma per axis,
         body twist in the marker frame); 0 = static.
     bit_depth : 8 or 16. noise : False renders the noise-free expected image (rounded).
     quiet_zone_cells : white margin around an ArUco/AprilTag marker, in marker cells.
-    supersampling : samples per axis in pixels where two marker edges meet.
+    supersampling : samples per axis in pixels larger than a marker cell (tiny renders).
     png_compression : zlib level for PNG files (0 = stored, fastest, largest; 1 default
         with Huffman-only coding of the horizontally differenced rows).
     """
@@ -106,7 +109,7 @@ class RenderSettings:
     background_level: float = 0.45
     background_texture: float = 0.04
     background_seed: int = 0
-    vignetting: float = 0.0
+    vignetting: float = 0.3
     jitter_pos_mm: float = 0.0
     jitter_rot_rad: float = 0.0
     bit_depth: int = 8
@@ -169,6 +172,8 @@ def scaled_camera(camera: Camera, factor: float) -> Camera:
     w, h = round(camera.width * factor), round(camera.height * factor)
     if w < 16 or h < 16:
         raise InputError(f"scale factor {factor} leaves a {w}x{h} image (need >= 16 px)")
+    if hasattr(camera, "scaled"):
+        return camera.scaled(factor)
     return Camera(
         w, h, camera.fx * w / camera.width, camera.fy * h / camera.height,
         (camera.cx + 0.5) * w / camera.width - 0.5, (camera.cy + 0.5) * h / camera.height - 0.5,
@@ -391,6 +396,60 @@ def _box_fraction(d, a, b):
     return np.where(hi < 1e-12, (d > 0).astype(float), out)
 
 
+def _clip_halfplane(P, cnt, a, b, d):
+    """Clip convex polygons P (m, K, 2) with ``cnt`` (m,) vertices by ``a s + b t < d``;
+    returns (m, K + 1, 2) and the new counts (Sutherland-Hodgman, vectorised)."""
+    m, K = P.shape[:2]
+    rows = np.arange(m)
+    out = np.zeros((m, K + 1, 2))
+    ncnt = np.zeros(m, dtype=np.int64)
+
+    def emit(mask, pts):
+        r = rows[mask]
+        out[r, ncnt[mask]] = pts[mask]
+        ncnt[mask] += 1
+
+    for i in range(K):
+        valid = i < cnt
+        if not valid.any():
+            break
+        cur = P[:, i]
+        nxt = P[rows, np.where(i + 1 < cnt, i + 1, 0)]
+        fc = a * cur[:, 0] + b * cur[:, 1] - d
+        fn = a * nxt[:, 0] + b * nxt[:, 1] - d
+        cin, nin = fc < 0, fn < 0
+        emit(valid & cin, cur)
+        cross = valid & (cin != nin)
+        w = np.where(cross, fc / np.where(cross, fc - fn, 1.0), 0.0)
+        emit(cross, cur + (nxt - cur) * w[:, None])
+    return out, ncnt
+
+
+def _polygon_area(P, cnt):
+    rows = np.arange(P.shape[0])
+    area = np.zeros(P.shape[0])
+    for i in range(P.shape[1]):
+        valid = i < cnt
+        cur = P[:, i]
+        nxt = P[rows, np.where(i + 1 < cnt, i + 1, 0)]
+        area += np.where(valid, cur[:, 0] * nxt[:, 1] - nxt[:, 0] * cur[:, 1], 0.0)
+    return np.abs(area) / 2
+
+
+def _quadrant_fractions(dx, ax, bx, dy, ay, by):
+    """Exact area fractions of the unit pixel (s, t in [-1/2, 1/2]) in the four quadrants
+    cut by ``ax s + bx t < dx`` ("left") and ``ay s + by t < dy`` ("top"): returns
+    (left-top, right-top, left-bottom, right-bottom), each (m,)."""
+    m = dx.shape[0]
+    sq = np.broadcast_to(np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]]), (m, 4, 2))
+    P, cnt = _clip_halfplane(sq, np.full(m, 4), ax, bx, dx)
+    P, cnt = _clip_halfplane(P, cnt, ay, by, dy)
+    both = _polygon_area(P, cnt)
+    fx = _box_fraction(dx, ax, bx)
+    fy = _box_fraction(dy, ay, by)
+    return [both, fy - both, fx - both, 1.0 - fx - fy + both]
+
+
 def _apply_h(M, x, y):
     """Projective map M (3x3) of points (x, y) -> (cx, cy)."""
     w = M[2, 0] * x + M[2, 1] * y + M[2, 2]
@@ -508,20 +567,31 @@ def _edge_pixels(pcx, pcy, lut, refl, opaque, ss):
         alpha[horz] = F * opaque[k_lo] + (1 - F) * opaque[k_hi]
         value[horz] = F * refl[k_lo] + (1 - F) * refl[k_hi]
     cplx = ~((ix_min == ix_max) & (iy_min == iy_max)) & ~vert & ~horz
-    if np.any(cplx):
+    quad = cplx & (ix_max == ix_min + 1) & (iy_max == iy_min + 1)
+    if np.any(quad):  # a cell corner inside the pixel: exact polygon clipping
+        cx_c, cx_u, cx_v = (z[quad] for z in affine(X))
+        cy_c, cy_u, cy_v = (z[quad] for z in affine(Y))
+        frac = _quadrant_fractions(ix_max[quad] - cx_c, cx_u, cx_v,
+                                   iy_max[quad] - cy_c, cy_u, cy_v)
+        i0, j0 = ix_min[quad], iy_min[quad]
+        kinds = [lut[j0, i0], lut[j0, i0 + 1], lut[j0 + 1, i0], lut[j0 + 1, i0 + 1]]
+        alpha[quad] = sum(f * opaque[k] for f, k in zip(frac, kinds))
+        value[quad] = sum(f * refl[k] for f, k in zip(frac, kinds))
+    rest = cplx & ~quad  # a pixel larger than a cell (tiny renders): supersample
+    if np.any(rest):
         s = (np.arange(ss) + 0.5) / ss
         S, T_ = np.meshgrid(s, s)  # S along u, T_ along v
         S, T_ = S.ravel(), T_.ravel()
 
         def bil(Z):
-            z00, z01, z10, z11 = (z[cplx][:, None] for z in Z)
+            z00, z01, z10, z11 = (z[rest][:, None] for z in Z)
             return (z00 + (z01 - z00) * S + (z10 - z00) * T_ + (z11 - z10 - z01 + z00) * S * T_)
 
         sx = np.clip(np.floor(bil(X)), 0, nx2 - 1).astype(np.int32)
         sy = np.clip(np.floor(bil(Y)), 0, ny2 - 1).astype(np.int32)
         k = lut[sy, sx]
-        alpha[cplx] = opaque[k].mean(axis=1)
-        value[cplx] = refl[k].mean(axis=1)
+        alpha[rest] = opaque[k].mean(axis=1)
+        value[rest] = refl[k].mean(axis=1)
     return alpha, value
 
 

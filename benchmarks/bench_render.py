@@ -1,0 +1,126 @@
+"""Render time per 5120 x 5120 frame, split by stage, next to reading the same PNG back.
+
+    python benchmarks/bench_render.py [--frames 10] [--scale 1.0] [--dataset]
+
+Stages (one core, OpenCV limited to one thread, as a dataset worker runs):
+  scene   : area-sampled marker regions (marker-1 at ~450 mm, marker-2 at ~610 mm), blur
+  noise   : one unit-Gaussian field for the full frame (cv2.randn)
+  compose : exposure of the marker patches and the background, quantisation to 8 bits
+  png     : cv2.imwrite with the dataset's settings (level 1, SUB filter, Huffman only)
+and, in the same run, the floors: cv2.imread of the written PNG, writing a noise-free
+frame (compresses to almost nothing), and a plain copy of the frame (memory bandwidth).
+Ratios to the PNG read time are printed so that load from other processes cancels out.
+``--dataset`` also times ``write_dataset`` end to end (4 configurations x frames) with
+1 and 2 workers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from synthetic_images import render as R
+from synthetic_images.world import default_world
+
+
+def _median_time(fn, n):
+    ts = []
+    out = None
+    for _ in range(n):
+        t0 = time.perf_counter()
+        out = fn()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts), out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--frames", type=int, default=10)
+    ap.add_argument("--scale", type=float, default=1.0)
+    ap.add_argument("--dataset", action="store_true", help="also time write_dataset")
+    args = ap.parse_args(argv)
+    cv2.setNumThreads(1)
+    world = default_world(0)
+    cam = world.camera if args.scale == 1 else R.scaled_camera(world.camera, args.scale)
+    s = R.RenderSettings()
+    # a visible configuration of the default world
+    from calib.posetable import PoseTable
+    from synthetic_images.visibility import visible_pool
+
+    q = visible_pool(world, 1, rng=3)
+    table = PoseTable(("b",), [1], q)
+    poses = {k: v[0] for k, v in world.marker_poses(table).items()}
+    rng = np.random.default_rng(0)
+    n = args.frames
+    tmp = Path(tempfile.mkdtemp(prefix="bench_render."))
+    try:
+        R.render_frame(cam, world.markers, poses, rng, s)  # warm caches (background)
+        t_scene, scene = _median_time(lambda: R.render_scene(cam, world.markers, poses, s), n)
+        z = np.empty((cam.height, cam.width), np.float32)
+        t_noise, _ = _median_time(lambda: cv2.randn(z, 0.0, 1.0), n)
+        t_expose, img = _median_time(lambda: R.expose(cam, scene, rng, s), n)
+        t_compose = max(t_expose - t_noise, 0.0)
+        path = tmp / "frame.png"
+        t_png, _ = _median_time(lambda: R.write_png(path, img, s), n)
+        size = path.stat().st_size
+        t_read, back = _median_time(lambda: cv2.imread(str(path), cv2.IMREAD_UNCHANGED), n)
+        assert np.array_equal(back, img)
+        clean = R.expose(cam, scene, None, s)
+        t_clean, _ = _median_time(lambda: R.write_png(tmp / "clean.png", clean, s), n)
+        t_copy, _ = _median_time(lambda: img.copy(), n)
+        s0 = R.RenderSettings(png_compression=0)
+        t_png0, _ = _median_time(lambda: R.write_png(tmp / "stored.png", img, s0), n)
+        t_read0, _ = _median_time(lambda: cv2.imread(str(tmp / "stored.png"), cv2.IMREAD_UNCHANGED), n)
+        total = t_scene + t_expose + t_png
+        print(f"frame {cam.width} x {cam.height}, {n} repetitions, medians, one core "
+              f"(load average {os.getloadavg()[0]:.2f})")
+        rows = [
+            ("scene (marker regions, area sampling + blur)", t_scene),
+            ("noise (unit Gaussian, full frame)", t_noise),
+            ("compose (exposure + quantisation)", t_compose),
+            ("PNG encode + write (level 1, Huffman)", t_png),
+            ("= render + write per frame", total),
+            ("render without writing", t_scene + t_expose),
+            ("-- floors --", None),
+            ("PNG read (cv2.imread)", t_read),
+            ("noise-free frame PNG write", t_clean),
+            ("frame copy (memory)", t_copy),
+            ("PNG stored (level 0) write", t_png0),
+            ("PNG stored (level 0) read", t_read0),
+        ]
+        for name, t in rows:
+            if t is None:
+                print(f"  {name}")
+            else:
+                print(f"  {name:<48s} {t * 1000:8.1f} ms   {t / t_read:5.2f} x PNG read")
+        print(f"  PNG size {size / 1e6:.1f} MB (stored: {(tmp / 'stored.png').stat().st_size / 1e6:.1f} MB)")
+        print(f"  regions rendered: {[p[2].shape for p in scene.patches]}")
+        print(f"  3000 frames (60 x 50) on 2 cores: render + write ~ {3000 * total / 2 / 60:.1f} min")
+        if args.dataset:
+            from synthetic_images.dataset import write_dataset
+
+            q4 = visible_pool(world, 4, rng=5)
+            t4 = PoseTable(tuple(f"c{i}" for i in range(4)), np.arange(1, 5), q4)
+            for w in (1, 2):
+                out = tmp / f"ds{w}"
+                t0 = time.perf_counter()
+                summ = write_dataset(world, t4, out, frames=n, camera=cam, workers=w,
+                                     progress=False, tracker=False)
+                el = time.perf_counter() - t0
+                print(f"  write_dataset 4 configs x {n} frames, {w} worker(s): {el:.1f} s, "
+                      f"{summ.n_images / el:.2f} frames/s, {el / summ.n_images * w:.3f} core-s/frame")
+                shutil.rmtree(out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
