@@ -9,9 +9,10 @@ Steps (:func:`average_marker`):
    ``flip-corrected``; if every frame is ambiguous the row is flagged ``ambiguous-pose``.
 3. Rejection: frames whose corners disagree with the per-corner median (vibration, a wrong
    detection) are rejected. A frame's score is its chi-square against the median with its
-   own corner covariance; the threshold is ``reject_chi2`` (8 dof, p ~ 1e-5) times the
-   robust inflation ``max(1, median(score) / 7.34)`` of the whole set (7.34 = median of
-   chi-square with 8 dof), so common vibration does not reject everything. Needs 3 frames.
+   own corner covariance; a frame is rejected when its score exceeds both ``reject_chi2``
+   (8 dof, p ~ 1e-6) and ``(5 x median(sqrt(score)))^2`` -- five times the typical
+   disagreement of the set, so that vibration common to all frames (whose scores are far
+   above the corner noise) does not reject the ordinary frames. Needs 3 frames.
 4. The corners of the frames kept are averaged and solved once (the pose).
 5. Spread: 1-sigma of that pose from the per-frame pose scatter / sqrt(N) (N >= 3), else
    from the corner covariance (flag ``spread-from-model``); the prediction from corner
@@ -33,7 +34,7 @@ from .camera import Camera
 from .pose import SquarePose, solve_square
 
 REJECT_CHI2 = 40.0
-_CHI2_8_MEDIAN = 7.344
+REJECT_SCALE = 5.0
 
 
 @dataclass(frozen=True)
@@ -137,8 +138,8 @@ def average_marker(camera: Camera, size_mm: float, frames: list[FrameCorners],
     if len(idx) >= 3:
         med = np.median(C[idx], axis=0)
         score = np.array([(C[i] - med) @ np.linalg.pinv(covs[i]) @ (C[i] - med) for i in idx])
-        infl = max(1.0, float(np.median(score)) / _CHI2_8_MEDIAN)
-        keep = score <= reject_chi2 * infl
+        typical = float(np.median(np.sqrt(score)))
+        keep = score <= max(reject_chi2, (REJECT_SCALE * typical) ** 2)
         for i in idx[~keep]:
             rejected[frames[i].frame] = "outlier"
     if rejected:
