@@ -1,0 +1,561 @@
+"""Point-cloud geometry for laser-tracker data: plane, line, 3D circle/arc, coaxial arcs, rigid
+fit of point sets, common normal of two lines -- each with its uncertainty.
+
+All lengths in mm, angles in rad. Uncertainties are first-order: the covariance of the
+least-squares estimate, ``(J^T W J)^-1`` at the solution, with ``W`` from the point sigma
+when it is given (``sigma_source = "given"``) or scaled by the residual variance
+``RSS / (m - p)`` when it is not (``"residuals"``). The tests check them against Monte Carlo.
+
+Degenerate point sets raise :class:`DegenerateFitError` (an ``InputError``) whose message
+says what is degenerate and the uncertainty it implies (for example "points are collinear:
+the plane normal is undetermined about the line (sigma 3.2e+02 mrad)").
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from calib import se3
+from calib.errors import InputError
+
+__all__ = [
+    "AxisFit",
+    "CircleFit",
+    "DegenerateFitError",
+    "LineFit",
+    "PlaneFit",
+    "RigidFit",
+    "arc_span_rad",
+    "common_normal",
+    "fit_circle",
+    "fit_coaxial_circles",
+    "fit_line",
+    "fit_plane",
+    "fit_rigid",
+    "perpendicular_basis",
+    "taubin_circle_2d",
+]
+
+
+class DegenerateFitError(InputError):
+    """A point set that cannot determine the fitted shape (collinear, coincident, ...)."""
+
+
+def _points(P, what="points", min_n=1) -> np.ndarray:
+    P = np.asarray(P, dtype=float)
+    if P.ndim != 2 or P.shape[1] != 3:
+        raise InputError(f"{what}: expected an (n, 3) array of points, got shape {P.shape}")
+    if not np.all(np.isfinite(P)):
+        raise InputError(f"{what}: points contain NaN or infinite values")
+    if P.shape[0] < min_n:
+        raise InputError(f"{what}: {P.shape[0]} point(s), at least {min_n} needed")
+    return P
+
+
+def perpendicular_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors ``u, v`` with ``(u, v, n)`` right-handed and orthonormal."""
+    n = np.asarray(n, dtype=float) / np.linalg.norm(n)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(helper, n)
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    return u, v
+
+
+def _sigma2(sigma, rss: float, dof: int) -> tuple[float, str]:
+    if sigma is not None:
+        return float(sigma) ** 2, "given"
+    if dof <= 0:
+        return math.nan, "residuals"
+    return rss / dof, "residuals"
+
+
+# ---------------------------------------------------------------------------- plane, line
+
+
+@dataclass(frozen=True)
+class PlaneFit:
+    """Plane through ``point`` with unit ``normal`` (sign: as chosen by the caller, see
+    :func:`fit_plane`). ``sigma_offset_mm`` is the 1-sigma of the plane position along the
+    normal at ``point``; ``sigma_tilt_rad`` (2,) the 1-sigma of the normal's tilt towards
+    ``axes[0]`` and ``axes[1]`` (the in-plane principal directions of the points)."""
+
+    point: np.ndarray
+    normal: np.ndarray
+    axes: np.ndarray
+    rms_mm: float
+    n: int
+    sigma_offset_mm: float
+    sigma_tilt_rad: np.ndarray
+    sigma_source: str
+
+
+def fit_plane(P, sigma_mm: float | None = None, normal_hint=None,
+              min_spread_mm: float = 1e-3) -> PlaneFit:
+    """Least-squares plane (SVD of the centred points), normal sign towards ``normal_hint``.
+
+    P : (n, 3) mm, n >= 3. Raises :class:`DegenerateFitError` when the points are
+    (nearly) collinear: their spread across the best line is below ``min_spread_mm``.
+    """
+    P = _points(P, "plane fit", 3)
+    c = P.mean(axis=0)
+    _, s, Vt = np.linalg.svd(P - c, full_matrices=False)
+    normal = Vt[2]
+    if normal_hint is not None and np.dot(normal, normal_hint) < 0:
+        normal = -normal
+    n = P.shape[0]
+    rss = float(s[2] ** 2) if s.size > 2 else 0.0
+    s2, src = _sigma2(sigma_mm, rss, n - 3)
+    sig = math.sqrt(s2) if np.isfinite(s2) else math.nan
+    tilt = np.array([sig / s[0], sig / s[1]]) if s[1] > 0 else np.array([sig / s[0], math.inf])
+    if s[1] / math.sqrt(n) < min_spread_mm:
+        raise DegenerateFitError(
+            f"plane fit: the {n} points are (nearly) collinear (spread across the line "
+            f"{1e3 * s[1] / math.sqrt(n):.3g} um): the plane normal is undetermined about "
+            f"the line (sigma {1e3 * tilt[1]:.3g} mrad)"
+        )
+    rms = math.sqrt(rss / n)
+    return PlaneFit(c, normal, Vt[:2].copy(), rms, n, sig / math.sqrt(n), tilt, src)
+
+
+@dataclass(frozen=True)
+class LineFit:
+    """Line through ``point`` (the centroid) along unit ``direction``.
+
+    ``sigma_position_mm`` (2,) and ``sigma_tilt_rad`` (2,): 1-sigma of the line's position
+    at ``point`` and of its direction, across the line along ``axes[0]`` and ``axes[1]``."""
+
+    point: np.ndarray
+    direction: np.ndarray
+    axes: np.ndarray
+    rms_mm: float
+    n: int
+    length_mm: float
+    sigma_position_mm: np.ndarray
+    sigma_tilt_rad: np.ndarray
+    sigma_source: str
+
+
+def fit_line(P, sigma_mm: float | None = None, direction_hint=None,
+             min_length_mm: float = 1e-3) -> LineFit:
+    """Least-squares 3D line (first principal direction), sign towards ``direction_hint``.
+
+    P : (n, 3) mm, n >= 2. Raises :class:`DegenerateFitError` for (nearly) coincident points.
+    """
+    P = _points(P, "line fit", 2)
+    c = P.mean(axis=0)
+    _, s, Vt = np.linalg.svd(P - c, full_matrices=False)
+    d = Vt[0]
+    if direction_hint is not None and np.dot(d, direction_hint) < 0:
+        d = -d
+    n = P.shape[0]
+    t = (P - c) @ d
+    length = float(t.max() - t.min())
+    rss = float(np.sum(s[1:] ** 2))
+    s2, src = _sigma2(sigma_mm, rss, 2 * n - 4)
+    sig = math.sqrt(s2) if np.isfinite(s2) else math.nan
+    if length < min_length_mm:
+        raise DegenerateFitError(
+            f"line fit: the {n} points are (nearly) coincident (extent {1e3 * length:.3g} um): "
+            "the line direction is undetermined"
+        )
+    u, v = perpendicular_basis(d)
+    tilt = sig / s[0]
+    return LineFit(c, d, np.stack([u, v]), math.sqrt(rss / n), n, length,
+                   np.full(2, sig / math.sqrt(n)), np.full(2, tilt), src)
+
+
+# ---------------------------------------------------------------------------- circles
+
+
+def taubin_circle_2d(xy) -> tuple[np.ndarray, float]:
+    """Algebraic circle fit of 2D points (Taubin's method, SVD form after Chernov).
+
+    xy : (n, 2), n >= 3. Returns (centre (2,), radius). Exact for points on a circle.
+    """
+    xy = np.asarray(xy, dtype=float)
+    m = xy.mean(axis=0)
+    X, Y = xy[:, 0] - m[0], xy[:, 1] - m[1]
+    Z = X * X + Y * Y
+    zm = Z.mean()
+    if zm <= 0:
+        raise DegenerateFitError("circle fit: all points coincide")
+    Z0 = (Z - zm) / (2.0 * math.sqrt(zm))
+    _, _, Vt = np.linalg.svd(np.column_stack([Z0, X, Y]), full_matrices=False)
+    A = Vt[2].copy()
+    A0 = A[0] / (2.0 * math.sqrt(zm))
+    if abs(A0) < 1e-300:
+        raise DegenerateFitError("circle fit: the points are collinear (infinite radius)")
+    A3 = -zm * A0
+    centre = -A[1:3] / (2.0 * A0) + m
+    r = math.sqrt(max(A[1] ** 2 + A[2] ** 2 - 4.0 * A0 * A3, 0.0)) / (2.0 * abs(A0))
+    return centre, r
+
+
+def arc_span_rad(angles) -> float:
+    """Angular extent (rad) covered by points at ``angles`` on a circle: 2 pi minus the
+    largest gap between neighbours."""
+    a = np.sort(np.mod(np.asarray(angles, dtype=float), 2 * np.pi))
+    if a.size < 2:
+        return 0.0
+    gaps = np.diff(np.concatenate([a, a[:1] + 2 * np.pi]))
+    return float(2 * np.pi - gaps.max())
+
+
+@dataclass(frozen=True)
+class AxisFit:
+    """Common axis of coaxial circular arcs (one arc per moving point).
+
+    point : (3,) point on the axis nearest the centroid of all points (mm)
+    direction : (3,) unit axis direction (sign: see :func:`fit_coaxial_circles`)
+    axes : (2, 3) unit vectors u, v across the axis in which the sigmas are given
+    cov : (4, 4) covariance of [position along u, along v (mm), tilt towards u, v (rad)]
+    heights_mm, radii_mm : (m,) each arc's plane height along the axis from ``point`` and
+        its radius; sigma_heights_mm, sigma_radii_mm their 1-sigma
+    arc_spans_rad : (m,) angular extent of each arc
+    angles_rad : list of (n_i,) angular position of each point about the axis (from u)
+    rms_mm : RMS of the whitened-back residuals (mm); chi2_ratio: RMS / sigma (when given)
+    """
+
+    point: np.ndarray
+    direction: np.ndarray
+    axes: np.ndarray
+    cov: np.ndarray
+    heights_mm: np.ndarray
+    radii_mm: np.ndarray
+    sigma_heights_mm: np.ndarray
+    sigma_radii_mm: np.ndarray
+    arc_spans_rad: np.ndarray
+    angles_rad: list
+    rms_mm: float
+    n_points: int
+    sigma_source: str
+    chi2_ratio: float = math.nan
+    cov_full: np.ndarray = field(default=None, repr=False)
+
+    @property
+    def sigma_position_mm(self) -> np.ndarray:
+        return np.sqrt(np.diag(self.cov)[:2])
+
+    @property
+    def sigma_tilt_rad(self) -> np.ndarray:
+        return np.sqrt(np.diag(self.cov)[2:4])
+
+    @property
+    def arc_span_deg(self) -> float:
+        return float(np.degrees(np.max(self.arc_spans_rad)))
+
+    def flipped(self) -> AxisFit:
+        """The same axis with the opposite direction (angles and u, v frame adjusted)."""
+        u, v = self.axes
+        # new frame (u, -v, -n): position along -v and the tilt towards u change sign
+        S = np.diag([1.0, -1.0, -1.0, 1.0])
+        m = self.radii_mm.size
+        Sf = np.diag(np.concatenate([np.diag(S), np.tile([-1.0, 1.0], m)]))
+        full = None if self.cov_full is None else Sf @ self.cov_full @ Sf
+        return AxisFit(self.point, -self.direction, np.stack([u, -v]), S @ self.cov @ S,
+                       -self.heights_mm, self.radii_mm, self.sigma_heights_mm,
+                       self.sigma_radii_mm, self.arc_spans_rad,
+                       [-a for a in self.angles_rad], self.rms_mm, self.n_points,
+                       self.sigma_source, self.chi2_ratio, full)
+
+
+@dataclass(frozen=True)
+class CircleFit:
+    """3D circle: ``centre`` (3,), unit ``normal`` (3,), ``radius_mm``; ``sigma_centre_mm``
+    (3,) per base-frame axis, ``sigma_tilt_rad`` (2,) of the normal, ``sigma_radius_mm``,
+    ``arc_span_deg`` (angular extent of the points), ``rms_mm``; ``axis`` the underlying
+    :class:`AxisFit`."""
+
+    centre: np.ndarray
+    normal: np.ndarray
+    radius_mm: float
+    cov_centre: np.ndarray
+    sigma_tilt_rad: np.ndarray
+    sigma_radius_mm: float
+    arc_span_deg: float
+    rms_mm: float
+    n: int
+    axis: AxisFit
+
+    @property
+    def sigma_centre_mm(self) -> np.ndarray:
+        return np.sqrt(np.diag(self.cov_centre))
+
+
+def _initial_circle(P, what: str, min_spread_mm: float):
+    """Plane + Taubin start of one arc: centre, normal, radius."""
+    c = P.mean(axis=0)
+    _, s, Vt = np.linalg.svd(P - c, full_matrices=False)
+    n = P.shape[0]
+    if s[1] / math.sqrt(n) < min_spread_mm:
+        raise DegenerateFitError(
+            f"{what}: the {n} points are (nearly) collinear (spread across the line "
+            f"{1e3 * s[1] / math.sqrt(n):.3g} um): no circle through them"
+        )
+    normal = Vt[2]
+    u, v = Vt[0], Vt[1]
+    xy = np.column_stack([(P - c) @ u, (P - c) @ v])
+    c2, r = taubin_circle_2d(xy)
+    return c + c2[0] * u + c2[1] * v, normal, r
+
+
+def fit_coaxial_circles(sets, sigma_mm=None, direction_hint=None, what: str = "arc fit",
+                        min_spread_mm: float = 1e-3, start: AxisFit | None = None) -> AxisFit:
+    """Common axis of several arcs, each traced by one point turning about the axis.
+
+    sets : list of (n_i, 3) arrays (mm), each n_i >= 3 (one set: an ordinary 3D circle)
+    sigma_mm : None, a scalar or one value per set: 1-sigma of each coordinate of the points
+        (sets are weighted by 1 / sigma^2); None estimates it from the residuals
+    direction_hint : the axis direction is chosen with a positive dot product with it
+
+    Start: each arc's plane (SVD) and Taubin circle; the axis direction from the arc
+    normals, its position from the centres (or ``start``, a fit of nearby data). Then
+    geometric Levenberg-Marquardt (``scipy.optimize.least_squares``) on the distances of
+    every point from its arc (along the axis and radially). Raises :class:`DegenerateFitError` for collinear
+    points or a point on the axis.
+    """
+    sets = [_points(S, f"{what} (set {i + 1})", 3) for i, S in enumerate(sets)]
+    if not sets:
+        raise InputError(f"{what}: no point sets")
+    m = len(sets)
+    sig = np.broadcast_to(np.ones(m) if sigma_mm is None else np.asarray(sigma_mm, float),
+                          (m,)).astype(float)
+    allP = np.vstack(sets)
+    centroid = allP.mean(axis=0)
+    if start is not None and start.radii_mm.size == m:
+        n0 = start.direction.copy()
+        c0 = start.point + n0 * np.dot(centroid - start.point, n0)
+        inits = [(c0 + start.heights_mm[i] * n0 - n0 * np.dot(c0 - start.point, n0), n0,
+                  start.radii_mm[i]) for i in range(m)]
+    else:
+        inits = [_initial_circle(S, f"{what} (set {i + 1})", min_spread_mm)
+                 for i, S in enumerate(sets)]
+        big = int(np.argmax([len(S) * r for S, (_, _, r) in zip(sets, inits)]))
+        n0 = inits[big][1].copy()
+        if direction_hint is not None and np.dot(n0, direction_hint) < 0:
+            n0 = -n0
+        normals = np.array([nn if np.dot(nn, n0) >= 0 else -nn for _, nn, _ in inits])
+        w = np.array([len(S) * r for S, (_, _, r) in zip(sets, inits)])
+        n0 = (normals * w[:, None]).sum(axis=0)
+        n0 /= np.linalg.norm(n0)
+        centres = np.array([cc for cc, _, _ in inits])
+        # axis point: through the centres along n0, taken at the centroid's height
+        c0 = centres.mean(axis=0)
+        c0 = c0 + n0 * np.dot(centroid - c0, n0)
+    u0, v0 = perpendicular_basis(n0)
+    idx = np.concatenate([np.full(len(S), i) for i, S in enumerate(sets)])
+    wts = np.repeat(1.0 / sig, [len(S) for S in sets])
+
+    def unpack(x):
+        n = n0 + x[2] * u0 + x[3] * v0
+        n = n / np.linalg.norm(n)
+        c = c0 + x[0] * u0 + x[1] * v0
+        return c, n, x[4::2], x[5::2]
+
+    def resid(x):
+        c, n, h, r = unpack(x)
+        d = allP - c
+        ax = d @ n
+        rad = np.linalg.norm(d - np.outer(ax, n), axis=1)
+        return np.concatenate([(ax - h[idx]) * wts, (rad - r[idx]) * wts])
+
+    N = allP.shape[0]
+    rows = np.arange(N)
+
+    def jac(x):
+        mvec = n0 + x[2] * u0 + x[3] * v0
+        nm = np.linalg.norm(mvec)
+        n = mvec / nm
+        c = c0 + x[0] * u0 + x[1] * v0
+        d = allP - c
+        ax = d @ n
+        radial = d - np.outer(ax, n)
+        rad = np.maximum(np.linalg.norm(radial, axis=1), 1e-300)
+        e = radial / rad[:, None]
+        P = np.eye(3) - np.outer(n, n)
+        ga, gb = P @ u0 / nm, P @ v0 / nm
+        J = np.zeros((2 * N, 4 + 2 * m))
+        J[:N, 0] = -np.dot(u0, n)
+        J[:N, 1] = -np.dot(v0, n)
+        J[N:, 0] = -e @ u0
+        J[N:, 1] = -e @ v0
+        J[:N, 2] = d @ ga
+        J[:N, 3] = d @ gb
+        J[N:, 2] = -ax * (e @ ga)
+        J[N:, 3] = -ax * (e @ gb)
+        J[rows, 4 + 2 * idx] = -1.0
+        J[N + rows, 5 + 2 * idx] = -1.0
+        return J * np.concatenate([wts, wts])[:, None]
+
+    x0 = np.zeros(4 + 2 * m)
+    for i, (cc, _, r) in enumerate(inits):
+        x0[4 + 2 * i] = np.dot(cc - c0, n0)
+        x0[5 + 2 * i] = r
+    sol = least_squares(resid, x0, jac=jac, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15,
+                        max_nfev=2000)
+    x = sol.x
+    c, n, h, r = unpack(x)
+    # re-express at the solution: axis point nearest the centroid, basis across the axis
+    u, v = perpendicular_basis(n)
+    # Jacobian w.r.t. [pos_u, pos_v, tilt_u, tilt_v, h_1, r_1, ...] at the solution
+    c_star = c + n * np.dot(centroid - c, n)
+    h = h - np.dot(c_star - c, n)
+    d = allP - c_star
+    ax = d @ n
+    radial = d - np.outer(ax, n)
+    rad = np.linalg.norm(radial, axis=1)
+    if np.any(rad < 1e-9):
+        raise DegenerateFitError(f"{what}: a point lies on the axis (radius 0): it does not "
+                                 "move when the axis turns")
+    e_r = radial / rad[:, None]
+    J = np.zeros((2 * N, 4 + 2 * m))
+    # moving the axis point by du: ax unchanged (du is across n), rad changes by -e_r . du
+    J[N:, 0] = -e_r @ u
+    J[N:, 1] = -e_r @ v
+    # tilting n towards u by t (pivot at c_star): d ax = t (d . u); d rad = -ax t (e_r . u)
+    J[:N, 2] = d @ u
+    J[:N, 3] = d @ v
+    J[N:, 2] = -ax * (e_r @ u)
+    J[N:, 3] = -ax * (e_r @ v)
+    J[np.arange(N), 4 + 2 * idx] = -1.0
+    J[N + np.arange(N), 5 + 2 * idx] = -1.0
+    J = J * np.concatenate([wts, wts])[:, None]
+    res = np.concatenate([(ax - h[idx]) * wts, (rad - r[idx]) * wts])
+    rss = float(res @ res)
+    dof = 2 * N - (4 + 2 * m)
+    JtJ = J.T @ J
+    cond = np.linalg.cond(JtJ)
+    if sigma_mm is None:
+        s2, src = _sigma2(None, rss, dof)
+    else:
+        s2, src = 1.0, "given"
+    if not np.isfinite(cond) or cond > 1e14:
+        cov = np.full((4 + 2 * m, 4 + 2 * m), np.inf)
+    else:
+        cov = np.linalg.inv(JtJ) * s2
+    angles = []
+    spans = []
+    for S in sets:
+        dd = S - c_star
+        a = np.arctan2(dd @ v, dd @ u)
+        angles.append(a)
+        spans.append(arc_span_rad(a))
+    if np.any(r < 0):
+        r = np.abs(r)
+    rms = math.sqrt(float(np.sum((res / np.concatenate([wts, wts])) ** 2)) / (2 * N))
+    chi2 = math.nan if sigma_mm is None else math.sqrt(rss / max(dof, 1))
+    return AxisFit(
+        point=c_star,
+        direction=n,
+        axes=np.stack([u, v]),
+        cov=cov[:4, :4].copy(),
+        heights_mm=np.asarray(h, float),
+        radii_mm=np.asarray(r, float),
+        sigma_heights_mm=np.sqrt(np.diag(cov)[4::2]),
+        sigma_radii_mm=np.sqrt(np.diag(cov)[5::2]),
+        arc_spans_rad=np.array(spans),
+        angles_rad=angles,
+        rms_mm=rms,
+        n_points=N,
+        sigma_source=src,
+        chi2_ratio=chi2,
+        cov_full=cov,
+    )
+
+
+def fit_circle(P, sigma_mm: float | None = None, normal_hint=None,
+               min_spread_mm: float = 1e-3) -> CircleFit:
+    """3D circle through points P (n, 3), n >= 3: Taubin start, geometric LM refinement.
+
+    The normal sign follows ``normal_hint`` (else the SVD's). See
+    :func:`fit_coaxial_circles` for the method and the uncertainty.
+    """
+    ax = fit_coaxial_circles([P], sigma_mm, normal_hint, "circle fit", min_spread_mm)
+    h, r = float(ax.heights_mm[0]), float(ax.radii_mm[0])
+    centre = ax.point + h * ax.direction
+    # centre = point + h n: covariance from [pos_u, pos_v, tilt_u, tilt_v, h]
+    u, v = ax.axes
+    C = ax.cov_full[:5, :5]
+    # moving point along u/v moves the centre; tilting n by t moves the centre by h t
+    G = np.column_stack([u, v, h * u, h * v, ax.direction])
+    cov_c = G @ C @ G.T
+    return CircleFit(centre, ax.direction, r, cov_c, ax.sigma_tilt_rad,
+                     float(ax.sigma_radii_mm[0]), float(np.degrees(ax.arc_spans_rad[0])),
+                     ax.rms_mm, ax.n_points, ax)
+
+
+# ---------------------------------------------------------------------------- rigid, lines
+
+
+@dataclass(frozen=True)
+class RigidFit:
+    """Rigid transform ``T`` (4, 4) with ``dst ~= T @ src``; ``cov`` (6, 6) of its body twist
+    ``[v, w]`` (``T_true = T exp(xi)``); ``rms_mm`` of the point residuals."""
+
+    T: np.ndarray
+    cov: np.ndarray
+    rms_mm: float
+    n: int
+
+
+def fit_rigid(src, dst, sigma_mm: float | None = None) -> RigidFit:
+    """Least-squares rigid transform mapping points ``src`` onto ``dst`` (Kabsch / SVD).
+
+    Both (n, 3), n >= 3 non-collinear. ``sigma_mm`` is the 1-sigma of each coordinate of the
+    *difference* of corresponding points (None: from the residuals).
+    """
+    A = _points(src, "rigid fit (source)", 3)
+    B = _points(dst, "rigid fit (target)", 3)
+    if A.shape != B.shape:
+        raise InputError(f"rigid fit: {len(A)} source points but {len(B)} target points")
+    ca, cb = A.mean(axis=0), B.mean(axis=0)
+    _, s, _ = np.linalg.svd(A - ca, full_matrices=False)
+    n = A.shape[0]
+    if s[1] / math.sqrt(n) < 1e-3:
+        raise DegenerateFitError(
+            f"rigid fit: the {n} points are (nearly) collinear: rotation about their line "
+            "is undetermined")
+    H = (A - ca).T @ (B - cb)
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    t = cb - R @ ca
+    T = se3.make_T(R, t)
+    res = B - (A @ R.T + t)
+    rss = float(np.sum(res**2))
+    s2, _ = _sigma2(sigma_mm, rss, 3 * n - 6)
+    # body twist: dst = T exp(xi) src ~ T src + R (v + w x src): d/d[v,w] = R [I, -[src]x]
+    Jb = np.zeros((3 * n, 6))
+    for i in range(n):
+        Jb[3 * i:3 * i + 3, :3] = R
+        Jb[3 * i:3 * i + 3, 3:] = -R @ se3.hat(A[i])
+    cov = np.linalg.inv(Jb.T @ Jb) * s2
+    return RigidFit(T, cov, math.sqrt(rss / n), n)
+
+
+def common_normal(p1, d1, p2, d2, min_angle_rad: float = 1e-3):
+    """Common normal of two lines ``p + t d``.
+
+    Returns (foot1 (3,), foot2 (3,), angle_rad between the directions, in (0, pi)).
+    Raises :class:`DegenerateFitError` when the lines are (nearly) parallel, where the
+    common normal is not unique.
+    """
+    p1, d1, p2, d2 = (np.asarray(x, dtype=float) for x in (p1, d1, p2, d2))
+    d1 = d1 / np.linalg.norm(d1)
+    d2 = d2 / np.linalg.norm(d2)
+    w = np.cross(d1, d2)
+    sw = np.linalg.norm(w)
+    ang = math.atan2(sw, float(np.dot(d1, d2)))
+    if sw < math.sin(min_angle_rad):
+        raise DegenerateFitError(
+            f"the two axes are (nearly) parallel ({math.degrees(ang):.3f} deg apart): "
+            "their common normal is not unique")
+    # solve p1 + s d1 + k w = p2 + t d2
+    M = np.column_stack([d1, -d2, w])
+    s_, t_, _ = np.linalg.solve(M, p2 - p1)
+    return p1 + s_ * d1, p2 + t_ * d2, ang
