@@ -210,10 +210,22 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
     for what, t in (("configs", configs), ("validation", validation), ("setup", setup)):
         if t is not None and t.k != k:
             raise InputError(f"{what} table has {t.k} joints, the robot has {k}")
-    _check_ids({"configs": configs, "validation": validation, "setup": setup})
     settings = settings or RenderSettings()
     camera = camera or world.camera
     _prepare_out(out_dir, force)
+    tracker_mod, plan, tracker_note = None, None, "tracker files not requested"
+    if tracker:
+        try:
+            from . import tracker as tracker_mod
+        except ImportError as e:
+            tracker_note = f"synthetic_images.tracker not available ({e})"
+    setup_file = "setup_configs.csv" if setup is not None and setup.n else None
+    if tracker_mod is not None and setup is None and hasattr(tracker_mod, "setup_configurations"):
+        # the tracker job's configurations that the camera sees get images like the others
+        plan = tracker_mod.setup_configurations(world)
+        setup = plan.camera
+        setup_file = "tracker/setup_configs.csv"
+    _check_ids({"configs": configs, "validation": validation, "setup": setup})
     tables = [("configs", configs), ("validation", validation), ("setup", setup)]
     tables = [(w, t) for w, t in tables if t is not None and t.n > 0]
     n_images = sum(t.n for _, t in tables) * frames
@@ -247,7 +259,7 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
         write_pose_table(tmp / "configs.csv", configs, with_poses=False)
         if validation is not None and validation.n:
             write_pose_table(tmp / "validation_configs.csv", validation, with_poses=False)
-        if setup is not None and setup.n:
+        if setup_file == "setup_configs.csv":
             write_pose_table(tmp / "setup_configs.csv", setup, with_poses=False)
 
         # ---- poses, visibility, tasks
@@ -311,17 +323,12 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
         })
 
         # ---- tracker
-        tracker_written, tracker_note = False, "tracker files not requested"
-        if tracker:
-            try:
-                from . import tracker as tracker_mod
-            except ImportError as e:
-                tracker_mod = None
-                tracker_note = f"synthetic_images.tracker not available ({e})"
-            if tracker_mod is not None:
-                tracker_mod.write_tracker_files(world, tmp, np.random.default_rng(seed_tracker))
-                tracker_written = (tmp / "tracker").is_dir() and any((tmp / "tracker").iterdir())
-                tracker_note = "written" if tracker_written else "write_tracker_files wrote nothing"
+        tracker_written = False
+        if tracker_mod is not None:
+            kw = {"plan": plan} if plan is not None else {}
+            tracker_mod.write_tracker_files(world, tmp, np.random.default_rng(seed_tracker), **kw)
+            tracker_written = (tmp / "tracker").is_dir() and any((tmp / "tracker").iterdir())
+            tracker_note = "written" if tracker_written else "write_tracker_files wrote nothing"
 
         nbytes = sum(r["bytes"] for r in results.values())
         elapsed = time.perf_counter() - t_start
@@ -341,8 +348,8 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
         if validation is not None and validation.n:
             manifest["validation_configs"] = "validation_configs.csv"
             manifest["n_validation"] = validation.n
-        if setup is not None and setup.n:
-            manifest["setup_configs"] = "setup_configs.csv"
+        if setup_file is not None:
+            manifest["setup_configs"] = setup_file
         if tracker_written:
             manifest["tracker"] = "tracker"
         if extra:
