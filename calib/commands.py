@@ -1,10 +1,17 @@
-"""Subcommands of the calibration package: calibrate, predict."""
+"""Subcommands of the calibration package: calibrate, predict, paper-sim, demo.
+
+Command functions only parse arguments and call the public API; heavy modules are imported
+inside them so that ``elastocal --help`` and each command start fast.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
 from pathlib import Path
+
+#: what `elastocal demo` runs for now: a quick paper-sim (the end-to-end demo replaces it)
+DEMO_SETTINGS = {"n_test": 300, "n_candidates": 1000, "noisy_configs": (60, 120)}
 
 
 def _print(args, text: str) -> None:
@@ -19,6 +26,50 @@ def add_sigma_options(p: argparse.ArgumentParser) -> None:
                    help="measurement 1-sigma of each rotation component (default 1e-4)")
 
 
+def _parse_value(text: str):
+    """Method option value: int, float, comma-separated floats, true/false, or text."""
+    t = text.strip()
+    if t.lower() in ("true", "false"):
+        return t.lower() == "true"
+    for conv in (int, float):
+        try:
+            return conv(t)
+        except ValueError:
+            pass
+    if "," in t:
+        try:
+            return tuple(float(x) for x in t.split(","))
+        except ValueError:
+            pass
+    return t
+
+
+def parse_options(items) -> dict:
+    """``["key=value", ...]`` -> dict of method options."""
+    from .errors import InputError
+
+    out = {}
+    for item in items or ():
+        key, sep, val = item.partition("=")
+        if not sep or not key.strip():
+            raise InputError(f"--option '{item}': expected KEY=VALUE (for example preset=experiment)")
+        out[key.strip()] = _parse_value(val)
+    return out
+
+
+def _float_list(text: str, what: str, n: int | None = None, integer: bool = False):
+    from .errors import InputError
+
+    try:
+        vals = [int(x) if integer else float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise InputError(f"{what}: '{text}' is not a comma-separated list of numbers") from None
+    if not vals or (n is not None and len(vals) != n) or any(v <= 0 for v in vals):
+        need = f"{n} positive numbers" if n else "positive numbers"
+        raise InputError(f"{what}: expected {need}, got '{text}'")
+    return vals
+
+
 def register(sub) -> None:
     p = sub.add_parser("calibrate", help="identify the model from a pose table",
                        description="Identify the elasto-geometric model from robot.toml and a "
@@ -27,13 +78,20 @@ def register(sub) -> None:
     p.add_argument("--poses", required=True, type=Path, help="pose table (CSV)")
     p.add_argument("--out", required=True, type=Path, help="output folder (model.json)")
     p.add_argument("--method", default="default",
-                   help="identification method: default, adaptive (M1), iterative (M2), lm (M3)")
+                   help="identification method: default, adaptive (M1), iterative (M2), lm (M3), "
+                   "gn (plain Gauss-Newton)")
+    p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                   help="method option, repeatable (e.g. preset=experiment, eps_I=100, "
+                   "w=1,0.5,0.5, max_iter=50)")
     p.add_argument("--order", type=int, default=2, help="Chebyshev order (paper: 2)")
     p.add_argument("--effects", default=None,
                    help="extra effects, comma-separated specs (e.g. backlash:joints=6)")
     p.add_argument("--no-chebyshev", action="store_true",
                    help="leave the Chebyshev joint-angle term out")
     p.add_argument("--max-iter", type=int, default=None, help="iteration limit of the method")
+    p.add_argument("--noise-known", action="store_true",
+                   help="take the sigmas as the true noise in the parameter 1-sigma (default: "
+                   "scale them by the fit's residual)")
     add_sigma_options(p)
     p.set_defaults(func=cmd_calibrate)
 
@@ -45,23 +103,104 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, type=Path, help="predicted pose table (CSV)")
     p.set_defaults(func=cmd_predict)
 
+    p = sub.add_parser("paper-sim", help="reproduce the paper's simulation study (Section 5)",
+                       description="k=12 arm of Tables 2-3, DETMAX configurations, random test "
+                       "configurations; every method side by side; figures as PNG; plus a "
+                       "noisy variant (held-out error vs number of configurations).")
+    _paper_sim_options(p, default_out="paper-sim")
+    p.set_defaults(func=cmd_paper_sim)
+
+    p = sub.add_parser("demo", help="quick demo (for now: a short paper-sim)",
+                       description="Run the paper's simulation study with quick settings and "
+                       "write its table and figures.")
+    p.add_argument("--out", type=Path, default=Path("elastocal-demo"),
+                   help="output folder (default ./elastocal-demo)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.set_defaults(func=cmd_demo)
+
+
+def _paper_sim_options(p, default_out: str) -> None:
+    p.add_argument("--out", type=Path, default=Path(default_out),
+                   help=f"output folder (default ./{default_out})")
+    p.add_argument("--configs", type=int, default=60,
+                   help="calibration configurations (paper: 60)")
+    p.add_argument("--test", type=int, default=1000, help="test configurations (paper: 1000)")
+    p.add_argument("--candidates", type=int, default=3000, help="DETMAX candidate pool size")
+    p.add_argument("--design", choices=("detmax", "random"), default="detmax",
+                   help="how to choose the calibration configurations")
+    p.add_argument("--methods", default="adaptive,iterative,lm,default",
+                   help="methods to compare (comma-separated)")
+    p.add_argument("--noise", default="0.06,2e-4", metavar="SIGMA_POS_MM,SIGMA_ROT_RAD",
+                   help="noise of the noisy variant, 1-sigma per component (default 0.06,2e-4)")
+    p.add_argument("--noisy-configs", default="60,120,300",
+                   help="configuration counts of the noisy variant (default 60,120,300)")
+    p.add_argument("--no-noisy", action="store_true", help="skip the noisy variant")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+
+
+def _check_out_dir(path: Path) -> None:
+    from .errors import InputError
+
+    if path.exists() and not path.is_dir():
+        raise InputError("--out exists and is not a folder", path=path)
+
+
+def _identifiability_hint(poses) -> str:
+    import numpy as np
+
+    fixed = [j for j in range(poses.k) if np.ptp(poses.q_rad[:, j]) < 1e-9]
+    if not fixed:
+        return ""
+    j = fixed[0]
+    more = f" (also joint(s) {', '.join(str(i + 1) for i in fixed[1:])})" if fixed[1:] else ""
+    return (f"; hint: joint {j + 1} has the same angle "
+            f"({np.degrees(poses.q_rad[0, j]):.6g} deg) in every row{more}, so its angle terms "
+            "cannot be told from the zero offsets: vary it, or use a lower --order")
+
+
+def _check_method_options(name, solver, opts) -> None:
+    import inspect
+
+    from .errors import InputError
+
+    params = inspect.signature(solver).parameters
+    allowed = [k for k, v in params.items()
+               if v.kind is inspect.Parameter.KEYWORD_ONLY and k != "callback"]
+    for key in opts:
+        if key not in allowed:
+            raise InputError(f"method '{name}' has no option '{key}' "
+                             f"(options: {', '.join(allowed)})")
+
 
 def cmd_calibrate(args) -> int:
     from .calibration import calibrate
-    from .errors import InputError
+    from .errors import IdentifiabilityError, InputError
+    from .identify import get_method
     from .posetable import read_pose_table
     from .robot import load_robot
 
     if args.order < 0:
         raise InputError(f"--order must be >= 0, got {args.order}")
-    robot = load_robot(args.robot)
-    poses = read_pose_table(args.poses, k=robot.k, require_poses=True)
-    opts = {}
+    _check_out_dir(args.out)
+    solver = get_method(args.method)  # unknown names fail before any work
+    opts = parse_options(args.option)
     if args.max_iter is not None:
         opts["max_iter"] = args.max_iter
-    cal = calibrate(robot, poses, args.effects, method=args.method, order=args.order,
-                    chebyshev=not args.no_chebyshev, sigma_pos_mm=args.sigma_pos_mm,
-                    sigma_rot_rad=args.sigma_rot_rad, **opts)
+    _check_method_options(args.method, solver, opts)
+    robot = load_robot(args.robot)
+    poses = read_pose_table(args.poses, k=robot.k, require_poses=True)
+    outside = ~robot.within_limits(poses.q_rad)
+    if outside.any():
+        r = int(outside.argmax()) + 1
+        print(f"warning: {args.poses}: {int(outside.sum())} row(s) outside the joint limits of "
+              f"{args.robot} (first: row {r}); the Chebyshev terms extrapolate there",
+              file=sys.stderr)
+    try:
+        cal = calibrate(robot, poses, args.effects, method=args.method, order=args.order,
+                        chebyshev=not args.no_chebyshev, sigma_pos_mm=args.sigma_pos_mm,
+                        sigma_rot_rad=args.sigma_rot_rad, noise_known=args.noise_known, **opts)
+    except IdentifiabilityError as e:
+        raise IdentifiabilityError(f"{e}{_identifiability_hint(poses)}") from e
     out = args.out / "model.json"
     cal.save(out)
     b, a = cal.residuals_before, cal.residuals_after
@@ -85,11 +224,71 @@ def cmd_calibrate(args) -> int:
 
 def cmd_predict(args) -> int:
     from .calibration import Calibration
+    from .errors import InputError
     from .posetable import read_pose_table, write_pose_table
 
+    if args.out.is_dir():
+        raise InputError("--out is a folder; give the CSV file to write", path=args.out)
     cal = Calibration.load(args.model)
     configs = read_pose_table(args.configs, k=cal.robot.k, require_poses=False)
     T = cal.predict(configs)
     write_pose_table(args.out, configs.with_poses(T))
     _print(args, f"predicted {configs.n} poses with {args.model}; wrote {args.out}")
     return 0
+
+
+def _paper_sim_config(args, **overrides):
+    from .errors import InputError
+    from .papersim import PaperSimConfig
+
+    methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
+    if not methods:
+        raise InputError("--methods: give at least one method")
+    sp, sr = _float_list(args.noise, "--noise", n=2)
+    noisy_n = tuple(_float_list(args.noisy_configs, "--noisy-configs", integer=True))
+    for name, v, lo in (("--configs", args.configs, 1), ("--test", args.test, 1),
+                        ("--candidates", args.candidates, 1)):
+        if v < lo:
+            raise InputError(f"{name} must be at least {lo}, got {v}")
+    if args.candidates < max((args.configs, *noisy_n)):
+        raise InputError(f"--candidates ({args.candidates}) must be at least the largest "
+                         f"number of configurations ({max((args.configs, *noisy_n))})")
+    kw = dict(n_configs=args.configs, n_test=args.test, n_candidates=args.candidates,
+              design=args.design, methods=methods, seed=args.seed, noisy=not args.no_noisy,
+              sigma_pos_mm=sp, sigma_rot_rad=sr, noisy_configs=noisy_n)
+    kw.update(overrides)
+    return PaperSimConfig(**kw)
+
+
+def _run_paper_sim(args, cfg, command: str) -> int:
+    from .papersim import format_table, run_paper_sim, write_outputs
+
+    res = run_paper_sim(cfg, progress=not args.quiet)
+    paths = write_outputs(res, args.out, command=command)
+    _print(args, format_table(res))
+    if res["design"]["design"] != "detmax":
+        _print(args, f"note: configurations chosen as '{res['design']['design']}'")
+    _print(args, f"\n{res['elapsed_s']:.1f} s; wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def cmd_paper_sim(args) -> int:
+    _check_out_dir(args.out)
+    cfg = _paper_sim_config(args)
+    command = "elastocal paper-sim " + " ".join(_argv_tail("paper-sim"))
+    return _run_paper_sim(args, cfg, command.strip())
+
+
+def cmd_demo(args) -> int:
+    from .papersim import PaperSimConfig
+
+    _check_out_dir(args.out)
+    print(f"elastocal demo: writing the quick paper simulation study to {args.out.resolve()}/ "
+          "(paper_sim.json, summary.md, *.png)", flush=True)
+    cfg = PaperSimConfig(seed=args.seed, **DEMO_SETTINGS)
+    return _run_paper_sim(args, cfg, f"elastocal demo --out {args.out}")
+
+
+def _argv_tail(command: str) -> list[str]:
+    argv = sys.argv[1:]
+    return argv[argv.index(command) + 1:] if command in argv else []

@@ -147,14 +147,23 @@ def _fit(model, data, method, sigma_pos_mm=None, sigma_rot_rad=None, keep_iterat
 
 
 def run_paper_sim(cfg: PaperSimConfig | None = None, progress: bool = False) -> dict:
-    """Run the study; returns a JSON-ready dict (see :func:`write_outputs`)."""
+    """Run the study; returns a JSON-ready dict (see :func:`write_outputs`).
+
+    Runs with single-threaded BLAS (every matrix of the study is small; see
+    :mod:`calib.identify._threads`)."""
+    from .identify._threads import blas_threads
+
+    with blas_threads(1):
+        return _run(cfg or PaperSimConfig(), progress)
+
+
+def _run(cfg: PaperSimConfig, progress: bool) -> dict:
     from synthetic_images.truth import paper12_truth
 
     from .calibration import build_model, position_errors_mm
     from .identify import available_methods
     from .robot import paper12_robot
 
-    cfg = cfg or PaperSimConfig()
     unknown = [m for m in (*cfg.methods, *cfg.noisy_methods) if m not in available_methods()]
     if unknown:
         from .errors import InputError

@@ -82,7 +82,7 @@ def solve_default(problem, x0, *, max_iter=100, xtol=1e-12, ftol=1e-15, mtol=1e-
     for n_iter in range(1, max_iter + 1):  # noqa: B007 (kept after the loop)
         dec = decompose(lin, rcond, problem=problem, p=x, route=route)
         routes.add(dec.route)
-        s_max2 = float(dec.s[0] ** 2) if dec.s.size else 1.0
+        s_max2 = dec.s_max2
         xs_norm = float(np.linalg.norm(x * dec.D))
         at_minimum = False
         while True:

@@ -94,12 +94,14 @@ def analyse(J: np.ndarray, r: np.ndarray, names, noise_known: bool = False) -> I
     With ``noise_known`` the sigmas used for whitening are taken as true; otherwise the
     standard deviations are scaled by the residual's ``sqrt(chi^2 / dof)``.
     """
+    from ._threads import for_size
     from .problem import Linearisation
 
     J = np.asarray(J, dtype=float)
     r = np.asarray(r, dtype=float)
-    return analyse_linearisation(Linearisation(r=r, N=J.T @ J, g=J.T @ r, J=J), names,
-                                 noise_known)
+    with for_size(*J.shape):
+        return analyse_linearisation(Linearisation(r=r, N=J.T @ J, g=J.T @ r, J=J), names,
+                                     noise_known)
 
 
 def analyse_linearisation(lin, names, noise_known: bool = False, problem=None, p=None,
@@ -110,33 +112,36 @@ def analyse_linearisation(lin, names, noise_known: bool = False, problem=None, p
     factor, recomputed through ``problem`` at ``p`` when the Jacobian was not kept)."""
     m = lin.r.size
     dec = decomposition or decompose(lin, RANK_RTOL, problem=problem, p=p)
-    D, s, Vt = dec.D, dec.s, dec.Vt
+    D, s = dec.D, dec.s
     P = D.size
     s_max = s[0] if s.size else 0.0
     rank = dec.rank
     cond = dec.condition_number
     combos = []
-    for i in range(P - 1, -1, -1):
-        rel = s[i] / s_max if s_max > 0 else 0.0
-        if rel >= WEAK_RTOL:
-            break
-        v = Vt[i] / D  # direction in unscaled parameters
-        v = v / np.max(np.abs(v))
-        order = np.argsort(-np.abs(Vt[i]))
-        terms = [(float(v[j]), names[j]) for j in order if abs(Vt[i][j]) > 0.1][:8]
-        combos.append((float(rel), terms))
+    if s.size and s_max > 0 and s[-1] < WEAK_RTOL * s_max:
+        if dec.route == "svd":
+            Vt = dec.Vt
+        else:  # weak but positive definite: eigenvectors of the scaled normal matrix
+            lam, V = np.linalg.eigh(dec.Ns)
+            Vt = V[:, ::-1].T
+        for i in range(P - 1, -1, -1):
+            rel = s[i] / s_max
+            if rel >= WEAK_RTOL:
+                break
+            v = Vt[i] / D  # direction in unscaled parameters
+            v = v / np.max(np.abs(v))
+            order = np.argsort(-np.abs(Vt[i]))
+            terms = [(float(v[j]), names[j]) for j in order if abs(Vt[i][j]) > 0.1][:8]
+            combos.append((float(rel), terms))
     dof = max(m - rank, 1)
     chi2 = float(lin.r @ lin.r)
     noise_scale = float(np.sqrt(chi2 / dof))
-    inv_s2 = np.zeros_like(s)
-    keep = dec.keep
-    inv_s2[keep] = 1.0 / s[keep] ** 2
-    var_scaled = np.einsum("ij,i,ij->j", Vt, inv_s2, Vt)
-    std = np.sqrt(var_scaled) / D
+    cov_scaled = dec.covariance_scaled()
+    std = np.sqrt(np.clip(np.diag(cov_scaled), 0.0, None)) / D
     if not noise_known:
         std = std * noise_scale
     if rank < P:
-        null = Vt[~keep]
+        null = dec.Vt[~dec.keep]
         touched = np.max(np.abs(null), axis=0) > 1e-6
         std = np.where(touched, np.inf, std)
     return Identifiability(
@@ -148,7 +153,7 @@ def analyse_linearisation(lin, names, noise_known: bool = False, problem=None, p
         std=std,
         noise_scale=noise_scale,
         std_from="given noise" if noise_known else "residual",
-        covariance_factor=(Vt, inv_s2, D),
+        covariance_factor=(cov_scaled, D),
     )
 
 
@@ -157,8 +162,8 @@ def parameter_covariance(ident: Identifiability) -> np.ndarray:
     noise assumption as ``ident.std``; rank-deficient directions are left out."""
     if ident.covariance_factor is None:
         raise ValueError("this report carries no covariance (loaded from a file?)")
-    Vt, inv_s2, D = ident.covariance_factor
-    C = (Vt.T * inv_s2) @ Vt / np.outer(D, D)
+    cov_scaled, D = ident.covariance_factor
+    C = cov_scaled / np.outer(D, D)
     if ident.std_from == "residual":
         C = C * ident.noise_scale**2
     return C

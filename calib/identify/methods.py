@@ -6,15 +6,28 @@ A method is a function ``solve(problem, x0, **options) -> SolverResult``; regist
 
 from __future__ import annotations
 
+import functools
+
 from ..errors import InputError
+from ._threads import for_size
 
 _METHODS: dict = {}
 _SUMMARIES: dict = {}
 
 
 def register_method(name: str, summary: str = ""):
+    """Register ``solve(problem, x0, **options)`` under ``name``.
+
+    The registered callable runs the method with single-threaded BLAS on small problems
+    (see :mod:`calib.identify._threads`); the function itself is returned unchanged.
+    """
     def deco(fn):
-        _METHODS[name] = fn
+        @functools.wraps(fn)
+        def run(problem, x0, **options):
+            with for_size(getattr(problem, "n_obs", 0), getattr(problem, "n_params", 0)):
+                return fn(problem, x0, **options)
+
+        _METHODS[name] = run
         _SUMMARIES[name] = summary or (fn.__doc__ or "").strip().split("\n")[0]
         return fn
 

@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 
+from ..errors import InputError
 from .default import record
 from .linalg import RANK_RTOL, decompose
 from .methods import register_method
@@ -52,7 +53,7 @@ PRESETS = {
 def _triple(v, name) -> np.ndarray:
     a = np.broadcast_to(np.asarray(v, dtype=float), (3,)).copy()
     if not np.all(np.isfinite(a)) or np.any(a <= 0):
-        raise ValueError(f"{name} must be positive, got {v!r}")
+        raise InputError(f"method 'adaptive': {name} must be positive, got {v!r}")
     return a
 
 
@@ -102,6 +103,9 @@ def solve_adaptive(problem, x0, *, preset="simulation", w=None, mu=None, sigma=N
     ``history[i].weights`` holds (w1, w2, w3) of each step; ``extra`` lists the iterations
     where weights were reduced and where runs restarted.
     """
+    if preset is not None and preset not in PRESETS:
+        raise InputError(f"method 'adaptive': unknown preset '{preset}' "
+                         f"(available: {', '.join(PRESETS)})")
     cfg = dict(PRESETS[preset]) if preset is not None else dict(PRESETS["simulation"])
     for key, val in (("w", w), ("mu", mu), ("sigma", sigma), ("eps_U", eps_U),
                      ("eps_I", eps_I), ("eps_w", eps_w)):
@@ -114,7 +118,8 @@ def solve_adaptive(problem, x0, *, preset="simulation", w=None, mu=None, sigma=N
     epsU = float(cfg["eps_U"])
     epsI = int(cfg["eps_I"])
     if restart_from not in ("start", "current"):
-        raise ValueError(f"restart_from must be 'start' or 'current', got {restart_from!r}")
+        raise InputError(f"method 'adaptive': restart_from must be 'start' or 'current', "
+                         f"got {restart_from!r}")
     t0 = time.perf_counter()
     gidx = group_index(problem)
     P = problem.n_params
@@ -169,6 +174,8 @@ def solve_adaptive(problem, x0, *, preset="simulation", w=None, mu=None, sigma=N
         if not finite:
             rec = record(problem, lin.r, norm, t0, weights=wts, accepted=False)
             history.append(rec)
+            if callback is not None:
+                callback(rec, x)
             continue
         x_new = x + wts[gidx] * dU
         lin_new = problem.linearise(x_new)
@@ -304,8 +311,8 @@ def solve_lm(problem, x0, *, tau=1e-3, max_iter=200, xtol=1e-12, gtol=1e-12, fto
     n_iter = 0
     for n_iter in range(1, max_iter + 1):  # noqa: B007 (kept after the loop)
         dec = decompose(lin, rcond, problem=problem, p=x)
-        grad_inf = float(np.max(np.abs(dec.Vt.T @ (dec.s * dec.h)))) if dec.s.size else 0.0
-        if grad_inf <= gtol * max(np.sqrt(2.0 * lin.cost), 1e-300) * dec.s[0]:
+        grad_inf = float(np.max(np.abs(dec.gradient))) if dec.D.size else 0.0
+        if grad_inf <= gtol * max(np.sqrt(2.0 * lin.cost), 1e-300) * np.sqrt(dec.s_max2):
             converged, message = True, "gradient below tolerance"
             n_iter -= 1
             break
