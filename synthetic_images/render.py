@@ -451,9 +451,14 @@ def _quadrant_fractions(dx, ax, bx, dy, ay, by):
 
 
 def _apply_h(M, x, y):
-    """Projective map M (3x3) of points (x, y) -> (cx, cy)."""
+    """Projective map M (3x3) of ideal pixels (x, y) -> cell coordinates (cx, cy); rays that
+    meet the marker plane behind the camera (w <= 0, near an edge-on plate) map far outside."""
     w = M[2, 0] * x + M[2, 1] * y + M[2, 2]
-    return (M[0, 0] * x + M[0, 1] * y + M[0, 2]) / w, (M[1, 0] * x + M[1, 1] * y + M[1, 2]) / w
+    ok = w > 0
+    w = np.where(ok, w, 1.0)
+    cx = np.where(ok, (M[0, 0] * x + M[0, 1] * y + M[0, 2]) / w, -1e9)
+    cy = np.where(ok, (M[1, 0] * x + M[1, 1] * y + M[1, 2]) / w, -1e9)
+    return cx, cy
 
 
 def _plate_coverage(camera: Camera, tex: MarkerTexture, T_c_m: np.ndarray, u0: int, v0: int,
