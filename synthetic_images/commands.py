@@ -38,6 +38,18 @@ def _value(text: str):
     return text
 
 
+def hidden_effects_text() -> str:
+    """One line per registered hidden effect: name and description."""
+    from .truth import HIDDEN_EFFECTS
+
+    try:
+        from . import planted  # noqa: F401
+    except ImportError:
+        pass
+    lines = [f"  {n:<14s} {c.description}" for n, c in sorted(HIDDEN_EFFECTS.items())]
+    return "hidden effects (--hidden NAME:key=value):\n" + ("\n".join(lines) or "  none registered")
+
+
 def parse_hidden(spec: str):
     """``name`` or ``name:key=value:key=value`` (lists joined by ``+``) -> a HiddenEffect."""
     from calib.errors import InputError
@@ -76,6 +88,9 @@ def cmd_synth(args) -> int:
     from .visibility import design_configurations, visible_pool
     from .world import default_world
 
+    if args.hidden and "list" in args.hidden:
+        print(hidden_effects_text())
+        return 0
     if args.configs < 1:
         raise InputError(f"--configs must be at least 1, got {args.configs}")
     if args.frames < 1:
@@ -156,8 +171,9 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the world, design and noise")
     p.add_argument("--marker", choices=("aruco", "apriltag", "charuco"), default="aruco",
                    help="marker family")
-    p.add_argument("--hidden", action="append", metavar="NAME:KEY=VALUE",
-                   help="plant a hidden effect in the true arm (repeatable)")
+    p.add_argument("--hidden", action="extend", nargs="+", metavar="NAME:KEY=VALUE",
+                   help="plant hidden effects in the true arm (e.g. backlash:joint=3); "
+                   "`elastocal synth --hidden list` shows the names")
     p.add_argument("--design", choices=("detmax", "random"), default="detmax",
                    help="how the calibration configurations are chosen (among visible ones)")
     p.add_argument("--scale", type=float, default=1.0,
