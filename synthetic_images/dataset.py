@@ -181,7 +181,7 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
                   settings: RenderSettings | None = None, camera=None, seed: int = 0,
                   workers: int = 2, force: bool = False, progress: bool = True,
                   tracker: bool = True, jitter_roles=("marker-1",), extra: dict | None = None,
-                  check_space: bool = True) -> DatasetSummary:
+                  check_space: bool = True, render_validation: bool = True) -> DatasetSummary:
     """Render and write a dataset folder.
 
     world : :class:`synthetic_images.world.World`
@@ -196,6 +196,9 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
     force : replace a non-empty ``out_dir``; tracker : call
         ``synthetic_images.tracker.write_tracker_files(world, dataset_dir, rng)`` if present
     extra : more entries for dataset.json (e.g. the design summary)
+    render_validation : False writes validation_configs.csv and its truth but no images
+        (for evaluation on the true arm only; dataset.json says ``"validation_images":
+        false``)
     """
     t_start = time.perf_counter()
     out_dir = Path(out_dir)
@@ -228,7 +231,8 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
     _check_ids({"configs": configs, "validation": validation, "setup": setup})
     tables = [("configs", configs), ("validation", validation), ("setup", setup)]
     tables = [(w, t) for w, t in tables if t is not None and t.n > 0]
-    n_images = sum(t.n for _, t in tables) * frames
+    rendered_tables = {w for w, _ in tables if w != "validation" or render_validation}
+    n_images = sum(t.n for w, t in tables if w in rendered_tables) * frames
     if check_space:
         need = estimate_bytes(camera, n_images, settings)
         out_dir.parent.mkdir(parents=True, exist_ok=True)
@@ -264,7 +268,7 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
 
         # ---- poses, visibility, tasks
         tasks, truth_rows, vis_rows, not_rendered = [], [], [], {}
-        child_seeds = iter(seed_render.spawn(sum(t.n for _, t in tables)))
+        child_seeds = iter(seed_render.spawn(sum(t.n for _, t in tables)))  # fixed per row
         width = max(3, len(str(frames - 1)))
         for what, t in tables:
             T_0_8 = world.T_0_8(t)
@@ -280,6 +284,9 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
             j1, j2 = rep.column("marker-1"), rep.column("marker-2")
             truth_rows.append((what, t, T_0_8, T_0_8_seen))
             for i, c in enumerate(t.config):
+                task_seed = [int(x) for x in next(child_seeds).generate_state(4)]
+                if what not in rendered_tables:
+                    continue
                 poses = {}
                 if not rep.occluded[i, j1]:
                     poses[m1.id] = T_c_m1[i]
@@ -292,8 +299,7 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
                 tasks.append({
                     "config": c, "folder": str(tmp / "images" / c), "frames": frames,
                     "poses": {mid: T.tolist() for mid, T in poses.items()},
-                    "jitter_ids": jitter_ids, "name_width": width,
-                    "seed": [int(x) for x in next(child_seeds).generate_state(4)],
+                    "jitter_ids": jitter_ids, "name_width": width, "seed": task_seed,
                 })
 
         # ---- render
@@ -348,6 +354,7 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
         if validation is not None and validation.n:
             manifest["validation_configs"] = "validation_configs.csv"
             manifest["n_validation"] = validation.n
+            manifest["validation_images"] = bool(render_validation)
         if setup_file is not None:
             manifest["setup_configs"] = setup_file
         if tracker_written:

@@ -222,6 +222,14 @@ def test_summary_and_estimate(tmp_path):
     assert s.n_images == 3 and s.bytes_written > 0 and "1 configurations" in s.describe()
     assert sorted(p.name for p in (tmp_path / "one" / "images" / "only").iterdir()) == [
         "000.png", "001.png", "002.png"]
+    qv = visible_pool(world, 1, rng=3)
+    D.write_dataset(world, PoseTable(("only",), [1], q), tmp_path / "noval", frames=1,
+                    validation=PoseTable(("held",), [1], qv), render_validation=False,
+                    camera=cam, workers=1, progress=False, tracker=False)
+    man = json.loads((tmp_path / "noval" / "dataset.json").read_text())
+    assert man["validation_images"] is False
+    assert [p.name for p in (tmp_path / "noval" / "images").iterdir()] == ["only"]
+    assert read_pose_table(tmp_path / "noval" / "truth" / "validation_poses_true.csv").config == ("held",)
     est = D.estimate_bytes(cam, 3, RenderSettings())
     assert est > s.bytes_written
     assert Path(s.path) == tmp_path / "one"
