@@ -145,9 +145,9 @@ def cmd_synth(args) -> int:
     )
     if not args.quiet:
         print(summary.describe())
-        if summary.not_rendered:
-            print(f"{len(summary.not_rendered)} configurations have a marker that is not in the "
-                  f"pictures (see truth/visibility.csv)")
+        if summary.not_visible:
+            print(f"{len(summary.not_visible)} configurations have a marker that is out of view, "
+                  f"too tilted, too far or hidden by the arm (see truth/visibility.csv)")
     return 0
 
 

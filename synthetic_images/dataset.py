@@ -64,7 +64,7 @@ class DatasetSummary:
     bytes_written: int
     elapsed_s: float
     tracker_written: bool
-    not_rendered: dict = field(default_factory=dict)
+    not_visible: dict = field(default_factory=dict)
 
     def describe(self) -> str:
         rate = self.n_images / self.elapsed_s if self.elapsed_s > 0 else float("nan")
@@ -267,7 +267,7 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
             write_pose_table(tmp / "setup_configs.csv", setup, with_poses=False)
 
         # ---- poses, visibility, tasks
-        tasks, truth_rows, vis_rows, not_rendered = [], [], [], {}
+        tasks, truth_rows, vis_rows, not_visible = [], [], [], {}
         child_seeds = iter(seed_render.spawn(sum(t.n for _, t in tables)))  # fixed per row
         width = max(3, len(str(frames - 1)))
         for what, t in tables:
@@ -295,7 +295,7 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
                 missing = [rep.roles[j] + ": " + rep.reason(i, j) for j in (j1, j2)
                            if not rep.visible[i, j]]
                 if missing:
-                    not_rendered[c] = missing
+                    not_visible[c] = missing
                 tasks.append({
                     "config": c, "folder": str(tmp / "images" / c), "frames": frames,
                     "poses": {mid: T.tolist() for mid, T in poses.items()},
@@ -325,7 +325,7 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
             "render_camera": camera.to_dict(),
             "seed": seed,
             "T_c_m2": world.T_c_m2(),
-            "not_rendered": not_rendered,
+            "not_visible": not_visible,
         })
 
         # ---- tracker
@@ -366,7 +366,7 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
         path=out_dir, n_configs=configs.n, n_validation=0 if validation is None else validation.n,
         n_setup=0 if setup is None else setup.n, frames_per_config=frames,
         n_images=n_images, bytes_written=nbytes, elapsed_s=time.perf_counter() - t_start,
-        tracker_written=tracker_written, not_rendered=not_rendered,
+        tracker_written=tracker_written, not_visible=not_visible,
     )
 
 
