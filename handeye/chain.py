@@ -602,6 +602,7 @@ def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_
             A = Sy[Y["dual"], Y["dual"]]
             C = Sy[Y["dual"], Y["direct"]]
             W = (A - C) @ np.linalg.pinv(Sd)
+            consistency["combine_weight_W"] = W.tolist()
             wd = W @ d
             T_comb = base["dual"] @ se3.make_T(se3.exp_so3(wd[3:]), wd[:3])
             Jc = []

@@ -10,13 +10,14 @@ marker-1 for ``T_K_m1``); the JSON also gives 1-sigma per axis of the *parent* f
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from calib import se3
 from calib.errors import InputError
-from calib.fileio import atomic_write_json, read_json
+from calib.fileio import atomic_write_text, read_json, to_json
 
 __all__ = ["Estimate", "HandEyeResult", "HandEyeTransforms", "load_handeye", "pose_json"]
 
@@ -219,8 +220,8 @@ class HandEyeResult:
         }
 
     def save(self, path):
-        """Write handeye.json atomically."""
-        return atomic_write_json(path, self.to_json())
+        """Write handeye.json atomically (lists of numbers kept on one line)."""
+        return atomic_write_text(path, json_text(self.to_json()))
 
     # ------------------------------------------------------------------ text
     def summary(self) -> str:
@@ -286,6 +287,16 @@ class HandEyeResult:
         if not self.trusted:
             lines.append("NOT TRUSTED: " + "; ".join(self.untrusted_reasons))
         return "\n".join(lines)
+
+
+_NUM_LIST = re.compile(r"\[\s*(-?[\d.eE+-]+|null)(\s*,\s*(-?[\d.eE+-]+|null))*\s*\]")
+
+
+def json_text(obj) -> str:
+    """JSON of ``obj`` (indent 1) with every innermost list of numbers on one line."""
+    text = to_json(obj, indent=1)
+    return _NUM_LIST.sub(lambda m: re.sub(r"\s+", " ", m.group(0)).replace("[ ", "[")
+                         .replace(" ]", "]"), text) + "\n"
 
 
 def _v(x, fmt):

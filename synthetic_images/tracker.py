@@ -475,16 +475,25 @@ CAMERA_SIGMA_ROT_RAD = 5e-5
 
 def simulate_poses_cam(world, tables, rng=None, sigma_pos_mm=PAPER_CAMERA_SIGMA_MM,
                        sigma_rot_rad=CAMERA_SIGMA_ROT_RAD, bias_mm=(0.0, 0.0, 0.0),
+                       bias_sigma_mm: float = 0.005, bias_sigma_rad: float = 1e-5,
                        frames: int = 50, occlusion: bool = True) -> list[dict]:
     """Rows of a poses_cam.csv that stand in for ``elastocal vision`` (no images): the true
     camera-frame poses of marker-1 and marker-2 with Gaussian noise of ``sigma_pos_mm``
     (camera axes) and ``sigma_rot_rad`` (each camera-axis rotation), plus an optional
     constant camera-frame ``bias_mm``; markers not visible get an empty pose and a flag.
 
+    The vision's residual bias (which frame averaging does not remove) is drawn as
+    ``bias_sigma_mm`` / ``bias_sigma_rad`` per camera axis: once per configuration for
+    marker-1 (a new pose each time) and once for the static marker-2 (the same pixels in
+    every picture) -- the model that handeye's ``vision_floor`` assumes. The std columns
+    report the random part only, as a vision pipeline would.
+
     tables : list of PoseTables (configurations); returns dicts for
     ``handeye.poses_cam.write_poses_cam``.
     """
     rng = np.random.default_rng(rng)
+    b2_p = rng.normal(size=3) * bias_sigma_mm
+    b2_w = rng.normal(size=3) * bias_sigma_rad
     m1 = world.markers.by_role("marker-1")
     m2 = world.markers.by_role("marker-2")
     sp = np.asarray(sigma_pos_mm, float)
@@ -505,8 +514,13 @@ def simulate_poses_cam(world, tables, rng=None, sigma_pos_mm=PAPER_CAMERA_SIGMA_
             for m, T, ok in ((m1, T1[i], vis1[i]), (m2, world.T_c_m2(), vis2[i])):
                 row = {"config": c, "marker_id": m.id, "role": m.role, "frames_found": frames}
                 if ok:
-                    w = rng.normal(size=3) * sigma_rot_rad
-                    dp = rng.normal(size=3) * sp + np.asarray(bias_mm, float)
+                    if m is m1:
+                        bp = rng.normal(size=3) * bias_sigma_mm
+                        bw = rng.normal(size=3) * bias_sigma_rad
+                    else:
+                        bp, bw = b2_p, b2_w
+                    w = rng.normal(size=3) * sigma_rot_rad + bw
+                    dp = rng.normal(size=3) * sp + np.asarray(bias_mm, float) + bp
                     Tn = se3.make_T(se3.exp_so3(w) @ T[:3, :3], T[:3, 3] + dp)
                     row.update({"T_c_m": Tn, "frames_used": frames, "std_x_mm": sp[0],
                                 "std_y_mm": sp[1], "std_z_mm": sp[2],

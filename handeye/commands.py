@@ -1,0 +1,162 @@
+"""Subcommands of the hand-eye package: ``handeye`` and ``poses``."""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import sys
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+
+def _print(args, text: str) -> None:
+    if not getattr(args, "quiet", False):
+        print(text)
+
+
+def _common(p) -> None:
+    p.add_argument("--dataset", required=True, type=Path, help="dataset folder (docs/DATASET.md)")
+    p.add_argument("--poses-cam", type=Path, default=None,
+                   help="camera marker poses (elastocal vision); default: process the images")
+    p.add_argument("--force", action="store_true",
+                   help="write the result even when a check says it cannot be trusted")
+    p.add_argument("--vision-floor-mm", type=float, default=0.005,
+                   help="1-sigma floor added to every camera pose's position spread (bias)")
+    p.add_argument("--vision-floor-rad", type=float, default=1e-5,
+                   help="1-sigma floor added to every camera pose's rotation spread")
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "handeye", help="camera-to-base and marker-on-flange transforms from tracker data",
+        description="Fit the tracker touches (docs/TRACKER.md), find the joint axes, F_K and "
+        "T_K_m1, and T_c_0 by the dual-target transfer, directly from marker-2 and combined; "
+        "compare with the classic AX=XB / AX=ZB solvers. Writes a JSON file and prints a "
+        "summary. Nothing is written when a transform cannot be trusted (unless --force).")
+    _common(p)
+    p.add_argument("--out", required=True, type=Path, help="output file (handeye.json)")
+    p.add_argument("--method", default="combined", choices=("combined", "dual-target", "direct"),
+                   help="T_c_0 used downstream (default combined)")
+    p.add_argument("--axis-points", default="frame", choices=("frame", "origin"),
+                   help="fit joint axes to the arcs of the marker frame (default) or of its "
+                   "origin only (the paper's wording)")
+    p.add_argument("--min-arc-deg", type=float, default=30.0,
+                   help="shortest accepted arc of a joint sweep (deg)")
+    p.add_argument("--no-classic", action="store_true", help="skip the classic solvers")
+    p.set_defaults(func=cmd_handeye)
+
+    p = sub.add_parser(
+        "poses", help="camera poses to the base-frame pose table",
+        description="T_0_K = inv(T_c_0) T_c_m1 inv(T_K_m1) per configuration, with "
+        "sigma_pos_mm / sigma_rot_rad from the vision spread and the hand-eye uncertainty; "
+        "writes the pose table that 'elastocal calibrate' reads.")
+    _common(p)
+    p.add_argument("--handeye", type=Path, default=None,
+                   help="handeye.json (default: compute it from the dataset)")
+    p.add_argument("--configs", type=Path, default=None,
+                   help="configurations table (default: the dataset's configs.csv)")
+    p.add_argument("--out", required=True, type=Path, help="output pose table (CSV)")
+    p.add_argument("--no-sigma", action="store_true",
+                   help="leave the sigma_pos_mm / sigma_rot_rad columns out")
+    p.set_defaults(func=cmd_poses)
+
+
+@contextlib.contextmanager
+def _camera_poses(args, out: Path):
+    """Yield the poses_cam path: --poses-cam, or the images processed by vision into a
+    temporary file next to ``out`` (renamed to poses_cam.csv there on success)."""
+    from calib.errors import InputError
+
+    if args.poses_cam is not None:
+        yield args.poses_cam
+        return
+    try:
+        from vision.folder import process_dataset
+    except ImportError as e:
+        raise InputError("no --poses-cam given and the vision package is not available "
+                         f"({e}): run 'elastocal vision --dataset DIR --out poses_cam.csv' and "
+                         "pass --poses-cam") from None
+    if not (args.dataset / "images").is_dir():
+        raise InputError("no --poses-cam given and the dataset has no images/ folder",
+                         path=args.dataset)
+    log.info("no --poses-cam: processing the images of %s (elastocal vision)", args.dataset)
+    res = process_dataset(args.dataset, progress=not getattr(args, "quiet", False))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.parent / f".{out.name}.poses_cam.csv.tmp"
+    res.write(tmp)
+    try:
+        yield tmp
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+    final = out.parent / "poses_cam.csv"
+    os.replace(tmp, final)
+    log.info("camera poses written to %s", final)
+
+
+def _options(args, **kw):
+    from .chain import HandEyeOptions
+
+    return HandEyeOptions(force=args.force, vision_floor_mm=args.vision_floor_mm,
+                          vision_floor_rad=args.vision_floor_rad, **kw)
+
+
+def cmd_handeye(args) -> int:
+    from .chain import compute_handeye
+
+    opts = _options(args, method=args.method, axis_points=args.axis_points,
+                    min_arc_deg=args.min_arc_deg, classic=not args.no_classic)
+    with _camera_poses(args, args.out) as pc:
+        res = compute_handeye(args.dataset, pc, opts)
+        res.save(args.out)
+    _print(args, res.summary() + f"\nwrote {args.out}")
+    if not res.trusted:
+        print(f"warning: {args.out} was written with --force although: "
+              + "; ".join(res.untrusted_reasons), file=sys.stderr)
+    return 0
+
+
+def cmd_poses(args) -> int:
+    from calib.errors import InputError
+    from calib.posetable import read_pose_table, write_pose_table
+    from calib.robot import load_robot
+
+    from .chain import compute_handeye, dataset_files
+    from .posechain import pose_table
+    from .poses_cam import read_poses_cam
+    from .result import load_handeye
+
+    f = dataset_files(args.dataset)
+    robot = load_robot(f.robot)
+    markers = None
+    if f.markers.is_file():
+        from vision.markers import MarkerSet
+
+        markers = MarkerSet.load(f.markers)
+    configs = read_pose_table(args.configs or f.configs, k=robot.k, require_poses=False)
+    with _camera_poses(args, args.out) as pc:
+        poses_cam = read_poses_cam(pc, markers)
+        if args.handeye is not None:
+            he = load_handeye(args.handeye)
+            if not he.trusted and not args.force:
+                raise InputError("was written with --force and is marked not trusted; pass "
+                                 "--force to use it anyway", path=args.handeye)
+        else:
+            res = compute_handeye(args.dataset, poses_cam, _options(args, classic=False))
+            he = res.transforms()
+            _print(args, res.summary())
+        out = pose_table(configs, poses_cam, he, robot, args.vision_floor_mm,
+                         args.vision_floor_rad)
+        table = out.table
+        if args.no_sigma:
+            table = table.__class__(table.config, table.seq, table.q_rad, table.load_kg,
+                                    table.time_s, table.T_0_K, source=table.source)
+        write_pose_table(args.out, table)
+    _print(args, out.describe() + f"\nwrote {args.out}")
+    if out.excluded:
+        print(f"warning: {len(out.excluded)} configuration(s) without a marker-1 pose left out: "
+              + ", ".join(out.excluded), file=sys.stderr)
+    return 0
