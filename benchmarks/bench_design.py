@@ -41,13 +41,16 @@ def configs(q, load=0.0):
                      q_rad=q, load_kg=np.full(len(q), float(load)))
 
 
-def slogdet_time(P: int, reps: int = 5) -> float:
+def slogdet_time(P: int, reps: int = 9) -> float:
+    """Fastest of ``reps`` dense log-determinants of a P x P matrix (s)."""
     A = np.random.default_rng(0).standard_normal((P + 10, P))
     M = A.T @ A
-    t = time.perf_counter()
+    best = np.inf
     for _ in range(reps):
+        t = time.perf_counter()
         np.linalg.slogdet(M)
-    return (time.perf_counter() - t) / reps
+        best = min(best, time.perf_counter() - t)
+    return best
 
 
 def bench_detmax(pools, ks, n_fixed: int = 60):
@@ -63,7 +66,7 @@ def bench_detmax(pools, ks, n_fixed: int = 60):
         res = detmax(model, cand, n_fixed, rng=0, n_test=200)
         dt = time.perf_counter() - t
         # every add/remove step scores all N candidates: a naive method takes a log det each
-        steps = n_fixed + 2 * res.settings["excursions"] * 2
+        steps = res.settings["updates"]
         naive = steps * N * t_ld
         print(f"{N:6d} {dt:8.2f} {res.settings['excursions']:10d} {steps * N:11d} "
               f"{naive:12.1f} {naive / dt:8.0f}x")
@@ -78,7 +81,7 @@ def bench_detmax(pools, ks, n_fixed: int = 60):
         t = time.perf_counter()
         res = detmax(model, cand, n, rng=0, n_test=200)
         dt = time.perf_counter() - t
-        naive = (n + 4 * res.settings["excursions"]) * 2000 * slogdet_time(P, 2)
+        naive = res.settings["updates"] * 2000 * slogdet_time(P)
         print(f"{k:3d} {P:5d} {n:4d} {dt:8.2f} {naive:12.1f} {naive / dt:8.0f}x")
 
 

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve, solve_triangular
+from threadpoolctl import threadpool_limits
 
 from .errors import InputError
 from .identify.problem import DEFAULT_SIGMA_POS_MM, DEFAULT_SIGMA_ROT_RAD
@@ -426,6 +427,7 @@ class _Exchange:
         self.D = np.einsum("nip,njp->nij", A, A) / eps
         self.logdet = self.r * np.log(eps)
         self.n_updates = 0
+        self.total_updates = 0
 
     def copy_state(self):
         return (self.inside.copy(), self.Minv.copy(), self.D.copy(), self.logdet)
@@ -474,6 +476,7 @@ class _Exchange:
         self.logdet += float(ld)
         self.inside[x] = adding
         self.n_updates += 1
+        self.total_updates += 1
         if self.n_updates >= 300:
             self.refresh()
 
@@ -494,6 +497,78 @@ def _pool_basis(As: np.ndarray):
     ev, V = np.linalg.eigh(M)
     keep = ev > POOL_RTOL * ev[-1]
     return V[:, keep], int(keep.sum())
+
+
+def _run_exchange(ex, n, N, pool, q_all, init, max_iter, max_depth, progress, t0):
+    """Start design and excursions on ``ex``; returns (converged, message, it, history)."""
+    history: list[DesignStep] = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n, desc="DETMAX start", unit="point", leave=False)
+
+    # -- start design
+    if init is not None:
+        init = np.asarray(init, dtype=int).ravel()
+        pos = np.full(q_all.shape[0], -1)
+        pos[pool] = np.arange(N)
+        if init.size != n or np.any(init < 0) or np.any(init >= q_all.shape[0]):
+            raise InputError(f"init must hold {n} candidate indices")
+        if np.any(pos[init] < 0) or np.unique(init).size != n:
+            raise InputError("init has duplicates or candidates removed by the mask")
+        ex.inside[pos[init]] = True
+        ex.refresh()
+        start = "given start"
+    else:
+        for _ in range(n):
+            ex.step(adding=True)
+            if bar is not None:
+                bar.update(1)
+        ex.refresh()
+        start = "greedy start"
+    if bar is not None:
+        bar.close()
+        bar = tqdm(desc="DETMAX excursions", unit="excursion", leave=False)
+    history.append(DesignStep(0, ex.logdet, start, time.perf_counter() - t0))
+
+    # -- excursions
+    tol = 1e-9 * max(1.0, abs(ex.logdet))
+    it, depth, converged = 0, 1, False
+    message = f"stopped after {max_iter} excursions"
+    while it < max_iter:
+        improved = False
+        for up in (True, False):
+            state = ex.copy_state()
+            best = ex.logdet
+            try:
+                for _ in range(depth):
+                    ex.step(adding=up)
+                for _ in range(depth):
+                    ex.step(adding=not up)
+            except np.linalg.LinAlgError:
+                ex.restore(state)
+                continue
+            it += 1
+            if bar is not None:
+                bar.update(1)
+            if ex.inside.sum() == n and ex.logdet > best + tol:
+                improved = True
+                history.append(DesignStep(it, ex.logdet, f"excursion {'+' if up else '-'}{depth}",
+                                          time.perf_counter() - t0))
+                break
+            ex.restore(state)
+        if improved:
+            depth = 1
+        elif depth < max_depth:
+            depth += 1
+        else:
+            converged = True
+            message = f"no excursion up to depth {max_depth} improves log det"
+            break
+    if bar is not None:
+        bar.close()
+    return converged, message, it, history
 
 
 def detmax(
@@ -569,73 +644,12 @@ def detmax(
         )
     Ar = As @ V if r < P else As
     ex = _Exchange(Ar, REG_EPS)
-    history: list[DesignStep] = []
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=n, desc="DETMAX start", unit="point", leave=False)
-
-    # -- start design
-    if init is not None:
-        init = np.asarray(init, dtype=int).ravel()
-        pos = np.full(q_all.shape[0], -1)
-        pos[pool] = np.arange(N)
-        if init.size != n or np.any(init < 0) or np.any(init >= q_all.shape[0]):
-            raise InputError(f"init must hold {n} candidate indices")
-        if np.any(pos[init] < 0) or np.unique(init).size != n:
-            raise InputError("init has duplicates or candidates removed by the mask")
-        ex.inside[pos[init]] = True
-        ex.refresh()
-        start = "given start"
-    else:
-        for _ in range(n):
-            ex.step(adding=True)
-            if bar is not None:
-                bar.update(1)
-        ex.refresh()
-        start = "greedy start"
-    if bar is not None:
-        bar.close()
-        bar = tqdm(desc="DETMAX excursions", unit="excursion", leave=False)
-    history.append(DesignStep(0, ex.logdet, start, time.perf_counter() - t0))
-
-    # -- excursions
-    tol = 1e-9 * max(1.0, abs(ex.logdet))
-    it, depth, converged = 0, 1, False
-    message = f"stopped after {max_iter} excursions"
-    while it < max_iter:
-        improved = False
-        for up in (True, False):
-            state = ex.copy_state()
-            best = ex.logdet
-            try:
-                for _ in range(depth):
-                    ex.step(adding=up)
-                for _ in range(depth):
-                    ex.step(adding=not up)
-            except np.linalg.LinAlgError:
-                ex.restore(state)
-                continue
-            it += 1
-            if bar is not None:
-                bar.update(1)
-            if ex.inside.sum() == n and ex.logdet > best + tol:
-                improved = True
-                history.append(DesignStep(it, ex.logdet, f"excursion {'+' if up else '-'}{depth}",
-                                          time.perf_counter() - t0))
-                break
-            ex.restore(state)
-        if improved:
-            depth = 1
-        elif depth < max_depth:
-            depth += 1
-        else:
-            converged = True
-            message = f"no excursion up to depth {max_depth} improves log det"
-            break
-    if bar is not None:
-        bar.close()
+    # the exchange steps are many small, memory-bound products: one BLAS thread is as fast
+    # and does not collapse when the machine is shared (measured 2.7 s vs 7-9 s on 2 busy
+    # cores for k=12, pool 3000)
+    with threadpool_limits(limits=1, user_api="blas"):
+        converged, message, it, history = _run_exchange(ex, n, N, pool, q_all, init,
+                                                        max_iter, max_depth, progress, t0)
     chosen = np.flatnonzero(ex.inside)
     A_chosen = A[chosen]
     ld = information_logdet(A_chosen, col)
@@ -663,7 +677,8 @@ def detmax(
         sigma_pos_mm=sp,
         sigma_rot_rad=sr,
         settings={"max_depth": max_depth, "max_iter": max_iter, "pool_rank": r,
-                  "excursions": it, "load_kg": float(load_kg)},
+                  "excursions": it, "updates": ex.total_updates,
+                  "load_kg": float(load_kg)},
     )
 
 
