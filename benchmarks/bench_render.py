@@ -103,7 +103,10 @@ def main(argv=None):
                 print(f"  {name:<48s} {t * 1000:8.1f} ms   {t / t_read:5.2f} x PNG read")
         print(f"  PNG size {size / 1e6:.1f} MB (stored: {(tmp / 'stored.png').stat().st_size / 1e6:.1f} MB)")
         print(f"  regions rendered: {[p[2].shape for p in scene.patches]}")
-        print(f"  3000 frames (60 x 50) on 2 cores: render + write ~ {3000 * total / 2 / 60:.1f} min")
+        per_frame_ds = t_expose + t_png + t_scene / 50  # a still arm: one scene per configuration
+        print(f"  in a dataset (scene once per configuration of 50 frames): {per_frame_ds * 1000:.0f} ms "
+              f"per frame = {per_frame_ds / t_read:.2f} x PNG read; 3000 frames (60 x 50) on 2 "
+              f"cores ~ {3000 * per_frame_ds / 2 / 60:.1f} min")
         if args.dataset:
             from synthetic_images.dataset import write_dataset
 
