@@ -736,12 +736,14 @@ def _sigma_dn(E: np.ndarray, settings: RenderSettings) -> np.ndarray:
     return sig
 
 
-def _quantise(dn: np.ndarray, settings: RenderSettings) -> np.ndarray:
-    """Round to nearest and saturate to the code range (``dn`` is overwritten)."""
+def _quantise(dn: np.ndarray, settings: RenderSettings, clip_low: bool = True) -> np.ndarray:
+    """Round to nearest and saturate to the code range (``dn`` may be overwritten).
+    ``clip_low=False`` when no value can be negative (saves a pass over the frame)."""
     import cv2
 
     if settings.bit_depth == 8:
-        cv2.max(dn, 0.0, dst=dn)  # convertScaleAbs takes |x|: clip negatives first
+        if clip_low:  # convertScaleAbs takes |x|: clip negatives first
+            cv2.max(dn, 0.0, dst=dn)
         return cv2.convertScaleAbs(dn)
     dn += np.float32(0.5)
     np.clip(dn, 0.0, settings.max_dn + 0.999, out=dn)
@@ -760,7 +762,9 @@ def _bg_dn_cached(width, height, fx, cx, cy, settings):
     sig = _sigma_dn(E, settings)
     dn.setflags(write=False)
     sig.setflags(write=False)
-    return dn, sig
+    # can noise make a background value negative (then the frame needs clipping)?
+    may_go_negative = bool(np.min(dn - 12.0 * sig) < 0.0)
+    return dn, sig, may_go_negative
 
 
 def expose(camera: Camera, scene: Scene, rng, settings: RenderSettings) -> np.ndarray:
@@ -769,23 +773,25 @@ def expose(camera: Camera, scene: Scene, rng, settings: RenderSettings) -> np.nd
     Gaussian generator; ``settings.noise=False`` or ``rng=None`` gives the noise-free image)."""
     import cv2
 
-    bg_dn, bg_sig = _bg_dn_and_sigma(camera, settings)
+    bg_dn, bg_sig, may_go_negative = _bg_dn_and_sigma(camera, settings)
     noisy = settings.noise and rng is not None
+    roi = []
     if noisy:
         _seed_cv_rng(rng)
         z = np.empty((camera.height, camera.width), np.float32)
         cv2.randn(z, 0.0, 1.0)
-        roi = [(u0, v0, _expose_array(E, z[v0:v0 + E.shape[0], u0:u0 + E.shape[1]], settings))
-               for u0, v0, E in scene.patches]
-        cv2.multiply(z, bg_sig, dst=z)
-        cv2.add(z, bg_dn, dst=z)
-        frame = z
+        for u0, v0, E in scene.patches:
+            dn = _expose_array(E, z[v0:v0 + E.shape[0], u0:u0 + E.shape[1]], settings)
+            roi.append((u0, v0, np.maximum(dn, 0.0, out=dn)))
+        frame = np.array(bg_dn)
+        cv2.accumulateProduct(z, bg_sig, frame)  # frame = bg + sigma * z in one pass
     else:
         roi = [(u0, v0, _expose_array(E, None, settings)) for u0, v0, E in scene.patches]
         frame = np.array(bg_dn)
+        may_go_negative = False
     for u0, v0, dn in roi:
         frame[v0:v0 + dn.shape[0], u0:u0 + dn.shape[1]] = dn
-    return _quantise(frame, settings)
+    return _quantise(frame, settings, clip_low=may_go_negative)
 
 
 def _poses(T_c_m: dict, rng, settings: RenderSettings, jitter: bool) -> dict:

@@ -202,6 +202,17 @@ def test_noise_statistics_and_independence():
     assert np.all(clean == round(G * 255))
 
 
+def test_dark_frame_is_clipped_not_folded():
+    cam = _pinhole(300)
+    s = R.RenderSettings(**{**FLAT, "background_level": 0.0}, read_noise_e=200.0)
+    T = se3.make_T(se3.rot_x(np.pi), [1e5, 0.0, 400.0])
+    img = R.render_frame(cam, MS, {1: T}, np.random.default_rng(2), s)
+    sigma = 200.0 * 255 / 12000
+    from scipy.stats import norm
+
+    assert np.mean(img == 0) == pytest.approx(norm.cdf(0.5 / sigma), abs=0.01)  # not |x|
+
+
 def test_sixteen_bits_and_vignetting():
     cam = _pinhole(400)
     s16 = R.RenderSettings(**{**FLAT, "vignetting": 0.3}, bit_depth=16, noise=False)
