@@ -130,6 +130,7 @@ class RenderSettings:
             (self.supersampling >= 1, "supersampling must be >= 1"),
             (self.quiet_zone_cells >= 0, "quiet_zone_cells must be >= 0"),
             (0 <= self.png_compression <= 9, "png_compression must be 0..9"),
+            (self.white_level > self.black_level, "white_level must be above black_level"),
         ]
         for level in ("white_level", "black_level", "background_level"):
             v = getattr(self, level)
