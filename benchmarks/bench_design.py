@@ -90,8 +90,9 @@ def _scipy_ik(robot, T_target, q0):
         e = se3.pose_error(robot.fk(q[None])[0], T_target)
         return np.r_[e[:3], 100.0 * e[3:]]
 
-    r = least_squares(fun, q0, bounds=(robot.min_rad, robot.max_rad), xtol=1e-14, ftol=1e-14,
-                      gtol=1e-14)
+    # tolerances that reach about 1e-9 mm, like solve_ik's
+    r = least_squares(fun, q0, bounds=(robot.min_rad, robot.max_rad), xtol=1e-12, ftol=1e-12,
+                      gtol=1e-12)
     return r.x
 
 

@@ -27,6 +27,7 @@ the depth starts again at 1.
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from dataclasses import dataclass, field
@@ -359,6 +360,20 @@ def _check_candidates(model, candidates_q):
 
 
 # ------------------------------------------------------------------------ accuracy
+def _one_blas_thread(func):
+    """Run ``func`` with one BLAS thread: its products are mostly small and memory-bound,
+    so one thread is as fast, and it does not collapse when the machine is shared
+    (measured for DETMAX, k=12, pool 3000: 2.7 s vs 7-9 s on 2 busy cores)."""
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        with threadpool_limits(limits=1, user_api="blas"):
+            return func(*args, **kwargs)
+
+    return wrapper
+
+
+@_one_blas_thread
 def predict_accuracy(model, q_design, p=None, sigma_pos_mm=None, sigma_rot_rad=None,
                      test_q=None, n_test: int = 1000, rng=None, load_kg: float = 0.0,
                      n_mc: int = 64, _A=None) -> DesignAccuracy:
@@ -571,6 +586,7 @@ def _run_exchange(ex, n, N, pool, q_all, init, max_iter, max_depth, progress, t0
     return converged, message, it, history
 
 
+@_one_blas_thread
 def detmax(
     model,
     candidates_q,
@@ -644,12 +660,8 @@ def detmax(
         )
     Ar = As @ V if r < P else As
     ex = _Exchange(Ar, REG_EPS)
-    # the exchange steps are many small, memory-bound products: one BLAS thread is as fast
-    # and does not collapse when the machine is shared (measured 2.7 s vs 7-9 s on 2 busy
-    # cores for k=12, pool 3000)
-    with threadpool_limits(limits=1, user_api="blas"):
-        converged, message, it, history = _run_exchange(ex, n, N, pool, q_all, init,
-                                                        max_iter, max_depth, progress, t0)
+    converged, message, it, history = _run_exchange(ex, n, N, pool, q_all, init, max_iter,
+                                                    max_depth, progress, t0)
     chosen = np.flatnonzero(ex.inside)
     A_chosen = A[chosen]
     ld = information_logdet(A_chosen, col)
@@ -682,6 +694,7 @@ def detmax(
     )
 
 
+@_one_blas_thread
 def random_design(model, candidates_q, n: int, rng=None, p=None, sigma_pos_mm=None,
                   sigma_rot_rad=None, mask=None, load_kg: float = 0.0, test_q=None,
                   n_test: int = 1000, column_scale=None, order: bool = True) -> DesignResult:
