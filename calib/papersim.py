@@ -188,7 +188,7 @@ def _run(cfg: PaperSimConfig, progress: bool) -> dict:
         from tqdm import tqdm
 
         n_steps = len(cfg.methods) + (len(cfg.noisy_configs) if cfg.noisy else 0) + 1
-        bar = tqdm(total=n_steps, desc="paper-sim", unit="step", leave=False)
+        bar = tqdm(total=n_steps, desc="paper-sim", unit="step", leave=False, disable=None)
 
     def tick(what):
         if bar is not None:

@@ -237,3 +237,22 @@ def test_iterative_reports_divergence_honestly():
     assert np.all(np.isfinite(res.params))
     if not res.converged:
         assert "diverged" in res.message or "max_iter" in res.message
+
+
+def test_default_robust_where_plain_iteration_diverges():
+    """Errors 40x Table 3's (d_alpha, z0 up to 0.4 rad, lengths 80 mm): plain full-step
+    iteration (M2) diverges and says so; the default (damped) still finds the truth."""
+    robot = paper12_robot()
+    truth = random_truth(robot, rng=1, d_alpha_rad=0.4, d_length_mm=80.0, z0_rad=0.4,
+                         elastic_rad=0.08)
+    rng = np.random.default_rng(1)
+    data = truth.pose_table(_table(robot.random_configurations(80, rng)))
+    model = build_model(robot).bind(data)
+    tv = np.array([truth.named_parameters()[n] for n in model.param_names])
+    m2 = get_method("iterative")(Problem(model, data), model.zeros(), max_iter=50)
+    assert not m2.converged and "diverged" in m2.message
+    assert np.all(np.isfinite(m2.params))
+    res = get_method("default")(Problem(model, data), model.zeros())
+    assert res.converged
+    assert np.max(np.abs(res.params - tv) / np.abs(tv)) < 1e-6
+    assert any(h.damping > 0 for h in res.history)

@@ -53,7 +53,7 @@ def scaled_svd_step(J, r, rcond=RANK_RTOL, damping=0.0):
 
 
 @register_method("default", summary="scaled rank-revealing Gauss-Newton with adaptive damping")
-def solve_default(problem, x0, *, max_iter=100, xtol=1e-12, ftol=1e-15, mtol=1e-8,
+def solve_default(problem, x0, *, max_iter=100, xtol=1e-12, ftol=1e-15, mtol=1e-6,
                   rcond=RANK_RTOL, chunk_mb=None, route="auto", callback=None):
     """Identify by scaled, truncated Gauss-Newton with adaptive LM damping.
 
