@@ -32,7 +32,7 @@ def register(sub) -> None:
                    help="corner refinement (edges: unbiased; subpix: plain cv2.aruco, biased)")
     p.add_argument("--downscale", type=int, default=None,
                    help="reduction of the coarse detection pass (default: automatic)")
-    p.add_argument("--column-step", type=int, default=1,
+    p.add_argument("--column-step", type=int, default=2,
                    help="use every n-th pixel line along the edges (faster, noisier)")
     p.add_argument("--strict", action="store_true",
                    help="exit with status 1 when anything was skipped or flagged")

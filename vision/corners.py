@@ -198,7 +198,7 @@ def _fit_levels(wins: list[_Window], centre, scale):
         N = A.T @ A
         coef = np.linalg.solve(N, A.T @ v)
         r = v - A @ coef
-        mad = 1.4826 * np.median(np.abs(r))
+        mad = 1.4826 * np.median(np.abs(r[:: max(1, len(r) // 4000)]))  # a subsample is enough
         keep = np.abs(r) <= max(6.0 * mad, 1e-6)
         if not keep.all():  # one refit without outliers (dust, a data bit in the window)
             A, v = A[keep], v[keep]

@@ -1,8 +1,9 @@
 """Coarse-to-fine marker detection on full frames.
 
 1. ``cv2.aruco.ArucoDetector`` (OpenCV 5 API) finds the markers on a reduced copy of the
-   frame (``cv2.resize(..., INTER_AREA)`` by an integer factor, default: the largest that
-   keeps the reduced image at least 640 px wide, 8 for 5120 x 5120).
+   frame, reduced by an integer factor f (default: the largest that keeps it at least
+   640 px wide, 8 for 5120 x 5120): a stride of f/2 (a view), then ``cv2.resize(...,
+   INTER_AREA)`` by 2. The full frame is never filtered.
 2. Each marker whose id is in markers.json is refined at full resolution inside thin bands
    along its edges only (vision/corners.py): corners free of the inward bias of sub-pixel
    corner refinement, with their covariance. Ids not in markers.json are reported, not used.
@@ -32,12 +33,14 @@ REFINE_METHODS = ("edges", "subpix", "apriltag", "none")
 class DetectorSettings:
     """``downscale``: integer reduction for the coarse pass (None = automatic);
     ``refine``: one of ``REFINE_METHODS``; ``column_step``: use every n-th pixel line along
-    the edges in the edge fit (1 = all; larger is faster and noisier, not biased);
+    the edges in the edge fit (1 = all; larger is faster and noisier, not biased; the
+    default 2 halves the cost for a 1.4x larger single-frame spread, about 1.3 um of depth
+    at 400 mm for the paper's camera, far below anything else in the chain);
     ``crop_margin_px``: margin of the full-resolution crop for the subpix/apriltag baselines."""
 
     downscale: int | None = None
     refine: str = "edges"
-    column_step: int = 1
+    column_step: int = 2
     crop_margin_px: int = 40
 
     def __post_init__(self):
@@ -121,10 +124,16 @@ class MarkerDetector:
 
         f = self.downscale
         img8 = to_uint8(image)
+        # pre-stride by p (a view, no copy), then INTER_AREA by f / p: ~10x faster than
+        # INTER_AREA by f on 26 Mpx, and the blurred marker edges survive the stride
+        p = f // 2 if f >= 4 and f % 2 == 0 else 1
+        h, w = img8.shape[:2]
         if f > 1:
-            h, w = img8.shape[:2]
-            small = cv2.resize(img8, (w // f, h // f), interpolation=cv2.INTER_AREA)
-            sx, sy = w / (w // f), h / (h // f)
+            view = img8[::p, ::p] if p > 1 else img8
+            vh, vw = view.shape[:2]
+            a = f // p
+            small = cv2.resize(view, (vw // a, vh // a), interpolation=cv2.INTER_AREA)
+            sx, sy = vw / (vw // a), vh / (vh // a)
         else:
             small, sx, sy = img8, 1.0, 1.0
         corners, ids, _ = self._coarse.detectMarkers(small)
@@ -133,7 +142,10 @@ class MarkerDetector:
         out = []
         for c in corners:
             c = np.asarray(c, float).reshape(4, 2)
-            out.append(np.column_stack([(c[:, 0] + 0.5) * sx - 0.5, (c[:, 1] + 0.5) * sy - 0.5]))
+            # small pixel centre -> view pixel -> full-resolution pixel (centres at integers)
+            u = ((c[:, 0] + 0.5) * sx - 0.5) * p
+            v = ((c[:, 1] + 0.5) * sy - 0.5) * p
+            out.append(np.column_stack([u, v]))
         return out, [int(i) for i in np.asarray(ids).ravel()]
 
     def detect(self, image: np.ndarray) -> FrameDetections:

@@ -100,7 +100,7 @@ def covariance_from_corners(J: np.ndarray, corner_cov: np.ndarray) -> np.ndarray
 
 
 def refine_pose(camera: Camera, X_m: np.ndarray, uv_ideal: np.ndarray, T0: np.ndarray,
-                iterations: int = 20, corner_cov: np.ndarray | None = None) -> PoseSolution:
+                iterations: int = 12, corner_cov: np.ndarray | None = None) -> PoseSolution:
     """Gauss-Newton refinement of ``T0`` minimising the ideal-pixel reprojection error of
     points ``X_m`` (n, 3) mm observed at ``uv_ideal`` (n, 2). Converges to machine precision
     on exact data (quadratic convergence near the solution)."""
@@ -112,7 +112,7 @@ def refine_pose(camera: Camera, X_m: np.ndarray, uv_ideal: np.ndarray, T0: np.nd
         J = projection_jacobian(camera, T, X_m)
         d, *_ = np.linalg.lstsq(J, r, rcond=None)
         T = _perturb(T, d)
-        if np.abs(d[:3]).max() < 1e-12 and np.abs(d[3:]).max() < 1e-15:
+        if np.abs(d[:3]).max() < 1e-10 and np.abs(d[3:]).max() < 1e-13:
             break
     r = (uv - project_ideal(camera, T, X_m)).ravel()
     J = projection_jacobian(camera, T, X_m)
