@@ -9,7 +9,8 @@ Stages (one core, OpenCV limited to one thread, as a dataset worker runs):
   png     : cv2.imwrite with the dataset's settings (level 1, SUB filter, Huffman only)
 and, in the same run, the floors: cv2.imread of the written PNG, writing a noise-free
 frame (compresses to almost nothing), and a plain copy of the frame (memory bandwidth).
-Ratios to the PNG read time are printed so that load from other processes cancels out.
+Ratios to the PNG read time are printed so that load from other processes cancels out,
+and the CPU time of the work itself (time.process_time) next to the wall time.
 ``--dataset`` also times ``write_dataset`` end to end (4 configurations x frames) with
 1 and 2 workers.
 """
@@ -30,14 +31,20 @@ import numpy as np
 from synthetic_images import render as R
 from synthetic_images.world import default_world
 
+CPU: dict[str, float] = {}
+
 
 def _median_time(fn, n):
-    ts = []
+    """Median wall time (s) of ``fn`` and its result; the median CPU time of this process
+    goes to CPU[fn name] (on a shared machine CPU time is what the work itself costs)."""
+    ts, cs = [], []
     out = None
     for _ in range(n):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         out = fn()
         ts.append(time.perf_counter() - t0)
+        cs.append(time.process_time() - c0)
+    _median_time.last_cpu = statistics.median(cs)
     return statistics.median(ts), out
 
 
@@ -64,14 +71,19 @@ def main(argv=None):
     try:
         R.render_frame(cam, world.markers, poses, rng, s)  # warm caches (background)
         t_scene, scene = _median_time(lambda: R.render_scene(cam, world.markers, poses, s), n)
+        CPU["scene"] = _median_time.last_cpu
         z = np.empty((cam.height, cam.width), np.float32)
         t_noise, _ = _median_time(lambda: cv2.randn(z, 0.0, 1.0), n)
+        CPU["noise"] = _median_time.last_cpu
         t_expose, img = _median_time(lambda: R.expose(cam, scene, rng, s), n)
+        CPU["compose"] = max(_median_time.last_cpu - CPU["noise"], 0.0)
         t_compose = max(t_expose - t_noise, 0.0)
         path = tmp / "frame.png"
         t_png, _ = _median_time(lambda: R.write_png(path, img, s), n)
+        CPU["png"] = _median_time.last_cpu
         size = path.stat().st_size
         t_read, back = _median_time(lambda: cv2.imread(str(path), cv2.IMREAD_UNCHANGED), n)
+        CPU["read"] = _median_time.last_cpu
         assert np.array_equal(back, img)
         clean = R.expose(cam, scene, None, s)
         t_clean, _ = _median_time(lambda: R.write_png(tmp / "clean.png", clean, s), n)
@@ -96,17 +108,23 @@ def main(argv=None):
             ("PNG stored (level 0) write", t_png0),
             ("PNG stored (level 0) read", t_read0),
         ]
+        cpu_total = CPU["scene"] + CPU["noise"] + CPU["compose"] + CPU["png"]
+        cpu_of = {rows[0][0]: CPU["scene"], rows[1][0]: CPU["noise"], rows[2][0]: CPU["compose"],
+                  rows[3][0]: CPU["png"], rows[4][0]: cpu_total, rows[7][0]: CPU["read"]}
+        print(f"  {'':<48s} {'wall':>8s}      {'ratio':>5s}             {'CPU':>7s}")
         for name, t in rows:
             if t is None:
                 print(f"  {name}")
             else:
-                print(f"  {name:<48s} {t * 1000:8.1f} ms   {t / t_read:5.2f} x PNG read")
+                c = f"{cpu_of[name] * 1000:7.1f} ms" if name in cpu_of else ""
+                print(f"  {name:<48s} {t * 1000:8.1f} ms   {t / t_read:5.2f} x PNG read   {c}")
         print(f"  PNG size {size / 1e6:.1f} MB (stored: {(tmp / 'stored.png').stat().st_size / 1e6:.1f} MB)")
         print(f"  regions rendered: {[p[2].shape for p in scene.patches]}")
         per_frame_ds = t_expose + t_png + t_scene / 50  # a still arm: one scene per configuration
+        cpu_ds = cpu_total - CPU["scene"] * (1 - 1 / 50)
         print(f"  in a dataset (scene once per configuration of 50 frames): {per_frame_ds * 1000:.0f} ms "
-              f"per frame = {per_frame_ds / t_read:.2f} x PNG read; 3000 frames (60 x 50) on 2 "
-              f"cores ~ {3000 * per_frame_ds / 2 / 60:.1f} min")
+              f"wall, {cpu_ds * 1000:.0f} ms CPU per frame = {per_frame_ds / t_read:.2f} x PNG read; "
+              f"3000 frames (60 x 50) on 2 free cores ~ {3000 * cpu_ds / 2 / 60:.1f} min")
         if args.dataset:
             from synthetic_images.dataset import write_dataset
 
