@@ -18,7 +18,7 @@ from .effects import Chebyshev, Effect
 from .effects.registry import parse_effects
 from .errors import IdentifiabilityError, InputError
 from .fileio import atomic_write_json, read_json
-from .identify import Identifiability, Iteration, Problem, analyse, get_method
+from .identify import Identifiability, Iteration, Problem, get_method
 from .model import Model
 
 MODEL_FORMAT = "elastocal-model"
@@ -267,8 +267,7 @@ def calibrate(
     t0 = time.perf_counter()
     before = problem.summary(x_start)
     # rank check at the start: an unidentifiable model is reported before iterating
-    r0, J0 = problem.residual_and_jacobian(x_start)
-    ident0 = analyse(J0, r0, model.param_names, noise_known)
+    ident0 = _identifiability(problem, x_start, noise_known)
     if require_full_rank and not ident0.full_rank:
         combos = "; ".join(
             " ".join(f"{c:+.2f}*{n}" for c, n in terms[:3]) for _, terms in ident0.combinations[:3]
@@ -280,8 +279,7 @@ def calibrate(
     res = solver(problem, x_start, **method_options)
     if not np.all(np.isfinite(res.params)):
         raise IdentifiabilityError(f"method '{method}' diverged (non-finite parameters)")
-    r, J = problem.residual_and_jacobian(res.params)
-    ident = analyse(J, r, model.param_names, noise_known)
+    ident = _identifiability(problem, res.params, noise_known)
     after = problem.summary(res.params)
     return Calibration(
         model=model,
@@ -309,6 +307,18 @@ def calibrate(
             **res.extra,
         },
     )
+
+
+def _identifiability(problem, p, noise_known) -> Identifiability:
+    """The identifiability report at ``p`` from chunk-assembled normal equations (bounded
+    memory on large data sets; same result as :func:`calib.identify.analyse`)."""
+    from .identify._threads import for_size
+    from .identify.identifiability import analyse_linearisation
+
+    with for_size(problem.n_obs, problem.n_params):
+        lin = problem.linearise(p)
+        return analyse_linearisation(lin, problem.model.param_names, noise_known,
+                                     problem=problem, p=p)
 
 
 def _jsonable(v) -> bool:
