@@ -659,7 +659,28 @@ def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_
                       f"rotation about z{K} includes joint {K}'s elastic angle error"}
     est_K = Estimate(T_K_m1, Sy[Y["TKm1"], Y["TKm1"]], f"tracker sweep of joint {K}",
                      len(per), "mean over the angles of the sweep")
+    # spread of the components that are not a convention (z along Z_K, tilts about x_K, y_K)
+    # against what the marker fits explain
+    exp = []
+    for c in per:
+        Cm = fits[(c, "marker-1")].cov
+        Rm = per[c][:3, :3]
+        exp.append([np.diag(Rm @ Cm[:3, :3] @ Rm.T)[2]] + list(np.diag(Rm @ Cm[3:, 3:] @ Rm.T)[:2]))
+    exp = np.sqrt(np.mean(exp, axis=0))
+    obs = np.array([spread["std_pos_mm"][2], *(np.asarray(spread["std_rot_mrad"][:2]) * 1e-3)])
+    spread["expected_std_z_mm_rx_ry_rad"] = exp.tolist()
+    lim = 3.0 * exp + np.array([0.002, 2e-5, 2e-5])
+    if len(per) > 2 and np.any(obs > lim):
+        # far beyond the noise: the mean is off by about as much (not trusted)
+        (issues if np.any(obs > 5 * lim) else warnings).append(
+            f"T_{K}_m1 varies over the angles of joint {K} more than the tracker noise explains "
+            f"(z {1e3 * obs[0]:.1f} um, tilts {1e3 * obs[1]:.3f} / {1e3 * obs[2]:.3f} mrad RMS; "
+            f"expected {1e3 * exp[0]:.1f} um, {1e3 * exp[1]:.3f} / {1e3 * exp[2]:.3f} mrad): the "
+            f"arm moved while joint {K} turned (nests on link {K - 1}?), or the marker moved "
+            "under the SMR")
     # ------------------------------------------------------------------ checks
+    cam_cov = {key[1]: cov for key, cov in inputs if key[0] == "T_c_m1"}
+    _dual_outliers(base, meas, fits, cam_cov, warnings, issues)
     frame_check = _frame_check(robot, tracker, base, meas, issues, options)
     lf = base["frame"]
     if abs(math.degrees(math.remainder(lf.alpha_rad - lf.alpha_nominal_rad, 2 * math.pi))) > 10:
@@ -695,6 +716,33 @@ def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_
                   else f"{tracker.noise.sigma_um} um", "setup_config": setup,
                   "dual_target_configs": list(dual_cfgs), "n_marker2_camera_poses": len(cam2)},
     )
+
+
+def _dual_outliers(base, meas, fits, cam_cov, warnings, issues):
+    """Each photographed configuration's dual-target T_c_0 against the mean of the others,
+    in units of its own uncertainty (camera pose + marker-1 fit): a configuration where the
+    marker moved between the pictures and the touches, or a wrong detection, stands out."""
+    per = base["dual_per"]
+    if len(per) < 3:
+        return
+    worst = (0.0, None, None)
+    for c, T in per.items():
+        others = [per[o] for o in per if o != c]
+        d = se3.pose_error(_mean_pose(others), T)
+        T_0_m1 = se3.inv(se3.inv(meas.T_L_m1[c]) @ meas.T_L_m2 @ meas.T_m2_0)
+        A = se3.adjoint(T_0_m1)
+        C = A @ (cam_cov[c] + fits[(c, "marker-1")].cov) @ A.T
+        C = C * (1.0 + 1.0 / len(others))
+        z2 = float(d @ np.linalg.solve(C, d))
+        if z2 > worst[0]:
+            worst = (z2, c, d)
+    z2, c, d = worst
+    if z2 > 40.0:  # chi2(6) beyond p ~ 1e-6
+        msg = (f"the dual-target T_c_0 of configuration '{c}' is {1e3 * np.linalg.norm(d[:3]):.0f}"
+               f" um / {1e3 * np.linalg.norm(d[3:]):.3f} mrad from the other configurations' "
+               f"(chi2(6) = {z2:.0f}): did marker-1 move between the pictures and the touches, "
+               "or is its camera pose wrong?")
+        (issues if z2 > 400.0 else warnings).append(msg)
 
 
 def _consistency(d, Sd, p_min) -> dict:

@@ -45,6 +45,9 @@ def register(sub) -> None:
     p.add_argument("--min-arc-deg", type=float, default=30.0,
                    help="shortest accepted arc of a joint sweep (deg)")
     p.add_argument("--no-classic", action="store_true", help="skip the classic solvers")
+    p.add_argument("--plot", type=Path, default=None,
+                   help="also write a PNG of the fits and checks (arcs, per-angle T_K_m1, "
+                   "per-configuration T_c_0, classic solvers)")
     p.set_defaults(func=cmd_handeye)
 
     p = sub.add_parser(
@@ -112,7 +115,12 @@ def cmd_handeye(args) -> int:
     with _camera_poses(args, args.out) as pc:
         res = compute_handeye(args.dataset, pc, opts)
         res.save(args.out)
-    _print(args, res.summary() + f"\nwrote {args.out}")
+    if args.plot is not None:
+        from .plots import plot_handeye
+
+        plot_handeye(res, args.plot)
+    _print(args, res.summary() + f"\nwrote {args.out}"
+           + (f" and {args.plot}" if args.plot is not None else ""))
     if not res.trusted:
         print(f"warning: {args.out} was written with --force although: "
               + "; ".join(res.untrusted_reasons), file=sys.stderr)

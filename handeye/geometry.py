@@ -236,6 +236,8 @@ class AxisFit:
     sigma_source: str
     chi2_ratio: float = math.nan
     cov_full: np.ndarray = field(default=None, repr=False)
+    residuals_mm: np.ndarray = field(default=None, repr=False)  # (2, N) axial, radial
+    set_index: np.ndarray = field(default=None, repr=False)  # (N,) set of each point
 
     @property
     def sigma_position_mm(self) -> np.ndarray:
@@ -261,7 +263,9 @@ class AxisFit:
                        -self.heights_mm, self.radii_mm, self.sigma_heights_mm,
                        self.sigma_radii_mm, self.arc_spans_rad,
                        [-a for a in self.angles_rad], self.rms_mm, self.n_points,
-                       self.sigma_source, self.chi2_ratio, full)
+                       self.sigma_source, self.chi2_ratio, full,
+                       None if self.residuals_mm is None
+                       else self.residuals_mm * np.array([[-1.0], [1.0]]), self.set_index)
 
 
 @dataclass(frozen=True)
@@ -465,6 +469,8 @@ def fit_coaxial_circles(sets, sigma_mm=None, direction_hint=None, what: str = "a
         sigma_source=src,
         chi2_ratio=chi2,
         cov_full=cov,
+        residuals_mm=np.stack([ax - h[idx], rad - r[idx]]),
+        set_index=idx,
     )
 
 

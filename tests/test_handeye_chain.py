@@ -178,8 +178,12 @@ def test_missing_setup_images_fall_back_to_direct(world, ds, tmp_path):
 def test_no_nests_warns_and_is_biased(world, plan, tmp_path):
     cfg = _configs(world, 6, 2)
     write_handeye_dataset(world, tmp_path, cfg, 5, TrackerSettings(nests=False), plan)
-    res = compute_handeye(tmp_path, options=HandEyeOptions(uncertainty=False, classic=False))
-    assert any("without nests" in w for w in res.warnings)
+    # the per-angle T_8_m1 scatter (mrad where the noise explains 0.06) gives it away
+    with pytest.raises(InputError, match="varies over the angles of joint 8.*nests on link 7"):
+        compute_handeye(tmp_path, options=HandEyeOptions(uncertainty=False, classic=False))
+    res = compute_handeye(tmp_path, options=HandEyeOptions(uncertainty=False, classic=False,
+                                                           force=True))
+    assert any("without nests" in w for w in res.warnings) and not res.trusted
     conv = np.asarray(read_json(tmp_path / "truth" / "tracker_truth.json")["T_8_m1_convention"])
     # the arm's deflection while joint 8 turns tilts the arc: far beyond the tracker noise
     assert np.linalg.norm(se3.pose_error(conv, res.T_K_m1.T)[3:]) > 1e-3

@@ -36,7 +36,7 @@ def ds(world, tmp_path_factory):
 def handeye_json(ds, tmp_path_factory):
     out = tmp_path_factory.mktemp("out") / "handeye.json"
     assert main(["-q", "handeye", "--dataset", str(ds), "--poses-cam", str(ds / "poses_cam.csv"),
-                 "--out", str(out)]) == 0
+                 "--out", str(out), "--plot", str(out.with_suffix(".png"))]) == 0
     return out
 
 
@@ -190,3 +190,30 @@ def test_no_camera_poses_and_no_images(ds, tmp_path, capsys):
     out = tmp_path / "he.json"
     rc, _, err = _run(["handeye", "--dataset", str(d), "--out", str(out)], capsys)
     assert rc == 2 and "no images/ folder" in err and not out.exists()
+
+
+def test_plot_is_written(handeye_json):
+    png = handeye_json.with_suffix(".png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+
+
+def test_images_are_processed_when_no_poses_cam(world, tmp_path, capsys):
+    """A small rendered dataset (reduced camera, one frame): handeye runs the vision first
+    and keeps its poses_cam.csv next to the output."""
+    from synthetic_images.dataset import write_dataset
+    from synthetic_images.render import scaled_camera
+    from synthetic_images.visibility import visible_pool
+
+    q = visible_pool(world, 3, np.random.default_rng(6), margin=0.05)
+    cfg = PoseTable([f"c{i}" for i in range(3)], np.arange(3), q)
+    d = tmp_path / "ds"
+    write_dataset(world, cfg, d, frames=1, camera=scaled_camera(world.camera, 0.25), workers=1,
+                  progress=False)
+    out = tmp_path / "res" / "he.json"
+    rc, _, err = _run(["-q", "handeye", "--dataset", str(d), "--out", str(out), "--no-classic"],
+                      capsys)
+    assert rc == 0, err
+    assert out.is_file() and (out.parent / "poses_cam.csv").is_file()
+    he = load_handeye(out)
+    e = np.linalg.norm(he.T_c_0[:3, 3] - world.T_c_0[:3, 3])
+    assert e < 0.5  # a 1280-pixel camera and one frame: still well under a millimetre
