@@ -233,3 +233,28 @@ def test_summary_and_estimate(tmp_path):
     est = D.estimate_bytes(cam, 3, RenderSettings())
     assert est > s.bytes_written
     assert Path(s.path) == tmp_path / "one"
+
+
+def test_charuco_and_vibration(tmp_path):
+    out = tmp_path / "ch"
+    assert cli.main(["-q", "synth", "--out", str(out), "--scale", "0.125", "--configs", "2",
+                     "--frames", "2", "--validation", "0", "--design", "random", "--workers", "1",
+                     "--marker", "charuco", "--jitter-um", "30", "--jitter-urad", "50"]) == 0
+    assert MarkerSet.load(out / "markers.json").family == "charuco"
+    poses = np.genfromtxt(out / "truth" / "marker_poses_true.csv", delimiter=",", names=True,
+                          dtype=None, encoding="utf-8")
+    corners = np.genfromtxt(out / "truth" / "corners_true.csv", delimiter=",", names=True,
+                            dtype=None, encoding="utf-8")
+    cfg = read_pose_table(out / "configs.csv", require_poses=False).config
+    checked = set()
+    for mid, moves in ((1, True), (2, False)):
+        sel = poses[(poses["config"] == cfg[0]) & (poses["marker_id"] == mid)]
+        if sel.size < 2:
+            continue
+        checked.add(mid)
+        d = np.hypot(sel["x_mm"][0] - sel["x_mm"][1], sel["y_mm"][0] - sel["y_mm"][1])
+        assert (d > 1e-3) == moves
+        n = np.sum((corners["config"] == cfg[0]) & (corners["marker_id"] == mid)
+                   & (corners["frame"] == 0))
+        assert n == 9  # inner chessboard corners of a 4 x 4 board
+    assert 1 in checked  # marker-1 is visible in every designed configuration
