@@ -10,10 +10,11 @@ worker count, the same process pool) and ``vision.folder.process_images`` run in
 session, so load from other processes cancels in the ratio.
 
 Accuracy: ROI renders at full resolution (noise, 8 bit, blur 1 px, vignetting 0.3), per pose
-N frames; for each method the bias of the N-frame pose (mean corners, solved once) and the
-single-frame spread, in the camera frame (X, Y lateral, Z depth; rotation as the RMS of the
-three rotation-vector components), and the single-frame spread predicted from the corner
-covariance through the PnP Jacobian.
+N frames, corners with the settings ``elastocal vision`` uses by default; for each method
+the bias of the N-frame pose (mean corners, solved once) and the single-frame spread, in
+the camera frame (X, Y lateral, Z depth; rotation as the RMS of the three rotation-vector
+components), and the single-frame spread predicted from the corner covariance through the
+PnP Jacobian ("pred/actual": RMS over the six components of predicted / measured sigma).
 """
 
 from __future__ import annotations
@@ -138,7 +139,7 @@ def accuracy(poses, n_frames: int, subpix_frames: int) -> None:
         ours, sub, pred = [], [], []
         for i, img in enumerate(_frames(T, n_frames, rng, st)):
             coarse = gt + rng.normal(scale=2.0, size=gt.shape)
-            r = refine_corners(img, CAM, coarse)
+            r = refine_corners(img, CAM, coarse, column_step=DetectorSettings().column_step)
             ours.append(FrameCorners(f"{i}", r.corners_ideal, r.cov_ideal))
             pred.append(solve_square(CAM, r.corners_ideal, 50.0, r.cov_ideal).best.std)
             if i < subpix_frames:
