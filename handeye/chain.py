@@ -452,6 +452,9 @@ def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_
                              "touches", path=tdir / "touches.csv")
     if "marker-1" not in tracker.targets:
         raise InputError("no 'marker-1' target in tracker.json", path=tdir)
+    if tracker.targets["marker-1"].link != K:
+        raise InputError(f"marker-1 is declared on link {tracker.targets['marker-1'].link}; the "
+                         f"procedure needs it on the last link ({K})", path=tdir / "tracker.json")
     fits = _fit_markers(tracker, options, issues)
     T_L_m1 = {c: f.T_L_m for (c, t), f in fits.items() if t == "marker-1"}
     m2 = fits.get(("*", "marker-2"))

@@ -292,7 +292,8 @@ def write_tracker_files(world, out_dir, rng=None, settings: TrackerSettings | No
     F = world.truth.frame_poses(tab)  # (n, k+1, 4, 4) true joint frames, deflection included
     T_L_0 = world.T_L_0
     T_L_8 = T_L_0 @ F[:, k]
-    T_L_m1 = T_L_8 @ world.T_8_m1
+    # the world's T_8_m1 is on the measured frame (F_K and the robot's tool, if any)
+    T_L_m1 = T_L_8 @ robot.T_K_tool @ world.T_8_m1
     T_L_m2 = T_L_0 @ world.T_0_m2
     plate1 = plate_size_mm(world.markers, "marker-1")
     plate2 = plate_size_mm(world.markers, "marker-2")
@@ -365,8 +366,8 @@ def write_tracker_files(world, out_dir, rng=None, settings: TrackerSettings | No
         phi.append(theta - (tab.q_rad[i, k - 1] + robot.theta_rad[k - 1]))
         delta.append(d - robot.d_mm[k - 1])
     phi, delta = np.array(phi), np.array(delta)
-    conv = np.array([se3.make_T(se3.rot_z(phi[i]), [0.0, 0.0, delta[i]]) @ world.T_8_m1
-                     for i in range(tab.n)])
+    conv = np.array([se3.make_T(se3.rot_z(phi[i]), [0.0, 0.0, delta[i]]) @ robot.T_K_tool
+                     @ world.T_8_m1 for i in range(tab.n)])
     swK = [tab.config.index(c) for c in plan.sweeps[k]]
     conv_mean = se3.make_T(se3.chordal_mean_rotation(conv[swK, :3, :3]),
                            conv[swK, :3, 3].mean(axis=0))
@@ -387,8 +388,8 @@ def write_tracker_files(world, out_dir, rng=None, settings: TrackerSettings | No
         "convention_note": "handeye defines F_K from the fitted axes with the nominal d_K and "
                            "theta_K offset and the commanded q_K; that frame is F_K(true) "
                            "Rz(-phi) Dz(-delta), so the T_K_m1 it can find is "
-                           "Dz(delta) Rz(phi) T_8_m1 (T_8_m1_convention: mean over the "
-                           "joint-K sweep)",
+                           "Dz(delta) Rz(phi) T_K_tool T_8_m1 (T_8_m1_convention: mean over "
+                           "the joint-K sweep)",
         "T_c_m1_camera_configs": {c: T_c_m1_cam[i] for i, c in enumerate(plan.camera.config)},
         "nests_L": nest_truth,
         "sigma_rule": meta["instrument"]["sigma_rule"],
