@@ -486,8 +486,8 @@ class _Exchange:
         Cinv = np.linalg.inv(C)
         W = (self.Af @ U).reshape(self.N, 6, 6)  # A_y M^-1 A_x^T
         self.D -= s * ((W @ Cinv) @ np.swapaxes(W, 1, 2))
-        self.Minv -= s * (U @ Cinv @ U.T)
-        self.Minv = 0.5 * (self.Minv + self.Minv.T)
+        UC = U @ Cinv
+        self.Minv -= s * (UC @ U.T)  # stays symmetric to rounding; refresh() resets it
         self.logdet += float(ld)
         self.inside[x] = adding
         self.n_updates += 1
