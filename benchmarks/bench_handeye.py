@@ -1,6 +1,6 @@
 """Hand-eye accuracy on the synthetic world, against ground truth and Monte Carlo.
 
-    python benchmarks/bench_handeye.py                 # 200 Monte Carlo runs (~2 min)
+    python benchmarks/bench_handeye.py                 # 200 Monte Carlo runs (~1 min)
     python benchmarks/bench_handeye.py --runs 50       # quicker
     python benchmarks/bench_handeye.py --quick         # 20 runs, a smoke test
 
