@@ -3,7 +3,8 @@
 1. ``cv2.aruco.ArucoDetector`` (OpenCV 5 API) finds the markers on a reduced copy of the
    frame, reduced by an integer factor f (default: the largest that keeps it at least
    640 px wide, 8 for 5120 x 5120): a stride of f/2 (a view), then ``cv2.resize(...,
-   INTER_AREA)`` by 2. The full frame is never filtered.
+   INTER_AREA)`` by 2. The full frame is never filtered. A known marker missing there is
+   searched once more at half the reduction.
 2. Each marker whose id is in markers.json is refined at full resolution inside thin bands
    along its edges only (vision/corners.py): corners free of the inward bias of sub-pixel
    corner refinement, with their covariance. Ids not in markers.json are reported, not used.
@@ -118,16 +119,12 @@ class MarkerDetector:
                           else auto_downscale(camera.width, camera.height))
         self._cells = {m.id: self._dictionary.markerSize + 2 for m in markers.markers}
 
-    def coarse(self, image: np.ndarray) -> tuple[list[np.ndarray], list[int]]:
-        """Coarse corners (list of (4, 2), full-resolution distorted px) and ids."""
+    def _coarse_at(self, img8: np.ndarray, f: int) -> tuple[list[np.ndarray], list[int]]:
         import cv2
 
-        f = self.downscale
-        img8 = to_uint8(image)
         # pre-stride by p (a view, no copy), then INTER_AREA by f / p: ~10x faster than
         # INTER_AREA by f on 26 Mpx, and the blurred marker edges survive the stride
         p = f // 2 if f >= 4 and f % 2 == 0 else 1
-        h, w = img8.shape[:2]
         if f > 1:
             view = img8[::p, ::p] if p > 1 else img8
             vh, vw = view.shape[:2]
@@ -147,6 +144,23 @@ class MarkerDetector:
             v = ((c[:, 1] + 0.5) * sy - 0.5) * p
             out.append(np.column_stack([u, v]))
         return out, [int(i) for i in np.asarray(ids).ravel()]
+
+    def coarse(self, image: np.ndarray) -> tuple[list[np.ndarray], list[int]]:
+        """Coarse corners (list of (4, 2), full-resolution distorted px) and ids.
+
+        When a known marker is missing at the reduction ``downscale`` (small or steeply
+        tilted in the reduced image), the frame is searched once more at half that
+        reduction and the markers found only there are added."""
+        img8 = to_uint8(image)
+        corners, ids = self._coarse_at(img8, self.downscale)
+        known = {m.id for m in self.markers.markers}
+        if self.downscale > 1 and not known <= set(ids):
+            c2, i2 = self._coarse_at(img8, max(1, self.downscale // 2))
+            for c, i in zip(c2, i2):
+                if i not in ids:
+                    corners.append(c)
+                    ids.append(i)
+        return corners, ids
 
     def detect(self, image: np.ndarray) -> FrameDetections:
         """Detect and refine the markers of one grey frame (H, W) of the camera's size."""
