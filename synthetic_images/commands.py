@@ -78,15 +78,10 @@ def parse_hidden(spec: str):
 
 
 def cmd_synth(args) -> int:
-    import numpy as np
-
     from calib.errors import InputError
-    from calib.posetable import PoseTable
 
-    from .dataset import config_ids, write_dataset
-    from .render import RenderSettings, scaled_camera
-    from .visibility import design_configurations, visible_pool
-    from .world import default_world
+    from .dataset import synthesize
+    from .render import RenderSettings
 
     if args.hidden and "list" in args.hidden:
         print(hidden_effects_text())
@@ -112,36 +107,12 @@ def cmd_synth(args) -> int:
         bit_depth=args.bit_depth, png_compression=args.png_compression,
         full_well_e=args.full_well_e, read_noise_e=args.read_noise_e,
     )
-    world = default_world(args.seed, robot=robot, marker_family=args.marker, hidden=hidden)
-    camera = world.camera if args.scale == 1 else scaled_camera(world.camera, args.scale)
-    rng = np.random.default_rng(args.seed)
-    q, info = design_configurations(world, args.configs, rng, loads_kg=loads, method=args.design,
-                                    progress=not args.quiet)
-    n = q.shape[0]
-    period = args.seconds_per_config
-    configs = PoseTable(config_ids(n, loads), np.arange(1, n * len(loads) + 1),
-                        np.tile(q, (len(loads), 1)), load_kg=np.repeat(loads, n),
-                        time_s=np.arange(n * len(loads)) * period)
-    validation = None
-    if args.validation:
-        qv = visible_pool(world, args.validation, rng, loads_kg=loads)
-        try:
-            from calib.design import measuring_order
-
-            qv = qv[measuring_order(qv)]
-        except ImportError:
-            pass
-        nv = qv.shape[0]
-        t0 = configs.n * period
-        validation = PoseTable(config_ids(nv, loads, prefix="v"), np.arange(1, nv * len(loads) + 1),
-                               np.tile(qv, (len(loads), 1)), load_kg=np.repeat(loads, nv),
-                               time_s=t0 + np.arange(nv * len(loads)) * period)
-    summary = write_dataset(
-        world, configs, args.out, frames=args.frames, validation=validation, settings=settings,
-        camera=camera, seed=args.seed, workers=args.workers, force=args.force,
+    summary = synthesize(
+        args.out, configs=args.configs, frames=args.frames, loads_kg=loads,
+        validation=args.validation, seed=args.seed, robot=robot, marker_family=args.marker,
+        hidden=hidden, design=args.design, scale=args.scale, settings=settings,
+        seconds_per_config=args.seconds_per_config, workers=args.workers, force=args.force,
         progress=not args.quiet,
-        extra={"design": info, "loads_kg": loads, "scale": args.scale,
-               "hidden_effects": [h.name for h in hidden], "marker_family": args.marker},
     )
     if not args.quiet:
         print(summary.describe())

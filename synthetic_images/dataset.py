@@ -44,7 +44,7 @@ from .render import (
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DatasetSummary", "config_ids", "estimate_bytes", "write_dataset"]
+__all__ = ["DatasetSummary", "config_ids", "estimate_bytes", "synthesize", "write_dataset"]
 
 FORMAT = "elastocal-dataset"
 VERSION = 1
@@ -447,3 +447,55 @@ def _write_visibility(path: Path, rows):
     for r in rows:
         w.writerow([r[c] if not isinstance(r[c], float) else f"{r[c]:.3f}" for c in cols])
     atomic_write_text(path, buf.getvalue())
+
+
+def synthesize(out_dir, configs: int = 60, frames: int = 5, loads_kg=(0.0,), validation: int = 20,
+               seed: int = 0, robot=None, marker_family: str = "aruco", hidden=(),
+               design: str = "detmax", scale: float = 1.0, settings: RenderSettings | None = None,
+               seconds_per_config: float = 8.0, render_validation: bool = True,
+               workers: int = 2, force: bool = False, progress: bool = True) -> DatasetSummary:
+    """The paper's experiment in the synthetic world, written as a dataset folder.
+
+    ``configs`` configurations (DETMAX among those where marker-1 is visible at every
+    payload, or random visible ones) are measured at every payload of ``loads_kg``, in
+    measuring order (``time_s`` every ``seconds_per_config``); ``validation`` held-out
+    visible configurations per payload follow (rendered when ``render_validation``).
+    ``hidden`` are HiddenEffect objects planted in the true arm; ``scale`` renders with
+    that fraction of the 5120 pixels per side (fast runs). The rest goes to
+    :func:`write_dataset`. This is what ``elastocal synth`` and ``elastocal demo`` run.
+    """
+    from .render import scaled_camera
+    from .visibility import design_configurations, visible_pool
+    from .world import default_world
+
+    loads = [float(m) for m in loads_kg]
+    world = default_world(seed, robot=robot, marker_family=marker_family, hidden=list(hidden))
+    camera = world.camera if scale == 1 else scaled_camera(world.camera, scale)
+    rng = np.random.default_rng(seed)
+    q, info = design_configurations(world, configs, rng, loads_kg=loads, method=design,
+                                    progress=progress)
+    n = q.shape[0]
+    table = PoseTable(config_ids(n, loads), np.arange(1, n * len(loads) + 1),
+                      np.tile(q, (len(loads), 1)), load_kg=np.repeat(loads, n),
+                      time_s=np.arange(n * len(loads)) * seconds_per_config)
+    val = None
+    if validation:
+        qv = visible_pool(world, validation, rng, loads_kg=loads)
+        try:
+            from calib.design import measuring_order
+
+            qv = qv[measuring_order(qv)]
+        except ImportError:
+            pass
+        nv = qv.shape[0]
+        t0 = table.n * seconds_per_config
+        val = PoseTable(config_ids(nv, loads, prefix="v"), np.arange(1, nv * len(loads) + 1),
+                        np.tile(qv, (len(loads), 1)), load_kg=np.repeat(loads, nv),
+                        time_s=t0 + np.arange(nv * len(loads)) * seconds_per_config)
+    return write_dataset(
+        world, table, out_dir, frames=frames, validation=val, settings=settings, camera=camera,
+        seed=seed, workers=workers, force=force, progress=progress,
+        render_validation=render_validation,
+        extra={"design": info, "loads_kg": loads, "scale": scale,
+               "hidden_effects": [h.name for h in hidden], "marker_family": marker_family},
+    )
