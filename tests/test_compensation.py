@@ -9,9 +9,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from calib import calibrate, paper12_robot, se3
+from calib import Model, calibrate, paper12_robot, se3
 from calib.cli import main
 from calib.compensation import compensate, split_parameters
+from calib.effects import Chebyshev, Effect, Param
 from calib.posetable import PoseTable, read_pose_table, write_pose_table
 from calib.robot import save_robot
 from synthetic_images.truth import paper12_truth, random_truth
@@ -178,3 +179,44 @@ def test_rough_seeds_with_nominal_ik(paper_world):
     exact = compensate(cal, sub, method="full")
     assert (np.median(np.abs(res.correction_rad[res.ok]))
             < 1.5 * np.median(np.abs(exact.correction_rad[exact.ok])))
+
+
+class _Backlash(Effect):
+    """Test-only direction-dependent joint error (needs the measurement order)."""
+
+    name = "test_backlash"
+    needs = ("seq",)
+
+    def __init__(self, joints=(2, 5)):
+        self.joints = joints
+
+    def parameters(self, robot):
+        return [Param(f"j{j}.b_rad", "rad") for j in self.joints]
+
+    def mdh_offsets(self, robot, data, p):
+        d = data.approach_direction()
+        off = np.zeros((data.n, robot.k, 4))
+        for i, j in enumerate(self.joints):
+            off[:, j - 1, 2] = p[i] * d[:, j - 1]
+        return off
+
+
+def test_full_compensation_handles_order_dependent_effects():
+    robot = paper12_robot()
+    model = Model(robot, [Chebyshev(order=2), _Backlash()])
+    rng = np.random.default_rng(3)
+    p = rng.uniform(-0.003, 0.003, model.n_params)
+    p[model.index("test_backlash.j2.b_rad")] = 0.01
+    p[model.index("test_backlash.j5.b_rad")] = -0.01
+    q = robot.random_configurations(40, rng, margin=0.15)
+    tab = _configs(q)
+    targets = tab.with_poses(model.predict(p, tab))  # the model is the truth here
+    seeds = replace(targets, q_rad=q + rng.normal(scale=0.01, size=q.shape))
+    full = compensate((model, p), seeds, method="full")
+    cls = compensate((model, p), seeds, method="classified")
+    assert any("test_backlash" in n for n in cls.notes)
+    assert full.ok.mean() > 0.9
+    got = model.predict(p, replace(tab, q_rad=full.q_cmd_rad))
+    e = se3.pose_error(got, targets.T_0_K)
+    assert np.max(np.linalg.norm(e[full.ok, :3], axis=1)) < 1e-6
+    assert np.median(full.model_pos_err_mm) < 1e-3 * np.median(cls.model_pos_err_mm)
