@@ -276,7 +276,8 @@ class MultiLoadCalibration:
     def describe(self) -> str:
         lo, hi = self.load_range_kg
         dep = int(self.load_dependent.sum())
-        lines = [f"multi-load model: {self.loads_kg.size} loads in [{lo:g}, {hi:g}] kg, "
+        nl = self.loads_kg.size
+        lines = [f"multi-load model: {nl} load{'s' if nl != 1 else ''} in [{lo:g}, {hi:g}] kg, "
                  f"{self.model.n_params} parameters ({dep} interpolated in the load, "
                  f"{self.model.n_params - dep} averaged)"]
         if self.loads_kg.size >= 2:
