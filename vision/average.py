@@ -14,9 +14,10 @@ Steps (:func:`average_marker`):
    disagreement of the set, so that vibration common to all frames (whose scores are far
    above the corner noise) does not reject the ordinary frames. Needs 3 frames.
 4. The corners of the frames kept are averaged and solved once (the pose).
-5. Spread: 1-sigma of that pose from the per-frame pose scatter / sqrt(N) (N >= 3), else
-   from the corner covariance (flag ``spread-from-model``); the prediction from corner
-   noise alone is kept as ``predicted_std`` for comparison.
+5. Spread: 1-sigma of that pose from the per-frame pose scatter / sqrt(N) (N >= 3), but
+   never below the prediction from the corner covariance (``predicted_std``, kept for
+   comparison); with fewer frames the prediction alone (flag ``spread-from-model``).
+   Vibration and other frame-to-frame motion show in the scatter, not in the prediction.
 6. Check: the pose-space mean (chordal rotation mean, mean translation) of the per-frame
    poses must agree with the corner-averaged pose within 3 sigma (else
    ``pose-mean-mismatch``).
@@ -163,10 +164,13 @@ def average_marker(camera: Camera, size_mm: float, frames: list[FrameCorners],
     if N >= 3:
         dev = np.array([_pose_deviation(T, final.T_c_m) for T in Tf])
         cov = np.cov(dev.T, ddof=1) / N
+        # a scatter of a few frames can undershoot by chance (N = 5: -35 % often): never
+        # report less than the corner noise alone implies
+        std = np.maximum(np.sqrt(np.diag(cov)), pred_std)
     else:
         cov = pred_cov
+        std = pred_std
         flags.append("spread-from-model")
-    std = np.sqrt(np.diag(cov))
     # pose-space mean as a check
     T_pm = se3.make_T(se3.chordal_mean_rotation(Tf[:, :3, :3]), Tf[:, :3, 3].mean(axis=0))
     dv = _pose_deviation(T_pm, final.T_c_m)
