@@ -198,21 +198,36 @@ class DesignResult:
 
 
 # ----------------------------------------------------------------------------- helpers
+class _Prebound:
+    """Marks a model already bound to its training data (from a Calibration)."""
+
+    def __init__(self, model):
+        self.model = model
+
+
 def _resolve_model(model, p):
-    """(Model, p) from a Model, a Calibration (its estimate is the default p) or a Robot."""
+    """(Model or _Prebound, p) from a Model, a Calibration (its estimate is the default p)
+    or a Robot. Pass the first item on to design_jacobian; use ``_plain`` for the Model."""
     from .calibration import Calibration, build_model
     from .robot import Robot
 
-    if isinstance(model, Calibration):
+    if isinstance(model, _Prebound):
+        pass
+    elif isinstance(model, Calibration):
         if p is None:
             p = model.params
-        model = model.model
+        model = _Prebound(model.model)
     elif isinstance(model, Robot):
         model = build_model(model)
-    p = model.zeros() if p is None else np.asarray(p, dtype=float)
-    if p.shape != (model.n_params,):
-        raise ValueError(f"p has shape {p.shape}, expected ({model.n_params},)")
+    m = _plain(model)
+    p = m.zeros() if p is None else np.asarray(p, dtype=float)
+    if p.shape != (m.n_params,):
+        raise ValueError(f"p has shape {p.shape}, expected ({m.n_params},)")
     return model, p
+
+
+def _plain(model):
+    return model.model if isinstance(model, _Prebound) else model
 
 
 def _sigma3(value, default, what) -> np.ndarray:
@@ -235,13 +250,16 @@ def design_jacobian(model, q_rad, p=None, sigma_pos_mm=None, sigma_rot_rad=None,
     Rows are the body twist ``[v (mm), w (rad)]`` of the measured frame divided by the
     measurement 1-sigma (scalar or per component). ``p`` defaults to zeros (nominal robot).
     """
-    model, p = _resolve_model(model, p)
+    handle, p = _resolve_model(model, p)
+    model = _plain(handle)
     sp = _sigma3(sigma_pos_mm, DEFAULT_SIGMA_POS_MM, "sigma_pos_mm")
     sr = _sigma3(sigma_rot_rad, DEFAULT_SIGMA_ROT_RAD, "sigma_rot_rad")
     w = 1.0 / np.r_[sp, sr]
     q = np.atleast_2d(np.asarray(q_rad, dtype=float))
     out = np.empty((q.shape[0], 6, model.n_params))
-    bound = model.bind(_configs(q[:1], load_kg))
+    # a fresh model fixes its data-dependent settings from the configurations; one from a
+    # Calibration keeps those of its training data
+    bound = model if isinstance(handle, _Prebound) else model.bind(_configs(q, load_kg))
     for s in range(0, q.shape[0], chunk):
         data = _configs(q[s:s + chunk], load_kg)
         out[s:s + chunk] = bound.twist_jacobian(p, data) * w[None, :, None]
@@ -381,9 +399,10 @@ def predict_accuracy(model, q_design, p=None, sigma_pos_mm=None, sigma_rot_rad=N
     configurations ``q_design`` (n, k) rad with the given noise (defaults 0.05 mm,
     1e-4 rad), at ``test_q`` (default ``n_test`` uniform random configurations in the
     limits drawn with ``rng``)."""
-    model, p = _resolve_model(model, p)
+    handle, p = _resolve_model(model, p)
+    model = _plain(handle)
     rng = np.random.default_rng(rng)
-    A = (design_jacobian(model, q_design, p, sigma_pos_mm, sigma_rot_rad, load_kg)
+    A = (design_jacobian(handle, q_design, p, sigma_pos_mm, sigma_rot_rad, load_kg)
          if _A is None else _A)
     J = A.reshape(-1, model.n_params)
     D = np.linalg.norm(J, axis=0)
@@ -403,7 +422,7 @@ def predict_accuracy(model, q_design, p=None, sigma_pos_mm=None, sigma_rot_rad=N
     if test_q is None:
         test_q = model.robot.random_configurations(n_test, rng)
     test_q = np.atleast_2d(np.asarray(test_q, dtype=float))
-    Jt = design_jacobian(model, test_q, p, 1.0, 1.0, load_kg)  # unwhitened (T, 6, P)
+    Jt = design_jacobian(handle, test_q, p, 1.0, 1.0, load_kg)  # unwhitened (T, 6, P)
     G = Jt @ H.T  # (T, 6, P'): error = G z, z ~ N(0, I)
     Sp = G[:, :3] @ np.swapaxes(G[:, :3], 1, 2)
     Sr = G[:, 3:] @ np.swapaxes(G[:, 3:], 1, 2)
@@ -632,7 +651,8 @@ def detmax(
     DesignResult (``indices``, ``q_rad``, ``logdet``, ``history``, ``accuracy``, ...)
     """
     t0 = time.perf_counter()
-    model, p = _resolve_model(model, p)
+    handle, p = _resolve_model(model, p)
+    model = _plain(handle)
     q_all = _check_candidates(model, candidates_q)
     keep = _apply_mask(q_all, mask)
     pool = np.flatnonzero(keep)
@@ -645,7 +665,7 @@ def detmax(
     need = -(-P // 6)
     sp = _sigma3(sigma_pos_mm, DEFAULT_SIGMA_POS_MM, "sigma_pos_mm")
     sr = _sigma3(sigma_rot_rad, DEFAULT_SIGMA_ROT_RAD, "sigma_rot_rad")
-    A = design_jacobian(model, q_all[pool], p, sp, sr, load_kg)  # (N, 6, P)
+    A = design_jacobian(handle, q_all[pool], p, sp, sr, load_kg)  # (N, 6, P)
     col = np.sqrt(np.mean(np.sum(A**2, axis=1), axis=0))
     col = np.where(col > 0, col, 1.0)
     As = A / col
@@ -671,7 +691,7 @@ def detmax(
     if order:
         perm = measuring_order(q_all[idx])
         idx, A_chosen = idx[perm], A_chosen[perm]
-    acc = predict_accuracy(model, q_all[idx], p, sp, sr, test_q=test_q, n_test=n_test,
+    acc = predict_accuracy(handle, q_all[idx], p, sp, sr, test_q=test_q, n_test=n_test,
                            rng=rng, load_kg=load_kg, _A=A_chosen)
     return DesignResult(
         indices=idx,
@@ -701,7 +721,8 @@ def random_design(model, candidates_q, n: int, rng=None, p=None, sigma_pos_mm=No
     """``n`` candidates chosen uniformly at random (the baseline DETMAX should beat),
     evaluated like :func:`detmax` (pass its ``column_scale`` to compare ``logdet``)."""
     t0 = time.perf_counter()
-    model, p = _resolve_model(model, p)
+    handle, p = _resolve_model(model, p)
+    model = _plain(handle)
     q_all = _check_candidates(model, candidates_q)
     pool = np.flatnonzero(_apply_mask(q_all, mask))
     if pool.size < n:
@@ -712,13 +733,13 @@ def random_design(model, candidates_q, n: int, rng=None, p=None, sigma_pos_mm=No
         idx = idx[measuring_order(q_all[idx])]
     sp = _sigma3(sigma_pos_mm, DEFAULT_SIGMA_POS_MM, "sigma_pos_mm")
     sr = _sigma3(sigma_rot_rad, DEFAULT_SIGMA_ROT_RAD, "sigma_rot_rad")
-    A = design_jacobian(model, q_all[idx], p, sp, sr, load_kg)
+    A = design_jacobian(handle, q_all[idx], p, sp, sr, load_kg)
     if column_scale is None:
-        Ap = design_jacobian(model, q_all[pool], p, sp, sr, load_kg)
+        Ap = design_jacobian(handle, q_all[pool], p, sp, sr, load_kg)
         column_scale = np.sqrt(np.mean(np.sum(Ap**2, axis=1), axis=0))
         column_scale = np.where(column_scale > 0, column_scale, 1.0)
     ld = information_logdet(A, column_scale)
-    acc = predict_accuracy(model, q_all[idx], p, sp, sr, test_q=test_q, n_test=n_test,
+    acc = predict_accuracy(handle, q_all[idx], p, sp, sr, test_q=test_q, n_test=n_test,
                            rng=rng, load_kg=load_kg, _A=A)
     el = time.perf_counter() - t0
     return DesignResult(

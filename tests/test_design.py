@@ -175,3 +175,69 @@ def test_design_table_round_trip(tmp_path, paper_design):
     back = read_pose_table(tmp_path / "c.csv", k=12, require_poses=False)
     np.testing.assert_allclose(back.q_rad, res.q_rad, atol=1e-11)
     assert back.seq.tolist() == list(range(1, 61)) and np.all(back.load_kg == 0.5)
+
+
+# ------------------------------------------------------------------------------ CLI
+def test_cli_design_writes_a_configurations_table(tmp_path, capsys):
+    from calib.cli import main
+    from calib.robot import save_robot
+
+    robot = _robot6()
+    save_robot(tmp_path / "robot.toml", robot)
+    out = tmp_path / "configs.csv"
+    rc = main(["-q", "design", "--robot", str(tmp_path / "robot.toml"), "--out", str(out),
+               "--n", "20", "--pool", "400", "--order", "1", "--n-test", "100",
+               "--random-trials", "2", "--load-kg", "0.5"])
+    assert rc == 0
+    tab = read_pose_table(out, k=6, require_poses=False)
+    assert tab.n == 20 and tab.seq.tolist() == list(range(1, 21))
+    assert np.all(robot.within_limits(tab.q_rad)) and np.all(tab.load_kg == 0.5)
+    rc = main(["design", "--robot", str(tmp_path / "robot.toml"), "--out",
+               str(tmp_path / "c2.csv"), "--n", "20", "--candidates", str(out), "--order", "1",
+               "--n-test", "100", "--random-trials", "1"])
+    text = capsys.readouterr().out
+    assert rc == 0 and "20 candidates from" in text and "random (mean of 1)" in text
+    again = read_pose_table(tmp_path / "c2.csv", k=6, require_poses=False)
+    assert {tuple(np.round(q, 8)) for q in again.q_rad} == {tuple(np.round(q, 8)) for q in tab.q_rad}
+
+
+def test_cli_design_bad_input(tmp_path, capsys):
+    from calib.cli import main
+    from calib.robot import save_robot
+
+    save_robot(tmp_path / "robot.toml", _robot6())
+    out = tmp_path / "configs.csv"
+
+    def fails(*extra):
+        rc = main(["design", "--out", str(out), *extra])
+        err = capsys.readouterr().err.strip()
+        assert rc != 0 and not out.exists()
+        assert len(err.splitlines()) == 1 and "Traceback" not in err
+        return err
+
+    assert "not found" in fails("--robot", str(tmp_path / "missing.toml"))
+    robot = str(tmp_path / "robot.toml")
+    assert "choose at least 16" in fails("--robot", robot, "--n", "5", "--pool", "100")
+    q8 = PoseTable(config=["a", "b"], seq=[1, 2], q_rad=np.zeros((2, 8)))
+    from calib.posetable import write_pose_table
+
+    write_pose_table(tmp_path / "c8.csv", q8)
+    assert "8 joint columns" in fails("--robot", robot, "--candidates", str(tmp_path / "c8.csv"))
+    wide = PoseTable(config=["a", "b"], seq=[1, 2], q_rad=np.full((2, 6), np.radians(150)))
+    write_pose_table(tmp_path / "wide.csv", wide)
+    assert "outside its limits" in fails("--robot", robot, "--candidates",
+                                         str(tmp_path / "wide.csv"), "--n", "2")
+
+
+def test_design_for_a_second_round_from_a_calibration():
+    robot = _robot6()
+    truth = random_truth(robot, np.random.default_rng(8))
+    q = robot.random_configurations(40, np.random.default_rng(1))
+    cal = calibrate(robot, truth.pose_table(_configs(q)), order=1)
+    cand = robot.random_configurations(300, np.random.default_rng(2))
+    res = detmax(cal, cand, 20, rng=0, n_test=50)
+    # the Jacobian is taken at the identified parameters, not at the nominal robot
+    A_cal = design_jacobian(cal.model, cand[res.indices], cal.params)
+    assert information_logdet(A_cal, res.column_scale) == pytest.approx(res.logdet, abs=1e-6)
+    A_nom = design_jacobian(cal.model, cand[res.indices])
+    assert abs(information_logdet(A_nom, res.column_scale) - res.logdet) > 1e-3
