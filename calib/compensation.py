@@ -239,7 +239,12 @@ def _params_for_loads(source, loads, outside):
                     f"{bad[0]:g} kg; pass --load-kg {trained[0]:g}, or a multi-load model "
                     f"(--multiload) to interpolate"
                 )
-        return [(np.arange(loads.size), model, p, None)]
+        note = None
+        if trained and not load_aware and len(trained) > 1:
+            note = (f"the model was identified from several loads at once ({trained} kg) "
+                    "without a payload effect: its elastic parameters are a compromise; a "
+                    "multi-load model interpolates them")
+        return [(np.arange(loads.size), model, p, note)]
     if isinstance(source, tuple) and len(source) == 2:
         model, p = source
         return [(np.arange(loads.size), model, np.asarray(p, float), None)]
