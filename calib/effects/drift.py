@@ -17,6 +17,10 @@ CLOCKS = ("auto", "time_s", "seq")
 class Drift(Effect):
     """``dth_j = sum_o d_jo T_o(tau)``, ``tau = (t - t0) / t_scale`` (Chebyshev in time).
 
+    ``channel="length"`` instead drifts the link lengths: every ``a_i`` and ``d_i`` of the
+    selected joints (default all) grows by the same relative amount ``sum_o s_o T_o(tau)``
+    (thermal expansion of the links; ``drift.length_T<o>``, dimensionless).
+
     ``clock``: ``"time_s"`` (the table's ``time_s`` column), ``"seq"`` (measurement order)
     or ``"auto"`` (time_s when present). ``bind`` fixes the clock and maps the training
     session to ``tau`` in [-1, 1] (``t0`` its middle, ``t_scale`` half its length, in the
@@ -33,12 +37,13 @@ class Drift(Effect):
     needs = ("time_s",)
     cv_groups = "time"
 
-    def __init__(self, joints=None, order=1, clock="auto", t0=None, t_scale=None):
+    def __init__(self, joints=None, order=1, clock="auto", t0=None, t_scale=None, channel="theta"):
         self.joints = joints
         self.order = order
         self.clock = clock
         self.t0 = t0
         self.t_scale = t_scale
+        self.channel = channel
 
     def _check(self, robot):
         if isinstance(self.order, bool) or not isinstance(self.order, int) or self.order < 1:
@@ -47,12 +52,22 @@ class Drift(Effect):
             raise ValueError(f"clock must be one of {', '.join(CLOCKS)}, got {self.clock!r}")
         if self.t_scale is not None and not self.t_scale > 0:
             raise ValueError(f"t_scale must be positive, got {self.t_scale!r}")
+        if self.channel not in ("theta", "length"):
+            raise ValueError(f"channel must be theta or length, got {self.channel!r}")
         return joint_list(self.joints, robot.k)
 
     def parameters(self, robot):
+        js = self._check(robot)
+        if self.channel == "length":
+            return [Param(f"length_T{o}", "1", group="length",
+                          description=f"relative growth of the link lengths, Chebyshev T{o} of time")
+                    for o in range(1, self.order + 1)]
         return [Param(f"j{j}.T{o}_rad", "rad", group="theta",
                       description=f"drift of joint {j}'s zero, Chebyshev T{o} of session time")
-                for j in self._check(robot) for o in range(1, self.order + 1)]
+                for j in js for o in range(1, self.order + 1)]
+
+    def joints_of(self, robot):
+        return [] if self.channel == "length" else joint_list(self.joints, robot.k)
 
     def _clock(self, data) -> str:
         if self.clock == "auto":
@@ -76,7 +91,7 @@ class Drift(Effect):
         t0 = self.t0 if self.t0 is not None else 0.5 * (lo + hi)
         ts = self.t_scale if self.t_scale is not None else (0.5 * (hi - lo) if hi > lo else 1.0)
         return type(self)(joints=self.joints, order=self.order, clock=self._clock(data),
-                          t0=float(t0), t_scale=float(ts))
+                          t0=float(t0), t_scale=float(ts), channel=self.channel)
 
     def tau(self, data) -> np.ndarray:
         """Normalised session time (n,): -1 at the start, +1 at the end of the training data."""
@@ -88,11 +103,26 @@ class Drift(Effect):
         B = chebyshev_basis(self.tau(data), self.order)  # (n, order)
         return js, np.broadcast_to(B[:, None, :], (data.n, js.size, self.order))
 
+    def _length_basis(self, robot, data):
+        js = np.array(self._check(robot)) - 1
+        B = chebyshev_basis(self.tau(data), self.order)  # (n, order)
+        L = np.zeros((robot.k, 4))
+        L[js, 1] = robot.a_mm[js]
+        L[js, 3] = robot.d_mm[js]
+        return B, L
+
     def mdh_offsets(self, robot, data, p):
+        if self.channel == "length":
+            B, L = self._length_basis(robot, data)
+            return (B @ p)[:, None, None] * L[None]
         js, B = self._basis(robot, data)
         return theta_offsets(data.n, robot.k, js, np.einsum("nmo,mo->nm", B, p.reshape(js.size, -1)))
 
     def pose_jacobian(self, robot, data, p, J_mdh):
+        if self.channel == "length":
+            B, L = self._length_basis(robot, data)
+            col = np.einsum("nrkc,kc->nr", J_mdh, L)  # twist per unit relative growth
+            return col[:, :, None] * B[:, None, :]
         js, B = self._basis(robot, data)
         return theta_columns(J_mdh, js, B)
 
@@ -101,14 +131,15 @@ class Drift(Effect):
         t = np.asarray(data.time_s if data.time_s is not None else data.seq, dtype=float)
         if np.ptp(t) <= 0:
             return []
-        return [cls(joints=j, order=o) for j in range(1, robot.k + 1) for o in (1, 2)]
+        return ([cls(joints=j, order=o) for j in range(1, robot.k + 1) for o in (1, 2)]
+                + [cls(channel="length", order=o) for o in (1, 2)])
 
     def merge(self, other):
-        if type(other) is not type(self) or (other.clock, other.t0, other.t_scale) != (
-                self.clock, self.t0, self.t_scale):
+        if type(other) is not type(self) or (other.clock, other.t0, other.t_scale, other.channel) != (
+                self.clock, self.t0, self.t_scale, self.channel):
             raise ValueError(f"cannot merge '{self.spec()}' with '{other.spec()}'")
         js = None
         if self.joints is not None and other.joints is not None:
             js = joints_value(as_tuple(self.joints) + as_tuple(other.joints))
         return type(self)(joints=js, order=max(self.order, other.order), clock=self.clock,
-                          t0=self.t0, t_scale=self.t_scale)
+                          t0=self.t0, t_scale=self.t_scale, channel=self.channel)

@@ -1,0 +1,566 @@
+"""The diagnosis: which physical effect, on which joint, explains what the model leaves.
+
+    >>> d = diagnose(cal, poses)                 # doctest: +SKIP
+    >>> print(d.table())                         # the ranked table in words
+    >>> d.suggestions[0].spec                    # 'backlash:joints=6'
+
+Steps (all on the current fit's whitened Jacobian; only the few best candidates are
+refitted):
+
+1. refit the model on the given poses (warm start from its parameters); without known
+   sigmas, estimate them from the leverage-corrected residual (positions and rotations
+   separately) and refit with them as weights;
+2. score every candidate (every library effect on every joint, every variant) and every
+   probe with a score test that needs no refit (scoring.py), with its absorption;
+3. refine shape options of the best ones (harmonic number, camera axis);
+4. control false discoveries over all candidates with Benjamini-Hochberg;
+5. refit the best significant separable ones (warm start) and measure their held-out
+   error by grouped cross-validation (configurations; time blocks for drifts);
+6. keep a candidate only if it lowers the held-out error, and only if no empirical
+   lookup table of the same joint does much better (then the structure is reported as
+   unexplained instead: the library's effect would be the wrong name for it);
+7. estimate the noise floor from the most complete supported model and say whether
+   anything beyond noise is left.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..effects.base import Effect
+from ..effects.lookup import variable_words
+from ..errors import InputError
+from ..model import Model
+from .candidates import Candidate, library_candidates, make_candidate, probe_candidates
+from .columns import ColumnFactory
+from .crossval import HeldOut, linear_cv, make_folds, paired_improvement
+from .linalg import Fit, Projector, col_norms, fit
+from .noise import estimate_sigmas, sigma_table
+from .scoring import RANK_TOL, Score, benjamini_hochberg, score_block
+from .threads import blas_threads
+
+log = logging.getLogger(__name__)
+
+DEFAULT_FDR = 0.01
+MAX_ABSORPTION = 0.99
+#: a library effect must explain at least this share of what it and the best lookup table
+#: of its joint explain together (when the table adds significantly), else it is "partial"
+MIN_SHARE = 0.9
+
+
+@dataclass
+class Result:
+    """One candidate (or probe) and what the diagnosis found about it.
+
+    status : "suggested", "not significant", "not separable", "no held-out gain",
+        "partial" (a lookup table of the same joint explains much more), "not evaluated"
+    heldout_before_mm / heldout_after_mm : held-out RMS without / with it (mm)
+    floor_after_mm : noise floor of the model with it
+    improvement_z : paired z-score of the held-out improvement over configurations
+    values : fitted parameters of the new term (name -> value) after the refit
+    """
+
+    cand: Candidate
+    score: Score
+    q_value: float = 1.0
+    status: str = "not evaluated"
+    heldout_before_mm: float | None = None
+    heldout_after_mm: float | None = None
+    floor_after_mm: float | None = None
+    improvement_z: float | None = None
+    values: dict = field(default_factory=dict)
+    units: dict = field(default_factory=dict)
+    note: str = ""
+    heldout_errors_mm: np.ndarray | None = None
+    refit: Fit | None = None
+
+    @property
+    def name(self) -> str:
+        return self.cand.name
+
+    @property
+    def joints(self) -> list[int]:
+        return list(self.cand.joints)
+
+    @property
+    def spec(self) -> str:
+        return self.cand.term.spec()
+
+    @property
+    def log10_p(self) -> float:
+        return self.score.log10_p
+
+    @property
+    def separable(self) -> bool:
+        return self.score.q > 0 and self.score.absorption < MAX_ABSORPTION
+
+
+@dataclass
+class Diagnosis:
+    """Result of :func:`diagnose`.
+
+    model, params : the model refitted on the poses; data : the poses
+    sigma_pos_mm, sigma_rot_rad, sigma_known : noise used (known, or estimated from the
+        most complete supported model)
+    heldout : held-out errors of the current model (configuration folds)
+    noise_floor_mm : held-out RMS a model with nothing missing would show (see crossval.py)
+    results : every library candidate's best variant, most significant first
+    probes : every probe, most significant first
+    suggestions : what to add, best first; unexplained : probes significant after them
+    """
+
+    model: Model
+    params: np.ndarray
+    data: object
+    sigma_pos_mm: float
+    sigma_rot_rad: float
+    sigma_known: bool
+    heldout: HeldOut
+    noise_floor_mm: float
+    noise_only_mm: float
+    results: list
+    probes: list
+    suggestions: list
+    unexplained: list
+    effects_added: list
+    n_candidates: int
+    fdr: float
+    timings: dict
+    fit_sigma: np.ndarray = None
+    residuals: np.ndarray = None
+    n_folds: int = 5
+
+    @property
+    def heldout_rms_mm(self) -> float:
+        return self.heldout.rms_mm
+
+    @property
+    def at_noise_floor(self) -> bool:
+        return not self.suggestions and not self.unexplained
+
+    def effects_spec(self, suggestion: Result) -> str:
+        """The ``--effects`` list that reproduces the model with ``suggestion`` added."""
+        terms = [t for t in self.model.effects if t.label != suggestion.cand.term.label]
+        terms.append(suggestion.cand.term)
+        return ",".join(t.spec() for t in terms)
+
+    def to_json_dict(self) -> dict:
+        from .text import suggestion_dict
+
+        return {
+            "noise_floor_mm": self.noise_floor_mm,
+            "heldout_rms_mm": self.heldout_rms_mm,
+            "suggestions": [suggestion_dict(self, s) for s in self.suggestions],
+        }
+
+    def table(self, max_rows: int = 12) -> str:
+        from .text import diagnosis_text
+
+        return diagnosis_text(self, max_rows=max_rows)
+
+
+# -- helpers ---------------------------------------------------------------------------------
+def _as_model(cal, params):
+    if isinstance(cal, Model):
+        if params is None:
+            raise ValueError("diagnose(model, ...) needs params")
+        return cal, np.asarray(params, dtype=float), None
+    p = cal.params if params is None else np.asarray(params, dtype=float)
+    return cal.model, p, cal
+
+
+def _with_camera(data, T_c_0):
+    if T_c_0 is None:
+        return data
+    T = np.asarray(T_c_0, dtype=float)
+    if T.shape != (4, 4):
+        raise InputError(f"camera pose T_c_0 must be 4x4, got shape {T.shape}")
+    return replace(data, extra={**data.extra, "T_c_0": np.broadcast_to(T, (data.n, 4, 4)).copy()})
+
+
+def extend_model(model: Model, term: Effect, data) -> Model:
+    """``model`` with ``term`` added (replacing a same-label term), bound to ``data``."""
+    effects = [t for t in model.effects if t.label != term.label] + [term]
+    return Model(model.robot, effects, geometry=model.terms[0]).bind(data)
+
+
+class _Scorer:
+    """Score tests against one fit, for any number of candidates."""
+
+    def __init__(self, f: Fit):
+        self.fit = f
+        self.proj = Projector(f.J)
+        self.r_perp = self.proj.perp(f.r)
+        self.rss = float(self.r_perp @ self.r_perp)
+        self.dof = f.m - self.proj.rank
+        self.factory = ColumnFactory(f.model, f.p, f.data, f.err, f.sigma)
+
+    def columns(self, cands: list[Candidate]):
+        return self.factory.whitened([c.effect for c in cands])
+
+    def score(self, cands: list[Candidate], chunk: int = 1500) -> list[tuple[Score, np.ndarray]]:
+        """Scores and whitened columns of candidates (columns kept for the best ones)."""
+        out = []
+        i = 0
+        while i < len(cands):
+            # chunks of about ``chunk`` columns keep memory bounded
+            j, ncol = i, 0
+            while j < len(cands) and (ncol == 0 or ncol < chunk):
+                ncol += max(len(cands[j].effect.parameters(self.fit.model.robot)), 1)
+                j += 1
+            A, slices = self.columns(cands[i:j])
+            Ap = self.proj.perp(A)
+            for c, s in zip(cands[i:j], slices):
+                sc = score_block(A[:, s], Ap[:, s], self.r_perp, self.rss, self.dof, c.extra_dof)
+                out.append((sc, A[:, s]))
+            i = j
+        return out
+
+    def score_one(self, c: Candidate) -> Score:
+        return self.score([c])[0][0]
+
+
+def _best_per_key(results: list[Result]) -> list[Result]:
+    best: dict = {}
+    for r in results:
+        k = r.cand.key
+        if k not in best or r.log10_p < best[k].log10_p:
+            best[k] = r
+    return sorted(best.values(), key=lambda r: r.log10_p)
+
+
+def _restrict_absorbed(model, data, cand: Candidate, C: np.ndarray, proj: Projector) -> Candidate:
+    """Drop parameters whose columns the model (or the candidate's other columns) already
+    contain, when the effect can; keeps the refit and the suggested spec full rank."""
+    Cp = proj.perp(C) / col_norms(C)
+    order = np.argsort(-np.linalg.norm(Cp, axis=0))
+    basis = np.zeros((C.shape[0], 0))
+    keep = []
+    for i in order:
+        v = Cp[:, i] - basis @ (basis.T @ Cp[:, i])
+        nv = np.linalg.norm(v)
+        if nv > RANK_TOL:
+            keep.append(i)
+            basis = np.hstack([basis, (v / nv)[:, None]])
+    if len(keep) == C.shape[1]:
+        return cand
+    names = [p.name for p in cand.effect.parameters(model.robot)]
+    smaller = cand.effect.restrict(model.robot, [names[i] for i in sorted(keep)])
+    if smaller is None:
+        return cand
+    c2 = make_candidate(model, data, smaller, cand.kind, cand.extra_dof, cand.variable)
+    return c2 if c2 is not None else cand
+
+
+# -- the diagnosis ----------------------------------------------------------------------------
+def diagnose(cal, poses, *, params=None, effects=None, sigma_pos_mm=None, sigma_rot_rad=None,
+             fdr: float = DEFAULT_FDR, n_folds: int = 5, top: int = 6, seed: int = 0,
+             camera_T_c_0=None, probes: bool = True, refine_rounds: int = 4,
+             threads: int | None = 1) -> Diagnosis:
+    """Diagnose a calibrated model on a pose table (usually its training data).
+
+    Parameters
+    ----------
+    cal : Calibration (or a Model with ``params``)
+    poses : PoseTable with measured poses
+    effects : effect names to try (default: the library plus registered user effects)
+    sigma_pos_mm, sigma_rot_rad : known measurement 1-sigma; the table's per-row sigma
+        columns count as known too. Otherwise the noise is estimated from the data.
+    fdr : false-discovery rate over all candidates (Benjamini-Hochberg)
+    n_folds : cross-validation folds; top : candidates refitted for held-out figures
+    camera_T_c_0 : camera pose ``^cT_0`` (4x4), for camera-scale (else its axis is estimated)
+    threads : BLAS threads while diagnosing (1 is fastest for these sizes, see threads.py;
+        None leaves the setting alone)
+    """
+    with blas_threads(threads):
+        return _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_folds, top,
+                         seed, camera_T_c_0, probes, refine_rounds)
+
+
+def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_folds, top, seed,
+              camera_T_c_0, probes, refine_rounds) -> Diagnosis:
+    t_start = time.perf_counter()
+    timings = {}
+    model, p0, calobj = _as_model(cal, params)
+    if not poses.has_poses:
+        raise InputError("the table has no measured poses", path=poses.source)
+    if poses.k != model.robot.k:
+        raise InputError(f"table has {poses.k} joints but the model's robot has {model.robot.k}",
+                         path=poses.source)
+    data = _with_camera(poses, camera_T_c_0)
+    model = model.bind(data)
+    known = (data.sigma_pos_mm is not None or sigma_pos_mm is not None) and (
+        data.sigma_rot_rad is not None or sigma_rot_rad is not None)
+    sp = sigma_pos_mm if sigma_pos_mm is not None else (calobj.sigma_pos_mm if calobj else 0.05)
+    sr = sigma_rot_rad if sigma_rot_rad is not None else (calobj.sigma_rot_rad if calobj else 1e-4)
+    sigma = sigma_table(data, sp, sr)
+
+    # 1. the current fit (and the noise, when unknown)
+    f = fit(model, data, p0, sigma)
+    if not known:
+        for _ in range(2):
+            lev = Projector(f.J).leverage().reshape(data.n, 6)
+            sp, sr = estimate_sigmas(f.err, lev)
+            sigma = sigma_table(data, sp, sr)
+            f = fit(model, data, f.p, sigma, max_iter=4)
+    timings["fit_s"] = time.perf_counter() - t_start
+
+    # 2. score every candidate and probe
+    t0 = time.perf_counter()
+    scorer = _Scorer(f)
+    cands = library_candidates(model, data, effects)
+    scored = scorer.score(cands)
+    results = [Result(c, s) for c, (s, _) in zip(cands, scored)]
+    cols = {id(c): C for c, (_, C) in zip(cands, scored)}
+
+    # searched candidates (shape options estimated from this residual)
+    names = {c.name for c in cands} | set(effects or [])
+    from ..effects import available_effects
+
+    reg = available_effects()
+    for name in (effects if effects is not None else list(reg)):
+        cls = reg.get(name)
+        if cls is None or name in ("mdh", "chebyshev", "lookup"):
+            continue
+
+        def score_fn(e, _cls=cls):
+            c = make_candidate(model, data, e)
+            return -scorer.score_one(c).log10_p if c is not None else 0.0
+
+        try:
+            found = cls.search(model.robot, data, score_fn)
+        except Exception as e:
+            log.warning("effect '%s': search() failed (%s); skipped", name, e)
+            found = []
+        for e in found:
+            c = make_candidate(model, data, e, extra_dof=2)
+            if c is not None:
+                (s, C), = scorer.score([c])
+                results.append(Result(c, s))
+                cols[id(c)] = C
+                names.add(name)
+    timings["score_s"] = time.perf_counter() - t0
+
+    # 3. refine the shape options of the most promising candidates
+    t0 = time.perf_counter()
+    best = _best_per_key(results)
+    for r in best[: 3 * top]:
+        cur = r
+        for _ in range(refine_rounds):
+            variants = [make_candidate(model, data, v, extra_dof=cur.cand.extra_dof)
+                        for v in cur.cand.effect.refine(model.robot, data)]
+            variants = [v for v in variants if v is not None]
+            if not variants:
+                break
+            sv = scorer.score(variants)
+            new = [Result(v, s) for v, (s, _) in zip(variants, sv)]
+            for v, (_, C) in zip(variants, sv):
+                cols[id(v)] = C
+            results += new
+            top_new = min(new, key=lambda x: x.log10_p)
+            if top_new.log10_p >= cur.log10_p:
+                break
+            cur = top_new
+    timings["refine_s"] = time.perf_counter() - t0
+
+    # 4. false discoveries over everything scored (the screen shown in the table)
+    qv = benjamini_hochberg(np.array([r.log10_p for r in results]))
+    for r, q in zip(results, qv):
+        r.q_value = float(q)
+    n_library_tests = len(results)
+    results = _best_per_key(results)
+    for r in results:
+        r.status = "not significant" if r.q_value > fdr else (
+            "not separable" if not r.separable else "explained by others")
+
+    # probes
+    t0 = time.perf_counter()
+    probe_res = []
+    if probes:
+        pc = probe_candidates(model, data)
+        ps = scorer.score(pc)
+        probe_res = [Result(c, s) for c, (s, _) in zip(pc, ps)]
+        for c, (_, C) in zip(pc, ps):
+            cols[id(c)] = C
+        pq = benjamini_hochberg(np.array([r.log10_p for r in probe_res]))
+        for r, q in zip(probe_res, pq):
+            r.q_value = float(q)
+            r.status = "not significant" if q > fdr else "explained by others"
+        probe_res.sort(key=lambda r: r.log10_p)
+    timings["probes_s"] = time.perf_counter() - t0
+
+    # 5. conditional forward selection: the most significant structure first, every other
+    #    candidate re-tested given what was taken (no refits); this keeps a strong effect
+    #    from making weaker, merely correlated candidates look significant
+    t0 = time.perf_counter()
+    pool = [r for r in results + probe_res if r.status == "explained by others"]
+    sel = _Selection(scorer, pool, cols, fdr, n_library_tests + len(probe_res))
+    sel.run(max_steps=max(top, 1))
+    timings["select_s"] = time.perf_counter() - t0
+
+    # 6. refit what was selected; held-out figures; lookup tables that explain more
+    t0 = time.perf_counter()
+    folds = {"configuration": make_folds(data, n_folds, "configuration", seed),
+             "time": make_folds(data, n_folds, "time", seed)}
+    before = {kind: linear_cv(f.J, f.r, sigma, fl) for kind, fl in folds.items()}
+    heldout = before["configuration"]
+    strict = np.log10(fdr / max(len(probe_res), 1))
+    unexplained = []
+    for i, (r, sc) in enumerate(sel.chosen):
+        if r.cand.kind == "probe":
+            unexplained.append(replace(r, score=sc, status="unexplained"))
+            continue
+        _evaluate(r, model, data, f, sigma, folds, before, scorer, cols)
+        later = [(x, xs) for x, xs in sel.chosen[i + 1:] if x.cand.kind == "probe"
+                 and set(x.joints) & set(r.joints)]
+        if r.status == "suggested" and later:
+            pr = later[0][0]
+            share, p_given = _share(scorer, cols[id(r.cand)], cols[id(pr.cand)], r.score)
+            if share < MIN_SHARE and p_given < strict:
+                r.status = "partial"
+                r.note = (f"it explains only {100 * share:.0f} % of the structure that a lookup table "
+                          f"of joint {pr.joints[0]} against {variable_words(pr.cand.variable)} finds")
+    for r, by in sel.explained_by.values():
+        if r.status == "explained by others":
+            r.note = f"explained by {by.spec if by.cand.kind == 'library' else _probe_words(by)}"
+    suggestions = [r for r, _ in sel.chosen if r.cand.kind == "library" and r.status == "suggested"]
+    timings["refit_s"] = time.perf_counter() - t0
+
+    # 7. the noise floor, from the most complete supported model
+    t0 = time.perf_counter()
+    if known:
+        sigma_floor = sigma
+    else:
+        sp_f, sr_f = estimate_sigmas(sel.r_perp.reshape(data.n, 6) * sigma,
+                                     sel.leverage().reshape(data.n, 6))
+        sigma_floor = sigma_table(data, sp_f, sr_f)
+    if suggestions:
+        floor = linear_cv(suggestions[0].refit.J, suggestions[0].refit.r, sigma_floor,
+                          folds["configuration"])
+    else:
+        floor = linear_cv(f.J, f.r, sigma_floor, folds["configuration"])
+    timings["floor_s"] = time.perf_counter() - t0
+    timings["total_s"] = time.perf_counter() - t_start
+    return Diagnosis(
+        model=model, params=f.p, data=data,
+        sigma_pos_mm=float(sigma_floor[:, :3].mean()), sigma_rot_rad=float(sigma_floor[:, 3:].mean()),
+        sigma_known=known, heldout=heldout, noise_floor_mm=floor.floor_mm,
+        noise_only_mm=floor.floor_noise_mm, results=results, probes=probe_res,
+        suggestions=suggestions, unexplained=unexplained,
+        effects_added=[], n_candidates=n_library_tests, fdr=fdr, timings=timings, fit_sigma=sigma,
+        residuals=f.err, n_folds=n_folds,
+    )
+
+
+def _probe_words(r) -> str:
+    return f"structure of joint {r.joints[0]} against {variable_words(r.cand.variable)}"
+
+
+class _Selection:
+    """Greedy conditional selection over candidates and probes on the score-test level.
+
+    At step t the most significant remaining item (given those already taken) is taken if
+    its log10 p is below ``log10(fdr * t / N)`` (a Benjamini-Hochberg-like ladder over all
+    N tests); its separable directions are then projected out of the residual and of
+    every other item's columns.
+    """
+
+    def __init__(self, scorer, pool, cols, fdr, n_tests):
+        self.scorer, self.pool, self.fdr, self.n = scorer, list(pool), fdr, max(n_tests, 1)
+        self.C = [cols[id(r.cand)] for r in self.pool]
+        self.Cp = [scorer.proj.perp(C) for C in self.C]
+        self.r_perp = scorer.r_perp.copy()
+        self.dof = scorer.dof
+        self.U = np.zeros((scorer.r_perp.size, 0))
+        self.chosen: list = []
+        self.explained_by: dict = {}
+
+    def leverage(self) -> np.ndarray:
+        return self.scorer.proj.leverage() + np.einsum("ij,ij->i", self.U, self.U)
+
+    def _scores(self, idx):
+        rss = float(self.r_perp @ self.r_perp)
+        return [score_block(self.C[i], self.Cp[i], self.r_perp, rss, self.dof,
+                            self.pool[i].cand.extra_dof) for i in idx]
+
+    def run(self, max_steps: int):
+        alive = list(range(len(self.pool)))
+        taken_keys = set()
+        for step in range(1, max_steps + 1):
+            if not alive:
+                break
+            sc = self._scores(alive)
+            ok = [(s.log10_p, i, s) for i, s in zip(alive, sc)
+                  if s.q > 0 and s.absorption < MAX_ABSORPTION]
+            thr = np.log10(self.fdr * step / self.n)
+            loose = np.log10(self.fdr * max_steps / self.n)
+            still = {i for lp, i, _ in ok if lp <= loose}
+            if self.chosen:
+                by = self.chosen[-1][0]
+                for i in alive:
+                    if i not in still and id(self.pool[i]) not in self.explained_by:
+                        self.explained_by[id(self.pool[i])] = (self.pool[i], by)
+            best = [t for t in ok if t[1] in still and t[0] <= thr]
+            if not best:
+                break
+            lp, i, s = min(best, key=lambda t: t[0])
+            r = self.pool[i]
+            self.chosen.append((r, s))
+            taken_keys.add(r.cand.key)
+            # project the chosen item's separable directions out of everything
+            D = np.linalg.norm(self.C[i], axis=0)
+            Cn = self.Cp[i] / np.where(D > 0, D, 1.0)
+            Uc, sv, _ = np.linalg.svd(Cn, full_matrices=False)
+            Uc = Uc[:, sv > RANK_TOL]
+            self.U = np.hstack([self.U, Uc])
+            self.r_perp = self.r_perp - Uc @ (Uc.T @ self.r_perp)
+            self.dof -= Uc.shape[1]
+            alive = [j for j in alive if j != i and j in still]
+            for j in alive:
+                self.Cp[j] = self.Cp[j] - Uc @ (Uc.T @ self.Cp[j])
+        return self.chosen
+
+
+def _evaluate(r: Result, model, data, f: Fit, sigma, folds, before, scorer, cols, kind="library"):
+    """Refit ``model`` + candidate (warm start) and measure its held-out error."""
+    cand = _restrict_absorbed(model, data, r.cand, cols[id(r.cand)], scorer.proj)
+    if cand is not r.cand:
+        cols[id(cand)] = scorer.columns([cand])[0]
+        r.cand = cand
+    try:
+        m2 = extend_model(model, cand.term, data)
+    except ValueError as e:
+        r.status, r.note = "not evaluated", f"cannot be added: {e}"
+        return
+    p_start = m2.expand(f.p, model)
+    f2 = fit(m2, data, p_start, sigma, max_iter=6)
+    kind_f = getattr(cand.effect, "cv_groups", "configuration")
+    kind_f = kind_f if kind_f in folds else "configuration"
+    b = before[kind_f]
+    h = linear_cv(f2.J, f2.r, sigma, folds[kind_f])
+    r.heldout_before_mm, r.heldout_after_mm = b.rms_mm, h.rms_mm
+    r.floor_after_mm = h.floor_mm
+    r.heldout_errors_mm = h.errors_mm
+    r.improvement_z = paired_improvement(b.errors_mm, h.errors_mm)
+    new = [i for i, n in enumerate(m2.param_names) if n not in model.param_names]
+    r.values = {m2.param_names[i]: float(f2.p[i]) for i in new}
+    r.units = {m2.param_names[i]: m2.params[i].unit for i in new}
+    r.refit = f2
+    if kind == "library":
+        gain = (b.rms_mm - h.rms_mm) / b.rms_mm
+        r.status = "suggested" if (gain > 0.002 and r.improvement_z > 2.0) else "no held-out gain"
+
+
+def _share(scorer, CL, CP, score_l) -> tuple[float, float]:
+    """Share of candidate L in what L and probe P explain together, and log10 p of P given L."""
+    U = np.hstack([CL, CP])
+    su = score_block(U, scorer.proj.perp(U), scorer.r_perp, scorer.rss, scorer.dof)
+    share = score_l.ss / su.ss if su.ss > 0 else 1.0
+    proj2 = scorer.proj.extended(CL)
+    r2 = proj2.perp(scorer.fit.r)
+    sp = score_block(CP, proj2.perp(CP), r2, float(r2 @ r2), scorer.fit.m - proj2.Q.shape[1])
+    return float(share), sp.log10_p
