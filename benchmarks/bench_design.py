@@ -42,14 +42,18 @@ def configs(q, load=0.0):
 
 
 def slogdet_time(P: int, reps: int = 9) -> float:
-    """Fastest of ``reps`` dense log-determinants of a P x P matrix (s)."""
+    """Fastest of ``reps`` dense log-determinants of a P x P matrix (s), with one BLAS
+    thread like DETMAX itself."""
+    from threadpoolctl import threadpool_limits
+
     A = np.random.default_rng(0).standard_normal((P + 10, P))
     M = A.T @ A
     best = np.inf
-    for _ in range(reps):
-        t = time.perf_counter()
-        np.linalg.slogdet(M)
-        best = min(best, time.perf_counter() - t)
+    with threadpool_limits(limits=1, user_api="blas"):
+        for _ in range(reps):
+            t = time.perf_counter()
+            np.linalg.slogdet(M)
+            best = min(best, time.perf_counter() - t)
     return best
 
 
