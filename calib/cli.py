@@ -23,7 +23,7 @@ COMMAND_MODULES = (
     "vision.commands",
     "handeye.commands",
     "calib.lab_commands",
-    "calib.pipeline_commands",
+    "pipeline.commands",
 )
 
 

@@ -1,0 +1,365 @@
+"""The end-to-end report: one self-contained HTML file, read top to bottom.
+
+Sections: dataset; vision quality per configuration; hand-eye with its consistency checks;
+excluded configurations; identification (convergence of every method, paper Fig. 7-8 and
+12-14; the parameter table with units and 1-sigma); residuals before/after (Fig. 6 and 15)
+and their structure per configuration and per joint angle; validation on the true arm and
+on held-out payloads; the model lab.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from calib.fileio import read_json
+
+from . import stages as st
+from .html import HtmlReport
+from .stage_impl import _manifest, _robot
+
+METHOD_LABELS = {"default": "default (ours)", "adaptive": "M1 adaptive (paper)",
+                 "iterative": "M2 iterative", "lm": "M3 Levenberg-Marquardt", "gn": "plain GN"}
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _label(m: str) -> str:
+    return METHOD_LABELS.get(m, m)
+
+
+def _read(path: Path):
+    return read_json(path) if path.is_file() else None
+
+
+# ----------------------------------------------------------------------------- sections
+def _dataset_section(rep, ctx, robot):
+    man = _manifest(ctx.dataset)
+    rep.section("Dataset")
+    rows = [
+        ("folder", str(ctx.dataset)),
+        ("robot", f"{robot.name}: {robot.k} joints"),
+        ("synthetic", str(man.get("synthetic", False))),
+        ("frames per configuration", man.get("frames_per_config", "?")),
+        ("payloads (kg)", ", ".join(f"{m:g}" for m in man.get("loads_kg", [])) or "?"),
+        ("configuration design", (man.get("design") or {}).get("method", "?")),
+    ]
+    rep.table(["item", "value"], rows, left_cols=2)
+
+
+def _vision_section(rep, ctx):
+    v = _read(ctx.stage_dir("vision") / "vision.json")
+    if v is None:
+        return
+    plt = _plt()
+    rep.section("Vision: marker poses per configuration")
+    rep.paragraph(v["headline"])
+    rows = [r for r in v["per_marker"] if r["role"] == "marker-1"]
+    if rows:
+        fig, axes = plt.subplots(1, 2, figsize=(11, 3.2))
+        x = np.arange(len(rows))
+        used = np.array([r["frames_used"] or 0 for r in rows], float)
+        rej = np.array([r["frames_rejected"] or 0 for r in rows], float)
+        axes[0].bar(x, used, color="#4a7", label="used")
+        axes[0].bar(x, rej, bottom=used, color="#c44", label="rejected")
+        axes[0].set_xlabel("configuration (table order)")
+        axes[0].set_ylabel("frames")
+        axes[0].legend(fontsize=8)
+        axes[0].set_title("marker-1 frames per configuration")
+        sz = np.array([r["std_z_mm"] if r["std_z_mm"] not in (None, "") else np.nan
+                       for r in rows], float) * 1e3
+        sx = np.array([r["std_x_mm"] if r["std_x_mm"] not in (None, "") else np.nan
+                       for r in rows], float) * 1e3
+        axes[1].plot(x, sz, ".", label="depth (z_c)")
+        axes[1].plot(x, sx, ".", label="lateral (x_c)")
+        axes[1].set_ylabel("1-sigma of the averaged pose (um)")
+        axes[1].set_xlabel("configuration")
+        axes[1].legend(fontsize=8)
+        axes[1].set_title("spread of the averaged marker-1 pose")
+        fig.tight_layout()
+        rep.figure(fig, "Frames used/rejected and the spread of the averaged marker-1 pose per "
+                        "configuration.")
+    if v["issues"]:
+        rep.paragraph(f"{len(v['issues'])} issue(s) found while reading the images:", "warn")
+        rep.bullets(v["issues"][:60] + ([f"... {len(v['issues']) - 60} more in vision.json"]
+                                        if len(v["issues"]) > 60 else []))
+
+
+def _handeye_section(rep, ctx):
+    s = _read(ctx.stage_dir("handeye") / "summary.json")
+    if s is None:
+        return
+    rep.section("Hand-eye: camera to base, marker-1 on the flange")
+    rep.paragraph(s["headline"], "warn" if s.get("fallback") else None)
+    for w in s.get("warnings", []):
+        rep.paragraph(w, "warn")
+    text = s.get("summary_text")
+    if text:
+        rep.paragraph("<pre>" + _escape(text) + "</pre>", raw=True)
+
+
+def _escape(t: str) -> str:
+    import html
+
+    return html.escape(t)
+
+
+def _excluded_section(rep, ctx):
+    s = _read(ctx.stage_dir("poses") / "summary.json")
+    if s is None:
+        return
+    rep.section("Pose table and excluded configurations")
+    rep.paragraph(s["headline"])
+    if s["excluded"]:
+        rep.table(["configuration", "why it was left out"], sorted(s["excluded"].items()),
+                  left_cols=2)
+    else:
+        rep.paragraph("Every configuration gave a usable pose.", "ok")
+
+
+def _fits(ctx):
+    from calib.calibration import Calibration
+
+    ident = ctx.stage_dir("identify")
+    summary = ctx.records["identify"].summary
+    fits = {}
+    for f in summary["fits"]:
+        if "path" in f and f["load_kg"] is not None:
+            fits.setdefault(f["method"], {})[float(f["load_kg"])] = Calibration.load(ident / f["path"])
+    return fits, summary
+
+
+def _identify_section(rep, ctx, fits, summary):
+    plt = _plt()
+    rep.section("Identification: methods side by side")
+    rows = []
+    for f in summary["fits"]:
+        lab = "joint fit (payload)" if f.get("load_kg") is None else f"{f['load_kg']:g} kg"
+        if "error" in f:
+            rows.append((_label(f["method"]), lab, "failed", "", "", "", f["error"][:120]))
+            continue
+        b, a = f["residuals_before"], f["residuals_after"]
+        rows.append((_label(f["method"]), lab, "yes" if f["converged"] else "NO", f["n_iter"],
+                     f["elapsed_s"], b["pos_rms_mm"], a["pos_rms_mm"]))
+    rep.table(["method", "data", "converged", "iterations", "time (s)",
+               "RMS before (mm)", "RMS after (mm)"], rows, left_cols=3)
+    loads = sorted({m for per in fits.values() for m in per})
+    if not loads:
+        return
+    m0 = loads[0]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.6))
+    for method, per in fits.items():
+        cal = per.get(m0)
+        if cal is None or not cal.history:
+            continue
+        it = np.arange(len(cal.history))
+        step = np.array([h.step_norm for h in cal.history])
+        res = np.array([h.pos_rms_mm for h in cal.history])
+        axes[0].semilogy(it[1:], np.maximum(step[1:], 1e-300), ".-", label=_label(method))
+        axes[1].semilogy(it, np.maximum(res, 1e-300), ".-", label=_label(method))
+    axes[0].set_xlabel("iteration q")
+    axes[0].set_ylabel("||dU_q||")
+    axes[0].set_title(f"step norm per iteration ({m0:g} kg)")
+    axes[1].set_xlabel("iteration q")
+    axes[1].set_ylabel("position residual RMS (mm)")
+    axes[1].set_title("residual per iteration")
+    for ax in axes:
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    rep.figure(fig, "Convergence of every method (paper Fig. 7-8 and 12-14): the step norm "
+                    "||dU_q|| and the training residual per iteration.")
+
+
+def _param_section(rep, ctx, fits):
+    method = ctx.options.method
+    per = fits.get(method, {})
+    if not per:
+        return
+    rep.section("Identified parameters (units, 1-sigma)")
+    loads = sorted(per)
+    cal = per[loads[0]]
+    ident = cal.identifiability
+    if ident is not None:
+        rep.paragraph(ident.describe(5).replace("\n", " | "))
+    header = ["parameter", "unit"] + [f"{m:g} kg" for m in loads] + [f"1-sigma ({loads[0]:g} kg)"]
+    rows = []
+    std = ident.std if ident is not None else np.full(cal.params.size, np.nan)
+    for i, prm in enumerate(cal.model.params):
+        rows.append([prm.name, prm.unit] + [per[m].params[i] for m in loads] + [std[i]])
+    rep.details(f"{len(rows)} parameters of the {_label(method)} fit per payload (click to open)",
+                lambda: rep.table(header, rows, left_cols=2))
+
+
+def _residual_section(rep, ctx, fits):
+    from calib.posetable import read_pose_table
+
+    plt = _plt()
+    method = ctx.options.method
+    per = fits.get(method, {})
+    if not per:
+        return
+    robot = _robot(ctx)
+    poses = read_pose_table(ctx.stage_dir("poses") / "poses.csv", k=robot.k)
+    rep.section("Residuals on the calibration data")
+    data, labels = [], []
+    per_cfg, qs, loads_col = [], [], []
+    for m, cal in sorted(per.items()):
+        sub = poses.subset(np.isclose(poses.load_kg, m))
+        for lab, p in (("nominal", cal.model.zeros()), ("one step", cal.first_step),
+                       ("converged", cal.params)):
+            if p is None:
+                continue
+            e = np.linalg.norm(cal.model.residuals(p, sub)[:, :3], axis=1)
+            data.append(e)
+            labels.append(f"{lab}\n{m:g} kg")
+            if lab == "converged":
+                per_cfg.append(e)
+                qs.append(np.degrees(sub.q_rad))
+                loads_col.append(np.full(sub.n, m))
+    fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(data)), 3.6))
+    ax.boxplot(data, tick_labels=labels)
+    ax.set_yscale("log")
+    ax.set_ylabel("position residual (mm)")
+    ax.set_title(f"training residuals, {_label(method)} (paper Fig. 6)")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    rep.figure(fig, "Position residual of the measured calibration poses before calibration, "
+                    "after one linear step and after convergence, per payload.")
+    e = np.concatenate(per_cfg)
+    q = np.vstack(qs)
+    lc = np.concatenate(loads_col)
+    fig, ax = plt.subplots(figsize=(11, 3))
+    ax.bar(np.arange(e.size), e * 1e3, color=plt.cm.viridis(lc / max(lc.max(), 1e-9)))
+    ax.set_xlabel("configuration (grouped by payload)")
+    ax.set_ylabel("residual (um)")
+    ax.set_title("converged residual per configuration (colour: payload)")
+    fig.tight_layout()
+    rep.figure(fig, "A configuration far above the others points at a measurement problem "
+                    "(vision, occlusion) rather than a model problem.")
+    k = robot.k
+    cols = 4
+    fig, axes = plt.subplots(int(np.ceil(k / cols)), cols, figsize=(11, 2.2 * np.ceil(k / cols)),
+                             sharey=True)
+    for j, ax in enumerate(np.ravel(axes)):
+        if j >= k:
+            ax.axis("off")
+            continue
+        ax.scatter(q[:, j], e * 1e3, s=8, c=lc, cmap="viridis")
+        ax.set_title(f"against q{j + 1}", fontsize=9)
+        ax.tick_params(labelsize=7)
+    fig.supylabel("residual (um)")
+    fig.supxlabel("joint angle (deg)")
+    fig.tight_layout()
+    rep.figure(fig, "Converged residual against every joint angle: a trend in one panel means "
+                    "an effect of that joint the model does not have (the model lab below "
+                    "tests this formally).")
+
+
+def _validation_section(rep, ctx):
+    plt = _plt()
+    v = _read(ctx.stage_dir("validate") / "validation.json")
+    if v is None:
+        return
+    rep.section("Validation on held-out configurations")
+    rep.paragraph(v["headline"])
+    for key, title, caption in (
+        ("compensated_true_arm", "compensated commands sent to the true arm (paper Fig. 15)",
+         "Targets are the true poses of the held-out configurations; each model's classified "
+         "compensation (paper Step 6) gives the commands, the synthetic world's true arm "
+         "executes them."),
+        ("measured", "predicted vs measured held-out poses",
+         "Measured poses of held-out configurations (from their images) against each "
+         "model's prediction."),
+    ):
+        block = v.get(key)
+        if not block:
+            continue
+        rows, data, labels = [], [], []
+        for method, res in block.items():
+            for lab, r in res.items():
+                s = r["pos_mm"]
+                rows.append((_label(method), lab, s["n"], s["median"], s["q1"], s["q3"], s["p95"],
+                             r["rot_rad"]["median"]))
+                data.append(r["pos_errors_mm"])
+                labels.append(f"{_label(method).split(' ')[0]}\n{lab}")
+        rep.table(["method", "stage", "n", "median (mm)", "Q1", "Q3", "95 %",
+                   "rotation median (rad)"], rows, left_cols=2, caption=title)
+        fig, ax = plt.subplots(figsize=(max(7, 0.9 * len(data)), 3.8))
+        ax.boxplot(data, tick_labels=labels)
+        ax.set_yscale("log")
+        ax.set_ylabel("position error (mm)")
+        ax.set_title(title)
+        ax.tick_params(axis="x", labelsize=7)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        rep.figure(fig, caption)
+    hl = v.get("heldout_loads")
+    if hl:
+        rows = []
+        for m, r in hl.items():
+            for kind in ("measured", "compensated_true_arm"):
+                for lab, s in (r.get(kind) or {}).items():
+                    rows.append((f"{m} kg (trained on {', '.join(f'{x:g}' for x in r['train_loads_kg'])})",
+                                 kind.replace("_", " "), lab, s["median"], s["p95"]))
+        rep.table(["held-out payload", "evaluated on", "route", "median (mm)", "95 % (mm)"],
+                  rows, left_cols=3,
+                  caption="Held-out payloads: the paper's per-load interpolation against one "
+                          "joint fit across loads")
+
+
+def _lab_section(rep, ctx):
+    d = ctx.stage_dir("lab")
+    s = _read(d / "lab.json")
+    if s is None:
+        return
+    rep.section("Model lab: what the model misses")
+    for line in s.get("sentences", []):
+        rep.paragraph(line)
+    if s.get("steps"):
+        rows = [(i, st_.get("added", "-"), st_.get("heldout_rms_mm"), st_.get("verdict", ""))
+                for i, st_ in enumerate(s["steps"])]
+        rep.table(["step", "effect added", "held-out RMS (mm)", "verdict"], rows, left_cols=2)
+    for png in s.get("figures", []):
+        p = d / png
+        if p.is_file():
+            rep.figure(p, Path(png).stem.replace("_", " "))
+
+
+def stage_report(ctx):
+    fp = {name: ctx.digest_of_stage(name)
+          for name in ("vision", "handeye", "poses", "identify", "validate", "lab")}
+
+    def run():
+        robot = _robot(ctx)
+        rep = HtmlReport(f"elastocal calibration report: {robot.name}")
+        rep.paragraph(f"Dataset {ctx.dataset}; result method: {_label(ctx.options.method)}.")
+        _dataset_section(rep, ctx, robot)
+        _vision_section(rep, ctx)
+        _handeye_section(rep, ctx)
+        _excluded_section(rep, ctx)
+        fits, summary = _fits(ctx)
+        _identify_section(rep, ctx, fits, summary)
+        _param_section(rep, ctx, fits)
+        _residual_section(rep, ctx, fits)
+        _validation_section(rep, ctx)
+        _lab_section(rep, ctx)
+        timing = [(r.name, "ran" if r.ran else "cached", r.elapsed_s)
+                  for r in ctx.records.values()]
+        rep.section("Run")
+        rep.table(["stage", "", "time (s)"], timing, left_cols=2)
+        path = rep.write(ctx.out / "report.html")
+        return {"headline": f"wrote {path}"}, {"report": "../report.html"}
+
+    return fp, run
+
+
+__all__ = ["st", "stage_report"]

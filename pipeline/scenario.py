@@ -1,0 +1,51 @@
+"""The embedded default scenario: the paper's experiment in the synthetic world.
+
+The 8-joint arm of Table 4 (Table-3-sized random errors, elasticity that grows with the
+payload), the 5120 x 5120 camera of Table 5, marker-1 on the last link and marker-2 beside
+the base, a laser-tracker set-up, 60 DETMAX configurations among those where marker-1 is
+visible, measured at several payloads, and 100 held-out validation configurations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+DEFAULT_LOADS_KG = (0.0, 0.5, 1.0)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Settings of the synthetic experiment (see the module docstring).
+
+    configs : calibration configurations (measured at every payload)
+    validation : held-out configurations (their true poses are the validation targets)
+    validation_images : render the validation configurations too (measured held-out check)
+    frames : pictures per configuration; scale : camera pixels per side relative to 5120
+    hidden : hidden-effect specs planted in the true arm (``name:key=value``)
+    """
+
+    configs: int = 60
+    validation: int = 100
+    loads_kg: tuple[float, ...] = DEFAULT_LOADS_KG
+    frames: int = 3
+    seed: int = 0
+    scale: float = 1.0
+    validation_images: bool = False
+    hidden: tuple[str, ...] = ()
+    design: str = "detmax"
+    workers: int = 2
+
+
+def write_scenario(out_dir, sc: Scenario = Scenario(), force: bool = False,
+                   progress: bool = True):
+    """Render the scenario's dataset into ``out_dir``; returns the DatasetSummary."""
+    from synthetic_images.commands import parse_hidden
+    from synthetic_images.dataset import synthesize
+
+    hidden = [parse_hidden(h) for h in sc.hidden]
+    return synthesize(
+        out_dir, configs=sc.configs, frames=sc.frames, loads_kg=list(sc.loads_kg),
+        validation=sc.validation, seed=sc.seed, scale=sc.scale, design=sc.design,
+        hidden=hidden, render_validation=sc.validation_images, workers=sc.workers,
+        force=force, progress=progress,
+    )

@@ -1,0 +1,93 @@
+"""Reading the ground truth of a synthetic dataset (``truth/``), for validation only.
+
+Nothing in vision, handeye or the identifier reads this; the pipeline's validation stage
+uses it to apply compensated commands to the *true* arm, as the paper's Fig. 15 does with
+the real one.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from calib.errors import InputError
+from calib.fileio import read_json
+from calib.robot import Robot
+
+
+def has_truth(dataset_dir) -> bool:
+    return (Path(dataset_dir) / "truth" / "truth.json").is_file()
+
+
+def load_true_robot(dataset_dir):
+    """The :class:`synthetic_images.truth.TrueRobot` of a synthetic dataset."""
+    from synthetic_images.truth import HIDDEN_EFFECTS, TrueRobot
+
+    try:  # planted effects register themselves on import
+        from synthetic_images import planted  # noqa: F401
+    except ImportError:
+        pass
+    path = Path(dataset_dir) / "truth" / "truth.json"
+    d = read_json(path, "ground truth")
+    t = d["truth"]
+    robot = Robot.from_dict(t["robot"], source=str(path))
+    k = robot.k
+    named = t["parameters_at_zero_load"]
+    order = 0
+    while f"chebyshev.j1.q1_T{order + 1}_rad" in named:
+        order += 1
+
+    def vec(fmt):
+        return np.array([named[fmt.format(i + 1)] for i in range(k)])
+
+    elastic = np.zeros((k, k, order))
+    for i in range(k):
+        for j in range(k):
+            for o in range(order):
+                elastic[i, j, o] = named[f"chebyshev.j{i + 1}.q{j + 1}_T{o + 1}_rad"]
+    per_kg = t.get("elastic_per_kg")
+    hidden = []
+    for h in t.get("hidden_effects", []):
+        cls = HIDDEN_EFFECTS.get(h["name"])
+        if cls is None:
+            raise InputError(f"hidden effect '{h['name']}' of the truth is not registered",
+                             path=path)
+        obj = cls.__new__(cls)
+        state = {key: (np.array(v) if isinstance(v, list) else v)
+                 for key, v in h.items() if key != "name"}
+        obj.__dict__.update(state)
+        hidden.append(obj)
+    return TrueRobot(
+        robot=robot,
+        d_alpha_rad=vec("mdh.j{}.d_alpha_rad"),
+        d_a_mm=vec("mdh.j{}.d_a_mm"),
+        d_d_mm=vec("mdh.j{}.d_d_mm"),
+        z0_rad=vec("chebyshev.j{}.z0_rad"),
+        elastic_rad=elastic,
+        elastic_per_kg=None if per_kg is None else np.array(per_kg),
+        hidden=hidden,
+    )
+
+
+def measured_frame_convention(dataset_dir) -> np.ndarray:
+    """Constant ``X`` with ``T_0_K(convention) = T_0_K(true) @ X`` (4x4).
+
+    The tracker sees the joint axes but neither ``d_K`` nor the zero of ``theta_K``, so the
+    hand-eye F_K is the true one turned by ``-phi`` about and shifted by ``-delta`` along
+    Z_K (phi, delta at the tracker's set-up configuration; truth/tracker_truth.json). The
+    identified model lives in that frame; compare true poses after this transform.
+    Identity when the dataset has no tracker truth.
+    """
+    from calib import se3
+
+    d = Path(dataset_dir)
+    tpath = d / "truth" / "tracker_truth.json"
+    if not tpath.is_file():
+        return np.eye(4)
+    tt = read_json(tpath, "tracker truth")
+    setup = read_json(d / "tracker" / "tracker.json", "tracker file").get("setup_config")
+    phi = tt["theta_K_minus_command_rad"]
+    phi = float(phi[setup] if isinstance(phi, dict) else phi)
+    delta = float(tt["d_K_minus_nominal_mm"])
+    return se3.make_T(se3.rot_z(-phi)) @ se3.make_T(p=[0.0, 0.0, -delta])
