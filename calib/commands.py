@@ -135,6 +135,8 @@ def _paper_sim_options(p, default_out: str) -> None:
     p.add_argument("--noisy-configs", default="60,120,300",
                    help="configuration counts of the noisy variant (default 60,120,300)")
     p.add_argument("--no-noisy", action="store_true", help="skip the noisy variant")
+    p.add_argument("--limit-deg", type=float, default=90.0,
+                   help="joint limits +/- (deg) of the k=12 arm (the paper gives none; default 90)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
 
 
@@ -246,6 +248,8 @@ def _paper_sim_config(args, **overrides):
         raise InputError("--methods: give at least one method")
     sp, sr = _float_list(args.noise, "--noise", n=2)
     noisy_n = tuple(_float_list(args.noisy_configs, "--noisy-configs", integer=True))
+    if not 0 < args.limit_deg <= 180:
+        raise InputError(f"--limit-deg must be in (0, 180], got {args.limit_deg}")
     for name, v, lo in (("--configs", args.configs, 1), ("--test", args.test, 1),
                         ("--candidates", args.candidates, 1)):
         if v < lo:
@@ -255,7 +259,8 @@ def _paper_sim_config(args, **overrides):
                          f"number of configurations ({max((args.configs, *noisy_n))})")
     kw = dict(n_configs=args.configs, n_test=args.test, n_candidates=args.candidates,
               design=args.design, methods=methods, seed=args.seed, noisy=not args.no_noisy,
-              sigma_pos_mm=sp, sigma_rot_rad=sr, noisy_configs=noisy_n)
+              sigma_pos_mm=sp, sigma_rot_rad=sr, noisy_configs=noisy_n,
+              limit_deg=args.limit_deg)
     kw.update(overrides)
     return PaperSimConfig(**kw)
 

@@ -85,8 +85,10 @@ def solve_adaptive(problem, x0, *, preset="simulation", w=None, mu=None, sigma=N
     Our reading of Steps 3-4 (the paper is ambiguous; this is what the code does):
 
     * Step 3: "J^T J positive definite" means full numerical rank of the column-scaled
-      Jacobian (``rcond``). If it is not, or if ``eps_I`` weighted steps have been taken
-      since the weights last changed, the weights are multiplied by ``mu`` and the step
+      Jacobian: the Cholesky factor of the scaled normal matrix exists with a condition
+      estimate below 1e10, or else the SVD has no singular value below ``rcond * s_max``.
+      If it is not, or if ``eps_I`` weighted steps have been taken since the weights last
+      changed, the weights are multiplied by ``mu`` and the step
       of this linearisation is applied with the reduced weights; the counter q is not
       advanced for it (a non-finite step is not applied at all).
     * Step 4: when, after such a reduction, any weight is below its ``eps_w`` while
