@@ -15,15 +15,27 @@ import contextlib
 SINGLE_THREAD_FLOPS = 2e9
 
 
+_CONTROLLER = []
+
+
+def _controller():
+    """One cached ``threadpoolctl.ThreadpoolController`` (None without threadpoolctl)."""
+    if not _CONTROLLER:
+        try:
+            from threadpoolctl import ThreadpoolController
+        except ImportError:
+            _CONTROLLER.append(None)
+        else:
+            _CONTROLLER.append(ThreadpoolController())
+    return _CONTROLLER[0]
+
+
 def blas_threads(n_threads: int | None):
     """Context manager limiting BLAS to ``n_threads`` (None: no change)."""
-    if n_threads is None:
+    ctl = _controller() if n_threads is not None else None
+    if ctl is None:
         return contextlib.nullcontext()
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        return contextlib.nullcontext()
-    return threadpool_limits(limits=int(n_threads), user_api="blas")
+    return ctl.limit(limits=int(n_threads), user_api="blas")
 
 
 def for_size(n_rows: int, n_params: int):
