@@ -25,6 +25,7 @@ Steps (:func:`average_marker`):
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,7 +33,7 @@ import numpy as np
 from calib import se3
 
 from .camera import Camera
-from .pose import SquarePose, solve_square
+from .pose import SquarePose, solve_planar
 
 REJECT_CHI2 = 40.0
 REJECT_SCALE = 5.0
@@ -40,11 +41,14 @@ REJECT_SCALE = 5.0
 
 @dataclass(frozen=True)
 class FrameCorners:
-    """Corners of one marker in one frame: ideal px (4, 2), covariance (8, 8) or None."""
+    """Points of one marker in one frame: ideal px (n, 2) (the 4 corners of a square
+    marker, or the chessboard corners of a charuco board seen in that frame), covariance
+    (2n, 2n) or None, ``point_ids`` (n,) (None: 0..n-1)."""
 
     frame: str
     corners_ideal: np.ndarray
     cov_ideal: np.ndarray | None = None
+    point_ids: tuple | None = None
 
 
 @dataclass(frozen=True)
@@ -110,35 +114,64 @@ def average_marker(camera: Camera, size_mm: float, frames: list[FrameCorners],
     """Averaged pose of one square marker (side ``size_mm``) from its corners in several
     frames; see the module docstring. ``nominal_sigma_px`` stands in for a missing corner
     covariance (e.g. OpenCV's refinements)."""
+    h = size_mm / 2.0
+    X = {0: [-h, h, 0.0], 1: [h, h, 0.0], 2: [h, -h, 0.0], 3: [-h, -h, 0.0]}
+    return average_target(camera, X, frames, reject_chi2, nominal_sigma_px, square=True)
+
+
+def average_target(camera: Camera, X_by_id: dict, frames: list[FrameCorners],
+                   reject_chi2: float = REJECT_CHI2, nominal_sigma_px: float = 0.05,
+                   square: bool = False) -> AveragedPose:
+    """Averaged pose of a planar target with reference points ``X_by_id`` {point id: (3,)
+    mm} from frames that see some of them (``FrameCorners.point_ids``; None = the ids
+    0..n-1 in order). Steps as in the module docstring; the chi-square threshold scales
+    with the number of points a frame sees."""
     if not frames:
         return AveragedPose(None, None, None, None, flags=("no-marker",))
-    covs = [f.cov_ideal if f.cov_ideal is not None else np.eye(8) * nominal_sigma_px**2
-            for f in frames]
-    C = np.array([np.asarray(f.corners_ideal, float).reshape(8) for f in frames])
+    all_ids = sorted(X_by_id)
+    col = {pid: j for j, pid in enumerate(all_ids)}
+    F, n = len(frames), len(all_ids)
+    C = np.full((F, n, 2), np.nan)
+    fids, covs = [], []
+    for i, f in enumerate(frames):
+        ids = list(f.point_ids) if f.point_ids is not None else all_ids[: len(f.corners_ideal)]
+        fids.append(ids)
+        C[i, [col[p] for p in ids]] = np.asarray(f.corners_ideal, float).reshape(-1, 2)
+        covs.append(f.cov_ideal if f.cov_ideal is not None
+                    else np.eye(2 * len(ids)) * nominal_sigma_px**2)
+    Xall = np.array([X_by_id[p] for p in all_ids], dtype=float)
     flags = []
     sols: list[SquarePose] = []
     good = []
-    for i in range(len(frames)):
+    for i in range(F):
+        rows = [col[p] for p in fids[i]]
         try:
-            sols.append(solve_square(camera, C[i].reshape(4, 2), size_mm, covs[i]))
+            sols.append(solve_planar(camera, Xall[rows], C[i, rows], covs[i], square=square))
             good.append(i)
         except (ValueError, np.linalg.LinAlgError):
             pass
-    rejected = {frames[i].frame: "no-pose" for i in range(len(frames)) if i not in good}
+    rejected = {frames[i].frame: "no-pose" for i in range(F) if i not in good}
     if not sols:
         return AveragedPose(None, None, None, None, frames_rejected=tuple(rejected),
                             flags=("no-pose",), rejected_reasons=rejected)
     choice, R_ref, all_amb = choose_consistent(sols)
-    if all_amb and len(sols) > 0:
+    if all_amb:
         flags.append("ambiguous-pose")
     if any(k == 1 for k in choice):
         flags.append("flip-corrected")
-    # corner-based rejection
+    # point-based rejection against the per-point median
     idx = np.array(good)
     keep = np.ones(len(idx), bool)
     if len(idx) >= 3:
-        med = np.median(C[idx], axis=0)
-        score = np.array([(C[i] - med) @ np.linalg.pinv(covs[i]) @ (C[i] - med) for i in idx])
+        with warnings.catch_warnings():  # points seen in no used frame stay NaN
+            warnings.simplefilter("ignore", RuntimeWarning)
+            med = np.nanmedian(C[idx], axis=0)
+        score = []
+        for i in idx:
+            rows = [col[p] for p in fids[i]]
+            d = (C[i, rows] - med[rows]).ravel()
+            score.append((d @ np.linalg.pinv(covs[i]) @ d) * 8.0 / len(d))  # per 8 dof
+        score = np.array(score)
         typical = float(np.median(np.sqrt(score)))
         keep = score <= max(reject_chi2, (REJECT_SCALE * typical) ** 2)
         for i in idx[~keep]:
@@ -149,12 +182,21 @@ def average_marker(camera: Camera, size_mm: float, frames: list[FrameCorners],
     sols_used = [s for s, k in zip(sols, keep) if k]
     choice_used = [c for c, k in zip(choice, keep) if k]
     N = len(used)
-    Cm = C[used].mean(axis=0).reshape(4, 2)
-    cov_mean = np.mean([covs[i] for i in used], axis=0) / N
-    sq = solve_square(camera, Cm, size_mm, cov_mean)
+    # mean of every point over the frames that saw it, and the covariance of those means
+    cnt = np.sum(np.isfinite(C[used, :, 0]), axis=0)
+    seen = np.flatnonzero(cnt > 0)
+    Cm = np.nanmean(C[used][:, seen], axis=0)
+    pos = {j: k for k, j in enumerate(seen)}
+    cov_mean = np.zeros((2 * len(seen), 2 * len(seen)))
+    for i in used:
+        rows = [col[p] for p in fids[i]]
+        w = np.repeat(1.0 / cnt[rows], 2)
+        tgt = np.ravel([[2 * pos[r], 2 * pos[r] + 1] for r in rows])
+        cov_mean[np.ix_(tgt, tgt)] += covs[i] * np.outer(w, w)
+    sq = solve_planar(camera, Xall[seen], Cm, cov_mean, square=square and len(seen) == 4)
     k = int(np.argmin([_rot_angle(o.T_c_m[:3, :3], R_ref) for o in sq.solutions()]))
     final = sq.solutions()[k]
-    if k == 1 or (sq.ambiguous and "ambiguous-pose" not in flags and all_amb):
+    if k == 1:
         flags.append("flip-corrected")
     # per-frame poses of the frames used (their chosen solution)
     Tf = np.array([s.solutions()[c].T_c_m for s, c in zip(sols_used, choice_used)])

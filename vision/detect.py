@@ -66,6 +66,7 @@ class MarkerObservation:
     coarse_px: np.ndarray
     blur_px: float = float("nan")
     method: str = "edges"
+    point_ids: tuple | None = None  # charuco: ids of the chessboard corners in corners_px
 
 
 @dataclass(frozen=True)
@@ -108,10 +109,13 @@ class MarkerDetector:
         self.camera = camera
         self.markers = markers
         self.settings = settings or DetectorSettings()
-        if markers.family == "charuco":
-            raise InputError("marker family 'charuco' is not supported by the frame detector yet "
-                             "(use 'aruco' or 'apriltag')")
         self._dictionary = markers.cv_dictionary()
+        self._boards = {}
+        if markers.family == "charuco":
+            for m in markers.markers:
+                board = markers.charuco_board(m)
+                self._boards[m.id] = (board, cv2.aruco.CharucoDetector(board),
+                                      {int(i) for i in np.asarray(board.getIds()).ravel()})
         params = cv2.aruco.DetectorParameters()
         params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
         self._coarse = cv2.aruco.ArucoDetector(self._dictionary, params)
@@ -166,6 +170,8 @@ class MarkerDetector:
         """Detect and refine the markers of one grey frame (H, W) of the camera's size."""
         if image.ndim != 2:
             raise InputError(f"expected a grey image, got shape {image.shape}")
+        if self._boards:
+            return self._detect_charuco(image)
         coarse, ids = self.coarse(image)
         known = {m.id for m in self.markers.markers}
         unknown = sorted({i for i in ids if i not in known})
@@ -218,3 +224,88 @@ class MarkerDetector:
                 if int(i) == marker_id:
                     return np.asarray(c, float).reshape(4, 2) + [x0, y0]
         raise RefinementError(f"{method}: marker {marker_id} not found again in its crop")
+
+    # ------------------------------------------------------------------ charuco boards
+
+    def _charuco_coarse(self, img8: np.ndarray, f: int):
+        import cv2
+
+        p = f // 2 if f >= 4 and f % 2 == 0 else 1
+        view = img8[::p, ::p] if p > 1 else img8
+        a = max(f // p, 1)
+        vh, vw = view.shape[:2]
+        small = cv2.resize(view, (vw // a, vh // a), interpolation=cv2.INTER_AREA) if a > 1 else view
+        sx, sy = vw / small.shape[1], vh / small.shape[0]
+        found, seen_ids = {}, set()
+        for bid, (_, det, _) in self._boards.items():
+            cc, ci, mc, mi = det.detectBoard(small)
+            if mi is not None:
+                seen_ids |= {int(i) for i in np.asarray(mi).ravel()}
+            if ci is None or len(ci) < 4:
+                continue
+            c = np.asarray(cc, float).reshape(-1, 2)
+            u = ((c[:, 0] + 0.5) * sx - 0.5) * p
+            v = ((c[:, 1] + 0.5) * sy - 0.5) * p
+            found[bid] = (np.column_stack([u, v]), np.asarray(ci).ravel().astype(int))
+        return found, seen_ids
+
+    def _detect_charuco(self, image: np.ndarray) -> FrameDetections:
+        """ChArUco boards: coarse board detection on the reduced image (``CharucoDetector``),
+        then ``cv2.cornerSubPix`` on a small full-resolution crop around each chessboard
+        corner (a saddle point is symmetric, so its sub-pixel estimate carries no inward
+        bias); the corner sigma comes from a homography fit of the corners."""
+        import cv2
+
+        img8 = to_uint8(image)
+        found, seen = self._charuco_coarse(img8, self.downscale)
+        if self.downscale > 1 and len(found) < len(self._boards):
+            f2, s2 = self._charuco_coarse(img8, max(1, self.downscale // 2))
+            seen |= s2
+            for k, v in f2.items():
+                found.setdefault(k, v)
+        all_board_ids = set().union(*(b[2] for b in self._boards.values()))
+        unknown = tuple(sorted(seen - all_board_ids))
+        obs, failed = {}, {}
+        H, W = image.shape
+        crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
+        for bid, (uv, ids) in found.items():
+            board = self._boards[bid][0]
+            P = np.asarray(board.getChessboardCorners(), float).reshape(-1, 3)[ids, :2]
+            # square size in pixels from the coarse corners -> search window
+            Hm, _ = cv2.findHomography(P, uv)
+            if Hm is None:
+                failed[bid] = "charuco: degenerate corner set"
+                continue
+            sq = board.getSquareLength()
+            q = cv2.perspectiveTransform(P[:1].reshape(1, 1, 2) + [[[sq, 0.0]]], Hm).ravel()
+            sq_px = float(np.linalg.norm(q - uv[0]))
+            win = int(np.clip(0.3 * sq_px, 3, 12))
+            ref = []
+            keep = []
+            for j, (u, v) in enumerate(uv):
+                x0, y0 = int(round(u)) - win - 4, int(round(v)) - win - 4
+                x1, y1 = x0 + 2 * win + 9, y0 + 2 * win + 9
+                if x0 < 0 or y0 < 0 or x1 > W or y1 > H:
+                    continue
+                crop = np.ascontiguousarray(image[y0:y1, x0:x1], dtype=np.float32)
+                pt = np.array([[[u - x0, v - y0]]], np.float32)
+                cv2.cornerSubPix(crop, pt, (win, win), (-1, -1), crit)
+                ref.append(pt.ravel().astype(float) + [x0, y0])
+                keep.append(j)
+            if len(keep) < 4:
+                failed[bid] = "charuco: fewer than 4 corners inside the image"
+                continue
+            px = np.array(ref)
+            pid = ids[keep]
+            ideal = self.camera.undistort_pixels(px) if self.camera.has_distortion else px
+            n = len(pid)
+            cov = None
+            if n >= 6:
+                Xb = np.asarray(board.getChessboardCorners(), float).reshape(-1, 3)[pid, :2]
+                Hh, _ = cv2.findHomography(Xb, ideal)
+                r = cv2.perspectiveTransform(Xb.reshape(-1, 1, 2), Hh).reshape(-1, 2) - ideal
+                s2 = max(float((r * r).sum()) / (2 * n - 8), 1e-8)
+                cov = np.eye(2 * n) * s2
+            obs[bid] = MarkerObservation(bid, px, ideal, cov, uv[keep], float("nan"),
+                                         "charuco-subpix", tuple(int(i) for i in pid))
+        return FrameDetections(obs, unknown, failed, ())

@@ -24,7 +24,7 @@ from calib import se3
 from calib.errors import InputError
 from calib.fileio import atomic_write_text, read_json
 
-from .average import AveragedPose, FrameCorners, average_marker
+from .average import AveragedPose, FrameCorners, average_marker, average_target
 from .camera import Camera
 from .detect import DetectorSettings, MarkerDetector
 from .markers import MarkerSet
@@ -167,11 +167,16 @@ def process_config(config: str, folder, camera: Camera, markers: MarkerSet,
         if not fd.observations and not fd.failed:
             issues.append(Issue("no-marker", name, "no known marker in the frame"))
         for mid, ob in fd.observations.items():
-            per_marker[mid].append(FrameCorners(path.name, ob.corners_ideal, ob.cov_ideal))
+            per_marker[mid].append(FrameCorners(path.name, ob.corners_ideal, ob.cov_ideal,
+                                                ob.point_ids))
     rows = []
     for m in markers.markers:
         obs = per_marker[m.id]
-        pose = average_marker(camera, m.size_mm, obs)
+        if markers.family == "charuco":
+            X = dict(enumerate(markers.points_mm(m)))
+            pose = average_target(camera, X, obs)
+        else:
+            pose = average_marker(camera, m.size_mm, obs)
         flags = list(pose.flags)
         if not obs:
             if "no-marker" not in flags:

@@ -69,6 +69,36 @@ class MarkerSet:
             raise InputError(f"unknown marker dictionary '{name}'")
         return cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
 
+    def charuco_board(self, m: MarkerDef):
+        """``cv2.aruco.CharucoBoard`` of a charuco entry (mm): ``squares_x``, ``squares_y``,
+        ``square_mm``, ``marker_mm`` and optional ``marker_ids`` (default ``id, id+1, ...``)."""
+        import cv2
+
+        try:
+            sx, sy = int(m.extra["squares_x"]), int(m.extra["squares_y"])
+            square, mark = float(m.extra["square_mm"]), float(m.extra["marker_mm"])
+        except KeyError as e:
+            raise InputError(f"charuco marker {m.id} needs squares_x, squares_y, square_mm, "
+                             f"marker_mm (missing {e})") from None
+        n = (sx * sy) // 2
+        ids = np.asarray(m.extra.get("marker_ids", np.arange(n) + m.id), dtype=np.int32)
+        if ids.size != n:
+            raise InputError(f"charuco marker {m.id}: marker_ids has {ids.size} entries, the "
+                             f"{sx}x{sy} board has {n} markers")
+        return cv2.aruco.CharucoBoard((sx, sy), square, mark, self.cv_dictionary(), ids)
+
+    def points_mm(self, m: MarkerDef) -> np.ndarray:
+        """Reference points (n, 3) in the marker frame: the four corners of a square marker,
+        or a charuco board's inner chessboard corners in OpenCV's id order (board centre
+        origin, y up: OpenCV's board frame has its origin top-left and y down)."""
+        if self.family != "charuco":
+            return m.corners_mm()
+        board = self.charuco_board(m)
+        sx, sy = board.getChessboardSize()
+        s = board.getSquareLength()
+        P = np.asarray(board.getChessboardCorners(), dtype=float).reshape(-1, 3)
+        return np.column_stack([P[:, 0] - sx * s / 2, sy * s / 2 - P[:, 1], np.zeros(len(P))])
+
     def bits(self, marker_id: int) -> np.ndarray:
         """Marker image as a (cells, cells) array of 0/1 (border included), 1 = white."""
         import cv2

@@ -126,19 +126,31 @@ def solve_square(camera: Camera, corners_ideal: np.ndarray, size_mm: float,
     (4, 2) (TL, TR, BR, BL): ``cv2.solvePnPGeneric(SOLVEPNP_IPPE_SQUARE)`` then
     :func:`refine_pose` of each. ``corner_cov`` (8, 8) px^2 gives the pose covariance and the
     ambiguity test; without it a nominal 0.1 px corner sigma is assumed for the test."""
-    import cv2
-
     h = size_mm / 2.0
     X = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
-    uv = np.asarray(corners_ideal, float).reshape(4, 2)
-    _, rvecs, tvecs, _ = cv2.solvePnPGeneric(X, uv.reshape(4, 1, 2), camera.K, None,
-                                              flags=cv2.SOLVEPNP_IPPE_SQUARE)
+    return solve_planar(camera, X, corners_ideal, corner_cov, square=True)
+
+
+def solve_planar(camera: Camera, X_m: np.ndarray, uv_ideal: np.ndarray,
+                 point_cov: np.ndarray | None = None, square: bool = False) -> SquarePose:
+    """Both poses of a planar target (points ``X_m`` (n, 3) with z = 0, n >= 4) from ideal
+    pixels (n, 2): IPPE (``SOLVEPNP_IPPE_SQUARE`` for the four corners of a square in
+    marker order) then :func:`refine_pose` of each; ``point_cov`` (2n, 2n) px^2."""
+    import cv2
+
+    X = np.asarray(X_m, float).reshape(-1, 3)
+    uv = np.asarray(uv_ideal, float).reshape(-1, 2)
+    if len(X) < 4:
+        raise ValueError("a planar pose needs at least 4 points")
+    _, rvecs, tvecs, _ = cv2.solvePnPGeneric(
+        X, uv.reshape(-1, 1, 2), camera.K, None,
+        flags=cv2.SOLVEPNP_IPPE_SQUARE if square else cv2.SOLVEPNP_IPPE)
     sols = []
     for rv, tv in zip(rvecs, tvecs):
         T0 = se3.make_T(cv2.Rodrigues(rv)[0], tv.ravel())
         if T0[2, 3] <= 0:
             continue
-        sols.append(refine_pose(camera, X, uv, T0, corner_cov=corner_cov))
+        sols.append(refine_pose(camera, X, uv, T0, corner_cov=point_cov))
     if not sols:
         raise ValueError("no planar pose in front of the camera")
     sols.sort(key=lambda s: s.rms_px)
@@ -150,8 +162,8 @@ def solve_square(camera: Camera, corners_ideal: np.ndarray, size_mm: float,
             alt = s
     if alt is None:
         return SquarePose(best, None, np.inf, False)
-    if corner_cov is not None:
-        w = np.linalg.pinv(corner_cov)
+    if point_cov is not None:
+        w = np.linalg.pinv(point_cov)
         gap = float(alt.residuals_px @ w @ alt.residuals_px - best.residuals_px @ w @ best.residuals_px)
     else:
         gap = float((alt.residuals_px @ alt.residuals_px - best.residuals_px @ best.residuals_px)
