@@ -279,7 +279,9 @@ class MarkerDetector:
             sq = board.getSquareLength()
             q = cv2.perspectiveTransform(P[:1].reshape(1, 1, 2) + [[[sq, 0.0]]], Hm).ravel()
             sq_px = float(np.linalg.norm(q - uv[0]))
-            win = int(np.clip(0.3 * sq_px, 3, 12))
+            # the window must stay inside the white margin around the board's ArUco markers
+            margin_px = 0.5 * sq_px * (1.0 - board.getMarkerLength() / sq)
+            win = int(np.clip(0.8 * margin_px, 2, 12))
             ref = []
             keep = []
             for j, (u, v) in enumerate(uv):
