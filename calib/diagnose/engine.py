@@ -50,6 +50,9 @@ MAX_ABSORPTION = 0.99
 #: a library effect must explain at least this share of what it and the best lookup table
 #: of its joint explain together (when the table adds significantly), else it is "partial"
 MIN_SHARE = 0.9
+#: a refined shape option (finer harmonic number, ...) replaces the grid value only when it
+#: removes this much more whitened residual sum of squares
+REFINE_MIN_GAIN = 4.0
 
 
 @dataclass
@@ -361,8 +364,9 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
             for v, (_, C) in zip(variants, sv):
                 cols[id(v)] = C
             results += new
-            top_new = min(new, key=lambda x: x.log10_p)
-            if top_new.log10_p >= cur.log10_p:
+            top_new = max(new, key=lambda x: x.score.ss)
+            # a finer shape must explain clearly more (about two sigma of one more parameter)
+            if top_new.score.ss <= cur.score.ss + REFINE_MIN_GAIN:
                 break
             cur = top_new
     timings["refine_s"] = time.perf_counter() - t0
@@ -438,6 +442,10 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
         sp_f, sr_f = estimate_sigmas(sel.r_perp.reshape(data.n, 6) * sigma,
                                      sel.leverage().reshape(data.n, 6))
         sigma_floor = sigma_table(data, sp_f, sr_f)
+    for s in suggestions:  # noise floors of the extended models, with the final noise
+        kind_f = getattr(s.cand.effect, "cv_groups", "configuration")
+        s.floor_after_mm = linear_cv(s.refit.J, s.refit.r, sigma_floor,
+                                     folds.get(kind_f, folds["configuration"])).floor_mm
     if suggestions:
         floor = linear_cv(suggestions[0].refit.J, suggestions[0].refit.r, sigma_floor,
                           folds["configuration"])

@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
+from scipy import special, stats
 
 from .linalg import col_norms
 
@@ -80,9 +80,20 @@ def score_block(C, C_perp, r_perp, rss, dof_res, extra_dof: int = 0) -> Score:
     den_dof = max(dof_res - q_test, 1)
     resid = max(rss - ss, 1e-300)
     f = (ss / q_test) / (resid / den_dof)
-    log10_p = float(stats.f.logsf(f, q_test, den_dof) / np.log(10.0))
+    log10_p = f_log10_sf(f, q_test, den_dof)
     return Score(q, dof_res, ss, float(f), log10_p, float(np.clip(absorption, 0.0, 1.0)),
                  float(np.clip(1.0 - s[0] ** 2, 0.0, 1.0)), col_free, beta / D)
+
+
+def f_log10_sf(f: float, d1: float, d2: float) -> float:
+    """log10 of the F(d1, d2) survival function, finite far into the tail (where SciPy
+    underflows, the leading term of the incomplete-beta expansion is used)."""
+    v = float(stats.f.logsf(f, d1, d2))
+    if not np.isfinite(v) or v < -600:
+        a, b = d2 / 2.0, d1 / 2.0
+        x = d2 / (d2 + d1 * f)
+        v = a * np.log(x) + b * np.log1p(-x) - np.log(a) - special.betaln(a, b)
+    return float(v / np.log(10.0))
 
 
 def _empty(q, dof_res) -> Score:

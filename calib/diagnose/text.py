@@ -192,3 +192,32 @@ def diagnosis_text(d, max_rows: int = 12) -> str:
     lines.append("")
     lines.append(verdict(d))
     return "\n".join(lines)
+
+
+def result_dict(r) -> dict:
+    """A candidate's row of the full report."""
+    return {
+        "spec": r.spec, "effect": r.name, "kind": r.cand.kind, "joints": [int(j) for j in r.joints],
+        "variable": r.cand.variable, "status": r.status, "note": r.note,
+        "log10_p_value": r.score.log10_p, "q_value": r.q_value, "f_statistic": r.score.f_stat,
+        "directions": r.score.q, "absorption": r.score.absorption,
+        "heldout_before_mm": r.heldout_before_mm, "heldout_after_mm": r.heldout_after_mm,
+    }
+
+
+def full_dict(d) -> dict:
+    """Everything the diagnosis found (the report folder's diagnosis.json)."""
+    out = d.to_json_dict()
+    out.update({
+        "verdict": verdict(d),
+        "noise": {"sigma_pos_mm": d.sigma_pos_mm, "sigma_rot_rad": d.sigma_rot_rad,
+                  "known": d.sigma_known, "measurement_part_mm": d.noise_only_mm},
+        "model": [t.spec() for t in d.model.terms],
+        "n_configurations": d.data.n,
+        "false_discovery_rate": d.fdr,
+        "candidates": [result_dict(r) for r in d.results],
+        "probes": [result_dict(r) for r in d.probes[:40]],
+        "unexplained": [result_dict(r) for r in d.unexplained],
+        "timings_s": d.timings,
+    })
+    return out

@@ -1,0 +1,246 @@
+"""The model lab loop: identify, diagnose, add the best supported effect, re-identify.
+
+    >>> from calib.lab import run_lab
+    >>> lab = run_lab(robot, poses, out="lab/")        # doctest: +SKIP
+    >>> print(lab.to_markdown())
+    >>> lab.final.save("model.json")
+
+It stops when the diagnosis finds nothing significant to add (at the noise floor, or with
+structure left that no library effect explains), when an effect cannot be added, or after
+``max_steps``. Every step is recorded (model, held-out error, noise floor, what was added
+and why); the error-fall chart shows the held-out error per step with each added effect
+named. The end-to-end report calls :func:`run_lab` and embeds :meth:`LabResult.to_markdown`
+and :meth:`LabResult.error_fall_png`.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .calibration import Calibration, build_model, calibrate
+from .diagnose import diagnose
+from .errors import ElastocalError
+from .fileio import atomic_directory, atomic_write_bytes, to_json
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class LabStep:
+    """One step of the loop.
+
+    index : 0 for the starting model; added : spec added at this step (None at step 0)
+    effects : the model's effect specs after the step; n_params : its parameter count
+    heldout_rms_mm, noise_floor_mm : of the model after the step (grouped cross-validation)
+    fit_rms_mm : in-sample position RMS; verdict : the diagnosis' conclusion after the step
+    suggestion : the suggestion (JSON form) that led to this step, or None
+    elapsed_s : time of the step (identification + diagnosis)
+    """
+
+    index: int
+    added: str | None
+    effects: tuple[str, ...]
+    n_params: int
+    heldout_rms_mm: float
+    noise_floor_mm: float
+    fit_rms_mm: float
+    verdict: str
+    suggestion: dict | None
+    elapsed_s: float
+
+    @property
+    def label(self) -> str:
+        return "start: " + (" + ".join(self.effects) or "mdh") if self.added is None else "+ " + self.added
+
+    def to_dict(self) -> dict:
+        return {
+            "index": self.index, "added": self.added, "effects": list(self.effects),
+            "n_params": self.n_params, "heldout_rms_mm": self.heldout_rms_mm,
+            "noise_floor_mm": self.noise_floor_mm, "fit_rms_mm": self.fit_rms_mm,
+            "verdict": self.verdict, "suggestion": self.suggestion, "elapsed_s": self.elapsed_s,
+        }
+
+
+@dataclass
+class LabResult:
+    """What :func:`run_lab` found: the steps, the final calibration and why it stopped."""
+
+    steps: list[LabStep]
+    final: Calibration
+    stop_reason: str
+    diagnoses: list = field(default_factory=list, repr=False)
+
+    @property
+    def added(self) -> list[str]:
+        return [s.added for s in self.steps if s.added]
+
+    def to_dict(self) -> dict:
+        return {
+            "steps": [s.to_dict() for s in self.steps],
+            "stop_reason": self.stop_reason,
+            "final_effects": list(self.steps[-1].effects),
+            "final_heldout_rms_mm": self.steps[-1].heldout_rms_mm,
+            "final_noise_floor_mm": self.steps[-1].noise_floor_mm,
+        }
+
+    def to_markdown(self, chart: str | None = "error_fall.png") -> str:
+        """The log of the steps as a markdown section (the report's "model lab" part)."""
+        lines = ["## Model lab", ""]
+        first, last = self.steps[0], self.steps[-1]
+        lines.append(
+            f"Held-out position error {first.heldout_rms_mm:.4f} mm with the starting model, "
+            f"{last.heldout_rms_mm:.4f} mm after {len(self.steps) - 1} added effect(s); "
+            f"noise floor {last.noise_floor_mm:.4f} mm. Stopped: {self.stop_reason}.")
+        lines += ["", "| step | model change | parameters | held-out RMS (mm) | noise floor (mm) |",
+                  "| ---: | --- | ---: | ---: | ---: |"]
+        for s in self.steps:
+            lines.append(f"| {s.index} | {s.label} | {s.n_params} | {s.heldout_rms_mm:.4f} | "
+                         f"{s.noise_floor_mm:.4f} |")
+        for s in self.steps[1:]:
+            if s.suggestion:
+                lines += ["", f"**Step {s.index}: {s.added}** -- {s.suggestion.get('description', '')}. "
+                          f"{s.suggestion.get('explanation', '')} (p {s.suggestion.get('p_value', 0):.1e}, "
+                          f"absorbed {100 * s.suggestion.get('absorption', 0):.0f} %)"]
+        if chart:
+            lines += ["", f"![held-out error per step]({chart})"]
+        lines += ["", "Final diagnosis:", "", "```", self.steps[-1].verdict, "```"]
+        return "\n".join(lines) + "\n"
+
+    def error_fall_figure(self):
+        """Matplotlib figure: held-out RMS per step, each added effect named."""
+        from matplotlib.figure import Figure
+
+        n = len(self.steps)
+        fig = Figure(figsize=(max(6.0, 1.6 * n + 2), 4.5), layout="constrained")
+        ax = fig.subplots()
+        x = np.arange(n)
+        h = [s.heldout_rms_mm for s in self.steps]
+        fl = [s.noise_floor_mm for s in self.steps]
+        ax.bar(x, h, color=["tab:gray"] + ["tab:green"] * (n - 1), width=0.6, label="held-out RMS")
+        ax.plot(x, fl, "k_", ms=30, mew=2, label="noise floor")
+        for xi, hi in zip(x, h):
+            ax.text(xi, hi, f"{hi:.4f}", ha="center", va="bottom", fontsize=8)
+        labels = ["start"] + [_short(s.added) for s in self.steps[1:]]
+        ax.set_xticks(x, labels, rotation=20, ha="right", fontsize=8)
+        ax.set_ylabel("held-out position error, RMS (mm)")
+        ax.set_ylim(0, max(h) * 1.18)
+        ax.legend(fontsize=8)
+        ax.set_title("Model lab: held-out error per added effect")
+        return fig
+
+    def error_fall_png(self) -> bytes:
+        from .diagnose.views import png_bytes
+
+        return png_bytes(self.error_fall_figure())
+
+    def save(self, out) -> Path:
+        """Write ``out/lab.json``, ``out/lab.md``, ``out/error_fall.png`` and the final
+        ``out/model.json`` atomically (the folder appears complete or not at all)."""
+        out = Path(out)
+        with atomic_directory(out) as tmp:
+            (tmp / "lab.json").write_text(to_json(self.to_dict()) + "\n", encoding="utf-8")
+            (tmp / "lab.md").write_text(self.to_markdown(), encoding="utf-8")
+            atomic_write_bytes(tmp / "error_fall.png", self.error_fall_png())
+            self.final.save(tmp / "model.json")
+        return out
+
+
+def _short(spec: str | None) -> str:
+    if not spec:
+        return ""
+    parts = spec.split(":")
+    keep = [parts[0]] + [p for p in parts[1:] if p.split("=")[0] in ("joints", "pairs", "harmonics", "dofs",
+                                                                     "mu_per_rad", "order", "channel")]
+    return "+ " + ":".join(keep)
+
+
+def run_lab(robot, poses, *, effects=None, order: int = 2, max_steps: int = 6, method: str = "default",
+            sigma_pos_mm: float | None = None, sigma_rot_rad: float | None = None,
+            camera_T_c_0=None, progress: bool = False, diagnose_options: dict | None = None) -> LabResult:
+    """Run the model lab on a pose table.
+
+    Parameters
+    ----------
+    robot : Robot; poses : PoseTable with measured poses
+    effects : starting extra effects (spec string or list); the paper's Chebyshev term of
+        ``order`` is always there unless a chebyshev spec replaces it
+    max_steps : at most this many effects are added
+    method : identification method of every step
+    sigma_pos_mm, sigma_rot_rad : known measurement noise (else estimated by the diagnosis)
+    camera_T_c_0 : camera pose ^cT_0 (4x4) for camera-scale, if known
+    progress : show a progress bar
+    diagnose_options : passed to :func:`calib.diagnose.diagnose`
+    """
+    opts = dict(diagnose_options or {})
+    sig = {"sigma_pos_mm": sigma_pos_mm, "sigma_rot_rad": sigma_rot_rad}
+    steps: list[LabStep] = []
+    diags = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=max_steps + 1, desc="model lab", unit="step")
+    t0 = time.perf_counter()
+    cal = calibrate(robot, poses, effects, method=method, order=order, **sig)
+    d = diagnose(cal, poses, camera_T_c_0=camera_T_c_0, **sig, **opts)
+    steps.append(_step(0, None, cal, d, None, time.perf_counter() - t0))
+    diags.append(d)
+    if bar is not None:
+        bar.update(1)
+    stop = ""
+    while True:
+        if not d.suggestions:
+            stop = ("at the noise floor, nothing to add" if not d.unexplained else
+                    "structure left that no library effect explains (see the last diagnosis)")
+            break
+        if len(steps) > max_steps:
+            stop = f"step limit ({max_steps}) reached"
+            break
+        t0 = time.perf_counter()
+        new_cal, used, err = None, None, ""
+        for s in d.suggestions:
+            spec_list = d.effects_spec(s)
+            try:
+                model = build_model(robot, spec_list, order=order).bind(poses)
+                x0 = model.expand(cal.params, cal.model)
+                new_cal = calibrate(robot, poses, model=model, method=method, x0=x0, **sig)
+                used = s
+                break
+            except (ElastocalError, ValueError) as e:
+                err = f"could not add {s.spec}: {e}"
+                log.warning(err)
+        if new_cal is None:
+            stop = err or "no suggestion could be added"
+            break
+        cal = new_cal
+        d_prev = d
+        d = diagnose(cal, poses, camera_T_c_0=camera_T_c_0, **sig, **opts)
+        from .diagnose.text import suggestion_dict
+
+        steps.append(_step(len(steps), used.spec, cal, d, suggestion_dict(d_prev, used),
+                           time.perf_counter() - t0))
+        diags.append(d)
+        if bar is not None:
+            bar.update(1)
+        if d.heldout_rms_mm >= steps[-2].heldout_rms_mm:
+            stop = "the last added effect did not lower the held-out error"
+            break
+    if bar is not None:
+        bar.close()
+    return LabResult(steps=steps, final=cal, stop_reason=stop, diagnoses=diags)
+
+
+def _step(i, added, cal, d, suggestion, elapsed) -> LabStep:
+    from .diagnose.text import verdict
+
+    return LabStep(
+        index=i, added=added, effects=tuple(e.spec() for e in cal.model.effects),
+        n_params=cal.model.n_params, heldout_rms_mm=d.heldout_rms_mm,
+        noise_floor_mm=d.noise_floor_mm, fit_rms_mm=float(cal.residuals_after["pos_rms_mm"]),
+        verdict=verdict(d), suggestion=suggestion, elapsed_s=elapsed,
+    )

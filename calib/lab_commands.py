@@ -1,0 +1,143 @@
+"""Subcommands of the model lab: diagnose, lab."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def _print(args, text: str) -> None:
+    if not getattr(args, "quiet", False):
+        print(text)
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--sigma-pos-mm", type=float, default=None,
+                   help="known measurement 1-sigma of each position component (default: estimated)")
+    p.add_argument("--sigma-rot-rad", type=float, default=None,
+                   help="known measurement 1-sigma of each rotation component (default: estimated)")
+    p.add_argument("--camera", type=Path, default=None,
+                   help="JSON file with the camera pose T_c_0 (4x4, mm), for camera-scale "
+                        "(default: the camera axis is estimated from the residuals)")
+    p.add_argument("--effects-tried", default=None,
+                   help="comma-separated effect names to try (default: the whole library and "
+                        "registered plugins)")
+    p.add_argument("--fdr", type=float, default=0.01,
+                   help="false-discovery rate over all candidates (default 0.01)")
+    p.add_argument("--folds", type=int, default=5, help="cross-validation folds (default 5)")
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "diagnose", help="find the physical effect the model misses",
+        description="Compare a calibrated model with measurements: rank every effect of the "
+        "library on every joint by held-out evidence, say which one explains the structure "
+        "left in the residuals, or that what is left is noise.")
+    p.add_argument("--model", required=True, type=Path, help="model.json from calibrate")
+    p.add_argument("--poses", required=True, type=Path, help="pose table (CSV)")
+    p.add_argument("--json", type=Path, default=None,
+                   help="write noise_floor_mm, heldout_rms_mm and suggestions to this JSON file")
+    p.add_argument("--report", type=Path, default=None,
+                   help="folder for the residual plots (PNG), diagnosis.md and diagnosis.json")
+    _common(p)
+    p.set_defaults(func=cmd_diagnose)
+
+    p = sub.add_parser(
+        "lab", help="identify, diagnose, add the best effect, repeat",
+        description="Run the model lab loop until the diagnosis reaches the noise floor or "
+        "finds nothing significant; writes OUT/model.json, OUT/lab.json, OUT/lab.md and the "
+        "error-fall chart OUT/error_fall.png.")
+    p.add_argument("--robot", required=True, type=Path, help="robot.toml")
+    p.add_argument("--poses", required=True, type=Path, help="pose table (CSV)")
+    p.add_argument("--out", required=True, type=Path, help="output folder")
+    p.add_argument("--effects", default=None, help="starting extra effects (specs, comma-separated)")
+    p.add_argument("--order", type=int, default=2, help="Chebyshev order (paper: 2)")
+    p.add_argument("--method", default="default", help="identification method of every step")
+    p.add_argument("--max-steps", type=int, default=6, help="at most this many effects are added")
+    _common(p)
+    p.set_defaults(func=cmd_lab)
+
+
+def _camera(path):
+    if path is None:
+        return None
+    import numpy as np
+
+    from .errors import InputError
+    from .fileio import read_json
+
+    d = read_json(path, "camera pose file")
+    T = d.get("T_c_0") if isinstance(d, dict) else d
+    try:
+        T = np.asarray(T, dtype=float)
+    except (TypeError, ValueError):
+        T = None
+    if T is None or T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise InputError("expected a 4x4 matrix (or {\"T_c_0\": [[...], ...]})", path=path)
+    return T
+
+
+def _options(args) -> dict:
+    from .errors import InputError
+
+    if not 0 < args.fdr < 1:
+        raise InputError(f"--fdr must be in (0, 1), got {args.fdr}")
+    if args.folds < 2:
+        raise InputError(f"--folds must be at least 2, got {args.folds}")
+    for name in ("sigma_pos_mm", "sigma_rot_rad"):
+        v = getattr(args, name)
+        if v is not None and not v > 0:
+            raise InputError(f"--{name.replace('_', '-')} must be positive, got {v}")
+    opts = {"fdr": args.fdr, "n_folds": args.folds}
+    if args.effects_tried:
+        opts["effects"] = [s.strip() for s in args.effects_tried.split(",") if s.strip()]
+    return opts
+
+
+def cmd_diagnose(args) -> int:
+    from .calibration import Calibration
+    from .diagnose import diagnose
+    from .diagnose.views import write_report
+    from .fileio import atomic_write_json
+    from .posetable import read_pose_table
+
+    opts = _options(args)
+    cal = Calibration.load(args.model)
+    poses = read_pose_table(args.poses, k=cal.robot.k, require_poses=True)
+    d = diagnose(cal, poses, sigma_pos_mm=args.sigma_pos_mm, sigma_rot_rad=args.sigma_rot_rad,
+                 camera_T_c_0=_camera(args.camera), **opts)
+    _print(args, d.table())
+    if args.json is not None:
+        atomic_write_json(args.json, d.to_json_dict())
+        _print(args, f"wrote {args.json}")
+    if args.report is not None:
+        write_report(d, args.report)
+        _print(args, f"wrote the residual views to {args.report}/")
+    _print(args, f"({d.timings['total_s']:.1f} s)")
+    return 0
+
+
+def cmd_lab(args) -> int:
+    from .errors import InputError
+    from .lab import run_lab
+    from .posetable import read_pose_table
+    from .robot import load_robot
+
+    opts = _options(args)
+    if args.max_steps < 0:
+        raise InputError(f"--max-steps must be >= 0, got {args.max_steps}")
+    if args.order < 0:
+        raise InputError(f"--order must be >= 0, got {args.order}")
+    robot = load_robot(args.robot)
+    poses = read_pose_table(args.poses, k=robot.k, require_poses=True)
+    lab = run_lab(robot, poses, effects=args.effects, order=args.order, max_steps=args.max_steps,
+                  method=args.method, sigma_pos_mm=args.sigma_pos_mm, sigma_rot_rad=args.sigma_rot_rad,
+                  camera_T_c_0=_camera(args.camera), progress=not args.quiet, diagnose_options=opts)
+    lab.save(args.out)
+    for s in lab.steps:
+        _print(args, f"step {s.index}: {s.label:<46.46s} held-out {s.heldout_rms_mm:.4f} mm "
+                     f"(noise floor {s.noise_floor_mm:.4f} mm, {s.n_params} parameters)")
+    _print(args, f"stopped: {lab.stop_reason}")
+    _print(args, lab.steps[-1].verdict)
+    _print(args, f"wrote {args.out}/model.json, lab.json, lab.md, error_fall.png")
+    return 0
