@@ -93,23 +93,32 @@ class ConfigResult:
         return any(m.pose.T_c_m is not None for m in self.markers)
 
 
+class FrameError(InputError):
+    """A frame that cannot be used; ``kind`` is its flag word (``unreadable-image``,
+    ``wrong-size``) and ``detail`` the reason."""
+
+    def __init__(self, kind: str, detail: str, path):
+        self.kind, self.detail = kind, detail
+        super().__init__(f"{kind}: {detail}", path=path)
+
+
 def read_frame(path, camera: Camera) -> np.ndarray:
-    """Grey frame (H, W) uint8/uint16 of an image file; raises ``InputError`` with the kind
-    (``unreadable-image``, ``wrong-size``) as the message's first word."""
+    """Grey frame (H, W) uint8/uint16 of an image file (colour is converted to grey);
+    raises :class:`FrameError`."""
     import cv2
 
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if img is None:
-        raise InputError("unreadable-image: cannot decode (truncated or not an image)", path=path)
+        raise FrameError("unreadable-image", "cannot decode (truncated or not an image)", path)
     if img.ndim == 3:
         code = cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY
         img = cv2.cvtColor(img, code)
     if img.dtype not in (np.uint8, np.uint16):
-        raise InputError(f"unreadable-image: pixel type {img.dtype} (expected 8 or 16 bit)",
-                         path=path)
+        raise FrameError("unreadable-image", f"pixel type {img.dtype} (expected 8 or 16 bit)",
+                         path)
     if img.shape != (camera.height, camera.width):
-        raise InputError(f"wrong-size: {img.shape[1]}x{img.shape[0]} px, camera.json says "
-                         f"{camera.width}x{camera.height}", path=path)
+        raise FrameError("wrong-size", f"{img.shape[1]}x{img.shape[0]} px, camera.json says "
+                         f"{camera.width}x{camera.height}", path)
     return img
 
 
@@ -145,11 +154,13 @@ def process_config(config: str, folder, camera: Camera, markers: MarkerSet,
         name = f"{config}/{path.name}"
         try:
             img = read_frame(path, camera)
-        except InputError as e:
-            kind = str(e).split(": ")[1].split(":")[0] if ": " in str(e) else "unreadable-image"
-            kind = kind if kind in ("unreadable-image", "wrong-size") else "unreadable-image"
-            issues.append(Issue(kind, name, str(e).split(f"{kind}: ", 1)[-1]))
-            cfg_flags.append(kind)
+        except FrameError as e:
+            issues.append(Issue(e.kind, name, e.detail))
+            cfg_flags.append(e.kind)
+            continue
+        except OSError as e:  # unreadable file (permissions, I/O error)
+            issues.append(Issue("unreadable-image", name, str(e)))
+            cfg_flags.append("unreadable-image")
             continue
         n_read += 1
         fd = det.detect(img)
