@@ -6,8 +6,9 @@ rendered ground truth (ours vs plain cv2.aruco SUBPIX vs the corner-noise predic
 
 Throughput: full 5120 x 5120 8-bit PNG frames with both markers are written to a temporary
 folder (several configurations); the read floor (``cv2.imread`` of every frame, the same
-worker count, the same process pool) and ``vision.folder.process_images`` run in the same
-session, so load from other processes cancels in the ratio.
+worker count, a process pool started the same way, one configuration per task) and
+``vision.folder.process_images`` run in the same session, so load from other processes
+cancels in the ratio (mostly: on a busy machine repeat the run).
 
 Accuracy: ROI renders at full resolution (noise, 8 bit, blur 1 px, vignetting 0.3), per pose
 N frames, corners with the settings ``elastocal vision`` uses by default; for each method
@@ -76,11 +77,11 @@ def throughput(n_configs: int, n_frames: int, workers: int) -> None:
         print(f"wrote {n_configs * n_frames} frames in {time.perf_counter() - t0:.1f} s")
         folders = sorted(str(p) for p in root.iterdir())
         frames = n_configs * n_frames
-        with ProcessPoolExecutor(workers) as ex:  # warm the pool's imports first
-            list(ex.map(_read_folder, folders[:1]))
-            t = time.perf_counter()
+        # the floor is timed like process_images: pool start-up included, one folder a task
+        t = time.perf_counter()
+        with ProcessPoolExecutor(workers) as ex:
             assert sum(ex.map(_read_folder, folders)) == frames
-            t_read = time.perf_counter() - t
+        t_read = time.perf_counter() - t
         t = time.perf_counter()
         res = process_images(root, CAM, MK, None, DetectorSettings(), workers, progress=False)
         t_vis = time.perf_counter() - t
