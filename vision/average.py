@@ -163,9 +163,12 @@ def average_target(camera: Camera, X_by_id: dict, frames: list[FrameCorners],
     idx = np.array(good)
     keep = np.ones(len(idx), bool)
     if len(idx) >= 3:
-        with warnings.catch_warnings():  # points seen in no used frame stay NaN
-            warnings.simplefilter("ignore", RuntimeWarning)
-            med = np.nanmedian(C[idx], axis=0)
+        if np.isnan(C[idx]).any():
+            with warnings.catch_warnings():  # points seen in no used frame stay NaN
+                warnings.simplefilter("ignore", RuntimeWarning)
+                med = np.nanmedian(C[idx], axis=0)
+        else:
+            med = np.median(C[idx], axis=0)
         score = []
         for i in idx:
             rows = [col[p] for p in fids[i]]

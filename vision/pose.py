@@ -86,8 +86,10 @@ def projection_jacobian(camera: Camera, T_c_m: np.ndarray, X_m: np.ndarray) -> n
 
 
 def _perturb(T: np.ndarray, d: np.ndarray) -> np.ndarray:
+    import cv2
+
     out = T.copy()
-    out[:3, :3] = se3.exp_so3(d[3:]) @ T[:3, :3]
+    out[:3, :3] = cv2.Rodrigues(np.asarray(d[3:], float))[0] @ T[:3, :3]  # = se3.exp_so3, faster
     out[:3, 3] = T[:3, 3] + d[:3]
     return out
 
@@ -112,7 +114,7 @@ def refine_pose(camera: Camera, X_m: np.ndarray, uv_ideal: np.ndarray, T0: np.nd
         J = projection_jacobian(camera, T, X_m)
         d, *_ = np.linalg.lstsq(J, r, rcond=None)
         T = _perturb(T, d)
-        if np.abs(d[:3]).max() < 1e-10 and np.abs(d[3:]).max() < 1e-13:
+        if np.abs(d[:3]).max() < 1e-9 and np.abs(d[3:]).max() < 1e-12:
             break
     r = (uv - project_ideal(camera, T, X_m)).ravel()
     J = projection_jacobian(camera, T, X_m)
