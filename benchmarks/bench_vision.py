@@ -59,7 +59,7 @@ def _read_folder(folder: str) -> int:
     return n
 
 
-def throughput(n_configs: int, n_frames: int, workers: int) -> None:
+def throughput(n_configs: int, n_frames: int, workers: int, repeats: int = 3) -> None:
     from synthetic_images.render import write_png
 
     rng = np.random.default_rng(0)
@@ -77,15 +77,22 @@ def throughput(n_configs: int, n_frames: int, workers: int) -> None:
         print(f"wrote {n_configs * n_frames} frames in {time.perf_counter() - t0:.1f} s")
         folders = sorted(str(p) for p in root.iterdir())
         frames = n_configs * n_frames
-        # the floor is timed like process_images: pool start-up included, one folder a task
-        t = time.perf_counter()
-        with ProcessPoolExecutor(workers) as ex:
-            assert sum(ex.map(_read_folder, folders)) == frames
-        t_read = time.perf_counter() - t
-        t = time.perf_counter()
-        res = process_images(root, CAM, MK, None, DetectorSettings(), workers, progress=False)
-        t_vis = time.perf_counter() - t
-        assert all(c.usable for c in res.configs)
+        # the floor is timed like process_images: pool start-up included, one folder a task;
+        # the two alternate `repeats` times and the best of each counts (load from other
+        # processes only ever slows a run down)
+        t_read, t_vis = [], []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            with ProcessPoolExecutor(workers) as ex:
+                assert sum(ex.map(_read_folder, folders)) == frames
+            t_read.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            res = process_images(root, CAM, MK, None, DetectorSettings(), workers, progress=False)
+            t_vis.append(time.perf_counter() - t)
+            assert all(c.usable for c in res.configs)
+        print("  runs (s): read " + ", ".join(f"{x:.2f}" for x in t_read)
+              + "; vision " + ", ".join(f"{x:.2f}" for x in t_vis))
+        t_read, t_vis = min(t_read), min(t_vis)
         # single-process split of the per-frame cost
         import cv2
 
