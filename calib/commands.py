@@ -1,4 +1,4 @@
-"""Subcommands of the calibration package: calibrate, predict, paper-sim, demo.
+"""Subcommands of the calibration package: calibrate, predict, paper-sim.
 
 Command functions only parse arguments and call the public API; heavy modules are imported
 inside them so that ``elastocal --help`` and each command start fast.
@@ -9,9 +9,6 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-
-#: what `elastocal demo` runs for now: a quick paper-sim (the end-to-end demo replaces it)
-DEMO_SETTINGS = {"n_test": 300, "n_candidates": 1000, "noisy_configs": (60, 120)}
 
 
 def _print(args, text: str) -> None:
@@ -109,14 +106,6 @@ def register(sub) -> None:
                        "noisy variant (held-out error vs number of configurations).")
     _paper_sim_options(p, default_out="paper-sim")
     p.set_defaults(func=cmd_paper_sim)
-
-    p = sub.add_parser("demo", help="quick demo (for now: a short paper-sim)",
-                       description="Run the paper's simulation study with quick settings and "
-                       "write its table and figures.")
-    p.add_argument("--out", type=Path, default=Path("elastocal-demo"),
-                   help="output folder (default ./elastocal-demo)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.set_defaults(func=cmd_demo)
 
 
 def _paper_sim_options(p, default_out: str) -> None:
@@ -282,16 +271,6 @@ def cmd_paper_sim(args) -> int:
     cfg = _paper_sim_config(args)
     command = "elastocal paper-sim " + " ".join(_argv_tail("paper-sim"))
     return _run_paper_sim(args, cfg, command.strip())
-
-
-def cmd_demo(args) -> int:
-    from .papersim import PaperSimConfig
-
-    _check_out_dir(args.out)
-    print(f"elastocal demo: writing the quick paper simulation study to {args.out.resolve()}/ "
-          "(paper_sim.json, summary.md, *.png)", flush=True)
-    cfg = PaperSimConfig(seed=args.seed, **DEMO_SETTINGS)
-    return _run_paper_sim(args, cfg, f"elastocal demo --out {args.out}")
 
 
 def _argv_tail(command: str) -> list[str]:

@@ -19,6 +19,8 @@ def _add_run_options(p) -> None:
                    help="'local' (process pool), 'serial', or a Dask scheduler tcp://host:port")
     p.add_argument("--workers", type=int, default=2, help="processes of the local pool")
     p.add_argument("--no-lab", action="store_true", help="skip the model-lab stage")
+    p.add_argument("--force-handeye", action="store_true",
+                   help="go on with a hand-eye result that fails the tracker consistency checks")
 
 
 def _options(args):
@@ -29,7 +31,7 @@ def _options(args):
         compare_methods=tuple(m.strip() for m in args.compare.split(",") if m.strip()),
         order=args.order, effects=args.effects, scheduler=args.scheduler,
         workers=args.workers, from_stage=getattr(args, "from_stage", None),
-        lab=not args.no_lab, quiet=args.quiet,
+        lab=not args.no_lab, force_handeye=args.force_handeye, quiet=args.quiet,
     )
 
 
@@ -45,6 +47,7 @@ def register(sub) -> None:
                    help="re-run this stage and all later ones")
     _add_run_options(p)
     p.set_defaults(func=cmd_run)
+    register_demo(sub)
 
 
 def cmd_run(args) -> int:
@@ -56,4 +59,69 @@ def cmd_run(args) -> int:
         raise InputError(f"--workers must be at least 1, got {args.workers}")
     res = run_pipeline(args.dataset, args.out, _options(args))
     print(f"report: {res.report}")
+    return 0
+
+
+def register_demo(sub) -> None:
+    from .scenario import DEFAULT_LOADS_KG
+
+    p = sub.add_parser(
+        "demo", help="render the paper's experiment in the synthetic world and calibrate it",
+        description="The embedded default scenario: the 8-joint arm of Table 4, the 5120 x 5120 "
+        "camera of Table 5, marker-1 and marker-2, a laser-tracker set-up, 60 DETMAX "
+        "configurations with marker-1 visible, measured at several payloads, and 100 held-out "
+        "validation configurations. Renders the dataset (reused when it exists with the same "
+        "settings), runs 'elastocal run' on it and writes the report. --frames 50 reproduces "
+        "the paper's picture count.", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--out", type=Path, default=Path("elastocal-demo"),
+                   help="output folder (dataset/ and run/ inside)")
+    p.add_argument("--frames", type=int, default=3, help="pictures per configuration")
+    p.add_argument("--configs", type=int, default=60, help="calibration configurations")
+    p.add_argument("--loads", default=",".join(f"{m:g}" for m in DEFAULT_LOADS_KG),
+                   help="payload masses (kg), comma-separated; every configuration at each")
+    p.add_argument("--validation", type=int, default=100, help="held-out configurations")
+    p.add_argument("--validation-images", action="store_true",
+                   help="also render the held-out configurations (measured validation)")
+    p.add_argument("--hidden", action="append", default=[], metavar="NAME:KEY=VALUE",
+                   help="plant a hidden effect in the true arm (see elastocal synth --hidden list)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the world, design and noise")
+    p.add_argument("--scale", type=float, default=1.0,
+                   help="camera pixels per side relative to 5120 (e.g. 0.25 for a quick look)")
+    _add_run_options(p)
+    p.set_defaults(func=cmd_demo, from_stage=None)
+
+
+def cmd_demo(args) -> int:
+    import json
+
+    from calib.errors import InputError
+
+    from .run import run_pipeline
+    from .scenario import Scenario, write_scenario
+
+    try:
+        loads = tuple(float(x) for x in args.loads.split(",") if x.strip())
+    except ValueError:
+        raise InputError(f"--loads: '{args.loads}' is not a comma-separated list of kg") from None
+    if args.frames < 1 or args.configs < 1 or args.validation < 0 or args.workers < 1:
+        raise InputError("--frames, --configs and --workers must be >= 1, --validation >= 0")
+    out = args.out
+    report = out / "run" / "report.html"
+    print(f"elastocal demo: the report will be {report.resolve()}", flush=True)
+    sc = Scenario(configs=args.configs, validation=args.validation, loads_kg=loads,
+                  frames=args.frames, seed=args.seed, scale=args.scale,
+                  validation_images=args.validation_images, hidden=tuple(args.hidden),
+                  workers=args.workers)
+    ds = out / "dataset"
+    wanted = json.loads(json.dumps(sc.__dict__))
+    have = None
+    if (ds / "dataset.json").is_file():
+        have = json.loads((ds / "dataset.json").read_text()).get("demo_scenario")
+    if have == wanted:
+        print(f"reusing the rendered dataset {ds}")
+    else:
+        summary = write_scenario(ds, sc, force=True, progress=not args.quiet)
+        print(summary.describe())
+    res = run_pipeline(ds, out / "run", _options(args))
+    print(f"report: {res.report.resolve()}")
     return 0

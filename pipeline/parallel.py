@@ -101,7 +101,7 @@ class DaskExecutor(Executor):
                 self.client, self._own = Client(address, timeout="10s"), True
             except OSError as e:
                 raise InputError(f"cannot reach the Dask scheduler at {address} ({e})") from e
-        self.address = str(getattr(self.client, "scheduler", address))
+        self.address = str(self.client.scheduler.address)
 
     def map(self, fn, items, desc=""):
         from distributed import as_completed as das_completed

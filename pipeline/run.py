@@ -151,7 +151,7 @@ def run_pipeline(dataset, out, options: RunOptions | None = None,
                 continue
             t0 = time.perf_counter()
             fp_parts, run = funcs[name](ctx)
-            fp = st.fingerprint({"stage": name, **fp_parts})
+            fp = st.fingerprint({"stage": name, "version": st.code_version(), **fp_parts})
             rec = None if ctx.forced(name) else st.cached(out, name, fp)
             if rec is not None:
                 ctx.say(f"[{i}/{len(STAGES)}] {name}: unchanged, reusing {out / name}")

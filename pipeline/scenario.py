@@ -8,6 +8,7 @@ visible, measured at several payloads, and 100 held-out validation configuration
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 
 DEFAULT_LOADS_KG = (0.0, 0.5, 1.0)
@@ -48,4 +49,5 @@ def write_scenario(out_dir, sc: Scenario = Scenario(), force: bool = False,
         validation=sc.validation, seed=sc.seed, scale=sc.scale, design=sc.design,
         hidden=hidden, render_validation=sc.validation_images, workers=sc.workers,
         force=force, progress=progress,
+        extra={"demo_scenario": json.loads(json.dumps(sc.__dict__))},
     )

@@ -6,6 +6,7 @@ fingerprint and a function that does the work and returns ``(summary, outputs)``
 from __future__ import annotations
 
 import logging
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +40,12 @@ def stage_vision(ctx):
     from vision.folder import VisionResult, dataset_inputs
 
     inp = dataset_inputs(ctx.dataset)
+    if _manifest(ctx.dataset).get("validation_images") is False:
+        # held-out configurations without pictures: validated on the true arm only
+        _, _, val = _tables(ctx)
+        if val is not None and inp.configs:
+            skip = set(val.config)
+            inp = replace(inp, configs=[c for c in inp.configs if c not in skip])
     fp = {
         "images": st.tree_digest(inp.images_dir),
         "camera": st.file_digest(ctx.dataset / "camera.json"),
@@ -104,8 +111,12 @@ def stage_handeye(ctx):
         has_tracker = tracker_dir.is_dir() and any(tracker_dir.iterdir())
         if has_tracker:
             # an untrusted result stops the run with its own message (--force-handeye to go on)
-            res = compute_handeye(ctx.dataset, poses_cam,
-                                  _handeye_options(ctx.options.force_handeye))
+            try:
+                res = compute_handeye(ctx.dataset, poses_cam,
+                                      _handeye_options(ctx.options.force_handeye))
+            except InputError as e:
+                raise InputError(f"hand-eye: {e} (in 'elastocal run' the option is "
+                                 "--force-handeye)") from e
             res.save(d / "handeye.json")
             summary = {"headline": f"T_c_0 by the {res.T_c_0.method} route; T_8_m1 from the "
                                    "tracker" + ("" if res.trusted else " (FORCED, untrusted)"),
@@ -323,6 +334,8 @@ def stage_poses(ctx):
         outputs = {"poses": "poses.csv"}
         excluded = dict(res.excluded)
         n_val = 0
+        if _manifest(ctx.dataset).get("validation_images") is False:
+            val = None
         if val is not None:
             try:
                 vres = pose_table(val, pc, he, robot)

@@ -41,6 +41,16 @@ def tree_digest(folder: Path, pattern: str = "**/*") -> str:
     return h.hexdigest()
 
 
+def code_version() -> str:
+    """Version of the installed package (a new version invalidates cached stages)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("elastocal")
+    except PackageNotFoundError:
+        return "unknown"
+
+
 def fingerprint(parts: dict) -> str:
     """Digest of a JSON-able dict of input digests and settings."""
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()

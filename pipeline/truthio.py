@@ -77,13 +77,15 @@ def measured_frame_convention(dataset_dir) -> np.ndarray:
     hand-eye F_K is the true one turned by ``-phi`` about and shifted by ``-delta`` along
     Z_K (phi, delta at the tracker's set-up configuration; truth/tracker_truth.json). The
     identified model lives in that frame; compare true poses after this transform.
-    Identity when the dataset has no tracker truth.
+    Identity when the dataset has no tracker truth or no tracker files (then the flange
+    frame is the nominal one and the comparison carries the design error of ``T_8_m1``
+    about and along Z_K that the identification put into ``z0_K`` and ``d_K``).
     """
     from calib import se3
 
     d = Path(dataset_dir)
     tpath = d / "truth" / "tracker_truth.json"
-    if not tpath.is_file():
+    if not tpath.is_file() or not (d / "tracker" / "tracker.json").is_file():
         return np.eye(4)
     tt = read_json(tpath, "tracker truth")
     setup = read_json(d / "tracker" / "tracker.json", "tracker file").get("setup_config")

@@ -453,7 +453,8 @@ def synthesize(out_dir, configs: int = 60, frames: int = 5, loads_kg=(0.0,), val
                seed: int = 0, robot=None, marker_family: str = "aruco", hidden=(),
                design: str = "detmax", scale: float = 1.0, settings: RenderSettings | None = None,
                seconds_per_config: float = 8.0, render_validation: bool = True,
-               workers: int = 2, force: bool = False, progress: bool = True) -> DatasetSummary:
+               workers: int = 2, force: bool = False, progress: bool = True,
+               extra: dict | None = None) -> DatasetSummary:
     """The paper's experiment in the synthetic world, written as a dataset folder.
 
     ``configs`` configurations (DETMAX among those where marker-1 is visible at every
@@ -461,8 +462,9 @@ def synthesize(out_dir, configs: int = 60, frames: int = 5, loads_kg=(0.0,), val
     measuring order (``time_s`` every ``seconds_per_config``); ``validation`` held-out
     visible configurations per payload follow (rendered when ``render_validation``).
     ``hidden`` are HiddenEffect objects planted in the true arm; ``scale`` renders with
-    that fraction of the 5120 pixels per side (fast runs). The rest goes to
-    :func:`write_dataset`. This is what ``elastocal synth`` and ``elastocal demo`` run.
+    that fraction of the 5120 pixels per side (fast runs); ``extra`` entries go into
+    dataset.json. The rest goes to :func:`write_dataset`. This is what ``elastocal synth``
+    and ``elastocal demo`` run.
     """
     from .render import scaled_camera
     from .visibility import design_configurations, visible_pool
@@ -497,5 +499,6 @@ def synthesize(out_dir, configs: int = 60, frames: int = 5, loads_kg=(0.0,), val
         seed=seed, workers=workers, force=force, progress=progress,
         render_validation=render_validation,
         extra={"design": info, "loads_kg": loads, "scale": scale,
-               "hidden_effects": [h.name for h in hidden], "marker_family": marker_family},
+               "hidden_effects": [h.name for h in hidden], "marker_family": marker_family,
+               **(extra or {})},
     )

@@ -1,0 +1,165 @@
+"""End-to-end runs of ``elastocal run`` on small synthetic datasets (reduced-scale images).
+
+The dataset is rendered once per session at a quarter of the paper camera's resolution;
+the checks are against the synthetic world's truth (validation on the true arm), not
+against the code itself.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calib.cli import main
+from pipeline import RunOptions, run_pipeline
+from pipeline.parallel import DaskExecutor, Executor
+
+LOADS = (0.0, 0.5, 1.0)
+
+
+@pytest.fixture(scope="session")
+def dataset(tmp_path_factory) -> Path:
+    from synthetic_images.dataset import synthesize
+
+    d = tmp_path_factory.mktemp("pipe") / "ds"
+    synthesize(d, configs=34, frames=2, loads_kg=LOADS, validation=6, scale=0.25, seed=2,
+               progress=False, workers=2)
+    return d
+
+
+@pytest.fixture(scope="session")
+def first_run(dataset, tmp_path_factory):
+    out = tmp_path_factory.mktemp("pipe") / "run"
+    res = run_pipeline(dataset, out, RunOptions(scheduler="serial", quiet=True, lab=False,
+                                                compare_methods=("adaptive",)))
+    return out, res
+
+
+def _json(p):
+    import json
+
+    return json.loads(Path(p).read_text())
+
+
+def test_run_calibrates_and_validates_on_the_true_arm(first_run):
+    out, res = first_run
+    assert res.report.is_file()
+    v = _json(out / "validate" / "validation.json")
+    comp = v["compensated_true_arm"]["default"]
+    before, after = comp["nominal"]["pos_mm"]["median"], comp["converged"]["pos_mm"]["median"]
+    # the uncalibrated arm misses its targets by millimetres; the calibrated one by ~0.1 mm
+    assert before > 2.0
+    assert after < before / 20
+    assert comp["converged"]["ik_failed"] == 0
+    # the paper's M1 is reported too, and converges to the same model here
+    m1 = v["compensated_true_arm"]["adaptive"]["converged"]["pos_mm"]["median"]
+    assert m1 == pytest.approx(after, rel=0.2)
+    # held-out payload: interpolation (eq. 26) and the joint payload fit both predict it
+    hl = v["heldout_loads"]["0.5"]["compensated_true_arm"]
+    for route in hl.values():
+        assert route["median"] < before / 10
+    ident = _json(out / "identify" / "identify.json")
+    assert ident["loads_kg"] == list(LOADS)
+    assert any(f["load_kg"] is None for f in ident["fits"])  # the joint fit across loads
+
+
+def test_stages_are_cached_and_from_stage_reruns(first_run, dataset):
+    out, _ = first_run
+    res = run_pipeline(dataset, out, RunOptions(scheduler="serial", quiet=True, lab=False,
+                                                compare_methods=("adaptive",)))
+    assert not any(r.ran for r in res.stages)
+    res = run_pipeline(dataset, out, RunOptions(scheduler="serial", quiet=True, lab=False,
+                                                compare_methods=("adaptive",),
+                                                from_stage="validate"))
+    ran = {r.name: r.ran for r in res.stages}
+    assert ran == {"vision": False, "handeye": False, "poses": False, "identify": False,
+                   "validate": True, "report": True}
+    # a changed setting re-runs identification and what follows it, not vision
+    res = run_pipeline(dataset, out, RunOptions(scheduler="serial", quiet=True, lab=False,
+                                                compare_methods=()))
+    ran = {r.name: r.ran for r in res.stages}
+    assert not ran["vision"] and not ran["handeye"] and ran["identify"] and ran["report"]
+
+
+def test_problem_dataset_runs_to_the_end_and_lists_what_it_left_out(dataset, tmp_path):
+    bad = tmp_path / "bad"
+    shutil.copytree(dataset, bad)
+    configs = [r["config"] for r in csv.DictReader((bad / "configs.csv").open())]
+    shutil.rmtree(bad / "images" / configs[3])  # a missing image folder
+    for png in (bad / "images" / configs[5]).glob("*.png"):  # a configuration without marker
+        import cv2
+
+        img = cv2.imread(str(png), cv2.IMREAD_UNCHANGED)
+        cv2.imwrite(str(png), np.full_like(img, 90))
+    shutil.rmtree(bad / "tracker")  # no tracker files at all
+    out = tmp_path / "out"
+    rc = main(["-q", "run", "--dataset", str(bad), "--out", str(out), "--no-lab",
+               "--compare", "", "--scheduler", "serial"])
+    assert rc == 0
+    excluded = _json(out / "poses" / "summary.json")["excluded"]
+    assert configs[3] in excluded and configs[5] in excluded
+    he = _json(out / "handeye" / "summary.json")
+    assert he["fallback"]
+    assert "marker" in _json(out / "identify" / "identify.json")["effects"]
+    html = (out / "report.html").read_text()
+    assert configs[3] in html and configs[5] in html and "NO TRACKER DATA" in html
+    # the input folder is untouched by the run
+    assert not (bad / "poses_cam.csv").exists()
+
+
+def test_too_little_left_stops_with_one_clear_message(dataset, tmp_path, capsys):
+    bad = tmp_path / "few"
+    shutil.copytree(dataset, bad, ignore=shutil.ignore_patterns("images"))
+    (bad / "images").mkdir()
+    configs = [r["config"] for r in csv.DictReader((bad / "configs.csv").open())]
+    for c in configs[:10] + [p.name for p in (dataset / "images").iterdir()
+                             if not p.name.startswith(("c", "v"))]:
+        shutil.copytree(dataset / "images" / c, bad / "images" / c)
+    rc = main(["-q", "run", "--dataset", str(bad), "--out", str(tmp_path / "o"), "--no-lab",
+               "--compare", "", "--scheduler", "serial"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2
+    assert len(err) == 1 and "configurations" in err[0] and "Traceback" not in err[0]
+
+
+def test_dask_cluster_gives_the_same_marker_poses(dataset, first_run, tmp_path):
+    from distributed import Client, LocalCluster
+
+    out_local, _ = first_run
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        ex = DaskExecutor(client, quiet=True)
+        assert ex.address.startswith("tcp://")
+        run_pipeline(dataset, tmp_path / "dask", RunOptions(quiet=True, lab=False,
+                                                            compare_methods=()), executor=ex)
+    a = (out_local / "vision" / "poses_cam.csv").read_text()
+    b = (tmp_path / "dask" / "vision" / "poses_cam.csv").read_text()
+    assert a == b
+
+
+def test_serial_executor_keeps_order():
+    assert Executor(quiet=True).map(lambda x: x * x, [3, 1, 2]) == [9, 1, 4]
+
+
+def test_report_renders_in_headless_chromium(first_run, tmp_path):
+    out, _ = first_run
+    exe = shutil.which("chromium") or shutil.which("chromium-browser")
+    if exe is None:
+        if os.environ.get("ELASTOCAL_REQUIRE_CHROMIUM"):
+            pytest.fail("chromium is required here (apt-get install chromium)")
+        pytest.skip("chromium not installed (apt-get install chromium)")
+    cmd = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+           "--no-first-run", "--disable-background-networking", "--disable-component-update",
+           "--disable-sync", f"--user-data-dir={tmp_path / 'profile'}",
+           "--virtual-time-budget=5000", "--dump-dom", (out / "report.html").as_uri()]
+    dom = subprocess.run(cmd, capture_output=True, text=True, timeout=120).stdout
+    assert 'data-broken-images="0"' in dom
+    n_images = int(dom.split('data-images="')[1].split('"')[0])
+    assert n_images >= 6
+    assert "Validation on held-out configurations" in dom
