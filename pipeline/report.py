@@ -322,16 +322,29 @@ def _lab_section(rep, ctx):
     if s is None:
         return
     rep.section("Model lab: what the model misses")
-    for line in s.get("sentences", []):
-        rep.paragraph(line)
-    if s.get("steps"):
-        rows = [(i, st_.get("added", "-"), st_.get("heldout_rms_mm"), st_.get("verdict", ""))
-                for i, st_ in enumerate(s["steps"])]
-        rep.table(["step", "effect added", "held-out RMS (mm)", "verdict"], rows, left_cols=2)
-    for png in s.get("figures", []):
-        p = d / png
-        if p.is_file():
-            rep.figure(p, Path(png).stem.replace("_", " "))
+    steps = s["steps"]
+    first, last = steps[0], steps[-1]
+    rep.paragraph(
+        f"Held-out position error (grouped cross-validation) {first['heldout_rms_mm']:.4g} mm "
+        f"with the calibrated model, {last['heldout_rms_mm']:.4g} mm after "
+        f"{len(steps) - 1} added effect(s); noise floor {last['noise_floor_mm']:.4g} mm. "
+        f"Stopped: {s['stop_reason']}.")
+    rows = [(st_["index"], st_["added"] or "start: " + " + ".join(st_["effects"]),
+             st_["n_params"], st_["heldout_rms_mm"], st_["noise_floor_mm"])
+            for st_ in steps]
+    rep.table(["step", "model change", "parameters", "held-out RMS (mm)", "noise floor (mm)"],
+              rows, left_cols=2)
+    for st_ in steps[1:]:
+        sug = st_.get("suggestion") or {}
+        if sug:
+            rep.paragraph(f"Step {st_['index']}, {st_['added']}: {sug.get('description', '')}. "
+                          f"{sug.get('explanation', '')}")
+    if (d / "error_fall.png").is_file():
+        rep.figure(d / "error_fall.png", "Held-out error per step of the model lab, each added "
+                                         "effect named; the bar line is the noise floor.")
+    rep.paragraph("<pre>" + _escape(last["verdict"]) + "</pre>", raw=True)
+    rep.paragraph(f"The lab's final model is {d / 'model.json'}; add its effects to a "
+                  "calibration with 'elastocal calibrate --effects ...'.")
 
 
 def stage_report(ctx):
