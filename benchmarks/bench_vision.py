@@ -59,21 +59,28 @@ def _read_folder(folder: str) -> int:
     return n
 
 
-def throughput(n_configs: int, n_frames: int, workers: int, repeats: int = 3) -> None:
+def _render_config(args) -> None:
     from synthetic_images.render import write_png
 
-    rng = np.random.default_rng(0)
+    root, c, n_frames = args
+    rng = np.random.default_rng(c)
+    d = Path(root) / f"c{c:03d}"
+    d.mkdir()
+    T1 = _pose(rng.uniform(0, 50), rng.uniform(300, 600), rng.uniform(-80, 80),
+               rng.uniform(-80, 80), rng.uniform(-np.pi, np.pi))
+    T2 = _pose(15.0, 600.0, -180.0, 150.0, 0.1)
+    for f in range(n_frames):
+        write_png(d / f"{f:03d}.png", render_frame(CAM, MK, {1: T1, 2: T2}, rng))
+
+
+def throughput(n_configs: int, n_frames: int, workers: int, repeats: int = 3) -> None:
     with tempfile.TemporaryDirectory(prefix="bench_vision_") as tmp:
         root = Path(tmp)
         t0 = time.perf_counter()
-        for c in range(n_configs):
-            d = root / f"c{c:03d}"
-            d.mkdir()
-            T1 = _pose(rng.uniform(0, 50), rng.uniform(300, 600), rng.uniform(-80, 80),
-                       rng.uniform(-80, 80), rng.uniform(-np.pi, np.pi))
-            T2 = _pose(15.0, 600.0, -180.0, 150.0, 0.1)
-            for f in range(n_frames):
-                write_png(d / f"{f:03d}.png", render_frame(CAM, MK, {1: T1, 2: T2}, rng))
+        # rendered in worker processes: this process stays small, so the timed pools fork
+        # from a lean parent (a big parent heap costs copy-on-write faults in the children)
+        with ProcessPoolExecutor(workers) as ex:
+            list(ex.map(_render_config, [(root, c, n_frames) for c in range(n_configs)]))
         print(f"wrote {n_configs * n_frames} frames in {time.perf_counter() - t0:.1f} s")
         folders = sorted(str(p) for p in root.iterdir())
         frames = n_configs * n_frames
