@@ -98,7 +98,12 @@ def main(argv=None) -> int:
                     js = [j for j in js if j < k]
                 cases = [(j, s) for j in js for s in range(seeds)]
             for joint, seed in cases:
-                r = one(eff, k, joint, seed, args.signature_mm, args.known_sigma)
+                try:
+                    r = one(eff, k, joint, seed, args.signature_mm, args.known_sigma)
+                except ValueError as e:  # the effect is invisible on that joint of that arm
+                    if args.verbose:
+                        print(f"  n/a  k={k} {eff} joint={joint}: {e}")
+                    continue
                 rows.append(r)
                 if args.verbose or not r["hit"]:
                     print(f"  {'ok ' if r['hit'] else 'MISS'} k={k} {eff:12s} joint={joint} seed={seed} "

@@ -401,9 +401,14 @@ def planted_dataset(effect: str = "none", k: int = 8, joint: int | None = None, 
         if effect in NON_LIBRARY_PLANTS and joints:
             variable = {"kink": "q", "hysteresis": "dq"}[effect] + str(joints[0])
     truth = random_truth(robot, rng, hidden=hidden)
-    if hidden and signature_mm is not None:
-        ratio = sigma_pos_mm / sigma_rot_rad if sigma_rot_rad > 0 else 0.0
-        _scale(hidden[0], signature_mm / max(pose_signature_mm(truth, table, ratio), 1e-15))
+    if hidden:
+        ratio = sigma_pos_mm / sigma_rot_rad if sigma_rot_rad > 0 else 400.0
+        sig = pose_signature_mm(truth, table, ratio)
+        if not sig > 1e-9:
+            raise ValueError(f"planted {effect} on joint(s) {joints} does not change the measured poses "
+                             "(no lever arm or no gravity torque there)")
+        if signature_mm is not None:
+            _scale(hidden[0], signature_mm / sig)
     poses = truth.pose_table(table, sigma_pos_mm, sigma_rot_rad, rng)
     return PlantedDataset(robot, poses, truth, effect, joints, variable, sigma_pos_mm, sigma_rot_rad, T_c_0)
 

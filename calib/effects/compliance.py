@@ -113,6 +113,15 @@ class Compliance(Effect):
                 out.append(cls(joints=j, link_kg=0.0))
         return out
 
+    def refine(self, robot, data):
+        out = [type(self)(joints=self.joints, link_kg=self.link_kg, centre=round(c, 3), gravity=self.gravity)
+               for c in (self.centre - 0.2, self.centre + 0.2) if 0 <= c <= 1]
+        taper = tuple(round(float(v), 3) for v in np.linspace(1.6, 0.4, robot.k))
+        if as_tuple(self.link_kg) not in (taper, (0.0,), (0,)):
+            out.append(type(self)(joints=self.joints, link_kg=taper, centre=self.centre,
+                                  gravity=self.gravity))
+        return out
+
     def restrict(self, robot, keep):
         js = [j for j in joint_list(self.joints, robot.k) if f"j{j}.rad_per_Nm" in keep]
         return type(self)(joints=joints_value(js), link_kg=self.link_kg, centre=self.centre,

@@ -134,6 +134,12 @@ class Drift(Effect):
         return ([cls(joints=j, order=o) for j in range(1, robot.k + 1) for o in (1, 2)]
                 + [cls(channel="length", order=o) for o in (1, 2)])
 
+    def refine(self, robot, data):
+        if self.order >= 6:
+            return []
+        return [type(self)(joints=self.joints, order=self.order + 1, clock=self.clock, t0=self.t0,
+                           t_scale=self.t_scale, channel=self.channel)]
+
     def merge(self, other):
         if type(other) is not type(self) or (other.clock, other.t0, other.t_scale, other.channel) != (
                 self.clock, self.t0, self.t_scale, self.channel):

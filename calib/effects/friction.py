@@ -96,6 +96,11 @@ class Friction(Effect):
     def candidates(cls, robot, data):
         return [cls(joints=j, mu_per_rad=mu) for j in range(2, robot.k + 1) for mu in SCAN_MU]
 
+    def refine(self, robot, data):
+        mu = float(self.mu_per_rad)
+        return [type(self)(joints=self.joints, mu_per_rad=round(m, 4), coulomb=self.coulomb)
+                for m in (mu - 0.075, mu + 0.075) if 0 <= m <= 2]
+
     def merge(self, other):
         if (type(other) is not type(self) or other.mu_per_rad != self.mu_per_rad
                 or other.coulomb != self.coulomb):

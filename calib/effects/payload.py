@@ -81,6 +81,11 @@ class Payload(Effect):
             return []
         return [cls(joints=j) for j in range(1, robot.k + 1)] + [cls()]
 
+    def refine(self, robot, data):
+        if self.order >= 4:
+            return []
+        return [type(self)(joints=self.joints, order=self.order + 1, reference_kg=self.reference_kg)]
+
     def merge(self, other):
         if type(other) is not type(self) or other.reference_kg != self.reference_kg:
             raise ValueError(f"cannot merge '{self.spec()}' with '{other.spec()}'")
