@@ -1,5 +1,5 @@
 """Which markers the camera sees in which configuration: field of view, facing, depth, and
-occlusion by the arm's own links.
+occlusion by the arm's own links and by the other marker's plate.
 
 The arm is modelled as capsules (cylinders with round ends) along its links, placed by the
 *true* kinematics of the world (the simulator must not render a marker the real arm would
@@ -226,8 +226,21 @@ def visibility(world, table: PoseTable, margin_px: float = 40.0, max_tilt_deg: f
             hit = _trimesh_hits(cam_centre, ends, A, B, rad)
         occ = hit.any(axis=(1, 2))
         first = np.argmax(hit.any(axis=1), axis=1)
+        who = np.where(occ, np.asarray(names, dtype=object)[first], "")
+        # the other marker's plate (printed square plus its white margin) can hide it too;
+        # vision needs the marker's own white margin clear, so test a wider, finer grid
+        wide = np.einsum("nij,pj->npi", T_0_m[:, :3, :3],
+                         _marker_points(PLATE_FACTOR * m.size_mm, 7)) + T_0_m[:, None, :3, 3]
+        dw = wide - cam_centre
+        wide_ends = wide - dw / np.linalg.norm(dw, axis=-1, keepdims=True) * 1.0
+        for other, T_0_o in zip(markers, poses_0):
+            if other is m:
+                continue
+            plate = _plate_hits(cam_centre, wide_ends, T_0_o, PLATE_FACTOR * other.size_mm / 2.0)
+            who = np.where(~occ & plate, f"{other.role} plate", who)
+            occ = occ | plate
         cols["occ"].append(occ)
-        cols["who"].append(np.where(occ, np.asarray(names, dtype=object)[first], ""))
+        cols["who"].append(who)
     st = {k: np.column_stack(v) for k, v in cols.items()}
     return VisibilityReport(
         config=table.config, marker_ids=tuple(m.id for m in markers),
@@ -235,6 +248,29 @@ def visibility(world, table: PoseTable, margin_px: float = 40.0, max_tilt_deg: f
         depth_ok=st["depth_ok"], occluded=st["occ"], occluder=st["who"], depth_mm=st["depth"],
         tilt_deg=st["tilt"], side_px=st["side"],
     )
+
+
+#: side of a marker's plate relative to its black square (white margin included)
+PLATE_FACTOR = 1.4
+
+
+def _plate_hits(origin, ends, T_0_plate, half_mm: float) -> np.ndarray:
+    """(n,) whether any sight segment origin -> ends[i, p] crosses the square plate of
+    half-size ``half_mm`` in the z=0 plane of ``T_0_plate[i]``."""
+    R = T_0_plate[:, :3, :3]
+    c = T_0_plate[:, :3, 3]
+    nrm = R[:, :, 2]
+    d = ends - origin  # (n, p, 3)
+    denom = np.einsum("npk,nk->np", d, nrm)
+    num = np.einsum("nk,nk->n", c - origin, nrm)[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = num / denom
+    X = origin + t[..., None] * d - c[:, None, :]
+    u = np.einsum("npk,nk->np", X, R[:, :, 0])
+    v = np.einsum("npk,nk->np", X, R[:, :, 1])
+    hit = (np.abs(denom) > 1e-12) & (t > 0) & (t < 1) & (np.abs(u) <= half_mm) \
+        & (np.abs(v) <= half_mm)
+    return hit.any(axis=1)
 
 
 def _trimesh_hits(origin, ends, A, B, rad):

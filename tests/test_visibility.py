@@ -88,6 +88,8 @@ def test_occlusion_agrees_with_dense_sampling_and_trimesh(world):
     rep = V.visibility(world, t)
     j = rep.column("marker-1")
     geo = rep.in_view[:, j] & rep.facing[:, j]
+    by_link = rep.occluded[:, j] & ~np.char.endswith(rep.occluder[:, j].astype(str), "plate")
+    geo &= by_link | ~rep.occluded[:, j]  # compare the link (capsule) occlusion only
     occ = np.flatnonzero(geo & rep.occluded[:, j])
     free = np.flatnonzero(geo & ~rep.occluded[:, j])
     assert occ.size >= 2 and free.size >= 2
@@ -108,6 +110,20 @@ def test_occlusion_agrees_with_dense_sampling_and_trimesh(world):
         assert hit == rep.occluded[i, j]
     tm = V.visibility(world, t.subset(pick), method="trimesh")
     np.testing.assert_array_equal(tm.occluded, rep.occluded[pick])
+
+
+def test_marker_plate_hides_what_is_behind_it():
+    from calib import se3
+
+    # a 40 mm (half-size) plate 100 mm in front of the camera, facing it
+    T = se3.make_T(se3.rot_x(np.pi), [0.0, 0.0, 100.0])[None]
+    behind = np.array([[[5.0, -5.0, 300.0]]])  # on the sight line through the plate
+    beside = np.array([[[200.0, 0.0, 300.0]]])  # its sight line passes 67 mm off-centre
+    before = np.array([[[0.0, 0.0, 50.0]]])  # between camera and plate
+    cam = np.zeros(3)
+    assert V._plate_hits(cam, behind, T, 40.0)[0]
+    assert not V._plate_hits(cam, beside, T, 40.0)[0]
+    assert not V._plate_hits(cam, before, T, 40.0)[0]
 
 
 def test_visible_mask_and_pool(world):

@@ -118,6 +118,10 @@ class MarkerDetector:
                                       {int(i) for i in np.asarray(board.getIds()).ravel()})
         params = cv2.aruco.DetectorParameters()
         params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
+        # a marker a few reduced pixels from the border is still a marker: the refinement at
+        # full resolution decides whether its edges are usable (default 3 px lost markers
+        # ~25 full-resolution px inside the frame)
+        params.minDistanceToBorder = 0
         self._coarse = cv2.aruco.ArucoDetector(self._dictionary, params)
         self.downscale = (int(self.settings.downscale) if self.settings.downscale
                           else auto_downscale(camera.width, camera.height))
