@@ -61,7 +61,6 @@ __all__ = [
     "RenderSettings",
     "Scene",
     "background_irradiance",
-    "charuco_board",
     "charuco_corners_px",
     "encode_png",
     "expose",
@@ -228,31 +227,13 @@ class MarkerTexture:
                          [0.0, 0.0, 1.0]])
 
 
-def charuco_board(markers: MarkerSet, m: MarkerDef):
-    """The ``cv2.aruco.CharucoBoard`` of a charuco marker entry (units: mm)."""
-    import cv2
-
-    try:
-        sx, sy = int(m.extra["squares_x"]), int(m.extra["squares_y"])
-        square, mark = float(m.extra["square_mm"]), float(m.extra["marker_mm"])
-    except KeyError as e:
-        raise InputError(f"charuco marker {m.id} needs squares_x, squares_y, square_mm, "
-                         f"marker_mm (missing {e})") from None
-    n_markers = (sx * sy) // 2
-    ids = np.asarray(m.extra.get("marker_ids", np.arange(n_markers) + m.id), dtype=np.int32)
-    if ids.size != n_markers:
-        raise InputError(f"charuco marker {m.id}: marker_ids has {ids.size} entries, the "
-                         f"{sx}x{sy} board has {n_markers} markers")
-    return cv2.aruco.CharucoBoard((sx, sy), square, mark, markers.cv_dictionary(), ids)
-
-
 def _marker_texture_uncached(markers: MarkerSet, marker_id: int, quiet: int) -> MarkerTexture:
 
     m = markers.by_id(marker_id)
     if m is None:
         raise InputError(f"marker id {marker_id} is not in the marker definitions")
     if markers.family == "charuco":
-        board = charuco_board(markers, m)
+        board = markers.charuco_board(m)
         sx, sy = board.getChessboardSize()
         square, mark = board.getSquareLength(), board.getMarkerLength()
         bits = markers.cv_dictionary().markerSize + 2
@@ -313,7 +294,7 @@ def marker_corners_px(camera: Camera, T_c_m: np.ndarray, size_mm: float) -> np.n
 def charuco_corners_mm(markers: MarkerSet, m: MarkerDef) -> np.ndarray:
     """Inner chessboard corners (n, 3) of a charuco board in the marker frame (centre
     origin, y up), in OpenCV's corner id order."""
-    board = charuco_board(markers, m)
+    board = markers.charuco_board(m)
     sx, sy = board.getChessboardSize()
     s = board.getSquareLength()
     P = np.asarray(board.getChessboardCorners(), dtype=float).reshape(-1, 3)

@@ -253,7 +253,7 @@ def test_render_roi_and_detection_of_every_family():
         corners, ids, _ = cv2.aruco.ArucoDetector(ms.cv_dictionary()).detectMarkers(img)
         assert ids is not None
         if fam == "charuco":
-            board = R.charuco_board(ms, ms.by_id(1))
+            board = ms.charuco_board(ms.by_id(1))
             assert set(ids.ravel()) == set(board.getIds().ravel())
             cc, ci, _, _ = cv2.aruco.CharucoDetector(board).detectBoard(img)
             true = R.charuco_corners_px(cam, ms, ms.by_id(1), T) - [u0, v0]
