@@ -40,7 +40,7 @@ from .columns import ColumnFactory
 from .crossval import HeldOut, linear_cv, make_folds, paired_improvement
 from .linalg import Fit, Projector, col_norms, fit
 from .noise import estimate_sigmas, sigma_table
-from .scoring import RANK_TOL, Score, benjamini_hochberg, score_block
+from .scoring import RANK_TOL, Score, benjamini_hochberg, f_log10_sf, score_block
 from .threads import blas_threads
 
 log = logging.getLogger(__name__)
@@ -53,6 +53,9 @@ MIN_SHARE = 0.9
 #: a refined shape option (finer harmonic number, ...) replaces the grid value only when it
 #: removes this much more whitened residual sum of squares
 REFINE_MIN_GAIN = 4.0
+#: a candidate is preferred to a simpler one nested in it only if its extra directions
+#: are significant at this level (log10 p)
+NESTED_LOG10_P = -3.0
 
 
 @dataclass
@@ -364,9 +367,12 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
             for v, (_, C) in zip(variants, sv):
                 cols[id(v)] = C
             results += new
-            top_new = max(new, key=lambda x: x.score.ss)
-            # a finer shape must explain clearly more (about two sigma of one more parameter)
-            if top_new.score.ss <= cur.score.ss + REFINE_MIN_GAIN:
+            def gain(x, cur=cur):
+                return x.score.ss - cur.score.ss - REFINE_MIN_GAIN * max(1, x.score.q - cur.score.q)
+
+            top_new = max(new, key=gain)
+            # a finer shape must explain clearly more (about two sigma per extra parameter)
+            if gain(top_new) <= 0:
                 break
             cur = top_new
     timings["refine_s"] = time.perf_counter() - t0
@@ -404,6 +410,7 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
     pool = [r for r in results + probe_res if r.status == "explained by others"]
     sel = _Selection(scorer, pool, cols, fdr, n_library_tests + len(probe_res))
     sel.run(max_steps=max(top, 1))
+    _nest(sel, scorer, cols)
     timings["select_s"] = time.perf_counter() - t0
 
     # 6. refit what was selected; held-out figures; lookup tables that explain more
@@ -442,10 +449,15 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
         sp_f, sr_f = estimate_sigmas(sel.r_perp.reshape(data.n, 6) * sigma,
                                      sel.leverage().reshape(data.n, 6))
         sigma_floor = sigma_table(data, sp_f, sr_f)
-    for s in suggestions:  # noise floors of the extended models, with the final noise
+    for s in suggestions:
+        # held-out error and noise floor of the extended model as its own diagnosis will
+        # find them: refitted with the noise that is left once the structure is modelled
         kind_f = getattr(s.cand.effect, "cv_groups", "configuration")
-        s.floor_after_mm = linear_cv(s.refit.J, s.refit.r, sigma_floor,
-                                     folds.get(kind_f, folds["configuration"])).floor_mm
+        fl = folds.get(kind_f, folds["configuration"])
+        if not known:
+            s.refit = fit(s.refit.model, data, s.refit.p, sigma_floor, max_iter=3)
+        h = linear_cv(s.refit.J, s.refit.r, sigma_floor, fl)
+        s.heldout_after_mm, s.floor_after_mm, s.heldout_errors_mm = h.rms_mm, h.floor_mm, h.errors_mm
     if suggestions:
         floor = linear_cv(suggestions[0].refit.J, suggestions[0].refit.r, sigma_floor,
                           folds["configuration"])
@@ -462,6 +474,33 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
         effects_added=[], n_candidates=n_library_tests, fdr=fdr, timings=timings, fit_sigma=sigma,
         residuals=f.err, n_folds=n_folds,
     )
+
+
+def _nest(sel, scorer, cols) -> None:
+    """When a later choice contains an earlier one (friction with its direction-dependent
+    constant contains backlash of the same joint), the later, richer effect is the better
+    single suggestion: it takes the earlier one's place."""
+    chosen = sel.chosen
+    i = 0
+    while i < len(chosen):
+        a = chosen[i][0]
+        if a.cand.kind == "library":
+            Ca = scorer.proj.perp(cols[id(a.cand)])
+            for j in range(i + 1, len(chosen)):
+                b = chosen[j][0]
+                if b.cand.kind != "library" or b.name == a.name or not set(a.joints) <= set(b.joints):
+                    continue
+                Cb = scorer.proj.perp(cols[id(b.cand)])
+                Ub, sv, _ = np.linalg.svd(Cb / col_norms(Cb), full_matrices=False)
+                Ub = Ub[:, sv > RANK_TOL]
+                left = Ca - Ub @ (Ub.T @ Ca)
+                if np.sum(left**2) < 1e-3 * np.sum(Ca**2):
+                    chosen[i] = chosen[j]
+                    del chosen[j]
+                    sel.explained_by[id(a)] = (a, b)
+                    a.status = "explained by others"
+                    break
+        i += 1
 
 
 def _probe_words(r) -> str:
@@ -495,6 +534,30 @@ class _Selection:
         return [score_block(self.C[i], self.Cp[i], self.r_perp, rss, self.dof,
                             self.pool[i].cand.extra_dof) for i in idx]
 
+    def _simplest(self, i, s, others):
+        """Occam's razor for nested candidates: if a simpler candidate lies inside the chosen
+        one's column space (backlash inside friction of the same joint) and the chosen one's
+        extra directions explain no significant part of the residual, take the simpler."""
+        D = col_norms(self.C[i])
+        Ub, sv, _ = np.linalg.svd(self.Cp[i] / D, full_matrices=False)
+        Ub = Ub[:, sv > RANK_TOL]
+        best = None
+        for j, sj in others:
+            if sj.q >= s.q or not set(self.pool[j].joints) <= set(self.pool[i].joints):
+                continue
+            Cj = self.Cp[j]
+            left = Cj - Ub @ (Ub.T @ Cj)
+            if np.sum(left**2) < 1e-3 * np.sum(Cj**2) and (best is None or sj.ss > best[1].ss):
+                best = (j, sj)
+        if best is None:
+            return i, s
+        j, sj = best
+        rss = float(self.r_perp @ self.r_perp)
+        extra = s.q - sj.q
+        den = max(self.dof - s.q, 1)
+        f = ((s.ss - sj.ss) / extra) / (max(rss - s.ss, 1e-300) / den)
+        return (i, s) if f_log10_sf(f, extra, den) < NESTED_LOG10_P else (j, sj)
+
     def run(self, max_steps: int):
         alive = list(range(len(self.pool)))
         taken_keys = set()
@@ -516,6 +579,7 @@ class _Selection:
             if not best:
                 break
             lp, i, s = min(best, key=lambda t: t[0])
+            i, s = self._simplest(i, s, [(j, sj) for _, j, sj in ok if j in still and j != i])
             r = self.pool[i]
             self.chosen.append((r, s))
             taken_keys.add(r.cand.key)

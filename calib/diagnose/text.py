@@ -155,6 +155,15 @@ def verdict(d) -> str:
     return "At the noise floor, nothing to add."
 
 
+def ordered_results(d) -> list:
+    """Significant candidates for display: suggestions first (in order), then the partial
+    ones, then the rest by significance."""
+    rank = {"suggested": 0, "partial": 1, "no held-out gain": 2}
+    order = {id(s): i for i, s in enumerate(d.suggestions)}
+    return sorted([r for r in d.results if r.status != "not significant"],
+                  key=lambda r: (rank.get(r.status, 3), order.get(id(r), 0), r.log10_p))
+
+
 def diagnosis_text(d, max_rows: int = 12) -> str:
     """The ranked table and the verdict."""
     lines = []
@@ -171,7 +180,7 @@ def diagnosis_text(d, max_rows: int = 12) -> str:
     head = (f"{'#':>2} {'effect':<13} {'where':<14} {'p-value':>9} {'q-value':>8} {'absorbed':>8} "
             f"{'held-out before -> after':>26}  verdict")
     lines.append(head)
-    shown = [r for r in d.results if r.status != "not significant"][:max_rows]
+    shown = ordered_results(d)[:max_rows]
     if not shown:
         shown = d.results[: min(3, len(d.results))]
     for i, r in enumerate(shown, 1):

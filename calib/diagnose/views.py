@@ -221,7 +221,9 @@ def write_report(d, folder, max_partial: int = 4) -> list[Path]:
     fd = fig_depth(d)
     if fd is not None:
         figs.append(("residual_vs_camera_depth.png", fd))
-    leading = [r for r in d.results if r.status != "not significant"][:max_partial] or d.results[:1]
+    from .text import ordered_results
+
+    leading = ordered_results(d)[:max_partial] or d.results[:1]
     for i, r in enumerate(leading, 1):
         figs.append((f"partial_{i}_{r.name}.png", fig_partial(d, r)))
     written = []
