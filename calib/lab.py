@@ -175,7 +175,19 @@ def run_lab(robot, poses, *, effects=None, order: int = 2, max_steps: int = 6, m
     camera_T_c_0 : camera pose ^cT_0 (4x4) for camera-scale, if known
     progress : show a progress bar
     diagnose_options : passed to :func:`calib.diagnose.diagnose`
+
+    BLAS runs single-threaded meanwhile (``diagnose_options["threads"]`` overrides it),
+    which is as fast on an idle machine and many times faster on a busy one.
     """
+    from .diagnose.threads import blas_threads
+
+    with blas_threads((diagnose_options or {}).get("threads", 1)):
+        return _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigma_rot_rad,
+                        camera_T_c_0, progress, diagnose_options)
+
+
+def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigma_rot_rad, camera_T_c_0,
+             progress, diagnose_options) -> LabResult:
     opts = dict(diagnose_options or {})
     sig = {"sigma_pos_mm": sigma_pos_mm, "sigma_rot_rad": sigma_rot_rad}
     steps: list[LabStep] = []

@@ -206,12 +206,18 @@ def fig_partial(d, res):
     return fig
 
 
-def write_report(d, folder, max_partial: int = 4) -> list[Path]:
+def write_report(d, folder, max_partial: int = 4, threads: int | None = 1) -> list[Path]:
     """Write the views, the table and the full diagnosis JSON into ``folder`` (atomically:
     the folder appears complete or not at all). Returns the files written."""
+    from .threads import blas_threads
+
+    with blas_threads(threads):
+        return _write_report(d, Path(folder), max_partial)
+
+
+def _write_report(d, folder: Path, max_partial: int) -> list[Path]:
     from .text import diagnosis_text, full_dict
 
-    folder = Path(folder)
     figs = [("residual_per_configuration.png", fig_per_configuration(d)),
             ("residual_components.png", fig_components(d)),
             ("residual_vs_joint_angles.png", fig_joint_angles(d)),
