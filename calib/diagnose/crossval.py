@@ -52,12 +52,15 @@ class HeldOut:
     rms_mm : RMS of errors_mm
     floor_mm : expected held-out RMS if only measurement noise were left (sigmas as given)
     floor_noise_mm : its measurement part alone (sqrt of the mean sum of position variances)
+    chi2_rows : (n,) held-out squared error of every row over all six components, in noise
+        units (orientation counts too: an effect of the last joints may show only there)
     """
 
     errors_mm: np.ndarray
     rms_mm: float
     floor_mm: float
     floor_noise_mm: float
+    chi2_rows: np.ndarray
 
 
 def _rows(idx: np.ndarray) -> np.ndarray:
@@ -74,6 +77,7 @@ def linear_cv(J: np.ndarray, r: np.ndarray, sigma: np.ndarray, folds, C: np.ndar
     g = As.T @ r
     n = sigma.shape[0]
     err_pos = np.zeros((n, 3))
+    chi2 = np.zeros(n)
     lev_var = np.zeros(n)
     for idx in folds:
         rows = _rows(idx)
@@ -82,17 +86,18 @@ def linear_cv(J: np.ndarray, r: np.ndarray, sigma: np.ndarray, folds, C: np.ndar
         delta = solve(g - At.T @ rt)
         e = (rt - At @ delta).reshape(idx.size, 6)
         err_pos[idx] = e[:, :3] * sigma[idx, :3]
+        chi2[idx] = np.sum(e**2, axis=1)
         # predicted-error variance of the held-out positions from the fold's estimate
         H = np.einsum("ij,ji->i", At, solve(At.T)).reshape(idx.size, 6)
         lev_var[idx] = np.sum(H[:, :3] * sigma[idx, :3] ** 2, axis=1)
     errs = np.linalg.norm(err_pos, axis=1)
     noise_var = np.sum(sigma[:, :3] ** 2, axis=1)
     return HeldOut(errs, float(np.sqrt(np.mean(errs**2))),
-                   float(np.sqrt(np.mean(noise_var + lev_var))), float(np.sqrt(np.mean(noise_var))))
+                   float(np.sqrt(np.mean(noise_var + lev_var))), float(np.sqrt(np.mean(noise_var))), chi2)
 
 
 def paired_improvement(before: np.ndarray, after: np.ndarray) -> float:
-    """z-score of the mean drop in squared held-out error over rows (positive = better)."""
-    d = before**2 - after**2
+    """z-score of the mean drop of per-row held-out squared errors (positive = better)."""
+    d = before - after
     s = d.std(ddof=1) / np.sqrt(d.size) if d.size > 1 else 0.0
     return float(d.mean() / s) if s > 0 else (np.inf if d.mean() > 0 else 0.0)

@@ -435,10 +435,27 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
                 r.status = "partial"
                 r.note = (f"it explains only {100 * share:.0f} % of the structure that a lookup table "
                           f"of joint {pr.joints[0]} against {variable_words(pr.cand.variable)} finds")
+    chosen_ids = {id(r) for r, _ in sel.chosen}
+    for r in pool:
+        if id(r) not in chosen_ids and id(r) not in sel.explained_by and r.status == "explained by others":
+            if sel.chosen:
+                sel.explained_by[id(r)] = (r, sel.chosen[-1][0])
+            else:
+                r.status = "not significant"
     for r, by in sel.explained_by.values():
         if r.status == "explained by others":
             r.note = f"explained by {by.spec if by.cand.kind == 'library' else _probe_words(by)}"
+            short = (f"{by.name} j{'+'.join(map(str, by.joints))}" if by.cand.kind == "library" and by.joints
+                     else by.name if by.cand.kind == "library" else f"j{by.joints[0]} vs {by.cand.variable}")
+            r.status = f"explained by {short}"
     suggestions = [r for r, _ in sel.chosen if r.cand.kind == "library" and r.status == "suggested"]
+    # held-out figures for the other significant candidates too (one warm Gauss-Newton step
+    # per fold from the current fit, no nonlinear refit): the table shows them
+    for r in [x for x in results if x.status != "not significant" and x.heldout_after_mm is None][:12]:
+        kind_f = getattr(r.cand.effect, "cv_groups", "configuration")
+        kind_f = kind_f if kind_f in folds else "configuration"
+        h = linear_cv(f.J, f.r, sigma, folds[kind_f], C=cols[id(r.cand)])
+        r.heldout_before_mm, r.heldout_after_mm = before[kind_f].rms_mm, h.rms_mm
     timings["refit_s"] = time.perf_counter() - t0
 
     # 7. the noise floor, from the most complete supported model
@@ -617,13 +634,15 @@ def _evaluate(r: Result, model, data, f: Fit, sigma, folds, before, scorer, cols
     r.heldout_before_mm, r.heldout_after_mm = b.rms_mm, h.rms_mm
     r.floor_after_mm = h.floor_mm
     r.heldout_errors_mm = h.errors_mm
-    r.improvement_z = paired_improvement(b.errors_mm, h.errors_mm)
+    r.improvement_z = paired_improvement(b.chi2_rows, h.chi2_rows)
     new = [i for i, n in enumerate(m2.param_names) if n not in model.param_names]
     r.values = {m2.param_names[i]: float(f2.p[i]) for i in new}
     r.units = {m2.param_names[i]: m2.params[i].unit for i in new}
     r.refit = f2
     if kind == "library":
-        gain = (b.rms_mm - h.rms_mm) / b.rms_mm
+        # the gate uses the whole held-out pose error in noise units (positions and
+        # orientations); the figures reported are the position errors in mm
+        gain = 1.0 - h.chi2_rows.sum() / b.chi2_rows.sum()
         r.status = "suggested" if (gain > 0.002 and r.improvement_z > 2.0) else "no held-out gain"
 
 
