@@ -326,3 +326,30 @@ def test_duplicate_and_bad_options_are_clear():
         calibrate(ROBOT, POSES.subset(np.arange(40)).__class__(
             config=POSES.config, seq=POSES.seq, q_rad=POSES.q_rad, T_0_K=POSES.T_0_K),
             effects="camera-scale", order=1)
+
+
+def test_readme_example_effect_works():
+    """The complete user-effect example of docs/readme/model_lab.md registers, round-trips,
+    has a correct Jacobian and calibrates."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "readme" / "model_lab.md").read_text()
+    blocks = [b.split("```", 1)[0] for b in text.split("```python")[1:]]
+    code = next(b for b in blocks if "class StopSpring" in b)
+    ns: dict = {}
+    try:
+        exec(compile(code, "model_lab.md", "exec"), ns)
+        cls = available_effects()["stop-spring"]
+        e = parse_spec("stop-spring:joint=3:start_deg=10.0")
+        assert isinstance(e, cls) and parse_spec(e.spec()) == e
+        m = Model(ROBOT, [Chebyshev(order=1), e])
+        rng = np.random.default_rng(8)
+        h = _step_sizes(m)
+        p = rng.normal(size=m.n_params) * h * 30
+        J, Jfd = m.twist_jacobian(p, DATA), _fd_jacobian(m, p, DATA, h)
+        assert np.abs(J - Jfd).max() < 1e-5 * np.abs(Jfd).max()
+        cal = calibrate(ROBOT, POSES, effects="stop-spring:joint=3", order=1)
+        assert "stop-spring.j3.rad_per_rad" in cal.param_names
+        assert len(cls.candidates(ROBOT, DATA)) == 3 * ROBOT.k
+    finally:
+        registry_mod._REGISTRY.pop("stop-spring", None)

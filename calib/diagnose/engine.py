@@ -299,6 +299,11 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
                          path=poses.source)
     data = _with_camera(poses, camera_T_c_0)
     model = model.bind(data)
+    need = int(np.ceil((model.n_params + 12) / 6 * n_folds / (n_folds - 1)))
+    if data.n < need:
+        raise InputError(f"{data.n} configurations are too few to diagnose a model with "
+                         f"{model.n_params} parameters by {n_folds}-fold cross-validation "
+                         f"(at least {need} needed)", path=data.source)
     known = (data.sigma_pos_mm is not None or sigma_pos_mm is not None) and (
         data.sigma_rot_rad is not None or sigma_rot_rad is not None)
     sp = sigma_pos_mm if sigma_pos_mm is not None else (calobj.sigma_pos_mm if calobj else 0.05)
