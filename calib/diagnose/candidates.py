@@ -13,6 +13,8 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
+import numpy as np
+
 from ..effects import LIBRARY, Effect, Lookup, available_effects
 from ..errors import InputError
 
@@ -77,7 +79,8 @@ def make_candidate(model, data, effect: Effect, kind="library", extra_dof=0, var
     except (ValueError, TypeError, InputError) as e:
         log.debug("candidate %s skipped: %s", effect, e)
         return None
-    return Candidate(b, term, b.name, joints, kind, extra_dof, variable)
+    return Candidate(b, term, b.name, joints, kind, max(extra_dof, int(getattr(b, "search_dof", 0))),
+                     variable)
 
 
 def library_candidates(model, data, names=None) -> list[Candidate]:
@@ -101,9 +104,11 @@ def library_candidates(model, data, names=None) -> list[Candidate]:
     return out
 
 
-def probe_candidates(model, data, n_knots: int = 8) -> list[Candidate]:
+def probe_candidates(model, data, n_knots: int = 8, n_hinges: int = 7) -> list[Candidate]:
     """Lookup-table probes: every joint's angle error against every joint angle and
-    against its own move from the previous configuration."""
+    against its own move from the previous configuration (piecewise linear, ``n_knots``
+    knots), and *hinges* in the joint's own angle (a change of slope at one of ``n_hinges``
+    angles: a two-knot table, the kink of a cable slipping over an edge or a soft stop)."""
     k = model.robot.k
     out = []
     for j in range(1, k + 1):
@@ -112,4 +117,12 @@ def probe_candidates(model, data, n_knots: int = 8) -> list[Candidate]:
             c = make_candidate(model, data, e, kind="probe", variable=v)
             if c is not None:
                 out.append(c)
+        u = data.q_rad[:, j - 1]
+        hi = float(u.max())
+        for q0 in np.quantile(u, np.arange(1, n_hinges + 1) / (n_hinges + 1)):
+            if q0 < hi:
+                e = Lookup(joints=j, variable=f"q{j}", knots=(float(np.round(q0, 6)), hi), n_knots=2)
+                c = make_candidate(model, data, e, kind="probe", extra_dof=1, variable=f"q{j}")
+                if c is not None:
+                    out.append(c)
     return out

@@ -358,28 +358,7 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
 
     # 3. refine the shape options of the most promising candidates
     t0 = time.perf_counter()
-    best = _best_per_key(results)
-    for r in best[: 3 * top]:
-        cur = r
-        for _ in range(refine_rounds):
-            variants = [make_candidate(model, data, v, extra_dof=cur.cand.extra_dof)
-                        for v in cur.cand.effect.refine(model.robot, data)]
-            variants = [v for v in variants if v is not None]
-            if not variants:
-                break
-            sv = scorer.score(variants)
-            new = [Result(v, s) for v, (s, _) in zip(variants, sv)]
-            for v, (_, C) in zip(variants, sv):
-                cols[id(v)] = C
-            results += new
-            def gain(x, cur=cur):
-                return x.score.ss - cur.score.ss - REFINE_MIN_GAIN * max(1, x.score.q - cur.score.q)
-
-            top_new = max(new, key=gain)
-            # a finer shape must explain clearly more (about two sigma per extra parameter)
-            if gain(top_new) <= 0:
-                break
-            cur = top_new
+    results += _refine(_best_per_key(results)[: 3 * top], model, data, scorer, cols, refine_rounds)
     timings["refine_s"] = time.perf_counter() - t0
 
     # 4. false discoveries over everything scored (the screen shown in the table)
@@ -401,6 +380,12 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
         probe_res = [Result(c, s) for c, (s, _) in zip(pc, ps)]
         for c, (_, C) in zip(pc, ps):
             cols[id(c)] = C
+        hinges = {}
+        for r in sorted(probe_res, key=lambda x: x.log10_p):
+            if len(getattr(r.cand.effect, "knots", None) or ()) == 2 and r.joints[0] not in hinges:
+                hinges[r.joints[0]] = r
+        best_h = sorted(hinges.values(), key=lambda x: x.log10_p)[:top]
+        probe_res += _refine(best_h, model, data, scorer, cols, refine_rounds, kind="probe")
         pq = benjamini_hochberg(np.array([r.log10_p for r in probe_res]))
         for r, q in zip(probe_res, pq):
             r.q_value = float(q)
@@ -523,6 +508,36 @@ def _nest(sel, scorer, cols) -> None:
                     a.status = "explained by others"
                     break
         i += 1
+
+
+def _refine(start: list, model, data, scorer, cols, rounds: int, kind: str = "library") -> list:
+    """Hill-climb the shape options of each result in ``start`` (its ``refine`` variants);
+    returns the new results (all variants tried, kept for the false-discovery count)."""
+    out = []
+    for r in start:
+        cur = r
+        for _ in range(rounds):
+            variants = [make_candidate(model, data, v, kind=kind, extra_dof=cur.cand.extra_dof,
+                                       variable=cur.cand.variable)
+                        for v in cur.cand.effect.refine(model.robot, data)]
+            variants = [v for v in variants if v is not None]
+            if not variants:
+                break
+            sv = scorer.score(variants)
+            new = [Result(v, s) for v, (s, _) in zip(variants, sv)]
+            for v, (_, C) in zip(variants, sv):
+                cols[id(v)] = C
+            out += new
+
+            def gain(x, cur=cur):
+                return x.score.ss - cur.score.ss - REFINE_MIN_GAIN * max(1, x.score.q - cur.score.q)
+
+            top_new = max(new, key=gain)
+            # a finer shape must explain clearly more (about two sigma per extra parameter)
+            if gain(top_new) <= 0:
+                break
+            cur = top_new
+    return out
 
 
 def _probe_words(r) -> str:

@@ -93,7 +93,11 @@ def describe_fit(res) -> str:
 
 def _who(res) -> str:
     if res.cand.kind == "probe":
-        return f"joint {res.joints[0]} against {variable_words(res.cand.variable)}"
+        kn = getattr(res.cand.effect, "knots", None)
+        where = ""
+        if kn is not None and len(kn) == 2 and res.cand.variable.startswith("q"):
+            where = f" (its slope changes at {math.degrees(kn[0]):.1f} deg)"
+        return f"joint {res.joints[0]} against {variable_words(res.cand.variable)}{where}"
     js = res.joints
     if not js:
         return "measurement"

@@ -63,6 +63,9 @@ class Effect:
     #: how the model lab forms held-out folds for this effect: ``"configuration"`` (rows
     #: grouped by configuration) or ``"time"`` (contiguous blocks in time, for drifts)
     cv_groups: ClassVar[str] = "configuration"
+    #: shape options the model lab searches over for this effect (harmonic number, capstan
+    #: coefficient, ...): counted as extra degrees of freedom in its tests
+    search_dof: ClassVar[int] = 0
 
     # -- identity -----------------------------------------------------------------
     @property

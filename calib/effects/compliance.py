@@ -55,6 +55,7 @@ class Compliance(Effect):
     ratio of link masses to payload matters; a vertical joint axis sees no torque.
     """
 
+    search_dof = 1
     name = "compliance"
     explanation = (
         "The joint gives way in proportion to the torque gravity puts on it (the weight of "

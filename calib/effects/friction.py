@@ -42,6 +42,7 @@ class Friction(Effect):
     it has no column and is rejected.
     """
 
+    search_dof = 1
     name = "friction"
     explanation = (
         "Friction of a drive cable in its sheaths and pulleys: the joint lags behind its "

@@ -23,6 +23,7 @@ class Harmonic(Effect):
     Chebyshev term of the joint's own angle, which absorbs them (the lab reports that).
     """
 
+    search_dof = 1
     name = "harmonic"
     explanation = (
         "A periodic error in the joint's own angle, repeating a whole number of times per "

@@ -133,6 +133,20 @@ class Lookup(Effect):
     def candidates(cls, robot, data):
         return []
 
+    def refine(self, robot, data):
+        """A two-knot table is a hinge (a change of slope at its first knot): move it."""
+        kn = as_tuple(self.knots)
+        if len(kn) != 2:
+            return []
+        span = kn[1] - kn[0]
+        out = []
+        for step in (-0.12, -0.06, -0.03, 0.03, 0.06, 0.12):
+            q0 = kn[0] + step * max(span, 0.1)
+            if q0 < kn[1]:
+                out.append(type(self)(joints=self.joints, variable=self.variable,
+                                      knots=(round(float(q0), 6), kn[1]), n_knots=2))
+        return out
+
     def merge(self, other):
         if type(other) is not type(self) or (other.variable, other.knots, other.n_knots) != (
                 self.variable, self.knots, self.n_knots):
