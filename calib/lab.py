@@ -234,7 +234,7 @@ def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigm
         d = diagnose(cal, poses, camera_T_c_0=camera_T_c_0, **sig, **opts)
         from .diagnose.text import suggestion_dict
 
-        steps.append(_step(len(steps), used.spec, cal, d, suggestion_dict(d_prev, used),
+        steps.append(_step(len(steps), used.cand.effect.spec(), cal, d, suggestion_dict(d_prev, used),
                            time.perf_counter() - t0))
         diags.append(d)
         if bar is not None:

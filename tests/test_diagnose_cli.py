@@ -133,3 +133,17 @@ def test_known_camera_pose_is_used(tmp_path):
     scale = top["parameters"]["camera-scale.depth_scale"]["value"]
     planted_scale = ds.truth.hidden[0].scale
     assert scale == pytest.approx(planted_scale, rel=0.15)
+    assert main(["-q", "calibrate", "--robot", str(tmp_path / "robot.toml"), "--poses",
+                 str(tmp_path / "poses.csv"), "--out", str(tmp_path / "cal2"),
+                 "--effects", top["spec"]]) == 0
+    # without the camera pose the axis is estimated and written into the spec
+    assert main(["-q", "diagnose", "--model", str(tmp_path / "cal" / "model.json"), "--poses",
+                 str(tmp_path / "poses.csv"), "--json", str(tmp_path / "d2.json")]) == 0
+    top2 = json.loads((tmp_path / "d2.json").read_text())["suggestions"][0]
+    assert top2["effect"] == "camera-scale" and "axis=" in top2["spec"] and "camera_mm" not in top2["spec"]
+    axis = np.array([float(v) for v in top2["spec"].split("axis=")[1].split(":")[0].split("+")])
+    T_0_c = np.linalg.inv(ds.T_c_0)
+    assert abs(axis @ T_0_c[:3, 2]) > 0.99  # the camera's optical axis, up to sign
+    assert main(["-q", "calibrate", "--robot", str(tmp_path / "robot.toml"), "--poses",
+                 str(tmp_path / "poses.csv"), "--out", str(tmp_path / "cal3"),
+                 "--effects", top2["spec"]]) == 0

@@ -109,7 +109,7 @@ class Effect:
     # -- to implement ---------------------------------------------------------------
     def parameters(self, robot) -> list[Param]:
         """Named parameters for ``robot`` (list of :class:`Param`)."""
-        raise NotImplementedError(f"{type(self).__name__}.parameters")
+        raise TypeError(f"{type(self).__name__} must define parameters(robot) -> list[Param]")
 
     def bind(self, robot, data) -> Effect:
         """Copy of the effect with settings that depend on the training data fixed
