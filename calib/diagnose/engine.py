@@ -4,21 +4,26 @@
     >>> print(d.table())                         # the ranked table in words
     >>> d.suggestions[0].spec                    # 'backlash:joints=6'
 
-Steps (all on the current fit's whitened Jacobian; only the few best candidates are
-refitted):
+Steps (all on the current fit's whitened Jacobian; only the chosen candidates are
+refitted, warm-started):
 
 1. refit the model on the given poses (warm start from its parameters); without known
    sigmas, estimate them from the leverage-corrected residual (positions and rotations
    separately) and refit with them as weights;
-2. score every candidate (every library effect on every joint, every variant) and every
-   probe with a score test that needs no refit (scoring.py), with its absorption;
-3. refine shape options of the best ones (harmonic number, camera axis);
-4. control false discoveries over all candidates with Benjamini-Hochberg;
-5. refit the best significant separable ones (warm start) and measure their held-out
-   error by grouped cross-validation (configurations; time blocks for drifts);
-6. keep a candidate only if it lowers the held-out error, and only if no empirical
-   lookup table of the same joint does much better (then the structure is reported as
-   unexplained instead: the library's effect would be the wrong name for it);
+2. score every candidate (every library effect on every joint, every variant) with a
+   score test that needs no refit, with its absorption (scoring.py); effects with a
+   ``search`` hook estimate their options from the residual (the camera axis);
+3. refine shape options of the best ones (``Effect.refine``: harmonic number, capstan
+   coefficient, mass model, orders);
+4. control false discoveries over all candidates with Benjamini-Hochberg; score the
+   lookup-table probes (every joint against every angle, its own move, hinges);
+5. conditional forward selection: take the most significant item, test all others again
+   given it, repeat (a Benjamini-Hochberg ladder); between nested candidates keep the
+   simpler unless the richer one's extra part is significant;
+6. refit each chosen library candidate and measure its held-out error by grouped
+   cross-validation (configurations; time blocks for drifts); suggest it if the held-out
+   pose error falls significantly and no chosen probe of its joint finds clearly more
+   (then the structure is reported as unexplained: the library name would be wrong);
 7. estimate the noise floor from the most complete supported model and say whether
    anything beyond noise is left.
 """
@@ -132,7 +137,6 @@ class Diagnosis:
     probes: list
     suggestions: list
     unexplained: list
-    effects_added: list
     n_candidates: int
     fdr: float
     timings: dict
@@ -329,7 +333,6 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
     cols = {id(c): C for c, (_, C) in zip(cands, scored)}
 
     # searched candidates (shape options estimated from this residual)
-    names = {c.name for c in cands} | set(effects or [])
     from ..effects import available_effects
 
     reg = available_effects()
@@ -353,7 +356,6 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
                 (s, C), = scorer.score([c])
                 results.append(Result(c, s))
                 cols[id(c)] = C
-                names.add(name)
     timings["score_s"] = time.perf_counter() - t0
 
     # 3. refine the shape options of the most promising candidates
@@ -478,7 +480,7 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
         sigma_known=known, heldout=heldout, noise_floor_mm=floor.floor_mm,
         noise_only_mm=floor.floor_noise_mm, results=results, probes=probe_res,
         suggestions=suggestions, unexplained=unexplained,
-        effects_added=[], n_candidates=n_library_tests, fdr=fdr, timings=timings, fit_sigma=sigma,
+        n_candidates=n_library_tests, fdr=fdr, timings=timings, fit_sigma=sigma,
         residuals=f.err, n_folds=n_folds,
     )
 
