@@ -313,7 +313,8 @@ def _validation_section(rep, ctx):
         rep.table(["held-out payload", "evaluated on", "route", "median (mm)", "95 % (mm)"],
                   rows, left_cols=3,
                   caption="Held-out payloads: the paper's per-load interpolation against one "
-                          "joint fit across loads")
+                          "joint fit across loads (compensation on the true arm with the "
+                          "full-model IK for both)")
 
 
 def _lab_section(rep, ctx):

@@ -178,9 +178,10 @@ def heldout_loads(ctx, fits, poses, val, targets, true_robot, order, effects, X=
         if targets is not None and true_robot is not None:
             tg = targets.subset(np.isclose(targets.load_kg, m_out))
             if tg.n:
+                # the same (full-model) compensation for both, so that only the route differs
                 for label, src in (("per-load interpolation (eq. 26)", (ml.model, p_inter)),
                                    ("joint fit (payload effect)", (joint.model, joint.params))):
-                    cr = compensate(src, tg, method="full" if "joint" in label else "classified")
+                    cr = compensate(src, tg, method="full")
                     T = true_robot.flange_poses(replace(tg, q_rad=cr.q_cmd_rad, T_0_K=None)) @ X
                     res.setdefault("compensated_true_arm", {})[label] = stats_mm(
                         _pos_err(T, tg.T_0_K))
