@@ -42,8 +42,8 @@ JOINTS = {8: (2, 3, 4, 5, 6, 7), 12: (2, 4, 6, 8, 10, 11)}
 QUICK_JOINTS = {8: (3, 6), 12: (4, 9)}
 
 
-def one(effect, k, joint, seed, signature, known_sigma=False):
-    ds = planted_dataset(effect, k=k, joint=joint, seed=seed, signature_mm=signature)
+def one(effect, k, joint, seed, signature, known_sigma=False, loads=(0.0, 1.0, 2.0)):
+    ds = planted_dataset(effect, k=k, joint=joint, seed=seed, signature_mm=signature, loads=loads)
     cal = calibrate(ds.robot, ds.poses)
     t0 = time.perf_counter()
     d = diagnose(cal, ds.poses, **({"sigma_pos_mm": 0.02, "sigma_rot_rad": 5e-5} if known_sigma else {}))
@@ -76,6 +76,7 @@ def main(argv=None) -> int:
                     help="RMS pose change of the planted effect (mm; rotations at 400 mm/rad)")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--known-sigma", action="store_true", help="give the true sigmas to diagnose")
+    ap.add_argument("--loads", default="0,1,2", help="payloads the configurations cycle through (kg)")
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args(argv)
     effects = (args.effects.split(",") if args.effects else
@@ -99,7 +100,8 @@ def main(argv=None) -> int:
                 cases = [(j, s) for j in js for s in range(seeds)]
             for joint, seed in cases:
                 try:
-                    r = one(eff, k, joint, seed, args.signature_mm, args.known_sigma)
+                    r = one(eff, k, joint, seed, args.signature_mm, args.known_sigma,
+                            tuple(float(x) for x in args.loads.split(",")))
                 except ValueError as e:  # the effect is invisible on that joint of that arm
                     if args.verbose:
                         print(f"  n/a  k={k} {eff} joint={joint}: {e}")
@@ -118,9 +120,10 @@ def main(argv=None) -> int:
                 continue
             hits = sum(r["hit"] for r in sub)
             ok_ratio = [r["ratio"] <= 1.3 for r in sub if r["hit"]]
+            lib_row = eff in LIBRARY_PLANTS and ok_ratio
             print(f"{k:>3} {eff:<13} {len(sub):>5} {hits:>5} {100 * hits / len(sub):>5.0f}% "
-                  f"{100 * np.mean(ok_ratio) if ok_ratio else float('nan'):>11.0f}% "
-                  f"{np.median([r['ratio'] for r in sub]):>12.2f}")
+                  + (f"{100 * np.mean(ok_ratio):>11.0f}% " if lib_row else f"{'-':>12} ")
+                  + f"{np.median([r['ratio'] for r in sub]):>12.2f}")
     lib = [r for r in rows if r["effect"] in LIBRARY_PLANTS]
     if lib:
         both = [r["hit"] and r["ratio"] <= 1.3 for r in lib]
@@ -135,8 +138,12 @@ def main(argv=None) -> int:
         print(f"clean data: no suggestion in {100 * np.mean([r['hit'] for r in clean]):.1f} % of "
               f"{len(clean)} seeds")
     times = [r["time_s"] for r in rows]
-    print(f"diagnose time: median {np.median(times):.2f} s, max {np.max(times):.2f} s; "
+    slow = max(rows, key=lambda r: r["time_s"])
+    print(f"diagnose time: median {np.median(times):.2f} s, max {np.max(times):.2f} s "
+          f"(k={slow['k']} {slow['effect']} joint {slow['joint']} seed {slow['seed']}); "
           f"total {time.perf_counter() - t_all:.0f} s")
+    print("(ratio: held-out RMS with the top suggestion over the noise floor; without a "
+          "suggestion, the current model's)")
     return 0
 
 
