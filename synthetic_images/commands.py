@@ -24,20 +24,6 @@ def _parse_loads(text: str) -> list[float]:
     return vals
 
 
-def _value(text: str):
-    if "+" in text:
-        return tuple(_value(t) for t in text.split("+") if t)
-    low = text.lower()
-    if low in ("true", "yes", "on", "false", "no", "off"):
-        return low in ("true", "yes", "on")
-    for conv in (int, float):
-        try:
-            return conv(text)
-        except ValueError:
-            pass
-    return text
-
-
 def hidden_effects_text() -> str:
     """One line per registered hidden effect: name and description."""
     from .truth import HIDDEN_EFFECTS
@@ -52,6 +38,7 @@ def hidden_effects_text() -> str:
 
 def parse_hidden(spec: str):
     """``name`` or ``name:key=value:key=value`` (lists joined by ``+``) -> a HiddenEffect."""
+    from calib.effects.registry import parse_value
     from calib.errors import InputError
 
     from .truth import HIDDEN_EFFECTS
@@ -70,7 +57,7 @@ def parse_hidden(spec: str):
         key, sep, val = o.partition("=")
         if not sep or not key.strip():
             raise InputError(f"--hidden {spec}: option '{o}' is not KEY=VALUE")
-        kw[key.strip()] = _value(val.strip())
+        kw[key.strip()] = parse_value(val.strip())
     try:
         return HIDDEN_EFFECTS[name](**kw)
     except TypeError as e:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._support import joint_list
 from .base import Effect, Param
 from .registry import register_effect
 
@@ -27,13 +28,7 @@ class Geometry(Effect):
         self.joints = joints
 
     def _joints(self, robot) -> list[int]:
-        if self.joints is None:
-            return list(range(1, robot.k + 1))
-        js = [self.joints] if isinstance(self.joints, int) else list(self.joints)
-        for j in js:
-            if not 1 <= j <= robot.k:
-                raise ValueError(f"joint {j} outside 1..{robot.k}")
-        return sorted(set(js))
+        return joint_list(self.joints, robot.k)
 
     def parameters(self, robot):
         out = []

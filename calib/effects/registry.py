@@ -65,9 +65,10 @@ def get_effect_class(name: str) -> type[Effect]:
     return effects[name]
 
 
-def _parse_value(text: str):
+def parse_value(text: str):
+    """A spec option value: int, float, true/false, none, text, or a ``+``-joined tuple."""
     if "+" in text:
-        return tuple(_parse_value(t) for t in text.split("+") if t)
+        return tuple(parse_value(t) for t in text.split("+") if t)
     low = text.lower()
     if low in ("true", "yes", "on"):
         return True
@@ -114,7 +115,7 @@ def parse_spec(spec: str) -> Effect:
                 f"effect spec '{spec}': unknown option '{key}' "
                 f"(options of {name}: {', '.join(allowed) or 'none'})"
             )
-        kwargs[key] = _parse_value(val)
+        kwargs[key] = parse_value(val)
     try:
         return cls(**kwargs)
     except (TypeError, ValueError) as e:
