@@ -12,19 +12,19 @@ def _print(args, text: str) -> None:
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--sigma-pos-mm", type=float, default=None,
+    p.add_argument("--sigma-pos-mm", type=float, default=None, metavar="MM",
                    help="known measurement 1-sigma of each position component (default: estimated)")
-    p.add_argument("--sigma-rot-rad", type=float, default=None,
+    p.add_argument("--sigma-rot-rad", type=float, default=None, metavar="RAD",
                    help="known measurement 1-sigma of each rotation component (default: estimated)")
-    p.add_argument("--camera", type=Path, default=None,
+    p.add_argument("--camera", type=Path, default=None, metavar="T_c_0.json",
                    help="JSON file with the camera pose T_c_0 (4x4, mm), for camera-scale "
                         "(default: the camera axis is estimated from the residuals)")
-    p.add_argument("--effects-tried", default=None,
+    p.add_argument("--effects-tried", default=None, metavar="NAMES",
                    help="comma-separated effect names to try (default: the whole library and "
                         "registered plugins)")
-    p.add_argument("--fdr", type=float, default=0.01,
+    p.add_argument("--fdr", type=float, default=0.01, metavar="Q",
                    help="false-discovery rate over all candidates (default 0.01)")
-    p.add_argument("--folds", type=int, default=5, help="cross-validation folds (default 5)")
+    p.add_argument("--folds", type=int, default=5, metavar="K", help="cross-validation folds (default 5)")
 
 
 def register(sub) -> None:
@@ -33,11 +33,12 @@ def register(sub) -> None:
         description="Compare a calibrated model with measurements: rank every effect of the "
         "library on every joint by held-out evidence, say which one explains the structure "
         "left in the residuals, or that what is left is noise.")
-    p.add_argument("--model", required=True, type=Path, help="model.json from calibrate")
-    p.add_argument("--poses", required=True, type=Path, help="pose table (CSV)")
-    p.add_argument("--json", type=Path, default=None,
+    p.add_argument("--model", required=True, type=Path, metavar="DIR/model.json",
+                   help="model.json from calibrate")
+    p.add_argument("--poses", required=True, type=Path, metavar="poses.csv", help="pose table (CSV)")
+    p.add_argument("--json", type=Path, default=None, metavar="OUT.json",
                    help="write noise_floor_mm, heldout_rms_mm and suggestions to this JSON file")
-    p.add_argument("--report", type=Path, default=None,
+    p.add_argument("--report", type=Path, default=None, metavar="DIR",
                    help="folder for the residual plots (PNG), diagnosis.md and diagnosis.json")
     _common(p)
     p.set_defaults(func=cmd_diagnose)
@@ -47,10 +48,11 @@ def register(sub) -> None:
         description="Run the model lab loop until the diagnosis reaches the noise floor or "
         "finds nothing significant; writes OUT/model.json, OUT/lab.json, OUT/lab.md and the "
         "error-fall chart OUT/error_fall.png.")
-    p.add_argument("--robot", required=True, type=Path, help="robot.toml")
-    p.add_argument("--poses", required=True, type=Path, help="pose table (CSV)")
-    p.add_argument("--out", required=True, type=Path, help="output folder")
-    p.add_argument("--effects", default=None, help="starting extra effects (specs, comma-separated)")
+    p.add_argument("--robot", required=True, type=Path, metavar="robot.toml", help="nominal robot")
+    p.add_argument("--poses", required=True, type=Path, metavar="poses.csv", help="pose table (CSV)")
+    p.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
+    p.add_argument("--effects", default=None, metavar="SPEC[,SPEC...]",
+                   help="starting extra effects (specs, comma-separated)")
     p.add_argument("--order", type=int, default=2, help="Chebyshev order (paper: 2)")
     p.add_argument("--method", default="default", help="identification method of every step")
     p.add_argument("--max-steps", type=int, default=6, help="at most this many effects are added")
