@@ -173,8 +173,8 @@ def fig_depth(d):
     ax.axhline(0, color="k", lw=0.5)
     ax.set_xlabel("depth along the camera axis (mm)" + ("" if c is not None else ", up to a constant"))
     ax.set_ylabel("position error along the axis (mm)")
-    src = "given camera pose" if c is not None else "axis estimated by the camera-scale candidate"
-    fig.suptitle(f"Residual against camera depth ({src})")
+    src = "given camera pose" if c is not None else "camera axis estimated from the residuals"
+    fig.suptitle(f"Residual against camera depth ({src})", fontsize=10)
     return fig
 
 
@@ -206,7 +206,7 @@ def fig_partial(d, res):
     return fig
 
 
-def write_report(d, folder, max_partial: int = 4, threads: int | None = 1) -> list[Path]:
+def write_report(d, folder, max_partial: int = 6, threads: int | None = 1) -> list[Path]:
     """Write the views, the table and the full diagnosis JSON into ``folder`` (atomically:
     the folder appears complete or not at all). Returns the files written."""
     from .threads import blas_threads
