@@ -226,7 +226,7 @@ class _Scorer:
             Ap = self.proj.perp(A)
             for c, s in zip(cands[i:j], slices):
                 sc = score_block(A[:, s], Ap[:, s], self.r_perp, self.rss, self.dof, c.extra_dof)
-                out.append((sc, A[:, s]))
+                out.append((sc, A[:, s].copy()))  # a copy: the chunk itself is freed
             i = j
         return out
 
@@ -372,6 +372,9 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
     for r in results:
         r.status = "not significant" if r.q_value > fdr else (
             "not separable" if not r.separable else "explained by others")
+    keep = {id(r.cand) for r in results if r.status != "not significant"}
+    keep |= {id(r.cand) for r in results[:12]}
+    cols = {key: C for key, C in cols.items() if key in keep}  # memory: only what is used later
 
     # probes
     t0 = time.perf_counter()
@@ -392,6 +395,8 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
         for r, q in zip(probe_res, pq):
             r.q_value = float(q)
             r.status = "not significant" if q > fdr else "explained by others"
+            if q > fdr:
+                cols.pop(id(r.cand), None)
         probe_res.sort(key=lambda r: r.log10_p)
     timings["probes_s"] = time.perf_counter() - t0
 
