@@ -189,7 +189,10 @@ def run_lab(robot, poses, *, effects=None, order: int = 2, max_steps: int = 6, m
 def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigma_rot_rad, camera_T_c_0,
              progress, diagnose_options) -> LabResult:
     opts = dict(diagnose_options or {})
+    opts.pop("threads", None)
     sig = {"sigma_pos_mm": sigma_pos_mm, "sigma_rot_rad": sigma_rot_rad}
+    if isinstance(effects, list | tuple) and all(isinstance(e, str) for e in effects):
+        effects = ",".join(effects)  # a list of specs, as model.json settings keep them
     steps: list[LabStep] = []
     diags = []
     bar = None
