@@ -3,29 +3,44 @@
 Main entry points::
 
     from calib import load_robot, read_pose_table, calibrate, Calibration, Model
+
+Names are imported on first use, so that ``elastocal --help`` and light commands start
+without loading SciPy.
 """
 
-from .calibration import Calibration, build_model, calibrate, position_errors_mm
-from .errors import ElastocalError, IdentifiabilityError, InputError
-from .model import Model
-from .posetable import PoseTable, read_pose_table, write_pose_table
-from .robot import Robot, load_robot, paper8_robot, paper12_robot, save_robot
+from __future__ import annotations
 
-__all__ = [
-    "Calibration",
-    "ElastocalError",
-    "IdentifiabilityError",
-    "InputError",
-    "Model",
-    "PoseTable",
-    "Robot",
-    "build_model",
-    "calibrate",
-    "load_robot",
-    "paper12_robot",
-    "paper8_robot",
-    "position_errors_mm",
-    "read_pose_table",
-    "save_robot",
-    "write_pose_table",
-]
+import importlib
+
+_LAZY = {
+    "Calibration": "calibration",
+    "build_model": "calibration",
+    "calibrate": "calibration",
+    "position_errors_mm": "calibration",
+    "ElastocalError": "errors",
+    "IdentifiabilityError": "errors",
+    "InputError": "errors",
+    "Model": "model",
+    "PoseTable": "posetable",
+    "read_pose_table": "posetable",
+    "write_pose_table": "posetable",
+    "Robot": "robot",
+    "load_robot": "robot",
+    "paper8_robot": "robot",
+    "paper12_robot": "robot",
+    "save_robot": "robot",
+}
+
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'calib' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))

@@ -2,9 +2,13 @@
 
 It chains the four packages -- vision (images -> marker poses), handeye (tracker ->
 transforms), calib (pose table -> model) and, for synthetic datasets, synthetic_images --
-so that ``calib`` itself never needs to know about images.
-"""
+so that ``calib`` itself never needs to know about images."""
 
-from .run import STAGES, RunOptions, RunResult, run_pipeline
+from calib.lazy import attach
 
-__all__ = ["STAGES", "RunOptions", "RunResult", "run_pipeline"]
+__getattr__, __dir__, __all__ = attach(__name__, {
+    "RunOptions": ".run",
+    "RunResult": ".run",
+    "STAGES": ".run",
+    "run_pipeline": ".run",
+})
