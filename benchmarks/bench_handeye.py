@@ -4,7 +4,7 @@
     python benchmarks/bench_handeye.py --runs 50       # quicker
     python benchmarks/bench_handeye.py --quick         # 20 runs, a smoke test
 
-What it does (docs/readme/handeye.md quotes its figures):
+What it does (docs/handeye.md quotes its figures):
 
 1. The paper's experiment world (``default_world(seed)``), 60 calibration configurations
    with marker-1 visible, the synthetic tracker job (synthetic_images/tracker.py: MPE read

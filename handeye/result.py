@@ -100,7 +100,7 @@ class HandEyeTransforms:
 
 @dataclass(frozen=True)
 class HandEyeResult:
-    """Everything ``compute_handeye`` found (see docs/readme/handeye.md for the meaning).
+    """Everything ``compute_handeye`` found (see docs/handeye.md for the meaning).
 
     T_c_0 : the selected camera-to-base estimate (``T_c_0.method`` says which route)
     routes : {"dual-target", "direct", "combined"}: Estimate or None

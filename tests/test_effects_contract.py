@@ -329,11 +329,11 @@ def test_duplicate_and_bad_options_are_clear():
 
 
 def test_readme_example_effect_works():
-    """The complete user-effect example of docs/readme/model_lab.md registers, round-trips,
+    """The complete user-effect example of docs/model_lab.md registers, round-trips,
     has a correct Jacobian and calibrates."""
     from pathlib import Path
 
-    text = (Path(__file__).resolve().parents[1] / "docs" / "readme" / "model_lab.md").read_text()
+    text = (Path(__file__).resolve().parents[1] / "docs" / "model_lab.md").read_text()
     blocks = [b.split("```", 1)[0] for b in text.split("```python")[1:]]
     code = next(b for b in blocks if "class StopSpring" in b)
     ns: dict = {}

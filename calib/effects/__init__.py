@@ -5,7 +5,7 @@ Compose with ``+`` (``Chebyshev(order=2) + Backlash(joints=6)``), or parse specs
 physical idea): harmonic, backlash, friction, coupling, compliance, payload, drift,
 camera-scale, handeye, marker, plus the empirical ``lookup`` table. Write your own by
 subclassing :class:`Effect` and decorating it with :func:`register_effect` (or publish it
-under the entry-point group ``elastocal.effects``); docs/readme/model_lab.md has an example.
+under the entry-point group ``elastocal.effects``); docs/model_lab.md has an example.
 """
 
 from .backlash import Backlash
