@@ -21,7 +21,9 @@ class Scenario:
     configs : calibration configurations (measured at every payload)
     validation : held-out configurations (their true poses are the validation targets)
     validation_images : render the validation configurations too (measured held-out check)
-    frames : pictures per configuration; scale : camera pixels per side relative to 5120
+    frames : pictures per configuration; setup_frames : per tracker set-up configuration
+        (they serve only the dual-target hand-eye route; at most 10 by default)
+    scale : camera pixels per side relative to 5120
     hidden : hidden-effect specs planted in the true arm (``name:key=value``)
     """
 
@@ -29,6 +31,7 @@ class Scenario:
     validation: int = 100
     loads_kg: tuple[float, ...] = DEFAULT_LOADS_KG
     frames: int = 3
+    setup_frames: int | None = 10
     seed: int = 0
     scale: float = 1.0
     validation_images: bool = False
@@ -49,5 +52,6 @@ def write_scenario(out_dir, sc: Scenario = Scenario(), force: bool = False,
         validation=sc.validation, seed=sc.seed, scale=sc.scale, design=sc.design,
         hidden=hidden, render_validation=sc.validation_images, workers=sc.workers,
         force=force, progress=progress,
+        setup_frames=None if sc.setup_frames is None else min(sc.frames, sc.setup_frames),
         extra={"demo_scenario": json.loads(json.dumps(sc.__dict__))},
     )

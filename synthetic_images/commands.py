@@ -99,7 +99,7 @@ def cmd_synth(args) -> int:
         validation=args.validation, seed=args.seed, robot=robot, marker_family=args.marker,
         hidden=hidden, design=args.design, scale=args.scale, settings=settings,
         seconds_per_config=args.seconds_per_config, workers=args.workers, force=args.force,
-        progress=not args.quiet,
+        progress=not args.quiet, setup_frames=args.setup_frames,
     )
     if not args.quiet:
         print(summary.describe())
@@ -123,6 +123,8 @@ def register(sub) -> None:
                    help="nominal robot.toml (default: the paper's 8-joint arm of Table 4)")
     p.add_argument("--configs", type=int, default=60, help="calibration configurations per load")
     p.add_argument("--frames", type=int, default=5, help="pictures per configuration")
+    p.add_argument("--setup-frames", type=int, default=None,
+                   help="pictures per tracker set-up configuration (default: --frames)")
     p.add_argument("--loads", default="0", help="payload masses in kg, comma-separated")
     p.add_argument("--validation", type=int, default=20,
                    help="held-out configurations per load (rendered too)")

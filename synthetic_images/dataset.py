@@ -181,7 +181,8 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
                   settings: RenderSettings | None = None, camera=None, seed: int = 0,
                   workers: int = 2, force: bool = False, progress: bool = True,
                   tracker: bool = True, jitter_roles=("marker-1",), extra: dict | None = None,
-                  check_space: bool = True, render_validation: bool = True) -> DatasetSummary:
+                  check_space: bool = True, render_validation: bool = True,
+                  setup_frames: int | None = None) -> DatasetSummary:
     """Render and write a dataset folder.
 
     world : :class:`synthetic_images.world.World`
@@ -196,6 +197,8 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
     force : replace a non-empty ``out_dir``; tracker : call
         ``synthetic_images.tracker.write_tracker_files(world, dataset_dir, rng)`` if present
     extra : more entries for dataset.json (e.g. the design summary)
+    setup_frames : pictures of each set-up (tracker) configuration (default ``frames``;
+        they only serve the dual-target route of the hand-eye, so fewer are usually enough)
     render_validation : False writes validation_configs.csv and its truth but no images
         (for evaluation on the true arm only; dataset.json says ``"validation_images":
         false``)
@@ -232,7 +235,11 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
     tables = [("configs", configs), ("validation", validation), ("setup", setup)]
     tables = [(w, t) for w, t in tables if t is not None and t.n > 0]
     rendered_tables = {w for w, _ in tables if w != "validation" or render_validation}
-    n_images = sum(t.n for w, t in tables if w in rendered_tables) * frames
+    n_setup_frames = frames if setup_frames is None else int(setup_frames)
+    if n_setup_frames < 1:
+        raise InputError(f"setup_frames must be at least 1, got {setup_frames}")
+    n_images = sum(t.n * (n_setup_frames if w == "setup" else frames)
+                   for w, t in tables if w in rendered_tables)
     if check_space:
         need = estimate_bytes(camera, n_images, settings)
         out_dir.parent.mkdir(parents=True, exist_ok=True)
@@ -296,14 +303,15 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
                            if not rep.visible[i, j]]
                 if missing:
                     not_visible[c] = missing
+                nf = frames if what != "setup" or setup_frames is None else int(setup_frames)
                 tasks.append({
-                    "config": c, "folder": str(tmp / "images" / c), "frames": frames,
+                    "config": c, "folder": str(tmp / "images" / c), "frames": nf,
                     "poses": {mid: T.tolist() for mid, T in poses.items()},
                     "jitter_ids": jitter_ids, "name_width": width, "seed": task_seed,
                 })
 
         # ---- render
-        results = _run(tasks, camera, world.markers, settings, workers, progress, frames)
+        results = _run(tasks, camera, world.markers, settings, workers, progress)
 
         # ---- truth
         tdir = tmp / "truth"
@@ -343,6 +351,7 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
             "robot": "robot.toml", "camera": "camera.json", "markers": "markers.json",
             "setup": "setup.json", "configs": "configs.csv",
             "images": "images", "frames_per_config": frames,
+            "frames_per_setup_config": n_setup_frames,
             "image_bit_depth": settings.bit_depth,
             "synthetic": True, "truth": "truth",
             "created_by": f"elastocal synth {_version()}",
@@ -379,12 +388,13 @@ def _version() -> str:
         return "0.1.0"
 
 
-def _run(tasks, camera, markers, settings, workers, progress, frames):
+def _run(tasks, camera, markers, settings, workers, progress):
     from tqdm import tqdm
 
     init = (camera.to_dict(), markers.to_dict(), settings.to_dict())
     results = {}
-    bar = tqdm(total=len(tasks) * frames, unit="frame", desc="rendering", disable=not progress,
+    bar = tqdm(total=sum(t["frames"] for t in tasks), unit="frame", desc="rendering",
+               disable=not progress,
                smoothing=0.1)
     try:
         if workers == 1 or len(tasks) == 1:
@@ -392,7 +402,7 @@ def _run(tasks, camera, markers, settings, workers, progress, frames):
             for t in tasks:
                 r = _render_config(t)
                 results[r["config"]] = r
-                bar.update(frames)
+                bar.update(t["frames"])
         else:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -400,12 +410,12 @@ def _run(tasks, camera, markers, settings, workers, progress, frames):
             ctx = mp.get_context("spawn")
             with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx,
                                      initializer=_worker_init, initargs=init) as ex:
-                futs = [ex.submit(_render_config, t) for t in tasks]
+                futs = {ex.submit(_render_config, t): t["frames"] for t in tasks}
                 try:
                     for fut in as_completed(futs):
                         r = fut.result()
                         results[r["config"]] = r
-                        bar.update(frames)
+                        bar.update(futs[fut])
                 except BaseException:
                     for f in futs:
                         f.cancel()
@@ -454,7 +464,7 @@ def synthesize(out_dir, configs: int = 60, frames: int = 5, loads_kg=(0.0,), val
                design: str = "detmax", scale: float = 1.0, settings: RenderSettings | None = None,
                seconds_per_config: float = 8.0, render_validation: bool = True,
                workers: int = 2, force: bool = False, progress: bool = True,
-               extra: dict | None = None) -> DatasetSummary:
+               extra: dict | None = None, setup_frames: int | None = None) -> DatasetSummary:
     """The paper's experiment in the synthetic world, written as a dataset folder.
 
     ``configs`` configurations (DETMAX among those where marker-1 is visible at every
@@ -463,7 +473,8 @@ def synthesize(out_dir, configs: int = 60, frames: int = 5, loads_kg=(0.0,), val
     visible configurations per payload follow (rendered when ``render_validation``).
     ``hidden`` are HiddenEffect objects planted in the true arm; ``scale`` renders with
     that fraction of the 5120 pixels per side (fast runs); ``extra`` entries go into
-    dataset.json. The rest goes to :func:`write_dataset`. This is what ``elastocal synth``
+    dataset.json; ``setup_frames`` pictures per tracker set-up configuration. The rest goes
+    to :func:`write_dataset`. This is what ``elastocal synth``
     and ``elastocal demo`` run.
     """
     from .render import scaled_camera
@@ -497,7 +508,7 @@ def synthesize(out_dir, configs: int = 60, frames: int = 5, loads_kg=(0.0,), val
     return write_dataset(
         world, table, out_dir, frames=frames, validation=val, settings=settings, camera=camera,
         seed=seed, workers=workers, force=force, progress=progress,
-        render_validation=render_validation,
+        render_validation=render_validation, setup_frames=setup_frames,
         extra={"design": info, "loads_kg": loads, "scale": scale,
                "hidden_effects": [h.name for h in hidden], "marker_family": marker_family,
                **(extra or {})},
