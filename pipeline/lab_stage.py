@@ -27,8 +27,13 @@ def stage_lab(ctx):
         he = _transforms(ctx, robot)
         lab = run_lab(robot, poses, effects=effects, order=o.order, max_steps=o.lab_max_steps,
                       method=o.method, camera_T_c_0=he.T_c_0, progress=not o.quiet)
+        from calib.diagnose.views import write_report
+
         d = ctx.stage_dir("lab")
-        lab.save(d)
+        lab.save(d)  # replaces the folder: the residual views go in after it
+        write_report(lab.diagnoses[0], d / "views_before")
+        if len(lab.diagnoses) > 1:
+            write_report(lab.diagnoses[-1], d / "views_after")
         first, last = lab.steps[0], lab.steps[-1]
         headline = (f"held-out RMS {first.heldout_rms_mm:.4g} -> {last.heldout_rms_mm:.4g} mm "
                     f"with {len(lab.added)} added effect(s) "

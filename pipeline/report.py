@@ -343,6 +343,13 @@ def _lab_section(rep, ctx):
     if (d / "error_fall.png").is_file():
         rep.figure(d / "error_fall.png", "Held-out error per step of the model lab, each added "
                                          "effect named; the bar line is the noise floor.")
+    for sub, when in (("views_before", "with the calibrated model"),
+                      ("views_after", "after the lab's additions")):
+        png = d / sub / "residual_vs_joint_angles.png"
+        if png.is_file():
+            rep.figure(png, f"Apparent joint-angle error against every joint angle, {when}, "
+                            "coloured by approach direction (all views and partial-residual "
+                            f"plots: {d / sub})")
     rep.paragraph("<pre>" + _escape(last["verdict"]) + "</pre>", raw=True)
     rep.paragraph(f"The lab's final model is {d / 'model.json'}; add its effects to a "
                   "calibration with 'elastocal calibrate --effects ...'.")
