@@ -162,16 +162,9 @@ class Calibration:
             raise InputError(f"not an elastocal model file (format={d.get('format')!r})",
                              path=source)
         try:
-            model = Model.from_dict(d["model"])
-            by_name = {p["name"]: p for p in d["parameters"]}
-            missing = [n for n in model.param_names if n not in by_name]
-            if missing:
-                raise InputError(f"parameter '{missing[0]}' missing", path=source)
-            params = np.array([float(by_name[n]["value"]) for n in model.param_names])
-            std = np.array(
-                [np.nan if by_name[n]["std"] is None else float(by_name[n]["std"])
-                 for n in model.param_names]
-            )
+            model, entries = Model.from_saved(d, source)
+            params = np.array([float(e["value"]) for e in entries])
+            std = np.array([np.nan if e["std"] is None else float(e["std"]) for e in entries])
             ident = None
             if d.get("identifiability"):
                 idd = d["identifiability"]

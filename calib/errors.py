@@ -30,7 +30,3 @@ class InputError(ElastocalError, ValueError):
 
 class IdentifiabilityError(ElastocalError):
     """The data cannot determine the model (too few rows, rank deficiency)."""
-
-
-class NotFittedError(ElastocalError, AttributeError):
-    """A result was asked of an object before ``fit`` ran."""

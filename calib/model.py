@@ -260,5 +260,18 @@ class Model:
             geometry=effect_from_dict(d["geometry"]),
         )
 
+    @classmethod
+    def from_saved(cls, d: dict, source: str) -> tuple[Model, list[dict]]:
+        """The model of a saved file (``d["model"]``) and its ``d["parameters"]`` entries in
+        the model's order; InputError naming ``source`` when one is missing."""
+        from .errors import InputError
+
+        model = cls.from_dict(d["model"])
+        by_name = {p["name"]: p for p in d["parameters"]}
+        missing = [n for n in model.param_names if n not in by_name]
+        if missing:
+            raise InputError(f"parameter '{missing[0]}' missing", path=source)
+        return model, [by_name[n] for n in model.param_names]
+
     def __repr__(self) -> str:
         return f"Model({self.robot.name!r}, {' + '.join(e.spec() for e in self.terms)})"

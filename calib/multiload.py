@@ -249,16 +249,12 @@ class MultiLoadCalibration:
             raise InputError(f"not an elastocal multi-load file (format={d.get('format')!r})",
                              path=source)
         try:
-            model = Model.from_dict(d["model"])
-            by_name = {p["name"]: p for p in d["parameters"]}
-            missing = [n for n in model.param_names if n not in by_name]
-            if missing:
-                raise InputError(f"parameter '{missing[0]}' missing", path=source)
+            model, entries = Model.from_saved(d, source)
             loads = np.array(d["loads_kg"], dtype=float)
-            vals = np.array([by_name[n]["values"] for n in model.param_names], dtype=float).T
-            std = np.array([[np.nan if s is None else s for s in by_name[n]["std"]]
-                            for n in model.param_names], dtype=float).T
-            dep = np.array([bool(by_name[n]["load_dependent"]) for n in model.param_names])
+            vals = np.array([e["values"] for e in entries], dtype=float).T
+            std = np.array([[np.nan if s is None else s for s in e["std"]] for e in entries],
+                           dtype=float).T
+            dep = np.array([bool(e["load_dependent"]) for e in entries])
             return cls(model=model, loads_kg=loads, params_per_load=vals, std_per_load=std,
                        load_dependent=dep, sigma_pos_mm=float(d.get("sigma_pos_mm", 0.05)),
                        sigma_rot_rad=float(d.get("sigma_rot_rad", 1e-4)),

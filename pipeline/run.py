@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from calib.errors import InputError
-from calib.fileio import atomic_write_json, read_json
+from calib.fileio import atomic_write_json
 
 from . import stages as st
 from .parallel import Executor, make_executor
@@ -106,15 +106,6 @@ class _Ctx:
     def say(self, text: str) -> None:
         if not self.options.quiet:
             print(text, flush=True)
-
-
-def _manifest(dataset: Path) -> dict:
-    p = dataset / "dataset.json"
-    return read_json(p, "dataset manifest") if p.is_file() else {}
-
-
-def _dataset_file(dataset: Path, key: str, default: str) -> Path:
-    return dataset / _manifest(dataset).get(key, default)
 
 
 def run_pipeline(dataset, out, options: RunOptions | None = None,

@@ -13,7 +13,6 @@ the measured pose (measurement-side errors). The model lab plants them to test d
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -287,14 +286,3 @@ def random_truth(
         elastic_per_kg=per_kg,
         hidden=list(hidden),
     )
-
-
-def gravity_like_truth(robot: Robot, rng=None, scale_rad: float = 0.002, **kw) -> TrueRobot:
-    """Truth whose elastic coefficients fall off with distance along the chain, a shape
-    closer to a real arm bending under gravity than uniform random coefficients."""
-    rng = np.random.default_rng(rng)
-    t = random_truth(robot, rng, elastic_rad=scale_rad, **kw)
-    k = robot.k
-    w = np.array([[math.exp(-abs(i - j) / 3.0) for j in range(k)] for i in range(k)])
-    t.elastic_rad = t.elastic_rad * w[:, :, None]
-    return t

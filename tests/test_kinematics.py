@@ -117,5 +117,9 @@ def test_chebyshev_contribution_hand_computed():
 def test_effects_compose_flat_and_reject_duplicates():
     with pytest.raises(ValueError, match="appear twice"):
         Geometry() + Chebyshev(order=1) + Chebyshev(order=2, joints=2)
-    s = Geometry() + (Chebyshev(order=1) + Geometry.__new__(type("X", (Geometry,), {"name": "x"})))
-    assert len(s) == 3 and [e.name for e in s] == ["mdh", "chebyshev", "x"]
+    from calib.effects.library import backlash
+
+    s = Geometry() + (Chebyshev(order=1) + backlash.Backlash(joints=2))
+    assert [e.name for e in s] == ["mdh", "chebyshev", "backlash"]  # flat, in order
+    model = Model(paper8_robot(), list(s)[1:])
+    assert model.param_names[-1] == "backlash.j2.offset_rad"

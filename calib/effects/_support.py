@@ -89,3 +89,18 @@ def fmt_num(x: float) -> str:
     """Short number for names (``2``, ``2p5``)."""
     s = f"{float(x):g}"
     return s.replace(".", "p").replace("-", "m")
+
+
+class JointAngleTerm:
+    """Mixin for effects whose joint-angle error is linear in a per-joint basis,
+    ``dth_j = sum_b c_jb * B[:, j, b]``: the subclass writes ``_basis(robot, data) ->
+    (js, B)`` with ``js`` the 0-based joints (m,) and ``B`` (n, m, b); the parameters are
+    ``c`` row by row (joint-major). List it before ``Effect`` among the bases."""
+
+    def mdh_offsets(self, robot, data, p):
+        js, B = self._basis(robot, data)
+        return theta_offsets(data.n, robot.k, js, np.einsum("nmb,mb->nm", B, p.reshape(js.size, -1)))
+
+    def pose_jacobian(self, robot, data, p, J_mdh):
+        js, B = self._basis(robot, data)
+        return theta_columns(J_mdh, js, B)

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._support import approach_direction, joint_list, joints_value, theta_columns, theta_offsets
+from ._support import JointAngleTerm, approach_direction, joint_list, joints_value
 from .base import Effect, Param
 from .registry import register_effect
 
 
 @register_effect
-class Backlash(Effect):
+class Backlash(JointAngleTerm, Effect):
     """``dth_j = b_j * s_j`` with ``s_j = sign(q_j - q_j,previous)`` the approach direction
     (from the ``seq`` order; the first row comes from the all-zero home pose).
 
@@ -39,15 +39,9 @@ class Backlash(Effect):
 
     def _basis(self, robot, data):
         js = np.array(joint_list(self.joints, robot.k)) - 1
-        return js, approach_direction(data)[:, js]
+        return js, approach_direction(data)[:, js, None]
 
-    def mdh_offsets(self, robot, data, p):
-        js, s = self._basis(robot, data)
-        return theta_offsets(data.n, robot.k, js, s * p[None, :])
 
-    def pose_jacobian(self, robot, data, p, J_mdh):
-        js, s = self._basis(robot, data)
-        return theta_columns(J_mdh, js, s[:, :, None])
 
     def restrict(self, robot, keep):
         js = [j for j in joint_list(self.joints, robot.k) if f"j{j}.offset_rad" in keep]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
-from ._support import as_tuple, joint_list, joints_value, theta_columns, theta_offsets
+from ._support import JointAngleTerm, as_tuple, joint_list, joints_value
 from .base import Effect, Param
 from .chebyshev import chebyshev_basis
 from .registry import register_effect
@@ -14,7 +14,7 @@ CLOCKS = ("auto", "time_s", "seq")
 
 
 @register_effect
-class Drift(Effect):
+class Drift(JointAngleTerm, Effect):
     """``dth_j = sum_o d_jo T_o(tau)``, ``tau = (t - t0) / t_scale`` (Chebyshev in time).
 
     ``channel="length"`` instead drifts the link lengths: every ``a_i`` and ``d_i`` of the
@@ -115,16 +115,14 @@ class Drift(Effect):
         if self.channel == "length":
             B, L = self._length_basis(robot, data)
             return (B @ p)[:, None, None] * L[None]
-        js, B = self._basis(robot, data)
-        return theta_offsets(data.n, robot.k, js, np.einsum("nmo,mo->nm", B, p.reshape(js.size, -1)))
+        return super().mdh_offsets(robot, data, p)
 
     def pose_jacobian(self, robot, data, p, J_mdh):
         if self.channel == "length":
             B, L = self._length_basis(robot, data)
             col = np.einsum("nrkc,kc->nr", J_mdh, L)  # twist per unit relative growth
             return col[:, :, None] * B[:, None, :]
-        js, B = self._basis(robot, data)
-        return theta_columns(J_mdh, js, B)
+        return super().pose_jacobian(robot, data, p, J_mdh)
 
     @classmethod
     def candidates(cls, robot, data):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._support import approach_direction, as_tuple, joint_list, joints_value, theta_columns, theta_offsets
+from ._support import JointAngleTerm, approach_direction, as_tuple, joint_list, joints_value
 from .base import Effect, Param
 from .registry import register_effect
 
@@ -29,7 +29,7 @@ def capstan_growth(W: np.ndarray, mu: float) -> np.ndarray:
 
 
 @register_effect
-class Friction(Effect):
+class Friction(JointAngleTerm, Effect):
     """``dth_j = s_j [c_j + f_j g(W_j)]``: cable friction opposing the motion.
 
     ``s_j`` is the approach direction (as for backlash), ``W_j = sum_{i<j} |q_i|`` the wrap
@@ -84,14 +84,7 @@ class Friction(Effect):
         B = np.stack([s, s * g], axis=-1) if self.coulomb else (s * g)[..., None]
         return js, B
 
-    def mdh_offsets(self, robot, data, p):
-        js, B = self._basis(robot, data)
-        vals = np.einsum("nmb,mb->nm", B, p.reshape(js.size, -1))
-        return theta_offsets(data.n, robot.k, js, vals)
 
-    def pose_jacobian(self, robot, data, p, J_mdh):
-        js, B = self._basis(robot, data)
-        return theta_columns(J_mdh, js, B)
 
     @classmethod
     def candidates(cls, robot, data):

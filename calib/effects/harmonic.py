@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._support import as_tuple, fmt_num, joint_list, joints_value, theta_columns, theta_offsets
+from ._support import JointAngleTerm, as_tuple, fmt_num, joint_list, joints_value
 from .base import Effect, Param
 from .registry import register_effect
 
@@ -13,7 +13,7 @@ SCAN_HARMONICS = tuple(range(1, 33))
 
 
 @register_effect
-class Harmonic(Effect):
+class Harmonic(JointAngleTerm, Effect):
     """``dth_j = sum_h [a_jh sin(h q_j) + b_jh cos(h q_j)]`` in the commanded angle q_j.
 
     ``harmonics`` are cycles per joint revolution (positive numbers, not necessarily
@@ -60,14 +60,7 @@ class Harmonic(Effect):
         B = np.stack([np.sin(hq), np.cos(hq)], axis=-1)  # (n, m, H, 2)
         return js, B.reshape(data.n, js.size, -1)
 
-    def mdh_offsets(self, robot, data, p):
-        js, B = self._basis(robot, data)
-        vals = np.einsum("nmb,mb->nm", B, p.reshape(js.size, -1))
-        return theta_offsets(data.n, robot.k, js, vals)
 
-    def pose_jacobian(self, robot, data, p, J_mdh):
-        js, B = self._basis(robot, data)
-        return theta_columns(J_mdh, js, B)
 
     @classmethod
     def candidates(cls, robot, data):

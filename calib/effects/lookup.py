@@ -6,7 +6,7 @@ import re
 
 import numpy as np
 
-from ._support import as_tuple, joint_list, joints_value, previous_angles, theta_columns, theta_offsets
+from ._support import JointAngleTerm, as_tuple, joint_list, joints_value, previous_angles
 from .base import Effect, Param
 from .registry import register_effect
 
@@ -55,7 +55,7 @@ def hat_basis(x: np.ndarray, knots: np.ndarray) -> np.ndarray:
 
 
 @register_effect
-class Lookup(Effect):
+class Lookup(JointAngleTerm, Effect):
     """``dth_j = sum_l v_jl h_l(u)``: joint j's angle error as a piecewise-linear function
     of one variable ``u`` (``variable``: ``q5``, ``dq5``, ``time`` or ``load``, see
     :func:`variable_values`), with values ``lookup-<variable>.j<j>.k<l>_rad`` at ``knots``
@@ -121,13 +121,7 @@ class Lookup(Effect):
             B = np.pad(B, ((0, 0), (0, self._n() - B.shape[1])))
         return js, np.broadcast_to(B[:, None, :], (data.n, js.size, B.shape[1]))
 
-    def mdh_offsets(self, robot, data, p):
-        js, B = self._basis(robot, data)
-        return theta_offsets(data.n, robot.k, js, np.einsum("nmb,mb->nm", B, p.reshape(js.size, -1)))
 
-    def pose_jacobian(self, robot, data, p, J_mdh):
-        js, B = self._basis(robot, data)
-        return theta_columns(J_mdh, js, B)
 
     @classmethod
     def candidates(cls, robot, data):

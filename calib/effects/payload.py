@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._support import as_tuple, joint_list, joints_value, theta_columns, theta_offsets
+from ._support import JointAngleTerm, as_tuple, joint_list, joints_value
 from .base import Effect, Param
 from .chebyshev import chebyshev_basis
 from .registry import register_effect
 
 
 @register_effect
-class Payload(Effect):
+class Payload(JointAngleTerm, Effect):
     """``dth_i = (m - m_ref) [w_i0 + sum_j sum_o w_ijo T_o(th^_j)]``: the paper's elastic
     term (eq. 4) once more, per kilogram of payload ``m`` (``load_kg``).
 
@@ -65,15 +65,9 @@ class Payload(Effect):
         x = robot.normalised_angles(data.q_rad)
         B = chebyshev_basis(x, self.order).reshape(data.n, -1)
         B = np.hstack([np.ones((data.n, 1)), B]) * (data.load_kg - ref)[:, None]
-        return js, B
+        return js, np.broadcast_to(B[:, None, :], (data.n, js.size, B.shape[1]))
 
-    def mdh_offsets(self, robot, data, p):
-        js, B = self._basis(robot, data)
-        return theta_offsets(data.n, robot.k, js, B @ p.reshape(js.size, -1).T)
 
-    def pose_jacobian(self, robot, data, p, J_mdh):
-        js, B = self._basis(robot, data)
-        return theta_columns(J_mdh, js, np.broadcast_to(B[:, None, :], (data.n, js.size, B.shape[1])))
 
     @classmethod
     def candidates(cls, robot, data):

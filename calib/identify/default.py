@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from .linalg import RANK_RTOL, column_scale, decompose
+from .linalg import RANK_RTOL, decompose
 from .methods import register_method
 from .result import Iteration, SolverResult
 
@@ -35,21 +35,6 @@ def record(problem, r, step_norm, t0, damping=0.0, accepted=True, weights=()) ->
         elapsed_s=time.perf_counter() - t0,
         accepted=accepted,
     )
-
-
-def scaled_svd_step(J, r, rcond=RANK_RTOL, damping=0.0):
-    """Truncated, column-scaled (optionally damped) least-squares step for ``J dx ~= r``.
-
-    Returns ``(dx, scaled_step_norm, singular_values)``.
-    """
-    D = column_scale(J)
-    U, s, Vt = np.linalg.svd(J / D, full_matrices=False)
-    g = U.T @ r
-    keep = s > rcond * s[0]
-    f = np.zeros_like(s)
-    f[keep] = s[keep] / (s[keep] ** 2 + damping)
-    dz = Vt.T @ (f * g)
-    return dz / D, float(np.linalg.norm(dz)), s
 
 
 @register_method("default", summary="scaled rank-revealing Gauss-Newton with adaptive damping")
