@@ -67,6 +67,25 @@ def read_json(path, what: str = "JSON file"):
         raise InputError(f"not valid JSON ({e})", path=path) from e
 
 
+def read_csv_rows(path, what: str = "table") -> tuple[list[str], list[list[str]]]:
+    """Header (stripped names) and data rows of a CSV file, blank lines dropped; one clear
+    InputError if it is missing, not text, or empty."""
+    import csv
+    import io
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{what} not found", path=path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise InputError(f"not a text file ({e})", path=path) from e
+    rows = [r for r in csv.reader(io.StringIO(text)) if any(c.strip() for c in r)]
+    if not rows:
+        raise InputError("empty file (expected a header line)", path=path)
+    return [h.strip() for h in rows[0]], rows[1:]
+
+
 @contextlib.contextmanager
 def atomic_directory(path):
     """Context manager giving a temporary folder that replaces ``path`` on success.

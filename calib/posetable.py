@@ -22,7 +22,7 @@ import numpy as np
 
 from . import se3
 from .errors import InputError
-from .fileio import atomic_write_text
+from .fileio import atomic_write_text, read_csv_rows
 
 POSE_COLUMNS = ("x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz")
 OPTIONAL_COLUMNS = ("time_s", "load_kg", "sigma_pos_mm", "sigma_rot_rad")
@@ -180,18 +180,7 @@ def read_pose_table(
     ``seq`` or ``config``, and joint-count mismatches.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError("table not found", path=path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError as e:
-        raise InputError(f"not a text file ({e})", path=path) from e
-    rows = list(csv.reader(io.StringIO(text)))
-    rows = [r for r in rows if any(c.strip() for c in r)]
-    if not rows:
-        raise InputError("empty file (expected a header line)", path=path)
-    header = [h.strip() for h in rows[0]]
-    data = rows[1:]
+    header, data = read_csv_rows(path, "table")
     if len(set(header)) != len(header):
         dup = sorted({h for h in header if header.count(h) > 1})
         raise InputError(f"duplicate column(s) {dup}", path=path, row=0)

@@ -20,6 +20,7 @@ import numpy as np
 
 from calib import se3
 from calib.errors import InputError
+from calib.fileio import read_csv_rows
 
 __all__ = ["CamPose", "PosesCam", "read_poses_cam", "write_poses_cam"]
 
@@ -116,24 +117,14 @@ def read_poses_cam(path, markers=None) -> PosesCam:
     (config, role) rows and partially filled poses.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError("camera poses file not found (write it with 'elastocal vision')",
-                         path=path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError as e:
-        raise InputError(f"not a text file ({e})", path=path) from e
-    rows = [r for r in csv.reader(io.StringIO(text)) if any(c.strip() for c in r)]
-    if not rows:
-        raise InputError("empty file (expected a header line)", path=path)
-    header = [h.strip() for h in rows[0]]
+    header, rows = read_csv_rows(path, "camera poses file (write it with 'elastocal vision')")
     for c in ("config", "marker_id", "role") + POSE:
         if c not in header:
             raise InputError("missing column", path=path, row=0, column=c)
     col = {h: i for i, h in enumerate(header)}
     out = []
     seen = {}
-    for r, line in enumerate(rows[1:], start=1):
+    for r, line in enumerate(rows, start=1):
         if len(line) != len(header):
             raise InputError(f"has {len(line)} fields, header has {len(header)}",
                              path=path, row=r)

@@ -13,8 +13,6 @@ row and column.
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from calib.errors import InputError
-from calib.fileio import read_json
+from calib.fileio import read_csv_rows, read_json
 from calib.posetable import PoseTable, read_pose_table
 
 from .markerframe import FEATURES
@@ -149,16 +147,7 @@ def _num(v, what, path, positive=False, allow_zero=True):
 
 
 def _read_touches(path: Path, config_ids: set, targets: dict):
-    if not path.is_file():
-        raise InputError("tracker points file not found", path=path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError as e:
-        raise InputError(f"not a text file ({e})", path=path) from e
-    rows = [r for r in csv.reader(io.StringIO(text)) if any(c.strip() for c in r)]
-    if not rows:
-        raise InputError("empty file (expected a header line)", path=path)
-    header = [h.strip() for h in rows[0]]
+    header, rows = read_csv_rows(path, "tracker points file")
     for c in TOUCH_COLUMNS:
         if c not in header:
             raise InputError("missing column", path=path, row=0, column=c)
@@ -169,7 +158,7 @@ def _read_touches(path: Path, config_ids: set, targets: dict):
     col = {h: i for i, h in enumerate(header)}
     groups: dict = {}
     reads: dict = {}
-    for r, line in enumerate(rows[1:], start=1):
+    for r, line in enumerate(rows, start=1):
         if len(line) != len(header):
             raise InputError(f"has {len(line)} fields, header has {len(header)}",
                              path=path, row=r)

@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 
 from calib import se3
+from handeye.poses_cam import read_poses_cam  # the consumer's reader of the format
 from synthetic_images.render import RenderSettings, render_frame
 from vision.average import FrameCorners, average_marker
 from vision.camera import paper_camera
-from vision.folder import process_dataset, read_poses_cam
+from vision.folder import process_dataset
 from vision.markers import MarkerDef, MarkerSet, default_markers
 from vision.pose import ideal_corners
 
@@ -100,10 +101,10 @@ def test_cli_writes_csv_in_parallel_and_reads_back(dataset, tmp_path):
     rows = _rows(out)
     assert len(rows) == 10
     pc = read_poses_cam(out)
-    i = pc.index("good", "marker-2")
-    assert np.abs(pc.T_c_m[i][:3, 3] - T2[:3, 3]).max() < 0.05
-    assert pc.has_pose().sum() == 5  # good x2, bad x2, extra: marker-2 only
-    assert pc.flags[pc.index("missing", "marker-1")][0] == "no-marker"
+    good = pc.get("good", "marker-2")
+    assert np.abs(good.T_c_m[:3, 3] - T2[:3, 3]).max() < 0.05
+    assert sum(r.ok for r in pc.rows) == 5  # good x2, bad x2, extra: marker-2 only
+    assert pc.get("missing", "marker-1").flags[0] == "no-marker"
     # --strict turns skipped input into a failing exit status; bad arguments are one line
     p = subprocess.run([sys.executable, "-m", "calib.cli", "vision", "--dataset", str(dataset),
                         "--out", str(tmp_path / "x.csv"), "--workers", "1", "--strict"],
