@@ -33,7 +33,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from . import se3
-from .kinematics import chain, frames_of, mdh_twist_jacobian
+from .kinematics import frames_and_jacobian
 
 __all__ = ["IKResult", "chain_kinematics", "model_kinematics", "solve_ik"]
 
@@ -85,14 +85,17 @@ class IKResult:
 
 
 def chain_kinematics(robot, mdh_offsets=None):
-    """Kinematics callable of ``robot``'s MDH chain with fixed ``mdh_offsets`` (k, 4)
-    ``[alpha, a, theta, d]`` (rad, mm, rad, mm) added (default none: the nominal robot)."""
-    off = None if mdh_offsets is None else np.asarray(mdh_offsets, dtype=float).reshape(robot.k, 4)
+    """Kinematics callable of ``robot``'s MDH chain with fixed ``mdh_offsets`` (k, 4) or
+    (k, 6) joint-channel offsets added (default none: the nominal robot; columns in
+    :mod:`calib.kinematics`)."""
+    off = None
+    if mdh_offsets is not None:
+        off = np.asarray(mdh_offsets, dtype=float)
+        off = off.reshape(robot.k, off.size // robot.k)
 
     def kin(q, rows=None):
-        frames = frames_of(robot, q, off)
-        T = frames[:, -1] @ robot.T_K_tool
-        return T, mdh_twist_jacobian(frames, T)[:, :, :, 2]
+        _, T, J = frames_and_jacobian(robot, q, off)
+        return T, J[:, :, :, 2]
 
     kin.rowwise = True
     return kin
@@ -122,10 +125,7 @@ def model_kinematics(model, p, template, h: float = 1e-7):
 
         data = data_of(q)
         off = model.mdh_offsets(p, data)
-        frames = chain(robot.alpha_rad + off[..., 0], robot.a_mm + off[..., 1],
-                       q + robot.theta_rad + off[..., 2], robot.d_mm + off[..., 3])
-        T = frames[:, -1] @ robot.T_K_tool
-        Jm = mdh_twist_jacobian(frames, T)
+        _, T, Jm = frames_and_jacobian(robot, q, off)
         Jq = Jm[:, :, :, 2].copy()
         for j in range(k):
             qh = q.copy()

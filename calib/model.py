@@ -20,7 +20,7 @@ from . import se3
 from .effects import Chebyshev, Effect, EffectSum, Geometry, Param
 from .effects.registry import effect_from_dict, effect_to_dict, parse_effects
 from .errors import InputError
-from .kinematics import frames_of, mdh_twist_jacobian
+from .kinematics import N_OFFSETS, frames_and_jacobian, frames_of
 from .robot import Robot
 
 
@@ -168,17 +168,18 @@ class Model:
         return p
 
     def mdh_offsets(self, p: np.ndarray, data) -> np.ndarray:
-        """Total offsets (n, k, 4) of ``[alpha, a, theta, d]`` from every term."""
+        """Total joint-channel offsets (n, k, 6) from every term: ``[alpha, a, joint
+        variable, other z parameter, beta, b]`` (see :mod:`calib.kinematics`)."""
         p = self._check(p, data)
-        off = np.zeros((data.n, self.robot.k, 4))
+        off = np.zeros((data.n, self.robot.k, N_OFFSETS))
         for e, s in zip(self.terms, self._slices):
             o = e.mdh_offsets(self.robot, data, p[s])
             if o is not None:
-                off = off + o
+                off[..., : o.shape[-1]] += o
         return off
 
     def joint_angle_errors(self, p: np.ndarray, data) -> np.ndarray:
-        """Joint-angle errors ``dth`` (n, k) rad of all terms (the theta channel)."""
+        """Joint-variable errors (n, k) of all terms: rad (mm for prismatic joints)."""
         return self.mdh_offsets(p, data)[..., 2]
 
     def _frames(self, p, data):
@@ -200,9 +201,7 @@ class Model:
     def predict_with_jacobian(self, p: np.ndarray, data) -> tuple[np.ndarray, np.ndarray]:
         """Predicted poses (n, 4, 4) and their body-twist Jacobian (n, 6, P)."""
         p = self._check(p, data)
-        frames = self._frames(p, data)
-        T = frames[:, -1] @ self.robot.T_K_tool
-        J_mdh = mdh_twist_jacobian(frames, T)
+        _, T, J_mdh = frames_and_jacobian(self.robot, data.q_rad, self.mdh_offsets(p, data))
         J = np.zeros((data.n, 6, self.n_params))
         for e, s in zip(self.terms, self._slices):
             if s.stop > s.start:

@@ -107,11 +107,13 @@ def inv(T: np.ndarray) -> np.ndarray:
     return make_T(Rt, -np.einsum("...ij,...j->...i", Rt, p))
 
 
-def mdh_transform(alpha, a, theta, d) -> np.ndarray:
-    """Modified-DH link transforms ``Rx(alpha) Dx(a) Rz(theta) Dz(d)`` (paper eq. 2).
+def mdh_transform(alpha, a, theta, d, beta=None, b=None) -> np.ndarray:
+    """Modified-DH link transforms ``Rx(alpha) Dx(a) [Ry(beta) Dy(b)] Rz(theta) Dz(d)``.
 
-    All arguments broadcast together; angles in rad, lengths in any unit.
-    Returns (..., 4, 4).
+    Without ``beta`` and ``b`` this is the paper's eq. 2. ``beta`` (rad) and ``b`` (same unit
+    as ``a``) are Hayati's extra rotation about, and translation along, the y axis reached
+    after ``Rx(alpha) Dx(a)``: they describe (nearly) parallel consecutive axes, where the
+    common normal of MDH is undefined. All arguments broadcast together. Returns (..., 4, 4).
     """
     alpha, a, theta, d = np.broadcast_arrays(
         *(np.asarray(x, dtype=float) for x in (alpha, a, theta, d))
@@ -131,7 +133,16 @@ def mdh_transform(alpha, a, theta, d) -> np.ndarray:
     T[..., 2, 2] = ca
     T[..., 2, 3] = ca * d
     T[..., 3, 3] = 1.0
-    return T
+    if beta is None and b is None:
+        return T
+    beta = np.broadcast_to(np.asarray(0.0 if beta is None else beta, dtype=float), alpha.shape)
+    b = np.broadcast_to(np.asarray(0.0 if b is None else b, dtype=float), alpha.shape)
+    if not (np.any(beta) or np.any(b)):
+        return T
+    front = make_T(rot_x(alpha), np.stack([a, np.zeros_like(a), np.zeros_like(a)], axis=-1))
+    middle = make_T(rot_y(beta), np.stack([np.zeros_like(b), b, np.zeros_like(b)], axis=-1))
+    back = make_T(rot_z(theta), np.stack([np.zeros_like(d), np.zeros_like(d), d], axis=-1))
+    return front @ middle @ back
 
 
 def exp_so3(w: np.ndarray) -> np.ndarray:

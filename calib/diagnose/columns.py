@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kinematics import frames_of, mdh_twist_jacobian
+from ..kinematics import frames_and_jacobian
 from .linalg import error_jacobian
 
 
@@ -22,9 +22,7 @@ class ColumnFactory:
     def __init__(self, model, p, data, err, sigma):
         self.model, self.p, self.data, self.err, self.sigma = model, p, data, err, sigma
         robot = model.robot
-        frames = frames_of(robot, data.q_rad, model.mdh_offsets(p, data))
-        T = frames[:, -1] @ robot.T_K_tool
-        self.J_mdh = mdh_twist_jacobian(frames, T)
+        _, T, self.J_mdh = frames_and_jacobian(robot, data.q_rad, model.mdh_offsets(p, data))
         self.maps = []  # (effect, its parameters, pose entering the map)
         for e in model.terms:
             if e.has_pose_map:

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..fileio import atomic_directory, atomic_write_bytes, to_json
-from ..kinematics import frames_of, mdh_twist_jacobian
+from ..kinematics import frames_and_jacobian
 
 #: colours of the approach direction (moving down, still, moving up)
 DIR_COLOURS = {-1: "tab:blue", 0: "tab:gray", 1: "tab:orange"}
@@ -42,9 +42,8 @@ def png_bytes(fig, dpi: int = 110) -> bytes:
 def apparent_joint_errors(d) -> np.ndarray:
     """Apparent joint-angle errors (n, k) rad of the diagnosis' residuals."""
     model, data = d.model, d.data
-    frames = frames_of(model.robot, data.q_rad, model.mdh_offsets(d.params, data))
-    T = frames[:, -1] @ model.robot.T_K_tool
-    Jt = mdh_twist_jacobian(frames, T)[:, :, :, 2] / d.fit_sigma[:, :, None]  # (n, 6, k)
+    _, _, J = frames_and_jacobian(model.robot, data.q_rad, model.mdh_offsets(d.params, data))
+    Jt = J[:, :, :, 2] / d.fit_sigma[:, :, None]  # (n, 6, k)
     r = d.residuals / d.fit_sigma
     num = np.einsum("nck,nc->nk", Jt, r)
     den = np.einsum("nck,nck->nk", Jt, Jt)

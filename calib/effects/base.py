@@ -6,7 +6,11 @@ of two channels:
 1. **joint channel** -- additive offsets of every joint's MDH parameters
    ``[alpha (rad), a (mm), theta (rad), d (mm)]`` per configuration (``mdh_offsets``), with
    their pose Jacobian (``pose_jacobian``). Geometry errors, the paper's Chebyshev term,
-   backlash, compliance... live here.
+   backlash, compliance... live here. The third column is the *joint variable*: theta of a
+   revolute joint, d (mm) of a prismatic one (the fourth is then its fixed theta); two
+   optional further columns are Hayati's ``beta`` (rad) and ``b`` (mm), see
+   :mod:`calib.kinematics`. A joint-angle effect therefore works on prismatic joints too;
+   its parameter units follow ``robot.joint_unit(j)``.
 2. **pose channel** -- a map applied to the predicted pose of the measured frame after the
    forward kinematics (``map_pose``), e.g. a residual hand-eye error or a camera scale, with
    its Jacobian (``map_pose_jacobian``) and the way it transforms upstream twists
@@ -128,7 +132,8 @@ class Effect:
 
     # joint channel
     def mdh_offsets(self, robot, data, p: np.ndarray) -> np.ndarray | None:
-        """Offsets (n, k, 4) of ``[alpha, a, theta, d]`` (rad, mm, rad, mm), or None."""
+        """Offsets (n, k, 4) of ``[alpha, a, theta, d]`` (rad, mm, rad, mm), or (n, k, 6)
+        with ``beta, b``, or None (see the module docstring for prismatic joints)."""
         return None
 
     def mdh_jacobian(self, robot, data, p: np.ndarray) -> np.ndarray | None:
@@ -139,13 +144,14 @@ class Effect:
     def pose_jacobian(self, robot, data, p: np.ndarray, J_mdh: np.ndarray) -> np.ndarray:
         """Twist Jacobian (n, 6, P) of the measured frame w.r.t. this effect's parameters.
 
-        ``J_mdh`` (n, 6, k, 4) is the twist Jacobian w.r.t. every joint's MDH parameters.
+        ``J_mdh`` (n, 6, k, 6) is the twist Jacobian w.r.t. every joint's joint-channel
+        columns (:func:`calib.kinematics.mdh_twist_jacobian`).
         """
         D = self.mdh_jacobian(robot, data, p)
         if D is None:
             return np.zeros((J_mdh.shape[0], 6, p.size))
         D = np.broadcast_to(D, (J_mdh.shape[0],) + D.shape[-3:])
-        return np.einsum("nrkc,nkcp->nrp", J_mdh, D)
+        return np.einsum("nrkc,nkcp->nrp", J_mdh[..., : D.shape[-2]], D)
 
     # -- model-lab hooks (optional; the defaults suit most effects) -------------------
     @classmethod

@@ -108,7 +108,8 @@ class Drift(JointAngleTerm, Effect):
         B = chebyshev_basis(self.tau(data), self.order)  # (n, order)
         L = np.zeros((robot.k, 4))
         L[js, 1] = robot.a_mm[js]
-        L[js, 3] = robot.d_mm[js]
+        # the fixed d of a revolute joint is column 3, the zero of a prismatic one column 2
+        L[js, np.where(robot.prismatic[js], 2, 3)] = robot.d_mm[js]
         return B, L
 
     def mdh_offsets(self, robot, data, p):
@@ -120,7 +121,7 @@ class Drift(JointAngleTerm, Effect):
     def pose_jacobian(self, robot, data, p, J_mdh):
         if self.channel == "length":
             B, L = self._length_basis(robot, data)
-            col = np.einsum("nrkc,kc->nr", J_mdh, L)  # twist per unit relative growth
+            col = np.einsum("nrkc,kc->nr", J_mdh[..., :4], L)  # twist per unit relative growth
             return col[:, :, None] * B[:, None, :]
         return super().pose_jacobian(robot, data, p, J_mdh)
 
