@@ -138,15 +138,11 @@ def split_parameters(model, p):
     for e in model.terms:
         s = model.slice_of(e.label)
         if e.name == "mdh":
-            for i in range(robot.k):
-                for c, key in ((0, "d_alpha_rad"), (1, "d_a_mm"), (3, "d_d_mm")):
-                    name = f"{e.label}.j{i + 1}.{key}"
-                    if name in names:
-                        geo[i, c] = p[model.index(name)]
+            geo = e.mdh_offsets(robot, None, p[s])[0, :, :4].copy()
         elif e.name == "chebyshev":
             cheb = (e, p[s])
             for i in range(robot.k):
-                name = f"{e.label}.j{i + 1}.z0_rad"
+                name = f"{e.label}.j{i + 1}.z0_{robot.joint_unit(i + 1)}"
                 if name in names:
                     z0[i] = p[model.index(name)]
         elif s.stop > s.start and np.any(p[s] != 0):

@@ -104,3 +104,45 @@ class JointAngleTerm:
     def pose_jacobian(self, robot, data, p, J_mdh):
         js, B = self._basis(robot, data)
         return theta_columns(J_mdh, js, B)
+
+
+class DroppableTerm:
+    """Mixin for terms with a ``drop`` option: local parameter names held at zero (the
+    identifiable reduction of :mod:`calib.identify.reduce` leaves out what other terms
+    already determine). The subclass writes ``_parameters_all(robot)``,
+    ``_offsets_all(robot, data, p_all)`` and ``_jacobian_all(robot, data, p_all, J_mdh)``
+    for its complete parameter list. List it before ``Effect`` among the bases."""
+
+    def _kept(self, robot) -> tuple[np.ndarray, int]:
+        names = [prm.name for prm in self._parameters_all(robot)]
+        drop = {str(d) for d in as_tuple(self.drop)}
+        unknown = sorted(drop - set(names))
+        if unknown:
+            raise ValueError(f"drop: no parameter {unknown[0]!r} in this term")
+        return np.array([i for i, n in enumerate(names) if n not in drop], dtype=int), len(names)
+
+    def parameters(self, robot):
+        idx, _ = self._kept(robot)
+        everything = self._parameters_all(robot)
+        return [everything[i] for i in idx]
+
+    def _expand(self, robot, p) -> np.ndarray:
+        idx, n = self._kept(robot)
+        full = np.zeros(n)
+        full[idx] = p
+        return full
+
+    def mdh_offsets(self, robot, data, p):
+        return self._offsets_all(robot, data, self._expand(robot, p))
+
+    def pose_jacobian(self, robot, data, p, J_mdh):
+        idx, _ = self._kept(robot)
+        return self._jacobian_all(robot, data, self._expand(robot, p), J_mdh)[:, :, idx]
+
+    def restrict(self, robot, keep):
+        names = [prm.name for prm in self._parameters_all(robot)]
+        kept = set(keep)
+        drop = tuple(n for n in names if n not in kept)
+        if len(drop) == len(names):
+            return None
+        return type(self)(**{**self.get_params(), "drop": drop or None})

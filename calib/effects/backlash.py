@@ -14,9 +14,9 @@ class Backlash(JointAngleTerm, Effect):
     """``dth_j = b_j * s_j`` with ``s_j = sign(q_j - q_j,previous)`` the approach direction
     (from the ``seq`` order; the first row comes from the all-zero home pose).
 
-    ``b_j`` (``backlash.j<j>.offset_rad``) is half the dead band: a joint that stops short
-    of its command (lags) has ``b_j < 0``. ``joints`` (int, list or None = all) selects
-    the joints.
+    ``b_j`` (``backlash.j<j>.offset_rad``, ``_mm`` for a prismatic joint) is half the dead
+    band: a joint that stops short of its command (lags) has ``b_j < 0``. ``joints`` (int,
+    list or None = all) selects the joints.
     """
 
     name = "backlash"
@@ -32,7 +32,7 @@ class Backlash(JointAngleTerm, Effect):
 
     def parameters(self, robot):
         return [
-            Param(f"j{j}.offset_rad", "rad", group="theta",
+            Param(f"j{j}.offset_{robot.joint_unit(j)}", robot.joint_unit(j), group="theta",
                   description=f"half dead band of joint {j} (error moving up; minus moving down)")
             for j in joint_list(self.joints, robot.k)
         ]
@@ -41,8 +41,7 @@ class Backlash(JointAngleTerm, Effect):
         js = np.array(joint_list(self.joints, robot.k)) - 1
         return js, approach_direction(data)[:, js, None]
 
-
-
     def restrict(self, robot, keep):
-        js = [j for j in joint_list(self.joints, robot.k) if f"j{j}.offset_rad" in keep]
+        js = [j for j in joint_list(self.joints, robot.k)
+              if f"j{j}.offset_{robot.joint_unit(j)}" in keep]
         return type(self)(joints=joints_value(js)) if js else None

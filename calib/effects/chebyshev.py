@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._support import joint_list
+from ._support import DroppableTerm, joint_list
 from .base import Effect, Param
 from .registry import register_effect
 
@@ -21,14 +21,15 @@ def chebyshev_basis(x: np.ndarray, order: int) -> np.ndarray:
 
 
 @register_effect
-class Chebyshev(Effect):
+class Chebyshev(DroppableTerm, Effect):
     """Joint-angle error ``dth_i = z0_i + sum_j sum_o z_ijo T_o(th^_j)`` (paper eq. 4).
 
     ``th^_j`` is the commanded angle of joint j normalised to [-1, 1] by its limits (eq. 3).
     ``order`` 2 is the paper's model; 0 keeps only the zero offsets ``z0`` (rigid arms), 1 a
     linear term, higher orders add ``T_3, T_4, ...``. ``joints`` (default all) chooses which
-    joints get an error model. Parameter names: ``chebyshev.j<i>.z0_rad`` and
-    ``chebyshev.j<i>.q<j>_T<o>_rad``.
+    joints get an error model; ``drop`` leaves named parameters out (held at zero).
+    Parameter names: ``chebyshev.j<i>.z0_rad`` and ``chebyshev.j<i>.q<j>_T<o>_rad`` (``_mm``
+    for a prismatic joint i, whose ``th^`` is its normalised displacement).
     """
 
     name = "chebyshev"
@@ -37,9 +38,10 @@ class Chebyshev(Effect):
         "all joint angles (the lever arms of gravity), plus a constant zero offset."
     )
 
-    def __init__(self, order=2, joints=None):
+    def __init__(self, order=2, joints=None, drop=None):
         self.order = order
         self.joints = joints
+        self.drop = drop
 
     def _joints(self, robot) -> list[int]:
         return joint_list(self.joints, robot.k)
@@ -48,14 +50,15 @@ class Chebyshev(Effect):
         if not isinstance(self.order, int) or self.order < 0:
             raise ValueError(f"order must be a non-negative integer, got {self.order!r}")
 
-    def parameters(self, robot):
+    def _parameters_all(self, robot):
         self._check()
         out = []
         for i in self._joints(robot):
-            out.append(Param(f"j{i}.z0_rad", "rad", group="theta"))
+            u = robot.joint_unit(i)
+            out.append(Param(f"j{i}.z0_{u}", u, group="theta"))
             for j in range(1, robot.k + 1):
                 for o in range(1, self.order + 1):
-                    out.append(Param(f"j{i}.q{j}_T{o}_rad", "rad", group="theta",
+                    out.append(Param(f"j{i}.q{j}_T{o}_{u}", u, group="theta",
                                      load_dependent=True))
         return out
 
@@ -65,7 +68,7 @@ class Chebyshev(Effect):
         B = chebyshev_basis(x, self.order).reshape(x.shape[0], -1)
         return np.hstack([np.ones((x.shape[0], 1)), B])
 
-    def mdh_offsets(self, robot, data, p):
+    def _offsets_all(self, robot, data, p):
         js = np.array(self._joints(robot)) - 1
         B = self.basis(robot, data)
         coef = p.reshape(js.size, B.shape[1])
@@ -73,7 +76,7 @@ class Chebyshev(Effect):
         off[:, js, 2] = B @ coef.T
         return off
 
-    def pose_jacobian(self, robot, data, p, J_mdh):
+    def _jacobian_all(self, robot, data, p, J_mdh):
         js = np.array(self._joints(robot)) - 1
         B = self.basis(robot, data)
         J_theta = J_mdh[:, :, js, 2]  # (n, 6, m)

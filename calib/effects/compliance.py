@@ -13,7 +13,8 @@ G_MPS2 = 9.80665
 
 
 def gravity_torques(robot, q_rad, load_kg, link_kg=1.0, centre=0.5, gravity=(0.0, 0.0, -1.0)):
-    """Gravity torque (n, k) N*m about every joint axis, from the nominal kinematics.
+    """Gravity torque (n, k) N*m about every joint axis, from the nominal kinematics (for a
+    prismatic joint: the force along its axis, N).
 
     Link i (moved by joint i) carries ``link_kg[i]`` kg at ``centre`` (0 = at joint i's
     origin, 1 = at the next joint's origin; the last link ends at the measured frame);
@@ -40,7 +41,12 @@ def gravity_torques(robot, q_rad, load_kg, link_kg=1.0, centre=0.5, gravity=(0.0
     f_tot = f_cum + f_pay[:, None, :]
     # moment about joint j's origin: M - o_j x F
     tau_vec = mom_tot - np.cross(o, f_tot)
-    return np.einsum("nkc,nkc->nk", tau_vec, z) / 1000.0  # N*mm -> N*m
+    tau = np.einsum("nkc,nkc->nk", tau_vec, z) / 1000.0  # N*mm -> N*m
+    return np.where(robot.prismatic, np.einsum("nkc,nkc->nk", f_tot, z), tau)
+
+
+def _local_name(robot, j: int) -> str:
+    return f"j{j}.mm_per_N" if robot.prismatic[j - 1] else f"j{j}.rad_per_Nm"
 
 
 @register_effect
@@ -48,7 +54,9 @@ class Compliance(Effect):
     """``dth_j = kappa_j * tau_j(q, load)``: deflection under the gravity torque.
 
     ``tau_j`` (N*m) is the torque of the weight of the links beyond joint j and of the
-    payload (``load_kg``) about joint j's axis, computed on the nominal arm with
+    payload (``load_kg``) about joint j's axis (for a prismatic joint the force along its
+    axis, N, and ``kappa_j`` in mm/N: ``compliance.j<j>.mm_per_N``), computed on the nominal
+    arm with
     ``link_kg`` per link (a number or one per link) at fraction ``centre`` along each
     link, gravity along ``gravity`` (base frame, default -z). ``kappa_j``
     (``compliance.j<j>.rad_per_Nm``) is the joint's compliance (1 / stiffness). Only the
@@ -82,8 +90,8 @@ class Compliance(Effect):
         return js
 
     def parameters(self, robot):
-        return [Param(f"j{j}.rad_per_Nm", "rad/(N*m)", group="theta", load_dependent=False,
-                      description=f"compliance of joint {j}")
+        return [Param(_local_name(robot, j), "mm/N" if robot.prismatic[j - 1] else "rad/(N*m)",
+                      group="theta", load_dependent=False, description=f"compliance of joint {j}")
                 for j in self._check(robot)]
 
     def torques(self, robot, data) -> np.ndarray:
@@ -124,6 +132,6 @@ class Compliance(Effect):
         return out
 
     def restrict(self, robot, keep):
-        js = [j for j in joint_list(self.joints, robot.k) if f"j{j}.rad_per_Nm" in keep]
+        js = [j for j in joint_list(self.joints, robot.k) if _local_name(robot, j) in keep]
         return type(self)(joints=joints_value(js), link_kg=self.link_kg, centre=self.centre,
                           gravity=self.gravity) if js else None

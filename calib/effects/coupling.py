@@ -65,7 +65,8 @@ class Coupling(Effect):
         out = []
         for a, b in parse_pairs(self.pairs, robot.k):
             for j in (a, b):
-                out.append(Param(f"q{a}xq{b}.j{j}_rad", "rad", group="theta",
+                u = robot.joint_unit(j)
+                out.append(Param(f"q{a}xq{b}.j{j}_{u}", u, group="theta",
                                  description=f"error of joint {j} per unit x{a}*x{b}"))
         return out
 

@@ -62,7 +62,7 @@ class Drift(JointAngleTerm, Effect):
             return [Param(f"length_T{o}", "1", group="length",
                           description=f"relative growth of the link lengths, Chebyshev T{o} of time")
                     for o in range(1, self.order + 1)]
-        return [Param(f"j{j}.T{o}_rad", "rad", group="theta",
+        return [Param(f"j{j}.T{o}_{robot.joint_unit(j)}", robot.joint_unit(j), group="theta",
                       description=f"drift of joint {j}'s zero, Chebyshev T{o} of session time")
                 for j in js for o in range(1, self.order + 1)]
 

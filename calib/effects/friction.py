@@ -12,10 +12,13 @@ from .registry import register_effect
 SCAN_MU = (0.0, 0.15, 0.3, 0.6)
 
 
-def cable_wrap(q_rad: np.ndarray) -> np.ndarray:
+def cable_wrap(q_rad: np.ndarray, revolute=None) -> np.ndarray:
     """Cable wrap ``W_j = sum_{i<j} |q_i|`` (n, k), rad: how far the drive cable of joint j
-    is bent around the joints between it and the base."""
+    is bent around the joints between it and the base (``revolute`` (k,) bool: only those
+    joints bend it; prismatic joints do not)."""
     a = np.abs(q_rad)
+    if revolute is not None:
+        a = a * np.asarray(revolute, dtype=float)
     W = np.cumsum(a, axis=1) - a
     return W
 
@@ -70,21 +73,20 @@ class Friction(JointAngleTerm, Effect):
     def parameters(self, robot):
         out = []
         for j in self._check(robot):
+            u = robot.joint_unit(j)
             if self.coulomb:
-                out.append(Param(f"j{j}.coulomb_rad", "rad", group="theta",
+                out.append(Param(f"j{j}.coulomb_{u}", u, group="theta",
                                  description=f"direction-dependent lag of joint {j} at zero wrap"))
-            out.append(Param(f"j{j}.capstan_rad_per_rad", "rad/rad", group="theta",
+            out.append(Param(f"j{j}.capstan_{u}_per_rad", f"{u}/rad", group="theta",
                              description=f"growth of joint {j}'s lag per rad of cable wrap"))
         return out
 
     def _basis(self, robot, data):
         js = np.array(self._check(robot)) - 1
         s = approach_direction(data)[:, js]
-        g = capstan_growth(cable_wrap(data.q_rad)[:, js], float(self.mu_per_rad))
+        g = capstan_growth(cable_wrap(data.q_rad, ~robot.prismatic)[:, js], float(self.mu_per_rad))
         B = np.stack([s, s * g], axis=-1) if self.coulomb else (s * g)[..., None]
         return js, B
-
-
 
     @classmethod
     def candidates(cls, robot, data):

@@ -1,21 +1,35 @@
-"""MDH geometry errors ``d_alpha, d_a, d_d`` of every joint (the rigid part of the model)."""
+"""MDH geometry errors of every joint (the rigid part of the model)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from ._support import joint_list
+from ._support import DroppableTerm, joint_list
 from .base import Effect, Param
 from .registry import register_effect
 
+#: (local name stem, joint-channel column, unit, adaptive-method group)
+_PLACEMENT = {
+    "alpha": ("d_alpha_rad", 0, "rad", "alpha"),
+    "a": ("d_a_mm", 1, "mm", "length"),
+    "z_revolute": ("d_d_mm", 3, "mm", "length"),
+    "z_prismatic": ("d_theta_rad", 3, "rad", "alpha"),
+    "beta": ("d_beta_rad", 4, "rad", "alpha"),
+    "b": ("d_b_mm", 5, "mm", "length"),
+}
+
 
 @register_effect
-class Geometry(Effect):
-    """Constant errors of each joint's MDH ``alpha`` (rad), ``a`` (mm) and ``d`` (mm).
+class Geometry(DroppableTerm, Effect):
+    """Constant errors of each joint's MDH ``alpha`` (rad), ``a`` (mm) and ``d`` (mm; the
+    fixed ``theta`` (rad) of a prismatic joint, whose ``d`` is its variable).
 
-    The joint-angle offset (``theta``) is not here: it is the zeroth-order term ``z0`` of the
-    Chebyshev effect (paper eq. 4). Parameter names: ``mdh.j<i>.d_alpha_rad``,
-    ``mdh.j<i>.d_a_mm``, ``mdh.j<i>.d_d_mm``.
+    The joint-variable offset is not here: it is the zeroth-order term ``z0`` of the
+    Chebyshev effect (paper eq. 4). ``full=True`` adds Hayati's ``d_beta`` (rad) and
+    ``d_b`` (mm): with ``z0`` the six are a complete small motion of each joint's placement
+    (what URDF robots with parallel axes need). ``drop`` leaves named parameters out.
+    Parameter names: ``mdh.j<i>.d_alpha_rad``, ``mdh.j<i>.d_a_mm``, ``mdh.j<i>.d_d_mm`` (or
+    ``d_theta_rad``), ``mdh.j<i>.d_beta_rad``, ``mdh.j<i>.d_b_mm``.
     """
 
     name = "mdh"
@@ -24,33 +38,37 @@ class Geometry(Effect):
         "tilted (d_alpha) or displaced (d_a, d_d) from its drawing."
     )
 
-    def __init__(self, joints=None):
+    def __init__(self, joints=None, full=False, drop=None):
         self.joints = joints
+        self.full = full
+        self.drop = drop
 
-    def _joints(self, robot) -> list[int]:
-        return joint_list(self.joints, robot.k)
-
-    def parameters(self, robot):
+    def _layout(self, robot) -> list[tuple[int, str, int, str, str]]:
+        """(0-based joint, local name, column, unit, group) of every parameter, before drop."""
+        if not isinstance(self.full, bool):
+            raise ValueError(f"full must be true or false, got {self.full!r}")
         out = []
-        for j in self._joints(robot):
-            out += [
-                Param(f"j{j}.d_alpha_rad", "rad", group="alpha"),
-                Param(f"j{j}.d_a_mm", "mm", group="length"),
-                Param(f"j{j}.d_d_mm", "mm", group="length"),
-            ]
+        for j in joint_list(self.joints, robot.k):
+            z = "z_prismatic" if robot.joint_types[j - 1] == "prismatic" else "z_revolute"
+            keys = ["alpha", "a", z] + (["beta", "b"] if self.full else [])
+            for key in keys:
+                stem, col, unit, group = _PLACEMENT[key]
+                out.append((j - 1, f"j{j}.{stem}", col, unit, group))
         return out
 
-    def _columns(self, robot):
-        js = np.array(self._joints(robot)) - 1
-        cols = np.array([0, 1, 3])
-        return np.repeat(js, 3), np.tile(cols, js.size)
+    def _parameters_all(self, robot):
+        return [Param(name, unit, group=group) for _, name, _, unit, group in self._layout(robot)]
 
-    def mdh_offsets(self, robot, data, p):
-        off = np.zeros((1, robot.k, 4))
+    def _columns(self, robot):
+        lay = self._layout(robot)
+        return np.array([r[0] for r in lay], dtype=int), np.array([r[2] for r in lay], dtype=int)
+
+    def _offsets_all(self, robot, data, p):
+        off = np.zeros((1, robot.k, 6))
         jj, cc = self._columns(robot)
         off[0, jj, cc] = p
         return off
 
-    def pose_jacobian(self, robot, data, p, J_mdh):
+    def _jacobian_all(self, robot, data, p, J_mdh):
         jj, cc = self._columns(robot)
         return J_mdh[:, :, jj, cc]

@@ -17,7 +17,9 @@ class Harmonic(JointAngleTerm, Effect):
     """``dth_j = sum_h [a_jh sin(h q_j) + b_jh cos(h q_j)]`` in the commanded angle q_j.
 
     ``harmonics`` are cycles per joint revolution (positive numbers, not necessarily
-    integers: a gear stage with ratio 1:N gives h = N; an eccentric encoder h = 1).
+    integers: a gear stage with ratio 1:N gives h = N; an eccentric encoder h = 1). For a
+    prismatic joint (q in mm) they are cycles per 2*pi mm: a lead screw of pitch P mm has
+    h = 2*pi / P.
     Every listed joint gets every listed harmonic. Names: ``harmonic.j<j>.h<h>_sin_rad``,
     ``harmonic.j<j>.h<h>_cos_rad``. Low harmonics over a limited joint range look like the
     Chebyshev term of the joint's own angle, which absorbs them (the lab reports that).
@@ -50,7 +52,8 @@ class Harmonic(JointAngleTerm, Effect):
         for j in joint_list(self.joints, robot.k):
             for h in self._h():
                 for f in ("sin", "cos"):
-                    out.append(Param(f"j{j}.h{fmt_num(h)}_{f}_rad", "rad", group="theta",
+                    u = robot.joint_unit(j)
+                    out.append(Param(f"j{j}.h{fmt_num(h)}_{f}_{u}", u, group="theta",
                                      description=f"{f} of {h:g} x angle of joint {j}"))
         return out
 
@@ -59,8 +62,6 @@ class Harmonic(JointAngleTerm, Effect):
         hq = data.q_rad[:, js, None] * self._h()[None, None, :]  # (n, m, H)
         B = np.stack([np.sin(hq), np.cos(hq)], axis=-1)  # (n, m, H, 2)
         return js, B.reshape(data.n, js.size, -1)
-
-
 
     @classmethod
     def candidates(cls, robot, data):

@@ -98,7 +98,7 @@ class Lookup(JointAngleTerm, Effect):
         return len(as_tuple(self.knots)) if self.knots is not None else self.n_knots
 
     def parameters(self, robot):
-        return [Param(f"j{j}.k{i}_rad", "rad", group="theta",
+        return [Param(f"j{j}.k{i}_{robot.joint_unit(j)}", robot.joint_unit(j), group="theta",
                       description=f"joint {j} error at knot {i} of {variable_words(self.variable)}")
                 for j in self._check(robot) for i in range(self._n())]
 
@@ -120,8 +120,6 @@ class Lookup(JointAngleTerm, Effect):
         if B.shape[1] != self._n():  # unbound table whose data-quantiles collapsed
             B = np.pad(B, ((0, 0), (0, self._n() - B.shape[1])))
         return js, np.broadcast_to(B[:, None, :], (data.n, js.size, B.shape[1]))
-
-
 
     @classmethod
     def candidates(cls, robot, data):

@@ -46,10 +46,11 @@ class Payload(JointAngleTerm, Effect):
     def parameters(self, robot):
         out = []
         for i in self._check(robot):
-            out.append(Param(f"j{i}.z0_rad_per_kg", "rad/kg", group="theta", load_dependent=True))
+            u = robot.joint_unit(i)
+            out.append(Param(f"j{i}.z0_{u}_per_kg", f"{u}/kg", group="theta", load_dependent=True))
             for j in range(1, robot.k + 1):
                 for o in range(1, self.order + 1):
-                    out.append(Param(f"j{i}.q{j}_T{o}_rad_per_kg", "rad/kg", group="theta",
+                    out.append(Param(f"j{i}.q{j}_T{o}_{u}_per_kg", f"{u}/kg", group="theta",
                                      load_dependent=True))
         return out
 
@@ -66,8 +67,6 @@ class Payload(JointAngleTerm, Effect):
         B = chebyshev_basis(x, self.order).reshape(data.n, -1)
         B = np.hstack([np.ones((data.n, 1)), B]) * (data.load_kg - ref)[:, None]
         return js, np.broadcast_to(B[:, None, :], (data.n, js.size, B.shape[1]))
-
-
 
     @classmethod
     def candidates(cls, robot, data):
