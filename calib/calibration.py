@@ -9,7 +9,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -19,18 +19,34 @@ from .effects.registry import parse_effects
 from .errors import IdentifiabilityError, InputError
 from .fileio import atomic_write_json, read_json
 from .identify import Identifiability, Iteration, Problem, get_method
+from .identify.reduce import Gauge, reduce_model
 from .model import Model
 
 MODEL_FORMAT = "elastocal-model"
 MODEL_VERSION = 1
 
 
-def build_model(robot, effects=None, order: int | None = 2, chebyshev: bool = True) -> Model:
+#: rigid geometry levels of ``build_model(geometry=...)`` (``elastocal calibrate --geometry``)
+GEOMETRY_LEVELS = ("registration", "offsets", "full")
+
+
+def build_model(robot, effects=None, order: int | None = 2, chebyshev: bool = True,
+                geometry: str | None = None, data=None) -> Model:
     """The paper's model (geometry + Chebyshev of ``order``) plus extra ``effects``.
 
     ``effects`` may be an Effect, a list, or a spec string; a ``chebyshev`` spec among them
     replaces the default Chebyshev term. ``chebyshev=False`` leaves it out.
+
+    ``geometry`` chooses the rigid part instead of the paper's ``d_alpha, d_a, d_d`` per
+    joint: ``"registration"`` (the nominal geometry), ``"offsets"`` (joint zero offsets
+    only) or ``"full"`` (every placement error, Hayati's included; see
+    :class:`~calib.effects.Geometry`); with ``offsets``/``full`` and no Chebyshev term the
+    offsets come from an order-0 Chebyshev term. When ``data`` has point rows, the
+    ``registration`` of the measuring frame and the ``tool-points`` are added.
     """
+    from .effects import Geometry, Registration, ToolPoints
+    from .effects.point_frames import point_ids
+
     if effects is None:
         extra: list[Effect] = []
     elif isinstance(effects, str):
@@ -39,11 +55,23 @@ def build_model(robot, effects=None, order: int | None = 2, chebyshev: bool = Tr
         extra = [effects]
     else:
         extra = list(effects)
+    if geometry is not None and geometry not in GEOMETRY_LEVELS:
+        raise InputError(f"geometry must be one of {', '.join(GEOMETRY_LEVELS)}, got {geometry!r}")
     terms = []
-    if chebyshev and not any(e.name == "chebyshev" for e in extra):
-        terms.append(Chebyshev(order=2 if order is None else int(order)))
+    if not any(e.name == "chebyshev" for e in extra):
+        if chebyshev:
+            terms.append(Chebyshev(order=2 if order is None else int(order)))
+        elif geometry in ("offsets", "full"):
+            terms.append(Chebyshev(order=0))
+    terms += extra
+    if data is not None and np.any(data.is_point):
+        names = {e.name for e in extra}
+        terms += [] if "registration" in names else [Registration()]
+        terms += [] if "tool-points" in names else [ToolPoints(points=point_ids(data))]
+    geom = {None: None, "registration": Geometry(fixed=True), "offsets": Geometry(fixed=True),
+            "full": Geometry(full=True)}[geometry]
     try:
-        return Model(robot, terms + extra)
+        return Model(robot, terms, geometry=geom)
     except ValueError as e:
         raise InputError(f"effects: {e}") from e
 
@@ -180,6 +208,7 @@ class Calibration:
                     std=std,
                     noise_scale=float(idd["noise_scale"]),
                     std_from=idd["std_from"],
+                    gauge=Gauge.from_dict(idd.get("gauge")).dropped,
                 )
             history = tuple(
                 Iteration(**{**h, "weights": tuple(h.get("weights", ()))})
@@ -229,6 +258,7 @@ def calibrate(
     noise_known: bool = False,
     x0: np.ndarray | None = None,
     require_full_rank: bool = True,
+    reduce: bool = False,
     **method_options,
 ) -> Calibration:
     """Identify the elasto-geometric model of ``robot`` from a pose table.
@@ -245,6 +275,8 @@ def calibrate(
         calib.identify.problem); per-row table columns take precedence
     noise_known : take the sigmas as true in the parameter standard deviations
     require_full_rank : raise IdentifiabilityError when the data cannot determine the model
+    reduce : first leave out the parameters the data cannot separate (the gauge of point
+        measurements; :mod:`calib.identify.reduce`); the report names them
     method_options : passed to the method (for example ``max_iter``)
     """
     if poses.k != robot.k:
@@ -252,7 +284,10 @@ def calibrate(
             f"table has {poses.k} joints but the robot has {robot.k}", path=poses.source
         )
     if model is None:
-        model = build_model(robot, effects, order=order, chebyshev=chebyshev)
+        model = build_model(robot, effects, order=order, chebyshev=chebyshev, data=poses)
+    gauge = Gauge()
+    if reduce:
+        model, gauge = reduce_model(model, poses, sigma_pos_mm, sigma_rot_rad)
     model = model.bind(poses)
     problem = Problem(model, poses, sigma_pos_mm, sigma_rot_rad)
     solver = get_method(method)
@@ -272,7 +307,7 @@ def calibrate(
     res = solver(problem, x_start, **method_options)
     if not np.all(np.isfinite(res.params)):
         raise IdentifiabilityError(f"method '{method}' diverged (non-finite parameters)")
-    ident = _identifiability(problem, res.params, noise_known)
+    ident = replace(_identifiability(problem, res.params, noise_known), gauge=gauge.dropped)
     after = problem.summary(res.params)
     return Calibration(
         model=model,
@@ -291,7 +326,8 @@ def calibrate(
         first_step=res.first_step,
         settings={
             "data_source": poses.source,
-            "n_configurations": poses.n,
+            "n_configurations": poses.n_configurations,
+            "n_rows": poses.n,
             "loads_kg": sorted(set(np.round(poses.load_kg, 9).tolist())),
             "order": order,
             "effects": [e.spec() for e in model.effects],

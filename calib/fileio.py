@@ -109,3 +109,16 @@ def atomic_directory(path):
         shutil.rmtree(old, ignore_errors=True)
     else:
         os.replace(tmp, path)
+
+
+def parse_float(text: str, path, row: int, column: str) -> float:
+    """A finite number from a table cell; InputError naming file, row and column if not."""
+    import math
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise InputError(f"'{text}' is not a number", path=path, row=row, column=column) from None
+    if not math.isfinite(v):
+        raise InputError(f"value is {text} (must be finite)", path=path, row=row, column=column)
+    return v

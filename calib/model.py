@@ -222,10 +222,13 @@ class Model:
         return self.predict_with_jacobian(p, data)[1]
 
     def residuals(self, p: np.ndarray, data) -> np.ndarray:
-        """Pose errors (n, 6) ``[mm, mm, mm, rad, rad, rad]`` of measured vs predicted."""
+        """Pose errors (n, 6) ``[mm, mm, mm, rad, rad, rad]`` of measured vs predicted
+        (a point row's rotation part is zero: it is not measured)."""
         if not data.has_poses:
             raise InputError("table has no measured poses", path=data.source)
-        return se3.pose_error(self.predict(p, data), data.T_0_K)
+        err = se3.pose_error(self.predict(p, data), data.T_0_K)
+        err[data.is_point, 3:] = 0.0
+        return err
 
     def residuals_and_jacobian(self, p: np.ndarray, data) -> tuple[np.ndarray, np.ndarray]:
         """Pose errors (n, 6) and their exact derivative (n, 6, P) w.r.t. ``p``."""
@@ -233,7 +236,11 @@ class Model:
             raise InputError("table has no measured poses", path=data.source)
         T, J = self.predict_with_jacobian(p, data)
         err = se3.pose_error(T, data.T_0_K)
-        return err, se3.pose_error_jacobian_correction(err, J)
+        dE = se3.pose_error_jacobian_correction(err, J)
+        points = data.is_point
+        err[points, 3:] = 0.0
+        dE[points, 3:] = 0.0
+        return err, dE
 
     # -- description ------------------------------------------------------------------
     def describe(self) -> str:

@@ -44,6 +44,12 @@ class PoseTable:
     T_0_K : ndarray (n, 4, 4) or None, measured pose of the measured frame (mm)
     sigma_pos_mm, sigma_rot_rad : ndarray (n,) or None, per-row measurement 1-sigma
     source : str, where the table came from (for messages)
+    point : tuple of str (n,) or None: for a point table (:mod:`calib.pointtable`) the id
+        of the tool point each row measures ("" for a pose row). A point row's ``T_0_K``
+        holds the measured point (translation, in the measuring frame) and no rotation; its
+        rotation error is not observed. Rows of one configuration share ``seq``.
+
+    ``q_rad`` holds rad for revolute joints and mm for prismatic ones.
     """
 
     config: tuple[str, ...]
@@ -56,6 +62,7 @@ class PoseTable:
     sigma_rot_rad: np.ndarray | None = None
     source: str = "<memory>"
     extra: dict = field(default_factory=dict)
+    point: tuple[str, ...] | None = None
 
     def __post_init__(self):
         q = np.atleast_2d(np.asarray(self.q_rad, dtype=float))
@@ -73,6 +80,10 @@ class PoseTable:
             object.__setattr__(self, "T_0_K", np.asarray(self.T_0_K, float).reshape(n, 4, 4))
         if len(self.config) != n:
             raise ValueError(f"{len(self.config)} config ids for {n} rows")
+        if self.point is not None:
+            object.__setattr__(self, "point", tuple(str(c) for c in self.point))
+            if len(self.point) != n:
+                raise ValueError(f"{len(self.point)} point ids for {n} rows")
 
     @property
     def n(self) -> int:
@@ -88,18 +99,43 @@ class PoseTable:
     def has_poses(self) -> bool:
         return self.T_0_K is not None
 
-    def approach_direction(self) -> np.ndarray:
-        """Approach direction ``sign(q_j - q_j,previous)`` per row and joint, (n, k) in {-1,0,1}.
+    @property
+    def is_point(self) -> np.ndarray:
+        """Boolean (n,): rows that measure a tool point (position only)."""
+        if self.point is None:
+            return np.zeros(self.n, dtype=bool)
+        return np.array([p != "" for p in self.point])
 
-        Rows are visited in ``seq`` order, the first from the all-zero home pose.
-        """
+    @property
+    def observed(self) -> np.ndarray:
+        """Boolean (n, 6): which pose-error components each row measures."""
+        obs = np.ones((self.n, 6), dtype=bool)
+        obs[self.is_point, 3:] = False
+        return obs
+
+    @property
+    def n_configurations(self) -> int:
+        """Number of distinct configurations (rows that share ``seq`` are one)."""
+        return int(np.unique(self.seq).size)
+
+    def previous_commands(self) -> np.ndarray:
+        """Commands (n, k) of the configuration visited before each row's: rows are visited
+        in ``seq`` order (rows sharing a ``seq`` are one configuration), the first from the
+        all-zero home pose."""
         order = np.argsort(self.seq, kind="stable")
-        q = self.q_rad[order]
-        prev = np.vstack([np.zeros((1, self.k)), q[:-1]])
-        s = np.sign(q - prev)
-        out = np.empty_like(s)
-        out[order] = s
+        s = self.seq[order]
+        first = np.r_[True, s[1:] != s[:-1]]
+        group = np.cumsum(first) - 1
+        q_group = self.q_rad[order][first]
+        prev_group = np.vstack([np.zeros((1, self.k)), q_group[:-1]])
+        out = np.empty_like(self.q_rad)
+        out[order] = prev_group[group]
         return out
+
+    def approach_direction(self) -> np.ndarray:
+        """Approach direction ``sign(q_j - q_j,previous)`` per row and joint, (n, k) in {-1,0,1}
+        (see :meth:`previous_commands`)."""
+        return np.sign(self.q_rad - self.previous_commands())
 
     def subset(self, index) -> PoseTable:
         """Rows selected by a boolean mask or integer index array."""
@@ -119,6 +155,7 @@ class PoseTable:
             sigma_pos_mm=pick(self.sigma_pos_mm),
             sigma_rot_rad=pick(self.sigma_rot_rad),
             extra={key: np.asarray(v)[idx] for key, v in self.extra.items()},
+            point=None if self.point is None else tuple(self.point[i] for i in idx),
         )
 
     def with_poses(self, T_0_K: np.ndarray | None) -> PoseTable:

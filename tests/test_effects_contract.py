@@ -93,16 +93,48 @@ DATA = _table(ROBOT, 48, 1)
 OTHER = _table(ROBOT, 30, 2)
 TRUTH = random_truth(ROBOT, np.random.default_rng(3))
 POSES = TRUTH.pose_table(DATA, 0.01, 2e-5, np.random.default_rng(4))
+#: the measuring frame of the point tables and three tool points on the flange (mm)
+T_MEAS_BASE = se3.make_T(se3.exp_so3([0.3, -0.2, 2.0]), [900.0, -400.0, 150.0])
+TOOL_MM = {"1": [60.0, 0.0, 20.0], "2": [0.0, 55.0, 30.0], "B": [-40.0, -40.0, 45.0]}
+
+
+def _points(table, poses=None):
+    """A point table: every configuration of ``table`` measured at the three tool points
+    (exactly at the true poses when ``poses`` is given)."""
+    idx = np.repeat(np.arange(table.n), len(TOOL_MM))
+    rows = table.subset(idx)
+    ids = tuple(list(TOOL_MM) * table.n)
+    T = None
+    if poses is not None:
+        t = np.array([TOOL_MM[i] + [1.0] for i in ids])
+        y = np.einsum("ij,njk,nk->ni", T_MEAS_BASE, poses.T_0_K[idx], t)[:, :3]
+        T = se3.make_T(None, y)
+    return PoseTable(config=rows.config, seq=rows.seq, q_rad=rows.q_rad, load_kg=rows.load_kg,
+                     time_s=rows.time_s, T_0_K=T, extra=rows.extra, point=ids)
+
+
+POINT_POSES = _points(DATA, POSES)
+POINT_DATA = POINT_POSES
+POINT_OTHER = _points(OTHER, TRUTH.pose_table(OTHER, 0.0, 0.0, np.random.default_rng(5)))
+
+
+def _data(cls):
+    """(training data, other data, measured data) the effect class is tested on."""
+    if "point" in cls.needs:
+        return POINT_DATA, POINT_OTHER, POINT_POSES
+    return DATA, OTHER, POSES
 
 
 def instances(cls) -> list[Effect]:
     """Up to two examples of an effect class: from its lab candidates, else its defaults."""
+    data = _data(cls)[0]
     try:
-        cands = cls.candidates(ROBOT, DATA)
+        cands = cls.candidates(ROBOT, data)
     except Exception as e:  # a broken hook is a contract failure, shown by the test
         pytest.fail(f"{cls.__name__}.candidates raised {e!r}")
     if not cands:
-        cands = [cls()]
+        # tool points need their ids before the model's parameter layout is built
+        cands = [cls(points=tuple(TOOL_MM))] if cls.name == "tool-points" else [cls()]
     return [cands[0]] if len(cands) == 1 else [cands[0], cands[-1]]
 
 
@@ -126,7 +158,7 @@ def _model_with(effect, robot=ROBOT):
 
 def _bound(cls, i):
     e = instances(cls)[i]
-    return e, e.bind(ROBOT, DATA)
+    return e, e.bind(ROBOT, _data(cls)[0])
 
 
 def _fd_jacobian(model, p, data, h):
@@ -155,7 +187,7 @@ def test_names_units_explanation(cls, i):
     e, b = _bound(cls, i)
     assert cls.name and available_effects()[cls.name] is cls
     assert cls.explanation.strip().endswith(".") and len(cls.explanation) > 30
-    assert set(cls.needs) <= {"seq", "time_s", "load_kg"}
+    assert set(cls.needs) <= {"seq", "time_s", "load_kg", "point"}
     m = _model_with(b)
     names = m.param_names
     assert len(names) == len(set(names))
@@ -183,11 +215,12 @@ def test_spec_round_trip(cls, i):
 @pytest.mark.parametrize("cls,i", CASES)
 def test_bind_idempotent_and_fixed(cls, i):
     e, b = _bound(cls, i)
-    assert b.bind(ROBOT, DATA) == b
-    assert b.bind(ROBOT, OTHER) == b, "a bound effect must keep its training settings"
-    assert e.bind(ROBOT, DATA) == b, "bind must not depend on earlier calls"
-    m = _model_with(e)
-    assert m.bind(DATA).param_names == m.param_names
+    data, other, _ = _data(cls)
+    assert b.bind(ROBOT, data) == b
+    assert b.bind(ROBOT, other) == b, "a bound effect must keep its training settings"
+    assert e.bind(ROBOT, data) == b, "bind must not depend on earlier calls"
+    m = _model_with(b)
+    assert m.bind(data).param_names == m.param_names
 
 
 @pytest.mark.parametrize("cls,i", CASES)
@@ -195,6 +228,8 @@ def test_neutral_at_zero(cls, i):
     _, b = _bound(cls, i)
     if b.name in ("mdh", "chebyshev"):
         pytest.skip("always part of the model")
+    if b.name in ("registration", "tool-points"):
+        pytest.skip("measurement frames: not neutral at zero (they start at their bound value)")
     base = Model(ROBOT, [Chebyshev(order=1)])
     rng = np.random.default_rng(5)
     p0 = rng.normal(scale=1e-3, size=base.n_params)
@@ -209,15 +244,16 @@ def test_jacobian_matches_finite_differences(cls, i):
     # put a marker error behind the effect so that its twists pass through another map,
     # and a marker error before it so that its own map transforms upstream twists
     terms = _base(b) + ([b] if b.name == "marker" else [b, Marker()])
+    data = _data(cls)[0]
     if b.name == "mdh":
         m = Model(ROBOT, [Chebyshev(order=1), Marker()], geometry=b)
     else:
-        m = Model(ROBOT, terms).bind(DATA)
+        m = Model(ROBOT, terms).bind(data)
     rng = np.random.default_rng(6)
     h = _step_sizes(m)
     p = rng.normal(size=m.n_params) * h * 30  # a point away from zero
-    J = m.twist_jacobian(p, DATA)
-    Jfd = _fd_jacobian(m, p, DATA, h)
+    J = m.twist_jacobian(p, data)
+    Jfd = _fd_jacobian(m, p, data, h)
     scale = np.maximum(np.abs(Jfd).max(axis=(0, 1)), 1e-12)
     err = np.abs(J - Jfd).max(axis=(0, 1)) / scale
     worst = int(np.argmax(err))
@@ -243,22 +279,23 @@ def test_fitting_does_not_mutate_and_saves(cls, i, tmp_path):
     e = instances(cls)[i]
     if e.name == "mdh":
         pytest.skip("the geometry term is always present")
+    _, other, poses = _data(cls)
     before_e = _snapshot(e)
-    before_poses = copy.deepcopy(POSES)
+    before_poses = copy.deepcopy(poses)
     model = _model_with(e)
     terms_before = [_snapshot(t) for t in model.terms]
-    cal = calibrate(ROBOT, POSES, model=model, require_full_rank=False, max_iter=8)
+    cal = calibrate(ROBOT, poses, model=model, require_full_rank=False, max_iter=8)
     assert _equal(_snapshot(e), before_e), "fitting changed the caller's effect"
     assert all(_equal(_snapshot(t), s) for t, s in zip(model.terms, terms_before))
     for f in ("q_rad", "seq", "load_kg", "time_s", "T_0_K"):
-        np.testing.assert_array_equal(getattr(POSES, f), getattr(before_poses, f))
+        np.testing.assert_array_equal(getattr(poses, f), getattr(before_poses, f))
     # model.json round trip: same effects, same parameters, same predictions
     path = tmp_path / "model.json"
     cal.save(path)
     back = Calibration.load(path)
     assert [t for t in back.model.terms] == [t for t in cal.model.terms]
     assert back.model.param_names == cal.model.param_names
-    np.testing.assert_allclose(back.predict(OTHER), cal.predict(OTHER), atol=1e-9)
+    np.testing.assert_allclose(back.predict(other), cal.predict(other), atol=1e-9)
 
 
 # -- plugins --------------------------------------------------------------------------------

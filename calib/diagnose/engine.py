@@ -303,13 +303,15 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
                          path=poses.source)
     data = _with_camera(poses, camera_T_c_0)
     model = model.bind(data)
-    need = int(np.ceil((model.n_params + 12) / 6 * n_folds / (n_folds - 1)))
+    per_row = data.observed.sum() / data.n  # 6 for poses, 3 for points
+    need = int(np.ceil((model.n_params + 12) / per_row * n_folds / (n_folds - 1)))
     if data.n < need:
         raise InputError(f"{data.n} configurations are too few to diagnose a model with "
                          f"{model.n_params} parameters by {n_folds}-fold cross-validation "
                          f"(at least {need} needed)", path=data.source)
+    rot_measured = bool(data.observed[:, 3:].any())
     known = (data.sigma_pos_mm is not None or sigma_pos_mm is not None) and (
-        data.sigma_rot_rad is not None or sigma_rot_rad is not None)
+        data.sigma_rot_rad is not None or sigma_rot_rad is not None or not rot_measured)
     sp = sigma_pos_mm if sigma_pos_mm is not None else (calobj.sigma_pos_mm if calobj else 0.05)
     sr = sigma_rot_rad if sigma_rot_rad is not None else (calobj.sigma_rot_rad if calobj else 1e-4)
     sigma = sigma_table(data, sp, sr)
@@ -319,7 +321,7 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
     if not known:
         for _ in range(2):
             lev = Projector(f.J).leverage().reshape(data.n, 6)
-            sp, sr = estimate_sigmas(f.err, lev)
+            sp, sr = estimate_sigmas(f.err, lev, data.observed, sr)
             sigma = sigma_table(data, sp, sr)
             f = fit(model, data, f.p, sigma, max_iter=4)
     timings["fit_s"] = time.perf_counter() - t_start
@@ -461,7 +463,7 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
         sigma_floor = sigma
     else:
         sp_f, sr_f = estimate_sigmas(sel.r_perp.reshape(data.n, 6) * sigma,
-                                     sel.leverage().reshape(data.n, 6))
+                                     sel.leverage().reshape(data.n, 6), data.observed, sr)
         sigma_floor = sigma_table(data, sp_f, sr_f)
     for s in suggestions:
         # held-out error and noise floor of the extended model as its own diagnosis will

@@ -13,14 +13,20 @@ from __future__ import annotations
 import numpy as np
 
 
-def estimate_sigmas(err: np.ndarray, leverage: np.ndarray) -> tuple[float, float]:
+def estimate_sigmas(err: np.ndarray, leverage: np.ndarray, observed=None,
+                    unobserved_rot_rad: float = 1e-4) -> tuple[float, float]:
     """1-sigma of each position (mm) and rotation (rad) component.
 
     ``err`` (n, 6) pose errors of the fit, ``leverage`` (n, 6) its hat-matrix diagonal in
-    the metric the fit used.
+    the metric the fit used; ``observed`` (n, 6) bool, the measured components (point rows
+    measure no rotation). Without any measured rotation the rotation sigma is
+    ``unobserved_rot_rad`` (it weighs nothing then).
     """
-    free = np.clip(1.0 - leverage, 1e-6, None)
+    obs = np.ones(err.shape, dtype=bool) if observed is None else np.asarray(observed, bool)
+    free = np.where(obs, np.clip(1.0 - leverage, 1e-6, None), 0.0)
     pos = float(np.sqrt(np.sum(err[:, :3] ** 2) / np.sum(free[:, :3])))
+    if not obs[:, 3:].any():
+        return pos, float(unobserved_rot_rad)
     rot = float(np.sqrt(np.sum(err[:, 3:] ** 2) / np.sum(free[:, 3:])))
     return pos, rot
 

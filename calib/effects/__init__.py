@@ -3,7 +3,8 @@
 Compose with ``+`` (``Chebyshev(order=2) + Backlash(joints=6)``), or parse specs
 (``parse_effects("chebyshev:order=1,backlash:joints=6")``). The library (one module per
 physical idea): harmonic, backlash, friction, coupling, compliance, payload, drift,
-camera-scale, handeye, marker, plus the empirical ``lookup`` table. Write your own by
+camera-scale, handeye, marker, plus the empirical ``lookup`` table; for point
+measurements the ``registration`` of the measuring frame and the ``tool-points``. Write your own by
 subclassing :class:`Effect` and decorating it with :func:`register_effect` (or publish it
 under the entry-point group ``elastocal.effects``); docs/model_lab.md has an example.
 """
@@ -22,6 +23,7 @@ from .harmonic import Harmonic
 from .lookup import Lookup
 from .marker import Marker
 from .payload import Payload
+from .registration import Registration
 from .registry import (
     available_effects,
     effect_from_dict,
@@ -32,6 +34,7 @@ from .registry import (
     parse_spec,
     register_effect,
 )
+from .tool_points import ToolPoints
 
 #: the physical effects of the model lab (names fixed by the project)
 LIBRARY = ("harmonic", "backlash", "friction", "coupling", "compliance", "payload", "drift",
@@ -55,6 +58,8 @@ __all__ = [
     "Marker",
     "Param",
     "Payload",
+    "Registration",
+    "ToolPoints",
     "available_effects",
     "chebyshev_basis",
     "effect_from_dict",

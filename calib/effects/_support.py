@@ -47,12 +47,7 @@ def approach_direction(data) -> np.ndarray:
 def previous_angles(data) -> np.ndarray:
     """Commanded angles (n, k) rad of the configuration visited before each row (``seq``
     order; the all-zero home pose before the first)."""
-    order = np.argsort(data.seq, kind="stable")
-    q = data.q_rad[order]
-    prev = np.vstack([np.zeros((1, data.k)), q[:-1]])
-    out = np.empty_like(prev)
-    out[order] = prev
-    return out
+    return data.previous_commands()
 
 
 def theta_columns(J_mdh: np.ndarray, joints_idx, basis: np.ndarray) -> np.ndarray:

@@ -60,7 +60,8 @@ class Effect:
     name: ClassVar[str] = ""
     #: one sentence a robot engineer understands
     explanation: ClassVar[str] = ""
-    #: data it needs besides joint angles: any of ``"seq"``, ``"time_s"``, ``"load_kg"``
+    #: data it needs besides joint angles: any of ``"seq"``, ``"time_s"``, ``"load_kg"``,
+    #: ``"point"`` (point rows of a point table)
     needs: ClassVar[tuple[str, ...]] = ()
     #: whether ``mdh_offsets`` is linear in the parameters (enables shortcuts)
     linear: ClassVar[bool] = True

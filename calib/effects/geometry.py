@@ -27,7 +27,8 @@ class Geometry(DroppableTerm, Effect):
     The joint-variable offset is not here: it is the zeroth-order term ``z0`` of the
     Chebyshev effect (paper eq. 4). ``full=True`` adds Hayati's ``d_beta`` (rad) and
     ``d_b`` (mm): with ``z0`` the six are a complete small motion of each joint's placement
-    (what URDF robots with parallel axes need). ``drop`` leaves named parameters out.
+    (what URDF robots with parallel axes need). ``drop`` leaves named parameters out;
+    ``fixed=True`` keeps the nominal geometry (no parameters).
     Parameter names: ``mdh.j<i>.d_alpha_rad``, ``mdh.j<i>.d_a_mm``, ``mdh.j<i>.d_d_mm`` (or
     ``d_theta_rad``), ``mdh.j<i>.d_beta_rad``, ``mdh.j<i>.d_b_mm``.
     """
@@ -38,16 +39,20 @@ class Geometry(DroppableTerm, Effect):
         "tilted (d_alpha) or displaced (d_a, d_d) from its drawing."
     )
 
-    def __init__(self, joints=None, full=False, drop=None):
+    def __init__(self, joints=None, full=False, drop=None, fixed=False):
         self.joints = joints
         self.full = full
         self.drop = drop
+        self.fixed = fixed
 
     def _layout(self, robot) -> list[tuple[int, str, int, str, str]]:
         """(0-based joint, local name, column, unit, group) of every parameter, before drop."""
-        if not isinstance(self.full, bool):
-            raise ValueError(f"full must be true or false, got {self.full!r}")
+        for key in ("full", "fixed"):
+            if not isinstance(getattr(self, key), bool):
+                raise ValueError(f"{key} must be true or false, got {getattr(self, key)!r}")
         out = []
+        if self.fixed:
+            return out
         for j in joint_list(self.joints, robot.k):
             z = "z_prismatic" if robot.joint_types[j - 1] == "prismatic" else "z_revolute"
             keys = ["alpha", "a", z] + (["beta", "b"] if self.full else [])

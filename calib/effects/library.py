@@ -14,4 +14,6 @@ from . import (  # noqa: F401
     lookup,
     marker,
     payload,
+    registration,
+    tool_points,
 )

@@ -36,6 +36,8 @@ class Identifiability:
     std : 1-sigma of every parameter (units of the parameter); inf where not identifiable
     noise_scale : sqrt(chi^2 / dof) with the assumed sigmas (1 = noise as assumed)
     std_from : "residual" (sigmas scaled by noise_scale) or "given noise"
+    gauge : parameters left out before the fit because the data cannot separate them from
+        the kept ones, with what absorbs each (:class:`calib.identify.reduce.Gauge` items)
     """
 
     rank: int
@@ -47,6 +49,7 @@ class Identifiability:
     noise_scale: float
     std_from: str
     covariance_factor: tuple | None = field(default=None, repr=False, compare=False)
+    gauge: tuple = ()
 
     @property
     def full_rank(self) -> bool:
@@ -68,6 +71,8 @@ class Identifiability:
                 for s, terms in self.combinations
             ],
             "std": dict(zip(names, self.std.tolist())),
+            "gauge": [{"parameter": name, "absorbed_by": [[c, n] for c, n in terms]}
+                      for name, terms in self.gauge],
         }
 
     def describe(self, max_combinations: int = 5) -> str:
@@ -85,6 +90,13 @@ class Identifiability:
             )
         if len(self.combinations) > max_combinations:
             lines.append(f"  ... and {len(self.combinations) - max_combinations} more")
+        if self.gauge:
+            lines.append(f"gauge: {len(self.gauge)} parameter(s) left out, the data cannot "
+                         "separate them from the kept ones (they stay at zero):")
+            for name, terms in self.gauge:
+                combo = " ".join(f"{c:+.3g}*{n}" for c, n in terms[:3])
+                lines.append(f"  {name}: absorbed by {combo}" if terms else
+                             f"  {name}: does not act on these measurements")
         return "\n".join(lines)
 
 
@@ -110,7 +122,7 @@ def analyse_linearisation(lin, names, noise_known: bool = False, problem=None, p
     equations, optionally chunk-assembled). Well-conditioned problems are analysed from
     the normal equations; ill-conditioned ones from an SVD of the Jacobian (or of its QR
     factor, recomputed through ``problem`` at ``p`` when the Jacobian was not kept)."""
-    m = lin.r.size
+    m = problem.n_obs if problem is not None else lin.r.size  # measured components only
     dec = decomposition or decompose(lin, RANK_RTOL, problem=problem, p=p)
     D, s = dec.D, dec.s
     P = D.size

@@ -3,6 +3,8 @@
 Residuals are the pose errors ``[R^T dp (mm), log R (rad)]`` of all configurations, divided
 by their measurement 1-sigma (per row when the table has ``sigma_pos_mm`` /
 ``sigma_rot_rad`` columns, else the problem's defaults), stacked to a vector of length 6n.
+Rows of a point table measure a position only: their rotation components are zero (and
+carry no information); ``n_obs`` counts the measured components.
 """
 
 from __future__ import annotations
@@ -62,13 +64,15 @@ class Problem:
         rot = data.sigma_rot_rad if data.sigma_rot_rad is not None else np.full(data.n, sr)
         self.sigma = np.column_stack([pos, pos, pos, rot, rot, rot])  # (n, 6)
         self.sigma_pos_mm, self.sigma_rot_rad = sp, sr
-        self.n_obs = 6 * data.n
+        self.observed = data.observed
+        self.n_obs = int(self.observed.sum())
         self.n_params = model.n_params
         if self.n_obs < self.n_params:
-            need = -(-self.n_params // 6)
+            per_row = self.n_obs / max(data.n, 1)
+            need = int(np.ceil(self.n_params / per_row))
             raise IdentifiabilityError(
-                f"{data.source}: {data.n} configurations give {self.n_obs} equations for "
-                f"{self.n_params} parameters; at least {need} configurations are needed "
+                f"{data.source}: {data.n} rows give {self.n_obs} equations for "
+                f"{self.n_params} parameters; at least {need} rows are needed "
                 f"(more than {2 * need} for a useful accuracy)"
             )
         self.groups = np.array([p.group for p in model.params])
@@ -100,7 +104,7 @@ class Problem:
             T, J = self.model.predict_with_jacobian(p, self.data)
             err = se3.pose_error(T, self.data.T_0_K)
         r = (err / self.sigma).ravel()
-        J = (J / self.sigma[:, :, None]).reshape(self.n_obs, self.n_params)
+        J = (J / self.sigma[:, :, None]).reshape(6 * self.data.n, self.n_params)
         return r, J
 
     @property
@@ -176,12 +180,14 @@ class Problem:
         return self._stats(self.errors(p))
 
     def _stats(self, e) -> dict:
+        """RMS, median and max position error (mm) over all rows, RMS rotation error over
+        the rows that measure rotation (0 when none do), whitened cost."""
         pos = np.linalg.norm(e[:, :3], axis=1)
-        rot = np.linalg.norm(e[:, 3:], axis=1)
+        rot = np.linalg.norm(e[self.observed[:, 3], 3:], axis=1)
         return {
             "pos_rms_mm": float(np.sqrt(np.mean(pos**2))),
             "pos_median_mm": float(np.median(pos)),
             "pos_max_mm": float(pos.max()),
-            "rot_rms_rad": float(np.sqrt(np.mean(rot**2))),
+            "rot_rms_rad": float(np.sqrt(np.mean(rot**2))) if rot.size else 0.0,
             "cost": float(0.5 * np.sum((e / self.sigma) ** 2)),
         }
