@@ -46,6 +46,17 @@ def _as_effects(effects) -> list[Effect]:
     return list(EffectSum(effects))
 
 
+def _point_errors(T: np.ndarray, data) -> np.ndarray:
+    """Pose errors (n, 6) of predictions ``T``: frame-K pose errors for pose rows,
+    ``[y - y_pred (measuring frame), 0, 0, 0]`` for point rows."""
+    err = se3.pose_error(T, data.T_0_K)
+    points = data.is_point
+    if np.any(points):
+        err[points, :3] = data.T_0_K[points, :3, 3] - T[points, :3, 3]
+        err[points, 3:] = 0.0
+    return err
+
+
 class Model:
     """Nominal robot + MDH geometry errors + effects (default: paper's order-2 Chebyshev).
 
@@ -222,24 +233,27 @@ class Model:
         return self.predict_with_jacobian(p, data)[1]
 
     def residuals(self, p: np.ndarray, data) -> np.ndarray:
-        """Pose errors (n, 6) ``[mm, mm, mm, rad, rad, rad]`` of measured vs predicted
-        (a point row's rotation part is zero: it is not measured)."""
+        """Pose errors (n, 6) ``[mm, mm, mm, rad, rad, rad]`` of measured vs predicted.
+
+        A point row's error is ``y_measured - y_predicted`` in the measuring frame (mm) with
+        a zero rotation part (not measured): unlike the pose error in frame K, it does not
+        turn when the predicted hand turns about the point.
+        """
         if not data.has_poses:
             raise InputError("table has no measured poses", path=data.source)
-        err = se3.pose_error(self.predict(p, data), data.T_0_K)
-        err[data.is_point, 3:] = 0.0
-        return err
+        return _point_errors(self.predict(p, data), data)
 
     def residuals_and_jacobian(self, p: np.ndarray, data) -> tuple[np.ndarray, np.ndarray]:
         """Pose errors (n, 6) and their exact derivative (n, 6, P) w.r.t. ``p``."""
         if not data.has_poses:
             raise InputError("table has no measured poses", path=data.source)
         T, J = self.predict_with_jacobian(p, data)
-        err = se3.pose_error(T, data.T_0_K)
+        err = _point_errors(T, data)
         dE = se3.pose_error_jacobian_correction(err, J)
         points = data.is_point
-        err[points, 3:] = 0.0
-        dE[points, 3:] = 0.0
+        if np.any(points):
+            dE[points, :3] = -np.einsum("nij,njp->nip", T[points, :3, :3], J[points, :3])
+            dE[points, 3:] = 0.0
         return err, dE
 
     # -- description ------------------------------------------------------------------
