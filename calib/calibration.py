@@ -18,16 +18,13 @@ from .effects import Chebyshev, Effect
 from .effects.registry import parse_effects
 from .errors import IdentifiabilityError, InputError
 from .fileio import atomic_write_json, read_json
+from .geometry_levels import GEOMETRY_LEVELS
 from .identify import Identifiability, Iteration, Problem, get_method
 from .identify.reduce import Gauge, reduce_model
 from .model import Model
 
 MODEL_FORMAT = "elastocal-model"
 MODEL_VERSION = 1
-
-
-#: rigid geometry levels of ``build_model(geometry=...)`` (``elastocal calibrate --geometry``)
-GEOMETRY_LEVELS = ("registration", "offsets", "full")
 
 
 def build_model(robot, effects=None, order: int | None = 2, chebyshev: bool = True,

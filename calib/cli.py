@@ -23,6 +23,7 @@ COMMAND_MODULES = (
     "vision.commands",
     "handeye.commands",
     "calib.lab_commands",
+    "calib.points_commands",
     "pipeline.commands",
 )
 

@@ -10,6 +10,9 @@ import argparse
 import sys
 from pathlib import Path
 
+from .cli_inputs import add_measurement_options, add_robot_options
+from .geometry_levels import GEOMETRY_LEVELS
+
 
 def _print(args, text: str) -> None:
     if not getattr(args, "quiet", False):
@@ -68,12 +71,19 @@ def _float_list(text: str, what: str, n: int | None = None, integer: bool = Fals
 
 
 def register(sub) -> None:
-    p = sub.add_parser("calibrate", help="identify the model from a pose table",
-                       description="Identify the elasto-geometric model from robot.toml and a "
-                       "pose table; writes DIR/model.json and prints a summary.")
-    p.add_argument("--robot", required=True, type=Path, help="robot.toml")
-    p.add_argument("--poses", required=True, type=Path, help="pose table (CSV)")
+    p = sub.add_parser("calibrate", help="identify the model from a pose or point table",
+                       description="Identify the elasto-geometric model from robot.toml (or a "
+                       "URDF chain) and a pose table or a point table (docs/points.md); writes "
+                       "DIR/model.json and prints a summary. With points, the registration of "
+                       "the measuring frame and the tool points are identified with the robot.")
+    add_robot_options(p)
+    add_measurement_options(p)
     p.add_argument("--out", required=True, type=Path, help="output folder (model.json)")
+    p.add_argument("--geometry", choices=GEOMETRY_LEVELS, default=None,
+                   help="rigid geometry identified: registration (measuring frame and tool "
+                   "points only), offsets (plus joint zero offsets), full (every identifiable "
+                   "placement error); default: full for URDF robots and point tables, else the "
+                   "paper's d_alpha, d_a, d_d per joint")
     p.add_argument("--method", default="default",
                    help="identification method: default, adaptive (M1), iterative (M2), lm (M3), "
                    "gn (plain Gauss-Newton)")
@@ -84,7 +94,8 @@ def register(sub) -> None:
     p.add_argument("--effects", default=None,
                    help="extra effects, comma-separated specs (e.g. backlash:joints=6)")
     p.add_argument("--no-chebyshev", action="store_true",
-                   help="leave the Chebyshev joint-angle term out")
+                   help="leave the Chebyshev joint-angle term out (a purely geometric fit; "
+                   "with --geometry offsets/full the zero offsets stay)")
     p.add_argument("--max-iter", type=int, default=None, help="iteration limit of the method")
     p.add_argument("--noise-known", action="store_true",
                    help="take the sigmas as the true noise in the parameter 1-sigma (default: "
@@ -96,8 +107,11 @@ def register(sub) -> None:
                        description="Write the predicted pose of the measured frame for every "
                        "row of a configurations table (configuration columns kept).")
     p.add_argument("--model", required=True, type=Path, help="model.json from calibrate")
-    p.add_argument("--configs", required=True, type=Path, help="configurations table (CSV)")
-    p.add_argument("--out", required=True, type=Path, help="predicted pose table (CSV)")
+    p.add_argument("--configs", required=True, type=Path,
+                   help="configurations table, or a point table (CSV)")
+    p.add_argument("--out", required=True, type=Path,
+                   help="predictions (CSV): a pose table, or for a model with tool points one "
+                   "row per configuration and point (config, point, x_mm, y_mm, z_mm)")
     p.set_defaults(func=cmd_predict)
 
     p = sub.add_parser("paper-sim", help="reproduce the paper's simulation study (Section 5)",
@@ -164,11 +178,10 @@ def _check_method_options(name, solver, opts) -> None:
 
 
 def cmd_calibrate(args) -> int:
-    from .calibration import calibrate
+    from .calibration import build_model, calibrate
+    from .cli_inputs import read_measurements, robot_from_args, uses_urdf_tables
     from .errors import IdentifiabilityError, InputError
     from .identify import get_method
-    from .posetable import read_pose_table
-    from .robot import load_robot
 
     if args.order < 0:
         raise InputError(f"--order must be >= 0, got {args.order}")
@@ -178,53 +191,101 @@ def cmd_calibrate(args) -> int:
     if args.max_iter is not None:
         opts["max_iter"] = args.max_iter
     _check_method_options(args.method, solver, opts)
-    robot = load_robot(args.robot)
-    poses = read_pose_table(args.poses, k=robot.k, require_poses=True)
-    outside = ~robot.within_limits(poses.q_rad)
-    if outside.any():
-        r = int(outside.argmax()) + 1
-        print(f"warning: {args.poses}: {int(outside.sum())} row(s) outside the joint limits of "
-              f"{args.robot} (first: row {r}); the Chebyshev terms extrapolate there",
-              file=sys.stderr)
+    robot = robot_from_args(args)
+    table = read_measurements(robot, poses=args.poses, points=args.points,
+                              point_ids=args.point_ids)
+    _warn_outside_limits(robot, table, args)
+    points = args.points is not None
+    geometry = args.geometry or ("full" if points or uses_urdf_tables(robot) else None)
+    model = build_model(robot, args.effects, order=args.order, chebyshev=not args.no_chebyshev,
+                        geometry=geometry, data=table)
     try:
-        cal = calibrate(robot, poses, args.effects, method=args.method, order=args.order,
-                        chebyshev=not args.no_chebyshev, sigma_pos_mm=args.sigma_pos_mm,
-                        sigma_rot_rad=args.sigma_rot_rad, noise_known=args.noise_known, **opts)
+        cal = calibrate(robot, table, model=model, method=args.method, order=args.order,
+                        sigma_pos_mm=args.sigma_pos_mm, sigma_rot_rad=args.sigma_rot_rad,
+                        noise_known=args.noise_known, reduce=geometry is not None, **opts)
     except IdentifiabilityError as e:
-        raise IdentifiabilityError(f"{e}{_identifiability_hint(poses)}") from e
+        raise IdentifiabilityError(f"{e}{_identifiability_hint(table)}") from e
     out = args.out / "model.json"
     cal.save(out)
-    b, a = cal.residuals_before, cal.residuals_after
-    ident = cal.identifiability
-    _print(args, (
-        f"{robot.name}: {robot.k} joints, {poses.n} configurations, "
-        f"{cal.model.n_params} parameters ({', '.join(e.spec() for e in cal.model.terms)})\n"
-        f"method {cal.method}: {cal.n_iter} iterations, {cal.elapsed_s:.2f} s, "
-        f"{'converged' if cal.converged else 'NOT converged'} ({cal.message})\n"
-        f"position residual RMS {b['pos_rms_mm']:.4g} mm -> {a['pos_rms_mm']:.4g} mm "
-        f"(median {b['pos_median_mm']:.4g} -> {a['pos_median_mm']:.4g} mm), "
-        f"rotation RMS {b['rot_rms_rad']:.3g} -> {a['rot_rms_rad']:.3g} rad\n"
-        f"identifiability: {ident.describe(3)}\n"
-        f"wrote {out}"
-    ))
+    _print(args, _calibration_summary(cal, table, geometry, out))
     if not cal.converged:
         print(f"warning: method '{cal.method}' did not converge: {cal.message}",
               file=sys.stderr)
     return 0
 
 
+def _warn_outside_limits(robot, table, args) -> None:
+    outside = ~robot.within_limits(table.q_rad)
+    if outside.any():
+        r = int(outside.argmax()) + 1
+        src = args.points or args.poses
+        print(f"warning: {src}: {int(outside.sum())} row(s) outside the joint limits of "
+              f"{args.robot} (first: row {r})"
+              + ("; the Chebyshev terms extrapolate there" if not args.no_chebyshev else ""),
+              file=sys.stderr)
+
+
+def _calibration_summary(cal, table, geometry, out) -> str:
+    """The lines ``calibrate`` prints."""
+    from .measurement import frames_summary
+
+    robot, b, a, ident = cal.robot, cal.residuals_before, cal.residuals_after, cal.identifiability
+    rows = f"{table.n_configurations} configurations"
+    if table.n != table.n_configurations:
+        rows += f", {table.n} rows ({int(table.is_point.sum())} points)"
+    rot = (f", rotation RMS {b['rot_rms_rad']:.3g} -> {a['rot_rms_rad']:.3g} rad"
+           if table.observed[:, 3:].any() else "")
+    lines = [
+        f"{robot.name}: {robot.k} joints, {rows}, {cal.model.n_params} parameters "
+        f"({_terms_in_short(cal.model)})" + (f"; geometry: {geometry}" if geometry else ""),
+        f"method {cal.method}: {cal.n_iter} iterations, {cal.elapsed_s:.2f} s, "
+        f"{'converged' if cal.converged else 'NOT converged'} ({cal.message})",
+        f"position residual RMS {b['pos_rms_mm']:.4g} mm -> {a['pos_rms_mm']:.4g} mm "
+        f"(median {b['pos_median_mm']:.4g} -> {a['pos_median_mm']:.4g} mm){rot}",
+    ]
+    lines += frames_summary(cal.model, cal.params)
+    lines += [f"identifiability: {ident.describe(3)}", f"wrote {out}"]
+    return "\n".join(lines)
+
+
+def _terms_in_short(model) -> str:
+    """``mdh (25), chebyshev (5), ...``: long specs (drop lists, start values) stay in
+    model.json."""
+    out = []
+    for e in model.terms:
+        s = model.slice_of(e.label)
+        spec = e.spec()
+        out.append(spec if len(spec) <= 40 else f"{e.label} ({s.stop - s.start})")
+    return ", ".join(out)
+
+
 def cmd_predict(args) -> int:
     from .calibration import Calibration
+    from .cli_inputs import read_measurements
     from .errors import InputError
-    from .posetable import read_pose_table, write_pose_table
+    from .fileio import atomic_write_text
+    from .measurement import expand_to_points, predicted_points_text
+    from .posetable import write_pose_table
 
     if args.out.is_dir():
         raise InputError("--out is a folder; give the CSV file to write", path=args.out)
     cal = Calibration.load(args.model)
-    configs = read_pose_table(args.configs, k=cal.robot.k, require_poses=False)
-    T = cal.predict(configs)
-    write_pose_table(args.out, configs.with_poses(T))
-    _print(args, f"predicted {configs.n} poses with {args.model}; wrote {args.out}")
+    configs = read_measurements(cal.robot, configs=args.configs, require=False)
+    tool = [e for e in cal.model.effects if e.name == "tool-points"]
+    if not tool:
+        T = cal.predict(configs)
+        write_pose_table(args.out, configs.with_poses(T))
+        _print(args, f"predicted {configs.n} poses with {args.model}; wrote {args.out}")
+        return 0
+    rows, other = expand_to_points(configs, tool[0])
+    if rows.n == 0:
+        raise InputError(f"none of the table's points ({', '.join(other)}) is a tool point of "
+                         "the model", path=args.configs)
+    T = cal.predict(rows.with_poses(None))
+    atomic_write_text(args.out, predicted_points_text(rows, T[:, :3, 3]))
+    _print(args, f"predicted {rows.n} points ({rows.n_configurations} configurations) with "
+                 f"{args.model}; wrote {args.out}"
+                 + (f" (points {', '.join(other)} are not in the model: left out)" if other else ""))
     return 0
 
 

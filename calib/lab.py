@@ -24,6 +24,7 @@ import numpy as np
 
 from .calibration import Calibration, build_model, calibrate
 from .diagnose import diagnose
+from .effects.registry import parse_effects
 from .errors import ElastocalError
 from .fileio import atomic_directory, atomic_write_bytes, to_json
 
@@ -161,8 +162,9 @@ def _short(spec: str | None) -> str:
 
 def run_lab(robot, poses, *, effects=None, order: int = 2, max_steps: int = 6, method: str = "default",
             sigma_pos_mm: float | None = None, sigma_rot_rad: float | None = None,
-            camera_T_c_0=None, progress: bool = False, diagnose_options: dict | None = None) -> LabResult:
-    """Run the model lab on a pose table.
+            camera_T_c_0=None, progress: bool = False, diagnose_options: dict | None = None,
+            geometry: str | None = None, chebyshev: bool = True) -> LabResult:
+    """Run the model lab on a pose table (or a point table).
 
     Parameters
     ----------
@@ -175,6 +177,9 @@ def run_lab(robot, poses, *, effects=None, order: int = 2, max_steps: int = 6, m
     camera_T_c_0 : camera pose ^cT_0 (4x4) for camera-scale, if known
     progress : show a progress bar
     diagnose_options : passed to :func:`calib.diagnose.diagnose`
+    geometry, chebyshev : the starting model's rigid part and Chebyshev term, as in
+        :func:`calib.calibration.build_model`; with a ``geometry`` level (and always for a
+        point table) every step is reduced to its identifiable parameters first
 
     BLAS runs single-threaded meanwhile (``diagnose_options["threads"]`` overrides it),
     which is as fast on an idle machine and many times faster on a busy one.
@@ -183,12 +188,13 @@ def run_lab(robot, poses, *, effects=None, order: int = 2, max_steps: int = 6, m
 
     with blas_threads((diagnose_options or {}).get("threads", 1)):
         return _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigma_rot_rad,
-                        camera_T_c_0, progress, diagnose_options)
+                        camera_T_c_0, progress, diagnose_options, geometry, chebyshev)
 
 
 def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigma_rot_rad, camera_T_c_0,
-             progress, diagnose_options) -> LabResult:
+             progress, diagnose_options, geometry=None, chebyshev=True) -> LabResult:
     opts = dict(diagnose_options or {})
+    reduce = geometry is not None or bool(np.any(poses.is_point))
     opts.pop("threads", None)
     sig = {"sigma_pos_mm": sigma_pos_mm, "sigma_rot_rad": sigma_rot_rad}
     if isinstance(effects, list | tuple) and all(isinstance(e, str) for e in effects):
@@ -201,7 +207,8 @@ def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigm
 
         bar = tqdm(total=max_steps + 1, desc="model lab", unit="step")
     t0 = time.perf_counter()
-    cal = calibrate(robot, poses, effects, method=method, order=order, **sig)
+    start = build_model(robot, effects, order=order, chebyshev=chebyshev, geometry=geometry, data=poses)
+    cal = calibrate(robot, poses, model=start, method=method, reduce=reduce, **sig)
     d = diagnose(cal, poses, camera_T_c_0=camera_T_c_0, **sig, **opts)
     steps.append(_step(0, None, cal, d, None, time.perf_counter() - t0))
     diags.append(d)
@@ -221,7 +228,7 @@ def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigm
         for s in d.suggestions:
             spec_list = d.effects_spec(s)
             try:
-                model = build_model(robot, spec_list, order=order).bind(poses)
+                model = _extended(robot, spec_list, order, cal.model, reduce, poses)
                 x0 = model.expand(cal.params, cal.model)
                 new_cal = calibrate(robot, poses, model=model, method=method, x0=x0, **sig)
                 used = s
@@ -248,6 +255,18 @@ def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigm
     if bar is not None:
         bar.close()
     return LabResult(steps=steps, final=cal, stop_reason=stop, diagnoses=diags)
+
+
+def _extended(robot, spec_list, order, current, reduce, poses):
+    """The model of the next lab step: ``spec_list`` on the current rigid geometry term
+    (reduced to what ``poses`` can determine when the lab reduces), bound to ``poses``."""
+    from .identify.reduce import reduce_model
+    from .model import Model
+
+    if not reduce:
+        return build_model(robot, spec_list, order=order).bind(poses)
+    model = Model(robot, parse_effects(",".join(spec_list)), geometry=current.terms[0])
+    return reduce_model(model, poses)[0].bind(poses)
 
 
 def _step(i, added, cal, d, suggestion, elapsed) -> LabStep:

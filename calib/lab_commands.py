@@ -5,6 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from .cli_inputs import add_measurement_options, add_robot_options
+from .geometry_levels import GEOMETRY_LEVELS
+
 
 def _print(args, text: str) -> None:
     if not getattr(args, "quiet", False):
@@ -35,7 +38,7 @@ def register(sub) -> None:
         "left in the residuals, or that what is left is noise.")
     p.add_argument("--model", required=True, type=Path, metavar="DIR/model.json",
                    help="model.json from calibrate")
-    p.add_argument("--poses", required=True, type=Path, metavar="poses.csv", help="pose table (CSV)")
+    add_measurement_options(p)
     p.add_argument("--json", type=Path, default=None, metavar="OUT.json",
                    help="write noise_floor_mm, heldout_rms_mm and suggestions to this JSON file")
     p.add_argument("--report", type=Path, default=None, metavar="DIR",
@@ -48,9 +51,14 @@ def register(sub) -> None:
         description="Run the model lab loop until the diagnosis reaches the noise floor or "
         "finds nothing significant; writes OUT/model.json, OUT/lab.json, OUT/lab.md and the "
         "error-fall chart OUT/error_fall.png.")
-    p.add_argument("--robot", required=True, type=Path, metavar="robot.toml", help="nominal robot")
-    p.add_argument("--poses", required=True, type=Path, metavar="poses.csv", help="pose table (CSV)")
+    add_robot_options(p)
+    add_measurement_options(p)
     p.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
+    p.add_argument("--geometry", choices=GEOMETRY_LEVELS, default=None,
+                   help="rigid geometry of the starting model (see calibrate --geometry; "
+                   "default: full for URDF robots and point tables)")
+    p.add_argument("--no-chebyshev", action="store_true",
+                   help="start without the Chebyshev joint-angle term")
     p.add_argument("--effects", default=None, metavar="SPEC[,SPEC...]",
                    help="starting extra effects (specs, comma-separated)")
     p.add_argument("--order", type=int, default=2, help="Chebyshev order (paper: 2)")
@@ -98,14 +106,15 @@ def _options(args) -> dict:
 
 def cmd_diagnose(args) -> int:
     from .calibration import Calibration
+    from .cli_inputs import read_measurements
     from .diagnose import diagnose
     from .diagnose.views import write_report
     from .fileio import atomic_write_json
-    from .posetable import read_pose_table
 
     opts = _options(args)
     cal = Calibration.load(args.model)
-    poses = read_pose_table(args.poses, k=cal.robot.k, require_poses=True)
+    poses = read_measurements(cal.robot, poses=args.poses, points=args.points,
+                              point_ids=args.point_ids)
     d = diagnose(cal, poses, sigma_pos_mm=args.sigma_pos_mm, sigma_rot_rad=args.sigma_rot_rad,
                  camera_T_c_0=_camera(args.camera), **opts)
     _print(args, d.table())
@@ -120,21 +129,23 @@ def cmd_diagnose(args) -> int:
 
 
 def cmd_lab(args) -> int:
+    from .cli_inputs import read_measurements, robot_from_args, uses_urdf_tables
     from .errors import InputError
     from .lab import run_lab
-    from .posetable import read_pose_table
-    from .robot import load_robot
 
     opts = _options(args)
     if args.max_steps < 0:
         raise InputError(f"--max-steps must be >= 0, got {args.max_steps}")
     if args.order < 0:
         raise InputError(f"--order must be >= 0, got {args.order}")
-    robot = load_robot(args.robot)
-    poses = read_pose_table(args.poses, k=robot.k, require_poses=True)
+    robot = robot_from_args(args)
+    poses = read_measurements(robot, poses=args.poses, points=args.points,
+                              point_ids=args.point_ids)
+    geometry = args.geometry or ("full" if args.points or uses_urdf_tables(robot) else None)
     lab = run_lab(robot, poses, effects=args.effects, order=args.order, max_steps=args.max_steps,
                   method=args.method, sigma_pos_mm=args.sigma_pos_mm, sigma_rot_rad=args.sigma_rot_rad,
-                  camera_T_c_0=_camera(args.camera), progress=not args.quiet, diagnose_options=opts)
+                  camera_T_c_0=_camera(args.camera), progress=not args.quiet, diagnose_options=opts,
+                  geometry=geometry, chebyshev=not args.no_chebyshev)
     lab.save(args.out)
     for s in lab.steps:
         _print(args, f"step {s.index}: {s.label:<46.46s} held-out {s.heldout_rms_mm:.4f} mm "

@@ -39,7 +39,8 @@ OPTIONAL = ("time_s", "load_kg", "sigma_mm", "sigma_pos_mm", "sigma_rot_rad")
 
 
 def joint_column_names(robot) -> list[str]:
-    """The joint columns this module writes: ``<joint>_deg`` / ``<joint>_mm``."""
+    """The joint columns this module writes: ``<joint>_deg`` / ``<joint>_mm`` (``robot``:
+    anything with ``joint_names`` and ``joint_types``)."""
     return [f"{n}_mm" if t == "prismatic" else f"{n}_deg"
             for n, t in zip(robot.joint_names, robot.joint_types)]
 
@@ -233,7 +234,8 @@ def _table(rows, measured: bool, path) -> PoseTable:
         sigma_pos_mm=sigma_pos,
         sigma_rot_rad=sigma_rot,
         source=str(path),
-        point=tuple(row["point"] if row["kind"] == "point" else "" for row in rows),
+        point=tuple(row["point"] if row["kind"] == "point" or not measured else ""
+                    for row in rows),
     )
 
 
@@ -253,7 +255,8 @@ def _row_sigmas(rows, path):
 
 
 def point_table_text(table: PoseTable, robot, with_measurements: bool | None = None) -> str:
-    """CSV text of a point table (joint values 12 decimals in deg / mm, points 9)."""
+    """CSV text of a point table (joint values 12 decimals in deg / mm, points 9);
+    ``robot``: anything with ``joint_names`` and ``joint_types``."""
     measured = table.has_poses if with_measurements is None else with_measurements
     header = ["config", "seq", "load_kg"] + (["time_s"] if table.time_s is not None else [])
     header += joint_column_names(robot) + ["point"]
@@ -265,7 +268,8 @@ def point_table_text(table: PoseTable, robot, with_measurements: bool | None = N
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
-    q_out = np.where(robot.prismatic, table.q_rad, np.degrees(table.q_rad))
+    prismatic = np.array([t == "prismatic" for t in robot.joint_types])
+    q_out = np.where(prismatic, table.q_rad, np.degrees(table.q_rad))
     points = table.point or ("",) * table.n
     for i in range(table.n):
         row = [table.config[i], int(table.seq[i]), f"{table.load_kg[i]:.6f}"]

@@ -183,12 +183,18 @@ def transform_from_xyz_rpy(xyz, rpy) -> np.ndarray:
 
 
 def xyz_rpy_from_transform(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Inverse of :func:`transform_from_xyz_rpy` (paper eq. 18 angles)."""
+    """Inverse of :func:`transform_from_xyz_rpy` (paper eq. 18 angles).
+
+    Accurate also at and near pitch = +/-90 deg (gimbal lock, frequent in URDF origins):
+    yaw is read off the first column and roll from what remains, so that the three angles
+    reproduce the rotation to rounding even when roll and yaw are not separately defined.
+    """
     T = np.asarray(T, dtype=float)
     R = T[..., :3, :3]
-    roll = np.arctan2(R[..., 2, 1], R[..., 2, 2])
     pitch = np.arctan2(-R[..., 2, 0], np.hypot(R[..., 0, 0], R[..., 1, 0]))
     yaw = np.arctan2(R[..., 1, 0], R[..., 0, 0])
+    M = np.swapaxes(rot_z(yaw) @ rot_y(pitch), -1, -2) @ R  # = Rx(roll)
+    roll = np.arctan2(M[..., 2, 1], M[..., 2, 2])
     return T[..., :3, 3].copy(), np.stack([roll, pitch, yaw], axis=-1)
 
 

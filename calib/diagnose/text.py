@@ -172,9 +172,12 @@ def diagnosis_text(d, max_rows: int = 12) -> str:
     """The ranked table and the verdict."""
     lines = []
     noise_src = "given" if d.sigma_known else "estimated from the residuals"
-    lines.append(
-        f"{d.data.n} configurations, {d.model.robot.k} joints, model: "
-        f"{' + '.join(t.spec() for t in d.model.terms)} ({d.model.n_params} parameters)")
+    rows = f"{d.data.n_configurations} configurations"
+    if d.data.n != d.data.n_configurations:
+        rows += f" ({d.data.n} rows)"
+    terms = " + ".join(t.spec() if len(t.spec()) <= 60 else t.label for t in d.model.terms)
+    lines.append(f"{rows}, {d.model.robot.k} joints, model: {terms} "
+                 f"({d.model.n_params} parameters)")
     lines.append(
         f"held-out position error {d.heldout_rms_mm:.4f} mm RMS (grouped {d.n_folds}-fold "
         f"cross-validation); noise floor {d.noise_floor_mm:.4f} mm (measurement noise "
