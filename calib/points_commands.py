@@ -58,7 +58,14 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_export_urdf)
 
 
-def _limits(robot) -> dict:
+def _joint_limits(path) -> dict:
+    """Joint name -> (lower, upper) in rad / mm of every moving joint of a URDF or robot.toml."""
+    from .robot import load_robot
+    from .urdf import read_urdf
+
+    if path.suffix.lower() in (".urdf", ".xml"):
+        return {j.name: (j.lower, j.upper) for j in read_urdf(path).joints.values() if j.moving}
+    robot = load_robot(path)
     return {n: (float(lo), float(hi))
             for n, lo, hi in zip(robot.joint_names, robot.min_rad, robot.max_rad)}
 
@@ -69,27 +76,21 @@ def cmd_import_points(args) -> int:
     from .importers import WideLayout, figaroh_layout, parse_joint_columns, parse_point_columns, read_wide
     from .pointtable import point_table_text
     from .urdf import read_urdf
-    from .urdf_convert import load_robot_description
 
     if args.out.exists() and args.out.resolve() == args.file.resolve():
         raise InputError("--out is the input file; give another name", path=args.out)
-    robot = None
+    limits = None if args.robot is None else _joint_limits(args.robot)
     if args.format == "figaroh":
         if args.robot is None or args.robot.suffix.lower() not in (".urdf", ".xml"):
             raise InputError("--format figaroh needs --robot arm.urdf (it types the joint "
                              "columns: m for prismatic joints, rad for revolute ones)")
         if args.point or args.joint or args.config_column or args.time_column:
             raise InputError("--point/--joint/--config-column/--time-column are for --format wide")
-        urdf = read_urdf(args.robot)
-        layout = figaroh_layout(args.file, urdf)
-        limits = {j.name: (j.lower, j.upper) for j in urdf.joints.values() if j.moving}
+        layout = figaroh_layout(args.file, read_urdf(args.robot))
     else:
         layout = WideLayout(points=parse_point_columns(args.point), point_unit=args.point_unit,
                             joints=parse_joint_columns(args.joint),
                             config_column=args.config_column, time_column=args.time_column)
-        if args.robot is not None:
-            robot = load_robot_description(args.robot)
-        limits = _limits(robot) if robot is not None else None
     table, layout, skipped = read_wide(args.file, layout, skip_nan=args.skip_nan, limits=limits)
     atomic_write_text(args.out, point_table_text(table, layout))
     msg = (f"{table.n_configurations} configurations x {len(layout.points)} points "

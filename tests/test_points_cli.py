@@ -1,0 +1,154 @@
+"""The command line with a URDF robot and point tables: import-points (and its bad inputs),
+calibrate, predict, diagnose, export-urdf and its round trip."""
+
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calib.calibration import Calibration
+from calib.cli import main
+from calib.kinematics import forward_kinematics
+from calib.urdf_export import rigid_offsets
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_urdf import reference_fk, urdf_q_units  # noqa: E402
+
+DATA = Path(__file__).parent / "data" / "tiago"
+URDF = DATA / "tiago_arm.urdf"
+TRAIN = DATA / "qualisys_2021-11-30_static_postures.csv"
+CHAIN = ["--robot", str(URDF), "--base", "base_footprint", "--tip", "wrist_ft_tool_link"]
+
+
+def run(args, capsys):
+    rc = main(args)
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+@pytest.fixture(scope="module")
+def points(tmp_path_factory):
+    path = tmp_path_factory.mktemp("pts") / "train.csv"
+    assert main(["-q", "import-points", str(TRAIN), "--format", "figaroh", "--robot", str(URDF),
+                 "--out", str(path)]) == 0
+    return path
+
+
+def test_import_figaroh_keeps_the_data(points):
+    text = points.read_text().splitlines()
+    header = text[0].split(",")
+    assert "torso_lift_joint_mm" in header and "arm_7_joint_deg" in header
+    assert len(text) == 1 + 37 * 4
+    first = dict(zip(header, text[1].split(",")))
+    # row 1 of the file: torso 0.2370829857405383 m, arm_1 1.2206228533457346 rad, x1 0.38029... m
+    assert float(first["torso_lift_joint_mm"]) == pytest.approx(237.0829857405383, abs=1e-9)
+    assert float(first["arm_1_joint_deg"]) == pytest.approx(np.degrees(1.2206228533457346), abs=1e-9)
+    assert float(first["x_mm"]) == pytest.approx(380.2958920597143, abs=1e-6)
+    assert first["point"] == "1" and first["seq"] == "1"
+
+
+def test_calibrate_predict_diagnose_export(points, tmp_path, capsys):
+    out = tmp_path / "cal"
+    rc, text, _ = run(["calibrate", *CHAIN, "--points", str(points), "--geometry", "full",
+                       "--no-chebyshev", "--out", str(out)], capsys)
+    assert rc == 0
+    assert "gauge:" in text and "chebyshev.j1.z0_mm: absorbed by" in text
+    assert "registration T_meas_base" in text and "tool points in the measured frame" in text
+    pred = tmp_path / "pred.csv"
+    rc, _, _ = run(["predict", "--model", str(out / "model.json"), "--configs", str(points),
+                    "--out", str(pred)], capsys)
+    assert rc == 0
+    lines = pred.read_text().splitlines()
+    assert lines[0] == "config,point,x_mm,y_mm,z_mm" and len(lines) == 1 + 37 * 4
+    rc, text, _ = run(["diagnose", "--model", str(out / "model.json"), "--points", str(points),
+                       "--folds", "3"], capsys)
+    assert rc == 0 and "37 configurations (148 rows)" in text
+    # export: the calibrated URDF's own FK is the model's rigid FK
+    urdf_out = tmp_path / "calibrated.urdf"
+    rc, text, _ = run(["export-urdf", "--model", str(out / "model.json"), "--out", str(urdf_out)],
+                      capsys)
+    assert rc == 0 and "origins of 7 joints corrected" in text
+    cal = Calibration.load(out / "model.json")
+    robot = cal.robot
+    off, left_out = rigid_offsets(cal.model, cal.params)
+    assert left_out == []
+    q = robot.random_configurations(100, rng=3)
+    T_model = forward_kinematics(robot, q, off[None])
+    T_urdf = reference_fk(urdf_out.read_text(), "base_footprint", "wrist_ft_tool_link",
+                          urdf_q_units(robot, q))
+    assert np.abs(T_model[:, :3, 3] - T_urdf[:, :3, 3]).max() < 1e-9
+    assert np.abs(T_model[:, :3, :3] - T_urdf[:, :3, :3]).max() < 1e-12
+    # everything but the moving joints' origins is untouched
+    strip = re.compile(r"<origin\b[^>]*/>")
+    before, after = URDF.read_text(), urdf_out.read_text()
+    assert strip.sub("", before) == strip.sub("", after)
+    changed = [a for a, b in zip(strip.findall(after), strip.findall(before)) if a != b]
+    assert len(changed) == 7
+
+
+def _wide(tmp_path, rows, header="x1,y1,z1,t,a"):
+    path = tmp_path / "wide.csv"
+    path.write_text("\n".join([header, *rows]) + "\n")
+    return path
+
+
+GOOD = ["0.1,0.2,0.3,0.10,10", "0.4,0.1,0.2,0.20,20", "0.3,0.5,0.1,0.25,-15"]
+
+
+@pytest.mark.parametrize("rows, extra, message", [
+    (GOOD, ["--joint", "torso_lift_joint=t:m", "--joint", "arm_1_joint=b:rad"],
+     "column 'b': missing column"),
+    (GOOD, ["--joint", "torso_lift_joint=t:m", "--joint", "arm_1_joint=a:rad"],
+     "in rad reaches 20, beyond 2 pi: degrees"),
+    ([r.replace(",10", ",400") for r in GOOD], ["--joint", "torso_lift_joint=t:m",
+                                               "--joint", "arm_1_joint=a:deg"], "beyond 2 pi"),
+    ([",".join(r.split(",")[:3] + ["150", r.split(",")[4]])
+      for r in GOOD], ["--joint", "torso_lift_joint=t:m", "--joint", "arm_1_joint=a:deg",
+                       "--robot", str(URDF)],
+     r"torso_lift_joint' spans 1.5e\+05..1.5e\+05 mm, far outside its limits 0..350: is its "
+     "unit m"),
+    ([r.replace("0.", "0.000", 3) for r in GOOD], ["--joint", "torso_lift_joint=t:m",
+                                                  "--joint", "arm_1_joint=a:deg"],
+     "1000x off \\(metres given as mm\\)"),
+    (GOOD[:1] + ["0.4,nan,0.2,0.20,20"] + GOOD[2:], ["--joint", "torso_lift_joint=t:m",
+                                                    "--joint", "arm_1_joint=a:deg"],
+     "row 2, column 'y1': value is nan"),
+    (GOOD[:1] + ["0.4,abc,0.2,0.20,20"] + GOOD[2:], ["--joint", "torso_lift_joint=t:m",
+                                                    "--joint", "arm_1_joint=a:deg"],
+     "'abc' is not a number"),
+    (GOOD, ["--joint", "torso_lift_joint=t:furlong"], "unit must be m, mm, rad or deg"),
+])
+def test_import_wide_bad_inputs_one_line_each(tmp_path, capsys, rows, extra, message):
+    path = _wide(tmp_path, rows)
+    unit = "mm" if "metres given" in message else "m"
+    rc, _, err = run(["import-points", str(path), "--out", str(tmp_path / "p.csv"),
+                      "--point", "1=x1,y1,z1", "--point-unit", unit, *extra], capsys)
+    assert rc == 2, err
+    assert len(err.strip().splitlines()) == 1 and re.search(message, err), err
+    assert not (tmp_path / "p.csv").exists()
+
+
+def test_import_skip_nan_and_figaroh_bad_columns(tmp_path, capsys):
+    path = _wide(tmp_path, GOOD[:1] + ["0.4,nan,0.2,0.20,20"] + GOOD[2:])
+    rc, text, _ = run(["import-points", str(path), "--out", str(tmp_path / "p.csv"), "--point",
+                       "1=x1,y1,z1", "--point-unit", "m", "--joint", "torso_lift_joint=t:m",
+                       "--joint", "arm_1_joint=a:deg", "--skip-nan"], capsys)
+    assert rc == 0 and "1 row(s) with a NaN left out" in text
+    bad = tmp_path / "fig.csv"
+    bad.write_text(TRAIN.read_text().replace("marker_std_mm", "colour", 1))
+    rc, _, err = run(["import-points", str(bad), "--format", "figaroh", "--robot", str(URDF),
+                      "--out", str(tmp_path / "f.csv")], capsys)
+    assert rc == 2 and "column 'colour': unknown column" in err
+    meters_as_mm = tmp_path / "mm.csv"
+    head, *body = TRAIN.read_text().splitlines()
+    scaled = []
+    for line in body:
+        v = line.split(",")
+        v[:12] = [repr(float(x) * 1000) for x in v[:12]]
+        scaled.append(",".join(v))
+    meters_as_mm.write_text("\n".join([head, *scaled]) + "\n")
+    rc, _, err = run(["import-points", str(meters_as_mm), "--format", "figaroh", "--robot",
+                      str(URDF), "--out", str(tmp_path / "g.csv")], capsys)
+    assert rc == 2 and "1000x off (mm given as metres)" in err
