@@ -39,7 +39,8 @@ def build_model(robot, effects=None, order: int | None = 2, chebyshev: bool = Tr
     only) or ``"full"`` (every placement error, Hayati's included; see
     :class:`~calib.effects.Geometry`); with ``offsets``/``full`` and no Chebyshev term the
     offsets come from an order-0 Chebyshev term. When ``data`` has point rows, the
-    ``registration`` of the measuring frame and the ``tool-points`` are added.
+    ``registration`` of the measuring frame and the ``tool-points`` (or, if given among the
+    effects, the rigid ``tool-body``) are added.
     """
     from .effects import Geometry, Registration, ToolPoints
     from .effects.point_frames import point_ids
@@ -60,11 +61,16 @@ def build_model(robot, effects=None, order: int | None = 2, chebyshev: bool = Tr
             terms.append(Chebyshev(order=2 if order is None else int(order)))
         elif geometry in ("offsets", "full"):
             terms.append(Chebyshev(order=0))
-    terms += extra
     if data is not None and np.any(data.is_point):
+        ids = point_ids(data)
+        # tool terms need their point ids before the parameter layout is built
+        extra = [type(e)(**{**e.get_params(), "points": ids})
+                 if e.name in ("tool-points", "tool-body") and e.points is None else e
+                 for e in extra]
         names = {e.name for e in extra}
-        terms += [] if "registration" in names else [Registration()]
-        terms += [] if "tool-points" in names else [ToolPoints(points=point_ids(data))]
+        extra += [] if "registration" in names else [Registration()]
+        extra += [] if names & {"tool-points", "tool-body"} else [ToolPoints(points=ids)]
+    terms += extra
     geom = {None: None, "registration": Geometry(fixed=True), "offsets": Geometry(fixed=True),
             "full": Geometry(full=True)}[geometry]
     try:

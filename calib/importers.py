@@ -244,3 +244,10 @@ def parse_joint_columns(items) -> tuple:
             raise InputError(f"--joint '{item}': expected NAME[=COLUMN]:UNIT (unit m, mm, rad, deg)")
         out.append((name.strip(), column.strip(), unit.strip()))
     return tuple(out)
+
+
+def read_figaroh(path, urdf_model, skip_nan: bool = False) -> PoseTable:
+    """A FIGAROH calibration file as a point table (see the module docstring)."""
+    return read_wide(path, figaroh_layout(path, urdf_model), skip_nan=skip_nan,
+                     limits={j.name: (j.lower, j.upper) for j in urdf_model.joints.values()
+                             if j.moving})[0]

@@ -64,3 +64,19 @@ def point_errors_mm(cal, table: PoseTable, point: str | None = None) -> np.ndarr
 def norm_rmse_mm(errors_mm: np.ndarray) -> float:
     """``sqrt(mean |e|^2)`` (mm): FIGAROH's "norm RMSE" of a point's position error."""
     return float(np.sqrt(np.mean(np.sum(np.asarray(errors_mm) ** 2, axis=1))))
+
+
+def only_points(table: PoseTable, ids) -> PoseTable:
+    """The rows of ``table`` that measure the tool points ``ids`` (a list of ids)."""
+    keep = set(str(i) for i in ids)
+    return table.subset(np.flatnonzero([p in keep for p in (table.point or ())]))
+
+
+def fit_points(robot, table: PoseTable, geometry: str, effects=None, chebyshev: bool = False,
+               **options):
+    """Calibrate ``robot`` on a point table at a ``geometry`` level (registration, offsets,
+    full), reduced to its identifiable parameters; ``effects`` as in ``build_model``."""
+    from .calibration import build_model, calibrate
+
+    model = build_model(robot, effects, chebyshev=chebyshev, geometry=geometry, data=table)
+    return calibrate(robot, table, model=model, reduce=True, **options)

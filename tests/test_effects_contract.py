@@ -134,7 +134,8 @@ def instances(cls) -> list[Effect]:
         pytest.fail(f"{cls.__name__}.candidates raised {e!r}")
     if not cands:
         # tool points need their ids before the model's parameter layout is built
-        cands = [cls(points=tuple(TOOL_MM))] if cls.name == "tool-points" else [cls()]
+        cands = ([cls(points=tuple(TOOL_MM))] if cls.name in ("tool-points", "tool-body")
+                 else [cls()])
     return [cands[0]] if len(cands) == 1 else [cands[0], cands[-1]]
 
 
@@ -228,7 +229,7 @@ def test_neutral_at_zero(cls, i):
     _, b = _bound(cls, i)
     if b.name in ("mdh", "chebyshev"):
         pytest.skip("always part of the model")
-    if b.name in ("registration", "tool-points"):
+    if b.name in ("registration", "tool-points", "tool-body"):
         pytest.skip("measurement frames: not neutral at zero (they start at their bound value)")
     base = Model(ROBOT, [Chebyshev(order=1)])
     rng = np.random.default_rng(5)

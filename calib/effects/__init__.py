@@ -34,7 +34,7 @@ from .registry import (
     parse_spec,
     register_effect,
 )
-from .tool_points import ToolPoints
+from .tool_points import ToolBody, ToolPoints
 
 #: the physical effects of the model lab (names fixed by the project)
 LIBRARY = ("harmonic", "backlash", "friction", "coupling", "compliance", "payload", "drift",
@@ -59,6 +59,7 @@ __all__ = [
     "Param",
     "Payload",
     "Registration",
+    "ToolBody",
     "ToolPoints",
     "available_effects",
     "chebyshev_basis",

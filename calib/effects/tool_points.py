@@ -121,3 +121,100 @@ class ToolPoints(Effect):
 
     def merge(self, other):
         raise ValueError("the tool points appear once")
+
+
+def body_shape(data, ids) -> np.ndarray:
+    """Mean shape (m, 3) of the points ``ids`` of a rigid body, mm, centred: the generalised
+    Procrustes mean over the configurations that measure all of them."""
+    from scipy.spatial.transform import Rotation
+
+    pts = data.point or ()
+    sets = {}
+    for r, pid in enumerate(pts):
+        if pid in ids:
+            sets.setdefault(int(data.seq[r]), {})[pid] = data.T_0_K[r, :3, 3]
+    full = [np.array([s[i] for i in ids]) for s in sets.values() if len(s) == len(ids)]
+    if len(full) < 1 or len(ids) < 3:
+        raise InputError("a rigid tool body needs at least 3 points measured together in one "
+                         "configuration", path=data.source)
+    P = np.array(full) - np.array(full).mean(axis=1, keepdims=True)
+    ref = P[0]
+    for _ in range(5):
+        aligned = [Rotation.align_vectors(ref, p)[0].apply(p) for p in P]
+        ref = np.mean(aligned, axis=0)
+    return ref
+
+
+@register_effect
+class ToolBody(ToolPoints):
+    """The measured points as one rigid body of known shape (a motion-capture rigid body):
+    ``t_i = T_K_body s_i``, with the body's shape ``s_i`` (``shape``, mm, the Procrustes
+    mean of the training data, fixed by ``bind``) and its pose ``T_K_body`` in the measured
+    frame K: the closed-form start (``initial``: x, y, z mm, rotation vector rad) corrected
+    by ``tool-body.tx_mm ... tool-body.rz_rad`` (frame K axes). Six parameters however many
+    points the body carries (``tool-points`` has three per point).
+    """
+
+    name = "tool-body"
+    explanation = (
+        "The measured points are markers of one rigid body of known shape on the hand; only "
+        "the body's pose on the hand is unknown."
+    )
+
+    def __init__(self, points=None, initial=None, shape=None):
+        super().__init__(points=points, initial=initial)
+        self.shape = shape
+
+    def parameters(self, robot):
+        self._ids()
+        return [Param(f"{c}_{'mm' if c[0] == 't' else 'rad'}", "mm" if c[0] == "t" else "rad",
+                      group="length" if c[0] == "t" else "alpha",
+                      description=f"{c} of the tool body's pose in the measured frame K")
+                for c in ("tx", "ty", "tz", "rx", "ry", "rz")]
+
+    def bind(self, robot, data):
+        if self.points is not None and self.initial is not None and self.shape is not None:
+            return self
+        self.check_data(data)
+        from scipy.spatial.transform import Rotation
+
+        ids = ([str(p) for p in as_tuple(self.points)] if self.points is not None
+               else list(point_ids(data)))
+        s = body_shape(data, ids)
+        _, start = initial_point_frames(robot, data)
+        t = np.array([start[i] for i in ids])
+        rot = Rotation.align_vectors(t - t.mean(axis=0), s)[0]
+        init = np.r_[t.mean(axis=0) - rot.apply(s.mean(axis=0)), rot.as_rotvec()]
+        return type(self)(points=tuple(ids), initial=tuple(round(float(v), 12) for v in init),
+                          shape=tuple(round(float(v), 12) for v in s.reshape(-1)))
+
+    def _body(self, p):
+        ids = self._ids()
+        if self.shape is None or self.initial is None:
+            raise ValueError("tool-body: bind it to data first (shape and initial unknown)")
+        s = np.asarray(self.shape, dtype=float).reshape(len(ids), 3)
+        v0 = np.asarray(self.initial, dtype=float)
+        T0 = se3.make_T(se3.exp_so3(v0[3:]), v0[:3])
+        p = np.asarray(p, dtype=float)
+        E = se3.make_T(se3.exp_so3(p[3:]), p[:3])
+        return s, T0, E
+
+    def positions_mm(self, p) -> dict:
+        s, T0, E = self._body(p)
+        t = (E @ T0 @ np.c_[s, np.ones(len(s))].T).T[:, :3]
+        return {i: t[k] for k, i in enumerate(self._ids())}
+
+    def map_pose_jacobian(self, robot, data, p, T):
+        from ._support import right_jacobian_so3
+
+        rows, which = self._rows(data)
+        t = np.array(list(self.positions_mm(p).values()))
+        _, _, E = self._body(p)
+        u = t - E[:3, 3]  # R(w) applied to the body points, before the translation
+        Jr = right_jacobian_so3(np.asarray(p, dtype=float)[3:])
+        J = np.zeros((T.shape[0], 6, 6))
+        J[rows, :3, :3] = np.eye(3)
+        # R(w + dw) = R(w) exp(Jr dw): the point moves by R(w) (Jr dw x R(w)^T u)
+        R = E[:3, :3]
+        J[rows, :3, 3:] = np.einsum("ij,njk,kl->nil", R, -se3.hat(u[which] @ R), Jr)
+        return J

@@ -9,7 +9,7 @@ columns of the column-scaled Jacobian at the start are taken in a fixed priority
 column is kept only if it adds a direction to the ones kept before it (Gram-Schmidt with
 re-orthogonalisation; relative residual above ``REDUCE_RTOL``):
 
-1. the measurement frames (``registration``, ``tool-points``): always complete;
+1. the measurement frames (``registration``, ``tool-points`` or ``tool-body``): always complete;
 2. the joint-variable zero offsets (``chebyshev.j<i>.z0_*``), base to tip;
 3. the rigid geometry term (``mdh``), base to tip;
 4. every other term, in model order.
@@ -30,7 +30,7 @@ from .problem import Problem
 #: a column whose component outside the span of the kept ones is below this fraction of
 #: its norm (column-scaled) is not identifiable
 REDUCE_RTOL = 1e-6
-MEASUREMENT_FRAMES = ("registration", "tool-points")
+MEASUREMENT_FRAMES = ("registration", "tool-points", "tool-body")
 
 
 @dataclass(frozen=True)

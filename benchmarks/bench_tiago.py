@@ -1,0 +1,82 @@
+"""The real TIAGo arm (FIGAROH's mocap protocol): fit on 2021-11-30, report 2021-11-26.
+
+    python benchmarks/bench_tiago.py
+
+Data: tests/data/tiago (37 training and 62 validation postures, four points of a marker
+body, the URDF; README there). Every model is fitted on the training session only (the
+registration of the mocap frame and the tool points included) and scored, without
+re-registration, by the norm RMSE of point BL (point 1), ``sqrt(mean |e|^2)`` in mm, as
+FIGAROH reports it. FIGAROH fits point BL only; "4 points" rows fit all four points of the
+marker body (BL still scored). Printed figures, not a timed test (tests/test_tiago.py
+checks them).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from calib.importers import read_figaroh  # noqa: E402
+from calib.lab import run_lab  # noqa: E402
+from calib.measurement import fit_points, norm_rmse_mm, only_points, point_errors_mm  # noqa: E402
+from calib.urdf import read_urdf  # noqa: E402
+from calib.urdf_convert import robot_from_urdf  # noqa: E402
+
+DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "tiago"
+TRAIN = DATA / "qualisys_2021-11-30_static_postures.csv"
+VALIDATION = DATA / "qualisys_2021-11-26_static_postures.csv"
+#: FIGAROH's published figures (norm RMSE of point BL, mm): training, 11-26
+FIGAROH = {"registration": (9, 3.37, 4.87), "offsets": (14, 2.88, 4.23), "full": (31, 1.64, 3.07)}
+
+
+def load():
+    urdf = read_urdf(DATA / "tiago_arm.urdf")
+    robot = robot_from_urdf(urdf.chain("base_footprint", "wrist_ft_tool_link"))
+    return robot, read_figaroh(TRAIN, urdf), read_figaroh(VALIDATION, urdf)
+
+
+def score(cal, train, validation) -> tuple[float, float]:
+    return tuple(norm_rmse_mm(point_errors_mm(cal, t, point="1")) for t in (train, validation))
+
+
+def rows(robot, train, validation):
+    """(label, parameters, training mm, 11-26 mm, FIGAROH entry or None, seconds)."""
+    out = []
+    bl = only_points(train, ["1"])
+    for level in ("registration", "offsets", "full"):
+        t0 = time.perf_counter()
+        cal = fit_points(robot, bl, level)
+        out.append((f"{level} (point BL)", cal.model.n_params, *score(cal, train, validation),
+                    FIGAROH[level], time.perf_counter() - t0))
+    for level, effects, label in (("full", None, "full (4 points)"),
+                                  ("full", "tool-body", "full (4 points, rigid tool body)")):
+        t0 = time.perf_counter()
+        cal = fit_points(robot, train, level, effects=effects)
+        out.append((label, cal.model.n_params, *score(cal, train, validation), None,
+                    time.perf_counter() - t0))
+    t0 = time.perf_counter()
+    lab = run_lab(robot, train, geometry="full", chebyshev=False, max_steps=4)
+    out.append((f"lab's model ({len(lab.steps) - 1} effect(s) added)", lab.final.model.n_params,
+                *score(lab.final, train, validation), None, time.perf_counter() - t0))
+    return out
+
+
+def main() -> int:
+    robot, train, validation = load()
+    print(f"TIAGo: {robot.k} joints ({', '.join(robot.joint_types[:1])} torso), training "
+          f"{train.n_configurations} postures, validation {validation.n_configurations} postures")
+    print(f"{'model':<40s} {'params':>6s} {'train':>7s} {'11-26':>7s}   "
+          f"{'FIGAROH':>7s} {'train':>6s} {'11-26':>6s} {'time':>7s}")
+    for label, n, tr, va, fig, dt in rows(robot, train, validation):
+        ref = f"{fig[0]:>7d} {fig[1]:6.2f} {fig[2]:6.2f}" if fig else f"{'':>7s} {'':>6s} {'':>6s}"
+        print(f"{label:<40s} {n:6d} {tr:7.3f} {va:7.3f}   {ref} {dt:6.2f}s")
+    print("norm RMSE of point BL (mm), fitted on 2021-11-30 only, scored on 2021-11-26 "
+          "without re-registration")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
