@@ -70,9 +70,10 @@ class Problem:
         if self.n_obs < self.n_params:
             per_row = self.n_obs / max(data.n, 1)
             need = int(np.ceil(self.n_params / per_row))
+            what = "configurations" if data.n == data.n_configurations else "rows"
             raise IdentifiabilityError(
-                f"{data.source}: {data.n} rows give {self.n_obs} equations for "
-                f"{self.n_params} parameters; at least {need} rows are needed "
+                f"{data.source}: {data.n} {what} give {self.n_obs} equations for "
+                f"{self.n_params} parameters; at least {need} {what} are needed "
                 f"(more than {2 * need} for a useful accuracy)"
             )
         self.groups = np.array([p.group for p in model.params])
