@@ -7,8 +7,9 @@ so that ``calib`` itself never needs to know about images."""
 from calib.lazy import attach
 
 __getattr__, __dir__, __all__ = attach(__name__, {
-    "RunOptions": ".run",
+    "RunOptions": ".options",
     "RunResult": ".run",
-    "STAGES": ".run",
+    "STAGES": ".options",
+    "StageEvent": ".run",
     "run_pipeline": ".run",
 })

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-STAGE_CHOICES = ("vision", "handeye", "poses", "identify", "validate", "lab", "report")
+from .options import STAGES as STAGE_CHOICES
 
 
 def _add_run_options(p) -> None:
@@ -23,8 +23,17 @@ def _add_run_options(p) -> None:
                    help="go on with a hand-eye result that fails the tracker consistency checks")
 
 
+def _print_progress(event) -> None:
+    print(event.message(), flush=True)
+
+
+def _progress(args):
+    """The stage-progress printer of ``elastocal run`` (None with -q)."""
+    return None if args.quiet else _print_progress
+
+
 def _options(args):
-    from .run import RunOptions
+    from .options import RunOptions
 
     return RunOptions(
         method=args.method,
@@ -57,7 +66,7 @@ def cmd_run(args) -> int:
 
     if args.workers < 1:
         raise InputError(f"--workers must be at least 1, got {args.workers}")
-    res = run_pipeline(args.dataset, args.out, _options(args))
+    res = run_pipeline(args.dataset, args.out, _options(args), progress=_progress(args))
     print(f"report: {res.report}")
     return 0
 
@@ -122,6 +131,6 @@ def cmd_demo(args) -> int:
     else:
         summary = write_scenario(ds, sc, force=True, progress=not args.quiet)
         print(summary.describe())
-    res = run_pipeline(ds, out / "run", _options(args))
+    res = run_pipeline(ds, out / "run", _options(args), progress=_progress(args))
     print(f"report: {res.report.resolve()}")
     return 0

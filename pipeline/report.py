@@ -15,9 +15,8 @@ import numpy as np
 
 from calib.fileio import read_json
 
-from . import stages as st
+from .context import StageContext
 from .html import HtmlReport
-from .stage_impl import _manifest, _robot
 
 METHOD_LABELS = {"default": "default (ours)", "adaptive": "M1 adaptive (paper)",
                  "iterative": "M2 iterative", "lm": "M3 Levenberg-Marquardt", "gn": "plain GN"}
@@ -42,7 +41,7 @@ def _read(path: Path):
 
 # ----------------------------------------------------------------------------- sections
 def _dataset_section(rep, ctx, robot):
-    man = _manifest(ctx.dataset)
+    man = ctx.manifest
     rep.section("Dataset")
     rows = [
         ("folder", str(ctx.dataset)),
@@ -56,7 +55,7 @@ def _dataset_section(rep, ctx, robot):
 
 
 def _vision_section(rep, ctx):
-    v = _read(ctx.stage_dir("vision") / "vision.json")
+    v = _read(ctx.output_path("vision", "summary"))
     if v is None:
         return
     plt = _plt()
@@ -94,7 +93,7 @@ def _vision_section(rep, ctx):
 
 
 def _handeye_section(rep, ctx):
-    s = _read(ctx.stage_dir("handeye") / "summary.json")
+    s = _read(ctx.output_path("handeye", "summary"))
     if s is None:
         return
     rep.section("Hand-eye: camera to base, marker-1 on the flange")
@@ -113,7 +112,7 @@ def _escape(t: str) -> str:
 
 
 def _excluded_section(rep, ctx):
-    s = _read(ctx.stage_dir("poses") / "summary.json")
+    s = _read(ctx.output_path("poses", "summary"))
     if s is None:
         return
     rep.section("Pose table and excluded configurations")
@@ -123,18 +122,6 @@ def _excluded_section(rep, ctx):
                   left_cols=2)
     else:
         rep.paragraph("Every configuration gave a usable pose.", "ok")
-
-
-def _fits(ctx):
-    from calib.calibration import Calibration
-
-    ident = ctx.stage_dir("identify")
-    summary = ctx.records["identify"].summary
-    fits = {}
-    for f in summary["fits"]:
-        if "path" in f and f["load_kg"] is not None:
-            fits.setdefault(f["method"], {})[float(f["load_kg"])] = Calibration.load(ident / f["path"])
-    return fits, summary
 
 
 def _identify_section(rep, ctx, fits, summary):
@@ -200,15 +187,11 @@ def _param_section(rep, ctx, fits):
 
 
 def _residual_section(rep, ctx, fits):
-    from calib.posetable import read_pose_table
-
-    plt = _plt()
     method = ctx.options.method
     per = fits.get(method, {})
     if not per:
         return
-    robot = _robot(ctx)
-    poses = read_pose_table(ctx.stage_dir("poses") / "poses.csv", k=robot.k)
+    poses = ctx.pose_table()
     rep.section("Residuals on the calibration data")
     data, labels = [], []
     per_cfg, qs, loads_col = [], [], []
@@ -225,6 +208,14 @@ def _residual_section(rep, ctx, fits):
                 per_cfg.append(e)
                 qs.append(np.degrees(sub.q_rad))
                 loads_col.append(np.full(sub.n, m))
+    _residual_boxes(rep, data, labels, method)
+    e, lc = np.concatenate(per_cfg), np.concatenate(loads_col)
+    _residual_bars(rep, e, lc)
+    _residual_vs_joints(rep, e, np.vstack(qs), lc, ctx.robot.k)
+
+
+def _residual_boxes(rep, data, labels, method):
+    plt = _plt()
     fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(data)), 3.6))
     ax.boxplot(data, tick_labels=labels)
     ax.set_yscale("log")
@@ -234,9 +225,11 @@ def _residual_section(rep, ctx, fits):
     fig.tight_layout()
     rep.figure(fig, "Position residual of the measured calibration poses before calibration, "
                     "after one linear step and after convergence, per payload.")
-    e = np.concatenate(per_cfg)
-    q = np.vstack(qs)
-    lc = np.concatenate(loads_col)
+
+
+def _residual_bars(rep, e, lc):
+    """Converged residual (mm) per configuration ``e``, coloured by payload ``lc`` (kg)."""
+    plt = _plt()
     fig, ax = plt.subplots(figsize=(11, 3))
     ax.bar(np.arange(e.size), e * 1e3, color=plt.cm.viridis(lc / max(lc.max(), 1e-9)))
     ax.set_xlabel("configuration (grouped by payload)")
@@ -245,7 +238,11 @@ def _residual_section(rep, ctx, fits):
     fig.tight_layout()
     rep.figure(fig, "A configuration far above the others points at a measurement problem "
                     "(vision, occlusion) rather than a model problem.")
-    k = robot.k
+
+
+def _residual_vs_joints(rep, e, q_deg, lc, k):
+    """Converged residual (mm) ``e`` against each of the ``k`` joint angles ``q_deg``."""
+    plt = _plt()
     cols = 4
     fig, axes = plt.subplots(int(np.ceil(k / cols)), cols, figsize=(11, 2.2 * np.ceil(k / cols)),
                              sharey=True)
@@ -253,7 +250,7 @@ def _residual_section(rep, ctx, fits):
         if j >= k:
             ax.axis("off")
             continue
-        ax.scatter(q[:, j], e * 1e3, s=8, c=lc, cmap="viridis")
+        ax.scatter(q_deg[:, j], e * 1e3, s=8, c=lc, cmap="viridis")
         ax.set_title(f"against q{j + 1}", fontsize=9)
         ax.tick_params(labelsize=7)
     fig.supylabel("residual (um)")
@@ -266,7 +263,7 @@ def _residual_section(rep, ctx, fits):
 
 def _validation_section(rep, ctx):
     plt = _plt()
-    v = _read(ctx.stage_dir("validate") / "validation.json")
+    v = _read(ctx.output_path("validate", "validation"))
     if v is None:
         return
     rep.section("Validation on held-out configurations")
@@ -318,8 +315,10 @@ def _validation_section(rep, ctx):
 
 
 def _lab_section(rep, ctx):
+    if not ctx.has_run("lab"):  # switched off (a lab/ folder of an earlier run is stale)
+        return
     d = ctx.stage_dir("lab")
-    s = _read(d / "lab.json")
+    s = _read(ctx.output_path("lab", "lab"))
     if s is None:
         return
     rep.section("Model lab: what the model misses")
@@ -355,32 +354,22 @@ def _lab_section(rep, ctx):
                   "calibration with 'elastocal calibrate --effects ...'.")
 
 
-def stage_report(ctx):
-    fp = {name: ctx.digest_of_stage(name)
-          for name in ("vision", "handeye", "poses", "identify", "validate", "lab")}
-
-    def run():
-        robot = _robot(ctx)
-        rep = HtmlReport(f"elastocal calibration report: {robot.name}")
-        rep.paragraph(f"Dataset {ctx.dataset}; result method: {_label(ctx.options.method)}.")
-        _dataset_section(rep, ctx, robot)
-        _vision_section(rep, ctx)
-        _handeye_section(rep, ctx)
-        _excluded_section(rep, ctx)
-        fits, summary = _fits(ctx)
-        _identify_section(rep, ctx, fits, summary)
-        _param_section(rep, ctx, fits)
-        _residual_section(rep, ctx, fits)
-        _validation_section(rep, ctx)
-        _lab_section(rep, ctx)
-        timing = [(r.name, "ran" if r.ran else "cached", r.elapsed_s)
-                  for r in ctx.records.values()]
-        rep.section("Run")
-        rep.table(["stage", "", "time (s)"], timing, left_cols=2)
-        path = rep.write(ctx.out / "report.html")
-        return {"headline": f"wrote {path}"}, {"report": "../report.html"}
-
-    return fp, run
-
-
-__all__ = ["st", "stage_report"]
+def build_report(ctx: StageContext) -> HtmlReport:
+    """The report of a run whose stages up to the lab are done (see the module docstring)."""
+    robot = ctx.robot
+    rep = HtmlReport(f"elastocal calibration report: {robot.name}")
+    rep.paragraph(f"Dataset {ctx.dataset}; result method: {_label(ctx.options.method)}.")
+    _dataset_section(rep, ctx, robot)
+    _vision_section(rep, ctx)
+    _handeye_section(rep, ctx)
+    _excluded_section(rep, ctx)
+    fits, summary = ctx.fits().per_method, ctx.summary("identify")
+    _identify_section(rep, ctx, fits, summary)
+    _param_section(rep, ctx, fits)
+    _residual_section(rep, ctx, fits)
+    _validation_section(rep, ctx)
+    _lab_section(rep, ctx)
+    timing = [(r.name, "ran" if r.ran else "cached", r.elapsed_s) for r in ctx.records]
+    rep.section("Run")
+    rep.table(["stage", "", "time (s)"], timing, left_cols=2)
+    return rep

@@ -15,63 +15,37 @@ changed; ``from_stage`` forces a stage and all later ones):
 Configurations that cannot be used (no image folder, no visible marker, ...) are excluded,
 listed in the report, and the run goes on; it stops with one clear message only when what
 is left cannot identify the model.
+
+The run prints nothing: it logs (``logging``, debug level) and hands a :class:`StageEvent`
+to the optional ``progress`` callback at every stage start and end.
 """
 
 from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from calib.errors import InputError
 from calib.fileio import atomic_write_json
 
-from . import stages as st
+from . import cache
+from .context import StageContext
+from .options import PAPER_METHODS, STAGES, RunOptions
 from .parallel import Executor, make_executor
+from .stages import REGISTRY
 
 log = logging.getLogger(__name__)
 
-STAGES = ("vision", "handeye", "poses", "identify", "validate", "lab", "report")
-PAPER_METHODS = ("adaptive", "iterative", "lm")
-
-
-@dataclass(frozen=True)
-class RunOptions:
-    """Settings of a run.
-
-    method : the identification method whose model is the result (default: ours)
-    compare_methods : methods also run and reported (the paper's M1, M2, M3)
-    order : Chebyshev order; effects : extra effects (spec string)
-    scheduler : "local" (process pool), "serial", or a Dask address (tcp://host:port)
-    workers : processes of the local pool
-    from_stage : re-run this stage and everything after it
-    lab : run the model lab stage
-    lab_max_steps : effects the lab may add at most
-    force_handeye : go on with a hand-eye result the tracker checks do not trust
-    quiet : no progress bars
-    """
-
-    method: str = "default"
-    compare_methods: tuple[str, ...] = PAPER_METHODS
-    order: int = 2
-    effects: str | None = None
-    scheduler: str | None = "local"
-    workers: int = 2
-    from_stage: str | None = None
-    lab: bool = True
-    lab_max_steps: int = 3
-    force_handeye: bool = False
-    quiet: bool = False
-
-    def methods(self) -> tuple[str, ...]:
-        out = [self.method] + [m for m in self.compare_methods if m != self.method]
-        return tuple(out)
+__all__ = ["PAPER_METHODS", "STAGES", "RunOptions", "RunResult", "StageEvent", "run_pipeline"]
 
 
 @dataclass
 class RunResult:
-    """What a run produced: the stage records, the report path, the excluded configs."""
+    """What a run produced: the stage records, the report path, the configurations the
+    poses stage left out (config -> why)."""
 
     out_dir: Path
     stages: list = field(default_factory=list)
@@ -82,37 +56,34 @@ class RunResult:
         return {r.name: r.elapsed_s for r in self.stages}
 
 
-class _Ctx:
-    """Shared state of one run (paths, options, executor, stage summaries)."""
+@dataclass(frozen=True)
+class StageEvent:
+    """Progress of a run, for the ``progress`` callback of :func:`run_pipeline`.
 
-    def __init__(self, dataset: Path, out: Path, options: RunOptions, executor: Executor):
-        self.dataset = dataset
-        self.out = out
-        self.options = options
-        self.executor = executor
-        self.records: dict[str, st.StageRecord] = {}
-        self.force_from = STAGES.index(options.from_stage) if options.from_stage else None
+    index : 1-based position of the stage in ``STAGES``; name : the stage
+    status : "reused" (cached outputs), "started" or "done"
+    folder : the stage's output folder; record : its StageRecord (reused / done), else None
+    """
 
-    def stage_dir(self, name: str) -> Path:
-        return self.out / name
+    index: int
+    name: str
+    status: str
+    folder: Path
+    record: cache.StageRecord | None = None
 
-    def forced(self, name: str) -> bool:
-        return self.force_from is not None and STAGES.index(name) >= self.force_from
+    def message(self) -> str:
+        """One line for people, e.g. ``[2/7] handeye: done in 1.2 s -- <headline>``."""
+        head = f"[{self.index}/{len(STAGES)}] {self.name}"
+        if self.status == "reused":
+            return f"{head}: unchanged, reusing {self.folder}"
+        if self.status == "started":
+            return f"{head} ..."
+        headline = self.record.summary.get("headline")
+        return (f"{head}: done in {self.record.elapsed_s:.1f} s"
+                + (f" -- {headline}" if headline else ""))
 
-    def digest_of_stage(self, name: str) -> str:
-        rec = self.records.get(name)
-        return rec.fingerprint if rec else ""
 
-    def say(self, text: str) -> None:
-        if not self.options.quiet:
-            print(text, flush=True)
-
-
-def run_pipeline(dataset, out, options: RunOptions | None = None,
-                 executor: Executor | None = None) -> RunResult:
-    """Run every stage on ``dataset`` into ``out`` (see the module docstring)."""
-    options = options or RunOptions()
-    dataset, out = Path(dataset), Path(out)
+def _check_arguments(dataset: Path, out: Path, options: RunOptions) -> None:
     if not dataset.is_dir():
         raise InputError("dataset folder not found", path=dataset)
     if options.from_stage is not None and options.from_stage not in STAGES:
@@ -120,45 +91,67 @@ def run_pipeline(dataset, out, options: RunOptions | None = None,
     if out.resolve() == dataset.resolve() or dataset.resolve() in out.resolve().parents:
         raise InputError("the output folder must not be inside the dataset (inputs are never "
                          "modified)", path=out)
+
+
+def _forced(options: RunOptions, name: str) -> bool:
+    return options.from_stage is not None and (
+        STAGES.index(name) >= STAGES.index(options.from_stage))
+
+
+def _run_stage(ctx: StageContext, index: int, name: str, plan_fn,
+               progress: Callable[[StageEvent], None]) -> None:
+    """Plan one stage; reuse its cached outputs or run it and commit what it wrote."""
+    t0 = time.perf_counter()
+    plan = plan_fn(ctx)
+    if plan is None:
+        return
+    fp = cache.fingerprint({"stage": name, "version": cache.code_version(), **plan.fingerprint})
+    folder = ctx.stage_dir(name)
+    rec = None if _forced(ctx.options, name) else cache.cached(ctx.out, name, fp)
+    if rec is not None:
+        ctx.reuse(rec)
+        progress(StageEvent(index, name, "reused", folder, rec))
+        return
+    progress(StageEvent(index, name, "started", folder))
+    summary, outputs = plan.run(ctx.work_dir(name))
+    rec = ctx.commit(name, fp, t0, summary, outputs)
+    progress(StageEvent(index, name, "done", folder, rec))
+
+
+def _logged(progress: Callable[[StageEvent], None] | None) -> Callable[[StageEvent], None]:
+    def report(event: StageEvent) -> None:
+        log.debug("%s", event.message())
+        if progress is not None:
+            progress(event)
+
+    return report
+
+
+def run_pipeline(dataset, out, options: RunOptions | None = None,
+                 executor: Executor | None = None,
+                 progress: Callable[[StageEvent], None] | None = None) -> RunResult:
+    """Run every stage on ``dataset`` into ``out`` (see the module docstring).
+
+    executor : where parallel work runs (default: from ``options.scheduler``/``workers``,
+        closed at the end); progress : called with a :class:`StageEvent` as stages start
+        and end (``elastocal run`` prints ``event.message()``).
+    """
+    options = options or RunOptions()
+    dataset, out = Path(dataset), Path(out)
+    _check_arguments(dataset, out, options)
     out.mkdir(parents=True, exist_ok=True)
     own = executor is None
     executor = executor or make_executor(options.scheduler, options.workers, options.quiet)
-    ctx = _Ctx(dataset, out, options, executor)
-    result = RunResult(out)
-    from . import stage_impl as impl
-
-    funcs = {
-        "vision": impl.stage_vision,
-        "handeye": impl.stage_handeye,
-        "poses": impl.stage_poses,
-        "identify": impl.stage_identify,
-        "validate": impl.stage_validate,
-        "lab": impl.stage_lab,
-        "report": impl.stage_report,
-    }
+    ctx = StageContext(dataset, out, options, executor)
+    notify = _logged(progress)
     try:
-        for i, name in enumerate(STAGES, start=1):
-            if name == "lab" and not options.lab:
-                continue
-            t0 = time.perf_counter()
-            fp_parts, run = funcs[name](ctx)
-            fp = st.fingerprint({"stage": name, "version": st.code_version(), **fp_parts})
-            rec = None if ctx.forced(name) else st.cached(out, name, fp)
-            if rec is not None:
-                ctx.say(f"[{i}/{len(STAGES)}] {name}: unchanged, reusing {out / name}")
-            else:
-                ctx.say(f"[{i}/{len(STAGES)}] {name} ...")
-                (out / name).mkdir(parents=True, exist_ok=True)
-                summary, outputs = run()
-                rec = st.record(out, name, fp, t0, summary, outputs)
-                ctx.say(f"[{i}/{len(STAGES)}] {name}: done in {rec.elapsed_s:.1f} s"
-                        + (f" -- {summary['headline']}" if summary.get("headline") else ""))
-            ctx.records[name] = rec
-            result.stages.append(rec)
+        for index, (name, plan_fn) in enumerate(REGISTRY.items(), start=1):
+            _run_stage(ctx, index, name, plan_fn, notify)
     finally:
         if own:
             executor.close()
-    result.report = out / "report.html"
+    excluded = ctx.summary("poses").get("excluded", {}) if ctx.has_run("poses") else {}
+    result = RunResult(out, list(ctx.records), out / "report.html", dict(excluded))
     atomic_write_json(out / "run.json", {
         "dataset": str(dataset), "options": asdict(options),
         "stages": [{"name": r.name, "ran": r.ran, "elapsed_s": r.elapsed_s,
@@ -166,4 +159,3 @@ def run_pipeline(dataset, out, options: RunOptions | None = None,
         "report": str(result.report),
     })
     return result
-

@@ -13,7 +13,6 @@ import numpy as np
 
 from calib.errors import InputError
 from calib.fileio import read_json
-from calib.robot import Robot
 
 
 def has_truth(dataset_dir) -> bool:
@@ -22,7 +21,7 @@ def has_truth(dataset_dir) -> bool:
 
 def load_true_robot(dataset_dir):
     """The :class:`synthetic_images.truth.TrueRobot` of a synthetic dataset."""
-    from synthetic_images.truth import HIDDEN_EFFECTS, TrueRobot
+    from synthetic_images.truth import TrueRobot
 
     try:  # planted effects register themselves on import
         from synthetic_images import planted  # noqa: F401
@@ -30,44 +29,12 @@ def load_true_robot(dataset_dir):
         pass
     path = Path(dataset_dir) / "truth" / "truth.json"
     d = read_json(path, "ground truth")
-    t = d["truth"]
-    robot = Robot.from_dict(t["robot"], source=str(path))
-    k = robot.k
-    named = t["parameters_at_zero_load"]
-    order = 0
-    while f"chebyshev.j1.q1_T{order + 1}_rad" in named:
-        order += 1
-
-    def vec(fmt):
-        return np.array([named[fmt.format(i + 1)] for i in range(k)])
-
-    elastic = np.zeros((k, k, order))
-    for i in range(k):
-        for j in range(k):
-            for o in range(order):
-                elastic[i, j, o] = named[f"chebyshev.j{i + 1}.q{j + 1}_T{o + 1}_rad"]
-    per_kg = t.get("elastic_per_kg")
-    hidden = []
-    for h in t.get("hidden_effects", []):
-        cls = HIDDEN_EFFECTS.get(h["name"])
-        if cls is None:
-            raise InputError(f"hidden effect '{h['name']}' of the truth is not registered",
-                             path=path)
-        obj = cls.__new__(cls)
-        state = {key: (np.array(v) if isinstance(v, list) else v)
-                 for key, v in h.items() if key != "name"}
-        obj.__dict__.update(state)
-        hidden.append(obj)
-    return TrueRobot(
-        robot=robot,
-        d_alpha_rad=vec("mdh.j{}.d_alpha_rad"),
-        d_a_mm=vec("mdh.j{}.d_a_mm"),
-        d_d_mm=vec("mdh.j{}.d_d_mm"),
-        z0_rad=vec("chebyshev.j{}.z0_rad"),
-        elastic_rad=elastic,
-        elastic_per_kg=None if per_kg is None else np.array(per_kg),
-        hidden=hidden,
-    )
+    try:
+        return TrueRobot.from_dict(d["truth"], source=str(path))
+    except ValueError as e:
+        raise InputError(str(e), path=path) from e
+    except KeyError as e:
+        raise InputError(f"ground truth without the key {e}", path=path) from e
 
 
 def measured_frame_convention(dataset_dir) -> np.ndarray:

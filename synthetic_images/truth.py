@@ -68,7 +68,21 @@ class HiddenEffect:
         return T_0_K
 
     def to_dict(self) -> dict:
+        """``{"name": ..., <constructor argument>: <JSON value>, ...}`` (arrays and tuples
+        as lists): the attributes are the constructor's keyword arguments."""
         return {"name": self.name, **{k: _plain(v) for k, v in vars(self).items()}}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> HiddenEffect:
+        """The effect :meth:`to_dict` wrote, built through the constructor of the class
+        registered under ``d["name"]`` (lists come back as arrays). Raises ValueError for
+        an unregistered name."""
+        effect_cls = HIDDEN_EFFECTS.get(d["name"])
+        if effect_cls is None:
+            raise ValueError(f"hidden effect '{d['name']}' of the truth is not registered")
+        kwargs = {k: (np.array(v) if isinstance(v, list) else v)
+                  for k, v in d.items() if k != "name"}
+        return effect_cls(**kwargs)
 
 
 def _plain(v):
@@ -224,6 +238,35 @@ class TrueRobot:
             "hidden_effects": [h.to_dict() for h in self.hidden],
             "note": "ground truth of the synthetic world; never read by the identifier",
         }
+
+    @classmethod
+    def from_dict(cls, d: dict, source: str = "<memory>") -> TrueRobot:
+        """The truth :meth:`to_dict` wrote (hidden effects through
+        :meth:`HiddenEffect.from_dict`; their classes must be registered)."""
+        robot = Robot.from_dict(d["robot"], source=source)
+        k = robot.k
+        named = d["parameters_at_zero_load"]
+        order = 0
+        while f"chebyshev.j1.q1_T{order + 1}_rad" in named:
+            order += 1
+        elastic = np.array([[[named[f"chebyshev.j{i + 1}.q{j + 1}_T{o + 1}_rad"]
+                              for o in range(order)] for j in range(k)] for i in range(k)],
+                           dtype=float).reshape(k, k, order)
+        per_kg = d.get("elastic_per_kg")
+
+        def vec(fmt):
+            return np.array([named[fmt.format(i + 1)] for i in range(k)])
+
+        return cls(
+            robot=robot,
+            d_alpha_rad=vec("mdh.j{}.d_alpha_rad"),
+            d_a_mm=vec("mdh.j{}.d_a_mm"),
+            d_d_mm=vec("mdh.j{}.d_d_mm"),
+            z0_rad=vec("chebyshev.j{}.z0_rad"),
+            elastic_rad=elastic,
+            elastic_per_kg=None if per_kg is None else np.array(per_kg),
+            hidden=[HiddenEffect.from_dict(h) for h in d.get("hidden_effects", [])],
+        )
 
     def named_parameters(self, load_kg: float = 0.0) -> dict[str, float]:
         """True values keyed by the model's parameter names at a payload (kg)."""

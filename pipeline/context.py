@@ -1,0 +1,250 @@
+"""What a stage of ``elastocal run`` sees: the :class:`StageContext`, and the contract of a
+stage (:class:`StagePlan`).
+
+A stage is a module of :mod:`pipeline.stages` with ``plan(ctx) -> StagePlan | None``. The
+plan holds the parts of the stage's fingerprint (digests of what it reads, its settings)
+and ``run(work_dir) -> (summary, outputs)``, the work: it writes its files into
+``work_dir`` and returns a JSON-able ``summary`` (with a one-line ``headline``) and its
+``outputs`` (name -> path relative to ``work_dir``). ``None`` means the stage is off.
+
+The context owns two kinds of state, both only ever added to:
+
+- what the dataset holds (manifest, robot, configuration tables): read on first use, then
+  fixed (the objects are frozen dataclasses);
+- the records of the stages done so far. Only the driver (:func:`pipeline.run.run_pipeline`)
+  adds one, through :meth:`StageContext.commit` (a stage that ran: the one place where its
+  outputs become the committed ones) or :meth:`StageContext.reuse` (a cached stage).
+  Readers of a stage's outputs (:meth:`~StageContext.pose_table`,
+  :meth:`~StageContext.transforms`, :meth:`~StageContext.fits`, ...) load the committed
+  files once per record and hand out the same (frozen) objects afterwards.
+"""
+
+from __future__ import annotations
+
+import types
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+from calib.fileio import read_json
+
+from . import cache
+from .handeye_file import read_transforms
+from .options import RunOptions
+from .parallel import Executor
+
+
+@dataclass(frozen=True)
+class StagePlan:
+    """A stage, ready to run: ``fingerprint`` (JSON-able parts: input digests and settings)
+    and ``run(work_dir) -> (summary, outputs)`` (see the module docstring)."""
+
+    fingerprint: dict
+    run: Callable[[Path], tuple[dict, dict]]
+
+
+@dataclass(frozen=True)
+class DatasetFiles:
+    """The files of a dataset folder as its manifest (``dataset.json``, optional) names
+    them (docs/DATASET.md)."""
+
+    folder: Path
+    manifest: Mapping
+
+    @classmethod
+    def open(cls, folder) -> DatasetFiles:
+        folder = Path(folder)
+        p = folder / "dataset.json"
+        manifest = read_json(p, "dataset manifest") if p.is_file() else {}
+        return cls(folder, types.MappingProxyType(manifest))
+
+    def path(self, key: str, default: str) -> Path:
+        """``folder / manifest[key]``, or ``folder / default`` when the manifest is silent."""
+        return self.folder / self.manifest.get(key, default)
+
+    @property
+    def robot(self) -> Path:
+        return self.path("robot", "robot.toml")
+
+    @property
+    def configs(self) -> Path:
+        return self.path("configs", "configs.csv")
+
+    @property
+    def validation_configs(self) -> Path:
+        return self.path("validation_configs", "validation_configs.csv")
+
+    @property
+    def setup(self) -> Path:
+        return self.path("setup", "setup.json")
+
+    @property
+    def tracker(self) -> Path:
+        return self.path("tracker", "tracker")
+
+    @property
+    def validation_images(self) -> bool:
+        """False when the held-out configurations were deliberately not photographed
+        (synthetic datasets validated on the true arm only)."""
+        return self.manifest.get("validation_images") is not False
+
+
+@dataclass(frozen=True)
+class ConfigurationTables:
+    """The dataset's configuration tables: ``calibration`` (configs.csv) and ``validation``
+    (validation_configs.csv, or None); poses optional (:class:`calib.posetable.PoseTable`)."""
+
+    calibration: object
+    validation: object | None
+
+
+@dataclass(frozen=True)
+class Fits:
+    """The models of the identify stage.
+
+    per_method : method -> payload (kg) -> :class:`calib.calibration.Calibration`, in the
+        order of the identify summary
+    joint : the joint fit across payloads (``payload`` effect), or None
+    """
+
+    per_method: Mapping
+    joint: object | None
+
+
+class StageContext:
+    """Shared state of one run: paths, options, executor, the dataset, and the records and
+    outputs of the stages done so far (see the module docstring for who may change what)."""
+
+    def __init__(self, dataset: Path, out: Path, options: RunOptions, executor: Executor):
+        self.dataset = Path(dataset)
+        self.out = Path(out)
+        self.options = options
+        self.executor = executor
+        self._records: dict[str, cache.StageRecord] = {}
+        self._loaded: dict[tuple, object] = {}
+
+    # ------------------------------------------------------------------ the dataset
+    @cached_property
+    def files(self) -> DatasetFiles:
+        return DatasetFiles.open(self.dataset)
+
+    @property
+    def manifest(self) -> Mapping:
+        return self.files.manifest
+
+    @cached_property
+    def robot(self):
+        """The nominal :class:`calib.robot.Robot` of the dataset."""
+        from calib.robot import load_robot
+
+        return load_robot(self.files.robot)
+
+    @cached_property
+    def configurations(self) -> ConfigurationTables:
+        from calib.posetable import read_pose_table
+
+        k = self.robot.k
+        cfg = read_pose_table(self.files.configs, k=k, require_poses=False)
+        vpath = self.files.validation_configs
+        val = read_pose_table(vpath, k=k, require_poses=False) if vpath.is_file() else None
+        return ConfigurationTables(cfg, val)
+
+    # ------------------------------------------------------------------ stage records
+    @property
+    def records(self) -> tuple[cache.StageRecord, ...]:
+        """Records of the stages done so far, in run order."""
+        return tuple(self._records.values())
+
+    def record(self, name: str) -> cache.StageRecord:
+        rec = self._records.get(name)
+        if rec is None:
+            raise RuntimeError(f"stage '{name}' has not run yet in this run")
+        return rec
+
+    def has_run(self, name: str) -> bool:
+        return name in self._records
+
+    def digest_of_stage(self, name: str) -> str:
+        """Fingerprint of a done stage ('' when it did not run, e.g. the lab switched off)."""
+        rec = self._records.get(name)
+        return rec.fingerprint if rec else ""
+
+    def summary(self, name: str) -> dict:
+        return self.record(name).summary
+
+    def stage_dir(self, name: str) -> Path:
+        """Folder of a stage's committed outputs."""
+        return self.out / name
+
+    def output_path(self, name: str, key: str) -> Path:
+        """Committed output ``key`` of stage ``name`` (a key of its ``outputs``)."""
+        return self.stage_dir(name) / self.record(name).outputs[key]
+
+    def has_output(self, name: str, key: str) -> bool:
+        return name in self._records and key in self._records[name].outputs
+
+    def work_dir(self, name: str) -> Path:
+        """The (created) folder a running stage writes into."""
+        d = self.stage_dir(name)
+        d.mkdir(parents=True, exist_ok=True)
+        return d
+
+    def commit(self, name: str, fingerprint: str, t0: float, summary: dict,
+               outputs: dict) -> cache.StageRecord:
+        """Make the outputs a stage wrote into :meth:`work_dir` the committed ones and
+        record them (``stage.json`` last, so an interrupted stage never looks complete)."""
+        rec = cache.record(self.out, name, fingerprint, t0, summary, outputs)
+        self._records[name] = rec
+        return rec
+
+    def reuse(self, rec: cache.StageRecord) -> None:
+        """Take a cached stage's committed outputs as they are."""
+        self._records[rec.name] = rec
+
+    # ------------------------------------------------------------------ loaded outputs
+    def _load(self, name: str, what: str, load: Callable[[], object]):
+        key = (name, what, self.record(name).fingerprint)
+        if key not in self._loaded:
+            self._loaded[key] = load()
+        return self._loaded[key]
+
+    def transforms(self):
+        """``^cT_0`` and ``^KT_m1`` of the hand-eye stage (:class:`handeye.result.HandEyeTransforms`)."""
+        return self._load("handeye", "transforms", lambda: read_transforms(
+            self.output_path("handeye", "handeye"), self.robot.k))
+
+    def pose_table(self):
+        """The measured calibration pose table of the poses stage."""
+        from calib.posetable import read_pose_table
+
+        return self._load("poses", "poses", lambda: read_pose_table(
+            self.output_path("poses", "poses"), k=self.robot.k))
+
+    def validation_table(self):
+        """The measured held-out pose table of the poses stage, or None."""
+        from calib.posetable import read_pose_table
+
+        if not self.has_output("poses", "validation"):
+            return None
+        return self._load("poses", "validation", lambda: read_pose_table(
+            self.output_path("poses", "validation"), k=self.robot.k))
+
+    def fits(self) -> Fits:
+        """The models the identify stage saved."""
+        return self._load("identify", "fits", self._read_fits)
+
+    def _read_fits(self) -> Fits:
+        from calib.calibration import Calibration
+
+        per_method: dict[str, dict[float, Calibration]] = {}
+        joint = None
+        for f in self.summary("identify")["fits"]:
+            if "path" not in f:
+                continue
+            cal = Calibration.load(self.stage_dir("identify") / f["path"])
+            if f["load_kg"] is None:
+                joint = cal
+            else:
+                per_method.setdefault(f["method"], {})[float(f["load_kg"])] = cal
+        return Fits(per_method, joint)
