@@ -1,12 +1,19 @@
-"""Atomic writes (temp file, then rename) and small readers shared by all packages."""
+"""Atomic writes (temp file, then rename) and small readers shared by all packages.
+
+Files come out with mode ``0o666 & ~umask`` and folders with ``0o777 & ~umask``, like
+``open()`` and ``mkdir`` give (``tempfile.mkstemp``/``mkdtemp`` would give 0600/0700): the
+temporary file or folder is created with ``os.open(..., 0o666)`` / ``os.mkdir(..., 0o777)``
+so that the kernel applies the user's umask (and a default ACL of the folder) itself --
+nothing reads or sets the process-wide umask, which would not be thread-safe.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import json
 import os
+import secrets
 import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -19,11 +26,45 @@ def atomic_write_text(path, text: str) -> Path:
     return atomic_write_bytes(path, text.encode("utf-8"))
 
 
+_TEMP_FILE_FLAGS = (os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+                    | getattr(os, "O_CLOEXEC", 0))
+_TEMP_ATTEMPTS = 100
+
+
+def _temp_name(target: Path, suffix: str) -> Path:
+    return target.with_name(f".{target.name}.{secrets.token_hex(6)}{suffix}")
+
+
+def _create_temp_file(target: Path) -> tuple[int, Path]:
+    """A new, uniquely named file next to ``target``, open for writing, with mode
+    ``0o666 & ~umask``: (file descriptor, path)."""
+    for _ in range(_TEMP_ATTEMPTS):
+        tmp = _temp_name(target, ".tmp")
+        try:
+            return os.open(tmp, _TEMP_FILE_FLAGS, 0o666), tmp
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"no free temporary name next to {target}")
+
+
+def _create_temp_dir(target: Path) -> Path:
+    """A new, uniquely named folder next to ``target`` with mode ``0o777 & ~umask``."""
+    for _ in range(_TEMP_ATTEMPTS):
+        tmp = _temp_name(target, "")
+        try:
+            os.mkdir(tmp, 0o777)
+            return tmp
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"no free temporary name next to {target}")
+
+
 def atomic_write_bytes(path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically; parent folders are created."""
+    """Write ``data`` to ``path`` atomically (mode ``0o666 & ~umask``); parent folders are
+    created."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = _create_temp_file(path)
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
@@ -92,10 +133,11 @@ def atomic_directory(path):
 
     Files are written into the yielded folder; on normal exit it is renamed to ``path``
     (an existing ``path`` is replaced); on error it is removed and ``path`` is untouched.
+    The folder has mode ``0o777 & ~umask``.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+    tmp = _create_temp_dir(path)
     try:
         yield tmp
     except BaseException:
