@@ -17,6 +17,13 @@ The context owns two kinds of state, both only ever added to:
   Readers of a stage's outputs (:meth:`~StageContext.pose_table`,
   :meth:`~StageContext.transforms`, :meth:`~StageContext.fits`, ...) load the committed
   files once per record and hand out the same (frozen) objects afterwards.
+
+A commit protocol for the cache (a stage writing under a temporary folder that is renamed
+into place, output hashes in ``stage.json``, a lock per run folder) changes only
+:meth:`StageContext.work_dir`, :meth:`StageContext.commit` and :func:`pipeline.cache.cached`:
+stages never name their own folder. Two outputs live outside their stage's ``work_dir``
+today and need a look then: ``report.html`` (in the run folder) and the lab, whose
+``LabResult.save`` replaces the folder it is given.
 """
 
 from __future__ import annotations
