@@ -69,11 +69,17 @@ def test_run_calibrates_and_validates_on_the_true_arm(first_run):
     assert any(f["load_kg"] is None for f in ident["fits"])  # the joint fit across loads
 
 
-def test_stages_are_cached_and_from_stage_reruns(first_run, dataset):
+def test_stages_are_cached_and_from_stage_reruns(first_run, dataset, capsys):
     out, _ = first_run
+    events = []
     res = run_pipeline(dataset, out, RunOptions(scheduler="serial", quiet=True, lab=False,
-                                                compare_methods=("adaptive",)))
+                                                compare_methods=("adaptive",)),
+                       progress=events.append)
     assert not any(r.ran for r in res.stages)
+    # progress goes to the callback, nothing is printed (the lab is off: 6 of 7 stages)
+    assert [(e.name, e.status) for e in events] == [(r.name, "reused") for r in res.stages]
+    assert events[-1].message() == f"[7/7] report: unchanged, reusing {out / 'report'}"
+    assert capsys.readouterr().out == ""
     res = run_pipeline(dataset, out, RunOptions(scheduler="serial", quiet=True, lab=False,
                                                 compare_methods=("adaptive",),
                                                 from_stage="validate"))
