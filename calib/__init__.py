@@ -8,39 +8,23 @@ Names are imported on first use, so that ``elastocal --help`` and light commands
 without loading SciPy.
 """
 
-from __future__ import annotations
+from .lazy import attach
 
-import importlib
-
-_LAZY = {
-    "Calibration": "calibration",
-    "build_model": "calibration",
-    "calibrate": "calibration",
-    "position_errors_mm": "calibration",
-    "ElastocalError": "errors",
-    "IdentifiabilityError": "errors",
-    "InputError": "errors",
-    "Model": "model",
-    "PoseTable": "posetable",
-    "read_pose_table": "posetable",
-    "write_pose_table": "posetable",
-    "Robot": "robot",
-    "load_robot": "robot",
-    "paper8_robot": "robot",
-    "paper12_robot": "robot",
-    "save_robot": "robot",
-}
-
-__all__ = sorted(_LAZY)
-
-
-def __getattr__(name: str):
-    if name in _LAZY:
-        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'calib' has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__, __all__ = attach(__name__, {
+    "Calibration": ".calibration",
+    "build_model": ".calibration",
+    "calibrate": ".calibration",
+    "position_errors_mm": ".calibration",
+    "ElastocalError": ".errors",
+    "IdentifiabilityError": ".errors",
+    "InputError": ".errors",
+    "Model": ".model",
+    "PoseTable": ".posetable",
+    "read_pose_table": ".posetable",
+    "write_pose_table": ".posetable",
+    "Robot": ".robot",
+    "load_robot": ".robot",
+    "paper8_robot": ".robot",
+    "paper12_robot": ".robot",
+    "save_robot": ".robot",
+})

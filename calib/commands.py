@@ -1,4 +1,4 @@
-"""Subcommands of the calibration package: calibrate, predict, paper-sim.
+"""Subcommands of the calibration package: calibrate, predict.
 
 Command functions only parse arguments and call the public API; heavy modules are imported
 inside them so that ``elastocal --help`` and each command start fast.
@@ -11,7 +11,8 @@ import sys
 from pathlib import Path
 
 
-def _print(args, text: str) -> None:
+def print_unless_quiet(args, text: str) -> None:
+    """Print ``text`` unless the command runs with ``-q``."""
     if not getattr(args, "quiet", False):
         print(text)
 
@@ -54,19 +55,6 @@ def parse_options(items) -> dict:
     return out
 
 
-def _float_list(text: str, what: str, n: int | None = None, integer: bool = False):
-    from .errors import InputError
-
-    try:
-        vals = [int(x) if integer else float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise InputError(f"{what}: '{text}' is not a comma-separated list of numbers") from None
-    if not vals or (n is not None and len(vals) != n) or any(v <= 0 for v in vals):
-        need = f"{n} positive numbers" if n else "positive numbers"
-        raise InputError(f"{what}: expected {need}, got '{text}'")
-    return vals
-
-
 def register(sub) -> None:
     p = sub.add_parser("calibrate", help="identify the model from a pose table",
                        description="Identify the elasto-geometric model from robot.toml and a "
@@ -100,36 +88,9 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, type=Path, help="predicted pose table (CSV)")
     p.set_defaults(func=cmd_predict)
 
-    p = sub.add_parser("paper-sim", help="reproduce the paper's simulation study (Section 5)",
-                       description="k=12 arm of Tables 2-3, DETMAX configurations, random test "
-                       "configurations; every method side by side; figures as PNG; plus a "
-                       "noisy variant (held-out error vs number of configurations).")
-    _paper_sim_options(p, default_out="paper-sim")
-    p.set_defaults(func=cmd_paper_sim)
 
-
-def _paper_sim_options(p, default_out: str) -> None:
-    p.add_argument("--out", type=Path, default=Path(default_out),
-                   help=f"output folder (default ./{default_out})")
-    p.add_argument("--configs", type=int, default=60,
-                   help="calibration configurations (paper: 60)")
-    p.add_argument("--test", type=int, default=1000, help="test configurations (paper: 1000)")
-    p.add_argument("--candidates", type=int, default=3000, help="DETMAX candidate pool size")
-    p.add_argument("--design", choices=("detmax", "random"), default="detmax",
-                   help="how to choose the calibration configurations")
-    p.add_argument("--methods", default="adaptive,iterative,lm,default",
-                   help="methods to compare (comma-separated)")
-    p.add_argument("--noise", default="0.06,2e-4", metavar="SIGMA_POS_MM,SIGMA_ROT_RAD",
-                   help="noise of the noisy variant, 1-sigma per component (default 0.06,2e-4)")
-    p.add_argument("--noisy-configs", default="60,120,300",
-                   help="configuration counts of the noisy variant (default 60,120,300)")
-    p.add_argument("--no-noisy", action="store_true", help="skip the noisy variant")
-    p.add_argument("--limit-deg", type=float, default=90.0,
-                   help="joint limits +/- (deg) of the k=12 arm (the paper gives none; default 90)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-
-
-def _check_out_dir(path: Path) -> None:
+def check_out_dir(path: Path) -> None:
+    """InputError when the ``--out`` folder ``path`` exists as something else."""
     from .errors import InputError
 
     if path.exists() and not path.is_dir():
@@ -172,7 +133,7 @@ def cmd_calibrate(args) -> int:
 
     if args.order < 0:
         raise InputError(f"--order must be >= 0, got {args.order}")
-    _check_out_dir(args.out)
+    check_out_dir(args.out)
     solver = get_method(args.method)  # unknown names fail before any work
     opts = parse_options(args.option)
     if args.max_iter is not None:
@@ -196,7 +157,7 @@ def cmd_calibrate(args) -> int:
     cal.save(out)
     b, a = cal.residuals_before, cal.residuals_after
     ident = cal.identifiability
-    _print(args, (
+    print_unless_quiet(args, (
         f"{robot.name}: {robot.k} joints, {poses.n} configurations, "
         f"{cal.model.n_params} parameters ({', '.join(e.spec() for e in cal.model.terms)})\n"
         f"method {cal.method}: {cal.n_iter} iterations, {cal.elapsed_s:.2f} s, "
@@ -224,55 +185,5 @@ def cmd_predict(args) -> int:
     configs = read_pose_table(args.configs, k=cal.robot.k, require_poses=False)
     T = cal.predict(configs)
     write_pose_table(args.out, configs.with_poses(T))
-    _print(args, f"predicted {configs.n} poses with {args.model}; wrote {args.out}")
+    print_unless_quiet(args, f"predicted {configs.n} poses with {args.model}; wrote {args.out}")
     return 0
-
-
-def _paper_sim_config(args, **overrides):
-    from .errors import InputError
-    from .papersim import PaperSimConfig
-
-    methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
-    if not methods:
-        raise InputError("--methods: give at least one method")
-    sp, sr = _float_list(args.noise, "--noise", n=2)
-    noisy_n = tuple(_float_list(args.noisy_configs, "--noisy-configs", integer=True))
-    if not 0 < args.limit_deg <= 180:
-        raise InputError(f"--limit-deg must be in (0, 180], got {args.limit_deg}")
-    for name, v, lo in (("--configs", args.configs, 1), ("--test", args.test, 1),
-                        ("--candidates", args.candidates, 1)):
-        if v < lo:
-            raise InputError(f"{name} must be at least {lo}, got {v}")
-    if args.candidates < max((args.configs, *noisy_n)):
-        raise InputError(f"--candidates ({args.candidates}) must be at least the largest "
-                         f"number of configurations ({max((args.configs, *noisy_n))})")
-    kw = dict(n_configs=args.configs, n_test=args.test, n_candidates=args.candidates,
-              design=args.design, methods=methods, seed=args.seed, noisy=not args.no_noisy,
-              sigma_pos_mm=sp, sigma_rot_rad=sr, noisy_configs=noisy_n,
-              limit_deg=args.limit_deg)
-    kw.update(overrides)
-    return PaperSimConfig(**kw)
-
-
-def _run_paper_sim(args, cfg, command: str) -> int:
-    from .papersim import format_table, run_paper_sim, write_outputs
-
-    res = run_paper_sim(cfg, progress=not args.quiet)
-    paths = write_outputs(res, args.out, command=command)
-    _print(args, format_table(res))
-    if res["design"]["design"] != "detmax":
-        _print(args, f"note: configurations chosen as '{res['design']['design']}'")
-    _print(args, f"\n{res['elapsed_s']:.1f} s; wrote " + ", ".join(str(p) for p in paths))
-    return 0
-
-
-def cmd_paper_sim(args) -> int:
-    _check_out_dir(args.out)
-    cfg = _paper_sim_config(args)
-    command = "elastocal paper-sim " + " ".join(_argv_tail("paper-sim"))
-    return _run_paper_sim(args, cfg, command.strip())
-
-
-def _argv_tail(command: str) -> list[str]:
-    argv = sys.argv[1:]
-    return argv[argv.index(command) + 1:] if command in argv else []

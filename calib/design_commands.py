@@ -5,10 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-
-def _print(args, text: str) -> None:
-    if not getattr(args, "quiet", False):
-        print(text)
+from .commands import print_unless_quiet
 
 
 def register(sub) -> None:
@@ -140,7 +137,7 @@ def cmd_design(args) -> int:
         gain = 1.0 - a.pos_median_mm / mean(lambda r: r.accuracy.pos_median_mm)
         lines.append(f"  DETMAX lowers the predicted median error by {100 * gain:.0f} %")
     lines.append(f"wrote {args.out}")
-    _print(args, "\n".join(lines))
+    print_unless_quiet(args, "\n".join(lines))
     if a.rank < a.n_params:
         print(f"warning: the chosen set determines only {a.rank} of {a.n_params} parameter "
               "directions", file=sys.stderr)
@@ -154,7 +151,7 @@ def cmd_multiload(args) -> int:
     cals = [Calibration.load(p) for p in args.models]
     ml = MultiLoadCalibration.from_calibrations(cals)
     ml.save(args.out)
-    _print(args, f"{ml.describe()}\nwrote {args.out}")
+    print_unless_quiet(args, f"{ml.describe()}\nwrote {args.out}")
     return 0
 
 
@@ -197,7 +194,7 @@ def cmd_compensate(args) -> int:
 
     write_pose_table(args.out, res.commands_table(targets))
     atomic_write_text(status_path, res.status_csv_text(targets))
-    _print(args, f"{res.summary()}\nwrote {args.out} and {status_path}")
+    print_unless_quiet(args, f"{res.summary()}\nwrote {args.out} and {status_path}")
     if bad.size:
         print(f"warning: {bad.size} targets failed (rows "
               f"{', '.join(str(int(b) + 1) for b in bad[:10])}); see {status_path}",

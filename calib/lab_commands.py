@@ -5,10 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-
-def _print(args, text: str) -> None:
-    if not getattr(args, "quiet", False):
-        print(text)
+from .commands import print_unless_quiet
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -108,14 +105,14 @@ def cmd_diagnose(args) -> int:
     poses = read_pose_table(args.poses, k=cal.robot.k, require_poses=True)
     d = diagnose(cal, poses, sigma_pos_mm=args.sigma_pos_mm, sigma_rot_rad=args.sigma_rot_rad,
                  camera_T_c_0=_camera(args.camera), **opts)
-    _print(args, d.table())
+    print_unless_quiet(args, d.table())
     if args.json is not None:
         atomic_write_json(args.json, d.to_json_dict())
-        _print(args, f"wrote {args.json}")
+        print_unless_quiet(args, f"wrote {args.json}")
     if args.report is not None:
         write_report(d, args.report)
-        _print(args, f"wrote the residual views to {args.report}/")
-    _print(args, f"({d.timings['total_s']:.1f} s)")
+        print_unless_quiet(args, f"wrote the residual views to {args.report}/")
+    print_unless_quiet(args, f"({d.timings['total_s']:.1f} s)")
     return 0
 
 
@@ -137,9 +134,9 @@ def cmd_lab(args) -> int:
                   camera_T_c_0=_camera(args.camera), progress=not args.quiet, diagnose_options=opts)
     lab.save(args.out)
     for s in lab.steps:
-        _print(args, f"step {s.index}: {s.label:<46.46s} held-out {s.heldout_rms_mm:.4f} mm "
+        print_unless_quiet(args, f"step {s.index}: {s.label:<46.46s} held-out {s.heldout_rms_mm:.4f} mm "
                      f"(noise floor {s.noise_floor_mm:.4f} mm, {s.n_params} parameters)")
-    _print(args, f"stopped: {lab.stop_reason}")
-    _print(args, lab.steps[-1].verdict)
-    _print(args, f"wrote {args.out}/model.json, lab.json, lab.md, error_fall.png")
+    print_unless_quiet(args, f"stopped: {lab.stop_reason}")
+    print_unless_quiet(args, lab.steps[-1].verdict)
+    print_unless_quiet(args, f"wrote {args.out}/model.json, lab.json, lab.md, error_fall.png")
     return 0

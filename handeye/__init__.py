@@ -2,9 +2,10 @@
 
 Python API (for the pipeline):
 
-- :func:`compute_handeye` ``(dataset_dir, poses_cam) -> HandEyeResult``;
-  ``result.transforms()`` gives what the pose table needs, ``result.save(path)`` writes
-  handeye.json, :func:`load_handeye` reads it back.
+- :func:`compute_handeye` ``(dataset_dir, poses_cam, options, markers) -> HandEyeResult``
+  (``markers``: the marker definitions, e.g. a ``vision.MarkerSet``, passed in: this
+  package imports only calib); ``result.transforms()`` gives what the pose table needs,
+  ``result.save(path)`` writes handeye.json, :func:`load_handeye` reads it back.
 - :func:`pose_table` ``(configs, poses_cam, transforms, robot) -> PoseTableResult``.
 - :func:`read_tracker`, :func:`read_poses_cam`, the fits in :mod:`handeye.geometry`,
   :func:`fit_marker_frame`, :func:`classic_hand_eye`."""

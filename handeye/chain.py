@@ -815,24 +815,28 @@ def _run_classic(robot, configs, cam1):
 
 
 def compute_handeye(dataset_dir, poses_cam=None, options: HandEyeOptions | None = None,
-                    ) -> HandEyeResult:
+                    markers=None) -> HandEyeResult:
     """Hand-eye transforms of a dataset folder (docs/DATASET.md, docs/TRACKER.md).
 
-    dataset_dir : the dataset (robot.toml, markers.json, setup.json, configs.csv, tracker/)
+    dataset_dir : the dataset (robot.toml, setup.json, configs.csv, tracker/)
     poses_cam : path of a poses_cam.csv, a loaded PosesCam, or None to look for
         ``dataset_dir/poses_cam.csv``
+    markers : the marker definitions, e.g. ``vision.MarkerSet.load(dataset/markers.json)``;
+        anything with ``by_role(role)`` (a definition with ``.size_mm``, InputError when
+        there is none) and ``by_id(marker_id)`` (a definition with ``.role``, or None). The
+        tracker's marker targets and the camera rows are checked against it, and plates
+        without ``plate_size_mm`` take the marker's size; None skips the checks (then
+        tracker.json must give every plate size). This package reads no image formats.
     Returns a :class:`HandEyeResult` (``T_c_0``, ``T_K_m1`` with covariances, axes, checks,
     the classic solvers). Raises InputError for bad or untrustworthy input (unless
     ``options.force``).
     """
     from calib.posetable import read_pose_table
     from calib.robot import load_robot
-    from vision.markers import MarkerSet
 
     options = options or HandEyeOptions()
     f = dataset_files(dataset_dir)
     robot = load_robot(f.robot)
-    markers = MarkerSet.load(f.markers) if f.markers.is_file() else None
     setup = load_setup(f.setup)
     tracker = read_tracker(f.tracker, k=robot.k, markers=markers)
     if poses_cam is None:

@@ -111,8 +111,9 @@ def _float(s: str, path, row, col, allow_empty=False):
 def read_poses_cam(path, markers=None) -> PosesCam:
     """Read and validate a poses_cam.csv.
 
-    markers : optional vision.markers.MarkerSet; when given, a row's role must match its
-    marker id there. Raises InputError naming the file, row and column for missing
+    markers : optional marker definitions (e.g. a ``vision.MarkerSet``: anything whose
+    ``by_id(marker_id)`` returns a definition with ``.role``, or None); when given, a row's
+    role must match its marker id there. Raises InputError naming the file, row and column for missing
     columns, non-numbers, non-unit quaternions, non-positive std, duplicate
     (config, role) rows and partially filled poses.
     """

@@ -217,8 +217,10 @@ def read_tracker(folder, k: int | None = None, markers=None) -> TrackerData:
     """Read and validate ``folder/tracker.json`` and the files it names.
 
     k : the robot's joint count (the configuration tables must match it)
-    markers : optional vision.markers.MarkerSet; marker targets must be roles in it, and a
-        plate without ``plate_size_mm`` takes the marker's ``size_mm``
+    markers : optional marker definitions (e.g. a ``vision.MarkerSet``: anything whose
+        ``by_role(role)`` returns a definition with ``.size_mm`` or raises InputError);
+        marker targets must be roles in it, and a plate without ``plate_size_mm`` takes the
+        marker's ``size_mm``
     """
     folder = Path(folder)
     jpath = folder / "tracker.json"

@@ -93,7 +93,8 @@ def stage_vision(ctx):
 
 # --------------------------------------------------------------------------- hand-eye
 def stage_handeye(ctx):
-    from handeye.chain import compute_handeye
+    from handeye.chain import compute_handeye, dataset_files
+    from vision.markers import MarkerSet
 
     poses_cam = ctx.stage_dir("vision") / "poses_cam.csv"
     man = _manifest(ctx.dataset)
@@ -112,8 +113,10 @@ def stage_handeye(ctx):
         if has_tracker:
             # an untrusted result stops the run with its own message (--force-handeye to go on)
             try:
+                markers_path = dataset_files(ctx.dataset).markers
+                markers = MarkerSet.load(markers_path) if markers_path.is_file() else None
                 res = compute_handeye(ctx.dataset, poses_cam,
-                                      _handeye_options(ctx.options.force_handeye))
+                                      _handeye_options(ctx.options.force_handeye), markers)
             except InputError as e:
                 raise InputError(f"hand-eye: {e} (in 'elastocal run' the option is "
                                  "--force-handeye)") from e

@@ -66,6 +66,7 @@ def parse_hidden(spec: str):
 
 def cmd_synth(args) -> int:
     from calib.errors import InputError
+    from calib.extras import require
 
     from .dataset import synthesize
     from .render import RenderSettings
@@ -73,6 +74,7 @@ def cmd_synth(args) -> int:
     if args.hidden and "list" in args.hidden:
         print(hidden_effects_text())
         return 0
+    require("cv2", extra="synth")
     if args.configs < 1:
         raise InputError(f"--configs must be at least 1, got {args.configs}")
     if args.frames < 1:

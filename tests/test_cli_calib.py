@@ -12,8 +12,8 @@ import sys
 import numpy as np
 import pytest
 
-from calib.cli import main
 from calib.posetable import read_pose_table
+from elastocal.cli import main
 
 
 def _rows(path):
@@ -65,7 +65,7 @@ def test_calibrate_then_predict_in_process(p12, tmp_path, capsys):
 def test_calibrate_subprocess_and_method_option(p12, tmp_path):
     out = tmp_path / "m1"
     proc = subprocess.run(
-        [sys.executable, "-m", "calib", "calibrate", "--robot", str(p12 / "robot.toml"),
+        [sys.executable, "-m", "elastocal", "calibrate", "--robot", str(p12 / "robot.toml"),
          "--poses", str(p12 / "poses.csv"), "--out", str(out), "--method", "adaptive",
          "--option", "preset=experiment"],
         capture_output=True, text=True, timeout=120)
@@ -75,7 +75,7 @@ def test_calibrate_subprocess_and_method_option(p12, tmp_path):
     assert d["method"] == "adaptive" and d["converged"]
     assert d["settings"]["method_options"]["preset"] == "experiment"
     bad = subprocess.run(
-        [sys.executable, "-m", "calib", "calibrate", "--robot", str(p12 / "robot.toml"),
+        [sys.executable, "-m", "elastocal", "calibrate", "--robot", str(p12 / "robot.toml"),
          "--poses", str(tmp_path / "nope.csv"), "--out", str(tmp_path / "x")],
         capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2

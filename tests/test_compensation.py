@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from calib import Model, calibrate, paper12_robot, se3
-from calib.cli import main
 from calib.compensation import compensate, split_parameters
 from calib.effects import Chebyshev, Effect, Param
 from calib.posetable import PoseTable, read_pose_table, write_pose_table
 from calib.robot import save_robot
+from elastocal.cli import main
 from synthetic_images.truth import paper12_truth, random_truth
 
 

@@ -179,8 +179,8 @@ def test_design_table_round_trip(tmp_path, paper_design):
 
 # ------------------------------------------------------------------------------ CLI
 def test_cli_design_writes_a_configurations_table(tmp_path, capsys):
-    from calib.cli import main
     from calib.robot import save_robot
+    from elastocal.cli import main
 
     robot = _robot6()
     save_robot(tmp_path / "robot.toml", robot)
@@ -202,8 +202,8 @@ def test_cli_design_writes_a_configurations_table(tmp_path, capsys):
 
 
 def test_cli_design_bad_input(tmp_path, capsys):
-    from calib.cli import main
     from calib.robot import save_robot
+    from elastocal.cli import main
 
     save_robot(tmp_path / "robot.toml", _robot6())
     out = tmp_path / "configs.csv"

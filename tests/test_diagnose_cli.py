@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from calib import Calibration, read_pose_table, save_robot, write_pose_table
-from calib.cli import main
 from calib.diagnose import diagnose
+from elastocal.cli import main
 from synthetic_images.planted import planted_dataset
 
 KEYS = {"noise_floor_mm", "heldout_rms_mm", "suggestions"}

@@ -62,8 +62,8 @@ def ds(world, plan, tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def result(ds):
-    return compute_handeye(ds[0])
+def result(world, ds):
+    return compute_handeye(ds[0], markers=world.markers)
 
 
 def _mahal(e, cov):
@@ -160,6 +160,28 @@ def test_pose_table_against_truth(world, ds, result):
     pc2 = dataclasses.replace(pc, rows=tuple(rows))
     out2 = pose_table(cfg, pc2, result.transforms(), world.robot)
     assert rows[0].config in out2.excluded and "no-marker" in out2.excluded[rows[0].config]
+
+
+class _OnlyMarker1:
+    """Marker definitions without marker-2, duck-typed (handeye does not import vision)."""
+
+    def __init__(self, markers):
+        self._m1 = markers.by_role("marker-1")
+
+    def by_role(self, role):
+        if role != "marker-1":
+            raise InputError(f"no marker with role '{role}'")
+        return self._m1
+
+    def by_id(self, marker_id):
+        return self._m1 if marker_id == self._m1.id else None
+
+
+def test_markers_are_passed_in_and_checked(world, ds):
+    # the tracker's marker-2 target is not in these definitions: refused by name
+    with pytest.raises(InputError, match="marker target 'marker-2' is not a marker role"):
+        compute_handeye(ds[0], options=HandEyeOptions(uncertainty=False, classic=False),
+                        markers=_OnlyMarker1(world.markers))
 
 
 def test_missing_setup_images_fall_back_to_direct(world, ds, tmp_path):

@@ -9,8 +9,8 @@ import shutil
 import numpy as np
 import pytest
 
-from calib.cli import main
 from calib.posetable import PoseTable, read_pose_table
+from elastocal.cli import main
 from handeye import load_handeye
 from synthetic_images.tracker import TrackerSettings, setup_configurations, write_handeye_dataset
 from synthetic_images.world import default_world

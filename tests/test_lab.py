@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from calib import Calibration, PoseTable, paper8_robot, save_robot, write_pose_table
-from calib.cli import main
 from calib.lab import run_lab
+from elastocal.cli import main
 from synthetic_images.planted import PlantedBacklash, PlantedHarmonic
 from synthetic_images.truth import random_truth
 

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from calib import calibrate, position_errors_mm
-from calib.cli import main
 from calib.errors import InputError
 from calib.multiload import MultiLoadCalibration, calibrate_multiload, group_by_load
 from calib.posetable import PoseTable
 from calib.robot import paper8_robot
+from elastocal.cli import main
 from synthetic_images.truth import random_truth
 
 LOADS = (0.0, 0.5, 1.0, 1.5)

@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from calib.cli import main
-from calib.papersim import PaperSimConfig, format_table, run_paper_sim, write_outputs
+from elastocal.cli import main
+from elastocal.papersim import PaperSimConfig, format_table, run_paper_sim, write_outputs
 
 
 @pytest.fixture(scope="module")

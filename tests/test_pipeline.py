@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.cli import main
+from elastocal.cli import main
 from pipeline import RunOptions, run_pipeline
 from pipeline.parallel import DaskExecutor, Executor
 

@@ -93,7 +93,7 @@ def test_process_dataset_reports_every_bad_input(dataset):
 
 def test_cli_writes_csv_in_parallel_and_reads_back(dataset, tmp_path):
     out = tmp_path / "poses_cam.csv"
-    p = subprocess.run([sys.executable, "-m", "calib.cli", "vision", "--dataset", str(dataset),
+    p = subprocess.run([sys.executable, "-m", "elastocal", "vision", "--dataset", str(dataset),
                         "--out", str(out), "--workers", "2"], capture_output=True, text=True,
                        timeout=120)
     assert p.returncode == 0, p.stderr
@@ -106,11 +106,11 @@ def test_cli_writes_csv_in_parallel_and_reads_back(dataset, tmp_path):
     assert sum(r.ok for r in pc.rows) == 5  # good x2, bad x2, extra: marker-2 only
     assert pc.get("missing", "marker-1").flags[0] == "no-marker"
     # --strict turns skipped input into a failing exit status; bad arguments are one line
-    p = subprocess.run([sys.executable, "-m", "calib.cli", "vision", "--dataset", str(dataset),
+    p = subprocess.run([sys.executable, "-m", "elastocal", "vision", "--dataset", str(dataset),
                         "--out", str(tmp_path / "x.csv"), "--workers", "1", "--strict"],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 1
-    p = subprocess.run([sys.executable, "-m", "calib.cli", "vision", "--images", str(dataset),
+    p = subprocess.run([sys.executable, "-m", "elastocal", "vision", "--images", str(dataset),
                         "--out", str(tmp_path / "y.csv")], capture_output=True, text=True)
     assert p.returncode == 2 and "--camera" in p.stderr and "Traceback" not in p.stderr
     assert not (tmp_path / "y.csv").exists()
@@ -118,7 +118,7 @@ def test_cli_writes_csv_in_parallel_and_reads_back(dataset, tmp_path):
 
 def test_images_and_camera_form(dataset, tmp_path):
     out = tmp_path / "p.csv"
-    p = subprocess.run([sys.executable, "-m", "calib.cli", "-q", "vision", "--images",
+    p = subprocess.run([sys.executable, "-m", "elastocal", "-q", "vision", "--images",
                         str(dataset / "images"), "--camera", str(dataset / "camera.json"),
                         "--markers", str(dataset / "markers.json"), "--out", str(out),
                         "--workers", "1"], capture_output=True, text=True, timeout=120)

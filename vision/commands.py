@@ -41,11 +41,14 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from calib.errors import InputError
+    from calib.extras import require
 
     from .camera import Camera
     from .detect import DetectorSettings
     from .folder import process_dataset, process_images
     from .markers import MarkerSet, default_markers
+
+    require("cv2")
 
     settings = DetectorSettings(downscale=args.downscale, refine=args.refine,
                                 column_step=args.column_step)

@@ -1,9 +1,11 @@
 """The ``elastocal`` command: one subcommand per job, each with ``--help``.
 
-Each package contributes its subcommands from a ``commands`` module with a
-``register(subparsers)`` function; command functions only parse arguments and call the
-public API. User errors (:class:`calib.errors.ElastocalError`) print one line and exit 2;
-anything else is a bug and prints one line plus a hint (``--debug`` shows the traceback).
+The libraries contribute the subcommands that need only themselves (and calib) from a
+``commands`` module with a ``register(subparsers)`` function; the commands that chain
+packages live here, in the app package. Command functions only parse arguments and call
+the public API. User errors (:class:`calib.errors.ElastocalError`) print one line and exit
+2; so does a missing optional dependency (:mod:`calib.extras`); anything else is a bug and
+prints one line plus a hint (``--debug`` shows the traceback).
 """
 
 from __future__ import annotations
@@ -13,17 +15,19 @@ import importlib
 import logging
 import sys
 
-from .errors import ElastocalError
+from calib.errors import ElastocalError
+from calib.extras import as_missing_extra
 
 #: modules that register subcommands, in the order they appear in --help
 COMMAND_MODULES = (
     "calib.commands",
+    "elastocal.papersim_commands",
     "calib.design_commands",
     "synthetic_images.commands",
     "vision.commands",
-    "handeye.commands",
+    "elastocal.handeye_commands",
     "calib.lab_commands",
-    "pipeline.commands",
+    "elastocal.pipeline_commands",
 )
 
 
@@ -36,13 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars or info")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
-        try:
-            mod = importlib.import_module(name)
-        except ModuleNotFoundError as e:
-            if e.name == name:  # that part of the package is not there (yet)
-                continue
-            raise
-        mod.register(sub)
+        importlib.import_module(name).register(sub)
     return parser
 
 
@@ -67,6 +65,10 @@ def main(argv=None) -> int:
         print(f"elastocal {args.command}: interrupted", file=sys.stderr)
         return 130
     except Exception as e:
+        missing = as_missing_extra(e)
+        if missing is not None and not args.debug:
+            print(f"elastocal {args.command}: error: {missing}", file=sys.stderr)
+            return missing.exit_code
         if args.debug:
             raise
         print(

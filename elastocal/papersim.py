@@ -16,14 +16,18 @@ number of configurations, DETMAX against random choice, measured against predict
 
 from __future__ import annotations
 
-import logging
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-log = logging.getLogger(__name__)
+if TYPE_CHECKING:
+    from calib.model import Model
+    from calib.posetable import PoseTable
+    from calib.robot import Robot
+    from synthetic_images.truth import TrueRobot
 
 #: the paper's reported figures (Section 5, MATLAB R2023b, 2.10 GHz CPU)
 PAPER = {
@@ -87,7 +91,7 @@ def _stats(e: np.ndarray) -> dict:
 
 
 def _table(prefix: str, q: np.ndarray):
-    from .posetable import PoseTable
+    from calib.posetable import PoseTable
 
     n = q.shape[0]
     width = max(3, len(str(n)))
@@ -97,35 +101,23 @@ def _table(prefix: str, q: np.ndarray):
 
 def _choose(model, pool, n, rng, design, sigma_pos_mm=None, sigma_rot_rad=None, test_q=None):
     """(q (n, k), description dict) of the calibration configurations."""
-    if design == "detmax":
-        try:
-            from .design import detmax
-        except ImportError:
-            detmax = None
-        if detmax is not None:
-            d = detmax(model, pool, n, rng=rng, sigma_pos_mm=sigma_pos_mm,
-                       sigma_rot_rad=sigma_rot_rad, test_q=test_q)
-            return d.q_rad, {
-                "design": "detmax",
-                "logdet": d.logdet,
-                "n_candidates": d.n_candidates,
-                "predicted": d.accuracy.to_dict(),
-                "elapsed_s": d.elapsed_s,
-                "message": d.message,
-            }
-        log.warning("calib.design is not available: random configurations instead of DETMAX")
-        design = "random (calib.design.detmax not available)"
-    idx = rng.choice(pool.shape[0], size=n, replace=False)
-    info = {"design": design if design != "detmax" else "random"}
-    try:
-        from .design import predict_accuracy
+    from calib.design import detmax, predict_accuracy
 
-        info["predicted"] = predict_accuracy(model, pool[idx], sigma_pos_mm=sigma_pos_mm,
-                                             sigma_rot_rad=sigma_rot_rad,
-                                             test_q=test_q).to_dict()
-    except ImportError:
-        pass
-    return pool[idx], info
+    if design == "detmax":
+        d = detmax(model, pool, n, rng=rng, sigma_pos_mm=sigma_pos_mm,
+                   sigma_rot_rad=sigma_rot_rad, test_q=test_q)
+        return d.q_rad, {
+            "design": "detmax",
+            "logdet": d.logdet,
+            "n_candidates": d.n_candidates,
+            "predicted": d.accuracy.to_dict(),
+            "elapsed_s": d.elapsed_s,
+            "message": d.message,
+        }
+    idx = rng.choice(pool.shape[0], size=n, replace=False)
+    predicted = predict_accuracy(model, pool[idx], sigma_pos_mm=sigma_pos_mm,
+                                 sigma_rot_rad=sigma_rot_rad, test_q=test_q)
+    return pool[idx], {"design": design, "predicted": predicted.to_dict()}
 
 
 def _accuracy_pct(est, true):
@@ -133,7 +125,7 @@ def _accuracy_pct(est, true):
 
 
 def _fit(model, data, method, sigma_pos_mm=None, sigma_rot_rad=None, keep_iterates=False):
-    from .identify import Problem, get_method
+    from calib.identify import Problem, get_method
 
     pb = Problem(model, data, sigma_pos_mm, sigma_rot_rad)
     xs = []
@@ -149,103 +141,133 @@ def _fit(model, data, method, sigma_pos_mm=None, sigma_rot_rad=None, keep_iterat
 def run_paper_sim(cfg: PaperSimConfig | None = None, progress: bool = False) -> dict:
     """Run the study; returns a JSON-ready dict (see :func:`write_outputs`).
 
-    Runs with single-threaded BLAS (every matrix of the study is small; see
-    :mod:`calib.identify._threads`)."""
-    from .identify._threads import blas_threads
+    Runs with single-threaded BLAS (every matrix of the study is small, and threads that
+    compete for shared cores only slow it down)."""
+    from threadpoolctl import threadpool_limits
 
-    with blas_threads(1):
+    with threadpool_limits(limits=1, user_api="blas"):
         return _run(cfg or PaperSimConfig(), progress)
 
 
-def _run(cfg: PaperSimConfig, progress: bool) -> dict:
-    from synthetic_images.truth import paper12_truth
+@dataclass(frozen=True)
+class _Study:
+    """The fixed problem of one study: the arm, its truth, the model and the test set."""
 
-    from .calibration import build_model, position_errors_mm
-    from .identify import available_methods
-    from .robot import paper12_robot
+    robot: Robot             # the k = 12 arm of Table 2
+    truth: TrueRobot         # its errors of Table 3 (the independent simulator)
+    model: Model             # MDH + Chebyshev order 2
+    true_params: np.ndarray  # (P,) the truth in the model's parameter order
+    pool: np.ndarray         # (n_candidates, k) rad, candidate configurations
+    test: PoseTable          # the random test configurations
+    T_test: np.ndarray       # (n_test, 4, 4) mm, true poses of the test configurations
+
+
+def _check_methods(cfg: PaperSimConfig) -> None:
+    from calib.errors import InputError
+    from calib.identify import available_methods
 
     unknown = [m for m in (*cfg.methods, *cfg.noisy_methods) if m not in available_methods()]
     if unknown:
-        from .errors import InputError
-
         raise InputError(f"unknown method '{unknown[0]}' (available: "
                          f"{', '.join(available_methods())})")
-    t_start = time.perf_counter()
-    rng = np.random.default_rng(cfg.seed)
+
+
+def _study(cfg: PaperSimConfig, rng) -> _Study:
+    from calib.calibration import build_model
+    from calib.robot import paper12_robot
+    from synthetic_images.truth import paper12_truth
+
     robot = paper12_robot(cfg.limit_deg)
     truth = paper12_truth(robot)
     model = build_model(robot, order=2)
-    names = model.param_names
     true_named = truth.named_parameters()
-    tv = np.array([true_named[n] for n in names])
     pool = robot.random_configurations(cfg.n_candidates, rng)
-    test_q = robot.random_configurations(cfg.n_test, rng)
-    test = _table("t", test_q)
-    T_test = truth.flange_poses(test)
+    test = _table("t", robot.random_configurations(cfg.n_test, rng))
+    return _Study(robot, truth, model, np.array([true_named[n] for n in model.param_names]),
+                  pool, test, truth.flange_poses(test))
 
-    bar = None
-    if progress:
-        from tqdm import tqdm
 
-        n_steps = len(cfg.methods) + (len(cfg.noisy_configs) if cfg.noisy else 0) + 1
-        bar = tqdm(total=n_steps, desc="paper-sim", unit="step", leave=False, disable=None)
+def _progress_bar(cfg: PaperSimConfig, progress: bool):
+    """``(tick(what), close())`` of a tqdm bar over the study's steps (no-ops without it)."""
+    if not progress:
+        return (lambda what: None), (lambda: None)
+    from tqdm import tqdm
+
+    n_steps = len(cfg.methods) + (len(cfg.noisy_configs) if cfg.noisy else 0) + 1
+    bar = tqdm(total=n_steps, desc="paper-sim", unit="step", leave=False, disable=None)
 
     def tick(what):
-        if bar is not None:
-            bar.set_postfix_str(what)
-            bar.update(1)
+        bar.set_postfix_str(what)
+        bar.update(1)
 
-    q_cal, design_info = _choose(model, pool, cfg.n_configs, rng, cfg.design, test_q=test_q)
-    data = truth.pose_table(_table("c", q_cal))
-    bound = model.bind(data)
-    tick("design")
+    return tick, bar.close
+
+
+def _method_result(method: str, bound, data, st: _Study, uncal_mm: np.ndarray) -> dict:
+    """One method on the noise-free data: accuracy (eq. 30), test residual (eq. 31) after
+    one step and after convergence, and the per-iteration history (Fig. 7-8)."""
+    from calib.calibration import position_errors_mm
 
     def test_err(p):
-        return position_errors_mm(bound.predict(p, test), T_test)
+        return position_errors_mm(bound.predict(p, st.test), st.T_test)
 
-    uncal = test_err(bound.zeros())
+    res, xs = _fit(bound, data, method, keep_iterates=True)
+    e_conv = test_err(res.params)
+    first = res.first_step if res.first_step is not None else res.params
+    e_first = test_err(first)
+    per_iter = [float(np.median(uncal_mm))] + [float(np.median(test_err(x))) for x in xs]
+    acc_c = _accuracy_pct(res.params, st.true_params)
+    acc_f = _accuracy_pct(first, st.true_params)
+    return {
+        "label": METHOD_LABELS.get(method, method),
+        "converged": res.converged,
+        "message": res.message,
+        "n_iter": res.n_iter,
+        "time_s": res.elapsed_s,
+        "extra": dict(res.extra),
+        "accuracy_converged_pct": acc_c.tolist(),
+        "accuracy_first_step_pct": acc_f.tolist(),
+        "accuracy_converged_max_pct": float(np.max(acc_c)),
+        "accuracy_first_step_max_pct": float(np.max(acc_f)),
+        "max_rel_error": float(np.max(acc_c) / 100.0),
+        "test_first_step_mm": _stats(e_first),
+        "test_converged_mm": _stats(e_conv),
+        "test_first_step_samples_mm": e_first.tolist(),
+        "test_converged_samples_mm": e_conv.tolist(),
+        "history": {
+            "step_norm": [h.step_norm for h in res.history],
+            "train_pos_rms_mm": [h.pos_rms_mm for h in res.history],
+            "test_median_mm": per_iter,
+            "weights": [list(h.weights) for h in res.history],
+            "damping": [h.damping for h in res.history],
+            "accepted": [h.accepted for h in res.history],
+            "elapsed_s": [h.elapsed_s for h in res.history],
+        },
+    }
+
+
+def _run(cfg: PaperSimConfig, progress: bool) -> dict:
+    from calib.calibration import position_errors_mm
+
+    _check_methods(cfg)
+    t_start = time.perf_counter()
+    rng = np.random.default_rng(cfg.seed)
+    st = _study(cfg, rng)
+    tick, close = _progress_bar(cfg, progress)
+    q_cal, design_info = _choose(st.model, st.pool, cfg.n_configs, rng, cfg.design,
+                                 test_q=st.test.q_rad)
+    data = st.truth.pose_table(_table("c", q_cal))
+    bound = st.model.bind(data)
+    tick("design")
+    uncal = position_errors_mm(bound.predict(bound.zeros(), st.test), st.T_test)
     methods = {}
     for m in cfg.methods:
-        res, xs = _fit(bound, data, m, keep_iterates=True)
-        e_conv = test_err(res.params)
-        first = res.first_step if res.first_step is not None else res.params
-        e_first = test_err(first)
-        per_iter = [float(np.median(uncal))] + [float(np.median(test_err(x))) for x in xs]
-        acc_c = _accuracy_pct(res.params, tv)
-        acc_f = _accuracy_pct(first, tv)
-        methods[m] = {
-            "label": METHOD_LABELS.get(m, m),
-            "converged": res.converged,
-            "message": res.message,
-            "n_iter": res.n_iter,
-            "time_s": res.elapsed_s,
-            "extra": {k: v for k, v in res.extra.items()},
-            "accuracy_converged_pct": acc_c.tolist(),
-            "accuracy_first_step_pct": acc_f.tolist(),
-            "accuracy_converged_max_pct": float(np.max(acc_c)),
-            "accuracy_first_step_max_pct": float(np.max(acc_f)),
-            "max_rel_error": float(np.max(acc_c) / 100.0),
-            "test_first_step_mm": _stats(e_first),
-            "test_converged_mm": _stats(e_conv),
-            "test_first_step_samples_mm": e_first.tolist(),
-            "test_converged_samples_mm": e_conv.tolist(),
-            "history": {
-                "step_norm": [h.step_norm for h in res.history],
-                "train_pos_rms_mm": [h.pos_rms_mm for h in res.history],
-                "test_median_mm": per_iter,
-                "weights": [list(h.weights) for h in res.history],
-                "damping": [h.damping for h in res.history],
-                "accepted": [h.accepted for h in res.history],
-                "elapsed_s": [h.elapsed_s for h in res.history],
-            },
-        }
+        methods[m] = _method_result(m, bound, data, st, uncal)
         tick(m)
-
     noisy = None
     if cfg.noisy:
-        noisy = _noisy_study(cfg, model, truth, pool, test, T_test, rng, tick)
-    if bar is not None:
-        bar.close()
+        noisy = _noisy_study(cfg, st.model, st.truth, st.pool, st.test, st.T_test, rng, tick)
+    close()
     return {
         "format": "elastocal-paper-sim",
         "version": 1,
@@ -255,10 +277,10 @@ def _run(cfg: PaperSimConfig, progress: bool) -> dict:
                      "joint_limits": f"+/-{cfg.limit_deg:g} deg (the paper gives none)",
                      "weighting": "whitened residuals, 0.05 mm / 1e-4 rad (noise-free study)"},
         "paper": PAPER,
-        "robot": robot.name,
-        "n_params": len(names),
-        "param_names": names,
-        "true_params": tv.tolist(),
+        "robot": st.robot.name,
+        "n_params": len(st.true_params),
+        "param_names": st.model.param_names,
+        "true_params": st.true_params.tolist(),
         "design": design_info,
         "test_uncalibrated_mm": _stats(uncal),
         "test_uncalibrated_samples_mm": uncal.tolist(),
@@ -270,7 +292,7 @@ def _run(cfg: PaperSimConfig, progress: bool) -> dict:
 
 def _noisy_study(cfg, model, truth, pool, test, T_test, rng, tick) -> dict:
     """Held-out error against the number of configurations with camera-sized noise."""
-    from .calibration import position_errors_mm
+    from calib.calibration import position_errors_mm
 
     sp, sr = cfg.sigma_pos_mm, cfg.sigma_rot_rad
     rows = []
@@ -373,7 +395,7 @@ def format_table(res: dict) -> str:
 
 def figures(res: dict) -> dict:
     """File name -> matplotlib Figure of the study (paper Fig. 4, 6, 7, 8, noisy)."""
-    from . import plotting
+    from calib import plotting
 
     out = {}
     meths = res["methods"]
@@ -449,12 +471,12 @@ def write_outputs(res: dict, out_dir, command: str = "") -> list[Path]:
     Everything is rendered in memory first and each file is written atomically, so a
     failure leaves no half-written file.
     """
-    from . import plotting
-    from .fileio import atomic_write_bytes, atomic_write_json, atomic_write_text
+    from calib import plotting
+    from calib.fileio import atomic_write_bytes, atomic_write_json, atomic_write_text
 
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
-        from .errors import InputError
+        from calib.errors import InputError
 
         raise InputError("exists and is not a folder", path=out_dir)
     pngs = {name: plotting.png_bytes(fig) for name, fig in figures(res).items()}

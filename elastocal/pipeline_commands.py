@@ -1,4 +1,5 @@
-"""``elastocal run`` and ``elastocal demo``."""
+"""``elastocal run`` and ``elastocal demo`` (the pipeline, and for the demo the synthetic
+world that renders its dataset)."""
 
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ def _add_run_options(p) -> None:
 
 
 def _options(args):
-    from .run import RunOptions
+    from pipeline.run import RunOptions
 
     return RunOptions(
         method=args.method,
@@ -50,20 +51,31 @@ def register(sub) -> None:
     register_demo(sub)
 
 
+def _require_extras(args, synth: bool = False) -> None:
+    """One clear line, before any work, when an optional dependency is missing."""
+    from calib.extras import require
+
+    if synth:
+        require("cv2", what="elastocal demo", extra="synth")
+    require("cv2", what=f"elastocal {args.command} (its vision stage)")
+    if "://" in args.scheduler:
+        require("distributed", what=f"--scheduler {args.scheduler}")
+
+
 def cmd_run(args) -> int:
     from calib.errors import InputError
-
-    from .run import run_pipeline
+    from pipeline.run import run_pipeline
 
     if args.workers < 1:
         raise InputError(f"--workers must be at least 1, got {args.workers}")
+    _require_extras(args)
     res = run_pipeline(args.dataset, args.out, _options(args))
     print(f"report: {res.report}")
     return 0
 
 
 def register_demo(sub) -> None:
-    from .scenario import DEFAULT_LOADS_KG
+    from pipeline.scenario import DEFAULT_LOADS_KG
 
     p = sub.add_parser(
         "demo", help="render the paper's experiment in the synthetic world and calibrate it",
@@ -95,9 +107,8 @@ def cmd_demo(args) -> int:
     import json
 
     from calib.errors import InputError
-
-    from .run import run_pipeline
-    from .scenario import Scenario, write_scenario
+    from pipeline.run import run_pipeline
+    from pipeline.scenario import Scenario, write_scenario
 
     try:
         loads = tuple(float(x) for x in args.loads.split(",") if x.strip())
@@ -105,6 +116,7 @@ def cmd_demo(args) -> int:
         raise InputError(f"--loads: '{args.loads}' is not a comma-separated list of kg") from None
     if args.frames < 1 or args.configs < 1 or args.validation < 0 or args.workers < 1:
         raise InputError("--frames, --configs and --workers must be >= 1, --validation >= 0")
+    _require_extras(args, synth=True)
     out = args.out
     report = out / "run" / "report.html"
     print(f"elastocal demo: the report will be {report.resolve()}", flush=True)

@@ -1,4 +1,9 @@
-"""Subcommands of the hand-eye package: ``handeye`` and ``poses``."""
+"""``elastocal handeye`` and ``elastocal poses``.
+
+They live in the app package because they chain two libraries: without ``--poses-cam``
+they run vision on the dataset's images first, and they load the marker definitions
+(vision's ``markers.json``) that the hand-eye library checks the tracker targets and
+camera rows against."""
 
 from __future__ import annotations
 
@@ -8,12 +13,9 @@ import os
 import sys
 from pathlib import Path
 
+from calib.commands import print_unless_quiet
+
 log = logging.getLogger(__name__)
-
-
-def _print(args, text: str) -> None:
-    if not getattr(args, "quiet", False):
-        print(text)
 
 
 def _common(p) -> None:
@@ -71,19 +73,17 @@ def _camera_poses(args, out: Path):
     """Yield the poses_cam path: --poses-cam, or the images processed by vision into a
     temporary file next to ``out`` (renamed to poses_cam.csv there on success)."""
     from calib.errors import InputError
+    from calib.extras import require
 
     if args.poses_cam is not None:
         yield args.poses_cam
         return
-    try:
-        from vision.folder import process_dataset
-    except ImportError as e:
-        raise InputError("no --poses-cam given and the vision package is not available "
-                         f"({e}): run 'elastocal vision --dataset DIR --out poses_cam.csv' and "
-                         "pass --poses-cam") from None
     if not (args.dataset / "images").is_dir():
         raise InputError("no --poses-cam given and the dataset has no images/ folder",
                          path=args.dataset)
+    require("cv2", what="processing the images (no --poses-cam given)")
+    from vision.folder import process_dataset
+
     log.info("no --poses-cam: processing the images of %s (elastocal vision)", args.dataset)
     res = process_dataset(args.dataset, progress=not getattr(args, "quiet", False))
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -101,26 +101,37 @@ def _camera_poses(args, out: Path):
 
 
 def _options(args, **kw):
-    from .chain import HandEyeOptions
+    from handeye.chain import HandEyeOptions
 
     return HandEyeOptions(force=args.force, vision_floor_mm=args.vision_floor_mm,
                           vision_floor_rad=args.vision_floor_rad, **kw)
 
 
-def cmd_handeye(args) -> int:
-    from .chain import compute_handeye
+def _markers(files):
+    """The dataset's marker definitions (``vision.MarkerSet``), or None without
+    markers.json (then the tracker file must give every plate size)."""
+    from vision.markers import MarkerSet
 
+    return MarkerSet.load(files.markers) if files.markers.is_file() else None
+
+
+def cmd_handeye(args) -> int:
+    from calib.extras import require
+    from handeye.chain import compute_handeye, dataset_files
+
+    if not args.no_classic:
+        require("cv2", what="elastocal handeye without --no-classic")
     opts = _options(args, method=args.method, axis_points=args.axis_points,
                     min_arc_deg=args.min_arc_deg, classic=not args.no_classic)
     with _camera_poses(args, args.out) as pc:
-        res = compute_handeye(args.dataset, pc, opts)
+        res = compute_handeye(args.dataset, pc, opts, markers=_markers(dataset_files(args.dataset)))
         res.save(args.out)
     if args.plot is not None:
-        from .plots import plot_handeye
+        from handeye.plots import plot_handeye
 
         plot_handeye(res, args.plot)
-    _print(args, res.summary() + f"\nwrote {args.out}"
-           + (f" and {args.plot}" if args.plot is not None else ""))
+    print_unless_quiet(args, res.summary() + f"\nwrote {args.out}"
+                       + (f" and {args.plot}" if args.plot is not None else ""))
     if not res.trusted:
         print(f"warning: {args.out} was written with --force although: "
               + "; ".join(res.untrusted_reasons), file=sys.stderr)
@@ -131,19 +142,14 @@ def cmd_poses(args) -> int:
     from calib.errors import InputError
     from calib.posetable import read_pose_table, write_pose_table
     from calib.robot import load_robot
-
-    from .chain import compute_handeye, dataset_files
-    from .posechain import pose_table
-    from .poses_cam import read_poses_cam
-    from .result import load_handeye
+    from handeye.chain import compute_handeye, dataset_files
+    from handeye.posechain import pose_table
+    from handeye.poses_cam import read_poses_cam
+    from handeye.result import load_handeye
 
     f = dataset_files(args.dataset)
     robot = load_robot(f.robot)
-    markers = None
-    if f.markers.is_file():
-        from vision.markers import MarkerSet
-
-        markers = MarkerSet.load(f.markers)
+    markers = _markers(f)
     configs = read_pose_table(args.configs or f.configs, k=robot.k, require_poses=False)
     with _camera_poses(args, args.out) as pc:
         poses_cam = read_poses_cam(pc, markers)
@@ -153,9 +159,10 @@ def cmd_poses(args) -> int:
                 raise InputError("was written with --force and is marked not trusted; pass "
                                  "--force to use it anyway", path=args.handeye)
         else:
-            res = compute_handeye(args.dataset, poses_cam, _options(args, classic=False))
+            res = compute_handeye(args.dataset, poses_cam, _options(args, classic=False),
+                                  markers=markers)
             he = res.transforms()
-            _print(args, res.summary())
+            print_unless_quiet(args, res.summary())
         out = pose_table(configs, poses_cam, he, robot, args.vision_floor_mm,
                          args.vision_floor_rad)
         table = out.table
@@ -163,7 +170,7 @@ def cmd_poses(args) -> int:
             table = table.__class__(table.config, table.seq, table.q_rad, table.load_kg,
                                     table.time_s, table.T_0_K, source=table.source)
         write_pose_table(args.out, table)
-    _print(args, out.describe() + f"\nwrote {args.out}")
+    print_unless_quiet(args, out.describe() + f"\nwrote {args.out}")
     if out.excluded:
         print(f"warning: {len(out.excluded)} configuration(s) without a marker-1 pose left out: "
               + ", ".join(out.excluded), file=sys.stderr)
