@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import sys
 
 import numpy as np
 import pytest
@@ -64,6 +65,24 @@ def test_handeye_and_poses(ds, handeye_json, tmp_path, capsys):
                        str(ds / "poses_cam.csv"), "--out", str(out2)], capsys)
     assert rc == 0, err
     assert np.allclose(read_pose_table(out2).T_0_K, t.T_0_K, atol=1e-9)
+
+
+def test_without_opencv(ds, handeye_json, tmp_path, capsys, monkeypatch):
+    # a core install (no vision extra): the classic solvers cannot run, the rest can
+    monkeypatch.setitem(sys.modules, "cv2", None)
+    out = tmp_path / "he.json"
+    argv = ["handeye", "--dataset", str(ds), "--poses-cam", str(ds / "poses_cam.csv"),
+            "--out", str(out)]
+    rc, _, err = _run(argv, capsys)
+    assert rc == 2 and err.count("\n") == 1 and not out.exists()
+    assert "without --no-classic needs the vision extra (cv2 is not installed)" in err
+    rc, _, err = _run(["-q", *argv, "--no-classic"], capsys)
+    assert rc == 0 and not err
+    assert np.allclose(load_handeye(out).T_c_0, load_handeye(handeye_json).T_c_0, atol=1e-9)
+    rc, _, err = _run(["-q", "poses", "--dataset", str(ds), "--handeye", str(out),
+                       "--poses-cam", str(ds / "poses_cam.csv"), "--out",
+                       str(tmp_path / "poses.csv")], capsys)
+    assert rc == 0 and read_pose_table(tmp_path / "poses.csv", k=8).n == 12
 
 
 def _bad_copy(ds, tmp_path, edit):
