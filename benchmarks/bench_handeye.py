@@ -147,7 +147,7 @@ def _run(world, K, configs, settings, plan, work, runs, args) -> int:
     read_poses_cam(ds / "poses_cam.csv", world.markers)
     t_read = time.perf_counter() - t0
     t0 = time.perf_counter()
-    res = compute_handeye(ds)
+    res = compute_handeye(ds, markers=world.markers)
     t_he = time.perf_counter() - t0
     print(f"\n## one run of compute_handeye ({t_he:.2f} s = {t_he / t_read:.0f} x the time to "
           "read its inputs)")
@@ -289,7 +289,7 @@ def _run(world, K, configs, settings, plan, work, runs, args) -> int:
         write_handeye_dataset(world, d, configs, np.random.default_rng(100), st, plan)
         try:
             r = compute_handeye(d, options=HandEyeOptions(axis_points=ap, classic=False,
-                                                          force=True))
+                                                          force=True), markers=world.markers)
         except Exception as e:  # report and go on
             print(f"{label:44s} failed: {e}")
             continue

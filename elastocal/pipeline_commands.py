@@ -56,8 +56,8 @@ def _require_extras(args, synth: bool = False) -> None:
     from calib.extras import require
 
     if synth:
-        require("cv2", what="elastocal demo", extra="synth")
-    require("cv2", what=f"elastocal {args.command} (its vision stage)")
+        require("cv2", extra="synth")
+    require("cv2")
     if "://" in args.scheduler:
         require("distributed", what=f"--scheduler {args.scheduler}")
 
