@@ -55,9 +55,7 @@ def _require_extras(args, synth: bool = False) -> None:
     """One clear line, before any work, when an optional dependency is missing."""
     from calib.extras import require
 
-    if synth:
-        require("cv2", extra="synth")
-    require("cv2")
+    require("cv2", extra="synth" if synth else None)  # the renderer; vision reads the images
     if "://" in args.scheduler:
         require("distributed", what=f"--scheduler {args.scheduler}")
 

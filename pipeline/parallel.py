@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
 from calib.errors import InputError
+from calib.extras import MissingExtraError
 
 
 def _bar(total: int, desc: str, quiet: bool):
@@ -92,8 +93,8 @@ class DaskExecutor(Executor):
         super().__init__(quiet)
         try:
             from distributed import Client
-        except ImportError as e:  # pragma: no cover - dask is a dependency
-            raise InputError("the Dask scheduler needs the 'distributed' package") from e
+        except ImportError:  # the dask extra is not installed
+            raise MissingExtraError("distributed", "the Dask scheduler") from None
         if isinstance(address, Client):
             self.client, self._own = address, False
         else:
