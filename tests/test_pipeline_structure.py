@@ -1,7 +1,7 @@
-"""The shape of the pipeline package, read from its source (AST): no import cycle between
-its modules (function-local imports and the package's lazy re-exports included), no
-private name taken from another module, every function shorter than 80 lines, and the
-stage registry in the order of ``STAGES``."""
+"""The shape of the pipeline package, read from its source (AST): no private name taken
+from another module (function-local imports included), every function shorter than 80
+lines, no print outside the command line, and the stage registry in the order of
+``STAGES``. (Import cycles: tests/test_layers.py, for every package.)"""
 
 from __future__ import annotations
 
@@ -41,18 +41,6 @@ def _absolute(module: str, node: ast.ImportFrom) -> str:
     return ".".join(base + ([node.module] if node.module else []))
 
 
-def _lazy_targets(module: str, tree: ast.Module) -> list[str]:
-    """Modules named in a ``calib.lazy.attach(__name__, {...})`` re-export map."""
-    out = []
-    for node in ast.walk(tree):
-        if (isinstance(node, ast.Call) and getattr(node.func, "id", "") == "attach"
-                and len(node.args) == 2 and isinstance(node.args[1], ast.Dict)):
-            for v in node.args[1].values:
-                rel = ast.ImportFrom(module=v.value.lstrip("."), level=1, names=[])
-                out.append(_absolute(module, rel))
-    return out
-
-
 def _imports(module: str) -> list[tuple[str, list[str], int]]:
     """(imported module, imported names, line) for every import anywhere in ``module``."""
     tree = ast.parse(MODULES[module].read_text())
@@ -62,68 +50,7 @@ def _imports(module: str) -> list[tuple[str, list[str], int]]:
             out += [(a.name, [], node.lineno) for a in node.names]
         elif isinstance(node, ast.ImportFrom):
             out.append((_absolute(module, node), [a.name for a in node.names], node.lineno))
-    out += [(m, [], 0) for m in _lazy_targets(module, tree)]
     return out
-
-
-def _internal_edges() -> dict[str, set[str]]:
-    """module -> pipeline modules it imports (``from . import x`` counts as module x)."""
-    edges: dict[str, set[str]] = {m: set() for m in MODULES}
-    for m in MODULES:
-        for target, names, _ in _imports(m):
-            subs = [f"{target}.{n}" for n in names if f"{target}.{n}" in MODULES]
-            if subs:
-                edges[m].update(subs)
-            elif target in MODULES and target != PACKAGE:
-                edges[m].add(target)
-    return edges
-
-
-def _cycles(edges: dict[str, set[str]]) -> list[list[str]]:
-    """Strongly connected components with more than one module (or a self-import)."""
-    index, low, stack, on, out = {}, {}, [], set(), []
-
-    def visit(v):
-        index[v] = low[v] = len(index)
-        stack.append(v)
-        on.add(v)
-        for w in sorted(edges[v]):
-            if w not in index:
-                visit(w)
-                low[v] = min(low[v], low[w])
-            elif w in on:
-                low[v] = min(low[v], index[w])
-        if low[v] == index[v]:
-            comp = []
-            while True:
-                w = stack.pop()
-                on.discard(w)
-                comp.append(w)
-                if w == v:
-                    break
-            if len(comp) > 1 or v in edges[v]:
-                out.append(sorted(comp))
-
-    for v in sorted(edges):
-        if v not in index:
-            visit(v)
-    return out
-
-
-def test_the_import_graph_has_edges_and_no_cycle():
-    edges = _internal_edges()
-    # the check sees the graph: the driver reaches every stage through the registry
-    assert {"pipeline.run", "pipeline.context"} <= set(edges)
-    assert "pipeline.stages" in edges["pipeline.run"]
-    assert {f"pipeline.stages.{s}" for s in ("vision", "report")} <= edges["pipeline.stages"]
-    assert _cycles(edges) == []
-
-
-def test_the_cycle_check_finds_a_planted_cycle():
-    edges = _internal_edges()
-    edges["pipeline.context"] = edges["pipeline.context"] | {"pipeline.stages.vision"}
-    assert any("pipeline.context" in c and "pipeline.stages.vision" in c
-               for c in _cycles(edges))
 
 
 def test_no_private_name_from_another_module():
@@ -150,8 +77,7 @@ def test_every_function_is_shorter_than_80_lines():
 
 @pytest.mark.parametrize("module", sorted(MODULES))
 def test_library_modules_do_not_print(module):
-    if module == "pipeline.commands":  # the command line prints; nothing else does
-        return
+    # the command line (elastocal/pipeline_commands.py) prints; nothing in pipeline does
     tree = ast.parse(MODULES[module].read_text())
     calls = [n.lineno for n in ast.walk(tree) if isinstance(n, ast.Call)
              and getattr(n.func, "id", "") == "print"]

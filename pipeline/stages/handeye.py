@@ -48,11 +48,14 @@ def _run(ctx: StageContext, work: Path) -> tuple[dict, dict]:
 def _tracker_route(ctx: StageContext, poses_cam: Path, path: Path) -> dict:
     """``elastocal handeye`` on the dataset; an untrusted result stops the run with its own
     message (``--force-handeye`` to go on)."""
-    from handeye.chain import HandEyeOptions, compute_handeye
+    from handeye.chain import HandEyeOptions, compute_handeye, dataset_files
+    from vision.markers import MarkerSet
 
-    force = ctx.options.force_handeye
+    options = HandEyeOptions(force=True) if ctx.options.force_handeye else None
     try:
-        res = compute_handeye(ctx.dataset, poses_cam, HandEyeOptions(force=True) if force else None)
+        markers_path = dataset_files(ctx.dataset).markers
+        markers = MarkerSet.load(markers_path) if markers_path.is_file() else None
+        res = compute_handeye(ctx.dataset, poses_cam, options, markers)
     except InputError as e:
         raise InputError(f"hand-eye: {e} (in 'elastocal run' the option is "
                          "--force-handeye)") from e
