@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import csv
 import io
-import math
 import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -23,6 +22,13 @@ import numpy as np
 from . import se3
 from .errors import InputError
 from .fileio import atomic_write_text, read_csv_rows
+from .tablecells import (
+    check_width,
+    parse_integer,
+    parse_number,
+    parse_numbers,
+    require_columns,
+)
 
 POSE_COLUMNS = ("x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz")
 OPTIONAL_COLUMNS = ("time_s", "load_kg", "sigma_pos_mm", "sigma_rot_rad")
@@ -159,34 +165,17 @@ class PoseTable:
         return buf.getvalue()
 
 
-def _parse_float(text: str, path, row: int, col: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise InputError(f"'{text}' is not a number", path=path, row=row, column=col) from None
-    if not math.isfinite(v):
-        raise InputError(f"value is {text} (must be finite)", path=path, row=row, column=col)
-    return v
+@dataclass(frozen=True)
+class _Layout:
+    """What the header of a pose or configurations table holds."""
+
+    q_columns: tuple[str, ...]  # q1_deg ... qK_deg
+    optional: tuple[str, ...]  # the OPTIONAL_COLUMNS present
+    has_poses: bool
 
 
-def read_pose_table(
-    path, k: int | None = None, require_poses: bool | None = True, allow_pose_columns=True
-) -> PoseTable:
-    """Read a pose table (``require_poses=True``), a configurations table (``False``) or either.
-
-    ``k`` is the robot's joint count (the q columns must match it). Raises
-    :class:`InputError` naming the file, row (1-based data row, header = row 0) and column
-    for missing or extra columns, NaN, non-numbers, non-unit quaternions, duplicate
-    ``seq`` or ``config``, and joint-count mismatches.
-    """
-    path = Path(path)
-    header, data = read_csv_rows(path, "table")
-    if len(set(header)) != len(header):
-        dup = sorted({h for h in header if header.count(h) > 1})
-        raise InputError(f"duplicate column(s) {dup}", path=path, row=0)
-    for req in ("config", "seq"):
-        if req not in header:
-            raise InputError("missing column", path=path, row=0, column=req)
+def _joint_columns(header, path, k) -> tuple[str, ...]:
+    """The ``q1_deg ... qK_deg`` columns, checked for gaps and against ``k``."""
     qcols = {}
     for h in header:
         m = _Q_RE.match(h)
@@ -204,16 +193,25 @@ def read_pose_table(
             path=path,
             row=0,
         )
-    present_pose = [c for c in POSE_COLUMNS if c in header]
-    if present_pose and len(present_pose) != len(POSE_COLUMNS):
-        miss = [c for c in POSE_COLUMNS if c not in header][0]
-        raise InputError("missing pose column", path=path, row=0, column=miss)
-    has_poses = bool(present_pose)
+    return tuple(qcols[j] for j in range(1, kk + 1))
+
+
+def _table_layout(header, path, k, require_poses, allow_pose_columns) -> _Layout:
+    """Check the header: no duplicates, the required, joint and pose columns, nothing
+    unknown."""
+    if len(set(header)) != len(header):
+        dup = sorted({h for h in header if header.count(h) > 1})
+        raise InputError(f"duplicate column(s) {dup}", path=path, row=0)
+    require_columns(header, ("config", "seq"), path)
+    qcols = _joint_columns(header, path, k)
+    has_poses = any(c in header for c in POSE_COLUMNS)
+    if has_poses:
+        require_columns(header, POSE_COLUMNS, path, "missing pose column")
     if require_poses and not has_poses:
         raise InputError("missing pose column", path=path, row=0, column="x_mm")
     if has_poses and not allow_pose_columns:
         raise InputError("a configurations table must not have pose columns", path=path, row=0)
-    known = {"config", "seq", *qcols.values(), *POSE_COLUMNS, *OPTIONAL_COLUMNS}
+    known = {"config", "seq", *qcols, *POSE_COLUMNS, *OPTIONAL_COLUMNS}
     extra = [h for h in header if h not in known]
     if extra:
         raise InputError(
@@ -222,53 +220,62 @@ def read_pose_table(
             row=0,
             column=extra[0],
         )
-    if not data:
-        raise InputError("no data rows", path=path)
-    col = {h: i for i, h in enumerate(header)}
-    n = len(data)
-    config, seq = [], np.empty(n, dtype=np.int64)
-    q = np.empty((n, kk))
-    opt = {c: np.empty(n) for c in OPTIONAL_COLUMNS if c in col}
-    pose = np.empty((n, 7)) if has_poses else None
-    for r, line in enumerate(data, start=1):
-        if len(line) != len(header):
-            raise InputError(
-                f"has {len(line)} fields, header has {len(header)}", path=path, row=r
-            )
+    return _Layout(qcols, tuple(c for c in OPTIONAL_COLUMNS if c in header), has_poses)
+
+
+def _check_quaternion(wxyz, path, row: int) -> None:
+    nq = np.linalg.norm(wxyz)
+    if abs(nq - 1.0) > QUAT_NORM_TOL:
+        raise InputError(
+            f"quaternion (qw, qx, qy, qz) has norm {nq:.9g}, expected 1",
+            path=path,
+            row=row,
+            column="qw",
+        )
+
+
+@dataclass
+class _Cells:
+    """The parsed data rows of a table (filled row by row)."""
+
+    config: list
+    seq: np.ndarray
+    q_deg: np.ndarray
+    optional: dict
+    pose: np.ndarray | None
+
+    @classmethod
+    def empty(cls, n: int, layout: _Layout) -> _Cells:
+        return cls([], np.empty(n, dtype=np.int64), np.empty((n, len(layout.q_columns))),
+                   {c: np.empty(n) for c in layout.optional},
+                   np.empty((n, 7)) if layout.has_poses else None)
+
+    def read_row(self, r: int, line, header, col: dict, layout: _Layout, path) -> None:
+        """Parse data row ``r`` (1-based) into row ``r - 1``."""
+        check_width(line, header, path, r)
         cid = line[col["config"]].strip()
         if not cid:
             raise InputError("empty config id", path=path, row=r, column="config")
-        config.append(cid)
-        s = line[col["seq"]].strip()
-        try:
-            seq[r - 1] = int(s)
-        except ValueError:
-            raise InputError(
-                f"'{s}' is not an integer", path=path, row=r, column="seq"
-            ) from None
-        for j in range(kk):
-            c = qcols[j + 1]
-            q[r - 1, j] = _parse_float(line[col[c]], path, r, c)
-        for c, arr in opt.items():
-            arr[r - 1] = _parse_float(line[col[c]], path, r, c)
-        if has_poses:
-            for m, c in enumerate(POSE_COLUMNS):
-                pose[r - 1, m] = _parse_float(line[col[c]], path, r, c)
-            nq = np.linalg.norm(pose[r - 1, 3:])
-            if abs(nq - 1.0) > QUAT_NORM_TOL:
-                raise InputError(
-                    f"quaternion (qw, qx, qy, qz) has norm {nq:.9g}, expected 1",
-                    path=path,
-                    row=r,
-                    column="qw",
-                )
-    _, first = np.unique(seq, return_index=True)
+        self.config.append(cid)
+        self.seq[r - 1] = parse_integer(line[col["seq"]].strip(), path, r, "seq")
+        self.q_deg[r - 1] = parse_numbers(line, col, layout.q_columns, path, r)
+        for c, arr in self.optional.items():
+            arr[r - 1] = parse_number(line[col[c]], path, r, c)
+        if layout.has_poses:
+            self.pose[r - 1] = parse_numbers(line, col, POSE_COLUMNS, path, r)
+            _check_quaternion(self.pose[r - 1, 3:], path, r)
+
+
+def _check_unique(cells: _Cells, path) -> None:
+    """No ``seq`` and no config id twice."""
+    n = cells.seq.size
+    _, first = np.unique(cells.seq, return_index=True)
     if first.size != n:
         dup_rows = sorted(set(range(n)) - set(first.tolist()))
         r = dup_rows[0] + 1
-        raise InputError(f"duplicate seq {seq[r - 1]}", path=path, row=r, column="seq")
+        raise InputError(f"duplicate seq {cells.seq[r - 1]}", path=path, row=r, column="seq")
     seen = {}
-    for r, cid in enumerate(config, start=1):
+    for r, cid in enumerate(cells.config, start=1):
         if cid in seen:
             raise InputError(
                 f"duplicate config id '{cid}' (also row {seen[cid]})",
@@ -277,6 +284,10 @@ def read_pose_table(
                 column="config",
             )
         seen[cid] = r
+
+
+def _check_optional_ranges(opt: dict, path) -> None:
+    """Positive uncertainties, no negative load."""
     for c in ("sigma_pos_mm", "sigma_rot_rad"):
         if c in opt and np.any(opt[c] <= 0):
             r = int(np.argmax(opt[c] <= 0)) + 1
@@ -284,14 +295,39 @@ def read_pose_table(
     if "load_kg" in opt and np.any(opt["load_kg"] < 0):
         r = int(np.argmax(opt["load_kg"] < 0)) + 1
         raise InputError("negative load", path=path, row=r, column="load_kg")
+
+
+def read_pose_table(
+    path, k: int | None = None, require_poses: bool | None = True, allow_pose_columns=True
+) -> PoseTable:
+    """Read a pose table (``require_poses=True``), a configurations table (``False``) or either.
+
+    ``k`` is the robot's joint count (the q columns must match it). Raises
+    :class:`InputError` naming the file, row (1-based data row, header = row 0) and column
+    for missing or extra columns, NaN, non-numbers, non-unit quaternions, duplicate
+    ``seq`` or ``config``, and joint-count mismatches.
+    """
+    path = Path(path)
+    header, data = read_csv_rows(path, "table")
+    layout = _table_layout(header, path, k, require_poses, allow_pose_columns)
+    if not data:
+        raise InputError("no data rows", path=path)
+    col = {h: i for i, h in enumerate(header)}
+    cells = _Cells.empty(len(data), layout)
+    for r, line in enumerate(data, start=1):
+        cells.read_row(r, line, header, col, layout, path)
+    _check_unique(cells, path)
+    opt = cells.optional
+    _check_optional_ranges(opt, path)
     T = None
-    if has_poses:
+    if layout.has_poses:
+        pose = cells.pose
         quat = pose[:, 3:] / np.linalg.norm(pose[:, 3:], axis=1, keepdims=True)
         T = se3.make_T(se3.matrix_from_quat_wxyz(quat), pose[:, :3])
     return PoseTable(
-        config=tuple(config),
-        seq=seq,
-        q_rad=np.radians(q),
+        config=tuple(cells.config),
+        seq=cells.seq,
+        q_rad=np.radians(cells.q_deg),
         load_kg=opt.get("load_kg"),
         time_s=opt.get("time_s"),
         T_0_K=T,

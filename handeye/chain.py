@@ -417,17 +417,10 @@ def _fit_markers(tracker: TrackerData, options: HandEyeOptions, issues: list):
     return fits
 
 
-def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_0,
-                  options: HandEyeOptions | None = None, configs=None, dataset: str = "",
-                  T_m2_0_sigma=(None, None)) -> HandEyeResult:
-    """The hand-eye computation on loaded inputs (see :func:`compute_handeye`).
-
-    robot : calib.robot.Robot; tracker : read_tracker(...); poses_cam : read_poses_cam(...)
-    or None (no camera routes: T_c_0 cannot be computed and InputError is raised);
-    T_m2_0 : (4, 4) known base pose in the marker-2 frame; configs : the calibration
-    configurations (PoseTable) for the classic solvers (optional).
-    """
-    options = options or HandEyeOptions()
+def _check_tracker(robot, tracker: TrackerData) -> tuple[dict, dict]:
+    """The sweeps of joints K and K-1 and their commanded angles, after checking that the
+    tracker job fits the robot and has marker-1 on the last link, touched at every angle of
+    joint K. Returns ({joint: config ids}, {joint: (n,) rad})."""
     K = robot.k
     if K < 2:
         raise InputError("the hand-eye procedure needs an arm with at least 2 joints")
@@ -435,8 +428,6 @@ def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_
         raise InputError(f"tracker configurations have {tracker.configs.k} joints, the robot "
                          f"has {K}", path=tracker.path)
     tdir = tracker.path
-    warnings: list[str] = []
-    issues: list[str] = []  # make a transform untrustworthy (errors unless force)
     sweeps, q = {}, {}
     for j in (K, K - 1):
         sw = tracker.sweep(j)
@@ -445,7 +436,6 @@ def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_
                              f"{K} and joint {K - 1}, see docs/TRACKER.md)", path=tdir)
         sweeps[j] = sw.configs
         q[j] = np.array([tracker.q_rad(c)[j - 1] for c in sw.configs])
-    setup = tracker.setup_config
     for c in sweeps[K]:
         if not tracker.has(c, "marker-1"):
             raise InputError(f"configuration '{c}' of the sweep of joint {K} has no marker-1 "
@@ -455,16 +445,25 @@ def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_
     if tracker.targets["marker-1"].link != K:
         raise InputError(f"marker-1 is declared on link {tracker.targets['marker-1'].link}; the "
                          f"procedure needs it on the last link ({K})", path=tdir / "tracker.json")
-    fits = _fit_markers(tracker, options, issues)
-    T_L_m1 = {c: f.T_L_m for (c, t), f in fits.items() if t == "marker-1"}
-    m2 = fits.get(("*", "marker-2"))
-    nests = {}
-    nest_sigma = {}
+    return sweeps, q
+
+
+def _nest_readings(tracker: TrackerData) -> tuple[dict, dict]:
+    """Every nest reading {(config, nest): (3,) mm} and its 1-sigma per coordinate (mm)."""
+    nests, nest_sigma = {}, {}
     for (c, t), grp in tracker.points.items():
         if tracker.targets[t].kind == "nest":
             nests[(c, t)] = grp[NEST_FEATURE][0]
             nest_sigma[(c, t)] = float(tracker.noise.sigma_mm(
                 grp[NEST_FEATURE], tracker.n_readings[(c, t)][NEST_FEATURE])[0])
+    return nests, nest_sigma
+
+
+def _frozen_and_moving(tracker: TrackerData, K: int, sweeps: dict, nests: dict, T_L_m1: dict,
+                       warnings: list) -> tuple[dict, dict]:
+    """Per swept joint: the nests on the link before it that take out the arm's motion
+    (none when fewer than 3 were read at every angle) and the points that trace its arcs
+    (marker-1, or for joint K-1 the nests on link K-1 when there are any)."""
 
     def nests_everywhere(link, ids):
         return tuple(n for n in tracker.targets_on(link, "nest")
@@ -496,15 +495,52 @@ def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_
             if c not in T_L_m1:
                 raise InputError(f"configuration '{c}' of the sweep of joint {K - 1} has neither "
                                  f"marker-1 touches nor nests on link {K - 1}",
-                                 path=tdir / "touches.csv")
+                                 path=tracker.path / "touches.csv")
         moving[K - 1] = ("marker-1",)
-    # camera side
-    cam1, cam2 = {}, []
-    if poses_cam is not None:
-        cam1 = poses_cam.by_role("marker-1")
-        cam2 = list(poses_cam.by_role("marker-2").values())
+    return freeze, moving
+
+
+@dataclass
+class _Camera:
+    """The camera side: marker-1 poses by configuration, the marker-2 poses, the
+    configurations of the dual-target route and the mean marker-2 pose with its covariance
+    (None without marker-2 poses)."""
+
+    cam1: dict
+    cam2: list
+    dual_configs: tuple
+    T_c_m2: np.ndarray | None
+    cov_c_m2: np.ndarray | None
+
+
+def _mean_marker2(cam2: list, options: HandEyeOptions, warnings: list):
+    """Mean camera pose of the static marker-2 and the covariance (6, 6) of that mean (its
+    std columns, else the spread of the poses; plus the vision floor)."""
+    if not cam2:
+        return None, None
+    Ts = np.array([r.T_c_m for r in cam2])
+    T_c_m2 = _mean_pose(Ts)
+    covs = [r.cov_body() for r in cam2]
+    covs = [c for c in covs if c is not None]
+    if covs:
+        cov_c_m2 = np.mean(covs, axis=0) / len(cam2)
     else:
+        d = se3.pose_error(T_c_m2, Ts)
+        cov_c_m2 = (np.cov(d.T) / len(cam2) if len(cam2) > 2
+                    else np.diag([1e-4] * 3 + [1e-8] * 3))
+        warnings.append("marker-2 camera poses have no std columns: their spread is used")
+    fl = options.vision_floor_mm ** 2, options.vision_floor_rad ** 2
+    return T_c_m2, cov_c_m2 + np.diag([fl[0]] * 3 + [fl[1]] * 3)
+
+
+def _camera_side(tracker: TrackerData, poses_cam: PosesCam | None, T_L_m1: dict, m2,
+                 options: HandEyeOptions, warnings: list) -> _Camera:
+    """Which camera poses feed the dual-target and direct routes; InputError when neither
+    route is possible."""
+    if poses_cam is None:
         raise InputError("no camera poses: T_c_0 needs poses_cam.csv (elastocal vision)")
+    cam1 = poses_cam.by_role("marker-1")
+    cam2 = list(poses_cam.by_role("marker-2").values())
     wanted = tracker.camera_configs or tuple(tracker.configs.config)
     dual_cfgs = tuple(c for c in wanted if c in cam1 and c in T_L_m1)
     if m2 is None:
@@ -516,28 +552,17 @@ def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_
             f"({', '.join(wanted[:4])}{'...' if len(wanted) > 4 else ''}) in "
             f"{poses_cam.path}: the dual-target route is skipped (render/photograph and "
             "process images/<config> for them)")
-    T_c_m2 = None
-    cov_c_m2 = None
-    if cam2:
-        Ts = np.array([r.T_c_m for r in cam2])
-        T_c_m2 = _mean_pose(Ts)
-        covs = [r.cov_body() for r in cam2]
-        covs = [c for c in covs if c is not None]
-        if covs:
-            cov_c_m2 = np.mean(covs, axis=0) / len(cam2)
-        else:
-            d = se3.pose_error(T_c_m2, Ts)
-            cov_c_m2 = (np.cov(d.T) / len(cam2) if len(cam2) > 2
-                        else np.diag([1e-4] * 3 + [1e-8] * 3))
-            warnings.append("marker-2 camera poses have no std columns: their spread is used")
-        fl = options.vision_floor_mm ** 2, options.vision_floor_rad ** 2
-        cov_c_m2 = cov_c_m2 + np.diag([fl[0]] * 3 + [fl[1]] * 3)
+    T_c_m2, cov_c_m2 = _mean_marker2(cam2, options, warnings)
     if not dual_cfgs and T_c_m2 is None:
         raise InputError("T_c_0 cannot be computed: no camera pose of marker-2 and no camera pose "
                          "of marker-1 at a tracker set-up configuration", path=poses_cam.path)
-    meas = _Meas(T_L_m1, None if m2 is None else m2.T_L_m, nests,
-                 {c: cam1[c].T_c_m for c in dual_cfgs}, T_c_m2, np.asarray(T_m2_0, float))
-    # per-set sigma of the arc points (for the fits' chi-square diagnostics)
+    return _Camera(cam1, cam2, dual_cfgs, T_c_m2, cov_c_m2)
+
+
+def _arc_sigma(fits: dict, tracker: TrackerData, K: int, sweeps: dict, moving: dict,
+               nest_sigma: dict) -> dict:
+    """Per-set 1-sigma of the arc points (for the axis fits' chi-square diagnostics):
+    marker-1's origin and its three virtual points, or each nest on link K-1."""
     set_sigma = {}
     sK = [fits[(c, "marker-1")] for c in sweeps[K]]
     half = 0.5 * tracker.targets["marker-1"].plate_size_mm
@@ -551,78 +576,93 @@ def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_
         set_sigma[(K - 1, "nests")] = [float(np.sqrt(np.mean([nest_sigma[(c, n)] ** 2
                                                                for c in sweeps[K - 1]])))
                                        for n in moving[K - 1]]
-    ctx = _Ctx(robot, tracker, K, setup, sweeps, q, freeze, moving, half, dual_cfgs,
-               options.axis_points, options.min_arc_deg, set_sigma)
-    base = _solve(ctx, meas, options.force)
-    for key in ("axisK", "axisK1"):
-        warnings.extend(base[key].warnings)
-    # ------------------------------------------------------------------ uncertainty
+    return set_sigma
+
+
+def _uncertainty_inputs(fits: dict, m2, nests: dict, nest_sigma: dict, cam: _Camera,
+                        T_m2_0_sigma, options: HandEyeOptions, warnings: list) -> list:
+    """The independent inputs of the chain with their covariances, as :func:`_jacobian`
+    takes them: [(key, cov)]."""
     inputs = []
-    for c in T_L_m1:
-        inputs.append((("T_L_m1", c), fits[(c, "marker-1")].cov))
+    for (c, t), f in fits.items():
+        if t == "marker-1":
+            inputs.append((("T_L_m1", c), f.cov))
     if m2 is not None:
         inputs.append((("T_L_m2",), m2.cov))
     for key in nests:
         inputs.append((("nest", key[0], key[1]), np.eye(3) * nest_sigma[key] ** 2))
     fl = options.vision_floor_mm, options.vision_floor_rad
-    for c in dual_cfgs:
-        cv = cam1[c].cov_body(*fl)
+    for c in cam.dual_configs:
+        cv = cam.cam1[c].cov_body(*fl)
         if cv is None:
             warnings.append(f"camera pose of marker-1 at '{c}' has no std: 0.02 mm / 0.1 mrad "
                             "assumed")
-            R = cam1[c].T_c_m[:3, :3]
+            R = cam.cam1[c].T_c_m[:3, :3]
             B = np.zeros((6, 6))
             B[:3, :3] = B[3:, 3:] = R.T
             cv = B @ np.diag([0.02**2] * 3 + [1e-4**2] * 3) @ B.T
         inputs.append((("T_c_m1", c), cv))
-    if T_c_m2 is not None:
-        inputs.append((("T_c_m2",), cov_c_m2))
+    if cam.T_c_m2 is not None:
+        inputs.append((("T_c_m2",), cam.cov_c_m2))
     s_mm = T_m2_0_sigma[0] if T_m2_0_sigma[0] is not None else options.m2_sigma_mm
     s_rad = T_m2_0_sigma[1] if T_m2_0_sigma[1] is not None else options.m2_sigma_rad
     if s_mm > 0 or s_rad > 0:
         inputs.append((("T_m2_0",), np.diag([s_mm**2] * 3 + [s_rad**2] * 3)))
-    if options.uncertainty:
-        Sy, blocks = _jacobian(ctx, meas, base, inputs)
-    else:
-        Sy, blocks = np.full((34, 34), np.nan), []
+    return inputs
+
+
+def _disagreement(consistency: dict) -> str:
+    return (f"the dual-target and direct T_c_0 disagree by {consistency['diff_pos_mm']*1e3:.0f}"
+            f" um and {consistency['diff_rot_mrad']:.3f} mrad, expected "
+            f"{consistency['expected_pos_mm']*1e3:.0f} um and "
+            f"{consistency['expected_rot_mrad']:.3f} mrad (chi2 p = "
+            f"{consistency['p_value']:.2g}): check T_m2_0 in setup.json, the marker-2 touches "
+            "and the camera poses")
+
+
+def _routes(base: dict, Sy: np.ndarray, blocks: list, cam: _Camera, options: HandEyeOptions,
+            issues: list):
+    """The T_c_0 estimates of the dual-target, direct and combined routes (None where not
+    available), their consistency check, and the weight W of the combination (or None)."""
     Y = _Y
-    # ------------------------------------------------------------------ routes
     routes = {"dual-target": None, "direct": None, "combined": None}
     if base["dual"] is not None:
         routes["dual-target"] = Estimate(base["dual"], Sy[Y["dual"], Y["dual"]], "dual-target",
-                                         len(dual_cfgs), "T_c_m1 inv(T_L_m1) T_L_m2 T_m2_0, mean "
-                                         "over the photographed set-up configurations")
+                                         len(cam.dual_configs), "T_c_m1 inv(T_L_m1) T_L_m2 T_m2_0, "
+                                         "mean over the photographed set-up configurations")
     if base["direct"] is not None:
         routes["direct"] = Estimate(base["direct"], Sy[Y["direct"], Y["direct"]], "direct",
-                                    len(cam2), "T_c_m2 T_m2_0, T_c_m2 averaged over the "
+                                    len(cam.cam2), "T_c_m2 T_m2_0, T_c_m2 averaged over the "
                                     "configurations")
-    consistency = {"available": False}
-    if routes["dual-target"] is not None and routes["direct"] is not None:
-        d = se3.pose_error(base["dual"], base["direct"])
-        Sd = Sy[Y["d"], Y["d"]]
-        consistency = _consistency(d, Sd, options.p_min)
-        if options.uncertainty and np.all(np.isfinite(Sd)):
-            A = Sy[Y["dual"], Y["dual"]]
-            C = Sy[Y["dual"], Y["direct"]]
-            W = (A - C) @ np.linalg.pinv(Sd)
-            consistency["combine_weight_W"] = W.tolist()
-            wd = W @ d
-            T_comb = base["dual"] @ se3.make_T(se3.exp_so3(wd[3:]), wd[:3])
-            Jc = []
-            for key, J, cov in blocks:
-                Jc.append((key, J[Y["dual"]] + W @ J[Y["d"]], J[Y["TKm1"]], cov))
-            S_comb = sum(a @ cov @ a.T for _, a, _, cov in Jc)
-            routes["combined"] = Estimate(T_comb, S_comb, "combined", 2,
-                                          "inverse-covariance weighted mean of dual-target and "
-                                          "direct")
-        if not consistency["consistent"]:
-            issues.append(
-                f"the dual-target and direct T_c_0 disagree by {consistency['diff_pos_mm']*1e3:.0f}"
-                f" um and {consistency['diff_rot_mrad']:.3f} mrad, expected "
-                f"{consistency['expected_pos_mm']*1e3:.0f} um and "
-                f"{consistency['expected_rot_mrad']:.3f} mrad (chi2 p = "
-                f"{consistency['p_value']:.2g}): check T_m2_0 in setup.json, the marker-2 touches "
-                "and the camera poses")
+    consistency, W = {"available": False}, None
+    if routes["dual-target"] is None or routes["direct"] is None:
+        return routes, consistency, W
+    d = se3.pose_error(base["dual"], base["direct"])
+    Sd = Sy[Y["d"], Y["d"]]
+    consistency = _consistency(d, Sd, options.p_min)
+    if options.uncertainty and np.all(np.isfinite(Sd)):
+        A = Sy[Y["dual"], Y["dual"]]
+        C = Sy[Y["dual"], Y["direct"]]
+        W = (A - C) @ np.linalg.pinv(Sd)
+        consistency["combine_weight_W"] = W.tolist()
+        wd = W @ d
+        T_comb = base["dual"] @ se3.make_T(se3.exp_so3(wd[3:]), wd[:3])
+        Jc = []
+        for key, J, cov in blocks:
+            Jc.append((key, J[Y["dual"]] + W @ J[Y["d"]], J[Y["TKm1"]], cov))
+        S_comb = sum(a @ cov @ a.T for _, a, _, cov in Jc)
+        routes["combined"] = Estimate(T_comb, S_comb, "combined", 2,
+                                      "inverse-covariance weighted mean of dual-target and "
+                                      "direct")
+    if not consistency["consistent"]:
+        issues.append(_disagreement(consistency))
+    return routes, consistency, W
+
+
+def _choose_route(routes: dict, consistency: dict, options: HandEyeOptions,
+                  warnings: list) -> str:
+    """The route whose T_c_0 is used: the one asked for, else the one that is available
+    (combined falls back to dual-target when the routes disagree)."""
     want = options.method
     if want == "combined" and routes["combined"] is None:
         want = "dual-target" if routes["dual-target"] is not None else "direct"
@@ -634,20 +674,28 @@ def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_
             raise InputError(f"T_c_0 by the {want} route is not available")
         warnings.append(f"the {want} route is not available: T_c_0 from the {alt} route")
         want = alt
-    sel = routes[want]
-    # joint covariance of the selected T_c_0 and T_K_m1
-    if options.uncertainty:
-        cov_joint = np.zeros((12, 12))
-        for _key, J, cov in blocks:
-            if want == "combined":
-                Jt = J[Y["dual"]] + W @ J[Y["d"]]
-            else:
-                Jt = J[Y["dual" if want == "dual-target" else "direct"]]
-            G = np.vstack([Jt, J[Y["TKm1"]]])
-            cov_joint += G @ cov @ G.T
-    else:
-        cov_joint = np.full((12, 12), np.nan)
-    # ------------------------------------------------------------------ T_K_m1
+    return want
+
+
+def _joint_covariance(blocks: list, want: str, W) -> np.ndarray:
+    """Covariance (12, 12) of [xi(T_c_0) of route ``want``, xi(T_K_m1)]."""
+    Y = _Y
+    cov_joint = np.zeros((12, 12))
+    for _key, J, cov in blocks:
+        if want == "combined":
+            Jt = J[Y["dual"]] + W @ J[Y["d"]]
+        else:
+            Jt = J[Y["dual" if want == "dual-target" else "direct"]]
+        G = np.vstack([Jt, J[Y["TKm1"]]])
+        cov_joint += G @ cov @ G.T
+    return cov_joint
+
+
+def _T_K_m1(base: dict, Sy: np.ndarray, fits: dict, K: int, warnings: list,
+            issues: list) -> tuple[Estimate, dict]:
+    """``T_K_m1`` (the mean over the joint-K sweep) and the spread of its per-angle values;
+    a spread of the components that are not a convention (z along Z_K, tilts about x_K,
+    y_K) beyond what the marker fits explain is a warning, far beyond it an issue."""
     per = base["TKm1_per"]
     T_K_m1 = base["TKm1"]
     dev = np.array([se3.pose_error(T_K_m1, T) for T in per.values()])
@@ -660,10 +708,8 @@ def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_
               "max_rot_mrad": float(1e3 * np.max(np.linalg.norm(drot, axis=1))),
               "note": f"deviations of the per-angle T_{K}_m1 from their mean, in frame {K}; the "
                       f"rotation about z{K} includes joint {K}'s elastic angle error"}
-    est_K = Estimate(T_K_m1, Sy[Y["TKm1"], Y["TKm1"]], f"tracker sweep of joint {K}",
+    est_K = Estimate(T_K_m1, Sy[_Y["TKm1"], _Y["TKm1"]], f"tracker sweep of joint {K}",
                      len(per), "mean over the angles of the sweep")
-    # spread of the components that are not a convention (z along Z_K, tilts about x_K, y_K)
-    # against what the marker fits explain
     exp = []
     for c in per:
         Cm = fits[(c, "marker-1")].cov
@@ -681,43 +727,104 @@ def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_
             f"expected {1e3 * exp[0]:.1f} um, {1e3 * exp[1]:.3f} / {1e3 * exp[2]:.3f} mrad): the "
             f"arm moved while joint {K} turned (nests on link {K - 1}?), or the marker moved "
             "under the SMR")
-    # ------------------------------------------------------------------ checks
-    cam_cov = {key[1]: cov for key, cov in inputs if key[0] == "T_c_m1"}
-    _dual_outliers(base, meas, fits, cam_cov, warnings, issues)
-    frame_check = _frame_check(robot, tracker, base, meas, issues, options)
-    lf = base["frame"]
+    return est_K, spread
+
+
+def _alpha_check(lf, K: int, issues: list) -> None:
+    """The tracker axes' alpha_K far from robot.toml's: wrong numbering or labels."""
     if abs(math.degrees(math.remainder(lf.alpha_rad - lf.alpha_nominal_rad, 2 * math.pi))) > 10:
         issues.append(f"the tracker axes Z{K - 1}, Z{K} make alpha_{K} = "
                       f"{math.degrees(lf.alpha_rad):.2f} deg but robot.toml says "
                       f"{math.degrees(lf.alpha_nominal_rad):.2f} deg: wrong joint numbering or "
                       "sweep labels?")
-    classic, classic_inputs = [], {"n": 0}
-    if options.classic and configs is not None and poses_cam is not None:
-        classic, classic_inputs = _run_classic(robot, configs, cam1)
-    trusted = not issues
+
+
+def _raise_if_untrusted(issues: list, options: HandEyeOptions) -> None:
     if issues and not options.force:
         raise InputError(issues[0] + (f" (and {len(issues) - 1} more problem(s))"
                                       if len(issues) > 1 else "")
                          + "; use --force to write the result anyway")
+
+
+def _settings(options: HandEyeOptions, tracker: TrackerData, cam: _Camera) -> dict:
+    return {"method_requested": options.method, "axis_points": options.axis_points,
+            "min_arc_deg": options.min_arc_deg, "force": options.force,
+            "vision_floor_mm": options.vision_floor_mm,
+            "vision_floor_rad": options.vision_floor_rad,
+            "smr_radius_mm": tracker.smr_radius_mm,
+            "tracker_sigma_rule": "MPE(d)/2 per coordinate" if tracker.noise.sigma_um is None
+            else f"{tracker.noise.sigma_um} um", "setup_config": tracker.setup_config,
+            "dual_target_configs": list(cam.dual_configs),
+            "n_marker2_camera_poses": len(cam.cam2)}
+
+
+def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_0,
+                  options: HandEyeOptions | None = None, configs=None, dataset: str = "",
+                  T_m2_0_sigma=(None, None)) -> HandEyeResult:
+    """The hand-eye computation on loaded inputs (see :func:`compute_handeye`).
+
+    robot : calib.robot.Robot; tracker : read_tracker(...); poses_cam : read_poses_cam(...)
+    or None (no camera routes: T_c_0 cannot be computed and InputError is raised);
+    T_m2_0 : (4, 4) known base pose in the marker-2 frame; configs : the calibration
+    configurations (PoseTable) for the classic solvers (optional).
+    """
+    options = options or HandEyeOptions()
+    K = robot.k
+    sweeps, q = _check_tracker(robot, tracker)
+    warnings: list[str] = []
+    issues: list[str] = []  # make a transform untrustworthy (errors unless force)
+    # ---- the tracker side: marker fits, nests, which points trace which arcs
+    fits = _fit_markers(tracker, options, issues)
+    T_L_m1 = {c: f.T_L_m for (c, t), f in fits.items() if t == "marker-1"}
+    m2 = fits.get(("*", "marker-2"))
+    nests, nest_sigma = _nest_readings(tracker)
+    freeze, moving = _frozen_and_moving(tracker, K, sweeps, nests, T_L_m1, warnings)
+    cam = _camera_side(tracker, poses_cam, T_L_m1, m2, options, warnings)
+    # ---- the chain and its uncertainty
+    meas = _Meas(T_L_m1, None if m2 is None else m2.T_L_m, nests,
+                 {c: cam.cam1[c].T_c_m for c in cam.dual_configs}, cam.T_c_m2,
+                 np.asarray(T_m2_0, float))
+    ctx = _Ctx(robot, tracker, K, tracker.setup_config, sweeps, q, freeze, moving,
+               0.5 * tracker.targets["marker-1"].plate_size_mm, cam.dual_configs,
+               options.axis_points, options.min_arc_deg,
+               _arc_sigma(fits, tracker, K, sweeps, moving, nest_sigma))
+    base = _solve(ctx, meas, options.force)
+    for key in ("axisK", "axisK1"):
+        warnings.extend(base[key].warnings)
+    inputs = _uncertainty_inputs(fits, m2, nests, nest_sigma, cam, T_m2_0_sigma, options,
+                                 warnings)
+    if options.uncertainty:
+        Sy, blocks = _jacobian(ctx, meas, base, inputs)
+    else:
+        Sy, blocks = np.full((34, 34), np.nan), []
+    # ---- T_c_0 by each route, the one used, T_K_m1
+    routes, consistency, W = _routes(base, Sy, blocks, cam, options, issues)
+    want = _choose_route(routes, consistency, options, warnings)
+    cov_joint = (_joint_covariance(blocks, want, W) if options.uncertainty
+                 else np.full((12, 12), np.nan))
+    est_K, spread = _T_K_m1(base, Sy, fits, K, warnings, issues)
+    # ---- checks
+    cam_cov = {key[1]: cov for key, cov in inputs if key[0] == "T_c_m1"}
+    _dual_outliers(base, meas, fits, cam_cov, warnings, issues)
+    frame_check = _frame_check(robot, tracker, base, meas, issues, options)
+    _alpha_check(base["frame"], K, issues)
+    classic, classic_inputs = [], {"n": 0}
+    if options.classic and configs is not None and poses_cam is not None:
+        classic, classic_inputs = _run_classic(robot, configs, cam.cam1)
+    _raise_if_untrusted(issues, options)
+    Y = _Y
     return HandEyeResult(
-        dataset=dataset, K=K, T_c_0=sel, routes=routes,
+        dataset=dataset, K=K, T_c_0=routes[want], routes=routes,
         T_c_0_per_config=dict(base["dual_per"]),
-        T_K_m1=est_K, T_K_m1_per_config=dict(per), T_K_m1_spread=spread,
+        T_K_m1=est_K, T_K_m1_per_config=dict(base["TKm1_per"]), T_K_m1_spread=spread,
         cov_joint=cov_joint,
         axes={K: base["axisK"], K - 1: base["axisK1"]},
         axes_cov={K: Sy[Y["axisK"], Y["axisK"]], K - 1: Sy[Y["axisK1"], Y["axisK1"]]},
-        last_frame=lf, marker_fits=fits, consistency=consistency, classic=classic,
+        last_frame=base["frame"], marker_fits=fits, consistency=consistency, classic=classic,
         classic_inputs=classic_inputs, frame_check=frame_check,
         warnings=tuple(warnings + (issues if options.force else [])),
-        trusted=trusted, untrusted_reasons=tuple(issues),
-        settings={"method_requested": options.method, "axis_points": options.axis_points,
-                  "min_arc_deg": options.min_arc_deg, "force": options.force,
-                  "vision_floor_mm": options.vision_floor_mm,
-                  "vision_floor_rad": options.vision_floor_rad,
-                  "smr_radius_mm": tracker.smr_radius_mm,
-                  "tracker_sigma_rule": "MPE(d)/2 per coordinate" if tracker.noise.sigma_um is None
-                  else f"{tracker.noise.sigma_um} um", "setup_config": setup,
-                  "dual_target_configs": list(dual_cfgs), "n_marker2_camera_poses": len(cam2)},
+        trusted=not issues, untrusted_reasons=tuple(issues),
+        settings=_settings(options, tracker, cam),
     )
 
 

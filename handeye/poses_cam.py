@@ -21,6 +21,7 @@ import numpy as np
 from calib import se3
 from calib.errors import InputError
 from calib.fileio import read_csv_rows
+from calib.tablecells import check_width, parse_integer, parse_number, require_columns
 
 __all__ = ["CamPose", "PosesCam", "read_poses_cam", "write_poses_cam"]
 
@@ -94,18 +95,12 @@ class PosesCam:
 
 
 def _float(s: str, path, row, col, allow_empty=False):
+    """A number; with ``allow_empty`` an empty or non-finite cell is NaN (not given)."""
     s = s.strip()
     if s == "" and allow_empty:
         return math.nan
-    try:
-        v = float(s)
-    except ValueError:
-        raise InputError(f"'{s}' is not a number", path=path, row=row, column=col) from None
-    if not math.isfinite(v):
-        if allow_empty:
-            return math.nan
-        raise InputError(f"value is {s} (must be finite)", path=path, row=row, column=col)
-    return v
+    v = parse_number(s, path, row, col, finite=not allow_empty)
+    return v if math.isfinite(v) else math.nan
 
 
 def read_poses_cam(path, markers=None) -> PosesCam:
@@ -118,26 +113,17 @@ def read_poses_cam(path, markers=None) -> PosesCam:
     """
     path = Path(path)
     header, rows = read_csv_rows(path, "camera poses file (write it with 'elastocal vision')")
-    for c in ("config", "marker_id", "role") + POSE:
-        if c not in header:
-            raise InputError("missing column", path=path, row=0, column=c)
+    require_columns(header, ("config", "marker_id", "role") + POSE, path)
     col = {h: i for i, h in enumerate(header)}
     out = []
     seen = {}
     for r, line in enumerate(rows, start=1):
-        if len(line) != len(header):
-            raise InputError(f"has {len(line)} fields, header has {len(header)}",
-                             path=path, row=r)
+        check_width(line, header, path, r)
         cfg = line[col["config"]].strip()
         if not cfg:
             raise InputError("empty config id", path=path, row=r, column="config")
         role = line[col["role"]].strip()
-        s = line[col["marker_id"]].strip()
-        try:
-            mid = int(s)
-        except ValueError:
-            raise InputError(f"'{s}' is not an integer", path=path, row=r,
-                             column="marker_id") from None
+        mid = parse_integer(line[col["marker_id"]].strip(), path, r, "marker_id")
         if markers is not None:
             m = markers.by_id(mid)
             if m is None:

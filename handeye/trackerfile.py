@@ -22,6 +22,7 @@ import numpy as np
 from calib.errors import InputError
 from calib.fileio import read_csv_rows, read_json
 from calib.posetable import PoseTable, read_pose_table
+from calib.tablecells import check_width, parse_number, require_columns
 
 from .markerframe import FEATURES
 
@@ -146,59 +147,57 @@ def _num(v, what, path, positive=False, allow_zero=True):
     return float(v)
 
 
-def _read_touches(path: Path, config_ids: set, targets: dict):
-    header, rows = read_csv_rows(path, "tracker points file")
-    for c in TOUCH_COLUMNS:
-        if c not in header:
-            raise InputError("missing column", path=path, row=0, column=c)
+def _touch_columns(header, path) -> dict:
+    """Column name -> index of touches.csv, checked for missing and unknown columns."""
+    require_columns(header, TOUCH_COLUMNS, path)
     extra = [h for h in header if h not in TOUCH_COLUMNS + TOUCH_OPTIONAL]
     if extra:
         raise InputError(f"unknown column (known: {', '.join(TOUCH_COLUMNS + TOUCH_OPTIONAL)})",
                          path=path, row=0, column=extra[0])
-    col = {h: i for i, h in enumerate(header)}
+    return {h: i for i, h in enumerate(header)}
+
+
+def _touch_labels(line, col, r, path, config_ids, targets) -> tuple[str, str, str]:
+    """(config, target, feature) of one touches.csv row, each checked against the set-up."""
+    cfg = line[col["config"]].strip()
+    tgt = line[col["target"]].strip()
+    feat = line[col["feature"]].strip()
+    if cfg not in config_ids:
+        raise InputError(f"configuration '{cfg}' is not in the tracker configurations "
+                         "table", path=path, row=r, column="config")
+    if tgt not in targets:
+        raise InputError(f"target '{tgt}' is not declared in tracker.json 'targets' "
+                         f"(declared: {', '.join(sorted(targets))})",
+                         path=path, row=r, column="target")
+    kind = targets[tgt].kind
+    allowed = FEATURES if kind == "marker" else (NEST_FEATURE,)
+    if feat not in allowed:
+        raise InputError(f"feature '{feat}' does not fit {kind} target '{tgt}' "
+                         f"(expected {', '.join(allowed)})", path=path, row=r,
+                         column="feature")
+    return cfg, tgt, feat
+
+
+def _n_readings(line, col, r, path) -> float:
+    """Readings averaged in one touch (1 when the column is absent or empty)."""
+    if "n_readings" not in col or not line[col["n_readings"]].strip():
+        return 1.0
+    nr = parse_number(line[col["n_readings"]].strip(), path, r, "n_readings", finite=False)
+    if not (nr >= 1 and math.isfinite(nr)):
+        raise InputError("n_readings must be >= 1", path=path, row=r, column="n_readings")
+    return nr
+
+
+def _read_touches(path: Path, config_ids: set, targets: dict):
+    header, rows = read_csv_rows(path, "tracker points file")
+    col = _touch_columns(header, path)
     groups: dict = {}
     reads: dict = {}
     for r, line in enumerate(rows, start=1):
-        if len(line) != len(header):
-            raise InputError(f"has {len(line)} fields, header has {len(header)}",
-                             path=path, row=r)
-        cfg = line[col["config"]].strip()
-        tgt = line[col["target"]].strip()
-        feat = line[col["feature"]].strip()
-        if cfg not in config_ids:
-            raise InputError(f"configuration '{cfg}' is not in the tracker configurations "
-                             "table", path=path, row=r, column="config")
-        if tgt not in targets:
-            raise InputError(f"target '{tgt}' is not declared in tracker.json 'targets' "
-                             f"(declared: {', '.join(sorted(targets))})",
-                             path=path, row=r, column="target")
-        kind = targets[tgt].kind
-        allowed = FEATURES if kind == "marker" else (NEST_FEATURE,)
-        if feat not in allowed:
-            raise InputError(f"feature '{feat}' does not fit {kind} target '{tgt}' "
-                             f"(expected {', '.join(allowed)})", path=path, row=r,
-                             column="feature")
-        xyz = []
-        for c in ("x_mm", "y_mm", "z_mm"):
-            s = line[col[c]].strip()
-            try:
-                v = float(s)
-            except ValueError:
-                raise InputError(f"'{s}' is not a number", path=path, row=r, column=c) from None
-            if not math.isfinite(v):
-                raise InputError(f"value is {s} (must be finite)", path=path, row=r, column=c)
-            xyz.append(v)
-        nr = 1.0
-        if "n_readings" in col and line[col["n_readings"]].strip():
-            s = line[col["n_readings"]].strip()
-            try:
-                nr = float(s)
-            except ValueError:
-                raise InputError(f"'{s}' is not a number", path=path, row=r,
-                                 column="n_readings") from None
-            if not (nr >= 1 and math.isfinite(nr)):
-                raise InputError("n_readings must be >= 1", path=path, row=r,
-                                 column="n_readings")
+        check_width(line, header, path, r)
+        cfg, tgt, feat = _touch_labels(line, col, r, path, config_ids, targets)
+        xyz = [parse_number(line[col[c]].strip(), path, r, c) for c in ("x_mm", "y_mm", "z_mm")]
+        nr = _n_readings(line, col, r, path)
         groups.setdefault((cfg, tgt), {}).setdefault(feat, []).append(xyz)
         reads.setdefault((cfg, tgt), {}).setdefault(feat, []).append(nr)
     if not groups:
@@ -213,18 +212,8 @@ def _read_touches(path: Path, config_ids: set, targets: dict):
     return points, nread
 
 
-def read_tracker(folder, k: int | None = None, markers=None) -> TrackerData:
-    """Read and validate ``folder/tracker.json`` and the files it names.
-
-    k : the robot's joint count (the configuration tables must match it)
-    markers : optional vision.markers.MarkerSet; marker targets must be roles in it, and a
-        plate without ``plate_size_mm`` takes the marker's ``size_mm``
-    """
-    folder = Path(folder)
-    jpath = folder / "tracker.json"
-    if not folder.is_dir():
-        raise InputError("tracker folder not found (docs/TRACKER.md describes its files)",
-                         path=folder)
+def _read_meta(jpath: Path) -> dict:
+    """tracker.json as a dict: format, version, known keys, the required keys present."""
     meta = read_json(jpath, "tracker description")
     if not isinstance(meta, dict):
         raise InputError("expected a JSON object", path=jpath)
@@ -239,7 +228,11 @@ def read_tracker(folder, k: int | None = None, markers=None) -> TrackerData:
     for key in ("smr_radius_mm", "configs", "points", "setup_config", "sweeps", "targets"):
         if key not in meta:
             raise InputError(f"missing key '{key}'", path=jpath)
-    r_smr = _num(meta["smr_radius_mm"], "smr_radius_mm", jpath, positive=True)
+    return meta
+
+
+def _instrument(meta: dict, jpath: Path) -> tuple[dict, TrackerNoise]:
+    """The 'instrument' object and the noise model it and 'tracker_position_mm' give."""
     inst = meta.get("instrument", {}) or {}
     if not isinstance(inst, dict) or set(inst) - _INSTRUMENT_KEYS:
         raise InputError(f"'instrument' must be an object with keys among "
@@ -255,33 +248,51 @@ def read_tracker(folder, k: int | None = None, markers=None) -> TrackerData:
         sigma_um=None if sig is None else _num(sig, "instrument.sigma_um", jpath, True, False),
         position_mm=tuple(_num(v, "tracker_position_mm", jpath) for v in pos),
     )
-    configs = read_pose_table(folder / str(meta["configs"]), k=k, require_poses=False,
-                              allow_pose_columns=False)
+    return inst, noise
+
+
+def _camera_configs(folder: Path, meta: dict, configs: PoseTable, k) -> tuple[str, ...]:
+    """Ids of the photographed configurations: a subset of the tracker configurations, with
+    the same joint angles."""
+    if not meta.get("camera_configs"):
+        return ()
+    cpath = folder / str(meta["camera_configs"])
+    cam = read_pose_table(cpath, k=k, require_poses=False, allow_pose_columns=False)
     ids = set(configs.config)
-    cam_ids: tuple[str, ...] = ()
-    if meta.get("camera_configs"):
-        cam = read_pose_table(folder / str(meta["camera_configs"]), k=k, require_poses=False,
-                              allow_pose_columns=False)
-        for i, c in enumerate(cam.config):
-            if c not in ids:
-                raise InputError(f"configuration '{c}' is not in {meta['configs']}",
-                                 path=folder / str(meta["camera_configs"]), row=i + 1,
-                                 column="config")
-            j = configs.config.index(c)
-            if not np.allclose(cam.q_rad[i], configs.q_rad[j], atol=1e-9):
-                raise InputError(f"configuration '{c}' has other joint angles than in "
-                                 f"{meta['configs']}", path=folder / str(meta["camera_configs"]),
-                                 row=i + 1)
-        cam_ids = cam.config
-    setup = str(meta["setup_config"])
-    if setup not in ids:
-        raise InputError(f"setup_config '{setup}' is not in {meta['configs']}", path=jpath)
-    # targets
-    tj = meta["targets"]
+    for i, c in enumerate(cam.config):
+        if c not in ids:
+            raise InputError(f"configuration '{c}' is not in {meta['configs']}",
+                             path=cpath, row=i + 1, column="config")
+        j = configs.config.index(c)
+        if not np.allclose(cam.q_rad[i], configs.q_rad[j], atol=1e-9):
+            raise InputError(f"configuration '{c}' has other joint angles than in "
+                             f"{meta['configs']}", path=cpath, row=i + 1)
+    return cam.config
+
+
+def _plate_size(name: str, t: dict, markers, jpath: Path) -> float:
+    """Plate side (mm) of a marker target: its ``plate_size_mm``, else the marker's size."""
+    plate = None
+    if markers is not None:
+        try:
+            mdef = markers.by_role(name)
+        except InputError:
+            raise InputError(f"marker target '{name}' is not a marker role in the "
+                             "marker definitions (expected e.g. marker-1, marker-2)",
+                             path=jpath) from None
+        plate = mdef.size_mm
+    if "plate_size_mm" in t:
+        plate = _num(t["plate_size_mm"], f"targets.{name}.plate_size_mm", jpath, True, False)
+    if plate is None:
+        raise InputError(f"marker target '{name}': 'plate_size_mm' missing", path=jpath)
+    return plate
+
+
+def _targets(tj, k: int, markers, jpath: Path) -> dict:
+    """{name: Target} from tracker.json 'targets' (links 0..k)."""
     if not isinstance(tj, dict) or not tj:
         raise InputError("'targets' must be a non-empty object {name: {...}}", path=jpath)
     targets = {}
-    kk = configs.k
     for name, t in tj.items():
         if not isinstance(t, dict) or set(t) - _TARGET_KEYS:
             raise InputError(f"target '{name}': expected keys among {sorted(_TARGET_KEYS)}",
@@ -290,65 +301,83 @@ def read_tracker(folder, k: int | None = None, markers=None) -> TrackerData:
         if kind not in ("marker", "nest"):
             raise InputError(f"target '{name}': 'kind' must be \"marker\" or \"nest\"", path=jpath)
         link = t.get("link")
-        if isinstance(link, bool) or not isinstance(link, int) or not 0 <= link <= kk:
-            raise InputError(f"target '{name}': 'link' must be an integer 0..{kk} "
+        if isinstance(link, bool) or not isinstance(link, int) or not 0 <= link <= k:
+            raise InputError(f"target '{name}': 'link' must be an integer 0..{k} "
                              "(0 = fixed to the ground)", path=jpath)
-        plate = None
-        if kind == "marker":
-            if markers is not None:
-                try:
-                    mdef = markers.by_role(name)
-                except InputError:
-                    raise InputError(f"marker target '{name}' is not a marker role in the "
-                                     "marker definitions (expected e.g. marker-1, marker-2)",
-                                     path=jpath) from None
-                plate = mdef.size_mm
-            if "plate_size_mm" in t:
-                plate = _num(t["plate_size_mm"], f"targets.{name}.plate_size_mm", jpath, True,
-                             False)
-            if plate is None:
-                raise InputError(f"marker target '{name}': 'plate_size_mm' missing", path=jpath)
+        plate = _plate_size(name, t, markers, jpath) if kind == "marker" else None
         targets[name] = Target(name, kind, link, plate)
-    # sweeps
-    sw = meta["sweeps"]
+    return targets
+
+
+def _sweep(s, configs: PoseTable, setup: str, seen: set, table_name, jpath: Path) -> Sweep:
+    """One entry of tracker.json 'sweeps': a joint not swept before, known configurations
+    that include the set-up and differ from it in that joint only."""
+    kk = configs.k
+    if not isinstance(s, dict) or set(s) - {"joint", "configs", "note"}:
+        raise InputError("each sweep must be an object {joint, configs}", path=jpath)
+    j = s.get("joint")
+    if isinstance(j, bool) or not isinstance(j, int) or not 1 <= j <= kk:
+        raise InputError(f"sweep joint must be an integer 1..{kk}, got {j!r}", path=jpath)
+    if j in seen:
+        raise InputError(f"two sweeps of joint {j}", path=jpath)
+    seen.add(j)
+    cl = s.get("configs")
+    if not isinstance(cl, list) or not cl:
+        raise InputError(f"sweep of joint {j}: 'configs' must be a non-empty list", path=jpath)
+    cl = [str(c) for c in cl]
+    for c in cl:
+        if c not in configs.config:
+            raise InputError(f"sweep of joint {j}: configuration '{c}' is not in "
+                             f"{table_name}", path=jpath)
+    if len(set(cl)) != len(cl):
+        raise InputError(f"sweep of joint {j} lists a configuration twice", path=jpath)
+    if setup not in cl:
+        raise InputError(f"sweep of joint {j} must include the set-up configuration "
+                         f"'{setup}' (its reference)", path=jpath)
+    q0 = configs.q_rad[configs.config.index(setup)]
+    for c in cl:
+        q = configs.q_rad[configs.config.index(c)]
+        diff = np.abs(q - q0) > math.radians(1e-6)
+        diff[j - 1] = False
+        if np.any(diff):
+            jj = int(np.argmax(diff)) + 1
+            raise InputError(f"sweep of joint {j}: configuration '{c}' differs from the "
+                             f"set-up configuration in joint {jj} (only joint {j} may move)",
+                             path=jpath)
+    return Sweep(j, tuple(cl))
+
+
+def _sweeps(sw, configs: PoseTable, setup: str, table_name, jpath: Path) -> tuple[Sweep, ...]:
     if not isinstance(sw, list):
         raise InputError("'sweeps' must be a list of {joint, configs}", path=jpath)
-    sweeps = []
-    seen = set()
-    for s in sw:
-        if not isinstance(s, dict) or set(s) - {"joint", "configs", "note"}:
-            raise InputError("each sweep must be an object {joint, configs}", path=jpath)
-        j = s.get("joint")
-        if isinstance(j, bool) or not isinstance(j, int) or not 1 <= j <= kk:
-            raise InputError(f"sweep joint must be an integer 1..{kk}, got {j!r}", path=jpath)
-        if j in seen:
-            raise InputError(f"two sweeps of joint {j}", path=jpath)
-        seen.add(j)
-        cl = s.get("configs")
-        if not isinstance(cl, list) or not cl:
-            raise InputError(f"sweep of joint {j}: 'configs' must be a non-empty list", path=jpath)
-        cl = [str(c) for c in cl]
-        for c in cl:
-            if c not in ids:
-                raise InputError(f"sweep of joint {j}: configuration '{c}' is not in "
-                                 f"{meta['configs']}", path=jpath)
-        if len(set(cl)) != len(cl):
-            raise InputError(f"sweep of joint {j} lists a configuration twice", path=jpath)
-        if setup not in cl:
-            raise InputError(f"sweep of joint {j} must include the set-up configuration "
-                             f"'{setup}' (its reference)", path=jpath)
-        q0 = configs.q_rad[configs.config.index(setup)]
-        for c in cl:
-            q = configs.q_rad[configs.config.index(c)]
-            diff = np.abs(q - q0) > math.radians(1e-6)
-            diff[j - 1] = False
-            if np.any(diff):
-                jj = int(np.argmax(diff)) + 1
-                raise InputError(f"sweep of joint {j}: configuration '{c}' differs from the "
-                                 f"set-up configuration in joint {jj} (only joint {j} may move)",
-                                 path=jpath)
-        sweeps.append(Sweep(j, tuple(cl)))
-    points, nread = _read_touches(folder / str(meta["points"]), ids, targets)
+    seen: set = set()
+    return tuple(_sweep(s, configs, setup, seen, table_name, jpath) for s in sw)
+
+
+def read_tracker(folder, k: int | None = None, markers=None) -> TrackerData:
+    """Read and validate ``folder/tracker.json`` and the files it names.
+
+    k : the robot's joint count (the configuration tables must match it)
+    markers : optional vision.markers.MarkerSet; marker targets must be roles in it, and a
+        plate without ``plate_size_mm`` takes the marker's ``size_mm``
+    """
+    folder = Path(folder)
+    jpath = folder / "tracker.json"
+    if not folder.is_dir():
+        raise InputError("tracker folder not found (docs/TRACKER.md describes its files)",
+                         path=folder)
+    meta = _read_meta(jpath)
+    r_smr = _num(meta["smr_radius_mm"], "smr_radius_mm", jpath, positive=True)
+    inst, noise = _instrument(meta, jpath)
+    configs = read_pose_table(folder / str(meta["configs"]), k=k, require_poses=False,
+                              allow_pose_columns=False)
+    cam_ids = _camera_configs(folder, meta, configs, k)
+    setup = str(meta["setup_config"])
+    if setup not in configs.config:
+        raise InputError(f"setup_config '{setup}' is not in {meta['configs']}", path=jpath)
+    targets = _targets(meta["targets"], configs.k, markers, jpath)
+    sweeps = _sweeps(meta["sweeps"], configs, setup, meta["configs"], jpath)
+    points, nread = _read_touches(folder / str(meta["points"]), set(configs.config), targets)
     return TrackerData(
         path=folder,
         smr_radius_mm=r_smr,
@@ -356,7 +385,7 @@ def read_tracker(folder, k: int | None = None, markers=None) -> TrackerData:
         configs=configs,
         camera_configs=cam_ids,
         setup_config=setup,
-        sweeps=tuple(sweeps),
+        sweeps=sweeps,
         targets=targets,
         points=points,
         n_readings=nread,
