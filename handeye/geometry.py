@@ -66,6 +66,21 @@ def perpendicular_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return u, v
 
 
+def _centred_svd(P):
+    """Centroid (3,), singular values (3,) and right singular vectors (3, 3) of the centred
+    points: their principal directions, largest spread first."""
+    c = P.mean(axis=0)
+    _, s, Vt = np.linalg.svd(P - c, full_matrices=False)
+    return c, s, Vt
+
+
+def _towards(vec: np.ndarray, hint) -> np.ndarray:
+    """``vec`` or ``-vec``, whichever has a non-negative dot product with ``hint`` (if given)."""
+    if hint is not None and np.dot(vec, hint) < 0:
+        return -vec
+    return vec
+
+
 def _sigma2(sigma, rss: float, dof: int) -> tuple[float, str]:
     if sigma is not None:
         return float(sigma) ** 2, "given"
@@ -102,11 +117,8 @@ def fit_plane(P, sigma_mm: float | None = None, normal_hint=None,
     (nearly) collinear: their spread across the best line is below ``min_spread_mm``.
     """
     P = _points(P, "plane fit", 3)
-    c = P.mean(axis=0)
-    _, s, Vt = np.linalg.svd(P - c, full_matrices=False)
-    normal = Vt[2]
-    if normal_hint is not None and np.dot(normal, normal_hint) < 0:
-        normal = -normal
+    c, s, Vt = _centred_svd(P)
+    normal = _towards(Vt[2], normal_hint)
     n = P.shape[0]
     rss = float(s[2] ** 2) if s.size > 2 else 0.0
     s2, src = _sigma2(sigma_mm, rss, n - 3)
@@ -147,11 +159,8 @@ def fit_line(P, sigma_mm: float | None = None, direction_hint=None,
     P : (n, 3) mm, n >= 2. Raises :class:`DegenerateFitError` for (nearly) coincident points.
     """
     P = _points(P, "line fit", 2)
-    c = P.mean(axis=0)
-    _, s, Vt = np.linalg.svd(P - c, full_matrices=False)
-    d = Vt[0]
-    if direction_hint is not None and np.dot(d, direction_hint) < 0:
-        d = -d
+    c, s, Vt = _centred_svd(P)
+    d = _towards(Vt[0], direction_hint)
     n = P.shape[0]
     t = (P - c) @ d
     length = float(t.max() - t.min())
@@ -293,8 +302,7 @@ class CircleFit:
 
 def _initial_circle(P, what: str, min_spread_mm: float):
     """Plane + Taubin start of one arc: centre, normal, radius."""
-    c = P.mean(axis=0)
-    _, s, Vt = np.linalg.svd(P - c, full_matrices=False)
+    c, s, Vt = _centred_svd(P)
     n = P.shape[0]
     if s[1] / math.sqrt(n) < min_spread_mm:
         raise DegenerateFitError(
@@ -308,127 +316,134 @@ def _initial_circle(P, what: str, min_spread_mm: float):
     return c + c2[0] * u + c2[1] * v, normal, r
 
 
-def fit_coaxial_circles(sets, sigma_mm=None, direction_hint=None, what: str = "arc fit",
-                        min_spread_mm: float = 1e-3, start: AxisFit | None = None) -> AxisFit:
-    """Common axis of several arcs, each traced by one point turning about the axis.
+def _start_from_arcs(sets, centroid, direction_hint, what: str, min_spread_mm: float):
+    """Axis start from the arcs alone: the normals of the arc planes weighted by points x
+    radius, through the mean of the arc centres at the centroid's height.
+    Returns (direction n0, axis point c0, [(centre, normal, radius)] per arc)."""
+    inits = [_initial_circle(S, f"{what} (set {i + 1})", min_spread_mm)
+             for i, S in enumerate(sets)]
+    big = int(np.argmax([len(S) * r for S, (_, _, r) in zip(sets, inits)]))
+    n0 = _towards(inits[big][1].copy(), direction_hint)
+    normals = np.array([nn if np.dot(nn, n0) >= 0 else -nn for _, nn, _ in inits])
+    w = np.array([len(S) * r for S, (_, _, r) in zip(sets, inits)])
+    n0 = (normals * w[:, None]).sum(axis=0)
+    n0 /= np.linalg.norm(n0)
+    centres = np.array([cc for cc, _, _ in inits])
+    # axis point: through the centres along n0, taken at the centroid's height
+    c0 = centres.mean(axis=0)
+    c0 = c0 + n0 * np.dot(centroid - c0, n0)
+    return n0, c0, inits
 
-    sets : list of (n_i, 3) arrays (mm), each n_i >= 3 (one set: an ordinary 3D circle)
-    sigma_mm : None, a scalar or one value per set: 1-sigma of each coordinate of the points
-        (sets are weighted by 1 / sigma^2); None estimates it from the residuals
-    direction_hint : the axis direction is chosen with a positive dot product with it
 
-    Start: each arc's plane (SVD) and Taubin circle; the axis direction from the arc
-    normals, its position from the centres (or ``start``, a fit of nearby data). Then
-    geometric Levenberg-Marquardt (``scipy.optimize.least_squares``) on the distances of
-    every point from its arc (along the axis and radially). Raises :class:`DegenerateFitError` for collinear
-    points or a point on the axis.
-    """
-    sets = [_points(S, f"{what} (set {i + 1})", 3) for i, S in enumerate(sets)]
-    if not sets:
-        raise InputError(f"{what}: no point sets")
-    m = len(sets)
-    sig = np.broadcast_to(np.ones(m) if sigma_mm is None else np.asarray(sigma_mm, float),
-                          (m,)).astype(float)
-    allP = np.vstack(sets)
-    centroid = allP.mean(axis=0)
-    if start is not None and start.radii_mm.size == m:
-        n0 = start.direction.copy()
-        c0 = start.point + n0 * np.dot(centroid - start.point, n0)
-        inits = [(c0 + start.heights_mm[i] * n0 - n0 * np.dot(c0 - start.point, n0), n0,
-                  start.radii_mm[i]) for i in range(m)]
-    else:
-        inits = [_initial_circle(S, f"{what} (set {i + 1})", min_spread_mm)
-                 for i, S in enumerate(sets)]
-        big = int(np.argmax([len(S) * r for S, (_, _, r) in zip(sets, inits)]))
-        n0 = inits[big][1].copy()
-        if direction_hint is not None and np.dot(n0, direction_hint) < 0:
-            n0 = -n0
-        normals = np.array([nn if np.dot(nn, n0) >= 0 else -nn for _, nn, _ in inits])
-        w = np.array([len(S) * r for S, (_, _, r) in zip(sets, inits)])
-        n0 = (normals * w[:, None]).sum(axis=0)
-        n0 /= np.linalg.norm(n0)
-        centres = np.array([cc for cc, _, _ in inits])
-        # axis point: through the centres along n0, taken at the centroid's height
-        c0 = centres.mean(axis=0)
-        c0 = c0 + n0 * np.dot(centroid - c0, n0)
-    u0, v0 = perpendicular_basis(n0)
-    idx = np.concatenate([np.full(len(S), i) for i, S in enumerate(sets)])
-    wts = np.repeat(1.0 / sig, [len(S) for S in sets])
+def _start_from_fit(start: AxisFit, centroid, m: int):
+    """Axis start from an earlier fit of nearby data (same number of arcs)."""
+    n0 = start.direction.copy()
+    c0 = start.point + n0 * np.dot(centroid - start.point, n0)
+    inits = [(c0 + start.heights_mm[i] * n0 - n0 * np.dot(c0 - start.point, n0), n0,
+              start.radii_mm[i]) for i in range(m)]
+    return n0, c0, inits
 
-    def unpack(x):
-        n = n0 + x[2] * u0 + x[3] * v0
-        n = n / np.linalg.norm(n)
-        c = c0 + x[0] * u0 + x[1] * v0
-        return c, n, x[4::2], x[5::2]
 
-    def resid(x):
-        c, n, h, r = unpack(x)
-        d = allP - c
-        ax = d @ n
-        rad = np.linalg.norm(d - np.outer(ax, n), axis=1)
-        return np.concatenate([(ax - h[idx]) * wts, (rad - r[idx]) * wts])
-
-    N = allP.shape[0]
-    rows = np.arange(N)
-
-    def jac(x):
-        mvec = n0 + x[2] * u0 + x[3] * v0
-        nm = np.linalg.norm(mvec)
-        n = mvec / nm
-        c = c0 + x[0] * u0 + x[1] * v0
-        d = allP - c
-        ax = d @ n
-        radial = d - np.outer(ax, n)
-        rad = np.maximum(np.linalg.norm(radial, axis=1), 1e-300)
-        e = radial / rad[:, None]
-        P = np.eye(3) - np.outer(n, n)
-        ga, gb = P @ u0 / nm, P @ v0 / nm
-        J = np.zeros((2 * N, 4 + 2 * m))
-        J[:N, 0] = -np.dot(u0, n)
-        J[:N, 1] = -np.dot(v0, n)
-        J[N:, 0] = -e @ u0
-        J[N:, 1] = -e @ v0
-        J[:N, 2] = d @ ga
-        J[:N, 3] = d @ gb
-        J[N:, 2] = -ax * (e @ ga)
-        J[N:, 3] = -ax * (e @ gb)
-        J[rows, 4 + 2 * idx] = -1.0
-        J[N + rows, 5 + 2 * idx] = -1.0
-        return J * np.concatenate([wts, wts])[:, None]
-
-    x0 = np.zeros(4 + 2 * m)
-    for i, (cc, _, r) in enumerate(inits):
-        x0[4 + 2 * i] = np.dot(cc - c0, n0)
-        x0[5 + 2 * i] = r
-    sol = least_squares(resid, x0, jac=jac, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15,
-                        max_nfev=2000)
-    x = sol.x
-    c, n, h, r = unpack(x)
-    # re-express at the solution: axis point nearest the centroid, basis across the axis
-    u, v = perpendicular_basis(n)
-    # Jacobian w.r.t. [pos_u, pos_v, tilt_u, tilt_v, h_1, r_1, ...] at the solution
-    c_star = c + n * np.dot(centroid - c, n)
-    h = h - np.dot(c_star - c, n)
-    d = allP - c_star
+def _arc_geometry(P, c, n):
+    """Offsets ``d`` (N, 3) of the points from the axis point ``c``, their heights ``ax``
+    (N,) along ``n``, radial parts (N, 3) and radii (N,)."""
+    d = P - c
     ax = d @ n
     radial = d - np.outer(ax, n)
-    rad = np.linalg.norm(radial, axis=1)
+    return d, ax, radial, np.linalg.norm(radial, axis=1)
+
+
+def _arc_jacobian(d, ax, e_r, shift_dirs, tilt_dirs, idx, m: int, wts, axial_shift=(0.0, 0.0)):
+    """Weighted Jacobian (2N, 4 + 2m) of the arc residuals [axial (N); radial (N)] w.r.t.
+    [axis point along shift_dirs (2), tilt along tilt_dirs (2), h_1, r_1, ..., h_m, r_m].
+
+    Moving the axis point by du changes the radii by -e_r . du (and the heights by
+    ``axial_shift``, zero when du is across the axis); tilting the axis by t changes the
+    heights by t (d . g) and the radii by -ax t (e_r . g)."""
+    N = d.shape[0]
+    rows = np.arange(N)
+    J = np.zeros((2 * N, 4 + 2 * m))
+    J[:N, 0], J[:N, 1] = axial_shift
+    J[N:, 0] = -e_r @ shift_dirs[0]
+    J[N:, 1] = -e_r @ shift_dirs[1]
+    J[:N, 2] = d @ tilt_dirs[0]
+    J[:N, 3] = d @ tilt_dirs[1]
+    J[N:, 2] = -ax * (e_r @ tilt_dirs[0])
+    J[N:, 3] = -ax * (e_r @ tilt_dirs[1])
+    J[rows, 4 + 2 * idx] = -1.0
+    J[N + rows, 5 + 2 * idx] = -1.0
+    return J * np.concatenate([wts, wts])[:, None]
+
+
+@dataclass(frozen=True)
+class _CoaxialArcs:
+    """The least-squares problem of :func:`fit_coaxial_circles` about a start axis (point
+    ``c0``, direction ``n0``, basis ``u0, v0`` across it). Unknowns ``x``: [axis point along
+    u0, v0 (mm); tilt towards u0, v0; h_1, r_1, ..., h_m, r_m (mm)]."""
+
+    P: np.ndarray  # (N, 3) all points
+    idx: np.ndarray  # (N,) arc of each point
+    wts: np.ndarray  # (N,) 1 / sigma of each point
+    m: int
+    c0: np.ndarray
+    n0: np.ndarray
+    u0: np.ndarray
+    v0: np.ndarray
+
+    def unpack(self, x):
+        """(axis point, unit direction, heights (m,), radii (m,)) of unknowns ``x``."""
+        n = self.n0 + x[2] * self.u0 + x[3] * self.v0
+        n = n / np.linalg.norm(n)
+        c = self.c0 + x[0] * self.u0 + x[1] * self.v0
+        return c, n, x[4::2], x[5::2]
+
+    def residuals(self, x):
+        c, n, h, r = self.unpack(x)
+        _, ax, _, rad = _arc_geometry(self.P, c, n)
+        return np.concatenate([(ax - h[self.idx]) * self.wts, (rad - r[self.idx]) * self.wts])
+
+    def jacobian(self, x):
+        mvec = self.n0 + x[2] * self.u0 + x[3] * self.v0
+        nm = np.linalg.norm(mvec)
+        n = mvec / nm
+        c = self.c0 + x[0] * self.u0 + x[1] * self.v0
+        d, ax, radial, rad = _arc_geometry(self.P, c, n)
+        e = radial / np.maximum(rad, 1e-300)[:, None]
+        Pn = np.eye(3) - np.outer(n, n)
+        return _arc_jacobian(d, ax, e, (self.u0, self.v0), (Pn @ self.u0 / nm, Pn @ self.v0 / nm),
+                             self.idx, self.m, self.wts,
+                             (-np.dot(self.u0, n), -np.dot(self.v0, n)))
+
+    def start(self, inits) -> np.ndarray:
+        x0 = np.zeros(4 + 2 * self.m)
+        for i, (cc, _, r) in enumerate(inits):
+            x0[4 + 2 * i] = np.dot(cc - self.c0, self.n0)
+            x0[5 + 2 * i] = r
+        return x0
+
+    def solve(self, inits) -> np.ndarray:
+        """Geometric Levenberg-Marquardt from the start arcs ``inits``."""
+        sol = least_squares(self.residuals, self.start(inits), jac=self.jacobian, method="lm",
+                            xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=2000)
+        return sol.x
+
+
+def _axis_fit(arcs: _CoaxialArcs, x, sets, centroid, sigma_mm, what: str) -> AxisFit:
+    """The solution ``x`` re-expressed at the axis point nearest the centroid, with a basis
+    across the axis, its covariance and the per-arc diagnostics."""
+    c, n, h, r = arcs.unpack(x)
+    idx, wts, m = arcs.idx, arcs.wts, arcs.m
+    N = arcs.P.shape[0]
+    u, v = perpendicular_basis(n)
+    c_star = c + n * np.dot(centroid - c, n)
+    h = h - np.dot(c_star - c, n)
+    d, ax, radial, rad = _arc_geometry(arcs.P, c_star, n)
     if np.any(rad < 1e-9):
         raise DegenerateFitError(f"{what}: a point lies on the axis (radius 0): it does not "
                                  "move when the axis turns")
-    e_r = radial / rad[:, None]
-    J = np.zeros((2 * N, 4 + 2 * m))
-    # moving the axis point by du: ax unchanged (du is across n), rad changes by -e_r . du
-    J[N:, 0] = -e_r @ u
-    J[N:, 1] = -e_r @ v
-    # tilting n towards u by t (pivot at c_star): d ax = t (d . u); d rad = -ax t (e_r . u)
-    J[:N, 2] = d @ u
-    J[:N, 3] = d @ v
-    J[N:, 2] = -ax * (e_r @ u)
-    J[N:, 3] = -ax * (e_r @ v)
-    J[np.arange(N), 4 + 2 * idx] = -1.0
-    J[N + np.arange(N), 5 + 2 * idx] = -1.0
-    J = J * np.concatenate([wts, wts])[:, None]
+    # Jacobian w.r.t. [pos_u, pos_v, tilt_u, tilt_v, h_1, r_1, ...] at the solution (pivot
+    # at c_star, so moving the point across the axis leaves the heights unchanged)
+    J = _arc_jacobian(d, ax, radial / rad[:, None], (u, v), (u, v), idx, m, wts)
     res = np.concatenate([(ax - h[idx]) * wts, (rad - r[idx]) * wts])
     rss = float(res @ res)
     dof = 2 * N - (4 + 2 * m)
@@ -472,6 +487,39 @@ def fit_coaxial_circles(sets, sigma_mm=None, direction_hint=None, what: str = "a
         residuals_mm=np.stack([ax - h[idx], rad - r[idx]]),
         set_index=idx,
     )
+
+
+def fit_coaxial_circles(sets, sigma_mm=None, direction_hint=None, what: str = "arc fit",
+                        min_spread_mm: float = 1e-3, start: AxisFit | None = None) -> AxisFit:
+    """Common axis of several arcs, each traced by one point turning about the axis.
+
+    sets : list of (n_i, 3) arrays (mm), each n_i >= 3 (one set: an ordinary 3D circle)
+    sigma_mm : None, a scalar or one value per set: 1-sigma of each coordinate of the points
+        (sets are weighted by 1 / sigma^2); None estimates it from the residuals
+    direction_hint : the axis direction is chosen with a positive dot product with it
+
+    Start: each arc's plane (SVD) and Taubin circle; the axis direction from the arc
+    normals, its position from the centres (or ``start``, a fit of nearby data). Then
+    geometric Levenberg-Marquardt (``scipy.optimize.least_squares``) on the distances of
+    every point from its arc (along the axis and radially). Raises :class:`DegenerateFitError` for collinear
+    points or a point on the axis.
+    """
+    sets = [_points(S, f"{what} (set {i + 1})", 3) for i, S in enumerate(sets)]
+    if not sets:
+        raise InputError(f"{what}: no point sets")
+    m = len(sets)
+    sig = np.broadcast_to(np.ones(m) if sigma_mm is None else np.asarray(sigma_mm, float),
+                          (m,)).astype(float)
+    allP = np.vstack(sets)
+    centroid = allP.mean(axis=0)
+    if start is not None and start.radii_mm.size == m:
+        n0, c0, inits = _start_from_fit(start, centroid, m)
+    else:
+        n0, c0, inits = _start_from_arcs(sets, centroid, direction_hint, what, min_spread_mm)
+    u0, v0 = perpendicular_basis(n0)
+    arcs = _CoaxialArcs(allP, np.concatenate([np.full(len(S), i) for i, S in enumerate(sets)]),
+                        np.repeat(1.0 / sig, [len(S) for S in sets]), m, c0, n0, u0, v0)
+    return _axis_fit(arcs, arcs.solve(inits), sets, centroid, sigma_mm, what)
 
 
 def fit_circle(P, sigma_mm: float | None = None, normal_hint=None,
