@@ -176,6 +176,202 @@ def _pose_row(T):
     return [f"{v:.9f}" for v in T[:3, 3]] + [f"{v:.12f}" for v in q]
 
 
+def _check_arguments(world, configs, validation, setup, frames: int, workers: int) -> None:
+    if frames < 1:
+        raise InputError(f"frames must be at least 1, got {frames}")
+    if configs is None or configs.n == 0:
+        raise InputError("no configurations to render")
+    if workers < 1:
+        raise InputError(f"workers must be at least 1, got {workers}")
+    k = world.robot.k
+    for what, t in (("configs", configs), ("validation", validation), ("setup", setup)):
+        if t is not None and t.k != k:
+            raise InputError(f"{what} table has {t.k} joints, the robot has {k}")
+
+
+def _tracker_job(world, tracker: bool, setup: PoseTable | None):
+    """The tracker module (None when not requested or not importable), the tracker's set-up
+    plan (when it supplies the set-up configurations), the set-up table, where its
+    configurations file goes, and a note on the tracker files."""
+    tracker_mod, plan, tracker_note = None, None, "tracker files not requested"
+    if tracker:
+        try:
+            from . import tracker as tracker_mod
+        except ImportError as e:
+            tracker_note = f"synthetic_images.tracker not available ({e})"
+    setup_file = "setup_configs.csv" if setup is not None and setup.n else None
+    if tracker_mod is not None and setup is None and hasattr(tracker_mod, "setup_configurations"):
+        # the tracker job's configurations that the camera sees get images like the others
+        plan = tracker_mod.setup_configurations(world)
+        setup = plan.camera
+        setup_file = "tracker/setup_configs.csv"
+    return tracker_mod, plan, setup, setup_file, tracker_note
+
+
+@dataclass(frozen=True)
+class _Frames:
+    """Which tables get pictures, and how many per configuration."""
+
+    tables: tuple  # ((what, PoseTable), ...) the non-empty tables
+    rendered: frozenset  # the names of the tables that get images
+    frames: int
+    setup_frames: int
+
+    def per_config(self, what: str) -> int:
+        return self.setup_frames if what == "setup" else self.frames
+
+    @property
+    def n_images(self) -> int:
+        return sum(t.n * self.per_config(w) for w, t in self.tables if w in self.rendered)
+
+
+def _check_space(out_dir: Path, camera, n_images: int, settings: RenderSettings) -> None:
+    need = estimate_bytes(camera, n_images, settings)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    free = shutil.disk_usage(out_dir.parent).free
+    if need > free:
+        raise InputError(f"the dataset needs about {need / 1e9:.1f} GB, only "
+                         f"{free / 1e9:.1f} GB free", path=out_dir.parent)
+
+
+def _write_user_files(tmp: Path, world, camera, configs, validation, setup, setup_file):
+    """What a real user has: robot.toml, camera.json, markers.json, setup.json and the
+    configurations tables."""
+    atomic_write_text(tmp / "robot.toml", robot_toml_text(world.robot))
+    camera.save(tmp / "camera.json")
+    world.markers.save(tmp / "markers.json")
+    atomic_write_json(tmp / "setup.json", {
+        "T_m2_0": world.T_m2_0_known, "T_8_m1_nominal": world.T_8_m1_nominal,
+        "note": "T_m2_0: pose of the robot base in the marker-2 frame (known, measured "
+                "at installation); T_8_m1_nominal: design pose of marker-1 on the last "
+                "link (its true value is found with the tracker). Units mm.",
+    })
+    write_pose_table(tmp / "configs.csv", configs, with_poses=False)
+    if validation is not None and validation.n:
+        write_pose_table(tmp / "validation_configs.csv", validation, with_poses=False)
+    if setup_file == "setup_configs.csv":
+        write_pose_table(tmp / "setup_configs.csv", setup, with_poses=False)
+
+
+@dataclass
+class _Scene:
+    """The true poses and visibility of every table, and the render tasks."""
+
+    tasks: list = field(default_factory=list)
+    truth_rows: list = field(default_factory=list)  # (what, table, T_0_8, T_0_8 as seen)
+    vis_rows: list = field(default_factory=list)
+    not_visible: dict = field(default_factory=dict)
+
+
+def _render_tasks(world, fr: _Frames, images: Path, seed_render, jitter_ids) -> _Scene:
+    """True poses (after any measurement-side hidden effect), visibility and one render
+    task per configuration of the rendered tables (seeds fixed per row of every table)."""
+    from .visibility import visibility
+
+    m1 = world.markers.by_role("marker-1")
+    m2 = world.markers.by_role("marker-2")
+    out = _Scene()
+    child_seeds = iter(seed_render.spawn(sum(t.n for _, t in fr.tables)))  # fixed per row
+    width = max(3, len(str(fr.frames - 1)))
+    for what, t in fr.tables:
+        T_0_8 = world.T_0_8(t)
+        T_0_8_seen = T_0_8
+        ctx = world.truth.context(t)
+        for h in world.truth.hidden:
+            T_0_8_seen = h.map_measured(ctx, T_0_8_seen)
+        T_c_m1 = world.T_c_0 @ T_0_8_seen @ world.T_8_m1
+        rep = visibility(world, t)
+        for r in rep.rows():
+            r["table"] = what
+            out.vis_rows.append(r)
+        j1, j2 = rep.column("marker-1"), rep.column("marker-2")
+        out.truth_rows.append((what, t, T_0_8, T_0_8_seen))
+        for i, c in enumerate(t.config):
+            task_seed = [int(x) for x in next(child_seeds).generate_state(4)]
+            if what not in fr.rendered:
+                continue
+            poses = {}
+            if not rep.occluded[i, j1]:
+                poses[m1.id] = T_c_m1[i]
+            if not rep.occluded[i, j2]:
+                poses[m2.id] = world.T_c_m2()
+            missing = [rep.roles[j] + ": " + rep.reason(i, j) for j in (j1, j2)
+                       if not rep.visible[i, j]]
+            if missing:
+                out.not_visible[c] = missing
+            out.tasks.append({
+                "config": c, "folder": str(images / c), "frames": fr.per_config(what),
+                "poses": {mid: T.tolist() for mid, T in poses.items()},
+                "jitter_ids": jitter_ids, "name_width": width, "seed": task_seed,
+            })
+    return out
+
+
+def _write_truth(tdir: Path, world, scene: _Scene, results, settings, camera, seed) -> None:
+    """truth/: true (and apparent) poses, per-frame marker poses and corners, visibility
+    and truth.json."""
+    tdir.mkdir()
+    for what, t, T_0_8, T_seen in scene.truth_rows:
+        name = {"configs": "poses_true.csv", "validation": "validation_poses_true.csv",
+                "setup": "setup_poses_true.csv"}[what]
+        write_pose_table(tdir / name, t.with_poses(T_0_8))
+        if world.truth.hidden and not np.allclose(T_seen, T_0_8):
+            write_pose_table(tdir / name.replace("_true", "_apparent"), t.with_poses(T_seen))
+    _write_frame_truth(tdir, scene.tasks, results, world.markers)
+    _write_visibility(tdir / "visibility.csv", scene.vis_rows)
+    atomic_write_json(tdir / "truth.json", {
+        "note": "ground truth of the synthetic world; never read by vision, handeye or "
+                "the identifier",
+        "world": world.to_dict(),
+        "truth": world.truth.to_dict(),
+        "render_settings": settings.to_dict(),
+        "render_camera": camera.to_dict(),
+        "seed": seed,
+        "T_c_m2": world.T_c_m2(),
+        "not_visible": scene.not_visible,
+    })
+
+
+def _write_tracker(tracker_mod, world, tmp: Path, seed_tracker, plan, tracker_note: str):
+    """The tracker files (when the tracker module is there); (written, note)."""
+    if tracker_mod is None:
+        return False, tracker_note
+    kw = {"plan": plan} if plan is not None else {}
+    tracker_mod.write_tracker_files(world, tmp, np.random.default_rng(seed_tracker), **kw)
+    written = (tmp / "tracker").is_dir() and any((tmp / "tracker").iterdir())
+    return written, "written" if written else "write_tracker_files wrote nothing"
+
+
+def _manifest(configs, validation, fr: _Frames, settings, seed, setup_file, tracker_written,
+              tracker_note, render_validation, elapsed_s, extra) -> dict:
+    """dataset.json."""
+    manifest = {
+        "format": FORMAT, "version": VERSION,
+        "robot": "robot.toml", "camera": "camera.json", "markers": "markers.json",
+        "setup": "setup.json", "configs": "configs.csv",
+        "images": "images", "frames_per_config": fr.frames,
+        "frames_per_setup_config": fr.setup_frames,
+        "image_bit_depth": settings.bit_depth,
+        "synthetic": True, "truth": "truth",
+        "created_by": f"elastocal synth {_version()}",
+        "seed": seed,
+        "tracker_files_written": tracker_written, "tracker_note": tracker_note,
+        "n_configs": configs.n,
+        "render_elapsed_s": round(elapsed_s, 3),
+    }
+    if validation is not None and validation.n:
+        manifest["validation_configs"] = "validation_configs.csv"
+        manifest["n_validation"] = validation.n
+        manifest["validation_images"] = bool(render_validation)
+    if setup_file is not None:
+        manifest["setup_configs"] = setup_file
+    if tracker_written:
+        manifest["tracker"] = "tracker"
+    if extra:
+        manifest.update(extra)
+    return manifest
+
+
 def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
                   validation: PoseTable | None = None, setup: PoseTable | None = None,
                   settings: RenderSettings | None = None, camera=None, seed: int = 0,
@@ -206,176 +402,39 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
     t_start = time.perf_counter()
     out_dir = Path(out_dir)
     frames = int(frames)
-    if frames < 1:
-        raise InputError(f"frames must be at least 1, got {frames}")
-    if configs is None or configs.n == 0:
-        raise InputError("no configurations to render")
-    if workers < 1:
-        raise InputError(f"workers must be at least 1, got {workers}")
-    k = world.robot.k
-    for what, t in (("configs", configs), ("validation", validation), ("setup", setup)):
-        if t is not None and t.k != k:
-            raise InputError(f"{what} table has {t.k} joints, the robot has {k}")
+    _check_arguments(world, configs, validation, setup, frames, workers)
     settings = settings or RenderSettings()
     camera = camera or world.camera
     _prepare_out(out_dir, force)
-    tracker_mod, plan, tracker_note = None, None, "tracker files not requested"
-    if tracker:
-        try:
-            from . import tracker as tracker_mod
-        except ImportError as e:
-            tracker_note = f"synthetic_images.tracker not available ({e})"
-    setup_file = "setup_configs.csv" if setup is not None and setup.n else None
-    if tracker_mod is not None and setup is None and hasattr(tracker_mod, "setup_configurations"):
-        # the tracker job's configurations that the camera sees get images like the others
-        plan = tracker_mod.setup_configurations(world)
-        setup = plan.camera
-        setup_file = "tracker/setup_configs.csv"
+    tracker_mod, plan, setup, setup_file, tracker_note = _tracker_job(world, tracker, setup)
     _check_ids({"configs": configs, "validation": validation, "setup": setup})
     tables = [("configs", configs), ("validation", validation), ("setup", setup)]
-    tables = [(w, t) for w, t in tables if t is not None and t.n > 0]
-    rendered_tables = {w for w, _ in tables if w != "validation" or render_validation}
+    tables = tuple((w, t) for w, t in tables if t is not None and t.n > 0)
     n_setup_frames = frames if setup_frames is None else int(setup_frames)
     if n_setup_frames < 1:
         raise InputError(f"setup_frames must be at least 1, got {setup_frames}")
-    n_images = sum(t.n * (n_setup_frames if w == "setup" else frames)
-                   for w, t in tables if w in rendered_tables)
+    fr = _Frames(tables, frozenset(w for w, _ in tables if w != "validation" or render_validation),
+                 frames, n_setup_frames)
     if check_space:
-        need = estimate_bytes(camera, n_images, settings)
-        out_dir.parent.mkdir(parents=True, exist_ok=True)
-        free = shutil.disk_usage(out_dir.parent).free
-        if need > free:
-            raise InputError(f"the dataset needs about {need / 1e9:.1f} GB, only "
-                             f"{free / 1e9:.1f} GB free", path=out_dir.parent)
-
-    from .visibility import visibility
-
-    ss = np.random.SeedSequence(seed)
-    seed_render, seed_tracker = ss.spawn(2)
-    m1 = world.markers.by_role("marker-1")
-    m2 = world.markers.by_role("marker-2")
+        _check_space(out_dir, camera, fr.n_images, settings)
+    seed_render, seed_tracker = np.random.SeedSequence(seed).spawn(2)
     jitter_ids = [world.markers.by_role(r).id for r in jitter_roles]
-
     with atomic_directory(out_dir) as tmp:
-        # ---- what a real user has
-        atomic_write_text(tmp / "robot.toml", robot_toml_text(world.robot))
-        camera.save(tmp / "camera.json")
-        world.markers.save(tmp / "markers.json")
-        atomic_write_json(tmp / "setup.json", {
-            "T_m2_0": world.T_m2_0_known, "T_8_m1_nominal": world.T_8_m1_nominal,
-            "note": "T_m2_0: pose of the robot base in the marker-2 frame (known, measured "
-                    "at installation); T_8_m1_nominal: design pose of marker-1 on the last "
-                    "link (its true value is found with the tracker). Units mm.",
-        })
-        write_pose_table(tmp / "configs.csv", configs, with_poses=False)
-        if validation is not None and validation.n:
-            write_pose_table(tmp / "validation_configs.csv", validation, with_poses=False)
-        if setup_file == "setup_configs.csv":
-            write_pose_table(tmp / "setup_configs.csv", setup, with_poses=False)
-
-        # ---- poses, visibility, tasks
-        tasks, truth_rows, vis_rows, not_visible = [], [], [], {}
-        child_seeds = iter(seed_render.spawn(sum(t.n for _, t in tables)))  # fixed per row
-        width = max(3, len(str(frames - 1)))
-        for what, t in tables:
-            T_0_8 = world.T_0_8(t)
-            T_0_8_seen = T_0_8
-            ctx = world.truth.context(t)
-            for h in world.truth.hidden:
-                T_0_8_seen = h.map_measured(ctx, T_0_8_seen)
-            T_c_m1 = world.T_c_0 @ T_0_8_seen @ world.T_8_m1
-            rep = visibility(world, t)
-            for r in rep.rows():
-                r["table"] = what
-                vis_rows.append(r)
-            j1, j2 = rep.column("marker-1"), rep.column("marker-2")
-            truth_rows.append((what, t, T_0_8, T_0_8_seen))
-            for i, c in enumerate(t.config):
-                task_seed = [int(x) for x in next(child_seeds).generate_state(4)]
-                if what not in rendered_tables:
-                    continue
-                poses = {}
-                if not rep.occluded[i, j1]:
-                    poses[m1.id] = T_c_m1[i]
-                if not rep.occluded[i, j2]:
-                    poses[m2.id] = world.T_c_m2()
-                missing = [rep.roles[j] + ": " + rep.reason(i, j) for j in (j1, j2)
-                           if not rep.visible[i, j]]
-                if missing:
-                    not_visible[c] = missing
-                nf = frames if what != "setup" or setup_frames is None else int(setup_frames)
-                tasks.append({
-                    "config": c, "folder": str(tmp / "images" / c), "frames": nf,
-                    "poses": {mid: T.tolist() for mid, T in poses.items()},
-                    "jitter_ids": jitter_ids, "name_width": width, "seed": task_seed,
-                })
-
-        # ---- render
-        results = _run(tasks, camera, world.markers, settings, workers, progress)
-
-        # ---- truth
-        tdir = tmp / "truth"
-        tdir.mkdir()
-        for what, t, T_0_8, T_seen in truth_rows:
-            name = {"configs": "poses_true.csv", "validation": "validation_poses_true.csv",
-                    "setup": "setup_poses_true.csv"}[what]
-            write_pose_table(tdir / name, t.with_poses(T_0_8))
-            if world.truth.hidden and not np.allclose(T_seen, T_0_8):
-                write_pose_table(tdir / name.replace("_true", "_apparent"), t.with_poses(T_seen))
-        _write_frame_truth(tdir, tasks, results, world.markers)
-        _write_visibility(tdir / "visibility.csv", vis_rows)
-        atomic_write_json(tdir / "truth.json", {
-            "note": "ground truth of the synthetic world; never read by vision, handeye or "
-                    "the identifier",
-            "world": world.to_dict(),
-            "truth": world.truth.to_dict(),
-            "render_settings": settings.to_dict(),
-            "render_camera": camera.to_dict(),
-            "seed": seed,
-            "T_c_m2": world.T_c_m2(),
-            "not_visible": not_visible,
-        })
-
-        # ---- tracker
-        tracker_written = False
-        if tracker_mod is not None:
-            kw = {"plan": plan} if plan is not None else {}
-            tracker_mod.write_tracker_files(world, tmp, np.random.default_rng(seed_tracker), **kw)
-            tracker_written = (tmp / "tracker").is_dir() and any((tmp / "tracker").iterdir())
-            tracker_note = "written" if tracker_written else "write_tracker_files wrote nothing"
-
-        nbytes = sum(r["bytes"] for r in results.values())
-        elapsed = time.perf_counter() - t_start
-        manifest = {
-            "format": FORMAT, "version": VERSION,
-            "robot": "robot.toml", "camera": "camera.json", "markers": "markers.json",
-            "setup": "setup.json", "configs": "configs.csv",
-            "images": "images", "frames_per_config": frames,
-            "frames_per_setup_config": n_setup_frames,
-            "image_bit_depth": settings.bit_depth,
-            "synthetic": True, "truth": "truth",
-            "created_by": f"elastocal synth {_version()}",
-            "seed": seed,
-            "tracker_files_written": tracker_written, "tracker_note": tracker_note,
-            "n_configs": configs.n,
-            "render_elapsed_s": round(elapsed, 3),
-        }
-        if validation is not None and validation.n:
-            manifest["validation_configs"] = "validation_configs.csv"
-            manifest["n_validation"] = validation.n
-            manifest["validation_images"] = bool(render_validation)
-        if setup_file is not None:
-            manifest["setup_configs"] = setup_file
-        if tracker_written:
-            manifest["tracker"] = "tracker"
-        if extra:
-            manifest.update(extra)
-        atomic_write_json(tmp / "dataset.json", manifest)
+        _write_user_files(tmp, world, camera, configs, validation, setup, setup_file)
+        scene = _render_tasks(world, fr, tmp / "images", seed_render, jitter_ids)
+        results = _run(scene.tasks, camera, world.markers, settings, workers, progress)
+        _write_truth(tmp / "truth", world, scene, results, settings, camera, seed)
+        tracker_written, tracker_note = _write_tracker(tracker_mod, world, tmp, seed_tracker,
+                                                       plan, tracker_note)
+        atomic_write_json(tmp / "dataset.json", _manifest(
+            configs, validation, fr, settings, seed, setup_file, tracker_written, tracker_note,
+            render_validation, time.perf_counter() - t_start, extra))
     return DatasetSummary(
         path=out_dir, n_configs=configs.n, n_validation=0 if validation is None else validation.n,
         n_setup=0 if setup is None else setup.n, frames_per_config=frames,
-        n_images=n_images, bytes_written=nbytes, elapsed_s=time.perf_counter() - t_start,
-        tracker_written=tracker_written, not_visible=not_visible,
+        n_images=fr.n_images, bytes_written=sum(r["bytes"] for r in results.values()),
+        elapsed_s=time.perf_counter() - t_start,
+        tracker_written=tracker_written, not_visible=scene.not_visible,
     )
 
 

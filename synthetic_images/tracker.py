@@ -269,6 +269,156 @@ def _csv_text(header, rows) -> str:
     return buf.getvalue()
 
 
+@dataclass(frozen=True)
+class _TrueJob:
+    """The true poses of the tracker job (tracker frame L, mm), per tracker configuration:
+    the joint frames ``F`` (n, k+1, 4, 4) in the base frame, deflection included, the last
+    joint frame and marker-1 in L, and the static marker-2 in L."""
+
+    F: np.ndarray
+    T_L_0: np.ndarray
+    T_L_8: np.ndarray
+    T_L_m1: np.ndarray
+    T_L_m2: np.ndarray
+
+    @classmethod
+    def of(cls, world, table: PoseTable) -> _TrueJob:
+        F = world.truth.frame_poses(table)
+        T_L_0 = world.T_L_0
+        T_L_8 = T_L_0 @ F[:, world.robot.k]
+        # the world's T_8_m1 is on the measured frame (F_K and the robot's tool, if any)
+        T_L_m1 = T_L_8 @ world.robot.T_K_tool @ world.T_8_m1
+        return cls(F, T_L_0, T_L_8, T_L_m1, T_L_0 @ world.T_0_m2)
+
+
+def _nests(k: int):
+    """(link, nest name, position (3,) mm in the link frame) of every nest."""
+    for link, nests in ((k - 1, NESTS_LINK_K1), (k - 2, NESTS_LINK_K2)):
+        for j, p in enumerate(nests):
+            yield link, f"nest-{link}{'abcd'[j]}", p
+
+
+class _Touches:
+    """The rows of touches.csv: true SMR centres with the tracker's noise."""
+
+    def __init__(self, settings: TrackerSettings, rng):
+        self.settings, self.rng, self.rows = settings, rng, []
+
+    def add(self, config, target, feature, P_L, n_read=1):
+        s = self.settings.sigma_mm(P_L, n_read)
+        noisy = P_L + self.rng.normal(size=P_L.shape) * s[:, None]
+        for p in noisy:
+            self.rows.append([config, target, feature, f"{p[0]:.6f}", f"{p[1]:.6f}",
+                              f"{p[2]:.6f}", str(n_read)])
+
+    def plate(self, config, target, T_L_m, plate: float, n_face: int, n_edge: int):
+        st = self.settings
+        touches = _plate_touches(self.rng, plate, st.smr_radius_mm, st.plate_thickness_mm,
+                                 n_face, n_edge)
+        for f, P in touches.items():
+            self.add(config, target, f, _transform(T_L_m, P))
+
+
+def _touch_job(world, plan: SetupPlan, job: _TrueJob, settings: TrackerSettings, rng,
+               plates: tuple[float, float]) -> tuple[list, dict]:
+    """The metrologist's touches: marker-1 and the nests at every configuration, marker-2
+    once. Returns (touches.csv rows, true nest positions {name: {config: (3,)}})."""
+    k = world.robot.k
+    touches = _Touches(settings, rng)
+    nest_truth = {}
+    for i, cid in enumerate(plan.configs.config):
+        touches.plate(cid, "marker-1", job.T_L_m1[i], plates[0], settings.n_face, settings.n_edge)
+        if settings.nests:
+            for link, name, p in _nests(k):
+                P = _transform(job.T_L_0 @ job.F[i, link], np.asarray([p]))
+                nest_truth.setdefault(name, {})[cid] = P[0]
+                touches.add(cid, name, "centre", P, settings.nest_readings)
+    touches.plate(plan.setup_config, "marker-2", job.T_L_m2, plates[1], settings.n_face_m2,
+                  settings.n_edge_m2)
+    return touches.rows, nest_truth
+
+
+def _tracker_json(k: int, plan: SetupPlan, settings: TrackerSettings,
+                  plates: tuple[float, float]) -> dict:
+    """tracker.json of the job."""
+    targets = {
+        "marker-1": {"kind": "marker", "link": k, "plate_size_mm": plates[0],
+                     "note": "printed pattern + white quiet zone, centred on the plate"},
+        "marker-2": {"kind": "marker", "link": 0, "plate_size_mm": plates[1]},
+    }
+    if settings.nests:
+        for link, name, _ in _nests(k):
+            targets[name] = {"kind": "nest", "link": link}
+    return {
+        "format": "elastocal-tracker", "version": 1,
+        "smr_radius_mm": settings.smr_radius_mm,
+        "instrument": {"model": "laser tracker (synthetic; API Radian PLUS class)",
+                       "mpe_um": settings.mpe_um, "mpe_um_per_m": settings.mpe_um_per_m,
+                       **({"sigma_um": settings.sigma_um} if settings.sigma_um else {}),
+                       "sigma_rule": "1-sigma per coordinate = MPE(distance) / 2, divided by "
+                                     "sqrt(n_readings)"},
+        "configs": "tracker_configs.csv",
+        "camera_configs": "setup_configs.csv",
+        "points": "touches.csv",
+        "setup_config": plan.setup_config,
+        "sweeps": [{"joint": j, "configs": list(ids)} for j, ids in plan.sweeps.items()],
+        "targets": targets,
+        "created_by": "elastocal synthetic_images.tracker",
+        "notes": "synthetic tracker job: marker-1 face and rim scans at every configuration, "
+                 "nests on the links before the swept joints, marker-2 scanned once",
+    }
+
+
+def _convention(world, plan: SetupPlan, job: _TrueJob):
+    """What handeye can find for T_K_m1 at each configuration, ``Dz(delta) Rz(phi) T_K_tool
+    T_8_m1`` (phi, delta: the true theta_K and d_K minus the commanded / nominal ones), its
+    mean over the joint-K sweep, and phi (n,), delta (n,)."""
+    robot, tab, F = world.robot, plan.configs, job.F
+    k = robot.k
+    phi, delta = [], []
+    for i in range(tab.n):
+        alpha, a, theta, d = _true_mdh(se3.inv(F[i, k - 1]) @ F[i, k])
+        phi.append(theta - (tab.q_rad[i, k - 1] + robot.theta_rad[k - 1]))
+        delta.append(d - robot.d_mm[k - 1])
+    phi, delta = np.array(phi), np.array(delta)
+    conv = np.array([se3.make_T(se3.rot_z(phi[i]), [0.0, 0.0, delta[i]]) @ robot.T_K_tool
+                     @ world.T_8_m1 for i in range(tab.n)])
+    swK = [tab.config.index(c) for c in plan.sweeps[k]]
+    conv_mean = se3.make_T(se3.chordal_mean_rotation(conv[swK, :3, :3]),
+                           conv[swK, :3, 3].mean(axis=0))
+    return conv, conv_mean, phi, delta
+
+
+def _tracker_truth(world, plan: SetupPlan, job: _TrueJob, nest_truth: dict,
+                   sigma_rule: str) -> dict:
+    """truth/tracker_truth.json (never read by handeye)."""
+    k, tab = world.robot.k, plan.configs
+    conv, conv_mean, phi, delta = _convention(world, plan, job)
+    s = tab.config.index(plan.setup_config)
+    T_c_m1_cam = _seen_T_c_m1(world, plan.camera)
+    return {
+        "note": "ground truth of the synthetic tracker job; never read by handeye",
+        "T_L_0": job.T_L_0,
+        "T_L_m2": job.T_L_m2,
+        "T_L_m1": {c: job.T_L_m1[i] for i, c in enumerate(tab.config)},
+        "T_L_K_setup": job.T_L_8[s],
+        "T_L_K1_setup": job.T_L_0 @ job.F[s, k - 1],
+        "T_8_m1": world.T_8_m1,
+        "T_8_m1_convention": conv_mean,
+        "T_8_m1_convention_per_config": {c: conv[i] for i, c in enumerate(tab.config)},
+        "theta_K_minus_command_rad": {c: float(phi[i]) for i, c in enumerate(tab.config)},
+        "d_K_minus_nominal_mm": float(delta[s]),
+        "convention_note": "handeye defines F_K from the fitted axes with the nominal d_K and "
+                           "theta_K offset and the commanded q_K; that frame is F_K(true) "
+                           "Rz(-phi) Dz(-delta), so the T_K_m1 it can find is "
+                           "Dz(delta) Rz(phi) T_K_tool T_8_m1 (T_8_m1_convention: mean over "
+                           "the joint-K sweep)",
+        "T_c_m1_camera_configs": {c: T_c_m1_cam[i] for i, c in enumerate(plan.camera.config)},
+        "nests_L": nest_truth,
+        "sigma_rule": sigma_rule,
+    }
+
+
 def write_tracker_files(world, out_dir, rng=None, settings: TrackerSettings | None = None,
                         plan: SetupPlan | None = None, render_missing: bool = True) -> dict:
     """Write ``out_dir/tracker/`` (docs/TRACKER.md) and ``out_dir/truth/tracker_truth.json``.
@@ -286,115 +436,17 @@ def write_tracker_files(world, out_dir, rng=None, settings: TrackerSettings | No
     plan = plan or setup_configurations(world, settings)
     out_dir = Path(out_dir)
     tdir = out_dir / "tracker"
-    robot = world.robot
-    k = robot.k
-    tab = plan.configs
-    F = world.truth.frame_poses(tab)  # (n, k+1, 4, 4) true joint frames, deflection included
-    T_L_0 = world.T_L_0
-    T_L_8 = T_L_0 @ F[:, k]
-    # the world's T_8_m1 is on the measured frame (F_K and the robot's tool, if any)
-    T_L_m1 = T_L_8 @ robot.T_K_tool @ world.T_8_m1
-    T_L_m2 = T_L_0 @ world.T_0_m2
-    plate1 = plate_size_mm(world.markers, "marker-1")
-    plate2 = plate_size_mm(world.markers, "marker-2")
-    r = settings.smr_radius_mm
-    rows = []
-
-    def add(config, target, feature, P_L, n_read=1):
-        s = settings.sigma_mm(P_L, n_read)
-        noisy = P_L + rng.normal(size=P_L.shape) * s[:, None]
-        for p in noisy:
-            rows.append([config, target, feature, f"{p[0]:.6f}", f"{p[1]:.6f}", f"{p[2]:.6f}",
-                         str(n_read)])
-
-    nest_truth = {}
-    for i, cid in enumerate(tab.config):
-        touches = _plate_touches(rng, plate1, r, settings.plate_thickness_mm,
-                                 settings.n_face, settings.n_edge)
-        for f, P in touches.items():
-            add(cid, "marker-1", f, _transform(T_L_m1[i], P))
-        if settings.nests:
-            for link, nests in ((k - 1, NESTS_LINK_K1), (k - 2, NESTS_LINK_K2)):
-                T_L_link = T_L_0 @ F[i, link]
-                for j, p in enumerate(nests):
-                    name = f"nest-{link}{'abcd'[j]}"
-                    P = _transform(T_L_link, np.asarray([p]))
-                    nest_truth.setdefault(name, {})[cid] = P[0]
-                    add(cid, name, "centre", P, settings.nest_readings)
-    touches = _plate_touches(rng, plate2, r, settings.plate_thickness_mm,
-                             settings.n_face_m2, settings.n_edge_m2)
-    for f, P in touches.items():
-        add(plan.setup_config, "marker-2", f, _transform(T_L_m2, P))
-
-    targets = {
-        "marker-1": {"kind": "marker", "link": k, "plate_size_mm": plate1,
-                     "note": "printed pattern + white quiet zone, centred on the plate"},
-        "marker-2": {"kind": "marker", "link": 0, "plate_size_mm": plate2},
-    }
-    if settings.nests:
-        for link, nests in ((k - 1, NESTS_LINK_K1), (k - 2, NESTS_LINK_K2)):
-            for j in range(len(nests)):
-                targets[f"nest-{link}{'abcd'[j]}"] = {"kind": "nest", "link": link}
-    meta = {
-        "format": "elastocal-tracker", "version": 1,
-        "smr_radius_mm": r,
-        "instrument": {"model": "laser tracker (synthetic; API Radian PLUS class)",
-                       "mpe_um": settings.mpe_um, "mpe_um_per_m": settings.mpe_um_per_m,
-                       **({"sigma_um": settings.sigma_um} if settings.sigma_um else {}),
-                       "sigma_rule": "1-sigma per coordinate = MPE(distance) / 2, divided by "
-                                     "sqrt(n_readings)"},
-        "configs": "tracker_configs.csv",
-        "camera_configs": "setup_configs.csv",
-        "points": "touches.csv",
-        "setup_config": plan.setup_config,
-        "sweeps": [{"joint": j, "configs": list(ids)} for j, ids in plan.sweeps.items()],
-        "targets": targets,
-        "created_by": "elastocal synthetic_images.tracker",
-        "notes": "synthetic tracker job: marker-1 face and rim scans at every configuration, "
-                 "nests on the links before the swept joints, marker-2 scanned once",
-    }
+    job = _TrueJob.of(world, plan.configs)
+    plates = (plate_size_mm(world.markers, "marker-1"), plate_size_mm(world.markers, "marker-2"))
+    rows, nest_truth = _touch_job(world, plan, job, settings, rng, plates)
+    meta = _tracker_json(world.robot.k, plan, settings, plates)
     atomic_write_json(tdir / "tracker.json", meta)
-    atomic_write_text(tdir / "tracker_configs.csv", tab.to_csv_text(with_poses=False))
+    atomic_write_text(tdir / "tracker_configs.csv", plan.configs.to_csv_text(with_poses=False))
     atomic_write_text(tdir / "setup_configs.csv", plan.camera.to_csv_text(with_poses=False))
     atomic_write_text(tdir / "touches.csv", _csv_text(
         ["config", "target", "feature", "x_mm", "y_mm", "z_mm", "n_readings"], rows))
-
-    # ---- ground truth of the tracker job (never read by handeye)
-    phi, delta = [], []
-    for i in range(tab.n):
-        alpha, a, theta, d = _true_mdh(se3.inv(F[i, k - 1]) @ F[i, k])
-        phi.append(theta - (tab.q_rad[i, k - 1] + robot.theta_rad[k - 1]))
-        delta.append(d - robot.d_mm[k - 1])
-    phi, delta = np.array(phi), np.array(delta)
-    conv = np.array([se3.make_T(se3.rot_z(phi[i]), [0.0, 0.0, delta[i]]) @ robot.T_K_tool
-                     @ world.T_8_m1 for i in range(tab.n)])
-    swK = [tab.config.index(c) for c in plan.sweeps[k]]
-    conv_mean = se3.make_T(se3.chordal_mean_rotation(conv[swK, :3, :3]),
-                           conv[swK, :3, 3].mean(axis=0))
-    s = tab.config.index(plan.setup_config)
-    T_c_m1_cam = _seen_T_c_m1(world, plan.camera)
-    truth = {
-        "note": "ground truth of the synthetic tracker job; never read by handeye",
-        "T_L_0": T_L_0,
-        "T_L_m2": T_L_m2,
-        "T_L_m1": {c: T_L_m1[i] for i, c in enumerate(tab.config)},
-        "T_L_K_setup": T_L_8[s],
-        "T_L_K1_setup": T_L_0 @ F[s, k - 1],
-        "T_8_m1": world.T_8_m1,
-        "T_8_m1_convention": conv_mean,
-        "T_8_m1_convention_per_config": {c: conv[i] for i, c in enumerate(tab.config)},
-        "theta_K_minus_command_rad": {c: float(phi[i]) for i, c in enumerate(tab.config)},
-        "d_K_minus_nominal_mm": float(delta[s]),
-        "convention_note": "handeye defines F_K from the fitted axes with the nominal d_K and "
-                           "theta_K offset and the commanded q_K; that frame is F_K(true) "
-                           "Rz(-phi) Dz(-delta), so the T_K_m1 it can find is "
-                           "Dz(delta) Rz(phi) T_K_tool T_8_m1 (T_8_m1_convention: mean over "
-                           "the joint-K sweep)",
-        "T_c_m1_camera_configs": {c: T_c_m1_cam[i] for i, c in enumerate(plan.camera.config)},
-        "nests_L": nest_truth,
-        "sigma_rule": meta["instrument"]["sigma_rule"],
-    }
-    atomic_write_json(out_dir / "truth" / "tracker_truth.json", truth)
+    atomic_write_json(out_dir / "truth" / "tracker_truth.json", _tracker_truth(
+        world, plan, job, nest_truth, meta["instrument"]["sigma_rule"]))
     rendered = []
     if render_missing and (out_dir / "images").is_dir():
         rendered = _render_missing(world, out_dir, plan.camera, rng)
