@@ -119,6 +119,118 @@ def average_marker(camera: Camera, size_mm: float, frames: list[FrameCorners],
     return average_target(camera, X, frames, reject_chi2, nominal_sigma_px, square=True)
 
 
+@dataclass(frozen=True)
+class _Points:
+    """The frames' points on a common grid: ``C`` (F, n, 2) ideal px (NaN where a frame
+    does not see a point), per frame the point ids it sees and their covariance."""
+
+    X: np.ndarray  # (n, 3) reference points, mm, in ``ids`` order
+    ids: list
+    col: dict  # point id -> column of C
+    C: np.ndarray
+    frame_ids: list
+    covs: list
+
+    @classmethod
+    def of(cls, X_by_id: dict, frames: list[FrameCorners], nominal_sigma_px: float) -> _Points:
+        all_ids = sorted(X_by_id)
+        col = {pid: j for j, pid in enumerate(all_ids)}
+        C = np.full((len(frames), len(all_ids), 2), np.nan)
+        fids, covs = [], []
+        for i, f in enumerate(frames):
+            ids = list(f.point_ids) if f.point_ids is not None else all_ids[: len(f.corners_ideal)]
+            fids.append(ids)
+            C[i, [col[p] for p in ids]] = np.asarray(f.corners_ideal, float).reshape(-1, 2)
+            covs.append(f.cov_ideal if f.cov_ideal is not None
+                        else np.eye(2 * len(ids)) * nominal_sigma_px**2)
+        X = np.array([X_by_id[p] for p in all_ids], dtype=float)
+        return cls(X, all_ids, col, C, fids, covs)
+
+    def rows(self, i: int) -> list[int]:
+        """Columns of C that frame ``i`` sees."""
+        return [self.col[p] for p in self.frame_ids[i]]
+
+
+def _solve_frames(camera: Camera, pts: _Points, square: bool):
+    """Every frame's pose on its own: (solutions, indices of the frames that have one)."""
+    sols: list[SquarePose] = []
+    good = []
+    for i in range(pts.C.shape[0]):
+        rows = pts.rows(i)
+        try:
+            sols.append(solve_planar(camera, pts.X[rows], pts.C[i, rows], pts.covs[i],
+                                     square=square))
+            good.append(i)
+        except (ValueError, np.linalg.LinAlgError):
+            pass
+    return sols, good
+
+
+def _outlier_frames(pts: _Points, idx: np.ndarray, reject_chi2: float) -> np.ndarray:
+    """Which of the frames ``idx`` to keep (bool): a frame whose points disagree with the
+    per-point median by more than both ``reject_chi2`` and 5 x the typical disagreement is
+    rejected (see the module docstring). Needs 3 frames."""
+    keep = np.ones(len(idx), bool)
+    if len(idx) < 3:
+        return keep
+    if np.isnan(pts.C[idx]).any():
+        with warnings.catch_warnings():  # points seen in no used frame stay NaN
+            warnings.simplefilter("ignore", RuntimeWarning)
+            med = np.nanmedian(pts.C[idx], axis=0)
+    else:
+        med = np.median(pts.C[idx], axis=0)
+    score = []
+    for i in idx:
+        rows = pts.rows(i)
+        d = (pts.C[i, rows] - med[rows]).ravel()
+        score.append((d @ np.linalg.pinv(pts.covs[i]) @ d) * 8.0 / len(d))  # per 8 dof
+    score = np.array(score)
+    typical = float(np.median(np.sqrt(score)))
+    return score <= max(reject_chi2, (REJECT_SCALE * typical) ** 2)
+
+
+def _mean_points(pts: _Points, used: np.ndarray):
+    """Mean of every point over the frames ``used`` that saw it: (columns seen, means
+    (m, 2) px, covariance (2m, 2m) of those means)."""
+    cnt = np.sum(np.isfinite(pts.C[used, :, 0]), axis=0)
+    seen = np.flatnonzero(cnt > 0)
+    Cm = np.nanmean(pts.C[used][:, seen], axis=0)
+    pos = {j: k for k, j in enumerate(seen)}
+    cov_mean = np.zeros((2 * len(seen), 2 * len(seen)))
+    for i in used:
+        rows = pts.rows(i)
+        w = np.repeat(1.0 / cnt[rows], 2)
+        tgt = np.ravel([[2 * pos[r], 2 * pos[r] + 1] for r in rows])
+        cov_mean[np.ix_(tgt, tgt)] += pts.covs[i] * np.outer(w, w)
+    return seen, Cm, cov_mean
+
+
+def _spread(Tf: np.ndarray, final, flags: list):
+    """Covariance (6, 6) and 1-sigma (6,) of the averaged pose from the per-frame scatter
+    (3 frames or more, never below the corner-noise prediction), else the prediction."""
+    pred_std = np.sqrt(np.diag(final.cov))
+    N = Tf.shape[0]
+    if N >= 3:
+        dev = np.array([_pose_deviation(T, final.T_c_m) for T in Tf])
+        cov = np.cov(dev.T, ddof=1) / N
+        # a scatter of a few frames can undershoot by chance (N = 5: -35 % often): never
+        # report less than the corner noise alone implies
+        return cov, np.maximum(np.sqrt(np.diag(cov)), pred_std), pred_std
+    flags.append("spread-from-model")
+    return final.cov, pred_std, pred_std
+
+
+def _pose_mean_check(Tf: np.ndarray, final, std, pred_std, flags: list) -> np.ndarray:
+    """The pose-space mean of the per-frame poses; flags ``pose-mean-mismatch`` when it is
+    more than 3 sigma from the corner-averaged pose."""
+    T_pm = se3.make_T(se3.chordal_mean_rotation(Tf[:, :3, :3]), Tf[:, :3, 3].mean(axis=0))
+    dv = _pose_deviation(T_pm, final.T_c_m)
+    tol = 3.0 * np.maximum(std, pred_std) + np.array([1e-6] * 3 + [1e-9] * 3)
+    if np.any(np.abs(dv) > tol):
+        flags.append("pose-mean-mismatch")
+    return T_pm
+
+
 def average_target(camera: Camera, X_by_id: dict, frames: list[FrameCorners],
                    reject_chi2: float = REJECT_CHI2, nominal_sigma_px: float = 0.05,
                    square: bool = False) -> AveragedPose:
@@ -128,100 +240,43 @@ def average_target(camera: Camera, X_by_id: dict, frames: list[FrameCorners],
     with the number of points a frame sees."""
     if not frames:
         return AveragedPose(None, None, None, None, flags=("no-marker",))
-    all_ids = sorted(X_by_id)
-    col = {pid: j for j, pid in enumerate(all_ids)}
-    F, n = len(frames), len(all_ids)
-    C = np.full((F, n, 2), np.nan)
-    fids, covs = [], []
-    for i, f in enumerate(frames):
-        ids = list(f.point_ids) if f.point_ids is not None else all_ids[: len(f.corners_ideal)]
-        fids.append(ids)
-        C[i, [col[p] for p in ids]] = np.asarray(f.corners_ideal, float).reshape(-1, 2)
-        covs.append(f.cov_ideal if f.cov_ideal is not None
-                    else np.eye(2 * len(ids)) * nominal_sigma_px**2)
-    Xall = np.array([X_by_id[p] for p in all_ids], dtype=float)
+    pts = _Points.of(X_by_id, frames, nominal_sigma_px)
     flags = []
-    sols: list[SquarePose] = []
-    good = []
-    for i in range(F):
-        rows = [col[p] for p in fids[i]]
-        try:
-            sols.append(solve_planar(camera, Xall[rows], C[i, rows], covs[i], square=square))
-            good.append(i)
-        except (ValueError, np.linalg.LinAlgError):
-            pass
-    rejected = {frames[i].frame: "no-pose" for i in range(F) if i not in good}
+    # 1. each frame alone
+    sols, good = _solve_frames(camera, pts, square)
+    rejected = {frames[i].frame: "no-pose" for i in range(len(frames)) if i not in good}
     if not sols:
         return AveragedPose(None, None, None, None, frames_rejected=tuple(rejected),
                             flags=("no-pose",), rejected_reasons=rejected)
+    # 2. flips
     choice, R_ref, all_amb = choose_consistent(sols)
     if all_amb:
         flags.append("ambiguous-pose")
     if any(k == 1 for k in choice):
         flags.append("flip-corrected")
-    # point-based rejection against the per-point median
+    # 3. point-based rejection against the per-point median
     idx = np.array(good)
-    keep = np.ones(len(idx), bool)
-    if len(idx) >= 3:
-        if np.isnan(C[idx]).any():
-            with warnings.catch_warnings():  # points seen in no used frame stay NaN
-                warnings.simplefilter("ignore", RuntimeWarning)
-                med = np.nanmedian(C[idx], axis=0)
-        else:
-            med = np.median(C[idx], axis=0)
-        score = []
-        for i in idx:
-            rows = [col[p] for p in fids[i]]
-            d = (C[i, rows] - med[rows]).ravel()
-            score.append((d @ np.linalg.pinv(covs[i]) @ d) * 8.0 / len(d))  # per 8 dof
-        score = np.array(score)
-        typical = float(np.median(np.sqrt(score)))
-        keep = score <= max(reject_chi2, (REJECT_SCALE * typical) ** 2)
-        for i in idx[~keep]:
-            rejected[frames[i].frame] = "outlier"
+    keep = _outlier_frames(pts, idx, reject_chi2)
+    for i in idx[~keep]:
+        rejected[frames[i].frame] = "outlier"
     if rejected:
         flags.append("rejected-frames")
     used = idx[keep]
     sols_used = [s for s, k in zip(sols, keep) if k]
     choice_used = [c for c, k in zip(choice, keep) if k]
-    N = len(used)
-    # mean of every point over the frames that saw it, and the covariance of those means
-    cnt = np.sum(np.isfinite(C[used, :, 0]), axis=0)
-    seen = np.flatnonzero(cnt > 0)
-    Cm = np.nanmean(C[used][:, seen], axis=0)
-    pos = {j: k for k, j in enumerate(seen)}
-    cov_mean = np.zeros((2 * len(seen), 2 * len(seen)))
-    for i in used:
-        rows = [col[p] for p in fids[i]]
-        w = np.repeat(1.0 / cnt[rows], 2)
-        tgt = np.ravel([[2 * pos[r], 2 * pos[r] + 1] for r in rows])
-        cov_mean[np.ix_(tgt, tgt)] += covs[i] * np.outer(w, w)
-    sq = solve_planar(camera, Xall[seen], Cm, cov_mean, square=square and len(seen) == 4)
+    # 4. the pose of the averaged points
+    seen, Cm, cov_mean = _mean_points(pts, used)
+    sq = solve_planar(camera, pts.X[seen], Cm, cov_mean, square=square and len(seen) == 4)
     k = int(np.argmin([_rot_angle(o.T_c_m[:3, :3], R_ref) for o in sq.solutions()]))
     final = sq.solutions()[k]
     if k == 1:
         flags.append("flip-corrected")
-    # per-frame poses of the frames used (their chosen solution)
+    # 5. spread from the per-frame poses of the frames used (their chosen solution)
     Tf = np.array([s.solutions()[c].T_c_m for s, c in zip(sols_used, choice_used)])
     rms = float(np.mean([s.solutions()[c].rms_px for s, c in zip(sols_used, choice_used)]))
-    pred_cov = final.cov
-    pred_std = np.sqrt(np.diag(pred_cov))
-    if N >= 3:
-        dev = np.array([_pose_deviation(T, final.T_c_m) for T in Tf])
-        cov = np.cov(dev.T, ddof=1) / N
-        # a scatter of a few frames can undershoot by chance (N = 5: -35 % often): never
-        # report less than the corner noise alone implies
-        std = np.maximum(np.sqrt(np.diag(cov)), pred_std)
-    else:
-        cov = pred_cov
-        std = pred_std
-        flags.append("spread-from-model")
-    # pose-space mean as a check
-    T_pm = se3.make_T(se3.chordal_mean_rotation(Tf[:, :3, :3]), Tf[:, :3, 3].mean(axis=0))
-    dv = _pose_deviation(T_pm, final.T_c_m)
-    tol = 3.0 * np.maximum(std, pred_std) + np.array([1e-6] * 3 + [1e-9] * 3)
-    if np.any(np.abs(dv) > tol):
-        flags.append("pose-mean-mismatch")
+    cov, std, pred_std = _spread(Tf, final, flags)
+    # 6. pose-space mean as a check
+    T_pm = _pose_mean_check(Tf, final, std, pred_std, flags)
     return AveragedPose(final.T_c_m, std, pred_std, cov,
                         frames_used=tuple(frames[i].frame for i in used),
                         frames_rejected=tuple(rejected), reproj_rms_px=rms,
