@@ -262,13 +262,7 @@ def calibrate(
     # rank check at the start: an unidentifiable model is reported before iterating
     ident0 = _identifiability(problem, x_start, noise_known)
     if require_full_rank and not ident0.full_rank:
-        combos = "; ".join(
-            " ".join(f"{c:+.2f}*{n}" for c, n in terms[:3]) for _, terms in ident0.combinations[:3]
-        )
-        raise IdentifiabilityError(
-            f"{poses.source}: the model is not identifiable from these {poses.n} configurations "
-            f"(rank {ident0.rank} of {ident0.n_params}); inseparable: {combos}"
-        )
+        raise _not_identifiable(ident0, poses)
     res = solver(problem, x_start, **method_options)
     if not np.all(np.isfinite(res.params)):
         raise IdentifiabilityError(f"method '{method}' diverged (non-finite parameters)")
@@ -289,17 +283,33 @@ def calibrate(
         sigma_pos_mm=problem.sigma_pos_mm,
         sigma_rot_rad=problem.sigma_rot_rad,
         first_step=res.first_step,
-        settings={
-            "data_source": poses.source,
-            "n_configurations": poses.n,
-            "loads_kg": sorted(set(np.round(poses.load_kg, 9).tolist())),
-            "order": order,
-            "effects": [e.spec() for e in model.effects],
-            "normalisation": "eq. 3 with the joint limits of the robot description",
-            "method_options": {k: v for k, v in method_options.items() if _jsonable(v)},
-            **res.extra,
-        },
+        settings=_settings(poses, order, model, method_options, res.extra),
     )
+
+
+def _not_identifiable(ident0: Identifiability, poses) -> IdentifiabilityError:
+    """The error naming the inseparable parameter combinations."""
+    combos = "; ".join(
+        " ".join(f"{c:+.2f}*{n}" for c, n in terms[:3]) for _, terms in ident0.combinations[:3]
+    )
+    return IdentifiabilityError(
+        f"{poses.source}: the model is not identifiable from these {poses.n} configurations "
+        f"(rank {ident0.rank} of {ident0.n_params}); inseparable: {combos}"
+    )
+
+
+def _settings(poses, order, model: Model, method_options: dict, extra: dict) -> dict:
+    """Calibration.settings: the data, the model and the method's options."""
+    return {
+        "data_source": poses.source,
+        "n_configurations": poses.n,
+        "loads_kg": sorted(set(np.round(poses.load_kg, 9).tolist())),
+        "order": order,
+        "effects": [e.spec() for e in model.effects],
+        "normalisation": "eq. 3 with the joint limits of the robot description",
+        "method_options": {k: v for k, v in method_options.items() if _jsonable(v)},
+        **extra,
+    }
 
 
 def _identifiability(problem, p, noise_known) -> Identifiability:

@@ -605,6 +605,46 @@ def _run_exchange(ex, n, N, pool, q_all, init, max_iter, max_depth, progress, t0
     return converged, message, it, history
 
 
+def _check_design_size(n, n_pool: int) -> int:
+    n = int(n)
+    if n < 1:
+        raise InputError(f"n must be at least 1, got {n}")
+    if n_pool < n:
+        raise InputError(f"the pool has {n_pool} usable candidates, fewer than the {n} requested")
+    return n
+
+
+def _pool_column_scale(A: np.ndarray) -> np.ndarray:
+    """Column scale (P,) giving every parameter column of the pool's Jacobian (N, 6, P)
+    unit mean square (1 for a column that is zero)."""
+    col = np.sqrt(np.mean(np.sum(A**2, axis=1), axis=0))
+    return np.where(col > 0, col, 1.0)
+
+
+def _identifiable_part(As: np.ndarray, n: int):
+    """The scaled pool Jacobian (N, 6, P) restricted to the r parameter directions the pool
+    determines, and r; InputError when n configurations give fewer equations than r."""
+    P = As.shape[-1]
+    V, r = _pool_basis(As)
+    if r < P:
+        log.warning("the candidate pool determines only %d of %d parameter directions; "
+                    "designing for those", r, P)
+    if 6 * n < r:
+        raise InputError(
+            f"{n} configurations give {6 * n} equations for {r} identifiable parameters; "
+            f"choose at least {max(-(-P // 6), -(-r // 6))}"
+        )
+    return (As @ V if r < P else As), r
+
+
+def _in_measuring_order(idx, A_chosen, q_all, order: bool):
+    """The chosen candidates (and their Jacobian rows) in a short-travel measuring order."""
+    if order:
+        perm = measuring_order(q_all[idx])
+        idx, A_chosen = idx[perm], A_chosen[perm]
+    return idx, A_chosen
+
+
 @_one_blas_thread
 def detmax(
     model,
@@ -654,60 +694,28 @@ def detmax(
     handle, p = _resolve_model(model, p)
     model = _plain(handle)
     q_all = _check_candidates(model, candidates_q)
-    keep = _apply_mask(q_all, mask)
-    pool = np.flatnonzero(keep)
-    N, P = pool.size, model.n_params
-    n = int(n)
-    if n < 1:
-        raise InputError(f"n must be at least 1, got {n}")
-    if N < n:
-        raise InputError(f"the pool has {N} usable candidates, fewer than the {n} requested")
-    need = -(-P // 6)
+    pool = np.flatnonzero(_apply_mask(q_all, mask))
+    n = _check_design_size(n, pool.size)
     sp = _sigma3(sigma_pos_mm, DEFAULT_SIGMA_POS_MM, "sigma_pos_mm")
     sr = _sigma3(sigma_rot_rad, DEFAULT_SIGMA_ROT_RAD, "sigma_rot_rad")
     A = design_jacobian(handle, q_all[pool], p, sp, sr, load_kg)  # (N, 6, P)
-    col = np.sqrt(np.mean(np.sum(A**2, axis=1), axis=0))
-    col = np.where(col > 0, col, 1.0)
-    As = A / col
-    V, r = _pool_basis(As)
-    if r < P:
-        log.warning("the candidate pool determines only %d of %d parameter directions; "
-                    "designing for those", r, P)
-    if 6 * n < r:
-        raise InputError(
-            f"{n} configurations give {6 * n} equations for {r} identifiable parameters; "
-            f"choose at least {max(need, -(-r // 6))}"
-        )
-    Ar = As @ V if r < P else As
+    col = _pool_column_scale(A)
+    Ar, r = _identifiable_part(A / col, n)
     ex = _Exchange(Ar, REG_EPS)
-    converged, message, it, history = _run_exchange(ex, n, N, pool, q_all, init, max_iter,
-                                                    max_depth, progress, t0)
+    converged, message, it, history = _run_exchange(ex, n, pool.size, pool, q_all, init,
+                                                    max_iter, max_depth, progress, t0)
     chosen = np.flatnonzero(ex.inside)
-    A_chosen = A[chosen]
-    ld = information_logdet(A_chosen, col)
+    ld = information_logdet(A[chosen], col)
     elapsed = time.perf_counter() - t0
     history.append(DesignStep(it, ld, "final", elapsed))
-    idx = pool[chosen]
-    if order:
-        perm = measuring_order(q_all[idx])
-        idx, A_chosen = idx[perm], A_chosen[perm]
+    idx, A_chosen = _in_measuring_order(pool[chosen], A[chosen], q_all, order)
     acc = predict_accuracy(handle, q_all[idx], p, sp, sr, test_q=test_q, n_test=n_test,
                            rng=rng, load_kg=load_kg, _A=A_chosen)
     return DesignResult(
-        indices=idx,
-        q_rad=q_all[idx].copy(),
-        logdet=ld,
-        history=tuple(history),
-        accuracy=acc,
-        param_names=tuple(model.param_names),
-        column_scale=col,
-        method="detmax",
-        n_candidates=N,
-        converged=converged,
-        message=message,
-        elapsed_s=elapsed,
-        sigma_pos_mm=sp,
-        sigma_rot_rad=sr,
+        indices=idx, q_rad=q_all[idx].copy(), logdet=ld, history=tuple(history), accuracy=acc,
+        param_names=tuple(model.param_names), column_scale=col, method="detmax",
+        n_candidates=pool.size, converged=converged, message=message, elapsed_s=elapsed,
+        sigma_pos_mm=sp, sigma_rot_rad=sr,
         settings={"max_depth": max_depth, "max_iter": max_iter, "pool_rank": r,
                   "excursions": it, "updates": ex.total_updates,
                   "load_kg": float(load_kg)},
@@ -735,9 +743,8 @@ def random_design(model, candidates_q, n: int, rng=None, p=None, sigma_pos_mm=No
     sr = _sigma3(sigma_rot_rad, DEFAULT_SIGMA_ROT_RAD, "sigma_rot_rad")
     A = design_jacobian(handle, q_all[idx], p, sp, sr, load_kg)
     if column_scale is None:
-        Ap = design_jacobian(handle, q_all[pool], p, sp, sr, load_kg)
-        column_scale = np.sqrt(np.mean(np.sum(Ap**2, axis=1), axis=0))
-        column_scale = np.where(column_scale > 0, column_scale, 1.0)
+        column_scale = _pool_column_scale(design_jacobian(handle, q_all[pool], p, sp, sr,
+                                                          load_kg))
     ld = information_logdet(A, column_scale)
     acc = predict_accuracy(handle, q_all[idx], p, sp, sr, test_q=test_q, n_test=n_test,
                            rng=rng, load_kg=load_kg, _A=A)

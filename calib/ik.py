@@ -27,6 +27,7 @@ model (joint-dependent errors included).
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, replace
 
@@ -210,36 +211,41 @@ def solve_ik(
         from tqdm import tqdm
 
         bar = tqdm(total=max_iter * (1 + restarts), desc="IK", unit="it", leave=False)
+    attempt = functools.partial(_attempt, kin, T_target, q_rest=q_rest, lo=lo, hi=hi,
+                                null_gain=null_gain, rot_scale=rot_scale_mm, tol_mm=tol_mm,
+                                tol_rad=tol_rad, max_iter=max_iter, bar=bar,
+                                null_until_mm=null_until_mm)
+    best = _with_restarts(attempt, attempt(q0=q0), restarts, rng, lo, hi)
+    if bar is not None:
+        bar.close()
+    return _result(kin, best, lo, hi, rot_scale_mm, t0)
 
-    best = _attempt(kin, T_target, q0, q_rest, lo, hi, null_gain, rot_scale_mm, tol_mm, tol_rad,
-                    max_iter, bar, null_until_mm=null_until_mm)
+
+def _with_restarts(attempt, best: dict, restarts: int, rng, lo, hi) -> dict:
+    """Retry the targets that failed from random configurations in the limits, keeping a
+    trial where it converges or lowers the cost."""
     for _ in range(restarts):
         fail = ~best["converged"]
         if not fail.any():
             break
         qr = best["q"].copy()
-        qr[fail] = rng.uniform(lo, hi, size=(int(fail.sum()), k))
-        trial = _attempt(kin, T_target, qr, q_rest, lo, hi, null_gain, rot_scale_mm, tol_mm,
-                         tol_rad, max_iter, bar, active=fail, null_until_mm=null_until_mm)
+        qr[fail] = rng.uniform(lo, hi, size=(int(fail.sum()), qr.shape[1]))
+        trial = attempt(q0=qr, active=fail)
         better = fail & (trial["converged"] | (trial["cost"] < best["cost"]))
         for key in best:
             best[key][better] = trial[key][better]
         best["n_iter"][fail] += trial["n_iter"][fail]
-    if bar is not None:
-        bar.close()
+    return best
+
+
+def _result(kin, best: dict, lo, hi, rot_scale_mm: float, t0: float) -> IKResult:
+    """IKResult of the best attempts, with joints at a limit and the status of each row
+    (``t0``: the start, for the wall time)."""
     q = best["q"]
     span = hi - lo
     at_lim = (q <= lo + 1e-9 * span) | (q >= hi - 1e-9 * span)
     conv = best["converged"]
-    singular = np.zeros(n, dtype=bool)
-    fail = np.flatnonzero(~conv)
-    if fail.size:
-        rowwise = bool(getattr(kin, "rowwise", False))
-        _, Jf = kin(q[fail], fail) if rowwise else kin(q)
-        Jf = (Jf if rowwise else Jf[fail]).copy()
-        Jf[:, 3:] *= rot_scale_mm
-        sv = np.linalg.svd(Jf, compute_uv=False)
-        singular[fail] = sv[:, -1] < SINGULAR_RTOL * sv[:, 0]
+    singular = _singular(kin, q, conv, rot_scale_mm)
     status = tuple(
         CONVERGED if c else (AT_LIMIT if a.any() else SINGULAR if sg else NOT_CONVERGED)
         for c, a, sg in zip(conv, at_lim, singular)
@@ -254,6 +260,21 @@ def solve_ik(
         status=status,
         elapsed_s=time.perf_counter() - t0,
     )
+
+
+def _singular(kin, q, conv, rot_scale_mm) -> np.ndarray:
+    """(n,) bool: the rows that did not converge and sit at a singular configuration (the
+    smallest singular value of the weighted Jacobian below SINGULAR_RTOL x the largest)."""
+    singular = np.zeros(q.shape[0], dtype=bool)
+    fail = np.flatnonzero(~conv)
+    if fail.size:
+        rowwise = bool(getattr(kin, "rowwise", False))
+        _, Jf = kin(q[fail], fail) if rowwise else kin(q)
+        Jf = (Jf if rowwise else Jf[fail]).copy()
+        Jf[:, 3:] *= rot_scale_mm
+        sv = np.linalg.svd(Jf, compute_uv=False)
+        singular[fail] = sv[:, -1] < SINGULAR_RTOL * sv[:, 0]
+    return singular
 
 
 def _attempt(kin, T_target, q0, q_rest, lo, hi, null_gain, rot_scale, tol_mm, tol_rad,
