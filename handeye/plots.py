@@ -19,18 +19,9 @@ from calib.fileio import atomic_write_bytes
 __all__ = ["plot_handeye"]
 
 
-def plot_handeye(result, path=None, dpi: int = 110):
-    """Draw the figure of a :class:`HandEyeResult`; write it as PNG to ``path`` (atomic)
-    when given. Returns the matplotlib Figure."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def _arc_panel(ax, result) -> None:
+    """Arc residuals (along the axis and radial) of both joint axes."""
     K = result.K
-    fig, axs = plt.subplots(2, 2, figsize=(12, 8.5))
-    # ---- arcs
-    ax = axs[0, 0]
     for j, mk in ((K, "o"), (K - 1, "s")):
         a = result.axes[j]
         f = a.fit
@@ -44,8 +35,12 @@ def plot_handeye(result, path=None, dpi: int = 110):
     ax.set_ylabel("residual (um)")
     ax.set_title("arc fits (moving points after taking out the link's motion)")
     ax.legend(fontsize=8)
-    # ---- T_K_m1 per angle
-    ax = axs[0, 1]
+
+
+def _T_K_m1_panel(ax, result) -> None:
+    """Per-angle ``T_K_m1`` in z and the tilts about x, y, in units of the 1-sigma the
+    tracker noise explains."""
+    K = result.K
     per = result.T_K_m1_per_config
     T = result.T_K_m1.T
     R = T[:3, :3]
@@ -69,8 +64,11 @@ def plot_handeye(result, path=None, dpi: int = 110):
     ax.set_ylabel("deviation from the mean / 1-sigma of the tracker noise")
     ax.set_title(f"T_{K}_m1 per angle (the parts that are not a convention)")
     ax.legend(fontsize=8)
-    # ---- dual-target per configuration
-    ax = axs[1, 0]
+
+
+def _dual_target_panel(ax, result) -> None:
+    """Each photographed configuration's dual-target ``T_c_0`` against the chosen one,
+    with the direct route's difference as a line."""
     sel = result.T_c_0.T
     pc = result.T_c_0_per_config
     if pc:
@@ -89,24 +87,42 @@ def plot_handeye(result, path=None, dpi: int = 110):
         ax.legend(fontsize=8)
     ax.set_ylabel(f"difference from the chosen T_c_0 ({result.T_c_0.method})")
     ax.set_title("dual-target T_c_0 of each photographed configuration")
-    # ---- classic
-    ax = axs[1, 1]
+
+
+def _classic_panel(ax, result) -> None:
+    """How far the classic solvers' ``T_c_0`` lands from the tracker route (log scale)."""
+    sel = result.T_c_0.T
     cl = [c for c in result.classic if np.all(np.isfinite(c.T_c_0))]
-    if cl:
-        dp = [np.linalg.norm(se3.pose_error(sel, c.T_c_0)[:3]) for c in cl]
-        y = np.arange(len(cl))
-        ax.barh(y, dp, color="C3")
-        ax.set_yticks(y, [c.name for c in cl], fontsize=8)
-        ax.set_xscale("log")
-        sig = math.sqrt(np.trace(result.T_c_0.cov[:3, :3]))
-        if np.isfinite(sig) and sig > 0:
-            ax.axvline(sig, color="k", ls="--", label="1-sigma of the tracker route")
-            ax.legend(fontsize=8)
-        ax.set_xlabel("T_c_0 position difference from the tracker route (mm)")
-        ax.set_title("classic solvers fed with the nominal kinematics")
-    else:
+    if not cl:
         ax.text(0.5, 0.5, "classic solvers not run", ha="center", va="center")
         ax.set_axis_off()
+        return
+    dp = [np.linalg.norm(se3.pose_error(sel, c.T_c_0)[:3]) for c in cl]
+    y = np.arange(len(cl))
+    ax.barh(y, dp, color="C3")
+    ax.set_yticks(y, [c.name for c in cl], fontsize=8)
+    ax.set_xscale("log")
+    sig = math.sqrt(np.trace(result.T_c_0.cov[:3, :3]))
+    if np.isfinite(sig) and sig > 0:
+        ax.axvline(sig, color="k", ls="--", label="1-sigma of the tracker route")
+        ax.legend(fontsize=8)
+    ax.set_xlabel("T_c_0 position difference from the tracker route (mm)")
+    ax.set_title("classic solvers fed with the nominal kinematics")
+
+
+def plot_handeye(result, path=None, dpi: int = 110):
+    """Draw the figure of a :class:`HandEyeResult`; write it as PNG to ``path`` (atomic)
+    when given. Returns the matplotlib Figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axs = plt.subplots(2, 2, figsize=(12, 8.5))
+    _arc_panel(axs[0, 0], result)
+    _T_K_m1_panel(axs[0, 1], result)
+    _dual_target_panel(axs[1, 0], result)
+    _classic_panel(axs[1, 1], result)
     fig.suptitle(f"hand-eye: {result.dataset}" + ("" if result.trusted else "  (NOT TRUSTED)"))
     fig.tight_layout()
     if path is not None:

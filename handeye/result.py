@@ -137,37 +137,6 @@ class HandEyeResult:
     # ------------------------------------------------------------------ JSON
     def to_json(self) -> dict:
         K = self.K
-        axes = {}
-        for j, ax in sorted(self.axes.items()):
-            C = self.axes_cov.get(j)
-            axes[f"Z{j}"] = {
-                "point_L_mm": ax.point.tolist(),
-                "direction_L": ax.direction.tolist(),
-                "sigma_position_mm": (np.sqrt(np.diag(C)[:2]).tolist() if C is not None
-                                      else ax.fit.sigma_position_mm.tolist()),
-                "sigma_tilt_mrad": ((1e3 * np.sqrt(np.diag(C)[2:4])).tolist() if C is not None
-                                    else (1e3 * ax.fit.sigma_tilt_rad).tolist()),
-                "commanded_span_deg": ax.commanded_span_deg,
-                "arc_span_deg": ax.arc_span_deg,
-                "arc_radii_mm": ax.fit.radii_mm.tolist(),
-                "arc_rms_um": 1e3 * ax.fit.rms_mm,
-                "angle_per_commanded_angle": ax.angle_scale,
-                "angle_residual_deg": ax.angle_residual_deg,
-                "moving_targets": list(ax.moving),
-                "frozen_by_nests": list(ax.frozen_by),
-                "configs": list(ax.configs),
-                "warnings": list(ax.warnings),
-            }
-        lf = self.last_frame
-        fits = []
-        for (cfg, tgt), f in sorted(self.marker_fits.items()):
-            fits.append({"config": cfg, "target": tgt, "n_points": f.n,
-                         "rms_um": 1e3 * f.rms_mm,
-                         "rms_by_feature_um": {k: 1e3 * v for k, v in f.rms_by_feature_mm.items()},
-                         "n_by_feature": f.n_by_feature,
-                         "plate_size_error_mm": f.plate_size_error_mm,
-                         "sigma_pos_um": (1e3 * f.sigma_pos_mm).tolist(),
-                         "sigma_rot_mrad": (1e3 * f.sigma_rot_rad).tolist()})
         return {
             "format": FORMAT, "version": VERSION,
             "dataset": self.dataset,
@@ -193,29 +162,17 @@ class HandEyeResult:
             "covariance_T_c_0_T_K_m1": {
                 "order": ["xi(T_c_0) v_mm[3] w_rad[3]", f"xi(T_{K}_m1) v_mm[3] w_rad[3]"],
                 "matrix": np.asarray(self.cov_joint).tolist()},
-            "axes": axes,
-            f"F{K}": {
-                "T_L_K": pose_json(lf.T_L_K),
-                f"alpha_{K}_measured_deg": math.degrees(lf.alpha_rad),
-                f"alpha_{K}_nominal_deg": math.degrees(lf.alpha_nominal_rad),
-                f"a_{K}_measured_mm": lf.a_mm,
-                f"a_{K}_nominal_mm": lf.a_nominal_mm,
-                f"theta_{K}_used_deg": math.degrees(lf.theta_rad),
-                f"d_{K}_used_mm": lf.d_mm,
-            },
+            "axes": {f"Z{j}": _axis_json(ax, self.axes_cov.get(j))
+                     for j, ax in sorted(self.axes.items())},
+            f"F{K}": _last_frame_json(self.last_frame, K),
             "frame_check": self.frame_check,
             "consistency": self.consistency,
             "classic_solvers": {
                 "inputs": self.classic_inputs,
-                "results": [{"name": c.name,
-                             "T_c_0": pose_json(c.T_c_0) if np.all(np.isfinite(c.T_c_0)) else None,
-                             f"T_{K}_m1": (pose_json(c.T_K_m1) if np.all(np.isfinite(c.T_K_m1))
-                                           else None),
-                             "residual_pos_rms_mm": c.residual_pos_rms_mm,
-                             "residual_rot_rms_mrad": 1e3 * c.residual_rot_rms_rad,
-                             **_vs(c, self)} for c in self.classic],
+                "results": [_classic_json(c, self) for c in self.classic],
             },
-            "marker_fits": fits,
+            "marker_fits": [_marker_fit_json(cfg, tgt, f)
+                            for (cfg, tgt), f in sorted(self.marker_fits.items())],
             "settings": self.settings,
         }
 
@@ -297,6 +254,65 @@ def json_text(obj) -> str:
     text = to_json(obj, indent=1)
     return _NUM_LIST.sub(lambda m: re.sub(r"\s+", " ", m.group(0)).replace("[ ", "[")
                          .replace(" ]", "]"), text) + "\n"
+
+
+def _axis_json(ax, C) -> dict:
+    """One joint axis in handeye.json (1-sigma from the chain's covariance ``C`` when given,
+    else from the arc fit alone)."""
+    return {
+        "point_L_mm": ax.point.tolist(),
+        "direction_L": ax.direction.tolist(),
+        "sigma_position_mm": (np.sqrt(np.diag(C)[:2]).tolist() if C is not None
+                              else ax.fit.sigma_position_mm.tolist()),
+        "sigma_tilt_mrad": ((1e3 * np.sqrt(np.diag(C)[2:4])).tolist() if C is not None
+                            else (1e3 * ax.fit.sigma_tilt_rad).tolist()),
+        "commanded_span_deg": ax.commanded_span_deg,
+        "arc_span_deg": ax.arc_span_deg,
+        "arc_radii_mm": ax.fit.radii_mm.tolist(),
+        "arc_rms_um": 1e3 * ax.fit.rms_mm,
+        "angle_per_commanded_angle": ax.angle_scale,
+        "angle_residual_deg": ax.angle_residual_deg,
+        "moving_targets": list(ax.moving),
+        "frozen_by_nests": list(ax.frozen_by),
+        "configs": list(ax.configs),
+        "warnings": list(ax.warnings),
+    }
+
+
+def _last_frame_json(lf, K: int) -> dict:
+    """F_K from the tracker axes: its pose in the tracker frame and MDH alpha_K, a_K."""
+    return {
+        "T_L_K": pose_json(lf.T_L_K),
+        f"alpha_{K}_measured_deg": math.degrees(lf.alpha_rad),
+        f"alpha_{K}_nominal_deg": math.degrees(lf.alpha_nominal_rad),
+        f"a_{K}_measured_mm": lf.a_mm,
+        f"a_{K}_nominal_mm": lf.a_nominal_mm,
+        f"theta_{K}_used_deg": math.degrees(lf.theta_rad),
+        f"d_{K}_used_mm": lf.d_mm,
+    }
+
+
+def _classic_json(c, res) -> dict:
+    """One classic solver's result (transforms None where it failed) and how far it lands
+    from the tracker route."""
+    K = res.K
+    return {"name": c.name,
+            "T_c_0": pose_json(c.T_c_0) if np.all(np.isfinite(c.T_c_0)) else None,
+            f"T_{K}_m1": (pose_json(c.T_K_m1) if np.all(np.isfinite(c.T_K_m1)) else None),
+            "residual_pos_rms_mm": c.residual_pos_rms_mm,
+            "residual_rot_rms_mrad": 1e3 * c.residual_rot_rms_rad,
+            **_vs(c, res)}
+
+
+def _marker_fit_json(cfg: str, tgt: str, f) -> dict:
+    """One marker-plate fit: point counts, scatter, plate size check, 1-sigma."""
+    return {"config": cfg, "target": tgt, "n_points": f.n,
+            "rms_um": 1e3 * f.rms_mm,
+            "rms_by_feature_um": {k: 1e3 * v for k, v in f.rms_by_feature_mm.items()},
+            "n_by_feature": f.n_by_feature,
+            "plate_size_error_mm": f.plate_size_error_mm,
+            "sigma_pos_um": (1e3 * f.sigma_pos_mm).tolist(),
+            "sigma_rot_mrad": (1e3 * f.sigma_rot_rad).tolist()}
 
 
 def _v(x, fmt):
