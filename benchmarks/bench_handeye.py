@@ -33,6 +33,7 @@ import math
 import shutil
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -108,6 +109,24 @@ def gauge_free_pose_error(T_true, T_meas):
     return np.linalg.norm(E[:, :3], axis=1), np.linalg.norm(E[:, 3:], axis=1)
 
 
+@dataclass(frozen=True)
+class Bench:
+    """The synthetic world, its configurations and the dataset every section uses."""
+
+    world: object
+    K: int
+    configs: PoseTable
+    settings: TrackerSettings
+    plan: object
+    work: Path
+    ds: Path
+    T_conv: np.ndarray  # true T_K_m1 in the F_K convention of the procedure
+
+    @property
+    def T_c_0_true(self) -> np.ndarray:
+        return self.world.T_c_0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--runs", type=int, default=200, help="Monte Carlo runs")
@@ -132,29 +151,46 @@ def _run(world, K, configs, settings, plan, work, runs, args) -> int:
     ds = work / "dataset"
     write_handeye_dataset(world, ds, configs, np.random.default_rng(100), settings, plan)
     tt = read_json(ds / "truth" / "tracker_truth.json")
-    T_conv = np.asarray(tt["T_8_m1_convention"])
-    T_c_0_true = world.T_c_0
+    b = Bench(world, K, configs, settings, plan, work, ds, np.asarray(tt["T_8_m1_convention"]))
     print(f"# hand-eye on the synthetic paper world (seed {args.seed}): {configs.n} calibration "
           f"configurations, {plan.configs.n} tracker configurations ({plan.camera.n} "
           "photographed)")
     s = TrackerSettings().sigma_mm(np.array([[1300.0, 0, 0]]))[0]
     print(f"tracker noise: MPE 15 um + 5 um/m read as 2 sigma -> {1e3 * s:.1f} um per coordinate "
           "at 1.3 m; nests averaged over 100 readings")
+    res = full_run(b)
+    all_ok = monte_carlo(b, res, runs)
+    pc = read_poses_cam(ds / "poses_cam.csv", world.markers)
+    classic_solvers(b, res, pc)
+    variants(b)
+    # the poses chain, once
+    out = pose_table(configs, pc, res.transforms(), world.robot)
+    p, r = gauge_free_pose_error(world.truth.frame_poses(out.table)[:, -1], out.table.T_0_K)
+    print(f"\npose table from the tracker route: {out.table.n} rows, position error median "
+          f"{1e3 * np.median(p):.1f} um (reported sigma_pos_mm median "
+          f"{1e3 * np.median(out.table.sigma_pos_mm):.1f} um per component, i.e. "
+          f"{1e3 * math.sqrt(3) * np.median(out.table.sigma_pos_mm):.1f} um as a norm)")
+    print(f"\nRESULT: {'PASS' if all_ok else 'FAIL'}")
+    return 0 if all_ok else 1
 
-    # ---------------------------------------------------------------- one full run
+
+def full_run(b: Bench):
+    """One run of compute_handeye on the written files: errors against the truth next to
+    the reported uncertainty, and its time against reading the inputs."""
+    K = b.K
     t0 = time.perf_counter()
-    read_tracker(ds / "tracker", k=K, markers=world.markers)
-    read_poses_cam(ds / "poses_cam.csv", world.markers)
+    read_tracker(b.ds / "tracker", k=K, markers=b.world.markers)
+    read_poses_cam(b.ds / "poses_cam.csv", b.world.markers)
     t_read = time.perf_counter() - t0
     t0 = time.perf_counter()
-    res = compute_handeye(ds)
+    res = compute_handeye(b.ds)
     t_he = time.perf_counter() - t0
     print(f"\n## one run of compute_handeye ({t_he:.2f} s = {t_he / t_read:.0f} x the time to "
           "read its inputs)")
     print(f"{'transform':22s} {'err mm':>9s} {'err mrad':>9s} {'1-sigma mm':>11s} "
           f"{'1-sigma mrad':>12s}")
-    rows = [(f"T_c_0 {k}", T_c_0_true, r) for k, r in res.routes.items() if r is not None]
-    rows.append((f"T_{K}_m1", T_conv, res.T_K_m1))
+    rows = [(f"T_c_0 {k}", b.T_c_0_true, r) for k, r in res.routes.items() if r is not None]
+    rows.append((f"T_{K}_m1", b.T_conv, res.T_K_m1))
     for name, Tt, est in rows:
         ep, er, _ = err(Tt, est.T)
         sp, sr = expected_norm(est.cov)
@@ -162,19 +198,23 @@ def _run(world, K, configs, settings, plan, work, runs, args) -> int:
     print(f"(T_c_0 used downstream: {res.T_c_0.method}; dual-target vs direct: chi2(6) = "
           f"{res.consistency.get('chi2', float('nan')):.2f}, p = "
           f"{res.consistency.get('p_value', float('nan')):.3f})")
-    T_w = np.asarray(world.T_8_m1)
+    T_w = np.asarray(b.world.T_8_m1)
     ep, er, _ = err(T_w, res.T_K_m1.T)
     print(f"T_{K}_m1 against the world's own F_{K} (includes the F_{K} convention: d_{K} and "
           f"theta_{K} error): {ep:.3f} mm, {er:.3f} mrad")
+    return res
 
-    # ---------------------------------------------------------------- Monte Carlo
-    setup = load_setup(ds / "setup.json")
+
+def monte_carlo_estimates(b: Bench, res, runs: int) -> dict:
+    """The estimates of ``runs`` runs of the chain with new tracker and camera noise;
+    the combined route with the weights of the full run ``res``."""
+    setup = load_setup(b.ds / "setup.json")
     opts = HandEyeOptions(uncertainty=False, classic=False)
     rng = np.random.default_rng(12345)
-    ests = {"T_c_0 combined": [], "T_c_0 dual-target": [], "T_c_0 direct": [], f"T_{K}_m1": []}
+    ests = {"T_c_0 combined": [], "T_c_0 dual-target": [], "T_c_0 direct": [],
+            f"T_{b.K}_m1": []}
     W = res.consistency.get("combine_weight_W")
     W = None if W is None else np.asarray(W)
-    t0 = time.perf_counter()
     try:
         from tqdm import tqdm
 
@@ -182,7 +222,8 @@ def _run(world, K, configs, settings, plan, work, runs, args) -> int:
     except ImportError:
         it = range(runs)
     for _ in it:
-        r = one_mc_run(world, configs, plan, settings, rng, work / "mc", setup["T_m2_0"], opts)
+        r = one_mc_run(b.world, b.configs, b.plan, b.settings, rng, b.work / "mc",
+                       setup["T_m2_0"], opts)
         for k in ("dual-target", "direct"):
             if r.routes.get(k) is not None:
                 ests[f"T_c_0 {k}"].append(r.routes[k].T)
@@ -192,7 +233,40 @@ def _run(world, K, configs, settings, plan, work, runs, args) -> int:
             a = r.routes["dual-target"].T
             wd = W @ se3.pose_error(a, r.routes["direct"].T)
             ests["T_c_0 combined"].append(a @ se3.make_T(se3.exp_so3(wd[3:]), wd[:3]))
-        ests[f"T_{K}_m1"].append(r.T_K_m1.T)
+        ests[f"T_{b.K}_m1"].append(r.T_K_m1.T)
+    return ests
+
+
+def mc_row(name: str, Ts: np.ndarray, Tt, cov, tgt) -> bool:
+    """Print one transform's Monte Carlo figures; True when it passes."""
+    E = se3.pose_error(Tt, Ts)
+    ep = np.linalg.norm(E[:, :3], axis=1)
+    er = 1e3 * np.linalg.norm(E[:, 3:], axis=1)
+    rms = math.sqrt(np.mean(ep**2)), math.sqrt(np.mean(er**2))
+    Ec = E - E.mean(axis=0)
+    std = (math.sqrt(np.mean(np.sum(Ec[:, :3] ** 2, axis=1))),
+           1e3 * math.sqrt(np.mean(np.sum(Ec[:, 3:] ** 2, axis=1))))
+    sig = expected_norm(cov)
+    ratio = (std[0] / sig[0], std[1] / sig[1])
+    rratio = (rms[0] / sig[0], rms[1] / sig[1])
+    p95 = (float(np.percentile(ep, 95)), float(np.percentile(er, 95)))
+    ok = (all(1 / 1.5 <= x <= 1.5 for x in ratio + rratio)
+          and rms[0] <= tgt[0] and rms[1] <= tgt[1])
+    print(f"{name:20s} {rms[0]:10.4f} {rms[1]:10.4f}  {std[0]:10.4f} {std[1]:10.4f}  "
+          f"{sig[0]:10.4f} {sig[1]:10.4f}  {ratio[0]:5.2f} {ratio[1]:5.2f}  "
+          f"{p95[0]:7.4f} {p95[1]:7.4f}  {tgt[0]:5.2f} {tgt[1]:5.2f}  "
+          f"{'yes' if ok else 'NO'}")
+    # per-component check of the reported covariance
+    zc = Ec / np.sqrt(np.diag(cov))
+    print(f"{'':20s} per-component MC std / reported sigma: "
+          + " ".join(f"{v:.2f}" for v in zc.std(axis=0)))
+    return ok
+
+
+def monte_carlo(b: Bench, res, runs: int) -> bool:
+    """Monte Carlo spread and error against the reported 1-sigma and issue 4's targets."""
+    t0 = time.perf_counter()
+    ests = monte_carlo_estimates(b, res, runs)
     t_mc = time.perf_counter() - t0
     print(f"\n## Monte Carlo: {runs} runs of the chain with new tracker and camera noise "
           f"({t_mc / runs:.2f} s per run, no uncertainty propagation)")
@@ -202,44 +276,24 @@ def _run(world, K, configs, settings, plan, work, runs, args) -> int:
     print(f"{'':20s} {'mm     mrad':>22s} {'mm     mrad':>22s} {'mm     mrad':>22s} "
           f"{'std/sig':>13s} {'mm    mrad':>17s}")
     all_ok = True
-    for name in ("T_c_0 combined", "T_c_0 dual-target", "T_c_0 direct", f"T_{K}_m1"):
+    for name in ("T_c_0 combined", "T_c_0 dual-target", "T_c_0 direct", f"T_{b.K}_m1"):
         Ts = np.array(ests[name])
         if not len(Ts):
             continue
         if name.startswith("T_c_0"):
-            Tt = T_c_0_true
             key = name.split(" ", 1)[1]
-            cov = res.routes[key].cov
-            tgt = TARGETS["T_c_0"]
+            all_ok &= mc_row(name, Ts, b.T_c_0_true, res.routes[key].cov, TARGETS["T_c_0"])
         else:
-            Tt, cov, tgt = T_conv, res.T_K_m1.cov, TARGETS["T_8_m1"]
-        E = se3.pose_error(Tt, Ts)
-        ep = np.linalg.norm(E[:, :3], axis=1)
-        er = 1e3 * np.linalg.norm(E[:, 3:], axis=1)
-        rms = math.sqrt(np.mean(ep**2)), math.sqrt(np.mean(er**2))
-        Ec = E - E.mean(axis=0)
-        std = (math.sqrt(np.mean(np.sum(Ec[:, :3] ** 2, axis=1))),
-               1e3 * math.sqrt(np.mean(np.sum(Ec[:, 3:] ** 2, axis=1))))
-        sig = expected_norm(cov)
-        ratio = (std[0] / sig[0], std[1] / sig[1])
-        rratio = (rms[0] / sig[0], rms[1] / sig[1])
-        p95 = (float(np.percentile(ep, 95)), float(np.percentile(er, 95)))
-        ok = (all(1 / 1.5 <= x <= 1.5 for x in ratio + rratio)
-              and rms[0] <= tgt[0] and rms[1] <= tgt[1])
-        all_ok &= ok
-        print(f"{name:20s} {rms[0]:10.4f} {rms[1]:10.4f}  {std[0]:10.4f} {std[1]:10.4f}  "
-              f"{sig[0]:10.4f} {sig[1]:10.4f}  {ratio[0]:5.2f} {ratio[1]:5.2f}  "
-              f"{p95[0]:7.4f} {p95[1]:7.4f}  {tgt[0]:5.2f} {tgt[1]:5.2f}  "
-              f"{'yes' if ok else 'NO'}")
-        # per-component check of the reported covariance
-        zc = Ec / np.sqrt(np.diag(cov))
-        print(f"{'':20s} per-component MC std / reported sigma: "
-              + " ".join(f"{v:.2f}" for v in zc.std(axis=0)))
+            all_ok &= mc_row(name, Ts, b.T_conv, res.T_K_m1.cov, TARGETS["T_8_m1"])
     print("(ratio: Monte Carlo spread over the reported 1-sigma; 'pass': spread and RMS error "
           "within 1.5x of the reported sigma and the RMS error within the target)")
+    return all_ok
 
-    # ---------------------------------------------------------------- classic solvers
-    pc = read_poses_cam(ds / "poses_cam.csv", world.markers)
+
+def classic_solvers(b: Bench, res, pc) -> None:
+    """The classic solvers on the same elastic arm, with the nominal and the true
+    kinematics, against the tracker route."""
+    world, configs = b.world, b.configs
     cam = pc.by_role("marker-1")
     ids = [c for c in configs.config if c in cam]
     sub = configs.subset(np.array([configs.config.index(c) for c in ids]))
@@ -260,8 +314,8 @@ def _run(world, K, configs, settings, plan, work, runs, args) -> int:
         return np.median(p), p.max()
 
     pm, px = pose_err(res.T_c_0.T, res.T_K_m1.T)
-    ep, er, _ = err(T_c_0_true, res.T_c_0.T)
-    ep2, er2, _ = err(T_conv, res.T_K_m1.T)
+    ep, er, _ = err(b.T_c_0_true, res.T_c_0.T)
+    ep2, er2, _ = err(b.T_conv, res.T_K_m1.T)
     print(f"{'tracker (this package)':22s} {'-':>10s} {ep:9.4f} {er:8.4f} {ep2:10.4f} "
           f"{er2:8.4f} {pm:13.4f} / {px:.4f}")
     for label, TK in (("nominal", T_nom), ("true", T_true)):
@@ -269,7 +323,7 @@ def _run(world, K, configs, settings, plan, work, runs, args) -> int:
             if not np.all(np.isfinite(c.T_c_0)):
                 print(f"{c.name:22s} {label:>10s}  failed")
                 continue
-            ep, er, _ = err(T_c_0_true, c.T_c_0)
+            ep, er, _ = err(b.T_c_0_true, c.T_c_0)
             ep2, er2, _ = err(world.T_8_m1, c.T_K_m1)
             pm, px = pose_err(c.T_c_0, c.T_K_m1)
             print(f"{c.name:22s} {label:>10s} {ep:9.3f} {er:8.3f} {ep2:10.3f} {er2:8.3f} "
@@ -278,34 +332,28 @@ def _run(world, K, configs, settings, plan, work, runs, args) -> int:
           "the true ones, after removing the constant rotation about and shift along Z8 that "
           "the identification absorbs)")
 
-    # ---------------------------------------------------------------- paper's plain arcs
+
+def variants(b: Bench) -> None:
+    """Variants of the tracker procedure: axis from the marker frame or its origin, and the
+    paper's plain arcs without nests."""
     print("\n## variants of the tracker procedure (one run each, same noise seed)")
     print(f"{'variant':44s} {'T_8_m1 mm':>10s} {'mrad':>8s} {'1-sigma mrad':>13s}")
-    for label, st, ap in (("nests, axis from the marker frame (default)", settings, "frame"),
-                          ("nests, axis from the marker origin only", settings, "origin"),
+    for label, st, ap in (("nests, axis from the marker frame (default)", b.settings, "frame"),
+                          ("nests, axis from the marker origin only", b.settings, "origin"),
                           ("no nests (the paper's plain arcs)",
                            TrackerSettings(nests=False), "frame")):
-        d = work / f"variant_{ap}_{st.nests}"
-        write_handeye_dataset(world, d, configs, np.random.default_rng(100), st, plan)
+        d = b.work / f"variant_{ap}_{st.nests}"
+        write_handeye_dataset(b.world, d, b.configs, np.random.default_rng(100), st, b.plan)
         try:
             r = compute_handeye(d, options=HandEyeOptions(axis_points=ap, classic=False,
                                                           force=True))
         except Exception as e:  # report and go on
             print(f"{label:44s} failed: {e}")
             continue
-        ep, er, _ = err(T_conv, r.T_K_m1.T)
+        ep, er, _ = err(b.T_conv, r.T_K_m1.T)
         print(f"{label:44s} {ep:10.4f} {er:8.4f} {expected_norm(r.T_K_m1.cov)[1]:13.4f}")
     print("(without nests the arcs carry the arm's elastic deflection while the joint turns; "
           "the reported sigma cannot know that)")
-    # the poses chain, once
-    out = pose_table(configs, pc, res.transforms(), world.robot)
-    p, r = gauge_free_pose_error(world.truth.frame_poses(out.table)[:, -1], out.table.T_0_K)
-    print(f"\npose table from the tracker route: {out.table.n} rows, position error median "
-          f"{1e3 * np.median(p):.1f} um (reported sigma_pos_mm median "
-          f"{1e3 * np.median(out.table.sigma_pos_mm):.1f} um per component, i.e. "
-          f"{1e3 * math.sqrt(3) * np.median(out.table.sigma_pos_mm):.1f} um as a norm)")
-    print(f"\nRESULT: {'PASS' if all_ok else 'FAIL'}")
-    return 0 if all_ok else 1
 
 
 if __name__ == "__main__":

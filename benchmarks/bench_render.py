@@ -48,6 +48,96 @@ def _median_time(fn, n):
     return statistics.median(ts), out
 
 
+def time_stages(cam, markers, poses, s, n: int, tmp: Path) -> dict:
+    """Median wall times (s) of the render stages and of the floors, the PNG sizes, and the
+    scene (CPU times go to CPU)."""
+    rng = np.random.default_rng(0)
+    R.render_frame(cam, markers, poses, rng, s)  # warm caches (background)
+    t = {}
+    t["scene"], scene = _median_time(lambda: R.render_scene(cam, markers, poses, s), n)
+    CPU["scene"] = _median_time.last_cpu
+    z = np.empty((cam.height, cam.width), np.float32)
+    t["noise"], _ = _median_time(lambda: cv2.randn(z, 0.0, 1.0), n)
+    CPU["noise"] = _median_time.last_cpu
+    t["expose"], img = _median_time(lambda: R.expose(cam, scene, rng, s), n)
+    CPU["compose"] = max(_median_time.last_cpu - CPU["noise"], 0.0)
+    t["compose"] = max(t["expose"] - t["noise"], 0.0)
+    path = tmp / "frame.png"
+    t["png"], _ = _median_time(lambda: R.write_png(path, img, s), n)
+    CPU["png"] = _median_time.last_cpu
+    t["size"] = path.stat().st_size
+    t["read"], back = _median_time(lambda: cv2.imread(str(path), cv2.IMREAD_UNCHANGED), n)
+    CPU["read"] = _median_time.last_cpu
+    assert np.array_equal(back, img)
+    clean = R.expose(cam, scene, None, s)
+    t["clean"], _ = _median_time(lambda: R.write_png(tmp / "clean.png", clean, s), n)
+    t["copy"], _ = _median_time(lambda: img.copy(), n)
+    s0 = R.RenderSettings(png_compression=0)
+    t["png0"], _ = _median_time(lambda: R.write_png(tmp / "stored.png", img, s0), n)
+    t["read0"], _ = _median_time(lambda: cv2.imread(str(tmp / "stored.png"),
+                                                    cv2.IMREAD_UNCHANGED), n)
+    t["size0"] = (tmp / "stored.png").stat().st_size
+    return t, scene
+
+
+def print_stages(cam, n: int, t: dict, scene) -> None:
+    """The table of stage times, ratios to the PNG read time and CPU times."""
+    total = t["scene"] + t["expose"] + t["png"]
+    print(f"frame {cam.width} x {cam.height}, {n} repetitions, medians, one core "
+          f"(load average {os.getloadavg()[0]:.2f})")
+    rows = [
+        ("scene (marker regions, area sampling + blur)", t["scene"]),
+        ("noise (unit Gaussian, full frame)", t["noise"]),
+        ("compose (exposure + quantisation)", t["compose"]),
+        ("PNG encode + write (level 1, Huffman)", t["png"]),
+        ("= render + write per frame", total),
+        ("render without writing", t["scene"] + t["expose"]),
+        ("-- floors --", None),
+        ("PNG read (cv2.imread)", t["read"]),
+        ("noise-free frame PNG write", t["clean"]),
+        ("frame copy (memory)", t["copy"]),
+        ("PNG stored (level 0) write", t["png0"]),
+        ("PNG stored (level 0) read", t["read0"]),
+    ]
+    cpu_total = CPU["scene"] + CPU["noise"] + CPU["compose"] + CPU["png"]
+    cpu_of = {rows[0][0]: CPU["scene"], rows[1][0]: CPU["noise"], rows[2][0]: CPU["compose"],
+              rows[3][0]: CPU["png"], rows[4][0]: cpu_total, rows[7][0]: CPU["read"]}
+    t_read = t["read"]
+    print(f"  {'':<48s} {'wall':>8s}      {'ratio':>5s}             {'CPU':>7s}")
+    for name, tt in rows:
+        if tt is None:
+            print(f"  {name}")
+        else:
+            c = f"{cpu_of[name] * 1000:7.1f} ms" if name in cpu_of else ""
+            print(f"  {name:<48s} {tt * 1000:8.1f} ms   {tt / t_read:5.2f} x PNG read   {c}")
+    print(f"  PNG size {t['size'] / 1e6:.1f} MB (stored: {t['size0'] / 1e6:.1f} MB)")
+    print(f"  regions rendered: {[p[2].shape for p in scene.patches]}")
+    per_frame_ds = t["expose"] + t["png"] + t["scene"] / 50  # a still arm: one scene per configuration
+    cpu_ds = cpu_total - CPU["scene"] * (1 - 1 / 50)
+    print(f"  in a dataset (scene once per configuration of 50 frames): {per_frame_ds * 1000:.0f} ms "
+          f"wall, {cpu_ds * 1000:.0f} ms CPU per frame = {per_frame_ds / t_read:.2f} x PNG read; "
+          f"3000 frames (60 x 50) on 2 free cores ~ {3000 * cpu_ds / 2 / 60:.1f} min")
+
+
+def time_dataset(world, cam, n: int, tmp: Path) -> None:
+    """write_dataset end to end, 4 configurations x n frames, with 1 and 2 workers."""
+    from calib.posetable import PoseTable
+    from synthetic_images.dataset import write_dataset
+    from synthetic_images.visibility import visible_pool
+
+    q4 = visible_pool(world, 4, rng=5)
+    t4 = PoseTable(tuple(f"c{i}" for i in range(4)), np.arange(1, 5), q4)
+    for w in (1, 2):
+        out = tmp / f"ds{w}"
+        t0 = time.perf_counter()
+        summ = write_dataset(world, t4, out, frames=n, camera=cam, workers=w,
+                             progress=False, tracker=False)
+        el = time.perf_counter() - t0
+        print(f"  write_dataset 4 configs x {n} frames, {w} worker(s): {el:.1f} s, "
+              f"{summ.n_images / el:.2f} frames/s, {el / summ.n_images * w:.3f} core-s/frame")
+        shutil.rmtree(out)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--frames", type=int, default=10)
@@ -57,7 +147,6 @@ def main(argv=None):
     cv2.setNumThreads(1)
     world = default_world(0)
     cam = world.camera if args.scale == 1 else R.scaled_camera(world.camera, args.scale)
-    s = R.RenderSettings()
     # a visible configuration of the default world
     from calib.posetable import PoseTable
     from synthetic_images.visibility import visible_pool
@@ -65,80 +154,12 @@ def main(argv=None):
     q = visible_pool(world, 1, rng=3)
     table = PoseTable(("b",), [1], q)
     poses = {k: v[0] for k, v in world.marker_poses(table).items()}
-    rng = np.random.default_rng(0)
-    n = args.frames
     tmp = Path(tempfile.mkdtemp(prefix="bench_render."))
     try:
-        R.render_frame(cam, world.markers, poses, rng, s)  # warm caches (background)
-        t_scene, scene = _median_time(lambda: R.render_scene(cam, world.markers, poses, s), n)
-        CPU["scene"] = _median_time.last_cpu
-        z = np.empty((cam.height, cam.width), np.float32)
-        t_noise, _ = _median_time(lambda: cv2.randn(z, 0.0, 1.0), n)
-        CPU["noise"] = _median_time.last_cpu
-        t_expose, img = _median_time(lambda: R.expose(cam, scene, rng, s), n)
-        CPU["compose"] = max(_median_time.last_cpu - CPU["noise"], 0.0)
-        t_compose = max(t_expose - t_noise, 0.0)
-        path = tmp / "frame.png"
-        t_png, _ = _median_time(lambda: R.write_png(path, img, s), n)
-        CPU["png"] = _median_time.last_cpu
-        size = path.stat().st_size
-        t_read, back = _median_time(lambda: cv2.imread(str(path), cv2.IMREAD_UNCHANGED), n)
-        CPU["read"] = _median_time.last_cpu
-        assert np.array_equal(back, img)
-        clean = R.expose(cam, scene, None, s)
-        t_clean, _ = _median_time(lambda: R.write_png(tmp / "clean.png", clean, s), n)
-        t_copy, _ = _median_time(lambda: img.copy(), n)
-        s0 = R.RenderSettings(png_compression=0)
-        t_png0, _ = _median_time(lambda: R.write_png(tmp / "stored.png", img, s0), n)
-        t_read0, _ = _median_time(lambda: cv2.imread(str(tmp / "stored.png"), cv2.IMREAD_UNCHANGED), n)
-        total = t_scene + t_expose + t_png
-        print(f"frame {cam.width} x {cam.height}, {n} repetitions, medians, one core "
-              f"(load average {os.getloadavg()[0]:.2f})")
-        rows = [
-            ("scene (marker regions, area sampling + blur)", t_scene),
-            ("noise (unit Gaussian, full frame)", t_noise),
-            ("compose (exposure + quantisation)", t_compose),
-            ("PNG encode + write (level 1, Huffman)", t_png),
-            ("= render + write per frame", total),
-            ("render without writing", t_scene + t_expose),
-            ("-- floors --", None),
-            ("PNG read (cv2.imread)", t_read),
-            ("noise-free frame PNG write", t_clean),
-            ("frame copy (memory)", t_copy),
-            ("PNG stored (level 0) write", t_png0),
-            ("PNG stored (level 0) read", t_read0),
-        ]
-        cpu_total = CPU["scene"] + CPU["noise"] + CPU["compose"] + CPU["png"]
-        cpu_of = {rows[0][0]: CPU["scene"], rows[1][0]: CPU["noise"], rows[2][0]: CPU["compose"],
-                  rows[3][0]: CPU["png"], rows[4][0]: cpu_total, rows[7][0]: CPU["read"]}
-        print(f"  {'':<48s} {'wall':>8s}      {'ratio':>5s}             {'CPU':>7s}")
-        for name, t in rows:
-            if t is None:
-                print(f"  {name}")
-            else:
-                c = f"{cpu_of[name] * 1000:7.1f} ms" if name in cpu_of else ""
-                print(f"  {name:<48s} {t * 1000:8.1f} ms   {t / t_read:5.2f} x PNG read   {c}")
-        print(f"  PNG size {size / 1e6:.1f} MB (stored: {(tmp / 'stored.png').stat().st_size / 1e6:.1f} MB)")
-        print(f"  regions rendered: {[p[2].shape for p in scene.patches]}")
-        per_frame_ds = t_expose + t_png + t_scene / 50  # a still arm: one scene per configuration
-        cpu_ds = cpu_total - CPU["scene"] * (1 - 1 / 50)
-        print(f"  in a dataset (scene once per configuration of 50 frames): {per_frame_ds * 1000:.0f} ms "
-              f"wall, {cpu_ds * 1000:.0f} ms CPU per frame = {per_frame_ds / t_read:.2f} x PNG read; "
-              f"3000 frames (60 x 50) on 2 free cores ~ {3000 * cpu_ds / 2 / 60:.1f} min")
+        t, scene = time_stages(cam, world.markers, poses, R.RenderSettings(), args.frames, tmp)
+        print_stages(cam, args.frames, t, scene)
         if args.dataset:
-            from synthetic_images.dataset import write_dataset
-
-            q4 = visible_pool(world, 4, rng=5)
-            t4 = PoseTable(tuple(f"c{i}" for i in range(4)), np.arange(1, 5), q4)
-            for w in (1, 2):
-                out = tmp / f"ds{w}"
-                t0 = time.perf_counter()
-                summ = write_dataset(world, t4, out, frames=n, camera=cam, workers=w,
-                                     progress=False, tracker=False)
-                el = time.perf_counter() - t0
-                print(f"  write_dataset 4 configs x {n} frames, {w} worker(s): {el:.1f} s, "
-                      f"{summ.n_images / el:.2f} frames/s, {el / summ.n_images * w:.3f} core-s/frame")
-                shutil.rmtree(out)
+            time_dataset(world, cam, args.frames, tmp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
