@@ -183,7 +183,7 @@ def full_run(b: Bench):
     read_poses_cam(b.ds / "poses_cam.csv", b.world.markers)
     t_read = time.perf_counter() - t0
     t0 = time.perf_counter()
-    res = compute_handeye(b.ds)
+    res = compute_handeye(b.ds, markers=b.world.markers)
     t_he = time.perf_counter() - t0
     print(f"\n## one run of compute_handeye ({t_he:.2f} s = {t_he / t_read:.0f} x the time to "
           "read its inputs)")
@@ -346,7 +346,7 @@ def variants(b: Bench) -> None:
         write_handeye_dataset(b.world, d, b.configs, np.random.default_rng(100), st, b.plan)
         try:
             r = compute_handeye(d, options=HandEyeOptions(axis_points=ap, classic=False,
-                                                          force=True))
+                                                          force=True), markers=b.world.markers)
         except Exception as e:  # report and go on
             print(f"{label:44s} failed: {e}")
             continue
