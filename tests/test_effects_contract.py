@@ -130,6 +130,7 @@ def _bound(cls, i):
 
 
 def _fd_jacobian(model, p, data, h):
+    """(n, 6, P) central differences of the pose error, step ``h`` (P,) per parameter."""
     T = model.predict(p, data)
     J = np.zeros((data.n, 6, p.size))
     for i in range(p.size):
@@ -140,8 +141,53 @@ def _fd_jacobian(model, p, data, h):
     return J
 
 
+#: what one parameter at the edge of its physical range does to the measured pose: a
+#: joint deflection or angle error of 0.02 rad, or 1 mm for parameters that only translate
+#: it (mm-level lengths; a 0.1-0.2 % camera scale; ...)
+PHYSICAL_ROT_RAD, PHYSICAL_POS_MM = 0.02, 1.0
+#: finite-difference step as a fraction of each parameter's physical scale
+FD_STEP = 1e-3
+#: Central differences with step h err by h^2/6 |f'''| + ~eps |x| / h. With h = 1e-3 of
+#: the physical scale (2e-5 rad for an angle, 1e-3 mm for a length) and a pose that bends
+#: over ~1 rad, truncation is ~(2e-5)^2 / 6 ~ 1e-10 relative; rounding of poses up to
+#: ~1.5e3 mm is 2.2e-16 * 1.5e3 / 2e-5 ~ 2e-8 mm/rad absolute, ~2e-9 relative to the
+#: smallest column maxima (~10 mm/rad, joints next to the flange). Measured: <= 4e-9 over
+#: every case and draw. The bound is 25x above that; a Jacobian evaluated at the wrong
+#: parameters (e.g. at nominal) is off by the order of the parameters (1e-2) and fails it.
+FD_REL_TOL = 1e-7
+
+
 def _step_sizes(model):
+    """Small steps for the physical-scale search at nominal (1e-4 mm, 1e-7 otherwise)."""
     return np.array([1e-4 if u.startswith("mm") else 1e-7 for u in model.param_units]) + 0.0
+
+
+def _physical_scales(model, data):
+    """(P,) the value of each parameter at which its own effect on the measured pose is
+    PHYSICAL_ROT_RAD (parameters that rotate it) or PHYSICAL_POS_MM (parameters that only
+    move it), at the worst of ``data``'s configurations; from finite differences at
+    nominal."""
+    J0 = _fd_jacobian(model, model.zeros(), data, _step_sizes(model))
+    rot = np.abs(J0[:, 3:]).max(axis=(0, 1))
+    pos = np.abs(J0[:, :3]).max(axis=(0, 1))
+    assert np.all(np.maximum(rot, pos) > 0), "a parameter without effect on the pose"
+    rotates = rot > 1e-6 * pos  # rad per mm: a rotation's lever arm is far below 1e6 mm
+    return np.where(rotates, PHYSICAL_ROT_RAD / np.maximum(rot, 1e-300),
+                    PHYSICAL_POS_MM / np.maximum(pos, 1e-300))
+
+
+def _jacobian_error_at_physical_parameters(model, data, seed):
+    """(worst relative error, parameter name) of the analytic twist Jacobian against
+    central differences, at parameters drawn uniformly within +/- their physical scale
+    (every term of the model at once, so each effect sees the others far from nominal),
+    over all configurations of ``data``; errors relative to each column's largest entry."""
+    scales = _physical_scales(model, data)
+    p = scales * np.random.default_rng(seed).uniform(-1.0, 1.0, model.n_params)
+    J = model.twist_jacobian(p, data)
+    Jfd = _fd_jacobian(model, p, data, FD_STEP * scales)
+    err = np.abs(J - Jfd).max(axis=(0, 1)) / np.abs(Jfd).max(axis=(0, 1))
+    worst = int(np.argmax(err))
+    return float(err[worst]), model.param_names[worst]
 
 
 def test_library_names_are_registered():
@@ -213,15 +259,9 @@ def test_jacobian_matches_finite_differences(cls, i):
         m = Model(ROBOT, [Chebyshev(order=1), Marker()], geometry=b)
     else:
         m = Model(ROBOT, terms).bind(DATA)
-    rng = np.random.default_rng(6)
-    h = _step_sizes(m)
-    p = rng.normal(size=m.n_params) * h * 30  # a point away from zero
-    J = m.twist_jacobian(p, DATA)
-    Jfd = _fd_jacobian(m, p, DATA, h)
-    scale = np.maximum(np.abs(Jfd).max(axis=(0, 1)), 1e-12)
-    err = np.abs(J - Jfd).max(axis=(0, 1)) / scale
-    worst = int(np.argmax(err))
-    assert err[worst] < 1e-5, f"{m.param_names[worst]}: relative error {err[worst]:.2e}"
+    for seed in (6, 7):  # two parameter draws, each at DATA's 48 configurations
+        err, name = _jacobian_error_at_physical_parameters(m, DATA, seed)
+        assert err < FD_REL_TOL, f"{name}: relative error {err:.2e} (draw {seed})"
 
 
 def _snapshot(obj):
@@ -343,11 +383,8 @@ def test_readme_example_effect_works():
         e = parse_spec("stop-spring:joint=3:start_deg=10.0")
         assert isinstance(e, cls) and parse_spec(e.spec()) == e
         m = Model(ROBOT, [Chebyshev(order=1), e])
-        rng = np.random.default_rng(8)
-        h = _step_sizes(m)
-        p = rng.normal(size=m.n_params) * h * 30
-        J, Jfd = m.twist_jacobian(p, DATA), _fd_jacobian(m, p, DATA, h)
-        assert np.abs(J - Jfd).max() < 1e-5 * np.abs(Jfd).max()
+        err, name = _jacobian_error_at_physical_parameters(m, DATA, 8)
+        assert err < FD_REL_TOL, f"{name}: relative error {err:.2e}"
         cal = calibrate(ROBOT, POSES, effects="stop-spring:joint=3", order=1)
         assert "stop-spring.j3.rad_per_rad" in cal.param_names
         assert len(cls.candidates(ROBOT, DATA)) == 3 * ROBOT.k

@@ -227,16 +227,30 @@ def test_lm_matches_scipy_least_squares():
 
 
 def test_iterative_reports_divergence_honestly():
-    """M2 from a hopeless start (huge offsets) either converges or says it diverged."""
+    """M2 says what happened and returns what it says: converged (then at the truth), or
+    stopped at max_iter (then the last iterate, with the residual its history records)."""
     robot = paper8_robot()
     truth = random_truth(robot, rng=7, order=1, z0_rad=0.6, d_length_mm=40.0)
     rng = np.random.default_rng(7)
     data = truth.pose_table(_table(robot.random_configurations(40, rng)))
     model = build_model(robot, order=1).bind(data)
-    res = get_method("iterative")(Problem(model, data), model.zeros(), max_iter=30)
-    assert np.all(np.isfinite(res.params))
-    if not res.converged:
-        assert "diverged" in res.message or "max_iter" in res.message
+    tv = np.array([truth.named_parameters()[n] for n in model.param_names])
+    pb = Problem(model, data)
+    # from this start (zero offsets up to 0.6 rad, lengths 40 mm off) M2 converges in 7
+    # iterations to a worst relative parameter error of 1.9e-12; the bound is 50x that
+    # (stopping one iteration early, eps_U = 0.1 instead of 1e-5, leaves 1.7e-8)
+    res = get_method("iterative")(pb, model.zeros(), max_iter=30)
+    assert res.converged and "eps_U" in res.message, res.message
+    assert np.max(np.abs(res.params - tv) / np.abs(tv)) < 1e-10
+    assert res.history[-1].pos_rms_mm < 1e-10  # 8.4e-14 mm measured
+    # stopped after 3 of those iterations it is not converged, says so, and returns the
+    # third iterate (34 mm RMS, against 168 mm at the start and 1e-13 mm at the end)
+    short = get_method("iterative")(pb, model.zeros(), max_iter=3)
+    assert not short.converged and "max_iter=3" in short.message and short.n_iter == 3
+    assert len(short.history) == 4
+    assert pb.summary(short.params)["pos_rms_mm"] == pytest.approx(
+        short.history[-1].pos_rms_mm, rel=1e-9)
+    assert short.history[-1].pos_rms_mm > 1.0
 
 
 def test_default_robust_where_plain_iteration_diverges():
@@ -249,9 +263,15 @@ def test_default_robust_where_plain_iteration_diverges():
     data = truth.pose_table(_table(robot.random_configurations(80, rng)))
     model = build_model(robot).bind(data)
     tv = np.array([truth.named_parameters()[n] for n in model.param_names])
-    m2 = get_method("iterative")(Problem(model, data), model.zeros(), max_iter=50)
+    pb = Problem(model, data)
+    m2 = get_method("iterative")(pb, model.zeros(), max_iter=50)
     assert not m2.converged and "diverged" in m2.message
+    # it returns the last estimate before the explosion: finite, with the residual its
+    # history records, and that residual within the explosion bound (cost 1e12 x start)
     assert np.all(np.isfinite(m2.params))
+    last = m2.history[-1]
+    assert pb.summary(m2.params)["pos_rms_mm"] == pytest.approx(last.pos_rms_mm, rel=1e-9)
+    assert np.isfinite(last.cost) and last.cost < 1e12 * m2.history[0].cost
     res = get_method("default")(Problem(model, data), model.zeros())
     assert res.converged
     assert np.max(np.abs(res.params - tv) / np.abs(tv)) < 1e-6
