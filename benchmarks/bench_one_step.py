@@ -16,7 +16,9 @@ same draws in the same order, so the weighted row reproduces paper-sim's table).
 
 "Unweighted" is ``Problem(model, data, sigma_pos_mm=1, sigma_rot_rad=1)``. The one step
 is the first full Gauss-Newton step ``J^+ E`` from the nominal parameters (M2's first
-iteration; the default and M1 take the same first step).
+iteration; the default and M1 take the same first step, LM a damped one). A last row per
+seed takes that step with the paper's twist Jacobian (eq. 15) instead of the exact
+derivative of the pose error that every method uses: the paper's step, literally.
 """
 
 from __future__ import annotations
@@ -73,12 +75,12 @@ def paper_sim_setup(seed: int, n_configs=60, n_test=1000, n_candidates=3000,
 
 def one_step_figures(seed: int, design_sigma=(None, None)) -> list[dict]:
     """Median test residual (mm) after one step and after convergence, and the worst
-    parameter error after one step (%), for every weighting and the methods M2/default."""
+    parameter error after one step (%), for every weighting and method of paper-sim."""
     model, data, test, T_test, tv = paper_sim_setup(seed, design_sigma=design_sigma)
     uncal = np.median(position_errors_mm(model.predict(model.zeros(), test), T_test))
     rows = []
     for label, sp, sr in WEIGHTINGS:
-        for method in ("iterative", "default"):
+        for method in ("adaptive", "iterative", "lm", "default"):
             res = get_method(method)(Problem(model, data, sp, sr), model.zeros())
             med = [float(np.median(position_errors_mm(model.predict(x, test), T_test)))
                    for x in (res.first_step, res.params)]
@@ -87,6 +89,16 @@ def one_step_figures(seed: int, design_sigma=(None, None)) -> list[dict]:
                          "converged_mm": med[1], "converged": res.converged,
                          "one_step_worst_pct": float(100 * np.max(
                              np.abs(res.first_step - tv) / np.abs(tv)))})
+    # the paper's literal linear step: unweighted, with the twist Jacobian of eq. 15 (ours
+    # differentiates the SE(3) log exactly; the two agree only at zero residual)
+    r, J = Problem(model, data, 1.0, 1.0).residual_and_jacobian(model.zeros(), exact=False)
+    x1 = np.linalg.lstsq(J, r, rcond=None)[0]
+    rows.append({"seed": seed, "weighting": "unweighted, eq. 15 twist Jacobian",
+                 "method": "J^+ E", "uncalibrated_mm": float(uncal),
+                 "one_step_mm": float(np.median(position_errors_mm(model.predict(x1, test),
+                                                                   T_test))),
+                 "converged_mm": float("nan"), "converged": True,
+                 "one_step_worst_pct": float(100 * np.max(np.abs(x1 - tv) / np.abs(tv)))})
     return rows
 
 
@@ -107,7 +119,9 @@ def main(argv=None) -> int:
         for r in one_step_figures(seed, design_sigma):
             print(f"{r['seed']:>4}  {r['weighting']:<42} {r['method']:<10} "
                   f"{r['uncalibrated_mm']:>9.3f} {r['one_step_mm']:>12.4g} "
-                  f"{r['one_step_worst_pct']:>8.4g} {r['converged_mm']:>13.2g}"
+                  f"{r['one_step_worst_pct']:>8.4g} "
+                  + (f"{r['converged_mm']:>13.2g}" if np.isfinite(r["converged_mm"])
+                     else f"{'--':>13}")
                   + ("" if r["converged"] else "  (not converged)"))
     return 0
 

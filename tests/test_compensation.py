@@ -61,11 +61,13 @@ def test_compensation_reaches_targets_on_the_true_robot(paper_world):
     assert both.mean() > 0.95
     e_cls, r_cls = _true_errors(truth, targets, cls.q_cmd_rad)
     e_full, r_full = _true_errors(truth, targets, full.q_cmd_rad)
-    # classified (paper Step 6): > 20x better than sending the nominal commands
-    assert np.median(e_cls[both]) < np.median(unc[both]) / 20
-    # full IK on the complete model: at identification accuracy (noise-free: ~1e-8 mm)
-    assert np.max(e_full[both]) < 1e-5 and np.max(r_full[both]) < 1e-8
-    assert np.median(e_full[both]) < 1e-3 * np.median(e_cls[both])
+    # classified (paper Step 6): 238-249x better than sending the nominal commands
+    # (median 0.11-0.12 mm against 28 mm, calibration seeds 0-2); bound 2x below that
+    assert np.median(e_cls[both]) < np.median(unc[both]) / 120
+    # full IK on the complete model lands at the IK tolerance (1e-8 mm, 1e-10 rad; measured
+    # max 9.6e-9 mm, 9.9e-11 rad); bounds 2x the tolerance
+    assert np.max(e_full[both]) < 2e-8 and np.max(r_full[both]) < 2e-10
+    assert np.median(e_full[both]) < 1e-6 * np.median(e_cls[both])  # measured 1.3e-8
     # what the model predicts for its commands is what the true robot does
     np.testing.assert_allclose(cls.model_pos_err_mm[both], e_cls[both], atol=1e-5)
     assert np.all(np.isin(cls.status, ["ok", "command outside joint limits",

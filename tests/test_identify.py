@@ -48,35 +48,40 @@ def test_noise_free_paper12_every_method(paper12, method):
     seen = []
     res = get_method(method)(pb, model.zeros(), callback=lambda rec, x: seen.append(x.copy()))
     assert res.converged, res.message
+    # converged to rounding: worst relative parameter error 9e-13 to 2.5e-12 over the five
+    # methods, held-out median 4e-13 to 1e-12 mm; bounds 40x and 10x above the worst, for
+    # rounding (M1 stopped one iteration early leaves 6e-6 and 1.8e-5 mm)
     rel = np.abs(res.params - tv) / np.abs(tv)
-    assert rel.max() < 1e-6, (method, rel.max())
+    assert rel.max() < 1e-10, (method, rel.max())
     e = position_errors_mm(model.predict(res.params, test), T_test)
-    assert np.median(e) < 1e-6
-    # one linear step is far from the truth (the paper's point about linearisation errors)
+    assert np.median(e) < 1e-11
+    # one linear step is far from the truth (the paper's point about linearisation
+    # errors): worst relative error 2.4 (LM's damped step) to 5.2; bound 2.4x below
     assert res.first_step is not None
     rel1 = np.abs(res.first_step - tv) / np.abs(tv)
-    assert rel1.max() > 0.1
+    assert rel1.max() > 1.0
     # history: start record + one per iteration, step norms recorded, time increasing
     h = res.history
     assert len(h) >= 2 and h[0].step_norm == 0.0
     assert all(b.elapsed_s >= a.elapsed_s for a, b in zip(h, h[1:]))
-    assert h[-1].pos_rms_mm < 1e-6 < h[0].pos_rms_mm
+    assert h[-1].pos_rms_mm < 1e-11 < 1.0 < h[0].pos_rms_mm  # 1e-13 and 20.5 mm measured
     assert len(seen) == len(h) - 1
 
 
 def test_paper12_example_data(examples):
-    """The independent example data: every parameter within 1e-6 relative error and a
-    held-out median position residual below 1e-6 mm."""
+    """The independent example data: every parameter and the held-out median position
+    residual at the precision of the CSV files (measured: 5.9e-9 relative, 1.6e-9 mm;
+    bounds 3.4x and 3x above)."""
     d = examples / "paper12-noise-free"
     robot = load_robot(d / "robot.toml")
     cal = calibrate(robot, read_pose_table(d / "poses.csv", k=robot.k))
     truth = paper12_truth(robot).named_parameters()
     for name, v in cal.named().items():
-        assert abs(v - truth[name]) <= 1e-6 * abs(truth[name]), name
+        assert abs(v - truth[name]) <= 2e-8 * abs(truth[name]), name
     cfg = read_pose_table(d / "test_configs.csv", k=robot.k, require_poses=False)
     tt = read_pose_table(d / "test_truth.csv", k=robot.k)
     e = position_errors_mm(cal.predict(cfg), tt.T_0_K)
-    assert np.median(e) < 1e-6
+    assert np.median(e) < 5e-9
     assert cal.first_step is not None
 
 

@@ -22,20 +22,25 @@ def test_noise_free_acceptance(quick):
     assert res["design"]["design"] == "detmax"
     assert res["n_params"] == 336
     unc = res["test_uncalibrated_mm"]["median"]
-    assert unc > 5.0  # Table 3's errors move the flange by centimetres
+    assert 15.0 < unc < 30.0  # Table 3's errors move the flange by 20.4-20.8 mm (median)
     for m in ("adaptive", "iterative", "lm", "default"):
         r = res["methods"][m]
         assert r["converged"], (m, r["message"])
-        # every parameter within 1e-6 relative error (eq. 30 in percent)
-        assert r["accuracy_converged_max_pct"] < 1e-4, m
-        assert r["test_converged_mm"]["median"] < 1e-6, m
-        # one linear step leaves large errors (paper: 1e3-9e3 % for some parameters)
-        assert r["accuracy_first_step_max_pct"] > 10.0, m
-        assert 1e-3 < r["test_first_step_mm"]["median"] < unc, m
+        # converged to rounding: worst parameter error (eq. 30) 4e-11 to 3.7e-10 % and test
+        # median 2e-13 to 1.3e-12 mm over seeds 1-3 (README: 5e-11 to 3e-10 %); bounds 5x
+        # and 8x above the worst, for rounding. One iteration short leaves >= 4e-6 mm.
+        assert r["accuracy_converged_max_pct"] < 2e-9, m
+        assert r["test_converged_mm"]["median"] < 1e-11, m
+        # one linear step leaves large errors (paper: 1e3-9e3 % for some parameters; ours
+        # 131-343 % over seeds 1-3, 261-285 % in README): bound 1.3x below the smallest
+        assert r["accuracy_first_step_max_pct"] > 100.0, m
+        # one-step median 1.17-2.00 mm over seeds 1-3 (README: 1.275-1.644 mm); bounds 2x
+        # outside that range
+        assert 0.6 < r["test_first_step_mm"]["median"] < 4.0, m
         h = r["history"]
         assert len(h["step_norm"]) == len(h["test_median_mm"]) >= 2
         assert h["test_median_mm"][0] == pytest.approx(unc)
-        assert h["test_median_mm"][-1] < 1e-6
+        assert h["test_median_mm"][-1] < 1e-11
     # M1's weights are the paper's simulation settings
     assert res["methods"]["adaptive"]["history"]["weights"][1] == [1.0, 0.5, 0.5]
 
