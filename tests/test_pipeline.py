@@ -48,22 +48,35 @@ def _json(p):
 
 
 def test_run_calibrates_and_validates_on_the_true_arm(first_run):
+    """The figures this scenario reaches (quarter-scale images, 2 frames, 34 configurations
+    x 3 payloads, 6 validation targets per payload), measured over dataset seeds 2-8 (the
+    test uses seed 2); README's 0.0152 mm is the full-resolution, 5-frame, 60-configuration
+    run. Bounds are 1.5-2x outside the measured range."""
     out, res = first_run
     assert res.report.is_file()
     v = _json(out / "validate" / "validation.json")
     comp = v["compensated_true_arm"]["default"]
     before, after = comp["nominal"]["pos_mm"]["median"], comp["converged"]["pos_mm"]["median"]
-    # the uncalibrated arm misses its targets by millimetres; the calibrated one by ~0.1 mm
+    one_step = comp["one step"]["pos_mm"]["median"]
+    full_ik = comp["converged (full-model IK)"]["pos_mm"]["median"]
+    # uncalibrated: 3.3-7.1 mm (seed 2: 6.6 mm)
     assert before > 2.0
-    assert after < before / 20
+    # classified compensation on the true arm: 0.047-0.077 mm (seed 2: 0.050 mm), 48-131x
+    # below uncalibrated; full-model IK 0.039-0.071 mm
+    assert after < 0.12 and full_ik < 0.12
+    assert after < before / 25
+    # iterating beats one linear step (one step 0.089-0.146 mm: 1.15-2.9x the converged)
+    assert after < one_step
     assert comp["converged"]["ik_failed"] == 0
-    # the paper's M1 is reported too, and converges to the same model here
+    # the paper's M1 is reported too and converges to the same model: its true-arm median
+    # equals the default's to 2.3e-8 relative (seeds 2-8)
     m1 = v["compensated_true_arm"]["adaptive"]["converged"]["pos_mm"]["median"]
-    assert m1 == pytest.approx(after, rel=0.2)
-    # held-out payload: interpolation (eq. 26) and the joint payload fit both predict it
-    hl = v["heldout_loads"]["0.5"]["compensated_true_arm"]
-    for route in hl.values():
-        assert route["median"] < before / 10
+    assert m1 == pytest.approx(after, rel=1e-6)
+    # held-out payload: interpolation (eq. 26) and the joint payload fit both predict it,
+    # 0.027-0.071 mm on the true arm, the two routes within 2.8 % of each other
+    hl = [r["median"] for r in v["heldout_loads"]["0.5"]["compensated_true_arm"].values()]
+    assert len(hl) == 2 and max(hl) < 0.12
+    assert abs(hl[0] - hl[1]) < 0.1 * max(hl)
     ident = _json(out / "identify" / "identify.json")
     assert ident["loads_kg"] == list(LOADS)
     assert any(f["load_kg"] is None for f in ident["fits"])  # the joint fit across loads
