@@ -117,7 +117,7 @@ def test_chebyshev_contribution_hand_computed():
 def test_effects_compose_flat_and_reject_duplicates():
     with pytest.raises(ValueError, match="appear twice"):
         Geometry() + Chebyshev(order=1) + Chebyshev(order=2, joints=2)
-    from calib.effects.library import backlash
+    from calib.effects import backlash
 
     s = Geometry() + (Chebyshev(order=1) + backlash.Backlash(joints=2))
     assert [e.name for e in s] == ["mdh", "chebyshev", "backlash"]  # flat, in order

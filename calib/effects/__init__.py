@@ -6,6 +6,10 @@ physical idea): harmonic, backlash, friction, coupling, compliance, payload, dri
 camera-scale, handeye, marker, plus the empirical ``lookup`` table. Write your own by
 subclassing :class:`Effect` and decorating it with :func:`register_effect` (or publish it
 under the entry-point group ``elastocal.effects``); docs/model_lab.md has an example.
+
+Importing this package registers the built-in effects: each import below loads one effect
+module, whose class is decorated with :func:`register_effect` (the registry itself imports
+no effect). A new built-in effect is one module and one import line here.
 """
 
 from .backlash import Backlash

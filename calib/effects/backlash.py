@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._support import JointAngleTerm, approach_direction, joint_list, joints_value
 from .base import Effect, Param
 from .registry import register_effect
+from .support import JointAngleTerm, approach_direction, joint_list, joints_value
 
 
 @register_effect

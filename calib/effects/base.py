@@ -28,6 +28,10 @@ from typing import ClassVar
 
 import numpy as np
 
+from ..errors import InputError
+from .spec_text import format_spec
+from .support import as_tuple, joint_list, joints_value
+
 __all__ = ["Effect", "EffectSum", "Param"]
 
 
@@ -84,8 +88,6 @@ class Effect:
 
     def spec(self) -> str:
         """The string ``--effects`` accepts for this effect (``name:key=value:...``)."""
-        from .registry import format_spec
-
         return format_spec(self)
 
     def __repr__(self) -> str:
@@ -118,8 +120,6 @@ class Effect:
 
     def check_data(self, data) -> None:
         """Raise :class:`calib.errors.InputError` if ``data`` lacks what the effect needs."""
-        from ..errors import InputError
-
         for need in self.needs:
             if need == "time_s" and data.time_s is None:
                 raise InputError(
@@ -178,8 +178,6 @@ class Effect:
         """1-based joints this instance acts on (``[]`` for measurement-side effects)."""
         if "joints" not in self.get_params():
             return []
-        from ._support import joint_list
-
         return joint_list(self.joints, robot.k)
 
     def merge(self, other: Effect) -> Effect:
@@ -194,8 +192,6 @@ class Effect:
             raise ValueError(f"cannot merge '{self.spec()}' with '{other.spec()}'")
         if a["joints"] is None or b["joints"] is None:
             return type(self)(**{**a, "joints": None})
-        from ._support import as_tuple, joints_value
-
         return type(self)(**{**a, "joints": joints_value(as_tuple(a["joints"]) + as_tuple(b["joints"]))})
 
     def restrict(self, robot, keep: list[str]) -> Effect | None:

@@ -6,9 +6,9 @@ import numpy as np
 
 from .. import se3
 from ..errors import InputError
-from ._support import unit
 from .base import Effect, Param
 from .registry import register_effect
+from .support import unit
 
 MODES = ("depth", "range")
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._support import joint_list
 from .base import Effect, Param
 from .registry import register_effect
+from .support import joint_list
 
 
 def chebyshev_basis(x: np.ndarray, order: int) -> np.ndarray:

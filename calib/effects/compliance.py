@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..kinematics import frames_of
-from ._support import as_tuple, joint_list, joints_value, theta_columns, theta_offsets, unit
 from .base import Effect, Param
 from .registry import register_effect
+from .support import as_tuple, joint_list, joints_value, theta_columns, theta_offsets, unit
 
 G_MPS2 = 9.80665
 

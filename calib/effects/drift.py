@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
-from ._support import JointAngleTerm, as_tuple, joint_list, joints_value
 from .base import Effect, Param
 from .chebyshev import chebyshev_basis
 from .registry import register_effect
+from .support import JointAngleTerm, as_tuple, joint_list, joints_value
 
 CLOCKS = ("auto", "time_s", "seq")
 

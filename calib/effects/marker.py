@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from .. import se3
-from ._rigid import RigidError, dofs_list
 from .registry import register_effect
+from .rigid import RigidError, dofs_list
 
 
 @register_effect

@@ -1,21 +1,29 @@
-"""Effect registry and the ``--effects`` spec language.
+"""Effect registry and the ``--effects`` parser.
 
-A spec is ``name`` or ``name:key=value:key=value``; list values join items with ``+``
-(``backlash:joints=2+6``, ``harmonic:joints=3:harmonics=1+2``). Several specs are joined
-with commas on the command line. Only options that differ from the defaults are printed
-by :func:`format_spec`, so ``parse_spec(format_spec(e)) == e``.
+A spec is ``name`` or ``name:key=value:key=value`` (values: :mod:`calib.effects.spec_text`);
+several specs are joined with commas on the command line; ``parse_spec(format_spec(e)) == e``.
 
-Third-party effects register with :func:`register_effect` or through the entry-point group
-``elastocal.effects`` (value: ``module:Class``), loaded on first lookup.
+Effects register with :func:`register_effect`: the built-in ones when the package
+``calib.effects`` is imported (its ``__init__`` imports each effect module, whose class is
+decorated), third-party ones with the same decorator or through the entry-point group
+``elastocal.effects`` (value: ``module:Class``), loaded on first lookup. This module
+imports no effect.
 """
 
 from __future__ import annotations
 
 import inspect
+import logging
 from importlib.metadata import entry_points
 
 from ..errors import InputError
 from .base import Effect
+from .spec_text import format_spec, parse_value
+
+__all__ = ["available_effects", "effect_from_dict", "effect_to_dict", "format_spec",
+           "get_effect_class", "parse_effects", "parse_spec", "parse_value", "register_effect"]
+
+log = logging.getLogger(__name__)
 
 _REGISTRY: dict[str, type[Effect]] = {}
 _ENTRY_POINTS_LOADED = False
@@ -43,17 +51,13 @@ def _load_entry_points() -> None:
         try:
             cls = ep.load()
         except Exception as e:  # a broken plugin must not break the tool
-            import logging
-
-            logging.getLogger(__name__).warning("effect plugin %s failed to load: %s", ep, e)
+            log.warning("effect plugin %s failed to load: %s", ep, e)
             continue
         register_effect(cls)
 
 
 def available_effects() -> dict[str, type[Effect]]:
     """Name -> class of every registered effect (built-in and plugins)."""
-    from . import library  # noqa: F401  (registers the built-in effects)
-
     _load_entry_points()
     return dict(sorted(_REGISTRY.items()))
 
@@ -63,37 +67,6 @@ def get_effect_class(name: str) -> type[Effect]:
     if name not in effects:
         raise InputError(f"unknown effect '{name}' (available: {', '.join(effects)})")
     return effects[name]
-
-
-def parse_value(text: str):
-    """A spec option value: int, float, true/false, none, text, or a ``+``-joined tuple."""
-    if "+" in text:
-        return tuple(parse_value(t) for t in text.split("+") if t)
-    low = text.lower()
-    if low in ("true", "yes", "on"):
-        return True
-    if low in ("false", "no", "off"):
-        return False
-    if low in ("none", "null"):
-        return None
-    for conv in (int, float):
-        try:
-            return conv(text)
-        except ValueError:
-            pass
-    return text
-
-
-def _format_value(v) -> str:
-    if isinstance(v, tuple | list):
-        return "+".join(_format_value(x) for x in v) + ("+" if len(v) == 1 else "")
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if v is None:
-        return "none"
-    if isinstance(v, float):
-        return repr(v)
-    return str(v)
 
 
 def parse_spec(spec: str) -> Effect:
@@ -125,24 +98,6 @@ def parse_spec(spec: str) -> Effect:
 def parse_effects(text: str) -> list[Effect]:
     """Effects from a comma-separated list of specs (``"chebyshev:order=1,backlash:joints=6"``)."""
     return [parse_spec(s) for s in text.split(",") if s.strip()]
-
-
-def format_spec(effect: Effect) -> str:
-    """The spec string of ``effect`` (options that differ from the defaults only)."""
-    sig = inspect.signature(type(effect).__init__)
-    parts = [effect.name]
-    for key, value in effect.get_params().items():
-        default = sig.parameters[key].default
-        if default is not inspect.Parameter.empty and _same(value, default):
-            continue
-        parts.append(f"{key}={_format_value(value)}")
-    return ":".join(parts)
-
-
-def _same(a, b) -> bool:
-    if isinstance(a, tuple | list) and isinstance(b, tuple | list):
-        return tuple(a) == tuple(b)
-    return a == b
 
 
 def effect_to_dict(effect: Effect) -> dict:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from .. import se3
-from ._support import as_tuple, right_jacobian_so3
 from .base import Effect, Param
+from .support import as_tuple, right_jacobian_so3
 
 DOFS = ("tx", "ty", "tz", "rx", "ry", "rz")
 
