@@ -19,7 +19,9 @@ from .effects.registry import parse_effects
 from .errors import IdentifiabilityError, InputError
 from .fileio import atomic_write_json, read_json
 from .identify import Identifiability, Iteration, Problem, get_method
+from .identify.identifiability import analyse_linearisation
 from .model import Model
+from .threads import blas_threads_for_size
 
 MODEL_FORMAT = "elastocal-model"
 MODEL_VERSION = 1
@@ -305,10 +307,7 @@ def calibrate(
 def _identifiability(problem, p, noise_known) -> Identifiability:
     """The identifiability report at ``p`` from chunk-assembled normal equations (bounded
     memory on large data sets; same result as :func:`calib.identify.analyse`)."""
-    from .identify._threads import for_size
-    from .identify.identifiability import analyse_linearisation
-
-    with for_size(problem.n_obs, problem.n_params):
+    with blas_threads_for_size(problem.n_obs, problem.n_params):
         lin = problem.linearise(p)
         return analyse_linearisation(lin, problem.model.param_names, noise_known,
                                      problem=problem, p=p)

@@ -26,6 +26,7 @@ from .calibration import Calibration, build_model, calibrate
 from .diagnose import diagnose
 from .errors import ElastocalError
 from .fileio import atomic_directory, atomic_write_bytes, to_json
+from .threads import blas_threads
 
 log = logging.getLogger(__name__)
 
@@ -179,8 +180,6 @@ def run_lab(robot, poses, *, effects=None, order: int = 2, max_steps: int = 6, m
     BLAS runs single-threaded meanwhile (``diagnose_options["threads"]`` overrides it),
     which is as fast on an idle machine and many times faster on a busy one.
     """
-    from .diagnose.threads import blas_threads
-
     with blas_threads((diagnose_options or {}).get("threads", 1)):
         return _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigma_rot_rad,
                         camera_T_c_0, progress, diagnose_options)

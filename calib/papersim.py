@@ -150,8 +150,8 @@ def run_paper_sim(cfg: PaperSimConfig | None = None, progress: bool = False) -> 
     """Run the study; returns a JSON-ready dict (see :func:`write_outputs`).
 
     Runs with single-threaded BLAS (every matrix of the study is small; see
-    :mod:`calib.identify._threads`)."""
-    from .identify._threads import blas_threads
+    :mod:`calib.threads`)."""
+    from .threads import blas_threads
 
     with blas_threads(1):
         return _run(cfg or PaperSimConfig(), progress)

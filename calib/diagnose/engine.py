@@ -40,13 +40,13 @@ from ..effects.base import Effect
 from ..effects.lookup import variable_words
 from ..errors import InputError
 from ..model import Model
+from ..threads import blas_threads
 from .candidates import Candidate, library_candidates, make_candidate, probe_candidates
 from .columns import ColumnFactory
 from .crossval import HeldOut, linear_cv, make_folds, paired_improvement
 from .linalg import Fit, Projector, col_norms, fit
 from .noise import estimate_sigmas, sigma_table
 from .scoring import RANK_TOL, Score, benjamini_hochberg, f_log10_sf, score_block
-from .threads import blas_threads
 
 log = logging.getLogger(__name__)
 
@@ -283,7 +283,7 @@ def diagnose(cal, poses, *, params=None, effects=None, sigma_pos_mm=None, sigma_
     fdr : false-discovery rate over all candidates (Benjamini-Hochberg)
     n_folds : cross-validation folds; top : candidates refitted for held-out figures
     camera_T_c_0 : camera pose ``^cT_0`` (4x4), for camera-scale (else its axis is estimated)
-    threads : BLAS threads while diagnosing (1 is fastest for these sizes, see threads.py;
+    threads : BLAS threads while diagnosing (1 is fastest for these sizes, see calib.threads;
         None leaves the setting alone)
     """
     with blas_threads(threads):

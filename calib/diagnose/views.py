@@ -19,6 +19,7 @@ import numpy as np
 
 from ..fileio import atomic_directory, atomic_write_bytes, to_json
 from ..kinematics import frames_of, mdh_twist_jacobian
+from ..threads import blas_threads
 
 #: colours of the approach direction (moving down, still, moving up)
 DIR_COLOURS = {-1: "tab:blue", 0: "tab:gray", 1: "tab:orange"}
@@ -209,7 +210,6 @@ def fig_partial(d, res):
 def write_report(d, folder, max_partial: int = 6, threads: int | None = 1) -> list[Path]:
     """Write the views, the table and the full diagnosis JSON into ``folder`` (atomically:
     the folder appears complete or not at all). Returns the files written."""
-    from .threads import blas_threads
 
     with blas_threads(threads):
         return _write_report(d, Path(folder), max_partial)

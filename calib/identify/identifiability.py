@@ -7,7 +7,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..threads import blas_threads_for_size
 from .linalg import RANK_RTOL, column_scale, decompose
+from .problem import Linearisation
 
 __all__ = [
     "RANK_RTOL",
@@ -94,12 +96,9 @@ def analyse(J: np.ndarray, r: np.ndarray, names, noise_known: bool = False) -> I
     With ``noise_known`` the sigmas used for whitening are taken as true; otherwise the
     standard deviations are scaled by the residual's ``sqrt(chi^2 / dof)``.
     """
-    from ._threads import for_size
-    from .problem import Linearisation
-
     J = np.asarray(J, dtype=float)
     r = np.asarray(r, dtype=float)
-    with for_size(*J.shape):
+    with blas_threads_for_size(*J.shape):
         return analyse_linearisation(Linearisation(r=r, N=J.T @ J, g=J.T @ r, J=J), names,
                                      noise_known)
 

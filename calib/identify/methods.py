@@ -9,7 +9,7 @@ from __future__ import annotations
 import functools
 
 from ..errors import InputError
-from ._threads import for_size
+from ..threads import blas_threads_for_size
 
 _METHODS: dict = {}
 _SUMMARIES: dict = {}
@@ -19,12 +19,12 @@ def register_method(name: str, summary: str = ""):
     """Register ``solve(problem, x0, **options)`` under ``name``.
 
     The registered callable runs the method with single-threaded BLAS on small problems
-    (see :mod:`calib.identify._threads`); the function itself is returned unchanged.
+    (see :mod:`calib.threads`); the function itself is returned unchanged.
     """
     def deco(fn):
         @functools.wraps(fn)
         def run(problem, x0, **options):
-            with for_size(getattr(problem, "n_obs", 0), getattr(problem, "n_params", 0)):
+            with blas_threads_for_size(getattr(problem, "n_obs", 0), getattr(problem, "n_params", 0)):
                 return fn(problem, x0, **options)
 
         _METHODS[name] = run
