@@ -1,5 +1,9 @@
-"""Identification: methods selectable by name, and the identifiability report."""
+"""Identification: methods selectable by name, and the identifiability report.
 
+The imports of :mod:`.default` and :mod:`.paper_methods` register the built-in methods.
+"""
+
+from . import default, paper_methods  # noqa: F401  (register the built-in methods)
 from .identifiability import Identifiability, analyse
 from .methods import available_methods, get_method, register_method
 from .problem import DEFAULT_SIGMA_POS_MM, DEFAULT_SIGMA_ROT_RAD, Problem

@@ -13,28 +13,12 @@ near the solution: quadratic convergence and the efficiency of Gauss-Newton at t
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
+from .iteration import RunLog, relative_stop
 from .linalg import RANK_RTOL, decompose
 from .methods import register_method
-from .result import Iteration, SolverResult
-
-
-def record(problem, r, step_norm, t0, damping=0.0, accepted=True, weights=()) -> Iteration:
-    """Iteration record from the whitened residual ``r`` after a step."""
-    s = problem.summary_from_residual(r)
-    return Iteration(
-        step_norm=float(step_norm),
-        pos_rms_mm=s["pos_rms_mm"],
-        rot_rms_rad=s["rot_rms_rad"],
-        cost=s["cost"],
-        weights=tuple(float(w) for w in weights),
-        damping=float(damping),
-        elapsed_s=time.perf_counter() - t0,
-        accepted=accepted,
-    )
+from .problem import CHUNK_MB
 
 
 @register_method("default", summary="scaled rank-revealing Gauss-Newton with adaptive damping")
@@ -51,14 +35,11 @@ def solve_default(problem, x0, *, max_iter=100, xtol=1e-12, ftol=1e-15, mtol=1e-
     :mod:`calib.identify.linalg`). ``callback(iteration, params)`` is
     called after each iteration.
     """
-    from .problem import CHUNK_MB
-
     chunk = CHUNK_MB if chunk_mb is None else float(chunk_mb)
-    t0 = time.perf_counter()
+    log = RunLog(problem, callback)
     x = np.array(x0, dtype=float)
     lin = problem.linearise(x, chunk_mb=chunk)
-    cost = lin.cost
-    history = [record(problem, lin.r, 0.0, t0)]
+    log.start(lin.r)
     lam = 0.0
     first = None
     routes = set()
@@ -69,52 +50,42 @@ def solve_default(problem, x0, *, max_iter=100, xtol=1e-12, ftol=1e-15, mtol=1e-
         routes.add(dec.route)
         s_max2 = dec.s_max2
         xs_norm = float(np.linalg.norm(x * dec.D))
-        at_minimum = False
-        while True:
-            dx, dz = dec.step(lam)
-            x_new = x + dx
-            lin_new = problem.linearise(x_new, chunk_mb=chunk)
-            cost_new = lin_new.cost
-            if np.isfinite(cost_new) and cost_new <= cost * (1 + 1e-12) + 1e-300:
-                break
-            lam = max(10.0 * lam, 1e-6 * s_max2)
-            if lam > 1e12 * s_max2:
-                at_minimum = True
-                dx, dz = np.zeros_like(x), np.zeros_like(x)
-                x_new, lin_new, cost_new = x, lin, cost
-                break
-        if first is None and not at_minimum:
-            first = x_new.copy()
-        decrease = cost - cost_new
-        x, lin = x_new, lin_new
-        old_cost, cost = cost, cost_new
-        rec = record(problem, lin.r, float(np.linalg.norm(dx)), t0, damping=lam)
-        history.append(rec)
-        if callback is not None:
-            callback(rec, x)
+        old_cost = lin.cost
+        dx, dz, lin_new, lam = _damped_step(problem, x, lin, dec, lam, chunk)
+        at_minimum = lin_new is None
+        if at_minimum:
+            dx, dz, lin_new = np.zeros_like(x), np.zeros_like(x), lin
+        elif first is None:
+            first = x + dx
+        x, lin = x + dx, lin_new
+        log.step(lin.r, x, float(np.linalg.norm(dx)), damping=lam)
         lam = lam / 10.0 if lam > 1e-9 * s_max2 else 0.0
         if at_minimum:
             converged, message = True, "no step reduces the cost any more (at a minimum)"
             break
-        if float(np.linalg.norm(dz)) <= xtol * (xtol + xs_norm):
-            converged, message = True, "step below tolerance"
+        why = relative_stop(float(np.linalg.norm(dz)), xs_norm, old_cost, lin.cost, problem.n_obs,
+                            xtol=xtol, ftol=ftol)
+        # the predictions moved by less than mtol sigmas (tested after the step size)
+        small_move = 2.0 * max(dec.predicted_decrease(dz), 0.0) <= mtol**2 and lam == 0.0
+        if why != "step below tolerance" and small_move:
+            why = f"last step below {mtol:g} standard deviations"
+        if why:
+            converged, message = True, why
             break
-        if 2.0 * max(dec.predicted_decrease(dz), 0.0) <= mtol**2 and lam == 0.0:
-            converged, message = True, f"last step below {mtol:g} standard deviations"
-            break
-        if cost <= 1e-24 * problem.n_obs:
-            converged, message = True, "residual at rounding level"
-            break
-        if 0 <= decrease <= ftol * old_cost:
-            converged, message = True, "cost no longer decreases"
-            break
-    return SolverResult(
-        params=x,
-        history=tuple(history),
-        converged=converged,
-        message=message,
-        n_iter=n_iter,
-        elapsed_s=time.perf_counter() - t0,
-        first_step=first,
-        extra={"decomposition": "+".join(sorted(routes))},
-    )
+    return log.result(x, converged, message, n_iter, first,
+                      extra={"decomposition": "+".join(sorted(routes))})
+
+
+def _damped_step(problem, x, lin, dec, lam, chunk):
+    """The step from ``x`` with the least damping (from ``lam`` up, x10 each time) that does
+    not raise the cost: ``(dx, dz, linearisation there, lam)``; the linearisation is None
+    when even a damping of 1e12 * s_max^2 finds none (``x`` is at a minimum)."""
+    s_max2 = dec.s_max2
+    while True:
+        dx, dz = dec.step(lam)
+        lin_new = problem.linearise(x + dx, chunk_mb=chunk)
+        if np.isfinite(lin_new.cost) and lin_new.cost <= lin.cost * (1 + 1e-12) + 1e-300:
+            return dx, dz, lin_new, lam
+        lam = max(10.0 * lam, 1e-6 * s_max2)
+        if lam > 1e12 * s_max2:
+            return dx, dz, None, lam

@@ -1,7 +1,9 @@
 """Registry of identification methods, selectable by name.
 
 A method is a function ``solve(problem, x0, **options) -> SolverResult``; register it with
-``@register_method("name", summary="...")``.
+``@register_method("name", summary="...")``. The built-in methods register when the package
+``calib.identify`` is imported (its ``__init__`` imports :mod:`.default` and
+:mod:`.paper_methods`); this module imports no method.
 """
 
 from __future__ import annotations
@@ -34,23 +36,12 @@ def register_method(name: str, summary: str = ""):
     return deco
 
 
-def _load_builtin():
-    from . import default  # noqa: F401
-
-    try:  # the paper's methods, when present
-        from . import paper_methods  # noqa: F401
-    except ImportError:
-        pass
-
-
 def available_methods() -> dict[str, str]:
     """Name -> one-line summary of every identification method."""
-    _load_builtin()
     return dict(_SUMMARIES)
 
 
 def get_method(name: str):
-    _load_builtin()
     if name not in _METHODS:
         raise InputError(f"unknown method '{name}' (available: {', '.join(_METHODS)})")
     return _METHODS[name]

@@ -16,15 +16,14 @@ parameters' own mixed units (rad and mm), as the paper's Fig. 7 plots it.
 
 from __future__ import annotations
 
-import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import InputError
-from .default import record
+from .iteration import RunLog, relative_stop
 from .linalg import RANK_RTOL, decompose
 from .methods import register_method
-from .result import SolverResult
 
 #: the weight groups of M1 in the order (w1, w2, w3)
 WEIGHT_GROUPS = ("alpha", "theta", "length")
@@ -67,6 +66,88 @@ def group_index(problem) -> np.ndarray:
     return np.array([lookup.get(str(g), 1) for g in problem.groups], dtype=int)
 
 
+@dataclass(frozen=True)
+class AdaptiveSettings:
+    """M1's settings: initial weights ``w``, reduction factors ``mu`` (Step 3) and
+    ``sigma`` (Step 4), weight floors ``eps_w`` (triples in the order of
+    :data:`WEIGHT_GROUPS`), the step threshold ``eps_U`` (mixed units) and ``eps_I``, the
+    number of weighted steps before the weights are reduced anyway."""
+
+    w: np.ndarray
+    mu: np.ndarray
+    sigma: np.ndarray
+    eps_w: np.ndarray
+    eps_U: float
+    eps_I: int
+
+    @classmethod
+    def from_options(cls, preset="simulation", **overrides) -> AdaptiveSettings:
+        """A preset of :data:`PRESETS` (None: "simulation") with the options that are not
+        None replacing its values; bad values raise InputError naming the option."""
+        if preset is not None and preset not in PRESETS:
+            raise InputError(f"method 'adaptive': unknown preset '{preset}' "
+                             f"(available: {', '.join(PRESETS)})")
+        cfg = dict(PRESETS["simulation" if preset is None else preset])
+        cfg.update({key: val for key, val in overrides.items() if val is not None})
+        return cls(w=_triple(cfg["w"], "w"), mu=_triple(cfg["mu"], "mu"),
+                   sigma=_triple(cfg["sigma"], "sigma"), eps_w=_triple(cfg["eps_w"], "eps_w"),
+                   eps_U=float(cfg["eps_U"]), eps_I=int(cfg["eps_I"]))
+
+
+class AdaptiveWeights:
+    """M1's weights through Steps 3-4, in our reading (the paper is ambiguous):
+
+    * Step 3: "J^T J positive definite" means full numerical rank of the column-scaled
+      Jacobian: the Cholesky factor of the scaled normal matrix exists with a condition
+      estimate below 1e10, or else the SVD has no singular value below ``rcond * s_max``.
+      If it is not, or if ``eps_I`` weighted steps have been taken since the weights last
+      changed, the weights are multiplied by ``mu`` (:meth:`reduce`) and the step of this
+      linearisation is applied with the reduced weights; the counter q is not advanced for
+      it (a non-finite step is not applied at all).
+    * Step 4: when, after such a reduction, any weight is below its ``eps_w`` while
+      ``||dU_q|| >= eps_U``, the current run stops and the method restarts with q = 1:
+      from the nominal parameters ``x0`` (``restart_from="start"``, the literal reading of
+      "let q = 1", since eq. 25 sums the steps from q = 1) or from the current estimate
+      (``restart_from="current"``), with the *initial* weights of the previous run
+      multiplied by ``sigma`` (multiplying the exhausted weights would end the run at once).
+      When those restart weights are themselves below ``eps_w``, M1 gives up (not
+      converged).
+    """
+
+    def __init__(self, settings: AdaptiveSettings):
+        self.settings = settings
+        self.run_start = settings.w.copy()  # initial weights of the current run
+        self.now = settings.w.copy()
+        self.steps = 0  # weighted steps since the weights last changed
+        self.reductions: list[int] = []
+        self.restarts: list[int] = []
+
+    def due(self, full_rank: bool, finite: bool) -> bool:
+        """Whether Step 3 reduces the weights before this linearisation's step."""
+        return not full_rank or not finite or self.steps >= self.settings.eps_I
+
+    def count_step(self, accepted: bool) -> None:
+        """Count a weighted step; one the model could not evaluate makes the next
+        linearisation reduce the weights."""
+        self.steps = self.steps + 1 if accepted else self.settings.eps_I
+
+    def reduce(self, q: int) -> str:
+        """Step 3 at solve ``q``, and Step 4 when a weight falls below its floor: returns
+        "" (go on), "restart" (weights reset to the sigma-reduced initial ones) or
+        "exhausted" (M1 gives up)."""
+        s = self.settings
+        self.now, self.steps = self.now * s.mu, 0
+        self.reductions.append(q)
+        if not np.any(self.now < s.eps_w):
+            return ""
+        self.run_start = self.run_start * s.sigma
+        self.restarts.append(q)
+        if np.any(self.run_start < s.eps_w):
+            return "exhausted"
+        self.now = self.run_start.copy()
+        return "restart"
+
+
 @register_method("adaptive", summary="M1: the paper's adaptive iterative identification")
 def solve_adaptive(problem, x0, *, preset="simulation", w=None, mu=None, sigma=None,
                    eps_U=None, eps_I=None, eps_w=None, restart_from="start", max_iter=5000,
@@ -76,143 +157,83 @@ def solve_adaptive(problem, x0, *, preset="simulation", w=None, mu=None, sigma=N
     Each iteration solves ``dU_q = J^+ E`` at the current parameters (Step 1) and adds
     ``w1 * dU`` to the alpha errors, ``w2 * dU`` to the joint-angle (Chebyshev) model and
     ``w3 * dU`` to the lengths ``d_a, d_d`` (Step 2; groups from ``ParamInfo.group``).
+    Steps 3-4 (weight reductions and restarts) as :class:`AdaptiveWeights` reads them.
 
     Defaults are the paper's simulation settings (``preset="simulation"``: w = (1, .5, .5),
     mu = sigma = .5, eps_U = 1e-5, eps_I = 200, eps_w = (.01, .005, .005));
     ``preset="experiment"`` gives Section 6's (w = 1, mu = (.8, .5, .5)). Any of ``w``,
     ``mu``, ``sigma``, ``eps_w`` (scalars or triples) and ``eps_U``, ``eps_I`` override it.
-
-    Our reading of Steps 3-4 (the paper is ambiguous; this is what the code does):
-
-    * Step 3: "J^T J positive definite" means full numerical rank of the column-scaled
-      Jacobian: the Cholesky factor of the scaled normal matrix exists with a condition
-      estimate below 1e10, or else the SVD has no singular value below ``rcond * s_max``.
-      If it is not, or if ``eps_I`` weighted steps have been taken since the weights last
-      changed, the weights are multiplied by ``mu`` and the step
-      of this linearisation is applied with the reduced weights; the counter q is not
-      advanced for it (a non-finite step is not applied at all).
-    * Step 4: when, after such a reduction, any weight is below its ``eps_w`` while
-      ``||dU_q|| >= eps_U``, the current run stops and the method restarts with q = 1:
-      from the nominal parameters ``x0`` (``restart_from="start"``, the literal reading of
-      "let q = 1", since eq. 25 sums the steps from q = 1) or from the current estimate
-      (``restart_from="current"``), with the *initial* weights of the previous run
-      multiplied by ``sigma`` (multiplying the exhausted weights would end the run at once).
-      When those restart weights are themselves below ``eps_w``, M1 gives up (not
-      converged).
-    * It stops, converged, when ``||dU_q|| < eps_U``; that last increment is added in full
-      (it is the final term of eq. 25). ``max_iter`` bounds the total number of solves.
+    ``restart_from`` is "start" (restart from ``x0``) or "current". It stops, converged,
+    when ``||dU_q|| < eps_U``; that last increment is added in full (it is the final term
+    of eq. 25). ``max_iter`` bounds the total number of solves.
 
     ``history[i].weights`` holds (w1, w2, w3) of each step; ``extra`` lists the iterations
     where weights were reduced and where runs restarted.
     """
-    if preset is not None and preset not in PRESETS:
-        raise InputError(f"method 'adaptive': unknown preset '{preset}' "
-                         f"(available: {', '.join(PRESETS)})")
-    cfg = dict(PRESETS[preset]) if preset is not None else dict(PRESETS["simulation"])
-    for key, val in (("w", w), ("mu", mu), ("sigma", sigma), ("eps_U", eps_U),
-                     ("eps_I", eps_I), ("eps_w", eps_w)):
-        if val is not None:
-            cfg[key] = val
-    w0 = _triple(cfg["w"], "w")
-    mu_ = _triple(cfg["mu"], "mu")
-    sig_ = _triple(cfg["sigma"], "sigma")
-    epsw = _triple(cfg["eps_w"], "eps_w")
-    epsU = float(cfg["eps_U"])
-    epsI = int(cfg["eps_I"])
+    settings = AdaptiveSettings.from_options(preset, w=w, mu=mu, sigma=sigma, eps_U=eps_U,
+                                             eps_I=eps_I, eps_w=eps_w)
     if restart_from not in ("start", "current"):
         raise InputError(f"method 'adaptive': restart_from must be 'start' or 'current', "
                          f"got {restart_from!r}")
-    t0 = time.perf_counter()
+    log = RunLog(problem, callback)
+    weights = AdaptiveWeights(settings)
     gidx = group_index(problem)
-    P = problem.n_params
     x_start = np.array(x0, dtype=float)
     x = x_start.copy()
     lin = problem.linearise(x)
-    history = [record(problem, lin.r, 0.0, t0, weights=w0)]
-    w_run = w0.copy()
-    wts = w0.copy()
-    count = 0
+    log.start(lin.r, weights=weights.now)
     first = None
-    reductions, restarts = [], []
     converged, message = False, f"stopped after max_iter={max_iter} solves"
     n_iter = 0
     for n_iter in range(1, max_iter + 1):  # noqa: B007 (kept after the loop)
-        dec = decompose(lin, rcond, problem=problem, p=x)
+        dec = decompose(lin, rcond, problem=problem, p=x)  # Step 1: dU_q = J^+ E
         dU, _ = dec.step(0.0)
         finite = bool(np.all(np.isfinite(dU)))
         norm = float(np.linalg.norm(dU)) if finite else float("inf")
         if first is None and finite:
             first = x + dU
-        if finite and norm < epsU:
+        if finite and norm < settings.eps_U:  # converged: the last increment in full
             x = x + dU
-            r = problem.residual(x)
-            rec = record(problem, r, norm, t0, weights=wts)
-            history.append(rec)
-            if callback is not None:
-                callback(rec, x)
-            converged, message = True, f"||dU_q|| = {norm:.3g} < eps_U = {epsU:g}"
+            log.step(problem.residual(x), x, norm, weights=weights.now)
+            converged, message = True, f"||dU_q|| = {norm:.3g} < eps_U = {settings.eps_U:g}"
             break
-        if dec.rank < P or count >= epsI or not finite:
-            wts = wts * mu_
-            count = 0
-            reductions.append(n_iter)
-            if np.any(wts < epsw):
-                # Step 4: this run stops; restart with q = 1 and sigma-reduced weights
-                w_run = w_run * sig_
-                restarts.append(n_iter)
-                if np.any(w_run < epsw):
-                    message = (f"weights exhausted after {len(restarts)} restarts "
-                               f"(||dU_q|| = {norm:.3g} >= eps_U)")
-                    break
-                wts = w_run.copy()
-                if restart_from == "start":
-                    x = x_start.copy()
-                lin = problem.linearise(x)
-                rec = record(problem, lin.r, norm, t0, weights=wts, accepted=False)
-                history.append(rec)
-                if callback is not None:
-                    callback(rec, x)
-                continue
-        if not finite:
-            rec = record(problem, lin.r, norm, t0, weights=wts, accepted=False)
-            history.append(rec)
-            if callback is not None:
-                callback(rec, x)
-            continue
-        x_new = x + wts[gidx] * dU
-        lin_new = problem.linearise(x_new)
-        if not np.isfinite(lin_new.cost):
-            # the model cannot be evaluated there: keep x and shrink on the next pass
-            count = epsI
-            rec = record(problem, lin.r, norm, t0, weights=wts, accepted=False)
-        else:
-            x, lin = x_new, lin_new
-            count += 1
-            rec = record(problem, lin.r, norm, t0, weights=wts)
-        history.append(rec)
-        if callback is not None:
-            callback(rec, x)
-    return SolverResult(
-        params=x,
-        history=tuple(history),
-        converged=converged,
-        message=message,
-        n_iter=n_iter,
-        elapsed_s=time.perf_counter() - t0,
-        first_step=first,
-        extra={"weight_reductions_at": reductions, "restarts_at": restarts,
-               "preset": preset, "restart_from": restart_from},
-    )
+        full_rank = dec.rank >= problem.n_params
+        change = weights.reduce(n_iter) if weights.due(full_rank, finite) else ""
+        if change == "exhausted":
+            message = (f"weights exhausted after {len(weights.restarts)} restarts "
+                       f"(||dU_q|| = {norm:.3g} >= eps_U)")
+            break
+        if change == "restart":  # Step 4: q = 1 again, with the sigma-reduced weights
+            x = x_start.copy() if restart_from == "start" else x
+            lin = problem.linearise(x)
+        accepted = False
+        if finite and not change:  # Step 2: the weighted step, if the model can be evaluated
+            x, lin, accepted = _weighted_step(problem, x, lin, weights.now[gidx] * dU)
+            weights.count_step(accepted)
+        log.step(lin.r, x, norm, weights=weights.now, accepted=accepted)
+    return log.result(x, converged, message, n_iter, first,
+                      extra={"weight_reductions_at": weights.reductions,
+                             "restarts_at": weights.restarts, "preset": preset,
+                             "restart_from": restart_from})
+
+
+def _weighted_step(problem, x, lin, dx):
+    """``(x + dx, its linearisation, True)``, or ``(x, lin, False)`` when the model cannot
+    be evaluated at ``x + dx`` (non-finite cost): M1 then keeps ``x`` and shrinks next."""
+    lin_new = problem.linearise(x + dx)
+    if not np.isfinite(lin_new.cost):
+        return x, lin, False
+    return x + dx, lin_new, True
 
 
 def _plain_gauss_newton(problem, x0, *, max_iter, rcond, callback, stop):
     """Full Gauss-Newton steps ``x += J^+ r``; ``stop(norm_dx, norm_dz, xs_norm, cost_old,
     cost_new)`` returns a message when the iteration should end."""
-    t0 = time.perf_counter()
+    log = RunLog(problem, callback)
     x = np.array(x0, dtype=float)
     lin = problem.linearise(x)
     cost0 = lin.cost
-    history = [record(problem, lin.r, 0.0, t0)]
+    log.start(lin.r)
     first = None
     converged, message = False, f"stopped after max_iter={max_iter} iterations"
     n_iter = 0
@@ -232,24 +253,13 @@ def _plain_gauss_newton(problem, x0, *, max_iter, rcond, callback, stop):
         xs_norm = float(np.linalg.norm(x * dec.D))
         old_cost = lin.cost
         x, lin = x_new, lin_new
-        rec = record(problem, lin.r, float(np.linalg.norm(dx)), t0)
-        history.append(rec)
-        if callback is not None:
-            callback(rec, x)
+        log.step(lin.r, x, float(np.linalg.norm(dx)))
         why = stop(float(np.linalg.norm(dx)), float(np.linalg.norm(dz)), xs_norm, old_cost,
                    lin.cost)
         if why:
             converged, message = True, why
             break
-    return SolverResult(
-        params=x,
-        history=tuple(history),
-        converged=converged,
-        message=message,
-        n_iter=n_iter,
-        elapsed_s=time.perf_counter() - t0,
-        first_step=first,
-    )
+    return log.result(x, converged, message, n_iter, first)
 
 
 @register_method("iterative", summary="M2: plain iterative identification (full steps)")
@@ -302,10 +312,10 @@ def solve_lm(problem, x0, *, tau=1e-3, max_iter=200, xtol=1e-12, gtol=1e-12, fto
     cost (``ftol``) or after ``max_iter`` accepted steps. Only accepted steps appear in the
     history; ``extra["rejected"]`` counts the others.
     """
-    t0 = time.perf_counter()
+    log = RunLog(problem, callback)
     x = np.array(x0, dtype=float)
     lin = problem.linearise(x)
-    history = [record(problem, lin.r, 0.0, t0)]
+    log.start(lin.r)
     mu, nu = float(tau), 2.0
     first = None
     rejected = 0
@@ -342,26 +352,10 @@ def solve_lm(problem, x0, *, tau=1e-3, max_iter=200, xtol=1e-12, gtol=1e-12, fto
             first = x_new.copy()
         old_cost = lin.cost
         x, lin = x_new, lin_new
-        rec = record(problem, lin.r, float(np.linalg.norm(dx)), t0, damping=mu)
-        history.append(rec)
-        if callback is not None:
-            callback(rec, x)
-        if float(np.linalg.norm(dz)) <= xtol * (xtol + xs_norm):
-            converged, message = True, "step below tolerance"
+        log.step(lin.r, x, float(np.linalg.norm(dx)), damping=mu)
+        why = relative_stop(float(np.linalg.norm(dz)), xs_norm, old_cost, lin.cost, problem.n_obs,
+                            xtol=xtol, ftol=ftol)
+        if why:
+            converged, message = True, why
             break
-        if lin.cost <= 1e-24 * problem.n_obs:
-            converged, message = True, "residual at rounding level"
-            break
-        if 0 <= old_cost - lin.cost <= ftol * old_cost:
-            converged, message = True, "cost no longer decreases"
-            break
-    return SolverResult(
-        params=x,
-        history=tuple(history),
-        converged=converged,
-        message=message,
-        n_iter=n_iter,
-        elapsed_s=time.perf_counter() - t0,
-        first_step=first,
-        extra={"rejected": rejected},
-    )
+    return log.result(x, converged, message, n_iter, first, extra={"rejected": rejected})
