@@ -36,17 +36,18 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..effects import available_effects
 from ..effects.base import Effect
 from ..effects.lookup import variable_words
 from ..errors import InputError
 from ..model import Model
 from ..threads import blas_threads
 from .candidates import Candidate, library_candidates, make_candidate, probe_candidates
-from .columns import ColumnFactory
 from .crossval import HeldOut, linear_cv, make_folds, paired_improvement
 from .linalg import Fit, Projector, col_norms, fit
 from .noise import estimate_sigmas, sigma_table
-from .scoring import RANK_TOL, Score, benjamini_hochberg, f_log10_sf, score_block
+from .scoring import RANK_TOL, Score, Scorer, benjamini_hochberg, f_log10_sf, score_block
+from .text import diagnosis_text, suggestion_dict
 
 log = logging.getLogger(__name__)
 
@@ -159,8 +160,6 @@ class Diagnosis:
         return ",".join(t.spec() for t in terms)
 
     def to_json_dict(self) -> dict:
-        from .text import suggestion_dict
-
         return {
             "noise_floor_mm": self.noise_floor_mm,
             "heldout_rms_mm": self.heldout_rms_mm,
@@ -168,8 +167,6 @@ class Diagnosis:
         }
 
     def table(self, max_rows: int = 12) -> str:
-        from .text import diagnosis_text
-
         return diagnosis_text(self, max_rows=max_rows)
 
 
@@ -196,42 +193,6 @@ def extend_model(model: Model, term: Effect, data) -> Model:
     """``model`` with ``term`` added (replacing a same-label term), bound to ``data``."""
     effects = [t for t in model.effects if t.label != term.label] + [term]
     return Model(model.robot, effects, geometry=model.terms[0]).bind(data)
-
-
-class _Scorer:
-    """Score tests against one fit, for any number of candidates."""
-
-    def __init__(self, f: Fit):
-        self.fit = f
-        self.proj = Projector(f.J)
-        self.r_perp = self.proj.perp(f.r)
-        self.rss = float(self.r_perp @ self.r_perp)
-        self.dof = f.m - self.proj.rank
-        self.factory = ColumnFactory(f.model, f.p, f.data, f.err, f.sigma)
-
-    def columns(self, cands: list[Candidate]):
-        return self.factory.whitened([c.effect for c in cands])
-
-    def score(self, cands: list[Candidate], chunk: int = 1500) -> list[tuple[Score, np.ndarray]]:
-        """Scores and whitened columns of candidates (columns kept for the best ones)."""
-        out = []
-        i = 0
-        while i < len(cands):
-            # chunks of about ``chunk`` columns keep memory bounded
-            j, ncol = i, 0
-            while j < len(cands) and (ncol == 0 or ncol < chunk):
-                ncol += max(len(cands[j].effect.parameters(self.fit.model.robot)), 1)
-                j += 1
-            A, slices = self.columns(cands[i:j])
-            Ap = self.proj.perp(A)
-            for c, s in zip(cands[i:j], slices):
-                sc = score_block(A[:, s], Ap[:, s], self.r_perp, self.rss, self.dof, c.extra_dof)
-                out.append((sc, A[:, s].copy()))  # a copy: the chunk itself is freed
-            i = j
-        return out
-
-    def score_one(self, c: Candidate) -> Score:
-        return self.score([c])[0][0]
 
 
 def _best_per_key(results: list[Result]) -> list[Result]:
@@ -293,9 +254,70 @@ def diagnose(cal, poses, *, params=None, effects=None, sigma_pos_mm=None, sigma_
 
 def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_folds, top, seed,
               camera_T_c_0, probes, refine_rounds) -> Diagnosis:
-    t_start = time.perf_counter()
-    timings = {}
+    watch = _Stopwatch()
     model, p0, calobj = _as_model(cal, params)
+    model, data = _checked_data(model, poses, camera_T_c_0, n_folds)
+    f, sigma, known = _current_fit(model, data, p0, calobj, sigma_pos_mm, sigma_rot_rad)  # 1.
+    watch.lap("fit_s")
+    scorer = Scorer(f)
+    results, cols = _score_library(model, data, scorer, effects)  # 2.
+    watch.lap("score_s")
+    results += _refine(_best_per_key(results)[: 3 * top], model, data, scorer, cols, refine_rounds)
+    watch.lap("refine_s")  # 3.
+    results, n_library_tests, cols = _screen(results, cols, fdr)  # 4.
+    watch.lap()
+    probe_res = _score_probes(model, data, scorer, cols, fdr, top, refine_rounds) if probes else []
+    watch.lap("probes_s")
+    # 5. conditional forward selection: the most significant structure first, every other
+    #    candidate re-tested given what was taken (no refits); this keeps a strong effect
+    #    from making weaker, merely correlated candidates look significant
+    pool = [r for r in results + probe_res if r.status == "explained by others"]
+    sel = _Selection(scorer, pool, cols, fdr, n_library_tests + len(probe_res))
+    sel.run(max_steps=max(top, 1))
+    _nest(sel, scorer, cols)
+    watch.lap("select_s")
+    # 6. refit what was selected; held-out figures; lookup tables that explain more
+    folds = {kind: make_folds(data, n_folds, kind, seed) for kind in ("configuration", "time")}
+    before = {kind: linear_cv(f.J, f.r, sigma, fl) for kind, fl in folds.items()}
+    strict_log10_p = np.log10(fdr / max(len(probe_res), 1))
+    unexplained = _evaluate_chosen(sel, model, data, f, sigma, folds, before, scorer, cols,
+                                   strict_log10_p)
+    _label_explained(sel, pool)
+    suggestions = [r for r, _ in sel.chosen if r.cand.kind == "library" and r.status == "suggested"]
+    _linear_heldout(results, f, sigma, folds, before, cols)
+    watch.lap("refit_s")
+    sigma_floor, floor = _noise_floor(sel, suggestions, f, data, sigma, known, folds)  # 7.
+    watch.lap("floor_s")
+    watch.timings["total_s"] = time.perf_counter() - watch.start
+    return Diagnosis(
+        model=model, params=f.p, data=data,
+        sigma_pos_mm=float(sigma_floor[:, :3].mean()), sigma_rot_rad=float(sigma_floor[:, 3:].mean()),
+        sigma_known=known, heldout=before["configuration"], noise_floor_mm=floor.floor_mm,
+        noise_only_mm=floor.floor_noise_mm, results=results, probes=probe_res,
+        suggestions=suggestions, unexplained=unexplained,
+        n_candidates=n_library_tests, fdr=fdr, timings=watch.timings, fit_sigma=sigma,
+        residuals=f.err, n_folds=n_folds,
+    )
+
+
+class _Stopwatch:
+    """Wall time per stage of a diagnosis (``timings``, s)."""
+
+    def __init__(self):
+        self.start = self.last = time.perf_counter()
+        self.timings: dict[str, float] = {}
+
+    def lap(self, name: str | None = None) -> None:
+        """Time since the previous lap, stored under ``name`` (not stored without)."""
+        now = time.perf_counter()
+        if name is not None:
+            self.timings[name] = now - self.last
+        self.last = now
+
+
+def _checked_data(model, poses, camera_T_c_0, n_folds):
+    """The model bound to the poses (with the camera pose, if given), after checking that
+    the table fits the model and has enough configurations for the cross-validation."""
     if not poses.has_poses:
         raise InputError("the table has no measured poses", path=poses.source)
     if poses.k != model.robot.k:
@@ -308,13 +330,18 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
         raise InputError(f"{data.n} configurations are too few to diagnose a model with "
                          f"{model.n_params} parameters by {n_folds}-fold cross-validation "
                          f"(at least {need} needed)", path=data.source)
+    return model, data
+
+
+def _current_fit(model, data, p0, calobj, sigma_pos_mm, sigma_rot_rad):
+    """Step 1: the model refitted on the poses from ``p0``, with the known noise or, when it
+    is not known, twice with the noise estimated from the leverage-corrected residual.
+    Returns ``(fit, sigma (n, 6), known)``."""
     known = (data.sigma_pos_mm is not None or sigma_pos_mm is not None) and (
         data.sigma_rot_rad is not None or sigma_rot_rad is not None)
     sp = sigma_pos_mm if sigma_pos_mm is not None else (calobj.sigma_pos_mm if calobj else 0.05)
     sr = sigma_rot_rad if sigma_rot_rad is not None else (calobj.sigma_rot_rad if calobj else 1e-4)
     sigma = sigma_table(data, sp, sr)
-
-    # 1. the current fit (and the noise, when unknown)
     f = fit(model, data, p0, sigma)
     if not known:
         for _ in range(2):
@@ -322,26 +349,35 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
             sp, sr = estimate_sigmas(f.err, lev)
             sigma = sigma_table(data, sp, sr)
             f = fit(model, data, f.p, sigma, max_iter=4)
-    timings["fit_s"] = time.perf_counter() - t_start
+    return f, sigma, known
 
-    # 2. score every candidate and probe
-    t0 = time.perf_counter()
-    scorer = _Scorer(f)
+
+def _score_library(model, data, scorer: Scorer, effects):
+    """Step 2: score tests of every library candidate and of the candidates whose shape
+    options the effects' ``search`` hooks estimate from this residual. Returns the results
+    and ``cols`` (id of a candidate -> its whitened columns)."""
     cands = library_candidates(model, data, effects)
     scored = scorer.score(cands)
     results = [Result(c, s) for c, (s, _) in zip(cands, scored)]
     cols = {id(c): C for c, (_, C) in zip(cands, scored)}
+    for c in _searched_candidates(model, data, scorer, effects):
+        (s, C), = scorer.score([c])
+        results.append(Result(c, s))
+        cols[id(c)] = C
+    return results, cols
 
-    # searched candidates (shape options estimated from this residual)
-    from ..effects import available_effects
 
+def _searched_candidates(model, data, scorer: Scorer, effects) -> list[Candidate]:
+    """Candidates from the effects' ``search`` hooks (their options, e.g. the camera axis,
+    estimated from the residual: two extra degrees of freedom in their tests)."""
     reg = available_effects()
+    out = []
     for name in (effects if effects is not None else list(reg)):
         cls = reg.get(name)
         if cls is None or name in ("mdh", "chebyshev", "lookup"):
             continue
 
-        def score_fn(e, _cls=cls):
+        def score_fn(e):
             c = make_candidate(model, data, e)
             return -scorer.score_one(c).log10_p if c is not None else 0.0
 
@@ -350,88 +386,77 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
         except Exception as e:
             log.warning("effect '%s': search() failed (%s); skipped", name, e)
             found = []
-        for e in found:
-            c = make_candidate(model, data, e, extra_dof=2)
-            if c is not None:
-                (s, C), = scorer.score([c])
-                results.append(Result(c, s))
-                cols[id(c)] = C
-    timings["score_s"] = time.perf_counter() - t0
+        out += [c for c in (make_candidate(model, data, e, extra_dof=2) for e in found) if c is not None]
+    return out
 
-    # 3. refine the shape options of the most promising candidates
-    t0 = time.perf_counter()
-    results += _refine(_best_per_key(results)[: 3 * top], model, data, scorer, cols, refine_rounds)
-    timings["refine_s"] = time.perf_counter() - t0
 
-    # 4. false discoveries over everything scored (the screen shown in the table)
+def _screen(results: list[Result], cols: dict, fdr: float):
+    """Step 4: false discoveries over everything scored (the screen shown in the table):
+    q-values, the best variant per candidate key and its status. Returns those results,
+    the number of tests, and the columns still needed (memory: only what is used later)."""
     qv = benjamini_hochberg(np.array([r.log10_p for r in results]))
     for r, q in zip(results, qv):
         r.q_value = float(q)
-    n_library_tests = len(results)
+    n_tests = len(results)
     results = _best_per_key(results)
     for r in results:
         r.status = "not significant" if r.q_value > fdr else (
             "not separable" if not r.separable else "explained by others")
     keep = {id(r.cand) for r in results if r.status != "not significant"}
     keep |= {id(r.cand) for r in results[:12]}
-    cols = {key: C for key, C in cols.items() if key in keep}  # memory: only what is used later
+    return results, n_tests, {key: C for key, C in cols.items() if key in keep}
 
-    # probes
-    t0 = time.perf_counter()
-    probe_res = []
-    if probes:
-        pc = probe_candidates(model, data)
-        ps = scorer.score(pc)
-        probe_res = [Result(c, s) for c, (s, _) in zip(pc, ps)]
-        for c, (_, C) in zip(pc, ps):
-            cols[id(c)] = C
-        hinges = {}
-        for r in sorted(probe_res, key=lambda x: x.log10_p):
-            if len(getattr(r.cand.effect, "knots", None) or ()) == 2 and r.joints[0] not in hinges:
-                hinges[r.joints[0]] = r
-        best_h = sorted(hinges.values(), key=lambda x: x.log10_p)[:top]
-        probe_res += _refine(best_h, model, data, scorer, cols, refine_rounds, kind="probe")
-        pq = benjamini_hochberg(np.array([r.log10_p for r in probe_res]))
-        for r, q in zip(probe_res, pq):
-            r.q_value = float(q)
-            r.status = "not significant" if q > fdr else "explained by others"
-            if q > fdr:
-                cols.pop(id(r.cand), None)
-        probe_res.sort(key=lambda r: r.log10_p)
-    timings["probes_s"] = time.perf_counter() - t0
 
-    # 5. conditional forward selection: the most significant structure first, every other
-    #    candidate re-tested given what was taken (no refits); this keeps a strong effect
-    #    from making weaker, merely correlated candidates look significant
-    t0 = time.perf_counter()
-    pool = [r for r in results + probe_res if r.status == "explained by others"]
-    sel = _Selection(scorer, pool, cols, fdr, n_library_tests + len(probe_res))
-    sel.run(max_steps=max(top, 1))
-    _nest(sel, scorer, cols)
-    timings["select_s"] = time.perf_counter() - t0
+def _score_probes(model, data, scorer: Scorer, cols: dict, fdr: float, top: int,
+                  refine_rounds: int) -> list[Result]:
+    """Step 4, probes: score every lookup-table probe, refine the best hinge of each joint,
+    and screen them (Benjamini-Hochberg over the probes); most significant first."""
+    pc = probe_candidates(model, data)
+    ps = scorer.score(pc)
+    probe_res = [Result(c, s) for c, (s, _) in zip(pc, ps)]
+    for c, (_, C) in zip(pc, ps):
+        cols[id(c)] = C
+    hinges = {}
+    for r in sorted(probe_res, key=lambda x: x.log10_p):
+        if len(getattr(r.cand.effect, "knots", None) or ()) == 2 and r.joints[0] not in hinges:
+            hinges[r.joints[0]] = r
+    best_h = sorted(hinges.values(), key=lambda x: x.log10_p)[:top]
+    probe_res += _refine(best_h, model, data, scorer, cols, refine_rounds, kind="probe")
+    pq = benjamini_hochberg(np.array([r.log10_p for r in probe_res]))
+    for r, q in zip(probe_res, pq):
+        r.q_value = float(q)
+        r.status = "not significant" if q > fdr else "explained by others"
+        if q > fdr:
+            cols.pop(id(r.cand), None)
+    probe_res.sort(key=lambda r: r.log10_p)
+    return probe_res
 
-    # 6. refit what was selected; held-out figures; lookup tables that explain more
-    t0 = time.perf_counter()
-    folds = {"configuration": make_folds(data, n_folds, "configuration", seed),
-             "time": make_folds(data, n_folds, "time", seed)}
-    before = {kind: linear_cv(f.J, f.r, sigma, fl) for kind, fl in folds.items()}
-    heldout = before["configuration"]
-    strict = np.log10(fdr / max(len(probe_res), 1))
+
+def _evaluate_chosen(sel, model, data, f: Fit, sigma, folds, before, scorer: Scorer, cols: dict,
+                     strict_log10_p: float) -> list[Result]:
+    """Step 6: refit every chosen library candidate and measure its held-out error (its
+    status becomes "suggested" or not); one that a later chosen probe of its joint explains
+    much better becomes "partial". Returns the chosen probes (the unexplained structure)."""
     unexplained = []
     for i, (r, sc) in enumerate(sel.chosen):
         if r.cand.kind == "probe":
             unexplained.append(replace(r, score=sc, status="unexplained"))
             continue
         _evaluate(r, model, data, f, sigma, folds, before, scorer, cols)
-        later = [(x, xs) for x, xs in sel.chosen[i + 1:] if x.cand.kind == "probe"
-                 and set(x.joints) & set(r.joints)]
+        later = [x for x, _ in sel.chosen[i + 1:] if x.cand.kind == "probe" and set(x.joints) & set(r.joints)]
         if r.status == "suggested" and later:
-            pr = later[0][0]
+            pr = later[0]
             share, p_given = _share(scorer, cols[id(r.cand)], cols[id(pr.cand)], r.score)
-            if share < MIN_SHARE and p_given < strict:
+            if share < MIN_SHARE and p_given < strict_log10_p:
                 r.status = "partial"
                 r.note = (f"it explains only {100 * share:.0f} % of the structure that a lookup table "
                           f"of joint {pr.joints[0]} against {variable_words(pr.cand.variable)} finds")
+    return unexplained
+
+
+def _label_explained(sel, pool: list[Result]) -> None:
+    """Status and note of the significant items the selection did not take: explained by
+    the last item taken (or not significant when nothing was taken)."""
     chosen_ids = {id(r) for r, _ in sel.chosen}
     for r in pool:
         if id(r) not in chosen_ids and id(r) not in sel.explained_by and r.status == "explained by others":
@@ -445,18 +470,22 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
             short = (f"{by.name} j{'+'.join(map(str, by.joints))}" if by.cand.kind == "library" and by.joints
                      else by.name if by.cand.kind == "library" else f"j{by.joints[0]} vs {by.cand.variable}")
             r.status = f"explained by {short}"
-    suggestions = [r for r, _ in sel.chosen if r.cand.kind == "library" and r.status == "suggested"]
-    # held-out figures for the other significant candidates too (one warm Gauss-Newton step
-    # per fold from the current fit, no nonlinear refit): the table shows them
-    for r in [x for x in results if x.status != "not significant" and x.heldout_after_mm is None][:12]:
-        kind_f = getattr(r.cand.effect, "cv_groups", "configuration")
-        kind_f = kind_f if kind_f in folds else "configuration"
-        h = linear_cv(f.J, f.r, sigma, folds[kind_f], C=cols[id(r.cand)])
-        r.heldout_before_mm, r.heldout_after_mm = before[kind_f].rms_mm, h.rms_mm
-    timings["refit_s"] = time.perf_counter() - t0
 
-    # 7. the noise floor, from the most complete supported model
-    t0 = time.perf_counter()
+
+def _linear_heldout(results: list[Result], f: Fit, sigma, folds, before, cols: dict) -> None:
+    """Held-out figures for the other significant candidates too (one warm Gauss-Newton
+    step per fold from the current fit, no nonlinear refit): the table shows them."""
+    for r in [x for x in results if x.status != "not significant" and x.heldout_after_mm is None][:12]:
+        kind = _fold_kind(r.cand.effect, folds)
+        h = linear_cv(f.J, f.r, sigma, folds[kind], C=cols[id(r.cand)])
+        r.heldout_before_mm, r.heldout_after_mm = before[kind].rms_mm, h.rms_mm
+
+
+def _noise_floor(sel, suggestions: list[Result], f: Fit, data, sigma, known: bool, folds):
+    """Step 7: the noise (known, or estimated from what the selection leaves) and the
+    noise floor of the most complete supported model; each suggestion's held-out error
+    and floor as its own diagnosis will find them (refitted with the noise that is left
+    once its structure is modelled). Returns ``(sigma_floor (n, 6), HeldOut)``."""
     if known:
         sigma_floor = sigma
     else:
@@ -464,30 +493,19 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
                                      sel.leverage().reshape(data.n, 6))
         sigma_floor = sigma_table(data, sp_f, sr_f)
     for s in suggestions:
-        # held-out error and noise floor of the extended model as its own diagnosis will
-        # find them: refitted with the noise that is left once the structure is modelled
-        kind_f = getattr(s.cand.effect, "cv_groups", "configuration")
-        fl = folds.get(kind_f, folds["configuration"])
+        fl = folds[_fold_kind(s.cand.effect, folds)]
         if not known:
             s.refit = fit(s.refit.model, data, s.refit.p, sigma_floor, max_iter=3)
         h = linear_cv(s.refit.J, s.refit.r, sigma_floor, fl)
         s.heldout_after_mm, s.floor_after_mm, s.heldout_errors_mm = h.rms_mm, h.floor_mm, h.errors_mm
-    if suggestions:
-        floor = linear_cv(suggestions[0].refit.J, suggestions[0].refit.r, sigma_floor,
-                          folds["configuration"])
-    else:
-        floor = linear_cv(f.J, f.r, sigma_floor, folds["configuration"])
-    timings["floor_s"] = time.perf_counter() - t0
-    timings["total_s"] = time.perf_counter() - t_start
-    return Diagnosis(
-        model=model, params=f.p, data=data,
-        sigma_pos_mm=float(sigma_floor[:, :3].mean()), sigma_rot_rad=float(sigma_floor[:, 3:].mean()),
-        sigma_known=known, heldout=heldout, noise_floor_mm=floor.floor_mm,
-        noise_only_mm=floor.floor_noise_mm, results=results, probes=probe_res,
-        suggestions=suggestions, unexplained=unexplained,
-        n_candidates=n_library_tests, fdr=fdr, timings=timings, fit_sigma=sigma,
-        residuals=f.err, n_folds=n_folds,
-    )
+    best = suggestions[0].refit if suggestions else f
+    return sigma_floor, linear_cv(best.J, best.r, sigma_floor, folds["configuration"])
+
+
+def _fold_kind(effect, folds) -> str:
+    """The folds an effect is cross-validated on (its ``cv_groups``, if ``folds`` has them)."""
+    kind = getattr(effect, "cv_groups", "configuration")
+    return kind if kind in folds else "configuration"
 
 
 def _nest(sel, scorer, cols) -> None:
@@ -654,8 +672,7 @@ def _evaluate(r: Result, model, data, f: Fit, sigma, folds, before, scorer, cols
         return
     p_start = m2.expand(f.p, model)
     f2 = fit(m2, data, p_start, sigma, max_iter=6)
-    kind_f = getattr(cand.effect, "cv_groups", "configuration")
-    kind_f = kind_f if kind_f in folds else "configuration"
+    kind_f = _fold_kind(cand.effect, folds)
     b = before[kind_f]
     h = linear_cv(f2.J, f2.r, sigma, folds[kind_f])
     r.heldout_before_mm, r.heldout_after_mm = b.rms_mm, h.rms_mm

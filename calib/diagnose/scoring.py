@@ -18,7 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import special, stats
 
-from .linalg import col_norms
+from .candidates import Candidate
+from .columns import ColumnFactory
+from .linalg import Projector, col_norms
 
 #: a direction of a candidate counts as present when more than this fraction of it (in
 #: amplitude) is not mimicked by the model
@@ -112,3 +114,41 @@ def benjamini_hochberg(log10_p: np.ndarray) -> np.ndarray:
     out = np.empty(m)
     out[order] = np.minimum(ranked, 0.0)
     return 10.0**out
+
+
+class Scorer:
+    """Score tests of any number of candidates against one fit ``f`` (:class:`~calib.diagnose.linalg.Fit`):
+    the projector off the model's columns, the projected residual and its degrees of freedom,
+    and the candidates' whitened columns (:class:`~calib.diagnose.columns.ColumnFactory`)."""
+
+    def __init__(self, f):
+        self.fit = f
+        self.proj = Projector(f.J)
+        self.r_perp = self.proj.perp(f.r)
+        self.rss = float(self.r_perp @ self.r_perp)
+        self.dof = f.m - self.proj.rank
+        self.factory = ColumnFactory(f.model, f.p, f.data, f.err, f.sigma)
+
+    def columns(self, cands: list[Candidate]):
+        return self.factory.whitened([c.effect for c in cands])
+
+    def score(self, cands: list[Candidate], chunk: int = 1500) -> list[tuple[Score, np.ndarray]]:
+        """Scores and whitened columns of candidates (columns kept for the best ones)."""
+        out = []
+        i = 0
+        while i < len(cands):
+            # chunks of about ``chunk`` columns keep memory bounded
+            j, ncol = i, 0
+            while j < len(cands) and (ncol == 0 or ncol < chunk):
+                ncol += max(len(cands[j].effect.parameters(self.fit.model.robot)), 1)
+                j += 1
+            A, slices = self.columns(cands[i:j])
+            Ap = self.proj.perp(A)
+            for c, s in zip(cands[i:j], slices):
+                sc = score_block(A[:, s], Ap[:, s], self.r_perp, self.rss, self.dof, c.extra_dof)
+                out.append((sc, A[:, s].copy()))  # a copy: the chunk itself is freed
+            i = j
+        return out
+
+    def score_one(self, c: Candidate) -> Score:
+        return self.score([c])[0][0]

@@ -129,7 +129,8 @@ def suggestion_dict(d, s) -> dict:
     }
 
 
-def _p(lp: float) -> str:
+def format_p(lp: float) -> str:
+    """A p-value given as its log10, for tables (``3.2e-05``, ``<1e-300``)."""
     return "<1e-300" if lp < -300 else f"{10 ** lp:.1e}"
 
 
@@ -145,7 +146,7 @@ def verdict(d) -> str:
         u = d.unexplained[0]
         lines = ["Structure beyond noise that no library effect explains:"]
         for x in d.unexplained[:3]:
-            lines.append(f"  {_who(x)} (p {_p(x.log10_p)}); absorb it empirically with "
+            lines.append(f"  {_who(x)} (p {format_p(x.log10_p)}); absorb it empirically with "
                          f"--effects {x.spec}")
         part = [r for r in d.results if r.status == "partial"]
         if part:
@@ -190,7 +191,7 @@ def diagnosis_text(d, max_rows: int = 12) -> str:
     for i, r in enumerate(shown, 1):
         ho = (f"{r.heldout_before_mm:.4f} -> {r.heldout_after_mm:.4f} mm"
               if r.heldout_after_mm is not None else "")
-        lines.append(f"{i:>2} {r.name:<13} {_who(r):<14.14} {_p(r.log10_p):>9} {r.q_value:>8.1e} "
+        lines.append(f"{i:>2} {r.name:<13} {_who(r):<14.14} {format_p(r.log10_p):>9} {r.q_value:>8.1e} "
                      f"{100 * r.score.absorption:>7.1f}% {ho:>26}  {r.status}")
     for r in shown:
         if r.status == "not separable":
@@ -201,7 +202,7 @@ def diagnosis_text(d, max_rows: int = 12) -> str:
         lines.append("")
         lines.append("Unexplained structure (empirical lookup tables, not physical effects):")
         for u in d.unexplained[:5]:
-            lines.append(f"   {_who(u)}: p {_p(u.log10_p)}")
+            lines.append(f"   {_who(u)}: p {format_p(u.log10_p)}")
     lines.append("")
     lines.append(verdict(d))
     return "\n".join(lines)

@@ -17,9 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ..effects.camera_scale import camera_from_T_c_0
 from ..fileio import atomic_directory, atomic_write_bytes, to_json
 from ..kinematics import frames_of, mdh_twist_jacobian
 from ..threads import blas_threads
+from .linalg import fit
+from .scoring import Scorer
+from .text import diagnosis_text, format_p, full_dict, ordered_results
 
 #: colours of the approach direction (moving down, still, moving up)
 DIR_COLOURS = {-1: "tab:blue", 0: "tab:gray", 1: "tab:orange"}
@@ -148,8 +152,6 @@ def fig_load(d):
 def camera_axis(d):
     """Camera centre and axis in the base frame: given (T_c_0) or estimated (the best
     camera-scale candidate), or (None, None)."""
-    from ..effects.camera_scale import camera_from_T_c_0
-
     T = d.data.extra.get("T_c_0")
     if T is not None:
         c, a = camera_from_T_c_0(T)
@@ -182,11 +184,8 @@ def fig_depth(d):
 def fig_partial(d, res):
     """Added-variable plot of a candidate: residual (both projected off the model's
     columns) against the candidate's fitted contribution, in noise units."""
-    from .engine import _Scorer
-    from .linalg import fit
-
     f = fit(d.model, d.data, d.params, d.fit_sigma, max_iter=1)
-    sc = _Scorer(f)
+    sc = Scorer(f)
     C = sc.columns([res.cand])[0]
     Cp = sc.proj.perp(C)
     beta, *_ = np.linalg.lstsq(Cp, sc.r_perp, rcond=1e-8)
@@ -201,9 +200,7 @@ def fig_partial(d, res):
     ax.set_xlabel("candidate's fitted contribution (noise sigmas)")
     ax.set_ylabel("residual beyond the model (noise sigmas)")
     ax.legend(fontsize=8)
-    from .text import _p
-
-    fig.suptitle(f"Partial residual: {res.spec[:60]} (p {_p(res.log10_p)})", fontsize=10)
+    fig.suptitle(f"Partial residual: {res.spec[:60]} (p {format_p(res.log10_p)})", fontsize=10)
     return fig
 
 
@@ -216,8 +213,6 @@ def write_report(d, folder, max_partial: int = 6, threads: int | None = 1) -> li
 
 
 def _write_report(d, folder: Path, max_partial: int) -> list[Path]:
-    from .text import diagnosis_text, full_dict
-
     figs = [("residual_per_configuration.png", fig_per_configuration(d)),
             ("residual_components.png", fig_components(d)),
             ("residual_vs_joint_angles.png", fig_joint_angles(d)),
@@ -227,8 +222,6 @@ def _write_report(d, folder: Path, max_partial: int) -> list[Path]:
     fd = fig_depth(d)
     if fd is not None:
         figs.append(("residual_vs_camera_depth.png", fd))
-    from .text import ordered_results
-
     leading = ordered_results(d)[:max_partial] or d.results[:1]
     for i, r in enumerate(leading, 1):
         figs.append((f"partial_{i}_{r.name}.png", fig_partial(d, r)))
