@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import se3
 from ..errors import IdentifiabilityError
 
 #: default 1-sigma of a measured pose when the table gives none (the paper's camera class)
@@ -95,8 +96,6 @@ class Problem:
             err, dE = self.model.residuals_and_jacobian(p, self.data)
             J = -dE
         else:
-            from .. import se3
-
             T, J = self.model.predict_with_jacobian(p, self.data)
             err = se3.pose_error(T, self.data.T_0_K)
         r = (err / self.sigma).ravel()
