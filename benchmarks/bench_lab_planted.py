@@ -43,7 +43,7 @@ QUICK_JOINTS = {8: (3, 6), 12: (4, 9)}
 
 
 def one(effect, k, joint, seed, signature, known_sigma=False, loads=(0.0, 1.0, 2.0)):
-    ds = planted_dataset(effect, k=k, joint=joint, seed=seed, signature_mm=signature, loads=loads)
+    ds = planted_dataset(effect, k=k, joints=joint, seed=seed, signature_mm=signature, loads=loads)
     cal = calibrate(ds.robot, ds.poses)
     t0 = time.perf_counter()
     d = diagnose(cal, ds.poses, **({"sigma_pos_mm": 0.02, "sigma_rot_rad": 5e-5} if known_sigma else {}))

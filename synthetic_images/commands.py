@@ -132,7 +132,7 @@ def register(sub) -> None:
     p.add_argument("--marker", choices=("aruco", "apriltag", "charuco"), default="aruco",
                    help="marker family")
     p.add_argument("--hidden", action="extend", nargs="+", metavar="NAME:KEY=VALUE",
-                   help="plant hidden effects in the true arm (e.g. backlash:joint=3); "
+                   help="plant hidden effects in the true arm (e.g. backlash:joints=3); "
                    "`elastocal synth --hidden list` shows the names")
     p.add_argument("--design", choices=("detmax", "random"), default="detmax",
                    help="how the calibration configurations are chosen (among visible ones)")

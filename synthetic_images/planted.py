@@ -15,7 +15,7 @@ with one planted effect, the way the tests and benchmarks use it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -63,7 +63,7 @@ def _only(n: int, k: int, joint: int, values: np.ndarray) -> np.ndarray:
 class PlantedHarmonic(HiddenEffect):
     """Gear transmission error: ``A sin(h q + phase)`` on one joint (h cycles/revolution)."""
 
-    joint: int = 3
+    joints: int = 3
     harmonic: float = 3.0
     amplitude_rad: float = 3e-4
     phase_rad: float = 0.7
@@ -71,9 +71,9 @@ class PlantedHarmonic(HiddenEffect):
     description = "periodic gear error in the joint's own angle"
 
     def joint_offsets(self, ctx):
-        q = ctx.q_rad[:, self.joint - 1]
+        q = ctx.q_rad[:, self.joints - 1]
         z = self.amplitude_rad * np.exp(1j * (self.harmonic * q + self.phase_rad))
-        return _only(*ctx.q_rad.shape, self.joint, z.imag)
+        return _only(*ctx.q_rad.shape, self.joints, z.imag)
 
 
 @register_hidden
@@ -82,20 +82,20 @@ class PlantedBacklash(HiddenEffect):
     """A play (dead band) of width ``deadband_rad``: the output angle only follows the
     command once the command has moved through the band (play operator along ``seq``)."""
 
-    joint: int = 4
+    joints: int = 4
     deadband_rad: float = 6e-4
     name = "backlash"
     description = "dead band in the drive: the joint lags by half the band behind each move"
 
     def joint_offsets(self, ctx):
-        q = ctx.q_rad[:, self.joint - 1]
+        q = ctx.q_rad[:, self.joints - 1]
         out = np.zeros_like(q)
         y = 0.0  # output angle, starting at home with no preload
         h = 0.5 * self.deadband_rad
         for r in _seq_order(ctx):
             y = min(max(y, q[r] - h), q[r] + h)
             out[r] = y - q[r]
-        return _only(*ctx.q_rad.shape, self.joint, out)
+        return _only(*ctx.q_rad.shape, self.joints, out)
 
 
 @register_hidden
@@ -106,7 +106,7 @@ class PlantedFriction(HiddenEffect):
     must overcome is ``t_pre (exp(mu * total wrap) - 1)`` and the joint lags by that over
     the cable stiffness, against the direction of motion."""
 
-    joint: int = 5
+    joints: int = 5
     mu: float = 0.25
     routing_rad: float = 0.2
     lag_per_unit_rad: float = 1.5e-4
@@ -117,27 +117,27 @@ class PlantedFriction(HiddenEffect):
         n, k = ctx.q_rad.shape
         lag = np.zeros(n)
         for r in range(n):
-            wrap = sum(self.routing_rad + abs(ctx.q_rad[r, i]) for i in range(self.joint - 1))
-            lag[r] = -ctx.direction[r, self.joint - 1] * self.lag_per_unit_rad * (
+            wrap = sum(self.routing_rad + abs(ctx.q_rad[r, i]) for i in range(self.joints - 1))
+            lag[r] = -ctx.direction[r, self.joints - 1] * self.lag_per_unit_rad * (
                 math.exp(self.mu * wrap) - 1.0)
-        return _only(n, k, self.joint, lag)
+        return _only(n, k, self.joints, lag)
 
 
 @register_hidden
 @dataclass
 class PlantedCoupling(HiddenEffect):
-    """Hinge flexibility coupled with the perpendicular joint: joint ``joint``'s error goes
-    with ``sin(q_joint) sin(q_other)`` (raw angles, not the normalised ones)."""
+    """Hinge flexibility coupled with the perpendicular joint: joint ``joints``'s error goes
+    with ``sin(q_joints) sin(q_other)`` (raw angles, not the normalised ones)."""
 
-    joint: int = 3
+    joints: int = 3
     other: int = 4
     amplitude_rad: float = 8e-4
     name = "coupling"
     description = "error proportional to the product of two neighbouring joints' angles"
 
     def joint_offsets(self, ctx):
-        v = self.amplitude_rad * np.sin(ctx.q_rad[:, self.joint - 1]) * np.sin(ctx.q_rad[:, self.other - 1])
-        return _only(*ctx.q_rad.shape, self.joint, v)
+        v = self.amplitude_rad * np.sin(ctx.q_rad[:, self.joints - 1]) * np.sin(ctx.q_rad[:, self.other - 1])
+        return _only(*ctx.q_rad.shape, self.joints, v)
 
 
 def _link_masses(k: int) -> np.ndarray:
@@ -152,7 +152,7 @@ class PlantedCompliance(HiddenEffect):
     gravity torque of the links beyond it (masses falling off along the arm, centres at
     40 % of each link) and of the payload at the flange."""
 
-    joint: int = 2
+    joints: int = 2
     stiffness_Nm_per_rad: float = 2.0e4
     centre: float = 0.4
     name = "compliance"
@@ -175,14 +175,14 @@ class PlantedCompliance(HiddenEffect):
                 axes.append(T[:3, 2].copy())
             flange = (T @ r.T_K_tool)[:3, 3]
             ends = origins[1:] + [flange]
-            j = self.joint - 1
+            j = self.joints - 1
             tau = 0.0
             for i in range(j, k):
                 centre = origins[i] + self.centre * (ends[i] - origins[i])
                 tau += np.dot(axes[j], np.cross((centre - origins[j]) / 1000.0, masses[i] * g))
             tau += np.dot(axes[j], np.cross((flange - origins[j]) / 1000.0, ctx.load_kg[c] * g))
             out[c] = tau / self.stiffness_Nm_per_rad
-        return _only(n, k, self.joint, out)
+        return _only(n, k, self.joints, out)
 
 
 @register_hidden
@@ -191,7 +191,7 @@ class PlantedPayload(HiddenEffect):
     """Load-dependent elasticity of one joint: ``load * sum_j a_j cos(q_j - psi_j)``, a
     sag per kilogram that depends smoothly on every joint angle."""
 
-    joint: int = 2
+    joints: int = 2
     per_kg_rad: float = 2e-4
     seed: int = 0
     name = "payload"
@@ -203,7 +203,7 @@ class PlantedPayload(HiddenEffect):
         a = rng.uniform(-1, 1, k) * self.per_kg_rad
         psi = rng.uniform(-np.pi, np.pi, k)
         v = ctx.load_kg * np.sum(a * np.cos(ctx.q_rad - psi), axis=1)
-        return _only(n, k, self.joint, v)
+        return _only(n, k, self.joints, v)
 
 
 @register_hidden
@@ -211,7 +211,7 @@ class PlantedPayload(HiddenEffect):
 class PlantedDrift(HiddenEffect):
     """Thermal warm-up of one joint's zero: ``A (1 - exp(-t / tau))`` over the session."""
 
-    joint: int = 6
+    joints: int = 6
     amplitude_rad: float = 6e-4
     tau_fraction: float = 0.35
     name = "drift"
@@ -221,7 +221,7 @@ class PlantedDrift(HiddenEffect):
         t = ctx.time_s if ctx.time_s is not None else ctx.seq.astype(float)
         t = t - t.min()
         tau = max(self.tau_fraction * t.max(), 1e-9)
-        return _only(*ctx.q_rad.shape, self.joint, self.amplitude_rad * -np.expm1(-t / tau))
+        return _only(*ctx.q_rad.shape, self.joints, self.amplitude_rad * -np.expm1(-t / tau))
 
 
 # -- measurement side -------------------------------------------------------------------------
@@ -298,15 +298,15 @@ class PlantedKink(HiddenEffect):
     """A cable that starts to slip over a pulley edge beyond ``q_kink_rad``: the joint's
     error grows linearly with the angle past that point and is zero before it."""
 
-    joint: int = 5
+    joints: int = 5
     q_kink_rad: float = 0.25
     slope: float = 1.2e-3
     name = "kink"
     description = "position-dependent kink in one joint (not in the library)"
 
     def joint_offsets(self, ctx):
-        q = ctx.q_rad[:, self.joint - 1]
-        return _only(*ctx.q_rad.shape, self.joint, self.slope * np.maximum(q - self.q_kink_rad, 0.0))
+        q = ctx.q_rad[:, self.joints - 1]
+        return _only(*ctx.q_rad.shape, self.joints, self.slope * np.maximum(q - self.q_kink_rad, 0.0))
 
 
 @register_hidden
@@ -315,15 +315,15 @@ class PlantedHysteresis(HiddenEffect):
     """Viscoelastic creep: the joint lags by a fixed fraction of its last move, i.e. its
     error depends on the previous configuration's angle (not in the library)."""
 
-    joint: int = 4
+    joints: int = 4
     fraction: float = 6e-4
     name = "hysteresis"
     description = "lag proportional to the previous move of one joint (not in the library)"
 
     def joint_offsets(self, ctx):
-        prev = _previous_q(ctx)[:, self.joint - 1]
-        q = ctx.q_rad[:, self.joint - 1]
-        return _only(*ctx.q_rad.shape, self.joint, self.fraction * (prev - q))
+        prev = _previous_q(ctx)[:, self.joints - 1]
+        q = ctx.q_rad[:, self.joints - 1]
+        return _only(*ctx.q_rad.shape, self.joints, self.fraction * (prev - q))
 
 
 #: planted effect name -> class (the library effects) and the effects outside the library
@@ -356,15 +356,16 @@ class PlantedDataset:
     T_c_0: np.ndarray
 
 
-def planted_dataset(effect: str = "none", k: int = 8, joint: int | None = None, n: int = 200,
+def planted_dataset(effect: str = "none", k: int = 8, joints: int | None = None, n: int = 200,
                     seed: int = 0, sigma_pos_mm: float = 0.02, sigma_rot_rad: float = 5e-5,
                     loads=(0.0, 1.0, 2.0), strength: float = 1.0, signature_mm: float | None = None,
                     **options) -> PlantedDataset:
     """A data set on the paper's 8- or 12-joint arm with Table-3-sized random errors, ``n``
     random configurations in random order (``time_s`` 8 s apart, payloads cycling through
     ``loads``), one planted ``effect`` (a name of :data:`LIBRARY_PLANTS`,
-    :data:`NON_LIBRARY_PLANTS`, or ``"none"`` for clean data) on ``joint`` (a random
-    suitable joint when None), its size scaled by ``strength`` -- or, with
+    :data:`NON_LIBRARY_PLANTS`, or ``"none"`` for clean data) on joint ``joints`` (the
+    option name of the model's effects and of ``--hidden``; a random suitable joint when
+    None), its size scaled by ``strength`` -- or, with
     ``signature_mm``, scaled so that the RMS change it makes to the measured poses is
     ``signature_mm`` (rotations counted as mm at the noise ratio ``sigma_pos_mm /
     sigma_rot_rad``, before any model absorbs part of it) -- and Gaussian noise.
@@ -378,19 +379,19 @@ def planted_dataset(effect: str = "none", k: int = 8, joint: int | None = None, 
                       load_kg=np.asarray(loads, float)[np.arange(n) % len(loads)],
                       time_s=8.0 * seq.astype(float))
     T_c_0 = default_camera_T_c_0()
-    hidden, joints, variable = [], [], ""
+    hidden, acts_on, variable = [], [], ""
     if effect != "none":
         cls = {**LIBRARY_PLANTS, **NON_LIBRARY_PLANTS}[effect]
         opts = dict(options)
         if effect not in MEASUREMENT_SIDE:
             lo = 3 if effect == "friction" else (2 if effect in ("compliance", "payload") else 1)
-            j = joint if joint is not None else int(rng.integers(lo, k + 1))
-            opts.setdefault("joint", j)
-            joints = [j]
+            j = joints if joints is not None else int(rng.integers(lo, k + 1))
+            opts["joints"] = j
+            acts_on = [j]
             if effect == "coupling":
                 other = opts.get("other", j + 1 if j < k else j - 1)
                 opts["other"] = other
-                joints = sorted([j, other])
+                acts_on = sorted([j, other])
             if effect == "payload":
                 opts.setdefault("seed", seed)
         if effect in ("camera-scale", "handeye"):
@@ -398,31 +399,26 @@ def planted_dataset(effect: str = "none", k: int = 8, joint: int | None = None, 
         h = cls(**opts)
         _scale(h, strength)
         hidden.append(h)
-        if effect in NON_LIBRARY_PLANTS and joints:
-            variable = {"kink": "q", "hysteresis": "dq"}[effect] + str(joints[0])
+        if effect in NON_LIBRARY_PLANTS and acts_on:
+            variable = {"kink": "q", "hysteresis": "dq"}[effect] + str(acts_on[0])
     truth = random_truth(robot, rng, hidden=hidden)
     if hidden:
         ratio = sigma_pos_mm / sigma_rot_rad if sigma_rot_rad > 0 else 400.0
         sig = pose_signature_mm(truth, table, ratio)
         if not sig > 1e-9:
-            raise ValueError(f"planted {effect} on joint(s) {joints} does not change the measured poses "
+            raise ValueError(f"planted {effect} on joint(s) {acts_on} does not change the measured poses "
                              "(no lever arm or no gravity torque there)")
         if signature_mm is not None:
             _scale(hidden[0], signature_mm / sig)
     poses = truth.pose_table(table, sigma_pos_mm, sigma_rot_rad, rng)
-    return PlantedDataset(robot, poses, truth, effect, joints, variable, sigma_pos_mm, sigma_rot_rad, T_c_0)
+    return PlantedDataset(robot, poses, truth, effect, acts_on, variable, sigma_pos_mm, sigma_rot_rad, T_c_0)
 
 
 def pose_signature_mm(truth, table, mm_per_rad: float = 400.0) -> float:
     """RMS change of the measured poses that the truth's hidden effects make: the
     position change (mm) and the rotation change counted as ``mm_per_rad`` mm per rad."""
-    hidden = truth.hidden
     with_h = truth.measured_poses(table)
-    truth.hidden = []
-    try:
-        without = truth.measured_poses(table)
-    finally:
-        truth.hidden = hidden
+    without = replace(truth, hidden=[]).measured_poses(table)  # a copy: truth is not touched
     d = se3.pose_error(without, with_h)
     d[:, 3:] *= mm_per_rad
     return float(np.sqrt(np.mean(np.sum(d**2, axis=1))))

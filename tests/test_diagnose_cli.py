@@ -22,7 +22,7 @@ SUGGESTION_KEYS = {"effect", "joints", "spec", "heldout_before_mm", "heldout_aft
 @pytest.fixture(scope="module")
 def planted(tmp_path_factory):
     d = tmp_path_factory.mktemp("diag")
-    ds = planted_dataset("backlash", k=8, joint=5, seed=7, signature_mm=0.15)
+    ds = planted_dataset("backlash", k=8, joints=5, seed=7, signature_mm=0.15)
     save_robot(d / "robot.toml", ds.robot)
     write_pose_table(d / "poses.csv", ds.poses)
     assert main(["-q", "calibrate", "--robot", str(d / "robot.toml"), "--poses", str(d / "poses.csv"),

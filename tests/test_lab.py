@@ -23,8 +23,8 @@ def two_effects():
     q = robot.random_configurations(n, rng)
     seq = rng.permutation(n)
     table = PoseTable(config=[f"c{i}" for i in range(n)], seq=seq, q_rad=q, time_s=8.0 * seq)
-    truth = random_truth(robot, rng, hidden=[PlantedHarmonic(joint=3, harmonic=7, amplitude_rad=2.5e-4),
-                                             PlantedBacklash(joint=6, deadband_rad=1e-3)])
+    truth = random_truth(robot, rng, hidden=[PlantedHarmonic(joints=3, harmonic=7, amplitude_rad=2.5e-4),
+                                             PlantedBacklash(joints=6, deadband_rad=1e-3)])
     return robot, truth.pose_table(table, 0.02, 5e-5, rng)
 
 

@@ -30,7 +30,7 @@ def _diagnose(ds):
 
 @pytest.mark.parametrize("k,effect,joint", LIBRARY_CASES)
 def test_planted_library_effect_is_named_and_explains_the_error(k, effect, joint):
-    ds = planted_dataset(effect, k=k, joint=joint, seed=0, signature_mm=0.12)
+    ds = planted_dataset(effect, k=k, joints=joint, seed=0, signature_mm=0.12)
     d = _diagnose(ds)
     assert d.suggestions, f"nothing suggested; unexplained: {[u.spec for u in d.unexplained]}"
     top = d.suggestions[0]
@@ -49,7 +49,7 @@ def test_planted_library_effect_is_named_and_explains_the_error(k, effect, joint
 @pytest.mark.parametrize("k,effect,joint,variable,signature", [
     (8, "hysteresis", 5, "dq5", 0.12), (12, "kink", 9, "q9", 0.3)])
 def test_effect_outside_the_library_is_localised_not_misnamed(k, effect, joint, variable, signature):
-    ds = planted_dataset(effect, k=k, joint=joint, seed=0, signature_mm=signature)
+    ds = planted_dataset(effect, k=k, joints=joint, seed=0, signature_mm=signature)
     d = _diagnose(ds)
     assert not d.suggestions, f"named a library effect: {d.suggestions[0].spec}"
     assert d.unexplained, "the structure was not found"

@@ -152,20 +152,20 @@ def test_hidden_effect_reaches_the_truth(tmp_path):
     class _Offset(HiddenEffect):
         name = "_test-synth-offset"
 
-        def __init__(self, joint=2, offset_rad=0.003):
-            self.joint, self.offset_rad = joint, offset_rad
+        def __init__(self, joints=2, offset_rad=0.003):
+            self.joints, self.offset_rad = joints, offset_rad
 
         def joint_offsets(self, ctx):
             out = np.zeros_like(ctx.q_rad)
-            out[:, self.joint - 1] = self.offset_rad
+            out[:, self.joints - 1] = self.offset_rad
             return out
 
     try:
         out = tmp_path / "h"
-        assert _synth(out, "--hidden", "_test-synth-offset:joint=3:offset_rad=0.002") == 0
+        assert _synth(out, "--hidden", "_test-synth-offset:joints=3:offset_rad=0.002") == 0
         truth = json.loads((out / "truth" / "truth.json").read_text())
         assert truth["truth"]["hidden_effects"] == [
-            {"name": "_test-synth-offset", "joint": 3, "offset_rad": 0.002}]
+            {"name": "_test-synth-offset", "joints": 3, "offset_rad": 0.002}]
         cfg = read_pose_table(out / "configs.csv", require_poses=False)
         plain = default_world(0).T_0_8(cfg)
         planted = read_pose_table(out / "truth" / "poses_true.csv").T_0_K
