@@ -63,7 +63,7 @@ def imports_of(name: str, path: Path, is_pkg: bool, mods: dict) -> tuple[set[str
                 private.append(f"{where} imports {module}.{attr}")
             mine = set(_ancestors(name)) | {name}
             targets |= {m for m in [*_ancestors(module), module] if m in mods and m not in mine}
-    return targets, private
+    return targets, list(dict.fromkeys(private))
 
 
 def import_graph(package: str = "calib") -> tuple[dict[str, set[str]], list[str]]:
