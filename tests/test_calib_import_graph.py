@@ -4,7 +4,8 @@ Two house rules that Python itself does not enforce: no import cycle among calib
 (a function-local import only hides one: the modules still need each other), and no
 private (``_name``) module or name imported from another module. The graph counts what an
 import statement runs: ``from .a.b import f`` needs module ``a.b`` and also the package
-``a`` (its ``__init__`` runs first), unless the importer is itself inside ``a``.
+``a`` (its ``__init__`` runs first), unless the importer is itself inside ``a`` -- stricter
+than the per-package cycle test of tests/test_layers.py, which follows the named module only.
 
     python tests/test_calib_import_graph.py     # prints the graph's cycles and private imports
 """
@@ -75,44 +76,23 @@ def import_graph(package: str = "calib") -> tuple[dict[str, set[str]], list[str]
     return graph, private
 
 
-def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
-    """Strongly connected components with more than one module (Tarjan), plus self-loops."""
-    index: dict[str, int] = {}
-    low: dict[str, int] = {}
-    stack: list[str] = []
-    on_stack: set[str] = set()
-    out: list[list[str]] = []
-
-    def visit(v: str) -> None:
-        index[v] = low[v] = len(index)
-        stack.append(v)
-        on_stack.add(v)
-        for w in sorted(graph.get(v, ())):
-            if w not in index:
-                visit(w)
-                low[v] = min(low[v], low[w])
-            elif w in on_stack:
-                low[v] = min(low[v], index[w])
-        if low[v] == index[v]:
-            comp = []
-            while True:
-                w = stack.pop()
-                on_stack.discard(w)
-                comp.append(w)
-                if w == v:
-                    break
-            if len(comp) > 1 or v in graph.get(v, ()):
-                out.append(sorted(comp))
-
-    for v in sorted(graph):
-        if v not in index:
-            visit(v)
-    return out
+def unorderable(graph: dict[str, set[str]]) -> list[str]:
+    """Modules no import order can place (Kahn's algorithm: repeatedly remove the modules
+    that import nothing left): those on a cycle and those that import one; [] without
+    cycles."""
+    left = {m: set(t) for m, t in graph.items()}
+    while True:
+        free = [m for m, t in left.items() if not t & left.keys()]
+        if not free:
+            return sorted(left)
+        for m in free:
+            del left[m]
 
 
 def test_the_graph_sees_a_planted_cycle():
-    # the check must be able to fail: a two-module cycle through a function-local import
-    assert cycles({"a": {"b"}, "b": {"a"}, "c": {"a"}}) == [["a", "b"]]
+    # the check must be able to fail: a two-module cycle, and a module that imports it
+    assert unorderable({"a": {"b"}, "b": {"a"}, "c": {"a"}, "d": set()}) == ["a", "b", "c"]
+    assert unorderable({"a": {"b"}, "b": set()}) == []
     graph, _ = import_graph("calib")
     assert "calib.effects.base" in graph["calib.effects.backlash"]
     assert "calib.effects" in graph["calib.diagnose.candidates"]  # package __init__ counts
@@ -120,7 +100,7 @@ def test_the_graph_sees_a_planted_cycle():
 
 def test_no_import_cycle_inside_calib():
     graph, _ = import_graph("calib")
-    assert cycles(graph) == []
+    assert unorderable(graph) == []
 
 
 def test_no_private_name_imported_across_calib_modules():
@@ -131,7 +111,7 @@ def test_no_private_name_imported_across_calib_modules():
 if __name__ == "__main__":
     g, priv = import_graph(sys.argv[1] if len(sys.argv) > 1 else "calib")
     print(f"{len(g)} modules, {sum(len(v) for v in g.values())} import edges")
-    for c in cycles(g):
-        print("cycle:", " <-> ".join(c))
+    for m in unorderable(g):
+        print("on or behind an import cycle:", m)
     for p in priv:
         print("private:", p)
