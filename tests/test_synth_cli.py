@@ -10,10 +10,10 @@ import cv2
 import numpy as np
 import pytest
 
-from calib import cli
 from calib.errors import InputError
 from calib.posetable import PoseTable, read_pose_table
 from calib.robot import load_robot, paper8_robot
+from elastocal import cli
 from synthetic_images import dataset as D
 from synthetic_images.truth import HIDDEN_EFFECTS, HiddenEffect, register_hidden
 from synthetic_images.world import default_world
