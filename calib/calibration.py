@@ -20,8 +20,10 @@ from .errors import IdentifiabilityError, InputError
 from .fileio import atomic_write_json, read_json
 from .geometry_levels import GEOMETRY_LEVELS
 from .identify import Identifiability, Iteration, Problem, get_method
+from .identify.identifiability import analyse_linearisation
 from .identify.reduce import Gauge, reduce_model
 from .model import Model
+from .threads import blas_threads_for_size
 
 MODEL_FORMAT = "elastocal-model"
 MODEL_VERSION = 1
@@ -300,13 +302,7 @@ def calibrate(
     # rank check at the start: an unidentifiable model is reported before iterating
     ident0 = _identifiability(problem, x_start, noise_known)
     if require_full_rank and not ident0.full_rank:
-        combos = "; ".join(
-            " ".join(f"{c:+.2f}*{n}" for c, n in terms[:3]) for _, terms in ident0.combinations[:3]
-        )
-        raise IdentifiabilityError(
-            f"{poses.source}: the model is not identifiable from these {poses.n} configurations "
-            f"(rank {ident0.rank} of {ident0.n_params}); inseparable: {combos}"
-        )
+        raise _not_identifiable(ident0, poses)
     res = solver(problem, x_start, **method_options)
     if not np.all(np.isfinite(res.params)):
         raise IdentifiabilityError(f"method '{method}' diverged (non-finite parameters)")
@@ -327,27 +323,40 @@ def calibrate(
         sigma_pos_mm=problem.sigma_pos_mm,
         sigma_rot_rad=problem.sigma_rot_rad,
         first_step=res.first_step,
-        settings={
-            "data_source": poses.source,
-            "n_configurations": poses.n_configurations,
-            "n_rows": poses.n,
-            "loads_kg": sorted(set(np.round(poses.load_kg, 9).tolist())),
-            "order": order,
-            "effects": [e.spec() for e in model.effects],
-            "normalisation": "eq. 3 with the joint limits of the robot description",
-            "method_options": {k: v for k, v in method_options.items() if _jsonable(v)},
-            **res.extra,
-        },
+        settings=_settings(poses, order, model, method_options, res.extra),
     )
+
+
+def _not_identifiable(ident0: Identifiability, poses) -> IdentifiabilityError:
+    """The error naming the inseparable parameter combinations."""
+    combos = "; ".join(
+        " ".join(f"{c:+.2f}*{n}" for c, n in terms[:3]) for _, terms in ident0.combinations[:3]
+    )
+    return IdentifiabilityError(
+        f"{poses.source}: the model is not identifiable from these {poses.n} configurations "
+        f"(rank {ident0.rank} of {ident0.n_params}); inseparable: {combos}"
+    )
+
+
+def _settings(poses, order, model: Model, method_options: dict, extra: dict) -> dict:
+    """Calibration.settings: the data, the model and the method's options."""
+    return {
+        "data_source": poses.source,
+        "n_configurations": poses.n_configurations,
+        "n_rows": poses.n,
+        "loads_kg": sorted(set(np.round(poses.load_kg, 9).tolist())),
+        "order": order,
+        "effects": [e.spec() for e in model.effects],
+        "normalisation": "eq. 3 with the joint limits of the robot description",
+        "method_options": {k: v for k, v in method_options.items() if _jsonable(v)},
+        **extra,
+    }
 
 
 def _identifiability(problem, p, noise_known) -> Identifiability:
     """The identifiability report at ``p`` from chunk-assembled normal equations (bounded
     memory on large data sets; same result as :func:`calib.identify.analyse`)."""
-    from .identify._threads import for_size
-    from .identify.identifiability import analyse_linearisation
-
-    with for_size(problem.n_obs, problem.n_params):
+    with blas_threads_for_size(problem.n_obs, problem.n_params):
         lin = problem.linearise(p)
         return analyse_linearisation(lin, problem.model.param_names, noise_known,
                                      problem=problem, p=p)

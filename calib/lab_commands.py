@@ -6,12 +6,8 @@ import argparse
 from pathlib import Path
 
 from .cli_inputs import add_measurement_options, add_robot_options
+from .commands import print_unless_quiet
 from .geometry_levels import GEOMETRY_LEVELS
-
-
-def _print(args, text: str) -> None:
-    if not getattr(args, "quiet", False):
-        print(text)
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -117,14 +113,14 @@ def cmd_diagnose(args) -> int:
                               point_ids=args.point_ids)
     d = diagnose(cal, poses, sigma_pos_mm=args.sigma_pos_mm, sigma_rot_rad=args.sigma_rot_rad,
                  camera_T_c_0=_camera(args.camera), **opts)
-    _print(args, d.table())
+    print_unless_quiet(args, d.table())
     if args.json is not None:
         atomic_write_json(args.json, d.to_json_dict())
-        _print(args, f"wrote {args.json}")
+        print_unless_quiet(args, f"wrote {args.json}")
     if args.report is not None:
         write_report(d, args.report)
-        _print(args, f"wrote the residual views to {args.report}/")
-    _print(args, f"({d.timings['total_s']:.1f} s)")
+        print_unless_quiet(args, f"wrote the residual views to {args.report}/")
+    print_unless_quiet(args, f"({d.timings['total_s']:.1f} s)")
     return 0
 
 
@@ -148,9 +144,9 @@ def cmd_lab(args) -> int:
                   geometry=geometry, chebyshev=not args.no_chebyshev)
     lab.save(args.out)
     for s in lab.steps:
-        _print(args, f"step {s.index}: {s.label:<46.46s} held-out {s.heldout_rms_mm:.4f} mm "
+        print_unless_quiet(args, f"step {s.index}: {s.label:<46.46s} held-out {s.heldout_rms_mm:.4f} mm "
                      f"(noise floor {s.noise_floor_mm:.4f} mm, {s.n_params} parameters)")
-    _print(args, f"stopped: {lab.stop_reason}")
-    _print(args, lab.steps[-1].verdict)
-    _print(args, f"wrote {args.out}/model.json, lab.json, lab.md, error_fall.png")
+    print_unless_quiet(args, f"stopped: {lab.stop_reason}")
+    print_unless_quiet(args, lab.steps[-1].verdict)
+    print_unless_quiet(args, f"wrote {args.out}/model.json, lab.json, lab.md, error_fall.png")
     return 0

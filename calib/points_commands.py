@@ -8,10 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-
-def _print(args, text: str) -> None:
-    if not getattr(args, "quiet", False):
-        print(text)
+from .commands import print_unless_quiet
 
 
 def register(sub) -> None:
@@ -100,7 +97,7 @@ def cmd_import_points(args) -> int:
         msg += f" ({skipped} row(s) with a NaN left out)"
     if layout.ignored:
         msg += f"; not read: {', '.join(layout.ignored)}"
-    _print(args, msg)
+    print_unless_quiet(args, msg)
     return 0
 
 
@@ -118,8 +115,8 @@ def cmd_export_urdf(args) -> int:
     if src and Path(src).exists() and args.out.resolve() == Path(src).resolve():
         raise InputError("--out is the model's own URDF; give another name", path=args.out)
     atomic_write_text(args.out, text)
-    _print(args, f"wrote {args.out}: origins of {len(summary['changed'])} joints corrected "
+    print_unless_quiet(args, f"wrote {args.out}: origins of {len(summary['changed'])} joints corrected "
                  f"({', '.join(summary['changed'])})")
     if summary["left_out"]:
-        _print(args, "not expressible in a URDF, left out: " + ", ".join(summary["left_out"]))
+        print_unless_quiet(args, "not expressible in a URDF, left out: " + ", ".join(summary["left_out"]))
     return 0

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from calib import Calibration, read_pose_table, save_robot, write_pose_table
-from calib.cli import main
 from calib.diagnose import diagnose
+from elastocal.cli import main
 from synthetic_images.planted import planted_dataset
 
 KEYS = {"noise_floor_mm", "heldout_rms_mm", "suggestions"}
@@ -22,7 +22,7 @@ SUGGESTION_KEYS = {"effect", "joints", "spec", "heldout_before_mm", "heldout_aft
 @pytest.fixture(scope="module")
 def planted(tmp_path_factory):
     d = tmp_path_factory.mktemp("diag")
-    ds = planted_dataset("backlash", k=8, joint=5, seed=7, signature_mm=0.15)
+    ds = planted_dataset("backlash", k=8, joints=5, seed=7, signature_mm=0.15)
     save_robot(d / "robot.toml", ds.robot)
     write_pose_table(d / "poses.csv", ds.poses)
     assert main(["-q", "calibrate", "--robot", str(d / "robot.toml"), "--poses", str(d / "poses.csv"),

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from calib.calibration import Calibration
-from calib.cli import main
 from calib.kinematics import forward_kinematics
 from calib.urdf_export import rigid_offsets
+from elastocal.cli import main
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_urdf import reference_fk, urdf_q_units  # noqa: E402

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._support import DroppableTerm, joint_list
 from .base import Effect, Param
 from .registry import register_effect
+from .support import DroppableTerm, joint_list
 
 #: (local name stem, joint-channel column, unit, adaptive-method group)
 _PLACEMENT = {

@@ -6,10 +6,10 @@ import numpy as np
 
 from .. import se3
 from ..errors import InputError
-from ._rigid import dofs_list
 from .handeye import HandEye
 from .point_frames import initial_point_frames
 from .registry import register_effect
+from .rigid import dofs_list
 
 
 @register_effect
