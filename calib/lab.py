@@ -42,6 +42,8 @@ class LabStep:
     fit_rms_mm : in-sample position RMS; verdict : the diagnosis' conclusion after the step
     suggestion : the suggestion (JSON form) that led to this step, or None
     elapsed_s : time of the step (identification + diagnosis)
+    validation_rms_mm : position RMS of the model after the step on a validation table (another
+        session, ``run_lab(validation=...)``), or None
     """
 
     index: int
@@ -54,10 +56,13 @@ class LabStep:
     verdict: str
     suggestion: dict | None
     elapsed_s: float
+    validation_rms_mm: float | None = None
 
     @property
     def label(self) -> str:
-        return "start: " + (" + ".join(self.effects) or "mdh") if self.added is None else "+ " + self.added
+        if self.added is not None:
+            return "+ " + self.added
+        return "start: " + (" + ".join(_brief(e) for e in self.effects) or "mdh")
 
     def to_dict(self) -> dict:
         return {
@@ -65,6 +70,7 @@ class LabStep:
             "n_params": self.n_params, "heldout_rms_mm": self.heldout_rms_mm,
             "noise_floor_mm": self.noise_floor_mm, "fit_rms_mm": self.fit_rms_mm,
             "verdict": self.verdict, "suggestion": self.suggestion, "elapsed_s": self.elapsed_s,
+            "validation_rms_mm": self.validation_rms_mm,
         }
 
 
@@ -98,11 +104,14 @@ class LabResult:
             f"Held-out position error {first.heldout_rms_mm:.4f} mm with the starting model, "
             f"{last.heldout_rms_mm:.4f} mm after {len(self.steps) - 1} added effect(s); "
             f"noise floor {last.noise_floor_mm:.4f} mm. Stopped: {self.stop_reason}.")
-        lines += ["", "| step | model change | parameters | held-out RMS (mm) | noise floor (mm) |",
-                  "| ---: | --- | ---: | ---: | ---: |"]
+        val = any(s.validation_rms_mm is not None for s in self.steps)
+        lines += ["", "| step | model change | parameters | held-out RMS (mm) | noise floor (mm) |"
+                  + (" validation RMS (mm) |" if val else ""),
+                  "| ---: | --- | ---: | ---: | ---: |" + (" ---: |" if val else "")]
         for s in self.steps:
             lines.append(f"| {s.index} | {s.label} | {s.n_params} | {s.heldout_rms_mm:.4f} | "
-                         f"{s.noise_floor_mm:.4f} |")
+                         f"{s.noise_floor_mm:.4f} |"
+                         + (f" {s.validation_rms_mm:.4f} |" if val else ""))
         for s in self.steps[1:]:
             if s.suggestion:
                 lines += ["", f"**Step {s.index}: {s.added}** -- {s.suggestion.get('description', '')}. "
@@ -152,19 +161,25 @@ class LabResult:
         return out
 
 
-def _short(spec: str | None) -> str:
+def _brief(spec: str | None) -> str:
+    """A spec with its shape options only (no start values, knots, drop lists)."""
     if not spec:
         return ""
     parts = spec.split(":")
     keep = [parts[0]] + [p for p in parts[1:] if p.split("=")[0] in ("joints", "pairs", "harmonics", "dofs",
-                                                                     "mu_per_rad", "order", "channel")]
-    return "+ " + ":".join(keep)
+                                                                     "mu_per_rad", "order", "channel",
+                                                                     "full", "fixed")]
+    return ":".join(keep)
+
+
+def _short(spec: str | None) -> str:
+    return "+ " + _brief(spec) if spec else ""
 
 
 def run_lab(robot, poses, *, effects=None, order: int = 2, max_steps: int = 6, method: str = "default",
             sigma_pos_mm: float | None = None, sigma_rot_rad: float | None = None,
             camera_T_c_0=None, progress: bool = False, diagnose_options: dict | None = None,
-            geometry: str | None = None, chebyshev: bool = True) -> LabResult:
+            geometry: str | None = None, chebyshev: bool = True, validation=None) -> LabResult:
     """Run the model lab on a pose table (or a point table).
 
     Parameters
@@ -181,17 +196,19 @@ def run_lab(robot, poses, *, effects=None, order: int = 2, max_steps: int = 6, m
     geometry, chebyshev : the starting model's rigid part and Chebyshev term, as in
         :func:`calib.calibration.build_model`; with a ``geometry`` level (and always for a
         point table) every step is reduced to its identifiable parameters first
+    validation : a table of another session (same robot, same tool points): every step's
+        model is also scored on it (``LabStep.validation_rms_mm``); it chooses nothing
 
     BLAS runs single-threaded meanwhile (``diagnose_options["threads"]`` overrides it),
     which is as fast on an idle machine and many times faster on a busy one.
     """
     with blas_threads((diagnose_options or {}).get("threads", 1)):
         return _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigma_rot_rad,
-                        camera_T_c_0, progress, diagnose_options, geometry, chebyshev)
+                        camera_T_c_0, progress, diagnose_options, geometry, chebyshev, validation)
 
 
 def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigma_rot_rad, camera_T_c_0,
-             progress, diagnose_options, geometry=None, chebyshev=True) -> LabResult:
+             progress, diagnose_options, geometry=None, chebyshev=True, validation=None) -> LabResult:
     opts = dict(diagnose_options or {})
     reduce = geometry is not None or bool(np.any(poses.is_point))
     opts.pop("threads", None)
@@ -209,7 +226,7 @@ def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigm
     start = build_model(robot, effects, order=order, chebyshev=chebyshev, geometry=geometry, data=poses)
     cal = calibrate(robot, poses, model=start, method=method, reduce=reduce, **sig)
     d = diagnose(cal, poses, camera_T_c_0=camera_T_c_0, **sig, **opts)
-    steps.append(_step(0, None, cal, d, None, time.perf_counter() - t0))
+    steps.append(_step(0, None, cal, d, None, time.perf_counter() - t0, validation))
     diags.append(d)
     if bar is not None:
         bar.update(1)
@@ -244,7 +261,7 @@ def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigm
         from .diagnose.text import suggestion_dict
 
         steps.append(_step(len(steps), used.cand.effect.spec(), cal, d, suggestion_dict(d_prev, used),
-                           time.perf_counter() - t0))
+                           time.perf_counter() - t0, validation))
         diags.append(d)
         if bar is not None:
             bar.update(1)
@@ -268,12 +285,16 @@ def _extended(robot, spec_list, order, current, reduce, poses):
     return reduce_model(model, poses)[0].bind(poses)
 
 
-def _step(i, added, cal, d, suggestion, elapsed) -> LabStep:
+def _step(i, added, cal, d, suggestion, elapsed, validation=None) -> LabStep:
     from .diagnose.text import verdict
 
+    val = None
+    if validation is not None:
+        e = cal.residuals(validation)[:, :3]
+        val = float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
     return LabStep(
         index=i, added=added, effects=tuple(e.spec() for e in cal.model.effects),
         n_params=cal.model.n_params, heldout_rms_mm=d.heldout_rms_mm,
         noise_floor_mm=d.noise_floor_mm, fit_rms_mm=float(cal.residuals_after["pos_rms_mm"]),
-        verdict=verdict(d), suggestion=suggestion, elapsed_s=elapsed,
+        verdict=verdict(d), suggestion=suggestion, elapsed_s=elapsed, validation_rms_mm=val,
     )

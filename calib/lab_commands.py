@@ -55,6 +55,9 @@ def register(sub) -> None:
                    "default: full for URDF robots and point tables)")
     p.add_argument("--no-chebyshev", action="store_true",
                    help="start without the Chebyshev joint-angle term")
+    p.add_argument("--validate", type=Path, default=None, metavar="OTHER.csv",
+                   help="a table of another session (same kind as --poses/--points): every "
+                   "step's model is also scored on it (it chooses nothing)")
     p.add_argument("--effects", default=None, metavar="SPEC[,SPEC...]",
                    help="starting extra effects (specs, comma-separated)")
     p.add_argument("--order", type=int, default=2, help="Chebyshev order (paper: 2)")
@@ -137,15 +140,20 @@ def cmd_lab(args) -> int:
     robot = robot_from_args(args)
     poses = read_measurements(robot, poses=args.poses, points=args.points,
                               point_ids=args.point_ids)
+    validation = None
+    if args.validate is not None:
+        kind = {"points": args.validate} if args.points else {"poses": args.validate}
+        validation = read_measurements(robot, point_ids=args.point_ids, **kind)
     geometry = args.geometry or ("full" if args.points or uses_urdf_tables(robot) else None)
     lab = run_lab(robot, poses, effects=args.effects, order=args.order, max_steps=args.max_steps,
                   method=args.method, sigma_pos_mm=args.sigma_pos_mm, sigma_rot_rad=args.sigma_rot_rad,
                   camera_T_c_0=_camera(args.camera), progress=not args.quiet, diagnose_options=opts,
-                  geometry=geometry, chebyshev=not args.no_chebyshev)
+                  geometry=geometry, chebyshev=not args.no_chebyshev, validation=validation)
     lab.save(args.out)
     for s in lab.steps:
+        val = "" if s.validation_rms_mm is None else f", validation {s.validation_rms_mm:.4f} mm"
         print_unless_quiet(args, f"step {s.index}: {s.label:<46.46s} held-out {s.heldout_rms_mm:.4f} mm "
-                     f"(noise floor {s.noise_floor_mm:.4f} mm, {s.n_params} parameters)")
+                           f"(noise floor {s.noise_floor_mm:.4f} mm, {s.n_params} parameters{val})")
     print_unless_quiet(args, f"stopped: {lab.stop_reason}")
     print_unless_quiet(args, lab.steps[-1].verdict)
     print_unless_quiet(args, f"wrote {args.out}/model.json, lab.json, lab.md, error_fall.png")

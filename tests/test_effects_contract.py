@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import copy
 import importlib.metadata
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -31,6 +33,9 @@ from calib.effects import (
 )
 from calib.effects import registry as registry_mod
 from synthetic_images.truth import random_truth
+
+sys.path.insert(0, str(Path(__file__).parent))
+from fd_jacobian import fd_pose_jacobian  # noqa: E402
 
 
 # -- a user's own effect, written as the README shows, registered in this module ----------
@@ -162,18 +167,6 @@ def _bound(cls, i):
     return e, e.bind(ROBOT, _data(cls)[0])
 
 
-def _fd_jacobian(model, p, data, h):
-    """(n, 6, P) central differences of the pose error, step ``h`` (P,) per parameter."""
-    T = model.predict(p, data)
-    J = np.zeros((data.n, 6, p.size))
-    for i in range(p.size):
-        d = np.zeros_like(p)
-        d[i] = h[i]
-        J[:, :, i] = (se3.pose_error(T, model.predict(p + d, data))
-                      - se3.pose_error(T, model.predict(p - d, data))) / (2 * h[i])
-    return J
-
-
 #: what one parameter at the edge of its physical range does to the measured pose: a
 #: joint deflection or angle error of 0.02 rad, or 1 mm for parameters that only translate
 #: it (mm-level lengths; a 0.1-0.2 % camera scale; ...)
@@ -200,7 +193,7 @@ def _physical_scales(model, data):
     PHYSICAL_ROT_RAD (parameters that rotate it) or PHYSICAL_POS_MM (parameters that only
     move it), at the worst of ``data``'s configurations; from finite differences at
     nominal."""
-    J0 = _fd_jacobian(model, model.zeros(), data, _step_sizes(model))
+    J0 = fd_pose_jacobian(model, model.zeros(), data, _step_sizes(model))
     rot = np.abs(J0[:, 3:]).max(axis=(0, 1))
     pos = np.abs(J0[:, :3]).max(axis=(0, 1))
     assert np.all(np.maximum(rot, pos) > 0), "a parameter without effect on the pose"
@@ -217,7 +210,7 @@ def _jacobian_error_at_physical_parameters(model, data, seed):
     scales = _physical_scales(model, data)
     p = scales * np.random.default_rng(seed).uniform(-1.0, 1.0, model.n_params)
     J = model.twist_jacobian(p, data)
-    Jfd = _fd_jacobian(model, p, data, FD_STEP * scales)
+    Jfd = fd_pose_jacobian(model, p, data, FD_STEP * scales)
     err = np.abs(J - Jfd).max(axis=(0, 1)) / np.abs(Jfd).max(axis=(0, 1))
     worst = int(np.argmax(err))
     return float(err[worst]), model.param_names[worst]

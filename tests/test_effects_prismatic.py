@@ -2,6 +2,7 @@
 and Hayati's parallel-axis parameters, with analytic Jacobians against finite differences
 and units that follow the joint type."""
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,9 @@ from calib import Model, PoseTable, se3
 from calib.effects import Chebyshev, Geometry, Marker, available_effects
 from calib.urdf import parse_urdf
 from calib.urdf_convert import load_robot_description, robot_from_urdf
+
+sys.path.insert(0, str(Path(__file__).parent))
+from fd_jacobian import fd_pose_jacobian  # noqa: E402
 
 TIAGO = load_robot_description(Path(__file__).parent / "data" / "tiago" / "tiago_arm.urdf",
                                "base_footprint", "wrist_ft_tool_link")
@@ -39,21 +43,10 @@ def _table(robot, n, seed):
 DATA = _table(TIAGO, 40, 1)
 
 
-def _fd(model, p, data, h):
-    T = model.predict(p, data)
-    J = np.zeros((data.n, 6, p.size))
-    for i in range(p.size):
-        d = np.zeros_like(p)
-        d[i] = h[i]
-        J[:, :, i] = (se3.pose_error(T, model.predict(p + d, data))
-                      - se3.pose_error(T, model.predict(p - d, data))) / (2 * h[i])
-    return J
-
-
 def _check_jacobian(model, data, seed=6):
     h = np.array([1e-4 if u.startswith("mm") else 1e-7 for u in model.param_units])
     p = np.random.default_rng(seed).normal(size=model.n_params) * h * 30
-    J, Jfd = model.twist_jacobian(p, data), _fd(model, p, data, h)
+    J, Jfd = model.twist_jacobian(p, data), fd_pose_jacobian(model, p, data, h)
     err = np.abs(J - Jfd).max(axis=(0, 1)) / np.maximum(np.abs(Jfd).max(axis=(0, 1)), 1e-12)
     worst = int(np.argmax(err))
     assert err[worst] < 1e-5, f"{model.param_names[worst]}: relative error {err[worst]:.2e}"

@@ -152,3 +152,17 @@ def test_import_skip_nan_and_figaroh_bad_columns(tmp_path, capsys):
     rc, _, err = run(["import-points", str(meters_as_mm), "--format", "figaroh", "--robot",
                       str(URDF), "--out", str(tmp_path / "g.csv")], capsys)
     assert rc == 2 and "1000x off (mm given as metres)" in err
+
+
+def test_lab_with_points_and_validation(points, tmp_path, capsys):
+    other = tmp_path / "val.csv"
+    assert main(["-q", "import-points", str(DATA / "qualisys_2021-11-26_static_postures.csv"),
+                 "--format", "figaroh", "--robot", str(URDF), "--out", str(other)]) == 0
+    out = tmp_path / "lab"
+    rc, text, _ = run(["lab", *CHAIN, "--points", str(points), "--validate", str(other),
+                       "--geometry", "offsets", "--no-chebyshev", "--max-steps", "0",
+                       "--out", str(out)], capsys)
+    assert rc == 0
+    # the 4-point offsets fit scored on all points of the other session (bench_tiago: 4.845)
+    assert "validation 4.845" in text
+    assert "validation RMS (mm)" in (out / "lab.md").read_text()
