@@ -5,7 +5,10 @@ Columns, one row per configuration:
 ``load_kg`` (default 0), ``q1_deg ... qK_deg`` (commanded joint angles) and, in a pose
 table, ``x_mm, y_mm, z_mm, qw, qx, qy, qz`` (pose of the measured frame in the base frame,
 unit quaternion, scalar first). Optional per-row uncertainty columns ``sigma_pos_mm`` and
-``sigma_rot_rad`` (1-sigma per component) are read when present. A configurations table is
+``sigma_rot_rad`` (1-sigma per component) are read when present, and ``sigma_dof``: the
+degrees of freedom behind each row's sigmas when they are estimated (a spread of N frames
+over three components: ``3 (N - 1)``), which the model lab uses for the uncertainty of its
+noise floor. A configurations table is
 the same without the pose columns. Any other column is an error (it is most often a typo).
 """
 
@@ -31,7 +34,8 @@ from .tablecells import (
 )
 
 POSE_COLUMNS = ("x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz")
-OPTIONAL_COLUMNS = ("time_s", "load_kg", "sigma_pos_mm", "sigma_rot_rad")
+OPTIONAL_COLUMNS = ("time_s", "load_kg", "sigma_pos_mm", "sigma_rot_rad", "sigma_dof")
+SIGMA_COLUMNS = ("sigma_pos_mm", "sigma_rot_rad", "sigma_dof")
 _Q_RE = re.compile(r"^q(\d+)_deg$")
 QUAT_NORM_TOL = 1e-6
 
@@ -49,6 +53,8 @@ class PoseTable:
     time_s : ndarray (n,) or None
     T_0_K : ndarray (n, 4, 4) or None, measured pose of the measured frame (mm)
     sigma_pos_mm, sigma_rot_rad : ndarray (n,) or None, per-row measurement 1-sigma
+    sigma_dof : ndarray (n,) or None, degrees of freedom of each row's estimated sigmas
+        (None: not stated; the sigmas are then taken as exact)
     source : str, where the table came from (for messages)
     """
 
@@ -62,6 +68,7 @@ class PoseTable:
     sigma_rot_rad: np.ndarray | None = None
     source: str = "<memory>"
     extra: dict = field(default_factory=dict)
+    sigma_dof: np.ndarray | None = None
 
     def __post_init__(self):
         q = np.atleast_2d(np.asarray(self.q_rad, dtype=float))
@@ -71,7 +78,7 @@ class PoseTable:
         object.__setattr__(self, "seq", np.asarray(self.seq, dtype=np.int64).reshape(n))
         load = np.zeros(n) if self.load_kg is None else np.asarray(self.load_kg, float)
         object.__setattr__(self, "load_kg", np.broadcast_to(load, (n,)).copy())
-        for f in ("time_s", "sigma_pos_mm", "sigma_rot_rad"):
+        for f in ("time_s", *SIGMA_COLUMNS):
             v = getattr(self, f)
             if v is not None:
                 object.__setattr__(self, f, np.broadcast_to(np.asarray(v, float), (n,)).copy())
@@ -124,6 +131,7 @@ class PoseTable:
             T_0_K=pick(self.T_0_K),
             sigma_pos_mm=pick(self.sigma_pos_mm),
             sigma_rot_rad=pick(self.sigma_rot_rad),
+            sigma_dof=pick(self.sigma_dof),
             extra={key: np.asarray(v)[idx] for key, v in self.extra.items()},
         )
 
@@ -140,7 +148,7 @@ class PoseTable:
         header += [f"q{j + 1}_deg" for j in range(self.k)]
         if with_poses:
             header += list(POSE_COLUMNS)
-        for f in ("sigma_pos_mm", "sigma_rot_rad"):
+        for f in SIGMA_COLUMNS:
             if getattr(self, f) is not None:
                 header.append(f)
         buf = io.StringIO()
@@ -157,7 +165,7 @@ class PoseTable:
             row += [f"{v:.10f}" for v in q_deg[i]]
             if with_poses:
                 row += [f"{v:.9f}" for v in pos[i]] + [f"{v:.12f}" for v in quat[i]]
-            for f in ("sigma_pos_mm", "sigma_rot_rad"):
+            for f in SIGMA_COLUMNS:
                 v = getattr(self, f)
                 if v is not None:
                     row.append(f"{v[i]:.6g}")
@@ -288,13 +296,15 @@ def _check_unique(cells: _Cells, path) -> None:
 
 def _check_optional_ranges(opt: dict, path) -> None:
     """Positive uncertainties, no negative load."""
-    for c in ("sigma_pos_mm", "sigma_rot_rad"):
+    for c in SIGMA_COLUMNS:
         if c in opt and np.any(opt[c] <= 0):
             r = int(np.argmax(opt[c] <= 0)) + 1
             raise InputError("uncertainty must be positive", path=path, row=r, column=c)
     if "load_kg" in opt and np.any(opt["load_kg"] < 0):
         r = int(np.argmax(opt["load_kg"] < 0)) + 1
         raise InputError("negative load", path=path, row=r, column="load_kg")
+    if "sigma_dof" in opt and "sigma_pos_mm" not in opt:
+        raise InputError("sigma_dof needs the sigma_pos_mm column", path=path, row=0, column="sigma_dof")
 
 
 def read_pose_table(
@@ -333,6 +343,7 @@ def read_pose_table(
         T_0_K=T,
         sigma_pos_mm=opt.get("sigma_pos_mm"),
         sigma_rot_rad=opt.get("sigma_rot_rad"),
+        sigma_dof=opt.get("sigma_dof"),
         source=str(path),
     )
 

@@ -7,9 +7,10 @@
 Steps (all on the current fit's whitened Jacobian; only the chosen candidates are
 refitted, warm-started):
 
-1. refit the model on the given poses (warm start from its parameters); without known
-   sigmas, estimate them from the leverage-corrected residual (positions and rotations
-   separately) and refit with them as weights;
+1. refit the model on the given poses (warm start from its parameters) with the noise of
+   an independent source (the table's sigma columns, given sigmas, repeated
+   configurations: noise.py); without one, estimate it from the leverage-corrected
+   residual (positions and rotations separately) and refit with it as weights;
 2. score every candidate (every library effect on every joint, every variant) with a
    score test that needs no refit, with its absorption (scoring.py); effects with a
    ``search`` hook estimate their options from the residual (the camera axis);
@@ -24,8 +25,8 @@ refitted, warm-started):
    cross-validation (configurations; time blocks for drifts); suggest it if the held-out
    pose error falls significantly and no chosen probe of its joint finds clearly more
    (then the structure is reported as unexplained: the library name would be wrong);
-7. estimate the noise floor from the most complete supported model and say whether
-   anything beyond noise is left.
+7. the noise floor of the most complete supported model, and whether the held-out error
+   is at it (floor.py): only an independent floor can say so.
 """
 
 from __future__ import annotations
@@ -45,7 +46,8 @@ from ..threads import blas_threads
 from .candidates import Candidate, library_candidates, make_candidate, probe_candidates
 from .crossval import HeldOut, linear_cv, make_folds, paired_improvement
 from .linalg import Fit, Projector, col_norms, fit
-from .noise import estimate_sigmas, sigma_table
+from .floor import FloorCheck, check_floor
+from .noise import NoiseEstimate, estimate_sigmas, independent_noise, residual_noise, sigma_table
 from .scoring import RANK_TOL, Score, Scorer, benjamini_hochberg, f_log10_sf, score_block
 from .text import diagnosis_text, suggestion_dict
 
@@ -116,8 +118,9 @@ class Diagnosis:
     """Result of :func:`diagnose`.
 
     model, params : the model refitted on the poses; data : the poses
-    sigma_pos_mm, sigma_rot_rad, sigma_known : noise used (known, or estimated from the
-        most complete supported model)
+    sigma_pos_mm, sigma_rot_rad, sigma_known : noise used (independent, or estimated from
+        the most complete supported model); noise : the same with its provenance
+    floor_check : the held-out error against the floor (ratio, interval, kind)
     heldout : held-out errors of the current model (configuration folds)
     noise_floor_mm : held-out RMS a model with nothing missing would show (see crossval.py)
     results : every library candidate's best variant, most significant first
@@ -144,6 +147,8 @@ class Diagnosis:
     fit_sigma: np.ndarray = None
     residuals: np.ndarray = None
     n_folds: int = 5
+    noise: NoiseEstimate | None = None
+    floor_check: FloorCheck | None = None
 
     @property
     def heldout_rms_mm(self) -> float:
@@ -151,7 +156,9 @@ class Diagnosis:
 
     @property
     def at_noise_floor(self) -> bool:
-        return not self.suggestions and not self.unexplained
+        """Nothing to add and the held-out error within 1.3x of an independent floor."""
+        return (not self.suggestions and not self.unexplained and self.floor_check is not None
+                and self.floor_check.kind == "at floor")
 
     def effects_spec(self, suggestion: Result) -> str:
         """The ``--effects`` list that reproduces the model with ``suggestion`` added."""
@@ -160,10 +167,20 @@ class Diagnosis:
         return ",".join(t.spec() for t in terms)
 
     def to_json_dict(self) -> dict:
+        fc = self.floor_check
         return {
             "noise_floor_mm": self.noise_floor_mm,
             "heldout_rms_mm": self.heldout_rms_mm,
             "suggestions": [suggestion_dict(self, s) for s in self.suggestions],
+            "noise_source": self.noise.source if self.noise else None,
+            "noise_independent": bool(self.noise and self.noise.independent),
+            "noise_provenance": self.noise.provenance if self.noise else None,
+            "noise_floor_dof": fc.to_dict()["dof"] if fc else None,
+            "noise_floor_interval_mm": list(fc.floor_interval_mm) if fc else None,
+            "heldout_over_floor": fc.ratio if fc else None,
+            "heldout_over_floor_interval": list(fc.interval) if fc else None,
+            "floor_verdict": fc.kind if fc else None,
+            "at_noise_floor": self.at_noise_floor,
         }
 
     def table(self, max_rows: int = 12) -> str:
@@ -239,8 +256,9 @@ def diagnose(cal, poses, *, params=None, effects=None, sigma_pos_mm=None, sigma_
     cal : Calibration (or a Model with ``params``)
     poses : PoseTable with measured poses
     effects : effect names to try (default: the library plus registered user effects)
-    sigma_pos_mm, sigma_rot_rad : known measurement 1-sigma; the table's per-row sigma
-        columns count as known too. Otherwise the noise is estimated from the data.
+    sigma_pos_mm, sigma_rot_rad : known measurement 1-sigma. The noise is taken from the
+        table's per-row sigma columns, else these, else repeated configurations, else (not
+        independent: no "at the noise floor" then) from the residual; see noise.py.
     fdr : false-discovery rate over all candidates (Benjamini-Hochberg)
     n_folds : cross-validation folds; top : candidates refitted for held-out figures
     camera_T_c_0 : camera pose ``^cT_0`` (4x4), for camera-scale (else its axis is estimated)
@@ -257,7 +275,8 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
     watch = _Stopwatch()
     model, p0, calobj = _as_model(cal, params)
     model, data = _checked_data(model, poses, camera_T_c_0, n_folds)
-    f, sigma, known = _current_fit(model, data, p0, calobj, sigma_pos_mm, sigma_rot_rad)  # 1.
+    f, noise = _current_fit(model, data, p0, calobj, sigma_pos_mm, sigma_rot_rad)  # 1.
+    sigma, known = noise.sigma, noise.independent
     watch.lap("fit_s")
     scorer = Scorer(f)
     results, cols = _score_library(model, data, scorer, effects)  # 2.
@@ -287,6 +306,8 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
     _linear_heldout(results, f, sigma, folds, before, cols)
     watch.lap("refit_s")
     sigma_floor, floor = _noise_floor(sel, suggestions, f, data, sigma, known, folds)  # 7.
+    noise = noise if known else residual_noise(sigma_floor)
+    floor_check = check_floor(before["configuration"].rms_mm, floor.floor_mm, noise.dof_pos, known, data.n)
     watch.lap("floor_s")
     watch.timings["total_s"] = time.perf_counter() - watch.start
     return Diagnosis(
@@ -296,7 +317,7 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
         noise_only_mm=floor.floor_noise_mm, results=results, probes=probe_res,
         suggestions=suggestions, unexplained=unexplained,
         n_candidates=n_library_tests, fdr=fdr, timings=watch.timings, fit_sigma=sigma,
-        residuals=f.err, n_folds=n_folds,
+        residuals=f.err, n_folds=n_folds, noise=noise, floor_check=floor_check,
     )
 
 
@@ -334,22 +355,29 @@ def _checked_data(model, poses, camera_T_c_0, n_folds):
 
 
 def _current_fit(model, data, p0, calobj, sigma_pos_mm, sigma_rot_rad):
-    """Step 1: the model refitted on the poses from ``p0``, with the known noise or, when it
-    is not known, twice with the noise estimated from the leverage-corrected residual.
-    Returns ``(fit, sigma (n, 6), known)``."""
-    known = (data.sigma_pos_mm is not None or sigma_pos_mm is not None) and (
-        data.sigma_rot_rad is not None or sigma_rot_rad is not None)
+    """Step 1: the model refitted on the poses from ``p0`` with the independent noise
+    (noise.py) or, when there is none, twice with the noise estimated from the
+    leverage-corrected residual (a rotation sigma no source gives is estimated the same
+    way). Returns ``(fit, noise)``."""
+    noise = independent_noise(data, sigma_pos_mm, sigma_rot_rad)
     sp = sigma_pos_mm if sigma_pos_mm is not None else (calobj.sigma_pos_mm if calobj else 0.05)
     sr = sigma_rot_rad if sigma_rot_rad is not None else (calobj.sigma_rot_rad if calobj else 1e-4)
     sigma = sigma_table(data, sp, sr)
+    if noise is not None:
+        sigma = np.where(np.isnan(noise.sigma), sigma, noise.sigma)
     f = fit(model, data, p0, sigma)
-    if not known:
+    rot_free = noise is None or noise.rotation_source == "residual"
+    if noise is None or rot_free:
         for _ in range(2):
             lev = Projector(f.J).leverage().reshape(data.n, 6)
-            sp, sr = estimate_sigmas(f.err, lev)
-            sigma = sigma_table(data, sp, sr)
+            sp_r, sr_r = estimate_sigmas(f.err, lev)
+            if noise is None:
+                sigma = sigma_table(data, sp_r, sr_r)
+            else:
+                sigma[:, 3:] = sr_r
             f = fit(model, data, f.p, sigma, max_iter=4)
-    return f, sigma, known
+    noise = residual_noise(sigma) if noise is None else noise.with_sigma(sigma)
+    return f, noise
 
 
 def _score_library(model, data, scorer: Scorer, effects):

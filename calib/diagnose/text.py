@@ -134,30 +134,85 @@ def format_p(lp: float) -> str:
     return "<1e-300" if lp < -300 else f"{10 ** lp:.1e}"
 
 
+#: effects acting on the measurement, not on the arm ("measurement side" in the verdict)
+MEASUREMENT_SIDE = ("camera-scale", "lens-distortion", "handeye", "marker")
+
+
+def floor_words(d) -> str:
+    """``noise floor F mm (SOURCE)``: where the floor comes from, in a few words."""
+    fc, noise = d.floor_check, d.noise
+    if noise is None or fc is None or not noise.independent:
+        return f"residual-based floor {d.noise_floor_mm:.4f} mm (no independent noise estimate)"
+    return f"noise floor {d.noise_floor_mm:.4f} mm from {_source_words(noise.source)}"
+
+
+def _source_words(source: str) -> str:
+    return {"table": "the table's sigma columns", "given": "the given sigmas",
+            "repeats": "repeated configurations"}.get(source, source)
+
+
+def _ratio_words(d) -> str:
+    fc = d.floor_check
+    return (f"the held-out error {d.heldout_rms_mm:.4f} mm is {fc.ratio:.2f}x the {floor_words(d)} "
+            f"({fc.interval_words()})")
+
+
+def where_words(d) -> str:
+    """Where the structure sits: the probes chosen (robot side), or else the strongest
+    probe and whether the strongest candidates act on the measurement or on the arm."""
+    if d.unexplained:
+        return "the lookup probes point to " + "; ".join(_who(u) for u in d.unexplained[:3]) + " (robot side)"
+    parts = []
+    if d.probes:
+        p = d.probes[0]
+        parts.append(f"the strongest lookup probe, {_who(p)}, is not significant alone "
+                     f"(p {format_p(p.log10_p)})")
+    meas = [r for r in d.results if r.name in MEASUREMENT_SIDE]
+    robot = [r for r in d.results if r.name not in MEASUREMENT_SIDE]
+    if meas and robot:
+        m, r = meas[0], robot[0]
+        side = "measurement side" if m.log10_p < r.log10_p else "robot side"
+        best = m if side == "measurement side" else r
+        parts.append(f"the strongest candidate is on the {side} ({best.name}, {_who(best)}, "
+                     f"p {format_p(best.log10_p)})")
+    return "; ".join(parts) if parts else "no candidate points anywhere"
+
+
 def verdict(d) -> str:
-    """The conclusion, one paragraph."""
-    ho, fl = d.heldout_rms_mm, d.noise_floor_mm
+    """The conclusion, one paragraph. "At the noise floor" only with an independent floor
+    and the held-out error within 1.3x of it (floor.py)."""
+    fc = d.floor_check
     if d.suggestions:
         s = d.suggestions[0]
         return (f"Add {s.name} ({_who(s)}): --effects {d.effects_spec(s)}\n"
                 f"  held-out error {s.heldout_before_mm:.4f} -> {s.heldout_after_mm:.4f} mm "
-                f"(noise floor {fl:.4f} mm). {describe_fit(s)}.")
+                f"({floor_words(d)}). {describe_fit(s)}.")
     if d.unexplained:
-        u = d.unexplained[0]
         lines = ["Structure beyond noise that no library effect explains:"]
         for x in d.unexplained[:3]:
             lines.append(f"  {_who(x)} (p {format_p(x.log10_p)}); absorb it empirically with "
-                         f"--effects {x.spec}")
+                         f"--effects {d.effects_spec(x)}")
         part = [r for r in d.results if r.status == "partial"]
         if part:
-            lines.append(f"  (closest library effect: {part[0].spec}; {part[0].note})")
-        del u
+            lines.append(f"  (closest library effect, {part[0].name} on {_who(part[0])}: --effects "
+                         f"{d.effects_spec(part[0])}; {part[0].note})")
+        if fc is not None and fc.independent:
+            lines.append(f"  {_ratio_words(d)[0].upper()}{_ratio_words(d)[1:]}.")
         return "\n".join(lines)
-    ratio = ho / fl if fl > 0 else float("inf")
-    if d.sigma_known and ratio > 1.25:
-        return (f"Nothing significant to add, but the held-out error is {ratio:.2f}x the noise floor "
-                "computed from the given sigmas: the measurements may be noisier than stated.")
-    return "At the noise floor, nothing to add."
+    if fc is None or not fc.independent:
+        return (f"Nothing significant to add. No independent noise estimate: the held-out error is "
+                f"{d.heldout_rms_mm:.4f} mm; the residual alone cannot tell noise from unmodelled "
+                "structure. Give --sigma-pos-mm/--sigma-rot-rad (or per-row sigma columns), or "
+                "measure some configurations more than once.")
+    if fc.kind == "at floor":
+        return f"At the noise floor, nothing to add: {_ratio_words(d)}."
+    if fc.kind == "above floor":
+        return (f"{fc.ratio:.2f} times the floor: unexplained structure remains. Nothing significant "
+                f"to add, but {_ratio_words(d)}; {where_words(d)}. Either something is missing "
+                "that no candidate describes, or the measurements are noisier than stated.")
+    return (f"Nothing significant to add, but {_ratio_words(d)}: the stated noise is larger than the "
+            "scatter the model leaves (it may include systematic parts), so this floor cannot tell "
+            "whether structure remains below it.")
 
 
 def ordered_results(d) -> list:
@@ -172,14 +227,18 @@ def ordered_results(d) -> list:
 def diagnosis_text(d, max_rows: int = 12) -> str:
     """The ranked table and the verdict."""
     lines = []
-    noise_src = "given" if d.sigma_known else "estimated from the residuals"
+    noise_src = d.noise.provenance if d.noise is not None else "estimated from the residuals"
     lines.append(
         f"{d.data.n} configurations, {d.model.robot.k} joints, model: "
         f"{' + '.join(t.spec() for t in d.model.terms)} ({d.model.n_params} parameters)")
+    floor = ("noise floor" if d.noise is not None and d.noise.independent else
+             "residual-based floor (not independent)")
     lines.append(
         f"held-out position error {d.heldout_rms_mm:.4f} mm RMS (grouped {d.n_folds}-fold "
-        f"cross-validation); noise floor {d.noise_floor_mm:.4f} mm (measurement noise "
+        f"cross-validation); {floor} {d.noise_floor_mm:.4f} mm (measurement noise "
         f"{d.noise_only_mm:.4f} mm; sigmas {d.sigma_pos_mm:.3g} mm / {d.sigma_rot_rad:.3g} rad, {noise_src})")
+    if d.floor_check is not None and d.floor_check.independent:
+        lines.append(f"held-out / floor {d.floor_check.ratio:.2f} ({d.floor_check.interval_words()})")
     lines.append(f"{d.n_candidates} candidates scored, false-discovery rate {d.fdr:g}")
     lines.append("")
     head = (f"{'#':>2} {'effect':<13} {'where':<14} {'p-value':>9} {'q-value':>8} {'absorbed':>8} "
@@ -195,8 +254,8 @@ def diagnosis_text(d, max_rows: int = 12) -> str:
                      f"{100 * r.score.absorption:>7.1f}% {ho:>26}  {r.status}")
     for r in shown:
         if r.status == "not separable":
-            lines.append(f"   {r.spec}: the model already mimics {100 * r.score.absorption:.1f} % of it "
-                         "(not separable from the terms it has)")
+            lines.append(f"   {r.name} on {_who(r)}: the model already mimics "
+                         f"{100 * r.score.absorption:.1f} % of it (not separable from the terms it has)")
             break
     if d.unexplained:
         lines.append("")
@@ -225,7 +284,9 @@ def full_dict(d) -> dict:
     out.update({
         "verdict": verdict(d),
         "noise": {"sigma_pos_mm": d.sigma_pos_mm, "sigma_rot_rad": d.sigma_rot_rad,
-                  "known": d.sigma_known, "measurement_part_mm": d.noise_only_mm},
+                  "known": d.sigma_known, "measurement_part_mm": d.noise_only_mm,
+                  **(d.noise.to_dict() if d.noise is not None else {})},
+        "floor_check": d.floor_check.to_dict() if d.floor_check is not None else None,
         "model": [t.spec() for t in d.model.terms],
         "n_configurations": d.data.n,
         "false_discovery_rate": d.fdr,
