@@ -132,6 +132,14 @@ def triple_coupling(world, q, amplitude_rad, joints=(3, 5, 6)):
     return out
 
 
+def gear_harmonic(q, joint, cycles, amplitude_rad, phase_rad=0.7):
+    """Extra joint-angle error (n, k): ``A sin(h q_j + phase)`` on one joint, h cycles per
+    revolution of the joint."""
+    out = np.zeros_like(q)
+    out[:, joint - 1] = amplitude_rad * np.sin(cycles * q[:, joint - 1] + phase_rad)
+    return out
+
+
 def look_at(eye_mm, target_mm):
     """Camera pose ``T_c_0`` (4, 4): camera at ``eye_mm`` (base frame), optical axis +z
     towards ``target_mm``."""
@@ -228,7 +236,8 @@ class Case:
 
 
 def make_case(robot, case="none", seed=0, n=200, sigma_pos_mm=0.02, sigma_rot_rad=5e-5,
-              k1=0.0, k2=0.0, triple_rad=0.0, frames=0, repeats=0, loads=(0.0,)) -> Case:
+              k1=0.0, k2=0.0, triple_rad=0.0, frames=0, repeats=0, loads=(0.0,),
+              joint=3, cycles=1.0, harmonic_rad=0.0) -> Case:
     """A planted data set of ``n`` distinct configurations.
 
     frames : > 1 writes per-row sigma columns estimated from that many simulated frames
@@ -248,6 +257,8 @@ def make_case(robot, case="none", seed=0, n=200, sigma_pos_mm=0.02, sigma_rot_ra
     if case == "triple":
         extra = triple_coupling(world, q, triple_rad)
         T_true = world.pose(q, extra)
+    if case == "harmonic":
+        T_true = world.pose(q, gear_harmonic(q, joint, cycles, harmonic_rad))
     T_c_0 = look_at([1800.0, 300.0, 900.0], [0.0, 0.0, float(np.mean(T_true[:, 2, 3]))])
     if case == "lens":
         T_true = lens_distorted(T_true, T_c_0, k1, k2)

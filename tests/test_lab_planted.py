@@ -42,8 +42,9 @@ def test_planted_library_effect_is_named_and_explains_the_error(k, effect, joint
     assert top.heldout_after_mm < top.heldout_before_mm
     assert top.heldout_after_mm <= 1.3 * d.noise_floor_mm
     js = d.to_json_dict()
-    assert js["suggestions"][0]["spec"] == top.spec and set(js) == {
-        "noise_floor_mm", "heldout_rms_mm", "suggestions"}
+    # the fixed keys stay; keys are only ever added
+    assert js["suggestions"][0]["spec"] == top.spec and {
+        "noise_floor_mm", "heldout_rms_mm", "suggestions", "noise_source"} <= set(js)
 
 
 @pytest.mark.parametrize("k,effect,joint,variable,signature", [
@@ -63,5 +64,9 @@ def test_clean_data_gives_no_suggestion(k, seed):
     ds = planted_dataset("none", k=k, seed=seed)
     d = _diagnose(ds)
     assert not d.suggestions and not d.unexplained, [s.spec for s in d.suggestions]
-    assert d.at_noise_floor and "At the noise floor, nothing to add" in d.table()
+    # without an independent noise estimate the floor is the residual's: never "at the floor"
+    assert not d.at_noise_floor and "No independent noise estimate" in d.table()
     assert 0.85 < d.heldout_rms_mm / d.noise_floor_mm < 1.15
+    given = diagnose(calibrate(ds.robot, ds.poses), ds.poses, sigma_pos_mm=ds.sigma_pos_mm,
+                     sigma_rot_rad=ds.sigma_rot_rad)
+    assert given.at_noise_floor and "At the noise floor, nothing to add" in given.table()

@@ -39,14 +39,14 @@ import numpy as np
 
 from ..effects import available_effects
 from ..effects.base import Effect
-from ..effects.lookup import variable_words
+from ..effects.lookup import DROPS, variable_words
 from ..errors import InputError
 from ..model import Model
 from ..threads import blas_threads
 from .candidates import Candidate, library_candidates, make_candidate, probe_candidates
 from .crossval import HeldOut, linear_cv, make_folds, paired_improvement
-from .linalg import Fit, Projector, col_norms, fit
 from .floor import FloorCheck, check_floor
+from .linalg import Fit, Projector, col_norms, fit
 from .noise import NoiseEstimate, estimate_sigmas, independent_noise, residual_noise, sigma_table
 from .scoring import RANK_TOL, Score, Scorer, benjamini_hochberg, f_log10_sf, score_block
 from .text import diagnosis_text, suggestion_dict
@@ -76,6 +76,8 @@ class Result:
     floor_after_mm : noise floor of the model with it
     improvement_z : paired z-score of the held-out improvement over configurations
     values : fitted parameters of the new term (name -> value) after the refit
+    shape_range : (option, lo, hi) values of the effect's reported shape option that the
+        data support as well as the chosen one (95 %, likelihood ratio), or None
     """
 
     cand: Candidate
@@ -91,6 +93,7 @@ class Result:
     note: str = ""
     heldout_errors_mm: np.ndarray | None = None
     refit: Fit | None = None
+    shape_range: tuple | None = None
 
     @property
     def name(self) -> str:
@@ -301,8 +304,11 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
     strict_log10_p = np.log10(fdr / max(len(probe_res), 1))
     unexplained = _evaluate_chosen(sel, model, data, f, sigma, folds, before, scorer, cols,
                                    strict_log10_p)
+    unexplained = [_identifiable_probe(u, model, data, scorer) for u in unexplained]
     _label_explained(sel, pool)
     suggestions = [r for r, _ in sel.chosen if r.cand.kind == "library" and r.status == "suggested"]
+    for r in suggestions + [x for x in results if x.status == "partial"]:
+        r.shape_range = _shape_range(r, model, data, scorer)
     _linear_heldout(results, f, sigma, folds, before, cols)
     watch.lap("refit_s")
     sigma_floor, floor = _noise_floor(sel, suggestions, f, data, sigma, known, folds)  # 7.
@@ -480,6 +486,47 @@ def _evaluate_chosen(sel, model, data, f: Fit, sigma, folds, before, scorer: Sco
                 r.note = (f"it explains only {100 * share:.0f} % of the structure that a lookup table "
                           f"of joint {pr.joints[0]} against {variable_words(pr.cand.variable)} finds")
     return unexplained
+
+
+def _identifiable_probe(r: Result, model, data, scorer: Scorer) -> Result:
+    """The probe with the least ``drop`` (lookup.py) whose every column is separable from
+    the model's, so that the spec printed for it calibrates (a table of hat functions holds
+    the constant and the straight line the Chebyshev term already has)."""
+    eff = r.cand.effect
+    if not hasattr(eff, "with_drop"):
+        return r
+    for drop in DROPS:
+        try:
+            e2 = eff.with_drop(drop)
+            n_par = len(e2.parameters(model.robot))
+        except ValueError:
+            continue
+        c = make_candidate(model, data, e2, kind="probe", extra_dof=r.cand.extra_dof,
+                           variable=r.cand.variable)
+        if c is not None and scorer.score_one(c).q == n_par:
+            return replace(r, cand=c)
+    return r
+
+
+#: a shape option value is supported when it removes at most this much less whitened sum
+#: of squares than the best value (chi-square, 1 dof, 95 %)
+SHAPE_LR = 3.84
+
+
+def _shape_range(r: Result, model, data, scorer: Scorer) -> tuple | None:
+    """(option, lo, hi): the range of the effect's shape option (``Effect.shape_scan``) that
+    explains the residual as well as the best value, within :data:`SHAPE_LR`."""
+    scan = r.cand.effect.shape_scan(model.robot, data)
+    if not scan:
+        return None
+    option, variants = scan
+    cands = [(v, make_candidate(model, data, e)) for v, e in variants]
+    cands = [(v, c) for v, c in cands if c is not None]
+    if not cands:
+        return None
+    ss = np.array([s.ss for s, _ in scorer.score([c for _, c in cands])])
+    ok = [v for (v, _), x in zip(cands, ss) if x >= ss.max() - SHAPE_LR]
+    return option, float(min(ok)), float(max(ok))
 
 
 def _label_explained(sel, pool: list[Result]) -> None:

@@ -9,6 +9,9 @@ import numpy as np
 from ..effects import available_effects
 from ..effects.lookup import variable_words
 
+#: effects acting on the measurement, not on the arm ("measurement side" in the verdict)
+MEASUREMENT_SIDE = ("camera-scale", "lens-distortion", "handeye", "marker")
+
 
 def _deg(rad: float) -> str:
     return f"{math.degrees(rad):.4f} deg ({rad:.2e} rad)"
@@ -28,8 +31,23 @@ def _by_joint(values: dict, suffix: str) -> dict:
     return out
 
 
+def _harmonic_range(res, h: float) -> str:
+    """Words on how well the data fix the harmonic number (the diagnosis' shape range)."""
+    rng = getattr(res, "shape_range", None)
+    if not rng or rng[0] != "harmonics" or rng[2] - rng[1] <= 0.25:
+        return ""
+    return (f"; the data do not fix the number of cycles: {rng[1]:g} to {rng[2]:g} per revolution "
+            "fit as well (over the joint's range the Chebyshev term takes most of a low harmonic, "
+            "and what it leaves looks alike), so the amplitude is that of the part left")
+
+
 def describe_fit(res) -> str:
-    """One sentence about the fitted effect, from its refitted parameter values."""
+    """One sentence about the fitted effect, from its refitted parameter values (never
+    empty: the parameter values when no sentence fits)."""
+    return _describe(res) or _parameter_words(res) or f"{res.name} ({res.spec})"
+
+
+def _describe(res) -> str:
     name, v, e = res.name, res.values, res.cand.term
     try:
         if name == "backlash":
@@ -47,7 +65,8 @@ def describe_fit(res) -> str:
             for (j, h), a2 in sorted(amps.items()):
                 hh = float(h[1:].replace("p", "."))
                 out.append(f"joint {j[1:]} has a periodic error of amplitude {_deg(math.sqrt(a2))}, "
-                           f"{hh:g} cycles per revolution (period {360.0 / hh:.1f} deg)")
+                           f"{hh:g} cycles per revolution (period {360.0 / hh:.1f} deg)"
+                           + _harmonic_range(res, hh))
             return "; ".join(out)
         if name == "friction":
             c = _by_joint(v, "coulomb_rad")
@@ -71,8 +90,7 @@ def describe_fit(res) -> str:
             return "; ".join(f"joint {j}'s elastic error changes by up to {_deg(float(np.sum(np.abs(x))))} "
                              "per kg of payload" for j, x in sorted(_by_joint(v, "rad_per_kg").items()))
         if name == "drift":
-            return "; ".join(f"joint {j}'s zero drifts by {_deg(2 * abs(x[0]))} from start to end of "
-                             "the session" for j, x in sorted(_by_joint(v, "T1_rad").items()))
+            return _describe_drift(v)
         if name == "camera-scale":
             s = v.get("camera-scale.depth_scale", 0.0)
             ax = ", ".join(f"{a:.3f}" for a in np.asarray(e.axis, dtype=float))
@@ -88,7 +106,22 @@ def describe_fit(res) -> str:
             return f"the {what} is off by {', '.join(s for s in (ts, ws) if s)} ({frame} axes)"
     except (KeyError, ValueError, IndexError, ZeroDivisionError):
         pass
-    return ", ".join(f"{n} = {x:.3g} {res.units.get(n, '')}" for n, x in v.items())
+    return _parameter_words(res)
+
+
+def _describe_drift(v: dict) -> str:
+    """A drift of joint zeros, or (``channel=length``) of the link lengths, in words."""
+    parts = [f"joint {j}'s zero drifts by {_deg(2 * abs(x[0]))} from start to end of the session"
+             for j, x in sorted(_by_joint(v, "T1_rad").items())]
+    grow = v.get("drift.length_T1")
+    if grow is not None:
+        parts.append(f"the link lengths {'grow' if grow > 0 else 'shrink'} by {2e6 * abs(grow):.1f} "
+                     "um per metre from start to end of the session (thermal expansion)")
+    return "; ".join(parts)
+
+
+def _parameter_words(res) -> str:
+    return ", ".join(f"{n} = {x:.3g} {res.units.get(n, '')}" for n, x in res.values.items())
 
 
 def _who(res) -> str:
@@ -100,7 +133,7 @@ def _who(res) -> str:
         return f"joint {res.joints[0]} against {variable_words(res.cand.variable)}{where}"
     js = res.joints
     if not js:
-        return "measurement"
+        return "measurement" if res.name in MEASUREMENT_SIDE else "whole arm"
     return ("joint " if len(js) == 1 else "joints ") + "+".join(str(j) for j in js)
 
 
@@ -132,10 +165,6 @@ def suggestion_dict(d, s) -> dict:
 def format_p(lp: float) -> str:
     """A p-value given as its log10, for tables (``3.2e-05``, ``<1e-300``)."""
     return "<1e-300" if lp < -300 else f"{10 ** lp:.1e}"
-
-
-#: effects acting on the measurement, not on the arm ("measurement side" in the verdict)
-MEASUREMENT_SIDE = ("camera-scale", "lens-distortion", "handeye", "marker")
 
 
 def floor_words(d) -> str:

@@ -170,6 +170,12 @@ class Effect:
         """
         return []
 
+    def shape_scan(self, robot, data) -> tuple[str, list[tuple[float, Effect]]] | None:
+        """The option whose value the lab reports (harmonic number, ...) and variants over its
+        whole range as ``(option name, [(value, variant), ...])``, or None. The diagnosis
+        says how well the data fix the option from the variants' scores."""
+        return None
+
     def refine(self, robot, data) -> list[Effect]:
         """Nearby variants of a promising candidate (finer shape options) to try."""
         return []

@@ -66,6 +66,15 @@ class Harmonic(JointAngleTerm, Effect):
     def candidates(cls, robot, data):
         return [cls(joints=j, harmonics=h) for j in range(1, robot.k + 1) for h in SCAN_HARMONICS]
 
+    def shape_scan(self, robot, data):
+        """Harmonic numbers 0.25-8 by 0.125 and 9-32: how many cycles per revolution the
+        data support (a low harmonic over a limited joint range is mostly the Chebyshev
+        term's, and what is left looks alike for many numbers)."""
+        if len(as_tuple(self.harmonics)) != 1:
+            return None
+        grid = np.concatenate([np.arange(0.25, 8.0 + 1e-9, 0.125), np.arange(9.0, 33.0)])
+        return "harmonics", [(float(h), type(self)(joints=self.joints, harmonics=float(h))) for h in grid]
+
     def refine(self, robot, data):
         hs = as_tuple(self.harmonics)
         if len(hs) != 1:

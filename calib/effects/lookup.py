@@ -11,6 +11,8 @@ from .registry import register_effect
 from .support import JointAngleTerm, as_tuple, joint_list, joints_value, previous_angles
 
 _VAR = re.compile(r"^(q|dq)(\d+)$|^(time|load)$")
+#: what a table may leave out (see :class:`Lookup`), least first
+DROPS = ("none", "offset", "line")
 
 
 def variable_values(robot, data, variable: str) -> np.ndarray:
@@ -64,6 +66,13 @@ class Lookup(JointAngleTerm, Effect):
     Not a physical effect: the model lab never suggests it, but uses it to localise
     structure the library cannot explain, and users may add it to absorb such structure
     empirically. Its label includes the variable, so several tables can coexist.
+
+    ``drop`` leaves out what the paper's Chebyshev term already has (the tables of hat
+    functions reproduce constants and straight lines exactly): ``"offset"`` fixes the first
+    knot's value at zero (the joint's zero offset ``z0`` stays the Chebyshev term's),
+    ``"line"`` fixes both end knots at zero (the straight line through the ends, the
+    Chebyshev ``T1`` of the variable, too); the table then holds only what bends away from
+    it. The diagnosis writes the ``drop`` a printed spec needs to be identifiable.
     """
 
     name = "lookup"
@@ -72,11 +81,12 @@ class Lookup(JointAngleTerm, Effect):
         "curve of one variable, for structure no physical effect of the library explains."
     )
 
-    def __init__(self, joints=None, variable="q1", knots=None, n_knots=8):
+    def __init__(self, joints=None, variable="q1", knots=None, n_knots=8, drop="none"):
         self.joints = joints
         self.variable = variable
         self.knots = knots
         self.n_knots = n_knots
+        self.drop = drop
 
     @property
     def label(self) -> str:
@@ -92,15 +102,24 @@ class Lookup(JointAngleTerm, Effect):
             kn = np.asarray(as_tuple(self.knots), dtype=float)
             if kn.size < 2 or not np.all(np.diff(kn) > 0):
                 raise ValueError("knots must be at least two increasing numbers")
+        if self.drop not in DROPS:
+            raise ValueError(f"drop must be one of {', '.join(DROPS)}, got {self.drop!r}")
+        if self.drop == "line" and self._n() < 3:
+            raise ValueError("drop=line needs at least three knots")
         return joint_list(self.joints, robot.k)
 
     def _n(self) -> int:
         return len(as_tuple(self.knots)) if self.knots is not None else self.n_knots
 
+    def _kept(self) -> list[int]:
+        """Knot indices whose values are parameters (``drop`` fixes the others at zero)."""
+        n = self._n()
+        return {"none": list(range(n)), "offset": list(range(1, n)), "line": list(range(1, n - 1))}[self.drop]
+
     def parameters(self, robot):
         return [Param(f"j{j}.k{i}_rad", "rad", group="theta",
                       description=f"joint {j} error at knot {i} of {variable_words(self.variable)}")
-                for j in self._check(robot) for i in range(self._n())]
+                for j in self._check(robot) for i in self._kept()]
 
     def bind(self, robot, data):
         if self.knots is not None:
@@ -111,7 +130,7 @@ class Lookup(JointAngleTerm, Effect):
         if kn.size < 2:
             kn = np.array([kn[0] - 1.0, kn[0] + 1.0])
         return type(self)(joints=self.joints, variable=self.variable,
-                          knots=tuple(float(v) for v in kn), n_knots=int(kn.size))
+                          knots=tuple(float(v) for v in kn), n_knots=int(kn.size), drop=self.drop)
 
     def _basis(self, robot, data):
         js = np.array(self._check(robot)) - 1
@@ -119,6 +138,7 @@ class Lookup(JointAngleTerm, Effect):
         B = hat_basis(variable_values(robot, data, self.variable), np.asarray(b.knots, dtype=float))
         if B.shape[1] != self._n():  # unbound table whose data-quantiles collapsed
             B = np.pad(B, ((0, 0), (0, self._n() - B.shape[1])))
+        B = B[:, self._kept()]
         return js, np.broadcast_to(B[:, None, :], (data.n, js.size, B.shape[1]))
 
 
@@ -138,15 +158,21 @@ class Lookup(JointAngleTerm, Effect):
             q0 = kn[0] + step * max(span, 0.1)
             if q0 < kn[1]:
                 out.append(type(self)(joints=self.joints, variable=self.variable,
-                                      knots=(round(float(q0), 6), kn[1]), n_knots=2))
+                                      knots=(round(float(q0), 6), kn[1]), n_knots=2, drop=self.drop))
         return out
 
     def merge(self, other):
-        if type(other) is not type(self) or (other.variable, other.knots, other.n_knots) != (
-                self.variable, self.knots, self.n_knots):
+        if type(other) is not type(self) or (other.variable, other.knots, other.n_knots, other.drop) != (
+                self.variable, self.knots, self.n_knots, self.drop):
             raise ValueError(f"cannot merge '{self.spec()}' with '{other.spec()}'")
         js = None
         if self.joints is not None and other.joints is not None:
             js = joints_value(as_tuple(self.joints) + as_tuple(other.joints))
-        return type(self)(joints=js, variable=self.variable, knots=self.knots, n_knots=self.n_knots)
+        return type(self)(joints=js, variable=self.variable, knots=self.knots, n_knots=self.n_knots,
+                          drop=self.drop)
+
+    def with_drop(self, drop: str) -> Lookup:
+        """The same table with another ``drop``."""
+        return type(self)(joints=self.joints, variable=self.variable, knots=self.knots,
+                          n_knots=self.n_knots, drop=drop)
 
