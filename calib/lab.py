@@ -5,9 +5,14 @@
     >>> print(lab.to_markdown())
     >>> lab.final.save("model.json")
 
-It stops when the diagnosis finds nothing significant to add (at the noise floor, or with
-structure left that no library effect explains), when an effect cannot be added, or after
-``max_steps``. Every step is recorded (model, held-out error, noise floor, what was added
+It keeps going while a candidate helps and, when there is an independent noise estimate
+(the table's sigma columns, given sigmas, repeated configurations), while the held-out
+error is measurably above that floor (calib/diagnose/floor.py). It stops with the honest
+reason: at the noise floor (only with an independent floor); so many times the floor with
+nothing significant left (unexplained structure remains); nothing significant left but no
+independent noise estimate to tell noise from structure; an effect that cannot be added
+or did not lower the held-out error; or ``max_steps``. Every step is recorded (model,
+held-out error, noise floor and its source, what was added
 and why); the error-fall chart shows the held-out error per step with each added effect
 named. The end-to-end report calls :func:`run_lab` and embeds :meth:`LabResult.to_markdown`
 and :meth:`LabResult.error_fall_png`.
@@ -41,6 +46,8 @@ class LabStep:
     fit_rms_mm : in-sample position RMS; verdict : the diagnosis' conclusion after the step
     suggestion : the suggestion (JSON form) that led to this step, or None
     elapsed_s : time of the step (identification + diagnosis)
+    noise_source : where the floor's noise comes from ("table", "given", "repeats", or
+        "residual": not independent); floor_ratio : held-out / floor
     """
 
     index: int
@@ -53,6 +60,8 @@ class LabStep:
     verdict: str
     suggestion: dict | None
     elapsed_s: float
+    noise_source: str | None = None
+    floor_ratio: float | None = None
 
     @property
     def label(self) -> str:
@@ -64,6 +73,7 @@ class LabStep:
             "n_params": self.n_params, "heldout_rms_mm": self.heldout_rms_mm,
             "noise_floor_mm": self.noise_floor_mm, "fit_rms_mm": self.fit_rms_mm,
             "verdict": self.verdict, "suggestion": self.suggestion, "elapsed_s": self.elapsed_s,
+            "noise_source": self.noise_source, "floor_ratio": self.floor_ratio,
         }
 
 
@@ -96,7 +106,7 @@ class LabResult:
         lines.append(
             f"Held-out position error {first.heldout_rms_mm:.4f} mm with the starting model, "
             f"{last.heldout_rms_mm:.4f} mm after {len(self.steps) - 1} added effect(s); "
-            f"noise floor {last.noise_floor_mm:.4f} mm. Stopped: {self.stop_reason}.")
+            f"{_floor_label(last)} {last.noise_floor_mm:.4f} mm. Stopped: {self.stop_reason}.")
         lines += ["", "| step | model change | parameters | held-out RMS (mm) | noise floor (mm) |",
                   "| ---: | --- | ---: | ---: | ---: |"]
         for s in self.steps:
@@ -149,6 +159,11 @@ class LabResult:
             atomic_write_bytes(tmp / "error_fall.png", self.error_fall_png())
             self.final.save(tmp / "model.json")
         return out
+
+
+def _floor_label(step: LabStep) -> str:
+    return ("noise floor" if step.noise_source not in (None, "residual")
+            else "residual-based floor (no independent noise estimate)")
 
 
 def _short(spec: str | None) -> str:
@@ -208,9 +223,8 @@ def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigm
         bar.update(1)
     stop = ""
     while True:
-        if not d.suggestions:
-            stop = ("at the noise floor, nothing to add" if not d.unexplained else
-                    "structure left that no library effect explains (see the last diagnosis)")
+        stop = stop_reason(d)
+        if stop:
             break
         if len(steps) > max_steps:
             stop = f"step limit ({max_steps}) reached"
@@ -249,6 +263,31 @@ def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigm
     return LabResult(steps=steps, final=cal, stop_reason=stop, diagnoses=diags)
 
 
+def stop_reason(d) -> str:
+    """Why the lab stops after diagnosis ``d``, or "" to go on (a candidate helps and the
+    held-out error is not known to be at an independent floor)."""
+    fc = d.floor_check
+    independent = fc is not None and fc.independent
+    if independent and d.suggestions and not fc.measurably_above:
+        return (f"at the noise floor: the held-out error is {fc.ratio:.2f}x the independent floor "
+                f"({fc.interval_words()}); what is left to add is within its uncertainty")
+    if d.suggestions:
+        return ""
+    if d.unexplained:
+        above = f" ({fc.ratio:.2f}x the independent floor)" if independent else ""
+        return f"structure left that no library effect explains{above} (see the last diagnosis)"
+    if not independent:
+        return ("nothing significant left to add; no independent noise estimate, so the residual "
+                "cannot tell noise from unmodelled structure (give sigmas or repeated configurations)")
+    if fc.kind == "at floor":
+        return "at the noise floor, nothing to add"
+    if fc.kind == "above floor":
+        return (f"{fc.ratio:.2f}x the noise floor with nothing significant to add: unexplained "
+                "structure remains (see the last diagnosis)")
+    return (f"nothing significant to add; the held-out error is {fc.ratio:.2f}x the stated floor "
+            "(the stated noise looks too large to judge)")
+
+
 def _step(i, added, cal, d, suggestion, elapsed) -> LabStep:
     from .diagnose.text import verdict
 
@@ -257,4 +296,6 @@ def _step(i, added, cal, d, suggestion, elapsed) -> LabStep:
         n_params=cal.model.n_params, heldout_rms_mm=d.heldout_rms_mm,
         noise_floor_mm=d.noise_floor_mm, fit_rms_mm=float(cal.residuals_after["pos_rms_mm"]),
         verdict=verdict(d), suggestion=suggestion, elapsed_s=elapsed,
+        noise_source=d.noise.source if d.noise is not None else None,
+        floor_ratio=d.floor_check.ratio if d.floor_check is not None else None,
     )

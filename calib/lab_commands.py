@@ -42,8 +42,8 @@ def register(sub) -> None:
 
     p = sub.add_parser(
         "lab", help="identify, diagnose, add the best effect, repeat",
-        description="Run the model lab loop until the diagnosis reaches the noise floor or "
-        "finds nothing significant; writes OUT/model.json, OUT/lab.json, OUT/lab.md and the "
+        description="Run the model lab loop while a candidate helps and the held-out error is "
+        "above an independent noise floor (sigma columns, --sigma-*, repeated configurations); writes OUT/model.json, OUT/lab.json, OUT/lab.md and the "
         "error-fall chart OUT/error_fall.png.")
     p.add_argument("--robot", required=True, type=Path, metavar="robot.toml", help="nominal robot")
     p.add_argument("--poses", required=True, type=Path, metavar="poses.csv", help="pose table (CSV)")
@@ -134,8 +134,9 @@ def cmd_lab(args) -> int:
                   camera_T_c_0=_camera(args.camera), progress=not args.quiet, diagnose_options=opts)
     lab.save(args.out)
     for s in lab.steps:
+        floor = "noise floor" if s.noise_source not in (None, "residual") else "residual-based floor"
         print_unless_quiet(args, f"step {s.index}: {s.label:<46.46s} held-out {s.heldout_rms_mm:.4f} mm "
-                     f"(noise floor {s.noise_floor_mm:.4f} mm, {s.n_params} parameters)")
+                     f"({floor} {s.noise_floor_mm:.4f} mm, {s.n_params} parameters)")
     print_unless_quiet(args, f"stopped: {lab.stop_reason}")
     print_unless_quiet(args, lab.steps[-1].verdict)
     print_unless_quiet(args, f"wrote {args.out}/model.json, lab.json, lab.md, error_fall.png")

@@ -30,7 +30,7 @@ def two_effects():
 
 def test_lab_finds_both_effects_and_stops_at_the_floor(two_effects, tmp_path):
     robot, poses = two_effects
-    lab = run_lab(robot, poses)
+    lab = run_lab(robot, poses, sigma_pos_mm=0.02, sigma_rot_rad=5e-5)  # the planted noise
     names = [s.added.split(":")[0] for s in lab.steps[1:]]
     assert sorted(names) == ["backlash", "harmonic"], [s.added for s in lab.steps]
     assert "joints=6" in lab.steps[names.index("backlash") + 1].added
@@ -38,8 +38,8 @@ def test_lab_finds_both_effects_and_stops_at_the_floor(two_effects, tmp_path):
     h = [s.heldout_rms_mm for s in lab.steps]
     assert all(a > b for a, b in zip(h, h[1:])), h
     assert h[-1] <= 1.3 * lab.steps[-1].noise_floor_mm
-    assert lab.stop_reason == "at the noise floor, nothing to add"
-    assert lab.steps[-1].verdict.startswith("At the noise floor")
+    assert lab.stop_reason.startswith("at the noise floor"), lab.stop_reason
+    assert all(s.noise_source == "given" for s in lab.steps)
     # files, atomically in one folder
     out = lab.save(tmp_path / "lab")
     js = json.loads((out / "lab.json").read_text())
@@ -49,6 +49,17 @@ def test_lab_finds_both_effects_and_stops_at_the_floor(two_effects, tmp_path):
     assert (out / "error_fall.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     final = Calibration.load(out / "model.json")
     assert [e.spec() for e in final.model.effects] == list(lab.steps[-1].effects)
+
+
+def test_lab_without_independent_noise_never_claims_the_floor(two_effects):
+    """The same data, no sigmas: the same effects are added, and the stop says that the
+    residual alone cannot tell noise from structure."""
+    robot, poses = two_effects
+    lab = run_lab(robot, poses)
+    assert sorted(s.added.split(":")[0] for s in lab.steps[1:]) == ["backlash", "harmonic"]
+    assert lab.stop_reason.startswith("nothing significant left to add; no independent noise")
+    assert "No independent noise estimate" in lab.steps[-1].verdict
+    assert "at the noise floor" not in lab.to_markdown().lower()
 
 
 def test_lab_step_limit_and_cli(two_effects, tmp_path, capsys):
