@@ -222,6 +222,31 @@ def noisy(T, sigma_pos_mm, sigma_rot_rad, rng):
     return out
 
 
+#: camera pose of every case: 1.8-2 m from the arm, looking at its workspace
+CAMERA_EYE_MM = (1800.0, 300.0, 900.0)
+#: a camera sees a marker only up to this tilt (deg) from its line of sight
+MAX_TILT_DEG = 60.0
+
+
+def camera_pose(world, robot):
+    """The camera of every case (looks at the mean height of random poses)."""
+    T = world.pose(robot.random_configurations(200, np.random.default_rng(99)))
+    return look_at(CAMERA_EYE_MM, [0.0, 0.0, float(np.mean(T[:, 2, 3]))])
+
+
+def _visible_configurations(world, robot, n, rng):
+    """``n`` random configurations whose marker (the measured frame's z axis) faces the
+    camera within MAX_TILT_DEG, as a vision stage would keep."""
+    T_c_0 = camera_pose(world, robot)
+    out = []
+    while sum(len(o) for o in out) < n:
+        q = robot.random_configurations(4 * n, rng)
+        T_c = T_c_0[None] @ world.pose(q)
+        cos_tilt = -np.einsum("ni,ni->n", T_c[:, :3, 2], T_c[:, :3, 3]) / np.linalg.norm(T_c[:, :3, 3], axis=1)
+        out.append(q[cos_tilt > np.cos(np.radians(MAX_TILT_DEG))])
+    return np.vstack(out)[:n]
+
+
 @dataclass
 class Case:
     """A planted data set: the robot (nominal), the pose table, the truth about its noise."""
@@ -247,7 +272,7 @@ def make_case(robot, case="none", seed=0, n=200, sigma_pos_mm=0.02, sigma_rot_ra
     """
     rng = np.random.default_rng(seed)
     world = World.random(robot, rng)
-    q = robot.random_configurations(n, rng)
+    q = _visible_configurations(world, robot, n, rng)
     if repeats:
         q = np.vstack([q, q[:repeats], q[:repeats]])
     m = q.shape[0]
@@ -259,7 +284,7 @@ def make_case(robot, case="none", seed=0, n=200, sigma_pos_mm=0.02, sigma_rot_ra
         T_true = world.pose(q, extra)
     if case == "harmonic":
         T_true = world.pose(q, gear_harmonic(q, joint, cycles, harmonic_rad))
-    T_c_0 = look_at([1800.0, 300.0, 900.0], [0.0, 0.0, float(np.mean(T_true[:, 2, 3]))])
+    T_c_0 = camera_pose(world, robot)
     if case == "lens":
         T_true = lens_distorted(T_true, T_c_0, k1, k2)
     T_clean = world.pose(q)

@@ -3,7 +3,7 @@
 Compose with ``+`` (``Chebyshev(order=2) + Backlash(joints=6)``), or parse specs
 (``parse_effects("chebyshev:order=1,backlash:joints=6")``). The library (one module per
 physical idea): harmonic, backlash, friction, coupling, compliance, payload, drift,
-camera-scale, handeye, marker, plus the empirical ``lookup`` table. Write your own by
+camera-scale, lens-distortion, handeye, marker, plus the empirical ``lookup`` table. Write your own by
 subclassing :class:`Effect` and decorating it with :func:`register_effect` (or publish it
 under the entry-point group ``elastocal.effects``); docs/model_lab.md has an example.
 
@@ -23,6 +23,7 @@ from .friction import Friction
 from .geometry import Geometry
 from .handeye import HandEye
 from .harmonic import Harmonic
+from .lens_distortion import LensDistortion
 from .lookup import Lookup
 from .marker import Marker
 from .payload import Payload
@@ -39,7 +40,7 @@ from .registry import (
 
 #: the physical effects of the model lab (names fixed by the project)
 LIBRARY = ("harmonic", "backlash", "friction", "coupling", "compliance", "payload", "drift",
-           "camera-scale", "handeye", "marker")
+           "camera-scale", "lens-distortion", "handeye", "marker")
 
 __all__ = [
     "LIBRARY",
@@ -55,6 +56,7 @@ __all__ = [
     "Geometry",
     "HandEye",
     "Harmonic",
+    "LensDistortion",
     "Lookup",
     "Marker",
     "Param",
