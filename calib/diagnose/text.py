@@ -96,6 +96,12 @@ def _describe(res) -> str:
             ax = ", ".join(f"{a:.3f}" for a in np.asarray(e.axis, dtype=float))
             return (f"depths along the camera axis ({ax}) read {abs(s) * 1000:.2f} mm per metre too "
                     f"{'long' if s > 0 else 'short'}")
+        if name == "lens-distortion":
+            k1, k2 = v.get("lens-distortion.k1", 0.0), v.get("lens-distortion.k2", 0.0)
+            edge = k1 * 0.04 + k2 * 0.04**2  # r = 0.2, a marker near the edge of a typical view
+            return (f"a residual radial distortion k1 = {k1:.3g}, k2 = {k2:.3g} (normalised image "
+                    f"coordinates): at 0.2 from the image centre a marker is seen {abs(edge) * 1e3:.2f} "
+                    f"mm per metre {'closer' if edge > 0 else 'farther'} than it is")
         if name in ("handeye", "marker"):
             t = [v.get(f"{name}.t{c}_mm") for c in "xyz"]
             w = [v.get(f"{name}.r{c}_rad") for c in "xyz"]
