@@ -43,7 +43,8 @@ def register(sub) -> None:
     p = sub.add_parser(
         "lab", help="identify, diagnose, add the best effect, repeat",
         description="Run the model lab loop while a candidate helps and the held-out error is "
-        "above an independent noise floor (sigma columns, --sigma-*, repeated configurations); writes OUT/model.json, OUT/lab.json, OUT/lab.md and the "
+        "above an independent noise floor (sigma columns, --sigma-*, repeated configurations); "
+        "writes OUT/model.json, OUT/lab.json, OUT/lab.md and the "
         "error-fall chart OUT/error_fall.png.")
     p.add_argument("--robot", required=True, type=Path, metavar="robot.toml", help="nominal robot")
     p.add_argument("--poses", required=True, type=Path, metavar="poses.csv", help="pose table (CSV)")

@@ -242,7 +242,8 @@ def _visible_configurations(world, robot, n, rng):
     while sum(len(o) for o in out) < n:
         q = robot.random_configurations(4 * n, rng)
         T_c = T_c_0[None] @ world.pose(q)
-        cos_tilt = -np.einsum("ni,ni->n", T_c[:, :3, 2], T_c[:, :3, 3]) / np.linalg.norm(T_c[:, :3, 3], axis=1)
+        ray = T_c[:, :3, 3] / np.linalg.norm(T_c[:, :3, 3], axis=1, keepdims=True)
+        cos_tilt = -np.einsum("ni,ni->n", T_c[:, :3, 2], ray)
         out.append(q[cos_tilt > np.cos(np.radians(MAX_TILT_DEG))])
     return np.vstack(out)[:n]
 

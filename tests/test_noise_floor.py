@@ -12,13 +12,13 @@ import re
 
 import numpy as np
 import pytest
+from floorworld import make_case
 
 from calib import PoseTable, calibrate, paper8_robot, paper12_robot, read_pose_table, write_pose_table
 from calib.diagnose import diagnose
 from calib.diagnose.noise import pooled_dof, repeat_scatter
 from calib.effects import Lookup
 from calib.errors import IdentifiabilityError, InputError
-from floorworld import make_case
 from synthetic_images.planted import LIBRARY_PLANTS, planted_dataset
 
 ROBOT8 = paper8_robot()
@@ -189,7 +189,8 @@ def test_sigma_dof_column_round_trip_and_bad_input(tmp_path):
     case = make_case(ROBOT8, "none", seed=6, n=120, frames=3)
     p = write_pose_table(tmp_path / "poses.csv", case.poses)
     back = read_pose_table(p, k=8)
-    assert np.allclose(back.sigma_dof, 6.0) and np.allclose(back.sigma_pos_mm, case.poses.sigma_pos_mm, rtol=1e-5)
+    assert np.allclose(back.sigma_dof, 6.0)
+    assert np.allclose(back.sigma_pos_mm, case.poses.sigma_pos_mm, rtol=1e-5)
     text = p.read_text().replace(",6,", ",0,", 1) if ",6," in p.read_text() else None
     if text is not None:
         (tmp_path / "bad.csv").write_text(text)
