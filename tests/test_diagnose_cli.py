@@ -39,7 +39,7 @@ def test_diagnose_json_contract_and_spec_round_trip(planted, capsys):
     assert rc == 0
     assert "backlash" in text and "joint 5" in text and "noise floor" in text
     js = json.loads(out.read_text())
-    assert set(js) == KEYS
+    assert KEYS <= set(js) and "noise_source" in js  # fixed keys kept; keys are only added
     top = js["suggestions"][0]
     assert SUGGESTION_KEYS <= set(top)
     assert top["effect"] == "backlash" and top["joints"] == [5]
