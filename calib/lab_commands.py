@@ -44,8 +44,9 @@ def register(sub) -> None:
 
     p = sub.add_parser(
         "lab", help="identify, diagnose, add the best effect, repeat",
-        description="Run the model lab loop until the diagnosis reaches the noise floor or "
-        "finds nothing significant; writes OUT/model.json, OUT/lab.json, OUT/lab.md and the "
+        description="Run the model lab loop while a candidate helps and the held-out error is "
+        "above an independent noise floor (sigma columns, --sigma-*, repeated configurations); "
+        "writes OUT/model.json, OUT/lab.json, OUT/lab.md and the "
         "error-fall chart OUT/error_fall.png.")
     add_robot_options(p)
     add_measurement_options(p)
@@ -151,9 +152,10 @@ def cmd_lab(args) -> int:
                   geometry=geometry, chebyshev=not args.no_chebyshev, validation=validation)
     lab.save(args.out)
     for s in lab.steps:
+        floor = "noise floor" if s.noise_source not in (None, "residual") else "residual-based floor"
         val = "" if s.validation_rms_mm is None else f", validation {s.validation_rms_mm:.4f} mm"
         print_unless_quiet(args, f"step {s.index}: {s.label:<46.46s} held-out {s.heldout_rms_mm:.4f} mm "
-                           f"(noise floor {s.noise_floor_mm:.4f} mm, {s.n_params} parameters{val})")
+                           f"({floor} {s.noise_floor_mm:.4f} mm, {s.n_params} parameters{val})")
     print_unless_quiet(args, f"stopped: {lab.stop_reason}")
     print_unless_quiet(args, lab.steps[-1].verdict)
     print_unless_quiet(args, f"wrote {args.out}/model.json, lab.json, lab.md, error_fall.png")

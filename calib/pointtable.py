@@ -11,7 +11,8 @@ One row per configuration and measured point (documented in docs/points.md):
 - ``point``: the id of the tool point (a marker of a rigid body on the hand, an SMR nest);
 - ``x_mm, y_mm, z_mm``: the measured point in the measuring frame (the tracker's or the
   motion-capture system's frame, whose pose relative to the robot base is unknown);
-- optional ``sigma_mm``: 1-sigma of each coordinate.
+- optional ``sigma_mm``: 1-sigma of each coordinate (and ``sigma_dof``, the degrees of
+  freedom of that estimate, as in a pose table).
 
 Pose rows may be mixed in: a row with an empty ``point`` and the pose columns
 ``qw, qx, qy, qz`` filled is a pose of the measured frame in the *base* frame, as in a pose
@@ -35,7 +36,7 @@ from .posetable import QUAT_NORM_TOL, PoseTable
 
 XYZ = ("x_mm", "y_mm", "z_mm")
 QUAT = ("qw", "qx", "qy", "qz")
-OPTIONAL = ("time_s", "load_kg", "sigma_mm", "sigma_pos_mm", "sigma_rot_rad")
+OPTIONAL = ("time_s", "load_kg", "sigma_mm", "sigma_pos_mm", "sigma_rot_rad", "sigma_dof")
 
 
 def joint_column_names(robot) -> list[str]:
@@ -141,7 +142,7 @@ def _parse_row(line, col, joint_cols, r: int, path, width: int) -> dict:
     q = [parse_float(line[col[c]], path, r, c) * f for c, f in joint_cols]
     opt = {c: parse_float(line[col[c]], path, r, c) for c in OPTIONAL
            if c in col and _cell(line, col, c) != ""}
-    for c in ("sigma_mm", "sigma_pos_mm", "sigma_rot_rad"):
+    for c in ("sigma_mm", "sigma_pos_mm", "sigma_rot_rad", "sigma_dof"):
         if c in opt and not opt[c] > 0:
             raise InputError("uncertainty must be positive", path=path, row=r, column=c)
     if opt.get("load_kg", 0.0) < 0:
@@ -223,6 +224,7 @@ def _table(rows, measured: bool, path) -> PoseTable:
         rot = optional("sigma_rot_rad")
         if rot is not None:
             sigma_rot = [1.0 if v is None else v for v in rot]
+    dof = optional("sigma_dof") if sigma_pos is not None else None
     load = optional("load_kg")
     return PoseTable(
         config=tuple(row["config"] for row in rows),
@@ -233,6 +235,7 @@ def _table(rows, measured: bool, path) -> PoseTable:
         T_0_K=T,
         sigma_pos_mm=sigma_pos,
         sigma_rot_rad=sigma_rot,
+        sigma_dof=None if dof is None else [np.inf if v is None else v for v in dof],
         source=str(path),
         point=tuple(row["point"] if row["kind"] == "point" or not measured else ""
                     for row in rows),

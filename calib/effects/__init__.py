@@ -3,8 +3,9 @@
 Compose with ``+`` (``Chebyshev(order=2) + Backlash(joints=6)``), or parse specs
 (``parse_effects("chebyshev:order=1,backlash:joints=6")``). The library (one module per
 physical idea): harmonic, backlash, friction, coupling, compliance, payload, drift,
-camera-scale, handeye, marker, plus the empirical ``lookup`` table; for point
-measurements the ``registration`` of the measuring frame and the ``tool-points``. Write your own by
+camera-scale, lens-distortion, handeye, marker, plus the empirical ``lookup`` table; for point
+measurements the ``registration`` of the measuring frame and the ``tool-points`` (or a rigid
+``tool-body``). Write your own by
 subclassing :class:`Effect` and decorating it with :func:`register_effect` (or publish it
 under the entry-point group ``elastocal.effects``); docs/model_lab.md has an example.
 
@@ -24,6 +25,7 @@ from .friction import Friction
 from .geometry import Geometry
 from .handeye import HandEye
 from .harmonic import Harmonic
+from .lens_distortion import LensDistortion
 from .lookup import Lookup
 from .marker import Marker
 from .payload import Payload
@@ -42,7 +44,7 @@ from .tool_points import ToolBody, ToolPoints
 
 #: the physical effects of the model lab (names fixed by the project)
 LIBRARY = ("harmonic", "backlash", "friction", "coupling", "compliance", "payload", "drift",
-           "camera-scale", "handeye", "marker")
+           "camera-scale", "lens-distortion", "handeye", "marker")
 
 __all__ = [
     "LIBRARY",
@@ -58,6 +60,7 @@ __all__ = [
     "Geometry",
     "HandEye",
     "Harmonic",
+    "LensDistortion",
     "Lookup",
     "Marker",
     "Param",
