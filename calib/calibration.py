@@ -132,7 +132,6 @@ class Calibration:
             "converged": self.converged,
             "message": self.message,
             "n_iter": self.n_iter,
-            "elapsed_s": self.elapsed_s,
             "sigma_pos_mm": self.sigma_pos_mm,
             "sigma_rot_rad": self.sigma_rot_rad,
             "settings": self.settings,
@@ -150,12 +149,21 @@ class Calibration:
                 for p, v, s in zip(self.model.params, self.params, std)
             ],
             "first_step": None if self.first_step is None else self.first_step.tolist(),
-            "history": [h.to_dict() for h in self.history],
+            "history": [{k: v for k, v in h.to_dict().items() if k != "elapsed_s"}
+                        for h in self.history],
             "identifiability": None if ident is None else ident.to_dict(self.model.param_names),
         }
 
+    def timing(self) -> dict:
+        """Wall times of the identification: ``elapsed_s`` of the method and of every
+        iteration (since the start). They are not in :meth:`to_dict`, so that model.json is
+        the same file for the same data and settings; ``elastocal calibrate`` writes them to
+        ``timing.json`` beside it."""
+        return {"elapsed_s": self.elapsed_s,
+                "iteration_elapsed_s": [h.elapsed_s for h in self.history]}
+
     def save(self, path) -> None:
-        """Write model.json atomically."""
+        """Write model.json atomically (no timings: see :meth:`timing`)."""
         atomic_write_json(path, self.to_dict())
 
     @classmethod
@@ -196,7 +204,7 @@ class Calibration:
                 converged=bool(d["converged"]),
                 message=d.get("message", ""),
                 n_iter=int(d["n_iter"]),
-                elapsed_s=float(d["elapsed_s"]),
+                elapsed_s=float(d.get("elapsed_s", "nan")),  # not written since timing.json
                 identifiability=ident,
                 residuals_before=d["residuals"]["before"],
                 residuals_after=d["residuals"]["after"],

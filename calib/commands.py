@@ -7,8 +7,11 @@ inside them so that ``elastocal --help`` and each command start fast.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
+
+from .argtypes import nonnegative_int, positive_float, positive_int
 
 
 def print_unless_quiet(args, text: str) -> None:
@@ -18,10 +21,43 @@ def print_unless_quiet(args, text: str) -> None:
 
 
 def add_sigma_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--sigma-pos-mm", type=float, default=None,
+    p.add_argument("--sigma-pos-mm", type=positive_float, default=None,
                    help="measurement 1-sigma of each position component (default 0.05)")
-    p.add_argument("--sigma-rot-rad", type=float, default=None,
+    p.add_argument("--sigma-rot-rad", type=positive_float, default=None,
                    help="measurement 1-sigma of each rotation component (default 1e-4)")
+
+
+def warn_outside_limits(robot, table, what: str, consequence: str) -> None:
+    """One warning line (stderr) when rows of ``table`` (a PoseTable read from ``what``)
+    command joints outside the limits of ``robot``: how many, and the worst joint."""
+    import numpy as np
+
+    q = table.q_rad
+    beyond = np.maximum(robot.min_rad - q, q - robot.max_rad)  # (n, k) rad, > 0 outside
+    outside = ~robot.within_limits(q)
+    if not outside.any():
+        return
+    r, j = np.unravel_index(int(np.argmax(beyond)), beyond.shape)
+    print(f"warning: {what}: {int(outside.sum())} of {table.n} row(s) outside the joint "
+          f"limits (worst: row {r + 1}, joint {j + 1} at {np.degrees(q[r, j]):.6g} deg, "
+          f"{np.degrees(beyond[r, j]):.3g} deg beyond [{np.degrees(robot.min_rad[j]):.6g}, "
+          f"{np.degrees(robot.max_rad[j]):.6g}]); {consequence}", file=sys.stderr)
+
+
+def recommended_configurations(n_params: int, dof_per_pose: int = 6) -> int:
+    """Fewest configurations for a model of ``n_params`` parameters that we recommend:
+    twice as many pose components as parameters (6n >= 2P). With fewer, the fit follows
+    the noise (at 6n = P it interpolates it) and the residual says nothing about it."""
+    return math.ceil(2 * n_params / dof_per_pose)
+
+
+def warn_few_configurations(n_configs: int, n_params: int) -> None:
+    """One warning line (stderr) when ``n_configs`` is below :func:`recommended_configurations`."""
+    need = recommended_configurations(n_params)
+    if n_configs < need:
+        print(f"warning: {n_configs} configurations for {n_params} parameters: at least {need} "
+              "are recommended (6 pose components per configuration, twice the parameters); "
+              "the fit will follow the noise", file=sys.stderr)
 
 
 def _parse_value(text: str):
@@ -68,12 +104,13 @@ def register(sub) -> None:
     p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
                    help="method option, repeatable (e.g. preset=experiment, eps_I=100, "
                    "w=1,0.5,0.5, max_iter=50)")
-    p.add_argument("--order", type=int, default=2, help="Chebyshev order (paper: 2)")
+    p.add_argument("--order", type=nonnegative_int, default=2, help="Chebyshev order (paper: 2)")
     p.add_argument("--effects", default=None,
                    help="extra effects, comma-separated specs (e.g. backlash:joints=6)")
     p.add_argument("--no-chebyshev", action="store_true",
                    help="leave the Chebyshev joint-angle term out")
-    p.add_argument("--max-iter", type=int, default=None, help="iteration limit of the method")
+    p.add_argument("--max-iter", type=positive_int, default=None,
+                   help="iteration limit of the method")
     p.add_argument("--noise-known", action="store_true",
                    help="take the sigmas as the true noise in the parameter 1-sigma (default: "
                    "scale them by the fit's residual)")
@@ -87,14 +124,6 @@ def register(sub) -> None:
     p.add_argument("--configs", required=True, type=Path, help="configurations table (CSV)")
     p.add_argument("--out", required=True, type=Path, help="predicted pose table (CSV)")
     p.set_defaults(func=cmd_predict)
-
-
-def check_out_dir(path: Path) -> None:
-    """InputError when the ``--out`` folder ``path`` exists as something else."""
-    from .errors import InputError
-
-    if path.exists() and not path.is_dir():
-        raise InputError("--out exists and is not a folder", path=path)
 
 
 def _identifiability_hint(poses) -> str:
@@ -126,14 +155,15 @@ def _check_method_options(name, solver, opts) -> None:
 
 def cmd_calibrate(args) -> int:
     from .calibration import calibrate
-    from .errors import IdentifiabilityError, InputError
+    from .errors import IdentifiabilityError
+    from .fileio import atomic_write_json
     from .identify import get_method
+    from .outputs import output_directory, prepare_output_dir
     from .posetable import read_pose_table
     from .robot import load_robot
 
-    if args.order < 0:
-        raise InputError(f"--order must be >= 0, got {args.order}")
-    check_out_dir(args.out)
+    inputs = (args.robot, args.poses)
+    prepare_output_dir(args.out, "calibrate", inputs=inputs)
     solver = get_method(args.method)  # unknown names fail before any work
     opts = parse_options(args.option)
     if args.max_iter is not None:
@@ -141,20 +171,18 @@ def cmd_calibrate(args) -> int:
     _check_method_options(args.method, solver, opts)
     robot = load_robot(args.robot)
     poses = read_pose_table(args.poses, k=robot.k, require_poses=True)
-    outside = ~robot.within_limits(poses.q_rad)
-    if outside.any():
-        r = int(outside.argmax()) + 1
-        print(f"warning: {args.poses}: {int(outside.sum())} row(s) outside the joint limits of "
-              f"{args.robot} (first: row {r}); the Chebyshev terms extrapolate there",
-              file=sys.stderr)
+    warn_outside_limits(robot, poses, str(args.poses), "the Chebyshev terms extrapolate there")
     try:
         cal = calibrate(robot, poses, args.effects, method=args.method, order=args.order,
                         chebyshev=not args.no_chebyshev, sigma_pos_mm=args.sigma_pos_mm,
                         sigma_rot_rad=args.sigma_rot_rad, noise_known=args.noise_known, **opts)
     except IdentifiabilityError as e:
         raise IdentifiabilityError(f"{e}{_identifiability_hint(poses)}") from e
+    warn_few_configurations(poses.n, cal.model.n_params)
+    with output_directory(args.out, "calibrate", inputs=inputs) as tmp:
+        cal.save(tmp / "model.json")
+        atomic_write_json(tmp / "timing.json", cal.timing())
     out = args.out / "model.json"
-    cal.save(out)
     b, a = cal.residuals_before, cal.residuals_after
     ident = cal.identifiability
     print_unless_quiet(args, (
@@ -176,13 +204,14 @@ def cmd_calibrate(args) -> int:
 
 def cmd_predict(args) -> int:
     from .calibration import Calibration
-    from .errors import InputError
+    from .outputs import check_output_file
     from .posetable import read_pose_table, write_pose_table
 
-    if args.out.is_dir():
-        raise InputError("--out is a folder; give the CSV file to write", path=args.out)
+    check_output_file(args.out, (args.model, args.configs))
     cal = Calibration.load(args.model)
     configs = read_pose_table(args.configs, k=cal.robot.k, require_poses=False)
+    warn_outside_limits(cal.robot, configs, str(args.configs),
+                        "the model extrapolates there (its Chebyshev terms were fitted inside)")
     T = cal.predict(configs)
     write_pose_table(args.out, configs.with_poses(T))
     print_unless_quiet(args, f"predicted {configs.n} poses with {args.model}; wrote {args.out}")

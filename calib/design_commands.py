@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from .argtypes import nonnegative_float, nonnegative_int, positive_int
 from .commands import print_unless_quiet
 
 
@@ -19,8 +20,9 @@ def register(sub) -> None:
         "predicted accuracy of the set next to that of a random selection.")
     p.add_argument("--robot", required=True, type=Path, help="robot.toml")
     p.add_argument("--out", required=True, type=Path, help="configurations table to write (CSV)")
-    p.add_argument("--n", type=int, default=60, help="number of configurations (default 60)")
-    p.add_argument("--pool", type=int, default=3000,
+    p.add_argument("--n", type=positive_int, default=60,
+                   help="number of configurations (default 60)")
+    p.add_argument("--pool", type=positive_int, default=3000,
                    help="random candidates drawn inside the limits (default 3000)")
     p.add_argument("--candidates", type=Path, default=None,
                    help="configurations table to choose from instead of a random pool "
@@ -28,14 +30,15 @@ def register(sub) -> None:
     p.add_argument("--margin", type=float, default=0.0,
                    help="keep random candidates this fraction of each joint range away from "
                    "the limits (default 0)")
-    p.add_argument("--order", type=int, default=2, help="Chebyshev order of the model (paper: 2)")
+    p.add_argument("--order", type=nonnegative_int, default=2,
+                   help="Chebyshev order of the model (paper: 2)")
     p.add_argument("--effects", default=None, help="extra effects of the model (specs)")
-    p.add_argument("--load-kg", type=float, default=0.0,
+    p.add_argument("--load-kg", type=nonnegative_float, default=0.0,
                    help="payload written to the load_kg column (default 0)")
     p.add_argument("--seed", type=int, default=0, help="random seed (pool and test points)")
-    p.add_argument("--n-test", type=int, default=1000,
+    p.add_argument("--n-test", type=positive_int, default=1000,
                    help="random test configurations for the predicted accuracy (default 1000)")
-    p.add_argument("--random-trials", type=int, default=5,
+    p.add_argument("--random-trials", type=nonnegative_int, default=5,
                    help="random selections to compare with (default 5)")
     add_sigma_options(p)
     p.set_defaults(func=cmd_design)
@@ -64,7 +67,7 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, type=Path, help="commands table to write (CSV)")
     p.add_argument("--status", type=Path, default=None,
                    help="per-row status table (default: OUT with _status before .csv)")
-    p.add_argument("--load-kg", type=float, default=None,
+    p.add_argument("--load-kg", type=nonnegative_float, default=None,
                    help="tool mass for every row (default: the targets' load_kg column)")
     p.add_argument("--method", default="classified", choices=("classified", "full"),
                    help="classified (paper Step 6) or full (IK of the complete model)")
@@ -82,19 +85,16 @@ def cmd_design(args) -> int:
     import numpy as np
 
     from .calibration import build_model
+    from .commands import warn_few_configurations
     from .design import detmax, random_design
     from .errors import InputError
+    from .outputs import check_output_file
     from .posetable import read_pose_table, write_pose_table
     from .robot import load_robot
 
-    if args.order < 0:
-        raise InputError(f"--order must be >= 0, got {args.order}")
-    if args.n < 1 or args.pool < 1 or args.n_test < 1 or args.random_trials < 0:
-        raise InputError("--n, --pool and --n-test must be positive, --random-trials >= 0")
     if not 0.0 <= args.margin < 0.5:
         raise InputError(f"--margin must be in [0, 0.5), got {args.margin}")
-    if not (np.isfinite(args.load_kg) and args.load_kg >= 0):
-        raise InputError(f"--load-kg must be a non-negative number, got {args.load_kg}")
+    check_output_file(args.out, (args.robot, args.candidates))
     robot = load_robot(args.robot)
     model = build_model(robot, args.effects, order=args.order)
     rng = np.random.default_rng(args.seed)
@@ -138,6 +138,7 @@ def cmd_design(args) -> int:
         lines.append(f"  DETMAX lowers the predicted median error by {100 * gain:.0f} %")
     lines.append(f"wrote {args.out}")
     print_unless_quiet(args, "\n".join(lines))
+    warn_few_configurations(res.n, model.n_params)
     if a.rank < a.n_params:
         print(f"warning: the chosen set determines only {a.rank} of {a.n_params} parameter "
               "directions", file=sys.stderr)
@@ -146,8 +147,14 @@ def cmd_design(args) -> int:
 
 def cmd_multiload(args) -> int:
     from .calibration import Calibration
+    from .errors import InputError
     from .multiload import MultiLoadCalibration
+    from .outputs import check_output_file
 
+    if len(args.models) < 2:
+        raise InputError("--models: give at least two model.json files, one per payload (a "
+                         "single model is already the model of its payload)")
+    check_output_file(args.out, args.models)
     cals = [Calibration.load(p) for p in args.models]
     ml = MultiLoadCalibration.from_calibrations(cals)
     ml.save(args.out)
@@ -160,19 +167,22 @@ def _status_path(out: Path) -> Path:
 
 
 def cmd_compensate(args) -> int:
-    import numpy as np
 
     from .calibration import Calibration
     from .compensation import compensate
     from .errors import InputError
     from .fileio import atomic_write_text
     from .multiload import MultiLoadCalibration
+    from .outputs import check_distinct, check_output_file
     from .posetable import read_pose_table
 
     if (args.model is None) == (args.multiload is None):
         raise InputError("give exactly one of --model and --multiload")
-    if args.load_kg is not None and not (np.isfinite(args.load_kg) and args.load_kg >= 0):
-        raise InputError(f"--load-kg must be a non-negative number, got {args.load_kg}")
+    status_path = args.status or _status_path(args.out)
+    inputs = (args.model, args.multiload, args.targets)
+    check_output_file(args.out, inputs)
+    check_output_file(status_path, inputs, option="--status")
+    check_distinct({"--out": args.out, "--status": status_path})
     source = (Calibration.load(args.model) if args.model is not None
               else MultiLoadCalibration.load(args.multiload))
     robot = source.model.robot
@@ -189,7 +199,6 @@ def cmd_compensate(args) -> int:
             f"{res.model_pos_err_mm[r]:.3g} mm){more}; {bad.size} of {targets.n} targets failed "
             "(--allow-unreachable writes them flagged)",
             path=args.targets, row=r + 1)
-    status_path = args.status or _status_path(args.out)
     from .posetable import write_pose_table
 
     write_pose_table(args.out, res.commands_table(targets))

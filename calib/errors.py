@@ -30,3 +30,14 @@ class InputError(ElastocalError, ValueError):
 
 class IdentifiabilityError(ElastocalError):
     """The data cannot determine the model (too few rows, rank deficiency)."""
+
+
+def describe_os_error(e: OSError) -> str:
+    """One line for an environment error (no permission, full disk, read-only file system,
+    a file where a folder is expected...): the path first, then the system's reason."""
+    reason = e.strerror or type(e).__name__
+    if e.filename is None:
+        return reason
+    if e.filename2 is not None:
+        return f"{e.filename} -> {e.filename2}: {reason}"
+    return f"{e.filename}: {reason}"

@@ -10,6 +10,7 @@ nothing reads or sets the process-wide umask, which would not be thread-safe.
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import secrets
@@ -47,31 +48,52 @@ def _create_temp_file(target: Path) -> tuple[int, Path]:
     raise FileExistsError(f"no free temporary name next to {target}")
 
 
-def _create_temp_dir(target: Path) -> Path:
-    """A new, uniquely named folder next to ``target`` with mode ``0o777 & ~umask``."""
+def create_temp_dir(target: Path, suffix: str = "") -> Path:
+    """A new, uniquely named hidden folder next to ``target`` (``.NAME.<hex><suffix>``) with
+    mode ``0o777 & ~umask``."""
     for _ in range(_TEMP_ATTEMPTS):
-        tmp = _temp_name(target, "")
+        tmp = _temp_name(target, suffix)
         try:
             os.mkdir(tmp, 0o777)
             return tmp
         except FileExistsError:
             continue
+        except OSError as e:  # name the folder the user asked for, not our temporary one
+            e.filename, e.filename2 = str(target), None
+            raise
     raise FileExistsError(f"no free temporary name next to {target}")
+
+
+def make_parent_dirs(path: Path) -> None:
+    """Create the parent folders of ``path``; ``NotADirectoryError`` naming the ancestor
+    when one of them is a file (``mkdir`` itself says "File exists")."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except FileExistsError as e:
+        raise NotADirectoryError(errno.ENOTDIR, "is a file, not a folder", e.filename) from e
 
 
 def atomic_write_bytes(path, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically (mode ``0o666 & ~umask``); parent folders are
-    created."""
+    created.
+
+    An ``OSError`` (full disk, read-only file system, no permission) names ``path`` in its
+    ``filename`` (not the temporary file), so that the command's one-line message names
+    the file the user asked for."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = _create_temp_file(path)
+    tmp = None
     try:
+        make_parent_dirs(path)
+        fd, tmp = _create_temp_file(path)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
         os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
+    except BaseException as e:
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+        if isinstance(e, OSError) and e.filename in (None, str(tmp)):
+            e.filename, e.filename2 = str(path), None
         raise
     return path
 
@@ -136,8 +158,8 @@ def atomic_directory(path):
     The folder has mode ``0o777 & ~umask``.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _create_temp_dir(path)
+    make_parent_dirs(path)
+    tmp = create_temp_dir(path)
     try:
         yield tmp
     except BaseException:

@@ -25,7 +25,8 @@ import numpy as np
 from .calibration import Calibration, build_model, calibrate
 from .diagnose import diagnose
 from .errors import ElastocalError
-from .fileio import atomic_directory, atomic_write_bytes, to_json
+from .fileio import atomic_write_bytes, atomic_write_text, to_json
+from .outputs import output_directory
 from .threads import blas_threads
 
 log = logging.getLogger(__name__)
@@ -139,15 +140,23 @@ class LabResult:
 
         return png_bytes(self.error_fall_figure())
 
+    def write_files(self, folder) -> None:
+        """Write ``lab.json``, ``lab.md``, ``error_fall.png`` and the final ``model.json``
+        into the existing ``folder`` (each file atomically)."""
+        folder = Path(folder)
+        atomic_write_text(folder / "lab.json", to_json(self.to_dict()) + "\n")
+        atomic_write_text(folder / "lab.md", self.to_markdown())
+        atomic_write_bytes(folder / "error_fall.png", self.error_fall_png())
+        self.final.save(folder / "model.json")
+
     def save(self, out) -> Path:
-        """Write ``out/lab.json``, ``out/lab.md``, ``out/error_fall.png`` and the final
-        ``out/model.json`` atomically (the folder appears complete or not at all)."""
+        """Write the lab's files (:meth:`write_files`) as the output folder ``out`` of
+        ``elastocal lab`` (:func:`calib.outputs.output_directory`: a new folder appears
+        complete or not at all; a previous lab output gets its files replaced; any other
+        non-empty folder is refused)."""
         out = Path(out)
-        with atomic_directory(out) as tmp:
-            (tmp / "lab.json").write_text(to_json(self.to_dict()) + "\n", encoding="utf-8")
-            (tmp / "lab.md").write_text(self.to_markdown(), encoding="utf-8")
-            atomic_write_bytes(tmp / "error_fall.png", self.error_fall_png())
-            self.final.save(tmp / "model.json")
+        with output_directory(out, "lab") as tmp:
+            self.write_files(tmp)
         return out
 
 

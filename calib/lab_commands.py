@@ -5,13 +5,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from .argtypes import nonnegative_int, positive_float
 from .commands import print_unless_quiet
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--sigma-pos-mm", type=float, default=None, metavar="MM",
+    p.add_argument("--sigma-pos-mm", type=positive_float, default=None, metavar="MM",
                    help="known measurement 1-sigma of each position component (default: estimated)")
-    p.add_argument("--sigma-rot-rad", type=float, default=None, metavar="RAD",
+    p.add_argument("--sigma-rot-rad", type=positive_float, default=None, metavar="RAD",
                    help="known measurement 1-sigma of each rotation component (default: estimated)")
     p.add_argument("--camera", type=Path, default=None, metavar="T_c_0.json",
                    help="JSON file with the camera pose T_c_0 (4x4, mm), for camera-scale "
@@ -50,9 +51,10 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
     p.add_argument("--effects", default=None, metavar="SPEC[,SPEC...]",
                    help="starting extra effects (specs, comma-separated)")
-    p.add_argument("--order", type=int, default=2, help="Chebyshev order (paper: 2)")
+    p.add_argument("--order", type=nonnegative_int, default=2, help="Chebyshev order (paper: 2)")
     p.add_argument("--method", default="default", help="identification method of every step")
-    p.add_argument("--max-steps", type=int, default=6, help="at most this many effects are added")
+    p.add_argument("--max-steps", type=nonnegative_int, default=6,
+                   help="at most this many effects are added")
     _common(p)
     p.set_defaults(func=cmd_lab)
 
@@ -83,10 +85,6 @@ def _options(args) -> dict:
         raise InputError(f"--fdr must be in (0, 1), got {args.fdr}")
     if args.folds < 2:
         raise InputError(f"--folds must be at least 2, got {args.folds}")
-    for name in ("sigma_pos_mm", "sigma_rot_rad"):
-        v = getattr(args, name)
-        if v is not None and not v > 0:
-            raise InputError(f"--{name.replace('_', '-')} must be positive, got {v}")
     opts = {"fdr": args.fdr, "n_folds": args.folds}
     if args.effects_tried:
         opts["effects"] = [s.strip() for s in args.effects_tried.split(",") if s.strip()]
@@ -97,10 +95,20 @@ def cmd_diagnose(args) -> int:
     from .calibration import Calibration
     from .diagnose import diagnose
     from .diagnose.views import write_report
+    from .errors import InputError
     from .fileio import atomic_write_json
+    from .outputs import check_output_file, prepare_output_dir
     from .posetable import read_pose_table
 
     opts = _options(args)
+    inputs = (args.model, args.poses, args.camera)
+    if args.json is not None:
+        check_output_file(args.json, inputs, option="--json")
+    if args.report is not None:
+        prepare_output_dir(args.report, "diagnose", inputs=inputs, option="--report")
+        if args.json is not None and args.json.resolve().is_relative_to(args.report.resolve()):
+            raise InputError("--json must not be inside the --report folder (the report "
+                             "holds diagnosis.json already)", path=args.json)
     cal = Calibration.load(args.model)
     poses = read_pose_table(args.poses, k=cal.robot.k, require_poses=True)
     d = diagnose(cal, poses, sigma_pos_mm=args.sigma_pos_mm, sigma_rot_rad=args.sigma_rot_rad,
@@ -117,21 +125,20 @@ def cmd_diagnose(args) -> int:
 
 
 def cmd_lab(args) -> int:
-    from .errors import InputError
+    from .commands import warn_few_configurations
     from .lab import run_lab
+    from .outputs import prepare_output_dir
     from .posetable import read_pose_table
     from .robot import load_robot
 
     opts = _options(args)
-    if args.max_steps < 0:
-        raise InputError(f"--max-steps must be >= 0, got {args.max_steps}")
-    if args.order < 0:
-        raise InputError(f"--order must be >= 0, got {args.order}")
+    prepare_output_dir(args.out, "lab", inputs=(args.robot, args.poses, args.camera))
     robot = load_robot(args.robot)
     poses = read_pose_table(args.poses, k=robot.k, require_poses=True)
     lab = run_lab(robot, poses, effects=args.effects, order=args.order, max_steps=args.max_steps,
                   method=args.method, sigma_pos_mm=args.sigma_pos_mm, sigma_rot_rad=args.sigma_rot_rad,
                   camera_T_c_0=_camera(args.camera), progress=not args.quiet, diagnose_options=opts)
+    warn_few_configurations(poses.n, lab.steps[0].n_params)
     lab.save(args.out)
     for s in lab.steps:
         print_unless_quiet(args, f"step {s.index}: {s.label:<46.46s} held-out {s.heldout_rms_mm:.4f} mm "

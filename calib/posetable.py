@@ -33,7 +33,10 @@ from .tablecells import (
 POSE_COLUMNS = ("x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz")
 OPTIONAL_COLUMNS = ("time_s", "load_kg", "sigma_pos_mm", "sigma_rot_rad")
 _Q_RE = re.compile(r"^q(\d+)_deg$")
-QUAT_NORM_TOL = 1e-6
+#: accepted deviation of a quaternion's norm from 1 (it is normalised then). A quaternion
+#: written with 5 decimals is off by at most 2 * 0.5e-5 = 1e-5 (10x margin); one off by
+#: more than 1e-4 is not rounding but a wrong cell
+QUAT_NORM_TOL = 1e-4
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ import numpy as np
 from . import se3
 from .errors import InputError
 from .fileio import atomic_write_text
+from .tablecells import plausible_limit
 
 JOINT_KEYS = ("alpha_deg", "a_mm", "theta_deg", "d_mm", "min_deg", "max_deg")
 TOOL_KEYS = ("x_mm", "y_mm", "z_mm", "rx_deg", "ry_deg", "rz_deg")
@@ -144,6 +145,9 @@ class Robot:
                 v = jt[key]
                 if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
                     raise InputError(f"joint {i}: '{key}' must be a finite number", path=source)
+                if abs(v) > plausible_limit(key):
+                    raise InputError(f"joint {i}: '{key}' = {v:g} is out of the plausible range "
+                                     f"(|value| <= {plausible_limit(key):g})", path=source)
                 vals[key].append(float(v))
             names.append(str(jt.get("name", f"joint{i}")))
             if vals["max_deg"][-1] <= vals["min_deg"][-1]:
@@ -159,8 +163,10 @@ class Robot:
             tv = []
             for key in TOOL_KEYS:
                 v = t.get(key, 0.0)
-                if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                    raise InputError(f"[tool]: '{key}' must be a finite number", path=source)
+                if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) \
+                        or abs(v) > plausible_limit(key):
+                    raise InputError(f"[tool]: '{key}' must be a finite number of plausible size "
+                                     f"(|value| <= {plausible_limit(key):g})", path=source)
                 tv.append(float(v))
             tool = se3.transform_from_xyz_rpy(tv[:3], np.radians(tv[3:]))
         return cls(

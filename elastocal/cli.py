@@ -6,6 +6,11 @@ packages live here, in the app package. Command functions only parse arguments a
 the public API. User errors (:class:`calib.errors.ElastocalError`) print one line and exit
 2; so does a missing optional dependency (:mod:`calib.extras`); anything else is a bug and
 prints one line plus a hint (``--debug`` shows the traceback).
+
+Environment errors (``OSError``: no permission, a full disk, a read-only file system, a
+file where a folder is expected) are not bugs either: one line naming the path, exit 2.
+Argument errors are one line too (``prog: error: argument --x: ...``), without the usage
+block that argparse prints by default.
 """
 
 from __future__ import annotations
@@ -15,7 +20,7 @@ import importlib
 import logging
 import sys
 
-from calib.errors import ElastocalError
+from calib.errors import ElastocalError, describe_os_error
 from calib.extras import as_missing_extra
 
 #: modules that register subcommands, in the order they appear in --help
@@ -31,14 +36,27 @@ COMMAND_MODULES = (
 )
 
 
+class UsageError(Exception):
+    """A bad command line; ``str()`` is the one line to print (exit status 2)."""
+
+
+class OneLineErrorParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line, without the usage block (:func:`main`
+    prints it and returns 2)."""
+
+    def error(self, message: str):
+        raise UsageError(f"{self.prog}: error: {message} (see '{self.prog} --help')")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineErrorParser(
         prog="elastocal",
         description="Calibrate serial robot arms with highly elastic joints from camera images.",
     )
     parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars or info")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND",
+                                parser_class=OneLineErrorParser)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
     return parser
@@ -46,7 +64,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except UsageError as e:
+        print(e, file=sys.stderr)
+        return 2
     logging.basicConfig(
         level=logging.WARNING if args.quiet else logging.INFO,
         format="%(message)s",
@@ -64,6 +86,11 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print(f"elastocal {args.command}: interrupted", file=sys.stderr)
         return 130
+    except OSError as e:
+        if args.debug:
+            raise
+        print(f"elastocal {args.command}: error: {describe_os_error(e)}", file=sys.stderr)
+        return 2
     except Exception as e:
         missing = as_missing_extra(e)
         if missing is not None and not args.debug:

@@ -13,6 +13,7 @@ import os
 import sys
 from pathlib import Path
 
+from calib.argtypes import nonnegative_float, positive_float
 from calib.commands import print_unless_quiet
 
 log = logging.getLogger(__name__)
@@ -24,9 +25,9 @@ def _common(p) -> None:
                    help="camera marker poses (elastocal vision); default: process the images")
     p.add_argument("--force", action="store_true",
                    help="write the result even when a check says it cannot be trusted")
-    p.add_argument("--vision-floor-mm", type=float, default=0.005,
+    p.add_argument("--vision-floor-mm", type=nonnegative_float, default=0.005,
                    help="1-sigma floor added to every camera pose's position spread (bias)")
-    p.add_argument("--vision-floor-rad", type=float, default=1e-5,
+    p.add_argument("--vision-floor-rad", type=nonnegative_float, default=1e-5,
                    help="1-sigma floor added to every camera pose's rotation spread")
 
 
@@ -44,7 +45,7 @@ def register(sub) -> None:
     p.add_argument("--axis-points", default="frame", choices=("frame", "origin"),
                    help="fit joint axes to the arcs of the marker frame (default) or of its "
                    "origin only (the paper's wording)")
-    p.add_argument("--min-arc-deg", type=float, default=30.0,
+    p.add_argument("--min-arc-deg", type=positive_float, default=30.0,
                    help="shortest accepted arc of a joint sweep (deg)")
     p.add_argument("--no-classic", action="store_true", help="skip the classic solvers")
     p.add_argument("--plot", type=Path, default=None,
@@ -100,6 +101,21 @@ def _camera_poses(args, out: Path):
     log.info("camera poses written to %s", final)
 
 
+def _check_outputs(args, *extra_inputs, plot=None) -> None:
+    """Refuse outputs that are inputs (the dataset's parts, --poses-cam, ...) or the same
+    file twice, before any work (calib.outputs)."""
+    from calib.outputs import check_distinct, check_output_file, dataset_parts
+
+    inputs = (*dataset_parts(args.dataset), args.poses_cam, *extra_inputs)
+    outputs = {"--out": args.out, "--plot": plot}
+    if args.poses_cam is None:  # the processed images go to poses_cam.csv beside --out
+        outputs["poses_cam.csv beside --out"] = args.out.parent / "poses_cam.csv"
+    for option, path in outputs.items():
+        if path is not None:
+            check_output_file(path, inputs, option=option)
+    check_distinct(outputs)
+
+
 def _options(args, **kw):
     from handeye.chain import HandEyeOptions
 
@@ -121,6 +137,7 @@ def cmd_handeye(args) -> int:
 
     if not args.no_classic:
         require("cv2", what="elastocal handeye without --no-classic")
+    _check_outputs(args, plot=args.plot)
     opts = _options(args, method=args.method, axis_points=args.axis_points,
                     min_arc_deg=args.min_arc_deg, classic=not args.no_classic)
     with _camera_poses(args, args.out) as pc:
@@ -147,6 +164,7 @@ def cmd_poses(args) -> int:
     from handeye.poses_cam import read_poses_cam
     from handeye.result import load_handeye
 
+    _check_outputs(args, args.handeye, args.configs)
     f = dataset_files(args.dataset)
     robot = load_robot(f.robot)
     markers = _markers(f)

@@ -466,23 +466,23 @@ def figures_names(res: dict) -> list[str]:
 
 
 def write_outputs(res: dict, out_dir, command: str = "") -> list[Path]:
-    """Write ``paper_sim.json``, ``summary.md`` and the PNG figures into ``out_dir``.
+    """Write ``paper_sim.json``, ``summary.md`` and the PNG figures as the output folder
+    ``out_dir`` of ``elastocal paper-sim`` (:func:`calib.outputs.output_directory`: a new
+    folder appears complete or not at all, a previous paper-sim output is replaced, any
+    other non-empty folder is refused).
 
-    Everything is rendered in memory first and each file is written atomically, so a
-    failure leaves no half-written file.
+    Everything is rendered in memory first, so a failure leaves no half-written file.
     """
     from calib import plotting
     from calib.fileio import atomic_write_bytes, atomic_write_json, atomic_write_text
+    from calib.outputs import output_directory
 
     out_dir = Path(out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        from calib.errors import InputError
-
-        raise InputError("exists and is not a folder", path=out_dir)
     pngs = {name: plotting.png_bytes(fig) for name, fig in figures(res).items()}
     md = summary_markdown(res, command)
-    paths = [atomic_write_json(out_dir / "paper_sim.json", res),
-             atomic_write_text(out_dir / "summary.md", md)]
-    for name, data in pngs.items():
-        paths.append(atomic_write_bytes(out_dir / name, data))
-    return paths
+    with output_directory(out_dir, "paper-sim") as tmp:
+        names = [atomic_write_json(tmp / "paper_sim.json", res).name,
+                 atomic_write_text(tmp / "summary.md", md).name]
+        for name, data in pngs.items():
+            names.append(atomic_write_bytes(tmp / name, data).name)
+    return [out_dir / n for n in names]

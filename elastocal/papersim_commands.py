@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from calib.commands import check_out_dir, print_unless_quiet
+from calib.commands import print_unless_quiet
 
 
 def register(sub) -> None:
@@ -73,9 +73,11 @@ def _paper_sim_config(args):
 
 
 def cmd_paper_sim(args) -> int:
+    from calib.outputs import prepare_output_dir
+
     from .papersim import format_table, run_paper_sim, write_outputs
 
-    check_out_dir(args.out)
+    prepare_output_dir(args.out, "paper-sim")
     cfg = _paper_sim_config(args)
     argv = sys.argv[1:]
     tail = argv[argv.index("paper-sim") + 1:] if "paper-sim" in argv else []

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from calib.argtypes import nonnegative_int, positive_float, positive_int
 from pipeline.options import STAGES as STAGE_CHOICES
 
 
@@ -14,11 +15,11 @@ def _add_run_options(p) -> None:
                    help="method whose model is the result: default (ours) or adaptive (M1)")
     p.add_argument("--compare", default="adaptive,iterative,lm",
                    help="methods also run and reported, comma-separated ('' for none)")
-    p.add_argument("--order", type=int, default=2, help="Chebyshev order of the model")
+    p.add_argument("--order", type=nonnegative_int, default=2, help="Chebyshev order of the model")
     p.add_argument("--effects", default=None, help="extra model effects (specs, comma-separated)")
     p.add_argument("--scheduler", default="local",
                    help="'local' (process pool), 'serial', or a Dask scheduler tcp://host:port")
-    p.add_argument("--workers", type=int, default=2, help="processes of the local pool")
+    p.add_argument("--workers", type=positive_int, default=2, help="processes of the local pool")
     p.add_argument("--no-lab", action="store_true", help="skip the model-lab stage")
     p.add_argument("--force-handeye", action="store_true",
                    help="go on with a hand-eye result that fails the tracker consistency checks")
@@ -70,11 +71,8 @@ def _require_extras(args, synth: bool = False) -> None:
 
 
 def cmd_run(args) -> int:
-    from calib.errors import InputError
     from pipeline.run import run_pipeline
 
-    if args.workers < 1:
-        raise InputError(f"--workers must be at least 1, got {args.workers}")
     _require_extras(args)
     res = run_pipeline(args.dataset, args.out, _options(args), progress=_progress(args))
     print(f"report: {res.report}")
@@ -94,17 +92,18 @@ def register_demo(sub) -> None:
         "the paper's picture count.", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--out", type=Path, default=Path("elastocal-demo"),
                    help="output folder (dataset/ and run/ inside)")
-    p.add_argument("--frames", type=int, default=3, help="pictures per configuration")
-    p.add_argument("--configs", type=int, default=60, help="calibration configurations")
+    p.add_argument("--frames", type=positive_int, default=3, help="pictures per configuration")
+    p.add_argument("--configs", type=positive_int, default=60, help="calibration configurations")
     p.add_argument("--loads", default=",".join(f"{m:g}" for m in DEFAULT_LOADS_KG),
                    help="payload masses (kg), comma-separated; every configuration at each")
-    p.add_argument("--validation", type=int, default=100, help="held-out configurations")
+    p.add_argument("--validation", type=nonnegative_int, default=100,
+                   help="held-out configurations")
     p.add_argument("--validation-images", action="store_true",
                    help="also render the held-out configurations (measured validation)")
     p.add_argument("--hidden", action="append", default=[], metavar="NAME:KEY=VALUE",
                    help="plant a hidden effect in the true arm (see elastocal synth --hidden list)")
     p.add_argument("--seed", type=int, default=0, help="seed of the world, design and noise")
-    p.add_argument("--scale", type=float, default=1.0,
+    p.add_argument("--scale", type=positive_float, default=1.0,
                    help="camera pixels per side relative to 5120 (e.g. 0.25 for a quick look)")
     _add_run_options(p)
     p.set_defaults(func=cmd_demo, from_stage=None)
@@ -114,6 +113,7 @@ def cmd_demo(args) -> int:
     import json
 
     from calib.errors import InputError
+    from calib.outputs import prepare_output_dir
     from pipeline.run import run_pipeline
     from pipeline.scenario import Scenario, write_scenario
 
@@ -121,10 +121,8 @@ def cmd_demo(args) -> int:
         loads = tuple(float(x) for x in args.loads.split(",") if x.strip())
     except ValueError:
         raise InputError(f"--loads: '{args.loads}' is not a comma-separated list of kg") from None
-    if args.frames < 1 or args.configs < 1 or args.validation < 0 or args.workers < 1:
-        raise InputError("--frames, --configs and --workers must be >= 1, --validation >= 0")
     _require_extras(args, synth=True)
-    out = args.out
+    out = prepare_output_dir(args.out, "demo", reuse=True).claim()
     report = out / "run" / "report.html"
     print(f"elastocal demo: the report will be {report.resolve()}", flush=True)
     sc = Scenario(configs=args.configs, validation=args.validation, loads_kg=loads,

@@ -21,6 +21,7 @@ import numpy as np
 from calib import se3
 from calib.errors import InputError
 from calib.fileio import read_csv_rows
+from calib.posetable import QUAT_NORM_TOL
 from calib.tablecells import check_width, parse_integer, parse_number, require_columns
 
 __all__ = ["CamPose", "PosesCam", "read_poses_cam", "write_poses_cam"]
@@ -147,7 +148,7 @@ def read_poses_cam(path, markers=None) -> PosesCam:
                 raise InputError("partially filled pose", path=path, row=r, column=miss)
             v = [_float(x, path, r, c) for x, c in zip(raw, POSE)]
             qn = math.sqrt(sum(x * x for x in v[3:]))
-            if abs(qn - 1.0) > 1e-6:
+            if abs(qn - 1.0) > QUAT_NORM_TOL:
                 raise InputError(f"quaternion (qw, qx, qy, qz) has norm {qn:.9g}, expected 1",
                                  path=path, row=r, column="qw")
             q = np.asarray(v[3:]) / qn

@@ -30,6 +30,7 @@ from pathlib import Path
 
 from calib.errors import InputError
 from calib.fileio import atomic_write_json
+from calib.outputs import prepare_output_dir
 
 from . import cache
 from .context import StageContext
@@ -138,8 +139,10 @@ def run_pipeline(dataset, out, options: RunOptions | None = None,
     """
     options = options or RunOptions()
     dataset, out = Path(dataset), Path(out)
+    # a new or empty folder, or a previous run's (reused by the cache); never another one
+    out_dir = prepare_output_dir(out, "run", inputs=(dataset,), reuse=True)
     _check_arguments(dataset, out, options)
-    out.mkdir(parents=True, exist_ok=True)
+    out_dir.claim()
     own = executor is None
     executor = executor or make_executor(options.scheduler, options.workers, options.quiet)
     ctx = StageContext(dataset, out, options, executor)

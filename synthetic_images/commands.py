@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from calib.argtypes import nonnegative_float, nonnegative_int, positive_float, positive_int
+
 
 def _parse_loads(text: str) -> list[float]:
     from calib.errors import InputError
@@ -67,6 +69,7 @@ def parse_hidden(spec: str):
 def cmd_synth(args) -> int:
     from calib.errors import InputError
     from calib.extras import require
+    from calib.outputs import prepare_output_dir
 
     from .dataset import synthesize
     from .render import RenderSettings
@@ -75,14 +78,9 @@ def cmd_synth(args) -> int:
         print(hidden_effects_text())
         return 0
     require("cv2", extra="synth")
-    if args.configs < 1:
-        raise InputError(f"--configs must be at least 1, got {args.configs}")
-    if args.frames < 1:
-        raise InputError(f"--frames must be at least 1, got {args.frames}")
-    if args.validation < 0:
-        raise InputError(f"--validation must be >= 0, got {args.validation}")
-    if args.workers < 1:
-        raise InputError(f"--workers must be at least 1, got {args.workers}")
+    if not 0 <= args.vignetting < 1:
+        raise InputError(f"--vignetting must be in [0, 1), got {args.vignetting}")
+    prepare_output_dir(args.out, "synth", inputs=(args.robot,), replace=args.force)
     loads = _parse_loads(args.loads)
     robot = None
     if args.robot is not None:
@@ -123,12 +121,12 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, type=Path, help="dataset folder to create")
     p.add_argument("--robot", type=Path, default=None,
                    help="nominal robot.toml (default: the paper's 8-joint arm of Table 4)")
-    p.add_argument("--configs", type=int, default=60, help="calibration configurations per load")
-    p.add_argument("--frames", type=int, default=5, help="pictures per configuration")
-    p.add_argument("--setup-frames", type=int, default=None,
+    p.add_argument("--configs", type=positive_int, default=60, help="calibration configurations per load")
+    p.add_argument("--frames", type=positive_int, default=5, help="pictures per configuration")
+    p.add_argument("--setup-frames", type=positive_int, default=None,
                    help="pictures per tracker set-up configuration (default: --frames)")
     p.add_argument("--loads", default="0", help="payload masses in kg, comma-separated")
-    p.add_argument("--validation", type=int, default=20,
+    p.add_argument("--validation", type=nonnegative_int, default=20,
                    help="held-out configurations per load (rendered too)")
     p.add_argument("--seed", type=int, default=0, help="seed of the world, design and noise")
     p.add_argument("--marker", choices=("aruco", "apriltag", "charuco"), default="aruco",
@@ -138,24 +136,26 @@ def register(sub) -> None:
                    "`elastocal synth --hidden list` shows the names")
     p.add_argument("--design", choices=("detmax", "random"), default="detmax",
                    help="how the calibration configurations are chosen (among visible ones)")
-    p.add_argument("--scale", type=float, default=1.0,
+    p.add_argument("--scale", type=positive_float, default=1.0,
                    help="render with FACTOR times the pixels per side (e.g. 0.25 for fast runs)")
-    p.add_argument("--workers", type=int, default=2, help="rendering processes")
-    p.add_argument("--force", action="store_true", help="replace a non-empty --out folder")
+    p.add_argument("--workers", type=positive_int, default=2, help="rendering processes")
+    p.add_argument("--force", action="store_true",
+                   help="replace a previous dataset written by elastocal synth in --out "
+                   "(never another non-empty folder)")
     g = p.add_argument_group("camera and rendering")
-    g.add_argument("--blur-px", type=float, default=1.0, help="Gaussian PSF sigma (px)")
-    g.add_argument("--vignetting", type=float, default=0.3,
+    g.add_argument("--blur-px", type=nonnegative_float, default=1.0, help="Gaussian PSF sigma (px)")
+    g.add_argument("--vignetting", type=nonnegative_float, default=0.3,
                    help="relative irradiance loss at the image corner")
-    g.add_argument("--jitter-um", type=float, default=0.0,
+    g.add_argument("--jitter-um", type=nonnegative_float, default=0.0,
                    help="per-frame vibration of marker-1, 1-sigma per axis (um)")
-    g.add_argument("--jitter-urad", type=float, default=0.0,
+    g.add_argument("--jitter-urad", type=nonnegative_float, default=0.0,
                    help="per-frame vibration of marker-1, 1-sigma per axis (urad)")
     g.add_argument("--bit-depth", type=int, choices=(8, 16), default=8, help="PNG bit depth")
-    g.add_argument("--png-compression", type=int, default=1,
+    g.add_argument("--png-compression", type=int, default=1, choices=range(10), metavar="0-9",
                    help="zlib level 0-9 (0: stored, fastest, 2x larger)")
-    g.add_argument("--full-well-e", type=float, default=12000.0,
+    g.add_argument("--full-well-e", type=positive_float, default=12000.0,
                    help="electrons at the top code value (shot noise)")
-    g.add_argument("--read-noise-e", type=float, default=8.0, help="read noise (electrons)")
-    g.add_argument("--seconds-per-config", type=float, default=8.0,
+    g.add_argument("--read-noise-e", type=nonnegative_float, default=8.0, help="read noise (electrons)")
+    g.add_argument("--seconds-per-config", type=nonnegative_float, default=8.0,
                    help="time between configurations written to time_s")
     p.set_defaults(func=cmd_synth)

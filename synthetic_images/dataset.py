@@ -4,9 +4,10 @@
 configurations, deterministic for a seed whatever the number of workers), writes the
 files a real user would have (robot.toml, camera.json, markers.json, setup.json,
 configs.csv, validation_configs.csv, images/, tracker/) and the ground truth (truth/).
-The folder is written into a temporary sibling and renamed at the end: an interrupted
-run leaves nothing half-written, and an existing non-empty folder is only replaced with
-``force=True``.
+The folder is written into a temporary folder and moved into place at the end
+(:func:`calib.outputs.output_directory`): an interrupted run leaves nothing half-written, a
+previous synthetic dataset is only replaced with ``force=True``, and any other non-empty
+folder is refused (files a user added to a previous dataset stay).
 
 What is rendered per configuration: marker-1 and marker-2 at their true camera-frame
 poses (marker-1 through the true arm, after any measurement-side hidden effect), unless
@@ -28,7 +29,8 @@ import numpy as np
 
 from calib import se3
 from calib.errors import InputError
-from calib.fileio import atomic_directory, atomic_write_json, atomic_write_text
+from calib.fileio import atomic_write_json, atomic_write_text
+from calib.outputs import output_directory, prepare_output_dir
 from calib.posetable import PoseTable, write_pose_table
 from calib.robot import robot_toml_text
 
@@ -108,14 +110,6 @@ def _check_ids(tables: dict[str, PoseTable]):
             if c in seen:
                 raise InputError(f"configuration id '{c}' is used twice ({seen[c]} and {what})")
             seen[c] = what
-
-
-def _prepare_out(out_dir: Path, force: bool):
-    if out_dir.exists():
-        if not out_dir.is_dir():
-            raise InputError("exists and is not a folder", path=out_dir)
-        if any(out_dir.iterdir()) and not force:
-            raise InputError("folder is not empty (use --force to replace it)", path=out_dir)
 
 
 # --------------------------------------------------------------------------- workers
@@ -390,7 +384,7 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
         takes the pictures (default ``world.camera``; a reduced-scale copy for fast runs)
     seed : all noise and jitter come from it (same seed, same dataset, any ``workers``)
     workers : processes rendering configurations in parallel (1 = in this process)
-    force : replace a non-empty ``out_dir``; tracker : call
+    force : replace a previous dataset in ``out_dir`` (never another non-empty folder); tracker : call
         ``synthetic_images.tracker.write_tracker_files(world, dataset_dir, rng)`` if present
     extra : more entries for dataset.json (e.g. the design summary)
     setup_frames : pictures of each set-up (tracker) configuration (default ``frames``;
@@ -405,7 +399,7 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
     _check_arguments(world, configs, validation, setup, frames, workers)
     settings = settings or RenderSettings()
     camera = camera or world.camera
-    _prepare_out(out_dir, force)
+    prepare_output_dir(out_dir, "synth", replace=force)
     tracker_mod, plan, setup, setup_file, tracker_note = _tracker_job(world, tracker, setup)
     _check_ids({"configs": configs, "validation": validation, "setup": setup})
     tables = [("configs", configs), ("validation", validation), ("setup", setup)]
@@ -419,7 +413,7 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
         _check_space(out_dir, camera, fr.n_images, settings)
     seed_render, seed_tracker = np.random.SeedSequence(seed).spawn(2)
     jitter_ids = [world.markers.by_role(r).id for r in jitter_roles]
-    with atomic_directory(out_dir) as tmp:
+    with output_directory(out_dir, "synth", replace=force) as tmp:
         _write_user_files(tmp, world, camera, configs, validation, setup, setup_file)
         scene = _render_tasks(world, fr, tmp / "images", seed_render, jitter_ids)
         results = _run(scene.tasks, camera, world.markers, settings, workers, progress)

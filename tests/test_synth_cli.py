@@ -141,9 +141,19 @@ def test_bad_input(tmp_path, capsys):
     assert _synth(busy) == 2
     assert "not empty" in capsys.readouterr().err
     assert sorted(p.name for p in busy.iterdir()) == ["keep.txt"]
-    assert _synth(busy, "--force") == 0
-    assert not (busy / "keep.txt").exists() and (busy / "dataset.json").is_file()
-    leftovers = [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]
+    # --force replaces only a previous synthetic dataset, never a user's folder
+    assert _synth(busy, "--force") == 2
+    assert "not empty" in capsys.readouterr().err
+    assert sorted(p.name for p in busy.iterdir()) == ["keep.txt"]
+    ds = tmp_path / "ds"
+    assert _synth(ds) == 0
+    (ds / "keep.txt").write_text("mine")
+    assert _synth(ds) == 2
+    assert "--force" in capsys.readouterr().err
+    assert _synth(ds, "--force") == 0  # the dataset is replaced, the user's file stays
+    assert (ds / "keep.txt").read_text() == "mine" and (ds / "dataset.json").is_file()
+    leftovers = [p.name for p in [*tmp_path.iterdir(), *ds.iterdir()]
+                 if p.name.startswith(".") and p.name != ".elastocal-output.json"]
     assert leftovers == []
 
 

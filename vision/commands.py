@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from calib.argtypes import positive_int
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -27,13 +29,17 @@ def register(sub) -> None:
     src.add_argument("--configs", help="configurations table to check the folders against "
                      "(with --images; default: every sub-folder)")
     p.add_argument("--out", required=True, help="poses_cam.csv to write")
-    p.add_argument("--workers", type=int, default=2, help="parallel processes (configurations)")
+    p.add_argument("--workers", type=positive_int, default=2,
+                   help="parallel processes (configurations)")
     p.add_argument("--refine", default="edges", choices=["edges", "subpix", "apriltag", "none"],
                    help="corner refinement (edges: unbiased; subpix: plain cv2.aruco, biased)")
-    p.add_argument("--downscale", type=int, default=None,
+    p.add_argument("--downscale", type=positive_int, default=None,
                    help="reduction of the coarse detection pass (default: automatic)")
-    p.add_argument("--column-step", type=int, default=2,
+    p.add_argument("--column-step", type=positive_int, default=2,
                    help="use every n-th pixel line along the edges (faster, noisier)")
+    p.add_argument("--allow-colour", action="store_true",
+                   help="convert colour frames to grey (default: a colour frame is flagged "
+                   "'colour-image' and skipped; grey frames stored as RGB are always fine)")
     p.add_argument("--strict", action="store_true",
                    help="exit with status 1 when anything was skipped or flagged")
     p.set_defaults(func=run)
@@ -42,6 +48,7 @@ def register(sub) -> None:
 def run(args) -> int:
     from calib.errors import InputError
     from calib.extras import require
+    from calib.outputs import check_output_file, dataset_parts
 
     from .camera import Camera
     from .detect import DetectorSettings
@@ -51,9 +58,10 @@ def run(args) -> int:
     require("cv2")
 
     settings = DetectorSettings(downscale=args.downscale, refine=args.refine,
-                                column_step=args.column_step)
-    if args.workers < 1:
-        raise InputError("--workers must be at least 1")
+                                column_step=args.column_step, allow_colour=args.allow_colour)
+    inputs = (dataset_parts(args.dataset) if args.dataset
+              else (args.images, args.camera, args.markers, args.configs))
+    check_output_file(args.out, inputs)
     progress = not args.quiet and sys.stderr.isatty()
     if args.dataset:
         if args.images or args.camera:

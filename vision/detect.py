@@ -37,12 +37,15 @@ class DetectorSettings:
     the edges in the edge fit (1 = all; larger is faster and noisier, not biased; the
     default 2 halves the cost for a 1.4x larger single-frame spread, about 1.3 um of depth
     at 400 mm for the paper's camera, far below anything else in the chain);
-    ``crop_margin_px``: margin of the full-resolution crop for the subpix/apriltag baselines."""
+    ``crop_margin_px``: margin of the full-resolution crop for the subpix/apriltag baselines;
+    ``allow_colour``: convert colour frames to grey instead of flagging them (folder
+    processing, :func:`vision.folder.read_frame`)."""
 
     downscale: int | None = None
     refine: str = "edges"
     column_step: int = 2
     crop_margin_px: int = 40
+    allow_colour: bool = False
 
     def __post_init__(self):
         if self.refine not in REFINE_METHODS:

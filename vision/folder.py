@@ -102,17 +102,20 @@ class FrameError(InputError):
         super().__init__(f"{kind}: {detail}", path=path)
 
 
-def read_frame(path, camera: Camera) -> np.ndarray:
-    """Grey frame (H, W) uint8/uint16 of an image file (colour is converted to grey);
-    raises :class:`FrameError`."""
+def read_frame(path, camera: Camera, allow_colour: bool = False) -> np.ndarray:
+    """Grey frame (H, W) uint8/uint16 of an image file; raises :class:`FrameError`.
+
+    A frame stored with colour channels that are all equal is grey and taken as it is. A
+    real colour frame is an error (``colour-image``: the camera of docs/DATASET.md is
+    monochrome, and a colour frame is usually a wrong file) unless ``allow_colour``, which
+    converts it to grey with OpenCV's luminance weights."""
     import cv2
 
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise FrameError("unreadable-image", "cannot decode (truncated or not an image)", path)
     if img.ndim == 3:
-        code = cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY
-        img = cv2.cvtColor(img, code)
+        img = _grey(img, path, allow_colour)
     if img.dtype not in (np.uint8, np.uint16):
         raise FrameError("unreadable-image", f"pixel type {img.dtype} (expected 8 or 16 bit)",
                          path)
@@ -120,6 +123,19 @@ def read_frame(path, camera: Camera) -> np.ndarray:
         raise FrameError("wrong-size", f"{img.shape[1]}x{img.shape[0]} px, camera.json says "
                          f"{camera.width}x{camera.height}", path)
     return img
+
+
+def _grey(img: np.ndarray, path, allow_colour: bool) -> np.ndarray:
+    """The grey image of a (H, W, C) frame (C = 3 BGR or 4 BGRA); see :func:`read_frame`."""
+    import cv2
+
+    bgr = img[..., :3]
+    if np.array_equal(bgr[..., 0], bgr[..., 1]) and np.array_equal(bgr[..., 0], bgr[..., 2]):
+        return np.ascontiguousarray(bgr[..., 0])
+    if not allow_colour:
+        raise FrameError("colour-image", "colour frame (the camera is monochrome; "
+                         "--allow-colour converts it to grey)", path)
+    return cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY)
 
 
 def list_frames(folder) -> list[Path]:
@@ -153,7 +169,7 @@ def process_config(config: str, folder, camera: Camera, markers: MarkerSet,
     for path in frames:
         name = f"{config}/{path.name}"
         try:
-            img = read_frame(path, camera)
+            img = read_frame(path, camera, (settings or DetectorSettings()).allow_colour)
         except FrameError as e:
             issues.append(Issue(e.kind, name, e.detail))
             cfg_flags.append(e.kind)

@@ -18,8 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from ..effects.camera_scale import camera_from_T_c_0
-from ..fileio import atomic_directory, atomic_write_bytes, to_json
+from ..fileio import atomic_write_bytes, atomic_write_text, to_json
 from ..kinematics import frames_of, mdh_twist_jacobian
+from ..outputs import output_directory
 from ..threads import blas_threads
 from .linalg import fit
 from .scoring import Scorer
@@ -205,14 +206,24 @@ def fig_partial(d, res):
 
 
 def write_report(d, folder, max_partial: int = 6, threads: int | None = 1) -> list[Path]:
-    """Write the views, the table and the full diagnosis JSON into ``folder`` (atomically:
-    the folder appears complete or not at all). Returns the files written."""
+    """Write the views, the table and the full diagnosis JSON as the output folder
+    ``folder`` of ``elastocal diagnose --report`` (:func:`calib.outputs.output_directory`:
+    a new folder appears complete or not at all, a previous report is replaced, any other
+    non-empty folder is refused). Returns the files written."""
+    folder = Path(folder)
+    with output_directory(folder, "diagnose", option="--report") as tmp:
+        names = write_report_files(d, tmp, max_partial, threads)
+    return [folder / n for n in names]
 
+
+def write_report_files(d, folder, max_partial: int = 6, threads: int | None = 1) -> list[str]:
+    """Write the views (PNG), ``diagnosis.md`` and ``diagnosis.json`` into ``folder``
+    (created if needed; each file atomically). Returns the file names."""
     with blas_threads(threads):
         return _write_report(d, Path(folder), max_partial)
 
 
-def _write_report(d, folder: Path, max_partial: int) -> list[Path]:
+def _write_report(d, folder: Path, max_partial: int) -> list[str]:
     figs = [("residual_per_configuration.png", fig_per_configuration(d)),
             ("residual_components.png", fig_components(d)),
             ("residual_vs_joint_angles.png", fig_joint_angles(d)),
@@ -225,14 +236,10 @@ def _write_report(d, folder: Path, max_partial: int) -> list[Path]:
     leading = ordered_results(d)[:max_partial] or d.results[:1]
     for i, r in enumerate(leading, 1):
         figs.append((f"partial_{i}_{r.name}.png", fig_partial(d, r)))
-    written = []
-    with atomic_directory(folder) as tmp:
-        lines = ["# Model-lab diagnosis", "", "```", diagnosis_text(d), "```", ""]
-        for name, fig in figs:
-            atomic_write_bytes(tmp / name, png_bytes(fig))
-            lines.append(f"![{name}]({name})")
-            written.append(folder / name)
-        (tmp / "diagnosis.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
-        (tmp / "diagnosis.json").write_text(to_json(full_dict(d)) + "\n", encoding="utf-8")
-        written += [folder / "diagnosis.md", folder / "diagnosis.json"]
-    return written
+    lines = ["# Model-lab diagnosis", "", "```", diagnosis_text(d), "```", ""]
+    for name, fig in figs:
+        atomic_write_bytes(folder / name, png_bytes(fig))
+        lines.append(f"![{name}]({name})")
+    atomic_write_text(folder / "diagnosis.md", "\n".join(lines) + "\n")
+    atomic_write_text(folder / "diagnosis.json", to_json(full_dict(d)) + "\n")
+    return [name for name, _ in figs] + ["diagnosis.md", "diagnosis.json"]

@@ -23,17 +23,19 @@ def plan(ctx: StageContext) -> StagePlan | None:
 
 
 def _run(ctx: StageContext, work: Path) -> tuple[dict, dict]:
-    from calib.diagnose.views import write_report
+    from calib.diagnose.views import write_report_files
+    from calib.fileio import atomic_directory
     from calib.lab import run_lab
 
     o = ctx.options
     lab = run_lab(ctx.robot, ctx.pose_table(), effects=ctx.summary("identify").get("effects"),
                   order=o.order, max_steps=o.lab_max_steps, method=o.method,
                   camera_T_c_0=ctx.transforms().T_c_0, progress=not o.quiet)
-    lab.save(work)  # replaces the folder: the residual views go in after it
-    write_report(lab.diagnoses[0], work / "views_before")
-    if len(lab.diagnoses) > 1:
-        write_report(lab.diagnoses[-1], work / "views_after")
+    with atomic_directory(work) as tmp:  # the stage's own folder, replaced whole
+        lab.write_files(tmp)
+        write_report_files(lab.diagnoses[0], tmp / "views_before")
+        if len(lab.diagnoses) > 1:
+            write_report_files(lab.diagnoses[-1], tmp / "views_after")
     first, last = lab.steps[0], lab.steps[-1]
     headline = (f"held-out RMS {first.heldout_rms_mm:.4g} -> {last.heldout_rms_mm:.4g} mm "
                 f"with {len(lab.added)} added effect(s) "
