@@ -10,43 +10,34 @@ import math
 __all__ = ["nonnegative_float", "nonnegative_int", "positive_float", "positive_int"]
 
 
-def _number(text: str, convert, what: str):
+def _checked(text: str, convert, positive: bool):
+    """``convert(text)``, finite, > 0 (``positive``) or >= 0; ArgumentTypeError otherwise."""
+    what = ("a positive " if positive else "a non-negative ") + (
+        "integer" if convert is int else "number")
     try:
         v = convert(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be {what}, got '{text}'") from None
-    if isinstance(v, float) and not math.isfinite(v):
+        v = math.nan
+    if not (math.isfinite(v) and (v > 0 if positive else v >= 0)):
         raise argparse.ArgumentTypeError(f"must be {what}, got '{text}'")
     return v
 
 
 def positive_float(text: str) -> float:
     """A finite number > 0."""
-    v = _number(text, float, "a positive number")
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"must be a positive number, got '{text}'")
-    return v
+    return _checked(text, float, True)
 
 
 def nonnegative_float(text: str) -> float:
     """A finite number >= 0."""
-    v = _number(text, float, "a non-negative number")
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be a non-negative number, got '{text}'")
-    return v
+    return _checked(text, float, False)
 
 
 def positive_int(text: str) -> int:
     """An integer >= 1."""
-    v = _number(text, int, "a positive integer")
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got '{text}'")
-    return v
+    return _checked(text, int, True)
 
 
 def nonnegative_int(text: str) -> int:
     """An integer >= 0."""
-    v = _number(text, int, "a non-negative integer")
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got '{text}'")
-    return v
+    return _checked(text, int, False)

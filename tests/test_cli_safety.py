@@ -14,7 +14,6 @@
 
 from __future__ import annotations
 
-import csv
 import errno
 import hashlib
 import json
@@ -26,6 +25,7 @@ import numpy as np
 import pytest
 
 from calib.calibration import Calibration, calibrate
+from calib.fileio import read_csv_rows
 from calib.outputs import MARKER_NAME, output_directory
 from calib.posetable import read_pose_table
 from calib.robot import load_robot
@@ -57,15 +57,14 @@ def _one_line(capsys) -> str:
     return err[0]
 
 
-def _rows(path):
-    with open(path, newline="") as f:
-        return [list(r) for r in csv.reader(f)]
+def _rows(path) -> list[list[str]]:
+    """Header and data rows of a CSV table (the rows are edited, then written back)."""
+    header, data = read_csv_rows(path)
+    return [header, *data]
 
 
-def _write_rows(path, rows):
-    with open(path, "w", newline="") as f:
-        csv.writer(f).writerows(rows)
-    return path
+def _write_rows(path, rows) -> None:
+    path.write_text("".join(",".join(r) + "\n" for r in rows))
 
 
 @pytest.fixture(scope="module")
