@@ -43,8 +43,9 @@ def register(sub) -> None:
 
     p = sub.add_parser(
         "lab", help="identify, diagnose, add the best effect, repeat",
-        description="Run the model lab loop until the diagnosis reaches the noise floor or "
-        "finds nothing significant; writes OUT/model.json, OUT/lab.json, OUT/lab.md and the "
+        description="Run the model lab loop while a candidate helps and the held-out error is "
+        "above an independent noise floor (sigma columns, --sigma-*, repeated configurations); "
+        "writes OUT/model.json, OUT/lab.json, OUT/lab.md and the "
         "error-fall chart OUT/error_fall.png.")
     p.add_argument("--robot", required=True, type=Path, metavar="robot.toml", help="nominal robot")
     p.add_argument("--poses", required=True, type=Path, metavar="poses.csv", help="pose table (CSV)")
@@ -141,8 +142,9 @@ def cmd_lab(args) -> int:
     warn_few_configurations(poses.n, lab.steps[0].n_params)
     lab.save(args.out)
     for s in lab.steps:
+        floor = "noise floor" if s.noise_source not in (None, "residual") else "residual-based floor"
         print_unless_quiet(args, f"step {s.index}: {s.label:<46.46s} held-out {s.heldout_rms_mm:.4f} mm "
-                     f"(noise floor {s.noise_floor_mm:.4f} mm, {s.n_params} parameters)")
+                     f"({floor} {s.noise_floor_mm:.4f} mm, {s.n_params} parameters)")
     print_unless_quiet(args, f"stopped: {lab.stop_reason}")
     print_unless_quiet(args, lab.steps[-1].verdict)
     print_unless_quiet(args, f"wrote {args.out}/model.json, lab.json, lab.md, error_fall.png")

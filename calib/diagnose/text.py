@@ -9,6 +9,9 @@ import numpy as np
 from ..effects import available_effects
 from ..effects.lookup import variable_words
 
+#: effects acting on the measurement, not on the arm ("measurement side" in the verdict)
+MEASUREMENT_SIDE = ("camera-scale", "lens-distortion", "handeye", "marker")
+
 
 def _deg(rad: float) -> str:
     return f"{math.degrees(rad):.4f} deg ({rad:.2e} rad)"
@@ -28,8 +31,23 @@ def _by_joint(values: dict, suffix: str) -> dict:
     return out
 
 
+def _harmonic_range(res, h: float) -> str:
+    """Words on how well the data fix the harmonic number (the diagnosis' shape range)."""
+    rng = getattr(res, "shape_range", None)
+    if not rng or rng[0] != "harmonics" or rng[2] - rng[1] <= 0.25:
+        return ""
+    return (f"; the data do not fix the number of cycles: {rng[1]:g} to {rng[2]:g} per revolution "
+            "fit as well (over the joint's range the Chebyshev term takes most of a low harmonic, "
+            "and what it leaves looks alike), so the amplitude is that of the part left")
+
+
 def describe_fit(res) -> str:
-    """One sentence about the fitted effect, from its refitted parameter values."""
+    """One sentence about the fitted effect, from its refitted parameter values (never
+    empty: the parameter values when no sentence fits)."""
+    return _describe(res) or _parameter_words(res) or f"{res.name} ({res.spec})"
+
+
+def _describe(res) -> str:
     name, v, e = res.name, res.values, res.cand.term
     try:
         if name == "backlash":
@@ -47,7 +65,8 @@ def describe_fit(res) -> str:
             for (j, h), a2 in sorted(amps.items()):
                 hh = float(h[1:].replace("p", "."))
                 out.append(f"joint {j[1:]} has a periodic error of amplitude {_deg(math.sqrt(a2))}, "
-                           f"{hh:g} cycles per revolution (period {360.0 / hh:.1f} deg)")
+                           f"{hh:g} cycles per revolution (period {360.0 / hh:.1f} deg)"
+                           + _harmonic_range(res, hh))
             return "; ".join(out)
         if name == "friction":
             c = _by_joint(v, "coulomb_rad")
@@ -71,13 +90,18 @@ def describe_fit(res) -> str:
             return "; ".join(f"joint {j}'s elastic error changes by up to {_deg(float(np.sum(np.abs(x))))} "
                              "per kg of payload" for j, x in sorted(_by_joint(v, "rad_per_kg").items()))
         if name == "drift":
-            return "; ".join(f"joint {j}'s zero drifts by {_deg(2 * abs(x[0]))} from start to end of "
-                             "the session" for j, x in sorted(_by_joint(v, "T1_rad").items()))
+            return _describe_drift(v)
         if name == "camera-scale":
             s = v.get("camera-scale.depth_scale", 0.0)
             ax = ", ".join(f"{a:.3f}" for a in np.asarray(e.axis, dtype=float))
             return (f"depths along the camera axis ({ax}) read {abs(s) * 1000:.2f} mm per metre too "
                     f"{'long' if s > 0 else 'short'}")
+        if name == "lens-distortion":
+            k1, k2 = v.get("lens-distortion.k1", 0.0), v.get("lens-distortion.k2", 0.0)
+            edge = k1 * 0.04 + k2 * 0.04**2  # r = 0.2, a marker near the edge of a typical view
+            return (f"a residual radial distortion k1 = {k1:.3g}, k2 = {k2:.3g} (normalised image "
+                    f"coordinates): at 0.2 from the image centre a marker is seen {abs(edge) * 1e3:.2f} "
+                    f"mm per metre {'closer' if edge > 0 else 'farther'} than it is")
         if name in ("handeye", "marker"):
             t = [v.get(f"{name}.t{c}_mm") for c in "xyz"]
             w = [v.get(f"{name}.r{c}_rad") for c in "xyz"]
@@ -88,7 +112,22 @@ def describe_fit(res) -> str:
             return f"the {what} is off by {', '.join(s for s in (ts, ws) if s)} ({frame} axes)"
     except (KeyError, ValueError, IndexError, ZeroDivisionError):
         pass
-    return ", ".join(f"{n} = {x:.3g} {res.units.get(n, '')}" for n, x in v.items())
+    return _parameter_words(res)
+
+
+def _describe_drift(v: dict) -> str:
+    """A drift of joint zeros, or (``channel=length``) of the link lengths, in words."""
+    parts = [f"joint {j}'s zero drifts by {_deg(2 * abs(x[0]))} from start to end of the session"
+             for j, x in sorted(_by_joint(v, "T1_rad").items())]
+    grow = v.get("drift.length_T1")
+    if grow is not None:
+        parts.append(f"the link lengths {'grow' if grow > 0 else 'shrink'} by {2e6 * abs(grow):.1f} "
+                     "um per metre from start to end of the session (thermal expansion)")
+    return "; ".join(parts)
+
+
+def _parameter_words(res) -> str:
+    return ", ".join(f"{n} = {x:.3g} {res.units.get(n, '')}" for n, x in res.values.items())
 
 
 def _who(res) -> str:
@@ -100,7 +139,7 @@ def _who(res) -> str:
         return f"joint {res.joints[0]} against {variable_words(res.cand.variable)}{where}"
     js = res.joints
     if not js:
-        return "measurement"
+        return "measurement" if res.name in MEASUREMENT_SIDE else "whole arm"
     return ("joint " if len(js) == 1 else "joints ") + "+".join(str(j) for j in js)
 
 
@@ -134,30 +173,81 @@ def format_p(lp: float) -> str:
     return "<1e-300" if lp < -300 else f"{10 ** lp:.1e}"
 
 
+def floor_words(d) -> str:
+    """``noise floor F mm (SOURCE)``: where the floor comes from, in a few words."""
+    fc, noise = d.floor_check, d.noise
+    if noise is None or fc is None or not noise.independent:
+        return f"residual-based floor {d.noise_floor_mm:.4f} mm (no independent noise estimate)"
+    return f"noise floor {d.noise_floor_mm:.4f} mm from {_source_words(noise.source)}"
+
+
+def _source_words(source: str) -> str:
+    return {"table": "the table's sigma columns", "given": "the given sigmas",
+            "repeats": "repeated configurations"}.get(source, source)
+
+
+def _ratio_words(d) -> str:
+    fc = d.floor_check
+    return (f"the held-out error {d.heldout_rms_mm:.4f} mm is {fc.ratio:.2f}x the {floor_words(d)} "
+            f"({fc.interval_words()})")
+
+
+def where_words(d) -> str:
+    """Where the structure sits: the probes chosen (robot side), or else the strongest
+    probe and whether the strongest candidates act on the measurement or on the arm."""
+    if d.unexplained:
+        return "the lookup probes point to " + "; ".join(_who(u) for u in d.unexplained[:3]) + " (robot side)"
+    parts = []
+    if d.probes:
+        p = d.probes[0]
+        parts.append(f"the strongest lookup probe, {_who(p)}, is not significant alone "
+                     f"(p {format_p(p.log10_p)})")
+    meas = [r for r in d.results if r.name in MEASUREMENT_SIDE]
+    robot = [r for r in d.results if r.name not in MEASUREMENT_SIDE]
+    if meas and robot:
+        m, r = meas[0], robot[0]
+        side = "measurement side" if m.log10_p < r.log10_p else "robot side"
+        best = m if side == "measurement side" else r
+        parts.append(f"the strongest candidate is on the {side} ({best.name}, {_who(best)}, "
+                     f"p {format_p(best.log10_p)})")
+    return "; ".join(parts) if parts else "no candidate points anywhere"
+
+
 def verdict(d) -> str:
-    """The conclusion, one paragraph."""
-    ho, fl = d.heldout_rms_mm, d.noise_floor_mm
+    """The conclusion, one paragraph. "At the noise floor" only with an independent floor
+    and the held-out error within 1.3x of it (floor.py)."""
+    fc = d.floor_check
     if d.suggestions:
         s = d.suggestions[0]
         return (f"Add {s.name} ({_who(s)}): --effects {d.effects_spec(s)}\n"
                 f"  held-out error {s.heldout_before_mm:.4f} -> {s.heldout_after_mm:.4f} mm "
-                f"(noise floor {fl:.4f} mm). {describe_fit(s)}.")
+                f"({floor_words(d)}). {describe_fit(s)}.")
     if d.unexplained:
-        u = d.unexplained[0]
         lines = ["Structure beyond noise that no library effect explains:"]
         for x in d.unexplained[:3]:
             lines.append(f"  {_who(x)} (p {format_p(x.log10_p)}); absorb it empirically with "
-                         f"--effects {x.spec}")
+                         f"--effects {d.effects_spec(x)}")
         part = [r for r in d.results if r.status == "partial"]
         if part:
-            lines.append(f"  (closest library effect: {part[0].spec}; {part[0].note})")
-        del u
+            lines.append(f"  (closest library effect, {part[0].name} on {_who(part[0])}: --effects "
+                         f"{d.effects_spec(part[0])}; {part[0].note})")
+        if fc is not None and fc.independent:
+            lines.append(f"  {_ratio_words(d)[0].upper()}{_ratio_words(d)[1:]}.")
         return "\n".join(lines)
-    ratio = ho / fl if fl > 0 else float("inf")
-    if d.sigma_known and ratio > 1.25:
-        return (f"Nothing significant to add, but the held-out error is {ratio:.2f}x the noise floor "
-                "computed from the given sigmas: the measurements may be noisier than stated.")
-    return "At the noise floor, nothing to add."
+    if fc is None or not fc.independent:
+        return (f"Nothing significant to add. No independent noise estimate: the held-out error is "
+                f"{d.heldout_rms_mm:.4f} mm; the residual alone cannot tell noise from unmodelled "
+                "structure. Give --sigma-pos-mm/--sigma-rot-rad (or per-row sigma columns), or "
+                "measure some configurations more than once.")
+    if fc.kind == "at floor":
+        return f"At the noise floor, nothing to add: {_ratio_words(d)}."
+    if fc.kind == "above floor":
+        return (f"{fc.ratio:.2f} times the floor: unexplained structure remains. Nothing significant "
+                f"to add, but {_ratio_words(d)}; {where_words(d)}. Either something is missing "
+                "that no candidate describes, or the measurements are noisier than stated.")
+    return (f"Nothing significant to add, but {_ratio_words(d)}: the stated noise is larger than the "
+            "scatter the model leaves (it may include systematic parts), so this floor cannot tell "
+            "whether structure remains below it.")
 
 
 def ordered_results(d) -> list:
@@ -172,14 +262,18 @@ def ordered_results(d) -> list:
 def diagnosis_text(d, max_rows: int = 12) -> str:
     """The ranked table and the verdict."""
     lines = []
-    noise_src = "given" if d.sigma_known else "estimated from the residuals"
+    noise_src = d.noise.provenance if d.noise is not None else "estimated from the residuals"
     lines.append(
         f"{d.data.n} configurations, {d.model.robot.k} joints, model: "
         f"{' + '.join(t.spec() for t in d.model.terms)} ({d.model.n_params} parameters)")
+    floor = ("noise floor" if d.noise is not None and d.noise.independent else
+             "residual-based floor (not independent)")
     lines.append(
         f"held-out position error {d.heldout_rms_mm:.4f} mm RMS (grouped {d.n_folds}-fold "
-        f"cross-validation); noise floor {d.noise_floor_mm:.4f} mm (measurement noise "
+        f"cross-validation); {floor} {d.noise_floor_mm:.4f} mm (measurement noise "
         f"{d.noise_only_mm:.4f} mm; sigmas {d.sigma_pos_mm:.3g} mm / {d.sigma_rot_rad:.3g} rad, {noise_src})")
+    if d.floor_check is not None and d.floor_check.independent:
+        lines.append(f"held-out / floor {d.floor_check.ratio:.2f} ({d.floor_check.interval_words()})")
     lines.append(f"{d.n_candidates} candidates scored, false-discovery rate {d.fdr:g}")
     lines.append("")
     head = (f"{'#':>2} {'effect':<13} {'where':<14} {'p-value':>9} {'q-value':>8} {'absorbed':>8} "
@@ -195,8 +289,8 @@ def diagnosis_text(d, max_rows: int = 12) -> str:
                      f"{100 * r.score.absorption:>7.1f}% {ho:>26}  {r.status}")
     for r in shown:
         if r.status == "not separable":
-            lines.append(f"   {r.spec}: the model already mimics {100 * r.score.absorption:.1f} % of it "
-                         "(not separable from the terms it has)")
+            lines.append(f"   {r.name} on {_who(r)}: the model already mimics "
+                         f"{100 * r.score.absorption:.1f} % of it (not separable from the terms it has)")
             break
     if d.unexplained:
         lines.append("")
@@ -225,7 +319,9 @@ def full_dict(d) -> dict:
     out.update({
         "verdict": verdict(d),
         "noise": {"sigma_pos_mm": d.sigma_pos_mm, "sigma_rot_rad": d.sigma_rot_rad,
-                  "known": d.sigma_known, "measurement_part_mm": d.noise_only_mm},
+                  "known": d.sigma_known, "measurement_part_mm": d.noise_only_mm,
+                  **(d.noise.to_dict() if d.noise is not None else {})},
+        "floor_check": d.floor_check.to_dict() if d.floor_check is not None else None,
         "model": [t.spec() for t in d.model.terms],
         "n_configurations": d.data.n,
         "false_discovery_rate": d.fdr,
