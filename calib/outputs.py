@@ -230,6 +230,8 @@ def prepare_output_dir(path, command: str, *, inputs: Iterable = (), replace: bo
         raise InputError(f"{option} is a broken symbolic link", path=path)
     if not path.exists():
         _check_parents(path, option)
+    elif not os.access(path, os.W_OK | os.X_OK):
+        raise InputError(f"{option} cannot be written: no permission to write in it", path=path)
     where = path.resolve()
     inputs = _paths(inputs)
     for inp in inputs:
