@@ -2,21 +2,17 @@
 tracker -> ``T_c_0`` (dual-target, direct, combined); the classic solvers for comparison;
 first-order uncertainty of everything.
 
-Uncertainty: the chain after the per-target fits is a deterministic function of a few
-independent inputs -- every marker-plate pose fitted from its touches (6x6 covariance from
-its fit), every nest reading (sigma from the tracker model), every camera pose (the
-vision spread plus a floor for its bias), and optionally ``T_m2_0``. Its Jacobian is taken
-by finite differences through the whole chain (each input is perturbed and only the stages
-that depend on it are re-run), so correlations between stages (the set-up pose of
-marker-1 enters both ``T_K_m1`` and the dual-target ``T_c_0``) are carried exactly to first
-order. Tests and benchmarks/bench_handeye.py check the result against Monte Carlo.
+This module reads the dataset, fits the tracker targets, decides which points trace
+which arcs and which camera poses feed which route, and checks the result. The chain after
+the per-target fits and its first-order uncertainty (finite-difference Jacobian through
+every stage) are in :mod:`handeye.uncertainty`.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -24,11 +20,21 @@ import numpy as np
 from calib import se3
 from calib.errors import InputError
 
-from .axes import MIN_ARC_DEG, freeze_transforms, joint_axis, mdh_last_frame
+from .axes import MIN_ARC_DEG
 from .markerframe import fit_marker_frame
 from .poses_cam import PosesCam, read_poses_cam
 from .result import Estimate, HandEyeResult
 from .trackerfile import NEST_FEATURE, TrackerData, read_tracker
+from .uncertainty import (
+    N_OUTPUTS,
+    OUTPUT_SLICES,
+    ChainContext,
+    ChainInputs,
+    chain_jacobian,
+    joint_covariance,
+    mean_pose,
+    solve_chain,
+)
 
 log = logging.getLogger(__name__)
 
@@ -159,214 +165,6 @@ def load_setup(path) -> dict:
                 raise InputError(f"'{key}' must be a number >= 0", path=path)
             out[key] = float(v)
     return out
-
-
-# ------------------------------------------------------------------------------ chain
-
-
-@dataclass
-class _Meas:
-    """Inputs of the deterministic chain (what the finite differences perturb)."""
-
-    T_L_m1: dict
-    T_L_m2: np.ndarray | None
-    nests: dict
-    T_c_m1: dict
-    T_c_m2: np.ndarray | None
-    T_m2_0: np.ndarray
-
-    def copy(self) -> _Meas:
-        return _Meas(dict(self.T_L_m1), self.T_L_m2, dict(self.nests), dict(self.T_c_m1),
-                     self.T_c_m2, self.T_m2_0)
-
-
-@dataclass
-class _Ctx:
-    robot: object
-    tracker: TrackerData
-    K: int
-    setup: str
-    sweeps: dict  # joint -> tuple of config ids
-    q: dict  # joint -> (n,) commanded angle per sweep config
-    freeze: dict  # joint -> tuple of nest names (link joint-1)
-    moving: dict  # joint -> ("marker-1",) or nest names on link joint
-    half_plate: float
-    dual_configs: tuple
-    axis_points: str
-    min_arc_deg: float
-    set_sigma: dict = field(default_factory=dict)
-
-
-def _virtual_points(T, s, which):
-    o = T[:3, 3]
-    if which == "origin":
-        return [o]
-    return [o, o + s * T[:3, 0], o + s * T[:3, 1], o + s * T[:3, 2]]
-
-
-def _stage_axis(ctx: _Ctx, m: _Meas, joint: int, force: bool, start=None):
-    ids = ctx.sweeps[joint]
-    names = ctx.freeze[joint]
-    A = {}
-    if names:
-        A = freeze_transforms({(c, n): m.nests[(c, n)] for c in ids for n in names}, ids,
-                              ctx.setup)
-    if ctx.moving[joint] == ("marker-1",):
-        pts = [_virtual_points(A.get(c, np.eye(4)) @ m.T_L_m1[c], ctx.half_plate,
-                               ctx.axis_points) for c in ids]
-        sets = [np.array([p[i] for p in pts]) for i in range(len(pts[0]))]
-        sig = ctx.set_sigma.get((joint, "marker-1"))
-        if sig is not None:
-            sig = sig[:len(sets)]
-    else:
-        sets = []
-        for n in ctx.moving[joint]:
-            P = np.array([m.nests[(c, n)] for c in ids])
-            if A:
-                P = np.array([A[c][:3, :3] @ p + A[c][:3, 3] for c, p in zip(ids, P)])
-            sets.append(P)
-        sig = ctx.set_sigma.get((joint, "nests"))
-    ax = joint_axis(joint, sets, ctx.q[joint], ids, sigma_mm=sig, min_arc_deg=ctx.min_arc_deg,
-                    force=force, frozen_by=names if A else (), moving=ctx.moving[joint],
-                    start=start)
-    return A, ax
-
-
-def _mean_pose(Ts) -> np.ndarray:
-    Ts = np.asarray(Ts)
-    return se3.make_T(se3.chordal_mean_rotation(Ts[:, :3, :3]), Ts[:, :3, 3].mean(axis=0))
-
-
-def _solve(ctx: _Ctx, m: _Meas, force: bool, base: dict | None = None, dirty=None) -> dict:
-    """Run the chain (all stages, or those in ``dirty`` on top of ``base``)."""
-    K = ctx.K
-    out = dict(base) if base else {}
-    dirty = {"axisK", "axisK1", "dual", "direct"} if dirty is None else set(dirty)
-    if "axisK" in dirty:
-        out["A_K"], out["axisK"] = _stage_axis(ctx, m, K, force, base and base["axisK"])
-    if "axisK1" in dirty:
-        out["A_K1"], out["axisK1"] = _stage_axis(ctx, m, K - 1, force, base and base["axisK1"])
-    if "axisK" in dirty or "axisK1" in dirty:
-        a1, a2 = out["axisK1"], out["axisK"]
-        qK = ctx.tracker.q_rad(ctx.setup)[K - 1]
-        out["frame"] = mdh_last_frame(a1.point, a1.direction, a2.point, a2.direction,
-                                      ctx.robot, qK)
-        dirty.add("TKm1")
-    if "TKm1" in dirty:
-        T_L_K = out["frame"].T_L_K
-        qs = ctx.tracker.q_rad(ctx.setup)[K - 1]
-        per = {}
-        for c, qc in zip(ctx.sweeps[K], ctx.q[K]):
-            T_L_Kc = T_L_K @ se3.make_T(se3.rot_z(qc - qs))
-            per[c] = se3.inv(T_L_Kc) @ out["A_K"].get(c, np.eye(4)) @ m.T_L_m1[c]
-        out["TKm1_per"] = per
-        out["TKm1"] = _mean_pose(list(per.values()))
-    if "dual" in dirty:
-        per = {}
-        if m.T_L_m2 is not None:
-            for c in ctx.dual_configs:
-                per[c] = m.T_c_m1[c] @ se3.inv(m.T_L_m1[c]) @ m.T_L_m2 @ m.T_m2_0
-        out["dual_per"] = per
-        out["dual"] = _mean_pose(list(per.values())) if per else None
-    if "direct" in dirty:
-        out["direct"] = None if m.T_c_m2 is None else m.T_c_m2 @ m.T_m2_0
-    return out
-
-
-def _axis_coords(ax, ref) -> np.ndarray:
-    """[position across (u, v) at the reference point, tilt towards u, v] of axis ``ax``
-    relative to the axis ``ref`` (4,)."""
-    u, v = ref.fit.axes
-    n0, p0 = ref.direction, ref.point
-    n = ax.direction
-    t = np.dot(p0 - ax.point, n0) / np.dot(n, n0)
-    p = ax.point + t * n
-    return np.array([np.dot(p - p0, u), np.dot(p - p0, v), np.dot(n - n0, u), np.dot(n - n0, v)])
-
-
-_NAN6 = np.full(6, np.nan)
-
-
-def _outputs(base: dict, r: dict) -> np.ndarray:
-    def err(a, b):
-        return _NAN6 if a is None or b is None else se3.pose_error(a, b)
-
-    y = [err(base["dual"], r["dual"]), err(base["direct"], r["direct"]),
-         err(r["dual"], r["direct"]), err(base["TKm1"], r["TKm1"]),
-         _axis_coords(r["axisK"], base["axisK"]), _axis_coords(r["axisK1"], base["axisK1"]),
-         np.array([r["frame"].alpha_rad, r["frame"].a_mm])]
-    return np.concatenate(y)
-
-
-_Y = {"dual": slice(0, 6), "direct": slice(6, 12), "d": slice(12, 18), "TKm1": slice(18, 24),
-      "axisK": slice(24, 28), "axisK1": slice(28, 32), "mdh": slice(32, 34)}
-
-
-def _perturb(T, i, h):
-    xi = np.zeros(6)
-    xi[i] = h
-    return T @ se3.make_T(se3.exp_so3(xi[3:]), xi[:3])
-
-
-def _jacobian(ctx: _Ctx, m: _Meas, base: dict, inputs: list, h: float = 1e-5):
-    """Finite-difference Jacobian of the chain outputs w.r.t. each input block.
-
-    inputs : list of (key, cov) with key ("T_L_m1", c) / ("T_L_m2",) / ("nest", c, n) /
-    ("T_c_m1", c) / ("T_c_m2",) / ("T_m2_0",). Returns the output covariance (34, 34) and
-    the per-input Jacobians.
-    """
-    K = ctx.K
-    y0 = _outputs(base, base)
-    sweepK, sweepK1 = set(ctx.sweeps[K]), set(ctx.sweeps[K - 1])
-    marker_moves_K1 = ctx.moving[K - 1] == ("marker-1",)
-    Sy = np.zeros((y0.size, y0.size))
-    blocks = []
-    for key, cov in inputs:
-        kind = key[0]
-        dirty = set()
-        if kind == "T_L_m1":
-            c = key[1]
-            if c in sweepK:
-                dirty |= {"axisK"}
-            if c in sweepK1 and marker_moves_K1:
-                dirty |= {"axisK1"}
-            if c in ctx.dual_configs:
-                dirty.add("dual")
-        elif kind == "nest":
-            c, n = key[1], key[2]
-            if c in sweepK and n in ctx.freeze[K]:
-                dirty.add("axisK")
-            if c in sweepK1 and (n in ctx.freeze[K - 1] or n in ctx.moving[K - 1]):
-                dirty.add("axisK1")
-        elif kind in ("T_L_m2", "T_c_m1"):
-            dirty.add("dual")
-        elif kind == "T_c_m2":
-            dirty.add("direct")
-        elif kind == "T_m2_0":
-            dirty |= {"dual", "direct"}
-        if not dirty:
-            continue
-        dim = 3 if kind == "nest" else 6
-        J = np.zeros((y0.size, dim))
-        for i in range(dim):
-            mm = m.copy()
-            if kind == "nest":
-                p = np.array(mm.nests[(key[1], key[2])], float)
-                p[i] += h
-                mm.nests[(key[1], key[2])] = p
-            elif kind == "T_L_m1":
-                mm.T_L_m1[key[1]] = _perturb(mm.T_L_m1[key[1]], i, h)
-            elif kind == "T_c_m1":
-                mm.T_c_m1[key[1]] = _perturb(mm.T_c_m1[key[1]], i, h)
-            else:
-                attr = {"T_L_m2": "T_L_m2", "T_c_m2": "T_c_m2", "T_m2_0": "T_m2_0"}[kind]
-                setattr(mm, attr, _perturb(getattr(mm, attr), i, h))
-            r = _solve(ctx, mm, True, base, dirty)
-            J[:, i] = (_outputs(base, r) - y0) / h
-        J = np.nan_to_num(J)
-        Sy += J @ cov @ J.T
-        blocks.append((key, J, cov))
-    return Sy, blocks
 
 
 # ------------------------------------------------------------------------------ public API
@@ -519,7 +317,7 @@ def _mean_marker2(cam2: list, options: HandEyeOptions, warnings: list):
     if not cam2:
         return None, None
     Ts = np.array([r.T_c_m for r in cam2])
-    T_c_m2 = _mean_pose(Ts)
+    T_c_m2 = mean_pose(Ts)
     covs = [r.cov_body() for r in cam2]
     covs = [c for c in covs if c is not None]
     if covs:
@@ -624,7 +422,7 @@ def _routes(base: dict, Sy: np.ndarray, blocks: list, cam: _Camera, options: Han
             issues: list):
     """The T_c_0 estimates of the dual-target, direct and combined routes (None where not
     available), their consistency check, and the weight W of the combination (or None)."""
-    Y = _Y
+    Y = OUTPUT_SLICES
     routes = {"dual-target": None, "direct": None, "combined": None}
     if base["dual"] is not None:
         routes["dual-target"] = Estimate(base["dual"], Sy[Y["dual"], Y["dual"]], "dual-target",
@@ -677,20 +475,6 @@ def _choose_route(routes: dict, consistency: dict, options: HandEyeOptions,
     return want
 
 
-def _joint_covariance(blocks: list, want: str, W) -> np.ndarray:
-    """Covariance (12, 12) of [xi(T_c_0) of route ``want``, xi(T_K_m1)]."""
-    Y = _Y
-    cov_joint = np.zeros((12, 12))
-    for _key, J, cov in blocks:
-        if want == "combined":
-            Jt = J[Y["dual"]] + W @ J[Y["d"]]
-        else:
-            Jt = J[Y["dual" if want == "dual-target" else "direct"]]
-        G = np.vstack([Jt, J[Y["TKm1"]]])
-        cov_joint += G @ cov @ G.T
-    return cov_joint
-
-
 def _T_K_m1(base: dict, Sy: np.ndarray, fits: dict, K: int, warnings: list,
             issues: list) -> tuple[Estimate, dict]:
     """``T_K_m1`` (the mean over the joint-K sweep) and the spread of its per-angle values;
@@ -708,7 +492,7 @@ def _T_K_m1(base: dict, Sy: np.ndarray, fits: dict, K: int, warnings: list,
               "max_rot_mrad": float(1e3 * np.max(np.linalg.norm(drot, axis=1))),
               "note": f"deviations of the per-angle T_{K}_m1 from their mean, in frame {K}; the "
                       f"rotation about z{K} includes joint {K}'s elastic angle error"}
-    est_K = Estimate(T_K_m1, Sy[_Y["TKm1"], _Y["TKm1"]], f"tracker sweep of joint {K}",
+    est_K = Estimate(T_K_m1, Sy[OUTPUT_SLICES["TKm1"], OUTPUT_SLICES["TKm1"]], f"tracker sweep of joint {K}",
                      len(per), "mean over the angles of the sweep")
     exp = []
     for c in per:
@@ -781,26 +565,26 @@ def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_
     freeze, moving = _frozen_and_moving(tracker, K, sweeps, nests, T_L_m1, warnings)
     cam = _camera_side(tracker, poses_cam, T_L_m1, m2, options, warnings)
     # ---- the chain and its uncertainty
-    meas = _Meas(T_L_m1, None if m2 is None else m2.T_L_m, nests,
+    meas = ChainInputs(T_L_m1, None if m2 is None else m2.T_L_m, nests,
                  {c: cam.cam1[c].T_c_m for c in cam.dual_configs}, cam.T_c_m2,
                  np.asarray(T_m2_0, float))
-    ctx = _Ctx(robot, tracker, K, tracker.setup_config, sweeps, q, freeze, moving,
+    ctx = ChainContext(robot, tracker, K, tracker.setup_config, sweeps, q, freeze, moving,
                0.5 * tracker.targets["marker-1"].plate_size_mm, cam.dual_configs,
                options.axis_points, options.min_arc_deg,
                _arc_sigma(fits, tracker, K, sweeps, moving, nest_sigma))
-    base = _solve(ctx, meas, options.force)
+    base = solve_chain(ctx, meas, options.force)
     for key in ("axisK", "axisK1"):
         warnings.extend(base[key].warnings)
     inputs = _uncertainty_inputs(fits, m2, nests, nest_sigma, cam, T_m2_0_sigma, options,
                                  warnings)
     if options.uncertainty:
-        Sy, blocks = _jacobian(ctx, meas, base, inputs)
+        Sy, blocks = chain_jacobian(ctx, meas, base, inputs)
     else:
-        Sy, blocks = np.full((34, 34), np.nan), []
+        Sy, blocks = np.full((N_OUTPUTS, N_OUTPUTS), np.nan), []
     # ---- T_c_0 by each route, the one used, T_K_m1
     routes, consistency, W = _routes(base, Sy, blocks, cam, options, issues)
     want = _choose_route(routes, consistency, options, warnings)
-    cov_joint = (_joint_covariance(blocks, want, W) if options.uncertainty
+    cov_joint = (joint_covariance(blocks, want, W) if options.uncertainty
                  else np.full((12, 12), np.nan))
     est_K, spread = _T_K_m1(base, Sy, fits, K, warnings, issues)
     # ---- checks
@@ -812,7 +596,7 @@ def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_
     if options.classic and configs is not None and poses_cam is not None:
         classic, classic_inputs = _run_classic(robot, configs, cam.cam1)
     _raise_if_untrusted(issues, options)
-    Y = _Y
+    Y = OUTPUT_SLICES
     return HandEyeResult(
         dataset=dataset, K=K, T_c_0=routes[want], routes=routes,
         T_c_0_per_config=dict(base["dual_per"]),
@@ -838,7 +622,7 @@ def _dual_outliers(base, meas, fits, cam_cov, warnings, issues):
     worst = (0.0, None, None)
     for c, T in per.items():
         others = [per[o] for o in per if o != c]
-        d = se3.pose_error(_mean_pose(others), T)
+        d = se3.pose_error(mean_pose(others), T)
         T_0_m1 = se3.inv(se3.inv(meas.T_L_m1[c]) @ meas.T_L_m2 @ meas.T_m2_0)
         A = se3.adjoint(T_0_m1)
         C = A @ (cam_cov[c] + fits[(c, "marker-1")].cov) @ A.T
