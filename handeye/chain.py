@@ -21,18 +21,20 @@ from calib import se3
 from calib.errors import InputError
 
 from .axes import MIN_ARC_DEG
+from .checks import angle_check, arc_check, dual_scatter_check, marker_fit_checks, route_check
 from .markerframe import fit_marker_frame
 from .poses_cam import PosesCam, read_poses_cam
 from .result import Estimate, HandEyeResult
 from .trackerfile import NEST_FEATURE, TrackerData, read_tracker
+from .trust import TrustPolicy, goals_verdict, inflation
 from .uncertainty import (
-    N_OUTPUTS,
     OUTPUT_SLICES,
     ChainContext,
     ChainInputs,
     chain_jacobian,
     joint_covariance,
     mean_pose,
+    output_layout,
     solve_chain,
 )
 
@@ -61,12 +63,19 @@ class HandEyeOptions:
         pose's spread (the vision's bias does not average out over frames; 0.005 mm is the
         vision issue's depth-bias bound)
     m2_sigma_mm, m2_sigma_rad : 1-sigma of the known ``T_m2_0`` per axis (default exact)
-    p_min : the dual-target and direct routes are "inconsistent" when the chi-square
-        probability of their difference falls below it
-    max_fit_rms_ratio : a marker fit whose touches scatter more than this times the
-        tracker's sigma is not trusted (a wrong plate size, SMR radius or touch label)
+    p_warn, p_refuse, ratio_refuse : a consistency check whose chi-square probability
+        falls below ``p_warn`` inflates the 1-sigma of what it concerns by its Birge ratio
+        sqrt(chi2 / dof); below ``p_refuse``, or at a ratio of ``ratio_refuse`` or more, the
+        result is not trusted (:mod:`handeye.trust`)
+    max_fit_rms_ratio : a marker fit whose touches scatter this many times the tracker's
+        sigma or more is not trusted (a wrong plate size, SMR radius or touch label); below
+        it an excess inflates that fit's covariance
+    goals : {"T_c_0": (mm, mrad), "T_K_m1": (mm, mrad)} the RMS errors the summary says are
+        met or not given the reported sigma (default: the README's, ``handeye.trust.GOALS``)
     classic : also run the OpenCV solvers with the nominal kinematics
-    uncertainty : propagate the uncertainty (the finite-difference Jacobian, ~1 s)
+    uncertainty : propagate the uncertainty (the finite-difference Jacobian, ~1 s); without
+        it the checks that need it (arcs, angles, dual-target configurations, routes) are
+        not evaluated -- for Monte Carlo loops that only want the estimates
     """
 
     method: str = "combined"
@@ -77,10 +86,18 @@ class HandEyeOptions:
     vision_floor_rad: float = 1e-5
     m2_sigma_mm: float = 0.0
     m2_sigma_rad: float = 0.0
-    p_min: float = 1e-3
+    p_warn: float = 1e-3
+    p_refuse: float = 1e-6
+    ratio_refuse: float = 10.0
     max_fit_rms_ratio: float = 3.0
+    goals: dict | None = None
     classic: bool = True
     uncertainty: bool = True
+
+    @property
+    def policy(self) -> TrustPolicy:
+        return TrustPolicy(self.p_warn, self.p_refuse, self.ratio_refuse,
+                           self.max_fit_rms_ratio)
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -170,9 +187,10 @@ def load_setup(path) -> dict:
 # ------------------------------------------------------------------------------ public API
 
 
-def _fit_markers(tracker: TrackerData, options: HandEyeOptions, issues: list):
-    """Fit every marker-plate group. Returns ({(config, target): MarkerFrameFit},
-    marker-2 fit or None)."""
+def _fit_markers(tracker: TrackerData) -> tuple[dict, dict]:
+    """Fit every marker-plate group (a fixed target's touches of every configuration
+    pooled, under the key ("*", target)). Returns ({key: MarkerFrameFit}, {key: the
+    declared 1-sigma (mm) per coordinate of its touches})."""
     fits = {}
     r = tracker.smr_radius_mm
     src = tracker.path / "touches.csv"
@@ -197,22 +215,11 @@ def _fit_markers(tracker: TrackerData, options: HandEyeOptions, issues: list):
         t = tracker.targets[tgt]
         fits[("*", tgt)] = fit_marker_frame(pooled, t.plate_size_mm, r, sig,
                                             label=f"{src}: {tgt} (all configurations)")
-    for key, f in fits.items():
-        sig = tracker.sigma_mm(key[0], key[1]) if key[0] != "*" else None
-        if sig is None:
-            cfgs = fixed.get(key[1], [])
-            sig = float(np.sqrt(np.mean([tracker.sigma_mm(c, key[1]) ** 2 for c in cfgs])))
-        ratio = f.rms_mm / sig
-        if ratio > options.max_fit_rms_ratio:
-            issues.append(f"{f.label}: the touches scatter {1e3 * f.rms_mm:.1f} um RMS about the "
-                          f"plate, {ratio:.1f} x the tracker's {1e3 * sig:.1f} um (a wrong plate "
-                          "size or SMR radius, a mislabelled feature, or the marker moved)")
-        for axn, e in f.plate_size_error_mm.items():
-            lim = max(0.05, 5 * sig)
-            if abs(e) > lim:
-                issues.append(f"{f.label}: the rims are {e * 1e3:+.0f} um from the declared "
-                              f"plate size along {axn} (check plate_size_mm and smr_radius_mm)")
-    return fits
+    sigma = {}
+    for key in fits:
+        cfgs = fixed.get(key[1], []) if key[0] == "*" else [key[0]]
+        sigma[key] = float(np.sqrt(np.mean([tracker.sigma_mm(c, key[1]) ** 2 for c in cfgs])))
+    return fits, sigma
 
 
 def _check_tracker(robot, tracker: TrackerData) -> tuple[dict, dict]:
@@ -409,19 +416,10 @@ def _uncertainty_inputs(fits: dict, m2, nests: dict, nest_sigma: dict, cam: _Cam
     return inputs
 
 
-def _disagreement(consistency: dict) -> str:
-    return (f"the dual-target and direct T_c_0 disagree by {consistency['diff_pos_mm']*1e3:.0f}"
-            f" um and {consistency['diff_rot_mrad']:.3f} mrad, expected "
-            f"{consistency['expected_pos_mm']*1e3:.0f} um and "
-            f"{consistency['expected_rot_mrad']:.3f} mrad (chi2 p = "
-            f"{consistency['p_value']:.2g}): check T_m2_0 in setup.json, the marker-2 touches "
-            "and the camera poses")
-
-
-def _routes(base: dict, Sy: np.ndarray, blocks: list, cam: _Camera, options: HandEyeOptions,
-            issues: list):
+def _routes(base: dict, Sy: np.ndarray, blocks: list, cam: _Camera) -> tuple[dict, object]:
     """The T_c_0 estimates of the dual-target, direct and combined routes (None where not
-    available), their consistency check, and the weight W of the combination (or None)."""
+    available) with their propagated covariance, and the weight W (6, 6) of the combination
+    (None without it)."""
     Y = OUTPUT_SLICES
     routes = {"dual-target": None, "direct": None, "combined": None}
     if base["dual"] is not None:
@@ -432,35 +430,24 @@ def _routes(base: dict, Sy: np.ndarray, blocks: list, cam: _Camera, options: Han
         routes["direct"] = Estimate(base["direct"], Sy[Y["direct"], Y["direct"]], "direct",
                                     len(cam.cam2), "T_c_m2 T_m2_0, T_c_m2 averaged over the "
                                     "configurations")
-    consistency, W = {"available": False}, None
-    if routes["dual-target"] is None or routes["direct"] is None:
-        return routes, consistency, W
-    d = se3.pose_error(base["dual"], base["direct"])
     Sd = Sy[Y["d"], Y["d"]]
-    consistency = _consistency(d, Sd, options.p_min)
-    if options.uncertainty and np.all(np.isfinite(Sd)):
-        A = Sy[Y["dual"], Y["dual"]]
-        C = Sy[Y["dual"], Y["direct"]]
-        W = (A - C) @ np.linalg.pinv(Sd)
-        consistency["combine_weight_W"] = W.tolist()
-        wd = W @ d
-        T_comb = base["dual"] @ se3.make_T(se3.exp_so3(wd[3:]), wd[:3])
-        Jc = []
-        for key, J, cov in blocks:
-            Jc.append((key, J[Y["dual"]] + W @ J[Y["d"]], J[Y["TKm1"]], cov))
-        S_comb = sum(a @ cov @ a.T for _, a, _, cov in Jc)
-        routes["combined"] = Estimate(T_comb, S_comb, "combined", 2,
-                                      "inverse-covariance weighted mean of dual-target and "
-                                      "direct")
-    if not consistency["consistent"]:
-        issues.append(_disagreement(consistency))
-    return routes, consistency, W
+    if routes["dual-target"] is None or routes["direct"] is None or not np.all(np.isfinite(Sd)):
+        return routes, None
+    d = se3.pose_error(base["dual"], base["direct"])
+    W = (Sy[Y["dual"], Y["dual"]] - Sy[Y["dual"], Y["direct"]]) @ np.linalg.pinv(Sd)
+    wd = W @ d
+    T_comb = base["dual"] @ se3.make_T(se3.exp_so3(wd[3:]), wd[:3])
+    S_comb = sum((J[Y["dual"]] + W @ J[Y["d"]]) @ cov @ (J[Y["dual"]] + W @ J[Y["d"]]).T
+                 for _, J, cov in blocks)
+    routes["combined"] = Estimate(T_comb, S_comb, "combined", 2,
+                                  "inverse-covariance weighted mean of dual-target and direct")
+    return routes, W
 
 
 def _choose_route(routes: dict, consistency: dict, options: HandEyeOptions,
                   warnings: list) -> str:
     """The route whose T_c_0 is used: the one asked for, else the one that is available
-    (combined falls back to dual-target when the routes disagree)."""
+    (combined falls back to dual-target when the routes disagree beyond the refusal level)."""
     want = options.method
     if want == "combined" and routes["combined"] is None:
         want = "dual-target" if routes["dual-target"] is not None else "direct"
@@ -475,43 +462,41 @@ def _choose_route(routes: dict, consistency: dict, options: HandEyeOptions,
     return want
 
 
-def _T_K_m1(base: dict, Sy: np.ndarray, fits: dict, K: int, warnings: list,
-            issues: list) -> tuple[Estimate, dict]:
-    """``T_K_m1`` (the mean over the joint-K sweep) and the spread of its per-angle values;
-    a spread of the components that are not a convention (z along Z_K, tilts about x_K,
-    y_K) beyond what the marker fits explain is a warning, far beyond it an issue."""
-    per = base["TKm1_per"]
-    T_K_m1 = base["TKm1"]
-    dev = np.array([se3.pose_error(T_K_m1, T) for T in per.values()])
-    R = T_K_m1[:3, :3]
-    dpos = dev[:, :3] @ R.T  # in frame K
-    drot = dev[:, 3:] @ R.T
-    spread = {"std_pos_mm": dpos.std(axis=0, ddof=1).tolist(),
-              "std_rot_mrad": (1e3 * drot.std(axis=0, ddof=1)).tolist(),
-              "max_pos_mm": float(np.max(np.linalg.norm(dpos, axis=1))),
-              "max_rot_mrad": float(1e3 * np.max(np.linalg.norm(drot, axis=1))),
-              "note": f"deviations of the per-angle T_{K}_m1 from their mean, in frame {K}; the "
-                      f"rotation about z{K} includes joint {K}'s elastic angle error"}
-    est_K = Estimate(T_K_m1, Sy[OUTPUT_SLICES["TKm1"], OUTPUT_SLICES["TKm1"]], f"tracker sweep of joint {K}",
-                     len(per), "mean over the angles of the sweep")
-    exp = []
-    for c in per:
-        Cm = fits[(c, "marker-1")].cov
-        Rm = per[c][:3, :3]
-        exp.append([np.diag(Rm @ Cm[:3, :3] @ Rm.T)[2]] + list(np.diag(Rm @ Cm[3:, 3:] @ Rm.T)[:2]))
-    exp = np.sqrt(np.mean(exp, axis=0))
-    obs = np.array([spread["std_pos_mm"][2], *(np.asarray(spread["std_rot_mrad"][:2]) * 1e-3)])
-    spread["expected_std_z_mm_rx_ry_rad"] = exp.tolist()
-    lim = 3.0 * exp + np.array([0.002, 2e-5, 2e-5])
-    if len(per) > 2 and np.any(obs > lim):
-        # far beyond the noise: the mean is off by about as much (not trusted)
-        (issues if np.any(obs > 5 * lim) else warnings).append(
-            f"T_{K}_m1 varies over the angles of joint {K} more than the tracker noise explains "
-            f"(z {1e3 * obs[0]:.1f} um, tilts {1e3 * obs[1]:.3f} / {1e3 * obs[2]:.3f} mrad RMS; "
-            f"expected {1e3 * exp[0]:.1f} um, {1e3 * exp[1]:.3f} / {1e3 * exp[2]:.3f} mrad): the "
-            f"arm moved while joint {K} turned (nests on link {K - 1}?), or the marker moved "
-            "under the SMR")
-    return est_K, spread
+def _chain_checks(base: dict, Sy: np.ndarray, layout: dict, K: int, policy: TrustPolicy
+                  ) -> tuple[list, dict, dict]:
+    """The checks on the chain's result (angles, arcs, dual-target configurations, routes;
+    handeye/checks.py), the T_K_m1 spread dict and the route consistency dict."""
+    angles, spread = angle_check(base, Sy, layout, K, policy)
+    checks = [angles, arc_check(K, "axisK", base, Sy, layout, K, policy),
+              arc_check(K - 1, "axisK1", base, Sy, layout, K, policy),
+              dual_scatter_check(base, Sy, layout, policy)]
+    consistency = {"available": False}
+    if base["dual"] is not None and base["direct"] is not None:
+        Y = OUTPUT_SLICES
+        route, consistency = route_check(se3.pose_error(base["dual"], base["direct"]),
+                                         Sy[Y["d"], Y["d"]], policy)
+        checks.append(route)
+    return [c for c in checks if c is not None], spread, consistency
+
+
+SIGMA_NAMES = ("dual-target", "direct", "combined", "T_K_m1", "axis K", "axis K-1")
+
+
+def _inflated(routes: dict, base: dict, Sy: np.ndarray, cov_joint: np.ndarray, want: str,
+              factors: dict, K: int) -> tuple[dict, Estimate, np.ndarray, dict]:
+    """The routes, T_K_m1, the joint covariance and the axes' covariances with the 1-sigma
+    factors of the checks applied."""
+    Y = OUTPUT_SLICES
+    routes = {k: (None if r is None else replace(r, cov=r.cov * factors[k] ** 2))
+              for k, r in routes.items()}
+    fK = factors["T_K_m1"]
+    est_K = Estimate(base["TKm1"], Sy[Y["TKm1"], Y["TKm1"]] * fK ** 2,
+                     f"tracker sweep of joint {K}", len(base["TKm1_per"]),
+                     "mean over the angles of the sweep")
+    D = np.diag([factors[want]] * 6 + [fK] * 6)
+    axes_cov = {K: Sy[Y["axisK"], Y["axisK"]] * factors["axis K"] ** 2,
+                K - 1: Sy[Y["axisK1"], Y["axisK1"]] * factors["axis K-1"] ** 2}
+    return routes, est_K, D @ cov_joint @ D, axes_cov
 
 
 def _alpha_check(lf, K: int, issues: list) -> None:
@@ -542,6 +527,66 @@ def _settings(options: HandEyeOptions, tracker: TrackerData, cam: _Camera) -> di
             "n_marker2_camera_poses": len(cam.cam2)}
 
 
+@dataclass(frozen=True)
+class _TrackerSide:
+    """The tracker's inputs to the chain: the plate fits (``fits`` with the covariances the
+    checks inflated, ``raw_fits`` as fitted), their checks, marker-1 by configuration,
+    the marker-2 fit, the nest readings with their sigma, and per swept joint the nests
+    that freeze it and the points that trace its arcs."""
+
+    fits: dict
+    raw_fits: dict
+    checks: list
+    T_L_m1: dict
+    m2: object
+    nests: dict
+    nest_sigma: dict
+    freeze: dict
+    moving: dict
+
+
+def _tracker_side(tracker: TrackerData, K: int, sweeps: dict, policy: TrustPolicy,
+                  warnings: list) -> _TrackerSide:
+    raw_fits, fit_sigma = _fit_markers(tracker)
+    checks, fits = marker_fit_checks(raw_fits, fit_sigma.get, policy)
+    T_L_m1 = {c: f.T_L_m for (c, t), f in fits.items() if t == "marker-1"}
+    nests, nest_sigma = _nest_readings(tracker)
+    freeze, moving = _frozen_and_moving(tracker, K, sweeps, nests, T_L_m1, warnings)
+    return _TrackerSide(fits, raw_fits, checks, T_L_m1, fits.get(("*", "marker-2")), nests,
+                        nest_sigma, freeze, moving)
+
+
+def _propagate(robot, tracker: TrackerData, ts: _TrackerSide, cam: _Camera, T_m2_0,
+               sweeps: dict, q: dict, options: HandEyeOptions, T_m2_0_sigma, warnings: list):
+    """Run the chain and propagate its uncertainty. Returns (inputs, result dict,
+    output covariance Sy, Jacobian blocks, output layout); Sy is NaN without
+    ``options.uncertainty``."""
+    K = robot.k
+    m2 = ts.m2
+    meas = ChainInputs(ts.T_L_m1, None if m2 is None else m2.T_L_m, ts.nests,
+                       {c: cam.cam1[c].T_c_m for c in cam.dual_configs}, cam.T_c_m2,
+                       np.asarray(T_m2_0, float))
+    # the arc weights come from the fits as fitted, so the estimates do not depend on the
+    # checks; the covariances that are propagated carry the checks' inflation
+    ctx = ChainContext(robot, tracker, K, tracker.setup_config, sweeps, q, ts.freeze, ts.moving,
+                       0.5 * tracker.targets["marker-1"].plate_size_mm, cam.dual_configs,
+                       options.axis_points, options.min_arc_deg,
+                       _arc_sigma(ts.raw_fits, tracker, K, sweeps, ts.moving, ts.nest_sigma))
+    base = solve_chain(ctx, meas, options.force)
+    for key in ("axisK", "axisK1"):
+        warnings.extend(base[key].warnings)
+    inputs = _uncertainty_inputs(ts.fits, m2, ts.nests, ts.nest_sigma, cam, T_m2_0_sigma,
+                                 options, warnings)
+    layout = output_layout(base)
+    if options.uncertainty:
+        Sy, blocks = chain_jacobian(ctx, meas, base, inputs)
+    else:
+        Sy, blocks = np.full((layout["size"], layout["size"]), np.nan), []
+        warnings.append("the uncertainty was not propagated: the arc, angle, dual-target and "
+                        "route checks were not evaluated")
+    return meas, base, Sy, blocks, layout
+
+
 def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_0,
                   options: HandEyeOptions | None = None, configs=None, dataset: str = "",
                   T_m2_0_sigma=(None, None)) -> HandEyeResult:
@@ -553,111 +598,48 @@ def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_
     configurations (PoseTable) for the classic solvers (optional).
     """
     options = options or HandEyeOptions()
+    policy = options.policy
     K = robot.k
     sweeps, q = _check_tracker(robot, tracker)
     warnings: list[str] = []
     issues: list[str] = []  # make a transform untrustworthy (errors unless force)
-    # ---- the tracker side: marker fits, nests, which points trace which arcs
-    fits = _fit_markers(tracker, options, issues)
-    T_L_m1 = {c: f.T_L_m for (c, t), f in fits.items() if t == "marker-1"}
-    m2 = fits.get(("*", "marker-2"))
-    nests, nest_sigma = _nest_readings(tracker)
-    freeze, moving = _frozen_and_moving(tracker, K, sweeps, nests, T_L_m1, warnings)
-    cam = _camera_side(tracker, poses_cam, T_L_m1, m2, options, warnings)
-    # ---- the chain and its uncertainty
-    meas = ChainInputs(T_L_m1, None if m2 is None else m2.T_L_m, nests,
-                 {c: cam.cam1[c].T_c_m for c in cam.dual_configs}, cam.T_c_m2,
-                 np.asarray(T_m2_0, float))
-    ctx = ChainContext(robot, tracker, K, tracker.setup_config, sweeps, q, freeze, moving,
-               0.5 * tracker.targets["marker-1"].plate_size_mm, cam.dual_configs,
-               options.axis_points, options.min_arc_deg,
-               _arc_sigma(fits, tracker, K, sweeps, moving, nest_sigma))
-    base = solve_chain(ctx, meas, options.force)
-    for key in ("axisK", "axisK1"):
-        warnings.extend(base[key].warnings)
-    inputs = _uncertainty_inputs(fits, m2, nests, nest_sigma, cam, T_m2_0_sigma, options,
-                                 warnings)
-    if options.uncertainty:
-        Sy, blocks = chain_jacobian(ctx, meas, base, inputs)
-    else:
-        Sy, blocks = np.full((N_OUTPUTS, N_OUTPUTS), np.nan), []
-    # ---- T_c_0 by each route, the one used, T_K_m1
-    routes, consistency, W = _routes(base, Sy, blocks, cam, options, issues)
+    ts = _tracker_side(tracker, K, sweeps, policy, warnings)
+    cam = _camera_side(tracker, poses_cam, ts.T_L_m1, ts.m2, options, warnings)
+    meas, base, Sy, blocks, layout = _propagate(robot, tracker, ts, cam, T_m2_0, sweeps, q,
+                                                options, T_m2_0_sigma, warnings)
+    # ---- the checks, T_c_0 by each route, the one used, T_K_m1 -- with inflated sigma
+    chain_checks, spread, consistency = _chain_checks(base, Sy, layout, K, policy)
+    checks = ts.checks + chain_checks
+    routes, W = _routes(base, Sy, blocks, cam)
+    if W is not None:
+        consistency["combine_weight_W"] = W.tolist()
     want = _choose_route(routes, consistency, options, warnings)
     cov_joint = (joint_covariance(blocks, want, W) if options.uncertainty
                  else np.full((12, 12), np.nan))
-    est_K, spread = _T_K_m1(base, Sy, fits, K, warnings, issues)
-    # ---- checks
-    cam_cov = {key[1]: cov for key, cov in inputs if key[0] == "T_c_m1"}
-    _dual_outliers(base, meas, fits, cam_cov, warnings, issues)
+    factors = {n: inflation(checks, n) for n in SIGMA_NAMES}
+    routes, est_K, cov_joint, axes_cov = _inflated(routes, base, Sy, cov_joint, want,
+                                                   factors, K)
     frame_check = _frame_check(robot, tracker, base, meas, issues, options)
     _alpha_check(base["frame"], K, issues)
+    issues = [c.text() for c in checks if c.level == "refuse"] + issues
+    warnings += [c.text() for c in checks if c.level == "inflate"]
     classic, classic_inputs = [], {"n": 0}
     if options.classic and configs is not None and poses_cam is not None:
         classic, classic_inputs = _run_classic(robot, configs, cam.cam1)
     _raise_if_untrusted(issues, options)
-    Y = OUTPUT_SLICES
     return HandEyeResult(
         dataset=dataset, K=K, T_c_0=routes[want], routes=routes,
         T_c_0_per_config=dict(base["dual_per"]),
         T_K_m1=est_K, T_K_m1_per_config=dict(base["TKm1_per"]), T_K_m1_spread=spread,
-        cov_joint=cov_joint,
-        axes={K: base["axisK"], K - 1: base["axisK1"]},
-        axes_cov={K: Sy[Y["axisK"], Y["axisK"]], K - 1: Sy[Y["axisK1"], Y["axisK1"]]},
-        last_frame=base["frame"], marker_fits=fits, consistency=consistency, classic=classic,
+        cov_joint=cov_joint, axes={K: base["axisK"], K - 1: base["axisK1"]}, axes_cov=axes_cov,
+        last_frame=base["frame"], marker_fits=ts.fits, consistency=consistency, classic=classic,
         classic_inputs=classic_inputs, frame_check=frame_check,
         warnings=tuple(warnings + (issues if options.force else [])),
         trusted=not issues, untrusted_reasons=tuple(issues),
-        settings=_settings(options, tracker, cam),
+        settings=_settings(options, tracker, cam), checks=tuple(checks),
+        goals=goals_verdict(routes[want].cov, est_K.cov, K, options.goals),
+        sigma_factors=factors,
     )
-
-
-def _dual_outliers(base, meas, fits, cam_cov, warnings, issues):
-    """Each photographed configuration's dual-target T_c_0 against the mean of the others,
-    in units of its own uncertainty (camera pose + marker-1 fit): a configuration where the
-    marker moved between the pictures and the touches, or a wrong detection, stands out."""
-    per = base["dual_per"]
-    if len(per) < 3:
-        return
-    worst = (0.0, None, None)
-    for c, T in per.items():
-        others = [per[o] for o in per if o != c]
-        d = se3.pose_error(mean_pose(others), T)
-        T_0_m1 = se3.inv(se3.inv(meas.T_L_m1[c]) @ meas.T_L_m2 @ meas.T_m2_0)
-        A = se3.adjoint(T_0_m1)
-        C = A @ (cam_cov[c] + fits[(c, "marker-1")].cov) @ A.T
-        C = C * (1.0 + 1.0 / len(others))
-        z2 = float(d @ np.linalg.solve(C, d))
-        if z2 > worst[0]:
-            worst = (z2, c, d)
-    z2, c, d = worst
-    if z2 > 40.0:  # chi2(6) beyond p ~ 1e-6
-        msg = (f"the dual-target T_c_0 of configuration '{c}' is {1e3 * np.linalg.norm(d[:3]):.0f}"
-               f" um / {1e3 * np.linalg.norm(d[3:]):.3f} mrad from the other configurations' "
-               f"(chi2(6) = {z2:.0f}): did marker-1 move between the pictures and the touches, "
-               "or is its camera pose wrong?")
-        (issues if z2 > 400.0 else warnings).append(msg)
-
-
-def _consistency(d, Sd, p_min) -> dict:
-    from scipy.stats import chi2
-
-    out = {"available": True,
-           "diff_pos_mm": float(np.linalg.norm(d[:3])),
-           "diff_rot_mrad": float(1e3 * np.linalg.norm(d[3:])),
-           "diff_body_twist_mm_rad": d.tolist(),
-           "note": "direct minus dual-target, in the base frame; the shared T_m2_0 cancels"}
-    if np.all(np.isfinite(Sd)):
-        c2 = float(d @ np.linalg.pinv(Sd) @ d)
-        p = float(chi2.sf(c2, 6))
-        out.update({"expected_pos_mm": float(np.sqrt(np.trace(Sd[:3, :3]))),
-                    "expected_rot_mrad": float(1e3 * np.sqrt(np.trace(Sd[3:, 3:]))),
-                    "z_scores": (d / np.sqrt(np.diag(Sd))).tolist(),
-                    "chi2": c2, "p_value": p, "consistent": p >= p_min})
-    else:
-        out.update({"expected_pos_mm": float("nan"), "expected_rot_mrad": float("nan"),
-                    "chi2": float("nan"), "p_value": float("nan"), "consistent": True})
-    return out
 
 
 def _frame_check(robot, tracker, base, meas, issues, options) -> dict:

@@ -106,6 +106,11 @@ class HandEyeResult:
     routes : {"dual-target", "direct", "combined"}: Estimate or None
     T_K_m1 : marker-1 on the last joint frame F_K (mean over the joint-K sweep)
     cov_joint : (12, 12) joint covariance of [xi(T_c_0), xi(T_K_m1)]
+    checks : every consistency check (handeye.trust.Check: what it saw against what the
+        noise explains, and whether it passed, inflated the sigma or refused the result)
+    goals : {"T_c_0": {...}, "T_K_m1": {...}} whether the README goals hold given the
+        reported sigma (handeye.trust.goals_verdict)
+    sigma_factors : {estimate: factor} applied to the propagated 1-sigma by the checks
     """
 
     dataset: str
@@ -129,6 +134,9 @@ class HandEyeResult:
     trusted: bool = True
     untrusted_reasons: tuple = ()
     settings: dict = field(default_factory=dict)
+    checks: tuple = ()
+    goals: dict = field(default_factory=dict)
+    sigma_factors: dict = field(default_factory=dict)
 
     def transforms(self) -> HandEyeTransforms:
         return HandEyeTransforms(self.T_c_0.T, self.T_K_m1.T, self.cov_joint, self.K,
@@ -167,6 +175,9 @@ class HandEyeResult:
             f"F{K}": _last_frame_json(self.last_frame, K),
             "frame_check": self.frame_check,
             "consistency": self.consistency,
+            "checks": [c.to_json() for c in self.checks],
+            "sigma_factors": self.sigma_factors,
+            "goals": self.goals,
             "classic_solvers": {
                 "inputs": self.classic_inputs,
                 "results": [_classic_json(c, self) for c in self.classic],
@@ -239,11 +250,35 @@ class HandEyeResult:
                 lines.append(f"  {c.name:16s}: {v['vs_tracker_T_c_0_pos_mm']:8.2f} mm "
                              f"{v['vs_tracker_T_c_0_rot_mrad']:8.2f} mrad (fit residual "
                              f"{c.residual_pos_rms_mm:.2f} mm RMS)")
+        lines.extend(self._trust_lines())
         for w in self.warnings:
             lines.append(f"warning: {w}")
         if not self.trusted:
             lines.append("NOT TRUSTED: " + "; ".join(self.untrusted_reasons))
         return "\n".join(lines)
+
+
+    def _trust_lines(self) -> list[str]:
+        """The checks in one line, the sigma factors they applied, and the goals."""
+        lines = []
+        if self.checks:
+            n = {lv: sum(1 for c in self.checks if c.level == lv)
+                 for lv in ("ok", "inflate", "refuse")}
+            worst = max(self.checks, key=lambda c: c.ratio if np.isfinite(c.ratio) else 0.0)
+            lines.append(f"checks: {n['ok']} pass, {n['inflate']} inflate the sigma, "
+                         f"{n['refuse']} refuse; largest ratio {worst.ratio:.2f} ({worst.name}, "
+                         f"{worst.subject})")
+        grown = {k: v for k, v in self.sigma_factors.items() if v > 1.0}
+        if grown:
+            lines.append("1-sigma inflated by the checks: "
+                         + ", ".join(f"{k} x{v:.2f}" for k, v in grown.items()))
+        for name, g in self.goals.items():
+            verdict = "met" if g["met"] else "NOT met"
+            lines.append(f"goal {name} {1e3 * g['goal_mm']:.0f} um / {g['goal_mrad']:.2f} mrad: "
+                         f"{verdict} given the reported sigma (expected RMS error "
+                         f"{1e3 * g['expected_rms_mm']:.1f} um, {g['expected_rms_mrad']:.3f} "
+                         "mrad)" + ("" if self.trusted else " -- but the result is not trusted"))
+        return lines
 
 
 _NUM_LIST = re.compile(r"\[\s*(-?[\d.eE+-]+|null)(\s*,\s*(-?[\d.eE+-]+|null))*\s*\]")

@@ -193,16 +193,51 @@ def _axis_coords(ax, ref) -> np.ndarray:
 _NAN6 = np.full(6, np.nan)
 
 
+def angle_deviations(r: dict) -> np.ndarray:
+    """(n, 3) deviations of the per-angle ``T_K_m1`` from their mean in the components that
+    are not a convention: [position along Z_K (mm), tilt about x_K, y_K (rad)]."""
+    T = r["TKm1"]
+    R = T[:3, :3]
+    dev = se3.pose_error(T, np.array(list(r["TKm1_per"].values())))
+    return np.column_stack([dev[:, :3] @ R.T[:, 2], dev[:, 3:] @ R.T[:, :2]])
+
+
+def dual_deviations(r: dict) -> np.ndarray:
+    """(n, 6) deviations of the per-configuration dual-target ``T_c_0`` from their mean
+    (body twists, mm / rad); (0, 6) without the dual-target route."""
+    if not r["dual_per"]:
+        return np.zeros((0, 6))
+    return se3.pose_error(r["dual"], np.array(list(r["dual_per"].values())))
+
+
+def output_layout(base: dict) -> dict:
+    """:data:`OUTPUT_SLICES` plus the per-angle ``T_K_m1`` deviations (``TKm1_dev``, 3 per
+    angle of the joint-K sweep) and the per-configuration dual-target deviations
+    (``dual_dev``, 6 per photographed configuration) of a chain result."""
+    nK, nd = len(base["TKm1_per"]), len(base["dual_per"])
+    out = dict(OUTPUT_SLICES)
+    out["TKm1_dev"] = slice(N_OUTPUTS, N_OUTPUTS + 3 * nK)
+    out["dual_dev"] = slice(N_OUTPUTS + 3 * nK, N_OUTPUTS + 3 * nK + 6 * nd)
+    n0 = N_OUTPUTS + 3 * nK + 6 * nd
+    rK, rK1 = base["axisK"].fit.residuals_mm.size, base["axisK1"].fit.residuals_mm.size
+    out["arcK_res"] = slice(n0, n0 + rK)
+    out["arcK1_res"] = slice(n0 + rK, n0 + rK + rK1)
+    out["size"] = n0 + rK + rK1
+    return out
+
+
 def chain_outputs(base: dict, r: dict) -> np.ndarray:
-    """Output vector (:data:`N_OUTPUTS`,) of the chain result ``r`` relative to ``base``
-    (layout :data:`OUTPUT_SLICES`; NaN for a route that is not available)."""
+    """Output vector of the chain result ``r`` relative to ``base`` (layout
+    :func:`output_layout`; NaN for a route that is not available)."""
     def err(a, b):
         return _NAN6 if a is None or b is None else se3.pose_error(a, b)
 
     y = [err(base["dual"], r["dual"]), err(base["direct"], r["direct"]),
          err(r["dual"], r["direct"]), err(base["TKm1"], r["TKm1"]),
          _axis_coords(r["axisK"], base["axisK"]), _axis_coords(r["axisK1"], base["axisK1"]),
-         np.array([r["frame"].alpha_rad, r["frame"].a_mm])]
+         np.array([r["frame"].alpha_rad, r["frame"].a_mm]),
+         angle_deviations(r).ravel(), dual_deviations(r).ravel(),
+         r["axisK"].fit.residuals_mm.ravel(), r["axisK1"].fit.residuals_mm.ravel()]
     return np.concatenate(y)
 
 

@@ -202,13 +202,17 @@ def test_no_nests_warns_and_is_biased(world, plan, tmp_path):
     write_handeye_dataset(world, tmp_path, cfg, 5, TrackerSettings(nests=False), plan)
     # the per-angle T_8_m1 scatter (mrad where the noise explains 0.06) gives it away
     with pytest.raises(InputError, match="varies over the angles of joint 8.*nests on link 7"):
-        compute_handeye(tmp_path, options=HandEyeOptions(uncertainty=False, classic=False))
-    res = compute_handeye(tmp_path, options=HandEyeOptions(uncertainty=False, classic=False,
-                                                           force=True))
+        compute_handeye(tmp_path, options=HandEyeOptions(classic=False))
+    res = compute_handeye(tmp_path, options=HandEyeOptions(classic=False, force=True))
     assert any("without nests" in w for w in res.warnings) and not res.trusted
+    angles = next(c for c in res.checks if c.name == "angles")
+    assert angles.level == "refuse" and angles.ratio > 10  # mrad where 0.06 is explained
     conv = np.asarray(read_json(tmp_path / "truth" / "tracker_truth.json")["T_8_m1_convention"])
     # the arm's deflection while joint 8 turns tilts the arc: far beyond the tracker noise
     assert np.linalg.norm(se3.pose_error(conv, res.T_K_m1.T)[3:]) > 1e-3
+    # the forced result carries the excess in its sigma (Birge ratio)
+    assert res.sigma_factors["T_K_m1"] == pytest.approx(max(
+        c.ratio for c in res.checks if "T_K_m1" in c.inflates and c.level != "ok"))
 
 
 def test_short_sweep_is_refused(world, tmp_path):
