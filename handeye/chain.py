@@ -283,14 +283,13 @@ def _frozen_and_moving(tracker: TrackerData, K: int, sweeps: dict, nests: dict, 
                                 f"angle of joint {j}: at least 3 are needed to take out the arm's "
                                 "motion")
             freeze[j] = ()
-    for j in (K, K - 1):
-        if not freeze[j]:
-            warnings.append(
-                f"Z{j} is fitted without nests on link {j - 1}: the arcs include the arm's "
-                f"elastic deflection while joint {j} turned (on the synthetic paper arm ~20 mrad"
-                f" of tilt); glue 3-4 nests on link {j - 1} and read them at every angle "
-                "(docs/TRACKER.md)" + (" -- this affects T_K_m1 directly" if j == K else
-                                       " -- this affects only the convention part of F_K"))
+    if not freeze[K - 1]:
+        warnings.append(
+            f"Z{K - 1} is fitted without nests on link {K - 2}: the arcs include the arm's "
+            f"elastic deflection while joint {K - 1} turned; glue 3-4 nests on link {K - 2} and "
+            "read them at every angle (docs/TRACKER.md) -- this affects only the convention "
+            f"part of F_{K} (its rotation about and shift along Z{K}, which the identification "
+            f"absorbs into z0_{K} and d_{K})")
     moving[K] = ("marker-1",)
     on_link = nests_everywhere(K - 1, sweeps[K - 1])
     if on_link:
@@ -499,6 +498,16 @@ def _inflated(routes: dict, base: dict, Sy: np.ndarray, cov_joint: np.ndarray, w
     return routes, est_K, D @ cov_joint @ D, axes_cov
 
 
+def _unfrozen(K: int) -> str:
+    """Why T_K_m1 from plain arcs (no nests on link K-1) is not trusted."""
+    return (f"Z{K} is fitted without nests on link {K - 1}: on an elastic arm link {K - 1} moves "
+            f"while joint {K} turns, and the part of that motion that turns with the joint "
+            f"looks exactly like a tilted axis -- no check on the arcs can see it, and T_{K}_m1 "
+            f"can be off by far more than its sigma (on the synthetic paper arm 1 mm / 11 mrad "
+            f"with perfect-looking arcs); glue 3-4 nests on link {K - 1} and read them at every "
+            "angle (docs/TRACKER.md)")
+
+
 def _alpha_check(lf, K: int, issues: list) -> None:
     """The tracker axes' alpha_K far from robot.toml's: wrong numbering or labels."""
     if abs(math.degrees(math.remainder(lf.alpha_rad - lf.alpha_nominal_rad, 2 * math.pi))) > 10:
@@ -543,17 +552,18 @@ class _TrackerSide:
     nest_sigma: dict
     freeze: dict
     moving: dict
+    noise_factor: float = 1.0  # the tracker-noise check's factor (scales the nests' sigma)
 
 
 def _tracker_side(tracker: TrackerData, K: int, sweeps: dict, policy: TrustPolicy,
                   warnings: list) -> _TrackerSide:
     raw_fits, fit_sigma = _fit_markers(tracker)
-    checks, fits = marker_fit_checks(raw_fits, fit_sigma.get, policy)
+    checks, fits, noise_factor = marker_fit_checks(raw_fits, fit_sigma.get, policy)
     T_L_m1 = {c: f.T_L_m for (c, t), f in fits.items() if t == "marker-1"}
     nests, nest_sigma = _nest_readings(tracker)
     freeze, moving = _frozen_and_moving(tracker, K, sweeps, nests, T_L_m1, warnings)
     return _TrackerSide(fits, raw_fits, checks, T_L_m1, fits.get(("*", "marker-2")), nests,
-                        nest_sigma, freeze, moving)
+                        nest_sigma, freeze, moving, noise_factor)
 
 
 def _propagate(robot, tracker: TrackerData, ts: _TrackerSide, cam: _Camera, T_m2_0,
@@ -575,7 +585,8 @@ def _propagate(robot, tracker: TrackerData, ts: _TrackerSide, cam: _Camera, T_m2
     base = solve_chain(ctx, meas, options.force)
     for key in ("axisK", "axisK1"):
         warnings.extend(base[key].warnings)
-    inputs = _uncertainty_inputs(ts.fits, m2, ts.nests, ts.nest_sigma, cam, T_m2_0_sigma,
+    nest_sigma = {k: v * ts.noise_factor for k, v in ts.nest_sigma.items()}
+    inputs = _uncertainty_inputs(ts.fits, m2, ts.nests, nest_sigma, cam, T_m2_0_sigma,
                                  options, warnings)
     layout = output_layout(base)
     if options.uncertainty:
@@ -619,6 +630,8 @@ def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_
     factors = {n: inflation(checks, n) for n in SIGMA_NAMES}
     routes, est_K, cov_joint, axes_cov = _inflated(routes, base, Sy, cov_joint, want,
                                                    factors, K)
+    if not ts.freeze[K]:
+        issues.append(_unfrozen(K))
     frame_check = _frame_check(robot, tracker, base, meas, issues, options)
     _alpha_check(base["frame"], K, issues)
     issues = [c.text() for c in checks if c.level == "refuse"] + issues

@@ -2,8 +2,13 @@
 
 What each compares (docs/handeye.md, "Trust"):
 
-- **marker fit**: the RMS of a plate's touches about the fitted plate against the tracker's
-  declared sigma (chi2 = RSS / sigma^2, n - 6 dof; a noise-level check);
+- **tracker noise**: the touches of all plate fits about their plates against the tracker's
+  declared sigma -- the instrument's noise level, from the median of the fits' chi2 / dof
+  (one bad plate does not move it) on their pooled dof; a noise-level check, whose factor
+  scales every tracker input (plates and nests);
+- **marker fit**: the RMS of one plate's touches about the fitted plate against that level
+  (chi2 = RSS / (factor sigma)^2, n - 6 dof; a noise-level check: a plate that moved, a
+  mislabelled feature);
 - **plate size**: the rims' distance beyond the declared plate size, where both opposite
   rims were touched, against its noise (sigma sqrt(1/n+ + 1/n-));
 - **arc** (per swept joint): the axial and radial residuals of the arc points about the
@@ -44,6 +49,23 @@ def _check(name, subject, chi2, dof, policy, inflates, message, scatter=False, *
                  message(ratio, stat), detail)
 
 
+def _tracker_check(fits: dict, sigma_of, policy: TrustPolicy) -> Check | None:
+    """The tracker's noise level from every plate fit (median chi2 / dof, pooled dof)."""
+    r2 = [(f.rms_mm / sigma_of(k)) ** 2 * f.n / (f.n - 6) for k, f in fits.items() if f.n > 6]
+    dof = sum(f.n - 6 for f in fits.values() if f.n > 6)
+    if not r2:
+        return None
+    chi2 = float(np.median(r2)) * dof
+
+    def msg(ratio, stat):
+        return (f"the plate touches of the {len(r2)} fits scatter {ratio:.2f} x the tracker's "
+                f"declared noise (median over the fits; {stat}): the instrument is noisier "
+                "than its MPE / 2 (instrument.mpe_um / sigma_um in tracker.json), or the SMR "
+                "radius or the plate sizes are wrong")
+    return _check("tracker noise", "all plate fits", chi2, dof, policy,
+                  ("every tracker input",), msg, scatter=True)
+
+
 def _scatter_check(f, sig: float, policy: TrustPolicy) -> Check:
     n = f.n
     chi2 = (f.rms_mm / sig) ** 2 * n
@@ -77,21 +99,27 @@ def _plate_check(f, sig: float, policy: TrustPolicy) -> Check | None:
                   plate_size_error_um={k: 1e3 * v for k, v in errs.items()})
 
 
-def marker_fit_checks(fits: dict, sigma_of, policy: TrustPolicy) -> tuple[list, dict]:
-    """Scatter and plate-size checks of every plate fit, and the fits with their
-    covariance inflated where a check asks for it.
+def marker_fit_checks(fits: dict, sigma_of, policy: TrustPolicy
+                      ) -> tuple[list, dict, float]:
+    """The tracker-noise check, the scatter and plate-size checks of every plate fit, the
+    fits with their covariance inflated where a check asks for it, and the tracker-noise
+    factor (the caller scales the nest readings' sigma by it).
 
     fits : {(config, target): MarkerFrameFit}; sigma_of : (config, target) -> the declared
-    1-sigma (mm) per coordinate of that group's touches. The scatter check scales the fit's
-    covariance by ratio^2; the plate-size check adds (max |error| / 2)^2 to its variance
-    along the plate normal (what an SMR radius error of that size would do).
+    1-sigma (mm) per coordinate of that group's touches. The tracker check's factor F and a
+    fit's own scatter factor (against F sigma) scale the fit's covariance by (F f)^2; the
+    plate-size check adds (max |error| / 2)^2 to its variance along the plate normal (what
+    an SMR radius error of that size would do).
     """
-    checks, out = [], {}
+    trk = _tracker_check(fits, sigma_of, policy)
+    F = 1.0 if trk is None else trk.factor
+    checks, out = ([] if trk is None else [trk]), {}
     for key, f in fits.items():
-        sig = sigma_of(key)
+        sig = F * sigma_of(key)
         c = _scatter_check(f, sig, policy)
         checks.append(c)
-        cov = f.cov * c.factor ** 2 if c.factor > 1.0 else f.cov
+        g = F * c.factor
+        cov = f.cov * g ** 2 if g > 1.0 else f.cov
         pc = _plate_check(f, sig, policy)
         if pc is not None:
             checks.append(pc)
@@ -99,7 +127,7 @@ def marker_fit_checks(fits: dict, sigma_of, policy: TrustPolicy) -> tuple[list, 
                 cov = cov.copy()
                 cov[2, 2] += (0.5 * max(abs(e) for e in f.plate_size_error_mm.values())) ** 2
         out[key] = f if cov is f.cov else replace(f, cov=cov)
-    return checks, out
+    return checks, out, F
 
 
 def _block(Sy, layout, name):
@@ -223,7 +251,8 @@ def route_check(d: np.ndarray, Sd: np.ndarray, policy: TrustPolicy) -> tuple[Che
 
     c = _check("routes", "T_c_0", chi2, dof, policy, ("dual-target", "direct", "combined"), msg)
     out.update({"expected_pos_mm": e_mm, "expected_rot_mrad": e_mrad,
-                "z_scores": (d / np.sqrt(np.diag(Sd))).tolist(), "chi2": chi2,
+                "z_scores": (d / np.sqrt(np.diag(Sd))).tolist(),
+                "covariance_mm_rad": np.asarray(Sd).tolist(), "chi2": chi2,
                 "p_value": c.p_value, "birge_ratio": c.ratio, "level": c.level,
                 "consistent": c.level != "refuse", "evaluated": True})
     return c, out

@@ -53,8 +53,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 from scipy.stats import chi2, norm
 
-__all__ = ["Case", "ElasticArm", "Outcome", "SimTruth", "coverage_rows", "run_case",
-           "write_dataset"]
+__all__ = ["Case", "ElasticArm", "Outcome", "SimTruth", "coverage_rows", "outcome_of",
+           "run_case", "write_dataset"]
 
 K = 8
 GOALS = {"T_c_0": (0.1, 0.2), "T_K_m1": (0.05, 0.2)}  # mm, mrad (README "Measurement chain")
@@ -197,7 +197,7 @@ class Case:
     noise_scale: float = 1.0
     declared_scale: float | None = None
     compliance_scale: float | None = None
-    compliance_range: tuple = (0.3, 3.0)
+    compliance_range: tuple = (0.03, 3.0)
     los_ratio: float = 0.6
     plate_mm: tuple = (60.0, 80.0)
     thickness_mm: float = 6.0
@@ -348,7 +348,13 @@ class _Job:
         T_c_m2 = _hom(_rot("y", math.pi) @ _rot("xy", rng.uniform(-0.5, 0.5, 2)),
                       [rng.uniform(-120, 120), rng.uniform(-100, 100), rng.uniform(480, 600)])
         self.T_0_m2 = self.T_0_c @ T_c_m2
-        self.nests = _nest_positions(rng, self.arm) if case.nests else {}
+        nests = _nest_positions(rng, self.arm)
+        self.nests = nests if case.nests else {}
+        # the noise: its own stream per case, so that the cases of one seed share the arm and
+        # the set-up but not the noise
+        self.noise_rng = np.random.default_rng(
+            [seed, round(1000 * case.noise_scale), round(1000 * (case.declared_scale or 0.0)),
+             int(case.nests)])
 
     def T_L_m1(self, c) -> np.ndarray:
         return self.T_L_0 @ self.F[c][K] @ self.arm.T_K_m1
@@ -417,7 +423,7 @@ def _tracker_json(case: Case, job: _Job) -> dict:
 
 
 def _touches(case: Case, job: _Job) -> list:
-    trk = _Tracker(case, job.T_L_0, job.rng)
+    trk = _Tracker(case, job.T_L_0, job.noise_rng)
     for c in job.ids:
         trk.plate(c, "marker-1", job.T_L_m1(c), case.plate_mm[0], case.n_face, case.n_rim)
         for (link, name), p in job.nests.items():
@@ -431,7 +437,7 @@ def _touches(case: Case, job: _Job) -> list:
 def _camera_rows(case: Case, job: _Job, photographed) -> list:
     """poses_cam.csv rows: marker-1 at the photographed tracker configurations, marker-2
     there and in ``n_marker2_views`` other pictures (the calibration's)."""
-    rng = job.rng
+    rng = job.noise_rng
     sp = np.asarray(case.cam_sigma_mm)
     b2 = (rng.normal(size=3) * case.cam_bias_mm, rng.normal(size=3) * case.cam_bias_rad)
     T_c_m2 = job.T_c_0 @ job.T_0_m2
@@ -509,6 +515,8 @@ class Outcome:
     reasons: tuple
     goals_met: dict
     truth: SimTruth
+    refused: tuple = ()  # names of the checks that refused
+    factor_K: float = 1.0  # the checks' factor on the T_K_m1 sigma
 
     def covered(self, name: str, k: float = 3.0) -> bool:
         return max(self.z[name]) <= k
@@ -527,6 +535,11 @@ def run_case(case: Case, seed: int, work_dir, options=None) -> Outcome:
     truth = write_dataset(case, seed, work_dir)
     opts = options or HandEyeOptions(classic=False, force=True)
     res = compute_handeye(work_dir, Path(work_dir) / "poses_cam.csv", opts)
+    return outcome_of(case, seed, truth, res)
+
+
+def outcome_of(case: Case, seed: int, truth: SimTruth, res) -> Outcome:
+    """Score a HandEyeResult against the truth of its simulated job."""
     err, sig, z = {}, {}, {}
     for name, est, T_true in (("T_c_0", res.T_c_0, truth.T_c_0),
                               ("T_K_m1", res.T_K_m1, truth.T_K_m1)):
@@ -537,9 +550,10 @@ def run_case(case: Case, seed: int, work_dir, options=None) -> Outcome:
         err[name] = (ep, 1e3 * er)
         sig[name] = (math.sqrt(np.trace(C[:3, :3])), 1e3 * math.sqrt(np.trace(C[3:, 3:])))
         z[name] = (zp, zr)
-    goals = getattr(res, "goals", None)
+    goals = {"T_c_0" if k == "T_c_0" else "T_K_m1": v["met"] for k, v in res.goals.items()}
+    refused = tuple(c.name for c in res.checks if c.level == "refuse")
     return Outcome(case.label, seed, err, sig, z, res.trusted, tuple(res.untrusted_reasons),
-                   dict(goals or {}), truth)
+                   goals, truth, refused, float(res.sigma_factors.get("T_K_m1", 1.0)))
 
 
 def coverage_rows(outcomes: list) -> dict:
