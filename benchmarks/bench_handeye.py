@@ -352,8 +352,8 @@ def variants(b: Bench) -> None:
             continue
         ep, er, _ = err(b.T_conv, r.T_K_m1.T)
         print(f"{label:44s} {ep:10.4f} {er:8.4f} {expected_norm(r.T_K_m1.cov)[1]:13.4f}")
-    print("(without nests the arcs carry the arm's elastic deflection while the joint turns; "
-          "the reported sigma cannot know that)")
+    print("(without nests the arcs carry the arm's elastic deflection while the joint turns: "
+          "not trusted; forced, the 1-sigma is inflated by the angle check's Birge ratio)")
 
 
 if __name__ == "__main__":

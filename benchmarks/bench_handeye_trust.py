@@ -97,9 +97,12 @@ def print_case(case: Case, outs: list, dt: float) -> bool:
     return ok
 
 
+SCATTER_CHECKS = ("tracker noise", "marker fit")  # noise-level checks: refused by ratio only
+
+
 def check_statistics(results: list) -> None:
     """Every check's chi-square probability on the good-data cases against its
-    distribution: the fraction below each threshold should be about the threshold."""
+    distribution: about n x 1e-3 of them should fall below 1e-3 and none below 1e-6."""
     from collections import defaultdict
 
     by = defaultdict(list)
@@ -107,21 +110,25 @@ def check_statistics(results: list) -> None:
         for c in res.checks:
             if math.isfinite(c.p_value):
                 by[c.name].append((c.p_value, c.ratio))
-    print("\n## check statistics on the cases with nests (good data)")
-    print(f"{'check':28s} {'n':>6s} {'median p':>9s} {'min p':>9s} {'p<1e-3':>7s} {'p<1e-6':>7s} "
-          f"{'ratio median':>13s} {'max':>6s}")
-    n_runs = len(results)
+    print(f"\n## check statistics on the cases with nests ({len(results)} runs of good data)")
+    print(f"{'check':28s} {'n':>5s} {'median p':>9s} {'min p':>9s} {'p<1e-3 (expected)':>19s} "
+          f"{'p<1e-6':>7s} {'ratio median':>13s} {'max':>6s}  refuses at")
     for name, v in sorted(by.items()):
         p = np.array([a for a, _ in v])
         r = np.array([b for _, b in v])
-        print(f"{name:28s} {len(p):6d} {np.median(p):9.3f} {p.min():9.2g} {np.sum(p < 1e-3):7d} "
-              f"{np.sum(p < 1e-6):7d} {np.median(r):13.2f} {r.max():6.2f}")
-    worst = [min(c.p_value for c in res.checks if math.isfinite(c.p_value)) for res in results]
-    print(f"smallest p of a run (over {n_runs} runs): median {np.median(worst):.2g}, min "
-          f"{min(worst):.2g}; runs with a check below 1e-3: {sum(w < 1e-3 for w in worst)}, "
-          f"below 1e-6: {sum(w < 1e-6 for w in worst)}")
-    print("(with the tracker's anisotropic noise (los 0.6x, across 1.15x MPE/2) the plate "
-          "fits' scatter ratio is not exactly 1: those are the p < 1e-3 'marker fit' rows)")
+        rule = "ratio >= 3" if name in SCATTER_CHECKS else "p < 1e-6 or ratio >= 10"
+        print(f"{name:28s} {len(p):5d} {np.median(p):9.3f} {p.min():9.2g} {np.sum(p < 1e-3):9d} "
+              f"({1e-3 * len(p):5.2f})  {np.sum(p < 1e-6):7d} {np.median(r):13.2f} "
+              f"{r.max():6.2f}  {rule}")
+    worst = [min((c.p_value for c in res.checks
+                  if math.isfinite(c.p_value) and c.name not in SCATTER_CHECKS), default=1.0)
+             for res in results]
+    print(f"smallest p of the checks refused by p, per run: median {np.median(worst):.2g}, min "
+          f"{min(worst):.2g}; runs with one below 1e-3: {sum(w < 1e-3 for w in worst)}, below "
+          f"1e-6 (a false refusal): {sum(w < 1e-6 for w in worst)}")
+    print("(the tracker's noise is anisotropic here (line of sight 0.6x, across 1.15x MPE/2): a "
+          "plate's scatter ratio is not exactly 1 -- the noise-level checks' p < 1e-3 rows, "
+          "which inflate the sigma by a few per cent and never refuse)")
 
 
 def main(argv=None) -> int:

@@ -8,13 +8,15 @@ Python API (for the pipeline):
   ``result.save(path)`` writes handeye.json, :func:`load_handeye` reads it back.
 - :func:`pose_table` ``(configs, poses_cam, transforms, robot) -> PoseTableResult``.
 - :func:`read_tracker`, :func:`read_poses_cam`, the fits in :mod:`handeye.geometry`,
-  :func:`fit_marker_frame`, :func:`classic_hand_eye`."""
+  :func:`fit_marker_frame`, :func:`classic_hand_eye`.
+- the trust checks (:class:`Check`, :class:`TrustPolicy`; docs/handeye.md, "Trust")."""
 
 from calib.lazy import attach
 
 __getattr__, __dir__, __all__ = attach(__name__, {
     "AxisFit": ".geometry",
     "CamPose": ".poses_cam",
+    "Check": ".trust",
     "CircleFit": ".geometry",
     "ClassicResult": ".classic",
     "DegenerateFitError": ".geometry",
@@ -32,6 +34,7 @@ __getattr__, __dir__, __all__ = attach(__name__, {
     "RigidFit": ".geometry",
     "ShortArcError": ".axes",
     "TrackerData": ".trackerfile",
+    "TrustPolicy": ".trust",
     "classic_hand_eye": ".classic",
     "common_normal": ".geometry",
     "compute_handeye": ".chain",

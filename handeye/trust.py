@@ -26,8 +26,9 @@ expectations are the first-order covariances of the same Jacobian that gives the
 sigma, see :mod:`handeye.uncertainty`); a dataset has ~40 checks, so about 4 % of good
 datasets see one check below 1e-3 (a small, harmless inflation) and 4e-5 one below 1e-6.
 The independent simulation (tests/trackersim.py, benchmarks/bench_handeye_trust.py)
-confirms it: on good data the smallest p-values stay above 1e-6, without nests on an
-elastic arm the angle check sees chi2 / dof of 10-900 (p ~ 0).
+confirms it: on 60 good-data runs (1-3x the data sheet's tracker noise) the counts below
+1e-3 match n x 1e-3 per check and the smallest p of a check refused by p was 3e-4; without
+nests on an elastic arm the angle check sees R = 3-30 (p ~ 0).
 """
 
 from __future__ import annotations

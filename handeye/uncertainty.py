@@ -144,7 +144,8 @@ def solve_chain(ctx: ChainContext, m: ChainInputs, force: bool, base: dict | Non
     """Run the chain: all stages, or those in ``dirty`` (a subset of :data:`ALL_STAGES`)
     on top of an earlier result ``base``. Returns a dict with the freezing transforms
     ``A_K``, ``A_K1``, the axes ``axisK``, ``axisK1``, the ``frame`` (LastFrame),
-    ``TKm1`` and ``TKm1_per`` (per joint-K angle), ``dual`` and ``dual_per``, ``direct``."""
+    ``TKm1``, ``TKm1_per`` (per joint-K angle) and ``TKm1_dev`` (:func:`angle_deviations`),
+    ``dual``, ``dual_per`` and ``dual_dev`` (:func:`dual_deviations`), ``direct``."""
     K = ctx.K
     out = dict(base) if base else {}
     dirty = set(ALL_STAGES) if dirty is None else set(dirty)
@@ -167,6 +168,7 @@ def solve_chain(ctx: ChainContext, m: ChainInputs, force: bool, base: dict | Non
             per[c] = se3.inv(T_L_Kc) @ out["A_K"].get(c, np.eye(4)) @ m.T_L_m1[c]
         out["TKm1_per"] = per
         out["TKm1"] = mean_pose(list(per.values()))
+        out["TKm1_dev"] = angle_deviations(out)
     if "dual" in dirty:
         per = {}
         if m.T_L_m2 is not None:
@@ -174,6 +176,7 @@ def solve_chain(ctx: ChainContext, m: ChainInputs, force: bool, base: dict | Non
                 per[c] = m.T_c_m1[c] @ se3.inv(m.T_L_m1[c]) @ m.T_L_m2 @ m.T_m2_0
         out["dual_per"] = per
         out["dual"] = mean_pose(list(per.values())) if per else None
+        out["dual_dev"] = dual_deviations(out)
     if "direct" in dirty:
         out["direct"] = None if m.T_c_m2 is None else m.T_c_m2 @ m.T_m2_0
     return out
@@ -236,7 +239,7 @@ def chain_outputs(base: dict, r: dict) -> np.ndarray:
          err(r["dual"], r["direct"]), err(base["TKm1"], r["TKm1"]),
          _axis_coords(r["axisK"], base["axisK"]), _axis_coords(r["axisK1"], base["axisK1"]),
          np.array([r["frame"].alpha_rad, r["frame"].a_mm]),
-         angle_deviations(r).ravel(), dual_deviations(r).ravel(),
+         r["TKm1_dev"].ravel(), r["dual_dev"].ravel(),
          r["axisK"].fit.residuals_mm.ravel(), r["axisK1"].fit.residuals_mm.ravel()]
     return np.concatenate(y)
 
