@@ -142,10 +142,10 @@ def run_paper_sim(cfg: PaperSimConfig | None = None, progress: bool = False) -> 
     """Run the study; returns a JSON-ready dict (see :func:`write_outputs`).
 
     Runs with single-threaded BLAS (every matrix of the study is small, and threads that
-    compete for shared cores only slow it down)."""
-    from threadpoolctl import threadpool_limits
+    compete for shared cores only slow it down; see :mod:`calib.threads`)."""
+    from calib.threads import blas_threads
 
-    with threadpool_limits(limits=1, user_api="blas"):
+    with blas_threads(1):
         return _run(cfg or PaperSimConfig(), progress)
 
 

@@ -3,9 +3,13 @@
 Compose with ``+`` (``Chebyshev(order=2) + Backlash(joints=6)``), or parse specs
 (``parse_effects("chebyshev:order=1,backlash:joints=6")``). The library (one module per
 physical idea): harmonic, backlash, friction, coupling, compliance, payload, drift,
-camera-scale, handeye, marker, plus the empirical ``lookup`` table. Write your own by
+camera-scale, lens-distortion, handeye, marker, plus the empirical ``lookup`` table. Write your own by
 subclassing :class:`Effect` and decorating it with :func:`register_effect` (or publish it
 under the entry-point group ``elastocal.effects``); docs/model_lab.md has an example.
+
+Importing this package registers the built-in effects: each import below loads one effect
+module, whose class is decorated with :func:`register_effect` (the registry itself imports
+no effect). A new built-in effect is one module and one import line here.
 """
 
 from .backlash import Backlash
@@ -19,6 +23,7 @@ from .friction import Friction
 from .geometry import Geometry
 from .handeye import HandEye
 from .harmonic import Harmonic
+from .lens_distortion import LensDistortion
 from .lookup import Lookup
 from .marker import Marker
 from .payload import Payload
@@ -35,7 +40,7 @@ from .registry import (
 
 #: the physical effects of the model lab (names fixed by the project)
 LIBRARY = ("harmonic", "backlash", "friction", "coupling", "compliance", "payload", "drift",
-           "camera-scale", "handeye", "marker")
+           "camera-scale", "lens-distortion", "handeye", "marker")
 
 __all__ = [
     "LIBRARY",
@@ -51,6 +56,7 @@ __all__ = [
     "Geometry",
     "HandEye",
     "Harmonic",
+    "LensDistortion",
     "Lookup",
     "Marker",
     "Param",

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._support import JointAngleTerm, as_tuple, fmt_num, joint_list, joints_value
 from .base import Effect, Param
 from .registry import register_effect
+from .support import JointAngleTerm, as_tuple, fmt_num, joint_list, joints_value
 
 #: harmonic numbers (cycles per joint revolution) the model lab scans on every joint
 SCAN_HARMONICS = tuple(range(1, 33))
@@ -65,6 +65,15 @@ class Harmonic(JointAngleTerm, Effect):
     @classmethod
     def candidates(cls, robot, data):
         return [cls(joints=j, harmonics=h) for j in range(1, robot.k + 1) for h in SCAN_HARMONICS]
+
+    def shape_scan(self, robot, data):
+        """Harmonic numbers 0.25-8 by 0.125 and 9-32: how many cycles per revolution the
+        data support (a low harmonic over a limited joint range is mostly the Chebyshev
+        term's, and what is left looks alike for many numbers)."""
+        if len(as_tuple(self.harmonics)) != 1:
+            return None
+        grid = np.concatenate([np.arange(0.25, 8.0 + 1e-9, 0.125), np.arange(9.0, 33.0)])
+        return "harmonics", [(float(h), type(self)(joints=self.joints, harmonics=float(h))) for h in grid]
 
     def refine(self, robot, data):
         hs = as_tuple(self.harmonics)
