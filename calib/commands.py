@@ -7,9 +7,11 @@ inside them so that ``elastocal --help`` and each command start fast.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
+from .argtypes import nonnegative_int, positive_float, positive_int
 from .cli_inputs import add_measurement_options, add_robot_options
 from .geometry_levels import GEOMETRY_LEVELS
 
@@ -21,10 +23,52 @@ def print_unless_quiet(args, text: str) -> None:
 
 
 def add_sigma_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--sigma-pos-mm", type=float, default=None,
+    p.add_argument("--sigma-pos-mm", type=positive_float, default=None,
                    help="measurement 1-sigma of each position component (default 0.05)")
-    p.add_argument("--sigma-rot-rad", type=float, default=None,
+    p.add_argument("--sigma-rot-rad", type=positive_float, default=None,
                    help="measurement 1-sigma of each rotation component (default 1e-4)")
+
+
+def warn_outside_limits(robot, table, what: str, consequence: str) -> None:
+    """One warning line (stderr) when rows of ``table`` (a PoseTable read from ``what``)
+    command joints outside the limits of ``robot``: how many, and the worst joint."""
+    import numpy as np
+
+    q = table.q_rad
+    beyond = np.maximum(robot.min_rad - q, q - robot.max_rad)  # (n, k) rad, > 0 outside
+    outside = ~robot.within_limits(q)
+    if not outside.any():
+        return
+    r, j = np.unravel_index(int(np.argmax(beyond)), beyond.shape)
+    if robot.joint_types[j] == "prismatic":  # its value and limits are in mm
+        unit, show = "mm", (lambda v: v)
+    else:
+        unit, show = "deg", np.degrees
+    print(f"warning: {what}: {int(outside.sum())} of {table.n} row(s) outside the joint "
+          f"limits (worst: row {r + 1}, joint {j + 1} at {show(q[r, j]):.6g} {unit}, "
+          f"{show(beyond[r, j]):.3g} {unit} beyond [{show(robot.min_rad[j]):.6g}, "
+          f"{show(robot.max_rad[j]):.6g}]); {consequence}", file=sys.stderr)
+
+
+def recommended_configurations(n_params: int, dof_per_pose: int = 6) -> int:
+    """Fewest configurations for a model of ``n_params`` parameters that we recommend:
+    twice as many pose components as parameters (6n >= 2P). With fewer, the fit follows
+    the noise (at 6n = P it interpolates it) and the residual says nothing about it."""
+    return math.ceil(2 * n_params / dof_per_pose)
+
+
+def warn_few_configurations(n_configs: int, n_params: int, dof_per_config: float = 6) -> None:
+    """One warning line (stderr) when ``n_configs`` is below :func:`recommended_configurations`
+    (``dof_per_config``: measured components per configuration, 6 for a pose, 3 per point)."""
+    need = recommended_configurations(n_params, dof_per_config)
+    if n_configs < need:
+        print(f"warning: {n_configs} configurations for {n_params} parameters: at least {need} "
+              f"are recommended ({_components(dof_per_config)} per configuration, twice the "
+              "parameters); the fit will follow the noise", file=sys.stderr)
+
+
+def _components(dof: float) -> str:
+    return "6 pose components" if dof == 6 else f"{dof:g} measured components"
 
 
 def _parse_value(text: str):
@@ -78,13 +122,14 @@ def register(sub) -> None:
     p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
                    help="method option, repeatable (e.g. preset=experiment, eps_I=100, "
                    "w=1,0.5,0.5, max_iter=50)")
-    p.add_argument("--order", type=int, default=2, help="Chebyshev order (paper: 2)")
+    p.add_argument("--order", type=nonnegative_int, default=2, help="Chebyshev order (paper: 2)")
     p.add_argument("--effects", default=None,
                    help="extra effects, comma-separated specs (e.g. backlash:joints=6)")
     p.add_argument("--no-chebyshev", action="store_true",
                    help="leave the Chebyshev joint-angle term out (a purely geometric fit; "
                    "with --geometry offsets/full the zero offsets stay)")
-    p.add_argument("--max-iter", type=int, default=None, help="iteration limit of the method")
+    p.add_argument("--max-iter", type=positive_int, default=None,
+                   help="iteration limit of the method")
     p.add_argument("--noise-known", action="store_true",
                    help="take the sigmas as the true noise in the parameter 1-sigma (default: "
                    "scale them by the fit's residual)")
@@ -101,14 +146,6 @@ def register(sub) -> None:
                    help="predictions (CSV): a pose table, or for a model with tool points one "
                    "row per configuration and point (config, point, x_mm, y_mm, z_mm)")
     p.set_defaults(func=cmd_predict)
-
-
-def check_out_dir(path: Path) -> None:
-    """InputError when the ``--out`` folder ``path`` exists as something else."""
-    from .errors import InputError
-
-    if path.exists() and not path.is_dir():
-        raise InputError("--out exists and is not a folder", path=path)
 
 
 def _identifiability_hint(poses) -> str:
@@ -141,12 +178,13 @@ def _check_method_options(name, solver, opts) -> None:
 def cmd_calibrate(args) -> int:
     from .calibration import build_model, calibrate
     from .cli_inputs import read_measurements, robot_from_args, uses_urdf_tables
-    from .errors import IdentifiabilityError, InputError
+    from .errors import IdentifiabilityError
+    from .fileio import atomic_write_json
     from .identify import get_method
+    from .outputs import output_directory, prepare_output_dir
 
-    if args.order < 0:
-        raise InputError(f"--order must be >= 0, got {args.order}")
-    check_out_dir(args.out)
+    inputs = (args.robot, args.poses, args.points)
+    prepare_output_dir(args.out, "calibrate", inputs=inputs)
     solver = get_method(args.method)  # unknown names fail before any work
     opts = parse_options(args.option)
     if args.max_iter is not None:
@@ -155,9 +193,10 @@ def cmd_calibrate(args) -> int:
     robot = robot_from_args(args)
     table = read_measurements(robot, poses=args.poses, points=args.points,
                               point_ids=args.point_ids)
-    _warn_outside_limits(robot, table, args)
-    points = args.points is not None
-    geometry = args.geometry or ("full" if points or uses_urdf_tables(robot) else None)
+    warn_outside_limits(robot, table, str(args.points or args.poses),
+                        "the model extrapolates there" if args.no_chebyshev
+                        else "the Chebyshev terms extrapolate there")
+    geometry = args.geometry or ("full" if args.points or uses_urdf_tables(robot) else None)
     model = build_model(robot, args.effects, order=args.order, chebyshev=not args.no_chebyshev,
                         geometry=geometry, data=table)
     try:
@@ -166,24 +205,17 @@ def cmd_calibrate(args) -> int:
                         noise_known=args.noise_known, reduce=geometry is not None, **opts)
     except IdentifiabilityError as e:
         raise IdentifiabilityError(f"{e}{_identifiability_hint(table)}") from e
+    warn_few_configurations(table.n_configurations, cal.model.n_params,
+                            table.observed.sum() / table.n_configurations)
+    with output_directory(args.out, "calibrate", inputs=inputs) as tmp:
+        cal.save(tmp / "model.json")
+        atomic_write_json(tmp / "timing.json", cal.timing())
     out = args.out / "model.json"
-    cal.save(out)
     print_unless_quiet(args, _calibration_summary(cal, table, geometry, out))
     if not cal.converged:
         print(f"warning: method '{cal.method}' did not converge: {cal.message}",
               file=sys.stderr)
     return 0
-
-
-def _warn_outside_limits(robot, table, args) -> None:
-    outside = ~robot.within_limits(table.q_rad)
-    if outside.any():
-        r = int(outside.argmax()) + 1
-        src = args.points or args.poses
-        print(f"warning: {src}: {int(outside.sum())} row(s) outside the joint limits of "
-              f"{args.robot} (first: row {r})"
-              + ("; the Chebyshev terms extrapolate there" if not args.no_chebyshev else ""),
-              file=sys.stderr)
 
 
 def _calibration_summary(cal, table, geometry, out) -> str:
@@ -226,12 +258,14 @@ def cmd_predict(args) -> int:
     from .errors import InputError
     from .fileio import atomic_write_text
     from .measurement import expand_to_points, predicted_points_text
+    from .outputs import check_output_file
     from .posetable import write_pose_table
 
-    if args.out.is_dir():
-        raise InputError("--out is a folder; give the CSV file to write", path=args.out)
+    check_output_file(args.out, (args.model, args.configs))
     cal = Calibration.load(args.model)
     configs = read_measurements(cal.robot, configs=args.configs, require=False)
+    warn_outside_limits(cal.robot, configs, str(args.configs),
+                        "the model extrapolates there (its Chebyshev terms were fitted inside)")
     tool = [e for e in cal.model.effects if e.name in ("tool-points", "tool-body")]
     if not tool:
         T = cal.predict(configs)

@@ -31,8 +31,9 @@ import numpy as np
 
 from . import se3
 from .errors import InputError
-from .fileio import atomic_write_text, parse_float, read_csv_rows
+from .fileio import atomic_write_text, read_csv_rows
 from .posetable import QUAT_NORM_TOL, PoseTable
+from .tablecells import parse_number
 
 XYZ = ("x_mm", "y_mm", "z_mm")
 QUAT = ("qw", "qx", "qy", "qz")
@@ -139,8 +140,8 @@ def _parse_row(line, col, joint_cols, r: int, path, width: int) -> dict:
         seq = int(s)
     except ValueError:
         raise InputError(f"'{s}' is not an integer", path=path, row=r, column="seq") from None
-    q = [parse_float(line[col[c]], path, r, c) * f for c, f in joint_cols]
-    opt = {c: parse_float(line[col[c]], path, r, c) for c in OPTIONAL
+    q = [parse_number(line[col[c]], path, r, c) * f for c, f in joint_cols]
+    opt = {c: parse_number(line[col[c]], path, r, c) for c in OPTIONAL
            if c in col and _cell(line, col, c) != ""}
     for c in ("sigma_mm", "sigma_pos_mm", "sigma_rot_rad", "sigma_dof"):
         if c in opt and not opt[c] > 0:
@@ -156,10 +157,10 @@ def _parse_row(line, col, joint_cols, r: int, path, width: int) -> dict:
         raise InputError("a point row must leave qw..qz empty", path=path, row=r, column="qw")
     if not point and not quat_given:
         return row
-    row["xyz"] = [parse_float(line[col[c]], path, r, c) for c in XYZ]
+    row["xyz"] = [parse_number(line[col[c]], path, r, c) for c in XYZ]
     row["kind"] = "point" if point else "pose"
     if quat_given:
-        quat = np.array([parse_float(line[col[c]], path, r, c) for c in QUAT])
+        quat = np.array([parse_number(line[col[c]], path, r, c) for c in QUAT])
         nq = np.linalg.norm(quat)
         if abs(nq - 1.0) > QUAT_NORM_TOL:
             raise InputError(f"quaternion (qw, qx, qy, qz) has norm {nq:.9g}, expected 1",

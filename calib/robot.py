@@ -26,6 +26,7 @@ import numpy as np
 from . import se3
 from .errors import InputError
 from .fileio import atomic_write_text
+from .tablecells import plausible_limit
 
 JOINT_KEYS = ("alpha_deg", "a_mm", "theta_deg", "d_mm", "min_deg", "max_deg")
 TOOL_KEYS = ("x_mm", "y_mm", "z_mm", "rx_deg", "ry_deg", "rz_deg")
@@ -233,9 +234,14 @@ def _pose_dict(T: np.ndarray) -> dict:
     return dict(zip(TOOL_KEYS, [*xyz.tolist(), *np.degrees(rpy).tolist()]))
 
 
-def _number(v, what: str, source) -> float:
+def _number(v, what: str, source, key: str = "") -> float:
+    """A finite number of plausible size for ``key`` (its unit suffix, see
+    :func:`calib.tablecells.plausible_limit`)."""
     if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
         raise InputError(f"{what} must be a finite number", path=source)
+    if abs(v) > plausible_limit(key):
+        raise InputError(f"{what} = {v:g} is out of the plausible range "
+                         f"(|value| <= {plausible_limit(key):g})", path=source)
     return float(v)
 
 
@@ -258,13 +264,13 @@ def _parse_joint(jt, i: int, source) -> dict:
     for key in required:
         if key not in jt:
             raise InputError(f"joint {i}: missing key '{key}'", path=source)
-        out[key] = _number(jt[key], f"joint {i}: '{key}'", source)
+        out[key] = _number(jt[key], f"joint {i}: '{key}'", source, key)
     lo, hi = out[limits[0]], out[limits[1]]
     if hi <= lo:
         raise InputError(f"joint {i}: {limits[1]} must be greater than {limits[0]}", path=source)
     out["min"], out["max"] = (lo, hi) if kind == "prismatic" else (math.radians(lo), math.radians(hi))
     for key in ("beta_deg", "b_mm"):
-        out[key] = _number(jt.get(key, 0.0), f"joint {i}: '{key}'", source)
+        out[key] = _number(jt.get(key, 0.0), f"joint {i}: '{key}'", source, key)
     out["mass_kg"] = out["com_mm"] = None
     if "mass_kg" in jt or "com_mm" in jt:
         out["mass_kg"] = _number(jt.get("mass_kg"), f"joint {i}: 'mass_kg'", source)
@@ -285,7 +291,7 @@ def _parse_pose(data: dict, key: str, source) -> np.ndarray:
     unknown = sorted(set(t) - set(TOOL_KEYS))
     if unknown:
         raise InputError(f"[{key}]: unknown key(s) {unknown}", path=source)
-    tv = [_number(t.get(k, 0.0), f"[{key}]: '{k}'", source) for k in TOOL_KEYS]
+    tv = [_number(t.get(k, 0.0), f"[{key}]: '{k}'", source, k) for k in TOOL_KEYS]
     return se3.transform_from_xyz_rpy(tv[:3], np.radians(tv[3:]))
 
 
