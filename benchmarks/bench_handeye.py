@@ -12,12 +12,12 @@ What it does (docs/handeye.md quotes its figures):
    poses plus the paper's repeatability over sqrt(50) frames (0.0085 / 0.0085 / 0.018 mm)
    and 0.05 mrad per rotation component (no images are rendered).
 2. One full run of ``compute_handeye`` on the written files: errors against the truth
-   (``T_c_0`` of each route; ``T_8_m1`` against the truth expressed in the F_8 convention
+   (``T_c_0`` of each route; ``T_K_m1`` against the truth expressed in the F_8 convention
    of the procedure -- see handeye/axes.py) next to the uncertainty it reports.
 3. Monte Carlo of the same chain (new tracker and camera noise each run): the spread of the
    estimates and their RMS error against the truth, next to the reported 1-sigma. Pass
    when they agree within 1.5x and the targets of issue 4 hold: ``T_c_0`` within 0.1 mm and
-   0.2 mrad, ``T_8_m1`` within 0.05 mm and 0.2 mrad (the 95th percentile of the Monte Carlo
+   0.2 mrad, ``T_K_m1`` within 0.05 mm and 0.2 mrad (the 95th percentile of the Monte Carlo
    errors is printed too).
 4. The classic solvers (OpenCV AX=XB, AX=ZB) on the same elastic arm fed with the nominal
    kinematics -- and, to show the solvers themselves are fine, with the true kinematics;
@@ -61,7 +61,7 @@ from synthetic_images.tracker import (
 )
 from synthetic_images.world import default_world
 
-TARGETS = {"T_c_0": (0.1, 0.2), "T_8_m1": (0.05, 0.2)}  # mm, mrad
+TARGETS = {"T_c_0": (0.1, 0.2), "T_K_m1": (0.05, 0.2)}  # mm, mrad
 
 
 def visible_configs(world, n, seed):
@@ -151,7 +151,7 @@ def _run(world, K, configs, settings, plan, work, runs, args) -> int:
     ds = work / "dataset"
     write_handeye_dataset(world, ds, configs, np.random.default_rng(100), settings, plan)
     tt = read_json(ds / "truth" / "tracker_truth.json")
-    b = Bench(world, K, configs, settings, plan, work, ds, np.asarray(tt["T_8_m1_convention"]))
+    b = Bench(world, K, configs, settings, plan, work, ds, np.asarray(tt["T_K_m1_convention"]))
     print(f"# hand-eye on the synthetic paper world (seed {args.seed}): {configs.n} calibration "
           f"configurations, {plan.configs.n} tracker configurations ({plan.camera.n} "
           "photographed)")
@@ -198,7 +198,7 @@ def full_run(b: Bench):
     print(f"(T_c_0 used downstream: {res.T_c_0.method}; dual-target vs direct: chi2(6) = "
           f"{res.consistency.get('chi2', float('nan')):.2f}, p = "
           f"{res.consistency.get('p_value', float('nan')):.3f})")
-    T_w = np.asarray(b.world.T_8_m1)
+    T_w = np.asarray(b.world.T_K_m1)
     ep, er, _ = err(T_w, res.T_K_m1.T)
     print(f"T_{K}_m1 against the world's own F_{K} (includes the F_{K} convention: d_{K} and "
           f"theta_{K} error): {ep:.3f} mm, {er:.3f} mrad")
@@ -284,7 +284,7 @@ def monte_carlo(b: Bench, res, runs: int) -> bool:
             key = name.split(" ", 1)[1]
             all_ok &= mc_row(name, Ts, b.T_c_0_true, res.routes[key].cov, TARGETS["T_c_0"])
         else:
-            all_ok &= mc_row(name, Ts, b.T_conv, res.T_K_m1.cov, TARGETS["T_8_m1"])
+            all_ok &= mc_row(name, Ts, b.T_conv, res.T_K_m1.cov, TARGETS["T_K_m1"])
     print("(ratio: Monte Carlo spread over the reported 1-sigma; 'pass': spread and RMS error "
           "within 1.5x of the reported sigma and the RMS error within the target)")
     return all_ok
@@ -305,7 +305,7 @@ def classic_solvers(b: Bench, res, pc) -> None:
     print(f"\n## classic hand-eye on the same elastic arm ({len(ids)} configurations), errors "
           "against the truth")
     print(f"{'method':22s} {'kinematics':>10s} {'T_c_0 mm':>9s} {'mrad':>8s} "
-          f"{'T_8_m1 mm':>10s} {'mrad':>8s} {'pose table mm (median/max)':>27s}")
+          f"{'T_K_m1 mm':>10s} {'mrad':>8s} {'pose table mm (median/max)':>27s}")
     true_cfg = world.truth.frame_poses(sub)[:, -1]
 
     def pose_err(T_c_0, T_K_m1):
@@ -324,11 +324,11 @@ def classic_solvers(b: Bench, res, pc) -> None:
                 print(f"{c.name:22s} {label:>10s}  failed")
                 continue
             ep, er, _ = err(b.T_c_0_true, c.T_c_0)
-            ep2, er2, _ = err(world.T_8_m1, c.T_K_m1)
+            ep2, er2, _ = err(world.T_K_m1, c.T_K_m1)
             pm, px = pose_err(c.T_c_0, c.T_K_m1)
             print(f"{c.name:22s} {label:>10s} {ep:9.3f} {er:8.3f} {ep2:10.3f} {er2:8.3f} "
                   f"{pm:13.3f} / {px:.3f}")
-    print("(pose table error: flange poses from the camera through each T_c_0 / T_8_m1 against "
+    print("(pose table error: flange poses from the camera through each T_c_0 / T_K_m1 against "
           "the true ones, after removing the constant rotation about and shift along Z8 that "
           "the identification absorbs)")
 
@@ -337,7 +337,7 @@ def variants(b: Bench) -> None:
     """Variants of the tracker procedure: axis from the marker frame or its origin, and the
     paper's plain arcs without nests."""
     print("\n## variants of the tracker procedure (one run each, same noise seed)")
-    print(f"{'variant':44s} {'T_8_m1 mm':>10s} {'mrad':>8s} {'1-sigma mrad':>13s}")
+    print(f"{'variant':44s} {'T_K_m1 mm':>10s} {'mrad':>8s} {'1-sigma mrad':>13s}")
     for label, st, ap in (("nests, axis from the marker frame (default)", b.settings, "frame"),
                           ("nests, axis from the marker origin only", b.settings, "origin"),
                           ("no nests (the paper's plain arcs)",

@@ -10,7 +10,7 @@ Cases: with / without nests on the links before the swept joints, tracker noise 
 declares. Each seed draws a new elastic arm (its compliance log-uniform from nearly rigid
 to 3x the base arm's), set-up configuration, tracker and camera placement, and noise.
 
-Per case and transform part (``T_c_0`` / ``T_8_m1``, position / rotation) it prints:
+Per case and transform part (``T_c_0`` / ``T_K_m1``, position / rotation) it prints:
 how many results were trusted; the fraction of trusted results whose error against the
 truth lies within 3 reported sigma (3-dof Mahalanobis distance as an equivalent normal z);
 how many trusted results miss the goal by more than 3 sigma (error above the goal *and*
@@ -86,13 +86,13 @@ def print_case(case: Case, outs: list, dt: float) -> bool:
         off = [o for o in quiet if not o.covered("T_K_m1")]
         miss = [o for o in quiet if o.misses_goal("T_K_m1")]
         print(f"without the no-nests rule: {len(quiet)} of {len(outs)} pass every statistical "
-              f"check; of those {len(off)} have T_8_m1 beyond 3 sigma and {len(miss)} miss the "
+              f"check; of those {len(off)} have T_K_m1 beyond 3 sigma and {len(miss)} miss the "
               "goal by more than 3 sigma" + (f" (worst {max(1e3 * o.err['T_K_m1'][0] for o in off):.0f}"
                                              f" um, {max(o.err['T_K_m1'][1] for o in off):.2f} "
                                              "mrad)" if off else ""))
     infl = [o.factor_K for o in outs if o.trusted and o.factor_K > 1.0]
     if infl:
-        print(f"trusted results with an inflated T_8_m1 sigma: {len(infl)} (factor "
+        print(f"trusted results with an inflated T_K_m1 sigma: {len(infl)} (factor "
               f"{min(infl):.2f}..{max(infl):.2f})")
     return ok
 
@@ -140,7 +140,7 @@ def main(argv=None) -> int:
     work = Path(tempfile.mkdtemp(prefix="bench_handeye_trust_"))
     all_ok, good = True, []
     print(f"# hand-eye trust on the independent tracker simulation: {args.seeds} seeds per case; "
-          f"goals T_c_0 {GOALS['T_c_0']} and T_8_m1 {GOALS['T_K_m1']} (mm, mrad)")
+          f"goals T_c_0 {GOALS['T_c_0']} and T_K_m1 {GOALS['T_K_m1']} (mm, mrad)")
     try:
         for case in CASES:
             t0 = time.perf_counter()

@@ -161,7 +161,7 @@ def _rigid(T, what, path):
 
 def load_setup(path) -> dict:
     """Read setup.json: ``T_m2_0`` (required; base in the marker-2 frame, mm) and the
-    optional ``T_8_m1_nominal`` (or ``T_K_m1_nominal``) and ``T_m2_0_sigma_mm`` /
+    optional ``T_K_m1_nominal`` and ``T_m2_0_sigma_mm`` /
     ``T_m2_0_sigma_rad``."""
     from calib.fileio import read_json
 
@@ -172,9 +172,8 @@ def load_setup(path) -> dict:
         raise InputError("missing 'T_m2_0' (pose of the robot base in the marker-2 frame)",
                          path=path)
     out = {"T_m2_0": _rigid(d["T_m2_0"], "T_m2_0", path)}
-    for key in ("T_8_m1_nominal", "T_K_m1_nominal"):
-        if key in d:
-            out["T_K_m1_nominal"] = _rigid(d[key], key, path)
+    if "T_K_m1_nominal" in d:
+        out["T_K_m1_nominal"] = _rigid(d["T_K_m1_nominal"], "T_K_m1_nominal", path)
     for key in ("T_m2_0_sigma_mm", "T_m2_0_sigma_rad"):
         if key in d:
             v = d[key]
@@ -502,7 +501,7 @@ def _unfrozen(K: int) -> str:
     """Why T_K_m1 from plain arcs (no nests on link K-1) is not trusted."""
     return (f"Z{K} is fitted without nests on link {K - 1}: on an elastic arm link {K - 1} moves "
             f"while joint {K} turns, and the part of that motion that turns with the joint "
-            f"looks exactly like a tilted axis -- no check on the arcs can see it, and T_{K}_m1 "
+            f"looks exactly like a tilted axis -- no check on the arcs can see it, and T_K_m1 "
             f"can be off by far more than its sigma (on the synthetic paper arm 1 mm / 11 mrad "
             f"with perfect-looking arcs); glue 3-4 nests on link {K - 1} and read them at every "
             "angle (docs/TRACKER.md)")

@@ -174,7 +174,7 @@ def angle_check(base: dict, Sy, layout: dict, K: int, policy: TrustPolicy
               "std_rot_mrad": (1e3 * drot.std(axis=0, ddof=1)).tolist(),
               "max_pos_mm": float(np.max(np.linalg.norm(dpos, axis=1))),
               "max_rot_mrad": float(1e3 * np.max(np.linalg.norm(drot, axis=1))),
-              "note": f"deviations of the per-angle T_{K}_m1 from their mean, in frame {K}; the "
+              "note": f"deviations of the per-angle T_K_m1 from their mean, in frame {K}; the "
                       f"rotation about z{K} includes joint {K}'s elastic angle error"}
     S = _block(Sy, layout, "TKm1_dev")
     n = len(per)
@@ -189,7 +189,7 @@ def angle_check(base: dict, Sy, layout: dict, K: int, policy: TrustPolicy
         return None, spread
     e = spread.get("expected_std_z_mm_rx_ry_rad", [math.nan] * 3)
     def msg(ratio, stat):
-        return (f"T_{K}_m1 varies over the angles of joint {K} {ratio:.1f} x more than the "
+        return (f"T_K_m1 varies over the angles of joint {K} {ratio:.1f} x more than the "
                 f"tracker noise explains (z {1e3 * obs[0]:.1f} um, tilts {1e3 * obs[1]:.3f} / "
                 f"{1e3 * obs[2]:.3f} mrad RMS; expected {1e3 * e[0]:.1f} um, {1e3 * e[1]:.3f} / "
                 f"{1e3 * e[2]:.3f} mrad; {stat}): the arm moved while joint {K} turned (nests "

@@ -62,7 +62,7 @@ def _T_K_m1_panel(ax, result) -> None:
     ax.axhline(0, color="k", lw=0.5)
     ax.set_xlabel(f"marker-1 position on the arc of joint {K} (deg)")
     ax.set_ylabel("deviation from the mean / 1-sigma of the tracker noise")
-    ax.set_title(f"T_{K}_m1 per angle (the parts that are not a convention)")
+    ax.set_title(f"T_K_m1 (K = {K}) per angle (the parts that are not a convention)")
     ax.legend(fontsize=8)
 
 

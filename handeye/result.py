@@ -164,11 +164,11 @@ class HandEyeResult:
                              for k, v in self.routes.items()},
             "T_c_0_dual_target_per_config": {c: pose_json(T) for c, T in
                                              self.T_c_0_per_config.items()},
-            f"T_{K}_m1": self.T_K_m1.to_json(),
-            f"T_{K}_m1_per_config": {c: pose_json(T) for c, T in self.T_K_m1_per_config.items()},
-            f"T_{K}_m1_spread": self.T_K_m1_spread,
+            "T_K_m1": self.T_K_m1.to_json(),
+            "T_K_m1_per_config": {c: pose_json(T) for c, T in self.T_K_m1_per_config.items()},
+            "T_K_m1_spread": self.T_K_m1_spread,
             "covariance_T_c_0_T_K_m1": {
-                "order": ["xi(T_c_0) v_mm[3] w_rad[3]", f"xi(T_{K}_m1) v_mm[3] w_rad[3]"],
+                "order": ["xi(T_c_0) v_mm[3] w_rad[3]", "xi(T_K_m1) v_mm[3] w_rad[3]"],
                 "matrix": np.asarray(self.cov_joint).tolist()},
             "axes": {f"Z{j}": _axis_json(ax, self.axes_cov.get(j))
                      for j, ax in sorted(self.axes.items())},
@@ -217,7 +217,7 @@ class HandEyeResult:
                 f"{c['p_value']:.3g}) -> {'consistent' if c['consistent'] else 'INCONSISTENT'}")
         t = self.T_K_m1
         xyz, rpy = se3.xyz_rpy_from_transform(t.T)
-        lines.append(f"T_{K}_m1: xyz {_v(xyz, '.3f')} mm, rpy {_v(np.degrees(rpy), '.4f')} deg; "
+        lines.append(f"T_K_m1 (K = {K}): xyz {_v(xyz, '.3f')} mm, rpy {_v(np.degrees(rpy), '.4f')} deg; "
                      f"1-sigma {_v(t.sigma_pos_mm * 1e3, '.1f')} um, "
                      f"{_v(t.sigma_rot_rad * 1e3, '.3f')} mrad; spread over {t.n} angles "
                      f"{_v(np.asarray(self.T_K_m1_spread['std_pos_mm']) * 1e3, '.1f')} um, "
@@ -330,10 +330,9 @@ def _last_frame_json(lf, K: int) -> dict:
 def _classic_json(c, res) -> dict:
     """One classic solver's result (transforms None where it failed) and how far it lands
     from the tracker route."""
-    K = res.K
     return {"name": c.name,
             "T_c_0": pose_json(c.T_c_0) if np.all(np.isfinite(c.T_c_0)) else None,
-            f"T_{K}_m1": (pose_json(c.T_K_m1) if np.all(np.isfinite(c.T_K_m1)) else None),
+            "T_K_m1": (pose_json(c.T_K_m1) if np.all(np.isfinite(c.T_K_m1)) else None),
             "residual_pos_rms_mm": c.residual_pos_rms_mm,
             "residual_rot_rms_mrad": 1e3 * c.residual_rot_rms_rad,
             **_vs(c, res)}
@@ -376,7 +375,7 @@ def load_handeye(path) -> HandEyeTransforms:
     if isinstance(K, bool) or not isinstance(K, int) or K < 1:
         raise InputError("'K' must be a positive integer", path=path)
     T_c_0 = _T_from_json(d.get("T_c_0", {}), "T_c_0", path)
-    T_K_m1 = _T_from_json(d.get(f"T_{K}_m1", {}), f"T_{K}_m1", path)
+    T_K_m1 = _T_from_json(d.get("T_K_m1", {}), "T_K_m1", path)
     try:
         cov = np.asarray(d["covariance_T_c_0_T_K_m1"]["matrix"], float)
     except (KeyError, TypeError, ValueError):

@@ -170,7 +170,7 @@ def goals_verdict(T_c_0_cov: np.ndarray, T_K_m1_cov: np.ndarray, K: int,
         else:
             rms_mm = math.sqrt(max(float(np.trace(C[:3, :3])), 0.0))
             rms_mrad = 1e3 * math.sqrt(max(float(np.trace(C[3:, 3:])), 0.0))
-        name = f"T_{K}_m1" if key == "T_K_m1" else key
+        name = key
         out[name] = {"goal_mm": g_mm, "goal_mrad": g_mrad, "expected_rms_mm": rms_mm,
                      "expected_rms_mrad": rms_mrad,
                      "met": bool(rms_mm <= g_mm and rms_mrad <= g_mrad),

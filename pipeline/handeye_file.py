@@ -1,6 +1,6 @@
 """The hand-eye stage's ``handeye.json``: the tracker route's file (``elastocal handeye``
 format), or, without tracker files, the fallback written here: ``^cT_0`` from the camera's
-view of marker-2 and the design value of ``^8T_m1``."""
+view of marker-2 and the design value of ``^KT_m1``."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from calib.fileio import read_json
 
 def fallback_handeye(setup_path: Path, poses_cam_path: Path) -> dict:
     """``T_c_0`` from the camera's view of marker-2 (chordal mean over configurations) and
-    the design value of ``T_8_m1`` (both 4x4, mm), as the JSON-able dict of a fallback
+    the design value of ``T_K_m1`` (both 4x4, mm), as the JSON-able dict of a fallback
     ``handeye.json``."""
     from calib import se3
     from handeye.poses_cam import read_poses_cam
@@ -29,7 +29,7 @@ def fallback_handeye(setup_path: Path, poses_cam_path: Path) -> dict:
     T_c_m2 = se3.make_T(se3.chordal_mean_rotation(Ts[:, :3, :3]), Ts[:, :3, 3].mean(0))
     T_c_0 = T_c_m2 @ np.array(setup["T_m2_0"], dtype=float)
     return {"fallback": True, "T_c_0": T_c_0.tolist(),
-            "T_K_m1": np.array(setup["T_8_m1_nominal"], dtype=float).tolist(),
+            "T_K_m1": np.array(setup["T_K_m1_nominal"], dtype=float).tolist(),
             "n_marker2_views": int(len(Ts))}
 
 

@@ -5,7 +5,7 @@ Stages (each caches its outputs in ``OUT/<stage>/`` and re-runs only when what i
 changed; ``from_stage`` forces a stage and all later ones):
 
 1. ``vision``   images -> averaged marker poses (``vision/poses_cam.csv``)
-2. ``handeye``  tracker files + marker poses -> ``^cT_0`` and ``^8T_m1`` (``handeye/handeye.json``)
+2. ``handeye``  tracker files + marker poses -> ``^cT_0`` and ``^KT_m1`` (``handeye/handeye.json``)
 3. ``poses``    -> base-frame pose tables (``poses/poses.csv``, ``poses/validation_poses.csv``)
 4. ``identify`` -> per method and payload ``model.json`` files, multi-load and joint fits
 5. ``validate`` -> held-out residuals, compensation on the true arm (synthetic data)

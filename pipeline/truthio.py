@@ -45,7 +45,7 @@ def measured_frame_convention(dataset_dir) -> np.ndarray:
     Z_K (phi, delta at the tracker's set-up configuration; truth/tracker_truth.json). The
     identified model lives in that frame; compare true poses after this transform.
     Identity when the dataset has no tracker truth or no tracker files (then the flange
-    frame is the nominal one and the comparison carries the design error of ``T_8_m1``
+    frame is the nominal one and the comparison carries the design error of ``T_K_m1``
     about and along Z_K that the identification put into ``z0_K`` and ``d_K``).
     """
     from calib import se3

@@ -235,9 +235,9 @@ def _write_user_files(tmp: Path, world, camera, configs, validation, setup, setu
     camera.save(tmp / "camera.json")
     world.markers.save(tmp / "markers.json")
     atomic_write_json(tmp / "setup.json", {
-        "T_m2_0": world.T_m2_0_known, "T_8_m1_nominal": world.T_8_m1_nominal,
+        "T_m2_0": world.T_m2_0_known, "T_K_m1_nominal": world.T_K_m1_nominal,
         "note": "T_m2_0: pose of the robot base in the marker-2 frame (known, measured "
-                "at installation); T_8_m1_nominal: design pose of marker-1 on the last "
+                "at installation); T_K_m1_nominal: design pose of marker-1 on the last "
                 "link (its true value is found with the tracker). Units mm.",
     })
     write_pose_table(tmp / "configs.csv", configs, with_poses=False)
@@ -273,7 +273,7 @@ def _render_tasks(world, fr: _Frames, images: Path, seed_render, jitter_ids) -> 
         ctx = world.truth.context(t)
         for h in world.truth.hidden:
             T_0_8_seen = h.map_measured(ctx, T_0_8_seen)
-        T_c_m1 = world.T_c_0 @ T_0_8_seen @ world.T_8_m1
+        T_c_m1 = world.T_c_0 @ T_0_8_seen @ world.T_K_m1
         rep = visibility(world, t)
         for r in rep.rows():
             r["table"] = what

@@ -286,9 +286,9 @@ class PlantedMarker(HiddenEffect):
     description = "residual error of the marker-on-flange transform"
 
     def map_measured(self, ctx, T_0_K):
-        T_8_m1 = se3.make_T(se3.rot_x(-np.pi / 2), [30.0, 25.0, 0.0])
-        T_8_m1_est = T_8_m1 @ se3.make_T(se3.exp_so3(np.asarray(self.error_rad)), self.error_mm)
-        return T_0_K @ T_8_m1 @ se3.inv(T_8_m1_est)
+        T_K_m1 = se3.make_T(se3.rot_x(-np.pi / 2), [30.0, 25.0, 0.0])
+        T_K_m1_est = T_K_m1 @ se3.make_T(se3.exp_so3(np.asarray(self.error_rad)), self.error_mm)
+        return T_0_K @ T_K_m1 @ se3.inv(T_K_m1_est)
 
 
 # -- not in the library -----------------------------------------------------------------------

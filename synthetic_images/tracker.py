@@ -286,8 +286,8 @@ class _TrueJob:
         F = world.truth.frame_poses(table)
         T_L_0 = world.T_L_0
         T_L_8 = T_L_0 @ F[:, world.robot.k]
-        # the world's T_8_m1 is on the measured frame (F_K and the robot's tool, if any)
-        T_L_m1 = T_L_8 @ world.robot.T_K_tool @ world.T_8_m1
+        # the world's T_K_m1 is on the measured frame (F_K and the robot's tool, if any)
+        T_L_m1 = T_L_8 @ world.robot.T_K_tool @ world.T_K_m1
         return cls(F, T_L_0, T_L_8, T_L_m1, T_L_0 @ world.T_0_m2)
 
 
@@ -371,7 +371,7 @@ def _tracker_json(k: int, plan: SetupPlan, settings: TrackerSettings,
 
 def _convention(world, plan: SetupPlan, job: _TrueJob):
     """What handeye can find for T_K_m1 at each configuration, ``Dz(delta) Rz(phi) T_K_tool
-    T_8_m1`` (phi, delta: the true theta_K and d_K minus the commanded / nominal ones), its
+    T_K_m1`` (phi, delta: the true theta_K and d_K minus the commanded / nominal ones), its
     mean over the joint-K sweep, and phi (n,), delta (n,)."""
     robot, tab, F = world.robot, plan.configs, job.F
     k = robot.k
@@ -382,7 +382,7 @@ def _convention(world, plan: SetupPlan, job: _TrueJob):
         delta.append(d - robot.d_mm[k - 1])
     phi, delta = np.array(phi), np.array(delta)
     conv = np.array([se3.make_T(se3.rot_z(phi[i]), [0.0, 0.0, delta[i]]) @ robot.T_K_tool
-                     @ world.T_8_m1 for i in range(tab.n)])
+                     @ world.T_K_m1 for i in range(tab.n)])
     swK = [tab.config.index(c) for c in plan.sweeps[k]]
     conv_mean = se3.make_T(se3.chordal_mean_rotation(conv[swK, :3, :3]),
                            conv[swK, :3, 3].mean(axis=0))
@@ -403,15 +403,15 @@ def _tracker_truth(world, plan: SetupPlan, job: _TrueJob, nest_truth: dict,
         "T_L_m1": {c: job.T_L_m1[i] for i, c in enumerate(tab.config)},
         "T_L_K_setup": job.T_L_8[s],
         "T_L_K1_setup": job.T_L_0 @ job.F[s, k - 1],
-        "T_8_m1": world.T_8_m1,
-        "T_8_m1_convention": conv_mean,
-        "T_8_m1_convention_per_config": {c: conv[i] for i, c in enumerate(tab.config)},
+        "T_K_m1": world.T_K_m1,
+        "T_K_m1_convention": conv_mean,
+        "T_K_m1_convention_per_config": {c: conv[i] for i, c in enumerate(tab.config)},
         "theta_K_minus_command_rad": {c: float(phi[i]) for i, c in enumerate(tab.config)},
         "d_K_minus_nominal_mm": float(delta[s]),
         "convention_note": "handeye defines F_K from the fitted axes with the nominal d_K and "
                            "theta_K offset and the commanded q_K; that frame is F_K(true) "
                            "Rz(-phi) Dz(-delta), so the T_K_m1 it can find is "
-                           "Dz(delta) Rz(phi) T_K_tool T_8_m1 (T_8_m1_convention: mean over "
+                           "Dz(delta) Rz(phi) T_K_tool T_K_m1 (T_K_m1_convention: mean over "
                            "the joint-K sweep)",
         "T_c_m1_camera_configs": {c: T_c_m1_cam[i] for i, c in enumerate(plan.camera.config)},
         "nests_L": nest_truth,
@@ -461,7 +461,7 @@ def _seen_T_c_m1(world, table) -> np.ndarray:
     ctx = world.truth.context(table)
     for h in world.truth.hidden:
         T = h.map_measured(ctx, T)
-    return world.T_c_0 @ T @ world.T_8_m1
+    return world.T_c_0 @ T @ world.T_K_m1
 
 
 def _render_missing(world, out_dir: Path, camera_table: PoseTable, rng) -> list[str]:
@@ -603,7 +603,7 @@ def write_handeye_dataset(world, out_dir, configs: PoseTable, rng=None,
     world.camera.save(out_dir / "camera.json")
     world.markers.save(out_dir / "markers.json")
     atomic_write_json(out_dir / "setup.json", {"T_m2_0": world.T_m2_0_known,
-                                               "T_8_m1_nominal": world.T_8_m1_nominal})
+                                               "T_K_m1_nominal": world.T_K_m1_nominal})
     write_pose_table(out_dir / "configs.csv", configs, with_poses=False)
     atomic_write_json(out_dir / "dataset.json", {
         "format": "elastocal-dataset", "version": 1, "robot": "robot.toml",

@@ -203,7 +203,7 @@ def visibility(world, table: PoseTable, margin_px: float = 40.0, max_tilt_deg: f
     T_0_c = world.T_0_c
     cam_centre = T_0_c[:3, 3]
     T_0_8 = world.T_0_8(table)
-    poses_0 = [T_0_8 @ world.T_8_m1, np.broadcast_to(world.T_0_m2, (n, 4, 4))]
+    poses_0 = [T_0_8 @ world.T_K_m1, np.broadcast_to(world.T_0_m2, (n, 4, 4))]
     A, B, rad, names = arm_capsules(world, table, geometry)
     cols = {k: [] for k in ("in_view", "facing", "depth_ok", "occ", "who", "depth", "tilt", "side")}
     for m, T_0_m in zip(markers, poses_0):

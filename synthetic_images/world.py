@@ -92,8 +92,8 @@ class World:
     camera: Camera
     markers: MarkerSet
     T_c_0: np.ndarray
-    T_8_m1: np.ndarray
-    T_8_m1_nominal: np.ndarray
+    T_K_m1: np.ndarray
+    T_K_m1_nominal: np.ndarray
     T_0_m2: np.ndarray
     T_m2_0_known: np.ndarray
     T_L_0: np.ndarray
@@ -114,7 +114,7 @@ class World:
 
     def T_c_m1(self, table) -> np.ndarray:
         """True marker-1 poses in the camera frame (n, 4, 4)."""
-        return self.T_c_0 @ self.T_0_8(table) @ self.T_8_m1
+        return self.T_c_0 @ self.T_0_8(table) @ self.T_K_m1
 
     def T_c_m2(self) -> np.ndarray:
         """True marker-2 pose in the camera frame (4, 4)."""
@@ -177,8 +177,8 @@ class World:
         """Ground truth of the set-up (for truth/truth.json)."""
         return {
             "T_c_0": self.T_c_0,
-            "T_8_m1": self.T_8_m1,
-            "T_8_m1_nominal": self.T_8_m1_nominal,
+            "T_K_m1": self.T_K_m1,
+            "T_K_m1_nominal": self.T_K_m1_nominal,
             "T_0_m2": self.T_0_m2,
             "T_m2_0_known": self.T_m2_0_known,
             "T_L_0": self.T_L_0,
@@ -223,10 +223,10 @@ def default_world(
     # marker-1 on the side of the last link: 30 mm along x8, 25 mm along y8, its face
     # looking along +y8 (the mounting that sees the camera most often, ~20 % of the space)
     R_8_m1 = se3.rot_x(-np.pi / 2)
-    T_8_m1_nominal = se3.make_T(R_8_m1, [30.0, 25.0, 0.0])
+    T_K_m1_nominal = se3.make_T(R_8_m1, [30.0, 25.0, 0.0])
     dT = se3.make_T(se3.exp_so3(rng.normal(scale=np.radians(1.0) / np.sqrt(3), size=3)),
                     rng.normal(scale=1.0 / np.sqrt(3), size=3))
-    T_8_m1 = T_8_m1_nominal @ dT
+    T_K_m1 = T_K_m1_nominal @ dT
     # marker-2 on a post beside the base, turned towards the camera
     T_0_m2 = facing(se3.make_T(p=[230.0, -150.0, -60.0]), eye)
     err_mm, err_rad = m2_known_error
@@ -240,8 +240,8 @@ def default_world(
         camera=camera,
         markers=markers,
         T_c_0=T_c_0,
-        T_8_m1=T_8_m1,
-        T_8_m1_nominal=T_8_m1_nominal,
+        T_K_m1=T_K_m1,
+        T_K_m1_nominal=T_K_m1_nominal,
         T_0_m2=T_0_m2,
         T_m2_0_known=T_m2_0_known,
         T_L_0=T_L_0,

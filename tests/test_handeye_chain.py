@@ -1,5 +1,5 @@
 """The hand-eye chain on synthetic data: axes and F_8 against the true kinematics, T_c_0 and
-T_8_m1 against the truth within their uncertainty, the fallbacks, the classic solvers, the
+T_K_m1 against the truth within their uncertainty, the fallbacks, the classic solvers, the
 pose table, and a small Monte Carlo of the reported uncertainty."""
 
 from __future__ import annotations
@@ -92,7 +92,7 @@ def test_axes_against_true_kinematics(ds, result):
 def test_F8_and_T8m1_against_truth(ds, result):
     d, _ = ds
     tt = read_json(d / "truth" / "tracker_truth.json")
-    conv = np.asarray(tt["T_8_m1_convention"])
+    conv = np.asarray(tt["T_K_m1_convention"])
     e = se3.pose_error(conv, result.T_K_m1.T)
     assert _mahal(e, result.T_K_m1.cov) < 30.0
     assert np.linalg.norm(e[:3]) < 0.05 and np.linalg.norm(e[3:]) < 2e-4  # issue 4 targets
@@ -135,7 +135,7 @@ def test_json_round_trip(result, tmp_path):
     assert np.allclose(he.T_c_0, result.T_c_0.T) and np.allclose(he.T_K_m1, result.T_K_m1.T)
     assert np.allclose(he.cov, result.cov_joint) and he.K == 8 and he.trusted
     d = read_json(p)
-    assert d["T_c_0"]["xyz_mm"] and d["T_8_m1"]["rpy_deg"] and d["axes"]["Z8"]["arc_span_deg"] > 90
+    assert d["T_c_0"]["xyz_mm"] and d["T_K_m1"]["rpy_deg"] and d["axes"]["Z8"]["arc_span_deg"] > 90
 
 
 def test_pose_table_against_truth(world, ds, result):
@@ -145,8 +145,8 @@ def test_pose_table_against_truth(world, ds, result):
     t = out.table
     assert t.n + len(out.excluded) == cfg.n and t.sigma_pos_mm is not None
     tt = read_json(d / "truth" / "tracker_truth.json")
-    conv = np.asarray(tt["T_8_m1_convention"])
-    T_exp = world.T_0_8(t) @ world.T_8_m1 @ se3.inv(conv)
+    conv = np.asarray(tt["T_K_m1_convention"])
+    T_exp = world.T_0_8(t) @ world.T_K_m1 @ se3.inv(conv)
     e = se3.pose_error(T_exp, t.T_0_K)
     z = np.sqrt(np.mean(e[:, :3] ** 2, axis=1)) / t.sigma_pos_mm
     assert 0.4 < np.sqrt(np.mean(z**2)) < 1.6
@@ -200,14 +200,14 @@ def test_missing_setup_images_fall_back_to_direct(world, ds, tmp_path):
 def test_no_nests_warns_and_is_biased(world, plan, tmp_path):
     cfg = _configs(world, 6, 2)
     write_handeye_dataset(world, tmp_path, cfg, 5, TrackerSettings(nests=False), plan)
-    # the per-angle T_8_m1 scatter (mrad where the noise explains 0.06) gives it away
+    # the per-angle T_K_m1 scatter (mrad where the noise explains 0.06) gives it away
     with pytest.raises(InputError, match="varies over the angles of joint 8.*nests on link 7"):
         compute_handeye(tmp_path, options=HandEyeOptions(classic=False))
     res = compute_handeye(tmp_path, options=HandEyeOptions(classic=False, force=True))
     assert any("without nests" in w for w in res.warnings) and not res.trusted
     angles = next(c for c in res.checks if c.name == "angles")
     assert angles.level == "refuse" and angles.ratio > 10  # mrad where 0.06 is explained
-    conv = np.asarray(read_json(tmp_path / "truth" / "tracker_truth.json")["T_8_m1_convention"])
+    conv = np.asarray(read_json(tmp_path / "truth" / "tracker_truth.json")["T_K_m1_convention"])
     # the arm's deflection while joint 8 turns tilts the arc: far beyond the tracker noise
     assert np.linalg.norm(se3.pose_error(conv, res.T_K_m1.T)[3:]) > 1e-3
     # the forced result carries the excess in its sigma (Birge ratio)
@@ -260,7 +260,7 @@ def test_inconsistent_routes_are_not_trusted(world, ds, tmp_path):
 
 
 def test_monte_carlo_of_the_chain(world, plan, ds, result, tmp_path):
-    """The reported 1-sigma of T_c_0 (dual-target) and T_8_m1 matches the spread of the
+    """The reported 1-sigma of T_c_0 (dual-target) and T_K_m1 matches the spread of the
     chain over new tracker and camera noise (25 runs: within a factor 0.6..1.6)."""
     d, cfg = ds
     ref = result

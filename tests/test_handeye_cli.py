@@ -51,7 +51,7 @@ def test_handeye_and_poses(ds, handeye_json, tmp_path, capsys):
     he = load_handeye(handeye_json)
     assert he.K == 8 and he.trusted and he.method == "combined"
     d = json.loads(handeye_json.read_text())
-    assert {"T_c_0", "T_8_m1", "axes", "consistency", "classic_solvers"} <= set(d)
+    assert {"T_c_0", "T_K_m1", "axes", "consistency", "classic_solvers"} <= set(d)
     out = tmp_path / "poses.csv"
     rc, text, err = _run(["poses", "--dataset", str(ds), "--handeye", str(handeye_json),
                           "--poses-cam", str(ds / "poses_cam.csv"), "--out", str(out)], capsys)

@@ -35,7 +35,7 @@ def test_good_data_is_trusted_and_covered(good):
         assert o.trusted, o.reasons
         for name in ("T_c_0", "T_K_m1"):
             assert max(o.z[name]) <= 3.0, (o.seed, name, o.err[name], o.sigma[name])
-        # the README goals, with a factor 2 to spare at the data sheet's noise (T_8_m1
+        # the README goals, with a factor 2 to spare at the data sheet's noise (T_K_m1
         # rotation: 0.06-0.09 mrad of 0.2)
         assert o.err["T_c_0"][0] < 0.05 and o.err["T_c_0"][1] < 0.1
         assert o.err["T_K_m1"][0] < 0.025 and o.err["T_K_m1"][1] < 0.2
@@ -62,7 +62,7 @@ def test_check_statistics_follow_their_distribution(tmp_path):
 def test_no_nests_is_refused_even_when_the_arcs_look_fine(tmp_path):
     """Without nests on link 7 the part of link 7's motion that turns with joint 8 looks like
     a tilted axis. This seed's arm is nearly rigid (compliance 0.05x): every statistical
-    check passes, yet T_8_m1 is off by several sigma -- the reason for the rule."""
+    check passes, yet T_K_m1 is off by several sigma -- the reason for the rule."""
     case = Case(nests=False, compliance_scale=0.05)
     with pytest.raises(InputError, match="without nests on link 7.*no check on the arcs"):
         write_dataset(case, 3, tmp_path)
@@ -95,14 +95,14 @@ def test_noisier_tracker_than_declared_is_carried(tmp_path):
 
 
 def test_three_times_the_noise_misses_the_rotation_goal(tmp_path):
-    """At 3x the data sheet's noise the T_8_m1 rotation sigma is above the 0.2 mrad goal
+    """At 3x the data sheet's noise the T_K_m1 rotation sigma is above the 0.2 mrad goal
     (about 0.22 mrad): trusted, covered, and the summary says the goal is not met."""
     write_dataset(Case(noise_scale=3.0), 12, tmp_path)
     res = compute_handeye(tmp_path, tmp_path / "poses_cam.csv", OPTS)
-    g = res.goals["T_8_m1"]
+    g = res.goals["T_K_m1"]
     assert res.trusted and not g["met"] and 0.2 < g["expected_rms_mrad"] < 0.3
     assert res.goals["T_c_0"]["met"]
-    assert "goal T_8_m1 50 um / 0.20 mrad: NOT met given the reported sigma" in res.summary()
+    assert "goal T_K_m1 50 um / 0.20 mrad: NOT met given the reported sigma" in res.summary()
 
 
 def _shift_marker2_camera_poses(path, dx_mm):

@@ -49,7 +49,7 @@ def test_layout(tiny):
     assert (cam.width, cam.height) == (640, 640) and cam.fx == pytest.approx(798.0)
     assert MarkerSet.load(tiny / "markers.json").family == "aruco"
     setup = json.loads((tiny / "setup.json").read_text())
-    assert np.shape(setup["T_m2_0"]) == (4, 4) and np.shape(setup["T_8_m1_nominal"]) == (4, 4)
+    assert np.shape(setup["T_m2_0"]) == (4, 4) and np.shape(setup["T_K_m1_nominal"]) == (4, 4)
     cfg = read_pose_table(tiny / "configs.csv", k=8, require_poses=False, allow_pose_columns=False)
     val = read_pose_table(tiny / "validation_configs.csv", k=8, require_poses=False,
                           allow_pose_columns=False)
@@ -80,7 +80,7 @@ def test_truth_matches_the_world_and_the_pixels(tiny):
     assert true.config == cfg.config
     np.testing.assert_allclose(true.T_0_K, world.T_0_8(cfg), atol=1e-6)
     truth = json.loads((tiny / "truth" / "truth.json").read_text())
-    np.testing.assert_allclose(truth["world"]["T_8_m1"], world.T_8_m1)
+    np.testing.assert_allclose(truth["world"]["T_K_m1"], world.T_K_m1)
     assert truth["truth"]["parameters_at_zero_load"]["mdh.j2.d_a_mm"] == pytest.approx(
         world.truth.d_a_mm[1])
     # per-frame corners: dark just inside each corner, bright just outside, and a plain

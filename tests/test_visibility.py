@@ -98,7 +98,7 @@ def test_occlusion_agrees_with_dense_sampling_and_trimesh(world):
     A, B, rad, _ = V.arm_capsules(world, t.subset(pick))
     cam = world.T_0_c[:3, 3]
     m = world.markers.by_role("marker-1")
-    T_0_m = world.T_0_8(t.subset(pick)) @ world.T_8_m1
+    T_0_m = world.T_0_8(t.subset(pick)) @ world.T_K_m1
     for r, i in enumerate(pick):
         pts = V._marker_points(m.size_mm) @ T_0_m[r, :3, :3].T + T_0_m[r, :3, 3]
         hit = False

@@ -41,7 +41,7 @@ def test_look_at_and_facing():
 
 
 def test_marker1_mounting_error_is_small_but_real(world):
-    dT = se3.inv(world.T_8_m1_nominal) @ world.T_8_m1
+    dT = se3.inv(world.T_K_m1_nominal) @ world.T_K_m1
     dp = np.linalg.norm(dT[:3, 3])
     dr = np.linalg.norm(se3.log_so3(dT[:3, :3]))
     assert 0.05 < dp < 4.0
@@ -71,7 +71,7 @@ def test_workspace_in_view(world):
     assert 0 < uv[0] < 5120 and 0 < uv[1] < 5120
     # marker poses dict
     poses = world.marker_poses(t.subset([i]))
-    np.testing.assert_allclose(poses[1][0], world.T_c_0 @ world.T_0_8(t.subset([i]))[0] @ world.T_8_m1)
+    np.testing.assert_allclose(poses[1][0], world.T_c_0 @ world.T_0_8(t.subset([i]))[0] @ world.T_K_m1)
     np.testing.assert_allclose(poses[2][0], world.T_c_m2())
 
 
@@ -104,11 +104,11 @@ def test_load_makes_the_arm_bend_more(world):
 
 def test_seeds():
     a, b, c = default_world(5), default_world(5), default_world(6)
-    np.testing.assert_array_equal(a.T_8_m1, b.T_8_m1)
+    np.testing.assert_array_equal(a.T_K_m1, b.T_K_m1)
     np.testing.assert_array_equal(a.truth.d_a_mm, b.truth.d_a_mm)
     assert not np.allclose(a.truth.d_a_mm, c.truth.d_a_mm)
     d = a.to_dict()
-    assert set(d) >= {"T_c_0", "T_8_m1", "T_8_m1_nominal", "T_0_m2", "T_m2_0_known", "T_L_0"}
+    assert set(d) >= {"T_c_0", "T_K_m1", "T_K_m1_nominal", "T_0_m2", "T_m2_0_known", "T_L_0"}
 
 
 def test_marker_families():

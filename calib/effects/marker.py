@@ -1,4 +1,4 @@
-"""Marker: a residual error of the marker-on-flange transform ^8T_m1."""
+"""Marker: a residual error of the marker-on-flange transform ^KT_m1."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from .rigid import RigidError, dofs_list
 
 @register_effect
 class Marker(RigidError):
-    """Residual error of the marker-on-flange transform ^8T_m1: ``T_meas = T E`` with E a
+    """Residual error of the marker-on-flange transform ^KT_m1: ``T_meas = T E`` with E a
     small constant transform in the measured frame (``marker.tx_mm ... marker.rz_rad``,
     measured-frame axes).
 

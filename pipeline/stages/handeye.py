@@ -1,6 +1,6 @@
-"""Stage 2, hand-eye: tracker files + marker poses -> ``^cT_0`` and ``^8T_m1``
+"""Stage 2, hand-eye: tracker files + marker poses -> ``^cT_0`` and ``^KT_m1``
 (``handeye/handeye.json``). Without tracker files: ``^cT_0`` from the camera's view of
-marker-2 and ``^8T_m1`` by design (:func:`pipeline.handeye_file.fallback_handeye`)."""
+marker-2 and ``^KT_m1`` by design (:func:`pipeline.handeye_file.fallback_handeye`)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from .. import cache
 from ..context import StageContext, StagePlan
 from ..handeye_file import fallback_handeye
 
-FALLBACK_HEADLINE = ("NO TRACKER DATA: T_c_0 from the camera's view of marker-2, T_8_m1 from "
+FALLBACK_HEADLINE = ("NO TRACKER DATA: T_c_0 from the camera's view of marker-2, T_K_m1 from "
                      "its design value (its error is identified with the 'marker' effect)")
 
 
@@ -60,7 +60,7 @@ def _tracker_route(ctx: StageContext, poses_cam: Path, path: Path) -> dict:
         raise InputError(f"hand-eye: {e} (in 'elastocal run' the option is "
                          "--force-handeye)") from e
     res.save(path)
-    return {"headline": f"T_c_0 by the {res.T_c_0.method} route; T_8_m1 from the tracker"
+    return {"headline": f"T_c_0 by the {res.T_c_0.method} route; T_K_m1 from the tracker"
                         + ("" if res.trusted else " (FORCED, untrusted)"),
             "fallback": False, "trusted": res.trusted,
             "warnings": list(res.warnings) + list(res.untrusted_reasons),

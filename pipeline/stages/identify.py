@@ -58,7 +58,7 @@ def fit_task(task: dict) -> dict:
 def plan(ctx: StageContext) -> StagePlan:
     o = ctx.options
     effects = o.effects
-    if ctx.summary("handeye").get("fallback"):  # T_8_m1 only known by design: identify its error too
+    if ctx.summary("handeye").get("fallback"):  # T_K_m1 only known by design: identify its error too
         effects = join_effects(effects, FALLBACK_MARKER_EFFECT)
     fp = {"poses": ctx.digest_of_stage("poses"), "methods": o.methods(), "order": o.order,
           "effects": effects}
