@@ -1,0 +1,494 @@
+"""Independent renderer of calibration boards (ChArUco, chessboard) for intrinsics tests.
+
+It shares no projection or board geometry with ``vision/`` (the code it validates): the
+lens model, its inversion, the board layout and the area sampling are written here.
+``vision.camera.Camera`` and ``vision.board.Board`` are read as *formats* only (numbers:
+fx, fy, cx, cy, the OpenCV-ordered coefficients; squares, sizes, dictionary); OpenCV gives
+the ArUco bit patterns only (``Dictionary.generateImageMarker``).
+
+Rendering by inverse mapping (OpenCV pixel convention: pixel (u, v) covers
+``[u-0.5, u+0.5] x [v-0.5, v+0.5]``):
+
+1. Every pixel *corner* gets its ray: distorted normalised coordinates are undistorted by
+   Newton's method on OpenCV's rational + tangential + thin-prism model (analytic 2 x 2
+   Jacobian, to 1e-14). The ray map depends on the camera only and is cached per process.
+2. The ray meets the board plane (the plane homography), giving board coordinates (mm).
+   The board is a tensor grid of rectangular cells in board coordinates (squares, marker
+   margins, marker bits), each of one grey level; a white border of half a square
+   surrounds the squares, the background lies beyond.
+3. A pixel whose four corners fall in one cell is uniform (cells are convex). A pixel whose
+   corners lie in two neighbouring cells of one row (or column) is crossed by exactly one
+   cell boundary: its covered fraction is exact in closed form (the pixel's preimage is a
+   parallelogram to ~1e-6 px, and the fraction of it on one side of a line is the CDF of
+   the sum of two uniform variables). Only pixels that hold a cell corner (or several
+   boundaries) are supersampled, on an 89-point Fibonacci lattice (no alignment with
+   straight edges; coverage error below 1/89, in a few pixels per corner).
+4. Vignetting, Gaussian PSF (``cv2.GaussianBlur``, symmetric kernel), shot noise (Gaussian
+   approximation of Poisson) and read noise, quantised to 8 or 16 bits.
+
+Board frame (as OpenCV's and vision/board.py's documentation): origin at the top-left
+corner of the squares, x right, y down on the print, z into the board. Non-legacy ChArUco
+layout: square (row r, column c) black when r + c is even; markers fill the white squares
+row by row.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from calib.errors import InputError
+from calib.fileio import atomic_write_json
+
+__all__ = [
+    "BoardRenderSettings",
+    "BoardTexture",
+    "BoardView",
+    "board_poses",
+    "distort",
+    "project_points",
+    "render_board_image",
+    "render_board_views",
+    "undistort",
+]
+
+_FIB_N, _FIB_K = 89, 55  # Fibonacci lattice (F11, F10) for pixels holding a cell corner
+_BG, _WHITE, _BLACK = 2, 1, 0  # texture values
+
+
+@dataclass(frozen=True)
+class BoardRenderSettings:
+    """Optics and sensor. Levels are fractions of full well.
+
+    blur_sigma_px : (min, max) of the per-frame Gaussian PSF sigma (px), drawn uniformly.
+    white_level, black_level, background_level : irradiance of print and scene.
+    vignetting : relative loss at the image corner, ``1 - v (rho / rho_corner)^2``.
+    full_well_e, read_noise_e : electrons at full scale; read noise (e-, 1-sigma).
+    bit_depth : 8 or 16; noise : False gives the rounded expected image.
+    """
+
+    blur_sigma_px: tuple = (0.6, 1.2)
+    white_level: float = 0.80
+    black_level: float = 0.06
+    background_level: float = 0.35
+    vignetting: float = 0.2
+    full_well_e: float = 12000.0
+    read_noise_e: float = 8.0
+    bit_depth: int = 8
+    noise: bool = True
+
+    def __post_init__(self):
+        lo, hi = self.blur_sigma_px
+        if not (0 <= lo <= hi) or self.bit_depth not in (8, 16) or not 0 <= self.vignetting < 1:
+            raise InputError("board render settings: need 0 <= blur min <= max, bit_depth 8 or "
+                             "16, vignetting in [0, 1)")
+
+
+# --------------------------------------------------------------------------- lens
+
+
+def _coeffs(dist) -> np.ndarray:
+    d = np.zeros(12)
+    d[:len(dist)] = np.asarray(dist, float)[:12]
+    if len(dist) > 12 and np.any(np.asarray(dist[12:], float) != 0):
+        raise InputError("the board renderer has no tilted-sensor model (tx, ty must be 0)")
+    return d
+
+
+def distort(x: np.ndarray, y: np.ndarray, dist) -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV's distortion of ideal normalised coordinates (k1, k2, p1, p2, k3, k4, k5, k6,
+    s1, s2, s3, s4; missing ones are 0): distorted normalised ``(xd, yd)``."""
+    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = _coeffs(dist)
+    r2 = x * x + y * y
+    r4 = r2 * r2
+    radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) + s1 * r2 + s2 * r4
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y + s3 * r2 + s4 * r4
+    return xd, yd
+
+
+def _distort_jacobian(x, y, dist):
+    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = _coeffs(dist)
+    r2 = x * x + y * y
+    num = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    den = 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
+    dnum = k1 + r2 * (2 * k2 + 3 * k3 * r2)
+    dden = k4 + r2 * (2 * k5 + 3 * k6 * r2)
+    R = num / den
+    dR = (dnum * den - num * dden) / (den * den)  # d radial / d r2
+    px = s1 + 2 * s2 * r2
+    py = s3 + 2 * s4 * r2
+    a = R + 2 * x * x * dR + 2 * p1 * y + 6 * p2 * x + 2 * x * px
+    b = 2 * x * y * dR + 2 * p1 * x + 2 * p2 * y + 2 * y * px
+    c = 2 * x * y * dR + 2 * p1 * x + 2 * p2 * y + 2 * x * py
+    d = R + 2 * y * y * dR + 6 * p1 * y + 2 * p2 * x + 2 * y * py
+    return a, b, c, d
+
+
+def undistort(xd: np.ndarray, yd: np.ndarray, dist, iterations: int = 30,
+              tol: float = 1e-14) -> tuple[np.ndarray, np.ndarray]:
+    """Ideal normalised coordinates whose distortion is ``(xd, yd)`` (Newton's method)."""
+    x, y = np.array(xd, float), np.array(yd, float)
+    for _ in range(iterations):
+        fx, fy = distort(x, y, dist)
+        ex, ey = fx - xd, fy - yd
+        a, b, c, d = _distort_jacobian(x, y, dist)
+        det = a * d - b * c
+        x -= (d * ex - b * ey) / det
+        y -= (a * ey - c * ex) / det
+        if max(np.abs(ex).max(initial=0), np.abs(ey).max(initial=0)) < tol:
+            break
+    return x, y
+
+
+def project_points(camera, P_c: np.ndarray) -> np.ndarray:
+    """Distorted pixels (n, 2) of camera-frame points (n, 3) mm."""
+    P = np.asarray(P_c, float).reshape(-1, 3)
+    xd, yd = distort(P[:, 0] / P[:, 2], P[:, 1] / P[:, 2], camera.dist)
+    return np.column_stack([camera.fx * xd + camera.cx, camera.fy * yd + camera.cy])
+
+
+def _camera_key(camera) -> tuple:
+    return (int(camera.width), int(camera.height), float(camera.fx), float(camera.fy),
+            float(camera.cx), float(camera.cy), tuple(float(d) for d in camera.dist))
+
+
+@functools.lru_cache(maxsize=2)
+def _ray_map(key: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """Ideal normalised coordinates (H+1, W+1) of every pixel corner of the camera ``key``."""
+    W, H, fx, fy, cx, cy, dist = key
+    u = (np.arange(W + 1) - 0.5 - cx) / fx
+    x = np.empty((H + 1, W + 1))
+    y = np.empty((H + 1, W + 1))
+    for r0 in range(0, H + 1, 256):
+        v = (np.arange(r0, min(H + 1, r0 + 256)) - 0.5 - cy) / fy
+        xd, yd = np.meshgrid(u, v)
+        x[r0:r0 + len(v)], y[r0:r0 + len(v)] = undistort(xd, yd, dist)
+    x.flags.writeable = y.flags.writeable = False
+    return x, y
+
+
+# --------------------------------------------------------------------------- board texture
+
+
+@dataclass(frozen=True)
+class BoardTexture:
+    """The board as a tensor grid of cells: ``edges_x`` (nx+1,) and ``edges_y`` (ny+1,) cell
+    boundaries (mm, first and last at -/+ infinity: the background), ``values`` (ny, nx)
+    texture value per cell (0 black, 1 white, 2 background)."""
+
+    edges_x: np.ndarray
+    edges_y: np.ndarray
+    values: np.ndarray
+
+    def cell(self, X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Cell indices (ix, iy) of board points (mm)."""
+        ix = np.searchsorted(self.edges_x, X, side="right") - 1
+        iy = np.searchsorted(self.edges_y, Y, side="right") - 1
+        return (np.clip(ix, 0, len(self.edges_x) - 2), np.clip(iy, 0, len(self.edges_y) - 2))
+
+    def value(self, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+        ix, iy = self.cell(X, Y)
+        return self.values[iy, ix]
+
+
+def _axis_edges(n_squares: int, square: float, inner: list[float], border: float) -> np.ndarray:
+    """Cell boundaries along one axis: background | border | per square (its inner
+    boundaries) | border | background."""
+    e = [-np.inf, -border]
+    for c in range(n_squares):
+        e.append(c * square)
+        e.extend(c * square + t for t in inner)
+    e.extend([n_squares * square, n_squares * square + border, np.inf])
+    return np.asarray(e)
+
+
+def board_texture(board) -> BoardTexture:
+    """Cells of a ChArUco board or chessboard (``vision.board.Board`` numbers)."""
+    import cv2
+
+    s = float(board.square_mm)
+    sx, sy = int(board.squares_x), int(board.squares_y)
+    if board.type == "charuco":
+        d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, board.dictionary))
+        nb = d.markerSize + 2
+        m = (s - board.marker_mm) / 2.0
+        inner = [m + k * board.marker_mm / nb for k in range(nb + 1)]
+    else:
+        nb, inner = 0, []
+    per = len(inner) + 1  # cells per square along an axis
+    ex = _axis_edges(sx, s, inner, s / 2)
+    ey = _axis_edges(sy, s, inner, s / 2)
+    values = np.full((len(ey) - 1, len(ex) - 1), _WHITE, np.uint8)
+    values[[0, -1], :] = _BG
+    values[:, [0, -1]] = _BG
+    ids = iter(board.marker_ids if board.marker_ids is not None else range(sx * sy // 2))
+    for r in range(sy):
+        for c in range(sx):
+            rows = slice(2 + r * per, 2 + (r + 1) * per)
+            cols = slice(2 + c * per, 2 + (c + 1) * per)
+            if (r + c) % 2 == 0:
+                values[rows, cols] = _BLACK
+            elif nb:
+                bits = d.generateImageMarker(int(next(ids)), nb) > 127
+                values[rows, cols][1:-1, 1:-1] = bits.astype(np.uint8)
+    return BoardTexture(ex, ey, values)
+
+
+def board_corners_mm(board) -> np.ndarray:
+    """Inner chessboard corners (n, 3) in the board frame, row by row (OpenCV's ids)."""
+    s = float(board.square_mm)
+    j, i = np.mgrid[1:board.squares_y, 1:board.squares_x]
+    off = 0.0 if board.type == "charuco" else s
+    return np.column_stack([i.ravel() * s - off, j.ravel() * s - off, np.zeros(i.size)])
+
+
+def _origin_shift(board) -> float:
+    """Board-frame offset of the squares' top-left corner (chessboard frames start at the
+    first inner corner)."""
+    return 0.0 if board.type == "charuco" else float(board.square_mm)
+
+
+# --------------------------------------------------------------------------- coverage
+
+
+def _uniform_sum_cdf(z, a, b):
+    """P(a s + b t < z) for s, t independent uniform on [-1/2, 1/2]."""
+    A = np.maximum(np.abs(a), np.abs(b))
+    B = np.minimum(np.abs(a), np.abs(b))
+    zz = np.abs(z)
+    lo, hi = (A - B) / 2, (A + B) / 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mid = 0.5 + zz / np.where(A > 0, A, 1.0)
+        tail = 1.0 - (hi - zz) ** 2 / (2 * A * np.where(B > 0, B, 1.0))
+    F = np.where(zz <= lo, mid, np.where(zz >= hi, 1.0, tail))
+    return np.where(z >= 0, F, 1.0 - F)
+
+
+def _fibonacci_lattice() -> tuple[np.ndarray, np.ndarray]:
+    i = np.arange(_FIB_N)
+    return (i + 0.5) / _FIB_N, ((i * _FIB_K) % _FIB_N + 0.5) / _FIB_N
+
+
+def _pixel_values(tex: BoardTexture, X: np.ndarray, Y: np.ndarray, levels: np.ndarray) -> np.ndarray:
+    """Mean irradiance of each pixel from board coordinates of its corners X, Y (h+1, w+1)."""
+    ix, iy = tex.cell(X, Y)
+    c = [(slice(None, -1), slice(None, -1)), (slice(None, -1), slice(1, None)),
+         (slice(1, None), slice(None, -1)), (slice(1, None), slice(1, None))]
+    IX = [ix[s] for s in c]  # corners 00, 01 (right), 10 (down), 11
+    IY = [iy[s] for s in c]
+    E = levels[tex.values[IY[0], IX[0]]].astype(np.float64)
+    same_y = (IY[0] == IY[1]) & (IY[0] == IY[2]) & (IY[0] == IY[3])
+    same_x = (IX[0] == IX[1]) & (IX[0] == IX[2]) & (IX[0] == IX[3])
+    lo_x, hi_x = np.minimum.reduce(IX), np.maximum.reduce(IX)
+    lo_y, hi_y = np.minimum.reduce(IY), np.maximum.reduce(IY)
+    one_x = same_y & (hi_x == lo_x + 1)
+    one_y = same_x & (hi_y == lo_y + 1)
+    XC, YC = [X[s] for s in c], [Y[s] for s in c]
+    for mask, Z, lo, hi, edges in ((one_x, XC, lo_x, hi_x, tex.edges_x),
+                                   (one_y, YC, lo_y, hi_y, tex.edges_y)):
+        r, k = np.nonzero(mask)
+        z = [Zc[r, k] for Zc in Z]
+        a = 0.5 * (z[1] - z[0] + z[3] - z[2])  # d coordinate / d u over the pixel
+        b = 0.5 * (z[2] - z[0] + z[3] - z[1])  # d coordinate / d v
+        centre = 0.25 * (z[0] + z[1] + z[2] + z[3])
+        frac_lo = _uniform_sum_cdf(edges[hi[r, k]] - centre, a, b)
+        if Z is XC:
+            v_lo, v_hi = tex.values[IY[0][r, k], lo[r, k]], tex.values[IY[0][r, k], hi[r, k]]
+        else:
+            v_lo, v_hi = tex.values[lo[r, k], IX[0][r, k]], tex.values[hi[r, k], IX[0][r, k]]
+        E[r, k] = frac_lo * levels[v_lo] + (1 - frac_lo) * levels[v_hi]
+    r, k = np.nonzero(~(same_x & same_y) & ~one_x & ~one_y)
+    if r.size:
+        s, t = _fibonacci_lattice()
+        w00, w01, w10, w11 = (1 - s) * (1 - t), s * (1 - t), (1 - s) * t, s * t
+        Xs = sum(w[None] * Zc[r, k][:, None] for w, Zc in zip((w00, w01, w10, w11), XC))
+        Ys = sum(w[None] * Zc[r, k][:, None] for w, Zc in zip((w00, w01, w10, w11), YC))
+        E[r, k] = levels[tex.value(Xs, Ys)].mean(axis=1)
+    return E
+
+
+# --------------------------------------------------------------------------- rendering
+
+
+def _board_coordinates(camera, T_c_b: np.ndarray, shift_mm: float, rows: slice):
+    """Board coordinates (mm, squares' top-left origin) of the pixel corners of pixel rows
+    ``rows`` (their H+1 corner rows); NaN where the ray misses the board's front."""
+    x, y = _ray_map(_camera_key(camera))
+    x, y = x[rows.start:rows.stop + 1], y[rows.start:rows.stop + 1]
+    R, t = T_c_b[:3, :3], T_c_b[:3, 3]
+    Hinv = np.linalg.inv(np.column_stack([R[:, 0], R[:, 1], t]))
+    w = Hinv[2, 0] * x + Hinv[2, 1] * y + Hinv[2, 2]
+    X = (Hinv[0, 0] * x + Hinv[0, 1] * y + Hinv[0, 2]) / w + shift_mm
+    Y = (Hinv[1, 0] * x + Hinv[1, 1] * y + Hinv[1, 2]) / w + shift_mm
+    behind = w * np.sign(Hinv[2, 2]) <= 0
+    X[behind] = Y[behind] = np.inf
+    return X, Y
+
+
+def _irradiance(camera, board, T_c_b: np.ndarray, settings: BoardRenderSettings) -> np.ndarray:
+    tex = board_texture_cached(board)
+    levels = np.array([settings.black_level, settings.white_level, settings.background_level])
+    E = np.empty((camera.height, camera.width), np.float32)
+    for r0 in range(0, camera.height, 512):
+        rows = slice(r0, min(camera.height, r0 + 512))
+        X, Y = _board_coordinates(camera, T_c_b, _origin_shift(board), rows)
+        E[rows] = _pixel_values(tex, X, Y, levels)
+    if settings.vignetting:
+        v, u = np.mgrid[0:camera.height, 0:camera.width].astype(np.float32)
+        rho2 = (u - camera.cx) ** 2 + (v - camera.cy) ** 2
+        E *= 1 - settings.vignetting * rho2 / (camera.cx ** 2 + camera.cy ** 2)
+    return E
+
+
+@functools.lru_cache(maxsize=4)
+def _texture_for(key: tuple) -> BoardTexture:
+    from types import SimpleNamespace
+
+    names = ("type", "squares_x", "squares_y", "square_mm", "marker_mm", "dictionary", "marker_ids")
+    return board_texture(SimpleNamespace(**dict(zip(names, key))))
+
+
+def board_texture_cached(board) -> BoardTexture:
+    return _texture_for((board.type, board.squares_x, board.squares_y, board.square_mm,
+                         board.marker_mm, board.dictionary, board.marker_ids))
+
+
+def render_board_image(camera, board, T_c_b: np.ndarray, rng, settings=None,
+                       blur_sigma_px: float | None = None) -> np.ndarray:
+    """One frame (H, W) uint8/uint16 of the board at pose ``T_c_b`` (4x4, mm: board frame in
+    the camera frame). ``blur_sigma_px`` defaults to a draw from ``settings.blur_sigma_px``."""
+    import cv2
+
+    settings = settings or BoardRenderSettings()
+    if blur_sigma_px is None:
+        blur_sigma_px = float(rng.uniform(*settings.blur_sigma_px))
+    E = _irradiance(camera, board, np.asarray(T_c_b, float), settings)
+    if blur_sigma_px > 0:
+        k = 2 * math.ceil(4 * blur_sigma_px) + 1
+        E = cv2.GaussianBlur(E, (k, k), blur_sigma_px, borderType=cv2.BORDER_REFLECT)
+    e = E.astype(np.float64) * settings.full_well_e
+    if settings.noise:
+        e += np.sqrt(np.maximum(e, 0)) * rng.standard_normal(e.shape)
+        e += settings.read_noise_e * rng.standard_normal(e.shape)
+    max_dn = (1 << settings.bit_depth) - 1
+    dn = np.rint(e * (max_dn / settings.full_well_e))
+    return np.clip(dn, 0, max_dn).astype(np.uint8 if settings.bit_depth == 8 else np.uint16)
+
+
+# --------------------------------------------------------------------------- poses and views
+
+
+def _rot(axis: int, a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    i, j = [(1, 2), (0, 2), (0, 1)][axis]
+    R = np.eye(3)
+    R[i, i] = R[j, j] = c
+    R[i, j], R[j, i] = (-s, s) if axis != 1 else (s, -s)
+    return R
+
+
+def _anchor_targets(camera, n: int, rng) -> np.ndarray:
+    """Image points (n, 2) to aim the board centre at: the four corners and edge midpoints
+    (inset 15%) first, then the centre, then random points."""
+    W, H = camera.width, camera.height
+    f = np.array([[0.15, 0.15], [0.85, 0.85], [0.85, 0.15], [0.15, 0.85], [0.5, 0.5],
+                  [0.5, 0.12], [0.88, 0.5], [0.5, 0.88], [0.12, 0.5]])
+    extra = rng.uniform(0.1, 0.9, size=(max(0, n - len(f)), 2))
+    return np.vstack([f, extra])[:n] * [W - 1, H - 1]
+
+
+def _visible_corners(camera, board, T_c_b: np.ndarray, margin_px: float) -> np.ndarray:
+    P = board_corners_mm(board) @ T_c_b[:3, :3].T + T_c_b[:3, 3]
+    uv = project_points(camera, P)
+    return ((uv[:, 0] > margin_px) & (uv[:, 0] < camera.width - 1 - margin_px)
+            & (uv[:, 1] > margin_px) & (uv[:, 1] < camera.height - 1 - margin_px) & (P[:, 2] > 0))
+
+
+def board_poses(camera, board, n_frames: int, distances_mm=(250.0, 600.0), rng=None,
+                max_tilt_deg: float = 40.0, min_visible: float = 0.3) -> list[np.ndarray]:
+    """Board poses ``T_c_b`` (4x4, mm) for a calibration set: the board centre at a depth
+    drawn uniformly in ``distances_mm`` and aimed at image corners, edges, the centre and
+    random points in turn; tilts about x and y uniform in +-``max_tilt_deg``, a roll of
+    +-20 deg; a pose is redrawn until ``min_visible`` of the inner corners are in view."""
+    rng = np.random.default_rng(rng)
+    targets = _anchor_targets(camera, n_frames, rng)
+    ctr = np.array([board.squares_x, board.squares_y, 0.0]) * board.square_mm / 2
+    ctr[:2] -= _origin_shift(board)
+    poses = []
+    for q in targets:
+        for _ in range(200):
+            z = rng.uniform(*distances_mm)
+            R = (_rot(2, np.radians(rng.uniform(-20, 20))) @ _rot(1, np.radians(
+                rng.uniform(-max_tilt_deg, max_tilt_deg))) @ _rot(0, np.radians(
+                    rng.uniform(-max_tilt_deg, max_tilt_deg))))
+            xn, yn = undistort(np.array([(q[0] - camera.cx) / camera.fx]),
+                               np.array([(q[1] - camera.cy) / camera.fy]), camera.dist)
+            T = np.eye(4)
+            T[:3, :3] = R
+            T[:3, 3] = z * np.array([xn[0], yn[0], 1.0]) - R @ ctr
+            if _visible_corners(camera, board, T, 8.0).mean() >= min_visible:
+                break
+        poses.append(T)
+    return poses
+
+
+@dataclass(frozen=True)
+class BoardView:
+    """One rendered frame's truth: ``name`` (file name), ``T_c_b`` (4x4 mm), ``corner_ids``
+    (k,) and ``corners_px`` (k, 2) exact distorted projections of the inner corners in the
+    image (OpenCV pixel convention), ``blur_sigma_px``."""
+
+    name: str
+    T_c_b: np.ndarray
+    corner_ids: np.ndarray
+    corners_px: np.ndarray
+    blur_sigma_px: float
+
+
+def true_corners(camera, board, T_c_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ids (k,) and exact distorted pixels (k, 2) of the inner corners inside the image."""
+    P = board_corners_mm(board) @ T_c_b[:3, :3].T + T_c_b[:3, 3]
+    vis = _visible_corners(camera, board, T_c_b, 0.0)
+    return np.nonzero(vis)[0], project_points(camera, P[vis])
+
+
+def render_board_views(camera, board, n_frames: int, out_dir, distances_mm=(250.0, 600.0),
+                       seed: int = 0, settings: BoardRenderSettings | None = None,
+                       max_tilt_deg: float = 40.0, truth_path=None) -> list[BoardView]:
+    """Render ``n_frames`` views of ``board`` by ``camera`` into ``out_dir`` as
+    ``000.png, 001.png, ...``; with ``truth_path`` also a JSON file of the truth (camera,
+    board, settings, per view: pose, blur, exact corners). Returns the views' truth."""
+    import cv2
+
+    from calib.fileio import atomic_write_bytes
+
+    settings = settings or BoardRenderSettings()
+    rng = np.random.default_rng(seed)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    views = []
+    for i, T in enumerate(board_poses(camera, board, n_frames, distances_mm, rng, max_tilt_deg)):
+        sigma = float(rng.uniform(*settings.blur_sigma_px))
+        img = render_board_image(camera, board, T, rng, settings, sigma)
+        ok, png = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        name = f"{i:03d}.png"
+        atomic_write_bytes(out / name, png.tobytes())
+        ids, uv = true_corners(camera, board, T)
+        views.append(BoardView(name, T, ids, uv, sigma))
+    if truth_path is not None:
+        write_views_truth(truth_path, camera, board, settings, views)
+    return views
+
+
+def write_views_truth(path, camera, board, settings: BoardRenderSettings, views) -> None:
+    """The truth of rendered views as JSON (see :func:`render_board_views`)."""
+    atomic_write_json(path, {
+        "camera": camera.to_dict(), "board": board.to_dict(), "settings": {
+            k: getattr(settings, k) for k in settings.__dataclass_fields__},
+        "views": [{"name": v.name, "T_c_b": v.T_c_b, "blur_sigma_px": v.blur_sigma_px,
+                   "corner_ids": v.corner_ids, "corners_px": v.corners_px} for v in views]})
