@@ -24,7 +24,11 @@ Rendering by inverse mapping (OpenCV pixel convention: pixel (u, v) covers
    boundaries) are supersampled, on an 89-point Fibonacci lattice (no alignment with
    straight edges; coverage error below 1/89, in a few pixels per corner).
 4. Vignetting, Gaussian PSF (``cv2.GaussianBlur``, symmetric kernel), shot noise (Gaussian
-   approximation of Poisson) and read noise, quantised to 8 or 16 bits.
+   approximation of Poisson) and read noise, quantised to 8 or 16 bits. The blur of an
+   area-sampled image is not the blur of the optical image for a PSF of about a pixel
+   (the sampled image keeps sub-pixel structure that a discrete blur does not remove), so
+   the squares about the inner chessboard corners -- what a calibration measures -- are
+   rendered 4x finer, blurred, then binned (see ``_blurred_irradiance``).
 
 Board frame (as OpenCV's and vision/board.py's documentation): origin at the top-left
 corner of the squares, x right, y down on the print, z into the board. Non-legacy ChArUco
@@ -69,6 +73,9 @@ class BoardRenderSettings:
     vignetting : relative loss at the image corner, ``1 - v (rho / rho_corner)^2``.
     full_well_e, read_noise_e : electrons at full scale; read noise (e-, 1-sigma).
     bit_depth : 8 or 16; noise : False gives the rounded expected image.
+    corner_supersampling, corner_patch_px : the pixels within ``corner_patch_px`` (square
+        half-width) of every inner corner are rendered on a grid this many times finer,
+        blurred there and binned (1 or 0 turns it off; see ``_blurred_irradiance``).
     """
 
     blur_sigma_px: tuple = (0.6, 1.2)
@@ -80,6 +87,8 @@ class BoardRenderSettings:
     read_noise_e: float = 8.0
     bit_depth: int = 8
     noise: bool = True
+    corner_supersampling: int = 4
+    corner_patch_px: int = 24
 
     def __post_init__(self):
         lo, hi = self.blur_sigma_px
@@ -315,11 +324,9 @@ def _pixel_values(tex: BoardTexture, X: np.ndarray, Y: np.ndarray, levels: np.nd
 # --------------------------------------------------------------------------- rendering
 
 
-def _board_coordinates(camera, T_c_b: np.ndarray, shift_mm: float, rows: slice):
-    """Board coordinates (mm, squares' top-left origin) of the pixel corners of pixel rows
-    ``rows`` (their H+1 corner rows); NaN where the ray misses the board's front."""
-    x, y = _ray_map(_camera_key(camera))
-    x, y = x[rows.start:rows.stop + 1], y[rows.start:rows.stop + 1]
+def _plane_coordinates(x, y, T_c_b: np.ndarray, shift_mm: float):
+    """Board coordinates (mm, squares' top-left origin) where the rays ``(x, y, 1)`` meet the
+    board plane; +inf where the ray misses the board's front."""
     R, t = T_c_b[:3, :3], T_c_b[:3, 3]
     Hinv = np.linalg.inv(np.column_stack([R[:, 0], R[:, 1], t]))
     w = Hinv[2, 0] * x + Hinv[2, 1] * y + Hinv[2, 2]
@@ -330,18 +337,78 @@ def _board_coordinates(camera, T_c_b: np.ndarray, shift_mm: float, rows: slice):
     return X, Y
 
 
+def _vignetting(camera, u, v, settings: BoardRenderSettings):
+    rho2 = (u - camera.cx) ** 2 + (v - camera.cy) ** 2
+    return 1 - settings.vignetting * rho2 / (camera.cx ** 2 + camera.cy ** 2)
+
+
+def _levels(settings: BoardRenderSettings) -> np.ndarray:
+    return np.array([settings.black_level, settings.white_level, settings.background_level])
+
+
 def _irradiance(camera, board, T_c_b: np.ndarray, settings: BoardRenderSettings) -> np.ndarray:
+    """Area-sampled irradiance (H, W) of the whole frame, vignetting included, unblurred."""
     tex = board_texture_cached(board)
-    levels = np.array([settings.black_level, settings.white_level, settings.background_level])
+    x, y = _ray_map(_camera_key(camera))
     E = np.empty((camera.height, camera.width), np.float32)
     for r0 in range(0, camera.height, 512):
-        rows = slice(r0, min(camera.height, r0 + 512))
-        X, Y = _board_coordinates(camera, T_c_b, _origin_shift(board), rows)
-        E[rows] = _pixel_values(tex, X, Y, levels)
+        r1 = min(camera.height, r0 + 512)
+        X, Y = _plane_coordinates(x[r0:r1 + 1], y[r0:r1 + 1], T_c_b, _origin_shift(board))
+        E[r0:r1] = _pixel_values(tex, X, Y, _levels(settings))
     if settings.vignetting:
         v, u = np.mgrid[0:camera.height, 0:camera.width].astype(np.float32)
-        rho2 = (u - camera.cx) ** 2 + (v - camera.cy) ** 2
-        E *= 1 - settings.vignetting * rho2 / (camera.cx ** 2 + camera.cy ** 2)
+        E *= _vignetting(camera, u, v, settings)
+    return E
+
+
+def _blur(E: np.ndarray, sigma_px: float) -> np.ndarray:
+    import cv2
+
+    if sigma_px <= 0:
+        return E
+    k = 2 * math.ceil(4 * sigma_px) + 1
+    return cv2.GaussianBlur(E, (k, k), sigma_px, borderType=cv2.BORDER_REFLECT)
+
+
+def _corner_patch(camera, board, T_c_b, settings, sigma_px, u0: int, v0: int, n: int, k: int):
+    """Physically blurred irradiance (n, n) of the pixels ``u0..u0+n-1, v0..v0+n-1``: area
+    sampling on a k-times finer grid, the blur there, then k x k binning (the PSF acts
+    before the pixels integrate)."""
+    pad = math.ceil(4 * sigma_px) + 1
+    m = (n + 2 * pad) * k
+    g = (np.arange(m + 1) / k) - 0.5
+    u = u0 - pad + g
+    v = v0 - pad + g
+    xd, yd = np.meshgrid((u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy)
+    x, y = undistort(xd, yd, camera.dist)
+    X, Y = _plane_coordinates(x, y, T_c_b, _origin_shift(board))
+    E = _pixel_values(board_texture_cached(board), X, Y, _levels(settings)).astype(np.float32)
+    if settings.vignetting:
+        uc, vc = np.meshgrid(0.5 * (u[1:] + u[:-1]), 0.5 * (v[1:] + v[:-1]))
+        E *= _vignetting(camera, uc, vc, settings).astype(np.float32)
+    E = _blur(E, sigma_px * k)[pad * k:(pad + n) * k, pad * k:(pad + n) * k]
+    return E.reshape(n, k, n, k).mean(axis=(1, 3))
+
+
+def _blurred_irradiance(camera, board, T_c_b, settings: BoardRenderSettings, sigma_px: float):
+    """The frame's blurred irradiance: the whole frame area-sampled then blurred (adequate
+    for finding markers), and about every inner corner in view a patch of
+    ``settings.corner_patch_px`` rendered physically (:func:`_corner_patch`). Blurring an
+    area-sampled image is not the same as sampling a blurred one for a PSF of about a
+    pixel: it leaves sub-pixel structure that moves fitted corners by ~0.01 px (measured
+    in tests/test_intrinsics_corners.py); 4x supersampling before the blur brings that
+    below 3e-4 px."""
+    E = _blur(_irradiance(camera, board, T_c_b, settings), sigma_px)
+    k, half = settings.corner_supersampling, settings.corner_patch_px
+    if k <= 1 or half <= 0:
+        return E
+    _, uv = true_corners(camera, board, T_c_b)
+    n = 2 * half + 1
+    for uc, vc in np.rint(uv).astype(int):
+        u0, v0 = max(0, uc - half), max(0, vc - half)
+        u1, v1 = min(camera.width, uc + half + 1), min(camera.height, vc + half + 1)
+        patch = _corner_patch(camera, board, T_c_b, settings, sigma_px, uc - half, vc - half, n, k)
+        E[v0:v1, u0:u1] = patch[v0 - (vc - half):v1 - (vc - half), u0 - (uc - half):u1 - (uc - half)]
     return E
 
 
@@ -362,15 +429,10 @@ def render_board_image(camera, board, T_c_b: np.ndarray, rng, settings=None,
                        blur_sigma_px: float | None = None) -> np.ndarray:
     """One frame (H, W) uint8/uint16 of the board at pose ``T_c_b`` (4x4, mm: board frame in
     the camera frame). ``blur_sigma_px`` defaults to a draw from ``settings.blur_sigma_px``."""
-    import cv2
-
     settings = settings or BoardRenderSettings()
     if blur_sigma_px is None:
         blur_sigma_px = float(rng.uniform(*settings.blur_sigma_px))
-    E = _irradiance(camera, board, np.asarray(T_c_b, float), settings)
-    if blur_sigma_px > 0:
-        k = 2 * math.ceil(4 * blur_sigma_px) + 1
-        E = cv2.GaussianBlur(E, (k, k), blur_sigma_px, borderType=cv2.BORDER_REFLECT)
+    E = _blurred_irradiance(camera, board, np.asarray(T_c_b, float), settings, blur_sigma_px)
     e = E.astype(np.float64) * settings.full_well_e
     if settings.noise:
         e += np.sqrt(np.maximum(e, 0)) * rng.standard_normal(e.shape)
