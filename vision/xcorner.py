@@ -66,6 +66,17 @@ def _windows(image, uv0, radius_px):
     return P, image[Pi[..., 1], Pi[..., 0]].astype(float), inb
 
 
+def _pack(P, vals, inb, c, Ainv, reach_mm):
+    """Keep only the pixels (padded to a common count) within ``reach_mm`` of the start in
+    board-local coordinates: the weights of every later centre stay inside."""
+    b = np.einsum("nij,nmj->nmi", Ainv, P - c[:, None, :])
+    keep = inb & np.all(np.abs(b) < reach_mm[:, None, None], axis=2)
+    k = max(int(keep.sum(axis=1).max()), 1)
+    idx = np.argsort(~keep, axis=1, kind="stable")[:, :k]
+    take = lambda a: np.take_along_axis(a, idx if a.ndim == 2 else idx[..., None], axis=1)
+    return take(P), take(vals), take(keep)
+
+
 def _weights(P, c, Ainv, lim_mm, inb):
     """Weights (n, m) even about the corner ``c`` (n, 2): a smooth taper
     ``(1 - (b_x/lim)^2)^2 (1 - (b_y/lim)^2)^2`` of the board-local coordinates
@@ -123,8 +134,9 @@ def _model(q, P, ref):
 
 
 def _solve(JtJ, Jtr, lam):
-    Ad = JtJ + lam[:, None, None] * (np.eye(JtJ.shape[1])[None] * np.diagonal(
-        JtJ, axis1=1, axis2=2)[:, :, None] + 1e-12 * np.eye(JtJ.shape[1])[None])
+    d = np.diagonal(JtJ, axis1=1, axis2=2)
+    eye = np.eye(JtJ.shape[1])[None]
+    Ad = JtJ + lam[:, None, None] * eye * d[:, :, None] + eye * (1e-12 * d.max(axis=1) + 1e-300)[:, None, None]
     return np.linalg.solve(Ad, Jtr[..., None])[..., 0]
 
 
@@ -148,12 +160,13 @@ def _initial(P, vals, w, uv0, A, sigma0_px):
 
 def _normal_equations(J, w, r):
     Jw = J * w[..., None]
-    return np.einsum("nmi,nmj->nij", Jw, J), np.einsum("nmi,nm->ni", Jw, r)
+    Jt = Jw.transpose(0, 2, 1)
+    return Jt @ J, (Jt @ r[..., None])[..., 0]
 
 
 def fit_xcorners(image: np.ndarray, uv0: np.ndarray, A: np.ndarray, half_extent_mm,
-                 radius_px: int = 12, sigma0_px: float = 1.0, rounds: int = 5,
-                 iterations: int = 8, max_shift_px: float = 2.0,
+                 radius_px: int = 12, sigma0_px: float = 1.0, rounds: int = 4,
+                 iterations: int = 6, max_shift_px: float = 2.0,
                  min_weight: float = 15.0) -> XCornerFit:
     """Refine chessboard corners of one grey image.
 
@@ -167,11 +180,25 @@ def fit_xcorners(image: np.ndarray, uv0: np.ndarray, A: np.ndarray, half_extent_
         square and inside the window. ``rounds`` re-centre the weights on the estimate,
         each followed by ``iterations`` damped Gauss-Newton steps.
     """
-    img = np.asarray(image, float)
     uv0 = np.asarray(uv0, float).reshape(-1, 2)
     A = np.asarray(A, float).reshape(-1, 2, 2)
     n = len(uv0)
     half = np.broadcast_to(np.asarray(half_extent_mm, float), (n,))
+    H, W = np.shape(image)
+    inside = np.all((uv0 > 2) & (uv0 < [W - 3, H - 3]), axis=1) & (np.abs(np.linalg.det(A)) > 1e-9)
+    out = XCornerFit(uv0.copy(), np.full((n, 2, 2), np.nan), np.full(n, np.nan), np.full(n, np.nan),
+                     np.zeros(n, int), np.zeros(n, bool))
+    if not inside.any():
+        return out
+    fit = _fit(np.asarray(image, float), uv0[inside], A[inside], half[inside], radius_px, sigma0_px,
+               rounds, iterations, max_shift_px, min_weight)
+    for name in ("uv", "cov", "sigma_px", "rms", "n_pixels", "ok"):
+        getattr(out, name)[inside] = getattr(fit, name)
+    return out
+
+
+def _fit(img, uv0, A, half, radius_px, sigma0_px, rounds, iterations, max_shift_px, min_weight):
+    n = len(uv0)
     Ainv = np.linalg.inv(A)
     mm_per_px = np.linalg.norm(Ainv, ord=2, axis=(1, 2))
     px_per_mm = np.linalg.norm(A, ord=2, axis=(1, 2))
@@ -179,13 +206,18 @@ def fit_xcorners(image: np.ndarray, uv0: np.ndarray, A: np.ndarray, half_extent_
                      (radius_px - 1.5) / (np.sqrt(2) * px_per_mm))
     lim = np.maximum(lim, 1e-6)
     P, vals, inb = _windows(img, uv0, radius_px)
+    P, vals, inb = _pack(P, vals, inb, uv0, Ainv, lim * 1.2 + mm_per_px)
     w = _weights(P, uv0, Ainv, lim, inb)
+    usable = w.sum(axis=1) >= min_weight
+    inb = inb & usable[:, None]
+    w = w * usable[:, None]
     q, ref = _initial(P, vals, w, uv0, A, sigma0_px)
     lam = np.full(n, 1e-3)
     for _ in range(rounds):
         w = _weights(P, q[:, :2], Ainv, lim, inb)
         M, J = _model(q, P, ref)
         cost = (w * (vals - M) ** 2).sum(axis=1)
+        start = q[:, :2].copy()
         for _ in range(iterations):
             JtJ, Jtr = _normal_equations(J, w, vals - M)
             step = _solve(JtJ, Jtr, lam)
@@ -196,6 +228,10 @@ def fit_xcorners(image: np.ndarray, uv0: np.ndarray, A: np.ndarray, half_extent_
             better = cn <= cost
             q[better], M[better], J[better], cost[better] = qn[better], Mn[better], Jn[better], cn[better]
             lam = np.where(better, lam * 0.3, lam * 10.0)
+            if np.all(better) and np.abs(step[:, :2]).max() < 1e-6:
+                break
+        if np.abs(q[:, :2] - start).max() < 1e-6:
+            break
     w = _weights(P, q[:, :2], Ainv, lim, inb)
     M, J = _model(q, P, ref)
     r = vals - M
@@ -208,6 +244,6 @@ def fit_xcorners(image: np.ndarray, uv0: np.ndarray, A: np.ndarray, half_extent_
         Hinv = np.linalg.pinv(JtJ)
         cov = (Hinv @ JtW2J @ Hinv)[:, :2, :2] * s2[:, None, None]  # sandwich: weights != 1/var
     shift = np.linalg.norm(q[:, :2] - uv0, axis=1)
-    ok = (wsum >= min_weight) & (shift < max_shift_px) & np.all(np.isfinite(q), axis=1)
+    ok = usable & (wsum >= min_weight) & (shift < max_shift_px) & np.all(np.isfinite(q), axis=1)
     ok &= np.abs(q[:, 8]) > 0
     return XCornerFit(q[:, :2].copy(), cov, q[:, 4].copy(), np.sqrt(s2), n_eff.round().astype(int), ok)

@@ -1,0 +1,359 @@
+"""Camera intrinsics from a folder of board images (``elastocal intrinsics``).
+
+Steps per frame (any names and order; 8/16-bit grey or colour, colour is converted to grey):
+
+1. Detection with OpenCV on a reduced copy for large frames: ``cv2.aruco.CharucoDetector``
+   (ChArUco) or ``cv2.findChessboardCornersSB`` (chessboard), corners scaled back.
+2. ``cv2.cornerSubPix`` at full resolution (a window inside the corner's quiet square).
+3. Our unbiased X-corner fit (vision/xcorner.py) from there; corners it cannot fit are
+   dropped. Both corner sets are kept: the calibration is also run on the cornerSubPix
+   corners to say by how much the fit changes the result (``refinement`` in camera.json).
+
+Then :func:`vision.bundle.bundle_adjust` (OpenCV start, robust + plain bundle, covariance);
+frames whose reprojection RMS is an outlier (median/MAD) are dropped with a warning and
+the bundle is run again; the projection uncertainty map comes from the covariance.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from calib.errors import InputError
+from calib.fileio import atomic_write_bytes, atomic_write_json
+
+from .board import Board
+from .bundle import (
+    MODELS,
+    BundleResult,
+    Observations,
+    bundle_adjust,
+    flag_outlier_frames,
+    projection_uncertainty,
+)
+from .camera import Camera
+from .xcorner import fit_xcorners
+
+log = logging.getLogger(__name__)
+
+IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp", ".pgm", ".ppm")
+MIN_FRAMES = 4
+MIN_CORNERS = 8
+DETECT_MAX_SIDE = 1800  # px: frames larger than this are detected on a reduced copy
+
+
+@dataclass(frozen=True)
+class FrameCorners:
+    """Corners of one frame: ``ids`` (k,), ``uv_subpix`` (k, 2) after cv2.cornerSubPix,
+    ``uv`` (k, 2) after the X-corner fit (OpenCV pixel convention), ``n_detected``."""
+
+    name: str
+    ids: np.ndarray
+    uv_subpix: np.ndarray
+    uv: np.ndarray
+    n_detected: int
+
+
+# --------------------------------------------------------------------------- images
+
+
+def list_images(images_dir) -> list[Path]:
+    d = Path(images_dir)
+    if not d.is_dir():
+        raise InputError("image folder not found", path=d)
+    files = sorted(p for p in d.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+    if not files:
+        raise InputError(f"no images ({', '.join(IMAGE_SUFFIXES)}) in the folder", path=d)
+    return files
+
+
+def read_grey(path) -> np.ndarray:
+    """Grey image (H, W) as float32 grey levels of its own bit depth (8 or 16 bit)."""
+    import cv2
+
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None or img.size == 0:
+        raise InputError("unreadable image", path=path)
+    if img.dtype not in (np.uint8, np.uint16):
+        raise InputError(f"unsupported pixel type {img.dtype} (8- or 16-bit expected)", path=path)
+    if img.ndim == 3:
+        if img.shape[2] == 4:
+            img = img[:, :, :3]
+        log.info("%s: colour image converted to grey", Path(path).name)
+        img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    return img.astype(np.float32)
+
+
+def _to_uint8(img: np.ndarray) -> np.ndarray:
+    hi = float(np.percentile(img[::7, ::7], 99.9)) or 1.0
+    return np.clip(img * (255.0 / hi), 0, 255).astype(np.uint8)
+
+
+# --------------------------------------------------------------------------- detection
+
+
+def _reduced(img8: np.ndarray):
+    import cv2
+
+    f = max(1, int(np.ceil(max(img8.shape) / DETECT_MAX_SIDE)))
+    if f == 1:
+        return img8, 1.0, 1.0
+    h, w = img8.shape[0] // f, img8.shape[1] // f
+    small = cv2.resize(img8[:h * f, :w * f], (w, h), interpolation=cv2.INTER_AREA)
+    return small, float(f), float(f)
+
+
+def detect_board(image: np.ndarray, board: Board) -> tuple[np.ndarray, np.ndarray]:
+    """Coarse inner corners of the board: ids (k,) and pixels (k, 2) (full resolution,
+    OpenCV convention); empty arrays when the board is not found."""
+    import cv2
+
+    img8 = _to_uint8(image) if image.dtype != np.uint8 else image
+    small, fx, fy = _reduced(img8)
+    if board.type == "charuco":
+        det = cv2.aruco.CharucoDetector(board.cv_board())
+        cc, ci, _, _ = det.detectBoard(small)
+        if ci is None or len(ci) == 0:
+            return np.zeros(0, int), np.zeros((0, 2))
+        ids, uv = ci.ravel().astype(int), cc.reshape(-1, 2).astype(float)
+    else:
+        ok, cc = cv2.findChessboardCornersSB(small, (board.inner_x, board.inner_y),
+                                             cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE)
+        if not ok:
+            return np.zeros(0, int), np.zeros((0, 2))
+        uv = cc.reshape(-1, 2).astype(float)
+        ids = np.arange(len(uv))
+    uv = (uv + 0.5) * [fx, fy] - 0.5
+    return ids, uv
+
+
+def local_board_maps(obj_xy_mm: np.ndarray, uv_px: np.ndarray) -> np.ndarray:
+    """Local board-to-image maps (k, 2, 2) px/mm at each corner from the frame's homography
+    (column j: image displacement per mm along board axis j)."""
+    import cv2
+
+    H, _ = cv2.findHomography(obj_xy_mm, uv_px, 0)
+    if H is None:
+        raise ValueError("degenerate corner set")
+    X = np.c_[obj_xy_mm, np.ones(len(obj_xy_mm))] @ H.T
+    w = X[:, 2:]
+    uv = X[:, :2] / w
+    return np.stack([(H[:2, 0][None] - uv * H[2, 0]) / w, (H[:2, 1][None] - uv * H[2, 1]) / w],
+                    axis=2)
+
+
+def refine_subpix(image: np.ndarray, uv: np.ndarray, A: np.ndarray, board: Board) -> np.ndarray:
+    """``cv2.cornerSubPix`` with a window inside every corner's quiet square."""
+    import cv2
+
+    mm_per_px = np.linalg.norm(np.linalg.inv(A), ord=2, axis=(1, 2))
+    quiet_px = board.quiet_mm / np.max(mm_per_px)
+    win = int(np.clip(np.floor(0.7 * quiet_px), 2, 10))
+    pts = uv.astype(np.float32).reshape(-1, 1, 2).copy()
+    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
+    cv2.cornerSubPix(np.ascontiguousarray(image, np.float32), pts, (win, win), (-1, -1), crit)
+    return pts.reshape(-1, 2).astype(float)
+
+
+def frame_corners(name: str, image: np.ndarray, board: Board) -> FrameCorners | None:
+    """Detection, cornerSubPix and the X-corner fit of one frame (None: board not found)."""
+    ids, uv0 = detect_board(image, board)
+    if len(ids) < MIN_CORNERS:
+        return None
+    obj = board.corners_mm()[ids, :2]
+    try:
+        A = local_board_maps(obj, uv0)
+        uv_sp = refine_subpix(image, uv0, A, board)
+        A = local_board_maps(obj, uv_sp)
+    except (ValueError, np.linalg.LinAlgError):
+        return None
+    fit = fit_xcorners(image, uv_sp, A, board.quiet_mm)
+    keep = fit.ok
+    if keep.sum() < MIN_CORNERS:
+        return None
+    return FrameCorners(name, ids[keep], uv_sp[keep], fit.uv[keep], len(ids))
+
+
+# --------------------------------------------------------------------------- result
+
+
+@dataclass(frozen=True)
+class FrameReport:
+    name: str
+    n_corners: int
+    rms_px: float | None
+    status: str  # "used", "outlier", "no board"
+
+
+@dataclass(frozen=True)
+class IntrinsicsResult:
+    """Calibrated camera and its quality. ``camera`` (vision Camera), ``std`` {name: 1-sigma}
+    (px for fx..cy, unitless for distortion), ``cov`` (p, p), ``bundle``
+    (:class:`vision.bundle.BundleResult`), ``frames`` (per input frame), ``uncertainty``
+    (u, v, worst-direction px map), ``refinement`` (the same calibration on the
+    cornerSubPix corners, and the corner shift), ``board``."""
+
+    camera: Camera
+    model: str
+    std: dict
+    bundle: BundleResult
+    frames: tuple
+    uncertainty: tuple
+    refinement: dict
+    board: Board
+    notes: tuple = field(default_factory=tuple)
+
+    @property
+    def reprojection_rms_px(self) -> float:
+        return self.bundle.rms_px
+
+    def uncertainty_summary(self) -> dict:
+        u, v, s = self.uncertainty
+        return {"max_px": float(s.max()), "centre_px": float(s[len(v) // 2, len(u) // 2]),
+                "corners_px": [float(s[0, 0]), float(s[0, -1]), float(s[-1, -1]), float(s[-1, 0])],
+                "grid": len(u), "direction": "worst"}
+
+    def to_dict(self) -> dict:
+        d = self.camera.to_dict()
+        d.update({
+            "distortion_model": self.model,
+            "std": {k: float(v) for k, v in self.std.items()},
+            "reprojection_rms_px": self.bundle.rms_px,
+            "residual_sigma_px": self.bundle.sigma_px,
+            "n_points": self.bundle.n_points, "point_outliers": self.bundle.point_outliers,
+            "frames_used": [f.name for f in self.frames if f.status == "used"],
+            "frames_flagged": {f.name: f.status for f in self.frames if f.status != "used"},
+            "frame_rms_px": {f.name: f.rms_px for f in self.frames if f.rms_px is not None},
+            "projection_uncertainty": self.uncertainty_summary(),
+            "corner_refinement": self.refinement,
+            "board": self.board.to_dict(),
+        })
+        return d
+
+    def save(self, path) -> None:
+        atomic_write_json(path, self.to_dict())
+
+    def plot(self, path) -> None:
+        """PNG: the projection uncertainty map and the per-frame reprojection RMS."""
+        plot_result(self, path)
+
+
+def _camera_from(bundle: BundleResult, width: int, height: int) -> Camera:
+    fx, fy, cx, cy = bundle.params[:4]
+    n = {0: 5, 5: 5, 8: 8, 12: 12}[MODELS[bundle.model]]
+    return Camera(int(width), int(height), float(fx), float(fy), float(cx), float(cy),
+                  tuple(float(x) for x in bundle.dist[:n]))
+
+
+def _observations(frames, board: Board, use_subpix: bool = False) -> Observations:
+    P = board.corners_mm()
+    return Observations(tuple(f.name for f in frames), tuple(P[f.ids] for f in frames),
+                        tuple(f.uv_subpix if use_subpix else f.uv for f in frames))
+
+
+def calibrate_from_corners(frames: list[FrameCorners], board: Board, image_size: tuple,
+                           model: str = "brown", missing=()) -> IntrinsicsResult:
+    """Calibration from refined corners (see :func:`calibrate_intrinsics`)."""
+    if model not in MODELS:
+        raise InputError(f"unknown --model {model!r} (one of {', '.join(MODELS)})")
+    if len(frames) < MIN_FRAMES:
+        raise InputError(f"only {len(frames)} frame(s) with a detected board (need {MIN_FRAMES})")
+    frames = list(frames)
+    bundle = bundle_adjust(_observations(frames, board), image_size, model)
+    rms = bundle.frame_rms_px()
+    flagged = flag_outlier_frames(rms)
+    notes = []
+    if flagged.any():
+        names = [f.name for f, b in zip(frames, flagged) if b]
+        notes.append(f"outlier frames dropped: {', '.join(names)}")
+        log.warning("intrinsics: outlier frame(s) dropped (reprojection RMS %s px vs median "
+                    "%.3f px): %s", ", ".join(f"{r:.3f}" for r in rms[flagged]),
+                    float(np.median(rms)), ", ".join(names))
+        kept = [f for f, b in zip(frames, flagged) if not b]
+        if len(kept) < MIN_FRAMES:
+            raise InputError(f"only {len(kept)} frame(s) left after dropping outliers")
+        bundle = bundle_adjust(_observations(kept, board), image_size, model)
+    kept = [f for f, b in zip(frames, flagged) if not b]
+    reports = [FrameReport(f.name, len(f.ids), float(r), "outlier" if b else "used")
+               for f, r, b in zip(frames, rms, flagged)]
+    reports += [FrameReport(n, 0, None, "no board") for n in missing]
+    sub = bundle_adjust(_observations(kept, board, use_subpix=True), image_size, model)
+    shift = np.concatenate([np.linalg.norm(f.uv - f.uv_subpix, axis=1) for f in kept])
+    refinement = {"method": "x-corner fit (vision/xcorner.py) after cv2.cornerSubPix",
+                  "reprojection_rms_px": bundle.rms_px, "subpix_reprojection_rms_px": sub.rms_px,
+                  "median_shift_px": float(np.median(shift)), "max_shift_px": float(shift.max()),
+                  "subpix_params": dict(zip(sub.names, map(float, sub.params)))}
+    cam = _camera_from(bundle, *image_size)
+    return IntrinsicsResult(cam, model, bundle.std, bundle, tuple(sorted(reports, key=lambda r: r.name)),
+                            projection_uncertainty(bundle, *image_size), refinement, board,
+                            tuple(notes))
+
+
+def calibrate_frames(images, board: Board, model: str = "brown") -> IntrinsicsResult:
+    """Calibrate from ``images``: an iterable of ``(name, image)`` with grey (H, W) arrays of
+    one size (frames are processed one at a time; nothing is kept but their corners)."""
+    frames, missing, size = [], [], None
+    for name, img in images:
+        if size is None:
+            size = (img.shape[1], img.shape[0])
+        elif (img.shape[1], img.shape[0]) != size:
+            raise InputError(f"image size {img.shape[1]}x{img.shape[0]} differs from the first "
+                             f"frame's {size[0]}x{size[1]}", path=name)
+        fc = frame_corners(str(name), img, board)
+        if fc is None:
+            missing.append(str(name))
+        else:
+            frames.append(fc)
+    if size is None:
+        raise InputError("no images")
+    if missing:
+        log.warning("intrinsics: no board found in %d frame(s): %s", len(missing), ", ".join(missing))
+    return calibrate_from_corners(frames, board, size, model, missing)
+
+
+def calibrate_intrinsics(images_dir, board, model: str = "brown") -> IntrinsicsResult:
+    """Calibrate a camera from a folder of board images. ``board``: a :class:`Board` or a
+    board.json path. Returns an :class:`IntrinsicsResult` (``.camera``, ``.std``,
+    ``.save(path)``, ``.plot(path)``)."""
+    if not isinstance(board, Board):
+        board = Board.load(board)
+    if model not in MODELS:
+        raise InputError(f"unknown --model {model!r} (one of {', '.join(MODELS)})")
+    files = list_images(images_dir)
+    return calibrate_frames(((p.name, read_grey(p)) for p in files), board, model)
+
+
+# --------------------------------------------------------------------------- plot
+
+
+def plot_result(result: IntrinsicsResult, path) -> None:
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    u, v, s = result.uncertainty
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 5))
+    im = a1.imshow(s, extent=(u[0], u[-1], v[-1], v[0]), cmap="viridis")
+    cs = a1.contour(u, v, s, colors="w", linewidths=0.6)
+    a1.clabel(cs, fmt="%.3f", fontsize=7)
+    fig.colorbar(im, ax=a1, label="projection 1-sigma, worst direction (px)")
+    a1.set_title(f"projection uncertainty ({result.model})")
+    a1.set_xlabel("u (px)")
+    a1.set_ylabel("v (px)")
+    fr = [f for f in result.frames if f.rms_px is not None]
+    colours = ["tab:red" if f.status == "outlier" else "tab:blue" for f in fr]
+    a2.bar(range(len(fr)), [f.rms_px for f in fr], color=colours)
+    a2.set_xticks(range(len(fr)), [f.name for f in fr], rotation=90, fontsize=7)
+    a2.set_ylabel("reprojection RMS (px)")
+    a2.set_title("per frame (red: outlier, dropped)")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
