@@ -138,18 +138,22 @@ def _distort_jacobian(x, y, dist):
     return a, b, c, d
 
 
-def undistort(xd: np.ndarray, yd: np.ndarray, dist, iterations: int = 30,
-              tol: float = 1e-14) -> tuple[np.ndarray, np.ndarray]:
-    """Ideal normalised coordinates whose distortion is ``(xd, yd)`` (Newton's method)."""
-    x, y = np.array(xd, float), np.array(yd, float)
+def undistort(xd: np.ndarray, yd: np.ndarray, dist, iterations: int = 30, tol: float = 1e-14,
+              start=None) -> tuple[np.ndarray, np.ndarray]:
+    """Ideal normalised coordinates whose distortion is ``(xd, yd)`` (Newton's method from
+    ``start`` = (x0, y0), default the distorted coordinates)."""
+    x, y = (np.array(xd, float), np.array(yd, float)) if start is None else (
+        np.array(start[0], float), np.array(start[1], float))
     for _ in range(iterations):
         fx, fy = distort(x, y, dist)
         ex, ey = fx - xd, fy - yd
         a, b, c, d = _distort_jacobian(x, y, dist)
         det = a * d - b * c
-        x -= (d * ex - b * ey) / det
-        y -= (a * ey - c * ex) / det
-        if max(np.abs(ex).max(initial=0), np.abs(ey).max(initial=0)) < tol:
+        dx = (d * ex - b * ey) / det
+        dy = (a * ey - c * ex) / det
+        x -= dx
+        y -= dy
+        if x.size == 0 or np.abs(dx).max() + np.abs(dy).max() < tol:
             break
     return x, y
 
@@ -166,17 +170,57 @@ def _camera_key(camera) -> tuple:
             float(camera.cx), float(camera.cy), tuple(float(d) for d in camera.dist))
 
 
-@functools.lru_cache(maxsize=2)
-def _ray_map(key: tuple) -> tuple[np.ndarray, np.ndarray]:
-    """Ideal normalised coordinates (H+1, W+1) of every pixel corner of the camera ``key``."""
+def _ray_map_uncached(key: tuple) -> tuple[np.ndarray, np.ndarray]:
     W, H, fx, fy, cx, cy, dist = key
     u = (np.arange(W + 1) - 0.5 - cx) / fx
+    v = (np.arange(H + 1) - 0.5 - cy) / fy
+    step = 16  # exact on a coarse lattice, interpolated there as Newton's starting point
+    uc, vc = u[::step], v[::step]
+    xc, yc = undistort(*np.meshgrid(uc, vc), dist)
     x = np.empty((H + 1, W + 1))
     y = np.empty((H + 1, W + 1))
+    from scipy.interpolate import RectBivariateSpline
+
+    sx = RectBivariateSpline(vc, uc, xc, kx=min(3, len(vc) - 1), ky=min(3, len(uc) - 1))
+    sy = RectBivariateSpline(vc, uc, yc, kx=min(3, len(vc) - 1), ky=min(3, len(uc) - 1))
     for r0 in range(0, H + 1, 256):
-        v = (np.arange(r0, min(H + 1, r0 + 256)) - 0.5 - cy) / fy
-        xd, yd = np.meshgrid(u, v)
-        x[r0:r0 + len(v)], y[r0:r0 + len(v)] = undistort(xd, yd, dist)
+        rows = v[r0:r0 + 256]
+        xd, yd = np.meshgrid(u, rows)
+        x0, y0 = sx(rows, u), sy(rows, u)
+        x[r0:r0 + len(rows)], y[r0:r0 + len(rows)] = undistort(xd, yd, dist, start=(x0, y0))
+    return x, y
+
+
+@functools.lru_cache(maxsize=2)
+def _ray_map(key: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """Ideal normalised coordinates (H+1, W+1) of every pixel corner of the camera ``key``
+    (Newton to 1e-14 from a spline of an exact coarse lattice), cached per process and, for
+    large cameras, in the temporary folder (``elastocal-raymaps``)."""
+    import hashlib
+    import tempfile
+
+    W, H = key[0], key[1]
+    path = None
+    if W * H > 2_000_000:
+        name = hashlib.sha1(repr(key).encode()).hexdigest()[:16]
+        path = Path(tempfile.gettempdir()) / "elastocal-raymaps" / f"{name}.npy"
+        if path.is_file():
+            try:
+                xy = np.load(path)
+                if xy.shape == (2, H + 1, W + 1):
+                    return xy[0], xy[1]
+            except (OSError, ValueError):
+                pass
+    x, y = _ray_map_uncached(key)
+    if path is not None:
+        import contextlib
+        import os
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp.npy")
+        with contextlib.suppress(OSError):
+            np.save(tmp, np.stack([x, y]))
+            os.replace(tmp, path)
     x.flags.writeable = y.flags.writeable = False
     return x, y
 
@@ -288,36 +332,51 @@ def _pixel_values(tex: BoardTexture, X: np.ndarray, Y: np.ndarray, levels: np.nd
     ix, iy = tex.cell(X, Y)
     c = [(slice(None, -1), slice(None, -1)), (slice(None, -1), slice(1, None)),
          (slice(1, None), slice(None, -1)), (slice(1, None), slice(1, None))]
-    IX = [ix[s] for s in c]  # corners 00, 01 (right), 10 (down), 11
-    IY = [iy[s] for s in c]
-    E = levels[tex.values[IY[0], IX[0]]].astype(np.float64)
-    same_y = (IY[0] == IY[1]) & (IY[0] == IY[2]) & (IY[0] == IY[3])
+    E = levels[tex.values[iy[c[0]], ix[c[0]]]].astype(np.float32)
+    uniform = np.ones(E.shape, bool)
+    for k in (1, 2, 3):
+        uniform &= (ix[c[k]] == ix[c[0]]) & (iy[c[k]] == iy[c[0]])
+    r, q = np.nonzero(~uniform)  # the few pixels crossed by cell boundaries
+    if r.size == 0:
+        return E
+    rr = [r, r, r + 1, r + 1]
+    qq = [q, q + 1, q, q + 1]
+    IX = [ix[a, b] for a, b in zip(rr, qq)]  # corners 00, 01 (right), 10 (down), 11
+    IY = [iy[a, b] for a, b in zip(rr, qq)]
+    XC = [X[a, b] for a, b in zip(rr, qq)]
+    YC = [Y[a, b] for a, b in zip(rr, qq)]
     same_x = (IX[0] == IX[1]) & (IX[0] == IX[2]) & (IX[0] == IX[3])
-    lo_x, hi_x = np.minimum.reduce(IX), np.maximum.reduce(IX)
-    lo_y, hi_y = np.minimum.reduce(IY), np.maximum.reduce(IY)
-    one_x = same_y & (hi_x == lo_x + 1)
-    one_y = same_x & (hi_y == lo_y + 1)
-    XC, YC = [X[s] for s in c], [Y[s] for s in c]
-    for mask, Z, lo, hi, edges in ((one_x, XC, lo_x, hi_x, tex.edges_x),
-                                   (one_y, YC, lo_y, hi_y, tex.edges_y)):
-        r, k = np.nonzero(mask)
-        z = [Zc[r, k] for Zc in Z]
+    same_y = (IY[0] == IY[1]) & (IY[0] == IY[2]) & (IY[0] == IY[3])
+    lo_x = np.minimum(np.minimum(IX[0], IX[1]), np.minimum(IX[2], IX[3]))
+    hi_x = np.maximum(np.maximum(IX[0], IX[1]), np.maximum(IX[2], IX[3]))
+    lo_y = np.minimum(np.minimum(IY[0], IY[1]), np.minimum(IY[2], IY[3]))
+    hi_y = np.maximum(np.maximum(IY[0], IY[1]), np.maximum(IY[2], IY[3]))
+    vals = np.empty(r.size)
+    done = np.zeros(r.size, bool)
+    for along_x, mask, Z, lo, hi, edges in ((True, same_y & (hi_x == lo_x + 1), XC, lo_x, hi_x,
+                                             tex.edges_x),
+                                            (False, same_x & (hi_y == lo_y + 1), YC, lo_y, hi_y,
+                                             tex.edges_y)):
+        k = np.nonzero(mask)[0]
+        z = [Zc[k] for Zc in Z]
         a = 0.5 * (z[1] - z[0] + z[3] - z[2])  # d coordinate / d u over the pixel
         b = 0.5 * (z[2] - z[0] + z[3] - z[1])  # d coordinate / d v
         centre = 0.25 * (z[0] + z[1] + z[2] + z[3])
-        frac_lo = _uniform_sum_cdf(edges[hi[r, k]] - centre, a, b)
-        if Z is XC:
-            v_lo, v_hi = tex.values[IY[0][r, k], lo[r, k]], tex.values[IY[0][r, k], hi[r, k]]
+        frac_lo = _uniform_sum_cdf(edges[hi[k]] - centre, a, b)
+        if along_x:
+            v_lo, v_hi = tex.values[IY[0][k], lo[k]], tex.values[IY[0][k], hi[k]]
         else:
-            v_lo, v_hi = tex.values[lo[r, k], IX[0][r, k]], tex.values[hi[r, k], IX[0][r, k]]
-        E[r, k] = frac_lo * levels[v_lo] + (1 - frac_lo) * levels[v_hi]
-    r, k = np.nonzero(~(same_x & same_y) & ~one_x & ~one_y)
-    if r.size:
+            v_lo, v_hi = tex.values[lo[k], IX[0][k]], tex.values[hi[k], IX[0][k]]
+        vals[k] = frac_lo * levels[v_lo] + (1 - frac_lo) * levels[v_hi]
+        done[k] = True
+    k = np.nonzero(~done)[0]
+    if k.size:
         s, t = _fibonacci_lattice()
-        w00, w01, w10, w11 = (1 - s) * (1 - t), s * (1 - t), (1 - s) * t, s * t
-        Xs = sum(w[None] * Zc[r, k][:, None] for w, Zc in zip((w00, w01, w10, w11), XC))
-        Ys = sum(w[None] * Zc[r, k][:, None] for w, Zc in zip((w00, w01, w10, w11), YC))
-        E[r, k] = levels[tex.value(Xs, Ys)].mean(axis=1)
+        W4 = ((1 - s) * (1 - t), s * (1 - t), (1 - s) * t, s * t)
+        Xs = sum(w[None] * Zc[k][:, None] for w, Zc in zip(W4, XC))
+        Ys = sum(w[None] * Zc[k][:, None] for w, Zc in zip(W4, YC))
+        vals[k] = levels[tex.value(Xs, Ys)].mean(axis=1)
+    E[r, q] = vals
     return E
 
 
@@ -356,8 +415,9 @@ def _irradiance(camera, board, T_c_b: np.ndarray, settings: BoardRenderSettings)
         X, Y = _plane_coordinates(x[r0:r1 + 1], y[r0:r1 + 1], T_c_b, _origin_shift(board))
         E[r0:r1] = _pixel_values(tex, X, Y, _levels(settings))
     if settings.vignetting:
-        v, u = np.mgrid[0:camera.height, 0:camera.width].astype(np.float32)
-        E *= _vignetting(camera, u, v, settings)
+        u = np.arange(camera.width, dtype=np.float32)[None, :]
+        v = np.arange(camera.height, dtype=np.float32)[:, None]
+        E *= _vignetting(camera, u, v, settings).astype(np.float32)
     return E
 
 
@@ -433,13 +493,14 @@ def render_board_image(camera, board, T_c_b: np.ndarray, rng, settings=None,
     if blur_sigma_px is None:
         blur_sigma_px = float(rng.uniform(*settings.blur_sigma_px))
     E = _blurred_irradiance(camera, board, np.asarray(T_c_b, float), settings, blur_sigma_px)
-    e = E.astype(np.float64) * settings.full_well_e
+    e = E.astype(np.float32) * np.float32(settings.full_well_e)
     if settings.noise:
-        e += np.sqrt(np.maximum(e, 0)) * rng.standard_normal(e.shape)
-        e += settings.read_noise_e * rng.standard_normal(e.shape)
+        e += np.sqrt(np.maximum(e, 0)) * rng.standard_normal(e.shape, dtype=np.float32)
+        e += np.float32(settings.read_noise_e) * rng.standard_normal(e.shape, dtype=np.float32)
     max_dn = (1 << settings.bit_depth) - 1
-    dn = np.rint(e * (max_dn / settings.full_well_e))
-    return np.clip(dn, 0, max_dn).astype(np.uint8 if settings.bit_depth == 8 else np.uint16)
+    e *= np.float32(max_dn / settings.full_well_e)
+    np.clip(e, 0, max_dn, out=e)
+    return np.rint(e, out=e).astype(np.uint8 if settings.bit_depth == 8 else np.uint16)
 
 
 # --------------------------------------------------------------------------- poses and views
