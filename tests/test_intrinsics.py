@@ -62,13 +62,15 @@ def test_parameters_within_3_sigma_of_truth(calibrated):
 
 
 def test_projection_matches_truth_everywhere(calibrated):
-    """Measured 0.02-0.03 px max over the image; the threshold 0.06 px leaves 2x."""
+    """The estimated camera projects every true ray within 3 predicted sigmas (worst
+    direction, at that pixel) of the true pixel, and within 0.15 px anywhere (measured:
+    0.12 px max at an image corner, 16 frames on 10 um pixels)."""
     _, res = calibrated
-    d = _projection_difference_px(res.camera, TRUE)
-    assert d.max() < 0.06
-    s = res.uncertainty_summary()
-    # the predicted 1-sigma map is of the size of the actual error (not 10x off either way)
-    assert d.max() / 10 < s["max_px"] < 10 * d.max()
+    d = _projection_difference_px(res.camera, TRUE, n=33)
+    u, v, sigma = res.uncertainty
+    assert sigma.shape == d.shape
+    assert np.all(d < 3 * sigma), float((d / sigma).max())
+    assert d.max() < 0.15
 
 
 def test_outlier_frame_is_flagged_and_dropped(calibrated):

@@ -1,10 +1,15 @@
 """elastocal.vision: image folders to marker poses (camera model, marker detection,
-unbiased edge-based corners, PnP, multi-frame averaging, folder processing)."""
+unbiased edge-based corners, PnP, multi-frame averaging, folder processing; intrinsic
+calibration from board images)."""
 
 from calib.lazy import attach
 
 __getattr__, __dir__, __all__ = attach(__name__, {
     "AveragedPose": ".average",
+    "Board": ".board",
+    "IntrinsicsResult": ".intrinsics",
+    "calibrate_intrinsics": ".intrinsics",
+    "fit_xcorners": ".xcorner",
     "Camera": ".camera",
     "ConfigResult": ".folder",
     "DetectorSettings": ".detect",

@@ -295,13 +295,13 @@ def calibrate_from_corners(frames: list[FrameCorners], board: Board, image_size:
 def calibrate_frames(images, board: Board, model: str = "brown") -> IntrinsicsResult:
     """Calibrate from ``images``: an iterable of ``(name, image)`` with grey (H, W) arrays of
     one size (frames are processed one at a time; nothing is kept but their corners)."""
-    frames, missing, size = [], [], None
+    frames, missing, size, first = [], [], None, None
     for name, img in images:
         if size is None:
-            size = (img.shape[1], img.shape[0])
+            size, first = (img.shape[1], img.shape[0]), name
         elif (img.shape[1], img.shape[0]) != size:
-            raise InputError(f"image size {img.shape[1]}x{img.shape[0]} differs from the first "
-                             f"frame's {size[0]}x{size[1]}", path=name)
+            raise InputError(f"image size {img.shape[1]}x{img.shape[0]} differs from "
+                             f"{first}'s {size[0]}x{size[1]} (mixed image sizes)", path=name)
         fc = frame_corners(str(name), img, board)
         if fc is None:
             missing.append(str(name))

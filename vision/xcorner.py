@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import erf, owens_t
 
+
 @dataclass(frozen=True)
 class XCornerFit:
     """Refined corners of one frame: ``uv`` (n, 2) px (OpenCV convention), ``cov`` (n, 2, 2)
@@ -136,7 +137,8 @@ def _model(q, P, ref):
 def _solve(JtJ, Jtr, lam):
     d = np.diagonal(JtJ, axis1=1, axis2=2)
     eye = np.eye(JtJ.shape[1])[None]
-    Ad = JtJ + lam[:, None, None] * eye * d[:, :, None] + eye * (1e-12 * d.max(axis=1) + 1e-300)[:, None, None]
+    floor = (1e-12 * d.max(axis=1) + 1e-300)[:, None, None]
+    Ad = JtJ + lam[:, None, None] * eye * d[:, :, None] + eye * floor
     return np.linalg.solve(Ad, Jtr[..., None])[..., 0]
 
 
