@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from calib.cli import main
+from elastocal.cli import main
 from synthetic_images import board_render as br
 from vision.board import Board
 from vision.camera import Camera

@@ -34,6 +34,9 @@ def register_intrinsics(sub) -> None:
 
 
 def run_intrinsics(args) -> int:
+    from calib.extras import require
+
+    require("cv2")
     from .intrinsics import calibrate_intrinsics
 
     res = calibrate_intrinsics(args.images, args.board, model=args.model)
