@@ -88,7 +88,7 @@ class BoardRenderSettings:
     bit_depth: int = 8
     noise: bool = True
     corner_supersampling: int = 4
-    corner_patch_px: int = 24
+    corner_patch_px: int = 30
 
     def __post_init__(self):
         lo, hi = self.blur_sigma_px
@@ -387,7 +387,7 @@ def _plane_coordinates(x, y, T_c_b: np.ndarray, shift_mm: float):
     """Board coordinates (mm, squares' top-left origin) where the rays ``(x, y, 1)`` meet the
     board plane; +inf where the ray misses the board's front."""
     R, t = T_c_b[:3, :3], T_c_b[:3, 3]
-    Hinv = np.linalg.inv(np.column_stack([R[:, 0], R[:, 1], t]))
+    Hinv = np.linalg.inv(np.column_stack([R[:, 0], R[:, 1], t])).astype(x.dtype)
     w = Hinv[2, 0] * x + Hinv[2, 1] * y + Hinv[2, 2]
     X = (Hinv[0, 0] * x + Hinv[0, 1] * y + Hinv[0, 2]) / w + shift_mm
     Y = (Hinv[1, 0] * x + Hinv[1, 1] * y + Hinv[1, 2]) / w + shift_mm
@@ -405,15 +405,51 @@ def _levels(settings: BoardRenderSettings) -> np.ndarray:
     return np.array([settings.black_level, settings.white_level, settings.background_level])
 
 
+@functools.lru_cache(maxsize=2)
+def _ray_map32(key: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """The ray map in float32 (1.5e-4 px at the paper camera's corner): the whole-frame
+    pass, which only needs to be good enough for detection; corner patches use float64."""
+    x, y = _ray_map(key)
+    return x.astype(np.float32), y.astype(np.float32)
+
+
+def _board_extent(board, T_c_b: np.ndarray, margin: float = 0.02):
+    """Bounds (xmin, xmax, ymin, ymax) of the board (border included) in ideal normalised
+    coordinates, or None when part of it is behind the camera."""
+    s = float(board.square_mm)
+    lo = -s / 2 - _origin_shift(board)
+    hi_x = board.squares_x * s + s / 2 - _origin_shift(board)
+    hi_y = board.squares_y * s + s / 2 - _origin_shift(board)
+    P = np.array([[lo, lo, 0], [hi_x, lo, 0], [hi_x, hi_y, 0], [lo, hi_y, 0]]) @ T_c_b[:3, :3].T
+    P += T_c_b[:3, 3]
+    if np.any(P[:, 2] <= 1e-6):
+        return None
+    x, y = P[:, 0] / P[:, 2], P[:, 1] / P[:, 2]
+    return x.min() - margin, x.max() + margin, y.min() - margin, y.max() + margin
+
+
 def _irradiance(camera, board, T_c_b: np.ndarray, settings: BoardRenderSettings) -> np.ndarray:
-    """Area-sampled irradiance (H, W) of the whole frame, vignetting included, unblurred."""
+    """Area-sampled irradiance (H, W) of the whole frame, vignetting included, unblurred;
+    only the columns of each band of rows that can see the board are computed (the map
+    from pixels to rays is monotonic for lenses that do not fold the image)."""
     tex = board_texture_cached(board)
-    x, y = _ray_map(_camera_key(camera))
-    E = np.empty((camera.height, camera.width), np.float32)
-    for r0 in range(0, camera.height, 512):
-        r1 = min(camera.height, r0 + 512)
-        X, Y = _plane_coordinates(x[r0:r1 + 1], y[r0:r1 + 1], T_c_b, _origin_shift(board))
-        E[r0:r1] = _pixel_values(tex, X, Y, _levels(settings))
+    x, y = _ray_map32(_camera_key(camera))
+    levels = _levels(settings)
+    E = np.full((camera.height, camera.width), levels[_BG], np.float32)
+    ext = _board_extent(board, T_c_b)
+    for r0 in range(0, camera.height, 256):
+        r1 = min(camera.height, r0 + 256)
+        c0, c1 = 0, camera.width
+        if ext is not None:
+            rows = [r0, (r0 + r1) // 2, r1]
+            inx = (x[rows] >= ext[0]) & (x[rows] <= ext[1])
+            if (y[rows].max() < ext[2]) or (y[rows].min() > ext[3]) or not inx.any():
+                continue
+            cols = np.nonzero(inx.any(axis=0))[0]
+            c0, c1 = max(0, cols[0] - 2), min(camera.width, cols[-1] + 2)
+        X, Y = _plane_coordinates(x[r0:r1 + 1, c0:c1 + 1], y[r0:r1 + 1, c0:c1 + 1], T_c_b,
+                                  _origin_shift(board))
+        E[r0:r1, c0:c1] = _pixel_values(tex, X, Y, levels)
     if settings.vignetting:
         u = np.arange(camera.width, dtype=np.float32)[None, :]
         v = np.arange(camera.height, dtype=np.float32)[:, None]
@@ -440,7 +476,7 @@ def _corner_patch(camera, board, T_c_b, settings, sigma_px, u0: int, v0: int, n:
     u = u0 - pad + g
     v = v0 - pad + g
     xd, yd = np.meshgrid((u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy)
-    x, y = undistort(xd, yd, camera.dist)
+    x, y = undistort(xd, yd, camera.dist, start=_ray_map_bilinear(camera, u, v))
     X, Y = _plane_coordinates(x, y, T_c_b, _origin_shift(board))
     E = _pixel_values(board_texture_cached(board), X, Y, _levels(settings)).astype(np.float32)
     if settings.vignetting:
@@ -448,6 +484,25 @@ def _corner_patch(camera, board, T_c_b, settings, sigma_px, u0: int, v0: int, n:
         E *= _vignetting(camera, uc, vc, settings).astype(np.float32)
     E = _blur(E, sigma_px * k)[pad * k:(pad + n) * k, pad * k:(pad + n) * k]
     return E.reshape(n, k, n, k).mean(axis=(1, 3))
+
+
+def _ray_map_bilinear(camera, u: np.ndarray, v: np.ndarray):
+    """Rays at pixel positions (u columns, v rows) interpolated from the ray map (a starting
+    point for Newton's method, ~1e-9 off)."""
+    x, y = _ray_map(_camera_key(camera))
+    fu = np.clip(u + 0.5, 0, camera.width - 1e-9)
+    fv = np.clip(v + 0.5, 0, camera.height - 1e-9)
+    iu, iv = fu.astype(int), fv.astype(int)
+    wu, wv = (fu - iu)[None, :], (fv - iv)[:, None]
+
+    def bil(M):
+        a = M[np.ix_(iv, iu)]
+        b = M[np.ix_(iv, iu + 1)]
+        c = M[np.ix_(iv + 1, iu)]
+        d = M[np.ix_(iv + 1, iu + 1)]
+        return (1 - wv) * ((1 - wu) * a + wu * b) + wv * ((1 - wu) * c + wu * d)
+
+    return bil(x), bil(y)
 
 
 def _blurred_irradiance(camera, board, T_c_b, settings: BoardRenderSettings, sigma_px: float):
@@ -494,9 +549,9 @@ def render_board_image(camera, board, T_c_b: np.ndarray, rng, settings=None,
         blur_sigma_px = float(rng.uniform(*settings.blur_sigma_px))
     E = _blurred_irradiance(camera, board, np.asarray(T_c_b, float), settings, blur_sigma_px)
     e = E.astype(np.float32) * np.float32(settings.full_well_e)
-    if settings.noise:
-        e += np.sqrt(np.maximum(e, 0)) * rng.standard_normal(e.shape, dtype=np.float32)
-        e += np.float32(settings.read_noise_e) * rng.standard_normal(e.shape, dtype=np.float32)
+    if settings.noise:  # shot (Gaussian approximation of Poisson) and read noise in one draw
+        sd = np.sqrt(np.maximum(e, 0) + np.float32(settings.read_noise_e ** 2))
+        e += sd * rng.standard_normal(e.shape, dtype=np.float32)
     max_dn = (1 << settings.bit_depth) - 1
     e *= np.float32(max_dn / settings.full_well_e)
     np.clip(e, 0, max_dn, out=e)
