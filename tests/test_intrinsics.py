@@ -90,15 +90,21 @@ def test_xcorner_corners_beat_cornersubpix(calibrated):
 
 
 def test_cli_writes_camera_json_and_plot(calibrated, tmp_path):
+    """The command on 7 of the frames (6 good ones and the moved one), rational model."""
     d, _ = calibrated
+    imgs = tmp_path / "imgs"
+    imgs.mkdir()
+    for p in sorted(d.glob("view_*.png"))[:6] + [d / "moved.png"]:
+        (imgs / p.name).write_bytes(p.read_bytes())
     (tmp_path / "board.json").write_text(json.dumps(BOARD))
     out, plot = tmp_path / "camera.json", tmp_path / "unc.png"
-    assert main(["-q", "intrinsics", "--images", str(d), "--board", str(tmp_path / "board.json"),
-                 "--out", str(out), "--plot", str(plot)]) == 0
+    assert main(["-q", "intrinsics", "--images", str(imgs), "--board", str(tmp_path / "board.json"),
+                 "--out", str(out), "--plot", str(plot), "--model", "rational"]) == 0
     cam = Camera.load(out)  # vision reads it as before
     j = json.loads(out.read_text())
-    assert j["distortion_model"] == "brown" and set(j["std"]) >= {"fx", "fy", "cx", "cy", "k1"}
-    assert "moved.png" in j["frames_flagged"] and len(j["frames_used"]) >= N_GOOD - 1
+    assert j["distortion_model"] == "rational" and len(j["dist"]) == 8
+    assert set(j["std"]) == {"fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"}
+    assert "moved.png" in j["frames_flagged"] and len(j["frames_used"]) == 6
     assert j["projection_uncertainty"]["max_px"] > 0 and cam.width == 1280
     assert plot.stat().st_size > 10_000 and plot.read_bytes()[:4] == b"\x89PNG"
 
