@@ -46,7 +46,7 @@ MAY_LOAD = {"calib": set(), "vision": {"calib"}, "handeye": {"calib"}}
 OPTIONAL = ("cv2", "pycolmap", "trimesh", "rtree", "dask", "distributed")
 
 #: packages that still have import cycles on this branch (being removed in parallel work)
-CYCLES_KNOWN = {"calib", "pipeline"}
+CYCLES_KNOWN = {"pipeline"}
 
 
 def _files(package: str) -> list[Path]:
