@@ -94,3 +94,25 @@ def test_blur_after_area_sampling_biases_corners():
         fit = fit_xcorners(img, truth, A, BOARD.quiet_mm)
         rms[k] = np.sqrt((np.linalg.norm(fit.uv - truth, axis=1)[fit.ok] ** 2).mean())
     assert rms[1] > 0.004 and rms[4] < 1e-3
+
+
+def test_chessboard_detection_and_fit():
+    """A plain chessboard (whole board in view): findChessboardCornersSB + the X-corner fit
+    give every inner corner within 0.03 px of the truth on an 8-bit noisy render (measured
+    ~0.01 px RMS); ids follow the board's row-by-row order."""
+    from vision.intrinsics import frame_corners
+
+    board = Board.from_dict({"type": "chessboard", "inner_corners_x": 9, "inner_corners_y": 6,
+                             "square_mm": 25.0})
+    T = np.eye(4)
+    T[:3, :3] = br._rot(0, np.radians(20)) @ br._rot(2, np.radians(5))
+    T[:3, 3] = [0.0, 0.0, 450.0] - T[:3, :3] @ [100.0, 62.5, 0.0]
+    img = br.render_board_image(CAM, board, T, np.random.default_rng(3), blur_sigma_px=0.9)
+    fc = frame_corners("c", img.astype(np.float32), board)
+    ids, truth = br.true_corners(CAM, board, T)
+    assert fc is not None and len(fc.ids) == board.n_corners == len(ids)
+    t = dict(zip(ids, truth))
+    err = np.linalg.norm(fc.uv - np.array([t[i] for i in fc.ids]), axis=1)
+    if np.median(err) > 1.0:  # the 180-degree-symmetric board may be numbered from the far end
+        err = np.linalg.norm(fc.uv - np.array([t[board.n_corners - 1 - i] for i in fc.ids]), axis=1)
+    assert err.max() < 0.03

@@ -277,6 +277,7 @@ def calibrate_from_corners(frames: list[FrameCorners], board: Board, image_size:
             raise InputError(f"only {len(kept)} frame(s) left after dropping outliers")
         bundle = bundle_adjust(_observations(kept, board), image_size, model)
     kept = [f for f, b in zip(frames, flagged) if not b]
+    rms[~flagged] = bundle.frame_rms_px()  # kept frames: RMS in the final bundle
     reports = [FrameReport(f.name, len(f.ids), float(r), "outlier" if b else "used")
                for f, r, b in zip(frames, rms, flagged)]
     reports += [FrameReport(n, 0, None, "no board") for n in missing]
