@@ -17,6 +17,8 @@ TRUE = Camera(1280, 1024, 1596.0, 1598.0, 641.3, 509.2, (-0.08, 0.05, 0.0003, -0
 BOARD = {"type": "charuco", "squares_x": 14, "squares_y": 10, "square_mm": 28.0,
          "marker_mm": 20.0, "dictionary": "DICT_5X5_100"}
 N_GOOD = 16
+# ~2 min on an idle 2-core machine (17 renders and three calibrations); 15 min measured at load 15
+pytestmark = pytest.mark.timeout(2400)
 
 
 def _write(path, img):
