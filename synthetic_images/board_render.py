@@ -54,9 +54,13 @@ __all__ = [
     "BoardView",
     "board_poses",
     "distort",
+    "marker_corners_true",
+    "marker_texture",
     "project_points",
     "render_board_image",
     "render_board_views",
+    "render_marker_frame",
+    "render_planar_roi",
     "undistort",
 ]
 
@@ -371,23 +375,32 @@ def _blur(E: np.ndarray, sigma_px: float) -> np.ndarray:
 
 
 def _corner_patch(camera, board, T_c_b, settings, sigma_px, u0: int, v0: int, n: int, k: int):
-    """Physically blurred irradiance (n, n) of the pixels ``u0..u0+n-1, v0..v0+n-1``: area
-    sampling on a k-times finer grid, the blur there, then k x k binning (the PSF acts
-    before the pixels integrate)."""
+    """Physically blurred irradiance (n, n) of the pixels ``u0..u0+n-1, v0..v0+n-1`` (see
+    :func:`_fine_patch`)."""
+    return _fine_patch(camera, board_texture_cached(board), _origin_shift(board), T_c_b,
+                       settings, sigma_px, (u0, v0, u0 + n, v0 + n), k)
+
+
+def _fine_patch(camera, tex: BoardTexture, shift_mm: float, T_c_p, settings, sigma_px,
+                roi: tuple, k: int):
+    """Physically blurred irradiance (v1 - v0, u1 - u0) of the pixels ``u0 <= u < u1``,
+    ``v0 <= v < v1`` (``roi``) of a planar texture at pose ``T_c_p``: area sampling on a
+    k-times finer grid, the blur there, then k x k binning (the PSF acts before the pixels
+    integrate). Rays come from :func:`undistort` on this grid (no full-frame ray map)."""
+    u0, v0, u1, v1 = roi
     pad = math.ceil(4 * sigma_px) + 1
-    m = (n + 2 * pad) * k
-    g = (np.arange(m + 1) / k) - 0.5
-    u = u0 - pad + g
-    v = v0 - pad + g
+    nu, nv = (u1 - u0 + 2 * pad) * k, (v1 - v0 + 2 * pad) * k
+    u = u0 - pad + np.arange(nu + 1) / k - 0.5
+    v = v0 - pad + np.arange(nv + 1) / k - 0.5
     xd, yd = np.meshgrid((u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy)
     x, y = undistort(xd, yd, camera.dist)
-    X, Y = _plane_coordinates(x, y, T_c_b, _origin_shift(board))
-    E = _pixel_values(board_texture_cached(board), X, Y, _levels(settings)).astype(np.float32)
+    X, Y = _plane_coordinates(x, y, T_c_p, shift_mm)
+    E = _pixel_values(tex, X, Y, _levels(settings)).astype(np.float32)
     if settings.vignetting:
         uc, vc = np.meshgrid(0.5 * (u[1:] + u[:-1]), 0.5 * (v[1:] + v[:-1]))
         E *= _vignetting(camera, uc, vc, settings).astype(np.float32)
-    E = _blur(E, sigma_px * k)[pad * k:(pad + n) * k, pad * k:(pad + n) * k]
-    return E.reshape(n, k, n, k).mean(axis=(1, 3))
+    E = _blur(E, sigma_px * k)[pad * k:nv - pad * k, pad * k:nu - pad * k]
+    return E.reshape(v1 - v0, k, u1 - u0, k).mean(axis=(1, 3))
 
 
 def _blurred_irradiance(camera, board, T_c_b, settings: BoardRenderSettings, sigma_px: float):
@@ -433,6 +446,11 @@ def render_board_image(camera, board, T_c_b: np.ndarray, rng, settings=None,
     if blur_sigma_px is None:
         blur_sigma_px = float(rng.uniform(*settings.blur_sigma_px))
     E = _blurred_irradiance(camera, board, np.asarray(T_c_b, float), settings, blur_sigma_px)
+    return _expose(E, rng, settings)
+
+
+def _expose(E: np.ndarray, rng, settings: BoardRenderSettings) -> np.ndarray:
+    """Digital numbers of an irradiance image: shot + read noise, quantised."""
     e = E.astype(np.float64) * settings.full_well_e
     if settings.noise:
         e += np.sqrt(np.maximum(e, 0)) * rng.standard_normal(e.shape)
@@ -554,3 +572,99 @@ def write_views_truth(path, camera, board, settings: BoardRenderSettings, views)
             k: getattr(settings, k) for k in settings.__dataclass_fields__},
         "views": [{"name": v.name, "T_c_b": v.T_c_b, "blur_sigma_px": v.blur_sigma_px,
                    "corner_ids": v.corner_ids, "corners_px": v.corners_px} for v in views]})
+
+
+# --------------------------------------------------------------------------- single markers
+
+#: marker frame (vision/markers.py: x right, y up, z out of the face) -> plane frame of the
+#: textures here (x right, y down on the print, z into it)
+_MARKER_TO_PLANE = np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+def marker_texture(dictionary: str, marker_id: int, size_mm: float,
+                   quiet_mm: float | None = None) -> BoardTexture:
+    """One square fiducial (``dictionary`` a ``cv2.aruco.DICT_*`` name) as a tensor grid of
+    cells about its centre (plane frame: x right, y down on the print, mm): the black
+    square of side ``size_mm`` (border included) with its bits, a white quiet zone of
+    ``quiet_mm`` (default one cell) around it, background beyond."""
+    import cv2
+
+    d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary))
+    nb = d.markerSize + 2
+    h, cell = size_mm / 2.0, size_mm / nb
+    quiet = cell if quiet_mm is None else float(quiet_mm)
+    inner = [-h + i * cell for i in range(nb + 1)]
+    q = [-h - quiet] if quiet > 0 else []
+    edges = np.asarray([-np.inf, *q, *inner, *[-e for e in q], np.inf])
+    n = len(edges) - 1
+    values = np.full((n, n), _BG, np.uint8)
+    o = 1 + len(q)
+    if q:
+        values[1:-1, 1:-1] = _WHITE
+    values[o:o + nb, o:o + nb] = d.generateImageMarker(int(marker_id), nb) > 127
+    return BoardTexture(edges, edges.copy(), values)
+
+
+def marker_corners_true(camera, T_c_m: np.ndarray, size_mm: float) -> np.ndarray:
+    """Exact distorted pixels (4, 2) of the black square's corners TL, TR, BR, BL (marker
+    frame of vision/markers.py) with this module's lens model."""
+    h = size_mm / 2.0
+    P = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
+    return project_points(camera, P @ T_c_m[:3, :3].T + T_c_m[:3, 3])
+
+
+def texture_outline_px(camera, tex: BoardTexture, T_c_p: np.ndarray, per_side: int = 32):
+    """Distorted pixels (4 per_side, 2) along the outline of the texture's finite cells."""
+    x0, x1 = tex.edges_x[1], tex.edges_x[-2]
+    y0, y1 = tex.edges_y[1], tex.edges_y[-2]
+    t = np.linspace(0.0, 1.0, per_side, endpoint=False)
+    pts = np.concatenate([np.column_stack([x0 + (x1 - x0) * t, np.full_like(t, y0)]),
+                          np.column_stack([np.full_like(t, x1), y0 + (y1 - y0) * t]),
+                          np.column_stack([x1 - (x1 - x0) * t, np.full_like(t, y1)]),
+                          np.column_stack([np.full_like(t, x0), y1 - (y1 - y0) * t])])
+    P = np.column_stack([pts, np.zeros(len(pts))]) @ T_c_p[:3, :3].T + T_c_p[:3, 3]
+    return project_points(camera, P)
+
+
+def render_planar_roi(camera, tex: BoardTexture, T_c_p: np.ndarray, roi: tuple, rng,
+                      settings: BoardRenderSettings | None = None, blur_sigma_px: float = 1.0,
+                      supersampling: int = 2) -> np.ndarray:
+    """Pixels ``u0 <= u < u1, v0 <= v < v1`` (``roi``) of a frame showing the planar texture
+    ``tex`` at ``T_c_p`` (plane frame in the camera frame, mm): area sampling on a grid
+    ``supersampling`` times finer, the PSF, binning, vignetting, noise (see the module
+    docstring). Returns (v1 - v0, u1 - u0) uint8/uint16."""
+    settings = settings or BoardRenderSettings()
+    E = _fine_patch(camera, tex, 0.0, np.asarray(T_c_p, float), settings, blur_sigma_px,
+                    tuple(int(r) for r in roi), max(int(supersampling), 1))
+    return _expose(E, rng, settings)
+
+
+def render_marker_frame(camera, dictionary: str, marker_id: int, size_mm: float,
+                        T_c_m: np.ndarray, rng, settings: BoardRenderSettings | None = None,
+                        blur_sigma_px: float = 1.0, quiet_mm: float | None = None,
+                        supersampling: int = 2, margin_px: int = 16):
+    """A full frame (H, W) of one marker at ``T_c_m`` (marker frame of vision/markers.py,
+    mm) and its rendered region ``(u0, v0, u1, v1)``: the marker and its quiet zone plus
+    ``margin_px`` are rendered as :func:`render_planar_roi`; the rest of the frame is the
+    background's expected level (vignetted, noise-free: nothing there but background).
+    The marker may be cut by the image border."""
+    settings = settings or BoardRenderSettings()
+    tex = marker_texture(dictionary, marker_id, size_mm, quiet_mm)
+    T_c_p = np.asarray(T_c_m, float) @ _MARKER_TO_PLANE
+    uv = texture_outline_px(camera, tex, T_c_p)
+    u0, v0 = np.floor(uv.min(axis=0)).astype(int) - margin_px
+    u1, v1 = np.ceil(uv.max(axis=0)).astype(int) + margin_px + 1
+    roi = (max(u0, 0), max(v0, 0), min(u1, camera.width), min(v1, camera.height))
+    if roi[0] >= roi[2] or roi[1] >= roi[3]:
+        raise InputError("the marker is outside the image")
+    v, u = np.ogrid[0:camera.height, 0:camera.width]
+    bg = (settings.background_level * _vignetting(camera, u.astype(np.float32),
+                                                  v.astype(np.float32), settings)
+          if settings.vignetting else np.full((camera.height, camera.width),
+                                              settings.background_level, np.float32))
+    max_dn = (1 << settings.bit_depth) - 1
+    img = np.clip(np.rint(bg * max_dn), 0, max_dn).astype(
+        np.uint8 if settings.bit_depth == 8 else np.uint16)
+    img[roi[1]:roi[3], roi[0]:roi[2]] = render_planar_roi(
+        camera, tex, T_c_p, roi, rng, settings, blur_sigma_px, supersampling)
+    return img, roi

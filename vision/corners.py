@@ -49,7 +49,11 @@ class EdgeCorners:
     ``lines`` (4, 3) ideal-pixel lines ``[nx, ny, rho]`` with outward normals (edge k runs
     from corner k to corner k+1), ``sigma_px`` (4,) fitted blur of each edge, ``contrast``
     (4,) white minus black level, ``n_points`` (4,) edge points (columns) used, ``rms_px``
-    (4,) RMS scatter of the edge points about their line (ideal px)."""
+    (4,) RMS scatter of the edge points about their line (ideal px); self-consistency (the
+    gate of vision/gate.py): ``chi2_dof`` (4,) the edge points' squared residuals about their
+    line over their variance predicted from the pixel noise (about 1 when the straight-edge
+    model holds), ``coverage`` (4,) fraction of the pixel lines along the edge that gave an
+    edge point, ``passes`` window passes run before convergence."""
 
     corners_ideal: np.ndarray
     corners_px: np.ndarray
@@ -59,6 +63,9 @@ class EdgeCorners:
     contrast: np.ndarray
     n_points: np.ndarray
     rms_px: np.ndarray
+    chi2_dof: np.ndarray | None = None
+    coverage: np.ndarray | None = None
+    passes: int = 0
 
 
 class RefinementError(ValueError):
@@ -111,6 +118,7 @@ class _Window:
     R: int  # summed half-window
     Rg: int  # gathered half-window (levels from R+1..Rg)
     n_out: np.ndarray
+    n_lines: int  # pixel lines along the edge before the neighbour exclusion
 
 
 def _gather(image, camera: Camera, a_id, b_id, line, half_width, level_width, neighbours,
@@ -135,6 +143,7 @@ def _gather(image, camera: Camera, a_id, b_id, line, half_width, level_width, ne
     if hi - lo < 8:
         raise RefinementError("edge too short or outside the image")
     m = np.arange(lo, hi + 1, step, dtype=float)
+    n_lines = len(m)
     c = np.interp(m, pm, pn)
     stretch = np.sqrt(1.0 + (d[minor] / d[major]) ** 2)
     R = int(np.ceil(half_width * stretch))
@@ -172,7 +181,7 @@ def _gather(image, camera: Camera, a_id, b_id, line, half_width, level_width, ne
     mi = np.broadcast_to(m.astype(np.intp)[:, None], rows.shape)
     V = (image[rows, mi] if major == 0 else image[mi, rows]).astype(np.float64)
     xy = np.stack([mi, rows] if major == 0 else [rows, mi], axis=-1).astype(np.float64)
-    return _Window(V, xy, U0, J1, c, ci, flip, R, Rg, n_out)
+    return _Window(V, xy, U0, J1, c, ci, flip, R, Rg, n_out, n_lines)
 
 
 def _basis(xy: np.ndarray, centre: np.ndarray, scale: float) -> np.ndarray:
@@ -185,7 +194,7 @@ def _basis(xy: np.ndarray, centre: np.ndarray, scale: float) -> np.ndarray:
 def _fit_levels(wins: list[_Window], centre, scale):
     """Black and white levels of the marker as quadratic surfaces in the image (vignetting,
     uneven light), from the window tails of all four edges; returns per level
-    (coef (6,), cov (6, 6))."""
+    (coef (6,), cov (6, 6), residual variance of one pixel (grey levels^2))."""
     out = []
     for side in (0, 1):
         Vs, Bs = [], []
@@ -206,7 +215,7 @@ def _fit_levels(wins: list[_Window], centre, scale):
             coef = np.linalg.solve(N, A.T @ v)
             r = v - A @ coef
         var = float(r @ r) / max(len(r) - 6, 1)
-        out.append((coef, var * np.linalg.inv(N)))
+        out.append((coef, var * np.linalg.inv(N), var))
     return out
 
 
@@ -220,6 +229,8 @@ class _EdgeFit:
     contrast: float
     n: int
     rms: float
+    chi2_dof: float
+    coverage: float
 
 
 def _line_fit(P: np.ndarray, n_hint: np.ndarray, D: np.ndarray):
@@ -250,7 +261,7 @@ def _line_fit(P: np.ndarray, n_hint: np.ndarray, D: np.ndarray):
 def _measure(w: _Window, levels, centre, scale) -> _EdgeFit:
     """Partial-area edge points of one edge's windows with the marker's level surfaces,
     then a robust line fit."""
-    (cb, _), (cw, _) = levels
+    (cb, _, var_b), (cw, _, var_w) = levels
     nt = w.Rg - w.R
     inner = slice(nt, w.Rg + w.R + 1)
     Bi = _basis(w.xy[:, inner], centre, scale)
@@ -272,6 +283,9 @@ def _measure(w: _Window, levels, centre, scale) -> _EdgeFit:
     fc = np.clip(f, 0.0, 1.0)
     sig = float(np.sqrt(np.pi) * np.median((fc * (1 - fc)).sum(axis=1) * jn
                                            / np.einsum("ij,ij->i", w.J1, w.J1)))
+    # predicted variance of each point's normal position from the pixel noise (the level
+    # fits' residual variance, shot noise taken linear between black and white)
+    var_pt = ((var_b * (1.0 - fc) + var_w * fc) / (C * C)).sum(axis=1) * jn * jn
     keep = np.ones(len(P), bool)
     theta, rho, cov, H, r = _line_fit(P, w.n_out, D)
     for _ in range(2):  # drop outlier lines (dust, a stray object), refit
@@ -282,21 +296,65 @@ def _measure(w: _Window, levels, centre, scale) -> _EdgeFit:
         idx = np.flatnonzero(keep)
         keep[idx[bad]] = False
         theta, rho, cov, H, r = _line_fit(P[keep], w.n_out, D[keep])
-    return _EdgeFit(theta, rho, cov, H, sig, float(np.mean(C)), int(keep.sum()),
-                    float(np.sqrt(np.mean(r * r))))
+    n = int(keep.sum())
+    chi2_dof = float(np.sum(r * r / var_pt[keep]) / max(n - 2, 1))
+    return _EdgeFit(theta, rho, cov, H, sig, float(np.mean(C)), n,
+                    float(np.sqrt(np.mean(r * r))), chi2_dof, n / max(w.n_lines, 1))
+
+
+def _initial_lines(a: np.ndarray) -> list[np.ndarray]:
+    """Lines [theta, rho] (ideal px, outward normals) through adjacent corners a (4, 2)."""
+    centre = a.mean(axis=0)
+    lines = []
+    for k in range(4):
+        p, q = a[k], a[(k + 1) % 4]
+        n = np.array([-(q - p)[1], (q - p)[0]])
+        n /= np.linalg.norm(n)
+        if n @ (p - centre) < 0:
+            n = -n
+        lines.append(np.array([np.arctan2(n[1], n[0]), n @ p]))
+    return lines
+
+
+def local_widths(corners_ideal: np.ndarray, cells: int, quiet_cells: float = 1.0) -> np.ndarray:
+    """Narrowest image width (ideal px, across the edge) of the black border inside each edge
+    and of the white quiet zone outside it, (4, 2) [inside, outside], from the perspective
+    map of the square's corners (4, 2): a steep view foreshortens the cells across some
+    edges far below ``side / cells``."""
+    import cv2
+
+    n = float(cells)
+    sq = np.array([[0.0, 0.0], [n, 0.0], [n, n], [0.0, n]], np.float32)
+    Hm = cv2.getPerspectiveTransform(sq, np.asarray(corners_ideal, np.float32))
+    inward = np.array([[0.0, 1.0], [-1.0, 0.0], [0.0, -1.0], [1.0, 0.0]])
+    s = np.array([0.1, 0.5, 0.9])
+    out = np.zeros((4, 2))
+    for k in range(4):
+        p = sq[k] + s[:, None] * (sq[(k + 1) % 4] - sq[k])
+        pts = np.concatenate([p, p + inward[k], p - quiet_cells * inward[k]]).reshape(-1, 1, 2)
+        img = cv2.perspectiveTransform(pts.astype(np.float64), Hm).reshape(3, len(s), 2)
+        t = img[0, -1] - img[0, 0]
+        nrm = np.array([-t[1], t[0]]) / np.linalg.norm(t)
+        out[k] = [np.abs((img[1] - img[0]) @ nrm).min(), np.abs((img[2] - img[0]) @ nrm).min()]
+    return out
 
 
 def refine_corners(image: np.ndarray, camera: Camera, coarse_px: np.ndarray,
                    cell_px: float | None = None, first_half_width_px: float = 8.0,
-                   column_step: int = 1, passes: int = 2) -> EdgeCorners:
+                   column_step: int = 1, max_passes: int = 6, quiet_cells: float = 1.0,
+                   converged_px: float = 0.1) -> EdgeCorners:
     """Unbiased corners of a dark square from coarse corners (4, 2) (distorted px, TL TR BR
     BL) on ``image`` (2-D array, any dtype; full resolution); see the module docstring.
 
-    ``cell_px``: approximate size of one marker cell in pixels (windows stay within the
-    black border and the white quiet zone: at most 0.45 cell; default side / 6).
-    ``first_half_width_px``: half-width of the first window (larger than the coarse corner
-    error plus the blur). ``column_step`` > 1 uses every n-th pixel line (faster, noisier,
-    not biased). ``passes``: the first uses every 4th line in a wide window, the last all.
+    ``cell_px``: approximate size of one marker cell in pixels (default side / 6); with the
+    coarse corners it gives the number of cells, and the perspective map of the corners
+    the narrowest width of the black border and of the quiet zone (``quiet_cells`` cells,
+    at least) across each edge (:func:`local_widths`): every window stays within 0.45 of
+    it. ``first_half_width_px``: half-width of the first window (larger than the coarse
+    corner error plus the blur). ``column_step`` > 1 uses every n-th pixel line (faster,
+    noisier, not biased). Passes: the first uses every 4th line in a wide window, then
+    narrow windows about the fitted lines until the corners move by less than
+    ``converged_px`` (at most ``max_passes``), the last with every ``column_step``-th line.
     Raises :class:`RefinementError` when an edge cannot be measured.
     """
     coarse = np.asarray(coarse_px, float).reshape(4, 2)
@@ -304,43 +362,54 @@ def refine_corners(image: np.ndarray, camera: Camera, coarse_px: np.ndarray,
     side = np.mean(np.linalg.norm(a - np.roll(a, -1, axis=0), axis=1))
     if side < 16:
         raise RefinementError(f"marker too small ({side:.0f} px side)")
-    cell = cell_px if cell_px is not None else side / 6.0
-    centre_id = a.mean(axis=0)
-    centre = coarse.mean(axis=0)
-    scale = max(side, 1.0)
-    lines = []  # [theta, rho] ideal px, outward normal
-    for k in range(4):
-        p, q = a[k], a[(k + 1) % 4]
-        n = np.array([-(q - p)[1], (q - p)[0]])
-        n /= np.linalg.norm(n)
-        if n @ (p - centre_id) < 0:
-            n = -n
-        lines.append(np.array([np.arctan2(n[1], n[0]), n @ p]))
+    cells = max(int(round(side / cell_px)), 3) if cell_px else 6
+    max_hw = 0.45 * local_widths(a, cells, quiet_cells).min(axis=1)
+    if np.any(max_hw < 2.0):
+        raise RefinementError(f"edge too foreshortened (border {max_hw.min() / 0.45:.1f} px wide)")
+    centre, scale = coarse.mean(axis=0), max(side, 1.0)
+    lines = _initial_lines(a)
     sig = np.full(4, 2.0)
-    max_hw = 0.45 * cell
-    for pas in range(passes):
-        step = column_step if pas == passes - 1 else max(column_step, 4)
-        corners = np.array([_intersect(lines[k - 1], lines[k])[0] for k in range(4)])
-        wins = []
-        for k in range(4):
-            hw = max(first_half_width_px, 3 * sig[k] + 2) if pas == 0 else 3.0 * sig[k] + 2.0
-            hw = min(hw, 0.6 * max_hw)
-            lw = min(max(2.0 * hw, hw + 6.0), max_hw)
-            nbs = []
-            for j in ((k - 1) % 4, (k + 1) % 4):
-                th, rh = lines[j]
-                nbs.append((np.array([np.cos(th), np.sin(th)]), rh))
-            keep_off = 3.0 * max(sig[(k - 1) % 4], sig[(k + 1) % 4]) + 1.5
-            wins.append(_gather(image, camera, corners[k], corners[(k + 1) % 4], lines[k], hw,
-                                lw, nbs, keep_off, step))
+    corners = np.array([_intersect(lines[k - 1], lines[k])[0] for k in range(4)])
+    last, pas = False, 0
+    while True:
+        step = column_step if last else max(column_step, 4)
+        wins = _windows(image, camera, corners, lines, sig, max_hw, step,
+                        first_half_width_px if pas == 0 else 0.0)
         levels = _fit_levels(wins, centre, scale)
         fits = [_measure(w, levels, centre, scale) for w in wins]
         for k, fit in enumerate(fits):
-            if not np.isfinite(fit.rho) or not (0.05 < fit.sigma < max_hw):
+            if not np.isfinite(fit.rho) or not (0.05 < fit.sigma < max_hw[k]):
                 raise RefinementError(f"edge {k}: implausible fit (blur {fit.sigma:.2f} px)")
         lines = [np.array([f.theta, f.rho]) for f in fits]
         sig = np.array([f.sigma for f in fits])
-    # line covariance: independent point scatter per edge + the shared level surfaces
+        new = np.array([_intersect(lines[k - 1], lines[k])[0] for k in range(4)])
+        moved = float(np.abs(new - corners).max())
+        corners, pas = new, pas + 1
+        if last:
+            break
+        last = (pas > 1 and moved < converged_px) or pas >= max_passes - 1
+    return _result(camera, lines, fits, levels, pas)
+
+
+def _windows(image, camera, corners, lines, sig, max_hw, step, first_half_width_px):
+    """Windows of the four edges about the current lines (:func:`_gather`)."""
+    wins = []
+    for k in range(4):
+        hw = min(max(first_half_width_px, 3.0 * sig[k] + 2.0), 0.6 * max_hw[k])
+        lw = min(max(2.0 * hw, hw + 6.0), max_hw[k])
+        nbs = []
+        for j in ((k - 1) % 4, (k + 1) % 4):
+            th, rh = lines[j]
+            nbs.append((np.array([np.cos(th), np.sin(th)]), rh))
+        keep_off = 3.0 * max(sig[(k - 1) % 4], sig[(k + 1) % 4]) + 1.5
+        wins.append(_gather(image, camera, corners[k], corners[(k + 1) % 4], lines[k], hw,
+                            lw, nbs, keep_off, step))
+    return wins
+
+
+def _result(camera, lines, fits, levels, passes) -> EdgeCorners:
+    """Corners, their covariance (independent point scatter per edge + the shared level
+    surfaces) and the fit statistics."""
     cov_lev = np.zeros((12, 12))
     cov_lev[:6, :6], cov_lev[6:, 6:] = levels[0][1], levels[1][1]
     Hall = np.concatenate([f.H for f in fits], axis=0)  # (8, 12)
@@ -360,8 +429,11 @@ def refine_corners(image: np.ndarray, camera: Camera, coarse_px: np.ndarray,
         corners_px=_distorted(camera, corners),
         cov_ideal=G @ Cl @ G.T,
         lines=np.array([[np.cos(t), np.sin(t), r] for t, r in lines]),
-        sigma_px=sig,
+        sigma_px=np.array([f.sigma for f in fits]),
         contrast=np.array([f.contrast for f in fits]),
         n_points=np.array([f.n for f in fits]),
         rms_px=np.array([f.rms for f in fits]),
+        chi2_dof=np.array([f.chi2_dof for f in fits]),
+        coverage=np.array([f.coverage for f in fits]),
+        passes=passes,
     )
