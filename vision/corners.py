@@ -122,8 +122,12 @@ class _Window:
 
 
 def _gather(image, camera: Camera, a_id, b_id, line, half_width, level_width, neighbours,
-            keep_off, step) -> _Window:
-    """Windows across the edge a->b (ideal px) about the current ``line`` (theta, rho)."""
+            keep_off, step, min_half_width=0.0) -> _Window:
+    """Windows across the edge a->b (ideal px) about the current ``line`` (theta, rho).
+
+    An edge running along the image border (its quiet zone cut by it) gets shorter windows,
+    down to ``min_half_width`` (px across the edge) for the summed part plus one level
+    pixel: the levels are common to the four edges, the sum only needs the transition."""
     H, W = image.shape[:2]
     n_out = np.array([np.cos(line[0]), np.sin(line[0])])
     L = float(np.linalg.norm(b_id - a_id))
@@ -162,8 +166,14 @@ def _gather(image, camera: Camera, a_id, b_id, line, half_width, level_width, ne
         J1 = np.zeros((len(m), 2))
         J1[:, minor] = 1.0
     # distances are linear in the offset along a window: testing its two ends is enough
+    room = np.minimum(ci, n_minor - 1 - ci)
+    if np.mean(room >= Rg) < 0.5 and min_half_width > 0:
+        Rg = int(np.median(room))
+        R = min(R, Rg - 1)
+        if R < min_half_width * stretch:
+            raise RefinementError("edge too close to the image border")
     lo_off, hi_off = ci - Rg - c, ci + Rg - c
-    ok = (ci - Rg >= 0) & (ci + Rg <= n_minor - 1)
+    ok = room >= Rg
     for n_nb, r_nb in neighbours:
         d0, dg = U0 @ n_nb - r_nb, J1 @ n_nb
         ok &= np.maximum(d0 + lo_off * dg, d0 + hi_off * dg) < -keep_off
@@ -403,7 +413,7 @@ def _windows(image, camera, corners, lines, sig, max_hw, step, first_half_width_
             nbs.append((np.array([np.cos(th), np.sin(th)]), rh))
         keep_off = 3.0 * max(sig[(k - 1) % 4], sig[(k + 1) % 4]) + 1.5
         wins.append(_gather(image, camera, corners[k], corners[(k + 1) % 4], lines[k], hw,
-                            lw, nbs, keep_off, step))
+                            lw, nbs, keep_off, step, 3.0 * sig[k] + 0.5))
     return wins
 
 
