@@ -4,8 +4,10 @@ One row per configuration and marker: ``config, marker_id, role, frames_found, f
 frames_rejected, x_mm, y_mm, z_mm, qw, qx, qy, qz, std_x_mm, std_y_mm, std_z_mm, std_rot_rad,
 reproj_rms_px, flags``. The pose is ``T_c_m`` (marker in the camera frame), the std columns
 the 1-sigma of the averaged pose in the camera frame. A row with empty pose fields is a
-marker that was not measured; its flags say why. Extra columns written by a newer vision
-version are ignored.
+marker that was not measured; its flags say why. The optional ``corners`` column (the
+corner route: ``edge`` or ``apriltag-fallback``) is kept when present (files without it
+read as ''); other extra columns (the gate values, anything a newer vision writes) are
+ignored.
 """
 
 from __future__ import annotations
@@ -36,7 +38,8 @@ class CamPose:
     """One marker's averaged pose in one configuration (None pose: not measured).
 
     T_c_m (4, 4) or None; std_pos_mm (3,) camera-frame 1-sigma (NaN if not given);
-    std_rot_rad 1-sigma per rotation component; frames_used; flags (tuple of words); row.
+    std_rot_rad 1-sigma per rotation component; frames_used; flags (tuple of words); row;
+    corners: the corner route ('' when the file has no ``corners`` column).
     """
 
     config: str
@@ -48,6 +51,7 @@ class CamPose:
     frames_used: int
     flags: tuple
     row: int
+    corners: str = ""
 
     @property
     def ok(self) -> bool:
@@ -176,8 +180,9 @@ def read_poses_cam(path, markers=None) -> PosesCam:
             fu = int(_float(line[col["frames_used"]], path, r, "frames_used"))
         flags = tuple(f for f in (line[col["flags"]].split(";") if "flags" in col else [])
                       if f.strip())
+        route = line[col["corners"]].strip() if "corners" in col else ""
         out.append(CamPose(cfg, mid, role, T, std[:3], float(std[3]), fu,
-                           tuple(f.strip() for f in flags), r))
+                           tuple(f.strip() for f in flags), r, route))
     if not out:
         raise InputError("no data rows", path=path)
     return PosesCam(str(path), tuple(out))

@@ -146,6 +146,7 @@ def _gather(image, camera: Camera, a_id, b_id, line, half_width, level_width, ne
     hi = min(int(np.floor(pm[-1])), n_major - 1)
     if hi - lo < 8:
         raise RefinementError("edge too short or outside the image")
+    step = max(1, min(step, (hi - lo) // 16))  # short edges (small markers): denser lines
     m = np.arange(lo, hi + 1, step, dtype=float)
     n_lines = len(m)
     c = np.interp(m, pm, pn)
@@ -373,9 +374,9 @@ def refine_corners(image: np.ndarray, camera: Camera, coarse_px: np.ndarray,
     if side < 16:
         raise RefinementError(f"marker too small ({side:.0f} px side)")
     cells = max(int(round(side / cell_px)), 3) if cell_px else 6
-    max_hw = 0.45 * local_widths(a, cells, quiet_cells).min(axis=1)
-    if np.any(max_hw < 2.0):
-        raise RefinementError(f"edge too foreshortened (border {max_hw.min() / 0.45:.1f} px wide)")
+    width = local_widths(a, cells, quiet_cells).min(axis=1)
+    if np.any(width < 4.0):
+        raise RefinementError(f"edge too foreshortened (border {width.min():.1f} px wide)")
     centre, scale = coarse.mean(axis=0), max(side, 1.0)
     lines = _initial_lines(a)
     sig = np.full(4, 2.0)
@@ -383,12 +384,12 @@ def refine_corners(image: np.ndarray, camera: Camera, coarse_px: np.ndarray,
     last, pas = False, 0
     while True:
         step = column_step if last else max(column_step, 4)
-        wins = _windows(image, camera, corners, lines, sig, max_hw, step,
+        wins = _windows(image, camera, corners, lines, sig, width, step,
                         first_half_width_px if pas == 0 else 0.0)
         levels = _fit_levels(wins, centre, scale)
         fits = [_measure(w, levels, centre, scale) for w in wins]
         for k, fit in enumerate(fits):
-            if not np.isfinite(fit.rho) or not (0.05 < fit.sigma < max_hw[k]):
+            if not np.isfinite(fit.rho) or not (0.05 < fit.sigma < 0.45 * width[k]):
                 raise RefinementError(f"edge {k}: implausible fit (blur {fit.sigma:.2f} px)")
         lines = [np.array([f.theta, f.rho]) for f in fits]
         sig = np.array([f.sigma for f in fits])
@@ -401,12 +402,21 @@ def refine_corners(image: np.ndarray, camera: Camera, coarse_px: np.ndarray,
     return _result(camera, lines, fits, levels, pas)
 
 
-def _windows(image, camera, corners, lines, sig, max_hw, step, first_half_width_px):
-    """Windows of the four edges about the current lines (:func:`_gather`)."""
+def _windows(image, camera, corners, lines, sig, width, step, first_half_width_px):
+    """Windows of the four edges about the current lines (:func:`_gather`); ``width`` (4,)
+    px: the narrower of the black border and the quiet zone across each edge."""
     wins = []
     for k in range(4):
-        hw = min(max(first_half_width_px, 3.0 * sig[k] + 2.0), 0.6 * max_hw[k])
-        lw = min(max(2.0 * hw, hw + 6.0), max_hw[k])
+        if first_half_width_px > 0:  # first pass: blur unknown, wide windows
+            reach = 0.45 * width[k]
+            hw = min(max(first_half_width_px, 3.0 * sig[k] + 2.0), 0.6 * reach)
+        else:  # the level tails end 2.5 blur sigma before the next boundary
+            reach = width[k] - 2.5 * sig[k] - 0.5
+            hw = min(3.0 * sig[k] + 2.0, reach - 1.0)
+            if hw < 2.5 * sig[k] + 0.5:
+                raise RefinementError(f"edge {k}: black border or quiet zone too narrow for "
+                                      f"the blur ({width[k]:.1f} px, blur {sig[k]:.2f} px)")
+        lw = min(max(2.0 * hw, hw + 6.0), reach)
         nbs = []
         for j in ((k - 1) % 4, (k + 1) % 4):
             th, rh = lines[j]

@@ -8,6 +8,15 @@
 2. Each marker whose id is in markers.json is refined at full resolution inside thin bands
    along its edges only (vision/corners.py): corners free of the inward bias of sub-pixel
    corner refinement, with their covariance. Ids not in markers.json are reported, not used.
+   When the coarse corners are rough against the marker's narrowest border width (a
+   steep view foreshortens it), the marker is detected again on a crop at a finer
+   reduction first, for better starting corners.
+3. The self-consistency gate (vision/gate.py) checks every marker's edge fit against the
+   frame (edge-point chi-square, blur, coverage). A marker that fails it, or whose edge
+   fit fails, falls back to ``CORNER_REFINE_APRILTAG`` on a crop with the measured bias
+   correction (:func:`apriltag_corrected`) and its larger corner sigma
+   (``APRILTAG_SIGMA_PX``), route ``apriltag-fallback``; when that fails too it is
+   dropped (``failed``, with both reasons).
 
 ``refine`` selects the refinement: ``"edges"`` (default, unbiased), ``"subpix"`` (OpenCV's
 ``CORNER_REFINE_SUBPIX`` run on a full-resolution crop around the marker: the plain
@@ -24,10 +33,24 @@ import numpy as np
 from calib.errors import InputError
 
 from .camera import Camera
-from .corners import RefinementError, refine_corners
+from .corners import RefinementError, local_widths, refine_corners
+from .gate import ROUTE_APRILTAG, ROUTE_EDGE, GateLimits, GateValues, edge_gate, reference_blur
 from .markers import MarkerSet
 
 REFINE_METHODS = ("edges", "subpix", "apriltag", "none")
+FALLBACKS = ("apriltag", "none")
+
+#: ``CORNER_REFINE_APRILTAG`` corners minus the truth after the -0.5 px convention shift,
+#: fitted as ``offset + outward * (unit vector from the marker centre)`` over views at
+#: 300-716 mm, 0-68 deg and blur 0.6-1.5 px on the independent renderer
+#: (synthetic_images/board_render.py; ``benchmarks/bench_vision_envelope.py --apriltag-bias``
+#: prints the fit): residual RMS 0.044 px per coordinate, noise included
+APRILTAG_OFFSET_PX = (-0.012, -0.066)
+APRILTAG_OUTWARD_PX = 0.066
+#: corner sigma (px, each coordinate) given to fallback corners: their error reaches 0.13 px RMS
+#: (0.29 px at most) on 59 px markers seen at 60 deg, 0.04-0.08 px on larger ones; with a
+#: margin for optics unlike the renderer's Gaussian PSF
+APRILTAG_SIGMA_PX = 0.15
 
 
 @dataclass(frozen=True)
@@ -37,17 +60,27 @@ class DetectorSettings:
     the edges in the edge fit (1 = all; larger is faster and noisier, not biased; the
     default 2 halves the cost for a 1.4x larger single-frame spread, about 1.3 um of depth
     at 400 mm for the paper's camera, far below anything else in the chain);
-    ``crop_margin_px``: margin of the full-resolution crop for the subpix/apriltag baselines."""
+    ``crop_margin_px``: margin of the full-resolution crop for the subpix/apriltag baselines;
+    ``fallback``: what a marker that fails the gate gets (``apriltag``: the corrected
+    ``CORNER_REFINE_APRILTAG`` corners; ``none``: it is dropped); ``expected_blur_px``: the
+    lens's blur sigma for the gate (None: the frame's median edge blur); ``gate``: its
+    limits (vision/gate.py)."""
 
     downscale: int | None = None
     refine: str = "edges"
     column_step: int = 2
     crop_margin_px: int = 40
+    fallback: str = "apriltag"
+    expected_blur_px: float | None = None
+    gate: GateLimits = GateLimits()
 
     def __post_init__(self):
         if self.refine not in REFINE_METHODS:
             raise InputError(f"unknown corner refinement '{self.refine}' (expected one of "
                              f"{', '.join(REFINE_METHODS)})")
+        if self.fallback not in FALLBACKS:
+            raise InputError(f"unknown fallback '{self.fallback}' (expected one of "
+                             f"{', '.join(FALLBACKS)})")
         if self.downscale is not None and int(self.downscale) < 1:
             raise InputError("downscale must be a positive integer")
 
@@ -57,7 +90,10 @@ class MarkerObservation:
     """One marker in one frame. ``corners_px`` (4, 2) distorted pixels (OpenCV convention,
     TL TR BR BL), ``corners_ideal`` (4, 2) undistorted pixels, ``cov_ideal`` (8, 8) px^2 or
     None (methods without an error model), ``coarse_px`` (4, 2) the coarse corners,
-    ``blur_px`` mean fitted edge blur (sigma) or NaN."""
+    ``blur_px`` mean fitted edge blur (sigma) or NaN; ``route`` where the corners came from
+    (``edge``, ``apriltag-fallback``, or the ``method`` of a baseline); ``gate`` the gate's
+    values of the edge fit (None when there was no edge fit); ``fallback_reason`` why the
+    edge corners were not used ('' on the edge route)."""
 
     marker_id: int
     corners_px: np.ndarray
@@ -67,6 +103,9 @@ class MarkerObservation:
     blur_px: float = float("nan")
     method: str = "edges"
     point_ids: tuple | None = None  # charuco: ids of the chessboard corners in corners_px
+    route: str = ROUTE_EDGE
+    gate: GateValues | None = None
+    fallback_reason: str = ""
 
 
 @dataclass(frozen=True)
@@ -85,6 +124,16 @@ def auto_downscale(width: int, height: int, min_size_px: int = 640) -> int:
     """Largest integer factor keeping the reduced image at least ``min_size_px`` on its
     shorter side (1 for small images)."""
     return max(1, int(min(width, height) // min_size_px))
+
+
+def apriltag_corrected(corners_px: np.ndarray) -> np.ndarray:
+    """OpenCV's ``CORNER_REFINE_APRILTAG`` corners (4, 2) in OpenCV's pixel convention:
+    -0.5 px (its corners come in the pixel-corner convention), then the measured bias
+    (``APRILTAG_OFFSET_PX``, and ``APRILTAG_OUTWARD_PX`` away from the marker centre)
+    removed."""
+    c = np.asarray(corners_px, float).reshape(4, 2) - 0.5 - np.asarray(APRILTAG_OFFSET_PX)
+    d = c - c.mean(axis=0)
+    return c - APRILTAG_OUTWARD_PX * d / np.linalg.norm(d, axis=1)[:, None]
 
 
 def to_uint8(image: np.ndarray) -> np.ndarray:
@@ -181,34 +230,98 @@ class MarkerDetector:
         unknown = sorted({i for i in ids if i not in known})
         counts = {i: ids.count(i) for i in set(ids)}
         dup = sorted(i for i in known if counts.get(i, 0) > 1)
-        obs, failed = {}, {}
-        for c, i in zip(coarse, ids):
-            if i not in known or i in dup:
-                continue
-            try:
-                obs[i] = self._refine(image, c, i)
-            except RefinementError as e:
-                failed[i] = str(e)
+        todo = [(c, i) for c, i in zip(coarse, ids) if i in known and i not in dup]
+        if self.settings.refine == "edges":
+            obs, failed = self._refine_edges(image, todo)
+        else:
+            obs, failed = {}, {}
+            for c, i in todo:
+                try:
+                    obs[i] = self._refine(image, c, i)
+                except RefinementError as e:
+                    failed[i] = str(e)
         return FrameDetections(obs, tuple(unknown), failed, tuple(dup))
+
+    def _refine_edges(self, image: np.ndarray, todo: list) -> tuple[dict, dict]:
+        """Edge corners of the markers ``todo`` [(coarse (4, 2), id)], the gate against the
+        frame's blur, and the fallback of those that fail; returns (observations, failed)."""
+        fits, why = {}, {}
+        for c, i in todo:
+            start, f = self._start_corners(image, c, i)
+            side = np.mean(np.linalg.norm(start - np.roll(start, -1, axis=0), axis=1))
+            try:
+                fits[i] = (c, refine_corners(image, self.camera, start,
+                                             cell_px=side / self._cells[i],
+                                             first_half_width_px=max(6.0, 1.5 * f),
+                                             column_step=self.settings.column_step))
+            except RefinementError as e:
+                why[i] = (c, f"edge fit: {e}", None)
+        if fits:
+            blur = reference_blur([r for _, r in fits.values()], self.settings.expected_blur_px)
+        obs, failed = {}, {}
+        for i, (c, r) in fits.items():
+            g = edge_gate(r, blur, self.settings.gate)
+            if g.ok:
+                obs[i] = MarkerObservation(i, r.corners_px, r.corners_ideal, r.cov_ideal, c,
+                                           float(np.mean(r.sigma_px)), "edges", gate=g)
+            else:
+                why[i] = (c, f"gate: {g.reason}", g)
+        for i, (c, reason, g) in why.items():
+            try:
+                obs[i] = self._fallback(image, c, i, reason, g)
+            except RefinementError as e:
+                failed[i] = f"{reason}; {e}"
+        return obs, failed
+
+    def _start_corners(self, image: np.ndarray, coarse: np.ndarray, marker_id: int):
+        """Starting corners for the edge fit and the reduction they come from: the coarse
+        corners (about ``downscale`` px off), or -- when that is rough against the narrowest
+        border width across an edge (below 6 reduced px) -- the marker found again on a crop
+        at a reduction of a sixth of that width."""
+        f = self.downscale
+        try:
+            width = float(local_widths(coarse, self._cells[marker_id]).min())
+        except Exception:  # degenerate coarse quadrilateral: the edge fit will say why
+            return coarse, f
+        if f == 1 or width >= 6 * f:
+            return coarse, f
+        f2 = max(1, int(width // 6))
+        try:
+            return self._crop_detect(image, coarse, marker_id, "none", f2), f2
+        except RefinementError:
+            return coarse, f
+
+    def _fallback(self, image, coarse, marker_id, reason, gate) -> MarkerObservation:
+        """The corrected ``CORNER_REFINE_APRILTAG`` corners of a marker whose edge corners
+        are not trusted (raises :class:`RefinementError` when there are none)."""
+        if self.settings.fallback == "none":
+            raise RefinementError("no fallback (dropped)")
+        px = apriltag_corrected(self._crop_detect(image, coarse, marker_id, "apriltag"))
+        ideal = self.camera.undistort_pixels(px) if self.camera.has_distortion else px
+        return MarkerObservation(marker_id, px, ideal, np.eye(8) * APRILTAG_SIGMA_PX**2, coarse,
+                                 float("nan"), ROUTE_APRILTAG, route=ROUTE_APRILTAG, gate=gate,
+                                 fallback_reason=reason)
 
     def _refine(self, image: np.ndarray, coarse: np.ndarray, marker_id: int) -> MarkerObservation:
         method = self.settings.refine
         cam = self.camera
-        if method == "edges":
-            side = np.mean(np.linalg.norm(coarse - np.roll(coarse, -1, axis=0), axis=1))
-            r = refine_corners(image, cam, coarse, cell_px=side / self._cells[marker_id],
-                               first_half_width_px=max(6.0, 1.5 * self.downscale),
-                               column_step=self.settings.column_step)
-            return MarkerObservation(marker_id, r.corners_px, r.corners_ideal, r.cov_ideal, coarse,
-                                     float(np.mean(r.sigma_px)), "edges")
         if method == "none":
             px = coarse
         else:
             px = self._opencv_refine(image, coarse, marker_id, method)
         ideal = cam.undistort_pixels(px) if cam.has_distortion else px
-        return MarkerObservation(marker_id, px, ideal, None, coarse, float("nan"), method)
+        return MarkerObservation(marker_id, px, ideal, None, coarse, float("nan"), method,
+                                 route=method)
 
     def _opencv_refine(self, image, coarse, marker_id, method) -> np.ndarray:
+        """Plain OpenCV corners (``subpix`` or ``apriltag`` refinement, OpenCV's pixel
+        convention as it returns them) of the marker found again in a full-resolution crop."""
+        return self._crop_detect(image, coarse, marker_id, method)
+
+    def _crop_detect(self, image, coarse, marker_id, method: str, reduce: int = 1) -> np.ndarray:
+        """Corners (4, 2) full-resolution px of ``marker_id`` detected again in a crop about
+        ``coarse`` reduced ``reduce`` times (``INTER_AREA``), with OpenCV's corner refinement
+        ``method`` (``subpix``, ``apriltag`` or ``none``)."""
         import cv2
 
         m = self.settings.crop_margin_px + 4 * self.downscale
@@ -218,15 +331,24 @@ class MarkerDetector:
         x1 = min(int(np.ceil(coarse[:, 0].max())) + m + 1, W)
         y1 = min(int(np.ceil(coarse[:, 1].max())) + m + 1, H)
         crop = to_uint8(np.ascontiguousarray(image[y0:y1, x0:x1]))
+        sx = sy = 1.0
+        if reduce > 1:
+            h, w = crop.shape
+            crop = cv2.resize(crop, (w // reduce, h // reduce), interpolation=cv2.INTER_AREA)
+            sx, sy = w / crop.shape[1], h / crop.shape[0]
         params = cv2.aruco.DetectorParameters()
-        params.cornerRefinementMethod = (cv2.aruco.CORNER_REFINE_SUBPIX if method == "subpix"
-                                         else cv2.aruco.CORNER_REFINE_APRILTAG)
+        params.minDistanceToBorder = 0
+        params.cornerRefinementMethod = {"subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
+                                         "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG,
+                                         "none": cv2.aruco.CORNER_REFINE_NONE}[method]
         det = cv2.aruco.ArucoDetector(self._dictionary, params)
         corners, ids, _ = det.detectMarkers(crop)
         if ids is not None:
             for c, i in zip(corners, np.asarray(ids).ravel()):
                 if int(i) == marker_id:
-                    return np.asarray(c, float).reshape(4, 2) + [x0, y0]
+                    c = np.asarray(c, float).reshape(4, 2)
+                    return np.column_stack([(c[:, 0] + 0.5) * sx - 0.5 + x0,
+                                            (c[:, 1] + 0.5) * sy - 0.5 + y0])
         raise RefinementError(f"{method}: marker {marker_id} not found again in its crop")
 
     # ------------------------------------------------------------------ charuco boards
@@ -313,5 +435,6 @@ class MarkerDetector:
                 s2 = max(float((r * r).sum()) / (2 * n - 8), 1e-8)
                 cov = np.eye(2 * n) * s2
             obs[bid] = MarkerObservation(bid, px, ideal, cov, uv[keep], float("nan"),
-                                         "charuco-subpix", tuple(int(i) for i in pid))
+                                         "charuco-subpix", tuple(int(i) for i in pid),
+                                         route="charuco-subpix")
         return FrameDetections(obs, unknown, failed, ())

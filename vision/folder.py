@@ -27,6 +27,7 @@ from calib.fileio import atomic_write_text, read_json
 from .average import AveragedPose, FrameCorners, average_marker, average_target
 from .camera import Camera
 from .detect import DetectorSettings, MarkerDetector
+from .gate import ROUTE_APRILTAG, ROUTE_EDGE
 from .markers import MarkerSet
 
 log = logging.getLogger(__name__)
@@ -37,6 +38,7 @@ POSES_CAM_COLUMNS = (
     "config", "marker_id", "role", "frames_found", "frames_used", "frames_rejected",
     "x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz",
     "std_x_mm", "std_y_mm", "std_z_mm", "std_rot_rad", "reproj_rms_px", "flags",
+    "corners", "gate_chi2_dof", "gate_blur_ratio", "gate_coverage",
 )
 
 
@@ -63,6 +65,8 @@ class MarkerResult:
     frames_found: int
     pose: AveragedPose
     flags: tuple
+    corners: str = ""
+    gate: tuple = (float("nan"),) * 3
 
     def row(self) -> dict:
         p = self.pose
@@ -75,6 +79,8 @@ class MarkerResult:
                      qw=q[0], qx=q[1], qy=q[2], qz=q[3], std_x_mm=p.std[0], std_y_mm=p.std[1],
                      std_z_mm=p.std[2], std_rot_rad=p.std_rot_rad, reproj_rms_px=p.reproj_rms_px)
         d["flags"] = ";".join(self.flags)
+        d["corners"] = self.corners
+        d["gate_chi2_dof"], d["gate_blur_ratio"], d["gate_coverage"] = self.gate
         return d
 
 
@@ -148,6 +154,7 @@ def process_config(config: str, folder, camera: Camera, markers: MarkerSet,
             cfg_flags.append("empty-folder")
     det = MarkerDetector(camera, markers, settings) if frames else None
     per_marker: dict[int, list[FrameCorners]] = {m.id: [] for m in markers.markers}
+    per_route: dict[int, list] = {m.id: [] for m in markers.markers}
     failed_refine: dict[int, int] = {m.id: 0 for m in markers.markers}
     n_read = 0
     for path in frames:
@@ -180,9 +187,12 @@ def process_config(config: str, folder, camera: Camera, markers: MarkerSet,
         for mid, ob in fd.observations.items():
             per_marker[mid].append(FrameCorners(path.name, ob.corners_ideal, ob.cov_ideal,
                                                 ob.point_ids))
+            per_route[mid].append(ob)
     rows = []
     for m in markers.markers:
-        obs = per_marker[m.id]
+        obs, route, gate, gate_failed = select_route(per_marker[m.id], per_route[m.id])
+        for fr, why in gate_failed.items():
+            issues.append(Issue("gate-failed", f"{config}/{fr}", f"marker {m.id}: {why}"))
         if markers.family == "charuco":
             X = dict(enumerate(markers.points_mm(m)))
             pose = average_target(camera, X, obs)
@@ -194,20 +204,42 @@ def process_config(config: str, folder, camera: Camera, markers: MarkerSet,
                 flags.insert(0, "no-marker")
             if n_read == 0 and frames:
                 flags.append("no-readable-frame")
-        elif len(obs) < n_read:
+        elif len(per_marker[m.id]) < n_read:
             flags.append("partial")
         if failed_refine[m.id]:
             flags.append("refine-failed")
+        if gate_failed:
+            flags.append("gate-failed")
+        if route == ROUTE_APRILTAG:
+            flags.append("corners-fallback")
         flags += [f for f in dict.fromkeys(cfg_flags) if f not in flags]
         if pose.T_c_m is not None and not flags:
             flags = ["ok"]
         elif pose.T_c_m is not None:
             flags.insert(0, "ok")
-        rows.append(MarkerResult(config, m.id, m.role, len(obs), pose, tuple(flags)))
+        rows.append(MarkerResult(config, m.id, m.role, len(per_marker[m.id]), pose, tuple(flags),
+                                 route, gate))
     for m, r in zip(markers.markers, rows):
         for fr, why in r.pose.rejected_reasons.items():
             issues.append(Issue("rejected-frame", f"{config}/{fr}", f"marker {m.id}: {why}"))
     return ConfigResult(config, str(folder), len(frames), tuple(rows), tuple(issues))
+
+
+def select_route(frames: list[FrameCorners], observations: list) -> tuple:
+    """The frames of one marker to average, by corner route (never mixed): the frames whose
+    edge corners passed the gate when there are any (the others are dropped with their
+    reason), else the fallback frames. Returns (frames, route, gate summary (max
+    chi2/dof, max blur ratio, min coverage over the frames kept; NaN without an edge
+    fit), {dropped frame: reason})."""
+    routes = [ob.route for ob in observations]
+    route = ROUTE_EDGE if ROUTE_EDGE in routes else (routes[0] if routes else "")
+    keep = [k for k, r in enumerate(routes) if r == route]
+    dropped = {frames[k].frame: observations[k].fallback_reason or observations[k].route
+               for k in range(len(frames)) if k not in keep}
+    gates = [observations[k].gate for k in keep if observations[k].gate is not None]
+    gate = ((max(g.chi2_dof for g in gates), max(g.blur_ratio for g in gates),
+             min(g.coverage for g in gates)) if gates else (float("nan"),) * 3)
+    return [frames[k] for k in keep], route, gate, dropped
 
 
 def _process_task(args) -> ConfigResult:

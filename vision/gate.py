@@ -1,0 +1,81 @@
+"""Self-consistency gate of the edge corners, and the corner route it selects.
+
+An edge fit (vision/corners.py) is trusted only when what it measured agrees with its own
+model: straight blurred edges, pixel noise as the level fits measured it, one PSF for the
+marker. Per marker and frame (:func:`edge_gate`):
+
+- ``chi2_dof``: the largest, over the four edges, of the edge points' squared residuals
+  about their fitted line divided by their variance predicted from the pixel noise (about 1
+  when the model holds; contaminated windows -- a neighbouring edge, an inner bit, the
+  background -- scatter the points and raise it far above);
+- ``blur_ratio``: the largest ratio (>= 1) between an edge's fitted blur and the reference
+  blur: the expected PSF when the detector is told it, else the median over every edge of
+  every marker refined in the frame (a marker's own four edges when it is alone). A
+  window that mixes in another boundary widens the transition, so the fitted blur grows;
+- ``coverage``: the smallest fraction of pixel lines along an edge that gave an edge point
+  (the rest fell near a corner, the image border, or were rejected as outliers).
+
+A marker whose values pass every limit keeps its edge corners (route ``edge``); otherwise
+the detector falls back to OpenCV's ``CORNER_REFINE_APRILTAG`` on a crop around the marker
+with a measured bias correction and a larger corner sigma (route ``apriltag-fallback``), or
+drops the marker with the reason when that fails too (vision/detect.py).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .corners import EdgeCorners
+
+ROUTE_EDGE = "edge"
+ROUTE_APRILTAG = "apriltag-fallback"
+
+
+@dataclass(frozen=True)
+class GateLimits:
+    """Limits of :func:`edge_gate`. ``max_chi2_dof``: 3 is far outside the chance spread of
+    an edge of 40 points (1 +- 0.22) and far below what a contaminated window gives (tens);
+    ``max_blur_ratio`` 1.5 and ``min_coverage`` 0.5."""
+
+    max_chi2_dof: float = 3.0
+    max_blur_ratio: float = 1.5
+    min_coverage: float = 0.5
+
+
+@dataclass(frozen=True)
+class GateValues:
+    """What the gate saw for one marker in one frame (see the module docstring) and its
+    verdict; ``reason`` names the failed test ('' when ``ok``)."""
+
+    chi2_dof: float
+    blur_ratio: float
+    coverage: float
+    ok: bool
+    reason: str = ""
+
+
+def reference_blur(results: list[EdgeCorners], expected_blur_px: float | None = None) -> float:
+    """The frame's blur sigma (px): ``expected_blur_px`` when given, else the median of the
+    fitted blur of every edge of ``results`` (the markers refined in the frame)."""
+    if expected_blur_px is not None:
+        return float(expected_blur_px)
+    return float(np.median(np.concatenate([r.sigma_px for r in results])))
+
+
+def edge_gate(r: EdgeCorners, blur_ref_px: float, limits: GateLimits | None = None) -> GateValues:
+    """Gate values and verdict of one marker's edge corners against the frame's blur."""
+    lim = limits or GateLimits()
+    chi2 = float(np.max(r.chi2_dof))
+    ratio = np.asarray(r.sigma_px, float) / blur_ref_px
+    blur_ratio = float(np.max(np.maximum(ratio, 1.0 / ratio)))
+    coverage = float(np.min(r.coverage))
+    reasons = []
+    if not chi2 <= lim.max_chi2_dof:
+        reasons.append(f"edge-point chi2/dof {chi2:.1f} > {lim.max_chi2_dof:g}")
+    if not blur_ratio <= lim.max_blur_ratio:
+        reasons.append(f"edge blur {blur_ratio:.2f}x the frame's ({blur_ref_px:.2f} px)")
+    if not coverage >= lim.min_coverage:
+        reasons.append(f"edge coverage {coverage:.2f} < {lim.min_coverage:g}")
+    return GateValues(chi2, blur_ratio, coverage, not reasons, "; ".join(reasons))
