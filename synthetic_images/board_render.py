@@ -56,6 +56,7 @@ __all__ = [
     "distort",
     "marker_corners_true",
     "marker_texture",
+    "marker_view_pose",
     "project_points",
     "render_board_image",
     "render_board_views",
@@ -668,3 +669,26 @@ def render_marker_frame(camera, dictionary: str, marker_id: int, size_mm: float,
     img[roi[1]:roi[3], roi[0]:roi[2]] = render_planar_roi(
         camera, tex, T_c_p, roi, rng, settings, blur_sigma_px, supersampling)
     return img, roi
+
+
+def marker_view_pose(camera, view_deg: float, distance_mm: float, u_px: float, v_px: float,
+                     axis_deg: float = 0.0, roll_deg: float = 0.0) -> np.ndarray:
+    """Marker pose ``T_c_m`` (4x4, mm; marker frame of vision/markers.py) for envelope
+    scans: the centre at ``distance_mm`` along the ray of the distorted pixel (u, v), the
+    face normal turned ``view_deg`` away from the line of sight (the view angle) about an
+    axis in the face at ``axis_deg`` from the marker's x axis, the marker rolled
+    ``roll_deg`` about its normal first."""
+    from calib import se3
+
+    xn, yn = undistort(np.array([(u_px - camera.cx) / camera.fx]),
+                       np.array([(v_px - camera.cy) / camera.fy]), camera.dist)
+    ray = np.array([xn[0], yn[0], 1.0])
+    ray /= np.linalg.norm(ray)
+    z = -ray  # the face looks at the camera
+    x0 = np.cross([0.0, 1.0, 0.0], z)
+    x0 /= np.linalg.norm(x0)
+    R0 = np.column_stack([x0, np.cross(z, x0), z])
+    a = math.radians(axis_deg)
+    axis = R0 @ np.array([math.cos(a), math.sin(a), 0.0])
+    R = se3.exp_so3(axis * math.radians(view_deg)) @ R0 @ se3.rot_z(math.radians(roll_deg))
+    return se3.make_T(R, ray * distance_mm)
