@@ -363,9 +363,10 @@ def refine_corners(image: np.ndarray, camera: Camera, coarse_px: np.ndarray,
     at least) across each edge (:func:`local_widths`): every window stays within 0.45 of
     it. ``first_half_width_px``: half-width of the first window (larger than the coarse
     corner error plus the blur). ``column_step`` > 1 uses every n-th pixel line (faster,
-    noisier, not biased). Passes: the first uses every 4th line in a wide window, then
-    narrow windows about the fitted lines until the corners move by less than
-    ``converged_px`` (at most ``max_passes``), the last with every ``column_step``-th line.
+    noisier, not biased). Passes: the first uses every 4th line in a wide window, the next
+    every ``column_step``-th line in narrow windows about the fitted lines, until a pass
+    moves the corners by less than ``converged_px`` (at most ``max_passes`` in all; two
+    on ordinary views).
     Raises :class:`RefinementError` when an edge cannot be measured.
     """
     coarse = np.asarray(coarse_px, float).reshape(4, 2)
@@ -381,9 +382,9 @@ def refine_corners(image: np.ndarray, camera: Camera, coarse_px: np.ndarray,
     lines = _initial_lines(a)
     sig = np.full(4, 2.0)
     corners = np.array([_intersect(lines[k - 1], lines[k])[0] for k in range(4)])
-    last, pas = False, 0
+    pas = 0
     while True:
-        step = column_step if last else max(column_step, 4)
+        step = column_step if pas > 0 else max(column_step, 4)
         wins = _windows(image, camera, corners, lines, sig, width, step,
                         first_half_width_px if pas == 0 else 0.0)
         levels = _fit_levels(wins, centre, scale)
@@ -396,9 +397,8 @@ def refine_corners(image: np.ndarray, camera: Camera, coarse_px: np.ndarray,
         new = np.array([_intersect(lines[k - 1], lines[k])[0] for k in range(4)])
         moved = float(np.abs(new - corners).max())
         corners, pas = new, pas + 1
-        if last:
+        if (pas > 1 and moved < converged_px) or pas >= max_passes:
             break
-        last = (pas > 1 and moved < converged_px) or pas >= max_passes - 1
     return _result(camera, lines, fits, levels, pas)
 
 
