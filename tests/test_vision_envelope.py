@@ -205,7 +205,8 @@ def test_poses_cam_route_columns(tmp_path):
         results.append(process_config(name, d, CAM, _markers(size)))
     rows = [r.markers[0] for r in results]
     assert rows[0].corners == ROUTE_EDGE and rows[0].flags[0] == "ok"
-    assert rows[0].gate[0] < 3.0 and rows[0].gate[1] < 1.5 and rows[0].gate[2] > 0.5
+    chi2, level, blur, coverage = rows[0].gate
+    assert chi2 < 3.0 and level < 2.0 and blur < 1.5 and coverage > 0.5
     assert rows[1].corners == ROUTE_APRILTAG and "corners-fallback" in rows[1].flags
     out = tmp_path / "poses_cam.csv"
     VisionResult(results).write(out)
@@ -216,3 +217,24 @@ def test_poses_cam_route_columns(tmp_path):
     old = tmp_path / "old.csv"
     old.write_text("\n".join(",".join(ln.split(",")[:n_old]) for ln in lines) + "\n")
     assert [r.corners for r in read_poses_cam(old).rows] == ["", ""]
+
+
+@pytest.mark.parametrize("offset_px", [6, 14, 30])
+def test_gate_catches_a_line_beside_an_edge(ordinary_frame, offset_px):
+    """A dark line (a cable, a shadow) along one edge in the quiet zone: within the
+    windows (6 px: the fitted blur doubles, the issue's symptom; 14 px: the level tails)
+    the gate sends the marker to the fallback; beyond them (30 px) the edge corners stay.
+    Every pose within 3 of its sigma."""
+    import cv2
+
+    T, img = ordinary_frame
+    uv = marker_corners_true(CAM, T, 50.0)
+    a, b = uv[1], uv[2]
+    t = (b - a) / np.linalg.norm(b - a)
+    n = np.array([-t[1], t[0]])
+    n = n if n @ (a - uv.mean(axis=0)) > 0 else -n
+    lined = img.copy()
+    p0, p1 = a + n * offset_px - 20 * t, b + n * offset_px + 20 * t
+    cv2.line(lined, tuple(int(v) for v in p0), tuple(int(v) for v in p1), 30, 2, cv2.LINE_AA)
+    ob = _check_frame(lined, T, MarkerDetector(CAM, _markers()))
+    assert ob.route == (ROUTE_EDGE if offset_px == 30 else ROUTE_APRILTAG), ob.gate

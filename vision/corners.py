@@ -53,7 +53,10 @@ class EdgeCorners:
     gate of vision/gate.py): ``chi2_dof`` (4,) the edge points' squared residuals about their
     line over their variance predicted from the pixel noise (about 1 when the straight-edge
     model holds), ``coverage`` (4,) fraction of the pixel lines along the edge that gave an
-    edge point, ``passes`` window passes run before convergence."""
+    edge point, ``passes`` window passes run before convergence, ``level_chi2_dof`` (4,) the
+    mean squared residual of each edge's level-tail pixels (outliers included) about the
+    fitted level surfaces over the pixel noise (about 1; a shadow, cable or smudge beside
+    an edge raises it far above)."""
 
     corners_ideal: np.ndarray
     corners_px: np.ndarray
@@ -66,6 +69,7 @@ class EdgeCorners:
     chi2_dof: np.ndarray | None = None
     coverage: np.ndarray | None = None
     passes: int = 0
+    level_chi2_dof: np.ndarray | None = None
 
 
 class RefinementError(ValueError):
@@ -202,6 +206,25 @@ def _basis(xy: np.ndarray, centre: np.ndarray, scale: float) -> np.ndarray:
     return np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=-1)
 
 
+def _tail_slices(w: _Window) -> tuple[slice, slice]:
+    """The black-side and white-side level tails of a window's rows."""
+    return slice(0, w.Rg - w.R), slice(w.Rg + w.R + 1, 2 * w.Rg + 1)
+
+
+def _level_chi2(wins: list[_Window], levels, centre, scale) -> np.ndarray:
+    """Per edge (4,): mean of the tails' squared residuals about the level surfaces over
+    their variance, every pixel counted (the surface fit rejected outliers; this does not)."""
+    out = []
+    for w in wins:
+        total, n = 0.0, 0
+        for sl, (coef, _, var) in zip(_tail_slices(w), levels):
+            r = w.V[:, sl] - _basis(w.xy[:, sl], centre, scale) @ coef
+            total += float(np.sum(r * r)) / max(var, 1e-12)
+            n += r.size
+        out.append(total / max(n, 1))
+    return np.array(out)
+
+
 def _fit_levels(wins: list[_Window], centre, scale):
     """Black and white levels of the marker as quadratic surfaces in the image (vignetting,
     uneven light), from the window tails of all four edges; returns per level
@@ -210,8 +233,7 @@ def _fit_levels(wins: list[_Window], centre, scale):
     for side in (0, 1):
         Vs, Bs = [], []
         for w in wins:
-            nt = w.Rg - w.R
-            sl = slice(0, nt) if side == 0 else slice(w.Rg + w.R + 1, 2 * w.Rg + 1)
+            sl = _tail_slices(w)[side]
             Vs.append(w.V[:, sl].ravel())
             Bs.append(_basis(w.xy[:, sl], centre, scale).reshape(-1, 6))
         v, A = np.concatenate(Vs), np.concatenate(Bs)
@@ -399,7 +421,7 @@ def refine_corners(image: np.ndarray, camera: Camera, coarse_px: np.ndarray,
         corners, pas = new, pas + 1
         if (pas > 1 and moved < converged_px) or pas >= max_passes:
             break
-    return _result(camera, lines, fits, levels, pas)
+    return _result(camera, lines, fits, levels, pas, _level_chi2(wins, levels, centre, scale))
 
 
 def _windows(image, camera, corners, lines, sig, width, step, first_half_width_px):
@@ -427,7 +449,7 @@ def _windows(image, camera, corners, lines, sig, width, step, first_half_width_p
     return wins
 
 
-def _result(camera, lines, fits, levels, passes) -> EdgeCorners:
+def _result(camera, lines, fits, levels, passes, level_chi2) -> EdgeCorners:
     """Corners, their covariance (independent point scatter per edge + the shared level
     surfaces) and the fit statistics."""
     cov_lev = np.zeros((12, 12))
@@ -456,4 +478,5 @@ def _result(camera, lines, fits, levels, passes) -> EdgeCorners:
         chi2_dof=np.array([f.chi2_dof for f in fits]),
         coverage=np.array([f.coverage for f in fits]),
         passes=passes,
+        level_chi2_dof=level_chi2,
     )

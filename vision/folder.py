@@ -38,7 +38,7 @@ POSES_CAM_COLUMNS = (
     "config", "marker_id", "role", "frames_found", "frames_used", "frames_rejected",
     "x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz",
     "std_x_mm", "std_y_mm", "std_z_mm", "std_rot_rad", "reproj_rms_px", "flags",
-    "corners", "gate_chi2_dof", "gate_blur_ratio", "gate_coverage",
+    "corners", "gate_chi2_dof", "gate_level_chi2_dof", "gate_blur_ratio", "gate_coverage",
 )
 
 
@@ -66,7 +66,7 @@ class MarkerResult:
     pose: AveragedPose
     flags: tuple
     corners: str = ""
-    gate: tuple = (float("nan"),) * 3
+    gate: tuple = (float("nan"),) * 4
 
     def row(self) -> dict:
         p = self.pose
@@ -80,7 +80,8 @@ class MarkerResult:
                      std_z_mm=p.std[2], std_rot_rad=p.std_rot_rad, reproj_rms_px=p.reproj_rms_px)
         d["flags"] = ";".join(self.flags)
         d["corners"] = self.corners
-        d["gate_chi2_dof"], d["gate_blur_ratio"], d["gate_coverage"] = self.gate
+        (d["gate_chi2_dof"], d["gate_level_chi2_dof"], d["gate_blur_ratio"],
+         d["gate_coverage"]) = self.gate
         return d
 
 
@@ -228,17 +229,18 @@ def process_config(config: str, folder, camera: Camera, markers: MarkerSet,
 def select_route(frames: list[FrameCorners], observations: list) -> tuple:
     """The frames of one marker to average, by corner route (never mixed): the frames whose
     edge corners passed the gate when there are any (the others are dropped with their
-    reason), else the fallback frames. Returns (frames, route, gate summary (max
-    chi2/dof, max blur ratio, min coverage over the frames kept; NaN without an edge
-    fit), {dropped frame: reason})."""
+    reason), else the fallback frames. Returns (frames, route, gate summary (max edge-point
+    chi2/dof, max level-tail chi2/dof, max blur ratio, min coverage over the frames kept;
+    NaN without an edge fit), {dropped frame: reason})."""
     routes = [ob.route for ob in observations]
     route = ROUTE_EDGE if ROUTE_EDGE in routes else (routes[0] if routes else "")
     keep = [k for k, r in enumerate(routes) if r == route]
     dropped = {frames[k].frame: observations[k].fallback_reason or observations[k].route
                for k in range(len(frames)) if k not in keep}
     gates = [observations[k].gate for k in keep if observations[k].gate is not None]
-    gate = ((max(g.chi2_dof for g in gates), max(g.blur_ratio for g in gates),
-             min(g.coverage for g in gates)) if gates else (float("nan"),) * 3)
+    gate = ((max(g.chi2_dof for g in gates), max(g.level_chi2_dof for g in gates),
+             max(g.blur_ratio for g in gates), min(g.coverage for g in gates))
+            if gates else (float("nan"),) * 4)
     return [frames[k] for k in keep], route, gate, dropped
 
 

@@ -8,6 +8,10 @@ marker. Per marker and frame (:func:`edge_gate`):
   about their fitted line divided by their variance predicted from the pixel noise (about 1
   when the model holds; contaminated windows -- a neighbouring edge, an inner bit, the
   background -- scatter the points and raise it far above);
+- ``level_chi2_dof``: the largest, over the edges, of the mean squared residual of the
+  window tails (the pixels that give the black and white levels, outliers included)
+  about the fitted level surfaces over the pixel noise (about 1; a shadow, a cable or a
+  smudge beside an edge raises it);
 - ``blur_ratio``: the largest ratio (>= 1) between an edge's fitted blur and the reference
   blur: the expected PSF when the detector is told it, else the median over every edge of
   every marker refined in the frame (a marker's own four edges when it is alone). A
@@ -37,9 +41,13 @@ ROUTE_APRILTAG = "apriltag-fallback"
 class GateLimits:
     """Limits of :func:`edge_gate`. ``max_chi2_dof``: 3 is far outside the chance spread of
     an edge of 40 points (1 +- 0.22) and far below what a contaminated window gives (tens);
+    ``max_level_chi2_dof`` 2 for the level tails (hundreds of pixels per edge: clean tails
+    give 1.00 +- 0.03 on the renders; a dark line 14 px beside an edge, inside the tails,
+    gives 2.9);
     ``max_blur_ratio`` 1.5 and ``min_coverage`` 0.5."""
 
     max_chi2_dof: float = 3.0
+    max_level_chi2_dof: float = 2.0
     max_blur_ratio: float = 1.5
     min_coverage: float = 0.5
 
@@ -54,6 +62,7 @@ class GateValues:
     coverage: float
     ok: bool
     reason: str = ""
+    level_chi2_dof: float = float("nan")
 
 
 def reference_blur(results: list[EdgeCorners], expected_blur_px: float | None = None) -> float:
@@ -71,11 +80,14 @@ def edge_gate(r: EdgeCorners, blur_ref_px: float, limits: GateLimits | None = No
     ratio = np.asarray(r.sigma_px, float) / blur_ref_px
     blur_ratio = float(np.max(np.maximum(ratio, 1.0 / ratio)))
     coverage = float(np.min(r.coverage))
+    level = float(np.max(r.level_chi2_dof))
     reasons = []
     if not chi2 <= lim.max_chi2_dof:
         reasons.append(f"edge-point chi2/dof {chi2:.1f} > {lim.max_chi2_dof:g}")
+    if not level <= lim.max_level_chi2_dof:
+        reasons.append(f"level-tail chi2/dof {level:.1f} > {lim.max_level_chi2_dof:g}")
     if not blur_ratio <= lim.max_blur_ratio:
         reasons.append(f"edge blur {blur_ratio:.2f}x the frame's ({blur_ref_px:.2f} px)")
     if not coverage >= lim.min_coverage:
         reasons.append(f"edge coverage {coverage:.2f} < {lim.min_coverage:g}")
-    return GateValues(chi2, blur_ratio, coverage, not reasons, "; ".join(reasons))
+    return GateValues(chi2, blur_ratio, coverage, not reasons, "; ".join(reasons), level)
