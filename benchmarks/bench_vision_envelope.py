@@ -13,8 +13,9 @@ DICT_4X4_50 markers, the paper's 5120 x 5120 camera, one marker per frame.
 
 Columns: ``route`` (edge / apriltag-fallback / dropped, counts over the frames),
 ``dz``/``dxy`` RMS over the frames of the depth and lateral error (um), ``sz`` mean own
-depth sigma (um), ``worst`` the largest |error| / own sigma over the six pose components
-and frames (an ``ok`` pose must stay within 3), then the OpenCV baselines' RMS depth error.
+depth sigma (um), ``z rms`` the RMS of error / own sigma over the six pose components and
+the frames (about 1 when the sigma is honest), ``worst`` the largest |error| / own sigma
+(an ``ok`` pose should stay within 3), then the OpenCV baselines' RMS depth error.
 The last lines give the depth RMS over the ordinary views (300-600 mm, <= 50 deg).
 """
 
@@ -85,11 +86,12 @@ def run(n_frames: int) -> None:
     det = MarkerDetector(CAM, MK)
     st = BoardRenderSettings()
     rng = np.random.default_rng(0)
-    print(f"{'case':28s} {'route':22s} {'dz um':>8s} {'dxy um':>7s} {'sz um':>7s} {'worst':>6s}"
+    print(f"{'case':28s} {'route':22s} {'dz um':>8s} {'dxy um':>7s} {'sz um':>7s} {'z rms':>6s}"
+          f" {'worst':>6s}"
           f" | {'SUBPIX dz':>9s} {'APRIL dz':>8s} {'APRIL+corr dz':>13s}")
     ordinary = {"edge": [], "subpix": [], "april": [], "april_corr": []}
     for label, is_ordinary, poses in _cases():
-        routes, dz, dxy, sz, worst = {}, [], [], [], 0.0
+        routes, dz, dxy, sz, zs = {}, [], [], [], []
         base = {"subpix": [], "april": [], "april_corr": []}
         for f in range(n_frames):
             T = poses[f % len(poses)]
@@ -104,7 +106,7 @@ def run(n_frames: int) -> None:
                 dz.append(d[2])
                 dxy.append(np.hypot(d[0], d[1]))
                 sz.append(std[2])
-                worst = max(worst, float(np.max(np.abs(d) / std)))
+                zs.append(d / std)
                 if is_ordinary and ob.route == "edge":
                     ordinary["edge"].append(d[2])
             gt = marker_corners_true(CAM, T, 50.0)
@@ -130,7 +132,9 @@ def run(n_frames: int) -> None:
 
         rt = ",".join(f"{k}x{v}" for k, v in routes.items())
         print(f"{label:28s} {rt:22s} {rms_um(dz):>8s} {rms_um(dxy):>7s} "
-              f"{(np.mean(sz) * 1e3 if sz else np.nan):7.1f} {worst:6.2f} | "
+              f"{(np.mean(sz) * 1e3 if sz else np.nan):7.1f} "
+              f"{(np.sqrt(np.mean(np.square(zs))) if zs else np.nan):6.2f} "
+              f"{(np.max(np.abs(zs)) if zs else np.nan):6.2f} | "
               f"{rms_um(base['subpix']):>9s} {rms_um(base['april']):>8s} "
               f"{rms_um(base['april_corr']):>13s}", flush=True)
     print("ordinary views (300-600 mm, <= 50 deg), depth RMS um: "

@@ -219,15 +219,10 @@ def test_poses_cam_route_columns(tmp_path):
     assert [r.corners for r in read_poses_cam(old).rows] == ["", ""]
 
 
-@pytest.mark.parametrize("offset_px", [6, 14, 30])
-def test_gate_catches_a_line_beside_an_edge(ordinary_frame, offset_px):
-    """A dark line (a cable, a shadow) along one edge in the quiet zone: within the
-    windows (6 px: the fitted blur doubles, the issue's symptom; 14 px: the level tails)
-    the gate sends the marker to the fallback; beyond them (30 px) the edge corners stay.
-    Every pose within 3 of its sigma."""
+def _with_line(T, img, offset_px):
+    """``img`` with a dark 2 px line along edge 1 of the marker, ``offset_px`` outside it."""
     import cv2
 
-    T, img = ordinary_frame
     uv = marker_corners_true(CAM, T, 50.0)
     a, b = uv[1], uv[2]
     t = (b - a) / np.linalg.norm(b - a)
@@ -236,5 +231,31 @@ def test_gate_catches_a_line_beside_an_edge(ordinary_frame, offset_px):
     lined = img.copy()
     p0, p1 = a + n * offset_px - 20 * t, b + n * offset_px + 20 * t
     cv2.line(lined, tuple(int(v) for v in p0), tuple(int(v) for v in p1), 30, 2, cv2.LINE_AA)
-    ob = _check_frame(lined, T, MarkerDetector(CAM, _markers()))
+    return lined
+
+
+@pytest.mark.parametrize("offset_px", [6, 14, 30])
+def test_gate_catches_a_line_beside_an_edge(ordinary_frame, offset_px):
+    """A dark line (a cable, a shadow) along one edge in the quiet zone: within the
+    windows (6 px: the fitted blur doubles, the issue's symptom; 14 px: the level tails)
+    the gate sends the marker to the fallback; beyond them (30 px) the edge corners stay.
+    Every pose within 3 of its sigma."""
+    T, img = ordinary_frame
+    ob = _check_frame(_with_line(T, img, offset_px), T, MarkerDetector(CAM, _markers()))
     assert ob.route == (ROUTE_EDGE if offset_px == 30 else ROUTE_APRILTAG), ob.gate
+
+
+def test_config_never_mixes_routes(tmp_path, ordinary_frame):
+    """A configuration with one clean frame and one whose edge fit fails the gate: the row
+    uses the edge frame only, says so (flag gate-failed, an issue naming the frame) and
+    keeps the route edge."""
+    import cv2
+
+    T, img = ordinary_frame
+    cv2.imwrite(str(tmp_path / "0.png"), img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    cv2.imwrite(str(tmp_path / "1.png"), _with_line(T, img, 6), [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    res = process_config("c", tmp_path, CAM, _markers())
+    row = res.markers[0]
+    assert row.corners == ROUTE_EDGE and row.pose.frames_used == ("0.png",)
+    assert row.flags[0] == "ok" and "gate-failed" in row.flags and row.frames_found == 2
+    assert [i.where for i in res.issues if i.kind == "gate-failed"] == ["c/1.png"]

@@ -34,6 +34,12 @@ def register(sub) -> None:
                    help="reduction of the coarse detection pass (default: automatic)")
     p.add_argument("--column-step", type=int, default=2,
                    help="use every n-th pixel line along the edges (faster, noisier)")
+    p.add_argument("--fallback", default="apriltag", choices=["apriltag", "none"],
+                   help="markers whose edge corners fail the self-consistency gate: corrected "
+                   "CORNER_REFINE_APRILTAG corners, or dropped")
+    p.add_argument("--expected-blur-px", type=float, default=None,
+                   help="the lens's blur sigma for the gate (default: the frame's median "
+                   "edge blur)")
     p.add_argument("--strict", action="store_true",
                    help="exit with status 1 when anything was skipped or flagged")
     p.set_defaults(func=run)
@@ -50,8 +56,11 @@ def run(args) -> int:
 
     require("cv2")
 
+    if args.expected_blur_px is not None and not args.expected_blur_px > 0:
+        raise InputError("--expected-blur-px must be positive")
     settings = DetectorSettings(downscale=args.downscale, refine=args.refine,
-                                column_step=args.column_step)
+                                column_step=args.column_step, fallback=args.fallback,
+                                expected_blur_px=args.expected_blur_px)
     if args.workers < 1:
         raise InputError("--workers must be at least 1")
     progress = not args.quiet and sys.stderr.isatty()
