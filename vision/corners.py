@@ -16,19 +16,30 @@ Method (per marker, at full resolution, only in thin windows along the edges):
    *ideal* (undistorted) image. For every pixel column (or row, whichever crosses the edge
    more steeply) a window of ``2R + 1`` pixels straddles the (curved) edge in the distorted
    image; columns whose window comes within ``3 sigma + 1.5`` px of a neighbouring edge are
-   dropped (no corner pixels are used).
+   dropped (no corner pixels are used). Windows stay within the narrowest width of the
+   black border and of the quiet zone *across that edge* (:func:`local_widths`, from the
+   perspective map of the corners: a steep view foreshortens the cells across some edges
+   to a fraction of ``side / 6``, and windows sized by the side mixed in the inner bits or
+   the background -- corners several px off, the fitted blur doubled), their level tails
+   ending ``2.5 sigma`` before the next boundary; where the image border cuts the quiet
+   zone the windows shorten down to the transition.
 2. Black and white levels are fitted in the window tails, each linear along the edge
    (vignetting, uneven light); the normalised levels ``f = (I - black) / (white - black)``
    of a window sum to the white length it contains, which places the edge in that column
    (distorted px). The transition width gives the blur (``sigma``, pixel box included).
 3. Edge points are mapped to ideal pixels (first-order expansion of the undistortion about
    an anchor in each column: exact to ~1e-6 px) and a straight line is fitted to them
-   (orthogonal regression, MAD-based rejection of outlier columns). Three passes: a wide
-   window about the coarse edge, then windows of ``R = 3 sigma + 2`` about the fitted line.
+   (orthogonal regression, MAD-based rejection of outlier columns). Passes: a wide window
+   about the coarse edge, then windows of ``R = 3 sigma + 2`` about the fitted lines until
+   the corners move by less than 0.1 px (two passes on ordinary views; a fixed two left
+   steep views unconverged).
 4. Corners are the intersections of adjacent lines (ideal pixels, so PnP needs no
    distortion); their covariance (8, 8) comes from the line-parameter covariances, which
    come from the scatter of the edge points about their lines (columns are independent:
    noise is independent per pixel).
+5. Self-consistency figures for the gate (vision/gate.py): per edge, the chi-square of the
+   edge points about their line against their variance predicted from the pixel noise
+   (the level fits' residual variance), the same for the level-tail pixels, the coverage.
 """
 
 from __future__ import annotations
