@@ -222,24 +222,30 @@ def _tail_slices(w: _Window) -> tuple[slice, slice]:
     return slice(0, w.Rg - w.R), slice(w.Rg + w.R + 1, 2 * w.Rg + 1)
 
 
-def _level_chi2(wins: list[_Window], levels, centre, scale) -> np.ndarray:
-    """Per edge (4,): mean of the tails' squared residuals about the level surfaces over
-    their variance, every pixel counted (the surface fit rejected outliers; this does not)."""
-    out = []
-    for w in wins:
-        total, n = 0.0, 0
-        for sl, (coef, _, var) in zip(_tail_slices(w), levels):
-            r = w.V[:, sl] - _basis(w.xy[:, sl], centre, scale) @ coef
-            total += float(np.sum(r * r)) / max(var, 1e-12)
-            n += r.size
-        out.append(total / max(n, 1))
-    return np.array(out)
+@dataclass
+class _Level:
+    """One level surface (black or white) of a marker: ``coef`` (6,), ``cov`` (6, 6),
+    ``var`` residual variance of one pixel (grey levels^2, outliers excluded), and per
+    window (edge) the sum of squared residuals ``sq_sum`` (k,) of all its tail pixels
+    (outliers included) and their ``count`` (k,)."""
+
+    coef: np.ndarray
+    cov: np.ndarray
+    var: float
+    sq_sum: np.ndarray
+    count: np.ndarray
 
 
-def _fit_levels(wins: list[_Window], centre, scale):
+def _level_chi2(levels: list[_Level]) -> np.ndarray:
+    """Per edge: mean of its tails' squared residuals about the level surfaces over their
+    variance, every pixel counted (the surface fit rejected outliers; this does not)."""
+    num = sum(lv.sq_sum / max(lv.var, 1e-12) for lv in levels)
+    return num / np.maximum(sum(lv.count for lv in levels), 1)
+
+
+def _fit_levels(wins: list[_Window], centre, scale) -> list[_Level]:
     """Black and white levels of the marker as quadratic surfaces in the image (vignetting,
-    uneven light), from the window tails of all four edges; returns per level
-    (coef (6,), cov (6, 6), residual variance of one pixel (grey levels^2))."""
+    uneven light), from the window tails of all four edges (:class:`_Level` each)."""
     out = []
     for side in (0, 1):
         Vs, Bs = [], []
@@ -247,7 +253,8 @@ def _fit_levels(wins: list[_Window], centre, scale):
             sl = _tail_slices(w)[side]
             Vs.append(w.V[:, sl].ravel())
             Bs.append(_basis(w.xy[:, sl], centre, scale).reshape(-1, 6))
-        v, A = np.concatenate(Vs), np.concatenate(Bs)
+        v_all, A_all = np.concatenate(Vs), np.concatenate(Bs)
+        v, A = v_all, A_all
         N = A.T @ A
         coef = np.linalg.solve(N, A.T @ v)
         r = v - A @ coef
@@ -259,7 +266,11 @@ def _fit_levels(wins: list[_Window], centre, scale):
             coef = np.linalg.solve(N, A.T @ v)
             r = v - A @ coef
         var = float(r @ r) / max(len(r) - 6, 1)
-        out.append((coef, var * np.linalg.inv(N), var))
+        r_all = v_all - A_all @ coef
+        count = np.array([len(x) for x in Vs])
+        starts = np.concatenate([[0], np.cumsum(count)[:-1]])
+        out.append(_Level(coef, var * np.linalg.inv(N), var,
+                          np.add.reduceat(r_all * r_all, starts), count))
     return out
 
 
@@ -305,7 +316,8 @@ def _line_fit(P: np.ndarray, n_hint: np.ndarray, D: np.ndarray):
 def _measure(w: _Window, levels, centre, scale) -> _EdgeFit:
     """Partial-area edge points of one edge's windows with the marker's level surfaces,
     then a robust line fit."""
-    (cb, _, var_b), (cw, _, var_w) = levels
+    cb, var_b = levels[0].coef, levels[0].var
+    cw, var_w = levels[1].coef, levels[1].var
     nt = w.Rg - w.R
     inner = slice(nt, w.Rg + w.R + 1)
     Bi = _basis(w.xy[:, inner], centre, scale)
@@ -432,7 +444,7 @@ def refine_corners(image: np.ndarray, camera: Camera, coarse_px: np.ndarray,
         corners, pas = new, pas + 1
         if (pas > 1 and moved < converged_px) or pas >= max_passes:
             break
-    return _result(camera, lines, fits, levels, pas, _level_chi2(wins, levels, centre, scale))
+    return _result(camera, lines, fits, levels, pas)
 
 
 def _windows(image, camera, corners, lines, sig, width, step, first_half_width_px):
@@ -460,11 +472,11 @@ def _windows(image, camera, corners, lines, sig, width, step, first_half_width_p
     return wins
 
 
-def _result(camera, lines, fits, levels, passes, level_chi2) -> EdgeCorners:
+def _result(camera, lines, fits, levels, passes) -> EdgeCorners:
     """Corners, their covariance (independent point scatter per edge + the shared level
     surfaces) and the fit statistics."""
     cov_lev = np.zeros((12, 12))
-    cov_lev[:6, :6], cov_lev[6:, 6:] = levels[0][1], levels[1][1]
+    cov_lev[:6, :6], cov_lev[6:, 6:] = levels[0].cov, levels[1].cov
     Hall = np.concatenate([f.H for f in fits], axis=0)  # (8, 12)
     Cl = Hall @ cov_lev @ Hall.T
     for k in range(4):
@@ -489,5 +501,5 @@ def _result(camera, lines, fits, levels, passes, level_chi2) -> EdgeCorners:
         chi2_dof=np.array([f.chi2_dof for f in fits]),
         coverage=np.array([f.coverage for f in fits]),
         passes=passes,
-        level_chi2_dof=level_chi2,
+        level_chi2_dof=_level_chi2(levels),
     )
