@@ -34,11 +34,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve, solve_triangular
-from threadpoolctl import threadpool_limits
 
 from .errors import InputError
 from .identify.problem import DEFAULT_SIGMA_POS_MM, DEFAULT_SIGMA_ROT_RAD
 from .posetable import PoseTable
+from .threads import blas_threads
 
 log = logging.getLogger(__name__)
 
@@ -385,7 +385,7 @@ def _one_blas_thread(func):
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
-        with threadpool_limits(limits=1, user_api="blas"):
+        with blas_threads(1):
             return func(*args, **kwargs)
 
     return wrapper
