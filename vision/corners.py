@@ -21,7 +21,7 @@ Method (per marker, at full resolution, only in thin windows along the edges):
    perspective map of the corners: a steep view foreshortens the cells across some edges
    to a fraction of ``side / 6``, and windows sized by the side mixed in the inner bits or
    the background -- corners several px off, the fitted blur doubled), their level tails
-   ending ``2.5 sigma`` before the next boundary; where the image border cuts the quiet
+   ending ``3 sigma + 1`` px before the next boundary; where the image border cuts the quiet
    zone the windows shorten down to the transition.
 2. Black and white levels are fitted in the window tails, each linear along the edge
    (vignetting, uneven light); the normalised levels ``f = (I - black) / (white - black)``
@@ -440,6 +440,7 @@ def refine_corners(image: np.ndarray, camera: Camera, coarse_px: np.ndarray,
         lines = [np.array([f.theta, f.rho]) for f in fits]
         sig = np.array([f.sigma for f in fits])
         new = np.array([_intersect(lines[k - 1], lines[k])[0] for k in range(4)])
+        width = local_widths(new, cells, quiet_cells).min(axis=1)  # from the better corners
         moved = float(np.abs(new - corners).max())
         corners, pas = new, pas + 1
         if (pas > 1 and moved < converged_px) or pas >= max_passes:
@@ -455,8 +456,8 @@ def _windows(image, camera, corners, lines, sig, width, step, first_half_width_p
         if first_half_width_px > 0:  # first pass: blur unknown, wide windows
             reach = 0.45 * width[k]
             hw = min(max(first_half_width_px, 3.0 * sig[k] + 2.0), 0.6 * reach)
-        else:  # the level tails end 2.5 blur sigma before the next boundary
-            reach = width[k] - 2.5 * sig[k] - 0.5
+        else:  # the level tails end 3 blur sigma + 1 px before the next boundary
+            reach = width[k] - 3.0 * sig[k] - 1.0
             hw = min(3.0 * sig[k] + 2.0, reach - 1.0)
             if hw < 2.5 * sig[k] + 0.5:
                 raise RefinementError(f"edge {k}: black border or quiet zone too narrow for "

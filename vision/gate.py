@@ -44,12 +44,14 @@ class GateLimits:
     ``max_level_chi2_dof`` 2 for the level tails (hundreds of pixels per edge: clean tails
     give 1.00 +- 0.03 on the renders; a dark line 14 px beside an edge, inside the tails,
     gives 2.9);
-    ``max_blur_ratio`` 1.5 and ``min_coverage`` 0.5."""
+    ``max_blur_ratio`` 1.5; ``min_coverage`` 0.3 (short edges of small or steep markers
+    lose lines near their acute corners: 0.5 is seen on clean 90 px markers at 55 deg;
+    below 0.3 the line rests on a short piece of the edge, extrapolated to the corners)."""
 
     max_chi2_dof: float = 3.0
     max_level_chi2_dof: float = 2.0
     max_blur_ratio: float = 1.5
-    min_coverage: float = 0.5
+    min_coverage: float = 0.3
 
 
 @dataclass(frozen=True)
