@@ -405,8 +405,9 @@ def refine_corners(image: np.ndarray, camera: Camera, coarse_px: np.ndarray,
     ``cell_px``: approximate size of one marker cell in pixels (default side / 6); with the
     coarse corners it gives the number of cells, and the perspective map of the corners
     the narrowest width of the black border and of the quiet zone (``quiet_cells`` cells,
-    at least) across each edge (:func:`local_widths`): every window stays within 0.45 of
-    it. ``first_half_width_px``: half-width of the first window (larger than the coarse
+    at least) across each edge (:func:`local_widths`, re-taken from each pass's corners):
+    the first window stays within 0.45 of it, later ones end their level tails 3 blur
+    sigma + 1 px before the next boundary. ``first_half_width_px``: half-width of the first window (larger than the coarse
     corner error plus the blur). ``column_step`` > 1 uses every n-th pixel line (faster,
     noisier, not biased). Passes: the first uses every 4th line in a wide window, the next
     every ``column_step``-th line in narrow windows about the fitted lines, until a pass
