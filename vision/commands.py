@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from calib.argtypes import positive_float, positive_int
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -27,19 +29,23 @@ def register(sub) -> None:
     src.add_argument("--configs", help="configurations table to check the folders against "
                      "(with --images; default: every sub-folder)")
     p.add_argument("--out", required=True, help="poses_cam.csv to write")
-    p.add_argument("--workers", type=int, default=2, help="parallel processes (configurations)")
+    p.add_argument("--workers", type=positive_int, default=2,
+                   help="parallel processes (configurations)")
     p.add_argument("--refine", default="edges", choices=["edges", "subpix", "apriltag", "none"],
                    help="corner refinement (edges: unbiased; subpix: plain cv2.aruco, biased)")
-    p.add_argument("--downscale", type=int, default=None,
+    p.add_argument("--downscale", type=positive_int, default=None,
                    help="reduction of the coarse detection pass (default: automatic)")
-    p.add_argument("--column-step", type=int, default=2,
+    p.add_argument("--column-step", type=positive_int, default=2,
                    help="use every n-th pixel line along the edges (faster, noisier)")
     p.add_argument("--fallback", default="apriltag", choices=["apriltag", "none"],
                    help="markers whose edge corners fail the self-consistency gate: corrected "
                    "CORNER_REFINE_APRILTAG corners, or dropped")
-    p.add_argument("--expected-blur-px", type=float, default=None,
+    p.add_argument("--expected-blur-px", type=positive_float, default=None,
                    help="the lens's blur sigma for the gate (default: the frame's median "
                    "edge blur)")
+    p.add_argument("--allow-colour", action="store_true",
+                   help="convert colour frames to grey (default: a colour frame is flagged "
+                   "'colour-image' and skipped; grey frames stored as RGB are always fine)")
     p.add_argument("--strict", action="store_true",
                    help="exit with status 1 when anything was skipped or flagged")
     p.set_defaults(func=run)
@@ -48,6 +54,7 @@ def register(sub) -> None:
 def run(args) -> int:
     from calib.errors import InputError
     from calib.extras import require
+    from calib.outputs import check_output_file, dataset_parts
 
     from .camera import Camera
     from .detect import DetectorSettings
@@ -56,13 +63,13 @@ def run(args) -> int:
 
     require("cv2")
 
-    if args.expected_blur_px is not None and not args.expected_blur_px > 0:
-        raise InputError("--expected-blur-px must be positive")
     settings = DetectorSettings(downscale=args.downscale, refine=args.refine,
                                 column_step=args.column_step, fallback=args.fallback,
-                                expected_blur_px=args.expected_blur_px)
-    if args.workers < 1:
-        raise InputError("--workers must be at least 1")
+                                expected_blur_px=args.expected_blur_px,
+                                allow_colour=args.allow_colour)
+    inputs = (dataset_parts(args.dataset) if args.dataset
+              else (args.images, args.camera, args.markers, args.configs))
+    check_output_file(args.out, inputs)
     progress = not args.quiet and sys.stderr.isatty()
     if args.dataset:
         if args.images or args.camera:

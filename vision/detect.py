@@ -64,7 +64,8 @@ class DetectorSettings:
     ``fallback``: what a marker that fails the gate gets (``apriltag``: the corrected
     ``CORNER_REFINE_APRILTAG`` corners; ``none``: it is dropped); ``expected_blur_px``: the
     lens's blur sigma for the gate (None: the frame's median edge blur); ``gate``: its
-    limits (vision/gate.py)."""
+    limits (vision/gate.py); ``allow_colour``: convert colour frames to grey instead of
+    flagging them (folder processing, :func:`vision.folder.read_frame`)."""
 
     downscale: int | None = None
     refine: str = "edges"
@@ -73,6 +74,7 @@ class DetectorSettings:
     fallback: str = "apriltag"
     expected_blur_px: float | None = None
     gate: GateLimits = GateLimits()
+    allow_colour: bool = False
 
     def __post_init__(self):
         if self.refine not in REFINE_METHODS:
