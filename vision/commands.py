@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from calib.argtypes import positive_int
+from calib.argtypes import positive_float, positive_int
 
 
 def register(sub) -> None:
@@ -86,6 +86,12 @@ def register_vision(sub) -> None:
                    help="reduction of the coarse detection pass (default: automatic)")
     p.add_argument("--column-step", type=positive_int, default=2,
                    help="use every n-th pixel line along the edges (faster, noisier)")
+    p.add_argument("--fallback", default="apriltag", choices=["apriltag", "none"],
+                   help="markers whose edge corners fail the self-consistency gate: corrected "
+                   "CORNER_REFINE_APRILTAG corners, or dropped")
+    p.add_argument("--expected-blur-px", type=positive_float, default=None,
+                   help="the lens's blur sigma for the gate (default: the frame's median "
+                   "edge blur)")
     p.add_argument("--allow-colour", action="store_true",
                    help="convert colour frames to grey (default: a colour frame is flagged "
                    "'colour-image' and skipped; grey frames stored as RGB are always fine)")
@@ -107,7 +113,9 @@ def run(args) -> int:
     require("cv2")
 
     settings = DetectorSettings(downscale=args.downscale, refine=args.refine,
-                                column_step=args.column_step, allow_colour=args.allow_colour)
+                                column_step=args.column_step, fallback=args.fallback,
+                                expected_blur_px=args.expected_blur_px,
+                                allow_colour=args.allow_colour)
     inputs = (dataset_parts(args.dataset) if args.dataset
               else (args.images, args.camera, args.markers, args.configs))
     check_output_file(args.out, inputs)
