@@ -67,7 +67,9 @@ class EdgeCorners:
     edge point, ``passes`` window passes run before convergence, ``level_chi2_dof`` (4,) the
     mean squared residual of each edge's level-tail pixels (outliers included) about the
     fitted level surfaces over the pixel noise (about 1; a shadow, cable or smudge beside
-    an edge raises it far above)."""
+    an edge raises it far above); ``chi2_n_dof`` and ``level_n_dof`` (4,) their degrees of
+    freedom (edge points less 2; tail pixels less their share of the 12 level
+    coefficients), for the gate's chi-square quantiles."""
 
     corners_ideal: np.ndarray
     corners_px: np.ndarray
@@ -81,6 +83,8 @@ class EdgeCorners:
     coverage: np.ndarray | None = None
     passes: int = 0
     level_chi2_dof: np.ndarray | None = None
+    chi2_n_dof: np.ndarray | None = None
+    level_n_dof: np.ndarray | None = None
 
 
 class RefinementError(ValueError):
@@ -225,53 +229,105 @@ def _tail_slices(w: _Window) -> tuple[slice, slice]:
 @dataclass
 class _Level:
     """One level surface (black or white) of a marker: ``coef`` (6,), ``cov`` (6, 6),
-    ``var`` residual variance of one pixel (grey levels^2, outliers excluded), and per
-    window (edge) the sum of squared residuals ``sq_sum`` (k,) of all its tail pixels
-    (outliers included) and their ``count`` (k,)."""
+    ``var`` residual variance of one pixel (grey levels^2, outliers excluded) at the
+    surface's ``mean`` level (grey levels, over the pixels used), and per window (edge)
+    ``r2_var`` (k,): the sum over all its tail pixels (outliers included) of the squared
+    residual over the pixel's predicted variance (:class:`PixelNoise`), and their ``count``
+    (k,)."""
 
     coef: np.ndarray
     cov: np.ndarray
     var: float
-    sq_sum: np.ndarray
+    mean: float
+    r2_var: np.ndarray
     count: np.ndarray
 
 
-def _level_chi2(levels: list[_Level]) -> np.ndarray:
-    """Per edge: mean of its tails' squared residuals about the level surfaces over their
-    variance, every pixel counted (the surface fit rejected outliers; this does not)."""
-    num = sum(lv.sq_sum / max(lv.var, 1e-12) for lv in levels)
-    return num / np.maximum(sum(lv.count for lv in levels), 1)
+@dataclass(frozen=True)
+class PixelNoise:
+    """Pixel noise variance linear in the signal, ``var(I) = var0 + gain * I`` (grey
+    levels^2; shot noise grows linearly with the signal, read noise and quantisation add a
+    constant), through the measured variances of the black and white tails at their mean
+    levels (:func:`_fit_levels`). Floored at a tenth of the smaller measured variance."""
+
+    var0: float
+    gain: float
+    floor: float
+
+    def __call__(self, level: np.ndarray) -> np.ndarray:
+        return np.maximum(self.var0 + self.gain * np.asarray(level, float), self.floor)
 
 
-def _fit_levels(wins: list[_Window], centre, scale) -> list[_Level]:
+def _level_chi2(levels: list[_Level]) -> tuple[np.ndarray, np.ndarray]:
+    """Per edge: the chi-square per degree of freedom of its tails' residuals about the
+    level surfaces against the pixel noise, every pixel counted (the surface fit rejected
+    outliers; this does not), and its degrees of freedom (the pixels less their share of
+    the 12 surface coefficients)."""
+    count = sum(lv.count for lv in levels).astype(float)
+    dof = np.maximum(count * (1.0 - 12.0 / max(count.sum(), 13.0)), 1.0)
+    return sum(lv.r2_var for lv in levels) / dof, dof
+
+
+def _quantum(v: np.ndarray) -> float:
+    """The grey-level step of the data (1 for integer images, whatever their dtype now):
+    the smallest gap between distinct values of a sample, 0 for continuous data."""
+    u = np.unique(v[:: max(1, len(v) // 4000)])
+    gaps = np.diff(u)
+    return float(gaps.min()) if gaps.size else 0.0
+
+
+def _robust_surface(v: np.ndarray, A: np.ndarray):
+    """Least-squares surface ``A @ coef`` through grey levels ``v``, refitted once without
+    outliers (dust, a data bit in the window). Outliers lie beyond 6 robust sigmas, the
+    robust sigma (1.4826 MAD) floored at the data's grey-level step: on 8-bit frames with
+    the black level's noise below a grey level (0.6 here) most residuals are the same
+    integer off the surface, the MAD collapses to the surface's distance from that integer
+    and a cut at 6 MAD would keep that one value only (variance 20-100x too small).
+    Returns (coef, normal matrix, residuals of the pixels kept, kept mask)."""
+    N = A.T @ A
+    coef = np.linalg.solve(N, A.T @ v)
+    r = v - A @ coef
+    mad = 1.4826 * np.median(np.abs(r[:: max(1, len(r) // 4000)]))  # a subsample is enough
+    keep = np.abs(r) <= 6.0 * max(mad, _quantum(v), 1e-9)
+    if not keep.all():
+        N = A[keep].T @ A[keep]
+        coef = np.linalg.solve(N, A[keep].T @ v[keep])
+        r = v[keep] - A[keep] @ coef
+    return coef, N, r, keep
+
+
+def _tails(wins: list[_Window], side: int, centre, scale):
+    """Grey levels (m,), surface basis (m, 6) and per-window pixel counts (k,) of the
+    black (``side`` 0) or white (1) tails of the windows ``wins``."""
+    Vs, Bs = [], []
+    for w in wins:
+        sl = _tail_slices(w)[side]
+        Vs.append(w.V[:, sl].ravel())
+        Bs.append(_basis(w.xy[:, sl], centre, scale).reshape(-1, 6))
+    return np.concatenate(Vs), np.concatenate(Bs), np.array([len(x) for x in Vs])
+
+
+def _fit_levels(wins: list[_Window], centre, scale) -> tuple[list[_Level], PixelNoise]:
     """Black and white levels of the marker as quadratic surfaces in the image (vignetting,
-    uneven light), from the window tails of all four edges (:class:`_Level` each)."""
-    out = []
+    uneven light), from the window tails of all four edges (:class:`_Level` each), and the
+    pixel noise they measure (:class:`PixelNoise`)."""
+    levels, fitted = [], []
     for side in (0, 1):
-        Vs, Bs = [], []
-        for w in wins:
-            sl = _tail_slices(w)[side]
-            Vs.append(w.V[:, sl].ravel())
-            Bs.append(_basis(w.xy[:, sl], centre, scale).reshape(-1, 6))
-        v_all, A_all = np.concatenate(Vs), np.concatenate(Bs)
-        v, A = v_all, A_all
-        N = A.T @ A
-        coef = np.linalg.solve(N, A.T @ v)
-        r = v - A @ coef
-        mad = 1.4826 * np.median(np.abs(r[:: max(1, len(r) // 4000)]))  # a subsample is enough
-        keep = np.abs(r) <= max(6.0 * mad, 1e-6)
-        if not keep.all():  # one refit without outliers (dust, a data bit in the window)
-            A, v = A[keep], v[keep]
-            N = A.T @ A
-            coef = np.linalg.solve(N, A.T @ v)
-            r = v - A @ coef
+        v, A, count = _tails(wins, side, centre, scale)
+        coef, N, r, keep = _robust_surface(v, A)
         var = float(r @ r) / max(len(r) - 6, 1)
-        r_all = v_all - A_all @ coef
-        count = np.array([len(x) for x in Vs])
-        starts = np.concatenate([[0], np.cumsum(count)[:-1]])
-        out.append(_Level(coef, var * np.linalg.inv(N), var,
-                          np.add.reduceat(r_all * r_all, starts), count))
-    return out
+        fit = A @ coef
+        levels.append(_Level(coef, var * np.linalg.inv(N), var, float(fit[keep].mean()),
+                             np.zeros(len(count)), count))
+        fitted.append((v, fit))
+    black, white = levels
+    gain = (white.var - black.var) / (white.mean - black.mean) if white.mean > black.mean else 0.0
+    noise = PixelNoise(black.var - gain * black.mean, gain,
+                       max(0.1 * min(black.var, white.var), 1e-12))
+    for lv, (v, fit) in zip(levels, fitted):
+        starts = np.concatenate([[0], np.cumsum(lv.count)[:-1]])
+        lv.r2_var = np.add.reduceat((v - fit) ** 2 / noise(fit), starts)
+    return levels, noise
 
 
 @dataclass
@@ -313,11 +369,10 @@ def _line_fit(P: np.ndarray, n_hint: np.ndarray, D: np.ndarray):
     return float(np.arctan2(n[1], n[0])), float(n @ c), G @ (s2 * AtAi) @ G.T, H, r
 
 
-def _measure(w: _Window, levels, centre, scale) -> _EdgeFit:
+def _measure(w: _Window, levels, noise: PixelNoise, centre, scale) -> _EdgeFit:
     """Partial-area edge points of one edge's windows with the marker's level surfaces,
     then a robust line fit."""
-    cb, var_b = levels[0].coef, levels[0].var
-    cw, var_w = levels[1].coef, levels[1].var
+    cb, cw = levels[0].coef, levels[1].coef
     nt = w.Rg - w.R
     inner = slice(nt, w.Rg + w.R + 1)
     Bi = _basis(w.xy[:, inner], centre, scale)
@@ -339,9 +394,9 @@ def _measure(w: _Window, levels, centre, scale) -> _EdgeFit:
     fc = np.clip(f, 0.0, 1.0)
     sig = float(np.sqrt(np.pi) * np.median((fc * (1 - fc)).sum(axis=1) * jn
                                            / np.einsum("ij,ij->i", w.J1, w.J1)))
-    # predicted variance of each point's normal position from the pixel noise (the level
-    # fits' residual variance, shot noise taken linear between black and white)
-    var_pt = ((var_b * (1.0 - fc) + var_w * fc) / (C * C)).sum(axis=1) * jn * jn
+    # predicted variance of each point's normal position from the pixel noise at each
+    # pixel's expected level (the noise the level tails measured, linear in the signal)
+    var_pt = (noise(black + fc * C) / (C * C)).sum(axis=1) * jn * jn
     keep = np.ones(len(P), bool)
     theta, rho, cov, H, r = _line_fit(P, w.n_out, D)
     for _ in range(2):  # drop outlier lines (dust, a stray object), refit
@@ -434,8 +489,8 @@ def refine_corners(image: np.ndarray, camera: Camera, coarse_px: np.ndarray,
         step = column_step if pas > 0 else max(column_step, 4)
         wins = _windows(image, camera, corners, lines, sig, width, step,
                         first_half_width_px if pas == 0 else 0.0)
-        levels = _fit_levels(wins, centre, scale)
-        fits = [_measure(w, levels, centre, scale) for w in wins]
+        levels, noise = _fit_levels(wins, centre, scale)
+        fits = [_measure(w, levels, noise, centre, scale) for w in wins]
         for k, fit in enumerate(fits):
             if not np.isfinite(fit.rho) or not (0.05 < fit.sigma < 0.45 * width[k]):
                 raise RefinementError(f"edge {k}: implausible fit (blur {fit.sigma:.2f} px)")
@@ -484,6 +539,7 @@ def _result(camera, lines, fits, levels, passes) -> EdgeCorners:
     Cl = Hall @ cov_lev @ Hall.T
     for k in range(4):
         Cl[2 * k:2 * k + 2, 2 * k:2 * k + 2] += fits[k].cov
+    level_chi2, level_dof = _level_chi2(levels)
     corners = np.zeros((4, 2))
     G = np.zeros((8, 8))
     for k in range(4):
@@ -504,5 +560,7 @@ def _result(camera, lines, fits, levels, passes) -> EdgeCorners:
         chi2_dof=np.array([f.chi2_dof for f in fits]),
         coverage=np.array([f.coverage for f in fits]),
         passes=passes,
-        level_chi2_dof=_level_chi2(levels),
+        level_chi2_dof=level_chi2,
+        chi2_n_dof=np.array([max(f.n - 2, 1) for f in fits], float),
+        level_n_dof=level_dof,
     )
