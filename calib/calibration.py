@@ -20,6 +20,8 @@ from .errors import IdentifiabilityError, InputError
 from .fileio import atomic_write_json, read_json
 from .identify import Identifiability, Iteration, Problem, get_method
 from .identify.identifiability import analyse_linearisation
+from .identify.outliers import OutlierReport, outlier_report
+from .identify.robust import DEFAULT_LOSS, DEFAULT_THRESHOLD_SIGMA, RobustSettings, robust_solve
 from .model import Model
 from .threads import blas_threads_for_size
 
@@ -66,6 +68,7 @@ class Calibration:
     sigma_pos_mm, sigma_rot_rad : measurement 1-sigma used for weighting
     first_step : estimate after a single linear step (paper's "one step"), or None
     settings : everything else worth keeping (data source, order, options)
+    outliers : the robust identification's flagged rows and settings, or None (older files)
     """
 
     model: Model
@@ -83,6 +86,7 @@ class Calibration:
     sigma_rot_rad: float
     first_step: np.ndarray | None = None
     settings: dict = field(default_factory=dict)
+    outliers: OutlierReport | None = None
 
     @property
     def robot(self):
@@ -152,6 +156,8 @@ class Calibration:
             "first_step": None if self.first_step is None else self.first_step.tolist(),
             "history": [h.to_dict() for h in self.history],
             "identifiability": None if ident is None else ident.to_dict(self.model.param_names),
+            "robust": None if self.outliers is None else self.outliers.settings_dict(),
+            "outliers": [] if self.outliers is None else [r.to_dict() for r in self.outliers.rows],
         }
 
     def save(self, path) -> None:
@@ -188,6 +194,7 @@ class Calibration:
                 for h in d.get("history", [])
             )
             first = d.get("first_step")
+            robust = d.get("robust")
             return cls(
                 model=model,
                 params=params,
@@ -204,6 +211,7 @@ class Calibration:
                 sigma_rot_rad=float(d["sigma_rot_rad"]),
                 first_step=None if first is None else np.array(first, dtype=float),
                 settings=d.get("settings", {}),
+                outliers=None if not robust else OutlierReport.from_dicts(robust, d.get("outliers", [])),
             )
         except (KeyError, TypeError, ValueError) as e:
             if isinstance(e, InputError):
@@ -231,6 +239,9 @@ def calibrate(
     noise_known: bool = False,
     x0: np.ndarray | None = None,
     require_full_rank: bool = True,
+    loss: str = DEFAULT_LOSS,
+    outlier_threshold: float = DEFAULT_THRESHOLD_SIGMA,
+    suspect: dict | None = None,
     **method_options,
 ) -> Calibration:
     """Identify the elasto-geometric model of ``robot`` from a pose table.
@@ -247,6 +258,12 @@ def calibrate(
         calib.identify.problem); per-row table columns take precedence
     noise_known : take the sigmas as true in the parameter standard deviations
     require_full_rank : raise IdentifiabilityError when the data cannot determine the model
+    loss : "huber" (default), "cauchy" or "linear" (plain least squares): how rows that the
+        model fitted to the others cannot explain are weighted (calib.identify.robust); a
+        row beyond ``outlier_threshold`` (sigma, as a normal deviate) is left out and
+        reported in ``Calibration.outliers`` (with "linear" only reported)
+    suspect : configuration id -> reason, rows an upstream check flagged (vision): left
+        out from 3 sigma already
     method_options : passed to the method (for example ``max_iter``)
     """
     if poses.k != robot.k:
@@ -265,9 +282,14 @@ def calibrate(
     ident0 = _identifiability(problem, x_start, noise_known)
     if require_full_rank and not ident0.full_rank:
         raise _not_identifiable(ident0, poses)
-    res = solver(problem, x_start, **method_options)
+    outcome = robust_solve(problem, solver, x_start,
+                           _robust_settings(poses, sigma_pos_mm, sigma_rot_rad, loss,
+                                            outlier_threshold, suspect), **method_options)
+    res = outcome.result
     if not np.all(np.isfinite(res.params)):
         raise IdentifiabilityError(f"method '{method}' diverged (non-finite parameters)")
+    report = outlier_report(outcome, problem)
+    problem = problem.with_row_weights(outcome.weights)
     ident = _identifiability(problem, res.params, noise_known)
     after = problem.summary(res.params)
     return Calibration(
@@ -286,7 +308,20 @@ def calibrate(
         sigma_rot_rad=problem.sigma_rot_rad,
         first_step=res.first_step,
         settings=_settings(poses, order, model, method_options, res.extra),
+        outliers=report,
     )
+
+
+def _robust_settings(poses, sigma_pos_mm, sigma_rot_rad, loss, threshold, suspect) -> RobustSettings:
+    """The robust identification's settings: the sigmas are independent noise where the
+    table has columns or they are given; vision-flagged configuration ids -> row indices."""
+    known = (poses.sigma_pos_mm is not None or sigma_pos_mm is not None,
+             poses.sigma_rot_rad is not None or sigma_rot_rad is not None)
+    table_dof = poses.sigma_dof if poses.sigma_pos_mm is not None else None
+    index = {c: i for i, c in enumerate(poses.config)}
+    rows = {index[c]: str(why) for c, why in (suspect or {}).items() if c in index}
+    return RobustSettings(loss=loss, threshold_sigma=float(threshold), known=known,
+                          table_dof=table_dof, suspect=rows)
 
 
 def _not_identifiable(ident0: Identifiability, poses) -> IdentifiabilityError:

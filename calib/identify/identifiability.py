@@ -108,8 +108,11 @@ def analyse_linearisation(lin, names, noise_known: bool = False, problem=None, p
     """:func:`analyse` from a :class:`~calib.identify.problem.Linearisation` (normal
     equations, optionally chunk-assembled). Well-conditioned problems are analysed from
     the normal equations; ill-conditioned ones from an SVD of the Jacobian (or of its QR
-    factor, recomputed through ``problem`` at ``p`` when the Jacobian was not kept)."""
+    factor, recomputed through ``problem`` at ``p`` when the Jacobian was not kept). Rows of
+    weight 0 (a robust fit's outliers) do not count as observations."""
     m = lin.r.size
+    if problem is not None and getattr(problem, "row_weight", None) is not None:
+        m = int(round(m * problem.used_rows.mean()))
     dec = decomposition or decompose(lin, RANK_RTOL, problem=problem, p=p)
     D, s = dec.D, dec.s
     P = D.size

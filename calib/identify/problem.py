@@ -3,10 +3,14 @@
 Residuals are the pose errors ``[R^T dp (mm), log R (rad)]`` of all configurations, divided
 by their measurement 1-sigma (per row when the table has ``sigma_pos_mm`` /
 ``sigma_rot_rad`` columns, else the problem's defaults), stacked to a vector of length 6n.
+A problem may carry row weights (:meth:`Problem.with_row_weights`, the robust
+identification's IRLS weights): row ``i`` then enters residual and Jacobian times
+``sqrt(w_i)``, and a row of weight 0 is left out of the fit and of the residual statistics.
 """
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,6 +78,29 @@ class Problem:
             )
         self.groups = np.array([p.group for p in model.params])
         self.n_evals = 0
+        self.row_weight: np.ndarray | None = None  # None: every row at weight 1
+
+    def with_row_weights(self, weight) -> Problem:
+        """This problem with row ``i`` at weight ``weight[i]`` (n,) in [0, 1]: its whitened
+        residual and Jacobian rows are multiplied by ``sqrt(weight[i])``; 0 leaves it out."""
+        w = np.asarray(weight, dtype=float).reshape(-1)
+        if w.shape != (self.data.n,) or not np.all((w >= 0) & (w <= 1)):
+            raise ValueError(f"row weights must be {self.data.n} values in [0, 1]")
+        out = copy.copy(self)
+        out.row_weight = w
+        return out
+
+    @property
+    def used_rows(self) -> np.ndarray:
+        """(n,) bool: the rows with a positive weight."""
+        return np.ones(self.data.n, bool) if self.row_weight is None else self.row_weight > 0
+
+    def _weigh(self, r, J, rows=slice(None)):
+        """``r`` (k, 6) and ``J`` (k, 6, P) (or None) of ``rows`` times sqrt(weight)."""
+        if self.row_weight is None:
+            return r, J
+        sw = np.sqrt(self.row_weight[rows])
+        return r * sw[:, None], None if J is None else J * sw[:, None, None]
 
     def errors(self, p) -> np.ndarray:
         """Unweighted pose errors (n, 6), mm and rad."""
@@ -81,8 +108,8 @@ class Problem:
         return self.model.residuals(p, self.data)
 
     def residual(self, p) -> np.ndarray:
-        """Whitened residual vector (6n,)."""
-        return (self.errors(p) / self.sigma).ravel()
+        """Whitened (and weighted) residual vector (6n,)."""
+        return self._weigh(self.errors(p) / self.sigma, None)[0].ravel()
 
     def residual_and_jacobian(self, p, exact: bool = True):
         """Whitened residual (6n,) and the Jacobian (6n, P) of the *model prediction*.
@@ -98,9 +125,8 @@ class Problem:
         else:
             T, J = self.model.predict_with_jacobian(p, self.data)
             err = se3.pose_error(T, self.data.T_0_K)
-        r = (err / self.sigma).ravel()
-        J = (J / self.sigma[:, :, None]).reshape(self.n_obs, self.n_params)
-        return r, J
+        r, J = self._weigh(err / self.sigma, J / self.sigma[:, :, None])
+        return r.ravel(), J.reshape(self.n_obs, self.n_params)
 
     @property
     def row_separable(self) -> bool:
@@ -138,14 +164,24 @@ class Problem:
 
     def _chunks(self, p, chunk_mb):
         P = self.n_params
+        for idx, _, r_c, J_c in self.blocks(p, chunk_mb):
+            r_c, J_c = self._weigh(r_c, J_c, idx)
+            yield r_c.ravel(), J_c.reshape(6 * idx.size, P)
+
+    def blocks(self, p, chunk_mb: float = CHUNK_MB):
+        """Per-row blocks at ``p``, unweighted, in row chunks of about ``chunk_mb`` MB of
+        Jacobian (one chunk when the model is not row-separable): yields ``(rows (k,),
+        errors (k, 6) mm/rad, whitened residual (k, 6), whitened Jacobian (k, 6, P))``."""
+        P = self.n_params
         step = max(1, int(chunk_mb * 1e6 // (6 * P * 8)))
+        if not self.row_separable:
+            step = self.data.n
         for start in range(0, self.data.n, step):
             idx = np.arange(start, min(start + step, self.data.n))
-            err, dE = self.model.residuals_and_jacobian(p, self.data.subset(idx))
+            sub = self.data if idx.size == self.data.n else self.data.subset(idx)
+            err, dE = self.model.residuals_and_jacobian(p, sub)
             sig = self.sigma[idx]
-            J_c = (dE / sig[:, :, None]).reshape(6 * idx.size, P)
-            J_c *= -1.0
-            yield (err / sig).ravel(), J_c
+            yield idx, err, err / sig, -dE / sig[:, :, None]
 
     def triangular_factor(self, p, chunk_mb: float = CHUNK_MB):
         """``(R, c)`` with ``|J x - r|^2 = |R x - c|^2 + const`` from a QR of ``[J r]``
@@ -166,21 +202,28 @@ class Problem:
         return np.triu(Ra[:P, :P]), Ra[:P, P].copy()
 
     def summary_from_residual(self, r) -> dict:
-        """:meth:`summary` from a whitened residual vector (no model evaluation)."""
-        return self._stats(np.asarray(r).reshape(-1, 6) * self.sigma)
+        """:meth:`summary` from a whitened (weighted) residual vector (no model evaluation)."""
+        e = np.asarray(r).reshape(-1, 6) * self.sigma
+        if self.row_weight is not None:
+            w = self.row_weight
+            e = e / np.sqrt(np.where(w > 0, w, 1.0))[:, None]
+        return self._stats(e)
 
     def summary(self, p) -> dict:
-        """Residual statistics of ``p``: RMS and median of the position error (mm), RMS of
-        the rotation error (rad), and the whitened cost."""
+        """Residual statistics of ``p`` over the rows used (weight > 0): RMS and median of
+        the position error (mm), RMS of the rotation error (rad), and the whitened
+        (weighted) cost."""
         return self._stats(self.errors(p))
 
     def _stats(self, e) -> dict:
-        pos = np.linalg.norm(e[:, :3], axis=1)
-        rot = np.linalg.norm(e[:, 3:], axis=1)
+        w = np.ones(e.shape[0]) if self.row_weight is None else self.row_weight
+        used = w > 0
+        pos = np.linalg.norm(e[used, :3], axis=1)
+        rot = np.linalg.norm(e[used, 3:], axis=1)
         return {
             "pos_rms_mm": float(np.sqrt(np.mean(pos**2))),
             "pos_median_mm": float(np.median(pos)),
             "pos_max_mm": float(pos.max()),
             "rot_rms_rad": float(np.sqrt(np.mean(rot**2))),
-            "cost": float(0.5 * np.sum((e / self.sigma) ** 2)),
+            "cost": float(0.5 * np.sum(w[:, None] * (e / self.sigma) ** 2)),
         }

@@ -1,0 +1,293 @@
+"""Robust identification: one bad measurement must not ruin the model.
+
+    outcome = robust_solve(problem, solver, x0, RobustSettings(loss="huber"), max_iter=50)
+
+Every identification method runs inside the same outer loop; the method itself solves a
+row-weighted least-squares problem (:meth:`Problem.with_row_weights`) and does not know.
+A *row* is one measurement (a pose, 6 whitened components; a point, 3), and it is judged
+as one by its deletion statistic ``D_i`` (:mod:`.rowstats`: what the model fitted to the
+other rows cannot explain of it, chi-square in noise units) and its normal-equivalent score
+``z_i``. The steps:
+
+1. **Rotation screen** at the start ``x0``: a row whose measured orientation is more than
+   :data:`FLIP_MARGIN_DEG` further from the start model than the median row never enters a
+   fit. A 180 deg flip of a marker is such a row; the SE(3) log is not smooth there, so
+   no weighting of its residual is trustworthy.
+2. **First fit**: the method on every other row at full weight. If no row is beyond the
+   threshold, the main loop (4) goes on from it, and on clean data this fit is the result
+   (the default Huber loss leaves every row below its corner at weight 1).
+3. **Robust preliminary fit**, only when the first fit has a row beyond the threshold
+   (several gross rows pull a least-squares fit so far that they mask each other and make
+   good rows look bad): IRLS with Cauchy weights on ``D_i`` and the robust scale
+   re-estimated every round, so the scale starts at what the contaminated fit leaves and
+   shrinks as the gross rows lose weight; inner solver: the default method, warm-started.
+   The rows beyond the threshold there are *screened*: the method starts again from
+   ``x0`` without them.
+4. **Main loop**: the method with weights from the loss (``huber``: 1 up to the
+   99 % chi-square quantile of the row's dof, ``c / t`` beyond; ``cauchy``; ``linear``:
+   all 1) and weight 0 for rows beyond the threshold (*rejected*), repeated from the last
+   estimate until the weights settle (:data:`MAX_ROUNDS`). A screened row the main fit
+   explains within the threshold comes back (rotation-screened rows never do). Rows the
+   vision stage flagged (``suspect``) are left out from :data:`SUSPECT_THRESHOLD_SIGMA`.
+
+So a flagged row has weight 0 in the result: it is beyond the threshold against the model
+fitted to the other rows. Huber's down-weighting of rows between its corner and the
+threshold is the mild part for moderate errors (a row there is not called an outlier).
+With ``loss="linear"`` nothing is screened or weighted (plain least squares, the paper's
+estimator) and the rows beyond the threshold are only reported. The scale of ``D_i`` is
+the independent noise when the sigmas are (table columns, given sigmas), never below the
+robust scale of the rows; otherwise the robust scale (see :mod:`.rowstats`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError
+from .methods import get_method
+from .result import SolverResult
+from .rowstats import LOSSES, RowStats, loss_weights, observed, row_statistics
+
+DEFAULT_LOSS = "huber"
+#: a row is an outlier when its deletion statistic is as unlikely as this normal deviate
+DEFAULT_THRESHOLD_SIGMA = 5.0
+#: rows the vision stage flagged are left out from this score already
+SUSPECT_THRESHOLD_SIGMA = 3.0
+#: rotation screen: this much (deg) further from the start model than the median row
+FLIP_MARGIN_DEG = 20.0
+#: rounds of the main loop and of the preliminary fit, at most
+MAX_ROUNDS = 8
+PRELIMINARY_ROUNDS = 12
+#: iterations of the default method per preliminary round
+PRELIMINARY_MAX_ITER = 8
+#: the weights have settled when no weight moved by more than this (and no row left/came)
+WEIGHT_TOL = 0.02
+#: at most this share of the rows is left out (more would mean the model, not the rows,
+#: is wrong); the rows with the highest scores go first
+MAX_FLAGGED_FRACTION = 0.25
+
+
+@dataclass(frozen=True)
+class RobustSettings:
+    """How :func:`robust_solve` weighs the rows.
+
+    loss : "huber" (default), "cauchy" or "linear" (plain least squares, rows only reported)
+    threshold_sigma : outlier threshold, as a one-sided normal deviate of ``D_i``
+    known : (positions, rotations) whether the problem's sigmas are independent noise
+    table_dof : (n,) degrees of freedom of the table's sigmas (None: exact or not stated)
+    suspect : row index -> reason (vision flags): left out from SUSPECT_THRESHOLD_SIGMA
+    """
+
+    loss: str = DEFAULT_LOSS
+    threshold_sigma: float = DEFAULT_THRESHOLD_SIGMA
+    known: tuple = (False, False)
+    table_dof: np.ndarray | None = None
+    suspect: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.loss not in LOSSES:
+            raise InputError(f"unknown loss '{self.loss}' (available: {', '.join(LOSSES)})")
+        if not (np.isfinite(self.threshold_sigma) and self.threshold_sigma > 0):
+            raise InputError(f"the outlier threshold must be a positive number of sigma, "
+                             f"got {self.threshold_sigma}")
+
+    def stats(self, problem, p, weights, **kw) -> RowStats:
+        return row_statistics(problem, p, weights, known=self.known, table_dof=self.table_dof, **kw)
+
+
+@dataclass(frozen=True)
+class RobustOutcome:
+    """What :func:`robust_solve` found.
+
+    result : the method's result (histories of the main rounds concatenated)
+    weights : (n,) final row weights; stats : row statistics of the final fit
+    reasons : row index -> (reason, why) of every flagged row: reason "screened" (left out
+        before the main fit), "rejected" (by the main loop) or "kept" (``loss="linear"``)
+    rounds : main rounds; preliminary_rounds : rounds of the robust preliminary fit (0: none)
+    discarded_iterations : iterations of fits that were replaced (the contaminated first fit)
+    """
+
+    result: SolverResult
+    weights: np.ndarray
+    stats: RowStats
+    reasons: dict
+    settings: RobustSettings
+    rounds: int
+    preliminary_rounds: int = 0
+    discarded_iterations: int = 0
+
+    @property
+    def flagged(self) -> list[int]:
+        """Flagged row indices, highest score first."""
+        z = np.nan_to_num(self.stats.z, nan=0.0)
+        return sorted(self.reasons, key=lambda i: -z[i])
+
+    @property
+    def n_down_weighted(self) -> int:
+        """Rows used below full weight (Huber/Cauchy), not flagged."""
+        return int(np.sum((self.weights > 0) & (self.weights < 1 - 1e-12)))
+
+
+def z_words(z: float) -> str:
+    """A score in words: "z 7.2 sigma", "z > 1000 sigma"."""
+    return "z > 1000 sigma" if not np.isfinite(z) or z > 1e3 else f"z {z:.1f} sigma"
+
+
+def rotation_screen(problem, x0) -> dict[int, str]:
+    """Rows whose rotation error at ``x0`` exceeds the median row's by FLIP_MARGIN_DEG:
+    row index -> why."""
+    obs = observed(problem)[:, 3:].all(axis=1)
+    if not obs.any():
+        return {}
+    err = problem.errors(x0)
+    ang = np.degrees(np.linalg.norm(err[:, 3:], axis=1))
+    med = float(np.median(ang[obs]))
+    bad = obs & ~(ang <= med + FLIP_MARGIN_DEG)
+    return {int(i): f"rotation {ang[i]:.1f} deg off the start model (median row {med:.2g} deg)"
+            for i in np.flatnonzero(bad)}
+
+
+def _capped(out: np.ndarray, z: np.ndarray, problem) -> np.ndarray:
+    """``out`` (n,) bool limited to MAX_FLAGGED_FRACTION of the rows (and to what leaves
+    the problem determined), highest scores first."""
+    n = out.size
+    room = min(int(MAX_FLAGGED_FRACTION * n), n - int(np.ceil((problem.n_params + 6) / 6)))
+    if out.sum() <= max(room, 0):
+        return out
+    keep = np.zeros(n, bool)
+    order = [i for i in np.argsort(-np.nan_to_num(z, nan=0.0)) if out[i]]
+    keep[order[:max(room, 0)]] = True
+    return keep
+
+
+def _beyond(stats: RowStats, settings: RobustSettings) -> np.ndarray:
+    """(n,) bool: rows beyond the threshold (vision-flagged rows: beyond the suspect one)."""
+    z = np.nan_to_num(stats.z, nan=0.0)
+    out = z > settings.threshold_sigma
+    for i in settings.suspect:
+        out[i] |= z[i] > SUSPECT_THRESHOLD_SIGMA
+    return out
+
+
+def _main_weights(stats: RowStats, settings: RobustSettings, locked: np.ndarray,
+                  problem) -> np.ndarray:
+    w = loss_weights(settings.loss, stats.chi2, stats.dof)
+    out = _capped(_beyond(stats, settings) | locked, stats.z, problem) | locked
+    w[out] = 0.0
+    return w
+
+
+def _settled(w_old: np.ndarray, w_new: np.ndarray) -> bool:
+    return bool(np.array_equal(w_old == 0, w_new == 0) and np.max(np.abs(w_old - w_new)) < WEIGHT_TOL)
+
+
+def _preliminary(problem, x, base: np.ndarray, settings: RobustSettings):
+    """Step 3: Cauchy IRLS with the robust scale from ``x``; returns ``(stats, rounds)``
+    at its end (scores against the robust scale)."""
+    solve = get_method("default")
+    w = base.copy()
+    prev_scale = None
+    rounds = 0
+    for rounds in range(1, PRELIMINARY_ROUNDS + 1):  # noqa: B007 (kept after the loop)
+        rob = row_statistics(problem, x, w, table_dof=settings.table_dof)
+        # Cauchy with its scale at Huber's corner: firmer than the main loss, efficiency
+        # matters less here than resisting the gross rows
+        w_new = loss_weights("cauchy", rob.chi2, rob.dof, cauchy_ratio=1.0) * base
+        if prev_scale is not None and _settled(w, w_new) and np.allclose(rob.scale, prev_scale, rtol=0.02):
+            return rob, rounds
+        res = solve(problem.with_row_weights(w_new), x, max_iter=PRELIMINARY_MAX_ITER)
+        if not np.all(np.isfinite(res.params)):
+            break
+        x, w, prev_scale = res.params, w_new, rob.scale
+    return row_statistics(problem, x, w, table_dof=settings.table_dof), rounds
+
+
+def _main_loop(problem, solver, x0, options, settings, w, locked, first=None):
+    """Step 4: ``(results, weights used by the last fit, its stats, settled)``."""
+    results = []
+    x_start = x0
+    for k in range(MAX_ROUNDS):
+        if k == 0 and first is not None:
+            res, stats = first
+        else:
+            res = solver(problem.with_row_weights(w), x_start, **options)
+            stats = settings.stats(problem, res.params, w)
+        results.append(res)
+        w_new = _main_weights(stats, settings, locked, problem)
+        if _settled(w, w_new) or not np.all(np.isfinite(res.params)):
+            return results, w, stats, True
+        w, x_start = w_new, res.params
+    return results, w, stats, False
+
+
+def _merged(results: list[SolverResult], settled: bool, extra: dict) -> SolverResult:
+    last = results[-1]
+    converged, message = last.converged, last.message
+    if not settled:
+        converged = False
+        message = f"robust weights still changing after {MAX_ROUNDS} rounds; last fit: {message}"
+    return SolverResult(
+        params=last.params,
+        history=tuple(h for r in results for h in r.history),
+        converged=converged,
+        message=message,
+        n_iter=sum(r.n_iter for r in results),
+        elapsed_s=sum(r.elapsed_s for r in results),
+        first_step=results[0].first_step,
+        extra={**last.extra, "robust": extra},
+    )
+
+
+def robust_solve(problem, solver, x0, settings: RobustSettings | None = None,
+                 **options) -> RobustOutcome:
+    """Identify with ``solver(problem, x0, **options)`` robustly (module docstring).
+
+    problem : the unweighted :class:`~calib.identify.problem.Problem`
+    solver : a registered method (``get_method(name)``); options : its options
+    """
+    settings = settings or RobustSettings()
+    n = problem.data.n
+    x0 = np.asarray(x0, dtype=float)
+    if settings.loss == "linear":
+        res = solver(problem, x0, **options)
+        stats = settings.stats(problem, res.params, np.ones(n))
+        reasons = {int(i): ("kept", "beyond the threshold, kept at full weight (loss linear)")
+                   for i in np.flatnonzero(_beyond(stats, settings))}
+        # a flip ruins a least-squares fit so that no row stands out: say so anyway
+        reasons.update({i: ("kept", f"{why}, kept at full weight (loss linear)")
+                        for i, why in rotation_screen(problem, x0).items()})
+        merged = _merged([res], True, {"loss": "linear", "rounds": 1})
+        return RobustOutcome(merged, np.ones(n), stats, reasons, settings, rounds=1)
+    flips = rotation_screen(problem, x0)
+    locked = np.zeros(n, bool)
+    locked[list(flips)] = True
+    w1 = np.where(locked, 0.0, 1.0)
+    res1 = solver(problem.with_row_weights(w1), x0, **options)
+    stats1 = settings.stats(problem, res1.params, w1)
+    screened = dict(flips)
+    pre_rounds, discarded = 0, 0
+    if np.any(_beyond(stats1, settings) & ~locked) and np.all(np.isfinite(res1.params)):
+        pre, pre_rounds = _preliminary(problem, res1.params, w1, settings)
+        out = _capped(_beyond(pre, settings) & ~locked, pre.z, problem)
+        for i in np.flatnonzero(out):
+            screened[int(i)] = f"beyond the threshold in the robust preliminary fit ({z_words(pre.z[i])})"
+        w_start = np.where(out | locked, 0.0, 1.0)
+        discarded = res1.n_iter
+        results, w, stats, settled = _main_loop(problem, solver, x0, options, settings, w_start, locked)
+    else:
+        results, w, stats, settled = _main_loop(problem, solver, x0, options, settings, w1, locked,
+                                                first=(res1, stats1))
+    reasons = {}
+    for i in np.flatnonzero(w == 0):
+        i = int(i)
+        why = screened.get(i) or "beyond the threshold against the fit to the other rows"
+        if i in settings.suspect:
+            why = f"{why}; flagged upstream: {settings.suspect[i]}"
+        reasons[i] = ("screened" if i in screened else "rejected", why)
+    extra = {"loss": settings.loss, "rounds": len(results), "preliminary_rounds": pre_rounds,
+             "settled": settled}
+    return RobustOutcome(_merged(results, settled, extra), w, stats, reasons, settings,
+                         rounds=len(results), preliminary_rounds=pre_rounds,
+                         discarded_iterations=discarded)
