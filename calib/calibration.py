@@ -21,7 +21,7 @@ from .fileio import atomic_write_json, read_json
 from .identify import Identifiability, Iteration, Problem, get_method
 from .identify.identifiability import analyse_linearisation
 from .identify.outliers import OutlierReport, outlier_report
-from .identify.robust import DEFAULT_LOSS, DEFAULT_THRESHOLD_SIGMA, RobustSettings, robust_solve
+from .identify.robust import DEFAULT_LOSS, DEFAULT_THRESHOLD_SIGMA, robust_settings, robust_solve
 from .model import Model
 from .threads import blas_threads_for_size
 
@@ -283,8 +283,8 @@ def calibrate(
     if require_full_rank and not ident0.full_rank:
         raise _not_identifiable(ident0, poses)
     outcome = robust_solve(problem, solver, x_start,
-                           _robust_settings(poses, sigma_pos_mm, sigma_rot_rad, loss,
-                                            outlier_threshold, suspect), **method_options)
+                           robust_settings(poses, sigma_pos_mm, sigma_rot_rad, loss,
+                                           outlier_threshold, suspect), **method_options)
     res = outcome.result
     if not np.all(np.isfinite(res.params)):
         raise IdentifiabilityError(f"method '{method}' diverged (non-finite parameters)")
@@ -310,18 +310,6 @@ def calibrate(
         settings=_settings(poses, order, model, method_options, res.extra),
         outliers=report,
     )
-
-
-def _robust_settings(poses, sigma_pos_mm, sigma_rot_rad, loss, threshold, suspect) -> RobustSettings:
-    """The robust identification's settings: the sigmas are independent noise where the
-    table has columns or they are given; vision-flagged configuration ids -> row indices."""
-    known = (poses.sigma_pos_mm is not None or sigma_pos_mm is not None,
-             poses.sigma_rot_rad is not None or sigma_rot_rad is not None)
-    table_dof = poses.sigma_dof if poses.sigma_pos_mm is not None else None
-    index = {c: i for i, c in enumerate(poses.config)}
-    rows = {index[c]: str(why) for c, why in (suspect or {}).items() if c in index}
-    return RobustSettings(loss=loss, threshold_sigma=float(threshold), known=known,
-                          table_dof=table_dof, suspect=rows)
 
 
 def _not_identifiable(ident0: Identifiability, poses) -> IdentifiabilityError:

@@ -24,6 +24,36 @@ def add_sigma_options(p: argparse.ArgumentParser) -> None:
                    help="measurement 1-sigma of each rotation component (default 1e-4)")
 
 
+def add_robust_options(p: argparse.ArgumentParser) -> None:
+    """``--loss`` and ``--outlier-threshold`` (calib.identify.robust)."""
+    p.add_argument("--loss", choices=("huber", "cauchy", "linear"), default="huber",
+                   help="how rows the model fitted to the others cannot explain are weighted: "
+                   "huber (default), cauchy, or linear (plain least squares, outliers only "
+                   "reported)")
+    p.add_argument("--outlier-threshold", type=float, default=5.0, metavar="SIGMA",
+                   help="a row beyond this score (a normal deviate as unlikely as its "
+                   "chi-square against the fit to the other rows) is left out and reported "
+                   "(default 5)")
+
+
+def add_unconverged_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--allow-unconverged", action="store_true",
+                   help="exit 0 with a fit that did not converge (default: exit status 4)")
+
+
+def check_converged(args, cal, where: str) -> None:
+    """NotConvergedError (exit 4) for a fit that did not converge, unless
+    ``--allow-unconverged`` (then a warning on stderr)."""
+    from .errors import NotConvergedError
+
+    if cal.converged:
+        return
+    text = f"method '{cal.method}' did not converge ({cal.message}); {where}"
+    if not args.allow_unconverged:
+        raise NotConvergedError(f"{text}; --allow-unconverged accepts it")
+    print(f"warning: {text}", file=sys.stderr)
+
+
 def _parse_value(text: str):
     """Method option value: int, float, comma-separated floats, true/false, or text."""
     t = text.strip()
@@ -78,6 +108,8 @@ def register(sub) -> None:
                    help="take the sigmas as the true noise in the parameter 1-sigma (default: "
                    "scale them by the fit's residual)")
     add_sigma_options(p)
+    add_robust_options(p)
+    add_unconverged_option(p)
     p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("predict", help="predict poses of configurations with a model",
@@ -150,7 +182,8 @@ def cmd_calibrate(args) -> int:
     try:
         cal = calibrate(robot, poses, args.effects, method=args.method, order=args.order,
                         chebyshev=not args.no_chebyshev, sigma_pos_mm=args.sigma_pos_mm,
-                        sigma_rot_rad=args.sigma_rot_rad, noise_known=args.noise_known, **opts)
+                        sigma_rot_rad=args.sigma_rot_rad, noise_known=args.noise_known,
+                        loss=args.loss, outlier_threshold=args.outlier_threshold, **opts)
     except IdentifiabilityError as e:
         raise IdentifiabilityError(f"{e}{_identifiability_hint(poses)}") from e
     out = args.out / "model.json"
@@ -165,12 +198,11 @@ def cmd_calibrate(args) -> int:
         f"position residual RMS {b['pos_rms_mm']:.4g} mm -> {a['pos_rms_mm']:.4g} mm "
         f"(median {b['pos_median_mm']:.4g} -> {a['pos_median_mm']:.4g} mm), "
         f"rotation RMS {b['rot_rms_rad']:.3g} -> {a['rot_rms_rad']:.3g} rad\n"
+        + "\n".join(cal.outliers.lines()) + "\n"
         f"identifiability: {ident.describe(3)}\n"
         f"wrote {out}"
     ))
-    if not cal.converged:
-        print(f"warning: method '{cal.method}' did not converge: {cal.message}",
-              file=sys.stderr)
+    check_converged(args, cal, f"{out} holds it with \"converged\": false")
     return 0
 
 

@@ -30,3 +30,10 @@ class InputError(ElastocalError, ValueError):
 
 class IdentifiabilityError(ElastocalError):
     """The data cannot determine the model (too few rows, rank deficiency)."""
+
+
+class NotConvergedError(ElastocalError):
+    """An identification ended without meeting its stopping rule (exit status 4; the
+    commands accept such a fit with ``--allow-unconverged``)."""
+
+    exit_code = 4

@@ -117,6 +117,10 @@ class LabResult:
                 lines += ["", f"**Step {s.index}: {s.added}** -- {s.suggestion.get('description', '')}. "
                           f"{s.suggestion.get('explanation', '')} (p {s.suggestion.get('p_value', 0):.1e}, "
                           f"absorbed {100 * s.suggestion.get('absorption', 0):.0f} %)"]
+        out = self.final.outliers
+        if out is not None and out.rows:
+            lines += ["", "Outliers of the final identification (left out of every step's fit and "
+                      "diagnosis):", "", "```", *out.lines(), "```"]
         if chart:
             lines += ["", f"![held-out error per step]({chart})"]
         lines += ["", "Final diagnosis:", "", "```", self.steps[-1].verdict, "```"]
@@ -190,7 +194,9 @@ def run_lab(robot, poses, *, effects=None, order: int = 2, max_steps: int = 6, m
     sigma_pos_mm, sigma_rot_rad : known measurement noise (else estimated by the diagnosis)
     camera_T_c_0 : camera pose ^cT_0 (4x4) for camera-scale, if known
     progress : show a progress bar
-    diagnose_options : passed to :func:`calib.diagnose.diagnose`
+    diagnose_options : passed to :func:`calib.diagnose.diagnose`; its ``loss`` and
+        ``outlier_threshold`` also go to every identification (outliers are screened the
+        same way in both)
 
     BLAS runs single-threaded meanwhile (``diagnose_options["threads"]`` overrides it),
     which is as fast on an idle machine and many times faster on a busy one.
@@ -205,6 +211,7 @@ def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigm
     opts = dict(diagnose_options or {})
     opts.pop("threads", None)
     sig = {"sigma_pos_mm": sigma_pos_mm, "sigma_rot_rad": sigma_rot_rad}
+    robust = {k: opts[k] for k in ("loss", "outlier_threshold") if k in opts}
     if isinstance(effects, list | tuple) and all(isinstance(e, str) for e in effects):
         effects = ",".join(effects)  # a list of specs, as model.json settings keep them
     steps: list[LabStep] = []
@@ -215,7 +222,7 @@ def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigm
 
         bar = tqdm(total=max_steps + 1, desc="model lab", unit="step")
     t0 = time.perf_counter()
-    cal = calibrate(robot, poses, effects, method=method, order=order, **sig)
+    cal = calibrate(robot, poses, effects, method=method, order=order, **sig, **robust)
     d = diagnose(cal, poses, camera_T_c_0=camera_T_c_0, **sig, **opts)
     steps.append(_step(0, None, cal, d, None, time.perf_counter() - t0))
     diags.append(d)
@@ -236,7 +243,7 @@ def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigm
             try:
                 model = build_model(robot, spec_list, order=order).bind(poses)
                 x0 = model.expand(cal.params, cal.model)
-                new_cal = calibrate(robot, poses, model=model, method=method, x0=x0, **sig)
+                new_cal = calibrate(robot, poses, model=model, method=method, x0=x0, **sig, **robust)
                 used = s
                 break
             except (ElastocalError, ValueError) as e:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .commands import print_unless_quiet
+from .commands import add_robust_options, add_unconverged_option, check_converged, print_unless_quiet
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -22,6 +22,7 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fdr", type=float, default=0.01, metavar="Q",
                    help="false-discovery rate over all candidates (default 0.01)")
     p.add_argument("--folds", type=int, default=5, metavar="K", help="cross-validation folds (default 5)")
+    add_robust_options(p)
 
 
 def register(sub) -> None:
@@ -55,6 +56,7 @@ def register(sub) -> None:
     p.add_argument("--method", default="default", help="identification method of every step")
     p.add_argument("--max-steps", type=int, default=6, help="at most this many effects are added")
     _common(p)
+    add_unconverged_option(p)
     p.set_defaults(func=cmd_lab)
 
 
@@ -88,7 +90,8 @@ def _options(args) -> dict:
         v = getattr(args, name)
         if v is not None and not v > 0:
             raise InputError(f"--{name.replace('_', '-')} must be positive, got {v}")
-    opts = {"fdr": args.fdr, "n_folds": args.folds}
+    opts = {"fdr": args.fdr, "n_folds": args.folds, "loss": args.loss,
+            "outlier_threshold": args.outlier_threshold}
     if args.effects_tried:
         opts["effects"] = [s.strip() for s in args.effects_tried.split(",") if s.strip()]
     return opts
@@ -141,4 +144,5 @@ def cmd_lab(args) -> int:
     print_unless_quiet(args, f"stopped: {lab.stop_reason}")
     print_unless_quiet(args, lab.steps[-1].verdict)
     print_unless_quiet(args, f"wrote {args.out}/model.json, lab.json, lab.md, error_fall.png")
+    check_converged(args, lab.final, f"{args.out}/model.json holds it with \"converged\": false")
     return 0

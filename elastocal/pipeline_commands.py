@@ -22,6 +22,9 @@ def _add_run_options(p) -> None:
     p.add_argument("--no-lab", action="store_true", help="skip the model-lab stage")
     p.add_argument("--force-handeye", action="store_true",
                    help="go on with a hand-eye result that fails the tracker consistency checks")
+    p.add_argument("--allow-unconverged", action="store_true",
+                   help="go on when the result method's fit does not converge (default: the "
+                   "run fails, exit status 4)")
 
 
 def _print_progress(event) -> None:
@@ -41,7 +44,8 @@ def _options(args):
         compare_methods=tuple(m.strip() for m in args.compare.split(",") if m.strip()),
         order=args.order, effects=args.effects, scheduler=args.scheduler,
         workers=args.workers, from_stage=getattr(args, "from_stage", None),
-        lab=not args.no_lab, force_handeye=args.force_handeye, quiet=args.quiet,
+        lab=not args.no_lab, force_handeye=args.force_handeye,
+        allow_unconverged=args.allow_unconverged, quiet=args.quiet,
     )
 
 

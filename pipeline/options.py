@@ -24,6 +24,8 @@ class RunOptions:
     lab : run the model lab stage
     lab_max_steps : effects the lab may add at most
     force_handeye : go on with a hand-eye result the tracker checks do not trust
+    allow_unconverged : go on when the result method's fit does not converge (else the
+        identify stage fails the run)
     quiet : no progress bars
     """
 
@@ -37,6 +39,7 @@ class RunOptions:
     lab: bool = True
     lab_max_steps: int = 3
     force_handeye: bool = False
+    allow_unconverged: bool = False
     quiet: bool = False
 
     def methods(self) -> tuple[str, ...]:

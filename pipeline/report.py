@@ -138,6 +138,8 @@ def _identify_section(rep, ctx, fits, summary):
                      f["elapsed_s"], b["pos_rms_mm"], a["pos_rms_mm"]))
     rep.table(["method", "data", "converged", "iterations", "time (s)",
                "RMS before (mm)", "RMS after (mm)"], rows, left_cols=3)
+    for w in summary.get("warnings", []):
+        rep.paragraph(w, "warn")
     loads = sorted({m for per in fits.values() for m in per})
     if not loads:
         return
@@ -164,6 +166,34 @@ def _identify_section(rep, ctx, fits, summary):
     fig.tight_layout()
     rep.figure(fig, "Convergence of every method (paper Fig. 7-8 and 12-14): the step norm "
                     "||dU_q|| and the training residual per iteration.")
+
+
+def _outlier_section(rep, ctx, summary):
+    """The rows every fit flagged as outliers (calib.identify.robust), by configuration."""
+    fits = [f for f in summary["fits"] if "error" not in f and "robust" in f]
+    if not fits:
+        return
+    rep.section("Outliers")
+    rows = []
+    for f in fits:
+        lab = "joint fit (payload)" if f.get("load_kg") is None else f"{f['load_kg']:g} kg"
+        for r in f["outliers"]:
+            z = r["z_sigma"]
+            rows.append((_label(f["method"]), lab, r["config"], r["reason"],
+                         ">1000" if z is None or z > 1e3 else f"{z:.1f}", r["pos_mm"], r["rot_deg"],
+                         r["shift_rms_mm"], r["why"]))
+    rb = fits[0]["robust"]
+    how = (f"{rb['loss']} loss, threshold {rb['threshold_sigma']:g} sigma: a row is flagged when the "
+           "model fitted to the other rows cannot explain it (its deletion chi-square as unlikely "
+           "as that normal deviate); flagged rows are left out of the fit.")
+    if not rows:
+        rep.paragraph(f"No row was flagged as an outlier by any fit ({how})", "ok")
+        return
+    rep.paragraph(f"{len({r[2] for r in rows})} configuration(s) flagged ({how}) \"shift\" is how far "
+                  "the row would move the predicted positions (RMS over the rows used) at full "
+                  "weight.", "warn")
+    rep.table(["method", "data", "configuration", "reason", "z (sigma)", "error (mm)",
+               "error (deg)", "shift (mm)", "why"], rows, left_cols=4)
 
 
 def _param_section(rep, ctx, fits):
@@ -365,6 +395,7 @@ def build_report(ctx: StageContext) -> HtmlReport:
     _excluded_section(rep, ctx)
     fits, summary = ctx.fits().per_method, ctx.summary("identify")
     _identify_section(rep, ctx, fits, summary)
+    _outlier_section(rep, ctx, summary)
     _param_section(rep, ctx, fits)
     _residual_section(rep, ctx, fits)
     _validation_section(rep, ctx)

@@ -7,6 +7,9 @@
 Steps (all on the current fit's whitened Jacobian; only the chosen candidates are
 refitted, warm-started):
 
+0. outliers first: rows the model fitted to the others cannot explain are screened as the
+   identification does (screen.py) and left out of everything below; the text names them
+   first;
 1. refit the model on the given poses (warm start from its parameters) with the noise of
    an independent source (the table's sigma columns, given sigmas, repeated
    configurations: noise.py); without one, estimate it from the leverage-corrected
@@ -49,6 +52,7 @@ from .floor import FloorCheck, check_floor
 from .linalg import Fit, Projector, col_norms, fit
 from .noise import NoiseEstimate, estimate_sigmas, independent_noise, residual_noise, sigma_table
 from .scoring import RANK_TOL, Score, Scorer, benjamini_hochberg, f_log10_sf, score_block
+from .screen import screen_outliers
 from .text import diagnosis_text, suggestion_dict
 
 log = logging.getLogger(__name__)
@@ -152,6 +156,7 @@ class Diagnosis:
     n_folds: int = 5
     noise: NoiseEstimate | None = None
     floor_check: FloorCheck | None = None
+    outliers: object = None
 
     @property
     def heldout_rms_mm(self) -> float:
@@ -184,6 +189,7 @@ class Diagnosis:
             "heldout_over_floor_interval": list(fc.interval) if fc else None,
             "floor_verdict": fc.kind if fc else None,
             "at_noise_floor": self.at_noise_floor,
+            "outliers": [] if self.outliers is None else [r.to_dict() for r in self.outliers.rows],
         }
 
     def table(self, max_rows: int = 12) -> str:
@@ -251,7 +257,7 @@ def _restrict_absorbed(model, data, cand: Candidate, C: np.ndarray, proj: Projec
 def diagnose(cal, poses, *, params=None, effects=None, sigma_pos_mm=None, sigma_rot_rad=None,
              fdr: float = DEFAULT_FDR, n_folds: int = 5, top: int = 6, seed: int = 0,
              camera_T_c_0=None, probes: bool = True, refine_rounds: int = 4,
-             threads: int | None = 1) -> Diagnosis:
+             threads: int | None = 1, loss: str = "huber", outlier_threshold: float = 5.0) -> Diagnosis:
     """Diagnose a calibrated model on a pose table (usually its training data).
 
     Parameters
@@ -267,17 +273,24 @@ def diagnose(cal, poses, *, params=None, effects=None, sigma_pos_mm=None, sigma_
     camera_T_c_0 : camera pose ``^cT_0`` (4x4), for camera-scale (else its axis is estimated)
     threads : BLAS threads while diagnosing (1 is fastest for these sizes, see calib.threads;
         None leaves the setting alone)
+    loss, outlier_threshold : how outliers are screened before anything else (screen.py;
+        as in :func:`calib.calibrate`); the flagged rows are left out (``loss="linear"``:
+        only named)
     """
     with blas_threads(threads):
         return _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_folds, top,
-                         seed, camera_T_c_0, probes, refine_rounds)
+                         seed, camera_T_c_0, probes, refine_rounds, (loss, outlier_threshold))
 
 
 def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_folds, top, seed,
-              camera_T_c_0, probes, refine_rounds) -> Diagnosis:
+              camera_T_c_0, probes, refine_rounds, robust) -> Diagnosis:
     watch = _Stopwatch()
     model, p0, calobj = _as_model(cal, params)
     model, data = _checked_data(model, poses, camera_T_c_0, n_folds)
+    outliers, keep, p0 = screen_outliers(model, data, p0, sigma_pos_mm, sigma_rot_rad, calobj, *robust)  # 0.
+    if not keep.all():
+        model, data = _checked_data(model, data.subset(keep), None, n_folds)
+    watch.lap("outliers_s")
     f, noise = _current_fit(model, data, p0, calobj, sigma_pos_mm, sigma_rot_rad)  # 1.
     sigma, known = noise.sigma, noise.independent
     watch.lap("fit_s")
@@ -323,7 +336,7 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
         noise_only_mm=floor.floor_noise_mm, results=results, probes=probe_res,
         suggestions=suggestions, unexplained=unexplained,
         n_candidates=n_library_tests, fdr=fdr, timings=watch.timings, fit_sigma=sigma,
-        residuals=f.err, n_folds=n_folds, noise=noise, floor_check=floor_check,
+        residuals=f.err, n_folds=n_folds, noise=noise, floor_check=floor_check, outliers=outliers,
     )
 
 

@@ -8,6 +8,7 @@ import numpy as np
 
 from ..effects import available_effects
 from ..effects.lookup import variable_words
+from .screen import outlier_words
 
 #: effects acting on the measurement, not on the arm ("measurement side" in the verdict)
 MEASUREMENT_SIDE = ("camera-scale", "lens-distortion", "handeye", "marker")
@@ -214,8 +215,15 @@ def where_words(d) -> str:
 
 
 def verdict(d) -> str:
-    """The conclusion, one paragraph. "At the noise floor" only with an independent floor
-    and the held-out error within 1.3x of it (floor.py)."""
+    """The conclusion, one paragraph, after the outliers' sentence when rows were flagged.
+    "At the noise floor" only with an independent floor and the held-out error within 1.3x
+    of it (floor.py)."""
+    first = outlier_words(getattr(d, "outliers", None))
+    text = _verdict(d)
+    return f"{first}\n{text}" if first else text
+
+
+def _verdict(d) -> str:
     fc = d.floor_check
     if d.suggestions:
         s = d.suggestions[0]
@@ -260,8 +268,10 @@ def ordered_results(d) -> list:
 
 
 def diagnosis_text(d, max_rows: int = 12) -> str:
-    """The ranked table and the verdict."""
+    """The outliers, the ranked table and the verdict."""
     lines = []
+    if d.outliers is not None and d.outliers.rows:
+        lines += [outlier_words(d.outliers)] + d.outliers.lines(max_rows=6) + [""]
     noise_src = d.noise.provenance if d.noise is not None else "estimated from the residuals"
     lines.append(
         f"{d.data.n} configurations, {d.model.robot.k} joints, model: "

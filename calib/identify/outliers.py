@@ -58,9 +58,9 @@ class FlaggedRow:
 
     def line(self) -> str:
         verb = {"kept": "kept at full weight"}.get(self.reason, self.reason)
-        return (f"{self.config} (row {self.row + 1}): {verb}, {z_words(self.z_sigma)}, {self.pos_mm:.3g} mm / "
-                f"{self.rot_deg:.3g} deg off the fit to the other rows; at full weight it moves the "
-                f"predictions by {self.shift_rms_mm:.3g} mm RMS ({self.why})")
+        return (f"{self.config} (row {self.row + 1}): {verb}, {z_words(self.z_sigma)}, "
+                f"{self.pos_mm:.3g} mm / {self.rot_deg:.3g} deg off the fit to the other rows; "
+                f"at full weight it moves the predictions by {self.shift_rms_mm:.3g} mm RMS ({self.why})")
 
 
 def _finite(v: float):

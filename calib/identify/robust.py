@@ -130,6 +130,21 @@ class RobustOutcome:
         return int(np.sum((self.weights > 0) & (self.weights < 1 - 1e-12)))
 
 
+def robust_settings(poses, sigma_pos_mm=None, sigma_rot_rad=None, loss: str = DEFAULT_LOSS,
+                    threshold_sigma: float = DEFAULT_THRESHOLD_SIGMA, suspect: dict | None = None,
+                    ) -> RobustSettings:
+    """The settings for a pose table: its sigmas are independent noise where the table has
+    columns or they are given (not None); ``suspect`` maps configuration ids (of rows an
+    upstream check flagged) to the reason."""
+    known = (poses.sigma_pos_mm is not None or sigma_pos_mm is not None,
+             poses.sigma_rot_rad is not None or sigma_rot_rad is not None)
+    table_dof = poses.sigma_dof if poses.sigma_pos_mm is not None else None
+    index = {c: i for i, c in enumerate(poses.config)}
+    rows = {index[c]: str(why) for c, why in (suspect or {}).items() if c in index}
+    return RobustSettings(loss=loss, threshold_sigma=float(threshold_sigma), known=known,
+                          table_dof=table_dof, suspect=rows)
+
+
 def z_words(z: float) -> str:
     """A score in words: "z 7.2 sigma", "z > 1000 sigma"."""
     return "z > 1000 sigma" if not np.isfinite(z) or z > 1e3 else f"z {z:.1f} sigma"

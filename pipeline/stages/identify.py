@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.errors import IdentifiabilityError, InputError
+from calib.errors import IdentifiabilityError, InputError, NotConvergedError
 from calib.fileio import atomic_write_json
 
 from ..context import StageContext, StagePlan
@@ -43,7 +43,7 @@ def fit_task(task: dict) -> dict:
     t0 = time.perf_counter()
     try:
         cal = calibrate(robot, poses, task.get("effects"), method=task["method"],
-                        order=task["order"], **task.get("options", {}))
+                        order=task["order"], suspect=task.get("suspect"), **task.get("options", {}))
     except (IdentifiabilityError, InputError) as e:
         return {"error": str(e), "method": task["method"], "load_kg": task.get("load_kg")}
     out = Path(task["out"])
@@ -52,7 +52,9 @@ def fit_task(task: dict) -> dict:
             "converged": cal.converged, "n_iter": cal.n_iter, "elapsed_s": cal.elapsed_s,
             "wall_s": time.perf_counter() - t0, "message": cal.message,
             "residuals_after": cal.residuals_after, "residuals_before": cal.residuals_before,
-            "n_params": cal.model.n_params, "n_configurations": poses.n}
+            "n_params": cal.model.n_params, "n_configurations": poses.n,
+            "outliers": [r.to_dict() for r in cal.outliers.rows],
+            "robust": cal.outliers.settings_dict()}
 
 
 def plan(ctx: StageContext) -> StagePlan:
@@ -69,7 +71,7 @@ def _tasks(ctx: StageContext, effects: str | None, loads: list[float], work: Pat
     """A fit per method and payload, then (two payloads or more) the joint fit."""
     o = ctx.options
     common = {"robot": str(ctx.files.robot), "poses": str(ctx.output_path("poses", "poses")),
-              "order": o.order}
+              "order": o.order, "suspect": ctx.summary("poses").get("vision_flags", {})}
     tasks = [{**common, "load_kg": m, "method": method, "effects": effects,
               "out": str(work / method / f"load_{load_tag(m)}.json")}
              for method in o.methods() for m in loads]
@@ -87,6 +89,22 @@ def _check_result_method(method: str, results: list[dict]) -> None:
             raise IdentifiabilityError(
                 f"the {method} method could not identify the model at {r['load_kg']:g} kg: "
                 f"{r['error']}")
+
+
+def _check_converged(method: str, results: list[dict], allow: bool) -> list[str]:
+    """NotConvergedError naming the payload when a fit of the result method (or the joint
+    fit) did not converge, unless ``allow``; the warnings about every fit that did not
+    (compared methods only warn: whether they converge is part of the comparison)."""
+    warnings = []
+    for r in results:
+        if "error" in r or r["converged"]:
+            continue
+        where = "the joint payload fit" if r["load_kg"] is None else f"{r['load_kg']:g} kg"
+        text = f"the {r['method']} fit at {where} did not converge ({r['message']})"
+        if r["method"] == method and not allow:
+            raise NotConvergedError(f"identify: {text}; --allow-unconverged goes on with it")
+        warnings.append(text)
+    return warnings
 
 
 def _multiload(methods, loads, fits: list[dict], work: Path) -> dict[str, str]:
@@ -115,11 +133,15 @@ def _run(ctx: StageContext, effects: str | None, work: Path) -> tuple[dict, dict
     fits = [r for r in results if "path" in r]
     n_failed = sum("error" in r for r in results)
     _check_result_method(o.method, results)
+    warnings = _check_converged(o.method, results, o.allow_unconverged)
     multi = _multiload(o.methods(), loads, fits, work) if len(loads) >= 2 else {}
     joint = " + joint payload fit" if len(loads) >= 2 else ""
+    flagged = sorted({row["config"] for r in fits if r["method"] == o.method for row in r["outliers"]})
     summary = {
         "headline": f"{len(fits)} fits ({len(o.methods())} methods x {len(loads)} loads"
-                    f"{joint}), {n_failed} failed",
+                    f"{joint}), {n_failed} failed"
+                    + (f"; outliers left out: {', '.join(flagged)}" if flagged else ""),
+        "warnings": warnings,
         "loads_kg": loads,
         "effects": effects,
         "fits": [{k: (str(Path(v).relative_to(work)) if k == "path" else v)

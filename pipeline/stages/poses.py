@@ -12,6 +12,21 @@ from calib.fileio import atomic_write_json
 from .. import cache
 from ..context import StageContext, StagePlan
 
+#: vision flags of a measured row that make it suspect: the identification leaves such a
+#: row out from 3 sigma (calib.identify.robust.SUSPECT_THRESHOLD_SIGMA) instead of 5
+SUSPECT_FLAGS = ("ambiguous-pose", "pose-mean-mismatch")
+
+
+def vision_flags(table, poses_cam) -> dict:
+    """Configuration -> its suspect vision flags, for the rows of ``table`` that have some."""
+    out = {}
+    for c in table.config:
+        row = poses_cam.get(c, "marker-1")
+        bad = [f for f in (row.flags if row is not None else ()) if f in SUSPECT_FLAGS]
+        if bad:
+            out[c] = "vision flag " + ";".join(bad)
+    return out
+
 
 def plan(ctx: StageContext) -> StagePlan:
     fp = {"vision": ctx.digest_of_stage("vision"), "handeye": ctx.digest_of_stage("handeye"),
@@ -48,6 +63,7 @@ def _run(ctx: StageContext, work: Path) -> tuple[dict, dict]:
                     f"{len(excluded)} configurations excluded",
         "n_calibration": res.table.n, "n_validation": n_val, "excluded": excluded,
         "handeye_method": he.method, "handeye_trusted": he.trusted,
+        "vision_flags": vision_flags(res.table, pc),
     }
     atomic_write_json(work / "summary.json", summary)
     outputs["summary"] = "summary.json"
