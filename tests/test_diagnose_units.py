@@ -136,8 +136,10 @@ def test_linear_cv_matches_brute_force_refits(clean):
     brute = np.zeros(data.n)
     for idx in folds:
         train = np.setdiff1d(np.arange(data.n), idx)
+        # plain least squares, as the linear cross-validation assumes (the default Huber
+        # loss may down-weight a row or two of clean data)
         cal = calibrate(ROBOT, data.subset(train), model=model, sigma_pos_mm=0.02, sigma_rot_rad=5e-5,
-                        x0=f.p)
+                        x0=f.p, loss="linear")
         e = cal.residuals(data.subset(idx))
         brute[idx] = np.linalg.norm(e[:, :3], axis=1)
     np.testing.assert_allclose(h.errors_mm, brute, rtol=1e-3, atol=2e-5)

@@ -13,20 +13,17 @@ other rows cannot explain of it, chi-square in noise units) and its normal-equiv
    :data:`FLIP_MARGIN_DEG` further from the start model than the median row never enters a
    fit. A 180 deg flip of a marker is such a row; the SE(3) log is not smooth there, so
    no weighting of its residual is trustworthy.
-2. **First fit**: the method on every other row at full weight. If no row is beyond the
-   threshold, the main loop (4) goes on from it, and on clean data this fit is the result
-   (the default Huber loss leaves every row below its corner at weight 1).
-3. **Robust preliminary fit**, only when the first fit has a row beyond the threshold
-   (several gross rows pull a least-squares fit so far that they mask each other and make
-   good rows look bad): IRLS with Cauchy weights on ``D_i`` and the robust scale
-   re-estimated every round, so the scale starts at what the contaminated fit leaves and
-   shrinks as the gross rows lose weight; inner solver: the default method, warm-started.
-   The rows beyond the threshold there are *screened*: the method starts again from
-   ``x0`` without them.
-4. **Main loop**: the method with weights from the loss (``huber``: 1 up to the
+2. **Robust preliminary fit** from ``x0`` (:mod:`.preliminary`): Cauchy IRLS on the rows'
+   deletion statistics with the robust scale re-estimated at every iteration, so that a
+   gross row never gets full weight (a least-squares first fit would spread a few gross
+   rows over all the others until none stands out). The rows beyond the threshold there
+   are *screened*.
+3. **Main loop**: the method, from ``x0``, with weights from the loss (``huber``: 1 up to the
    99 % chi-square quantile of the row's dof, ``c / t`` beyond; ``cauchy``; ``linear``:
    all 1) and weight 0 for rows beyond the threshold (*rejected*), repeated from the last
-   estimate until the weights settle (:data:`MAX_ROUNDS`). A screened row the main fit
+   estimate until the weights settle (:data:`MAX_ROUNDS`); on clean data the first round
+   is the plain fit and the second (if any row passed Huber's corner) changes it within
+   the noise. A screened row the main fit
    explains within the threshold comes back (rotation-screened rows never do). Rows the
    vision stage flagged (``suspect``) are left out from :data:`SUSPECT_THRESHOLD_SIGMA`.
 
@@ -46,7 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
-from .methods import get_method
+from .preliminary import preliminary_fit
 from .result import SolverResult
 from .rowstats import LOSSES, RowStats, loss_weights, observed, row_statistics
 
@@ -57,11 +54,8 @@ DEFAULT_THRESHOLD_SIGMA = 5.0
 SUSPECT_THRESHOLD_SIGMA = 3.0
 #: rotation screen: this much (deg) further from the start model than the median row
 FLIP_MARGIN_DEG = 20.0
-#: rounds of the main loop and of the preliminary fit, at most
+#: rounds of the main loop, at most
 MAX_ROUNDS = 8
-PRELIMINARY_ROUNDS = 12
-#: iterations of the default method per preliminary round
-PRELIMINARY_MAX_ITER = 8
 #: the weights have settled when no weight moved by more than this (and no row left/came)
 WEIGHT_TOL = 0.02
 #: at most this share of the rows is left out (more would mean the model, not the rows,
@@ -105,8 +99,7 @@ class RobustOutcome:
     weights : (n,) final row weights; stats : row statistics of the final fit
     reasons : row index -> (reason, why) of every flagged row: reason "screened" (left out
         before the main fit), "rejected" (by the main loop) or "kept" (``loss="linear"``)
-    rounds : main rounds; preliminary_rounds : rounds of the robust preliminary fit (0: none)
-    discarded_iterations : iterations of fits that were replaced (the contaminated first fit)
+    rounds : main rounds; preliminary_rounds : linearisations of the robust preliminary fit
     """
 
     result: SolverResult
@@ -116,7 +109,6 @@ class RobustOutcome:
     settings: RobustSettings
     rounds: int
     preliminary_rounds: int = 0
-    discarded_iterations: int = 0
 
     @property
     def flagged(self) -> list[int]:
@@ -198,37 +190,13 @@ def _settled(w_old: np.ndarray, w_new: np.ndarray) -> bool:
     return bool(np.array_equal(w_old == 0, w_new == 0) and np.max(np.abs(w_old - w_new)) < WEIGHT_TOL)
 
 
-def _preliminary(problem, x, base: np.ndarray, settings: RobustSettings):
-    """Step 3: Cauchy IRLS with the robust scale from ``x``; returns ``(stats, rounds)``
-    at its end (scores against the robust scale)."""
-    solve = get_method("default")
-    w = base.copy()
-    prev_scale = None
-    rounds = 0
-    for rounds in range(1, PRELIMINARY_ROUNDS + 1):  # noqa: B007 (kept after the loop)
-        rob = row_statistics(problem, x, w, table_dof=settings.table_dof)
-        # Cauchy with its scale at Huber's corner: firmer than the main loss, efficiency
-        # matters less here than resisting the gross rows
-        w_new = loss_weights("cauchy", rob.chi2, rob.dof, cauchy_ratio=1.0) * base
-        if prev_scale is not None and _settled(w, w_new) and np.allclose(rob.scale, prev_scale, rtol=0.02):
-            return rob, rounds
-        res = solve(problem.with_row_weights(w_new), x, max_iter=PRELIMINARY_MAX_ITER)
-        if not np.all(np.isfinite(res.params)):
-            break
-        x, w, prev_scale = res.params, w_new, rob.scale
-    return row_statistics(problem, x, w, table_dof=settings.table_dof), rounds
-
-
-def _main_loop(problem, solver, x0, options, settings, w, locked, first=None):
+def _main_loop(problem, solver, x0, options, settings, w, locked):
     """Step 4: ``(results, weights used by the last fit, its stats, settled)``."""
     results = []
     x_start = x0
-    for k in range(MAX_ROUNDS):
-        if k == 0 and first is not None:
-            res, stats = first
-        else:
-            res = solver(problem.with_row_weights(w), x_start, **options)
-            stats = settings.stats(problem, res.params, w)
+    for _ in range(MAX_ROUNDS):
+        res = solver(problem.with_row_weights(w), x_start, **options)
+        stats = settings.stats(problem, res.params, w)
         results.append(res)
         w_new = _main_weights(stats, settings, locked, problem)
         if _settled(w, w_new) or not np.all(np.isfinite(res.params)):
@@ -278,22 +246,14 @@ def robust_solve(problem, solver, x0, settings: RobustSettings | None = None,
     flips = rotation_screen(problem, x0)
     locked = np.zeros(n, bool)
     locked[list(flips)] = True
-    w1 = np.where(locked, 0.0, 1.0)
-    res1 = solver(problem.with_row_weights(w1), x0, **options)
-    stats1 = settings.stats(problem, res1.params, w1)
+    base = np.where(locked, 0.0, 1.0)
+    pre, pre_rounds = preliminary_fit(problem, x0, base, settings.table_dof)
+    out = _capped(_beyond(pre, settings) & ~locked, pre.z, problem)
     screened = dict(flips)
-    pre_rounds, discarded = 0, 0
-    if np.any(_beyond(stats1, settings) & ~locked) and np.all(np.isfinite(res1.params)):
-        pre, pre_rounds = _preliminary(problem, res1.params, w1, settings)
-        out = _capped(_beyond(pre, settings) & ~locked, pre.z, problem)
-        for i in np.flatnonzero(out):
-            screened[int(i)] = f"beyond the threshold in the robust preliminary fit ({z_words(pre.z[i])})"
-        w_start = np.where(out | locked, 0.0, 1.0)
-        discarded = res1.n_iter
-        results, w, stats, settled = _main_loop(problem, solver, x0, options, settings, w_start, locked)
-    else:
-        results, w, stats, settled = _main_loop(problem, solver, x0, options, settings, w1, locked,
-                                                first=(res1, stats1))
+    for i in np.flatnonzero(out):
+        screened[int(i)] = f"beyond the threshold in the robust preliminary fit ({z_words(pre.z[i])})"
+    w_start = np.where(out | locked, 0.0, 1.0)
+    results, w, stats, settled = _main_loop(problem, solver, x0, options, settings, w_start, locked)
     reasons = {}
     for i in np.flatnonzero(w == 0):
         i = int(i)
@@ -304,5 +264,4 @@ def robust_solve(problem, solver, x0, settings: RobustSettings | None = None,
     extra = {"loss": settings.loss, "rounds": len(results), "preliminary_rounds": pre_rounds,
              "settled": settled}
     return RobustOutcome(_merged(results, settled, extra), w, stats, reasons, settings,
-                         rounds=len(results), preliminary_rounds=pre_rounds,
-                         discarded_iterations=discarded)
+                         rounds=len(results), preliminary_rounds=pre_rounds)
