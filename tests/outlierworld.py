@@ -67,7 +67,8 @@ def corrupt(T: np.ndarray, kind: str, rng) -> np.ndarray:
         out[:3, :3] = T[:3, :3] @ Rotation.from_rotvec(np.radians(5.0) * _random_unit(rng, 1)[0]).as_matrix()
     elif kind == "flip":
         a = rng.uniform(0, 2 * np.pi)
-        out[:3, :3] = T[:3, :3] @ Rotation.from_rotvec(np.pi * np.array([np.cos(a), np.sin(a), 0.0])).as_matrix()
+        axis = np.array([np.cos(a), np.sin(a), 0.0])
+        out[:3, :3] = T[:3, :3] @ Rotation.from_rotvec(np.pi * axis).as_matrix()
     else:
         raise ValueError(f"unknown corruption {kind!r}")
     return out

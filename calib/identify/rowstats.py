@@ -160,7 +160,12 @@ def z_scores(chi2, dof, table_dof=None) -> np.ndarray:
     d = np.maximum(np.asarray(dof, float), 1.0)
     x = np.where(np.isfinite(chi2), chi2, 0.0)
     if table_dof is None:
-        logp = stats.chi2.logsf(x, d)
+        logp = np.asarray(stats.chi2.logsf(x, d), float)
+        # far in the tail scipy underflows to -inf: the leading term of the upper
+        # incomplete gamma function, (x/2)^(d/2-1) exp(-x/2) / Gamma(d/2)
+        far = ~np.isfinite(logp)
+        logp = np.where(far, (d / 2 - 1) * np.log(np.maximum(x, 1e-300) / 2) - x / 2
+                        - special.gammaln(d / 2), logp)
     else:
         logp = stats.f.logsf(x / d, d, np.asarray(table_dof, float))
     z = np.maximum(-special.ndtri_exp(np.minimum(logp, 0.0)), 0.0)

@@ -91,7 +91,7 @@ def _check_result_method(method: str, results: list[dict]) -> None:
                 f"{r['error']}")
 
 
-def _check_converged(method: str, results: list[dict], allow: bool) -> list[str]:
+def check_converged(method: str, results: list[dict], allow: bool) -> list[str]:
     """NotConvergedError naming the payload when a fit of the result method (or the joint
     fit) did not converge, unless ``allow``; the warnings about every fit that did not
     (compared methods only warn: whether they converge is part of the comparison)."""
@@ -133,7 +133,7 @@ def _run(ctx: StageContext, effects: str | None, work: Path) -> tuple[dict, dict
     fits = [r for r in results if "path" in r]
     n_failed = sum("error" in r for r in results)
     _check_result_method(o.method, results)
-    warnings = _check_converged(o.method, results, o.allow_unconverged)
+    warnings = check_converged(o.method, results, o.allow_unconverged)
     multi = _multiload(o.methods(), loads, fits, work) if len(loads) >= 2 else {}
     joint = " + joint payload fit" if len(loads) >= 2 else ""
     flagged = sorted({row["config"] for r in fits if r["method"] == o.method for row in r["outliers"]})
