@@ -37,9 +37,13 @@ from .rowstats import (
 )
 
 MAX_LINEARISATIONS = 8
-MAX_INNER = 40
+#: weight iterations on the first linearisation (from the start model) and on later ones
+MAX_INNER = (10, 5)
 #: the weights have settled when none moved by more than this
-WEIGHT_TOL = 0.01
+WEIGHT_TOL = 0.02
+#: the iteration ends when a step moves no prediction by this much (noise units): the
+#: screen needs no more
+MOVE_TOL = 0.1
 #: largest whole Jacobian (MB) the linearised iteration keeps in memory
 MAX_JACOBIAN_MB = 256.0
 #: rounds and iterations per round of the fallback (default method) iteration
@@ -75,7 +79,7 @@ def _linear_irls(J, r0, w, obs, base, fitted: bool):
     norms (a least-squares step would already have been pulled by the gross rows)."""
     dec, dx = (_weighted_dec(J, r0, w) if fitted else None), np.zeros(J.shape[-1])
     k = 0
-    for k in range(1, MAX_INNER + 1):  # noqa: B007 (kept after the loop)
+    for k in range(1, MAX_INNER[fitted] + 1):  # noqa: B007 (kept after the loop)
         r = r0 - np.einsum("kap,p->ka", J, dx)
         w_new = _cauchy_weights(r, J, dec, w, obs, base)
         moved = float(np.max(np.abs(w_new - w)))
@@ -109,7 +113,7 @@ def _linearised(problem, x0, base):
         dx, w, _ = _linear_irls(J, r0, w, obs, base, fitted=rounds > 1)
         move = np.sqrt(w) * np.linalg.norm(np.einsum("kap,p->ka", J, dx), axis=1)
         x_new = _accepted_step(problem, x, dx, w, r0)
-        done = float(np.max(move, initial=0.0)) < 1e-3 or np.array_equal(x_new, x)
+        done = float(np.max(move, initial=0.0)) < MOVE_TOL or np.array_equal(x_new, x)
         x = x_new
         if done:
             break
