@@ -55,8 +55,9 @@ def _one(kind, n_bad, seed, linear: bool) -> dict:
 
 def corrupted_table(seeds: int, linear_seeds: int) -> list[str]:
     lines = ["| corruption | gross rows | held-out / clean: median (worst) | oracle / clean: median (worst) "
-             "| every bad row flagged | clean rows flagged | plain LS / clean (median) | time (s) |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+             "| held-out / oracle: range | every bad row flagged | clean rows flagged "
+             "| plain LS / clean (median) | time (s) |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     print("\n".join(lines), flush=True)
     for kind in (*KINDS, "mixed"):
         for n_bad in COUNTS:
@@ -65,9 +66,11 @@ def corrupted_table(seeds: int, linear_seeds: int) -> list[str]:
             oracle = np.array([r["oracle"] for r in rs])
             lin = [r["linear"] for r in rs if "linear" in r]
             lin_txt = f"{np.median(lin):.3g}" if lin else "-"
+            vs = ratio / oracle
             lines.append(
                 f"| {kind} | {n_bad} | {np.median(ratio):.3f} ({ratio.max():.3f}) | "
-                f"{np.median(oracle):.3f} ({oracle.max():.3f}) | {sum(r['recall'] for r in rs)}/{seeds} | "
+                f"{np.median(oracle):.3f} ({oracle.max():.3f}) | {vs.min():.4f}-{vs.max():.4f} | "
+                f"{sum(r['recall'] for r in rs)}/{seeds} | "
                 f"{sum(r['false'] for r in rs)} | {lin_txt} | {np.median([r['time_s'] for r in rs]):.2f} |")
             print(lines[-1], flush=True)
     return lines

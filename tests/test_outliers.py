@@ -41,8 +41,8 @@ def test_gross_rows_are_flagged_by_id_and_do_not_move_the_fit(kind, n_bad, clean
     assert all(r.reason in ("screened", "rejected") and r.z_sigma > 50 for r in cal.outliers.rows)
     e = heldout_median_mm(cal, case)
     oracle = heldout_median_mm(calibrate(ROBOT, case.without_bad()), case)
-    # the robust fit is the fit without the bad rows: measured 1.0000 in all 10 cases (and
-    # <= 1.001 over 10 seeds in the benchmark); 2 % margin
+    # the robust fit is the fit without the bad rows: measured 1.0000 in all 10 cases here
+    # (within 0.4 % over 10 seeds per case in the benchmark); 2 % margin
     assert e / oracle < 1.02
     if n_bad == 1:
         # one row of 60 lost: measured 1.015-1.115 of the clean fit at seed 0 (the goal 1.2)
@@ -65,9 +65,9 @@ def test_plain_least_squares_is_ruined_by_one_flip(clean_fit):
 
 @pytest.mark.parametrize("frames", [0, 3])
 def test_clean_tables_flag_no_row(frames):
-    """No row flagged on clean data in >= 95 % of seeds (measured 100 % of 100 seeds with
-    the robust scale and with 3-frame sigma columns in the benchmark); 20 seeds here, at
-    most one may flag."""
+    """No row flagged on clean data in >= 95 % of seeds (measured in the benchmark: 99 of
+    100 seeds with the robust scale, 100 of 100 with 3-frame sigma columns); 20 and 10
+    seeds here, at most one may flag."""
     n_seeds = 20 if frames == 0 else 10
     flagged = [len(calibrate(ROBOT, make_case(ROBOT, "none", 0, 500 + s, frames=frames).clean).outliers.rows)
                for s in range(n_seeds)]

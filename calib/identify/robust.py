@@ -236,10 +236,10 @@ def robust_solve(problem, solver, x0, settings: RobustSettings | None = None,
     if settings.loss == "linear":
         res = solver(problem, x0, **options)
         stats = settings.stats(problem, res.params, np.ones(n))
-        reasons = {int(i): ("kept", "beyond the threshold, kept at full weight (loss linear)")
+        reasons = {int(i): ("kept", "beyond the threshold against the fit to the other rows; loss linear")
                    for i in np.flatnonzero(_beyond(stats, settings))}
         # a flip ruins a least-squares fit so that no row stands out: say so anyway
-        reasons.update({i: ("kept", f"{why}, kept at full weight (loss linear)")
+        reasons.update({i: ("kept", f"{why}; loss linear")
                         for i, why in rotation_screen(problem, x0).items()})
         merged = _merged([res], True, {"loss": "linear", "rounds": 1})
         return RobustOutcome(merged, np.ones(n), stats, reasons, settings, rounds=1)
