@@ -37,3 +37,14 @@ class NotConvergedError(ElastocalError):
     commands accept such a fit with ``--allow-unconverged``)."""
 
     exit_code = 4
+
+
+def describe_os_error(e: OSError) -> str:
+    """One line for an environment error (no permission, full disk, read-only file system,
+    a file where a folder is expected...): the path first, then the system's reason."""
+    reason = e.strerror or type(e).__name__
+    if e.filename is None:
+        return reason
+    if e.filename2 is not None:
+        return f"{e.filename} -> {e.filename2}: {reason}"
+    return f"{e.filename}: {reason}"

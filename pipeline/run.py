@@ -5,7 +5,7 @@ Stages (each caches its outputs in ``OUT/<stage>/`` and re-runs only when what i
 changed; ``from_stage`` forces a stage and all later ones):
 
 1. ``vision``   images -> averaged marker poses (``vision/poses_cam.csv``)
-2. ``handeye``  tracker files + marker poses -> ``^cT_0`` and ``^8T_m1`` (``handeye/handeye.json``)
+2. ``handeye``  tracker files + marker poses -> ``^cT_0`` and ``^KT_m1`` (``handeye/handeye.json``)
 3. ``poses``    -> base-frame pose tables (``poses/poses.csv``, ``poses/validation_poses.csv``)
 4. ``identify`` -> per method and payload ``model.json`` files, multi-load and joint fits
 5. ``validate`` -> held-out residuals, compensation on the true arm (synthetic data)
@@ -30,6 +30,7 @@ from pathlib import Path
 
 from calib.errors import InputError
 from calib.fileio import atomic_write_json
+from calib.outputs import prepare_output_dir
 
 from . import cache
 from .context import StageContext
@@ -138,8 +139,10 @@ def run_pipeline(dataset, out, options: RunOptions | None = None,
     """
     options = options or RunOptions()
     dataset, out = Path(dataset), Path(out)
+    # a new or empty folder, or a previous run's (reused by the cache); never another one
+    out_dir = prepare_output_dir(out, "run", inputs=(dataset,), reuse=True)
     _check_arguments(dataset, out, options)
-    out.mkdir(parents=True, exist_ok=True)
+    out_dir.claim()
     own = executor is None
     executor = executor or make_executor(options.scheduler, options.workers, options.quiet)
     ctx = StageContext(dataset, out, options, executor)

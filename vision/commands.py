@@ -1,12 +1,63 @@
-"""``elastocal vision``: image folders to poses_cam.csv (the API is vision/folder.py)."""
+"""``elastocal vision``: image folders to poses_cam.csv (the API is vision/folder.py);
+``elastocal intrinsics``: board images to camera.json (the API is vision/intrinsics.py)."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
+from calib.argtypes import positive_int
+
 
 def register(sub) -> None:
+    register_vision(sub)
+    register_intrinsics(sub)
+
+
+def register_intrinsics(sub) -> None:
+    p = sub.add_parser(
+        "intrinsics",
+        help="calibrate a camera (K, distortion, uncertainty) from images of a board",
+        description="Detect a ChArUco board or chessboard in every image of a folder (any "
+        "names and order; 8/16-bit grey or colour), refine its corners with an unbiased "
+        "X-corner fit, calibrate (OpenCV start, bundle with covariance, outlier frames "
+        "dropped) and write camera.json with per-parameter standard deviations, the "
+        "reprojection RMS and the projection uncertainty (docs/vision.md, Intrinsics).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--images", required=True, help="folder of board images")
+    p.add_argument("--board", required=True, help="board.json (ChArUco or chessboard)")
+    p.add_argument("--out", required=True, help="camera.json to write")
+    p.add_argument("--model", default="brown",
+                   choices=["pinhole", "brown", "rational", "rational+thin-prism"],
+                   help="distortion model")
+    p.add_argument("--plot", help="PNG of the uncertainty map and per-frame RMS to write")
+    p.set_defaults(func=run_intrinsics)
+
+
+def run_intrinsics(args) -> int:
+    from calib.extras import require
+
+    require("cv2")
+    from .intrinsics import calibrate_intrinsics
+
+    res = calibrate_intrinsics(args.images, args.board, model=args.model)
+    res.save(args.out)
+    if args.plot:
+        res.plot(args.plot)
+    if not args.quiet:
+        s = res.uncertainty_summary()
+        used = sum(f.status == "used" for f in res.frames)
+        print(f"wrote {args.out}: {res.model}, {used} of {len(res.frames)} frames, "
+              f"reprojection RMS {res.reprojection_rms_px:.4f} px (cornerSubPix corners: "
+              f"{res.refinement['subpix_reprojection_rms_px']:.4f} px), projection 1-sigma "
+              f"max {s['max_px']:.4f} px", file=sys.stderr)
+        for n in res.notes:
+            print(f"note: {n}", file=sys.stderr)
+    return 0
+
+
+def register_vision(sub) -> None:
     p = sub.add_parser(
         "vision",
         help="detect the markers in every image folder and write their camera-frame poses",
@@ -27,13 +78,17 @@ def register(sub) -> None:
     src.add_argument("--configs", help="configurations table to check the folders against "
                      "(with --images; default: every sub-folder)")
     p.add_argument("--out", required=True, help="poses_cam.csv to write")
-    p.add_argument("--workers", type=int, default=2, help="parallel processes (configurations)")
+    p.add_argument("--workers", type=positive_int, default=2,
+                   help="parallel processes (configurations)")
     p.add_argument("--refine", default="edges", choices=["edges", "subpix", "apriltag", "none"],
                    help="corner refinement (edges: unbiased; subpix: plain cv2.aruco, biased)")
-    p.add_argument("--downscale", type=int, default=None,
+    p.add_argument("--downscale", type=positive_int, default=None,
                    help="reduction of the coarse detection pass (default: automatic)")
-    p.add_argument("--column-step", type=int, default=2,
+    p.add_argument("--column-step", type=positive_int, default=2,
                    help="use every n-th pixel line along the edges (faster, noisier)")
+    p.add_argument("--allow-colour", action="store_true",
+                   help="convert colour frames to grey (default: a colour frame is flagged "
+                   "'colour-image' and skipped; grey frames stored as RGB are always fine)")
     p.add_argument("--strict", action="store_true",
                    help="exit with status 1 when anything was skipped or flagged")
     p.set_defaults(func=run)
@@ -42,6 +97,7 @@ def register(sub) -> None:
 def run(args) -> int:
     from calib.errors import InputError
     from calib.extras import require
+    from calib.outputs import check_output_file, dataset_parts
 
     from .camera import Camera
     from .detect import DetectorSettings
@@ -51,9 +107,10 @@ def run(args) -> int:
     require("cv2")
 
     settings = DetectorSettings(downscale=args.downscale, refine=args.refine,
-                                column_step=args.column_step)
-    if args.workers < 1:
-        raise InputError("--workers must be at least 1")
+                                column_step=args.column_step, allow_colour=args.allow_colour)
+    inputs = (dataset_parts(args.dataset) if args.dataset
+              else (args.images, args.camera, args.markers, args.configs))
+    check_output_file(args.out, inputs)
     progress = not args.quiet and sys.stderr.isatty()
     if args.dataset:
         if args.images or args.camera:

@@ -365,7 +365,8 @@ def _checked_data(model, poses, camera_T_c_0, n_folds):
                          path=poses.source)
     data = _with_camera(poses, camera_T_c_0)
     model = model.bind(data)
-    need = int(np.ceil((model.n_params + 12) / 6 * n_folds / (n_folds - 1)))
+    per_row = data.observed.sum() / data.n  # 6 for poses, 3 for points
+    need = int(np.ceil((model.n_params + 12) / per_row * n_folds / (n_folds - 1)))
     if data.n < need:
         raise InputError(f"{data.n} configurations are too few to diagnose a model with "
                          f"{model.n_params} parameters by {n_folds}-fold cross-validation "
@@ -389,7 +390,7 @@ def _current_fit(model, data, p0, calobj, sigma_pos_mm, sigma_rot_rad):
     if noise is None or rot_free:
         for _ in range(2):
             lev = Projector(f.J).leverage().reshape(data.n, 6)
-            sp_r, sr_r = estimate_sigmas(f.err, lev)
+            sp_r, sr_r = estimate_sigmas(f.err, lev, data.observed, sr)
             if noise is None:
                 sigma = sigma_table(data, sp_r, sr_r)
             else:
@@ -578,7 +579,8 @@ def _noise_floor(sel, suggestions: list[Result], f: Fit, data, sigma, known: boo
         sigma_floor = sigma
     else:
         sp_f, sr_f = estimate_sigmas(sel.r_perp.reshape(data.n, 6) * sigma,
-                                     sel.leverage().reshape(data.n, 6))
+                                     sel.leverage().reshape(data.n, 6), data.observed,
+                                     float(sigma[:, 3:].mean()))
         sigma_floor = sigma_table(data, sp_f, sr_f)
     for s in suggestions:
         fl = folds[_fold_kind(s.cand.effect, folds)]

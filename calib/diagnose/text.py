@@ -273,9 +273,12 @@ def diagnosis_text(d, max_rows: int = 12) -> str:
     if d.outliers is not None and d.outliers.rows:
         lines += [outlier_words(d.outliers)] + d.outliers.lines(max_rows=6) + [""]
     noise_src = d.noise.provenance if d.noise is not None else "estimated from the residuals"
-    lines.append(
-        f"{d.data.n} configurations, {d.model.robot.k} joints, model: "
-        f"{' + '.join(t.spec() for t in d.model.terms)} ({d.model.n_params} parameters)")
+    rows = f"{d.data.n_configurations} configurations"
+    if d.data.n != d.data.n_configurations:
+        rows += f" ({d.data.n} rows)"
+    terms = " + ".join(t.spec() if len(t.spec()) <= 60 else t.label for t in d.model.terms)
+    lines.append(f"{rows}, {d.model.robot.k} joints, model: {terms} "
+                 f"({d.model.n_params} parameters)")
     floor = ("noise floor" if d.noise is not None and d.noise.independent else
              "residual-based floor (not independent)")
     lines.append(

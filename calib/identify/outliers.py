@@ -26,7 +26,8 @@ from .rowstats import parameter_cov
 class FlaggedRow:
     """One flagged measurement row.
 
-    row : 0-based index in the table; config : its configuration id
+    row : 0-based index in the table; config : its configuration id (``config/point`` for a
+        point row)
     reason : "screened", "rejected" or "kept"; why : in words
     z_sigma : score (normal deviate); chi2, dof : the deletion statistic
     pos_mm, rot_deg : its error against the model fitted to the other rows
@@ -173,6 +174,12 @@ def _shifts(problem, p, weights, cov, rows, r) -> tuple[np.ndarray, float]:
     return rms[:-1], float(rms[-1])
 
 
+def row_label(data, i: int) -> str:
+    """A row's name: its configuration id, with the point id for a point row."""
+    point = data.point[i] if data.point is not None else ""
+    return f"{data.config[i]}/{point}" if point else data.config[i]
+
+
 def outlier_report(outcome: RobustOutcome, problem) -> OutlierReport:
     """The :class:`OutlierReport` of a :func:`~calib.identify.robust.robust_solve` outcome."""
     st, s = outcome.stats, outcome.settings
@@ -188,7 +195,7 @@ def outlier_report(outcome: RobustOutcome, problem) -> OutlierReport:
         reason, why = outcome.reasons[i]
         e = st.deletion_err[i]
         flagged.append(FlaggedRow(
-            row=i, config=problem.data.config[i], reason=reason, why=why,
+            row=i, config=row_label(problem.data, i), reason=reason, why=why,
             z_sigma=float(st.z[i]), chi2=float(st.chi2[i]), dof=int(st.dof[i]),
             pos_mm=float(np.linalg.norm(e[:3])), rot_deg=float(np.degrees(np.linalg.norm(e[3:]))),
             shift_rms_mm=float(shift[j])))

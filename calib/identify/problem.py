@@ -3,9 +3,11 @@
 Residuals are the pose errors ``[R^T dp (mm), log R (rad)]`` of all configurations, divided
 by their measurement 1-sigma (per row when the table has ``sigma_pos_mm`` /
 ``sigma_rot_rad`` columns, else the problem's defaults), stacked to a vector of length 6n.
-A problem may carry row weights (:meth:`Problem.with_row_weights`, the robust
-identification's IRLS weights): row ``i`` then enters residual and Jacobian times
-``sqrt(w_i)``, and a row of weight 0 is left out of the fit and of the residual statistics.
+Rows of a point table measure a position only: their rotation components are zero (and
+carry no information); ``n_obs`` counts the measured components. A problem may carry row
+weights (:meth:`Problem.with_row_weights`, the robust identification's IRLS weights): row
+``i`` then enters residual and Jacobian times ``sqrt(w_i)``, and a row of weight 0 is left
+out of the fit and of the residual statistics.
 """
 
 from __future__ import annotations
@@ -67,13 +69,16 @@ class Problem:
         rot = data.sigma_rot_rad if data.sigma_rot_rad is not None else np.full(data.n, sr)
         self.sigma = np.column_stack([pos, pos, pos, rot, rot, rot])  # (n, 6)
         self.sigma_pos_mm, self.sigma_rot_rad = sp, sr
-        self.n_obs = 6 * data.n
+        self.observed = data.observed
+        self.n_obs = int(self.observed.sum())
         self.n_params = model.n_params
         if self.n_obs < self.n_params:
-            need = -(-self.n_params // 6)
+            per_row = self.n_obs / max(data.n, 1)
+            need = int(np.ceil(self.n_params / per_row))
+            what = "configurations" if data.n == data.n_configurations else "rows"
             raise IdentifiabilityError(
-                f"{data.source}: {data.n} configurations give {self.n_obs} equations for "
-                f"{self.n_params} parameters; at least {need} configurations are needed "
+                f"{data.source}: {data.n} {what} give {self.n_obs} equations for "
+                f"{self.n_params} parameters; at least {need} {what} are needed "
                 f"(more than {2 * need} for a useful accuracy)"
             )
         self.groups = np.array([p.group for p in model.params])
@@ -94,6 +99,11 @@ class Problem:
     def used_rows(self) -> np.ndarray:
         """(n,) bool: the rows with a positive weight."""
         return np.ones(self.data.n, bool) if self.row_weight is None else self.row_weight > 0
+
+    @property
+    def n_obs_used(self) -> int:
+        """Measured components of the rows used."""
+        return int(self.observed[self.used_rows].sum())
 
     def _weigh(self, r, J, rows=slice(None)):
         """``r`` (k, 6) and ``J`` (k, 6, P) (or None) of ``rows`` times sqrt(weight)."""
@@ -126,7 +136,7 @@ class Problem:
             T, J = self.model.predict_with_jacobian(p, self.data)
             err = se3.pose_error(T, self.data.T_0_K)
         r, J = self._weigh(err / self.sigma, J / self.sigma[:, :, None])
-        return r.ravel(), J.reshape(self.n_obs, self.n_params)
+        return r.ravel(), J.reshape(6 * self.data.n, self.n_params)
 
     @property
     def row_separable(self) -> bool:
@@ -216,14 +226,17 @@ class Problem:
         return self._stats(self.errors(p))
 
     def _stats(self, e) -> dict:
+        """RMS, median and max position error (mm) over the rows used (weight > 0), RMS
+        rotation error over those of them that measure rotation (0 when none do), whitened
+        (weighted) cost."""
         w = np.ones(e.shape[0]) if self.row_weight is None else self.row_weight
         used = w > 0
         pos = np.linalg.norm(e[used, :3], axis=1)
-        rot = np.linalg.norm(e[used, 3:], axis=1)
+        rot = np.linalg.norm(e[used & self.observed[:, 3], 3:], axis=1)
         return {
             "pos_rms_mm": float(np.sqrt(np.mean(pos**2))),
             "pos_median_mm": float(np.median(pos)),
             "pos_max_mm": float(pos.max()),
-            "rot_rms_rad": float(np.sqrt(np.mean(rot**2))),
+            "rot_rms_rad": float(np.sqrt(np.mean(rot**2))) if rot.size else 0.0,
             "cost": float(0.5 * np.sum(w[:, None] * (e / self.sigma) ** 2)),
         }

@@ -127,12 +127,12 @@ def robust_settings(poses, sigma_pos_mm=None, sigma_rot_rad=None, loss: str = DE
                     ) -> RobustSettings:
     """The settings for a pose table: its sigmas are independent noise where the table has
     columns or they are given (not None); ``suspect`` maps configuration ids (of rows an
-    upstream check flagged) to the reason."""
+    upstream check flagged; every row of such a configuration) to the reason."""
     known = (poses.sigma_pos_mm is not None or sigma_pos_mm is not None,
              poses.sigma_rot_rad is not None or sigma_rot_rad is not None)
     table_dof = poses.sigma_dof if poses.sigma_pos_mm is not None else None
-    index = {c: i for i, c in enumerate(poses.config)}
-    rows = {index[c]: str(why) for c, why in (suspect or {}).items() if c in index}
+    suspect = suspect or {}
+    rows = {i: str(suspect[c]) for i, c in enumerate(poses.config) if c in suspect}
     return RobustSettings(loss=loss, threshold_sigma=float(threshold_sigma), known=known,
                           table_dof=table_dof, suspect=rows)
 

@@ -74,9 +74,8 @@ class RowStats:
 
 
 def observed(problem) -> np.ndarray:
-    """(n, 6) bool: the components each row measures (all, unless the problem says)."""
-    obs = getattr(problem, "observed", None)
-    return np.ones((problem.data.n, 6), bool) if obs is None else np.asarray(obs, bool)
+    """(n, 6) bool: the components each row measures (a point row: no rotation)."""
+    return np.asarray(problem.observed, bool)
 
 
 def _row_blocks(problem, p):
