@@ -192,9 +192,8 @@ def test_calibrate_command_checks_the_robust_options(tmp_path, exp8_robot, capsy
     assert main(base + ["--outlier-threshold", "0"]) == 2
     assert "threshold" in capsys.readouterr().err
     assert not (tmp_path / "cal" / "model.json").exists()
-    with pytest.raises(SystemExit) as e:
-        main(base + ["--loss", "tukey"])
-    assert e.value.code == 2
+    assert main(base + ["--loss", "tukey"]) == 2
+    assert "invalid choice: 'tukey'" in capsys.readouterr().err
 
 
 # -- the diagnosis -----------------------------------------------------------------------------
