@@ -23,8 +23,8 @@ other rows cannot explain of it, chi-square in noise units) and its normal-equiv
    all 1) and weight 0 for rows beyond the threshold (*rejected*), repeated from the last
    estimate until the weights settle (:data:`MAX_ROUNDS`); on clean data the first round
    is the plain fit and the second (if any row passed Huber's corner) changes it within
-   the noise. A screened row the main fit
-   explains within the threshold comes back (rotation-screened rows never do). Rows the
+   the noise. A row left out that the main
+   fit explains within 0.9 of the threshold comes back (rotation-screened rows never do). Rows the
    vision stage flagged (``suspect``) are left out from :data:`SUSPECT_THRESHOLD_SIGMA`.
 
 So a flagged row has weight 0 in the result: it is beyond the threshold against the model
@@ -58,6 +58,9 @@ FLIP_MARGIN_DEG = 20.0
 MAX_ROUNDS = 8
 #: the weights have settled when no weight moved by more than this (and no row left/came)
 WEIGHT_TOL = 0.02
+#: a row left out comes back only below this fraction of the threshold (hysteresis: a row
+#: near the threshold does not flip in and out from round to round)
+RETURN_FRACTION = 0.9
 #: at most this share of the rows is left out (more would mean the model, not the rows,
 #: is wrong); the rows with the highest scores go first
 MAX_FLAGGED_FRACTION = 0.25
@@ -178,10 +181,12 @@ def _beyond(stats: RowStats, settings: RobustSettings) -> np.ndarray:
     return out
 
 
-def _main_weights(stats: RowStats, settings: RobustSettings, locked: np.ndarray,
-                  problem) -> np.ndarray:
+def _main_weights(stats: RowStats, settings: RobustSettings, locked: np.ndarray, problem,
+                  w_prev: np.ndarray) -> np.ndarray:
     w = loss_weights(settings.loss, stats.chi2, stats.dof)
-    out = _capped(_beyond(stats, settings) | locked, stats.z, problem) | locked
+    z = np.nan_to_num(stats.z, nan=0.0)
+    stay_out = (w_prev == 0) & (z > RETURN_FRACTION * settings.threshold_sigma)
+    out = _capped(_beyond(stats, settings) | stay_out | locked, stats.z, problem) | locked
     w[out] = 0.0
     return w
 
@@ -198,7 +203,7 @@ def _main_loop(problem, solver, x0, options, settings, w, locked):
         res = solver(problem.with_row_weights(w), x_start, **options)
         stats = settings.stats(problem, res.params, w)
         results.append(res)
-        w_new = _main_weights(stats, settings, locked, problem)
+        w_new = _main_weights(stats, settings, locked, problem, w)
         if _settled(w, w_new) or not np.all(np.isfinite(res.params)):
             return results, w, stats, True
         w, x_start = w_new, res.params
