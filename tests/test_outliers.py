@@ -259,3 +259,22 @@ def test_suspect_vision_flags_reach_the_identification():
                                     row("c03", ("pose-mean-mismatch",))))
     assert vision_flags(case.clean, pc) == {"c02": "vision flag ambiguous-pose",
                                             "c03": "vision flag pose-mean-mismatch"}
+
+
+def test_a_bad_point_row_is_flagged_alone():
+    """Point rows (3 components, h6's point tables) are measurements of their own: a 5 mm
+    error on one tool point leaves the configuration's other points in the fit."""
+    from test_points import ROBOT as TIAGO_ARM
+    from test_points import perturbed_urdf, simulated_points
+
+    q = TIAGO_ARM.random_configurations(60, rng=1, margin=0.05)
+    clean = simulated_points(perturbed_urdf(7), q, 0.05, 2)
+    T = clean.T_0_K.copy()
+    i = 3 * 10 + 1  # configuration c010, tool point "2"
+    T[i, :3, 3] += [3.0, 4.0, 0.0]
+    bad = clean.with_poses(T)
+    model = build_model(TIAGO_ARM, None, chebyshev=False, geometry="full", data=clean)
+    assert calibrate(TIAGO_ARM, clean, model=model, reduce=True).outliers.rows == ()
+    out = calibrate(TIAGO_ARM, bad, model=model, reduce=True).outliers
+    assert out.configs == ["c010/2"] and out.rows[0].dof == 3
+    assert out.rows[0].pos_mm == pytest.approx(5.0, abs=0.3)
