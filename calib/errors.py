@@ -32,6 +32,13 @@ class IdentifiabilityError(ElastocalError):
     """The data cannot determine the model (too few rows, rank deficiency)."""
 
 
+class NotConvergedError(ElastocalError):
+    """An identification ended without meeting its stopping rule (exit status 4; the
+    commands accept such a fit with ``--allow-unconverged``)."""
+
+    exit_code = 4
+
+
 def describe_os_error(e: OSError) -> str:
     """One line for an environment error (no permission, full disk, read-only file system,
     a file where a folder is expected...): the path first, then the system's reason."""

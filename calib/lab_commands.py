@@ -7,7 +7,7 @@ from pathlib import Path
 
 from .argtypes import nonnegative_int, positive_float
 from .cli_inputs import add_measurement_options, add_robot_options
-from .commands import print_unless_quiet
+from .commands import add_robust_options, add_unconverged_option, check_converged, print_unless_quiet
 from .geometry_levels import GEOMETRY_LEVELS
 
 
@@ -25,6 +25,7 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fdr", type=float, default=0.01, metavar="Q",
                    help="false-discovery rate over all candidates (default 0.01)")
     p.add_argument("--folds", type=int, default=5, metavar="K", help="cross-validation folds (default 5)")
+    add_robust_options(p)
 
 
 def register(sub) -> None:
@@ -67,6 +68,7 @@ def register(sub) -> None:
     p.add_argument("--max-steps", type=nonnegative_int, default=6,
                    help="at most this many effects are added")
     _common(p)
+    add_unconverged_option(p)
     p.set_defaults(func=cmd_lab)
 
 
@@ -96,7 +98,8 @@ def _options(args) -> dict:
         raise InputError(f"--fdr must be in (0, 1), got {args.fdr}")
     if args.folds < 2:
         raise InputError(f"--folds must be at least 2, got {args.folds}")
-    opts = {"fdr": args.fdr, "n_folds": args.folds}
+    opts = {"fdr": args.fdr, "n_folds": args.folds, "loss": args.loss,
+            "outlier_threshold": args.outlier_threshold}
     if args.effects_tried:
         opts["effects"] = [s.strip() for s in args.effects_tried.split(",") if s.strip()]
     return opts
@@ -168,4 +171,5 @@ def cmd_lab(args) -> int:
     print_unless_quiet(args, f"stopped: {lab.stop_reason}")
     print_unless_quiet(args, lab.steps[-1].verdict)
     print_unless_quiet(args, f"wrote {args.out}/model.json, lab.json, lab.md, error_fall.png")
+    check_converged(args, lab.final, f"{args.out}/model.json holds it with \"converged\": false")
     return 0

@@ -120,8 +120,10 @@ def analyse_linearisation(lin, names, noise_known: bool = False, problem=None, p
     """:func:`analyse` from a :class:`~calib.identify.problem.Linearisation` (normal
     equations, optionally chunk-assembled). Well-conditioned problems are analysed from
     the normal equations; ill-conditioned ones from an SVD of the Jacobian (or of its QR
-    factor, recomputed through ``problem`` at ``p`` when the Jacobian was not kept)."""
-    m = problem.n_obs if problem is not None else lin.r.size  # measured components only
+    factor, recomputed through ``problem`` at ``p`` when the Jacobian was not kept). Only
+    measured components of rows with a positive weight count as observations (a robust
+    fit's outliers have weight 0)."""
+    m = problem.n_obs_used if problem is not None else lin.r.size
     dec = decomposition or decompose(lin, RANK_RTOL, problem=problem, p=p)
     D, s = dec.D, dec.s
     P = D.size
