@@ -144,11 +144,18 @@ class LabResult:
         ``out/model.json`` atomically (the folder appears complete or not at all)."""
         out = Path(out)
         with atomic_directory(out) as tmp:
-            (tmp / "lab.json").write_text(to_json(self.to_dict()) + "\n", encoding="utf-8")
-            (tmp / "lab.md").write_text(self.to_markdown(), encoding="utf-8")
-            atomic_write_bytes(tmp / "error_fall.png", self.error_fall_png())
-            self.final.save(tmp / "model.json")
+            self.write_files(tmp)
         return out
+
+    def write_files(self, folder) -> Path:
+        """Write the files of :meth:`save` into the existing ``folder`` (for a caller that
+        makes the folder appear complete itself, like ``elastocal run``'s lab stage)."""
+        folder = Path(folder)
+        (folder / "lab.json").write_text(to_json(self.to_dict()) + "\n", encoding="utf-8")
+        (folder / "lab.md").write_text(self.to_markdown(), encoding="utf-8")
+        atomic_write_bytes(folder / "error_fall.png", self.error_fall_png())
+        self.final.save(folder / "model.json")
+        return folder
 
 
 def _short(spec: str | None) -> str:

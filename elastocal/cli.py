@@ -5,7 +5,10 @@ The libraries contribute the subcommands that need only themselves (and calib) f
 packages live here, in the app package. Command functions only parse arguments and call
 the public API. User errors (:class:`calib.errors.ElastocalError`) print one line and exit
 2; so does a missing optional dependency (:mod:`calib.extras`); anything else is a bug and
-prints one line plus a hint (``--debug`` shows the traceback).
+prints one line plus a hint (``--debug`` shows the traceback). Ctrl-C prints one line and
+exits 130, SIGTERM one line and exit 143 (128 + the signal number, as a shell reports it);
+both unwind the command like an error, so its temporary files go and its worker processes
+(:mod:`calib.workers`) are stopped.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import sys
 
 from calib.errors import ElastocalError
 from calib.extras import as_missing_extra
+from calib.workers import Terminated, sigterm_raises
 
 #: modules that register subcommands, in the order they appear in --help
 COMMAND_MODULES = (
@@ -56,7 +60,8 @@ def main(argv=None) -> int:
         parser.print_help()
         return 1
     try:
-        rc = args.func(args)
+        with sigterm_raises():
+            rc = args.func(args)
         return 0 if rc is None else int(rc)
     except ElastocalError as e:
         print(f"elastocal {args.command}: error: {e}", file=sys.stderr)
@@ -64,6 +69,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print(f"elastocal {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print(f"elastocal {args.command}: terminated", file=sys.stderr)
+        return 143
     except Exception as e:
         missing = as_missing_extra(e)
         if missing is not None and not args.debug:

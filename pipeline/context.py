@@ -6,37 +6,41 @@ plan holds the parts of the stage's fingerprint (digests of what it reads, its s
 and ``run(work_dir) -> (summary, outputs)``, the work: it writes its files into
 ``work_dir`` and returns a JSON-able ``summary`` (with a one-line ``headline``) and its
 ``outputs`` (name -> path relative to ``work_dir``). ``None`` means the stage is off.
+``published`` names outputs that also get a copy in the run folder (``report.html``).
 
-The context owns two kinds of state, both only ever added to:
+The context owns three kinds of state, all only ever added to:
 
 - what the dataset holds (manifest, robot, configuration tables): read on first use, then
-  fixed (the objects are frozen dataclasses);
+  fixed (the objects are frozen dataclasses), and the content digests of its files
+  (:attr:`StageContext.digests`, remembered in the run folder);
 - the records of the stages done so far. Only the driver (:func:`pipeline.run.run_pipeline`)
   adds one, through :meth:`StageContext.commit` (a stage that ran: the one place where its
   outputs become the committed ones) or :meth:`StageContext.reuse` (a cached stage).
   Readers of a stage's outputs (:meth:`~StageContext.pose_table`,
   :meth:`~StageContext.transforms`, :meth:`~StageContext.fits`, ...) load the committed
-  files once per record and hand out the same (frozen) objects afterwards.
+  files once per record and hand out the same (frozen) objects afterwards;
+- which records the current stage read (:meth:`StageContext.begin` starts a stage): every
+  access to an earlier stage's record notes its digest, and the commit writes them into
+  ``stage.json`` as the stage's "upstream", which :func:`pipeline.cache.cached` checks --
+  so a stage that reads an earlier one is invalidated by its re-run even if its
+  fingerprint forgot it.
 
-A commit protocol for the cache (a stage writing under a temporary folder that is renamed
-into place, output hashes in ``stage.json``, a lock per run folder) changes only
-:meth:`StageContext.work_dir`, :meth:`StageContext.commit` and :func:`pipeline.cache.cached`:
-stages never name their own folder. Two outputs live outside their stage's ``work_dir``
-today and need a look then: ``report.html`` (in the run folder) and the lab, whose
-``LabResult.save`` replaces the folder it is given.
+The commit protocol (:mod:`pipeline.rundir`): :meth:`StageContext.work_dir` gives a new
+temporary folder next to the stage's final one; :meth:`StageContext.commit` hashes what the
+stage wrote there, writes ``stage.json`` last and swaps the folder into place.
 """
 
 from __future__ import annotations
 
 import types
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 
 from calib.fileio import read_json
 
-from . import cache
+from . import cache, rundir
 from .handeye_file import read_transforms
 from .options import RunOptions
 from .parallel import Executor
@@ -44,11 +48,13 @@ from .parallel import Executor
 
 @dataclass(frozen=True)
 class StagePlan:
-    """A stage, ready to run: ``fingerprint`` (JSON-able parts: input digests and settings)
-    and ``run(work_dir) -> (summary, outputs)`` (see the module docstring)."""
+    """A stage, ready to run: ``fingerprint`` (JSON-able parts: input digests and settings),
+    ``run(work_dir) -> (summary, outputs)`` and ``published`` (output key -> file name in
+    the run folder that gets a copy of it) (see the module docstring)."""
 
     fingerprint: dict
     run: Callable[[Path], tuple[dict, dict]]
+    published: Mapping[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -128,8 +134,12 @@ class StageContext:
         self.out = Path(out)
         self.options = options
         self.executor = executor
+        self.digests = cache.FileDigests(self.out / cache.DIGESTS_NAME)
         self._records: dict[str, cache.StageRecord] = {}
         self._loaded: dict[tuple, object] = {}
+        self._current: str | None = None
+        self._reads: dict[str, dict[str, str]] = {}
+        self._work: dict[str, Path] = {}
 
     # ------------------------------------------------------------------ the dataset
     @cached_property
@@ -163,19 +173,36 @@ class StageContext:
         """Records of the stages done so far, in run order."""
         return tuple(self._records.values())
 
+    def begin(self, name: str) -> None:
+        """Stage ``name`` is being planned (and run): note what it reads from now on."""
+        self._current = name
+        self._reads[name] = {}
+
+    def _note_read(self, rec: cache.StageRecord) -> None:
+        if self._current is not None and rec.name != self._current:
+            self._reads[self._current][rec.name] = rec.digest
+
     def record(self, name: str) -> cache.StageRecord:
         rec = self._records.get(name)
         if rec is None:
             raise RuntimeError(f"stage '{name}' has not run yet in this run")
+        self._note_read(rec)
         return rec
 
+    def record_digests(self) -> dict[str, str]:
+        """Stage name -> digest of its record, for every stage done so far."""
+        return {name: rec.digest for name, rec in self._records.items()}
+
     def has_run(self, name: str) -> bool:
-        return name in self._records
+        if name in self._records:
+            self._note_read(self._records[name])
+            return True
+        return False
 
     def digest_of_stage(self, name: str) -> str:
-        """Fingerprint of a done stage ('' when it did not run, e.g. the lab switched off)."""
-        rec = self._records.get(name)
-        return rec.fingerprint if rec else ""
+        """Digest of a done stage's record ('' when it did not run, e.g. the lab switched
+        off): what a later stage's fingerprint holds of it."""
+        return self.record(name).digest if self.has_run(name) else ""
 
     def summary(self, name: str) -> dict:
         return self.record(name).summary
@@ -189,29 +216,41 @@ class StageContext:
         return self.stage_dir(name) / self.record(name).outputs[key]
 
     def has_output(self, name: str, key: str) -> bool:
-        return name in self._records and key in self._records[name].outputs
+        return self.has_run(name) and key in self.record(name).outputs
 
     def work_dir(self, name: str) -> Path:
-        """The (created) folder a running stage writes into."""
-        d = self.stage_dir(name)
-        d.mkdir(parents=True, exist_ok=True)
+        """A new, empty temporary folder the running stage writes into."""
+        d = rundir.new_stage_dir(self.out, name)
+        self._work[name] = d
         return d
 
-    def commit(self, name: str, fingerprint: str, t0: float, summary: dict,
+    def commit(self, name: str, fingerprint: str, settings: dict, t0: float, summary: dict,
                outputs: dict) -> cache.StageRecord:
-        """Make the outputs a stage wrote into :meth:`work_dir` the committed ones and
-        record them (``stage.json`` last, so an interrupted stage never looks complete)."""
-        rec = cache.record(self.out, name, fingerprint, t0, summary, outputs)
+        """Make the outputs a stage wrote into :meth:`work_dir` the committed ones: hash
+        them, write ``stage.json`` last, swap the folder into place, and record them."""
+        work = self._work.pop(name)
+        rec = cache.record(work, name, fingerprint, settings, t0, summary, outputs,
+                           self._reads.get(name, {}))
+        rundir.swap_into_place(work, self.stage_dir(name))
         self._records[name] = rec
+        self._current = None
         return rec
+
+    def discard(self, name: str) -> None:
+        """Delete the temporary folder of a stage that did not finish."""
+        work = self._work.pop(name, None)
+        if work is not None:
+            rundir.discard(work)
+        self._current = None
 
     def reuse(self, rec: cache.StageRecord) -> None:
         """Take a cached stage's committed outputs as they are."""
         self._records[rec.name] = rec
+        self._current = None
 
     # ------------------------------------------------------------------ loaded outputs
     def _load(self, name: str, what: str, load: Callable[[], object]):
-        key = (name, what, self.record(name).fingerprint)
+        key = (name, what, self.record(name).digest)
         if key not in self._loaded:
             self._loaded[key] = load()
         return self._loaded[key]

@@ -5,7 +5,8 @@
     >>> with make_executor("tcp://10.0.0.5:8786") as ex: ...        # a Dask scheduler
 
 ``map`` keeps the order of ``items``, shows a progress bar (counts and time left) and
-re-raises the first worker exception.
+re-raises the first worker exception; an exception (a task's, Ctrl-C, SIGTERM) drops the
+remaining tasks (the local pool kills its workers, Dask cancels its futures).
 """
 
 from __future__ import annotations
@@ -13,10 +14,10 @@ from __future__ import annotations
 import contextlib
 import os
 from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 
 from calib.errors import InputError
 from calib.extras import MissingExtraError
+from calib.workers import WorkerPool
 
 
 def _bar(total: int, desc: str, quiet: bool):
@@ -54,7 +55,10 @@ class Executor:
 
 
 class LocalPoolExecutor(Executor):
-    """A ``ProcessPoolExecutor`` with ``workers`` processes (default: CPU count, max 8)."""
+    """A :class:`calib.workers.WorkerPool` of ``workers`` processes (default: CPU count, max
+    8), kept from the first parallel ``map`` to :meth:`close`. Its workers ignore Ctrl-C and
+    die with this process; an interrupt or a task's error kills them (and a later ``map``
+    starts a new pool)."""
 
     name = "local"
 
@@ -68,18 +72,22 @@ class LocalPoolExecutor(Executor):
         if self.workers <= 1 or len(items) <= 1:
             return super().map(fn, items, desc)
         if self._pool is None:
-            self._pool = ProcessPoolExecutor(max_workers=self.workers)
-        futures = {self._pool.submit(fn, it): i for i, it in enumerate(items)}
-        out = [None] * len(items)
+            self._pool = WorkerPool(self.workers)
         with _bar(len(items), desc, self.quiet) as bar:
-            for fut in as_completed(futures):
-                out[futures[fut]] = fut.result()
-                bar.update()
-        return out
+            try:
+                return self._pool.map(fn, items, done=lambda i, r: bar.update())
+            except BaseException:
+                self._pool = None  # aborted by its map
+                raise
+
+    @property
+    def worker_pids(self) -> list[int]:
+        """Process ids of the pool's workers (none before the first parallel map)."""
+        return [] if self._pool is None else self._pool.pids
 
     def close(self):
         if self._pool is not None:
-            self._pool.shutdown(cancel_futures=True)
+            self._pool.close()
             self._pool = None
 
 
@@ -111,10 +119,15 @@ class DaskExecutor(Executor):
         futures = self.client.map(fn, items, pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
         out = [None] * len(items)
-        with _bar(len(items), desc, self.quiet) as bar:
-            for fut in das_completed(futures):
-                out[index[fut.key]] = fut.result()
-                bar.update()
+        try:
+            with _bar(len(items), desc, self.quiet) as bar:
+                for fut in das_completed(futures):
+                    out[index[fut.key]] = fut.result()
+                    bar.update()
+        except BaseException:  # Ctrl-C, SIGTERM, a task's error: the rest is not wanted
+            with contextlib.suppress(Exception):
+                self.client.cancel(futures)
+            raise
         return out
 
     def close(self):

@@ -2,7 +2,7 @@
 identified models, validation and one HTML report out.
 
 Stages (each caches its outputs in ``OUT/<stage>/`` and re-runs only when what it reads
-changed; ``from_stage`` forces a stage and all later ones):
+changed -- :mod:`pipeline.cache`; ``from_stage`` forces a stage and all later ones):
 
 1. ``vision``   images -> averaged marker poses (``vision/poses_cam.csv``)
 2. ``handeye``  tracker files + marker poses -> ``^cT_0`` and ``^8T_m1`` (``handeye/handeye.json``)
@@ -10,7 +10,7 @@ changed; ``from_stage`` forces a stage and all later ones):
 4. ``identify`` -> per method and payload ``model.json`` files, multi-load and joint fits
 5. ``validate`` -> held-out residuals, compensation on the true arm (synthetic data)
 6. ``lab``      -> the model lab: what the model misses (``lab/``)
-7. ``report``   -> ``report.html``
+7. ``report``   -> ``report/report.html``, copied to ``OUT/report.html``
 
 Configurations that cannot be used (no image folder, no visible marker, ...) are excluded,
 listed in the report, and the run goes on; it stops with one clear message only when what
@@ -18,26 +18,42 @@ is left cannot identify the model.
 
 The run prints nothing: it logs (``logging``, debug level) and hands a :class:`StageEvent`
 to the optional ``progress`` callback at every stage start and end.
+
+A run holds the lock of ``OUT`` (:mod:`pipeline.runlock`: a second run on the same folder
+stops with one line), first deletes what interrupted runs left there, and commits every
+stage as one unit (:mod:`pipeline.rundir`): an interrupted run -- Ctrl-C, SIGTERM,
+SIGKILL -- leaves every stage either committed or to be run again, never half-written,
+so the next run ends with the result of an uninterrupted one.
+
+Test hook: with ``ELASTOCAL_TEST_PAUSE_AT=<stage>`` the driver pauses
+(:data:`TEST_PAUSE_S`) right after committing that stage, with ``<stage>:work`` after the
+stage wrote its files but before the commit; it first writes its pid into the file named
+by ``ELASTOCAL_TEST_PAUSE_FLAG``. tests/test_run_reliability.py signals it there.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from calib.errors import InputError
-from calib.fileio import atomic_write_json
+from calib.fileio import atomic_write_json, atomic_write_text
 
-from . import cache
+from . import cache, rundir
 from .context import StageContext
 from .options import PAPER_METHODS, STAGES, RunOptions
 from .parallel import Executor, make_executor
+from .runlock import RunLock
 from .stages import REGISTRY
 
 log = logging.getLogger(__name__)
+
+#: the test hook (see the module docstring): environment variables and the pause
+PAUSE_ENV, PAUSE_FLAG_ENV, TEST_PAUSE_S = "ELASTOCAL_TEST_PAUSE_AT", "ELASTOCAL_TEST_PAUSE_FLAG", 120
 
 __all__ = ["PAPER_METHODS", "STAGES", "RunOptions", "RunResult", "StageEvent", "run_pipeline"]
 
@@ -98,24 +114,52 @@ def _forced(options: RunOptions, name: str) -> bool:
         STAGES.index(name) >= STAGES.index(options.from_stage))
 
 
+def _test_pause(name: str, point: str) -> None:
+    """The test hook of the module docstring (a no-op unless its variable is set)."""
+    want = os.environ.get(PAUSE_ENV)
+    if not want or want != (name if point == "done" else f"{name}:{point}"):
+        return
+    if os.environ.get(PAUSE_FLAG_ENV):
+        atomic_write_text(os.environ[PAUSE_FLAG_ENV], f"{os.getpid()}\n")
+    log.debug("test hook: pausing at %s", want)
+    time.sleep(TEST_PAUSE_S)
+
+
+def _publish(ctx: StageContext, name: str, published) -> None:
+    for key, dest in published.items():
+        rundir.publish(ctx.output_path(name, key), ctx.out / dest)
+
+
 def _run_stage(ctx: StageContext, index: int, name: str, plan_fn,
                progress: Callable[[StageEvent], None]) -> None:
     """Plan one stage; reuse its cached outputs or run it and commit what it wrote."""
     t0 = time.perf_counter()
+    ctx.begin(name)
     plan = plan_fn(ctx)
+    ctx.digests.save()  # the input digests learnt while planning, kept even if the run stops
     if plan is None:
         return
-    fp = cache.fingerprint({"stage": name, "version": cache.code_version(), **plan.fingerprint})
+    settings = {"stage": name, "version": cache.code_version(), **plan.fingerprint}
+    fp = cache.fingerprint(settings)
     folder = ctx.stage_dir(name)
-    rec = None if _forced(ctx.options, name) else cache.cached(ctx.out, name, fp)
+    rec = None if _forced(ctx.options, name) else cache.cached(folder, name, fp,
+                                                               ctx.record_digests())
     if rec is not None:
         ctx.reuse(rec)
+        _publish(ctx, name, plan.published)
         progress(StageEvent(index, name, "reused", folder, rec))
         return
     progress(StageEvent(index, name, "started", folder))
-    summary, outputs = plan.run(ctx.work_dir(name))
-    rec = ctx.commit(name, fp, t0, summary, outputs)
+    try:
+        summary, outputs = plan.run(ctx.work_dir(name))
+        _test_pause(name, "work")
+        rec = ctx.commit(name, fp, settings, t0, summary, outputs)
+    except BaseException:
+        ctx.discard(name)
+        raise
+    _publish(ctx, name, plan.published)
     progress(StageEvent(index, name, "done", folder, rec))
+    _test_pause(name, "done")
 
 
 def _logged(progress: Callable[[StageEvent], None] | None) -> Callable[[StageEvent], None]:
@@ -140,10 +184,18 @@ def run_pipeline(dataset, out, options: RunOptions | None = None,
     dataset, out = Path(dataset), Path(out)
     _check_arguments(dataset, out, options)
     out.mkdir(parents=True, exist_ok=True)
+    with RunLock(out):
+        gone = rundir.remove_leftovers(out)
+        if gone:
+            log.debug("removed what an interrupted run left: %s", ", ".join(gone))
+        return _run_locked(dataset, out, options, executor, _logged(progress))
+
+
+def _run_locked(dataset: Path, out: Path, options: RunOptions, executor: Executor | None,
+                notify: Callable[[StageEvent], None]) -> RunResult:
     own = executor is None
     executor = executor or make_executor(options.scheduler, options.workers, options.quiet)
     ctx = StageContext(dataset, out, options, executor)
-    notify = _logged(progress)
     try:
         for index, (name, plan_fn) in enumerate(REGISTRY.items(), start=1):
             _run_stage(ctx, index, name, plan_fn, notify)

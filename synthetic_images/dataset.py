@@ -31,6 +31,7 @@ from calib.errors import InputError
 from calib.fileio import atomic_directory, atomic_write_json, atomic_write_text
 from calib.posetable import PoseTable, write_pose_table
 from calib.robot import robot_toml_text
+from calib.workers import WorkerPool
 
 from .render import (
     RenderSettings,
@@ -448,6 +449,7 @@ def _version() -> str:
 
 
 def _run(tasks, camera, markers, settings, workers, progress):
+    """Render every task, in ``workers`` processes (1: in this one); config -> result."""
     from tqdm import tqdm
 
     init = (camera.to_dict(), markers.to_dict(), settings.to_dict())
@@ -455,30 +457,21 @@ def _run(tasks, camera, markers, settings, workers, progress):
     bar = tqdm(total=sum(t["frames"] for t in tasks), unit="frame", desc="rendering",
                disable=not progress,
                smoothing=0.1)
+
+    def done(i, r):
+        results[r["config"]] = r
+        bar.update(tasks[i]["frames"])
+
     try:
         if workers == 1 or len(tasks) == 1:
             _worker_init(*init)
-            for t in tasks:
-                r = _render_config(t)
-                results[r["config"]] = r
-                bar.update(t["frames"])
+            for i, t in enumerate(tasks):
+                done(i, _render_config(t))
         else:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor, as_completed
-
-            ctx = mp.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx,
-                                     initializer=_worker_init, initargs=init) as ex:
-                futs = {ex.submit(_render_config, t): t["frames"] for t in tasks}
-                try:
-                    for fut in as_completed(futs):
-                        r = fut.result()
-                        results[r["config"]] = r
-                        bar.update(futs[fut])
-                except BaseException:
-                    for f in futs:
-                        f.cancel()
-                    raise
+            # spawned (not forked), as before this pool
+            with WorkerPool(min(workers, len(tasks)), initializer=_worker_init, initargs=init,
+                            start_method="spawn") as pool:
+                pool.map(_render_config, tasks, done=done)
     finally:
         bar.close()
     return results

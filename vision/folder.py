@@ -302,13 +302,14 @@ def process_images(images_dir, camera: Camera, markers: MarkerSet, configs=None,
             results[i] = _process_task(t)
             bar.update(1)
     else:
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from calib.workers import WorkerPool
 
-        with ProcessPoolExecutor(max_workers=int(workers)) as ex:
-            futs = {ex.submit(_process_task, t): i for i, t in enumerate(tasks)}
-            for fut in as_completed(futs):
-                results[futs[fut]] = fut.result()
-                bar.update(1)
+        def done(i, result):
+            results[i] = result
+            bar.update(1)
+
+        with WorkerPool(int(workers)) as pool:
+            pool.map(_process_task, tasks, done=done)
     bar.close()
     return VisionResult([results[i] for i in range(len(tasks))], issues)
 

@@ -21,7 +21,7 @@ def plan(ctx: StageContext) -> StagePlan:
     f = ctx.files
     fp = {
         "vision": ctx.digest_of_stage("vision"),
-        "tracker": cache.tree_digest(f.tracker),
+        "tracker": ctx.digests.tree(f.tracker),
         "force": ctx.options.force_handeye,
         "setup": cache.file_digest(f.setup),
         "robot": cache.file_digest(f.robot),

@@ -18,7 +18,7 @@ def plan(ctx: StageContext) -> StagePlan | None:
         return None
     fp = {"poses": ctx.digest_of_stage("poses"), "handeye": ctx.digest_of_stage("handeye"),
           "identify": ctx.digest_of_stage("identify"), "max_steps": o.lab_max_steps,
-          "order": o.order}
+          "order": o.order, "method": o.method}
     return StagePlan(fp, lambda work: _run(ctx, work))
 
 
@@ -30,7 +30,7 @@ def _run(ctx: StageContext, work: Path) -> tuple[dict, dict]:
     lab = run_lab(ctx.robot, ctx.pose_table(), effects=ctx.summary("identify").get("effects"),
                   order=o.order, max_steps=o.lab_max_steps, method=o.method,
                   camera_T_c_0=ctx.transforms().T_c_0, progress=not o.quiet)
-    lab.save(work)  # replaces the folder: the residual views go in after it
+    lab.write_files(work)
     write_report(lab.diagnoses[0], work / "views_before")
     if len(lab.diagnoses) > 1:
         write_report(lab.diagnoses[-1], work / "views_after")

@@ -1,10 +1,11 @@
-"""Stage 7, report: one self-contained ``report.html`` in the run folder (next to the stage
-folders; :mod:`pipeline.report` builds it)."""
+"""Stage 7, report: one self-contained ``report/report.html`` (:mod:`pipeline.report`
+builds it), copied to ``report.html`` in the run folder next to the stage folders."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+from .. import cache
 from ..context import StageContext, StagePlan
 from ..report import build_report
 
@@ -14,9 +15,12 @@ SHOWN = ("vision", "handeye", "poses", "identify", "validate", "lab")
 
 def plan(ctx: StageContext) -> StagePlan:
     fp = {name: ctx.digest_of_stage(name) for name in SHOWN}
-    return StagePlan(fp, lambda work: _run(ctx, work))
+    # the report names the dataset folder and the result method and shows the manifest
+    fp.update(dataset=str(ctx.dataset.absolute()), method=ctx.options.method,
+              manifest=cache.file_digest(ctx.dataset / "dataset.json"))
+    return StagePlan(fp, lambda work: _run(ctx, work), published={"report": "report.html"})
 
 
 def _run(ctx: StageContext, work: Path) -> tuple[dict, dict]:
-    path = build_report(ctx).write(ctx.out / "report.html")
-    return {"headline": f"wrote {path}"}, {"report": "../report.html"}
+    build_report(ctx).write(work / "report.html")
+    return {"headline": f"wrote {ctx.out / 'report.html'}"}, {"report": "report.html"}

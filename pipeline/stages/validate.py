@@ -15,9 +15,12 @@ from ..validation import compensated_on_true_arm, heldout_loads, measured_holdou
 
 def plan(ctx: StageContext) -> StagePlan:
     truth = ctx.dataset / "truth"
+    o = ctx.options
     fp = {"identify": ctx.digest_of_stage("identify"), "poses": ctx.digest_of_stage("poses"),
+          "method": o.method, "order": o.order,
           "truth": cache.file_digest(truth / "truth.json"),
-          "truth_val": cache.file_digest(truth / "validation_poses_true.csv")}
+          "truth_val": cache.file_digest(truth / "validation_poses_true.csv"),
+          "tracker_truth": cache.file_digest(truth / "tracker_truth.json")}
     return StagePlan(fp, lambda work: _run(ctx, work))
 
 

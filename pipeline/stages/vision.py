@@ -34,7 +34,8 @@ def plan(ctx: StageContext) -> StagePlan:
         skip = set(val.config)
         inp = replace(inp, configs=[c for c in inp.configs if c not in skip])
     fp = {
-        "images": cache.tree_digest(inp.images_dir),
+        "images": ctx.digests.tree(inp.images_dir),
+        "manifest": cache.file_digest(ctx.dataset / "dataset.json"),
         "camera": cache.file_digest(ctx.files.path("camera", "camera.json")),
         "markers": cache.file_digest(ctx.files.path("markers", "markers.json")),
         "configs": inp.configs,
