@@ -9,9 +9,9 @@ exception.
 
 - Its workers ignore Ctrl-C. A terminal sends SIGINT to the whole foreground process
   group; the parent alone decides what to do, so no worker prints a traceback. SIGINT and
-  SIGTERM stay blocked from before a worker is created until its initializer has set them
-  (SIGINT ignored, SIGTERM the default: die), so a spawned worker importing its modules
-  cannot be interrupted half-way either.
+  SIGTERM are deferred while workers are created (see :func:`_signals_deferred`), until
+  the initializer has set them (SIGINT ignored, SIGTERM the default: die), so a spawned
+  worker importing its modules cannot be interrupted half-way either.
 - Its workers die with the parent, also when the parent is killed with SIGKILL:
   ``prctl(PR_SET_PDEATHSIG, SIGKILL)`` (Linux), then a check of ``os.getppid()`` against
   the parent's pid (the parent may have died before the call). The death signal belongs to
@@ -114,15 +114,38 @@ class _TrackedContext:
         return p
 
 
+def _note(got: list):
+    def handler(signum, frame):
+        got.append(signum)
+
+    return handler
+
+
 @contextlib.contextmanager
-def _signals_blocked():
-    """SIGINT and SIGTERM wait (in this thread) until the block ends; a worker created
-    meanwhile starts with them blocked."""
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, WORKER_SIGNALS)
+def _signals_deferred():
+    """SIGINT and SIGTERM wait until the block ends, then take effect as usual.
+
+    Two halves: this thread blocks them, so a worker created meanwhile starts with them
+    blocked (a spawned one keeps that through ``exec`` until :func:`die_with_parent`);
+    and, because the kernel hands a process' signal to any thread that does not block it
+    (BLAS and OpenCV have their own), the Python-level handlers only note the signal
+    meanwhile -- otherwise ``KeyboardInterrupt`` could be raised inside the interpreter's
+    fork hooks, which swallow it ("Exception ignored in ..."). Outside the main thread
+    only the first half applies.
+    """
+    got: list[int] = []
+    main = threading.current_thread() is threading.main_thread()
+    old = {s: signal.signal(s, _note(got)) for s in WORKER_SIGNALS} if main else {}
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, WORKER_SIGNALS)
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        for s, handler in old.items():
+            if handler is not None:  # None: set outside Python, nothing to put back
+                signal.signal(s, handler)
+        if got:
+            signal.raise_signal(got[0])
 
 
 def _wait_until_gone(procs, timeout_s: float) -> None:
@@ -164,7 +187,7 @@ class WorkerPool:
         aborts the pool first."""
         items = list(items)
         try:
-            with _signals_blocked():  # workers are created by submit
+            with _signals_deferred():  # workers are created by submit
                 futures = {self._executor.submit(fn, it): i for i, it in enumerate(items)}
             out = [None] * len(items)
             for fut in as_completed(futures):

@@ -58,7 +58,8 @@ class FileDigests:
     edit is never missed -- except one within the same clock tick as the read that
     remembered the digest; as git does for its index, a file changed less than
     :data:`RACY_S` before it was read is not remembered (it is read again next time).
-    ``n_read`` and ``bytes_read`` count what this object read.
+    ``n_read``, ``bytes_read`` and ``read_s`` count what this object read and how long that
+    took (:meth:`stats`).
     """
 
     def __init__(self, store: Path | None = None):
@@ -68,6 +69,8 @@ class FileDigests:
         self._dirty = False
         self.n_read = 0
         self.bytes_read = 0
+        self.read_s = 0.0
+        self.n_looked_up = 0
 
     def _load(self) -> dict[str, list]:
         if self.store is None or not self.store.is_file():
@@ -86,18 +89,22 @@ class FileDigests:
         except FileNotFoundError:
             return ""
         key, name = _stat_key(st), str(path)
-        rec = self._known.get(name) or self._seen.get(name)
+        self.n_looked_up += 1
+        rec = self._seen.get(name) or self._known.get(name)
         if rec is not None and rec[:5] == key:
             digest = rec[5]
         else:
+            t0 = time.perf_counter()
             digest = file_digest(path)
+            self.read_s += time.perf_counter() - t0
             self.n_read += 1
             self.bytes_read += st.st_size
             if time.time_ns() - max(st.st_mtime_ns, st.st_ctime_ns) < RACY_S * 1e9:
                 return digest  # racily clean: not remembered
-        if self._seen.get(name) != key + [digest]:
-            self._seen[name] = key + [digest]
-            self._dirty = self._dirty or self._known.get(name) != key + [digest]
+        entry = key + [digest]
+        self._seen[name] = entry
+        if self._known.get(name) != entry:
+            self._dirty = True
         return digest
 
     def tree(self, folder: Path, pattern: str = "**/*") -> str:
@@ -111,6 +118,11 @@ class FileDigests:
             if p.is_file():
                 h.update(f"{p.relative_to(folder).as_posix()}|{self.file(p)}\n".encode())
         return h.hexdigest()
+
+    def stats(self) -> dict:
+        """What was read: files, bytes, seconds; and how many digests were looked up."""
+        return {"files_read": self.n_read, "bytes_read": self.bytes_read,
+                "read_s": round(self.read_s, 3), "files_looked_up": self.n_looked_up}
 
     def save(self) -> None:
         """Write the store (when something new was learnt): the files seen by this object

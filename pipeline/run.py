@@ -26,8 +26,8 @@ SIGKILL -- leaves every stage either committed or to be run again, never half-wr
 so the next run ends with the result of an uninterrupted one.
 
 Test hook: with ``ELASTOCAL_TEST_PAUSE_AT=<stage>`` the driver pauses
-(:data:`TEST_PAUSE_S`) right after committing that stage, with ``<stage>:work`` after the
-stage wrote its files but before the commit; it first writes its pid into the file named
+(:data:`TEST_PAUSE_S`) right after committing (or reusing) that stage, with
+``<stage>:work`` after the stage wrote its files but before the commit; it first writes its pid into the file named
 by ``ELASTOCAL_TEST_PAUSE_FLAG``. tests/test_run_reliability.py signals it there.
 """
 
@@ -61,12 +61,14 @@ __all__ = ["PAPER_METHODS", "STAGES", "RunOptions", "RunResult", "StageEvent", "
 @dataclass
 class RunResult:
     """What a run produced: the stage records, the report path, the configurations the
-    poses stage left out (config -> why)."""
+    poses stage left out (config -> why), and what hashing the dataset's files cost
+    (:meth:`pipeline.cache.FileDigests.stats`)."""
 
     out_dir: Path
     stages: list = field(default_factory=list)
     report: Path | None = None
     excluded: dict = field(default_factory=dict)
+    input_digests: dict = field(default_factory=dict)
 
     def timings(self) -> dict[str, float]:
         return {r.name: r.elapsed_s for r in self.stages}
@@ -148,6 +150,7 @@ def _run_stage(ctx: StageContext, index: int, name: str, plan_fn,
         ctx.reuse(rec)
         _publish(ctx, name, plan.published)
         progress(StageEvent(index, name, "reused", folder, rec))
+        _test_pause(name, "done")
         return
     progress(StageEvent(index, name, "started", folder))
     try:
@@ -203,9 +206,11 @@ def _run_locked(dataset: Path, out: Path, options: RunOptions, executor: Executo
         if own:
             executor.close()
     excluded = ctx.summary("poses").get("excluded", {}) if ctx.has_run("poses") else {}
-    result = RunResult(out, list(ctx.records), out / "report.html", dict(excluded))
+    result = RunResult(out, list(ctx.records), out / "report.html", dict(excluded),
+                       ctx.digests.stats())
     atomic_write_json(out / "run.json", {
         "dataset": str(dataset), "options": asdict(options),
+        "input_digests": result.input_digests,
         "stages": [{"name": r.name, "ran": r.ran, "elapsed_s": r.elapsed_s,
                     "summary": r.summary} for r in result.stages],
         "report": str(result.report),
