@@ -295,10 +295,12 @@ def test_a_reverted_edit_gives_back_the_original_model(dataset, reference, tmp_p
     old = _edit_robot(ds)
     run = Run(ds, out, pause=point)
     run.wait_paused()
-    # the interrupted run's model (committed, or written but not committed) is another one
-    where = out / "identify" if ":" not in point else next(out.glob(".identify.tmp-*"))
-    edited = _strip(json.loads((where / "default" / "load_0kg.json").read_text()))
-    assert edited != results(reference)["identify"]["default/load_0kg.json"]
+    # the interrupted run has written another model (committed, or not yet: then in its
+    # temporary folder)
+    models = [_strip(json.loads(p.read_text())) for d in [out / "identify",
+                                                          *out.glob(".identify.tmp-*")]
+              if (p := d / "default" / "load_0kg.json").is_file()]
+    assert any(m != results(reference)["identify"]["default/load_0kg.json"] for m in models)
     interrupt(run, sig, children(run.proc.pid))
     (ds / "robot.toml").write_bytes(old)
     with pytest.raises(_Stop):
