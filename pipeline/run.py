@@ -27,8 +27,9 @@ so the next run ends with the result of an uninterrupted one.
 
 Test hook: with ``ELASTOCAL_TEST_PAUSE_AT=<stage>`` the driver pauses
 (:data:`TEST_PAUSE_S`) right after committing (or reusing) that stage, with
-``<stage>:work`` after the stage wrote its files but before the commit; it first writes its pid into the file named
-by ``ELASTOCAL_TEST_PAUSE_FLAG``. tests/test_run_reliability.py signals it there.
+``<stage>:work`` after the stage wrote its files but before the commit; it first writes
+its pid into the file named by ``ELASTOCAL_TEST_PAUSE_FLAG``.
+tests/test_run_reliability.py signals it there.
 """
 
 from __future__ import annotations

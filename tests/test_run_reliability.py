@@ -28,6 +28,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
+from proctree import OUTLIVE_S, alive, children, cmdline, still_running
 
 from calib.errors import InputError
 from elastocal.cli import main
@@ -37,8 +38,6 @@ from pipeline.rundir import LEFTOVER
 from pipeline.runlock import LOCK_NAME, RunLock
 
 REPO = Path(__file__).resolve().parents[1]
-#: a worker may outlive its parent by at most this (the acceptance)
-OUTLIVE_S = 2.0
 #: generous bounds for a loaded machine (the runs take ~15 s of CPU each)
 PAUSE_TIMEOUT_S, EXIT_TIMEOUT_S = 600, 120
 #: options of every run here: only the result method, two local workers
@@ -91,44 +90,8 @@ def results(out: Path, stages=STAGES[:-1]) -> dict:
     return out_
 
 
-def _stat(pid: int) -> list[str] | None:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return None
-
-
-def alive(pid: int) -> bool:
-    st = _stat(pid)
-    return st is not None and st[0] != "Z"
-
-
-def _cmdline(pid: int) -> bytes:
-    try:
-        return Path(f"/proc/{pid}/cmdline").read_bytes()
-    except OSError:
-        return b""
-
-
-def children(pid: int) -> list[int]:
-    """Running processes whose parent is ``pid`` (from /proc)."""
-    out = []
-    for d in os.listdir("/proc"):
-        if d.isdigit() and (st := _stat(int(d))) is not None:
-            if int(st[1]) == pid and st[0] != "Z":
-                out.append(int(d))
-    return out
-
-
 def assert_gone_within(pids, seconds: float = OUTLIVE_S) -> None:
-    """Every pid of ``pids`` stops running within ``seconds`` (leftovers are killed)."""
-    deadline = time.monotonic() + seconds
-    left = [p for p in pids if alive(p)]
-    while left and time.monotonic() < deadline:
-        time.sleep(0.05)
-        left = [p for p in left if alive(p)]
-    for p in left:
-        os.kill(p, signal.SIGKILL)
+    left = still_running(pids, seconds)
     assert left == [], f"workers {left} outlived their parent by more than {seconds} s"
 
 
@@ -451,7 +414,7 @@ def test_ctrl_c_on_synth_prints_one_line_and_leaves_no_worker_or_temporary(tmp_p
         deadline = time.monotonic() + PAUSE_TIMEOUT_S
         # the spawned renderers (the resource tracker is a child too): signal them while
         # they are still starting up, the moment the old pool printed import tracebacks
-        while len(workers := [c for c in children(p.pid) if b"spawn_main" in _cmdline(c)]) < 2:
+        while len(workers := [c for c in children(p.pid) if b"spawn_main" in cmdline(c)]) < 2:
             assert p.poll() is None and time.monotonic() < deadline
             time.sleep(0.02)
         os.killpg(p.pid, signal.SIGINT)

@@ -12,12 +12,11 @@ import time
 from pathlib import Path
 
 import pytest
+from proctree import OUTLIVE_S, alive, still_running
 
 from calib.workers import Terminated, WorkerPool, sigterm_raises
 
 REPO = Path(__file__).resolve().parents[1]
-#: how long a worker may outlive its parent (the acceptance of issue 10)
-OUTLIVE_S = 2.0
 
 
 def _sleep_then(x):
@@ -25,28 +24,6 @@ def _sleep_then(x):
     if x[1]:
         raise ValueError(x[1])
     return x[0]
-
-
-def alive(pid: int) -> bool:
-    """``pid`` runs (exists and is no zombie)."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
-
-
-def gone_within(pids, seconds: float) -> list[int]:
-    """The pids of ``pids`` still running after ``seconds`` (then killed, so that a failing
-    test leaves no process behind)."""
-    deadline = time.monotonic() + seconds
-    left = [p for p in pids if alive(p)]
-    while left and time.monotonic() < deadline:
-        time.sleep(0.05)
-        left = [p for p in left if alive(p)]
-    for p in left:
-        os.kill(p, signal.SIGKILL)
-    return left
 
 
 def test_map_keeps_order_and_calls_done():
@@ -72,7 +49,7 @@ def test_workers_ignore_sigint_and_a_task_error_kills_the_others_at_once():
         pool.map(_sleep_then, [(60.0, ""), (0.2, "bad")])
     # the 60 s task is not waited for: the pool was aborted (its workers killed)
     assert time.monotonic() - t0 < 20
-    assert gone_within(pids, OUTLIVE_S) == []
+    assert still_running(pids, OUTLIVE_S) == []
 
 
 def test_sigterm_raises_terminated_and_the_old_handler_comes_back():
@@ -113,9 +90,9 @@ def test_workers_die_with_a_parent_killed_by_sigkill(tmp_path, start_method):
         time.sleep(0.5)  # the workers are in their 60 s tasks
         p.kill()
         p.wait(timeout=30)
-        assert gone_within(pids, OUTLIVE_S) == []
+        assert still_running(pids, OUTLIVE_S) == []
     finally:
         if p.poll() is None:
             p.kill()
         p.stdout.close()
-        gone_within(pids, 0.0)
+        still_running(pids, 0.0)
