@@ -23,11 +23,13 @@ exception.
 
 Why not ``concurrent.futures.ProcessPoolExecutor`` alone: its ``shutdown`` waits for the
 running tasks, and (Python 3.11) cancelling futures of a pool whose worker then dies kills
-the pool's manager thread (``InvalidStateError`` in ``terminate_broken``) before it stops
-the other workers, which the interpreter then waits for at exit: the hang of ``synth``
-after Ctrl-C. The pool here is a ``ProcessPoolExecutor`` that never cancels a future
-itself: it shuts the executor down with ``cancel_futures`` (the executor's own thread
-drops the waiting tasks) and kills the worker processes it created.
+the pool's manager thread (``InvalidStateError`` in ``terminate_broken``, seen after
+Ctrl-C on ``synth``) before it stops the other workers; a worker that caught the
+``KeyboardInterrupt`` inside its task lives on, waiting for work, and the interpreter
+waits for it at exit -- most likely the hang ``synth`` once showed. The pool here is a
+``ProcessPoolExecutor`` that never cancels a future itself: it shuts the executor down
+with ``cancel_futures`` (the executor's own thread drops the waiting tasks) and kills the
+worker processes it created.
 
 Within :func:`sigterm_raises`, SIGTERM raises :class:`Terminated` in the main thread, so a
 command cleans up on ``kill`` exactly as on Ctrl-C.
