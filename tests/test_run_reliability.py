@@ -77,6 +77,16 @@ def _strip(obj):
     return obj
 
 
+def differences(a, b, path: str = "") -> list[str]:
+    """Where two :func:`results` differ (for the assertion messages)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return [d for k in sorted(set(a) | set(b), key=str)
+                for d in differences(a.get(k), b.get(k), f"{path}/{k}")]
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        return [d for i, (x, y) in enumerate(zip(a, b)) for d in differences(x, y, f"{path}[{i}]")]
+    return [] if a == b else [f"{path}: {str(a)[:80]} != {str(b)[:80]}"]
+
+
 def results(out: Path, stages=STAGES[:-1]) -> dict:
     """stage -> file -> content (JSON without VOLATILE keys) or SHA-256 (other files), for
     the files each committed stage lists in its stage.json (the report, which shows
@@ -219,7 +229,7 @@ def test_kill_matrix_every_signal_at_every_stage_ends_like_an_uninterrupted_run(
                 for i, sig in enumerate(sigs)}
         got = {name: f.result() for name, f in futs.items()}
     for name, res in got.items():
-        assert res == want, name
+        assert res == want, (name, differences(res, want)[:10])
     assert (tmp_path / "SIGKILL" / "report.html").is_file()
 
 
@@ -269,7 +279,8 @@ def test_a_reverted_edit_gives_back_the_original_model(dataset, reference, tmp_p
     with pytest.raises(_Stop):
         run_pipeline(ds, out, OPTIONS, progress=_stop_after("validate"))
     stages = ("vision", "handeye", "poses", "identify", "validate")
-    assert results(out, stages) == results(reference, stages)
+    got, want = results(out, stages), results(reference, stages)
+    assert got == want, differences(got, want)[:10]
     assert leftovers(out) == []
 
 
@@ -287,7 +298,8 @@ def test_a_second_run_with_other_options_matches_a_fresh_run_with_them(dataset, 
         "report": True}
     run_pipeline(dataset, fresh, other)
     stages = ("vision", "handeye", "poses", "identify", "validate")
-    assert results(shared, stages) == results(fresh, stages)
+    got, want = results(shared, stages), results(fresh, stages)
+    assert got == want, differences(got, want)[:10]
     assert (sorted(p.relative_to(shared / "identify") for p in (shared / "identify").rglob("*"))
             == sorted(p.relative_to(fresh / "identify") for p in (fresh / "identify").rglob("*")))
 
