@@ -61,10 +61,13 @@ def dataset(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def reference(dataset, tmp_path_factory) -> Path:
-    """An uninterrupted run."""
+    """An uninterrupted run (a fresh process, as every run that is compared with it: the
+    last digits of the classic hand-eye solvers' results, which nothing downstream uses,
+    differ between a fresh process and this one after other tests ran in it)."""
     out = tmp_path_factory.mktemp("rel") / "reference"
-    res = run_pipeline(dataset, out, OPTIONS)
-    assert all(r.ran for r in res.stages) and len(res.stages) == len(STAGES)
+    run = Run(dataset, out)
+    assert run.wait() == 0, run.stderr()
+    assert ran(out) == dict.fromkeys(STAGES, True)
     return out
 
 
@@ -103,6 +106,11 @@ def results(out: Path, stages=STAGES[:-1]) -> dict:
 def assert_gone_within(pids, seconds: float = OUTLIVE_S) -> None:
     left = still_running(pids, seconds)
     assert left == [], f"workers {left} outlived their parent by more than {seconds} s"
+
+
+def ran(out: Path) -> dict[str, bool]:
+    """stage -> whether the last run into ``out`` ran it (False: reused), from run.json."""
+    return {s["name"]: s["ran"] for s in json.loads((out / "run.json").read_text())["stages"]}
 
 
 def leftovers(out: Path) -> list[str]:
@@ -247,14 +255,6 @@ class _Stop(Exception):
     pass
 
 
-def _stop_after(stage: str):
-    def progress(event):
-        if event.name == stage and event.status in ("done", "reused"):
-            raise _Stop(stage)
-
-    return progress
-
-
 @pytest.mark.parametrize("sig,point", [(signal.SIGKILL, "identify:work"),
                                        (signal.SIGINT, "identify")],
                          ids=["SIGKILL-before-the-commit", "SIGINT-after-the-commit"])
@@ -276,8 +276,9 @@ def test_a_reverted_edit_gives_back_the_original_model(dataset, reference, tmp_p
     assert any(m != results(reference)["identify"]["default/load_0kg.json"] for m in models)
     interrupt(run, sig, children(run.proc.pid))
     (ds / "robot.toml").write_bytes(old)
-    with pytest.raises(_Stop):
-        run_pipeline(ds, out, OPTIONS, progress=_stop_after("validate"))
+    run = Run(ds, out, pause="validate")
+    run.wait_paused()
+    interrupt(run, signal.SIGKILL, children(run.proc.pid))
     stages = ("vision", "handeye", "poses", "identify", "validate")
     got, want = results(out, stages), results(reference, stages)
     assert got == want, differences(got, want)[:10]
@@ -288,15 +289,14 @@ def test_a_second_run_with_other_options_matches_a_fresh_run_with_them(dataset, 
                                                                        tmp_path):
     """Two runs into one folder, the second with another order and method set: its outputs
     are those of a fresh run with its options (none of the first run's models survive)."""
-    other = RunOptions(compare_methods=("adaptive",), order=3, lab=False, workers=2,
-                       quiet=True)
+    other = ["--compare", "adaptive", "--order", "3", "--no-lab"]
     shared, fresh = tmp_path / "shared", tmp_path / "fresh"
     shutil.copytree(reference, shared)
-    res = run_pipeline(dataset, shared, other)
-    assert {r.name: r.ran for r in res.stages} == {
-        "vision": False, "handeye": False, "poses": False, "identify": True, "validate": True,
-        "report": True}
-    run_pipeline(dataset, fresh, other)
+    for out in (shared, fresh):
+        run = Run(dataset, out, args=other)
+        assert run.wait() == 0, run.stderr()
+    assert ran(shared) == {"vision": False, "handeye": False, "poses": False, "identify": True,
+                           "validate": True, "report": True}
     stages = ("vision", "handeye", "poses", "identify", "validate")
     got, want = results(shared, stages), results(fresh, stages)
     assert got == want, differences(got, want)[:10]
