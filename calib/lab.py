@@ -29,8 +29,10 @@ import numpy as np
 
 from .calibration import Calibration, build_model, calibrate
 from .diagnose import diagnose
+from .effects.registry import parse_effects
 from .errors import ElastocalError
-from .fileio import atomic_directory, atomic_write_bytes, to_json
+from .fileio import atomic_write_bytes, atomic_write_text, to_json
+from .outputs import output_directory
 from .threads import blas_threads
 
 log = logging.getLogger(__name__)
@@ -48,6 +50,8 @@ class LabStep:
     elapsed_s : time of the step (identification + diagnosis)
     noise_source : where the floor's noise comes from ("table", "given", "repeats", or
         "residual": not independent); floor_ratio : held-out / floor
+    validation_rms_mm : position RMS of the model after the step on a validation table (another
+        session, ``run_lab(validation=...)``), or None
     """
 
     index: int
@@ -62,10 +66,13 @@ class LabStep:
     elapsed_s: float
     noise_source: str | None = None
     floor_ratio: float | None = None
+    validation_rms_mm: float | None = None
 
     @property
     def label(self) -> str:
-        return "start: " + (" + ".join(self.effects) or "mdh") if self.added is None else "+ " + self.added
+        if self.added is not None:
+            return "+ " + self.added
+        return "start: " + (" + ".join(_brief(e) for e in self.effects) or "mdh")
 
     def to_dict(self) -> dict:
         return {
@@ -74,6 +81,7 @@ class LabStep:
             "noise_floor_mm": self.noise_floor_mm, "fit_rms_mm": self.fit_rms_mm,
             "verdict": self.verdict, "suggestion": self.suggestion, "elapsed_s": self.elapsed_s,
             "noise_source": self.noise_source, "floor_ratio": self.floor_ratio,
+            "validation_rms_mm": self.validation_rms_mm,
         }
 
 
@@ -107,11 +115,14 @@ class LabResult:
             f"Held-out position error {first.heldout_rms_mm:.4f} mm with the starting model, "
             f"{last.heldout_rms_mm:.4f} mm after {len(self.steps) - 1} added effect(s); "
             f"{_floor_label(last)} {last.noise_floor_mm:.4f} mm. Stopped: {self.stop_reason}.")
-        lines += ["", "| step | model change | parameters | held-out RMS (mm) | noise floor (mm) |",
-                  "| ---: | --- | ---: | ---: | ---: |"]
+        val = any(s.validation_rms_mm is not None for s in self.steps)
+        lines += ["", "| step | model change | parameters | held-out RMS (mm) | noise floor (mm) |"
+                  + (" validation RMS (mm) |" if val else ""),
+                  "| ---: | --- | ---: | ---: | ---: |" + (" ---: |" if val else "")]
         for s in self.steps:
             lines.append(f"| {s.index} | {s.label} | {s.n_params} | {s.heldout_rms_mm:.4f} | "
-                         f"{s.noise_floor_mm:.4f} |")
+                         f"{s.noise_floor_mm:.4f} |"
+                         + (f" {s.validation_rms_mm:.4f} |" if val else ""))
         for s in self.steps[1:]:
             if s.suggestion:
                 lines += ["", f"**Step {s.index}: {s.added}** -- {s.suggestion.get('description', '')}. "
@@ -149,23 +160,24 @@ class LabResult:
 
         return png_bytes(self.error_fall_figure())
 
-    def save(self, out) -> Path:
-        """Write ``out/lab.json``, ``out/lab.md``, ``out/error_fall.png`` and the final
-        ``out/model.json`` atomically (the folder appears complete or not at all)."""
-        out = Path(out)
-        with atomic_directory(out) as tmp:
-            self.write_files(tmp)
-        return out
-
-    def write_files(self, folder) -> Path:
-        """Write the files of :meth:`save` into the existing ``folder`` (for a caller that
-        makes the folder appear complete itself, like ``elastocal run``'s lab stage)."""
+    def write_files(self, folder) -> None:
+        """Write ``lab.json``, ``lab.md``, ``error_fall.png`` and the final ``model.json``
+        into the existing ``folder`` (each file atomically)."""
         folder = Path(folder)
-        (folder / "lab.json").write_text(to_json(self.to_dict()) + "\n", encoding="utf-8")
-        (folder / "lab.md").write_text(self.to_markdown(), encoding="utf-8")
+        atomic_write_text(folder / "lab.json", to_json(self.to_dict()) + "\n")
+        atomic_write_text(folder / "lab.md", self.to_markdown())
         atomic_write_bytes(folder / "error_fall.png", self.error_fall_png())
         self.final.save(folder / "model.json")
-        return folder
+
+    def save(self, out) -> Path:
+        """Write the lab's files (:meth:`write_files`) as the output folder ``out`` of
+        ``elastocal lab`` (:func:`calib.outputs.output_directory`: a new folder appears
+        complete or not at all; a previous lab output gets its files replaced; any other
+        non-empty folder is refused)."""
+        out = Path(out)
+        with output_directory(out, "lab") as tmp:
+            self.write_files(tmp)
+        return out
 
 
 def _floor_label(step: LabStep) -> str:
@@ -173,19 +185,26 @@ def _floor_label(step: LabStep) -> str:
             else "residual-based floor (no independent noise estimate)")
 
 
-def _short(spec: str | None) -> str:
+def _brief(spec: str | None) -> str:
+    """A spec with its shape options only (no start values, knots, drop lists)."""
     if not spec:
         return ""
     parts = spec.split(":")
     keep = [parts[0]] + [p for p in parts[1:] if p.split("=")[0] in ("joints", "pairs", "harmonics", "dofs",
-                                                                     "mu_per_rad", "order", "channel")]
-    return "+ " + ":".join(keep)
+                                                                     "mu_per_rad", "order", "channel",
+                                                                     "full", "fixed")]
+    return ":".join(keep)
+
+
+def _short(spec: str | None) -> str:
+    return "+ " + _brief(spec) if spec else ""
 
 
 def run_lab(robot, poses, *, effects=None, order: int = 2, max_steps: int = 6, method: str = "default",
             sigma_pos_mm: float | None = None, sigma_rot_rad: float | None = None,
-            camera_T_c_0=None, progress: bool = False, diagnose_options: dict | None = None) -> LabResult:
-    """Run the model lab on a pose table.
+            camera_T_c_0=None, progress: bool = False, diagnose_options: dict | None = None,
+            geometry: str | None = None, chebyshev: bool = True, validation=None) -> LabResult:
+    """Run the model lab on a pose table (or a point table).
 
     Parameters
     ----------
@@ -198,18 +217,24 @@ def run_lab(robot, poses, *, effects=None, order: int = 2, max_steps: int = 6, m
     camera_T_c_0 : camera pose ^cT_0 (4x4) for camera-scale, if known
     progress : show a progress bar
     diagnose_options : passed to :func:`calib.diagnose.diagnose`
+    geometry, chebyshev : the starting model's rigid part and Chebyshev term, as in
+        :func:`calib.calibration.build_model`; with a ``geometry`` level (and always for a
+        point table) every step is reduced to its identifiable parameters first
+    validation : a table of another session (same robot, same tool points): every step's
+        model is also scored on it (``LabStep.validation_rms_mm``); it chooses nothing
 
     BLAS runs single-threaded meanwhile (``diagnose_options["threads"]`` overrides it),
     which is as fast on an idle machine and many times faster on a busy one.
     """
     with blas_threads((diagnose_options or {}).get("threads", 1)):
         return _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigma_rot_rad,
-                        camera_T_c_0, progress, diagnose_options)
+                        camera_T_c_0, progress, diagnose_options, geometry, chebyshev, validation)
 
 
 def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigma_rot_rad, camera_T_c_0,
-             progress, diagnose_options) -> LabResult:
+             progress, diagnose_options, geometry=None, chebyshev=True, validation=None) -> LabResult:
     opts = dict(diagnose_options or {})
+    reduce = geometry is not None or bool(np.any(poses.is_point))
     opts.pop("threads", None)
     sig = {"sigma_pos_mm": sigma_pos_mm, "sigma_rot_rad": sigma_rot_rad}
     if isinstance(effects, list | tuple) and all(isinstance(e, str) for e in effects):
@@ -222,9 +247,10 @@ def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigm
 
         bar = tqdm(total=max_steps + 1, desc="model lab", unit="step")
     t0 = time.perf_counter()
-    cal = calibrate(robot, poses, effects, method=method, order=order, **sig)
+    start = build_model(robot, effects, order=order, chebyshev=chebyshev, geometry=geometry, data=poses)
+    cal = calibrate(robot, poses, model=start, method=method, reduce=reduce, **sig)
     d = diagnose(cal, poses, camera_T_c_0=camera_T_c_0, **sig, **opts)
-    steps.append(_step(0, None, cal, d, None, time.perf_counter() - t0))
+    steps.append(_step(0, None, cal, d, None, time.perf_counter() - t0, validation))
     diags.append(d)
     if bar is not None:
         bar.update(1)
@@ -241,7 +267,7 @@ def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigm
         for s in d.suggestions:
             spec_list = d.effects_spec(s)
             try:
-                model = build_model(robot, spec_list, order=order).bind(poses)
+                model = _extended(robot, spec_list, order, cal.model, reduce, poses)
                 x0 = model.expand(cal.params, cal.model)
                 new_cal = calibrate(robot, poses, model=model, method=method, x0=x0, **sig)
                 used = s
@@ -258,7 +284,7 @@ def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigm
         from .diagnose.text import suggestion_dict
 
         steps.append(_step(len(steps), used.cand.effect.spec(), cal, d, suggestion_dict(d_prev, used),
-                           time.perf_counter() - t0))
+                           time.perf_counter() - t0, validation))
         diags.append(d)
         if bar is not None:
             bar.update(1)
@@ -268,6 +294,18 @@ def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigm
     if bar is not None:
         bar.close()
     return LabResult(steps=steps, final=cal, stop_reason=stop, diagnoses=diags)
+
+
+def _extended(robot, spec_list, order, current, reduce, poses):
+    """The model of the next lab step: ``spec_list`` on the current rigid geometry term
+    (reduced to what ``poses`` can determine when the lab reduces), bound to ``poses``."""
+    from .identify.reduce import reduce_model
+    from .model import Model
+
+    if not reduce:
+        return build_model(robot, spec_list, order=order).bind(poses)
+    model = Model(robot, parse_effects(",".join(spec_list)), geometry=current.terms[0])
+    return reduce_model(model, poses)[0].bind(poses)
 
 
 def stop_reason(d) -> str:
@@ -295,9 +333,13 @@ def stop_reason(d) -> str:
             "(the stated noise looks too large to judge)")
 
 
-def _step(i, added, cal, d, suggestion, elapsed) -> LabStep:
+def _step(i, added, cal, d, suggestion, elapsed, validation=None) -> LabStep:
     from .diagnose.text import verdict
 
+    val = None
+    if validation is not None:
+        e = cal.residuals(validation)[:, :3]
+        val = float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
     return LabStep(
         index=i, added=added, effects=tuple(e.spec() for e in cal.model.effects),
         n_params=cal.model.n_params, heldout_rms_mm=d.heldout_rms_mm,
@@ -305,4 +347,5 @@ def _step(i, added, cal, d, suggestion, elapsed) -> LabStep:
         verdict=verdict(d), suggestion=suggestion, elapsed_s=elapsed,
         noise_source=d.noise.source if d.noise is not None else None,
         floor_ratio=d.floor_check.ratio if d.floor_check is not None else None,
+        validation_rms_mm=val,
     )

@@ -9,6 +9,11 @@ prints one line plus a hint (``--debug`` shows the traceback). Ctrl-C prints one
 exits 130, SIGTERM one line and exit 143 (128 + the signal number, as a shell reports it);
 both unwind the command like an error, so its temporary files go and its worker processes
 (:mod:`calib.workers`) are stopped.
+
+Environment errors (``OSError``: no permission, a full disk, a read-only file system, a
+file where a folder is expected) are not bugs either: one line naming the path, exit 2.
+Argument errors are one line too (``prog: error: argument --x: ...``), without the usage
+block that argparse prints by default.
 """
 
 from __future__ import annotations
@@ -18,7 +23,7 @@ import importlib
 import logging
 import sys
 
-from calib.errors import ElastocalError
+from calib.errors import ElastocalError, describe_os_error
 from calib.extras import as_missing_extra
 from calib.workers import Terminated, sigterm_raises
 
@@ -31,18 +36,32 @@ COMMAND_MODULES = (
     "vision.commands",
     "elastocal.handeye_commands",
     "calib.lab_commands",
+    "calib.points_commands",
     "elastocal.pipeline_commands",
 )
 
 
+class UsageError(Exception):
+    """A bad command line; ``str()`` is the one line to print (exit status 2)."""
+
+
+class OneLineErrorParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line, without the usage block (:func:`main`
+    prints it and returns 2)."""
+
+    def error(self, message: str):
+        raise UsageError(f"{self.prog}: error: {message} (see '{self.prog} --help')")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineErrorParser(
         prog="elastocal",
         description="Calibrate serial robot arms with highly elastic joints from camera images.",
     )
     parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars or info")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND",
+                                parser_class=OneLineErrorParser)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
     return parser
@@ -50,7 +69,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except UsageError as e:
+        print(e, file=sys.stderr)
+        return 2
     logging.basicConfig(
         level=logging.WARNING if args.quiet else logging.INFO,
         format="%(message)s",
@@ -72,6 +95,11 @@ def main(argv=None) -> int:
     except Terminated:
         print(f"elastocal {args.command}: terminated", file=sys.stderr)
         return 143
+    except OSError as e:
+        if args.debug:
+            raise
+        print(f"elastocal {args.command}: error: {describe_os_error(e)}", file=sys.stderr)
+        return 2
     except Exception as e:
         missing = as_missing_extra(e)
         if missing is not None and not args.debug:

@@ -106,6 +106,11 @@ class HandEyeResult:
     routes : {"dual-target", "direct", "combined"}: Estimate or None
     T_K_m1 : marker-1 on the last joint frame F_K (mean over the joint-K sweep)
     cov_joint : (12, 12) joint covariance of [xi(T_c_0), xi(T_K_m1)]
+    checks : every consistency check (handeye.trust.Check: what it saw against what the
+        noise explains, and whether it passed, inflated the sigma or refused the result)
+    goals : {"T_c_0": {...}, "T_K_m1": {...}} whether the README goals hold given the
+        reported sigma (handeye.trust.goals_verdict)
+    sigma_factors : {estimate: factor} applied to the propagated 1-sigma by the checks
     """
 
     dataset: str
@@ -129,6 +134,9 @@ class HandEyeResult:
     trusted: bool = True
     untrusted_reasons: tuple = ()
     settings: dict = field(default_factory=dict)
+    checks: tuple = ()
+    goals: dict = field(default_factory=dict)
+    sigma_factors: dict = field(default_factory=dict)
 
     def transforms(self) -> HandEyeTransforms:
         return HandEyeTransforms(self.T_c_0.T, self.T_K_m1.T, self.cov_joint, self.K,
@@ -156,17 +164,20 @@ class HandEyeResult:
                              for k, v in self.routes.items()},
             "T_c_0_dual_target_per_config": {c: pose_json(T) for c, T in
                                              self.T_c_0_per_config.items()},
-            f"T_{K}_m1": self.T_K_m1.to_json(),
-            f"T_{K}_m1_per_config": {c: pose_json(T) for c, T in self.T_K_m1_per_config.items()},
-            f"T_{K}_m1_spread": self.T_K_m1_spread,
+            "T_K_m1": self.T_K_m1.to_json(),
+            "T_K_m1_per_config": {c: pose_json(T) for c, T in self.T_K_m1_per_config.items()},
+            "T_K_m1_spread": self.T_K_m1_spread,
             "covariance_T_c_0_T_K_m1": {
-                "order": ["xi(T_c_0) v_mm[3] w_rad[3]", f"xi(T_{K}_m1) v_mm[3] w_rad[3]"],
+                "order": ["xi(T_c_0) v_mm[3] w_rad[3]", "xi(T_K_m1) v_mm[3] w_rad[3]"],
                 "matrix": np.asarray(self.cov_joint).tolist()},
             "axes": {f"Z{j}": _axis_json(ax, self.axes_cov.get(j))
                      for j, ax in sorted(self.axes.items())},
             f"F{K}": _last_frame_json(self.last_frame, K),
             "frame_check": self.frame_check,
             "consistency": self.consistency,
+            "checks": [c.to_json() for c in self.checks],
+            "sigma_factors": self.sigma_factors,
+            "goals": self.goals,
             "classic_solvers": {
                 "inputs": self.classic_inputs,
                 "results": [_classic_json(c, self) for c in self.classic],
@@ -206,7 +217,7 @@ class HandEyeResult:
                 f"{c['p_value']:.3g}) -> {'consistent' if c['consistent'] else 'INCONSISTENT'}")
         t = self.T_K_m1
         xyz, rpy = se3.xyz_rpy_from_transform(t.T)
-        lines.append(f"T_{K}_m1: xyz {_v(xyz, '.3f')} mm, rpy {_v(np.degrees(rpy), '.4f')} deg; "
+        lines.append(f"T_K_m1 (K = {K}): xyz {_v(xyz, '.3f')} mm, rpy {_v(np.degrees(rpy), '.4f')} deg; "
                      f"1-sigma {_v(t.sigma_pos_mm * 1e3, '.1f')} um, "
                      f"{_v(t.sigma_rot_rad * 1e3, '.3f')} mrad; spread over {t.n} angles "
                      f"{_v(np.asarray(self.T_K_m1_spread['std_pos_mm']) * 1e3, '.1f')} um, "
@@ -239,11 +250,35 @@ class HandEyeResult:
                 lines.append(f"  {c.name:16s}: {v['vs_tracker_T_c_0_pos_mm']:8.2f} mm "
                              f"{v['vs_tracker_T_c_0_rot_mrad']:8.2f} mrad (fit residual "
                              f"{c.residual_pos_rms_mm:.2f} mm RMS)")
+        lines.extend(self._trust_lines())
         for w in self.warnings:
             lines.append(f"warning: {w}")
         if not self.trusted:
             lines.append("NOT TRUSTED: " + "; ".join(self.untrusted_reasons))
         return "\n".join(lines)
+
+
+    def _trust_lines(self) -> list[str]:
+        """The checks in one line, the sigma factors they applied, and the goals."""
+        lines = []
+        if self.checks:
+            n = {lv: sum(1 for c in self.checks if c.level == lv)
+                 for lv in ("ok", "inflate", "refuse")}
+            worst = max(self.checks, key=lambda c: c.ratio if np.isfinite(c.ratio) else 0.0)
+            lines.append(f"checks: {n['ok']} pass, {n['inflate']} inflate the sigma, "
+                         f"{n['refuse']} refuse; largest ratio {worst.ratio:.2f} ({worst.name}, "
+                         f"{worst.subject})")
+        grown = {k: v for k, v in self.sigma_factors.items() if v > 1.0}
+        if grown:
+            lines.append("1-sigma inflated by the checks: "
+                         + ", ".join(f"{k} x{v:.2f}" for k, v in grown.items()))
+        for name, g in self.goals.items():
+            verdict = "met" if g["met"] else "NOT met"
+            lines.append(f"goal {name} {1e3 * g['goal_mm']:.0f} um / {g['goal_mrad']:.2f} mrad: "
+                         f"{verdict} given the reported sigma (expected RMS error "
+                         f"{1e3 * g['expected_rms_mm']:.1f} um, {g['expected_rms_mrad']:.3f} "
+                         "mrad)" + ("" if self.trusted else " -- but the result is not trusted"))
+        return lines
 
 
 _NUM_LIST = re.compile(r"\[\s*(-?[\d.eE+-]+|null)(\s*,\s*(-?[\d.eE+-]+|null))*\s*\]")
@@ -295,10 +330,9 @@ def _last_frame_json(lf, K: int) -> dict:
 def _classic_json(c, res) -> dict:
     """One classic solver's result (transforms None where it failed) and how far it lands
     from the tracker route."""
-    K = res.K
     return {"name": c.name,
             "T_c_0": pose_json(c.T_c_0) if np.all(np.isfinite(c.T_c_0)) else None,
-            f"T_{K}_m1": (pose_json(c.T_K_m1) if np.all(np.isfinite(c.T_K_m1)) else None),
+            "T_K_m1": (pose_json(c.T_K_m1) if np.all(np.isfinite(c.T_K_m1)) else None),
             "residual_pos_rms_mm": c.residual_pos_rms_mm,
             "residual_rot_rms_mrad": 1e3 * c.residual_rot_rms_rad,
             **_vs(c, res)}
@@ -341,7 +375,7 @@ def load_handeye(path) -> HandEyeTransforms:
     if isinstance(K, bool) or not isinstance(K, int) or K < 1:
         raise InputError("'K' must be a positive integer", path=path)
     T_c_0 = _T_from_json(d.get("T_c_0", {}), "T_c_0", path)
-    T_K_m1 = _T_from_json(d.get(f"T_{K}_m1", {}), f"T_{K}_m1", path)
+    T_K_m1 = _T_from_json(d.get("T_K_m1", {}), "T_K_m1", path)
     try:
         cov = np.asarray(d["covariance_T_c_0_T_K_m1"]["matrix"], float)
     except (KeyError, TypeError, ValueError):

@@ -23,7 +23,7 @@ def plan(ctx: StageContext) -> StagePlan | None:
 
 
 def _run(ctx: StageContext, work: Path) -> tuple[dict, dict]:
-    from calib.diagnose.views import write_report
+    from calib.diagnose.views import write_report_files
     from calib.lab import run_lab
 
     o = ctx.options
@@ -31,9 +31,9 @@ def _run(ctx: StageContext, work: Path) -> tuple[dict, dict]:
                   order=o.order, max_steps=o.lab_max_steps, method=o.method,
                   camera_T_c_0=ctx.transforms().T_c_0, progress=not o.quiet)
     lab.write_files(work)
-    write_report(lab.diagnoses[0], work / "views_before")
+    write_report_files(lab.diagnoses[0], work / "views_before")
     if len(lab.diagnoses) > 1:
-        write_report(lab.diagnoses[-1], work / "views_after")
+        write_report_files(lab.diagnoses[-1], work / "views_after")
     first, last = lab.steps[0], lab.steps[-1]
     headline = (f"held-out RMS {first.heldout_rms_mm:.4g} -> {last.heldout_rms_mm:.4g} mm "
                 f"with {len(lab.added)} added effect(s) "
