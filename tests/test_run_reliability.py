@@ -43,9 +43,10 @@ PAUSE_TIMEOUT_S, EXIT_TIMEOUT_S = 600, 120
 #: options of every run here: only the result method, two local workers
 CLI_OPTIONS = ["--compare", "", "--workers", "2"]
 OPTIONS = RunOptions(compare_methods=(), workers=2, quiet=True)
-#: JSON keys that differ between two identical runs: timings, the path of the poses table
-#: a model was fitted to (inside the run folder) and of the dataset (the tests that copy it)
-VOLATILE = {"elapsed_s", "wall_s", "timings_s", "data_source", "dataset"}
+#: JSON keys that differ between two identical runs: timings, and the path of the poses
+#: table a model was fitted to (inside the run folder). The dataset's path, where a file
+#: names it, is replaced by "<dataset>" (the tests that copy the dataset).
+VOLATILE = {"elapsed_s", "wall_s", "timings_s", "data_source"}
 
 
 # --------------------------------------------------------------------------- fixtures
@@ -72,11 +73,13 @@ def reference(dataset, tmp_path_factory) -> Path:
 
 
 # --------------------------------------------------------------------------- helpers
-def _strip(obj):
+def _strip(obj, dataset: Path):
     if isinstance(obj, dict):
-        return {k: _strip(v) for k, v in obj.items() if k not in VOLATILE}
+        return {k: _strip(v, dataset) for k, v in obj.items() if k not in VOLATILE}
     if isinstance(obj, list):
-        return [_strip(v) for v in obj]
+        return [_strip(v, dataset) for v in obj]
+    if isinstance(obj, str):
+        return obj.replace(str(dataset), "<dataset>")
     return obj
 
 
@@ -90,14 +93,14 @@ def differences(a, b, path: str = "") -> list[str]:
     return [] if a == b else [f"{path}: {str(a)[:80]} != {str(b)[:80]}"]
 
 
-def results(out: Path, stages=STAGES[:-1]) -> dict:
+def results(out: Path, dataset: Path, stages=STAGES[:-1]) -> dict:
     """stage -> file -> content (JSON without VOLATILE keys) or SHA-256 (other files), for
     the files each committed stage lists in its stage.json (the report, which shows
     timings, is left out by default)."""
     out_ = {}
     for st in stages:
         meta = json.loads((out / st / "stage.json").read_text())
-        out_[st] = {rel: (_strip(json.loads((out / st / rel).read_text()))
+        out_[st] = {rel: (_strip(json.loads((out / st / rel).read_text()), dataset)
                           if rel.endswith(".json") else digest)
                     for rel, digest in meta["files"].items()}
     return out_
@@ -223,13 +226,13 @@ def kill_chain(dataset: Path, out: Path, sig: int, signal_index: int) -> dict:
     assert leftovers(out) == []
     # a stage committed before an interrupt was never run again
     assert {st: (out / st / "stage.json").read_text() for st in committed} == committed
-    return results(out)
+    return results(out, dataset)
 
 
 @pytest.mark.slow
 def test_kill_matrix_every_signal_at_every_stage_ends_like_an_uninterrupted_run(
         dataset, reference, tmp_path):
-    want = results(reference)
+    want = results(reference, dataset)
     sigs = (signal.SIGINT, signal.SIGTERM, signal.SIGKILL)
     # the three chains are independent (own run folders): run them side by side
     with ThreadPoolExecutor(len(sigs)) as ex:
@@ -270,17 +273,18 @@ def test_a_reverted_edit_gives_back_the_original_model(dataset, reference, tmp_p
     run.wait_paused()
     # the interrupted run has written another model (committed, or not yet: then in its
     # temporary folder)
-    models = [_strip(json.loads(p.read_text())) for d in [out / "identify",
+    models = [_strip(json.loads(p.read_text()), ds) for d in [out / "identify",
                                                           *out.glob(".identify.tmp-*")]
               if (p := d / "default" / "load_0kg.json").is_file()]
-    assert any(m != results(reference)["identify"]["default/load_0kg.json"] for m in models)
+    original = results(reference, dataset)["identify"]["default/load_0kg.json"]
+    assert any(m != original for m in models)
     interrupt(run, sig, children(run.proc.pid))
     (ds / "robot.toml").write_bytes(old)
     run = Run(ds, out, pause="validate")
     run.wait_paused()
     interrupt(run, signal.SIGKILL, children(run.proc.pid))
     stages = ("vision", "handeye", "poses", "identify", "validate")
-    got, want = results(out, stages), results(reference, stages)
+    got, want = results(out, ds, stages), results(reference, dataset, stages)
     assert got == want, differences(got, want)[:10]
     assert leftovers(out) == []
 
@@ -298,7 +302,7 @@ def test_a_second_run_with_other_options_matches_a_fresh_run_with_them(dataset, 
     assert ran(shared) == {"vision": False, "handeye": False, "poses": False, "identify": True,
                            "validate": True, "report": True}
     stages = ("vision", "handeye", "poses", "identify", "validate")
-    got, want = results(shared, stages), results(fresh, stages)
+    got, want = results(shared, dataset, stages), results(fresh, dataset, stages)
     assert got == want, differences(got, want)[:10]
     assert (sorted(p.relative_to(shared / "identify") for p in (shared / "identify").rglob("*"))
             == sorted(p.relative_to(fresh / "identify") for p in (fresh / "identify").rglob("*")))
