@@ -2,8 +2,8 @@
 
 Compose with ``+`` (``Chebyshev(order=2) + Backlash(joints=6)``), or parse specs
 (``parse_effects("chebyshev:order=1,backlash:joints=6")``). The library (one module per
-physical idea): harmonic, backlash, friction, coupling, compliance, payload, drift,
-camera-scale, handeye, marker, plus the empirical ``lookup`` table. Write your own by
+physical idea): harmonic, backlash, friction, load-friction, coupling, compliance, gravity,
+payload, drift, thermal, camera-scale, handeye, marker, plus the empirical ``lookup`` table. Write your own by
 subclassing :class:`Effect` and decorating it with :func:`register_effect` (or publish it
 under the entry-point group ``elastocal.effects``); docs/model_lab.md has an example.
 
@@ -21,8 +21,10 @@ from .coupling import Coupling
 from .drift import Drift
 from .friction import Friction
 from .geometry import Geometry
+from .gravity import Gravity
 from .handeye import HandEye
 from .harmonic import Harmonic
+from .load_friction import LoadFriction
 from .lookup import Lookup
 from .marker import Marker
 from .payload import Payload
@@ -36,10 +38,11 @@ from .registry import (
     parse_spec,
     register_effect,
 )
+from .thermal import Thermal
 
 #: the physical effects of the model lab (names fixed by the project)
-LIBRARY = ("harmonic", "backlash", "friction", "coupling", "compliance", "payload", "drift",
-           "camera-scale", "handeye", "marker")
+LIBRARY = ("harmonic", "backlash", "friction", "load-friction", "coupling", "compliance", "gravity",
+           "payload", "drift", "thermal", "camera-scale", "handeye", "marker")
 
 __all__ = [
     "LIBRARY",
@@ -53,12 +56,15 @@ __all__ = [
     "EffectSum",
     "Friction",
     "Geometry",
+    "Gravity",
     "HandEye",
     "Harmonic",
+    "LoadFriction",
     "Lookup",
     "Marker",
     "Param",
     "Payload",
+    "Thermal",
     "available_effects",
     "chebyshev_basis",
     "effect_from_dict",

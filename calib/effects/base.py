@@ -194,6 +194,24 @@ class Effect:
             return type(self)(**{**a, "joints": None})
         return type(self)(**{**a, "joints": joints_value(as_tuple(a["joints"]) + as_tuple(b["joints"]))})
 
+    def shape_columns(self, robot, p: np.ndarray) -> Effect | None:
+        """Shape options fitted by Gauss-Newton (default none): an effect, not meant for a
+        model, whose parameters are small changes of this effect's shape options (link
+        inertials, ...) and whose pose Jacobian is the change of this effect's contribution
+        at its parameters ``p``. The model lab then estimates the options from the
+        residual jointly with ``p`` and counts them as searched degrees of freedom."""
+        return None
+
+    def shape_step(self, robot, delta: np.ndarray) -> Effect:
+        """This effect with its shape options moved by ``delta`` (laid out as the
+        parameters of :meth:`shape_columns`)."""
+        raise NotImplementedError(f"{type(self).__name__} has no fitted shape options")
+
+    def describe(self, robot, values: dict, stderr: dict) -> str | None:
+        """The fitted term in words (``values``/``stderr``: full parameter name -> value,
+        standard error), or None for the model lab's generic sentence."""
+        return None
+
     def restrict(self, robot, keep: list[str]) -> Effect | None:
         """Variant with only the parameters named in ``keep`` (local names), or None when
         the effect cannot drop parameters. The lab uses it to leave out directions the

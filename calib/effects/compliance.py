@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kinematics import frames_of
 from .base import Effect, Param
+from .gravity import G_MPS2, gravity_regressor, link_vectors_mm, regressor_torques
 from .registry import register_effect
 from .support import as_tuple, joint_list, joints_value, theta_columns, theta_offsets, unit
 
-G_MPS2 = 9.80665
+__all__ = ["G_MPS2", "Compliance", "gravity_torques"]
 
 
 def gravity_torques(robot, q_rad, load_kg, link_kg=1.0, centre=0.5, gravity=(0.0, 0.0, -1.0)):
@@ -18,29 +18,13 @@ def gravity_torques(robot, q_rad, load_kg, link_kg=1.0, centre=0.5, gravity=(0.0
     Link i (moved by joint i) carries ``link_kg[i]`` kg at ``centre`` (0 = at joint i's
     origin, 1 = at the next joint's origin; the last link ends at the measured frame);
     the payload ``load_kg`` (n,) sits at the measured frame's origin. ``gravity`` is the
-    direction of gravity in the base frame.
+    direction of gravity in the base frame. (The crude mass model of the compliance
+    effect; :mod:`calib.effects.gravity` computes the torques.)
     """
     q = np.atleast_2d(q_rad)
-    n, k = q.shape
-    m = np.broadcast_to(np.asarray(link_kg, dtype=float), (k,))
-    F = frames_of(robot, q)  # (n, k+1, 4, 4)
-    tool = (F[:, -1] @ robot.T_K_tool)[:, :3, 3]
-    o = F[:, 1:, :3, 3]  # joint i origin (n, k)
-    z = F[:, 1:, :3, 2]
-    o_next = np.concatenate([o[:, 1:], tool[:, None]], axis=1)
-    c = o + centre * (o_next - o)  # link mass centres (n, k, 3)
-    w = G_MPS2 * unit(gravity, "gravity")  # N per kg
-    # force moments about the base origin, summed from the distal end: M_i = sum_{l>=i} c_l x f_l
-    f = m[None, :, None] * w[None, None, :]
-    mom = np.cross(c, f)
-    mom_cum = np.cumsum(mom[:, ::-1], axis=1)[:, ::-1]
-    f_cum = np.cumsum(np.broadcast_to(f, mom.shape)[:, ::-1], axis=1)[:, ::-1]
-    f_pay = np.asarray(load_kg, dtype=float).reshape(n)[:, None] * w[None, :]
-    mom_tot = mom_cum + np.cross(tool, f_pay)[:, None, :]
-    f_tot = f_cum + f_pay[:, None, :]
-    # moment about joint j's origin: M - o_j x F
-    tau_vec = mom_tot - np.cross(o, f_tot)
-    return np.einsum("nkc,nkc->nk", tau_vec, z) / 1000.0  # N*mm -> N*m
+    m = np.broadcast_to(np.asarray(link_kg, dtype=float), (q.shape[1],))
+    reg = gravity_regressor(robot, q, np.asarray(load_kg, dtype=float).reshape(q.shape[0]), gravity)
+    return regressor_torques(reg, m, centre * link_vectors_mm(robot))
 
 
 @register_effect

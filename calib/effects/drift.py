@@ -4,17 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
 from .base import Effect, Param
 from .chebyshev import chebyshev_basis
 from .registry import register_effect
+from .session import SessionClock, session_varies
 from .support import JointAngleTerm, as_tuple, joint_list, joints_value
-
-CLOCKS = ("auto", "time_s", "seq")
 
 
 @register_effect
-class Drift(JointAngleTerm, Effect):
+class Drift(SessionClock, JointAngleTerm, Effect):
     """``dth_j = sum_o d_jo T_o(tau)``, ``tau = (t - t0) / t_scale`` (Chebyshev in time).
 
     ``channel="length"`` instead drifts the link lengths: every ``a_i`` and ``d_i`` of the
@@ -48,10 +46,7 @@ class Drift(JointAngleTerm, Effect):
     def _check(self, robot):
         if isinstance(self.order, bool) or not isinstance(self.order, int) or self.order < 1:
             raise ValueError(f"order must be a positive integer, got {self.order!r}")
-        if self.clock not in CLOCKS:
-            raise ValueError(f"clock must be one of {', '.join(CLOCKS)}, got {self.clock!r}")
-        if self.t_scale is not None and not self.t_scale > 0:
-            raise ValueError(f"t_scale must be positive, got {self.t_scale!r}")
+        self._check_clock()
         if self.channel not in ("theta", "length"):
             raise ValueError(f"channel must be theta or length, got {self.channel!r}")
         return joint_list(self.joints, robot.k)
@@ -68,35 +63,6 @@ class Drift(JointAngleTerm, Effect):
 
     def joints_of(self, robot):
         return [] if self.channel == "length" else joint_list(self.joints, robot.k)
-
-    def _clock(self, data) -> str:
-        if self.clock == "auto":
-            return "time_s" if data.time_s is not None else "seq"
-        return self.clock
-
-    def check_data(self, data):
-        if self._clock(data) == "time_s" and data.time_s is None:
-            raise InputError(f"effect '{self.spec()}' needs the 'time_s' column", path=data.source)
-
-    def times(self, data) -> np.ndarray:
-        """Clock readings (n,) (s or seq units)."""
-        return np.asarray(data.time_s if self._clock(data) == "time_s" else data.seq, dtype=float)
-
-    def bind(self, robot, data):
-        if self.clock != "auto" and self.t0 is not None and self.t_scale is not None:
-            return self
-        self.check_data(data)
-        t = self.times(data)
-        lo, hi = float(np.min(t)), float(np.max(t))
-        t0 = self.t0 if self.t0 is not None else 0.5 * (lo + hi)
-        ts = self.t_scale if self.t_scale is not None else (0.5 * (hi - lo) if hi > lo else 1.0)
-        return type(self)(joints=self.joints, order=self.order, clock=self._clock(data),
-                          t0=float(t0), t_scale=float(ts), channel=self.channel)
-
-    def tau(self, data) -> np.ndarray:
-        """Normalised session time (n,): -1 at the start, +1 at the end of the training data."""
-        b = self if (self.t0 is not None and self.t_scale is not None) else self.bind(None, data)
-        return (b.times(data) - b.t0) / b.t_scale
 
     def _basis(self, robot, data):
         js = np.array(self._check(robot)) - 1
@@ -126,8 +92,7 @@ class Drift(JointAngleTerm, Effect):
 
     @classmethod
     def candidates(cls, robot, data):
-        t = np.asarray(data.time_s if data.time_s is not None else data.seq, dtype=float)
-        if np.ptp(t) <= 0:
+        if not session_varies(data):
             return []
         return ([cls(joints=j, order=o) for j in range(1, robot.k + 1) for o in (1, 2)]
                 + [cls(channel="length", order=o) for o in (1, 2)])
@@ -139,8 +104,7 @@ class Drift(JointAngleTerm, Effect):
                            t_scale=self.t_scale, channel=self.channel)]
 
     def merge(self, other):
-        if type(other) is not type(self) or (other.clock, other.t0, other.t_scale, other.channel) != (
-                self.clock, self.t0, self.t_scale, self.channel):
+        if type(other) is not type(self) or not self.same_clock(other) or other.channel != self.channel:
             raise ValueError(f"cannot merge '{self.spec()}' with '{other.spec()}'")
         js = None
         if self.joints is not None and other.joints is not None:

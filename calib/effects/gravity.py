@@ -1,0 +1,370 @@
+"""Gravity: every joint gives way under the gravity torque of the links beyond it and the payload.
+
+The torque about joint j is the static sum over the links it carries, ``tau_j = z_j .
+sum_{i >= j} (c_i - o_j) x m_i g`` plus the payload's, and it is *linear in the link
+inertials*: in each link's mass ``m_i`` and first moment ``h_i = m_i r_i`` (``r_i`` the
+centre of mass in joint i's MDH frame). :func:`gravity_regressor` returns the derivatives
+of every joint's torque by those inertials, so the same numbers give the torques
+(:func:`regressor_torques`) and, in the model lab, the columns with which the inertials are
+estimated from the residual (:meth:`Gravity.shape_columns`).
+
+The torques are computed on the *nominal* kinematics (the robot description and the
+commanded angles), not on the currently identified geometry: the effect stays linear in its
+parameters with columns that depend on nothing else (an exact Jacobian, and the score tests
+of the model lab need no refit), and the difference is the product of two small errors (a
+geometry error of 1 mm on a 300 mm lever changes a torque by 0.3 %).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..kinematics import frames_of
+from .base import Effect, Param
+from .registry import register_effect
+from .support import as_tuple, joint_list, joints_value, theta_offsets, unit
+
+G_MPS2 = 9.80665
+#: mass of every link (kg) when neither the robot nor the options give one
+DEFAULT_LINK_KG = 1.0
+#: joints whose torque varies by less than this (N*m or N) over the joint ranges see none
+NO_TORQUE = 1e-9
+
+
+def prismatic_joints(robot) -> np.ndarray:
+    """Boolean (k,): which joints are prismatic (all revolute for robots without types)."""
+    p = getattr(robot, "prismatic", None)
+    return np.zeros(robot.k, dtype=bool) if p is None else np.asarray(p, dtype=bool)
+
+
+def link_vectors_mm(robot) -> np.ndarray:
+    """(k, 3) mm: for each link i (the body joint i moves), the origin of the next joint's
+    frame in joint i's frame (for the last link: the measured frame's origin). Constant
+    along the link; the default centres of mass lie on it."""
+    F = frames_of(robot, np.zeros((1, robot.k)))[0]  # (k+1, 4, 4)
+    ends = np.concatenate([F[2:, :3, 3], (F[-1] @ robot.T_K_tool)[None, :3, 3]])
+    R, o = F[1:, :3, :3], F[1:, :3, 3]
+    return np.einsum("kca,kc->ka", R, ends - o)
+
+
+@dataclass(frozen=True)
+class GravityRegressor:
+    """Gravity torques of every joint, linear in the inertials (nominal kinematics).
+
+    d_mass (n, k, k): ``d tau_j / d m_i`` at ``[:, j, i]`` (N*m/kg; N/kg for a prismatic
+    joint j), zero for links i before j; d_moment (n, k, k, 3): ``d tau_j / d h_i``
+    (N*m / (kg*mm); zero for prismatic j); payload (n, k): the torque of ``load_kg`` at the
+    measured frame's origin; d_payload_com (n, k, 3): its change per mm of the payload's
+    centre of mass in the measured frame.
+    """
+
+    d_mass: np.ndarray
+    d_moment: np.ndarray
+    payload: np.ndarray
+    d_payload_com: np.ndarray
+
+
+def gravity_regressor(robot, q_rad, load_kg, gravity=(0.0, 0.0, -1.0)) -> GravityRegressor:
+    """:class:`GravityRegressor` of ``robot`` at commands ``q_rad`` (n, k) with payloads
+    ``load_kg`` (n,), gravity along ``gravity`` (base frame).
+
+    With ``w_j = g x z_j`` (base frame), the torque of a force ``m g`` at ``p`` about joint
+    j's axis through ``o_j`` is ``z_j . ((p - o_j) x m g) = m (p - o_j) . w_j``; link i's
+    centre is ``o_i + R_i r_i``, so ``d tau_j / d m_i = (o_i - o_j) . w_j`` and
+    ``d tau_j / d h_i = R_i^T w_j``. A prismatic joint j bears the force ``z_j . g`` per kg
+    of everything it carries.
+    """
+    q = np.atleast_2d(np.asarray(q_rad, dtype=float))
+    n, k = q.shape
+    load = np.broadcast_to(np.asarray(load_kg, dtype=float), (n,))
+    F = frames_of(robot, q)  # (n, k+1, 4, 4)
+    T_tool = F[:, -1] @ robot.T_K_tool
+    R, o, z = F[:, 1:, :3, :3], F[:, 1:, :3, 3], F[:, 1:, :3, 2]
+    g = G_MPS2 * unit(gravity, "gravity")
+    w = np.cross(g, z) / 1000.0  # (n, k, 3): N*m per kg per mm of lever
+    distal = np.triu(np.ones((k, k)))  # [j, i] = 1 for i >= j
+    ow = np.einsum("nic,njc->nji", o, w)  # o_i . w_j
+    d_mass = (ow - np.einsum("njc,njc->nj", o, w)[:, :, None]) * distal
+    d_moment = np.einsum("nica,njc->njia", R, w) * distal[None, :, :, None]
+    tool = T_tool[:, :3, 3]
+    payload = load[:, None] * np.einsum("njc,njc->nj", tool[:, None, :] - o, w)
+    d_payload_com = load[:, None, None] * np.einsum("nca,njc->nja", T_tool[:, :3, :3], w)
+    pris = prismatic_joints(robot)
+    if pris.any():
+        zg = np.einsum("njc,c->nj", z, g)  # N per kg along the axis
+        d_mass[:, pris] = (zg[:, :, None] * distal[None])[:, pris]
+        d_moment[:, pris] = 0.0
+        payload[:, pris] = (load[:, None] * zg)[:, pris]
+        d_payload_com[:, pris] = 0.0
+    return GravityRegressor(d_mass, d_moment, payload, d_payload_com)
+
+
+def regressor_torques(reg: GravityRegressor, mass_kg, com_mm, payload_com_mm=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """Gravity torques (n, k) N*m (N for prismatic joints) of links with masses ``mass_kg``
+    (k,) at centres ``com_mm`` (k, 3, each in its joint's frame) and the payload with its
+    centre at ``payload_com_mm`` (measured frame)."""
+    m = np.asarray(mass_kg, dtype=float)
+    h = m[:, None] * np.asarray(com_mm, dtype=float)
+    return (np.einsum("nji,i->nj", reg.d_mass, m) + np.einsum("njia,ia->nj", reg.d_moment, h)
+            + reg.payload + np.einsum("nja,a->nj", reg.d_payload_com, np.asarray(payload_com_mm, float)))
+
+
+def _numbers(v, what: str, size: int | None = None) -> tuple:
+    t = as_tuple(v)
+    if any(isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x) for x in t):
+        raise ValueError(f"{what} must be numbers, got {v!r}")
+    if size is not None and len(t) != size:
+        raise ValueError(f"{what} must have {size} numbers, got {len(t)}")
+    return t
+
+
+class InertialModel:
+    """Mixin of effects driven by the gravity torque: options ``link_kg``, ``com_mm``,
+    ``centre``, ``payload_com_mm`` and ``gravity`` and the torques they give.
+
+    ``link_kg``: None (the robot's link masses when it has them, else
+    :data:`DEFAULT_LINK_KG` each), one mass for every link, or one per link (kg).
+    ``com_mm``: None (the robot's centres of mass when it has them, else ``centre`` times
+    the link vector: 0 at the joint, 1 at the next joint), or ``3 k`` numbers ``x1 y1 z1 x2
+    ...`` (mm, each in its joint's MDH frame). ``payload_com_mm``: centre of mass of the
+    payload in the measured frame (mm). ``gravity``: direction of gravity in the base frame.
+    """
+
+    def _check_inertials(self, robot) -> None:
+        _numbers(self.link_kg, "link_kg")
+        if len(as_tuple(self.link_kg)) not in (0, 1, robot.k):
+            raise ValueError(f"link_kg must be one mass or {robot.k}, got {self.link_kg!r}")
+        if self.com_mm is not None:
+            _numbers(self.com_mm, "com_mm", 3 * robot.k)
+        c = self.centre
+        if isinstance(c, bool) or not isinstance(c, int | float) or not 0 <= c <= 1:
+            raise ValueError(f"centre must be in [0, 1], got {c!r}")
+        _numbers(self.payload_com_mm, "payload_com_mm", 3)
+        unit(self.gravity, "gravity")
+
+    def inertials(self, robot) -> tuple[np.ndarray, np.ndarray]:
+        """Masses (k,) kg and centres of mass (k, 3) mm (joint frames) this effect uses."""
+        if self.link_kg is not None:
+            m = np.broadcast_to(np.asarray(as_tuple(self.link_kg), dtype=float), (robot.k,)).copy()
+        elif getattr(robot, "link_mass_kg", None) is not None:
+            m = np.asarray(robot.link_mass_kg, dtype=float).copy()
+        else:
+            m = np.full(robot.k, DEFAULT_LINK_KG)
+        if self.com_mm is not None:
+            com = np.asarray(as_tuple(self.com_mm), dtype=float).reshape(robot.k, 3)
+        elif getattr(robot, "link_com_mm", None) is not None:
+            com = np.asarray(robot.link_com_mm, dtype=float).reshape(robot.k, 3)
+        else:
+            com = float(self.centre) * link_vectors_mm(robot)
+        return m, com
+
+    def regressor(self, robot, data) -> GravityRegressor:
+        return gravity_regressor(robot, data.q_rad, data.load_kg, self.gravity)
+
+    def joint_torques(self, robot, data) -> np.ndarray:
+        """Gravity torques (n, k) of every joint, N*m (N for prismatic joints)."""
+        m, com = self.inertials(robot)
+        return regressor_torques(self.regressor(robot, data), m, com, self.payload_com_mm)
+
+    def torque_joints(self, robot) -> list[int]:
+        """1-based joints whose gravity torque is not identically zero over the joint
+        ranges (a joint with a vertical axis carries none), checked on a fixed sample of
+        configurations with a 1 kg payload."""
+        q = robot.random_configurations(32, np.random.default_rng(0))
+        m, com = self.inertials(robot)
+        tau = regressor_torques(gravity_regressor(robot, q, 1.0, self.gravity), m, com, self.payload_com_mm)
+        return [j + 1 for j in range(robot.k) if np.ptp(tau[:, j]) > NO_TORQUE]
+
+    def inertial_options(self) -> dict:
+        return {"link_kg": self.link_kg, "com_mm": self.com_mm, "centre": self.centre,
+                "payload_com_mm": self.payload_com_mm, "gravity": self.gravity}
+
+
+def compliance_unit(robot, j: int) -> tuple[str, str]:
+    """(name suffix, unit) of joint j's compliance: rad per N*m, or mm per N (prismatic)."""
+    return ("mm_per_N", "mm/N") if prismatic_joints(robot)[j - 1] else ("rad_per_Nm", "rad/(N*m)")
+
+
+@register_effect
+class Gravity(InertialModel, Effect):
+    """``dq_j = c_j tau_j(q, load)`` for every joint at once: the arm sags under gravity.
+
+    ``tau_j`` is the gravity torque about joint j (N*m; for a prismatic joint the force
+    along its axis, N) of every link it carries and of the payload (``load_kg`` at
+    ``payload_com_mm`` in the measured frame), from the link inertials (see
+    :class:`InertialModel`: the robot's, given ones, or the default of one mass per link at
+    ``centre``) on the nominal kinematics, gravity along ``gravity`` (base frame). ``c_j``
+    (``gravity.j<j>.rad_per_Nm``; ``mm_per_N`` for a prismatic joint) is the joint's
+    compliance, 1 / stiffness; with ``shared=True`` one compliance ``gravity.rad_per_Nm``
+    serves all joints. ``joints`` (None: every joint that carries a gravity torque) selects
+    the joints that give way. With a payload that changes, the compliances are in
+    physical units; with one payload, only the products of compliances and inertials are
+    determined (the masses then fix the scale).
+
+    The model lab estimates the inertials from the residual when the robot has none (a
+    Gauss-Newton fit of masses, centres of mass and the payload's centre, see
+    :meth:`shape_columns`) and writes them into the spec (``link_kg``, ``com_mm``).
+    """
+
+    name = "gravity"
+    explanation = (
+        "Every joint gives way in proportion to the torque gravity puts on it -- the weight "
+        "of all the links beyond it and of the payload, times their lever arms -- so the "
+        "whole arm sags, more when stretched out and under a heavier payload."
+    )
+    needs = ("load_kg",)
+
+    def __init__(self, joints=None, link_kg=None, com_mm=None, centre=0.5,
+                 payload_com_mm=(0.0, 0.0, 0.0), gravity=(0.0, 0.0, -1.0), shared=False):
+        self.joints = joints
+        self.link_kg = link_kg
+        self.com_mm = com_mm
+        self.centre = centre
+        self.payload_com_mm = payload_com_mm
+        self.gravity = gravity
+        self.shared = shared
+
+    def _joints(self, robot) -> list[int]:
+        self._check_inertials(robot)
+        if not isinstance(self.shared, bool):
+            raise ValueError(f"shared must be true or false, got {self.shared!r}")
+        js = joint_list(self.joints, robot.k) if self.joints is not None else self.torque_joints(robot)
+        if not js:
+            raise ValueError("no joint carries a gravity torque (every axis along gravity)")
+        if self.shared and prismatic_joints(robot)[np.array(js) - 1].any():
+            raise ValueError("shared=true needs revolute joints only (one unit for all)")
+        return js
+
+    def parameters(self, robot):
+        js = self._joints(robot)
+        if self.shared:
+            return [Param("rad_per_Nm", "rad/(N*m)", group="theta",
+                          description="compliance of every joint (1 / stiffness)")]
+        return [Param(f"j{j}.{compliance_unit(robot, j)[0]}", compliance_unit(robot, j)[1], group="theta",
+                      description=f"compliance of joint {j} (1 / stiffness)") for j in js]
+
+    def joints_of(self, robot):
+        return self._joints(robot)
+
+    def _basis(self, robot, data) -> tuple[np.ndarray, np.ndarray]:
+        """0-based joints (m,) and their torques (n, m)."""
+        js = np.array(self._joints(robot)) - 1
+        return js, self.joint_torques(robot, data)[:, js]
+
+    def mdh_offsets(self, robot, data, p):
+        js, tau = self._basis(robot, data)
+        c = np.full(js.size, p[0]) if self.shared else p
+        return theta_offsets(data.n, robot.k, js, tau * c[None, :])
+
+    def pose_jacobian(self, robot, data, p, J_mdh):
+        js, tau = self._basis(robot, data)
+        cols = J_mdh[:, :, js, 2] * tau[:, None, :]  # (n, 6, m)
+        return cols.sum(axis=2, keepdims=True) if self.shared else cols
+
+    # -- model lab ----------------------------------------------------------------------------
+    @classmethod
+    def candidates(cls, robot, data):
+        out = [cls()]
+        if getattr(robot, "link_mass_kg", None) is None:
+            out.append(cls(centre=1.0))  # masses at the far end (motors at the next joint)
+        return out
+
+    def refine(self, robot, data):
+        if self.com_mm is not None or getattr(robot, "link_com_mm", None) is not None:
+            return []
+        cs = (self.centre - 0.25, self.centre + 0.25)
+        return [self._with(centre=round(c, 3)) for c in cs if 0 <= c <= 1]
+
+    def _with(self, **changes) -> Gravity:
+        return type(self)(**{**self.get_params(), **changes})
+
+    def merge(self, other):
+        if type(other) is not type(self) or other.inertial_options() != self.inertial_options() \
+                or other.shared != self.shared:
+            raise ValueError(f"cannot merge '{self.spec()}' with '{other.spec()}'")
+        if self.joints is None or other.joints is None:
+            return self._with(joints=None)
+        return self._with(joints=joints_value(as_tuple(self.joints) + as_tuple(other.joints)))
+
+    def restrict(self, robot, keep):
+        if self.shared:
+            return None
+        js = [j for j in self._joints(robot) if f"j{j}.{compliance_unit(robot, j)[0]}" in keep]
+        return self._with(joints=joints_value(js)) if js else None
+
+    def shape_columns(self, robot, p):
+        """The inertials as shape options: an effect whose parameters are small changes of
+        every link's mass (kg) and first moment (kg*mm, joint frame) and of the payload's
+        centre of mass (mm, measured frame), with the joint deflections they cause at
+        compliances ``p``."""
+        return InertialStep(self, robot, np.asarray(p, dtype=float))
+
+    def shape_step(self, robot, delta):
+        """This effect with its inertials moved by ``delta`` (laid out as
+        :meth:`shape_columns`): masses and centres rounded for the spec."""
+        k = robot.k
+        m, com = self.inertials(robot)
+        h = m[:, None] * com + delta[k:4 * k].reshape(k, 3)
+        m2 = m + delta[:k]
+        safe = np.abs(m2) > 1e-3
+        com2 = np.where(safe[:, None], h / np.where(safe, m2, 1.0)[:, None], com)
+        pay = np.asarray(self.payload_com_mm, dtype=float) + delta[4 * k:4 * k + 3]
+        return self._with(link_kg=_rounded(m2, 4), com_mm=_rounded(com2.ravel(), 1),
+                          payload_com_mm=_rounded(pay, 1))
+
+    def describe(self, robot, values: dict, stderr: dict) -> str:
+        """The compliances in words, largest deflections first."""
+        parts = []
+        for name, v in values.items():
+            local = name.split(".", 1)[1]
+            j = local.split(".")[0][1:] if "." in local else None
+            se = stderr.get(name)
+            pm = f" +/- {_scaled(se, local)}" if se is not None and np.isfinite(se) else ""
+            who = f"joint {j}" if j else "every joint"
+            per = "per N" if local.endswith("mm_per_N") else "per N*m"
+            parts.append(f"{who} gives {_scaled(v, local)}{pm} {per}")
+        return "; ".join(parts) + " of gravity torque"
+
+
+def _scaled(x: float, local: str) -> str:
+    if local.endswith("mm_per_N"):
+        return f"{1000 * x:.3g} um"
+    return f"{1000 * x:.3g} mrad"
+
+
+def _rounded(v, decimals: int) -> tuple:
+    return tuple(round(float(x), decimals) + 0.0 for x in np.ravel(v))
+
+
+class InertialStep(Effect):
+    """Linearised inertials of a :class:`Gravity` term (not a model term: the model lab's
+    shape fit uses its columns). Parameters: ``k`` mass changes (kg), ``3 k`` first-moment
+    changes (kg*mm, joint frames), 3 payload-centre changes (mm, measured frame); the joint
+    deflection they cause is ``c_j`` times the change of ``tau_j``."""
+
+    name = "gravity-inertials"
+    explanation = "Changes of the link masses and centres of mass behind a gravity term."
+
+    def __init__(self, term, robot, p):
+        self.term, self.robot, self.p = term, robot, p
+
+    def get_params(self):
+        return {}
+
+    def parameters(self, robot):
+        k = robot.k
+        return ([Param(f"j{i}.dm_kg", "kg") for i in range(1, k + 1)]
+                + [Param(f"j{i}.dh{c}_kg_mm", "kg*mm") for i in range(1, k + 1) for c in "xyz"]
+                + [Param(f"payload.d{c}_mm", "mm") for c in "xyz"])
+
+    def pose_jacobian(self, robot, data, p, J_mdh):
+        js = np.array(self.term._joints(robot)) - 1
+        c = np.full(js.size, self.p[0]) if self.term.shared else self.p
+        reg = self.term.regressor(robot, data)
+        n, k = data.n, robot.k
+        B = np.concatenate([reg.d_mass, reg.d_moment.reshape(n, k, 3 * k), reg.d_payload_com], axis=2)
+        B = B[:, js] * c[None, :, None]  # (n, m, 4k + 3): deflection per unit change
+        return np.einsum("nrm,nmp->nrp", J_mdh[:, :, js, 2], B)
