@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..effects import LIBRARY, Effect, Lookup, available_effects
+from ..effects.gravity import InertialModel
 from ..errors import InputError
 
 log = logging.getLogger(__name__)
@@ -98,10 +99,22 @@ def library_candidates(model, data, names=None) -> list[Candidate]:
             log.warning("effect '%s': candidates() failed (%s); skipped", name, e)
             continue
         for e in insts:
-            c = make_candidate(model, data, e)
+            c = make_candidate(model, data, with_model_inertials(model, e))
             if c is not None:
                 out.append(c)
     return out
+
+
+def with_model_inertials(model, effect: Effect) -> Effect:
+    """An effect driven by gravity torques with default inertials takes those of the model's
+    gravity-driven term that has its own (fitted or given): friction growing with the load
+    then uses the torques the gravity term found."""
+    if not isinstance(effect, InertialModel) or effect.link_kg is not None or effect.com_mm is not None:
+        return effect
+    for t in sorted(model.effects, key=lambda t: t.name != "gravity"):
+        if isinstance(t, InertialModel) and t.com_mm is not None:
+            return effect._with(**t.inertial_options())
+    return effect
 
 
 def probe_candidates(model, data, n_knots: int = 8, n_hinges: int = 7) -> list[Candidate]:

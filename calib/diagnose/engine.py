@@ -44,7 +44,8 @@ from ..model import Model
 from ..threads import blas_threads
 from .candidates import Candidate, library_candidates, make_candidate, probe_candidates
 from .crossval import HeldOut, linear_cv, make_folds, paired_improvement
-from .linalg import Fit, Projector, col_norms, fit
+from .expand import expanded_candidates
+from .linalg import Fit, Projector, col_norms, fit, standard_errors
 from .noise import estimate_sigmas, sigma_table
 from .scoring import RANK_TOL, Score, Scorer, benjamini_hochberg, f_log10_sf, score_block
 from .text import diagnosis_text, suggestion_dict
@@ -74,6 +75,9 @@ class Result:
     floor_after_mm : noise floor of the model with it
     improvement_z : paired z-score of the held-out improvement over configurations
     values : fitted parameters of the new term (name -> value) after the refit
+    stderr : their standard errors (name -> value, same units)
+    tool_shift_mm : (largest, RMS) move of the measured frame's origin the new term makes
+        over the configurations (mm)
     """
 
     cand: Candidate
@@ -86,6 +90,8 @@ class Result:
     improvement_z: float | None = None
     values: dict = field(default_factory=dict)
     units: dict = field(default_factory=dict)
+    stderr: dict = field(default_factory=dict)
+    tool_shift_mm: tuple | None = None
     note: str = ""
     heldout_errors_mm: np.ndarray | None = None
     refit: Fit | None = None
@@ -263,6 +269,10 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
     results, cols = _score_library(model, data, scorer, effects)  # 2.
     watch.lap("score_s")
     results += _refine(_best_per_key(results)[: 3 * top], model, data, scorer, cols, refine_rounds)
+    for c, s, C in expanded_candidates(model, data, scorer, _best_per_key(results),
+                                       np.log10(fdr / max(len(results), 1))):
+        results.append(Result(c, s))  # joint sets, fitted inertials (expand.py)
+        cols[id(c)] = C
     watch.lap("refine_s")  # 3.
     results, n_library_tests, cols = _screen(results, cols, fdr)  # 4.
     watch.lap()
@@ -680,14 +690,27 @@ def _evaluate(r: Result, model, data, f: Fit, sigma, folds, before, scorer, cols
     r.heldout_errors_mm = h.errors_mm
     r.improvement_z = paired_improvement(b.chi2_rows, h.chi2_rows)
     new = [i for i, n in enumerate(m2.param_names) if n not in model.param_names]
+    if not new or cand.variable == "shape":  # a term re-estimated in place: all its parameters
+        new = [i for i, prm in enumerate(m2.params) if prm.effect == cand.term.label]
     r.values = {m2.param_names[i]: float(f2.p[i]) for i in new}
     r.units = {m2.param_names[i]: m2.params[i].unit for i in new}
+    r.stderr = dict(zip((m2.param_names[i] for i in new), standard_errors(f2.J, new)))
+    r.tool_shift_mm = _tool_shift_mm(m2, f2.p, data, new)
     r.refit = f2
     if kind == "library":
         # the gate uses the whole held-out pose error in noise units (positions and
         # orientations); the figures reported are the position errors in mm
         gain = 1.0 - h.chi2_rows.sum() / b.chi2_rows.sum()
         r.status = "suggested" if (gain > 0.002 and r.improvement_z > 2.0) else "no held-out gain"
+
+
+def _tool_shift_mm(model, p, data, idx) -> tuple[float, float]:
+    """(largest, RMS) distance (mm) the measured frame's origin moves when the parameters
+    ``idx`` of ``p`` are set to zero: what the term does at the tool."""
+    p0 = p.copy()
+    p0[idx] = 0.0
+    d = np.linalg.norm(model.predict(p, data)[:, :3, 3] - model.predict(p0, data)[:, :3, 3], axis=1)
+    return float(d.max()), float(np.sqrt(np.mean(d**2)))
 
 
 def _share(scorer, CL, CP, score_l) -> tuple[float, float]:

@@ -136,6 +136,17 @@ def fit(model, data, p0, sigma, max_iter: int = 12, xtol: float = 1e-10) -> Fit:
     return Fit(model, data, p, sigma, err, r, J, it)
 
 
+def standard_errors(J: np.ndarray, idx) -> np.ndarray:
+    """Standard errors of the parameters ``idx`` of a fit with whitened Jacobian ``J``
+    (m, P): square roots of the diagonal of ``(J^T J)^-1`` (pseudo-inverse over the
+    directions the data determine), in parameter units."""
+    D = col_norms(J)
+    w, V = np.linalg.eigh((J / D).T @ (J / D))
+    keep = w > GRAM_RTOL * max(w[-1], 1e-300)
+    Vi = V[np.asarray(idx, dtype=int)][:, keep]
+    return np.sqrt(np.sum(Vi**2 / w[keep], axis=1)) / D[np.asarray(idx, dtype=int)]
+
+
 def cholesky_solver(G: np.ndarray):
     """Solver for ``G x = b`` (column-scaled Gram matrix), robust to near-singularity by a
     tiny ridge (relative 1e-11), which acts like the truncation of the fit."""

@@ -29,8 +29,22 @@ def _by_joint(values: dict, suffix: str) -> dict:
 
 
 def describe_fit(res) -> str:
-    """One sentence about the fitted effect, from its refitted parameter values."""
+    """One sentence about the fitted effect, from its refitted parameter values (the
+    effect's own :meth:`~calib.effects.Effect.describe` when it has one), and what it does
+    at the tool."""
+    text = _describe_values(res)
+    if res.tool_shift_mm is not None:
+        worst, rms = res.tool_shift_mm
+        text += f"; at the worst configuration it moves the tool by {worst:.3g} mm (RMS {rms:.3g} mm)"
+    return text
+
+
+def _describe_values(res) -> str:
     name, v, e = res.name, res.values, res.cand.term
+    if res.refit is not None:
+        own = e.describe(res.refit.model.robot, v, res.stderr)
+        if own:
+            return own
     try:
         if name == "backlash":
             parts = [f"joint {j} is off by +/-{_deg(abs(x[0]))} depending on the side it approaches from"

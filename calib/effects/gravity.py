@@ -30,6 +30,8 @@ from .support import as_tuple, joint_list, joints_value, theta_offsets, unit
 G_MPS2 = 9.80665
 #: mass of every link (kg) when neither the robot nor the options give one
 DEFAULT_LINK_KG = 1.0
+#: a fitted link mass stays above this share of its start (or of the default mass)
+MIN_MASS_SHARE = 0.1
 #: joints whose torque varies by less than this (N*m or N) over the joint ranges see none
 NO_TORQUE = 1e-9
 
@@ -178,6 +180,34 @@ class InertialModel:
         tau = regressor_torques(gravity_regressor(robot, q, 1.0, self.gravity), m, com, self.payload_com_mm)
         return [j + 1 for j in range(robot.k) if np.ptp(tau[:, j]) > NO_TORQUE]
 
+    def shape_step(self, robot, delta):
+        """This effect with its inertials moved by ``delta`` (laid out as the parameters
+        of :class:`InertialStep`): masses and centres rounded for the spec."""
+        k = robot.k
+        m, com = self.inertials(robot)
+        h = m[:, None] * com + delta[k:4 * k].reshape(k, 3)
+        # a mass the data cannot tell stays positive (its first moment carries the torque)
+        m2 = np.maximum(m + delta[:k], MIN_MASS_SHARE * np.maximum(m, DEFAULT_LINK_KG))
+        com2 = h / m2[:, None]
+        pay = np.asarray(self.payload_com_mm, dtype=float) + delta[4 * k:4 * k + 3]
+        return self._with(joints=joints_value(self.joints_of(robot)), link_kg=_rounded(m2, 4),
+                          com_mm=_rounded(com2.ravel(), 1), centre=0.5, payload_com_mm=_rounded(pay, 1))
+
+    def torque_weights(self, robot, data, p) -> tuple[np.ndarray, np.ndarray]:
+        """0-based joints (m,) and how much each row's joint deflection changes per N*m of
+        its gravity torque (n, m), at parameters ``p`` (for :class:`InertialStep`)."""
+        raise NotImplementedError
+
+    def shape_columns(self, robot, p):
+        """The inertials as shape options: an effect whose parameters are small changes of
+        every link's mass (kg) and first moment (kg*mm, joint frame) and of the payload's
+        centre of mass (mm, measured frame), with the joint deflections they cause at
+        parameters ``p``."""
+        return InertialStep(self, np.asarray(p, dtype=float))
+
+    def _with(self, **changes):
+        return type(self)(**{**self.get_params(), **changes})
+
     def inertial_options(self) -> dict:
         return {"link_kg": self.link_kg, "com_mm": self.com_mm, "centre": self.centre,
                 "payload_com_mm": self.payload_com_mm, "gravity": self.gravity}
@@ -278,9 +308,6 @@ class Gravity(InertialModel, Effect):
         cs = (self.centre - 0.25, self.centre + 0.25)
         return [self._with(centre=round(c, 3)) for c in cs if 0 <= c <= 1]
 
-    def _with(self, **changes) -> Gravity:
-        return type(self)(**{**self.get_params(), **changes})
-
     def merge(self, other):
         if type(other) is not type(self) or other.inertial_options() != self.inertial_options() \
                 or other.shared != self.shared:
@@ -295,25 +322,10 @@ class Gravity(InertialModel, Effect):
         js = [j for j in self._joints(robot) if f"j{j}.{compliance_unit(robot, j)[0]}" in keep]
         return self._with(joints=joints_value(js)) if js else None
 
-    def shape_columns(self, robot, p):
-        """The inertials as shape options: an effect whose parameters are small changes of
-        every link's mass (kg) and first moment (kg*mm, joint frame) and of the payload's
-        centre of mass (mm, measured frame), with the joint deflections they cause at
-        compliances ``p``."""
-        return InertialStep(self, robot, np.asarray(p, dtype=float))
-
-    def shape_step(self, robot, delta):
-        """This effect with its inertials moved by ``delta`` (laid out as
-        :meth:`shape_columns`): masses and centres rounded for the spec."""
-        k = robot.k
-        m, com = self.inertials(robot)
-        h = m[:, None] * com + delta[k:4 * k].reshape(k, 3)
-        m2 = m + delta[:k]
-        safe = np.abs(m2) > 1e-3
-        com2 = np.where(safe[:, None], h / np.where(safe, m2, 1.0)[:, None], com)
-        pay = np.asarray(self.payload_com_mm, dtype=float) + delta[4 * k:4 * k + 3]
-        return self._with(link_kg=_rounded(m2, 4), com_mm=_rounded(com2.ravel(), 1),
-                          payload_com_mm=_rounded(pay, 1))
+    def torque_weights(self, robot, data, p):
+        js = np.array(self._joints(robot)) - 1
+        c = np.full(js.size, p[0]) if self.shared else p
+        return js, np.broadcast_to(c, (data.n, js.size))
 
     def describe(self, robot, values: dict, stderr: dict) -> str:
         """The compliances in words, largest deflections first."""
@@ -335,24 +347,38 @@ def _scaled(x: float, local: str) -> str:
     return f"{1000 * x:.3g} mrad"
 
 
+def _exact_zeros(x: np.ndarray) -> np.ndarray:
+    """``x`` with rounding-level entries (structurally zero torques) set to zero."""
+    return np.where(np.abs(x) > 1e-12 * np.abs(x).max(initial=0.0), x, 0.0)
+
+
 def _rounded(v, decimals: int) -> tuple:
     return tuple(round(float(x), decimals) + 0.0 for x in np.ravel(v))
 
 
 class InertialStep(Effect):
-    """Linearised inertials of a :class:`Gravity` term (not a model term: the model lab's
-    shape fit uses its columns). Parameters: ``k`` mass changes (kg), ``3 k`` first-moment
-    changes (kg*mm, joint frames), 3 payload-centre changes (mm, measured frame); the joint
-    deflection they cause is ``c_j`` times the change of ``tau_j``."""
+    """Linearised inertials of a term driven by gravity torques (not a model term: the
+    model lab's shape fit uses its columns). Parameters: ``k`` mass changes (kg), ``3 k``
+    first-moment changes (kg*mm, joint frames), 3 payload-centre changes (mm, measured
+    frame); the joint deflection they cause is the term's :meth:`InertialModel.torque_weights`
+    times the change of the torques."""
 
     name = "gravity-inertials"
-    explanation = "Changes of the link masses and centres of mass behind a gravity term."
+    explanation = "Changes of the link masses and centres of mass behind a gravity-driven term."
 
-    def __init__(self, term, robot, p):
-        self.term, self.robot, self.p = term, robot, p
+    def __init__(self, term, p, target=None):
+        self.term, self.p, self.target = term, p, target
 
     def get_params(self):
         return {}
+
+    def retarget(self, target) -> InertialStep:
+        """The same columns, standing for ``target`` (the term with the moved inertials):
+        its spec is the target's."""
+        return InertialStep(self.term, self.p, target)
+
+    def spec(self) -> str:
+        return self.target.spec() if self.target is not None else self.name
 
     def parameters(self, robot):
         k = robot.k
@@ -361,10 +387,10 @@ class InertialStep(Effect):
                 + [Param(f"payload.d{c}_mm", "mm") for c in "xyz"])
 
     def pose_jacobian(self, robot, data, p, J_mdh):
-        js = np.array(self.term._joints(robot)) - 1
-        c = np.full(js.size, self.p[0]) if self.term.shared else self.p
+        js, W = self.term.torque_weights(robot, data, self.p)
         reg = self.term.regressor(robot, data)
         n, k = data.n, robot.k
-        B = np.concatenate([reg.d_mass, reg.d_moment.reshape(n, k, 3 * k), reg.d_payload_com], axis=2)
-        B = B[:, js] * c[None, :, None]  # (n, m, 4k + 3): deflection per unit change
+        parts = [reg.d_mass, reg.d_moment.reshape(n, k, 3 * k), reg.d_payload_com]
+        B = np.concatenate([_exact_zeros(x) for x in parts], axis=2)
+        B = B[:, js] * W[:, :, None]  # (n, m, 4k + 3): deflection per unit change
         return np.einsum("nrm,nmp->nrp", J_mdh[:, :, js, 2], B)

@@ -86,6 +86,18 @@ class LoadFriction(JointAngleTerm, InertialModel, Effect):
         B = np.stack([s, grow], axis=-1) if self.coulomb else grow[..., None]
         return js, B
 
+    def torque_weights(self, robot, data, p):
+        """``s_j f_j sign(tau_j)``: the lag's change per N*m of torque (torque variable)."""
+        js = np.array(self._check(robot)) - 1
+        if self.variable != "torque":
+            return js, np.zeros((data.n, js.size))
+        f = p.reshape(js.size, -1)[:, -1]
+        s = approach_direction(data)[:, js]
+        return js, s * f[None, :] * np.sign(self.joint_torques(robot, data)[:, js])
+
+    def shape_columns(self, robot, p):
+        return super().shape_columns(robot, p) if self.variable == "torque" else None
+
     @classmethod
     def candidates(cls, robot, data):
         probe = cls()
@@ -94,9 +106,6 @@ class LoadFriction(JointAngleTerm, InertialModel, Effect):
         if np.ptp(data.load_kg) > 0:
             out += [cls(joints=j, variable="payload") for j in range(1, robot.k + 1)]
         return out
-
-    def _with(self, **changes) -> LoadFriction:
-        return type(self)(**{**self.get_params(), **changes})
 
     def merge(self, other):
         if type(other) is not type(self) or other.inertial_options() != self.inertial_options() or (

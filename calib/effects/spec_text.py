@@ -41,7 +41,7 @@ def format_value(v) -> str:
     if v is None:
         return "none"
     if isinstance(v, float):
-        return repr(v)
+        return repr(v).replace("e+", "e")  # "+" joins list items: 1e+16 is written 1e16
     return str(v)
 
 
