@@ -9,7 +9,8 @@ control):
 - **re-estimated shapes**: a term of the model with shape options (a gravity term whose
   inertials were estimated before another effect was modelled) has them moved by one
   Gauss-Newton step on the current residual; the candidate's columns are the shape
-  directions, and it replaces the term when it passes the held-out check;
+  directions (off the model's columns), and it replaces the term when it passes the
+  held-out check;
 - **fitted shapes**: an effect with :meth:`~calib.effects.Effect.shape_columns` (the link
   inertials of ``gravity``) has its shape options estimated from the residual by
   Gauss-Newton jointly with its parameters, from the best of its scanned variants (a
@@ -26,7 +27,7 @@ import numpy as np
 from ..effects import Effect
 from .candidates import Candidate, make_candidate
 from .linalg import col_norms
-from .scoring import RANK_TOL
+from .scoring import RANK_TOL, score_block
 
 log = logging.getLogger(__name__)
 
@@ -66,8 +67,11 @@ def expanded_candidates(model, data, scorer, results, log10_p_max: float) -> lis
         if fitted is not None:
             out.append(fitted)
     for c in reestimated_shapes(model, data, scorer):
-        (s, C), = scorer.score([c])
-        out.append((c, s, C))
+        # a re-estimate lies by construction almost in the span of the term it adjusts:
+        # only what it adds beyond the model counts, so its columns are given projected off
+        # the model (the same tests, held-out errors and refit; absorption zero)
+        C = scorer.proj.perp(scorer.columns([c])[0])
+        out.append((c, score_block(C, C, scorer.r_perp, scorer.rss, scorer.dof), C))
     return out
 
 

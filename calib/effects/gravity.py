@@ -190,8 +190,8 @@ class InertialModel:
         m2 = np.maximum(m + delta[:k], MIN_MASS_SHARE * np.maximum(m, DEFAULT_LINK_KG))
         com2 = h / m2[:, None]
         pay = np.asarray(self.payload_com_mm, dtype=float) + delta[4 * k:4 * k + 3]
-        return self._with(joints=joints_value(self.joints_of(robot)), link_kg=_rounded(m2, 4),
-                          com_mm=_rounded(com2.ravel(), 1), centre=0.5, payload_com_mm=_rounded(pay, 1))
+        return self._with(link_kg=_rounded(m2, 4), com_mm=_rounded(com2.ravel(), 1), centre=0.5,
+                          payload_com_mm=_rounded(pay, 1))
 
     def torque_weights(self, robot, data, p) -> tuple[np.ndarray, np.ndarray]:
         """0-based joints (m,) and how much each row's joint deflection changes per N*m of
