@@ -9,9 +9,10 @@ estimate) and the default starting model; per case it prints what it added, the 
 held-out RMS over the noise floor of the true sigmas, and whether it passes: every planted
 effect named (by its library name, on the planted joint for one-joint effects) and the
 ratio at most 1.3. Clean data sets (no planted effect) count false alarms (any suggestion
-of the first diagnosis).
+of the first diagnosis). An effect added twice is a term whose inertials the lab
+re-estimated once the other effect was in the model.
 
-    python benchmarks/bench_lab_physics.py               # the full set (about 15 min here)
+    python benchmarks/bench_lab_physics.py               # the full set (about 40 min here)
     python benchmarks/bench_lab_physics.py --quick       # one case per kind and arm
     python benchmarks/bench_lab_physics.py --kinds gravity --arms seven -v
 """
@@ -32,10 +33,11 @@ from calib import calibrate  # noqa: E402
 from calib.diagnose import diagnose  # noqa: E402
 from calib.lab import run_lab  # noqa: E402
 
-#: signature of the first planted effect per seed (mm RMS at the measured frame)
-GRAVITY_MM = (0.3, 1.0, 3.0)
-#: signature of the one-joint effects (alone, or next to gravity)
-SECOND_MM = (0.08, 0.15, 0.3)
+#: signature of the gravity sag per seed (mm RMS at the measured frame)
+GRAVITY_MM = (0.3, 1.0, 3.0, 0.12)
+#: signature of the one-joint effects (alone, or next to gravity: at seed 3 the second
+#: effect is the larger, so that the lab meets the two in the other order)
+SECOND_MM = (0.08, 0.15, 0.3, 0.3)
 PLANTED_KINDS = ("gravity", "load-friction", "thermal", "gravity+drift", "gravity+load-friction")
 RATIO_MAX = 1.3
 
@@ -91,7 +93,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--kinds", default=",".join(PLANTED_KINDS))
     ap.add_argument("--arms", default=",".join(ARMS))
-    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--seeds", type=int, default=len(GRAVITY_MM))
     ap.add_argument("--clean-seeds", type=int, default=20)
     ap.add_argument("--max-steps", type=int, default=5)
     ap.add_argument("--quick", action="store_true", help="one seed per kind and arm, 5 clean seeds")
