@@ -271,7 +271,7 @@ def planted_case(kind: str, arm_name: str = "paper8", seed: int = 0, n: int = 20
         joints["gravity"] = [j + 1 for j in range(k) if np.ptp(sag[:, j]) > 1e-9]
         sig["gravity"] = _rms_change(meas, base, {"dq": sag})
     if kind in ("load-friction", "gravity+load-friction"):
-        j = joint or int(rng.choice([i + 1 for i in range(k) if lever[i] > 0 and _carries_torque(robot, i)]))
+        j = joint or int(rng.choice([i + 1 for i in range(k) if lever[i] > 1.0 and _carries_torque(robot, i)]))
         tau = np.abs(static_torques(arm, inert, q, base["dq"], load)[:, j - 1])
         s = approach(q, seq)[:, j - 1]
         lag = -s * (0.3 * tau.mean() + tau)  # the load part is about three quarters
@@ -283,7 +283,7 @@ def planted_case(kind: str, arm_name: str = "paper8", seed: int = 0, n: int = 20
         joints["load-friction"] = [j]
         sig["load-friction"] = second_mm
     if kind == "gravity+drift":
-        j = joint or int(rng.choice([i + 1 for i in range(k) if lever[i] > 0]))
+        j = joint or int(rng.choice([i + 1 for i in range(k) if lever[i] > 1.0]))
         one = np.zeros((n, k))
         one[:, j - 1] = warmup(t, rng.uniform(0.25, 0.6))
         size = second_mm / _rms_change(meas, base, {"dq": one})
