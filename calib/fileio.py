@@ -1,12 +1,20 @@
-"""Atomic writes (temp file, then rename) and small readers shared by all packages."""
+"""Atomic writes (temp file, then rename) and small readers shared by all packages.
+
+Files come out with mode ``0o666 & ~umask`` and folders with ``0o777 & ~umask``, like
+``open()`` and ``mkdir`` give (``tempfile.mkstemp``/``mkdtemp`` would give 0600/0700): the
+temporary file or folder is created with ``os.open(..., 0o666)`` / ``os.mkdir(..., 0o777)``
+so that the kernel applies the user's umask (and a default ACL of the folder) itself --
+nothing reads or sets the process-wide umask, which would not be thread-safe.
+"""
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
+import secrets
 import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -19,18 +27,73 @@ def atomic_write_text(path, text: str) -> Path:
     return atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def atomic_write_bytes(path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically; parent folders are created."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+_TEMP_FILE_FLAGS = (os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+                    | getattr(os, "O_CLOEXEC", 0))
+_TEMP_ATTEMPTS = 100
+
+
+def _temp_name(target: Path, suffix: str) -> Path:
+    return target.with_name(f".{target.name}.{secrets.token_hex(6)}{suffix}")
+
+
+def _create_temp_file(target: Path) -> tuple[int, Path]:
+    """A new, uniquely named file next to ``target``, open for writing, with mode
+    ``0o666 & ~umask``: (file descriptor, path)."""
+    for _ in range(_TEMP_ATTEMPTS):
+        tmp = _temp_name(target, ".tmp")
+        try:
+            return os.open(tmp, _TEMP_FILE_FLAGS, 0o666), tmp
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"no free temporary name next to {target}")
+
+
+def create_temp_dir(target: Path, suffix: str = "") -> Path:
+    """A new, uniquely named hidden folder next to ``target`` (``.NAME.<hex><suffix>``) with
+    mode ``0o777 & ~umask``."""
+    for _ in range(_TEMP_ATTEMPTS):
+        tmp = _temp_name(target, suffix)
+        try:
+            os.mkdir(tmp, 0o777)
+            return tmp
+        except FileExistsError:
+            continue
+        except OSError as e:  # name the folder the user asked for, not our temporary one
+            e.filename, e.filename2 = str(target), None
+            raise
+    raise FileExistsError(f"no free temporary name next to {target}")
+
+
+def make_parent_dirs(path: Path) -> None:
+    """Create the parent folders of ``path``; ``NotADirectoryError`` naming the ancestor
+    when one of them is a file (``mkdir`` itself says "File exists")."""
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except FileExistsError as e:
+        raise NotADirectoryError(errno.ENOTDIR, "is a file, not a folder", e.filename) from e
+
+
+def atomic_write_bytes(path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (mode ``0o666 & ~umask``); parent folders are
+    created.
+
+    An ``OSError`` (full disk, read-only file system, no permission) names ``path`` in its
+    ``filename`` (not the temporary file), so that the command's one-line message names
+    the file the user asked for."""
+    path = Path(path)
+    tmp = None
+    try:
+        make_parent_dirs(path)
+        fd, tmp = _create_temp_file(path)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
         os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
+    except BaseException as e:
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+        if isinstance(e, OSError) and e.filename in (None, str(tmp)):
+            e.filename, e.filename2 = str(path), None
         raise
     return path
 
@@ -92,10 +155,11 @@ def atomic_directory(path):
 
     Files are written into the yielded folder; on normal exit it is renamed to ``path``
     (an existing ``path`` is replaced); on error it is removed and ``path`` is untouched.
+    The folder has mode ``0o777 & ~umask``.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+    make_parent_dirs(path)
+    tmp = create_temp_dir(path)
     try:
         yield tmp
     except BaseException:

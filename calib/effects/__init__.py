@@ -3,7 +3,8 @@
 Compose with ``+`` (``Chebyshev(order=2) + Backlash(joints=6)``), or parse specs
 (``parse_effects("chebyshev:order=1,backlash:joints=6")``). The library (one module per
 physical idea): harmonic, backlash, friction, load-friction, coupling, compliance, gravity,
-payload, drift, thermal, camera-scale, handeye, marker, plus the empirical ``lookup`` table. Write your own by
+payload, drift, thermal, camera-scale, lens-distortion, handeye, marker, plus the empirical
+``lookup`` table. Write your own by
 subclassing :class:`Effect` and decorating it with :func:`register_effect` (or publish it
 under the entry-point group ``elastocal.effects``); docs/model_lab.md has an example.
 
@@ -24,6 +25,7 @@ from .geometry import Geometry
 from .gravity import Gravity
 from .handeye import HandEye
 from .harmonic import Harmonic
+from .lens_distortion import LensDistortion
 from .load_friction import LoadFriction
 from .lookup import Lookup
 from .marker import Marker
@@ -42,7 +44,7 @@ from .thermal import Thermal
 
 #: the physical effects of the model lab (names fixed by the project)
 LIBRARY = ("harmonic", "backlash", "friction", "load-friction", "coupling", "compliance", "gravity",
-           "payload", "drift", "thermal", "camera-scale", "handeye", "marker")
+           "payload", "drift", "thermal", "camera-scale", "lens-distortion", "handeye", "marker")
 
 __all__ = [
     "LIBRARY",
@@ -59,6 +61,7 @@ __all__ = [
     "Gravity",
     "HandEye",
     "Harmonic",
+    "LensDistortion",
     "LoadFriction",
     "Lookup",
     "Marker",
