@@ -16,6 +16,7 @@ from benchmarks.physics_world import Arm, Inertials, static_torques
 from calib import Model, PoseTable, calibrate, paper8_robot, paper12_robot, se3
 from calib.effects import Chebyshev, Gravity, LoadFriction, Thermal, parse_spec
 from calib.effects.gravity import gravity_regressor, link_vectors_mm, regressor_torques
+from calib.effects.gravity import static_torques as calib_static_torques
 from calib.effects.thermal import link_lengths
 from synthetic_images.truth import random_truth
 
@@ -37,13 +38,16 @@ def test_gravity_torques_match_an_independent_static_recursion(make_robot):
     inert = _inertials(robot, rng)
     q = robot.random_configurations(40, rng)
     load = rng.uniform(0.0, 3.0, 40)
-    ours = regressor_torques(gravity_regressor(robot, q, load), inert.mass_kg, inert.com_mm,
-                             inert.payload_com_mm)
     theirs = static_torques(_nominal_arm(robot), inert, q, np.zeros_like(q), load)
     # physics_world uses g = 9.81 m/s^2, calib 9.80665 (standard gravity): scale it out.
     # Both sum the same physics in double precision: agreement to rounding (~1e-13 of the
     # largest torque); a wrong lever (frame i vs i+1) or sign is off by tens of percent.
-    np.testing.assert_allclose(ours, theirs * 9.80665 / 9.81, atol=1e-10 * np.abs(theirs).max())
+    # calib has two routes, the regressor the lab fits inertials with and the direct sums
+    # of the effects: both are checked.
+    for ours in (regressor_torques(gravity_regressor(robot, q, load), inert.mass_kg, inert.com_mm,
+                                   inert.payload_com_mm),
+                 calib_static_torques(robot, q, load, inert.mass_kg, inert.com_mm, inert.payload_com_mm)):
+        np.testing.assert_allclose(ours, theirs * 9.80665 / 9.81, atol=1e-10 * np.abs(theirs).max())
 
 
 def test_default_inertials_put_one_kg_on_each_link_midpoint():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .base import Effect, Param
-from .gravity import G_MPS2, gravity_regressor, link_vectors_mm, regressor_torques
+from .gravity import G_MPS2, link_vectors_mm, static_torques
 from .registry import register_effect
 from .support import as_tuple, joint_list, joints_value, theta_columns, theta_offsets, unit
 
@@ -23,8 +23,8 @@ def gravity_torques(robot, q_rad, load_kg, link_kg=1.0, centre=0.5, gravity=(0.0
     """
     q = np.atleast_2d(q_rad)
     m = np.broadcast_to(np.asarray(link_kg, dtype=float), (q.shape[1],))
-    reg = gravity_regressor(robot, q, np.asarray(load_kg, dtype=float).reshape(q.shape[0]), gravity)
-    return regressor_torques(reg, m, centre * link_vectors_mm(robot))
+    load = np.asarray(load_kg, dtype=float).reshape(q.shape[0])
+    return static_torques(robot, q, load, m, centre * link_vectors_mm(robot), gravity=gravity)
 
 
 @register_effect

@@ -104,6 +104,36 @@ def gravity_regressor(robot, q_rad, load_kg, gravity=(0.0, 0.0, -1.0)) -> Gravit
     return GravityRegressor(d_mass, d_moment, payload, d_payload_com)
 
 
+def static_torques(robot, q_rad, load_kg, mass_kg, com_mm, payload_com_mm=(0.0, 0.0, 0.0),
+                   gravity=(0.0, 0.0, -1.0)) -> np.ndarray:
+    """Gravity torques (n, k) N*m (N for prismatic joints) of links with masses ``mass_kg``
+    (k,) at centres ``com_mm`` (k, 3, each in its joint's frame) and of the payload
+    ``load_kg`` (n,) with its centre at ``payload_com_mm`` (measured frame), on the nominal
+    kinematics at ``q_rad`` (n, k): the same sums as :func:`gravity_regressor`, gathered
+    from the flange inwards (first moment and mass of everything beyond each joint), at a
+    fraction of its cost."""
+    q = np.atleast_2d(np.asarray(q_rad, dtype=float))
+    n, k = q.shape
+    load = np.broadcast_to(np.asarray(load_kg, dtype=float), (n,))
+    m = np.asarray(mass_kg, dtype=float)
+    F = frames_of(robot, q)
+    T_tool = F[:, -1] @ robot.T_K_tool
+    R, o, z = F[:, 1:, :3, :3], F[:, 1:, :3, 3], F[:, 1:, :3, 2]
+    g = G_MPS2 * unit(gravity, "gravity")
+    w = np.cross(g, z) / 1000.0
+    first = m[None, :, None] * o + np.einsum("nkca,ka->nkc", R, m[:, None] * np.asarray(com_mm, float))
+    beyond = np.cumsum(first[:, ::-1], axis=1)[:, ::-1]  # first moment of links i >= j (kg*mm)
+    mass_beyond = np.cumsum(m[::-1])[::-1]
+    pay = T_tool[:, :3, 3] + T_tool[:, :3, :3] @ np.asarray(payload_com_mm, dtype=float)
+    tau = np.einsum("njc,njc->nj", beyond - mass_beyond[None, :, None] * o
+                    + load[:, None, None] * (pay[:, None, :] - o), w)
+    pris = prismatic_joints(robot)
+    if pris.any():
+        force = (mass_beyond[None, :] + load[:, None]) * np.einsum("njc,c->nj", z, g)
+        tau[:, pris] = force[:, pris]
+    return tau
+
+
 def regressor_torques(reg: GravityRegressor, mass_kg, com_mm, payload_com_mm=(0.0, 0.0, 0.0)) -> np.ndarray:
     """Gravity torques (n, k) N*m (N for prismatic joints) of links with masses ``mass_kg``
     (k,) at centres ``com_mm`` (k, 3, each in its joint's frame) and the payload with its
@@ -169,7 +199,7 @@ class InertialModel:
     def joint_torques(self, robot, data) -> np.ndarray:
         """Gravity torques (n, k) of every joint, N*m (N for prismatic joints)."""
         m, com = self.inertials(robot)
-        return regressor_torques(self.regressor(robot, data), m, com, self.payload_com_mm)
+        return static_torques(robot, data.q_rad, data.load_kg, m, com, self.payload_com_mm, self.gravity)
 
     def torque_joints(self, robot) -> list[int]:
         """1-based joints whose gravity torque is not identically zero over the joint
@@ -177,7 +207,7 @@ class InertialModel:
         configurations with a 1 kg payload."""
         q = robot.random_configurations(32, np.random.default_rng(0))
         m, com = self.inertials(robot)
-        tau = regressor_torques(gravity_regressor(robot, q, 1.0, self.gravity), m, com, self.payload_com_mm)
+        tau = static_torques(robot, q, 1.0, m, com, self.payload_com_mm, self.gravity)
         return [j + 1 for j in range(robot.k) if np.ptp(tau[:, j]) > NO_TORQUE]
 
     def shape_step(self, robot, delta):
@@ -337,7 +367,7 @@ class Gravity(InertialModel, Effect):
             pm = f" +/- {_scaled(se, local)}" if se is not None and np.isfinite(se) else ""
             who = f"joint {j}" if j else "every joint"
             per = "per N" if local.endswith("mm_per_N") else "per N*m"
-            parts.append(f"{who} gives {_scaled(v, local)}{pm} {per}")
+            parts.append(f"{who} sags {_scaled(v, local)}{pm} {per}")
         return "; ".join(parts) + " of gravity torque"
 
 
