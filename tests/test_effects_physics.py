@@ -50,6 +50,70 @@ def test_gravity_torques_match_an_independent_static_recursion(make_robot):
         np.testing.assert_allclose(ours, theirs * 9.80665 / 9.81, atol=1e-10 * np.abs(theirs).max())
 
 
+def _potential_torques(robot, q, load, mass, com, payload_com, h=1e-6):
+    """Generalised gravity forces by virtual work: ``tau_j = d/dq_j sum_i m_i g . c_i(q)``
+    (the potential energy's slope, N*m per rad or N per mm), by central differences of the
+    centres of mass placed with the forward kinematics -- no torque formula involved."""
+    from calib.kinematics import frames_of
+
+    g = np.array([0.0, 0.0, -9.80665])
+
+    def work(qq):
+        F = frames_of(robot, qq)
+        c = F[:, 1:, :3, 3] + np.einsum("nkab,kb->nka", F[:, 1:, :3, :3], com)
+        T = F[:, -1] @ robot.T_K_tool
+        pay = T[:, :3, 3] + T[:, :3, :3] @ payload_com
+        return (np.einsum("nka,a,k->n", c, g, mass) + load * (pay @ g)) / 1000.0  # J per mm -> N*m
+
+    tau = np.empty_like(q)
+    prismatic = getattr(robot, "prismatic", np.zeros(robot.k, dtype=bool))
+    for j in range(robot.k):
+        # the work is linear in a prismatic joint's travel: a 1 mm step is exact there and
+        # keeps the rounding small; J per rad is N*m, J per mm is 1000 N
+        step = 1.0 if prismatic[j] else h
+        d = np.zeros_like(q)
+        d[:, j] = step
+        tau[:, j] = (work(q + d) - work(q - d)) / (2 * step) * (1000.0 if prismatic[j] else 1.0)
+    return tau
+
+
+def test_gravity_torques_are_the_slope_of_the_potential_energy():
+    robot = paper12_robot()
+    rng = np.random.default_rng(6)
+    inert = _inertials(robot, rng)
+    q = robot.random_configurations(20, rng)
+    load = rng.uniform(0.0, 3.0, 20)
+    g = Gravity(link_kg=tuple(inert.mass_kg), com_mm=tuple(inert.com_mm.ravel()),
+                payload_com_mm=tuple(inert.payload_com_mm))
+    data = PoseTable(config=[f"c{i}" for i in range(20)], seq=np.arange(20), q_rad=q, load_kg=load)
+    ours = g.joint_torques(robot, data)
+    # central differences with a step of 1e-6 rad: truncation ~1e-12, rounding of the work
+    # (~1e2 N*m*rad) ~1e-14 / 1e-6 ~ 1e-8 N*m; the torques are up to ~1e2 N*m
+    np.testing.assert_allclose(ours, _potential_torques(robot, q, load, inert.mass_kg, inert.com_mm,
+                                                        inert.payload_com_mm), atol=1e-6)
+
+
+def test_gravity_on_a_urdf_robot_uses_its_inertials_and_loads_a_prismatic_torso():
+    """With URDF inertials (TIAGo's arm, its torso prismatic): the robot's masses and centres,
+    the torso bearing the weight of everything above it, every joint's torque the slope of
+    the potential energy."""
+    urdf_convert = pytest.importorskip("calib.urdf_convert", reason="URDF robots not merged yet")
+    from pathlib import Path
+
+    robot = urdf_convert.load_robot_description(
+        Path(__file__).parent / "data" / "tiago" / "tiago_arm.urdf", "base_footprint", "wrist_ft_tool_link")
+    g = Gravity()
+    m, com = g.inertials(robot)
+    np.testing.assert_array_equal(m, robot.link_mass_kg)
+    np.testing.assert_array_equal(com, robot.link_com_mm)
+    data = _table(robot, n=20, seed=2)
+    tau = g.joint_torques(robot, data)
+    np.testing.assert_allclose(tau[:, 0], -(m.sum() + data.load_kg) * 9.80665, rtol=1e-12)
+    np.testing.assert_allclose(tau, _potential_torques(robot, data.q_rad, data.load_kg, m, com, np.zeros(3)),
+                               atol=1e-6)
+    assert "gravity.j1.mm_per_N" in Model(robot, [g]).param_names
+
+
 def test_default_inertials_put_one_kg_on_each_link_midpoint():
     robot = paper8_robot()
     m, com = Gravity().inertials(robot)

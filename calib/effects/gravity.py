@@ -202,13 +202,20 @@ class InertialModel:
         return static_torques(robot, data.q_rad, data.load_kg, m, com, self.payload_com_mm, self.gravity)
 
     def torque_joints(self, robot) -> list[int]:
-        """1-based joints whose gravity torque is not identically zero over the joint
-        ranges (a joint with a vertical axis carries none), checked on a fixed sample of
-        configurations with a 1 kg payload."""
+        """1-based joints whose gravity torque changes over the joint ranges and payloads
+        (a revolute joint with a vertical axis carries none; a vertical prismatic joint
+        carries the same weight everywhere, which only a changing payload shows), checked
+        on a fixed sample of configurations with payloads of 0 and 1 kg."""
         q = robot.random_configurations(32, np.random.default_rng(0))
         m, com = self.inertials(robot)
-        tau = static_torques(robot, q, 1.0, m, com, self.payload_com_mm, self.gravity)
+        tau = static_torques(robot, q, np.arange(32) % 2, m, com, self.payload_com_mm, self.gravity)
         return [j + 1 for j in range(robot.k) if np.ptp(tau[:, j]) > NO_TORQUE]
+
+    def data_torque_joints(self, robot, data) -> list[int]:
+        """:meth:`torque_joints` whose torque also changes on ``data`` (a vertical
+        prismatic joint measured at one payload does not)."""
+        tau = self.joint_torques(robot, data)
+        return [j for j in self.torque_joints(robot) if np.ptp(tau[:, j - 1]) > NO_TORQUE]
 
     def shape_step(self, robot, delta):
         """This effect with its inertials moved by ``delta`` (laid out as the parameters
@@ -327,9 +334,12 @@ class Gravity(InertialModel, Effect):
     # -- model lab ----------------------------------------------------------------------------
     @classmethod
     def candidates(cls, robot, data):
-        out = [cls()]
-        if getattr(robot, "link_mass_kg", None) is None:
-            out.append(cls(centre=1.0))  # masses at the far end (motors at the next joint)
+        out = [cls(), cls(centre=1.0)]  # centres half-way, or at the far end (the next motor)
+        if getattr(robot, "link_com_mm", None) is not None:
+            out = out[:1]  # the robot's own inertials
+        js = out[0].data_torque_joints(robot, data)
+        if js != out[0].joints_of(robot):
+            out = [e._with(joints=joints_value(js)) for e in out] if js else []
         return out
 
     def refine(self, robot, data):

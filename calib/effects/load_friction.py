@@ -100,8 +100,7 @@ class LoadFriction(JointAngleTerm, InertialModel, Effect):
 
     @classmethod
     def candidates(cls, robot, data):
-        probe = cls()
-        js = probe.torque_joints(robot)
+        js = cls().data_torque_joints(robot, data)
         out = [cls(joints=j) for j in js]
         if np.ptp(data.load_kg) > 0:
             out += [cls(joints=j, variable="payload") for j in range(1, robot.k + 1)]
