@@ -1,6 +1,6 @@
 """Candidates built from the first scores: joint sets, and shape options fitted to the residual.
 
-Two kinds, both scored like every other candidate (and counted in the false-discovery
+Three kinds, all scored like every other candidate (and counted in the false-discovery
 control):
 
 - **joint sets**: when one effect is significant on several joints on its own (compliance
@@ -21,6 +21,7 @@ control):
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -88,11 +89,7 @@ def reestimated_shapes(model, data, scorer) -> list[Candidate]:
         if S is None:
             continue
         A, _ = scorer.factory.whitened([S])
-        Ap = scorer.proj.perp(A)
-        D = col_norms(Ap)
-        U, sv, Vt = np.linalg.svd(Ap / D, full_matrices=False)
-        lam = SHAPE_DAMPING * sv[0]
-        step = (Vt.T @ ((U.T @ scorer.r_perp) * sv / (sv**2 + lam**2))) / D
+        step, _ = damped_solve(scorer.proj.perp(A), scorer.r_perp)
         try:
             term = t.shape_step(robot, step).bind(robot, data)
         except ValueError as e:
@@ -104,9 +101,12 @@ def reestimated_shapes(model, data, scorer) -> list[Candidate]:
     return out
 
 
+@dataclass
 class _Scored:
-    def __init__(self, cand, score):
-        self.cand, self.score = cand, score
+    """A scored candidate (the fields of the engine's results this module reads)."""
+
+    cand: Candidate
+    score: object
 
 
 def _has_shape(cand: Candidate) -> bool:
@@ -186,9 +186,16 @@ def _shape_step(scorer, cand: Candidate, sc, robot):
         return None, 0
     A, (sl_c, sl_s) = scorer.factory.whitened([cand.effect, S])
     Ap = scorer.proj.perp(A)
-    r1 = scorer.r_perp - Ap[:, sl_c] @ sc.coef
-    D = col_norms(Ap)
-    U, s, Vt = np.linalg.svd(Ap / D, full_matrices=False)
+    x, used = damped_solve(Ap, scorer.r_perp - Ap[:, sl_c] @ sc.coef)
+    return x[sl_s], max(used - sc.q, 0)
+
+
+def damped_solve(A: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, int]:
+    """Damped least squares ``A x ~= r`` on unit-norm columns (damping
+    :data:`SHAPE_DAMPING` of the largest singular value) and the number of directions above
+    the damping."""
+    D = col_norms(A)
+    U, s, Vt = np.linalg.svd(A / D, full_matrices=False)
     lam = SHAPE_DAMPING * s[0]
-    x = (Vt.T @ ((U.T @ r1) * s / (s**2 + lam**2))) / D
-    return x[sl_s], max(int(np.sum(s > max(lam, RANK_TOL))) - sc.q, 0)
+    x = (Vt.T @ ((U.T @ r) * s / (s**2 + lam**2))) / D
+    return x, int(np.sum(s > max(lam, RANK_TOL)))
