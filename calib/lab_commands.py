@@ -6,7 +6,9 @@ import argparse
 from pathlib import Path
 
 from .argtypes import nonnegative_int, positive_float
+from .cli_inputs import add_measurement_options, add_robot_options
 from .commands import print_unless_quiet
+from .geometry_levels import GEOMETRY_LEVELS
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -33,7 +35,7 @@ def register(sub) -> None:
         "left in the residuals, or that what is left is noise.")
     p.add_argument("--model", required=True, type=Path, metavar="DIR/model.json",
                    help="model.json from calibrate")
-    p.add_argument("--poses", required=True, type=Path, metavar="poses.csv", help="pose table (CSV)")
+    add_measurement_options(p)
     p.add_argument("--json", type=Path, default=None, metavar="OUT.json",
                    help="write noise_floor_mm, heldout_rms_mm and suggestions to this JSON file")
     p.add_argument("--report", type=Path, default=None, metavar="DIR",
@@ -47,9 +49,17 @@ def register(sub) -> None:
         "above an independent noise floor (sigma columns, --sigma-*, repeated configurations); "
         "writes OUT/model.json, OUT/lab.json, OUT/lab.md and the "
         "error-fall chart OUT/error_fall.png.")
-    p.add_argument("--robot", required=True, type=Path, metavar="robot.toml", help="nominal robot")
-    p.add_argument("--poses", required=True, type=Path, metavar="poses.csv", help="pose table (CSV)")
+    add_robot_options(p)
+    add_measurement_options(p)
     p.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
+    p.add_argument("--geometry", choices=GEOMETRY_LEVELS, default=None,
+                   help="rigid geometry of the starting model (see calibrate --geometry; "
+                   "default: full for URDF robots and point tables)")
+    p.add_argument("--no-chebyshev", action="store_true",
+                   help="start without the Chebyshev joint-angle term")
+    p.add_argument("--validate", type=Path, default=None, metavar="OTHER.csv",
+                   help="a table of another session (same kind as --poses/--points): every "
+                   "step's model is also scored on it (it chooses nothing)")
     p.add_argument("--effects", default=None, metavar="SPEC[,SPEC...]",
                    help="starting extra effects (specs, comma-separated)")
     p.add_argument("--order", type=nonnegative_int, default=2, help="Chebyshev order (paper: 2)")
@@ -94,15 +104,15 @@ def _options(args) -> dict:
 
 def cmd_diagnose(args) -> int:
     from .calibration import Calibration
+    from .cli_inputs import read_measurements
     from .diagnose import diagnose
     from .diagnose.views import write_report
     from .errors import InputError
     from .fileio import atomic_write_json
     from .outputs import check_output_file, prepare_output_dir
-    from .posetable import read_pose_table
 
     opts = _options(args)
-    inputs = (args.model, args.poses, args.camera)
+    inputs = (args.model, args.poses, args.points, args.camera)
     if args.json is not None:
         check_output_file(args.json, inputs, option="--json")
     if args.report is not None:
@@ -111,7 +121,8 @@ def cmd_diagnose(args) -> int:
             raise InputError("--json must not be inside the --report folder (the report "
                              "holds diagnosis.json already)", path=args.json)
     cal = Calibration.load(args.model)
-    poses = read_pose_table(args.poses, k=cal.robot.k, require_poses=True)
+    poses = read_measurements(cal.robot, poses=args.poses, points=args.points,
+                              point_ids=args.point_ids)
     d = diagnose(cal, poses, sigma_pos_mm=args.sigma_pos_mm, sigma_rot_rad=args.sigma_rot_rad,
                  camera_T_c_0=_camera(args.camera), **opts)
     print_unless_quiet(args, d.table())
@@ -126,25 +137,34 @@ def cmd_diagnose(args) -> int:
 
 
 def cmd_lab(args) -> int:
+    from .cli_inputs import read_measurements, robot_from_args, uses_urdf_tables
     from .commands import warn_few_configurations
     from .lab import run_lab
     from .outputs import prepare_output_dir
-    from .posetable import read_pose_table
-    from .robot import load_robot
 
     opts = _options(args)
-    prepare_output_dir(args.out, "lab", inputs=(args.robot, args.poses, args.camera))
-    robot = load_robot(args.robot)
-    poses = read_pose_table(args.poses, k=robot.k, require_poses=True)
+    prepare_output_dir(args.out, "lab", inputs=(args.robot, args.poses, args.points, args.validate,
+                                                args.camera))
+    robot = robot_from_args(args)
+    poses = read_measurements(robot, poses=args.poses, points=args.points,
+                              point_ids=args.point_ids)
+    validation = None
+    if args.validate is not None:
+        kind = {"points": args.validate} if args.points else {"poses": args.validate}
+        validation = read_measurements(robot, point_ids=args.point_ids, **kind)
+    geometry = args.geometry or ("full" if args.points or uses_urdf_tables(robot) else None)
     lab = run_lab(robot, poses, effects=args.effects, order=args.order, max_steps=args.max_steps,
                   method=args.method, sigma_pos_mm=args.sigma_pos_mm, sigma_rot_rad=args.sigma_rot_rad,
-                  camera_T_c_0=_camera(args.camera), progress=not args.quiet, diagnose_options=opts)
-    warn_few_configurations(poses.n, lab.steps[0].n_params)
+                  camera_T_c_0=_camera(args.camera), progress=not args.quiet, diagnose_options=opts,
+                  geometry=geometry, chebyshev=not args.no_chebyshev, validation=validation)
+    warn_few_configurations(poses.n_configurations, lab.steps[0].n_params,
+                            poses.observed.sum() / poses.n_configurations)
     lab.save(args.out)
     for s in lab.steps:
         floor = "noise floor" if s.noise_source not in (None, "residual") else "residual-based floor"
+        val = "" if s.validation_rms_mm is None else f", validation {s.validation_rms_mm:.4f} mm"
         print_unless_quiet(args, f"step {s.index}: {s.label:<46.46s} held-out {s.heldout_rms_mm:.4f} mm "
-                     f"({floor} {s.noise_floor_mm:.4f} mm, {s.n_params} parameters)")
+                           f"({floor} {s.noise_floor_mm:.4f} mm, {s.n_params} parameters{val})")
     print_unless_quiet(args, f"stopped: {lab.stop_reason}")
     print_unless_quiet(args, lab.steps[-1].verdict)
     print_unless_quiet(args, f"wrote {args.out}/model.json, lab.json, lab.md, error_fall.png")

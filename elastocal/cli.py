@@ -32,6 +32,7 @@ COMMAND_MODULES = (
     "vision.commands",
     "elastocal.handeye_commands",
     "calib.lab_commands",
+    "calib.points_commands",
     "elastocal.pipeline_commands",
 )
 

@@ -66,7 +66,7 @@ def _potential_torques(robot, q, load, mass, com, payload_com, h=1e-6):
         return (np.einsum("nka,a,k->n", c, g, mass) + load * (pay @ g)) / 1000.0  # J per mm -> N*m
 
     tau = np.empty_like(q)
-    prismatic = getattr(robot, "prismatic", np.zeros(robot.k, dtype=bool))
+    prismatic = robot.prismatic
     for j in range(robot.k):
         # the work is linear in a prismatic joint's travel: a 1 mm step is exact there and
         # keeps the rounding small; J per rad is N*m, J per mm is 1000 N
@@ -97,10 +97,11 @@ def test_gravity_on_a_urdf_robot_uses_its_inertials_and_loads_a_prismatic_torso(
     """With URDF inertials (TIAGo's arm, its torso prismatic): the robot's masses and centres,
     the torso bearing the weight of everything above it, every joint's torque the slope of
     the potential energy."""
-    urdf_convert = pytest.importorskip("calib.urdf_convert", reason="URDF robots not merged yet")
     from pathlib import Path
 
-    robot = urdf_convert.load_robot_description(
+    from calib.urdf_convert import load_robot_description
+
+    robot = load_robot_description(
         Path(__file__).parent / "data" / "tiago" / "tiago_arm.urdf", "base_footprint", "wrist_ft_tool_link")
     g = Gravity()
     m, com = g.inertials(robot)

@@ -1,16 +1,23 @@
 """elastocal.vision: image folders to marker poses (camera model, marker detection,
-unbiased edge-based corners, PnP, multi-frame averaging, folder processing)."""
+unbiased edge-based corners, PnP, multi-frame averaging, folder processing; intrinsic
+calibration from board images)."""
 
 from calib.lazy import attach
 
 __getattr__, __dir__, __all__ = attach(__name__, {
     "AveragedPose": ".average",
+    "Board": ".board",
+    "IntrinsicsResult": ".intrinsics",
+    "calibrate_intrinsics": ".intrinsics",
+    "fit_xcorners": ".xcorner",
     "Camera": ".camera",
     "ConfigResult": ".folder",
     "DetectorSettings": ".detect",
     "EdgeCorners": ".corners",
     "FrameCorners": ".average",
     "FrameDetections": ".detect",
+    "GateLimits": ".gate",
+    "GateValues": ".gate",
     "Issue": ".folder",
     "MarkerDef": ".markers",
     "MarkerDetector": ".detect",
@@ -23,6 +30,7 @@ __getattr__, __dir__, __all__ = attach(__name__, {
     "average_marker": ".average",
     "average_target": ".average",
     "default_markers": ".markers",
+    "edge_gate": ".gate",
     "paper_camera": ".camera",
     "process_config": ".folder",
     "process_dataset": ".folder",

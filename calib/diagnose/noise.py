@@ -83,14 +83,20 @@ class NoiseEstimate:
                 "rotation_source": self.rotation_source, "provenance": self.provenance}
 
 
-def estimate_sigmas(err: np.ndarray, leverage: np.ndarray) -> tuple[float, float]:
+def estimate_sigmas(err: np.ndarray, leverage: np.ndarray, observed=None,
+                    unobserved_rot_rad: float = 1e-4) -> tuple[float, float]:
     """1-sigma of each position (mm) and rotation (rad) component from a fit's residual.
 
     ``err`` (n, 6) pose errors of the fit, ``leverage`` (n, 6) its hat-matrix diagonal in
-    the metric the fit used.
+    the metric the fit used; ``observed`` (n, 6) bool, the measured components (point rows
+    measure no rotation). Without any measured rotation the rotation sigma is
+    ``unobserved_rot_rad`` (it weighs nothing then).
     """
-    free = np.clip(1.0 - leverage, 1e-6, None)
+    obs = np.ones(err.shape, dtype=bool) if observed is None else np.asarray(observed, bool)
+    free = np.where(obs, np.clip(1.0 - leverage, 1e-6, None), 0.0)
     pos = float(np.sqrt(np.sum(err[:, :3] ** 2) / np.sum(free[:, :3])))
+    if not obs[:, 3:].any():
+        return pos, float(unobserved_rot_rad)
     rot = float(np.sqrt(np.sum(err[:, 3:] ** 2) / np.sum(free[:, 3:])))
     return pos, rot
 
@@ -111,8 +117,11 @@ def pooled_dof(variances: np.ndarray, dof: np.ndarray) -> float:
 
 def repeat_groups(data) -> list[np.ndarray]:
     """Row indices of every configuration measured more than once (same joint angles to
-    1e-9 rad and same payload), each group an array of two or more rows."""
-    keys = np.column_stack([np.round(data.q_rad, 9), np.round(data.load_kg, 9)])
+    1e-9 rad, same payload and, in a point table, the same point), each group an array of
+    two or more rows. The points of one configuration are not repeats of each other."""
+    ids = {p: i for i, p in enumerate(sorted(set(data.point or ())))}
+    point = np.array([ids[p] for p in data.point], float) if data.point else np.zeros(data.n)
+    keys = np.column_stack([np.round(data.q_rad, 9), np.round(data.load_kg, 9), point])
     _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
     inverse = np.asarray(inverse).reshape(-1)
     return [np.flatnonzero(inverse == g) for g in np.flatnonzero(counts > 1)]

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..effects.camera_scale import camera_from_T_c_0
 from ..fileio import atomic_write_bytes, atomic_write_text, to_json
-from ..kinematics import frames_of, mdh_twist_jacobian
+from ..kinematics import frames_and_jacobian
 from ..outputs import output_directory
 from ..threads import blas_threads
 from .linalg import fit
@@ -48,9 +48,8 @@ def png_bytes(fig, dpi: int = 110) -> bytes:
 def apparent_joint_errors(d) -> np.ndarray:
     """Apparent joint-angle errors (n, k) rad of the diagnosis' residuals."""
     model, data = d.model, d.data
-    frames = frames_of(model.robot, data.q_rad, model.mdh_offsets(d.params, data))
-    T = frames[:, -1] @ model.robot.T_K_tool
-    Jt = mdh_twist_jacobian(frames, T)[:, :, :, 2] / d.fit_sigma[:, :, None]  # (n, 6, k)
+    _, _, J = frames_and_jacobian(model.robot, data.q_rad, model.mdh_offsets(d.params, data))
+    Jt = J[:, :, :, 2] / d.fit_sigma[:, :, None]  # (n, 6, k)
     r = d.residuals / d.fit_sigma
     num = np.einsum("nck,nc->nk", Jt, r)
     den = np.einsum("nck,nck->nk", Jt, Jt)

@@ -4,7 +4,8 @@ Compose with ``+`` (``Chebyshev(order=2) + Backlash(joints=6)``), or parse specs
 (``parse_effects("chebyshev:order=1,backlash:joints=6")``). The library (one module per
 physical idea): harmonic, backlash, friction, load-friction, coupling, compliance, gravity,
 payload, drift, thermal, camera-scale, lens-distortion, handeye, marker, plus the empirical
-``lookup`` table. Write your own by
+``lookup`` table; for point measurements the ``registration`` of the measuring frame and the
+``tool-points`` (or a rigid ``tool-body``). Write your own by
 subclassing :class:`Effect` and decorating it with :func:`register_effect` (or publish it
 under the entry-point group ``elastocal.effects``); docs/model_lab.md has an example.
 
@@ -30,6 +31,7 @@ from .load_friction import LoadFriction
 from .lookup import Lookup
 from .marker import Marker
 from .payload import Payload
+from .registration import Registration
 from .registry import (
     available_effects,
     effect_from_dict,
@@ -41,6 +43,7 @@ from .registry import (
     register_effect,
 )
 from .thermal import Thermal
+from .tool_points import ToolBody, ToolPoints
 
 #: the physical effects of the model lab (names fixed by the project)
 LIBRARY = ("harmonic", "backlash", "friction", "load-friction", "coupling", "compliance", "gravity",
@@ -68,6 +71,9 @@ __all__ = [
     "Param",
     "Payload",
     "Thermal",
+    "Registration",
+    "ToolBody",
+    "ToolPoints",
     "available_effects",
     "chebyshev_basis",
     "effect_from_dict",

@@ -37,9 +37,8 @@ NO_TORQUE = 1e-9
 
 
 def prismatic_joints(robot) -> np.ndarray:
-    """Boolean (k,): which joints are prismatic (all revolute for robots without types)."""
-    p = getattr(robot, "prismatic", None)
-    return np.zeros(robot.k, dtype=bool) if p is None else np.asarray(p, dtype=bool)
+    """Boolean (k,): which joints are prismatic."""
+    return np.asarray(robot.prismatic, dtype=bool)
 
 
 def link_vectors_mm(robot) -> np.ndarray:
@@ -181,13 +180,13 @@ class InertialModel:
         """Masses (k,) kg and centres of mass (k, 3) mm (joint frames) this effect uses."""
         if self.link_kg is not None:
             m = np.broadcast_to(np.asarray(as_tuple(self.link_kg), dtype=float), (robot.k,)).copy()
-        elif getattr(robot, "link_mass_kg", None) is not None:
+        elif robot.link_mass_kg is not None:
             m = np.asarray(robot.link_mass_kg, dtype=float).copy()
         else:
             m = np.full(robot.k, DEFAULT_LINK_KG)
         if self.com_mm is not None:
             com = np.asarray(as_tuple(self.com_mm), dtype=float).reshape(robot.k, 3)
-        elif getattr(robot, "link_com_mm", None) is not None:
+        elif robot.link_com_mm is not None:
             com = np.asarray(robot.link_com_mm, dtype=float).reshape(robot.k, 3)
         else:
             com = float(self.centre) * link_vectors_mm(robot)
@@ -335,7 +334,7 @@ class Gravity(InertialModel, Effect):
     @classmethod
     def candidates(cls, robot, data):
         out = [cls(), cls(centre=1.0)]  # centres half-way, or at the far end (the next motor)
-        if getattr(robot, "link_com_mm", None) is not None:
+        if robot.link_com_mm is not None:
             out = out[:1]  # the robot's own inertials
         js = out[0].data_torque_joints(robot, data)
         if js != out[0].joints_of(robot):
@@ -343,7 +342,7 @@ class Gravity(InertialModel, Effect):
         return out
 
     def refine(self, robot, data):
-        if self.com_mm is not None or getattr(robot, "link_com_mm", None) is not None:
+        if self.com_mm is not None or robot.link_com_mm is not None:
             return []
         cs = (self.centre - 0.25, self.centre + 0.25)
         return [self._with(centre=round(c, 3)) for c in cs if 0 <= c <= 1]

@@ -1,0 +1,810 @@
+"""Independent renderer of calibration boards (ChArUco, chessboard) for intrinsics tests.
+
+It shares no projection or board geometry with ``vision/`` (the code it validates): the
+lens model, its inversion, the board layout and the area sampling are written here.
+``vision.camera.Camera`` and ``vision.board.Board`` are read as *formats* only (numbers:
+fx, fy, cx, cy, the OpenCV-ordered coefficients; squares, sizes, dictionary); OpenCV gives
+the ArUco bit patterns only (``Dictionary.generateImageMarker``).
+
+Rendering by inverse mapping (OpenCV pixel convention: pixel (u, v) covers
+``[u-0.5, u+0.5] x [v-0.5, v+0.5]``):
+
+1. Every pixel *corner* gets its ray: distorted normalised coordinates are undistorted by
+   Newton's method on OpenCV's rational + tangential + thin-prism model (analytic 2 x 2
+   Jacobian, to 1e-14). The ray map depends on the camera only and is cached per process.
+2. The ray meets the board plane (the plane homography), giving board coordinates (mm).
+   The board is a tensor grid of rectangular cells in board coordinates (squares, marker
+   margins, marker bits), each of one grey level; a white border of half a square
+   surrounds the squares, the background lies beyond.
+3. A pixel whose four corners fall in one cell is uniform (cells are convex). A pixel whose
+   corners lie in two neighbouring cells of one row (or column) is crossed by exactly one
+   cell boundary: its covered fraction is exact in closed form (the pixel's preimage is a
+   parallelogram to ~1e-6 px, and the fraction of it on one side of a line is the CDF of
+   the sum of two uniform variables). Only pixels that hold a cell corner (or several
+   boundaries) are supersampled, on an 89-point Fibonacci lattice (no alignment with
+   straight edges; coverage error below 1/89, in a few pixels per corner).
+4. Vignetting, Gaussian PSF (``cv2.GaussianBlur``, symmetric kernel), shot noise (Gaussian
+   approximation of Poisson) and read noise, quantised to 8 or 16 bits. The blur of an
+   area-sampled image is not the blur of the optical image for a PSF of about a pixel
+   (the sampled image keeps sub-pixel structure that a discrete blur does not remove), so
+   the squares about the inner chessboard corners -- what a calibration measures -- are
+   rendered 4x finer, blurred, then binned (see ``_blurred_irradiance``).
+
+Board frame (as OpenCV's and vision/board.py's documentation): origin at the top-left
+corner of the squares, x right, y down on the print, z into the board. Non-legacy ChArUco
+layout: square (row r, column c) black when r + c is even; markers fill the white squares
+row by row.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from calib.errors import InputError
+from calib.fileio import atomic_write_json
+
+__all__ = [
+    "BoardRenderSettings",
+    "BoardTexture",
+    "BoardView",
+    "board_poses",
+    "distort",
+    "marker_corners_true",
+    "marker_texture",
+    "marker_view_pose",
+    "project_points",
+    "render_board_image",
+    "render_board_views",
+    "render_marker_frame",
+    "render_planar_roi",
+    "undistort",
+]
+
+_FIB_N, _FIB_K = 89, 55  # Fibonacci lattice (F11, F10) for pixels holding a cell corner
+_BG, _WHITE, _BLACK = 2, 1, 0  # texture values
+
+
+@dataclass(frozen=True)
+class BoardRenderSettings:
+    """Optics and sensor. Levels are fractions of full well.
+
+    blur_sigma_px : (min, max) of the per-frame Gaussian PSF sigma (px), drawn uniformly.
+    white_level, black_level, background_level : irradiance of print and scene.
+    vignetting : relative loss at the image corner, ``1 - v (rho / rho_corner)^2``.
+    full_well_e, read_noise_e : electrons at full scale; read noise (e-, 1-sigma).
+    bit_depth : 8 or 16; noise : False gives the rounded expected image.
+    corner_supersampling, corner_patch_px : the pixels within ``corner_patch_px`` (square
+        half-width) of every inner corner are rendered on a grid this many times finer,
+        blurred there and binned (1 or 0 turns it off; see ``_blurred_irradiance``).
+    """
+
+    blur_sigma_px: tuple = (0.6, 1.2)
+    white_level: float = 0.80
+    black_level: float = 0.06
+    background_level: float = 0.35
+    vignetting: float = 0.2
+    full_well_e: float = 12000.0
+    read_noise_e: float = 8.0
+    bit_depth: int = 8
+    noise: bool = True
+    corner_supersampling: int = 4
+    corner_patch_px: int = 30
+
+    def __post_init__(self):
+        lo, hi = self.blur_sigma_px
+        if not (0 <= lo <= hi) or self.bit_depth not in (8, 16) or not 0 <= self.vignetting < 1:
+            raise InputError("board render settings: need 0 <= blur min <= max, bit_depth 8 or "
+                             "16, vignetting in [0, 1)")
+
+
+# --------------------------------------------------------------------------- lens
+
+
+def _coeffs(dist) -> np.ndarray:
+    d = np.zeros(12)
+    d[:len(dist)] = np.asarray(dist, float)[:12]
+    if len(dist) > 12 and np.any(np.asarray(dist[12:], float) != 0):
+        raise InputError("the board renderer has no tilted-sensor model (tx, ty must be 0)")
+    return d
+
+
+def distort(x: np.ndarray, y: np.ndarray, dist) -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV's distortion of ideal normalised coordinates (k1, k2, p1, p2, k3, k4, k5, k6,
+    s1, s2, s3, s4; missing ones are 0): distorted normalised ``(xd, yd)``."""
+    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = _coeffs(dist)
+    r2 = x * x + y * y
+    r4 = r2 * r2
+    radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) + s1 * r2 + s2 * r4
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y + s3 * r2 + s4 * r4
+    return xd, yd
+
+
+def _distort_jacobian(x, y, dist):
+    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = _coeffs(dist)
+    r2 = x * x + y * y
+    num = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    den = 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
+    dnum = k1 + r2 * (2 * k2 + 3 * k3 * r2)
+    dden = k4 + r2 * (2 * k5 + 3 * k6 * r2)
+    R = num / den
+    dR = (dnum * den - num * dden) / (den * den)  # d radial / d r2
+    px = s1 + 2 * s2 * r2
+    py = s3 + 2 * s4 * r2
+    a = R + 2 * x * x * dR + 2 * p1 * y + 6 * p2 * x + 2 * x * px
+    b = 2 * x * y * dR + 2 * p1 * x + 2 * p2 * y + 2 * y * px
+    c = 2 * x * y * dR + 2 * p1 * x + 2 * p2 * y + 2 * x * py
+    d = R + 2 * y * y * dR + 6 * p1 * y + 2 * p2 * x + 2 * y * py
+    return a, b, c, d
+
+
+def undistort(xd: np.ndarray, yd: np.ndarray, dist, iterations: int = 30, tol: float = 1e-14,
+              start=None) -> tuple[np.ndarray, np.ndarray]:
+    """Ideal normalised coordinates whose distortion is ``(xd, yd)`` (Newton's method from
+    ``start`` = (x0, y0), default the distorted coordinates)."""
+    x, y = (np.array(xd, float), np.array(yd, float)) if start is None else (
+        np.array(start[0], float), np.array(start[1], float))
+    for _ in range(iterations):
+        fx, fy = distort(x, y, dist)
+        ex, ey = fx - xd, fy - yd
+        a, b, c, d = _distort_jacobian(x, y, dist)
+        det = a * d - b * c
+        dx = (d * ex - b * ey) / det
+        dy = (a * ey - c * ex) / det
+        x -= dx
+        y -= dy
+        if x.size == 0 or np.abs(dx).max() + np.abs(dy).max() < tol:
+            break
+    return x, y
+
+
+def project_points(camera, P_c: np.ndarray) -> np.ndarray:
+    """Distorted pixels (n, 2) of camera-frame points (n, 3) mm."""
+    P = np.asarray(P_c, float).reshape(-1, 3)
+    xd, yd = distort(P[:, 0] / P[:, 2], P[:, 1] / P[:, 2], camera.dist)
+    return np.column_stack([camera.fx * xd + camera.cx, camera.fy * yd + camera.cy])
+
+
+def _camera_key(camera) -> tuple:
+    return (int(camera.width), int(camera.height), float(camera.fx), float(camera.fy),
+            float(camera.cx), float(camera.cy), tuple(float(d) for d in camera.dist))
+
+
+def _ray_map_uncached(key: tuple) -> tuple[np.ndarray, np.ndarray]:
+    W, H, fx, fy, cx, cy, dist = key
+    u = (np.arange(W + 1) - 0.5 - cx) / fx
+    v = (np.arange(H + 1) - 0.5 - cy) / fy
+    step = 16  # exact on a coarse lattice, interpolated there as Newton's starting point
+    uc, vc = u[::step], v[::step]
+    xc, yc = undistort(*np.meshgrid(uc, vc), dist)
+    x = np.empty((H + 1, W + 1))
+    y = np.empty((H + 1, W + 1))
+    from scipy.interpolate import RectBivariateSpline
+
+    sx = RectBivariateSpline(vc, uc, xc, kx=min(3, len(vc) - 1), ky=min(3, len(uc) - 1))
+    sy = RectBivariateSpline(vc, uc, yc, kx=min(3, len(vc) - 1), ky=min(3, len(uc) - 1))
+    for r0 in range(0, H + 1, 256):
+        rows = v[r0:r0 + 256]
+        xd, yd = np.meshgrid(u, rows)
+        x0, y0 = sx(rows, u), sy(rows, u)
+        x[r0:r0 + len(rows)], y[r0:r0 + len(rows)] = undistort(xd, yd, dist, start=(x0, y0))
+    return x, y
+
+
+@functools.lru_cache(maxsize=2)
+def _ray_map(key: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """Ideal normalised coordinates (H+1, W+1) of every pixel corner of the camera ``key``
+    (Newton to 1e-14 from a spline of an exact coarse lattice), cached per process and, for
+    large cameras, in the temporary folder (``elastocal-raymaps``)."""
+    import hashlib
+    import tempfile
+
+    W, H = key[0], key[1]
+    path = None
+    if W * H > 2_000_000:
+        name = hashlib.sha1(repr(key).encode()).hexdigest()[:16]
+        path = Path(tempfile.gettempdir()) / "elastocal-raymaps" / f"{name}.npy"
+        if path.is_file():
+            try:
+                xy = np.load(path)
+                if xy.shape == (2, H + 1, W + 1):
+                    return xy[0], xy[1]
+            except (OSError, ValueError):
+                pass
+    x, y = _ray_map_uncached(key)
+    if path is not None:
+        import contextlib
+        import os
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp.npy")
+        with contextlib.suppress(OSError):
+            np.save(tmp, np.stack([x, y]))
+            os.replace(tmp, path)
+    x.flags.writeable = y.flags.writeable = False
+    return x, y
+
+
+# --------------------------------------------------------------------------- board texture
+
+
+@dataclass(frozen=True)
+class BoardTexture:
+    """The board as a tensor grid of cells: ``edges_x`` (nx+1,) and ``edges_y`` (ny+1,) cell
+    boundaries (mm, first and last at -/+ infinity: the background), ``values`` (ny, nx)
+    texture value per cell (0 black, 1 white, 2 background)."""
+
+    edges_x: np.ndarray
+    edges_y: np.ndarray
+    values: np.ndarray
+
+    def cell(self, X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Cell indices (ix, iy) of board points (mm)."""
+        ix = np.searchsorted(self.edges_x, X, side="right") - 1
+        iy = np.searchsorted(self.edges_y, Y, side="right") - 1
+        return (np.clip(ix, 0, len(self.edges_x) - 2), np.clip(iy, 0, len(self.edges_y) - 2))
+
+    def value(self, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+        ix, iy = self.cell(X, Y)
+        return self.values[iy, ix]
+
+
+def _axis_edges(n_squares: int, square: float, inner: list[float], border: float) -> np.ndarray:
+    """Cell boundaries along one axis: background | border | per square (its inner
+    boundaries) | border | background."""
+    e = [-np.inf, -border]
+    for c in range(n_squares):
+        e.append(c * square)
+        e.extend(c * square + t for t in inner)
+    e.extend([n_squares * square, n_squares * square + border, np.inf])
+    return np.asarray(e)
+
+
+def board_texture(board) -> BoardTexture:
+    """Cells of a ChArUco board or chessboard (``vision.board.Board`` numbers)."""
+    import cv2
+
+    s = float(board.square_mm)
+    sx, sy = int(board.squares_x), int(board.squares_y)
+    if board.type == "charuco":
+        d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, board.dictionary))
+        nb = d.markerSize + 2
+        m = (s - board.marker_mm) / 2.0
+        inner = [m + k * board.marker_mm / nb for k in range(nb + 1)]
+    else:
+        nb, inner = 0, []
+    per = len(inner) + 1  # cells per square along an axis
+    ex = _axis_edges(sx, s, inner, s / 2)
+    ey = _axis_edges(sy, s, inner, s / 2)
+    values = np.full((len(ey) - 1, len(ex) - 1), _WHITE, np.uint8)
+    values[[0, -1], :] = _BG
+    values[:, [0, -1]] = _BG
+    ids = iter(board.marker_ids if board.marker_ids is not None else range(sx * sy // 2))
+    for r in range(sy):
+        for c in range(sx):
+            rows = slice(2 + r * per, 2 + (r + 1) * per)
+            cols = slice(2 + c * per, 2 + (c + 1) * per)
+            if (r + c) % 2 == 0:
+                values[rows, cols] = _BLACK
+            elif nb:
+                bits = d.generateImageMarker(int(next(ids)), nb) > 127
+                values[rows, cols][1:-1, 1:-1] = bits.astype(np.uint8)
+    return BoardTexture(ex, ey, values)
+
+
+def board_corners_mm(board) -> np.ndarray:
+    """Inner chessboard corners (n, 3) in the board frame, row by row (OpenCV's ids)."""
+    s = float(board.square_mm)
+    j, i = np.mgrid[1:board.squares_y, 1:board.squares_x]
+    off = 0.0 if board.type == "charuco" else s
+    return np.column_stack([i.ravel() * s - off, j.ravel() * s - off, np.zeros(i.size)])
+
+
+def _origin_shift(board) -> float:
+    """Board-frame offset of the squares' top-left corner (chessboard frames start at the
+    first inner corner)."""
+    return 0.0 if board.type == "charuco" else float(board.square_mm)
+
+
+# --------------------------------------------------------------------------- coverage
+
+
+def _uniform_sum_cdf(z, a, b):
+    """P(a s + b t < z) for s, t independent uniform on [-1/2, 1/2]."""
+    A = np.maximum(np.abs(a), np.abs(b))
+    B = np.minimum(np.abs(a), np.abs(b))
+    zz = np.abs(z)
+    lo, hi = (A - B) / 2, (A + B) / 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mid = 0.5 + zz / np.where(A > 0, A, 1.0)
+        tail = 1.0 - (hi - zz) ** 2 / (2 * A * np.where(B > 0, B, 1.0))
+    F = np.where(zz <= lo, mid, np.where(zz >= hi, 1.0, tail))
+    return np.where(z >= 0, F, 1.0 - F)
+
+
+def _fibonacci_lattice() -> tuple[np.ndarray, np.ndarray]:
+    i = np.arange(_FIB_N)
+    return (i + 0.5) / _FIB_N, ((i * _FIB_K) % _FIB_N + 0.5) / _FIB_N
+
+
+def _pixel_values(tex: BoardTexture, X: np.ndarray, Y: np.ndarray, levels: np.ndarray) -> np.ndarray:
+    """Mean irradiance of each pixel from board coordinates of its corners X, Y (h+1, w+1)."""
+    ix, iy = tex.cell(X, Y)
+    c = [(slice(None, -1), slice(None, -1)), (slice(None, -1), slice(1, None)),
+         (slice(1, None), slice(None, -1)), (slice(1, None), slice(1, None))]
+    E = levels[tex.values[iy[c[0]], ix[c[0]]]].astype(np.float32)
+    uniform = np.ones(E.shape, bool)
+    for k in (1, 2, 3):
+        uniform &= (ix[c[k]] == ix[c[0]]) & (iy[c[k]] == iy[c[0]])
+    r, q = np.nonzero(~uniform)  # the few pixels crossed by cell boundaries
+    if r.size == 0:
+        return E
+    rr = [r, r, r + 1, r + 1]
+    qq = [q, q + 1, q, q + 1]
+    IX = [ix[a, b] for a, b in zip(rr, qq)]  # corners 00, 01 (right), 10 (down), 11
+    IY = [iy[a, b] for a, b in zip(rr, qq)]
+    XC = [X[a, b] for a, b in zip(rr, qq)]
+    YC = [Y[a, b] for a, b in zip(rr, qq)]
+    same_x = (IX[0] == IX[1]) & (IX[0] == IX[2]) & (IX[0] == IX[3])
+    same_y = (IY[0] == IY[1]) & (IY[0] == IY[2]) & (IY[0] == IY[3])
+    lo_x = np.minimum(np.minimum(IX[0], IX[1]), np.minimum(IX[2], IX[3]))
+    hi_x = np.maximum(np.maximum(IX[0], IX[1]), np.maximum(IX[2], IX[3]))
+    lo_y = np.minimum(np.minimum(IY[0], IY[1]), np.minimum(IY[2], IY[3]))
+    hi_y = np.maximum(np.maximum(IY[0], IY[1]), np.maximum(IY[2], IY[3]))
+    vals = np.empty(r.size)
+    done = np.zeros(r.size, bool)
+    for along_x, mask, Z, lo, hi, edges in ((True, same_y & (hi_x == lo_x + 1), XC, lo_x, hi_x,
+                                             tex.edges_x),
+                                            (False, same_x & (hi_y == lo_y + 1), YC, lo_y, hi_y,
+                                             tex.edges_y)):
+        k = np.nonzero(mask)[0]
+        z = [Zc[k] for Zc in Z]
+        a = 0.5 * (z[1] - z[0] + z[3] - z[2])  # d coordinate / d u over the pixel
+        b = 0.5 * (z[2] - z[0] + z[3] - z[1])  # d coordinate / d v
+        centre = 0.25 * (z[0] + z[1] + z[2] + z[3])
+        frac_lo = _uniform_sum_cdf(edges[hi[k]] - centre, a, b)
+        if along_x:
+            v_lo, v_hi = tex.values[IY[0][k], lo[k]], tex.values[IY[0][k], hi[k]]
+        else:
+            v_lo, v_hi = tex.values[lo[k], IX[0][k]], tex.values[hi[k], IX[0][k]]
+        vals[k] = frac_lo * levels[v_lo] + (1 - frac_lo) * levels[v_hi]
+        done[k] = True
+    k = np.nonzero(~done)[0]
+    if k.size:
+        s, t = _fibonacci_lattice()
+        W4 = ((1 - s) * (1 - t), s * (1 - t), (1 - s) * t, s * t)
+        Xs = sum(w[None] * Zc[k][:, None] for w, Zc in zip(W4, XC))
+        Ys = sum(w[None] * Zc[k][:, None] for w, Zc in zip(W4, YC))
+        vals[k] = levels[tex.value(Xs, Ys)].mean(axis=1)
+    E[r, q] = vals
+    return E
+
+
+# --------------------------------------------------------------------------- rendering
+
+
+def _plane_coordinates(x, y, T_c_b: np.ndarray, shift_mm: float):
+    """Board coordinates (mm, squares' top-left origin) where the rays ``(x, y, 1)`` meet the
+    board plane; +inf where the ray misses the board's front."""
+    R, t = T_c_b[:3, :3], T_c_b[:3, 3]
+    Hinv = np.linalg.inv(np.column_stack([R[:, 0], R[:, 1], t])).astype(x.dtype)
+    w = Hinv[2, 0] * x + Hinv[2, 1] * y + Hinv[2, 2]
+    X = (Hinv[0, 0] * x + Hinv[0, 1] * y + Hinv[0, 2]) / w + shift_mm
+    Y = (Hinv[1, 0] * x + Hinv[1, 1] * y + Hinv[1, 2]) / w + shift_mm
+    behind = w * np.sign(Hinv[2, 2]) <= 0
+    X[behind] = Y[behind] = np.inf
+    return X, Y
+
+
+def _vignetting(camera, u, v, settings: BoardRenderSettings):
+    rho2 = (u - camera.cx) ** 2 + (v - camera.cy) ** 2
+    return 1 - settings.vignetting * rho2 / (camera.cx ** 2 + camera.cy ** 2)
+
+
+def _levels(settings: BoardRenderSettings) -> np.ndarray:
+    return np.array([settings.black_level, settings.white_level, settings.background_level])
+
+
+@functools.lru_cache(maxsize=2)
+def _ray_map32(key: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """The ray map in float32 (1.5e-4 px at the paper camera's corner): the whole-frame
+    pass, which only needs to be good enough for detection; corner patches use float64."""
+    x, y = _ray_map(key)
+    return x.astype(np.float32), y.astype(np.float32)
+
+
+def _board_extent(board, T_c_b: np.ndarray, margin: float = 0.02):
+    """Bounds (xmin, xmax, ymin, ymax) of the board (border included) in ideal normalised
+    coordinates, or None when part of it is behind the camera."""
+    s = float(board.square_mm)
+    lo = -s / 2 - _origin_shift(board)
+    hi_x = board.squares_x * s + s / 2 - _origin_shift(board)
+    hi_y = board.squares_y * s + s / 2 - _origin_shift(board)
+    P = np.array([[lo, lo, 0], [hi_x, lo, 0], [hi_x, hi_y, 0], [lo, hi_y, 0]]) @ T_c_b[:3, :3].T
+    P += T_c_b[:3, 3]
+    if np.any(P[:, 2] <= 1e-6):
+        return None
+    x, y = P[:, 0] / P[:, 2], P[:, 1] / P[:, 2]
+    return x.min() - margin, x.max() + margin, y.min() - margin, y.max() + margin
+
+
+def _irradiance(camera, board, T_c_b: np.ndarray, settings: BoardRenderSettings) -> np.ndarray:
+    """Area-sampled irradiance (H, W) of the whole frame, vignetting included, unblurred;
+    only the columns of each band of rows that can see the board are computed (the map
+    from pixels to rays is monotonic for lenses that do not fold the image)."""
+    tex = board_texture_cached(board)
+    x, y = _ray_map32(_camera_key(camera))
+    levels = _levels(settings)
+    E = np.full((camera.height, camera.width), levels[_BG], np.float32)
+    ext = _board_extent(board, T_c_b)
+    for r0 in range(0, camera.height, 256):
+        r1 = min(camera.height, r0 + 256)
+        c0, c1 = 0, camera.width
+        if ext is not None:
+            rows = [r0, (r0 + r1) // 2, r1]
+            inx = (x[rows] >= ext[0]) & (x[rows] <= ext[1])
+            if (y[rows].max() < ext[2]) or (y[rows].min() > ext[3]) or not inx.any():
+                continue
+            cols = np.nonzero(inx.any(axis=0))[0]
+            c0, c1 = max(0, cols[0] - 2), min(camera.width, cols[-1] + 2)
+        X, Y = _plane_coordinates(x[r0:r1 + 1, c0:c1 + 1], y[r0:r1 + 1, c0:c1 + 1], T_c_b,
+                                  _origin_shift(board))
+        E[r0:r1, c0:c1] = _pixel_values(tex, X, Y, levels)
+    if settings.vignetting:
+        u = np.arange(camera.width, dtype=np.float32)[None, :]
+        v = np.arange(camera.height, dtype=np.float32)[:, None]
+        E *= _vignetting(camera, u, v, settings).astype(np.float32)
+    return E
+
+
+def _blur(E: np.ndarray, sigma_px: float) -> np.ndarray:
+    import cv2
+
+    if sigma_px <= 0:
+        return E
+    k = 2 * math.ceil(4 * sigma_px) + 1
+    return cv2.GaussianBlur(E, (k, k), sigma_px, borderType=cv2.BORDER_REFLECT)
+
+
+def _corner_patch(camera, board, T_c_b, settings, sigma_px, u0: int, v0: int, n: int, k: int):
+    """Physically blurred irradiance (n, n) of the pixels ``u0..u0+n-1, v0..v0+n-1`` (see
+    :func:`_fine_patch`)."""
+    return _fine_patch(camera, board_texture_cached(board), _origin_shift(board), T_c_b,
+                       settings, sigma_px, (u0, v0, u0 + n, v0 + n), k)
+
+
+def _fine_patch(camera, tex: BoardTexture, shift_mm: float, T_c_p, settings, sigma_px,
+                roi: tuple, k: int):
+    """Physically blurred irradiance (v1 - v0, u1 - u0) of the pixels ``u0 <= u < u1``,
+    ``v0 <= v < v1`` (``roi``) of a planar texture at pose ``T_c_p``: area sampling on a
+    k-times finer grid, the blur there, then k x k binning (the PSF acts before the pixels
+    integrate). Rays come from :func:`undistort` on this grid (no full-frame ray map)."""
+    u0, v0, u1, v1 = roi
+    pad = math.ceil(4 * sigma_px) + 1
+    nu, nv = (u1 - u0 + 2 * pad) * k, (v1 - v0 + 2 * pad) * k
+    u = u0 - pad + np.arange(nu + 1) / k - 0.5
+    v = v0 - pad + np.arange(nv + 1) / k - 0.5
+    xd, yd = np.meshgrid((u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy)
+    x, y = undistort(xd, yd, camera.dist, start=_ray_map_bilinear(camera, u, v))
+    X, Y = _plane_coordinates(x, y, T_c_p, shift_mm)
+    E = _pixel_values(tex, X, Y, _levels(settings)).astype(np.float32)
+    if settings.vignetting:
+        uc, vc = np.meshgrid(0.5 * (u[1:] + u[:-1]), 0.5 * (v[1:] + v[:-1]))
+        E *= _vignetting(camera, uc, vc, settings).astype(np.float32)
+    E = _blur(E, sigma_px * k)[pad * k:nv - pad * k, pad * k:nu - pad * k]
+    return E.reshape(v1 - v0, k, u1 - u0, k).mean(axis=(1, 3))
+
+
+def _ray_map_bilinear(camera, u: np.ndarray, v: np.ndarray):
+    """Rays at pixel positions (u columns, v rows) interpolated from the ray map (a starting
+    point for Newton's method, ~1e-9 off)."""
+    x, y = _ray_map(_camera_key(camera))
+    fu = np.clip(u + 0.5, 0, camera.width - 1e-9)
+    fv = np.clip(v + 0.5, 0, camera.height - 1e-9)
+    iu, iv = fu.astype(int), fv.astype(int)
+    wu, wv = (fu - iu)[None, :], (fv - iv)[:, None]
+
+    def bil(M):
+        a = M[np.ix_(iv, iu)]
+        b = M[np.ix_(iv, iu + 1)]
+        c = M[np.ix_(iv + 1, iu)]
+        d = M[np.ix_(iv + 1, iu + 1)]
+        return (1 - wv) * ((1 - wu) * a + wu * b) + wv * ((1 - wu) * c + wu * d)
+
+    return bil(x), bil(y)
+
+
+def _blurred_irradiance(camera, board, T_c_b, settings: BoardRenderSettings, sigma_px: float):
+    """The frame's blurred irradiance: the whole frame area-sampled then blurred (adequate
+    for finding markers), and about every inner corner in view a patch of
+    ``settings.corner_patch_px`` rendered physically (:func:`_corner_patch`). Blurring an
+    area-sampled image is not the same as sampling a blurred one for a PSF of about a
+    pixel: it leaves sub-pixel structure that moves fitted corners by ~0.01 px (measured
+    in tests/test_intrinsics_corners.py); 4x supersampling before the blur brings that
+    below 3e-4 px."""
+    E = _blur(_irradiance(camera, board, T_c_b, settings), sigma_px)
+    k, half = settings.corner_supersampling, settings.corner_patch_px
+    if k <= 1 or half <= 0:
+        return E
+    _, uv = true_corners(camera, board, T_c_b)
+    n = 2 * half + 1
+    for uc, vc in np.rint(uv).astype(int):
+        u0, v0 = max(0, uc - half), max(0, vc - half)
+        u1, v1 = min(camera.width, uc + half + 1), min(camera.height, vc + half + 1)
+        patch = _corner_patch(camera, board, T_c_b, settings, sigma_px, uc - half, vc - half, n, k)
+        E[v0:v1, u0:u1] = patch[v0 - (vc - half):v1 - (vc - half), u0 - (uc - half):u1 - (uc - half)]
+    return E
+
+
+@functools.lru_cache(maxsize=4)
+def _texture_for(key: tuple) -> BoardTexture:
+    from types import SimpleNamespace
+
+    names = ("type", "squares_x", "squares_y", "square_mm", "marker_mm", "dictionary", "marker_ids")
+    return board_texture(SimpleNamespace(**dict(zip(names, key))))
+
+
+def board_texture_cached(board) -> BoardTexture:
+    return _texture_for((board.type, board.squares_x, board.squares_y, board.square_mm,
+                         board.marker_mm, board.dictionary, board.marker_ids))
+
+
+def render_board_image(camera, board, T_c_b: np.ndarray, rng, settings=None,
+                       blur_sigma_px: float | None = None) -> np.ndarray:
+    """One frame (H, W) uint8/uint16 of the board at pose ``T_c_b`` (4x4, mm: board frame in
+    the camera frame). ``blur_sigma_px`` defaults to a draw from ``settings.blur_sigma_px``."""
+    settings = settings or BoardRenderSettings()
+    if blur_sigma_px is None:
+        blur_sigma_px = float(rng.uniform(*settings.blur_sigma_px))
+    E = _blurred_irradiance(camera, board, np.asarray(T_c_b, float), settings, blur_sigma_px)
+    return _expose(E, rng, settings)
+
+
+def _expose(E: np.ndarray, rng, settings: BoardRenderSettings) -> np.ndarray:
+    """Digital numbers of an irradiance image: shot + read noise, quantised."""
+    e = E.astype(np.float32) * np.float32(settings.full_well_e)
+    if settings.noise:  # shot (Gaussian approximation of Poisson) and read noise in one draw
+        sd = np.sqrt(np.maximum(e, 0) + np.float32(settings.read_noise_e ** 2))
+        e += sd * rng.standard_normal(e.shape, dtype=np.float32)
+    max_dn = (1 << settings.bit_depth) - 1
+    e *= np.float32(max_dn / settings.full_well_e)
+    np.clip(e, 0, max_dn, out=e)
+    return np.rint(e, out=e).astype(np.uint8 if settings.bit_depth == 8 else np.uint16)
+
+
+# --------------------------------------------------------------------------- poses and views
+
+
+def _rot(axis: int, a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    i, j = [(1, 2), (0, 2), (0, 1)][axis]
+    R = np.eye(3)
+    R[i, i] = R[j, j] = c
+    R[i, j], R[j, i] = (-s, s) if axis != 1 else (s, -s)
+    return R
+
+
+def _anchor_targets(camera, n: int, rng) -> np.ndarray:
+    """Image points (n, 2) to aim the board centre at: the four corners and edge midpoints
+    (inset 15%) first, then the centre, then random points."""
+    W, H = camera.width, camera.height
+    f = np.array([[0.15, 0.15], [0.85, 0.85], [0.85, 0.15], [0.15, 0.85], [0.5, 0.5],
+                  [0.5, 0.12], [0.88, 0.5], [0.5, 0.88], [0.12, 0.5]])
+    extra = rng.uniform(0.1, 0.9, size=(max(0, n - len(f)), 2))
+    return np.vstack([f, extra])[:n] * [W - 1, H - 1]
+
+
+def _visible_corners(camera, board, T_c_b: np.ndarray, margin_px: float) -> np.ndarray:
+    P = board_corners_mm(board) @ T_c_b[:3, :3].T + T_c_b[:3, 3]
+    uv = project_points(camera, P)
+    return ((uv[:, 0] > margin_px) & (uv[:, 0] < camera.width - 1 - margin_px)
+            & (uv[:, 1] > margin_px) & (uv[:, 1] < camera.height - 1 - margin_px) & (P[:, 2] > 0))
+
+
+def board_poses(camera, board, n_frames: int, distances_mm=(250.0, 600.0), rng=None,
+                max_tilt_deg: float = 40.0, min_visible: float = 0.3) -> list[np.ndarray]:
+    """Board poses ``T_c_b`` (4x4, mm) for a calibration set: the board centre at a depth
+    drawn uniformly in ``distances_mm`` and aimed at image corners, edges, the centre and
+    random points in turn; tilts about x and y uniform in +-``max_tilt_deg``, a roll of
+    +-20 deg; a pose is redrawn until ``min_visible`` of the inner corners are in view."""
+    rng = np.random.default_rng(rng)
+    targets = _anchor_targets(camera, n_frames, rng)
+    ctr = np.array([board.squares_x, board.squares_y, 0.0]) * board.square_mm / 2
+    ctr[:2] -= _origin_shift(board)
+    poses = []
+    for q in targets:
+        for _ in range(200):
+            z = rng.uniform(*distances_mm)
+            R = (_rot(2, np.radians(rng.uniform(-20, 20))) @ _rot(1, np.radians(
+                rng.uniform(-max_tilt_deg, max_tilt_deg))) @ _rot(0, np.radians(
+                    rng.uniform(-max_tilt_deg, max_tilt_deg))))
+            xn, yn = undistort(np.array([(q[0] - camera.cx) / camera.fx]),
+                               np.array([(q[1] - camera.cy) / camera.fy]), camera.dist)
+            T = np.eye(4)
+            T[:3, :3] = R
+            T[:3, 3] = z * np.array([xn[0], yn[0], 1.0]) - R @ ctr
+            if _visible_corners(camera, board, T, 8.0).mean() >= min_visible:
+                break
+        poses.append(T)
+    return poses
+
+
+@dataclass(frozen=True)
+class BoardView:
+    """One rendered frame's truth: ``name`` (file name), ``T_c_b`` (4x4 mm), ``corner_ids``
+    (k,) and ``corners_px`` (k, 2) exact distorted projections of the inner corners in the
+    image (OpenCV pixel convention), ``blur_sigma_px``."""
+
+    name: str
+    T_c_b: np.ndarray
+    corner_ids: np.ndarray
+    corners_px: np.ndarray
+    blur_sigma_px: float
+
+
+def true_corners(camera, board, T_c_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ids (k,) and exact distorted pixels (k, 2) of the inner corners inside the image."""
+    P = board_corners_mm(board) @ T_c_b[:3, :3].T + T_c_b[:3, 3]
+    vis = _visible_corners(camera, board, T_c_b, 0.0)
+    return np.nonzero(vis)[0], project_points(camera, P[vis])
+
+
+def render_board_views(camera, board, n_frames: int, out_dir, distances_mm=(250.0, 600.0),
+                       seed: int = 0, settings: BoardRenderSettings | None = None,
+                       max_tilt_deg: float = 40.0, truth_path=None) -> list[BoardView]:
+    """Render ``n_frames`` views of ``board`` by ``camera`` into ``out_dir`` as
+    ``000.png, 001.png, ...``; with ``truth_path`` also a JSON file of the truth (camera,
+    board, settings, per view: pose, blur, exact corners). Returns the views' truth."""
+    import cv2
+
+    from calib.fileio import atomic_write_bytes
+
+    settings = settings or BoardRenderSettings()
+    rng = np.random.default_rng(seed)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    views = []
+    for i, T in enumerate(board_poses(camera, board, n_frames, distances_mm, rng, max_tilt_deg)):
+        sigma = float(rng.uniform(*settings.blur_sigma_px))
+        img = render_board_image(camera, board, T, rng, settings, sigma)
+        ok, png = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        name = f"{i:03d}.png"
+        atomic_write_bytes(out / name, png.tobytes())
+        ids, uv = true_corners(camera, board, T)
+        views.append(BoardView(name, T, ids, uv, sigma))
+    if truth_path is not None:
+        write_views_truth(truth_path, camera, board, settings, views)
+    return views
+
+
+def write_views_truth(path, camera, board, settings: BoardRenderSettings, views) -> None:
+    """The truth of rendered views as JSON (see :func:`render_board_views`)."""
+    atomic_write_json(path, {
+        "camera": camera.to_dict(), "board": board.to_dict(), "settings": {
+            k: getattr(settings, k) for k in settings.__dataclass_fields__},
+        "views": [{"name": v.name, "T_c_b": v.T_c_b, "blur_sigma_px": v.blur_sigma_px,
+                   "corner_ids": v.corner_ids, "corners_px": v.corners_px} for v in views]})
+
+
+# --------------------------------------------------------------------------- single markers
+
+#: marker frame (vision/markers.py: x right, y up, z out of the face) -> plane frame of the
+#: textures here (x right, y down on the print, z into it)
+_MARKER_TO_PLANE = np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+def marker_texture(dictionary: str, marker_id: int, size_mm: float,
+                   quiet_mm: float | None = None) -> BoardTexture:
+    """One square fiducial (``dictionary`` a ``cv2.aruco.DICT_*`` name) as a tensor grid of
+    cells about its centre (plane frame: x right, y down on the print, mm): the black
+    square of side ``size_mm`` (border included) with its bits, a white quiet zone of
+    ``quiet_mm`` (default one cell) around it, background beyond."""
+    import cv2
+
+    d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary))
+    nb = d.markerSize + 2
+    h, cell = size_mm / 2.0, size_mm / nb
+    quiet = cell if quiet_mm is None else float(quiet_mm)
+    inner = [-h + i * cell for i in range(nb + 1)]
+    q = [-h - quiet] if quiet > 0 else []
+    edges = np.asarray([-np.inf, *q, *inner, *[-e for e in q], np.inf])
+    n = len(edges) - 1
+    values = np.full((n, n), _BG, np.uint8)
+    o = 1 + len(q)
+    if q:
+        values[1:-1, 1:-1] = _WHITE
+    values[o:o + nb, o:o + nb] = d.generateImageMarker(int(marker_id), nb) > 127
+    return BoardTexture(edges, edges.copy(), values)
+
+
+def marker_corners_true(camera, T_c_m: np.ndarray, size_mm: float) -> np.ndarray:
+    """Exact distorted pixels (4, 2) of the black square's corners TL, TR, BR, BL (marker
+    frame of vision/markers.py) with this module's lens model."""
+    h = size_mm / 2.0
+    P = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
+    return project_points(camera, P @ T_c_m[:3, :3].T + T_c_m[:3, 3])
+
+
+def texture_outline_px(camera, tex: BoardTexture, T_c_p: np.ndarray, per_side: int = 32):
+    """Distorted pixels (4 per_side, 2) along the outline of the texture's finite cells."""
+    x0, x1 = tex.edges_x[1], tex.edges_x[-2]
+    y0, y1 = tex.edges_y[1], tex.edges_y[-2]
+    t = np.linspace(0.0, 1.0, per_side, endpoint=False)
+    pts = np.concatenate([np.column_stack([x0 + (x1 - x0) * t, np.full_like(t, y0)]),
+                          np.column_stack([np.full_like(t, x1), y0 + (y1 - y0) * t]),
+                          np.column_stack([x1 - (x1 - x0) * t, np.full_like(t, y1)]),
+                          np.column_stack([np.full_like(t, x0), y1 - (y1 - y0) * t])])
+    P = np.column_stack([pts, np.zeros(len(pts))]) @ T_c_p[:3, :3].T + T_c_p[:3, 3]
+    return project_points(camera, P)
+
+
+def render_planar_roi(camera, tex: BoardTexture, T_c_p: np.ndarray, roi: tuple, rng,
+                      settings: BoardRenderSettings | None = None, blur_sigma_px: float = 1.0,
+                      supersampling: int = 2) -> np.ndarray:
+    """Pixels ``u0 <= u < u1, v0 <= v < v1`` (``roi``) of a frame showing the planar texture
+    ``tex`` at ``T_c_p`` (plane frame in the camera frame, mm): area sampling on a grid
+    ``supersampling`` times finer, the PSF, binning, vignetting, noise (see the module
+    docstring). Returns (v1 - v0, u1 - u0) uint8/uint16."""
+    settings = settings or BoardRenderSettings()
+    E = _fine_patch(camera, tex, 0.0, np.asarray(T_c_p, float), settings, blur_sigma_px,
+                    tuple(int(r) for r in roi), max(int(supersampling), 1))
+    return _expose(E, rng, settings)
+
+
+def render_marker_frame(camera, dictionary: str, marker_id: int, size_mm: float,
+                        T_c_m: np.ndarray, rng, settings: BoardRenderSettings | None = None,
+                        blur_sigma_px: float = 1.0, quiet_mm: float | None = None,
+                        supersampling: int = 2, margin_px: int = 16):
+    """A full frame (H, W) of one marker at ``T_c_m`` (marker frame of vision/markers.py,
+    mm) and its rendered region ``(u0, v0, u1, v1)``: the marker and its quiet zone plus
+    ``margin_px`` are rendered as :func:`render_planar_roi`; the rest of the frame is the
+    background's expected level (vignetted, noise-free: nothing there but background).
+    The marker may be cut by the image border."""
+    settings = settings or BoardRenderSettings()
+    tex = marker_texture(dictionary, marker_id, size_mm, quiet_mm)
+    T_c_p = np.asarray(T_c_m, float) @ _MARKER_TO_PLANE
+    uv = texture_outline_px(camera, tex, T_c_p)
+    u0, v0 = np.floor(uv.min(axis=0)).astype(int) - margin_px
+    u1, v1 = np.ceil(uv.max(axis=0)).astype(int) + margin_px + 1
+    roi = (max(u0, 0), max(v0, 0), min(u1, camera.width), min(v1, camera.height))
+    if roi[0] >= roi[2] or roi[1] >= roi[3]:
+        raise InputError("the marker is outside the image")
+    v, u = np.ogrid[0:camera.height, 0:camera.width]
+    bg = (settings.background_level * _vignetting(camera, u.astype(np.float32),
+                                                  v.astype(np.float32), settings)
+          if settings.vignetting else np.full((camera.height, camera.width),
+                                              settings.background_level, np.float32))
+    max_dn = (1 << settings.bit_depth) - 1
+    img = np.clip(np.rint(bg * max_dn), 0, max_dn).astype(
+        np.uint8 if settings.bit_depth == 8 else np.uint16)
+    img[roi[1]:roi[3], roi[0]:roi[2]] = render_planar_roi(
+        camera, tex, T_c_p, roi, rng, settings, blur_sigma_px, supersampling)
+    return img, roi
+
+
+def marker_view_pose(camera, view_deg: float, distance_mm: float, u_px: float, v_px: float,
+                     axis_deg: float = 0.0, roll_deg: float = 0.0) -> np.ndarray:
+    """Marker pose ``T_c_m`` (4x4, mm; marker frame of vision/markers.py) for envelope
+    scans: the centre at ``distance_mm`` along the ray of the distorted pixel (u, v), the
+    face normal turned ``view_deg`` away from the line of sight (the view angle) about an
+    axis in the face at ``axis_deg`` from the marker's x axis, the marker rolled
+    ``roll_deg`` about its normal first."""
+    from calib import se3
+
+    xn, yn = undistort(np.array([(u_px - camera.cx) / camera.fx]),
+                       np.array([(v_px - camera.cy) / camera.fy]), camera.dist)
+    ray = np.array([xn[0], yn[0], 1.0])
+    ray /= np.linalg.norm(ray)
+    z = -ray  # the face looks at the camera
+    x0 = np.cross([0.0, 1.0, 0.0], z)
+    x0 /= np.linalg.norm(x0)
+    R0 = np.column_stack([x0, np.cross(z, x0), z])
+    a = math.radians(axis_deg)
+    axis = R0 @ np.array([math.cos(a), math.sin(a), 0.0])
+    R = se3.exp_so3(axis * math.radians(view_deg)) @ R0 @ se3.rot_z(math.radians(roll_deg))
+    return se3.make_T(R, ray * distance_mm)
