@@ -43,13 +43,22 @@ def _harmonic_range(res, h: float) -> str:
 
 
 def describe_fit(res) -> str:
-    """One sentence about the fitted effect, from its refitted parameter values (never
-    empty: the parameter values when no sentence fits)."""
-    return _describe(res) or _parameter_words(res) or f"{res.name} ({res.spec})"
+    """One sentence about the fitted effect, from its refitted parameter values (the
+    effect's own :meth:`~calib.effects.Effect.describe` when it has one; never empty: the
+    parameter values when no sentence fits), and what it does at the tool."""
+    text = _describe(res) or _parameter_words(res) or f"{res.name} ({res.spec})"
+    shift = getattr(res, "tool_shift_mm", None)
+    if shift is not None:
+        text += f"; at the worst configuration it moves the tool by {shift[0]:.3g} mm (RMS {shift[1]:.3g} mm)"
+    return text
 
 
 def _describe(res) -> str:
     name, v, e = res.name, res.values, res.cand.term
+    if getattr(res, "refit", None) is not None:
+        own = e.describe(res.refit.model.robot, v, getattr(res, "stderr", {}))
+        if own:
+            return own
     try:
         if name == "backlash":
             parts = [f"joint {j} is off by +/-{_deg(abs(x[0]))} depending on the side it approaches from"

@@ -2,10 +2,10 @@
 
 Compose with ``+`` (``Chebyshev(order=2) + Backlash(joints=6)``), or parse specs
 (``parse_effects("chebyshev:order=1,backlash:joints=6")``). The library (one module per
-physical idea): harmonic, backlash, friction, coupling, compliance, payload, drift,
-camera-scale, lens-distortion, handeye, marker, plus the empirical ``lookup`` table; for point
-measurements the ``registration`` of the measuring frame and the ``tool-points`` (or a rigid
-``tool-body``). Write your own by
+physical idea): harmonic, backlash, friction, load-friction, coupling, compliance, gravity,
+payload, drift, thermal, camera-scale, lens-distortion, handeye, marker, plus the empirical
+``lookup`` table; for point measurements the ``registration`` of the measuring frame and the
+``tool-points`` (or a rigid ``tool-body``). Write your own by
 subclassing :class:`Effect` and decorating it with :func:`register_effect` (or publish it
 under the entry-point group ``elastocal.effects``); docs/model_lab.md has an example.
 
@@ -23,9 +23,11 @@ from .coupling import Coupling
 from .drift import Drift
 from .friction import Friction
 from .geometry import Geometry
+from .gravity import Gravity
 from .handeye import HandEye
 from .harmonic import Harmonic
 from .lens_distortion import LensDistortion
+from .load_friction import LoadFriction
 from .lookup import Lookup
 from .marker import Marker
 from .payload import Payload
@@ -40,11 +42,12 @@ from .registry import (
     parse_spec,
     register_effect,
 )
+from .thermal import Thermal
 from .tool_points import ToolBody, ToolPoints
 
 #: the physical effects of the model lab (names fixed by the project)
-LIBRARY = ("harmonic", "backlash", "friction", "coupling", "compliance", "payload", "drift",
-           "camera-scale", "lens-distortion", "handeye", "marker")
+LIBRARY = ("harmonic", "backlash", "friction", "load-friction", "coupling", "compliance", "gravity",
+           "payload", "drift", "thermal", "camera-scale", "lens-distortion", "handeye", "marker")
 
 __all__ = [
     "LIBRARY",
@@ -58,13 +61,16 @@ __all__ = [
     "EffectSum",
     "Friction",
     "Geometry",
+    "Gravity",
     "HandEye",
     "Harmonic",
     "LensDistortion",
+    "LoadFriction",
     "Lookup",
     "Marker",
     "Param",
     "Payload",
+    "Thermal",
     "Registration",
     "ToolBody",
     "ToolPoints",
