@@ -7,8 +7,11 @@ body, the URDF; README there). Every model is fitted on the training session onl
 registration of the mocap frame and the tool points included) and scored, without
 re-registration, by the norm RMSE of point BL (point 1), ``sqrt(mean |e|^2)`` in mm, as
 FIGAROH reports it. FIGAROH fits point BL only; "4 points" rows fit all four points of the
-marker body (BL still scored). Printed figures, not a timed test (tests/test_tiago.py
-checks them).
+marker body (BL still scored). The lab rows: "training only" is ``elastocal lab`` without
+``--validate`` (within-session cross-validation chooses); "chosen on 11-26" is ``elastocal
+lab --validate`` with the 11-26 session choosing the geometry level and the effects, so its
+11-26 figure is optimistic (the two kept-back sessions give the honest one). Printed
+figures, not a timed test (tests/test_tiago.py checks them).
 """
 
 from __future__ import annotations
@@ -59,9 +62,13 @@ def rows(robot, train, validation):
                     time.perf_counter() - t0))
     t0 = time.perf_counter()
     lab = run_lab(robot, train, geometry="full", chebyshev=False, max_steps=4)
-    out.append((f"lab's model ({len(lab.steps) - 1} effect(s) added)", lab.final.model.n_params,
+    out.append((f"lab, training only ({len(lab.steps) - 1} effect(s) added)", lab.final.model.n_params,
                 *score(lab.final, train, validation), None, time.perf_counter() - t0))
-    return out
+    t0 = time.perf_counter()
+    lab = run_lab(robot, train, validation=validation, choose_on_validation=True, max_steps=4)
+    out.append(("lab, chosen on 11-26 (optimistic)", lab.final.model.n_params,
+                *score(lab.final, train, validation), None, time.perf_counter() - t0))
+    return out, lab
 
 
 def main() -> int:
@@ -70,11 +77,15 @@ def main() -> int:
           f"{train.n_configurations} postures, validation {validation.n_configurations} postures")
     print(f"{'model':<40s} {'params':>6s} {'train':>7s} {'11-26':>7s}   "
           f"{'FIGAROH':>7s} {'train':>6s} {'11-26':>6s} {'time':>7s}")
-    for label, n, tr, va, fig, dt in rows(robot, train, validation):
+    table, lab = rows(robot, train, validation)
+    for label, n, tr, va, fig, dt in table:
         ref = f"{fig[0]:>7d} {fig[1]:6.2f} {fig[2]:6.2f}" if fig else f"{'':>7s} {'':>6s} {'':>6s}"
         print(f"{label:<40s} {n:6d} {tr:7.3f} {va:7.3f}   {ref} {dt:6.2f}s")
     print("norm RMSE of point BL (mm), fitted on 2021-11-30 only, scored on 2021-11-26 "
           "without re-registration")
+    print("the lab's choice on 11-26 (elastocal lab --validate), all four points:")
+    for line in lab.selection.lines():
+        print("  " + line)
     return 0
 
 

@@ -32,6 +32,8 @@ from .diagnose import diagnose
 from .effects.registry import parse_effects
 from .errors import ElastocalError
 from .fileio import atomic_write_bytes, atomic_write_text, to_json
+from .geometry_levels import GEOMETRY_LEVELS
+from .lab_select import ValidationSelection, select_on_validation
 from .outputs import output_directory
 from .threads import blas_threads
 
@@ -93,6 +95,8 @@ class LabResult:
     final: Calibration
     stop_reason: str
     diagnoses: list = field(default_factory=list, repr=False)
+    #: the choice made on a validation session (:mod:`calib.lab_select`), or None
+    selection: ValidationSelection | None = None
 
     @property
     def added(self) -> list[str]:
@@ -105,6 +109,7 @@ class LabResult:
             "final_effects": list(self.steps[-1].effects),
             "final_heldout_rms_mm": self.steps[-1].heldout_rms_mm,
             "final_noise_floor_mm": self.steps[-1].noise_floor_mm,
+            **({"selection": self.selection.to_dict()} if self.selection else {}),
         }
 
     def to_markdown(self, chart: str | None = "error_fall.png") -> str:
@@ -128,6 +133,11 @@ class LabResult:
                 lines += ["", f"**Step {s.index}: {s.added}** -- {s.suggestion.get('description', '')}. "
                           f"{s.suggestion.get('explanation', '')} (p {s.suggestion.get('p_value', 0):.1e}, "
                           f"absorbed {100 * s.suggestion.get('absorption', 0):.0f} %)"]
+        if self.selection is not None:
+            lines += ["", "Chosen on the validation session (every model fitted on the training "
+                      "table only; the validation error of the chosen model is optimistic, since "
+                      "it chose):", "", "```", *self.selection.lines(), "```",
+                      "", f"Chosen model: `{self.selection.spec}`."]
         out = self.final.outliers
         if out is not None and out.rows:
             lines += ["", "Outliers of the final identification (left out of every step's fit and "
@@ -207,7 +217,8 @@ def _short(spec: str | None) -> str:
 def run_lab(robot, poses, *, effects=None, order: int = 2, max_steps: int = 6, method: str = "default",
             sigma_pos_mm: float | None = None, sigma_rot_rad: float | None = None,
             camera_T_c_0=None, progress: bool = False, diagnose_options: dict | None = None,
-            geometry: str | None = None, chebyshev: bool = True, validation=None) -> LabResult:
+            geometry: str | None = None, chebyshev: bool = True, validation=None,
+            choose_on_validation: bool = False) -> LabResult:
     """Run the model lab on a pose table (or a point table).
 
     Parameters
@@ -227,12 +238,22 @@ def run_lab(robot, poses, *, effects=None, order: int = 2, max_steps: int = 6, m
         :func:`calib.calibration.build_model`; with a ``geometry`` level (and always for a
         point table) every step is reduced to its identifiable parameters first
     validation : a table of another session (same robot, same tool points): every step's
-        model is also scored on it (``LabStep.validation_rms_mm``); it chooses nothing
+        model is also scored on it (``LabStep.validation_rms_mm``)
+    choose_on_validation : with ``validation``, choose the geometry level (unless
+        ``geometry`` is given) and the added effects on it
+        (:func:`calib.lab_select.select_on_validation`, at most ``max_steps`` effects)
+        instead of by within-session cross-validation; the
+        chosen model is then diagnosed once (step 0: what is left) and
+        ``LabResult.selection`` records the choice
 
     BLAS runs single-threaded meanwhile (``diagnose_options["threads"]`` overrides it),
     which is as fast on an idle machine and many times faster on a busy one.
     """
     with blas_threads((diagnose_options or {}).get("threads", 1)):
+        if choose_on_validation and validation is not None:
+            return _chosen_on_validation(robot, poses, validation, effects, max_steps, method, sigma_pos_mm,
+                                         sigma_rot_rad, camera_T_c_0, diagnose_options, geometry,
+                                         chebyshev, order)
         return _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigma_rot_rad,
                         camera_T_c_0, progress, diagnose_options, geometry, chebyshev, validation)
 
@@ -301,6 +322,29 @@ def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigm
     if bar is not None:
         bar.close()
     return LabResult(steps=steps, final=cal, stop_reason=stop, diagnoses=diags)
+
+
+def _chosen_on_validation(robot, poses, validation, effects, max_steps, method, sigma_pos_mm,
+                          sigma_rot_rad, camera_T_c_0, diagnose_options, geometry, chebyshev,
+                          order) -> LabResult:
+    """The lab with the choice made on ``validation``: select (the geometry level too unless
+    ``geometry`` fixes it), then diagnose the chosen model."""
+    opts = dict(diagnose_options or {})
+    start = [e for e in (effects.split(",") if isinstance(effects, str) else effects or ()) if e]
+    # the candidates are compared by plain least squares: a robust loss would leave out
+    # different rows for each, and on real data it leaves out just the postures that show
+    # the missing effect (the TIAGo's full-geometry start drops two whole postures); the
+    # chosen model is then refitted and diagnosed with the user's loss
+    sel = select_on_validation(robot, poses, validation, start_effects=start, max_steps=max_steps,
+                               method=method, sigma_pos_mm=sigma_pos_mm, sigma_rot_rad=sigma_rot_rad,
+                               loss="linear", chebyshev=chebyshev, order=order,
+                               geometry_levels=(geometry,) if geometry else GEOMETRY_LEVELS)
+    chosen = sel.steps[-1]
+    lab = _run_lab(robot, poses, ",".join(chosen.effects) or None, order, 0, method, sigma_pos_mm,
+                   sigma_rot_rad, camera_T_c_0, False, opts, geometry=chosen.geometry,
+                   chebyshev=chebyshev, validation=validation)
+    return LabResult(steps=lab.steps, final=lab.final, diagnoses=lab.diagnoses, selection=sel,
+                     stop_reason=f"chosen on the validation session; {sel.stop_reason}")
 
 
 def _extended(robot, spec_list, order, current, reduce, poses):

@@ -55,12 +55,17 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
     p.add_argument("--geometry", choices=GEOMETRY_LEVELS, default=None,
                    help="rigid geometry of the starting model (see calibrate --geometry; "
-                   "default: full for URDF robots and point tables)")
-    p.add_argument("--no-chebyshev", action="store_true",
-                   help="start without the Chebyshev joint-angle term")
+                   "default: full for URDF robots and point tables, chosen on the other "
+                   "session with --validate)")
+    p.add_argument("--chebyshev", action=argparse.BooleanOptionalAction, default=None,
+                   help="start with (--chebyshev) or without (--no-chebyshev) the Chebyshev "
+                   "joint-angle term (default: with it, except for URDF robots and point "
+                   "tables, whose few configurations the geometry needs)")
     p.add_argument("--validate", type=Path, default=None, metavar="OTHER.csv",
-                   help="a table of another session (same kind as --poses/--points): every "
-                   "step's model is also scored on it (it chooses nothing)")
+                   help="a table of another session (same kind as --poses/--points, no "
+                   "re-registration): the geometry level and the added effects are chosen by "
+                   "its error (every model is fitted on the training table only), then the "
+                   "chosen model is diagnosed once")
     p.add_argument("--effects", default=None, metavar="SPEC[,SPEC...]",
                    help="starting extra effects (specs, comma-separated)")
     p.add_argument("--order", type=nonnegative_int, default=2, help="Chebyshev order (paper: 2)")
@@ -155,14 +160,23 @@ def cmd_lab(args) -> int:
     if args.validate is not None:
         kind = {"points": args.validate} if args.points else {"poses": args.validate}
         validation = read_measurements(robot, point_ids=args.point_ids, **kind)
-    geometry = args.geometry or ("full" if args.points or uses_urdf_tables(robot) else None)
+    real = bool(args.points) or uses_urdf_tables(robot)
+    # with --validate the level is chosen on the other session unless --geometry fixes it
+    geometry = args.geometry or ("full" if real and validation is None else None)
+    chebyshev = args.chebyshev if args.chebyshev is not None else not real
     lab = run_lab(robot, poses, effects=args.effects, order=args.order, max_steps=args.max_steps,
                   method=args.method, sigma_pos_mm=args.sigma_pos_mm, sigma_rot_rad=args.sigma_rot_rad,
                   camera_T_c_0=_camera(args.camera), progress=not args.quiet, diagnose_options=opts,
-                  geometry=geometry, chebyshev=not args.no_chebyshev, validation=validation)
+                  geometry=geometry, chebyshev=chebyshev, validation=validation,
+                  choose_on_validation=validation is not None)
     warn_few_configurations(poses.n_configurations, lab.steps[0].n_params,
                             poses.observed.sum() / poses.n_configurations)
     lab.save(args.out)
+    if lab.selection is not None:
+        for line in lab.selection.lines():
+            print_unless_quiet(args, line)
+        print_unless_quiet(args, f"chosen on {args.validate}: {lab.selection.spec} (its error there "
+                           "is optimistic: that session chose)")
     for s in lab.steps:
         floor = "noise floor" if s.noise_source not in (None, "residual") else "residual-based floor"
         val = "" if s.validation_rms_mm is None else f", validation {s.validation_rms_mm:.4f} mm"

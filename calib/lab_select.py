@@ -14,8 +14,10 @@ measures what matters to a user, the error on another day. This module chooses o
 2. greedily, while one helps, the physical effect whose addition lowers the validation
    error most, among the candidates of :func:`default_candidates` (approach-direction
    backlash per joint, gravity compliance of the whole arm from the robot's link inertials,
-   gravity compliance per joint, load-dependent friction per joint). A change is kept only when its gain is ``z`` standard
-   errors of the per-configuration paired difference (so one lucky posture cannot choose).
+   gravity compliance per joint, load-dependent friction per joint). A change is kept only when it lowers the
+   per-configuration RMS of the validation session consistently: one-sided Wilcoxon
+   signed-rank test over configurations, p below ``alpha`` (a rank test, because a few
+   postures far off dominate a mean of squared errors; scipy.stats.wilcoxon).
 
 Every model is fitted on the training table only; the validation table chooses, so its
 error after selection is optimistic (a third session tells the honest figure). It is the
@@ -28,6 +30,7 @@ import logging
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.stats import wilcoxon
 
 from .calibration import Calibration, build_model, calibrate
 from .errors import ElastocalError
@@ -40,12 +43,13 @@ log = logging.getLogger(__name__)
 class SelectionStep:
     """One accepted change.
 
-    change : "geometry=<level>" at step 0, else the effect spec added
-    effects : the effect specs added so far; geometry : the rigid level
+    change : "geometry=<level>" at step 0, else the candidate spec added
+    effects : the model's effect specs (candidates of one effect merged); geometry : the rigid level
     n_params : parameters of the model; fit_rms_mm : position RMS on the training table
     validation_rms_mm : position RMS on the validation table (all rows)
     gain_mm : drop of the validation RMS against the previous step (0 at step 0)
-    gain_z : that drop of the mean squared error over its paired standard error
+    gain_p : one-sided Wilcoxon signed-rank p-value of that drop, paired over the
+        validation configurations (1 at step 0)
     words : the added effect's parameters in words (value +- 1-sigma, unit)
     """
 
@@ -56,14 +60,14 @@ class SelectionStep:
     fit_rms_mm: float
     validation_rms_mm: float
     gain_mm: float = 0.0
-    gain_z: float = 0.0
+    gain_p: float = 1.0
     words: tuple[str, ...] = ()
 
     def to_dict(self) -> dict:
         return {"change": self.change, "effects": list(self.effects), "geometry": self.geometry,
                 "n_params": self.n_params, "fit_rms_mm": self.fit_rms_mm,
                 "validation_rms_mm": self.validation_rms_mm, "gain_mm": self.gain_mm,
-                "gain_z": self.gain_z, "words": list(self.words)}
+                "gain_p": self.gain_p, "words": list(self.words)}
 
 
 @dataclass
@@ -89,7 +93,7 @@ class ValidationSelection:
     def lines(self) -> list[str]:
         out = []
         for i, s in enumerate(self.steps):
-            gain = f", {s.gain_mm:.3f} mm better ({s.gain_z:.1f} sigma)" if i else ""
+            gain = f", {s.gain_mm:.3f} mm better (p {s.gain_p:.1e})" if i else ""
             out.append(f"step {i}: {s.change:<28s} {s.n_params:3d} parameters, training "
                        f"{s.fit_rms_mm:.3f} mm, validation {s.validation_rms_mm:.3f} mm{gain}")
             out += [f"    {w}" for w in s.words]
@@ -110,8 +114,8 @@ def default_candidates(robot) -> list[str]:
 
 
 def select_on_validation(robot, poses, validation, *, geometry_levels=GEOMETRY_LEVELS,
-                         candidates=None, max_steps: int = 4, z: float = 2.0,
-                         **fit_options) -> ValidationSelection:
+                         candidates=None, start_effects=(), max_steps: int = 4, alpha: float = 0.01,
+                         chebyshev: bool = False, order: int = 2, **fit_options) -> ValidationSelection:
     """Choose geometry level and effects by the error on ``validation`` (another session).
 
     Parameters
@@ -119,56 +123,90 @@ def select_on_validation(robot, poses, validation, *, geometry_levels=GEOMETRY_L
     robot : Robot; poses : training PoseTable (points and/or poses); validation : PoseTable
         of another session (same robot, same tool points, no re-registration)
     geometry_levels : the rigid levels to choose from; candidates : effect specs to try
-        (default :func:`default_candidates`); max_steps : at most this many effects added
-    z : a change must lower the validation mean squared error by z paired standard errors
+        (default :func:`default_candidates`); start_effects : specs every model has
+        (the user's ``--effects``); max_steps : at most this many effects added
+    alpha : a change must lower the per-configuration validation RMS with a one-sided
+        Wilcoxon signed-rank p-value below alpha
+    chebyshev, order : whether every model has the Chebyshev joint-angle term (of ``order``)
     fit_options : passed to :func:`calib.calibration.calibrate` (``loss``, ...)
     """
     candidates = list(candidates) if candidates is not None else default_candidates(robot)
-    start = None
+    start, fixed = None, tuple(start_effects)
+    shape = {"chebyshev": chebyshev, "order": order}
     for level in geometry_levels:
-        trial = _fit(robot, poses, validation, level, (), fit_options)
+        trial = _fit(robot, poses, validation, level, fixed, shape, fit_options)
         if trial is not None and (start is None or trial[1].mean() < start[1].mean()):
             start = trial
     if start is None:
         raise ElastocalError("no geometry level could be fitted on the training table")
     cal, e2, level = start[0], start[1], start[2]
-    steps = [_record(f"geometry={level}", (), level, cal, e2, poses)]
+    steps = [_record(f"geometry={level}", fixed, level, cal, e2, poses)]
     stop, tried = f"step limit ({max_steps}) reached", {}
     while len(steps) <= max_steps:
         best, tried = None, {}
         for spec in candidates:
-            if spec in steps[-1].effects:
+            effects = with_candidate(steps[-1].effects, spec)
+            if effects is None:
                 continue
-            trial = _fit(robot, poses, validation, level, steps[-1].effects + (spec,), fit_options)
+            trial = _fit(robot, poses, validation, level, effects, shape, fit_options)
             if trial is None:
                 continue
             tried[spec] = float(np.sqrt(trial[1].mean()))
             if best is None or trial[1].mean() < best[1].mean():
-                best = trial + (spec,)
+                best = trial + (spec, effects)
         if best is None:
-            stop = "no candidate could be fitted"
+            stop = "no candidate could be fitted (see the log)"
             break
-        gain_z = _paired_z(e2, best[1])
-        if gain_z < z:
-            stop = (f"no candidate lowers the validation error by {z:g} paired standard errors "
-                    f"(best: {best[3]}, {np.sqrt(best[1].mean()):.3f} mm, {gain_z:.1f} sigma)")
+        gain_p = paired_p(e2, best[1])
+        if not gain_p < alpha:
+            stop = (f"no candidate lowers the validation error significantly (best: {best[3]}, "
+                    f"{np.sqrt(best[1].mean()):.3f} mm, p {gain_p:.2g} >= {alpha:g})")
             break
         prev = steps[-1].validation_rms_mm
         cal, e2 = best[0], best[1]
-        steps.append(_record(best[3], steps[-1].effects + (best[3],), level, cal, e2, poses,
-                             gain_mm=prev - float(np.sqrt(e2.mean())), gain_z=gain_z))
+        steps.append(_record(best[3], best[4], level, cal, e2, poses,
+                             gain_mm=prev - float(np.sqrt(e2.mean())), gain_p=gain_p))
     return ValidationSelection(steps=steps, final=cal, stop_reason=stop, last_tried=tried)
 
 
-def _fit(robot, poses, validation, level, effects, fit_options):
+def with_candidate(effects: tuple[str, ...], spec: str) -> tuple[str, ...] | None:
+    """``effects`` with candidate ``spec`` added: a new term, or its joints merged into the
+    term of the same effect (``backlash:joints=7`` + ``backlash:joints=4`` ->
+    ``backlash:joints=4+7``; ``gravity`` replaces ``gravity:joints=7``); None when the model
+    has it already (the same joints, or the term covers every joint)."""
+    name, joints = _name_joints(spec)
+    out = list(effects)
+    for i, e in enumerate(effects):
+        e_name, e_joints = _name_joints(e)
+        if e_name != name:
+            continue
+        if e_joints is None or (joints is not None and set(joints) <= set(e_joints)):
+            return None
+        if e.count(":") > 1:  # other options: leave that term alone
+            return None
+        if joints is None:  # the candidate covers every joint
+            out[i] = spec
+            return tuple(out)
+        merged = sorted(set(e_joints) | set(joints), key=int)
+        out[i] = f"{name}:joints={'+'.join(merged)}"
+        return tuple(out)
+    return tuple(out) + (spec,)
+
+
+def _name_joints(spec: str) -> tuple[str, list[str] | None]:
+    parts = spec.split(":")
+    joints = [p.split("=", 1)[1].split("+") for p in parts[1:] if p.startswith("joints=")]
+    return parts[0], (joints[0] if joints else None)
+
+
+def _fit(robot, poses, validation, level, effects, shape, fit_options):
     """(calibration, per-configuration mean squared validation error (mm^2), level), or
     None when the model cannot be fitted (logged)."""
     try:
-        model = build_model(robot, ",".join(effects) or None, chebyshev=False, geometry=level,
-                            data=poses)
+        model = build_model(robot, ",".join(effects) or None, geometry=level, data=poses, **shape)
         cal = calibrate(robot, poses, model=model, reduce=True, **fit_options)
     except (ElastocalError, ValueError) as e:
-        log.info("could not fit geometry=%s effects=%s: %s", level, ",".join(effects), e)
+        log.debug("could not fit geometry=%s effects=%s: %s", level, ",".join(effects), e)
         return None
     return cal, per_configuration_mse(cal, validation), level
 
@@ -181,20 +219,22 @@ def per_configuration_mse(cal, table) -> np.ndarray:
     return np.bincount(inverse, weights=e2) / np.bincount(inverse)
 
 
-def _paired_z(before: np.ndarray, after: np.ndarray) -> float:
-    """Drop of the mean of ``before - after`` over its standard error (paired over
-    configurations); inf for an exact, error-free drop."""
-    d = before - after
-    se = d.std(ddof=1) / np.sqrt(d.size) if d.size > 1 else np.inf
-    return float(d.mean() / se) if se > 0 else (np.inf if d.mean() > 0 else 0.0)
+def paired_p(before_mse: np.ndarray, after_mse: np.ndarray) -> float:
+    """One-sided p-value that the per-configuration RMS fell from ``before_mse`` to
+    ``after_mse`` (mm^2 each, paired over configurations): Wilcoxon signed-rank test; 1
+    when nothing changed."""
+    d = np.sqrt(before_mse) - np.sqrt(after_mse)
+    if not np.any(d != 0):
+        return 1.0
+    return float(wilcoxon(d, alternative="greater").pvalue)
 
 
-def _record(change, effects, level, cal, e2, poses, gain_mm=0.0, gain_z=0.0) -> SelectionStep:
+def _record(change, effects, level, cal, e2, poses, gain_mm=0.0, gain_p=1.0) -> SelectionStep:
     fit = float(np.sqrt(np.mean(np.sum(cal.residuals(poses)[:, :3] ** 2, axis=1))))
     return SelectionStep(change=change, effects=tuple(effects), geometry=level,
                          n_params=cal.model.n_params, fit_rms_mm=fit,
                          validation_rms_mm=float(np.sqrt(e2.mean())), gain_mm=gain_mm,
-                         gain_z=gain_z, words=effect_words(cal, change))
+                         gain_p=gain_p, words=effect_words(cal, change))
 
 
 def effect_words(cal, spec: str) -> tuple[str, ...]:
