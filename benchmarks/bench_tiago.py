@@ -32,6 +32,9 @@ DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "tiago"
 TRAIN = DATA / "qualisys_2021-11-30_static_postures.csv"
 VALIDATION = DATA / "qualisys_2021-11-26_static_postures.csv"
 #: FIGAROH's published figures (norm RMSE of point BL, mm): training, 11-26
+#: the geometry rows are plain least squares, as FIGAROH fits (the default Huber loss leaves
+#: out the postures that show the missing effects: 2.52 / 3.74 mm for full, 4 points)
+PLAIN = "linear"
 FIGAROH = {"registration": (9, 3.37, 4.87), "offsets": (14, 2.88, 4.23), "full": (31, 1.64, 3.07)}
 
 
@@ -51,13 +54,13 @@ def rows(robot, train, validation):
     bl = only_points(train, ["1"])
     for level in ("registration", "offsets", "full"):
         t0 = time.perf_counter()
-        cal = fit_points(robot, bl, level)
+        cal = fit_points(robot, bl, level, loss=PLAIN)
         out.append((f"{level} (point BL)", cal.model.n_params, *score(cal, train, validation),
                     FIGAROH[level], time.perf_counter() - t0))
     for level, effects, label in (("full", None, "full (4 points)"),
                                   ("full", "tool-body", "full (4 points, rigid tool body)")):
         t0 = time.perf_counter()
-        cal = fit_points(robot, train, level, effects=effects)
+        cal = fit_points(robot, train, level, effects=effects, loss=PLAIN)
         out.append((label, cal.model.n_params, *score(cal, train, validation), None,
                     time.perf_counter() - t0))
     t0 = time.perf_counter()
@@ -65,7 +68,8 @@ def rows(robot, train, validation):
     out.append((f"lab, training only ({len(lab.steps) - 1} effect(s) added)", lab.final.model.n_params,
                 *score(lab.final, train, validation), None, time.perf_counter() - t0))
     t0 = time.perf_counter()
-    lab = run_lab(robot, train, validation=validation, choose_on_validation=True, max_steps=4)
+    lab = run_lab(robot, train, chebyshev=False, validation=validation, choose_on_validation=True,
+                  max_steps=4)
     out.append(("lab, chosen on 11-26 (optimistic)", lab.final.model.n_params,
                 *score(lab.final, train, validation), None, time.perf_counter() - t0))
     return out, lab
