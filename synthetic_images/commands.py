@@ -7,6 +7,7 @@ heavy modules are imported inside them.
 from __future__ import annotations
 
 import argparse
+import inspect
 from pathlib import Path
 
 from calib.argtypes import nonnegative_float, nonnegative_int, positive_float, positive_int
@@ -60,9 +61,15 @@ def parse_hidden(spec: str):
         if not sep or not key.strip():
             raise InputError(f"--hidden {spec}: option '{o}' is not KEY=VALUE")
         kw[key.strip()] = parse_value(val.strip())
+    cls = HIDDEN_EFFECTS[name]
+    accepted = [k for k in inspect.signature(cls).parameters if k not in ("self", "args", "kwargs")]
+    unknown = sorted(set(kw) - set(accepted))
+    if unknown:
+        raise InputError(f"--hidden {spec}: unknown option(s) {', '.join(unknown)} for '{name}' "
+                         f"(accepted: {', '.join(accepted) or 'none'})")
     try:
-        return HIDDEN_EFFECTS[name](**kw)
-    except TypeError as e:
+        return cls(**kw)
+    except (TypeError, ValueError) as e:
         raise InputError(f"--hidden {spec}: {e}") from None
 
 

@@ -268,3 +268,13 @@ def test_charuco_and_vibration(tmp_path):
                    & (corners["frame"] == 0))
         assert n == 9  # inner chessboard corners of a 4 x 4 board
     assert 1 in checked  # marker-1 is visible in every designed configuration
+
+
+def test_hidden_option_misspelt_is_named(tmp_path, capsys):
+    """`--hidden backlash:joint=4` (the model's spelling is `joints`) is one clear line that
+    names the accepted options, exit 2, nothing written."""
+    out = tmp_path / "ds"
+    assert _synth(out, "--hidden", "backlash:joint=4") == 2
+    err = capsys.readouterr().err
+    assert "unknown option(s) joint" in err and "accepted: joints" in err
+    assert "Traceback" not in err and not out.exists()
