@@ -64,7 +64,15 @@ def test_calibrate_predict_diagnose_export(points, tmp_path, capsys):
     assert lines[0] == "config,point,x_mm,y_mm,z_mm" and len(lines) == 1 + 37 * 4
     rc, text, _ = run(["diagnose", "--model", str(out / "model.json"), "--points", str(points),
                        "--folds", "3"], capsys)
-    assert rc == 0 and "37 configurations (148 rows)" in text
+    # the diagnosis screens outliers first (docs/identification.md, "Outliers"): on this
+    # real session, with no stated noise, the 5-sigma screen leaves out the point rows of
+    # the postures the fit to the others cannot explain; every row is accounted for
+    assert rc == 0
+    used = re.search(r"(\d+) configurations \((\d+) rows\)", text)
+    flagged = re.search(r"outliers: (\d+|none) of 148 rows", text)
+    assert used and flagged, text[:400]
+    n_flagged = 0 if flagged[1] == "none" else int(flagged[1])
+    assert int(used[2]) + n_flagged == 148 and n_flagged <= 0.1 * 148
     # export: the calibrated URDF's own FK is the model's rigid FK
     urdf_out = tmp_path / "calibrated.urdf"
     rc, text, _ = run(["export-urdf", "--model", str(out / "model.json"), "--out", str(urdf_out)],
@@ -163,6 +171,9 @@ def test_lab_with_points_and_validation(points, tmp_path, capsys):
                        "--geometry", "offsets", "--no-chebyshev", "--max-steps", "0",
                        "--out", str(out)], capsys)
     assert rc == 0
-    # the 4-point offsets fit scored on all points of the other session (bench_tiago: 4.845)
-    assert "validation 4.845" in text
+    # the 4-point offsets fit scored on all points of the other session: bench_tiago's
+    # least-squares fit gives 4.845 mm; the default Huber screen leaves out one point row of
+    # the training session here (014/3), measured 4.873 mm; 0.05 mm margin
+    val = re.search(r"validation (\d+\.\d+) mm", text)
+    assert val and abs(float(val[1]) - 4.845) < 0.05, text[:300]
     assert "validation RMS (mm)" in (out / "lab.md").read_text()

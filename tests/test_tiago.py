@@ -44,9 +44,16 @@ def test_full_geometry(sessions):
     assert cal.model.n_params == 33 and cal.identifiability.full_rank
     assert fit < 1.62
     assert held_out < 4.26
-    # all four points of the marker body: 1.84 / 3.61 mm (BL scored)
-    cal4 = fit_points(robot, train, "full")
+    # all four points of the marker body, least squares: 1.84 / 3.61 mm (BL scored)
+    cal4 = fit_points(robot, train, "full", loss="linear")
     fit4, held_out4 = score(cal4, train, validation)
     assert fit4 < 1.88 and held_out4 < 3.69
+    # the default robust fit: with no stated noise its scale is the residual's (the 2 mm
+    # misfit), and at 5 sigma it leaves out 8 point rows (postures 003, 007, 011): 3.736 mm
+    # held out, worse than least squares -- a known limit (docs/identification.md,
+    # "Outliers"), held here so that a change to it shows; 2 % margin
+    robust4 = fit_points(robot, train, "full")
+    assert len(robust4.outliers.rows) <= 8
+    assert score(robust4, train, validation)[1] < 3.81
     gauge = dict(cal4.identifiability.gauge)
     assert "chebyshev.j1.z0_mm" in gauge  # the torso's zero: the registration's z
