@@ -311,7 +311,8 @@ def _extended(robot, spec_list, order, current, reduce, poses):
 
     if not reduce:
         return build_model(robot, spec_list, order=order).bind(poses)
-    model = Model(robot, parse_effects(",".join(spec_list)), geometry=current.terms[0])
+    text = spec_list if isinstance(spec_list, str) else ",".join(spec_list)
+    model = Model(robot, parse_effects(text), geometry=current.terms[0])
     return reduce_model(model, poses)[0].bind(poses)
 
 
