@@ -33,7 +33,7 @@ from .effects.registry import parse_effects
 from .errors import ElastocalError
 from .fileio import atomic_write_bytes, atomic_write_text, to_json
 from .geometry_levels import GEOMETRY_LEVELS
-from .lab_select import ValidationSelection, select_on_validation
+from .lab_select import ValidationSelection, default_candidates, select_on_validation
 from .outputs import output_directory
 from .threads import blas_threads
 
@@ -241,7 +241,8 @@ def run_lab(robot, poses, *, effects=None, order: int = 2, max_steps: int = 6, m
         model is also scored on it (``LabStep.validation_rms_mm``)
     choose_on_validation : with ``validation``, choose the geometry level (unless
         ``geometry`` is given) and the added effects on it
-        (:func:`calib.lab_select.select_on_validation`, at most ``max_steps`` effects)
+        (:func:`calib.lab_select.select_on_validation`, at most ``max_steps`` effects, the
+        candidates of ``diagnose_options["effects"]`` if given)
         instead of by within-session cross-validation; the
         chosen model is then diagnosed once (step 0: what is left) and
         ``LabResult.selection`` records the choice
@@ -335,7 +336,10 @@ def _chosen_on_validation(robot, poses, validation, effects, max_steps, method, 
     # different rows for each, and on real data it leaves out just the postures that show
     # the missing effect (the TIAGo's full-geometry start drops two whole postures); the
     # chosen model is then refitted and diagnosed with the user's loss
+    tried = opts.get("effects")
+    candidates = [c for c in default_candidates(robot) if not tried or c.split(":")[0] in tried]
     sel = select_on_validation(robot, poses, validation, start_effects=start, max_steps=max_steps,
+                               candidates=candidates,
                                method=method, sigma_pos_mm=sigma_pos_mm, sigma_rot_rad=sigma_rot_rad,
                                loss="linear", chebyshev=chebyshev, order=order,
                                geometry_levels=(geometry,) if geometry else GEOMETRY_LEVELS)

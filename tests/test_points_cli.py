@@ -1,6 +1,7 @@
 """The command line with a URDF robot and point tables: import-points (and its bad inputs),
 calibrate, predict, diagnose, export-urdf and its round trip."""
 
+import json
 import re
 import sys
 from pathlib import Path
@@ -177,3 +178,23 @@ def test_lab_with_points_and_validation(points, tmp_path, capsys):
     val = re.search(r"validation (\d+\.\d+) mm", text)
     assert val and abs(float(val[1]) - 4.845) < 0.05, text[:300]
     assert "validation RMS (mm)" in (out / "lab.md").read_text()
+
+
+def test_lab_chooses_on_validation(points, tmp_path, capsys):
+    """--validate chooses: one step among the load-friction candidates (a short search, the
+    bench runs the whole library) names arm_6's lost motion, about 35 mrad (FIGAROH's guess
+    for arm_6 play: 40 mrad), and the files record the choice."""
+    other = tmp_path / "val.csv"
+    assert main(["-q", "import-points", str(DATA / "qualisys_2021-11-26_static_postures.csv"),
+                 "--format", "figaroh", "--robot", str(URDF), "--out", str(other)]) == 0
+    out = tmp_path / "lab"
+    rc, text, _ = run(["lab", *CHAIN, "--points", str(points), "--validate", str(other),
+                       "--geometry", "full", "--effects-tried", "load-friction", "--max-steps", "1",
+                       "--out", str(out)], capsys)
+    assert rc == 0, text
+    words = re.search(r"load-friction on joint 7 \(arm_6_joint\): coulomb_rad (-?\d\.\d+)", text)
+    assert words and 0.025 < abs(float(words[1])) < 0.045, text[:600]
+    assert "chosen on" in text and "--effects load-friction:joints=7" in text
+    lab = json.loads((out / "lab.json").read_text())
+    assert lab["selection"]["chosen"] == "--geometry full --effects load-friction:joints=7"
+    assert "Chosen on the validation session" in (out / "lab.md").read_text()
