@@ -79,12 +79,15 @@ class ValidationSelection:
     final: Calibration
     stop_reason: str
     last_tried: dict = field(default_factory=dict)
+    chebyshev: bool = False
 
     @property
     def spec(self) -> str:
-        """The chosen model as ``calibrate`` options: ``--geometry G [--effects A,B]``."""
+        """The chosen model as ``calibrate`` options:
+        ``--geometry G [--no-chebyshev] [--effects A,B]``."""
         s = self.steps[-1]
-        return f"--geometry {s.geometry}" + (f" --effects {','.join(s.effects)}" if s.effects else "")
+        return (f"--geometry {s.geometry}" + ("" if self.chebyshev else " --no-chebyshev")
+                + (f" --effects {','.join(s.effects)}" if s.effects else ""))
 
     def to_dict(self) -> dict:
         return {"steps": [s.to_dict() for s in self.steps], "stop_reason": self.stop_reason,
@@ -166,7 +169,8 @@ def select_on_validation(robot, poses, validation, *, geometry_levels=GEOMETRY_L
         cal, e2 = best[0], best[1]
         steps.append(_record(best[3], best[4], level, cal, e2, poses,
                              gain_mm=prev - float(np.sqrt(e2.mean())), gain_p=gain_p))
-    return ValidationSelection(steps=steps, final=cal, stop_reason=stop, last_tried=tried)
+    return ValidationSelection(steps=steps, final=cal, stop_reason=stop, last_tried=tried,
+                               chebyshev=chebyshev)
 
 
 def with_candidate(effects: tuple[str, ...], spec: str) -> tuple[str, ...] | None:

@@ -196,5 +196,6 @@ def test_lab_chooses_on_validation(points, tmp_path, capsys):
     assert words and 0.025 < abs(float(words[1])) < 0.045, text[:600]
     assert "chosen on" in text and "--effects load-friction:joints=7" in text
     lab = json.loads((out / "lab.json").read_text())
-    assert lab["selection"]["chosen"] == "--geometry full --effects load-friction:joints=7"
+    assert lab["selection"]["chosen"] == ("--geometry full --no-chebyshev --effects "
+                                          "load-friction:joints=7")
     assert "Chosen on the validation session" in (out / "lab.md").read_text()
