@@ -57,6 +57,19 @@ def _point_errors(T: np.ndarray, data) -> np.ndarray:
     return err
 
 
+def error_derivative(err: np.ndarray, T: np.ndarray, J: np.ndarray, data) -> np.ndarray:
+    """Derivative (n, 6, q) of the pose errors ``err`` (n, 6) of predictions ``T`` (n, 4, 4)
+    w.r.t. parameters with body-twist Jacobian ``J`` (n, 6, q): frame-K pose-error
+    derivative for pose rows; for point rows (``data.is_point``) the point's displacement
+    in the measuring frame, ``-R J_v``, and zero rotation rows (not measured)."""
+    dE = se3.pose_error_jacobian_correction(err, J)
+    points = data.is_point
+    if np.any(points):
+        dE[points, :3] = -np.einsum("nij,njp->nip", T[points, :3, :3], J[points, :3])
+        dE[points, 3:] = 0.0
+    return dE
+
+
 class Model:
     """Nominal robot + MDH geometry errors + effects (default: paper's order-2 Chebyshev).
 
@@ -249,12 +262,7 @@ class Model:
             raise InputError("table has no measured poses", path=data.source)
         T, J = self.predict_with_jacobian(p, data)
         err = _point_errors(T, data)
-        dE = se3.pose_error_jacobian_correction(err, J)
-        points = data.is_point
-        if np.any(points):
-            dE[points, :3] = -np.einsum("nij,njp->nip", T[points, :3, :3], J[points, :3])
-            dE[points, 3:] = 0.0
-        return err, dE
+        return err, error_derivative(err, T, J, data)
 
     # -- description ------------------------------------------------------------------
     def describe(self) -> str:

@@ -3,7 +3,9 @@
 A candidate enters the model after every existing term with its parameters at zero (every
 effect is neutral at zero), so its columns are: its joint-channel twists passed through the
 model's pose maps (hand-eye, marker, camera terms already in the model), plus its own
-pose-map columns evaluated on the model's final prediction. One forward-kinematics pass
+pose-map columns evaluated on the model's final prediction, turned into error columns as
+the model does (a point row: the point's displacement in the measuring frame, no rotation
+rows). One forward-kinematics pass
 serves all candidates. ``Model.with_effects(c).twist_jacobian`` gives the same numbers
 (tests check it) at many times the cost.
 """
@@ -13,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..kinematics import frames_and_jacobian
-from .linalg import error_jacobian
+from ..model import error_derivative
 
 
 class ColumnFactory:
@@ -57,5 +59,6 @@ class ColumnFactory:
             start += t.shape[2]
         if not blocks:
             return np.zeros((6 * self.data.n, 0)), []
-        A = error_jacobian(self.err, np.concatenate(blocks, axis=2), self.sigma)
+        dE = error_derivative(self.err, self.T_final, np.concatenate(blocks, axis=2), self.data)
+        A = (-dE / self.sigma[:, :, None]).reshape(self.data.n * 6, -1)
         return A, slices

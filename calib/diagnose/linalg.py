@@ -14,8 +14,6 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
-from .. import se3
-
 #: eigenvalues of the column-scaled Gram matrix below this fraction of the largest count
 #: as zero (singular values below ~1e-6 of the largest)
 GRAM_RTOL = 1e-12
@@ -27,12 +25,6 @@ def whitened(model, p, data, sigma):
     r = (err / sigma).ravel()
     J = (-dE / sigma[:, :, None]).reshape(6 * data.n, -1)
     return err, r, J
-
-
-def error_jacobian(err, J_twist, sigma):
-    """Whitened columns (m, q) from twist columns (n, 6, q) of a prediction."""
-    dE = se3.pose_error_jacobian_correction(err, J_twist)
-    return (-dE / sigma[:, :, None]).reshape(err.shape[0] * 6, -1)
 
 
 def col_norms(A: np.ndarray) -> np.ndarray:
