@@ -8,7 +8,8 @@ registration of the mocap frame and the tool points included) and scored, withou
 re-registration, by the norm RMSE of point BL (point 1), ``sqrt(mean |e|^2)`` in mm, as
 FIGAROH reports it. FIGAROH fits point BL only; "4 points" rows fit all four points of the
 marker body (BL still scored). The lab rows: "training only" is ``elastocal lab`` without
-``--validate`` (within-session cross-validation chooses); "chosen on 11-26" is ``elastocal
+``--validate`` (within-session cross-validation chooses), with the default Huber loss and
+with ``--loss linear``; "chosen on 11-26" is ``elastocal
 lab --validate`` with the 11-26 session choosing the geometry level and the effects, so its
 11-26 figure is optimistic (the two kept-back sessions give the honest one). Printed
 figures, not a timed test (tests/test_tiago.py checks them).
@@ -63,10 +64,13 @@ def rows(robot, train, validation):
         cal = fit_points(robot, train, level, effects=effects, loss=PLAIN)
         out.append((label, cal.model.n_params, *score(cal, train, validation), None,
                     time.perf_counter() - t0))
-    t0 = time.perf_counter()
-    lab = run_lab(robot, train, geometry="full", chebyshev=False, max_steps=4)
-    out.append((f"lab, training only ({len(lab.steps) - 1} effect(s) added)", lab.final.model.n_params,
-                *score(lab.final, train, validation), None, time.perf_counter() - t0))
+    for loss in ("huber", PLAIN):
+        t0 = time.perf_counter()
+        lab = run_lab(robot, train, geometry="full", chebyshev=False, max_steps=4,
+                      diagnose_options={"loss": loss})
+        out.append((f"lab, training only, {loss} ({len(lab.steps) - 1} added)",
+                    lab.final.model.n_params, *score(lab.final, train, validation), None,
+                    time.perf_counter() - t0))
     t0 = time.perf_counter()
     lab = run_lab(robot, train, chebyshev=False, validation=validation, choose_on_validation=True,
                   max_steps=4)

@@ -93,3 +93,20 @@ def test_lab_selects_on_validation(sessions):
     assert "joint 7 (arm_6_joint)" in words and "coulomb_rad" in words
     fit, held_out = score(sel.final, train, validation)
     assert fit < 0.96 and held_out < 2.19
+
+
+def test_lab_training_only(sessions):
+    """`elastocal lab --loss linear` on the training session alone (within-session
+    cross-validation chooses; 11-26 is not seen): it adds load-dependent friction and arm_6
+    (joint 7) gravity compliance. Measured 0.790 / 2.113 mm (BL, 11-26 held out, FIGAROH
+    3.07); thresholds 2% above."""
+    from calib.lab import run_lab
+
+    robot, train, validation = sessions
+    lab = run_lab(robot, train, geometry="full", chebyshev=False, max_steps=4,
+                  diagnose_options={"loss": PLAIN})
+    added = " ".join(lab.added)
+    assert "load-friction" in added and "joints=7" in added
+    fit, held_out = score(lab.final, train, validation)
+    assert fit < 0.81
+    assert held_out < 2.16
