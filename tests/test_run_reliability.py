@@ -329,6 +329,7 @@ FLIPS = [
     ({"compare_methods": ("adaptive",)}, "identify"),
     ({"order": 3}, "identify"),
     ({"effects": "marker:dofs=tx+ty"}, "identify"),
+    ({"allow_unconverged": True}, "identify"),
     ({"force_handeye": True}, "handeye"),
     ({"lab": False}, "report"),
     ({"lab_max_steps": 1}, "lab"),

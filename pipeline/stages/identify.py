@@ -62,8 +62,10 @@ def plan(ctx: StageContext) -> StagePlan:
     effects = o.effects
     if ctx.summary("handeye").get("fallback"):  # T_K_m1 only known by design: identify its error too
         effects = join_effects(effects, FALLBACK_MARKER_EFFECT)
+    # allow_unconverged decides whether the stage may commit an unconverged fit: a cached
+    # result committed under --allow-unconverged is not valid for a run without it
     fp = {"poses": ctx.digest_of_stage("poses"), "methods": o.methods(), "order": o.order,
-          "effects": effects}
+          "effects": effects, "allow_unconverged": o.allow_unconverged}
     return StagePlan(fp, lambda work: _run(ctx, effects, work))
 
 
