@@ -8,7 +8,7 @@ from .. import se3
 from ..errors import InputError
 from .base import Effect, Param
 from .registry import register_effect
-from .support import unit
+from .support import check_camera_mm, unit
 
 MODES = ("depth", "range")
 
@@ -68,10 +68,7 @@ class CameraScale(Effect):
             raise ValueError("mode=range needs camera_mm=x+y+z (camera centre in the base frame)")
         if self.axis is not None:
             unit(self.axis, "axis")
-        if self.camera_mm is not None:
-            c = np.asarray(self.camera_mm, dtype=float)
-            if c.shape != (3,) or not np.all(np.isfinite(c)):
-                raise ValueError(f"camera_mm must be a 3-vector in mm, got {self.camera_mm!r}")
+        check_camera_mm(self.camera_mm)
 
     def parameters(self, robot):
         self._check()

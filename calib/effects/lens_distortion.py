@@ -8,7 +8,7 @@ from ..errors import InputError
 from .base import Effect, Param
 from .camera_scale import camera_from_T_c_0
 from .registry import register_effect
-from .support import unit
+from .support import check_camera_mm, unit
 
 
 @register_effect
@@ -59,10 +59,7 @@ class LensDistortion(Effect):
             raise ValueError(f"order must be 1 or 2, got {self.order!r}")
         if self.axis is not None:
             unit(self.axis, "axis")
-        if self.camera_mm is not None:
-            c = np.asarray(self.camera_mm, dtype=float)
-            if c.shape != (3,) or not np.all(np.isfinite(c)):
-                raise ValueError(f"camera_mm must be a 3-vector in mm, got {self.camera_mm!r}")
+        check_camera_mm(self.camera_mm)
 
     def parameters(self, robot):
         self._check()

@@ -80,6 +80,14 @@ def unit(v, what: str) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
+def check_camera_mm(camera_mm) -> None:
+    """ValueError unless ``camera_mm`` is None or a finite 3-vector (mm)."""
+    if camera_mm is not None:
+        c = np.asarray(camera_mm, dtype=float)
+        if c.shape != (3,) or not np.all(np.isfinite(c)):
+            raise ValueError(f"camera_mm must be a 3-vector in mm, got {camera_mm!r}")
+
+
 def fmt_num(x: float) -> str:
     """Short number for names (``2``, ``2p5``)."""
     s = f"{float(x):g}"
