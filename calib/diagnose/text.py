@@ -140,12 +140,17 @@ def _parameter_words(res) -> str:
     return ", ".join(f"{n} = {x:.3g} {res.units.get(n, '')}" for n, x in res.values.items())
 
 
-def _who(res) -> str:
+def _who(res, d) -> str:
+    """Where a result acts, in words; ``d`` the diagnosis (its robot gives a hinge knot
+    of a prismatic joint in mm, of a revolute one in deg)."""
     if res.cand.kind == "probe":
         kn = getattr(res.cand.effect, "knots", None)
         where = ""
-        if kn is not None and len(kn) == 2 and res.cand.variable.startswith("q"):
-            where = f" (its slope changes at {math.degrees(kn[0]):.1f} deg)"
+        var = res.cand.variable
+        if kn is not None and len(kn) == 2 and var.startswith("q") and var[1:].isdigit():
+            prismatic = bool(d.model.robot.prismatic[int(var[1:]) - 1])
+            at = f"{kn[0]:.1f} mm" if prismatic else f"{math.degrees(kn[0]):.1f} deg"
+            where = f" (its slope changes at {at})"
         return f"joint {res.joints[0]} against {variable_words(res.cand.variable)}{where}"
     js = res.joints
     if not js:
@@ -206,11 +211,12 @@ def where_words(d) -> str:
     """Where the structure sits: the probes chosen (robot side), or else the strongest
     probe and whether the strongest candidates act on the measurement or on the arm."""
     if d.unexplained:
-        return "the lookup probes point to " + "; ".join(_who(u) for u in d.unexplained[:3]) + " (robot side)"
+        where = "; ".join(_who(u, d) for u in d.unexplained[:3])
+        return f"the lookup probes point to {where} (robot side)"
     parts = []
     if d.probes:
         p = d.probes[0]
-        parts.append(f"the strongest lookup probe, {_who(p)}, is not significant alone "
+        parts.append(f"the strongest lookup probe, {_who(p, d)}, is not significant alone "
                      f"(p {format_p(p.log10_p)})")
     meas = [r for r in d.results if r.name in MEASUREMENT_SIDE]
     robot = [r for r in d.results if r.name not in MEASUREMENT_SIDE]
@@ -218,7 +224,7 @@ def where_words(d) -> str:
         m, r = meas[0], robot[0]
         side = "measurement side" if m.log10_p < r.log10_p else "robot side"
         best = m if side == "measurement side" else r
-        parts.append(f"the strongest candidate is on the {side} ({best.name}, {_who(best)}, "
+        parts.append(f"the strongest candidate is on the {side} ({best.name}, {_who(best, d)}, "
                      f"p {format_p(best.log10_p)})")
     return "; ".join(parts) if parts else "no candidate points anywhere"
 
@@ -236,17 +242,17 @@ def _verdict(d) -> str:
     fc = d.floor_check
     if d.suggestions:
         s = d.suggestions[0]
-        return (f"Add {s.name} ({_who(s)}): --effects {d.effects_spec(s)}\n"
+        return (f"Add {s.name} ({_who(s, d)}): --effects {d.effects_spec(s)}\n"
                 f"  held-out error {s.heldout_before_mm:.4f} -> {s.heldout_after_mm:.4f} mm "
                 f"({floor_words(d)}). {describe_fit(s)}.")
     if d.unexplained:
         lines = ["Structure beyond noise that no library effect explains:"]
         for x in d.unexplained[:3]:
-            lines.append(f"  {_who(x)} (p {format_p(x.log10_p)}); absorb it empirically with "
+            lines.append(f"  {_who(x, d)} (p {format_p(x.log10_p)}); absorb it empirically with "
                          f"--effects {d.effects_spec(x)}")
         part = [r for r in d.results if r.status == "partial"]
         if part:
-            lines.append(f"  (closest library effect, {part[0].name} on {_who(part[0])}: --effects "
+            lines.append(f"  (closest library effect, {part[0].name} on {_who(part[0], d)}: --effects "
                          f"{d.effects_spec(part[0])}; {part[0].note})")
         if fc is not None and fc.independent:
             lines.append(f"  {_ratio_words(d)[0].upper()}{_ratio_words(d)[1:]}.")
@@ -307,18 +313,18 @@ def diagnosis_text(d, max_rows: int = 12) -> str:
     for i, r in enumerate(shown, 1):
         ho = (f"{r.heldout_before_mm:.4f} -> {r.heldout_after_mm:.4f} mm"
               if r.heldout_after_mm is not None else "")
-        lines.append(f"{i:>2} {r.name:<13} {_who(r):<14.14} {format_p(r.log10_p):>9} {r.q_value:>8.1e} "
+        lines.append(f"{i:>2} {r.name:<13} {_who(r, d):<14.14} {format_p(r.log10_p):>9} {r.q_value:>8.1e} "
                      f"{100 * r.score.absorption:>7.1f}% {ho:>26}  {r.status}")
     for r in shown:
         if r.status == "not separable":
-            lines.append(f"   {r.name} on {_who(r)}: the model already mimics "
+            lines.append(f"   {r.name} on {_who(r, d)}: the model already mimics "
                          f"{100 * r.score.absorption:.1f} % of it (not separable from the terms it has)")
             break
     if d.unexplained:
         lines.append("")
         lines.append("Unexplained structure (empirical lookup tables, not physical effects):")
         for u in d.unexplained[:5]:
-            lines.append(f"   {_who(u)}: p {format_p(u.log10_p)}")
+            lines.append(f"   {_who(u, d)}: p {format_p(u.log10_p)}")
     lines.append("")
     lines.append(verdict(d))
     return "\n".join(lines)
