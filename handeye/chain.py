@@ -33,6 +33,7 @@ from .uncertainty import (
     ChainInputs,
     chain_jacobian,
     joint_covariance,
+    joint_jacobian,
     mean_pose,
     output_layout,
     solve_chain,
@@ -383,10 +384,13 @@ def _arc_sigma(fits: dict, tracker: TrackerData, K: int, sweeps: dict, moving: d
 
 
 def _uncertainty_inputs(fits: dict, m2, nests: dict, nest_sigma: dict, cam: _Camera,
-                        T_m2_0_sigma, options: HandEyeOptions, warnings: list) -> list:
+                        T_m2_0_sigma, options: HandEyeOptions, warnings: list,
+                        size_sigma_rel=None) -> list:
     """The independent inputs of the chain with their covariances, as :func:`_jacobian`
-    takes them: [(key, cov)]."""
-    inputs = []
+    takes them: [(key, cov)]. ``size_sigma_rel`` {role: relative 1-sigma of the printed
+    marker's size}: a marker printed larger is seen farther away in every picture."""
+    inputs = [(("size", role), np.array([[s**2]])) for role, s in (size_sigma_rel or {}).items()
+              if s > 0]
     for (c, t), f in fits.items():
         if t == "marker-1":
             inputs.append((("T_L_m1", c), f.cov))
@@ -497,6 +501,30 @@ def _inflated(routes: dict, base: dict, Sy: np.ndarray, cov_joint: np.ndarray, w
     return routes, est_K, D @ cov_joint @ D, axes_cov
 
 
+#: the inputs of the chain by source, for the error budget of ``elastocal run``
+BUDGET_SOURCES = {"tracker": ("T_L_m1", "T_L_m2", "nest"), "camera": ("T_c_m1", "T_c_m2"),
+                  "T_m2_0": ("T_m2_0",), "marker size": ("size",)}
+
+
+def _budget(blocks: list, want: str, W, factors: dict) -> dict:
+    """What each source of the chain puts into [xi(T_c_0), xi(T_K_m1)]: its covariance
+    (12, 12), with the checks' inflation, and the sensitivity (12, 6) to a body twist of
+    every camera pose, of marker-2 in the tracker and of all marker-1 plates in the
+    tracker at once, and to the relative size of each printed marker (keys
+    ``T_c_m1:<config>``, ``T_c_m2``, ``T_L_m2``, ``T_L_m1:all``, ``size:<role>``)."""
+    D = np.diag([factors[want]] * 6 + [factors["T_K_m1"]] * 6)
+    cov = {name: D @ joint_covariance([b for b in blocks if b[0][0] in kinds], want, W) @ D
+           for name, kinds in BUDGET_SOURCES.items()}
+    sens, all_m1 = {}, np.zeros((12, 6))
+    for key, J, _cov in blocks:
+        if key[0] in ("T_c_m1", "T_c_m2", "T_L_m2", "size"):
+            sens[":".join(map(str, key))] = joint_jacobian(J, want, W)
+        elif key[0] == "T_L_m1":
+            all_m1 += joint_jacobian(J, want, W)
+    sens["T_L_m1:all"] = all_m1
+    return {"covariance_by_source": cov, "sensitivity": sens}
+
+
 def _unfrozen(K: int) -> str:
     """Why T_K_m1 from plain arcs (no nests on link K-1) is not trusted."""
     return (f"Z{K} is fitted without nests on link {K - 1}: on an elastic arm link {K - 1} moves "
@@ -566,7 +594,8 @@ def _tracker_side(tracker: TrackerData, K: int, sweeps: dict, policy: TrustPolic
 
 
 def _propagate(robot, tracker: TrackerData, ts: _TrackerSide, cam: _Camera, T_m2_0,
-               sweeps: dict, q: dict, options: HandEyeOptions, T_m2_0_sigma, warnings: list):
+               sweeps: dict, q: dict, options: HandEyeOptions, T_m2_0_sigma, warnings: list,
+               size_sigma_rel=None):
     """Run the chain and propagate its uncertainty. Returns (inputs, result dict,
     output covariance Sy, Jacobian blocks, output layout); Sy is NaN without
     ``options.uncertainty``."""
@@ -586,7 +615,7 @@ def _propagate(robot, tracker: TrackerData, ts: _TrackerSide, cam: _Camera, T_m2
         warnings.extend(base[key].warnings)
     nest_sigma = {k: v * ts.noise_factor for k, v in ts.nest_sigma.items()}
     inputs = _uncertainty_inputs(ts.fits, m2, ts.nests, nest_sigma, cam, T_m2_0_sigma,
-                                 options, warnings)
+                                 options, warnings, size_sigma_rel)
     layout = output_layout(base)
     if options.uncertainty:
         Sy, blocks = chain_jacobian(ctx, meas, base, inputs)
@@ -599,13 +628,14 @@ def _propagate(robot, tracker: TrackerData, ts: _TrackerSide, cam: _Camera, T_m2
 
 def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_0,
                   options: HandEyeOptions | None = None, configs=None, dataset: str = "",
-                  T_m2_0_sigma=(None, None)) -> HandEyeResult:
+                  T_m2_0_sigma=(None, None), size_sigma_rel=None) -> HandEyeResult:
     """The hand-eye computation on loaded inputs (see :func:`compute_handeye`).
 
     robot : calib.robot.Robot; tracker : read_tracker(...); poses_cam : read_poses_cam(...)
     or None (no camera routes: T_c_0 cannot be computed and InputError is raised);
     T_m2_0 : (4, 4) known base pose in the marker-2 frame; configs : the calibration
-    configurations (PoseTable) for the classic solvers (optional).
+    configurations (PoseTable) for the classic solvers (optional); size_sigma_rel
+    {role: relative 1-sigma of the printed marker's size} (markers.json ``size_sigma_mm``).
     """
     options = options or HandEyeOptions()
     policy = options.policy
@@ -616,7 +646,7 @@ def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_
     ts = _tracker_side(tracker, K, sweeps, policy, warnings)
     cam = _camera_side(tracker, poses_cam, ts.T_L_m1, ts.m2, options, warnings)
     meas, base, Sy, blocks, layout = _propagate(robot, tracker, ts, cam, T_m2_0, sweeps, q,
-                                                options, T_m2_0_sigma, warnings)
+                                                options, T_m2_0_sigma, warnings, size_sigma_rel)
     # ---- the checks, T_c_0 by each route, the one used, T_K_m1 -- with inflated sigma
     chain_checks, spread, consistency = _chain_checks(base, Sy, layout, K, policy)
     checks = ts.checks + chain_checks
@@ -627,6 +657,7 @@ def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_
     cov_joint = (joint_covariance(blocks, want, W) if options.uncertainty
                  else np.full((12, 12), np.nan))
     factors = {n: inflation(checks, n) for n in SIGMA_NAMES}
+    budget = _budget(blocks, want, W, factors) if options.uncertainty else {}
     routes, est_K, cov_joint, axes_cov = _inflated(routes, base, Sy, cov_joint, want,
                                                    factors, K)
     if not ts.freeze[K]:
@@ -650,7 +681,7 @@ def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_
         trusted=not issues, untrusted_reasons=tuple(issues),
         settings=_settings(options, tracker, cam), checks=tuple(checks),
         goals=goals_verdict(routes[want].cov, est_K.cov, K, options.goals),
-        sigma_factors=factors,
+        sigma_factors=factors, budget=budget,
     )
 
 
@@ -738,7 +769,24 @@ def compute_handeye(dataset_dir, poses_cam=None, options: HandEyeOptions | None 
     return solve_handeye(robot, tracker, poses_cam, setup["T_m2_0"], options, configs,
                          dataset=str(f.root),
                          T_m2_0_sigma=(setup.get("T_m2_0_sigma_mm"),
-                                       setup.get("T_m2_0_sigma_rad")))
+                                       setup.get("T_m2_0_sigma_rad")),
+                         size_sigma_rel=marker_size_sigma_rel(markers))
+
+
+def marker_size_sigma_rel(markers) -> dict:
+    """{role: relative 1-sigma} of the markers whose definition gives ``size_sigma_mm``
+    (markers.json: how well the printed size is known), {} for None."""
+    out = {}
+    for role in ("marker-1", "marker-2"):
+        try:
+            m = markers.by_role(role) if markers is not None else None
+        except InputError:
+            m = None
+        extra = getattr(m, "extra", None) or {}
+        s = extra.get("size_sigma_mm")
+        if isinstance(s, int | float) and not isinstance(s, bool) and s > 0:
+            out[role] = float(s) / float(m.size_mm)
+    return out
 
 
 def with_options(options: HandEyeOptions, **changes) -> HandEyeOptions:

@@ -111,6 +111,8 @@ class HandEyeResult:
     goals : {"T_c_0": {...}, "T_K_m1": {...}} whether the README goals hold given the
         reported sigma (handeye.trust.goals_verdict)
     sigma_factors : {estimate: factor} applied to the propagated 1-sigma by the checks
+    budget : what each source puts into ``cov_joint`` and the sensitivity to the camera
+        poses (handeye.chain._budget; the error budget of ``elastocal run`` reads it)
     """
 
     dataset: str
@@ -137,6 +139,7 @@ class HandEyeResult:
     checks: tuple = ()
     goals: dict = field(default_factory=dict)
     sigma_factors: dict = field(default_factory=dict)
+    budget: dict = field(default_factory=dict)
 
     def transforms(self) -> HandEyeTransforms:
         return HandEyeTransforms(self.T_c_0.T, self.T_K_m1.T, self.cov_joint, self.K,
@@ -178,6 +181,12 @@ class HandEyeResult:
             "checks": [c.to_json() for c in self.checks],
             "sigma_factors": self.sigma_factors,
             "goals": self.goals,
+            "budget": {"order": "[xi(T_c_0) v_mm[3] w_rad[3], xi(T_K_m1) v_mm[3] w_rad[3]]",
+                       "covariance_by_source": {k: np.asarray(v).tolist() for k, v in
+                                                self.budget.get("covariance_by_source",
+                                                                {}).items()},
+                       "sensitivity_to_body_twist": {k: np.asarray(v).tolist() for k, v in
+                                                     self.budget.get("sensitivity", {}).items()}},
             "classic_solvers": {
                 "inputs": self.classic_inputs,
                 "results": [_classic_json(c, self) for c in self.classic],

@@ -250,6 +250,13 @@ def _perturb(T, i, h):
     return T @ se3.make_T(se3.exp_so3(xi[3:]), xi[:3])
 
 
+def _scaled(T, h):
+    """A camera pose of a marker ``1 + h`` times its printed size: ``h`` relative farther."""
+    out = np.array(T, float)
+    out[:3, 3] *= 1.0 + h
+    return out
+
+
 def _dirty_stages(ctx: ChainContext, key: tuple) -> set:
     """The stages of :func:`solve_chain` that depend on input ``key``."""
     K = ctx.K
@@ -273,6 +280,8 @@ def _dirty_stages(ctx: ChainContext, key: tuple) -> set:
         dirty.add("dual")
     elif kind == "T_c_m2":
         dirty.add("direct")
+    elif kind == "size":
+        dirty.add("dual" if key[1] == "marker-1" else "direct")
     elif kind == "T_m2_0":
         dirty |= {"dual", "direct"}
     return dirty
@@ -280,10 +289,16 @@ def _dirty_stages(ctx: ChainContext, key: tuple) -> set:
 
 def _perturbed(m: ChainInputs, key: tuple, i: int, h: float) -> ChainInputs:
     """A copy of ``m`` with component ``i`` of input ``key`` moved by ``h`` (mm for a nest
-    coordinate, else component i of the pose's body twist)."""
+    coordinate, the relative size of a marker for ``("size", role)`` -- every camera pose of
+    that marker is then that much farther --, else component i of the pose's body twist)."""
     mm = m.copy()
     kind = key[0]
-    if kind == "nest":
+    if kind == "size":
+        if key[1] == "marker-1":
+            mm.T_c_m1 = {c: _scaled(T, h) for c, T in mm.T_c_m1.items()}
+        elif mm.T_c_m2 is not None:
+            mm.T_c_m2 = _scaled(mm.T_c_m2, h)
+    elif kind == "nest":
         p = np.array(mm.nests[(key[1], key[2])], float)
         p[i] += h
         mm.nests[(key[1], key[2])] = p
@@ -300,9 +315,10 @@ def chain_jacobian(ctx: ChainContext, m: ChainInputs, base: dict, inputs: list,
     """Finite-difference Jacobian of the chain outputs w.r.t. each input block.
 
     inputs : list of (key, cov) with key ("T_L_m1", c) / ("T_L_m2",) / ("nest", c, n) /
-    ("T_c_m1", c) / ("T_c_m2",) / ("T_m2_0",) and cov its (6, 6) body-twist or (3, 3)
-    point covariance. Returns the output covariance (N_OUTPUTS, N_OUTPUTS) and the blocks
-    [(key, J (N_OUTPUTS, dim), cov)] of the inputs that reach an output.
+    ("T_c_m1", c) / ("T_c_m2",) / ("T_m2_0",) / ("size", role) and cov its (6, 6)
+    body-twist, (3, 3) point or (1, 1) relative marker-size covariance. Returns the output
+    covariance (N_OUTPUTS, N_OUTPUTS) and the blocks [(key, J (N_OUTPUTS, dim), cov)] of
+    the inputs that reach an output.
     """
     y0 = chain_outputs(base, base)
     Sy = np.zeros((y0.size, y0.size))
@@ -311,7 +327,7 @@ def chain_jacobian(ctx: ChainContext, m: ChainInputs, base: dict, inputs: list,
         dirty = _dirty_stages(ctx, key)
         if not dirty:
             continue
-        dim = 3 if key[0] == "nest" else 6
+        dim = {"nest": 3, "size": 1}.get(key[0], 6)
         J = np.zeros((y0.size, dim))
         for i in range(dim):
             r = solve_chain(ctx, _perturbed(m, key, i, h), True, base, dirty)
@@ -322,16 +338,23 @@ def chain_jacobian(ctx: ChainContext, m: ChainInputs, base: dict, inputs: list,
     return Sy, blocks
 
 
+def joint_jacobian(J: np.ndarray, want: str, W) -> np.ndarray:
+    """Jacobian (12, dim) of [xi(T_c_0) of route ``want``, xi(T_K_m1)] from one block's
+    output Jacobian ``J`` (:func:`chain_jacobian`); ``W`` (6, 6) the weight of the
+    combined route."""
+    Y = OUTPUT_SLICES
+    if want == "combined":
+        Jt = J[Y["dual"]] + W @ J[Y["d"]]
+    else:
+        Jt = J[Y["dual" if want == "dual-target" else "direct"]]
+    return np.vstack([Jt, J[Y["TKm1"]]])
+
+
 def joint_covariance(blocks: list, want: str, W) -> np.ndarray:
     """Covariance (12, 12) of [xi(T_c_0) of route ``want``, xi(T_K_m1)] from the blocks of
     :func:`chain_jacobian`; ``W`` (6, 6) the weight of the combined route."""
-    Y = OUTPUT_SLICES
     cov_joint = np.zeros((12, 12))
     for _key, J, cov in blocks:
-        if want == "combined":
-            Jt = J[Y["dual"]] + W @ J[Y["d"]]
-        else:
-            Jt = J[Y["dual" if want == "dual-target" else "direct"]]
-        G = np.vstack([Jt, J[Y["TKm1"]]])
+        G = joint_jacobian(J, want, W)
         cov_joint += G @ cov @ G.T
     return cov_joint

@@ -75,6 +75,22 @@ class DatasetFiles:
         return self.path("robot", "robot.toml")
 
     @property
+    def camera(self) -> Path:
+        return self.path("camera", "camera.json")
+
+    @property
+    def calibration(self) -> tuple[Path | None, Path | None]:
+        """The camera-calibration board file and images folder (manifest ``calibration``:
+        ``{"board": ..., "images": ...}``, default ``calibration/board.json`` and
+        ``calibration/images``), or (None, None) when the dataset has none."""
+        spec = self.manifest.get("calibration") or {}
+        board = self.folder / spec.get("board", "calibration/board.json")
+        images = self.folder / spec.get("images", "calibration/images")
+        if board.is_file() and images.is_dir():
+            return board, images
+        return None, None
+
+    @property
     def configs(self) -> Path:
         return self.path("configs", "configs.csv")
 
@@ -215,6 +231,14 @@ class StageContext:
         if key not in self._loaded:
             self._loaded[key] = load()
         return self._loaded[key]
+
+    def camera(self):
+        """The camera of the intrinsics stage (calibrated, or the dataset's camera.json):
+        the one every later stage uses (:class:`vision.camera.Camera`)."""
+        from vision.camera import Camera
+
+        return self._load("intrinsics", "camera", lambda: Camera.load(
+            self.output_path("intrinsics", "camera")))
 
     def transforms(self):
         """``^cT_0`` and ``^KT_m1`` of the hand-eye stage (:class:`handeye.result.HandEyeTransforms`)."""

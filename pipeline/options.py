@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 #: the stages of a run, in the order they run (``pipeline.stages.REGISTRY`` holds them)
-STAGES = ("vision", "handeye", "poses", "identify", "validate", "lab", "report")
+STAGES = ("intrinsics", "vision", "handeye", "poses", "identify", "validate", "budget", "lab", "report")
 PAPER_METHODS = ("adaptive", "iterative", "lm")
 
 

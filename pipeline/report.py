@@ -54,6 +54,34 @@ def _dataset_section(rep, ctx, robot):
     rep.table(["item", "value"], rows, left_cols=2)
 
 
+def _intrinsics_section(rep, ctx):
+    """The camera of the run: calibrated from the board images, or the dataset's as given."""
+    s = ctx.summary("intrinsics")
+    rep.section("Camera intrinsics")
+    if not s.get("calibrated"):
+        rep.paragraph(s["headline"], "warn")
+        rep.paragraph("Every marker pose below rests on the camera.json of the dataset as it "
+                      "is. A datasheet's focal length and principal point are off by tenths of "
+                      "a per cent and tens of pixels, and it has no distortion: calibrate the "
+                      "camera (calibration/board.json and calibration/images/, docs/DATASET.md).")
+        return
+    rep.paragraph(s["headline"])
+    cam, given, std = s["camera"], s["given_camera"], s["std"]
+    names = ["fx", "fy", "cx", "cy"]
+    rows = [(n, cam[n], std.get(n), given[n]) for n in names]
+    rows += [(n, cam["dist"][i], std.get(n), (given["dist"] + [0.0] * 5)[i])
+             for i, n in enumerate(("k1", "k2", "p1", "p2", "k3")) if i < len(cam["dist"])]
+    rep.table(["parameter", "calibrated", "1-sigma", "dataset camera.json"], rows, left_cols=1,
+              caption="The camera every later stage uses (intrinsics/camera.json), next to the "
+                      "camera.json of the dataset")
+    for n in s.get("notes", []):
+        rep.paragraph(n, "warn")
+    png = ctx.stage_dir("intrinsics") / "calibration.png"
+    if png.is_file():
+        rep.figure(png, "Projection uncertainty of the calibrated camera over the image and the "
+                        "reprojection RMS of every board frame.")
+
+
 def _vision_section(rep, ctx):
     v = _read(ctx.output_path("vision", "summary"))
     if v is None:
@@ -314,6 +342,87 @@ def _validation_section(rep, ctx):
                           "full-model IK for both)")
 
 
+def _chain_section(rep, ctx):
+    """Every measuring stage against the truth (synthetic datasets; validate's ``chain``)."""
+    v = _read(ctx.output_path("validate", "validation"))
+    chain = (v or {}).get("chain")
+    if not chain:
+        return
+    rep.section("Measurement chain against the truth (synthetic world)")
+    rows = []
+    intr = chain.get("intrinsics")
+    if intr:
+        rows.append(("intrinsics", "largest projection difference over the image",
+                     f"{intr['max_projection_difference_px']:.3f} px",
+                     f"focal length {1e2 * intr['focal_error_rel']:+.4f} %, worst parameter "
+                     f"{intr.get('worst_error_over_sigma') or float('nan'):.2f} sigma"))
+    for role, r in (chain.get("vision") or {}).items():
+        rows.append((f"vision, {role}", "depth error: bias / RMS",
+                     f"{r['depth']['mean_um']:+.1f} / {r['depth']['rms_um']:.1f} um",
+                     f"lateral RMS {r['lateral']['rms_um']:.1f} um, rotation "
+                     f"{r['rotation_rms_mrad']:.3f} mrad; error / reported std "
+                     f"{r['error_over_std_rms'] or float('nan'):.2f}"))
+    for name, r in (chain.get("handeye") or {}).items():
+        rows.append((f"hand-eye, {name}", "position / rotation error",
+                     f"{r['position_um']:.1f} um / {r['rotation_mrad']:.4f} mrad",
+                     f"{r.get('error_over_sigma_rms', float('nan')):.2f} sigma (RMS per dof)"))
+    pt = chain.get("pose_table")
+    if pt:
+        rows.append(("pose table", "position error: median / RMS",
+                     f"{pt['position']['median_abs_um']:.1f} / {pt['position']['rms_um']:.1f} um",
+                     f"rotation RMS {pt['rotation_rms_mrad']:.3f} mrad"))
+    rep.table(["stage", "figure", "value", "more"], rows, left_cols=4,
+              caption="Each stage's output against the synthetic world's truth (no stage read "
+                      "the truth). What the world still makes easier than a laboratory: "
+                      "docs/synthetic.md, 'What the lab world still makes easier'.")
+
+
+def _budget_section(rep, ctx):
+    """The predicted error at the held-out configurations by source, next to the measured."""
+    if not ctx.has_run("budget"):
+        return
+    b = _read(ctx.output_path("budget", "budget"))
+    if not b or not b.get("rows"):
+        return
+    rep.section("Error budget at the held-out configurations")
+    rows = [(r["source"], r["rms_mm"], r["median_mm"], r["note"]) for r in b["rows"]]
+    rows.append(("measurement chain (the rows above identification)", b["chain"]["rms_mm"],
+                 b["chain"]["median_mm"], "in quadrature"))
+    rows.append(("predicted total", b["total"]["rms_mm"], b["total"]["median_mm"],
+                 "in quadrature"))
+    meas = b.get("measured")
+    if meas:
+        rows.append((f"measured ({meas['where']})", meas["rms_mm"], meas["median_mm"], ""))
+        gap = np.sqrt(max(meas["rms_mm"] ** 2 - b["total"]["rms_mm"] ** 2, 0.0))
+        rows.append(("not predicted: sqrt(measured^2 - predicted^2)", gap, None,
+                     "what neither the chain nor the fit's residual accounts for"))
+    rep.table(["source", "RMS (mm)", "median (mm)", "how"], rows, left_cols=1,
+              caption="Predicted 1-sigma position error (RMS of the 3-D error) at every "
+                      "held-out configuration of the result method's fits, by source "
+                      "(pipeline/budget.py: each source's covariance through the "
+                      "identification linearised at the fit).")
+    rep.paragraph(budget_sentence(b))
+
+
+def budget_sentence(b: dict) -> str:
+    """Which term dominates, in words."""
+    chain_rows = [r for r in b["rows"] if r["source"] != "identification"]
+    ident = next((r for r in b["rows"] if r["source"] == "identification"), None)
+    text = ""
+    if chain_rows:
+        top = max(chain_rows, key=lambda r: r["rms_mm"])
+        text = (f"Of the measurement chain, {top['source']} dominates ({top['rms_mm']:.3g} mm of "
+                f"{b['chain']['rms_mm']:.3g} mm). ")
+    if ident is not None and ident["rms_mm"] > 2 * b["chain"]["rms_mm"]:
+        text += (f"The fit's own covariance ({ident['rms_mm']:.3g} mm) is far above the chain's: "
+                 "its residual is not the chain's noise, the model misses physics (see the "
+                 "model lab).")
+    elif ident is not None:
+        text += (f"The fit's own covariance ({ident['rms_mm']:.3g} mm) is of the chain's size: "
+                 "its residual is what the chain explains.")
+    return text
+
+
 def _lab_section(rep, ctx):
     if not ctx.has_run("lab"):  # switched off (a lab/ folder of an earlier run is stale)
         return
@@ -360,6 +469,7 @@ def build_report(ctx: StageContext) -> HtmlReport:
     rep = HtmlReport(f"elastocal calibration report: {robot.name}")
     rep.paragraph(f"Dataset {ctx.dataset}; result method: {_label(ctx.options.method)}.")
     _dataset_section(rep, ctx, robot)
+    _intrinsics_section(rep, ctx)
     _vision_section(rep, ctx)
     _handeye_section(rep, ctx)
     _excluded_section(rep, ctx)
@@ -368,6 +478,8 @@ def build_report(ctx: StageContext) -> HtmlReport:
     _param_section(rep, ctx, fits)
     _residual_section(rep, ctx, fits)
     _validation_section(rep, ctx)
+    _chain_section(rep, ctx)
+    _budget_section(rep, ctx)
     _lab_section(rep, ctx)
     timing = [(r.name, "ran" if r.ran else "cached", r.elapsed_s) for r in ctx.records]
     rep.section("Run")

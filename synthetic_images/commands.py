@@ -99,7 +99,8 @@ def cmd_synth(args) -> int:
         validation=args.validation, seed=args.seed, robot=robot, marker_family=args.marker,
         hidden=hidden, design=args.design, scale=args.scale, settings=settings,
         seconds_per_config=args.seconds_per_config, workers=args.workers, force=args.force,
-        progress=not args.quiet, setup_frames=args.setup_frames,
+        progress=not args.quiet, setup_frames=args.setup_frames, world_kind=args.world,
+        calibration_frames=args.calibration_frames,
     )
     if not args.quiet:
         print(summary.describe())
@@ -134,6 +135,15 @@ def register(sub) -> None:
     p.add_argument("--hidden", action="extend", nargs="+", metavar="NAME:KEY=VALUE",
                    help="plant hidden effects in the true arm (e.g. backlash:joints=3); "
                    "`elastocal synth --hidden list` shows the names")
+    p.add_argument("--world", choices=("lab", "clean"), default="lab",
+                   help="lab: what a laboratory does not know is kept from the user (datasheet "
+                   "camera.json and board pictures, T_m2_0 to the tracker's MPE, printed "
+                   "markers off in scale and flatness, non-linear payload, gravity, backlash "
+                   "and friction in the arm); clean: the user is told the truth and the arm "
+                   "has the model's physics only (docs/synthetic.md)")
+    p.add_argument("--calibration-frames", type=nonnegative_int, default=None,
+                   help="board pictures for the camera calibration (default: 20 in the lab "
+                   "world, 0 in the clean one)")
     p.add_argument("--design", choices=("detmax", "random"), default="detmax",
                    help="how the calibration configurations are chosen (among visible ones)")
     p.add_argument("--scale", type=positive_float, default=1.0,

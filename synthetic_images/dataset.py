@@ -49,6 +49,8 @@ log = logging.getLogger(__name__)
 __all__ = ["DatasetSummary", "config_ids", "estimate_bytes", "synthesize", "write_dataset"]
 
 FORMAT = "elastocal-dataset"
+#: board pictures of a lab-world dataset (its camera.json is only the datasheet)
+DEFAULT_CALIBRATION_FRAMES = 20
 VERSION = 1
 _ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 
@@ -233,13 +235,8 @@ def _write_user_files(tmp: Path, world, camera, configs, validation, setup, setu
     configurations tables."""
     atomic_write_text(tmp / "robot.toml", robot_toml_text(world.robot))
     camera.save(tmp / "camera.json")
-    world.markers.save(tmp / "markers.json")
-    atomic_write_json(tmp / "setup.json", {
-        "T_m2_0": world.T_m2_0_known, "T_K_m1_nominal": world.T_K_m1_nominal,
-        "note": "T_m2_0: pose of the robot base in the marker-2 frame (known, measured "
-                "at installation); T_K_m1_nominal: design pose of marker-1 on the last "
-                "link (its true value is found with the tracker). Units mm.",
-    })
+    world.markers_told.save(tmp / "markers.json")
+    atomic_write_json(tmp / "setup.json", world.setup_json())
     write_pose_table(tmp / "configs.csv", configs, with_poses=False)
     if validation is not None and validation.n:
         write_pose_table(tmp / "validation_configs.csv", validation, with_poses=False)
@@ -301,10 +298,24 @@ def _render_tasks(world, fr: _Frames, images: Path, seed_render, jitter_ids) -> 
     return out
 
 
+def told_camera(world, camera):
+    """The camera.json of a dataset rendered with ``camera`` (the world's true camera, or a
+    reduced-scale copy): the camera the user is told (the datasheet in a lab world), at the
+    same scale."""
+    from .render import scaled_camera
+
+    told = world.camera_told
+    if told is world.camera:
+        return camera
+    return told if camera.width == world.camera.width else scaled_camera(
+        told, camera.width / world.camera.width)
+
+
 def _write_truth(tdir: Path, world, scene: _Scene, results, settings, camera, seed) -> None:
-    """truth/: true (and apparent) poses, per-frame marker poses and corners, visibility
-    and truth.json."""
-    tdir.mkdir()
+    """truth/: true (and apparent) poses, per-frame marker poses and corners, visibility,
+    the true camera and truth.json."""
+    tdir.mkdir(exist_ok=True)
+    camera.save(tdir / "camera.json")
     for what, t, T_0_8, T_seen in scene.truth_rows:
         name = {"configs": "poses_true.csv", "validation": "validation_poses_true.csv",
                 "setup": "setup_poses_true.csv"}[what]
@@ -337,7 +348,7 @@ def _write_tracker(tracker_mod, world, tmp: Path, seed_tracker, plan, tracker_no
 
 
 def _manifest(configs, validation, fr: _Frames, settings, seed, setup_file, tracker_written,
-              tracker_note, render_validation, elapsed_s, extra) -> dict:
+              tracker_note, render_validation, elapsed_s, extra, calibration) -> dict:
     """dataset.json."""
     manifest = {
         "format": FORMAT, "version": VERSION,
@@ -361,6 +372,10 @@ def _manifest(configs, validation, fr: _Frames, settings, seed, setup_file, trac
         manifest["setup_configs"] = setup_file
     if tracker_written:
         manifest["tracker"] = "tracker"
+    if calibration is not None:
+        manifest["calibration"] = {"board": "calibration/board.json",
+                                   "images": "calibration/images",
+                                   "n_frames": calibration.n_frames}
     if extra:
         manifest.update(extra)
     return manifest
@@ -372,7 +387,8 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
                   workers: int = 2, force: bool = False, progress: bool = True,
                   tracker: bool = True, jitter_roles=("marker-1",), extra: dict | None = None,
                   check_space: bool = True, render_validation: bool = True,
-                  setup_frames: int | None = None) -> DatasetSummary:
+                  setup_frames: int | None = None,
+                  calibration_frames: int = 0) -> DatasetSummary:
     """Render and write a dataset folder.
 
     world : :class:`synthetic_images.world.World`
@@ -392,6 +408,10 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
     render_validation : False writes validation_configs.csv and its truth but no images
         (for evaluation on the true arm only; dataset.json says ``"validation_images":
         false``)
+    calibration_frames : board pictures for the camera calibration (``calibration/``,
+        synthetic_images/calibration_set.py), through the true camera; camera.json is
+        the camera the user is told (:func:`told_camera`), the true one goes to
+        ``truth/camera.json``
     """
     t_start = time.perf_counter()
     out_dir = Path(out_dir)
@@ -414,7 +434,14 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
     seed_render, seed_tracker = np.random.SeedSequence(seed).spawn(2)
     jitter_ids = [world.markers.by_role(r).id for r in jitter_roles]
     with output_directory(out_dir, "synth", replace=force) as tmp:
-        _write_user_files(tmp, world, camera, configs, validation, setup, setup_file)
+        _write_user_files(tmp, world, told_camera(world, camera), configs, validation, setup,
+                          setup_file)
+        calibration = None
+        if calibration_frames:
+            from .calibration_set import write_calibration_set
+
+            calibration = write_calibration_set(tmp, camera, int(calibration_frames), seed,
+                                                workers, progress)
         scene = _render_tasks(world, fr, tmp / "images", seed_render, jitter_ids)
         results = _run(scene.tasks, camera, world.markers, settings, workers, progress)
         _write_truth(tmp / "truth", world, scene, results, settings, camera, seed)
@@ -422,11 +449,13 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
                                                        plan, tracker_note)
         atomic_write_json(tmp / "dataset.json", _manifest(
             configs, validation, fr, settings, seed, setup_file, tracker_written, tracker_note,
-            render_validation, time.perf_counter() - t_start, extra))
+            render_validation, time.perf_counter() - t_start, extra, calibration))
     return DatasetSummary(
         path=out_dir, n_configs=configs.n, n_validation=0 if validation is None else validation.n,
         n_setup=0 if setup is None else setup.n, frames_per_config=frames,
-        n_images=fr.n_images, bytes_written=sum(r["bytes"] for r in results.values()),
+        n_images=fr.n_images + (calibration.n_frames if calibration else 0),
+        bytes_written=sum(r["bytes"] for r in results.values())
+        + (calibration.bytes_written if calibration else 0),
         elapsed_s=time.perf_counter() - t_start,
         tracker_written=tracker_written, not_visible=scene.not_visible,
     )
@@ -517,7 +546,8 @@ def synthesize(out_dir, configs: int = 60, frames: int = 5, loads_kg=(0.0,), val
                design: str = "detmax", scale: float = 1.0, settings: RenderSettings | None = None,
                seconds_per_config: float = 8.0, render_validation: bool = True,
                workers: int = 2, force: bool = False, progress: bool = True,
-               extra: dict | None = None, setup_frames: int | None = None) -> DatasetSummary:
+               extra: dict | None = None, setup_frames: int | None = None,
+               world_kind: str = "lab", calibration_frames: int | None = None) -> DatasetSummary:
     """The paper's experiment in the synthetic world, written as a dataset folder.
 
     ``configs`` configurations (DETMAX among those where marker-1 is visible at every
@@ -526,16 +556,22 @@ def synthesize(out_dir, configs: int = 60, frames: int = 5, loads_kg=(0.0,), val
     visible configurations per payload follow (rendered when ``render_validation``).
     ``hidden`` are HiddenEffect objects planted in the true arm; ``scale`` renders with
     that fraction of the 5120 pixels per side (fast runs); ``extra`` entries go into
-    dataset.json; ``setup_frames`` pictures per tracker set-up configuration. The rest goes
-    to :func:`write_dataset`. This is what ``elastocal synth``
-    and ``elastocal demo`` run.
+    dataset.json; ``setup_frames`` pictures per tracker set-up configuration. ``world_kind`` is
+    the kind of world (:func:`synthetic_images.world.default_world`: "lab" keeps from the
+    user what a laboratory does not know, "clean" tells the truth); ``calibration_frames``
+    board pictures for the camera calibration (default 20 in a lab world, where camera.json
+    is the datasheet, 0 in a clean one). The rest goes to :func:`write_dataset`. This is
+    what ``elastocal synth`` and ``elastocal demo`` run.
     """
     from .render import scaled_camera
     from .visibility import design_configurations, visible_pool
     from .world import default_world
 
     loads = [float(m) for m in loads_kg]
-    world = default_world(seed, robot=robot, marker_family=marker_family, hidden=list(hidden))
+    world = default_world(seed, robot=robot, marker_family=marker_family, hidden=list(hidden),
+                          kind=world_kind)
+    if calibration_frames is None:
+        calibration_frames = DEFAULT_CALIBRATION_FRAMES if world.camera_datasheet else 0
     camera = world.camera if scale == 1 else scaled_camera(world.camera, scale)
     rng = np.random.default_rng(seed)
     q, info = design_configurations(world, configs, rng, loads_kg=loads, method=design,
@@ -562,7 +598,8 @@ def synthesize(out_dir, configs: int = 60, frames: int = 5, loads_kg=(0.0,), val
         world, table, out_dir, frames=frames, validation=val, settings=settings, camera=camera,
         seed=seed, workers=workers, force=force, progress=progress,
         render_validation=render_validation, setup_frames=setup_frames,
-        extra={"design": info, "loads_kg": loads, "scale": scale,
-               "hidden_effects": [h.name for h in hidden], "marker_family": marker_family,
-               **(extra or {})},
+        calibration_frames=calibration_frames,
+        extra={"design": info, "loads_kg": loads, "scale": scale, "world": world.kind,
+               "hidden_effects": [h.name for h in world.truth.hidden],
+               "marker_family": marker_family, **(extra or {})},
     )

@@ -185,6 +185,58 @@ class PlantedCompliance(HiddenEffect):
         return _only(n, k, self.joints, out)
 
 
+def _nominal_origins_axes(robot, q: np.ndarray):
+    """Origins and z axes (n, k, 3) of the nominal joint frames at angles ``q`` (n, k) rad,
+    and the measured frame's origins (n, 3), by explicit elementary motions (base frame,
+    mm)."""
+    n, k = q.shape
+    T = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+    origins, axes = np.empty((n, k, 3)), np.empty((n, k, 3))
+    for i in range(k):
+        T = T @ se3.make_T(se3.rot_x(robot.alpha_rad[i]), [robot.a_mm[i], 0.0, 0.0])
+        T = T @ se3.make_T(se3.rot_z(q[:, i] + robot.theta_rad[i]),
+                           np.tile([0.0, 0.0, robot.d_mm[i]], (n, 1)))
+        origins[:, i], axes[:, i] = T[:, :3, 3], T[:, :3, 2]
+    return origins, axes, (T @ robot.T_K_tool)[:, :3, 3]
+
+
+@register_hidden
+@dataclass
+class PlantedGravity(HiddenEffect):
+    """Gravity compliance of every joint: joint j (a torsional spring of stiffness
+    ``stiffness_Nm_per_rad[j]``; 0 = rigid) gives way by its gravity torque over that
+    stiffness. The torque is the weight of every link beyond joint j (masses
+    ``link_kg``, centres at fraction ``centre`` of each link, the last link ending at the
+    measured frame) and of the payload at the measured frame, times its lever arm about
+    joint j's axis (nominal kinematics). A vertical axis sees no torque."""
+
+    stiffness_Nm_per_rad: tuple = (0.0, 1.6e4, 2.0e4, 1.2e4, 1.5e4, 8.0e3, 1.0e4, 6.0e3)
+    link_kg: tuple = (2.4, 2.1, 1.9, 1.6, 1.4, 1.1, 0.9, 0.6)
+    centre: float = 0.45
+    name = "gravity"
+    description = "every joint deflects under the gravity torque of the links and payload"
+
+    def joint_offsets(self, ctx):
+        n, k = ctx.q_rad.shape
+        stiff = np.broadcast_to(np.asarray(self.stiffness_Nm_per_rad, float), (k,))
+        masses = np.broadcast_to(np.asarray(self.link_kg, float), (k,))
+        weight = np.array([0.0, 0.0, -G])  # N per kg
+        origins, axes, flange = _nominal_origins_axes(ctx.robot, ctx.q_rad)
+        ends = np.concatenate([origins[:, 1:], flange[:, None]], axis=1)
+        centres = origins + self.centre * (ends - origins)
+        out = np.zeros((n, k))
+        for j in np.flatnonzero(stiff > 0):
+            tau = np.zeros(n)  # N m about joint j's axis
+            for i in range(j, k):
+                moment = np.cross((centres[:, i] - origins[:, j]) / 1000.0, masses[i] * weight)
+                tau += np.einsum("nc,nc->n", axes[:, j], moment)
+            moment = np.cross((flange - origins[:, j]) / 1000.0,
+                              ctx.load_kg[:, None] * weight[None, :])
+            tau += np.einsum("nc,nc->n", axes[:, j], moment)
+            out[:, j] = tau / stiff[j]
+        return out
+
+
 @register_hidden
 @dataclass
 class PlantedPayload(HiddenEffect):

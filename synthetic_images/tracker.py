@@ -231,13 +231,19 @@ def setup_configurations(world, settings: TrackerSettings | None = None, seed: i
 # ----------------------------------------------------------------------------- touches
 
 
-def _plate_touches(rng, plate: float, r: float, thickness: float, n_face: int, n_edge: int):
-    """SMR-centre points in the marker frame: {feature: (n, 3)}."""
+def _plate_touches(rng, plate: float, r: float, thickness: float, n_face: int, n_edge: int,
+                   bow_mm: float = 0.0, pattern_mm: float | None = None):
+    """SMR-centre points in the marker frame: {feature: (n, 3)}.
+
+    A bowed plate (``bow_mm``: its centre that far above the corners of the printed
+    pattern of side ``pattern_mm``, on a paraboloid) lifts the face touches by its height
+    there; the marker frame stays the pattern's corners' plane (what the camera sees)."""
     h = plate / 2.0
     reach = h - 3.0
-    out = {"face": np.column_stack([rng.uniform(-reach, reach, n_face),
-                                    rng.uniform(-reach, reach, n_face),
-                                    np.full(n_face, r)])}
+    x, y = rng.uniform(-reach, reach, n_face), rng.uniform(-reach, reach, n_face)
+    half = 0.5 * (pattern_mm or plate)
+    lift = bow_mm * (1.0 - (x**2 + y**2) / (2.0 * half**2))
+    out = {"face": np.column_stack([x, y, r + lift])}
     for f, ax, sg in (("edge+x", 0, 1.0), ("edge-x", 0, -1.0), ("edge+y", 1, 1.0),
                       ("edge-y", 1, -1.0)):
         P = np.empty((n_edge, 3))
@@ -311,10 +317,11 @@ class _Touches:
             self.rows.append([config, target, feature, f"{p[0]:.6f}", f"{p[1]:.6f}",
                               f"{p[2]:.6f}", str(n_read)])
 
-    def plate(self, config, target, T_L_m, plate: float, n_face: int, n_edge: int):
+    def plate(self, config, target, T_L_m, plate: float, n_face: int, n_edge: int,
+              bow_mm: float = 0.0, pattern_mm: float | None = None):
         st = self.settings
         touches = _plate_touches(self.rng, plate, st.smr_radius_mm, st.plate_thickness_mm,
-                                 n_face, n_edge)
+                                 n_face, n_edge, bow_mm, pattern_mm)
         for f, P in touches.items():
             self.add(config, target, f, _transform(T_L_m, P))
 
@@ -322,19 +329,23 @@ class _Touches:
 def _touch_job(world, plan: SetupPlan, job: _TrueJob, settings: TrackerSettings, rng,
                plates: tuple[float, float]) -> tuple[list, dict]:
     """The metrologist's touches: marker-1 and the nests at every configuration, marker-2
-    once. Returns (touches.csv rows, true nest positions {name: {config: (3,)}})."""
+    once, on the plates (sides ``plates``, bowed as the world's are). Returns
+    (touches.csv rows, true nest positions {name: {config: (3,)}})."""
     k = world.robot.k
     touches = _Touches(settings, rng)
     nest_truth = {}
+    bow = {role: (world.marker_bow_mm.get(world.markers.by_role(role).id, 0.0),
+                  world.markers_told.by_role(role).size_mm) for role in ("marker-1", "marker-2")}
     for i, cid in enumerate(plan.configs.config):
-        touches.plate(cid, "marker-1", job.T_L_m1[i], plates[0], settings.n_face, settings.n_edge)
+        touches.plate(cid, "marker-1", job.T_L_m1[i], plates[0], settings.n_face, settings.n_edge,
+                      *bow["marker-1"])
         if settings.nests:
             for link, name, p in _nests(k):
                 P = _transform(job.T_L_0 @ job.F[i, link], np.asarray([p]))
                 nest_truth.setdefault(name, {})[cid] = P[0]
                 touches.add(cid, name, "centre", P, settings.nest_readings)
     touches.plate(plan.setup_config, "marker-2", job.T_L_m2, plates[1], settings.n_face_m2,
-                  settings.n_edge_m2)
+                  settings.n_edge_m2, *bow["marker-2"])
     return touches.rows, nest_truth
 
 
@@ -437,7 +448,10 @@ def write_tracker_files(world, out_dir, rng=None, settings: TrackerSettings | No
     out_dir = Path(out_dir)
     tdir = out_dir / "tracker"
     job = _TrueJob.of(world, plan.configs)
-    plates = (plate_size_mm(world.markers, "marker-1"), plate_size_mm(world.markers, "marker-2"))
+    # the plates are machined to the nominal size; a print's scale error is in the pattern
+    # the camera sees, not in the rims the tracker touches
+    told = world.markers_told
+    plates = (plate_size_mm(told, "marker-1"), plate_size_mm(told, "marker-2"))
     rows, nest_truth = _touch_job(world, plan, job, settings, rng, plates)
     meta = _tracker_json(world.robot.k, plan, settings, plates)
     atomic_write_json(tdir / "tracker.json", meta)
@@ -600,10 +614,9 @@ def write_handeye_dataset(world, out_dir, configs: PoseTable, rng=None,
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out_dir / "robot.toml", robot_toml_text(world.robot))
-    world.camera.save(out_dir / "camera.json")
-    world.markers.save(out_dir / "markers.json")
-    atomic_write_json(out_dir / "setup.json", {"T_m2_0": world.T_m2_0_known,
-                                               "T_K_m1_nominal": world.T_K_m1_nominal})
+    world.camera.save(out_dir / "camera.json")  # poses_cam.csv is simulated: no intrinsics
+    world.markers_told.save(out_dir / "markers.json")
+    atomic_write_json(out_dir / "setup.json", world.setup_json())
     write_pose_table(out_dir / "configs.csv", configs, with_poses=False)
     atomic_write_json(out_dir / "dataset.json", {
         "format": "elastocal-dataset", "version": 1, "robot": "robot.toml",

@@ -118,6 +118,9 @@ class TrueRobot:
     elastic_rad : (k, k, order) Chebyshev coefficients ``z_ijo`` at zero payload
         (joint i, angle of joint j, order o)
     elastic_per_kg : (k, k, order) rad/kg, change of the coefficients per kg of payload
+    elastic_per_kg2 : (k, k, order) rad/kg^2, their curvature in the payload: the
+        coefficients at ``m`` kg are ``Z0 + m * elastic_per_kg + m^2 * elastic_per_kg2``
+        (a joint that stiffens as it is loaded has the two of opposite signs)
     hidden : list of HiddenEffect
     """
 
@@ -129,6 +132,7 @@ class TrueRobot:
     elastic_rad: np.ndarray
     elastic_per_kg: np.ndarray | None = None
     hidden: list = field(default_factory=list)
+    elastic_per_kg2: np.ndarray | None = None
 
     @property
     def k(self) -> int:
@@ -156,8 +160,11 @@ class TrueRobot:
         xhat = 2.0 * (ctx.q_rad - r.min_rad) / (r.max_rad - r.min_rad) - 1.0
         T = _chebyshev_T(xhat, self.order)  # (n, k, order): T[c, j, o]
         Z = np.broadcast_to(self.elastic_rad, (n, k, k, self.order))
+        m = ctx.load_kg[:, None, None, None]
         if self.elastic_per_kg is not None:
-            Z = Z + ctx.load_kg[:, None, None, None] * self.elastic_per_kg
+            Z = Z + m * self.elastic_per_kg
+        if self.elastic_per_kg2 is not None:
+            Z = Z + m**2 * self.elastic_per_kg2
         # dth[c, i] = z0[i] + sum_j sum_o Z[c, i, j, o] T[c, j, o]
         dth = self.z0_rad[None, :] + np.sum(Z * T[:, None, :, :], axis=(2, 3))
         for h in self.hidden:
@@ -235,6 +242,8 @@ class TrueRobot:
             "robot": self.robot.to_dict(),
             "parameters_at_zero_load": named,
             "elastic_per_kg": None if self.elastic_per_kg is None else self.elastic_per_kg.tolist(),
+            "elastic_per_kg2": (None if self.elastic_per_kg2 is None
+                                else self.elastic_per_kg2.tolist()),
             "hidden_effects": [h.to_dict() for h in self.hidden],
             "note": "ground truth of the synthetic world; never read by the identifier",
         }
@@ -252,7 +261,7 @@ class TrueRobot:
         elastic = np.array([[[named[f"chebyshev.j{i + 1}.q{j + 1}_T{o + 1}_rad"]
                               for o in range(order)] for j in range(k)] for i in range(k)],
                            dtype=float).reshape(k, k, order)
-        per_kg = d.get("elastic_per_kg")
+        per_kg, per_kg2 = d.get("elastic_per_kg"), d.get("elastic_per_kg2")
 
         def vec(fmt):
             return np.array([named[fmt.format(i + 1)] for i in range(k)])
@@ -266,18 +275,26 @@ class TrueRobot:
             elastic_rad=elastic,
             elastic_per_kg=None if per_kg is None else np.array(per_kg),
             hidden=[HiddenEffect.from_dict(h) for h in d.get("hidden_effects", [])],
+            elastic_per_kg2=None if per_kg2 is None else np.array(per_kg2),
         )
+
+    def elastic_at(self, load_kg: float) -> np.ndarray:
+        """The Chebyshev coefficients (k, k, order) rad at a payload (kg)."""
+        Z = np.array(self.elastic_rad, dtype=float)
+        if self.elastic_per_kg is not None:
+            Z = Z + load_kg * self.elastic_per_kg
+        if self.elastic_per_kg2 is not None:
+            Z = Z + load_kg**2 * self.elastic_per_kg2
+        return Z
 
     def named_parameters(self, load_kg: float = 0.0) -> dict[str, float]:
         """True values keyed by the model's parameter names at a payload (kg)."""
         d = self.to_dict()["parameters_at_zero_load"]
-        if self.elastic_per_kg is not None and load_kg:
-            for i in range(self.k):
-                for j in range(self.k):
-                    for o in range(self.order):
-                        d[f"chebyshev.j{i + 1}.q{j + 1}_T{o + 1}_rad"] += (
-                            load_kg * self.elastic_per_kg[i, j, o]
-                        )
+        Z = self.elastic_at(load_kg)
+        for i in range(self.k):
+            for j in range(self.k):
+                for o in range(self.order):
+                    d[f"chebyshev.j{i + 1}.q{j + 1}_T{o + 1}_rad"] = float(Z[i, j, o])
         return d
 
 

@@ -22,9 +22,24 @@ from calib.robot import Robot, paper8_robot
 from vision.camera import Camera, paper_camera
 from vision.markers import MarkerDef, MarkerSet, default_markers
 
+from .imperfections import (
+    PAYLOAD_CURVATURE_REL,
+    SetupTolerances,
+    datasheet_camera,
+    declared_markers,
+    lab_camera,
+    lab_physics,
+    marker_bows_mm,
+    printed_markers,
+    tracker_measured,
+)
 from .truth import TrueRobot, random_truth
 
 MARKER_FAMILIES = ("aruco", "apriltag", "charuco")
+#: the worlds :func:`default_world` builds: ``lab`` (what a laboratory gets wrong is kept
+#: from the user, imperfections.py) and ``clean`` (the user is told the truth; the arm has
+#: the model's physics only)
+WORLD_KINDS = ("lab", "clean")
 
 
 def marker_set(family: str = "aruco", size_mm: float = 50.0) -> MarkerSet:
@@ -86,7 +101,15 @@ def facing(T_0_target, eye, target_normal_axis=2) -> np.ndarray:
 
 @dataclass
 class World:
-    """Everything the synthetic experiment knows (see docs/DATASET.md)."""
+    """Everything the synthetic experiment knows (see docs/DATASET.md).
+
+    ``camera`` and ``markers`` are the true camera and the markers as printed (what the
+    renderer and the tracker see); ``camera_told`` and ``markers_told`` what the user is
+    told (camera.json, markers.json): the same objects in a ``clean`` world, the datasheet
+    and the nominal print in a ``lab`` world. ``marker_bow_mm`` {marker id: height (mm)
+    of the plate's centre over its corners}; ``T_m2_0_sigma`` (mm, rad) per axis: how well
+    the user knows ``T_m2_0_known`` (setup.json).
+    """
 
     truth: TrueRobot
     camera: Camera
@@ -98,6 +121,21 @@ class World:
     T_m2_0_known: np.ndarray
     T_L_0: np.ndarray
     settings: dict = field(default_factory=dict)
+    kind: str = "clean"
+    camera_datasheet: Camera | None = None
+    markers_nominal: MarkerSet | None = None
+    marker_bow_mm: dict = field(default_factory=dict)
+    T_m2_0_sigma: tuple = (0.0, 0.0)
+
+    @property
+    def camera_told(self) -> Camera:
+        """The camera.json the user has (the datasheet in a lab world)."""
+        return self.camera_datasheet or self.camera
+
+    @property
+    def markers_told(self) -> MarkerSet:
+        """The markers.json the user has (the nominal sizes in a lab world)."""
+        return self.markers_nominal or self.markers
 
     @property
     def robot(self) -> Robot:
@@ -173,6 +211,20 @@ class World:
         return (g["in_view"] & (g["tilt_deg"] < max_tilt_deg)
                 & (g["depth_mm"] > depth_range_mm[0]) & (g["depth_mm"] < depth_range_mm[1]))
 
+    def setup_json(self) -> dict:
+        """setup.json as the user has it: the known ``T_m2_0`` (with its 1-sigma when it was
+        measured with the tracker) and the design value of ``T_K_m1``."""
+        d = {"T_m2_0": self.T_m2_0_known, "T_K_m1_nominal": self.T_K_m1_nominal}
+        if any(self.T_m2_0_sigma):
+            d["T_m2_0_sigma_mm"], d["T_m2_0_sigma_rad"] = self.T_m2_0_sigma
+        d["note"] = ("T_m2_0: pose of the robot base in the marker-2 frame, measured at "
+                     "installation" + (" with the laser tracker (1-sigma per axis of its body "
+                                       "twist: MPE at the tracker's distance / 2)"
+                                       if any(self.T_m2_0_sigma) else "")
+                     + "; T_K_m1_nominal: design pose of marker-1 on the last link (its true "
+                     "value is found with the tracker). Units mm, rad.")
+        return d
+
     def to_dict(self) -> dict:
         """Ground truth of the set-up (for truth/truth.json)."""
         return {
@@ -183,6 +235,12 @@ class World:
             "T_m2_0_known": self.T_m2_0_known,
             "T_L_0": self.T_L_0,
             "settings": self.settings,
+            "kind": self.kind,
+            "T_m2_0_sigma_mm_rad": list(self.T_m2_0_sigma),
+            "markers_printed": self.markers.to_dict(),
+            "marker_bow_mm": {str(k): v for k, v in self.marker_bow_mm.items()},
+            "camera_datasheet": None if self.camera_datasheet is None
+            else self.camera_datasheet.to_dict(),
         }
 
 
@@ -192,31 +250,60 @@ def default_world(
     truth: TrueRobot | None = None,
     camera: Camera | None = None,
     markers: MarkerSet | None = None,
-    m2_known_error: tuple[float, float] = (0.0, 0.0),
+    m2_known_error: tuple[float, float] | None = None,
     marker_family: str = "aruco",
     elastic_per_kg_rel: float = 0.5,
     hidden=(),
+    kind: str = "lab",
+    tolerances: SetupTolerances | None = None,
 ) -> World:
     """The paper's experiment: Table 4 arm with Table-3-sized random errors (seeded), the
     Table 5 camera, 50 mm ArUco markers, a tracker.
 
-    ``m2_known_error`` (mm, rad) perturbs the ``T_m2_0`` the user is told, to study a
-    marker-2 that was not measured perfectly (default exact). ``marker_family`` picks the
-    markers when ``markers`` is not given (:func:`marker_set`). When the truth is drawn here,
-    its elastic coefficients grow with the payload by ``elastic_per_kg_rel`` of their
-    zero-load value per kg (a payload adds gravity torque, so the joints bend more;
-    0.5 = +50 % per kg), and ``hidden`` effects are planted.
+    ``kind`` "lab" (default) keeps from the user what a laboratory does not know
+    (synthetic_images/imperfections.py, within ``tolerances``): the camera.json it gets is
+    the datasheet and the true camera differs; ``T_m2_0`` is known to the tracker's MPE; the
+    markers are printed with a scale error and a bow; the elasticity stiffens
+    non-linearly with the payload; the arm has gravity compliance, backlash and friction.
+    "clean" tells the user the truth (the world before these, for checks of the chain).
+    The two share the seed's arm, its errors and the set-up geometry.
+
+    ``m2_known_error`` (mm, rad) perturbs the ``T_m2_0`` the user is told by a draw of
+    that size instead (clean default: exact). ``marker_family`` picks the markers when
+    ``markers`` is not given (:func:`marker_set`). When the truth is drawn here, its elastic
+    coefficients grow with the payload by ``elastic_per_kg_rel`` of their zero-load value
+    per kg (a payload adds gravity torque, so the joints bend more; 0.5 = +50 % per kg),
+    and ``hidden`` effects are planted (after the lab world's own).
     """
+    from calib.errors import InputError
+
+    if kind not in WORLD_KINDS:
+        raise InputError(f"unknown world '{kind}' (expected one of {WORLD_KINDS})")
+    lab = kind == "lab"
+    tol = tolerances or SetupTolerances()
     rng = np.random.default_rng(seed)
+    rng_lab = np.random.default_rng([seed, 13])  # the lab's draws leave the arm's alone
     robot = robot or paper8_robot()
     if truth is None:
-        truth = random_truth(robot, rng, hidden=hidden)
+        planted = (lab_physics(robot.k) if lab else []) + list(hidden)
+        truth = random_truth(robot, rng, hidden=planted)
         if elastic_per_kg_rel:
             truth.elastic_per_kg = elastic_per_kg_rel * truth.elastic_rad
+            if lab:
+                truth.elastic_per_kg2 = PAYLOAD_CURVATURE_REL * truth.elastic_rad
     elif hidden:
         truth.hidden = list(truth.hidden) + list(hidden)
+    sheet = None
+    if lab:
+        sheet = _datasheet_of(camera) if camera is not None else datasheet_camera()
+        camera = camera or lab_camera(rng_lab, tol, sheet)
     camera = camera or paper_camera()
-    markers = markers or marker_set(marker_family)
+    nominal = markers or marker_set(marker_family)
+    markers, bows = nominal, {}
+    if lab:
+        markers = printed_markers(nominal, {m.id: rng_lab.normal() * tol.print_scale_tol / 2.0
+                                            for m in nominal.markers})
+        bows = marker_bows_mm(nominal, tol, rng_lab)
     eye = np.array([760.0, 0.0, 240.0])
     T_0_c = look_at(eye, [300.0, 0.0, 0.0])
     T_c_0 = se3.inv(T_0_c)
@@ -229,12 +316,16 @@ def default_world(
     T_K_m1 = T_K_m1_nominal @ dT
     # marker-2 on a post beside the base, turned towards the camera
     T_0_m2 = facing(se3.make_T(p=[230.0, -150.0, -60.0]), eye)
-    err_mm, err_rad = m2_known_error
+    # tracker 1.5 m away to the side, turned arbitrarily
+    T_L_0 = se3.make_T(se3.exp_so3([0.05, -0.03, 2.1]), [900.0, -1200.0, -300.0])
+    err_mm, err_rad = m2_known_error if m2_known_error is not None else (0.0, 0.0)
     dK = se3.make_T(se3.exp_so3(rng.normal(scale=err_rad / np.sqrt(3), size=3)),
                     rng.normal(scale=err_mm / np.sqrt(3), size=3))
     T_m2_0_known = se3.inv(T_0_m2 @ dK)
-    # tracker 1.5 m away to the side, turned arbitrarily
-    T_L_0 = se3.make_T(se3.exp_so3([0.05, -0.03, 2.1]), [900.0, -1200.0, -300.0])
+    m2_sigma = (0.0, 0.0)
+    if lab and m2_known_error is None:  # measured with the tracker at the installation
+        m2_sigma = tol.sigma_T_m2_0(float(np.linalg.norm((T_L_0 @ T_0_m2)[:3, 3])))
+        T_m2_0_known = tracker_measured(se3.inv(T_0_m2), *m2_sigma, rng_lab)
     return World(
         truth=truth,
         camera=camera,
@@ -246,5 +337,22 @@ def default_world(
         T_m2_0_known=T_m2_0_known,
         T_L_0=T_L_0,
         settings={"seed": seed, "camera_eye_mm": eye.tolist(),
-                  "camera_target_mm": [300.0, 0.0, 0.0], "elastic_per_kg_rel": elastic_per_kg_rel},
+                  "camera_target_mm": [300.0, 0.0, 0.0], "elastic_per_kg_rel": elastic_per_kg_rel,
+                  "kind": kind},
+        kind=kind,
+        camera_datasheet=sheet,
+        markers_nominal=declared_markers(nominal, tol) if lab else None,
+        marker_bow_mm=bows,
+        T_m2_0_sigma=tuple(float(x) for x in m2_sigma),
     )
+
+
+def _datasheet_of(camera: Camera) -> Camera:
+    """What the datasheet of a given true camera says: its nominal lens on its sensor
+    (principal point centred, no distortion)."""
+    if camera.pixel_size_um and camera.focal_length_mm:
+        return Camera.from_sensor(camera.width, camera.height, camera.pixel_size_um,
+                                  camera.focal_length_mm)
+    f = 0.5 * (camera.fx + camera.fy)
+    return Camera(camera.width, camera.height, f, f, (camera.width - 1) / 2.0,
+                  (camera.height - 1) / 2.0)

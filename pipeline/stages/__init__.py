@@ -7,15 +7,17 @@ through the :class:`~pipeline.context.StageContext`, never through another stage
 
 from __future__ import annotations
 
-from . import handeye, identify, lab, poses, report, validate, vision
+from . import budget, handeye, identify, intrinsics, lab, poses, report, validate, vision
 
 #: stage name -> plan function, in the order of ``pipeline.options.STAGES``
 REGISTRY = {
+    "intrinsics": intrinsics.plan,
     "vision": vision.plan,
     "handeye": handeye.plan,
     "poses": poses.plan,
     "identify": identify.plan,
     "validate": validate.plan,
+    "budget": budget.plan,
     "lab": lab.plan,
     "report": report.plan,
 }

@@ -9,7 +9,7 @@ from ..context import StageContext, StagePlan
 from ..report import build_report
 
 #: the stages whose outputs the report shows
-SHOWN = ("vision", "handeye", "poses", "identify", "validate", "lab")
+SHOWN = ("intrinsics", "vision", "handeye", "poses", "identify", "validate", "budget", "lab")
 
 
 def plan(ctx: StageContext) -> StagePlan:

@@ -8,6 +8,12 @@ from pathlib import Path
 from calib.fileio import atomic_write_json
 
 from .. import cache
+from ..chain_truth import (
+    handeye_vs_truth,
+    intrinsics_vs_truth,
+    pose_table_vs_truth,
+    vision_vs_truth,
+)
 from ..context import StageContext, StagePlan
 from ..truthio import has_truth, load_true_robot, measured_frame_convention
 from ..validation import compensated_on_true_arm, heldout_loads, measured_holdout
@@ -16,8 +22,10 @@ from ..validation import compensated_on_true_arm, heldout_loads, measured_holdou
 def plan(ctx: StageContext) -> StagePlan:
     truth = ctx.dataset / "truth"
     fp = {"identify": ctx.digest_of_stage("identify"), "poses": ctx.digest_of_stage("poses"),
-          "truth": cache.file_digest(truth / "truth.json"),
-          "truth_val": cache.file_digest(truth / "validation_poses_true.csv")}
+          **{s: ctx.digest_of_stage(s) for s in ("intrinsics", "vision", "handeye")},
+          **{f: cache.file_digest(truth / f) for f in (
+              "truth.json", "validation_poses_true.csv", "camera.json", "poses_true.csv",
+              "marker_poses_true.csv", "tracker_truth.json")}}
     return StagePlan(fp, lambda work: _run(ctx, work))
 
 
@@ -31,6 +39,28 @@ def _true_arm_targets(ctx: StageContext, X):
         return None, None
     targets = read_pose_table(tpath, k=ctx.robot.k)
     return load_true_robot(ctx.dataset), targets.with_poses(targets.T_0_K @ X)
+
+
+def _chain_vs_truth(ctx: StageContext, X) -> dict:
+    """Every measuring stage against the truth (pipeline/chain_truth.py)."""
+    from calib.posetable import read_pose_table
+    from handeye.poses_cam import read_poses_cam
+    from vision.camera import Camera
+
+    truth = ctx.dataset / "truth"
+    out = {}
+    if (truth / "camera.json").is_file():
+        std = ctx.summary("intrinsics").get("std")
+        out["intrinsics"] = intrinsics_vs_truth(ctx.camera(), Camera.load(truth / "camera.json"),
+                                                std)
+    if (truth / "marker_poses_true.csv").is_file():
+        out["vision"] = vision_vs_truth(read_poses_cam(ctx.output_path("vision", "poses_cam")),
+                                        truth / "marker_poses_true.csv")
+    out["handeye"] = handeye_vs_truth(ctx.transforms(), ctx.dataset)
+    if (truth / "poses_true.csv").is_file():
+        true_table = read_pose_table(truth / "poses_true.csv", k=ctx.robot.k)
+        out["pose_table"] = pose_table_vs_truth(ctx.pose_table(), true_table, X)
+    return out
 
 
 def _headline(out: dict, method: str) -> str:
@@ -61,6 +91,8 @@ def _run(ctx: StageContext, work: Path) -> tuple[dict, dict]:
         out["compensated_true_arm"] = compensated_on_true_arm(fits, targets, true_robot,
                                                               o.method, X)
         out["n_targets"] = targets.n
+    if has_truth(ctx.dataset):
+        out["chain"] = _chain_vs_truth(ctx, X)
     out["heldout_loads"] = heldout_loads(ctx.robot, fits.get(o.method, {}), poses, val,
                                          targets, true_robot, o.order, idsum.get("effects"), X)
     out["headline"] = _headline(out, o.method)

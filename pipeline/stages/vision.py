@@ -27,7 +27,8 @@ def process_config_task(args):
 def plan(ctx: StageContext) -> StagePlan:
     from vision.folder import dataset_inputs
 
-    inp = dataset_inputs(ctx.dataset)
+    # the camera of the intrinsics stage (calibrated), not the dataset's camera.json
+    inp = replace(dataset_inputs(ctx.dataset), camera=ctx.camera())
     val = ctx.configurations.validation if not ctx.files.validation_images else None
     if val is not None and inp.configs:
         # held-out configurations without pictures: validated on the true arm only
@@ -35,7 +36,7 @@ def plan(ctx: StageContext) -> StagePlan:
         inp = replace(inp, configs=[c for c in inp.configs if c not in skip])
     fp = {
         "images": cache.tree_digest(inp.images_dir),
-        "camera": cache.file_digest(ctx.files.path("camera", "camera.json")),
+        "camera": ctx.digest_of_stage("intrinsics"),
         "markers": cache.file_digest(ctx.files.path("markers", "markers.json")),
         "configs": inp.configs,
     }
