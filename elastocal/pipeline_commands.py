@@ -105,6 +105,11 @@ def register_demo(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the world, design and noise")
     p.add_argument("--scale", type=positive_float, default=1.0,
                    help="camera pixels per side relative to 5120 (e.g. 0.25 for a quick look)")
+    p.add_argument("--world", choices=("lab", "clean"), default="lab",
+                   help="lab: the user has a datasheet camera, board pictures, T_m2_0 to the "
+                   "tracker's MPE, markers printed to a tolerance, and the arm has gravity, "
+                   "backlash and friction; clean: the user is told the truth and the arm has "
+                   "the model's physics only (docs/synthetic.md)")
     _add_run_options(p)
     p.set_defaults(func=cmd_demo, from_stage=None)
 
@@ -128,7 +133,7 @@ def cmd_demo(args) -> int:
     sc = Scenario(configs=args.configs, validation=args.validation, loads_kg=loads,
                   frames=args.frames, seed=args.seed, scale=args.scale,
                   validation_images=args.validation_images, hidden=tuple(args.hidden),
-                  workers=args.workers)
+                  workers=args.workers, world=args.world)
     ds = out / "dataset"
     wanted = json.loads(json.dumps(sc.__dict__))
     have = None

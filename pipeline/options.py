@@ -35,7 +35,7 @@ class RunOptions:
     workers: int = 2
     from_stage: str | None = None
     lab: bool = True
-    lab_max_steps: int = 3
+    lab_max_steps: int = 5
     force_handeye: bool = False
     quiet: bool = False
 

@@ -1,8 +1,10 @@
 """The embedded default scenario: the paper's experiment in the synthetic world.
 
-The 8-joint arm of Table 4 (Table-3-sized random errors, elasticity that grows with the
-payload), the 5120 x 5120 camera of Table 5, marker-1 on the last link and marker-2 beside
-the base, a laser-tracker set-up, 60 DETMAX configurations among those where marker-1 is
+The 8-joint arm of Table 4 (Table-3-sized random errors, elasticity that grows and
+stiffens with the payload, gravity compliance, backlash and cable friction), the 5120 x
+5120 camera of Table 5 (the user has its datasheet and 20 pictures of a calibration
+board), marker-1 on the last link and marker-2 beside the base (printed to a print shop's
+tolerance), a laser-tracker set-up, 60 DETMAX configurations among those where marker-1 is
 visible, measured at several payloads, and 100 held-out validation configurations.
 """
 
@@ -24,7 +26,12 @@ class Scenario:
     frames : pictures per configuration; setup_frames : per tracker set-up configuration
         (they serve only the dual-target hand-eye route; at most 10 by default)
     scale : camera pixels per side relative to 5120
-    hidden : hidden-effect specs planted in the true arm (``name:key=value``)
+    hidden : hidden-effect specs planted in the true arm (``name:key=value``), after the lab
+        world's own
+    world : "lab" (what a laboratory does not know is kept from the user; its own gravity,
+        backlash and friction in the arm) or "clean" (the user is told the truth)
+    calibration_frames : board pictures for the camera calibration (None: 20 in the lab
+        world, none in the clean one)
     """
 
     configs: int = 60
@@ -38,6 +45,8 @@ class Scenario:
     hidden: tuple[str, ...] = ()
     design: str = "detmax"
     workers: int = 2
+    world: str = "lab"
+    calibration_frames: int | None = None
 
 
 def write_scenario(out_dir, sc: Scenario = Scenario(), force: bool = False,
@@ -51,7 +60,8 @@ def write_scenario(out_dir, sc: Scenario = Scenario(), force: bool = False,
         out_dir, configs=sc.configs, frames=sc.frames, loads_kg=list(sc.loads_kg),
         validation=sc.validation, seed=sc.seed, scale=sc.scale, design=sc.design,
         hidden=hidden, render_validation=sc.validation_images, workers=sc.workers,
-        force=force, progress=progress,
+        force=force, progress=progress, world_kind=sc.world,
+        calibration_frames=sc.calibration_frames,
         setup_frames=None if sc.setup_frames is None else min(sc.frames, sc.setup_frames),
         extra={"demo_scenario": json.loads(json.dumps(sc.__dict__))},
     )

@@ -45,7 +45,7 @@ def _configs(world, n, seed):
 
 @pytest.fixture(scope="module")
 def world():
-    return default_world(0)
+    return default_world(0, kind="clean")
 
 
 @pytest.fixture(scope="module")

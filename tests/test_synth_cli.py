@@ -21,7 +21,7 @@ from vision.camera import Camera
 from vision.markers import MarkerSet
 
 TINY = ["--scale", "0.125", "--configs", "3", "--frames", "2", "--validation", "1",
-        "--design", "random", "--workers", "1"]
+        "--design", "random", "--calibration-frames", "0", "--workers", "1"]
 
 
 def _synth(out, *extra):
@@ -45,8 +45,11 @@ def test_layout(tiny):
     assert man["tracker_files_written"] == (tiny / "tracker").is_dir()
     robot = load_robot(tiny / "robot.toml")
     np.testing.assert_allclose(robot.a_mm, paper8_robot().a_mm)
-    cam = Camera.load(tiny / "camera.json")
+    cam = Camera.load(tiny / "camera.json")  # the datasheet: 15.96 mm / 20 um pixels
     assert (cam.width, cam.height) == (640, 640) and cam.fx == pytest.approx(798.0)
+    assert (cam.cx, cam.cy) == (319.5, 319.5) and not any(cam.dist)
+    true_cam = Camera.load(tiny / "truth" / "camera.json")  # what rendered the pictures
+    assert true_cam.width == 640 and true_cam.fx != cam.fx and any(true_cam.dist)
     assert MarkerSet.load(tiny / "markers.json").family == "aruco"
     setup = json.loads((tiny / "setup.json").read_text())
     assert np.shape(setup["T_m2_0"]) == (4, 4) and np.shape(setup["T_K_m1_nominal"]) == (4, 4)
@@ -76,6 +79,7 @@ def test_layout(tiny):
 def test_truth_matches_the_world_and_the_pixels(tiny):
     world = default_world(0)
     cfg = read_pose_table(tiny / "configs.csv", require_poses=False)
+    assert json.loads((tiny / "markers.json").read_text())["markers"][0]["size_mm"] == 50.0
     true = read_pose_table(tiny / "truth" / "poses_true.csv")
     assert true.config == cfg.config
     np.testing.assert_allclose(true.T_0_K, world.T_0_8(cfg), atol=1e-6)
@@ -87,7 +91,7 @@ def test_truth_matches_the_world_and_the_pixels(tiny):
     # detector finds the marker there
     rows = np.genfromtxt(tiny / "truth" / "corners_true.csv", delimiter=",", names=True,
                          dtype=None, encoding="utf-8")
-    cam = Camera.load(tiny / "camera.json")
+    cam = Camera.load(tiny / "truth" / "camera.json")
     det = cv2.aruco.ArucoDetector(MarkerSet.load(tiny / "markers.json").cv_dictionary())
     checked = 0
     for config in cfg.config:
@@ -174,8 +178,11 @@ def test_hidden_effect_reaches_the_truth(tmp_path):
         out = tmp_path / "h"
         assert _synth(out, "--hidden", "_test-synth-offset:joints=3:offset_rad=0.002") == 0
         truth = json.loads((out / "truth" / "truth.json").read_text())
-        assert truth["truth"]["hidden_effects"] == [
-            {"name": "_test-synth-offset", "joints": 3, "offset_rad": 0.002}]
+        # after the lab world's own (gravity, backlash, backlash, friction, friction)
+        assert truth["truth"]["hidden_effects"][-1] == {
+            "name": "_test-synth-offset", "joints": 3, "offset_rad": 0.002}
+        assert [h["name"] for h in truth["truth"]["hidden_effects"][:5]] == [
+            "gravity", "backlash", "backlash", "friction", "friction"]
         cfg = read_pose_table(out / "configs.csv", require_poses=False)
         plain = default_world(0).T_0_8(cfg)
         planted = read_pose_table(out / "truth" / "poses_true.csv").T_0_K
@@ -268,3 +275,37 @@ def test_charuco_and_vibration(tmp_path):
                    & (corners["frame"] == 0))
         assert n == 9  # inner chessboard corners of a 4 x 4 board
     assert 1 in checked  # marker-1 is visible in every designed configuration
+
+
+def test_calibration_pictures_of_the_true_camera(tmp_path):
+    """A lab-world dataset ships board pictures of the true camera (the datasheet is in
+    camera.json): the views' exact corners lie on the board's corners in the images, and
+    the pictures do not depend on the number of workers."""
+    outs = []
+    for workers in ("1", "2"):
+        out = tmp_path / f"cal{workers}"
+        args = [a for a in TINY if a not in ("--calibration-frames", "0")]
+        args[args.index("--workers") + 1] = workers
+        assert cli.main(["-q", "synth", "--out", str(out), *args, "--calibration-frames", "3"]) == 0
+        outs.append(out)
+    man = json.loads((outs[0] / "dataset.json").read_text())
+    assert man["calibration"] == {"board": "calibration/board.json",
+                                  "images": "calibration/images", "n_frames": 3}
+    names = sorted(p.name for p in (outs[0] / "calibration" / "images").iterdir())
+    assert names == ["000.png", "001.png", "002.png"]
+    for n in names:
+        assert (outs[0] / "calibration" / "images" / n).read_bytes() == \
+            (outs[1] / "calibration" / "images" / n).read_bytes()
+    views = json.loads((outs[0] / "truth" / "calibration_views.json").read_text())
+    true_cam = Camera.load(outs[0] / "truth" / "camera.json")
+    assert views["camera"]["fx"] == pytest.approx(true_cam.fx)
+    from vision.board import Board
+    from vision.intrinsics import detect_board
+
+    board = Board.load(outs[0] / "calibration" / "board.json")
+    v = views["views"][0]
+    img = cv2.imread(str(outs[0] / "calibration" / "images" / v["name"]), cv2.IMREAD_UNCHANGED)
+    ids, uv = detect_board(img, board)
+    truth = dict(zip(v["corner_ids"], np.asarray(v["corners_px"])))
+    d = [np.linalg.norm(p - truth[i]) for i, p in zip(ids, uv) if i in truth]
+    assert len(d) >= 8 and np.median(d) < 0.5  # OpenCV's coarse corners, within half a pixel

@@ -21,7 +21,7 @@ from synthetic_images.world import default_world
 
 @pytest.fixture(scope="module")
 def world():
-    return default_world(0)
+    return default_world(0, kind="clean")
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,7 @@ def _table(q, load=0.0):
 
 @pytest.fixture(scope="module")
 def world():
-    return default_world(0)
+    return default_world(0, kind="clean")
 
 
 def test_camera_is_table5(world):
@@ -95,7 +95,7 @@ def test_load_makes_the_arm_bend_more(world):
     d2 = world.truth.joint_angle_errors(world.truth.context(_table(q, 2.0)))
     np.testing.assert_allclose(d2 - d1, d1 - d0, atol=1e-15)  # linear in the payload
     assert np.max(np.abs(d1 - d0)) > 1e-4
-    rigid = default_world(0, elastic_per_kg_rel=0.0)
+    rigid = default_world(0, elastic_per_kg_rel=0.0, kind="clean")
     e0 = rigid.truth.joint_angle_errors(rigid.truth.context(_table(q, 0.0)))
     e1 = rigid.truth.joint_angle_errors(rigid.truth.context(_table(q, 1.0)))
     np.testing.assert_allclose(e0, e1)
