@@ -9,7 +9,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -18,8 +18,12 @@ from .effects import Chebyshev, Effect
 from .effects.registry import parse_effects
 from .errors import IdentifiabilityError, InputError
 from .fileio import atomic_write_json, read_json
+from .geometry_levels import GEOMETRY_LEVELS
 from .identify import Identifiability, Iteration, Problem, get_method
 from .identify.identifiability import analyse_linearisation
+from .identify.outliers import OutlierReport, outlier_report
+from .identify.reduce import Gauge, reduce_model
+from .identify.robust import DEFAULT_LOSS, DEFAULT_THRESHOLD_SIGMA, robust_settings, robust_solve
 from .model import Model
 from .threads import blas_threads_for_size
 
@@ -27,12 +31,24 @@ MODEL_FORMAT = "elastocal-model"
 MODEL_VERSION = 1
 
 
-def build_model(robot, effects=None, order: int | None = 2, chebyshev: bool = True) -> Model:
+def build_model(robot, effects=None, order: int | None = 2, chebyshev: bool = True,
+                geometry: str | None = None, data=None) -> Model:
     """The paper's model (geometry + Chebyshev of ``order``) plus extra ``effects``.
 
     ``effects`` may be an Effect, a list, or a spec string; a ``chebyshev`` spec among them
     replaces the default Chebyshev term. ``chebyshev=False`` leaves it out.
+
+    ``geometry`` chooses the rigid part instead of the paper's ``d_alpha, d_a, d_d`` per
+    joint: ``"registration"`` (the nominal geometry), ``"offsets"`` (joint zero offsets
+    only) or ``"full"`` (every placement error, Hayati's included; see
+    :class:`~calib.effects.Geometry`); with ``offsets``/``full`` and no Chebyshev term the
+    offsets come from an order-0 Chebyshev term. When ``data`` has point rows, the
+    ``registration`` of the measuring frame and the ``tool-points`` (or, if given among the
+    effects, the rigid ``tool-body``) are added.
     """
+    from .effects import Geometry, Registration, ToolPoints
+    from .effects.point_frames import point_ids
+
     if effects is None:
         extra: list[Effect] = []
     elif isinstance(effects, str):
@@ -41,11 +57,28 @@ def build_model(robot, effects=None, order: int | None = 2, chebyshev: bool = Tr
         extra = [effects]
     else:
         extra = list(effects)
+    if geometry is not None and geometry not in GEOMETRY_LEVELS:
+        raise InputError(f"geometry must be one of {', '.join(GEOMETRY_LEVELS)}, got {geometry!r}")
     terms = []
-    if chebyshev and not any(e.name == "chebyshev" for e in extra):
-        terms.append(Chebyshev(order=2 if order is None else int(order)))
+    if not any(e.name == "chebyshev" for e in extra):
+        if chebyshev:
+            terms.append(Chebyshev(order=2 if order is None else int(order)))
+        elif geometry in ("offsets", "full"):
+            terms.append(Chebyshev(order=0))
+    if data is not None and np.any(data.is_point):
+        ids = point_ids(data)
+        # tool terms need their point ids before the parameter layout is built
+        extra = [type(e)(**{**e.get_params(), "points": ids})
+                 if e.name in ("tool-points", "tool-body") and e.points is None else e
+                 for e in extra]
+        names = {e.name for e in extra}
+        extra += [] if "registration" in names else [Registration()]
+        extra += [] if names & {"tool-points", "tool-body"} else [ToolPoints(points=ids)]
+    terms += extra
+    geom = {None: None, "registration": Geometry(fixed=True), "offsets": Geometry(fixed=True),
+            "full": Geometry(full=True)}[geometry]
     try:
-        return Model(robot, terms + extra)
+        return Model(robot, terms, geometry=geom)
     except ValueError as e:
         raise InputError(f"effects: {e}") from e
 
@@ -66,6 +99,7 @@ class Calibration:
     sigma_pos_mm, sigma_rot_rad : measurement 1-sigma used for weighting
     first_step : estimate after a single linear step (paper's "one step"), or None
     settings : everything else worth keeping (data source, order, options)
+    outliers : the robust identification's flagged rows and settings, or None (older files)
     """
 
     model: Model
@@ -83,6 +117,7 @@ class Calibration:
     sigma_rot_rad: float
     first_step: np.ndarray | None = None
     settings: dict = field(default_factory=dict)
+    outliers: OutlierReport | None = None
 
     @property
     def robot(self):
@@ -152,6 +187,8 @@ class Calibration:
             "history": [{k: v for k, v in h.to_dict().items() if k != "elapsed_s"}
                         for h in self.history],
             "identifiability": None if ident is None else ident.to_dict(self.model.param_names),
+            "robust": None if self.outliers is None else self.outliers.settings_dict(),
+            "outliers": [] if self.outliers is None else [r.to_dict() for r in self.outliers.rows],
         }
 
     def timing(self) -> dict:
@@ -190,12 +227,14 @@ class Calibration:
                     std=std,
                     noise_scale=float(idd["noise_scale"]),
                     std_from=idd["std_from"],
+                    gauge=Gauge.from_dict(idd.get("gauge")).dropped,
                 )
             history = tuple(
                 Iteration(**{**h, "weights": tuple(h.get("weights", ()))})
                 for h in d.get("history", [])
             )
             first = d.get("first_step")
+            robust = d.get("robust")
             return cls(
                 model=model,
                 params=params,
@@ -212,6 +251,7 @@ class Calibration:
                 sigma_rot_rad=float(d["sigma_rot_rad"]),
                 first_step=None if first is None else np.array(first, dtype=float),
                 settings=d.get("settings", {}),
+                outliers=None if not robust else OutlierReport.from_dicts(robust, d.get("outliers", [])),
             )
         except (KeyError, TypeError, ValueError) as e:
             if isinstance(e, InputError):
@@ -239,6 +279,10 @@ def calibrate(
     noise_known: bool = False,
     x0: np.ndarray | None = None,
     require_full_rank: bool = True,
+    reduce: bool = False,
+    loss: str = DEFAULT_LOSS,
+    outlier_threshold: float = DEFAULT_THRESHOLD_SIGMA,
+    suspect: dict | None = None,
     **method_options,
 ) -> Calibration:
     """Identify the elasto-geometric model of ``robot`` from a pose table.
@@ -255,6 +299,14 @@ def calibrate(
         calib.identify.problem); per-row table columns take precedence
     noise_known : take the sigmas as true in the parameter standard deviations
     require_full_rank : raise IdentifiabilityError when the data cannot determine the model
+    reduce : first leave out the parameters the data cannot separate (the gauge of point
+        measurements; :mod:`calib.identify.reduce`); the report names them
+    loss : "huber" (default), "cauchy" or "linear" (plain least squares): how rows that the
+        model fitted to the others cannot explain are weighted (calib.identify.robust); a
+        row beyond ``outlier_threshold`` (sigma, as a normal deviate) is left out and
+        reported in ``Calibration.outliers`` (with "linear" only reported)
+    suspect : configuration id -> reason, rows an upstream check flagged (vision): left
+        out from 3 sigma already
     method_options : passed to the method (for example ``max_iter``)
     """
     if poses.k != robot.k:
@@ -262,7 +314,10 @@ def calibrate(
             f"table has {poses.k} joints but the robot has {robot.k}", path=poses.source
         )
     if model is None:
-        model = build_model(robot, effects, order=order, chebyshev=chebyshev)
+        model = build_model(robot, effects, order=order, chebyshev=chebyshev, data=poses)
+    gauge = Gauge()
+    if reduce:
+        model, gauge = reduce_model(model, poses, sigma_pos_mm, sigma_rot_rad)
     model = model.bind(poses)
     problem = Problem(model, poses, sigma_pos_mm, sigma_rot_rad)
     solver = get_method(method)
@@ -273,10 +328,15 @@ def calibrate(
     ident0 = _identifiability(problem, x_start, noise_known)
     if require_full_rank and not ident0.full_rank:
         raise _not_identifiable(ident0, poses)
-    res = solver(problem, x_start, **method_options)
+    outcome = robust_solve(problem, solver, x_start,
+                           robust_settings(poses, sigma_pos_mm, sigma_rot_rad, loss,
+                                           outlier_threshold, suspect), **method_options)
+    res = outcome.result
     if not np.all(np.isfinite(res.params)):
         raise IdentifiabilityError(f"method '{method}' diverged (non-finite parameters)")
-    ident = _identifiability(problem, res.params, noise_known)
+    report = outlier_report(outcome, problem)
+    problem = problem.with_row_weights(outcome.weights)
+    ident = replace(_identifiability(problem, res.params, noise_known), gauge=gauge.dropped)
     after = problem.summary(res.params)
     return Calibration(
         model=model,
@@ -294,6 +354,7 @@ def calibrate(
         sigma_rot_rad=problem.sigma_rot_rad,
         first_step=res.first_step,
         settings=_settings(poses, order, model, method_options, res.extra),
+        outliers=report,
     )
 
 
@@ -312,7 +373,8 @@ def _settings(poses, order, model: Model, method_options: dict, extra: dict) -> 
     """Calibration.settings: the data, the model and the method's options."""
     return {
         "data_source": poses.source,
-        "n_configurations": poses.n,
+        "n_configurations": poses.n_configurations,
+        "n_rows": poses.n,
         "loads_kg": sorted(set(np.round(poses.load_kg, 9).tolist())),
         "order": order,
         "effects": [e.spec() for e in model.effects],

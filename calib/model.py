@@ -20,7 +20,7 @@ from . import se3
 from .effects import Chebyshev, Effect, EffectSum, Geometry, Param
 from .effects.registry import effect_from_dict, effect_to_dict, parse_effects
 from .errors import InputError
-from .kinematics import frames_of, mdh_twist_jacobian
+from .kinematics import N_OFFSETS, frames_and_jacobian, frames_of
 from .robot import Robot
 
 
@@ -44,6 +44,17 @@ def _as_effects(effects) -> list[Effect]:
     if isinstance(effects, Effect):
         return [effects]
     return list(EffectSum(effects))
+
+
+def _point_errors(T: np.ndarray, data) -> np.ndarray:
+    """Pose errors (n, 6) of predictions ``T``: frame-K pose errors for pose rows,
+    ``[y - y_pred (measuring frame), 0, 0, 0]`` for point rows."""
+    err = se3.pose_error(T, data.T_0_K)
+    points = data.is_point
+    if np.any(points):
+        err[points, :3] = data.T_0_K[points, :3, 3] - T[points, :3, 3]
+        err[points, 3:] = 0.0
+    return err
 
 
 class Model:
@@ -168,17 +179,18 @@ class Model:
         return p
 
     def mdh_offsets(self, p: np.ndarray, data) -> np.ndarray:
-        """Total offsets (n, k, 4) of ``[alpha, a, theta, d]`` from every term."""
+        """Total joint-channel offsets (n, k, 6) from every term: ``[alpha, a, joint
+        variable, other z parameter, beta, b]`` (see :mod:`calib.kinematics`)."""
         p = self._check(p, data)
-        off = np.zeros((data.n, self.robot.k, 4))
+        off = np.zeros((data.n, self.robot.k, N_OFFSETS))
         for e, s in zip(self.terms, self._slices):
             o = e.mdh_offsets(self.robot, data, p[s])
             if o is not None:
-                off = off + o
+                off[..., : o.shape[-1]] += o
         return off
 
     def joint_angle_errors(self, p: np.ndarray, data) -> np.ndarray:
-        """Joint-angle errors ``dth`` (n, k) rad of all terms (the theta channel)."""
+        """Joint-variable errors (n, k) of all terms: rad (mm for prismatic joints)."""
         return self.mdh_offsets(p, data)[..., 2]
 
     def _frames(self, p, data):
@@ -200,9 +212,7 @@ class Model:
     def predict_with_jacobian(self, p: np.ndarray, data) -> tuple[np.ndarray, np.ndarray]:
         """Predicted poses (n, 4, 4) and their body-twist Jacobian (n, 6, P)."""
         p = self._check(p, data)
-        frames = self._frames(p, data)
-        T = frames[:, -1] @ self.robot.T_K_tool
-        J_mdh = mdh_twist_jacobian(frames, T)
+        _, T, J_mdh = frames_and_jacobian(self.robot, data.q_rad, self.mdh_offsets(p, data))
         J = np.zeros((data.n, 6, self.n_params))
         for e, s in zip(self.terms, self._slices):
             if s.stop > s.start:
@@ -223,18 +233,28 @@ class Model:
         return self.predict_with_jacobian(p, data)[1]
 
     def residuals(self, p: np.ndarray, data) -> np.ndarray:
-        """Pose errors (n, 6) ``[mm, mm, mm, rad, rad, rad]`` of measured vs predicted."""
+        """Pose errors (n, 6) ``[mm, mm, mm, rad, rad, rad]`` of measured vs predicted.
+
+        A point row's error is ``y_measured - y_predicted`` in the measuring frame (mm) with
+        a zero rotation part (not measured): unlike the pose error in frame K, it does not
+        turn when the predicted hand turns about the point.
+        """
         if not data.has_poses:
             raise InputError("table has no measured poses", path=data.source)
-        return se3.pose_error(self.predict(p, data), data.T_0_K)
+        return _point_errors(self.predict(p, data), data)
 
     def residuals_and_jacobian(self, p: np.ndarray, data) -> tuple[np.ndarray, np.ndarray]:
         """Pose errors (n, 6) and their exact derivative (n, 6, P) w.r.t. ``p``."""
         if not data.has_poses:
             raise InputError("table has no measured poses", path=data.source)
         T, J = self.predict_with_jacobian(p, data)
-        err = se3.pose_error(T, data.T_0_K)
-        return err, se3.pose_error_jacobian_correction(err, J)
+        err = _point_errors(T, data)
+        dE = se3.pose_error_jacobian_correction(err, J)
+        points = data.is_point
+        if np.any(points):
+            dE[points, :3] = -np.einsum("nij,njp->nip", T[points, :3, :3], J[points, :3])
+            dE[points, 3:] = 0.0
+        return err, dE
 
     # -- description ------------------------------------------------------------------
     def describe(self) -> str:

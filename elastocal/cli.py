@@ -5,7 +5,10 @@ The libraries contribute the subcommands that need only themselves (and calib) f
 packages live here, in the app package. Command functions only parse arguments and call
 the public API. User errors (:class:`calib.errors.ElastocalError`) print one line and exit
 2; so does a missing optional dependency (:mod:`calib.extras`); anything else is a bug and
-prints one line plus a hint (``--debug`` shows the traceback).
+prints one line plus a hint (``--debug`` shows the traceback). Ctrl-C prints one line and
+exits 130, SIGTERM one line and exit 143 (128 + the signal number, as a shell reports it);
+both unwind the command like an error, so its temporary files go and its worker processes
+(:mod:`calib.workers`) are stopped.
 
 Environment errors (``OSError``: no permission, a full disk, a read-only file system, a
 file where a folder is expected) are not bugs either: one line naming the path, exit 2.
@@ -22,6 +25,7 @@ import sys
 
 from calib.errors import ElastocalError, describe_os_error
 from calib.extras import as_missing_extra
+from calib.workers import Terminated, sigterm_raises
 
 #: modules that register subcommands, in the order they appear in --help
 COMMAND_MODULES = (
@@ -32,6 +36,7 @@ COMMAND_MODULES = (
     "vision.commands",
     "elastocal.handeye_commands",
     "calib.lab_commands",
+    "calib.points_commands",
     "elastocal.pipeline_commands",
 )
 
@@ -78,7 +83,8 @@ def main(argv=None) -> int:
         parser.print_help()
         return 1
     try:
-        rc = args.func(args)
+        with sigterm_raises():
+            rc = args.func(args)
         return 0 if rc is None else int(rc)
     except ElastocalError as e:
         print(f"elastocal {args.command}: error: {e}", file=sys.stderr)
@@ -86,6 +92,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print(f"elastocal {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print(f"elastocal {args.command}: terminated", file=sys.stderr)
+        return 143
     except OSError as e:
         if args.debug:
             raise

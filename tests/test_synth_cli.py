@@ -309,3 +309,13 @@ def test_calibration_pictures_of_the_true_camera(tmp_path):
     truth = dict(zip(v["corner_ids"], np.asarray(v["corners_px"])))
     d = [np.linalg.norm(p - truth[i]) for i, p in zip(ids, uv) if i in truth]
     assert len(d) >= 8 and np.median(d) < 0.5  # OpenCV's coarse corners, within half a pixel
+
+
+def test_hidden_option_misspelt_is_named(tmp_path, capsys):
+    """`--hidden backlash:joint=4` (the model's spelling is `joints`) is one clear line that
+    names the accepted options, exit 2, nothing written."""
+    out = tmp_path / "ds"
+    assert _synth(out, "--hidden", "backlash:joint=4") == 2
+    err = capsys.readouterr().err
+    assert "unknown option(s) joint" in err and "accepted: joints" in err
+    assert "Traceback" not in err and not out.exists()

@@ -16,19 +16,30 @@ Method (per marker, at full resolution, only in thin windows along the edges):
    *ideal* (undistorted) image. For every pixel column (or row, whichever crosses the edge
    more steeply) a window of ``2R + 1`` pixels straddles the (curved) edge in the distorted
    image; columns whose window comes within ``3 sigma + 1.5`` px of a neighbouring edge are
-   dropped (no corner pixels are used).
+   dropped (no corner pixels are used). Windows stay within the narrowest width of the
+   black border and of the quiet zone *across that edge* (:func:`local_widths`, from the
+   perspective map of the corners: a steep view foreshortens the cells across some edges
+   to a fraction of ``side / 6``, and windows sized by the side mixed in the inner bits or
+   the background -- corners several px off, the fitted blur doubled), their level tails
+   ending ``3 sigma + 1`` px before the next boundary; where the image border cuts the quiet
+   zone the windows shorten down to the transition.
 2. Black and white levels are fitted in the window tails, each linear along the edge
    (vignetting, uneven light); the normalised levels ``f = (I - black) / (white - black)``
    of a window sum to the white length it contains, which places the edge in that column
    (distorted px). The transition width gives the blur (``sigma``, pixel box included).
 3. Edge points are mapped to ideal pixels (first-order expansion of the undistortion about
    an anchor in each column: exact to ~1e-6 px) and a straight line is fitted to them
-   (orthogonal regression, MAD-based rejection of outlier columns). Three passes: a wide
-   window about the coarse edge, then windows of ``R = 3 sigma + 2`` about the fitted line.
+   (orthogonal regression, MAD-based rejection of outlier columns). Passes: a wide window
+   about the coarse edge, then windows of ``R = 3 sigma + 2`` about the fitted lines until
+   the corners move by less than 0.1 px (two passes on ordinary views; a fixed two left
+   steep views unconverged).
 4. Corners are the intersections of adjacent lines (ideal pixels, so PnP needs no
    distortion); their covariance (8, 8) comes from the line-parameter covariances, which
    come from the scatter of the edge points about their lines (columns are independent:
    noise is independent per pixel).
+5. Self-consistency figures for the gate (vision/gate.py): per edge, the chi-square of the
+   edge points about their line against their variance predicted from the pixel noise
+   (the level fits' residual variance), the same for the level-tail pixels, the coverage.
 """
 
 from __future__ import annotations
@@ -49,7 +60,16 @@ class EdgeCorners:
     ``lines`` (4, 3) ideal-pixel lines ``[nx, ny, rho]`` with outward normals (edge k runs
     from corner k to corner k+1), ``sigma_px`` (4,) fitted blur of each edge, ``contrast``
     (4,) white minus black level, ``n_points`` (4,) edge points (columns) used, ``rms_px``
-    (4,) RMS scatter of the edge points about their line (ideal px)."""
+    (4,) RMS scatter of the edge points about their line (ideal px); self-consistency (the
+    gate of vision/gate.py): ``chi2_dof`` (4,) the edge points' squared residuals about their
+    line over their variance predicted from the pixel noise (about 1 when the straight-edge
+    model holds), ``coverage`` (4,) fraction of the pixel lines along the edge that gave an
+    edge point, ``passes`` window passes run before convergence, ``level_chi2_dof`` (4,) the
+    mean squared residual of each edge's level-tail pixels (outliers included) about the
+    fitted level surfaces over the pixel noise (about 1; a shadow, cable or smudge beside
+    an edge raises it far above); ``chi2_n_dof`` and ``level_n_dof`` (4,) their degrees of
+    freedom (edge points less 2; tail pixels less their share of the 12 level
+    coefficients), for the gate's chi-square quantiles."""
 
     corners_ideal: np.ndarray
     corners_px: np.ndarray
@@ -59,6 +79,12 @@ class EdgeCorners:
     contrast: np.ndarray
     n_points: np.ndarray
     rms_px: np.ndarray
+    chi2_dof: np.ndarray | None = None
+    coverage: np.ndarray | None = None
+    passes: int = 0
+    level_chi2_dof: np.ndarray | None = None
+    chi2_n_dof: np.ndarray | None = None
+    level_n_dof: np.ndarray | None = None
 
 
 class RefinementError(ValueError):
@@ -111,11 +137,16 @@ class _Window:
     R: int  # summed half-window
     Rg: int  # gathered half-window (levels from R+1..Rg)
     n_out: np.ndarray
+    n_lines: int  # pixel lines along the edge before the neighbour exclusion
 
 
 def _gather(image, camera: Camera, a_id, b_id, line, half_width, level_width, neighbours,
-            keep_off, step) -> _Window:
-    """Windows across the edge a->b (ideal px) about the current ``line`` (theta, rho)."""
+            keep_off, step, min_half_width=0.0) -> _Window:
+    """Windows across the edge a->b (ideal px) about the current ``line`` (theta, rho).
+
+    An edge running along the image border (its quiet zone cut by it) gets shorter windows,
+    down to ``min_half_width`` (px across the edge) for the summed part plus one level
+    pixel: the levels are common to the four edges, the sum only needs the transition."""
     H, W = image.shape[:2]
     n_out = np.array([np.cos(line[0]), np.sin(line[0])])
     L = float(np.linalg.norm(b_id - a_id))
@@ -134,7 +165,9 @@ def _gather(image, camera: Camera, a_id, b_id, line, half_width, level_width, ne
     hi = min(int(np.floor(pm[-1])), n_major - 1)
     if hi - lo < 8:
         raise RefinementError("edge too short or outside the image")
+    step = max(1, min(step, (hi - lo) // 16))  # short edges (small markers): denser lines
     m = np.arange(lo, hi + 1, step, dtype=float)
+    n_lines = len(m)
     c = np.interp(m, pm, pn)
     stretch = np.sqrt(1.0 + (d[minor] / d[major]) ** 2)
     R = int(np.ceil(half_width * stretch))
@@ -153,8 +186,14 @@ def _gather(image, camera: Camera, a_id, b_id, line, half_width, level_width, ne
         J1 = np.zeros((len(m), 2))
         J1[:, minor] = 1.0
     # distances are linear in the offset along a window: testing its two ends is enough
+    room = np.minimum(ci, n_minor - 1 - ci)
+    if np.mean(room >= Rg) < 0.5 and min_half_width > 0:
+        Rg = int(np.median(room))
+        R = min(R, Rg - 1)
+        if R < min_half_width * stretch:
+            raise RefinementError("edge too close to the image border")
     lo_off, hi_off = ci - Rg - c, ci + Rg - c
-    ok = (ci - Rg >= 0) & (ci + Rg <= n_minor - 1)
+    ok = room >= Rg
     for n_nb, r_nb in neighbours:
         d0, dg = U0 @ n_nb - r_nb, J1 @ n_nb
         ok &= np.maximum(d0 + lo_off * dg, d0 + hi_off * dg) < -keep_off
@@ -172,7 +211,7 @@ def _gather(image, camera: Camera, a_id, b_id, line, half_width, level_width, ne
     mi = np.broadcast_to(m.astype(np.intp)[:, None], rows.shape)
     V = (image[rows, mi] if major == 0 else image[mi, rows]).astype(np.float64)
     xy = np.stack([mi, rows] if major == 0 else [rows, mi], axis=-1).astype(np.float64)
-    return _Window(V, xy, U0, J1, c, ci, flip, R, Rg, n_out)
+    return _Window(V, xy, U0, J1, c, ci, flip, R, Rg, n_out, n_lines)
 
 
 def _basis(xy: np.ndarray, centre: np.ndarray, scale: float) -> np.ndarray:
@@ -182,32 +221,113 @@ def _basis(xy: np.ndarray, centre: np.ndarray, scale: float) -> np.ndarray:
     return np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=-1)
 
 
-def _fit_levels(wins: list[_Window], centre, scale):
+def _tail_slices(w: _Window) -> tuple[slice, slice]:
+    """The black-side and white-side level tails of a window's rows."""
+    return slice(0, w.Rg - w.R), slice(w.Rg + w.R + 1, 2 * w.Rg + 1)
+
+
+@dataclass
+class _Level:
+    """One level surface (black or white) of a marker: ``coef`` (6,), ``cov`` (6, 6),
+    ``var`` residual variance of one pixel (grey levels^2, outliers excluded) at the
+    surface's ``mean`` level (grey levels, over the pixels used), and per window (edge)
+    ``r2_var`` (k,): the sum over all its tail pixels (outliers included) of the squared
+    residual over the pixel's predicted variance (:class:`PixelNoise`), and their ``count``
+    (k,)."""
+
+    coef: np.ndarray
+    cov: np.ndarray
+    var: float
+    mean: float
+    r2_var: np.ndarray
+    count: np.ndarray
+
+
+@dataclass(frozen=True)
+class PixelNoise:
+    """Pixel noise variance linear in the signal, ``var(I) = var0 + gain * I`` (grey
+    levels^2; shot noise grows linearly with the signal, read noise and quantisation add a
+    constant), through the measured variances of the black and white tails at their mean
+    levels (:func:`_fit_levels`). Floored at a tenth of the smaller measured variance."""
+
+    var0: float
+    gain: float
+    floor: float
+
+    def __call__(self, level: np.ndarray) -> np.ndarray:
+        return np.maximum(self.var0 + self.gain * np.asarray(level, float), self.floor)
+
+
+def _level_chi2(levels: list[_Level]) -> tuple[np.ndarray, np.ndarray]:
+    """Per edge: the chi-square per degree of freedom of its tails' residuals about the
+    level surfaces against the pixel noise, every pixel counted (the surface fit rejected
+    outliers; this does not), and its degrees of freedom (the pixels less their share of
+    the 12 surface coefficients)."""
+    count = sum(lv.count for lv in levels).astype(float)
+    dof = np.maximum(count * (1.0 - 12.0 / max(count.sum(), 13.0)), 1.0)
+    return sum(lv.r2_var for lv in levels) / dof, dof
+
+
+def _quantum(v: np.ndarray) -> float:
+    """The grey-level step of the data (1 for integer images, whatever their dtype now):
+    the smallest gap between distinct values of a sample, 0 for continuous data."""
+    u = np.unique(v[:: max(1, len(v) // 4000)])
+    gaps = np.diff(u)
+    return float(gaps.min()) if gaps.size else 0.0
+
+
+def _robust_surface(v: np.ndarray, A: np.ndarray):
+    """Least-squares surface ``A @ coef`` through grey levels ``v``, refitted once without
+    outliers (dust, a data bit in the window). Outliers lie beyond 6 robust sigmas, the
+    robust sigma (1.4826 MAD) floored at the data's grey-level step: on 8-bit frames with
+    the black level's noise below a grey level (0.6 here) most residuals are the same
+    integer off the surface, the MAD collapses to the surface's distance from that integer
+    and a cut at 6 MAD would keep that one value only (variance 20-100x too small).
+    Returns (coef, normal matrix, residuals of the pixels kept, kept mask)."""
+    N = A.T @ A
+    coef = np.linalg.solve(N, A.T @ v)
+    r = v - A @ coef
+    mad = 1.4826 * np.median(np.abs(r[:: max(1, len(r) // 4000)]))  # a subsample is enough
+    keep = np.abs(r) <= 6.0 * max(mad, _quantum(v), 1e-9)
+    if not keep.all():
+        N = A[keep].T @ A[keep]
+        coef = np.linalg.solve(N, A[keep].T @ v[keep])
+        r = v[keep] - A[keep] @ coef
+    return coef, N, r, keep
+
+
+def _tails(wins: list[_Window], side: int, centre, scale):
+    """Grey levels (m,), surface basis (m, 6) and per-window pixel counts (k,) of the
+    black (``side`` 0) or white (1) tails of the windows ``wins``."""
+    Vs, Bs = [], []
+    for w in wins:
+        sl = _tail_slices(w)[side]
+        Vs.append(w.V[:, sl].ravel())
+        Bs.append(_basis(w.xy[:, sl], centre, scale).reshape(-1, 6))
+    return np.concatenate(Vs), np.concatenate(Bs), np.array([len(x) for x in Vs])
+
+
+def _fit_levels(wins: list[_Window], centre, scale) -> tuple[list[_Level], PixelNoise]:
     """Black and white levels of the marker as quadratic surfaces in the image (vignetting,
-    uneven light), from the window tails of all four edges; returns per level
-    (coef (6,), cov (6, 6))."""
-    out = []
+    uneven light), from the window tails of all four edges (:class:`_Level` each), and the
+    pixel noise they measure (:class:`PixelNoise`)."""
+    levels, fitted = [], []
     for side in (0, 1):
-        Vs, Bs = [], []
-        for w in wins:
-            nt = w.Rg - w.R
-            sl = slice(0, nt) if side == 0 else slice(w.Rg + w.R + 1, 2 * w.Rg + 1)
-            Vs.append(w.V[:, sl].ravel())
-            Bs.append(_basis(w.xy[:, sl], centre, scale).reshape(-1, 6))
-        v, A = np.concatenate(Vs), np.concatenate(Bs)
-        N = A.T @ A
-        coef = np.linalg.solve(N, A.T @ v)
-        r = v - A @ coef
-        mad = 1.4826 * np.median(np.abs(r[:: max(1, len(r) // 4000)]))  # a subsample is enough
-        keep = np.abs(r) <= max(6.0 * mad, 1e-6)
-        if not keep.all():  # one refit without outliers (dust, a data bit in the window)
-            A, v = A[keep], v[keep]
-            N = A.T @ A
-            coef = np.linalg.solve(N, A.T @ v)
-            r = v - A @ coef
+        v, A, count = _tails(wins, side, centre, scale)
+        coef, N, r, keep = _robust_surface(v, A)
         var = float(r @ r) / max(len(r) - 6, 1)
-        out.append((coef, var * np.linalg.inv(N)))
-    return out
+        fit = A @ coef
+        levels.append(_Level(coef, var * np.linalg.inv(N), var, float(fit[keep].mean()),
+                             np.zeros(len(count)), count))
+        fitted.append((v, fit))
+    black, white = levels
+    gain = (white.var - black.var) / (white.mean - black.mean) if white.mean > black.mean else 0.0
+    noise = PixelNoise(black.var - gain * black.mean, gain,
+                       max(0.1 * min(black.var, white.var), 1e-12))
+    for lv, (v, fit) in zip(levels, fitted):
+        starts = np.concatenate([[0], np.cumsum(lv.count)[:-1]])
+        lv.r2_var = np.add.reduceat((v - fit) ** 2 / noise(fit), starts)
+    return levels, noise
 
 
 @dataclass
@@ -220,6 +340,8 @@ class _EdgeFit:
     contrast: float
     n: int
     rms: float
+    chi2_dof: float
+    coverage: float
 
 
 def _line_fit(P: np.ndarray, n_hint: np.ndarray, D: np.ndarray):
@@ -247,10 +369,10 @@ def _line_fit(P: np.ndarray, n_hint: np.ndarray, D: np.ndarray):
     return float(np.arctan2(n[1], n[0])), float(n @ c), G @ (s2 * AtAi) @ G.T, H, r
 
 
-def _measure(w: _Window, levels, centre, scale) -> _EdgeFit:
+def _measure(w: _Window, levels, noise: PixelNoise, centre, scale) -> _EdgeFit:
     """Partial-area edge points of one edge's windows with the marker's level surfaces,
     then a robust line fit."""
-    (cb, _), (cw, _) = levels
+    cb, cw = levels[0].coef, levels[1].coef
     nt = w.Rg - w.R
     inner = slice(nt, w.Rg + w.R + 1)
     Bi = _basis(w.xy[:, inner], centre, scale)
@@ -272,6 +394,9 @@ def _measure(w: _Window, levels, centre, scale) -> _EdgeFit:
     fc = np.clip(f, 0.0, 1.0)
     sig = float(np.sqrt(np.pi) * np.median((fc * (1 - fc)).sum(axis=1) * jn
                                            / np.einsum("ij,ij->i", w.J1, w.J1)))
+    # predicted variance of each point's normal position from the pixel noise at each
+    # pixel's expected level (the noise the level tails measured, linear in the signal)
+    var_pt = (noise(black + fc * C) / (C * C)).sum(axis=1) * jn * jn
     keep = np.ones(len(P), bool)
     theta, rho, cov, H, r = _line_fit(P, w.n_out, D)
     for _ in range(2):  # drop outlier lines (dust, a stray object), refit
@@ -282,21 +407,68 @@ def _measure(w: _Window, levels, centre, scale) -> _EdgeFit:
         idx = np.flatnonzero(keep)
         keep[idx[bad]] = False
         theta, rho, cov, H, r = _line_fit(P[keep], w.n_out, D[keep])
-    return _EdgeFit(theta, rho, cov, H, sig, float(np.mean(C)), int(keep.sum()),
-                    float(np.sqrt(np.mean(r * r))))
+    n = int(keep.sum())
+    chi2_dof = float(np.sum(r * r / var_pt[keep]) / max(n - 2, 1))
+    return _EdgeFit(theta, rho, cov, H, sig, float(np.mean(C)), n,
+                    float(np.sqrt(np.mean(r * r))), chi2_dof, n / max(w.n_lines, 1))
+
+
+def _initial_lines(a: np.ndarray) -> list[np.ndarray]:
+    """Lines [theta, rho] (ideal px, outward normals) through adjacent corners a (4, 2)."""
+    centre = a.mean(axis=0)
+    lines = []
+    for k in range(4):
+        p, q = a[k], a[(k + 1) % 4]
+        n = np.array([-(q - p)[1], (q - p)[0]])
+        n /= np.linalg.norm(n)
+        if n @ (p - centre) < 0:
+            n = -n
+        lines.append(np.array([np.arctan2(n[1], n[0]), n @ p]))
+    return lines
+
+
+def local_widths(corners_ideal: np.ndarray, cells: int, quiet_cells: float = 1.0) -> np.ndarray:
+    """Narrowest image width (ideal px, across the edge) of the black border inside each edge
+    and of the white quiet zone outside it, (4, 2) [inside, outside], from the perspective
+    map of the square's corners (4, 2): a steep view foreshortens the cells across some
+    edges far below ``side / cells``."""
+    import cv2
+
+    n = float(cells)
+    sq = np.array([[0.0, 0.0], [n, 0.0], [n, n], [0.0, n]], np.float32)
+    Hm = cv2.getPerspectiveTransform(sq, np.asarray(corners_ideal, np.float32))
+    inward = np.array([[0.0, 1.0], [-1.0, 0.0], [0.0, -1.0], [1.0, 0.0]])
+    s = np.array([0.1, 0.5, 0.9])
+    out = np.zeros((4, 2))
+    for k in range(4):
+        p = sq[k] + s[:, None] * (sq[(k + 1) % 4] - sq[k])
+        pts = np.concatenate([p, p + inward[k], p - quiet_cells * inward[k]]).reshape(-1, 1, 2)
+        img = cv2.perspectiveTransform(pts.astype(np.float64), Hm).reshape(3, len(s), 2)
+        t = img[0, -1] - img[0, 0]
+        nrm = np.array([-t[1], t[0]]) / np.linalg.norm(t)
+        out[k] = [np.abs((img[1] - img[0]) @ nrm).min(), np.abs((img[2] - img[0]) @ nrm).min()]
+    return out
 
 
 def refine_corners(image: np.ndarray, camera: Camera, coarse_px: np.ndarray,
                    cell_px: float | None = None, first_half_width_px: float = 8.0,
-                   column_step: int = 1, passes: int = 2) -> EdgeCorners:
+                   column_step: int = 1, max_passes: int = 6, quiet_cells: float = 1.0,
+                   converged_px: float = 0.1) -> EdgeCorners:
     """Unbiased corners of a dark square from coarse corners (4, 2) (distorted px, TL TR BR
     BL) on ``image`` (2-D array, any dtype; full resolution); see the module docstring.
 
-    ``cell_px``: approximate size of one marker cell in pixels (windows stay within the
-    black border and the white quiet zone: at most 0.45 cell; default side / 6).
-    ``first_half_width_px``: half-width of the first window (larger than the coarse corner
-    error plus the blur). ``column_step`` > 1 uses every n-th pixel line (faster, noisier,
-    not biased). ``passes``: the first uses every 4th line in a wide window, the last all.
+    ``cell_px``: approximate size of one marker cell in pixels (default side / 6); with the
+    coarse corners it gives the number of cells, and the perspective map of the corners
+    the narrowest width of the black border and of the quiet zone (``quiet_cells`` cells,
+    at least) across each edge (:func:`local_widths`, re-taken from each pass's corners):
+    the first window stays within 0.45 of it, later ones end their level tails 3 blur
+    sigma + 1 px before the next boundary. ``first_half_width_px``: half-width of the
+    first window (larger than the coarse corner error plus the blur). ``column_step`` > 1
+    uses every n-th pixel line (faster,
+    noisier, not biased). Passes: the first uses every 4th line in a wide window, the next
+    every ``column_step``-th line in narrow windows about the fitted lines, until a pass
+    moves the corners by less than ``converged_px`` (at most ``max_passes`` in all; two
+    on ordinary views).
     Raises :class:`RefinementError` when an edge cannot be measured.
     """
     coarse = np.asarray(coarse_px, float).reshape(4, 2)
@@ -304,49 +476,70 @@ def refine_corners(image: np.ndarray, camera: Camera, coarse_px: np.ndarray,
     side = np.mean(np.linalg.norm(a - np.roll(a, -1, axis=0), axis=1))
     if side < 16:
         raise RefinementError(f"marker too small ({side:.0f} px side)")
-    cell = cell_px if cell_px is not None else side / 6.0
-    centre_id = a.mean(axis=0)
-    centre = coarse.mean(axis=0)
-    scale = max(side, 1.0)
-    lines = []  # [theta, rho] ideal px, outward normal
-    for k in range(4):
-        p, q = a[k], a[(k + 1) % 4]
-        n = np.array([-(q - p)[1], (q - p)[0]])
-        n /= np.linalg.norm(n)
-        if n @ (p - centre_id) < 0:
-            n = -n
-        lines.append(np.array([np.arctan2(n[1], n[0]), n @ p]))
+    cells = max(int(round(side / cell_px)), 3) if cell_px else 6
+    width = local_widths(a, cells, quiet_cells).min(axis=1)
+    if np.any(width < 4.0):
+        raise RefinementError(f"edge too foreshortened (border {width.min():.1f} px wide)")
+    centre, scale = coarse.mean(axis=0), max(side, 1.0)
+    lines = _initial_lines(a)
     sig = np.full(4, 2.0)
-    max_hw = 0.45 * cell
-    for pas in range(passes):
-        step = column_step if pas == passes - 1 else max(column_step, 4)
-        corners = np.array([_intersect(lines[k - 1], lines[k])[0] for k in range(4)])
-        wins = []
-        for k in range(4):
-            hw = max(first_half_width_px, 3 * sig[k] + 2) if pas == 0 else 3.0 * sig[k] + 2.0
-            hw = min(hw, 0.6 * max_hw)
-            lw = min(max(2.0 * hw, hw + 6.0), max_hw)
-            nbs = []
-            for j in ((k - 1) % 4, (k + 1) % 4):
-                th, rh = lines[j]
-                nbs.append((np.array([np.cos(th), np.sin(th)]), rh))
-            keep_off = 3.0 * max(sig[(k - 1) % 4], sig[(k + 1) % 4]) + 1.5
-            wins.append(_gather(image, camera, corners[k], corners[(k + 1) % 4], lines[k], hw,
-                                lw, nbs, keep_off, step))
-        levels = _fit_levels(wins, centre, scale)
-        fits = [_measure(w, levels, centre, scale) for w in wins]
+    corners = np.array([_intersect(lines[k - 1], lines[k])[0] for k in range(4)])
+    pas = 0
+    while True:
+        step = column_step if pas > 0 else max(column_step, 4)
+        wins = _windows(image, camera, corners, lines, sig, width, step,
+                        first_half_width_px if pas == 0 else 0.0)
+        levels, noise = _fit_levels(wins, centre, scale)
+        fits = [_measure(w, levels, noise, centre, scale) for w in wins]
         for k, fit in enumerate(fits):
-            if not np.isfinite(fit.rho) or not (0.05 < fit.sigma < max_hw):
+            if not np.isfinite(fit.rho) or not (0.05 < fit.sigma < 0.45 * width[k]):
                 raise RefinementError(f"edge {k}: implausible fit (blur {fit.sigma:.2f} px)")
         lines = [np.array([f.theta, f.rho]) for f in fits]
         sig = np.array([f.sigma for f in fits])
-    # line covariance: independent point scatter per edge + the shared level surfaces
+        new = np.array([_intersect(lines[k - 1], lines[k])[0] for k in range(4)])
+        width = local_widths(new, cells, quiet_cells).min(axis=1)  # from the better corners
+        moved = float(np.abs(new - corners).max())
+        corners, pas = new, pas + 1
+        if (pas > 1 and moved < converged_px) or pas >= max_passes:
+            break
+    return _result(camera, lines, fits, levels, pas)
+
+
+def _windows(image, camera, corners, lines, sig, width, step, first_half_width_px):
+    """Windows of the four edges about the current lines (:func:`_gather`); ``width`` (4,)
+    px: the narrower of the black border and the quiet zone across each edge."""
+    wins = []
+    for k in range(4):
+        if first_half_width_px > 0:  # first pass: blur unknown, wide windows
+            reach = 0.45 * width[k]
+            hw = min(max(first_half_width_px, 3.0 * sig[k] + 2.0), 0.6 * reach)
+        else:  # the level tails end 3 blur sigma + 1 px before the next boundary
+            reach = width[k] - 3.0 * sig[k] - 1.0
+            hw = min(3.0 * sig[k] + 2.0, reach - 1.0)
+            if hw < 2.5 * sig[k] + 0.5:
+                raise RefinementError(f"edge {k}: black border or quiet zone too narrow for "
+                                      f"the blur ({width[k]:.1f} px, blur {sig[k]:.2f} px)")
+        lw = min(max(2.0 * hw, hw + 6.0), reach)
+        nbs = []
+        for j in ((k - 1) % 4, (k + 1) % 4):
+            th, rh = lines[j]
+            nbs.append((np.array([np.cos(th), np.sin(th)]), rh))
+        keep_off = 3.0 * max(sig[(k - 1) % 4], sig[(k + 1) % 4]) + 1.5
+        wins.append(_gather(image, camera, corners[k], corners[(k + 1) % 4], lines[k], hw,
+                            lw, nbs, keep_off, step, 3.0 * sig[k] + 0.5))
+    return wins
+
+
+def _result(camera, lines, fits, levels, passes) -> EdgeCorners:
+    """Corners, their covariance (independent point scatter per edge + the shared level
+    surfaces) and the fit statistics."""
     cov_lev = np.zeros((12, 12))
-    cov_lev[:6, :6], cov_lev[6:, 6:] = levels[0][1], levels[1][1]
+    cov_lev[:6, :6], cov_lev[6:, 6:] = levels[0].cov, levels[1].cov
     Hall = np.concatenate([f.H for f in fits], axis=0)  # (8, 12)
     Cl = Hall @ cov_lev @ Hall.T
     for k in range(4):
         Cl[2 * k:2 * k + 2, 2 * k:2 * k + 2] += fits[k].cov
+    level_chi2, level_dof = _level_chi2(levels)
     corners = np.zeros((4, 2))
     G = np.zeros((8, 8))
     for k in range(4):
@@ -360,8 +553,14 @@ def refine_corners(image: np.ndarray, camera: Camera, coarse_px: np.ndarray,
         corners_px=_distorted(camera, corners),
         cov_ideal=G @ Cl @ G.T,
         lines=np.array([[np.cos(t), np.sin(t), r] for t, r in lines]),
-        sigma_px=sig,
+        sigma_px=np.array([f.sigma for f in fits]),
         contrast=np.array([f.contrast for f in fits]),
         n_points=np.array([f.n for f in fits]),
         rms_px=np.array([f.rms for f in fits]),
+        chi2_dof=np.array([f.chi2_dof for f in fits]),
+        coverage=np.array([f.coverage for f in fits]),
+        passes=passes,
+        level_chi2_dof=level_chi2,
+        chi2_n_dof=np.array([max(f.n - 2, 1) for f in fits], float),
+        level_n_dof=level_dof,
     )

@@ -7,6 +7,9 @@
 Steps (all on the current fit's whitened Jacobian; only the chosen candidates are
 refitted, warm-started):
 
+0. outliers first: rows the model fitted to the others cannot explain are screened as the
+   identification does (screen.py) and left out of everything below; the text names them
+   first;
 1. refit the model on the given poses (warm start from its parameters) with the noise of
    an independent source (the table's sigma columns, given sigmas, repeated
    configurations: noise.py); without one, estimate it from the leverage-corrected
@@ -45,10 +48,12 @@ from ..model import Model
 from ..threads import blas_threads
 from .candidates import Candidate, library_candidates, make_candidate, probe_candidates
 from .crossval import HeldOut, linear_cv, make_folds, paired_improvement
+from .expand import expanded_candidates
 from .floor import FloorCheck, check_floor
-from .linalg import Fit, Projector, col_norms, fit
+from .linalg import Fit, Projector, col_norms, fit, standard_errors
 from .noise import NoiseEstimate, estimate_sigmas, independent_noise, residual_noise, sigma_table
 from .scoring import RANK_TOL, Score, Scorer, benjamini_hochberg, f_log10_sf, score_block
+from .screen import screen_outliers
 from .text import diagnosis_text, suggestion_dict
 
 log = logging.getLogger(__name__)
@@ -76,6 +81,9 @@ class Result:
     floor_after_mm : noise floor of the model with it
     improvement_z : paired z-score of the held-out improvement over configurations
     values : fitted parameters of the new term (name -> value) after the refit
+    stderr : their standard errors (name -> value, same units)
+    tool_shift_mm : (largest, RMS) move of the measured frame's origin the new term makes
+        over the configurations (mm)
     shape_range : (option, lo, hi) values of the effect's reported shape option that the
         data support as well as the chosen one (95 %, likelihood ratio), or None
     """
@@ -90,6 +98,8 @@ class Result:
     improvement_z: float | None = None
     values: dict = field(default_factory=dict)
     units: dict = field(default_factory=dict)
+    stderr: dict = field(default_factory=dict)
+    tool_shift_mm: tuple | None = None
     note: str = ""
     heldout_errors_mm: np.ndarray | None = None
     refit: Fit | None = None
@@ -152,6 +162,7 @@ class Diagnosis:
     n_folds: int = 5
     noise: NoiseEstimate | None = None
     floor_check: FloorCheck | None = None
+    outliers: object = None
 
     @property
     def heldout_rms_mm(self) -> float:
@@ -184,6 +195,7 @@ class Diagnosis:
             "heldout_over_floor_interval": list(fc.interval) if fc else None,
             "floor_verdict": fc.kind if fc else None,
             "at_noise_floor": self.at_noise_floor,
+            "outliers": [] if self.outliers is None else [r.to_dict() for r in self.outliers.rows],
         }
 
     def table(self, max_rows: int = 12) -> str:
@@ -251,7 +263,7 @@ def _restrict_absorbed(model, data, cand: Candidate, C: np.ndarray, proj: Projec
 def diagnose(cal, poses, *, params=None, effects=None, sigma_pos_mm=None, sigma_rot_rad=None,
              fdr: float = DEFAULT_FDR, n_folds: int = 5, top: int = 6, seed: int = 0,
              camera_T_c_0=None, probes: bool = True, refine_rounds: int = 4,
-             threads: int | None = 1) -> Diagnosis:
+             threads: int | None = 1, loss: str = "huber", outlier_threshold: float = 5.0) -> Diagnosis:
     """Diagnose a calibrated model on a pose table (usually its training data).
 
     Parameters
@@ -267,17 +279,24 @@ def diagnose(cal, poses, *, params=None, effects=None, sigma_pos_mm=None, sigma_
     camera_T_c_0 : camera pose ``^cT_0`` (4x4), for camera-scale (else its axis is estimated)
     threads : BLAS threads while diagnosing (1 is fastest for these sizes, see calib.threads;
         None leaves the setting alone)
+    loss, outlier_threshold : how outliers are screened before anything else (screen.py;
+        as in :func:`calib.calibrate`); the flagged rows are left out (``loss="linear"``:
+        only named)
     """
     with blas_threads(threads):
         return _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_folds, top,
-                         seed, camera_T_c_0, probes, refine_rounds)
+                         seed, camera_T_c_0, probes, refine_rounds, (loss, outlier_threshold))
 
 
 def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_folds, top, seed,
-              camera_T_c_0, probes, refine_rounds) -> Diagnosis:
+              camera_T_c_0, probes, refine_rounds, robust) -> Diagnosis:
     watch = _Stopwatch()
     model, p0, calobj = _as_model(cal, params)
     model, data = _checked_data(model, poses, camera_T_c_0, n_folds)
+    outliers, keep, p0 = screen_outliers(model, data, p0, sigma_pos_mm, sigma_rot_rad, calobj, *robust)  # 0.
+    if not keep.all():
+        model, data = _checked_data(model, data.subset(keep), None, n_folds)
+    watch.lap("outliers_s")
     f, noise = _current_fit(model, data, p0, calobj, sigma_pos_mm, sigma_rot_rad)  # 1.
     sigma, known = noise.sigma, noise.independent
     watch.lap("fit_s")
@@ -285,6 +304,10 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
     results, cols = _score_library(model, data, scorer, effects)  # 2.
     watch.lap("score_s")
     results += _refine(_best_per_key(results)[: 3 * top], model, data, scorer, cols, refine_rounds)
+    for c, s, C in expanded_candidates(model, data, scorer, _best_per_key(results),
+                                       np.log10(fdr / max(len(results), 1))):
+        results.append(Result(c, s))  # joint sets, fitted inertials (expand.py)
+        cols[id(c)] = C
     watch.lap("refine_s")  # 3.
     results, n_library_tests, cols = _screen(results, cols, fdr)  # 4.
     watch.lap()
@@ -323,7 +346,7 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
         noise_only_mm=floor.floor_noise_mm, results=results, probes=probe_res,
         suggestions=suggestions, unexplained=unexplained,
         n_candidates=n_library_tests, fdr=fdr, timings=watch.timings, fit_sigma=sigma,
-        residuals=f.err, n_folds=n_folds, noise=noise, floor_check=floor_check,
+        residuals=f.err, n_folds=n_folds, noise=noise, floor_check=floor_check, outliers=outliers,
     )
 
 
@@ -352,7 +375,8 @@ def _checked_data(model, poses, camera_T_c_0, n_folds):
                          path=poses.source)
     data = _with_camera(poses, camera_T_c_0)
     model = model.bind(data)
-    need = int(np.ceil((model.n_params + 12) / 6 * n_folds / (n_folds - 1)))
+    per_row = data.observed.sum() / data.n  # 6 for poses, 3 for points
+    need = int(np.ceil((model.n_params + 12) / per_row * n_folds / (n_folds - 1)))
     if data.n < need:
         raise InputError(f"{data.n} configurations are too few to diagnose a model with "
                          f"{model.n_params} parameters by {n_folds}-fold cross-validation "
@@ -376,7 +400,7 @@ def _current_fit(model, data, p0, calobj, sigma_pos_mm, sigma_rot_rad):
     if noise is None or rot_free:
         for _ in range(2):
             lev = Projector(f.J).leverage().reshape(data.n, 6)
-            sp_r, sr_r = estimate_sigmas(f.err, lev)
+            sp_r, sr_r = estimate_sigmas(f.err, lev, data.observed, sr)
             if noise is None:
                 sigma = sigma_table(data, sp_r, sr_r)
             else:
@@ -565,7 +589,8 @@ def _noise_floor(sel, suggestions: list[Result], f: Fit, data, sigma, known: boo
         sigma_floor = sigma
     else:
         sp_f, sr_f = estimate_sigmas(sel.r_perp.reshape(data.n, 6) * sigma,
-                                     sel.leverage().reshape(data.n, 6))
+                                     sel.leverage().reshape(data.n, 6), data.observed,
+                                     float(sigma[:, 3:].mean()))
         sigma_floor = sigma_table(data, sp_f, sr_f)
     for s in suggestions:
         fl = folds[_fold_kind(s.cand.effect, folds)]
@@ -755,14 +780,27 @@ def _evaluate(r: Result, model, data, f: Fit, sigma, folds, before, scorer, cols
     r.heldout_errors_mm = h.errors_mm
     r.improvement_z = paired_improvement(b.chi2_rows, h.chi2_rows)
     new = [i for i, n in enumerate(m2.param_names) if n not in model.param_names]
+    if not new or cand.variable == "shape":  # a term re-estimated in place: all its parameters
+        new = [i for i, prm in enumerate(m2.params) if prm.effect == cand.term.label]
     r.values = {m2.param_names[i]: float(f2.p[i]) for i in new}
     r.units = {m2.param_names[i]: m2.params[i].unit for i in new}
+    r.stderr = dict(zip((m2.param_names[i] for i in new), standard_errors(f2.J, new)))
+    r.tool_shift_mm = _tool_shift_mm(m2, f2.p, data, new)
     r.refit = f2
     if kind == "library":
         # the gate uses the whole held-out pose error in noise units (positions and
         # orientations); the figures reported are the position errors in mm
         gain = 1.0 - h.chi2_rows.sum() / b.chi2_rows.sum()
         r.status = "suggested" if (gain > 0.002 and r.improvement_z > 2.0) else "no held-out gain"
+
+
+def _tool_shift_mm(model, p, data, idx) -> tuple[float, float]:
+    """(largest, RMS) distance (mm) the measured frame's origin moves when the parameters
+    ``idx`` of ``p`` are set to zero: what the term does at the tool."""
+    p0 = p.copy()
+    p0[idx] = 0.0
+    d = np.linalg.norm(model.predict(p, data)[:, :3, 3] - model.predict(p0, data)[:, :3, 3], axis=1)
+    return float(d.max()), float(np.sqrt(np.mean(d**2)))
 
 
 def _share(scorer, CL, CP, score_l) -> tuple[float, float]:

@@ -8,6 +8,7 @@ import numpy as np
 
 from ..effects import available_effects
 from ..effects.lookup import variable_words
+from .screen import outlier_words
 
 #: effects acting on the measurement, not on the arm ("measurement side" in the verdict)
 MEASUREMENT_SIDE = ("camera-scale", "lens-distortion", "handeye", "marker")
@@ -42,13 +43,22 @@ def _harmonic_range(res, h: float) -> str:
 
 
 def describe_fit(res) -> str:
-    """One sentence about the fitted effect, from its refitted parameter values (never
-    empty: the parameter values when no sentence fits)."""
-    return _describe(res) or _parameter_words(res) or f"{res.name} ({res.spec})"
+    """One sentence about the fitted effect, from its refitted parameter values (the
+    effect's own :meth:`~calib.effects.Effect.describe` when it has one; never empty: the
+    parameter values when no sentence fits), and what it does at the tool."""
+    text = _describe(res) or _parameter_words(res) or f"{res.name} ({res.spec})"
+    shift = getattr(res, "tool_shift_mm", None)
+    if shift is not None:
+        text += f"; at the worst configuration it moves the tool by {shift[0]:.3g} mm (RMS {shift[1]:.3g} mm)"
+    return text
 
 
 def _describe(res) -> str:
     name, v, e = res.name, res.values, res.cand.term
+    if getattr(res, "refit", None) is not None:
+        own = e.describe(res.refit.model.robot, v, getattr(res, "stderr", {}))
+        if own:
+            return own
     try:
         if name == "backlash":
             parts = [f"joint {j} is off by +/-{_deg(abs(x[0]))} depending on the side it approaches from"
@@ -214,8 +224,15 @@ def where_words(d) -> str:
 
 
 def verdict(d) -> str:
-    """The conclusion, one paragraph. "At the noise floor" only with an independent floor
-    and the held-out error within 1.3x of it (floor.py)."""
+    """The conclusion, one paragraph, after the outliers' sentence when rows were flagged.
+    "At the noise floor" only with an independent floor and the held-out error within 1.3x
+    of it (floor.py)."""
+    first = outlier_words(getattr(d, "outliers", None))
+    text = _verdict(d)
+    return f"{first}\n{text}" if first else text
+
+
+def _verdict(d) -> str:
     fc = d.floor_check
     if d.suggestions:
         s = d.suggestions[0]
@@ -260,12 +277,17 @@ def ordered_results(d) -> list:
 
 
 def diagnosis_text(d, max_rows: int = 12) -> str:
-    """The ranked table and the verdict."""
+    """The outliers, the ranked table and the verdict."""
     lines = []
+    if d.outliers is not None and d.outliers.rows:
+        lines += [outlier_words(d.outliers)] + d.outliers.lines(max_rows=6) + [""]
     noise_src = d.noise.provenance if d.noise is not None else "estimated from the residuals"
-    lines.append(
-        f"{d.data.n} configurations, {d.model.robot.k} joints, model: "
-        f"{' + '.join(t.spec() for t in d.model.terms)} ({d.model.n_params} parameters)")
+    rows = f"{d.data.n_configurations} configurations"
+    if d.data.n != d.data.n_configurations:
+        rows += f" ({d.data.n} rows)"
+    terms = " + ".join(t.spec() if len(t.spec()) <= 60 else t.label for t in d.model.terms)
+    lines.append(f"{rows}, {d.model.robot.k} joints, model: {terms} "
+                 f"({d.model.n_params} parameters)")
     floor = ("noise floor" if d.noise is not None and d.noise.independent else
              "residual-based floor (not independent)")
     lines.append(

@@ -117,7 +117,7 @@ class Lookup(JointAngleTerm, Effect):
         return {"none": list(range(n)), "offset": list(range(1, n)), "line": list(range(1, n - 1))}[self.drop]
 
     def parameters(self, robot):
-        return [Param(f"j{j}.k{i}_rad", "rad", group="theta",
+        return [Param(f"j{j}.k{i}_{robot.joint_unit(j)}", robot.joint_unit(j), group="theta",
                       description=f"joint {j} error at knot {i} of {variable_words(self.variable)}")
                 for j in self._check(robot) for i in self._kept()]
 
@@ -140,8 +140,6 @@ class Lookup(JointAngleTerm, Effect):
             B = np.pad(B, ((0, 0), (0, self._n() - B.shape[1])))
         B = B[:, self._kept()]
         return js, np.broadcast_to(B[:, None, :], (data.n, js.size, B.shape[1]))
-
-
 
     @classmethod
     def candidates(cls, robot, data):

@@ -38,7 +38,7 @@ def plan(ctx: StageContext) -> StagePlan:
     board, images = ctx.files.calibration
     fp = {"camera": cache.file_digest(ctx.files.camera), "model": MODEL,
           "board": cache.file_digest(board) if board else "",
-          "images": cache.tree_digest(images) if images else ""}
+          "images": ctx.digests.tree(images) if images else ""}
     return StagePlan(fp, lambda work: _run(ctx, board, images, work))
 
 

@@ -21,8 +21,10 @@ from ..validation import compensated_on_true_arm, heldout_loads, measured_holdou
 
 def plan(ctx: StageContext) -> StagePlan:
     truth = ctx.dataset / "truth"
+    o = ctx.options
     fp = {"identify": ctx.digest_of_stage("identify"), "poses": ctx.digest_of_stage("poses"),
           **{s: ctx.digest_of_stage(s) for s in ("intrinsics", "vision", "handeye")},
+          "method": o.method, "order": o.order,
           **{f: cache.file_digest(truth / f) for f in (
               "truth.json", "validation_poses_true.csv", "camera.json", "poses_true.csv",
               "marker_poses_true.csv", "tracker_truth.json")}}

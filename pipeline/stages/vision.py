@@ -35,7 +35,8 @@ def plan(ctx: StageContext) -> StagePlan:
         skip = set(val.config)
         inp = replace(inp, configs=[c for c in inp.configs if c not in skip])
     fp = {
-        "images": cache.tree_digest(inp.images_dir),
+        "images": ctx.digests.tree(inp.images_dir),
+        "manifest": cache.file_digest(ctx.dataset / "dataset.json"),
         "camera": ctx.digest_of_stage("intrinsics"),
         "markers": cache.file_digest(ctx.files.path("markers", "markers.json")),
         "configs": inp.configs,
