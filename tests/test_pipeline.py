@@ -27,9 +27,11 @@ LOADS = (0.0, 0.5, 1.0)
 def dataset(tmp_path_factory) -> Path:
     from synthetic_images.dataset import synthesize
 
+    # the clean world (the user is told the truth, the arm has the model's physics only):
+    # these tests check the chain and its figures, test_run_in_the_lab_world the harder one
     d = tmp_path_factory.mktemp("pipe") / "ds"
     synthesize(d, configs=34, frames=2, loads_kg=LOADS, validation=6, scale=0.25, seed=2,
-               progress=False, workers=2)
+               progress=False, workers=2, world_kind="clean")
     return d
 
 
@@ -82,6 +84,49 @@ def test_run_calibrates_and_validates_on_the_true_arm(first_run):
     assert any(f["load_kg"] is None for f in ident["fits"])  # the joint fit across loads
 
 
+@pytest.fixture(scope="module")
+def lab_run(tmp_path_factory):
+    """The default (lab) world at quarter scale: datasheet camera.json and 12 board
+    pictures, T_m2_0 to the tracker's MPE, printed markers, gravity/backlash/friction and a
+    payload curvature in the arm; 60 configurations x 3 payloads, 1 frame, the lab on."""
+    from synthetic_images.dataset import synthesize
+
+    d = tmp_path_factory.mktemp("lab") / "ds"
+    synthesize(d, configs=60, frames=1, loads_kg=LOADS, validation=6, scale=0.25, seed=5,
+               progress=False, workers=2, calibration_frames=12)
+    out = d.parent / "run"
+    run_pipeline(d, out, RunOptions(scheduler="serial", quiet=True, compare_methods=()))
+    return out
+
+
+def test_run_in_the_lab_world(lab_run):
+    """The figures of one seed (5; measured once, so the bounds are wide): the camera is
+    calibrated from the board pictures (the datasheet was 0.24 % / 6.8 px off), the paper's
+    model leaves a paper-sized residual, the budget predicts it to within 2x, and the lab
+    names the planted physics and brings the held-out error down."""
+    out = lab_run
+    intr = _json(out / "intrinsics" / "intrinsics.json")
+    assert intr["calibrated"] and intr["frames_used"] == 12
+    v = _json(out / "validate" / "validation.json")
+    # every intrinsic parameter within 3 of its own sigma of the true camera (measured 1.6)
+    assert v["chain"]["intrinsics"]["worst_error_over_sigma"] < 3.0
+    comp = v["compensated_true_arm"]["default"]
+    # the paper's model on the true arm: 7.75 -> 0.638 mm median (the clean world's
+    # 0.047-0.077 mm, see above): above 0.3 mm, and still far below uncalibrated
+    assert comp["converged"]["pos_mm"]["median"] > 0.3
+    assert comp["converged"]["pos_mm"]["median"] < comp["nominal"]["pos_mm"]["median"] / 5
+    # error budget: predicted 0.609 mm RMS against 0.779 mm measured (ratio 0.78)
+    b = _json(out / "budget" / "budget.json")
+    assert 0.5 < b["total"]["rms_mm"] / b["measured"]["rms_mm"] < 2.0
+    assert {r["source"] for r in b["rows"]} >= {"intrinsics", "corner noise", "marker print",
+                                                "T_m2_0", "tracker fits"}
+    # the lab: 1.53 -> 0.152 mm held-out RMS (10x) naming backlash and gravity
+    lab = _json(out / "lab" / "lab.json")
+    assert lab["final_heldout_rms_mm"] < 0.3 * lab["steps"][0]["heldout_rms_mm"]
+    added = " ".join(lab["final_effects"])
+    assert "backlash" in added and "gravity" in added
+
+
 def test_stages_are_cached_and_from_stage_reruns(first_run, dataset, capsys):
     out, _ = first_run
     events = []
@@ -89,16 +134,16 @@ def test_stages_are_cached_and_from_stage_reruns(first_run, dataset, capsys):
                                                 compare_methods=("adaptive",)),
                        progress=events.append)
     assert not any(r.ran for r in res.stages)
-    # progress goes to the callback, nothing is printed (the lab is off: 6 of 7 stages)
+    # progress goes to the callback, nothing is printed (the lab is off: 8 of 9 stages)
     assert [(e.name, e.status) for e in events] == [(r.name, "reused") for r in res.stages]
-    assert events[-1].message() == f"[7/7] report: unchanged, reusing {out / 'report'}"
+    assert events[-1].message() == f"[9/9] report: unchanged, reusing {out / 'report'}"
     assert capsys.readouterr().out == ""
     res = run_pipeline(dataset, out, RunOptions(scheduler="serial", quiet=True, lab=False,
                                                 compare_methods=("adaptive",),
                                                 from_stage="validate"))
     ran = {r.name: r.ran for r in res.stages}
-    assert ran == {"vision": False, "handeye": False, "poses": False, "identify": False,
-                   "validate": True, "report": True}
+    assert ran == {"intrinsics": False, "vision": False, "handeye": False, "poses": False,
+                   "identify": False, "validate": True, "budget": True, "report": True}
     # a changed setting re-runs identification and what follows it, not vision
     res = run_pipeline(dataset, out, RunOptions(scheduler="serial", quiet=True, lab=False,
                                                 compare_methods=()))

@@ -135,7 +135,10 @@ def _print_modes(ch: _Chain, configs, T_0_K) -> np.ndarray | None:
 
 
 def _rows_cov(sens, twists: np.ndarray) -> np.ndarray:
-    """Per-target 1-sigma (mm) of row-twist modes (n, 6, m) through the identification."""
+    """Per-target 1-sigma (mm) of row-twist modes (n, 6, m) through the identification
+    (zero without modes: a source known exactly, e.g. T_m2_0 in the clean world)."""
+    if twists.shape[2] == 0:
+        return np.zeros(sens.S.shape[0] // 6)
     P = sens.S @ twists.reshape(-1, twists.shape[2])
     return np.sqrt(np.clip(np.sum(P.reshape(-1, 6, P.shape[1])[:, :3] ** 2, axis=(1, 2)),
                            0, None))
