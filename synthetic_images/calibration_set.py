@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from calib.fileio import atomic_write_bytes
+from calib.workers import WorkerPool
 
 from .board_render import (
     BoardRenderSettings,
@@ -80,6 +81,8 @@ def _render_frame(task) -> dict:
 
 
 def _map(fn, tasks: list, workers: int, progress: bool) -> list:
+    """``[fn(t) for t in tasks]`` in ``workers`` spawned processes (calib.workers'
+    pool, as the marker pictures: a Ctrl-C leaves no worker and no traceback) or here."""
     from tqdm import tqdm
 
     bar = tqdm(total=len(tasks), unit="frame", desc="calibration board", disable=not progress)
@@ -90,16 +93,8 @@ def _map(fn, tasks: list, workers: int, progress: bool) -> list:
                 out.append(fn(t))
                 bar.update(1)
             return out
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(max_workers=min(workers, len(tasks)),
-                                 mp_context=mp.get_context("spawn")) as ex:
-            out = []
-            for r in ex.map(fn, tasks):
-                out.append(r)
-                bar.update(1)
-            return out
+        with WorkerPool(min(workers, len(tasks)), start_method="spawn") as pool:
+            return pool.map(fn, tasks, done=lambda i, r: bar.update(1))
     finally:
         bar.close()
 

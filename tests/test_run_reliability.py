@@ -55,8 +55,11 @@ def dataset(tmp_path_factory) -> Path:
     from synthetic_images.dataset import synthesize
 
     d = tmp_path_factory.mktemp("rel") / "ds"
+    # the clean world's arm (the model's physics: on the lab world's, order 3 at one payload
+    # leaves robust weights that do not settle) with 6 board pictures, so that the
+    # intrinsics stage calibrates and is in the kill matrix like every other stage
     synthesize(d, configs=40, frames=1, loads_kg=(0.0,), validation=4, scale=0.25, seed=3,
-               progress=False, workers=2)
+               progress=False, workers=2, world_kind="clean", calibration_frames=6)
     return d
 
 
@@ -188,7 +191,11 @@ def interrupt(run: Run, sig: int, workers: list[int]) -> None:
     assert all(alive(w) for w in workers)
     run.signal(sig)
     rc = run.wait()
-    assert (rc, run.stderr()) == EXPECTED[sig]
+    err = run.stderr()
+    assert not any("Traceback" in ln for ln in err)
+    # the command's own lines; a stage that ran before the signal may have warned (the
+    # intrinsics stage names outlier board frames: "intrinsics: outlier frame(s) ...")
+    assert (rc, [ln for ln in err if ln.startswith("elastocal")]) == EXPECTED[sig]
     assert_gone_within(workers)
     if sig != signal.SIGKILL:  # it cleaned up its temporary folders itself
         assert leftovers(run.out) == []
@@ -299,9 +306,10 @@ def test_a_second_run_with_other_options_matches_a_fresh_run_with_them(dataset, 
     for out in (shared, fresh):
         run = Run(dataset, out, args=other)
         assert run.wait() == 0, run.stderr()
-    assert ran(shared) == {"vision": False, "handeye": False, "poses": False, "identify": True,
-                           "validate": True, "report": True}
-    stages = ("vision", "handeye", "poses", "identify", "validate")
+    assert ran(shared) == {"intrinsics": False, "vision": False, "handeye": False,
+                           "poses": False, "identify": True, "validate": True, "budget": True,
+                           "report": True}
+    stages = ("intrinsics", "vision", "handeye", "poses", "identify", "validate", "budget")
     got, want = results(shared, dataset, stages), results(fresh, dataset, stages)
     assert got == want, differences(got, want)[:10]
     assert (sorted(p.relative_to(shared / "identify") for p in (shared / "identify").rglob("*"))
@@ -333,6 +341,8 @@ FLIPS = [
     ({"lab": False}, "report"),
     ({"lab_max_steps": 1}, "lab"),
     ({"from_stage": "poses"}, "poses"),
+    # only decides whether an unconverged fit fails the stage: a converged one is reused
+    ({"allow_unconverged": True}, None),
     ({"scheduler": "serial"}, None),
     ({"workers": 1}, None),
     ({"quiet": False}, None),
