@@ -33,8 +33,10 @@ MAY_IMPORT = {
     "calib": (),
     "vision": ("calib",),
     "handeye": ("calib",),
-    # formats only: the camera and marker files, and the poses_cam.csv writer
-    "synthetic_images": ("calib", "vision.camera", "vision.markers", "handeye.poses_cam"),
+    # formats only: the camera, marker and calibration-board files, and the poses_cam.csv
+    # writer (vision/board.py is board.json's dataclass; it imports only calib)
+    "synthetic_images": ("calib", "vision.camera", "vision.markers", "vision.board",
+                         "handeye.poses_cam"),
     "pipeline": ("calib", "vision", "handeye", "synthetic_images"),
     "elastocal": ("calib", "vision", "handeye", "synthetic_images", "pipeline"),
 }
