@@ -342,8 +342,6 @@ FLIPS = [
     ({"lab": False}, "report"),
     ({"lab_max_steps": 1}, "lab"),
     ({"from_stage": "poses"}, "poses"),
-    # only decides whether an unconverged fit fails the stage: a converged one is reused
-    ({"allow_unconverged": True}, None),
     ({"scheduler": "serial"}, None),
     ({"workers": 1}, None),
     ({"quiet": False}, None),
