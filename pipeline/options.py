@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 #: the stages of a run, in the order they run (``pipeline.stages.REGISTRY`` holds them)
-STAGES = ("vision", "handeye", "poses", "identify", "validate", "lab", "report")
+STAGES = ("intrinsics", "vision", "handeye", "poses", "identify", "validate", "budget", "lab", "report")
 PAPER_METHODS = ("adaptive", "iterative", "lm")
 
 
@@ -37,7 +37,7 @@ class RunOptions:
     workers: int = 2
     from_stage: str | None = None
     lab: bool = True
-    lab_max_steps: int = 3
+    lab_max_steps: int = 5
     force_handeye: bool = False
     allow_unconverged: bool = False
     quiet: bool = False
