@@ -6,7 +6,26 @@ import sys
 from pathlib import Path
 
 from .argtypes import nonnegative_float, nonnegative_int, positive_int
+from .cli_inputs import add_robot_options, read_measurements, robot_from_args, uses_urdf_tables
 from .commands import print_unless_quiet
+
+
+def _identifiable_on(model, robot, q_rad):
+    """``model`` reduced to the parameters that pose measurements at the candidate
+    configurations ``q_rad`` (n, k) can determine (a URDF chain's MDH parameters include
+    directions no pose table separates, e.g. a prismatic joint's offset against the next
+    joint's ``d``): judged on poses of the nominal robot there."""
+    import numpy as np
+
+    from .identify.reduce import reduce_model
+    from .kinematics import forward_kinematics
+    from .posetable import PoseTable
+
+    n = len(q_rad)
+    table = PoseTable(config=tuple(f"c{i}" for i in range(n)), seq=np.arange(1, n + 1),
+                      q_rad=q_rad, load_kg=np.zeros(n), source="<candidates>",
+                      T_0_K=forward_kinematics(robot, q_rad))
+    return reduce_model(model, table)[0]
 
 
 def register(sub) -> None:
@@ -18,8 +37,10 @@ def register(sub) -> None:
         "limits (or from a given candidates table) by DETMAX D-optimal exchange; write them "
         "as a configurations table in a short-travel measuring order, and print the "
         "predicted accuracy of the set next to that of a random selection.")
-    p.add_argument("--robot", required=True, type=Path, help="robot.toml")
-    p.add_argument("--out", required=True, type=Path, help="configurations table to write (CSV)")
+    add_robot_options(p)
+    p.add_argument("--out", required=True, type=Path,
+                   help="configurations table to write (CSV; for a URDF robot with its joint "
+                        "names, as docs/points.md)")
     p.add_argument("--n", type=positive_int, default=60,
                    help="number of configurations (default 60)")
     p.add_argument("--pool", type=positive_int, default=3000,
@@ -89,28 +110,34 @@ def cmd_design(args) -> int:
     from .design import detmax, random_design
     from .errors import InputError
     from .outputs import check_output_file
-    from .posetable import read_pose_table, write_pose_table
-    from .robot import load_robot
+    from .pointtable import write_point_table
+    from .posetable import write_pose_table
 
     if not 0.0 <= args.margin < 0.5:
         raise InputError(f"--margin must be in [0, 0.5), got {args.margin}")
     check_output_file(args.out, (args.robot, args.candidates))
-    robot = load_robot(args.robot)
+    robot = robot_from_args(args)
     model = build_model(robot, args.effects, order=args.order)
     rng = np.random.default_rng(args.seed)
     if args.candidates is not None:
-        cand = read_pose_table(args.candidates, k=robot.k, require_poses=None).q_rad
+        cand = read_measurements(robot, configs=args.candidates, require=False).q_rad
         src = f"{cand.shape[0]} candidates from {args.candidates}"
     else:
         cand = robot.random_configurations(args.pool, rng, margin=args.margin)
         src = f"{args.pool} random candidates"
+    if uses_urdf_tables(robot):
+        model = _identifiable_on(model, robot, cand)
     test_q = robot.random_configurations(args.n_test, np.random.default_rng(args.seed + 1))
     opts = dict(sigma_pos_mm=args.sigma_pos_mm, sigma_rot_rad=args.sigma_rot_rad,
                 load_kg=args.load_kg, test_q=test_q)
     res = detmax(model, cand, args.n, rng=rng, progress=not args.quiet, **opts)
     rnd = [random_design(model, cand, args.n, rng=rng, column_scale=res.column_scale, **opts)
            for _ in range(args.random_trials)]
-    write_pose_table(args.out, res.configs_table(load_kg=args.load_kg))
+    chosen = res.configs_table(load_kg=args.load_kg)
+    if uses_urdf_tables(robot):
+        write_point_table(args.out, chosen, robot)
+    else:
+        write_pose_table(args.out, chosen)
     a = res.accuracy
     lines = [
         f"{robot.name}: {robot.k} joints, {model.n_params} parameters; {src}",

@@ -199,3 +199,22 @@ def test_lab_chooses_on_validation(points, tmp_path, capsys):
     assert lab["selection"]["chosen"] == ("--geometry full --no-chebyshev --effects "
                                           "load-friction:joints=7")
     assert "Chosen on the validation session" in (out / "lab.md").read_text()
+
+
+def test_design_on_a_urdf_chain(tmp_path, capsys):
+    """design takes the URDF chain like calibrate: the model is reduced to what poses at the
+    candidates determine (the torso's offset and the next joint's d are one direction), so
+    log det is finite; the table names the URDF joints (mm for the torso) and reads back
+    as the configurations of a point table."""
+    from calib.cli_inputs import read_measurements
+    from calib.urdf_convert import load_robot_description
+
+    out = tmp_path / "design.csv"
+    rc, text, _ = run(["design", *CHAIN, "--n", "60", "--pool", "800", "--random-trials", "2",
+                       "--out", str(out)], capsys)
+    assert rc == 0 and "inf" not in text.split("DETMAX lowers")[0].split("selection")[1]
+    header = out.read_text().splitlines()[0].split(",")
+    assert "torso_lift_joint_mm" in header and "arm_7_joint_deg" in header
+    robot = load_robot_description(URDF, "base_footprint", "wrist_ft_tool_link")
+    table = read_measurements(robot, configs=out, require=False)
+    assert table.n == 60 and np.all(robot.within_limits(table.q_rad, tol_rad=1e-6))
