@@ -421,3 +421,21 @@ def test_readme_example_effect_works():
         assert len(cls.candidates(ROBOT, DATA)) == 3 * ROBOT.k
     finally:
         registry_mod._REGISTRY.pop("stop-spring", None)
+
+
+def test_fitted_shape_hooks_come_in_pairs():
+    """An effect with fitted shape options overrides shape_columns and shape_step together,
+    and an inertial term (InertialModel) defines its torque weights: the base methods only
+    raise. Fails for a new effect that defines one hook of a pair."""
+    from calib.effects import Effect
+    from calib.effects.gravity import InertialModel
+
+    shaped = []
+    for name, cls in available_effects().items():
+        has_columns = cls.shape_columns is not Effect.shape_columns
+        assert has_columns == (cls.shape_step is not Effect.shape_step) or (
+            has_columns and issubclass(cls, InertialModel)), name
+        if issubclass(cls, InertialModel):
+            assert cls.torque_weights is not InertialModel.torque_weights, name
+            shaped.append(name)
+    assert {"gravity", "load-friction"} <= set(shaped)

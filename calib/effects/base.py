@@ -217,8 +217,10 @@ class Effect:
 
     def shape_step(self, robot, delta: np.ndarray) -> Effect:
         """This effect with its shape options moved by ``delta`` (laid out as the
-        parameters of :meth:`shape_columns`)."""
-        raise NotImplementedError(f"{type(self).__name__} has no fitted shape options")
+        parameters of :meth:`shape_columns`). Only called for an effect whose
+        :meth:`shape_columns` returns an effect: such an effect overrides both."""
+        raise TypeError(f"{type(self).__name__} has no fitted shape options: shape_step is "
+                        "defined together with shape_columns")
 
     def describe(self, robot, values: dict, stderr: dict) -> str | None:
         """The fitted term in words (``values``/``stderr``: full parameter name -> value,

@@ -231,8 +231,9 @@ class InertialModel:
 
     def torque_weights(self, robot, data, p) -> tuple[np.ndarray, np.ndarray]:
         """0-based joints (m,) and how much each row's joint deflection changes per N*m of
-        its gravity torque (n, m), at parameters ``p`` (for :class:`InertialStep`)."""
-        raise NotImplementedError
+        its gravity torque (n, m), at parameters ``p`` (for :class:`InertialStep`). Every
+        effect that mixes in :class:`InertialModel` defines it (gravity, load-friction)."""
+        raise TypeError(f"{type(self).__name__} mixes in InertialModel without torque_weights")
 
     def shape_columns(self, robot, p):
         """The inertials as shape options: an effect whose parameters are small changes of
