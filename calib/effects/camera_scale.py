@@ -19,6 +19,15 @@ def camera_from_T_c_0(T_c_0) -> tuple[tuple[float, ...], tuple[float, ...]]:
     return tuple(T_0_c[:3, 3].tolist()), tuple(T_0_c[:3, 2].tolist())
 
 
+def camera_of_data(data, missing: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Camera centre (mm) and axis (unit) in the base frame from the table's
+    ``extra["T_c_0"]``; InputError ``missing`` (naming the table) when it has none."""
+    T_c_0 = getattr(data, "extra", {}).get("T_c_0")
+    if T_c_0 is None:
+        raise InputError(missing, path=data.source)
+    return camera_from_T_c_0(T_c_0)
+
+
 def fibonacci_hemisphere(n: int) -> np.ndarray:
     """``n`` nearly uniform unit vectors (n, 3) with z >= 0 (a direction and its opposite
     are the same camera axis for a depth scale)."""
@@ -84,13 +93,9 @@ class CameraScale(Effect):
         need_axis = self.axis is None and self.mode == "depth"
         if not need_axis:
             return self
-        T_c_0 = getattr(data, "extra", {}).get("T_c_0")
-        if T_c_0 is None:
-            raise InputError(
-                "effect 'camera-scale' needs the camera axis in the base frame: give "
-                "axis=ax+ay+az (and camera_mm=x+y+z), or let 'elastocal diagnose' estimate it",
-                path=data.source)
-        c, a = camera_from_T_c_0(T_c_0)
+        c, a = camera_of_data(
+            data, "effect 'camera-scale' needs the camera axis in the base frame: give "
+            "axis=ax+ay+az (and camera_mm=x+y+z), or let 'elastocal diagnose' estimate it")
         return type(self)(mode=self.mode, axis=a, camera_mm=self.camera_mm or c)
 
     def check_data(self, data):

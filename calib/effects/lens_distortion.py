@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
 from .base import Effect, Param
-from .camera_scale import camera_from_T_c_0
+from .camera_scale import camera_from_T_c_0, camera_of_data
 from .registry import register_effect
 from .support import check_camera_mm, unit
 
@@ -71,13 +70,9 @@ class LensDistortion(Effect):
         self._check()
         if self.axis is not None and self.camera_mm is not None:
             return self
-        T_c_0 = getattr(data, "extra", {}).get("T_c_0")
-        if T_c_0 is None:
-            raise InputError(
-                "effect 'lens-distortion' needs the camera pose: give axis=ax+ay+az and "
-                "camera_mm=x+y+z (base frame), or the camera pose T_c_0 (--camera)",
-                path=data.source)
-        c, a = camera_from_T_c_0(T_c_0)
+        c, a = camera_of_data(
+            data, "effect 'lens-distortion' needs the camera pose: give axis=ax+ay+az and "
+            "camera_mm=x+y+z (base frame), or the camera pose T_c_0 (--camera)")
         return type(self)(order=self.order, axis=self.axis or a, camera_mm=self.camera_mm or c)
 
     def check_data(self, data):
