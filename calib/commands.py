@@ -22,11 +22,15 @@ def print_unless_quiet(args, text: str) -> None:
         print(text)
 
 
-def add_sigma_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--sigma-pos-mm", type=positive_float, default=None,
-                   help="measurement 1-sigma of each position component (default 0.05)")
-    p.add_argument("--sigma-rot-rad", type=positive_float, default=None,
-                   help="measurement 1-sigma of each rotation component (default 1e-4)")
+def add_sigma_options(p: argparse.ArgumentParser, known: bool = False) -> None:
+    """``--sigma-pos-mm``/``--sigma-rot-rad``; ``known``: the model lab's reading (given
+    sigmas are independent noise, estimated when absent) instead of the fit's weights."""
+    what = "known measurement" if known else "measurement"
+    pos, rot = ("estimated", "estimated") if known else ("0.05", "1e-4")
+    p.add_argument("--sigma-pos-mm", type=positive_float, default=None, metavar="MM",
+                   help=f"{what} 1-sigma of each position component (default: {pos})")
+    p.add_argument("--sigma-rot-rad", type=positive_float, default=None, metavar="RAD",
+                   help=f"{what} 1-sigma of each rotation component (default: {rot})")
 
 
 def add_robust_options(p: argparse.ArgumentParser) -> None:

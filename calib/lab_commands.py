@@ -5,17 +5,20 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .argtypes import nonnegative_int, positive_float
+from .argtypes import nonnegative_int
 from .cli_inputs import add_measurement_options, add_robot_options
-from .commands import add_robust_options, add_unconverged_option, check_converged, print_unless_quiet
+from .commands import (
+    add_robust_options,
+    add_sigma_options,
+    add_unconverged_option,
+    check_converged,
+    print_unless_quiet,
+)
 from .geometry_levels import GEOMETRY_LEVELS
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--sigma-pos-mm", type=positive_float, default=None, metavar="MM",
-                   help="known measurement 1-sigma of each position component (default: estimated)")
-    p.add_argument("--sigma-rot-rad", type=positive_float, default=None, metavar="RAD",
-                   help="known measurement 1-sigma of each rotation component (default: estimated)")
+    add_sigma_options(p, known=True)
     p.add_argument("--camera", type=Path, default=None, metavar="T_c_0.json",
                    help="JSON file with the camera pose T_c_0 (4x4, mm), for camera-scale "
                         "(default: the camera axis is estimated from the residuals)")
