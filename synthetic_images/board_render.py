@@ -40,13 +40,15 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from calib.errors import InputError
 from calib.fileio import atomic_write_json
+
+from .sensor import SensorSettings, expose_roi
 
 __all__ = [
     "BoardRenderSettings",
@@ -81,6 +83,10 @@ class BoardRenderSettings:
     corner_supersampling, corner_patch_px : the pixels within ``corner_patch_px`` (square
         half-width) of every inner corner are rendered on a grid this many times finer,
         blurred there and binned (1 or 0 turns it off; see ``_blurred_irradiance``).
+    sensor : the whole sensor (synthetic_images/sensor.py: response, saturation knee,
+        fixed pattern, noise); default the linear sensor of full_well_e, read_noise_e,
+        bit_depth and noise. When given, those four are taken from it (giving them too,
+        different from the sensor's, is an error).
     """
 
     blur_sigma_px: tuple = (0.6, 1.2)
@@ -94,12 +100,30 @@ class BoardRenderSettings:
     noise: bool = True
     corner_supersampling: int = 4
     corner_patch_px: int = 30
+    sensor: SensorSettings | None = None
 
     def __post_init__(self):
         lo, hi = self.blur_sigma_px
         if not (0 <= lo <= hi) or self.bit_depth not in (8, 16) or not 0 <= self.vignetting < 1:
             raise InputError("board render settings: need 0 <= blur min <= max, bit_depth 8 or "
                              "16, vignetting in [0, 1)")
+        legacy = ("full_well_e", "read_noise_e", "bit_depth", "noise")
+        if self.sensor is None:
+            object.__setattr__(self, "sensor", SensorSettings(
+                **{k: getattr(self, k) for k in legacy}))
+            return
+        for k in legacy:
+            mine, theirs = getattr(self, k), getattr(self.sensor, k)
+            if mine != theirs and mine != type(self).__dataclass_fields__[k].default:
+                raise InputError(f"board render settings: {k}={mine} contradicts the sensor's "
+                                 f"{theirs}")
+            object.__setattr__(self, k, theirs)
+
+    def to_dict(self) -> dict:
+        """JSON-ready fields (the sensor as its own dict)."""
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        d["sensor"] = self.sensor.to_dict()
+        return d
 
 
 # --------------------------------------------------------------------------- lens
@@ -562,19 +586,14 @@ def render_board_image(camera, board, T_c_b: np.ndarray, rng, settings=None,
     if blur_sigma_px is None:
         blur_sigma_px = float(rng.uniform(*settings.blur_sigma_px))
     E = _blurred_irradiance(camera, board, np.asarray(T_c_b, float), settings, blur_sigma_px)
-    return _expose(E, rng, settings)
+    return _expose(E, rng, settings, camera)
 
 
-def _expose(E: np.ndarray, rng, settings: BoardRenderSettings) -> np.ndarray:
-    """Digital numbers of an irradiance image: shot + read noise, quantised."""
-    e = E.astype(np.float32) * np.float32(settings.full_well_e)
-    if settings.noise:  # shot (Gaussian approximation of Poisson) and read noise in one draw
-        sd = np.sqrt(np.maximum(e, 0) + np.float32(settings.read_noise_e ** 2))
-        e += sd * rng.standard_normal(e.shape, dtype=np.float32)
-    max_dn = (1 << settings.bit_depth) - 1
-    e *= np.float32(max_dn / settings.full_well_e)
-    np.clip(e, 0, max_dn, out=e)
-    return np.rint(e, out=e).astype(np.uint8 if settings.bit_depth == 8 else np.uint16)
+def _expose(E: np.ndarray, rng, settings: BoardRenderSettings, camera,
+            u0: int = 0, v0: int = 0) -> np.ndarray:
+    """Digital numbers of the irradiance of pixels from (u0, v0): the settings' sensor
+    (synthetic_images/sensor.py: fixed pattern, well, shot + read noise, response)."""
+    return expose_roi(E, rng, settings.sensor, camera.width, camera.height, u0, v0)
 
 
 # --------------------------------------------------------------------------- poses and views
@@ -685,8 +704,7 @@ def render_board_views(camera, board, n_frames: int, out_dir, distances_mm=(250.
 def write_views_truth(path, camera, board, settings: BoardRenderSettings, views) -> None:
     """The truth of rendered views as JSON (see :func:`render_board_views`)."""
     atomic_write_json(path, {
-        "camera": camera.to_dict(), "board": board.to_dict(), "settings": {
-            k: getattr(settings, k) for k in settings.__dataclass_fields__},
+        "camera": camera.to_dict(), "board": board.to_dict(), "settings": settings.to_dict(),
         "views": [{"name": v.name, "T_c_b": v.T_c_b, "blur_sigma_px": v.blur_sigma_px,
                    "corner_ids": v.corner_ids, "corners_px": v.corners_px} for v in views]})
 
@@ -753,7 +771,7 @@ def render_planar_roi(camera, tex: BoardTexture, T_c_p: np.ndarray, roi: tuple, 
     settings = settings or BoardRenderSettings()
     E = _fine_patch(camera, tex, 0.0, np.asarray(T_c_p, float), settings, blur_sigma_px,
                     tuple(int(r) for r in roi), max(int(supersampling), 1))
-    return _expose(E, rng, settings)
+    return _expose(E, rng, settings, camera, int(roi[0]), int(roi[1]))
 
 
 def render_marker_frame(camera, dictionary: str, marker_id: int, size_mm: float,
@@ -779,9 +797,8 @@ def render_marker_frame(camera, dictionary: str, marker_id: int, size_mm: float,
                                                   v.astype(np.float32), settings)
           if settings.vignetting else np.full((camera.height, camera.width),
                                               settings.background_level, np.float32))
-    max_dn = (1 << settings.bit_depth) - 1
-    img = np.clip(np.rint(bg * max_dn), 0, max_dn).astype(
-        np.uint8 if settings.bit_depth == 8 else np.uint16)
+    flat = replace(settings.sensor, noise=False, prnu_rel=0.0, dsnu_e=0.0)
+    img = expose_roi(bg, None, flat)
     img[roi[1]:roi[3], roi[0]:roi[2]] = render_planar_roi(
         camera, tex, T_c_p, roi, rng, settings, blur_sigma_px, supersampling)
     return img, roi

@@ -29,6 +29,7 @@ from .board_render import (
     true_corners,
     write_views_truth,
 )
+from .sensor import SensorSettings
 
 __all__ = ["CALIBRATION_BOARD", "CalibrationSet", "write_calibration_set"]
 
@@ -50,11 +51,13 @@ class CalibrationSet:
     bytes_written: int
 
 
-def render_settings(camera) -> BoardRenderSettings:
-    """The renderer's defaults, with the finely rendered patch about every inner corner
+def render_settings(camera, sensor: SensorSettings | None = None) -> BoardRenderSettings:
+    """The renderer's defaults through ``sensor`` (the marker frames' sensor: one camera;
+    default the linear one), with the finely rendered patch about every inner corner
     (30 px half-width on the 5120-px sensor) shrunk with a reduced-scale camera, to no less
     than 8 px: its cost is per corner, not per pixel."""
-    return BoardRenderSettings(corner_patch_px=int(np.clip(round(30 * camera.width / 5120), 8, 30)))
+    return BoardRenderSettings(corner_patch_px=int(np.clip(round(30 * camera.width / 5120), 8, 30)),
+                               sensor=sensor)
 
 
 def _render_frame(task) -> dict:
@@ -68,7 +71,8 @@ def _render_frame(task) -> dict:
     camera, board = Camera.from_dict(task["camera"]), Board.from_dict(task["board"])
     T = np.asarray(task["T_c_b"], float)
     rng = np.random.default_rng(np.random.SeedSequence(task["seed"]))
-    settings = BoardRenderSettings(**task["settings"])
+    settings = BoardRenderSettings(**{**task["settings"], "sensor": SensorSettings.from_dict(
+        task["settings"]["sensor"])})
     sigma = float(rng.uniform(*settings.blur_sigma_px))
     img = render_board_image(camera, board, T, rng, settings, sigma)
     ok, png = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
@@ -101,10 +105,11 @@ def _map(fn, tasks: list, workers: int, progress: bool) -> list:
 
 def write_calibration_set(dataset_dir, camera, n_frames: int = 20, seed: int = 0,
                           workers: int = 2, progress: bool = True,
-                          truth_dir=None) -> CalibrationSet:
+                          truth_dir=None, sensor: SensorSettings | None = None) -> CalibrationSet:
     """Render ``n_frames`` views of :data:`CALIBRATION_BOARD` through ``camera`` (the true
-    camera, any scale) into ``dataset_dir/calibration/`` and their truth into
-    ``truth_dir/calibration_views.json`` (default ``dataset_dir/truth``)."""
+    camera, any scale) and ``sensor`` (the marker frames' sensor; default linear) into
+    ``dataset_dir/calibration/`` and their truth into ``truth_dir/calibration_views.json``
+    (default ``dataset_dir/truth``)."""
     from vision.board import Board
 
     folder = Path(dataset_dir) / "calibration"
@@ -112,12 +117,13 @@ def write_calibration_set(dataset_dir, camera, n_frames: int = 20, seed: int = 0
     images.mkdir(parents=True, exist_ok=True)
     board = Board.from_dict(CALIBRATION_BOARD)
     board.save(folder / "board.json")
-    settings = render_settings(camera)
+    settings = render_settings(camera, sensor)
     seeds = np.random.SeedSequence([seed, 1999]).spawn(n_frames + 1)
     poses = board_poses(camera, board, n_frames, DISTANCES_MM, np.random.default_rng(seeds[0]))
     tasks = [{"camera": camera.to_dict(), "board": board.to_dict(), "T_c_b": T.tolist(),
               "seed": [int(x) for x in s.generate_state(4)], "path": str(images / f"{i:03d}.png"),
-              "settings": {"corner_patch_px": settings.corner_patch_px}}
+              "settings": {"corner_patch_px": settings.corner_patch_px,
+                           "sensor": settings.sensor.to_dict()}}
              for i, (T, s) in enumerate(zip(poses, seeds[1:]))]
     results = _map(_render_frame, tasks, workers, progress)
     views = [BoardView(r["name"], r["T_c_b"], r["ids"], r["uv"], r["sigma"]) for r in results]

@@ -80,6 +80,7 @@ def cmd_synth(args) -> int:
 
     from .dataset import synthesize
     from .render import RenderSettings
+    from .sensor import SensorSettings, lab_sensor
 
     if args.hidden and "list" in args.hidden:
         print(hidden_effects_text())
@@ -95,12 +96,15 @@ def cmd_synth(args) -> int:
 
         robot = load_robot(args.robot)
     hidden = [parse_hidden(h) for h in (args.hidden or [])]
+    kind = args.sensor or ("lab" if args.world == "lab" else "linear")
+    sensor = (lab_sensor if kind == "lab" else SensorSettings)(
+        full_well_e=args.full_well_e, read_noise_e=args.read_noise_e, bit_depth=args.bit_depth,
+        gamma=args.gamma)
     settings = RenderSettings(
         blur_sigma_px=args.blur_px, vignetting=args.vignetting,
         jitter_pos_mm=args.jitter_um / 1000.0, jitter_rot_rad=args.jitter_urad * 1e-6,
-        bit_depth=args.bit_depth, png_compression=args.png_compression,
-        full_well_e=args.full_well_e, read_noise_e=args.read_noise_e,
-    )
+        png_compression=args.png_compression,
+    ).with_sensor(sensor)
     summary = synthesize(
         args.out, configs=args.configs, frames=args.frames, loads_kg=loads,
         validation=args.validation, seed=args.seed, robot=robot, marker_family=args.marker,
@@ -173,6 +177,14 @@ def register(sub) -> None:
     g.add_argument("--full-well-e", type=positive_float, default=12000.0,
                    help="electrons at the top code value (shot noise)")
     g.add_argument("--read-noise-e", type=nonnegative_float, default=8.0, help="read noise (electrons)")
+    g.add_argument("--sensor", choices=("lab", "linear"), default=None,
+                   help="lab: a machine-vision sensor as its datasheet gives it (INL 0.6 %%, "
+                   "soft saturation knee, PRNU 0.7 %%, DSNU, pedestal); linear: the ideal "
+                   "sensor (default: lab in the lab world, linear in the clean one; "
+                   "synthetic_images/sensor.py)")
+    g.add_argument("--gamma", type=positive_float, default=1.0,
+                   help="display gamma of the camera's output (1 = off, as machine-vision "
+                   "cameras in linear mode; 2.2 = 'gamma on')")
     g.add_argument("--seconds-per-config", type=nonnegative_float, default=8.0,
                    help="time between configurations written to time_s")
     p.set_defaults(func=cmd_synth)

@@ -42,6 +42,7 @@ from .render import (
     jitter_pose,
     marker_corners_px,
     render_scene,
+    world_settings,
     write_png,
 )
 
@@ -397,7 +398,8 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
         calibration, held-out and set-up configurations (set-up ones get images but no row
         in configs.csv; they are listed in dataset.json)
     frames : pictures per configuration (>= 1)
-    settings : render settings (default :class:`RenderSettings`); camera : the camera that
+    settings : render settings (default the world's, :func:`render.world_settings`: the
+        lab sensor in a lab world, the linear one in a clean one); camera : the camera that
         takes the pictures (default ``world.camera``; a reduced-scale copy for fast runs)
     seed : all noise and jitter come from it (same seed, same dataset, any ``workers``)
     workers : processes rendering configurations in parallel (1 = in this process)
@@ -418,7 +420,7 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
     out_dir = Path(out_dir)
     frames = int(frames)
     _check_arguments(world, configs, validation, setup, frames, workers)
-    settings = settings or RenderSettings()
+    settings = settings or world_settings(world.kind)
     camera = camera or world.camera
     prepare_output_dir(out_dir, "synth", replace=force)
     tracker_mod, plan, setup, setup_file, tracker_note = _tracker_job(world, tracker, setup)
@@ -442,7 +444,7 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
             from .calibration_set import write_calibration_set
 
             calibration = write_calibration_set(tmp, camera, int(calibration_frames), seed,
-                                                workers, progress)
+                                                workers, progress, sensor=settings.sensor)
         scene = _render_tasks(world, fr, tmp / "images", seed_render, jitter_ids)
         results = _run(scene.tasks, camera, world.markers, settings, workers, progress)
         _write_truth(tmp / "truth", world, scene, results, settings, camera, seed)

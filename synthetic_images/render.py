@@ -56,6 +56,8 @@ from calib.errors import InputError
 from vision.camera import Camera
 from vision.markers import MarkerDef, MarkerSet
 
+from .sensor import SensorSettings, expose_frame, expose_roi, lab_sensor
+
 __all__ = [
     "MarkerTexture",
     "RenderSettings",
@@ -71,6 +73,7 @@ __all__ = [
     "render_roi",
     "render_scene",
     "scaled_camera",
+    "world_settings",
     "write_png",
 ]
 
@@ -97,6 +100,15 @@ class RenderSettings:
     supersampling : samples per axis in pixels larger than a marker cell (tiny renders).
     png_compression : zlib level for PNG files (0 = stored, fastest, largest; 1 default
         with Huffman-only coding of the horizontally differenced rows).
+    inl_rel, gamma, knee_rel, prnu_rel, dsnu_e, dark_offset_rel, sensor_serial : the
+        sensor beyond shot and read noise (synthetic_images/sensor.py, ``SensorSettings``
+        without the ``sensor_`` prefix): integral non-linearity (fraction of full scale),
+        display gamma (1 = off), start of the soft saturation knee (fraction of full well;
+        1 = hard clip), PRNU (1-sigma relative gain), DSNU (1-sigma e-), black-level
+        pedestal (fraction of full scale), the camera's serial (seeds the fixed pattern).
+        Defaults: the ideal linear sensor; the lab world's are
+        ``RenderSettings().with_sensor(lab_sensor())``. :attr:`sensor` gives them, with
+        full_well_e, read_noise_e, bit_depth and noise, as one ``SensorSettings``.
     """
 
     blur_sigma_px: float = 1.0
@@ -116,6 +128,13 @@ class RenderSettings:
     quiet_zone_cells: int = 1
     supersampling: int = 16
     png_compression: int = 1
+    inl_rel: float = 0.0
+    gamma: float = 1.0
+    knee_rel: float = 1.0
+    prnu_rel: float = 0.0
+    dsnu_e: float = 0.0
+    dark_offset_rel: float = 0.0
+    sensor_serial: int = 0
 
     def __post_init__(self):
         checks = [
@@ -139,6 +158,21 @@ class RenderSettings:
                     "blur_sigma_px", "full_well_e", "read_noise_e", "vignetting",
                     "jitter_pos_mm", "jitter_rot_rad"))):
                 raise InputError(f"render settings: {msg}")
+        self.sensor  # noqa: B018 -- validates the sensor fields
+
+    @property
+    def sensor(self) -> SensorSettings:
+        """The sensor of these settings (one description for both renderers)."""
+        return SensorSettings(
+            self.full_well_e, self.read_noise_e, self.bit_depth, self.noise, self.inl_rel,
+            self.gamma, self.knee_rel, self.prnu_rel, self.dsnu_e, self.dark_offset_rel,
+            self.sensor_serial)
+
+    def with_sensor(self, sensor: SensorSettings) -> RenderSettings:
+        """These optics with ``sensor`` (every sensor field replaced)."""
+        d = sensor.to_dict()
+        d["sensor_serial"] = d.pop("serial")
+        return replace(self, **d)
 
     @property
     def max_dn(self) -> int:
@@ -693,87 +727,18 @@ def render_scene(camera: Camera, markers: MarkerSet, T_c_m: dict, settings: Rend
 # --------------------------------------------------------------------------- exposure
 
 
-def _seed_cv_rng(rng):
-    import cv2
-
-    cv2.setRNGSeed(int(rng.integers(1, 2**31 - 1)))
-
-
-def _expose_array(E: np.ndarray, z: np.ndarray | None, settings: RenderSettings) -> np.ndarray:
-    """DN (float32) of irradiance E (fraction of full well) with unit Gaussian noise z."""
-    dn = E * np.float32(settings.max_dn)
-    if z is not None:
-        dn += _sigma_dn(E, settings) * z
-    return dn
-
-
-def _sigma_dn(E: np.ndarray, settings: RenderSettings) -> np.ndarray:
-    """Noise 1-sigma (DN): gain * sqrt(e + read^2) with e = E * full_well electrons."""
-    import cv2
-
-    var = E * np.float32(settings.full_well_e)
-    var += np.float32(settings.read_noise_e**2)
-    sig = cv2.sqrt(var)
-    sig *= np.float32(settings.max_dn / settings.full_well_e)
-    return sig
-
-
-def _quantise(dn: np.ndarray, settings: RenderSettings, clip_low: bool = True) -> np.ndarray:
-    """Round to nearest and saturate to the code range (``dn`` may be overwritten).
-    ``clip_low=False`` when no value can be negative (saves a pass over the frame)."""
-    import cv2
-
-    if settings.bit_depth == 8:
-        if clip_low:  # convertScaleAbs takes |x|: clip negatives first
-            cv2.max(dn, 0.0, dst=dn)
-        return cv2.convertScaleAbs(dn)
-    dn += np.float32(0.5)
-    np.clip(dn, 0.0, settings.max_dn + 0.999, out=dn)
-    return dn.astype(np.uint16)
-
-
-def _bg_dn_and_sigma(camera: Camera, settings: RenderSettings):
-    return _bg_dn_cached(camera.width, camera.height, camera.fx, camera.cx, camera.cy, settings)
-
-
-@functools.lru_cache(maxsize=2)
-def _bg_dn_cached(width, height, fx, cx, cy, settings):
-    E = _background(width, height, fx, cx, cy, settings.background_level,
-                    settings.background_texture, settings.background_seed, settings.vignetting)
-    dn = _expose_array(E, None, settings)
-    sig = _sigma_dn(E, settings)
-    dn.setflags(write=False)
-    sig.setflags(write=False)
-    # can noise make a background value negative (then the frame needs clipping)?
-    may_go_negative = bool(np.min(dn - 12.0 * sig) < 0.0)
-    return dn, sig, may_go_negative
-
-
 def expose(camera: Camera, scene: Scene, rng, settings: RenderSettings) -> np.ndarray:
-    """Full frame (H, W) uint8/uint16 of ``scene``: background everywhere, marker patches
-    pasted, shot + read noise drawn independently per pixel (``rng`` seeds OpenCV's fast
-    Gaussian generator; ``settings.noise=False`` or ``rng=None`` gives the noise-free image)."""
-    import cv2
-
-    bg_dn, bg_sig, may_go_negative = _bg_dn_and_sigma(camera, settings)
-    noisy = settings.noise and rng is not None
-    roi = []
-    if noisy:
-        _seed_cv_rng(rng)
-        z = np.empty((camera.height, camera.width), np.float32)
-        cv2.randn(z, 0.0, 1.0)
-        for u0, v0, E in scene.patches:
-            dn = _expose_array(E, z[v0:v0 + E.shape[0], u0:u0 + E.shape[1]], settings)
-            roi.append((u0, v0, np.maximum(dn, 0.0, out=dn)))
-        frame = np.array(bg_dn)
-        cv2.accumulateProduct(z, bg_sig, frame)  # frame = bg + sigma * z in one pass
-    else:
-        roi = [(u0, v0, _expose_array(E, None, settings)) for u0, v0, E in scene.patches]
-        frame = np.array(bg_dn)
-        may_go_negative = False
-    for u0, v0, dn in roi:
-        frame[v0:v0 + dn.shape[0], u0:u0 + dn.shape[1]] = dn
-    return _quantise(frame, settings, clip_low=may_go_negative)
+    """Full frame (H, W) uint8/uint16 of ``scene`` through the settings' sensor
+    (synthetic_images/sensor.py): background everywhere (its DN cached per camera and
+    settings), marker patches pasted, fixed pattern, response and shot + read noise drawn
+    independently per pixel (``rng`` seeds OpenCV's fast Gaussian generator;
+    ``settings.noise=False`` or ``rng=None`` gives the noise-free image)."""
+    key = ("render-background", camera.width, camera.height, camera.fx, camera.cx, camera.cy,
+           settings.background_level, settings.background_texture, settings.background_seed,
+           settings.vignetting)
+    return expose_frame(camera.width, camera.height, key,
+                        lambda: background_irradiance(camera, settings), scene.patches, rng,
+                        settings.sensor)
 
 
 def _poses(T_c_m: dict, rng, settings: RenderSettings, jitter: bool) -> dict:
@@ -804,7 +769,6 @@ def render_roi(camera: Camera, markers: MarkerSet, T_c_m: dict, rng,
     (noise drawn for the crop only); ``margin_px`` of background around the plates (clipped
     at the image border; detectors reject quads near the border). Raises InputError when no
     marker is in view."""
-    import cv2
 
     settings = settings or RenderSettings()
     rng = None if rng is None else np.random.default_rng(rng)
@@ -819,12 +783,7 @@ def render_roi(camera: Camera, markers: MarkerSet, T_c_m: dict, rng,
     E = np.array(background_irradiance(camera, settings)[v0:v1, u0:u1])
     for pu, pv, P in scene.patches:
         E[pv - v0:pv - v0 + P.shape[0], pu - u0:pu - u0 + P.shape[1]] = P
-    z = None
-    if settings.noise and rng is not None:
-        _seed_cv_rng(rng)
-        z = np.empty(E.shape, np.float32)
-        cv2.randn(z, 0.0, 1.0)
-    return _quantise(_expose_array(E, z, settings), settings), (u0, v0)
+    return expose_roi(E, rng, settings.sensor, camera.width, camera.height, u0, v0), (u0, v0)
 
 
 # --------------------------------------------------------------------------- files
@@ -858,6 +817,14 @@ def write_png(path, image: np.ndarray, settings: RenderSettings | None = None) -
     if not cv2.imwrite(str(path), image, _png_params(settings or RenderSettings())):
         raise OSError(f"could not write {path}")
     return path
+
+
+def world_settings(kind: str = "clean", **changes) -> RenderSettings:
+    """Default render settings of a world (``changes`` override fields): the lab sensor
+    (:func:`synthetic_images.sensor.lab_sensor`) in a ``lab`` world, the linear one in a
+    ``clean`` world."""
+    base = RenderSettings().with_sensor(lab_sensor()) if kind == "lab" else RenderSettings()
+    return replace(base, **changes)
 
 
 def settings_with(settings: RenderSettings, **changes) -> RenderSettings:
