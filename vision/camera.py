@@ -6,7 +6,11 @@ x to the right, y down, camera z forward)::
     {"model": "opencv-brown-conrady", "width": 5120, "height": 5120,
      "fx": 6384.0, "fy": 6384.0, "cx": 2559.5, "cy": 2559.5,
      "dist": [k1, k2, p1, p2, k3],          # OpenCV order
-     "pixel_size_um": 2.5, "focal_length_mm": 15.96}
+     "pixel_size_um": 2.5, "focal_length_mm": 15.96,
+     "response": {"dn": [...], "signal": [...]}}   # optional (vision/response.py)
+
+``response`` (optional): the measured output against light; vision linearises the frames
+with it before the edge corners (vision/response.py).
 
 COLMAP puts pixel centres at +0.5 (its (0, 0) is the top-left *corner*): use
 :meth:`Camera.to_colmap` / :func:`pixels_opencv_to_colmap` when talking to pycolmap.
@@ -21,6 +25,8 @@ import numpy as np
 
 from calib.errors import InputError
 from calib.fileio import atomic_write_json, read_json
+
+from .response import Response
 
 CAMERA_MODEL = "opencv-brown-conrady"
 
@@ -39,6 +45,7 @@ class Camera:
     pixel_size_um: float | None = None
     focal_length_mm: float | None = None
     extra: dict = field(default_factory=dict, compare=False)
+    response: Response | None = field(default=None, compare=False)
 
     @property
     def K(self) -> np.ndarray:
@@ -96,6 +103,8 @@ class Camera:
             d["pixel_size_um"] = float(self.pixel_size_um)
         if self.focal_length_mm is not None:
             d["focal_length_mm"] = float(self.focal_length_mm)
+        if self.response is not None:
+            d["response"] = self.response.to_dict()
         return d
 
     def distort_normalized(self, xy: np.ndarray) -> np.ndarray:
@@ -128,7 +137,8 @@ class Camera:
         sx, sy = w / self.width, h / self.height
         pix = None if self.pixel_size_um is None else self.pixel_size_um / sx
         return Camera(w, h, self.fx * sx, self.fy * sy, (self.cx + 0.5) * sx - 0.5,
-                      (self.cy + 0.5) * sy - 0.5, tuple(self.dist), pix, self.focal_length_mm)
+                      (self.cy + 0.5) * sy - 0.5, tuple(self.dist), pix, self.focal_length_mm,
+                      response=self.response)
 
     def to_colmap(self) -> dict:
         """Parameters for a pycolmap ``Camera``, principal point shifted by +0.5 px to
@@ -200,9 +210,11 @@ class Camera:
             if len(dist) not in (4, 5, 8, 12, 14):
                 raise InputError(f"'dist' has {len(dist)} coefficients (OpenCV takes 4, 5, 8, "
                                  "12 or 14)", path=source)
+            response = (Response.from_dict(d["response"], source)
+                        if d.get("response") is not None else None)
             cam = cls(int(d["width"]), int(d["height"]), float(d["fx"]), float(d["fy"]),
                       float(d["cx"]), float(d["cy"]), dist, d.get("pixel_size_um"),
-                      d.get("focal_length_mm"))
+                      d.get("focal_length_mm"), response=response)
         except KeyError as e:
             raise InputError(f"missing key {e}", path=source) from None
         except (TypeError, ValueError) as e:

@@ -39,7 +39,9 @@ Method (per marker, at full resolution, only in thin windows along the edges):
    noise is independent per pixel).
 5. Self-consistency figures for the gate (vision/gate.py): per edge, the chi-square of the
    edge points about their line against their variance predicted from the pixel noise
-   (the level fits' residual variance), the same for the level-tail pixels, the coverage.
+   (the level fits' residual variance), the same for the level-tail pixels, the coverage,
+   and how the noise grows from the black to the white level (:func:`noise_index`: a
+   linear sensor's shot noise against a gamma).
 """
 
 from __future__ import annotations
@@ -69,7 +71,9 @@ class EdgeCorners:
     fitted level surfaces over the pixel noise (about 1; a shadow, cable or smudge beside
     an edge raises it far above); ``chi2_n_dof`` and ``level_n_dof`` (4,) their degrees of
     freedom (edge points less 2; tail pixels less their share of the 12 level
-    coefficients), for the gate's chi-square quantiles."""
+    coefficients), for the gate's chi-square quantiles; ``noise_index`` how the pixel variance
+    grows from the black to the white level (:func:`noise_index`: about 1 on a linear,
+    shot-noise-limited sensor, ``2 - g`` with a display gamma ``g``)."""
 
     corners_ideal: np.ndarray
     corners_px: np.ndarray
@@ -85,6 +89,7 @@ class EdgeCorners:
     level_chi2_dof: np.ndarray | None = None
     chi2_n_dof: np.ndarray | None = None
     level_n_dof: np.ndarray | None = None
+    noise_index: float = float("nan")
 
 
 class RefinementError(ValueError):
@@ -268,6 +273,20 @@ def _level_chi2(levels: list[_Level]) -> tuple[np.ndarray, np.ndarray]:
     return sum(lv.r2_var for lv in levels) / dof, dof
 
 
+def noise_index(black: float, var_black: float, white: float, var_white: float) -> float:
+    """How the pixel noise grows with the signal between the black and the white level:
+    ``ln(var_white / var_black) / ln(white / black)`` (grey levels and their variances).
+    On a linear sensor the variance is read noise plus shot noise (proportional to the
+    signal) plus PRNU (to its square): the index is about 1 when shot noise dominates at the
+    black print, between 0 and 1 when read noise does, above 1 with PRNU. A display gamma
+    ``g`` makes the output grow as ``signal^(1/g)`` and its variance as
+    ``signal^(2/g - 1)``: the index falls to about ``2 - g`` (2.2: -0.2). NaN when the
+    levels are too close (white below 1.5 black) or not positive."""
+    if not (black > 0 and white > 1.5 * black and var_black > 0 and var_white > 0):
+        return float("nan")
+    return float(np.log(var_white / var_black) / np.log(white / black))
+
+
 def _quantum(v: np.ndarray) -> float:
     """The grey-level step of the data (1 for integer images, whatever their dtype now):
     the smallest gap between distinct values of a sample, 0 for continuous data."""
@@ -411,6 +430,7 @@ def _measure(w: _Window, levels, noise: PixelNoise, centre, scale) -> _EdgeFit:
     chi2_dof = float(np.sum(r * r / var_pt[keep]) / max(n - 2, 1))
     return _EdgeFit(theta, rho, cov, H, sig, float(np.mean(C)), n,
                     float(np.sqrt(np.mean(r * r))), chi2_dof, n / max(w.n_lines, 1))
+
 
 
 def _initial_lines(a: np.ndarray) -> list[np.ndarray]:
@@ -563,4 +583,5 @@ def _result(camera, lines, fits, levels, passes) -> EdgeCorners:
         level_chi2_dof=level_chi2,
         chi2_n_dof=np.array([max(f.n - 2, 1) for f in fits], float),
         level_n_dof=level_dof,
+        noise_index=noise_index(levels[0].mean, levels[0].var, levels[1].mean, levels[1].var),
     )

@@ -246,13 +246,18 @@ class MarkerDetector:
 
     def _refine_edges(self, image: np.ndarray, todo: list) -> tuple[dict, dict]:
         """Edge corners of the markers ``todo`` [(coarse (4, 2), id)], the gate against the
-        frame's blur, and the fallback of those that fail; returns (observations, failed)."""
+        frame's blur, and the fallback of those that fail; returns (observations, failed).
+        With a ``response`` in camera.json the edge fit sees the linearised frame
+        (vision/response.py); the coarse pass and the fallback see the frame as it is."""
         fits, why = {}, {}
+        linear = image
+        if todo and self.camera.response is not None:  # the edge fit needs a linear signal
+            linear = self.camera.response.linearise(image)
         for c, i in todo:
             start, f = self._start_corners(image, c, i)
             side = np.mean(np.linalg.norm(start - np.roll(start, -1, axis=0), axis=1))
             try:
-                fits[i] = (c, refine_corners(image, self.camera, start,
+                fits[i] = (c, refine_corners(linear, self.camera, start,
                                              cell_px=side / self._cells[i],
                                              first_half_width_px=max(6.0, 1.5 * f),
                                              column_step=self.settings.column_step))

@@ -17,7 +17,14 @@ marker. Per marker and frame (:func:`edge_gate`):
   every marker refined in the frame (a marker's own four edges when it is alone). A
   window that mixes in another boundary widens the transition, so the fitted blur grows;
 - ``coverage``: the smallest fraction of pixel lines along an edge that gave an edge point
-  (the rest fell near a corner, the image border, or were rejected as outliers).
+  (the rest fell near a corner, the image border, or were rejected as outliers);
+- ``noise_index``: how the pixel variance grows from the black to the white level
+  (vision/corners.py ``noise_index``): about 1 on a linear sensor limited by shot noise,
+  ``2 - g`` with a display gamma ``g``. The partial-area sum is exact only for a linear
+  response; a gamma-encoded frame moves the corners inwards by about 0.6 px (gamma 2.2,
+  0.4 mm of depth at 400 mm) while every other figure here looks clean (measured in
+  benchmarks/bench_sensor.py). A frame linearised with camera.json's ``response``
+  (vision/response.py) passes.
 
 A marker whose values pass every limit keeps its edge corners (route ``edge``); otherwise
 the detector falls back to OpenCV's ``CORNER_REFINE_APRILTAG`` on a crop around the marker
@@ -46,12 +53,17 @@ class GateLimits:
     gives 2.9);
     ``max_blur_ratio`` 1.5; ``min_coverage`` 0.3 (short edges of small or steep markers
     lose lines near their acute corners: 0.5 is seen on clean 90 px markers at 55 deg;
-    below 0.3 the line rests on a short piece of the edge, extrapolated to the corners)."""
+    below 0.3 the line rests on a short piece of the edge, extrapolated to the corners);
+    ``min_noise_index`` 0.5 (linear renders of the lab sensor give 0.9-1.1 at the default
+    exposure and contrast 0.15-0.5, gamma 2.2 gives -0.35 to 0.0, gamma 1.8 about 0.3;
+    a linear sensor reaches 0.5 only when its read noise is several times the black
+    print's shot noise -- about 25 e- against 12 000 e- of full well at a white of 20 %)."""
 
     max_chi2_dof: float = 3.0
     max_level_chi2_dof: float = 2.0
     max_blur_ratio: float = 1.5
     min_coverage: float = 0.3
+    min_noise_index: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -65,6 +77,7 @@ class GateValues:
     ok: bool
     reason: str = ""
     level_chi2_dof: float = float("nan")
+    noise_index: float = float("nan")
 
 
 def reference_blur(results: list[EdgeCorners], expected_blur_px: float | None = None) -> float:
@@ -83,6 +96,7 @@ def edge_gate(r: EdgeCorners, blur_ref_px: float, limits: GateLimits | None = No
     blur_ratio = float(np.max(np.maximum(ratio, 1.0 / ratio)))
     coverage = float(np.min(r.coverage))
     level = float(np.max(r.level_chi2_dof))
+    nidx = float(r.noise_index)
     reasons = []
     if not chi2 <= lim.max_chi2_dof:
         reasons.append(f"edge-point chi2/dof {chi2:.1f} > {lim.max_chi2_dof:g}")
@@ -92,4 +106,8 @@ def edge_gate(r: EdgeCorners, blur_ref_px: float, limits: GateLimits | None = No
         reasons.append(f"edge blur {blur_ratio:.2f}x the frame's ({blur_ref_px:.2f} px)")
     if not coverage >= lim.min_coverage:
         reasons.append(f"edge coverage {coverage:.2f} < {lim.min_coverage:g}")
-    return GateValues(chi2, blur_ratio, coverage, not reasons, "; ".join(reasons), level)
+    if nidx < lim.min_noise_index:  # NaN (levels too close to tell) passes
+        reasons.append(f"pixel noise index {nidx:.2f} < {lim.min_noise_index:g} (the noise does "
+                       "not grow with the signal as on a linear sensor: a gamma or other "
+                       "non-linear output? give camera.json its 'response')")
+    return GateValues(chi2, blur_ratio, coverage, not reasons, "; ".join(reasons), level, nidx)
