@@ -15,8 +15,10 @@ would collect with a perfectly linear well and an ideal pixel):
 2. Well saturation with a soft knee (:func:`well_fill`): linear up to ``knee_rel`` of the
    full well, then ``1 - (1 - k) exp(-(x - k) / (1 - k))`` (continuous in value and slope,
    approaching the full well); ``knee_rel = 1`` is the hard clip ``min(x, 1)``.
-3. Temporal noise on the collected electrons: shot noise (Gaussian approximation of
-   Poisson, exact in mean and variance) and read noise, independent per pixel and frame.
+3. Temporal noise, independent per pixel and frame: shot noise of the photo-electrons
+   (Gaussian approximation of Poisson, exact in mean and variance) through the well's
+   slope (a full well is quiet: the photon transfer curve drops at saturation), then read
+   noise.
 4. Conversion (:func:`response`): an integral non-linearity, the bow
    ``y = x + 4 inl_rel x (1 - x)`` (deviation from the straight line through black and
    full scale, peak ``inl_rel`` at half scale; compressive, as the source follower and the
@@ -278,26 +280,29 @@ def seed_cv_rng(rng) -> None:
 
 
 def _signal(E: np.ndarray, sensor: SensorSettings, width: int, height: int, u0: int, v0: int):
-    """Collected charge (fraction of full well) and the well's slope (None for the hard
-    clip of a linear sensor) of irradiance ``E`` at pixels from (u0, v0)."""
+    """Photo-signal (fixed pattern applied), collected charge (fractions of full well) and
+    the well's slope (None for a linear sensor) of irradiance ``E`` at pixels from (u0, v0)."""
     if sensor.has_pattern:
         gain, offset = fixed_pattern(sensor, width, height, u0, v0, E.shape[1], E.shape[0])
         E = E * gain + offset
     if sensor.linear:
-        return E, None
-    return well_fill(E, sensor.knee_rel), _well_slope(E, sensor.knee_rel)
+        return E, E, None
+    return E, well_fill(E, sensor.knee_rel), _well_slope(E, sensor.knee_rel)
 
 
 def mean_and_sigma_dn(E: np.ndarray, sensor: SensorSettings, width: int | None = None,
                       height: int | None = None, u0: int = 0, v0: int = 0, sigma: bool = True):
     """Expected DN (float32) and temporal noise 1-sigma (DN, float32; None unless
     ``sigma``) of irradiance ``E`` (h, w) at pixels from (u0, v0) of a ``width`` x
-    ``height`` sensor (defaults: ``E`` is the full frame)."""
+    ``height`` sensor (defaults: ``E`` is the full frame). The shot noise of the
+    photo-electrons passes the well's knee (a full well is quiet, as the photon transfer
+    curve of a real sensor drops at saturation), read noise adds after it, and both pass
+    the conversion's slope."""
     import cv2
 
     width = E.shape[1] if width is None else width
     height = E.shape[0] if height is None else height
-    x, _ = _signal(E, sensor, width, height, u0, v0)
+    photo, x, well_slope = _signal(E, sensor, width, height, u0, v0)
     m = np.float32(sensor.max_dn)
     if sensor.linear:
         dn = x * m
@@ -308,8 +313,10 @@ def mean_and_sigma_dn(E: np.ndarray, sensor: SensorSettings, width: int | None =
         dn += np.float32(sensor.dark_offset_rel * sensor.max_dn)
     if not sigma:
         return dn.astype(np.float32, copy=False), None
-    var = np.maximum(x, 0.0) * np.float32(sensor.full_well_e) if not sensor.linear else (
-        x * np.float32(sensor.full_well_e))
+    if sensor.linear:
+        var = x * np.float32(sensor.full_well_e)
+    else:
+        var = np.maximum(photo, 0.0) * np.float32(sensor.full_well_e) * well_slope * well_slope
     var += np.float32(sensor.read_noise_e**2)
     sig = cv2.sqrt(var.astype(np.float32, copy=False))
     sig *= np.float32(sensor.max_dn / sensor.full_well_e)
@@ -343,7 +350,7 @@ def quantise(dn: np.ndarray, sensor: SensorSettings, clip_low: bool = True) -> n
             cv2.max(dn, 0.0, dst=dn)
         return cv2.convertScaleAbs(dn)
     dn += np.float32(0.5)
-    np.clip(dn, 0.0, sensor.max_dn + 0.999, out=dn)
+    np.clip(dn, 0.0, sensor.max_dn + 0.5, out=dn)  # (max + 0.999 rounds to 2^16 in float32)
     return dn.astype(np.uint16)
 
 

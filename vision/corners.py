@@ -238,7 +238,7 @@ class _Level:
     surface's ``mean`` level (grey levels, over the pixels used), and per window (edge)
     ``r2_var`` (k,): the sum over all its tail pixels (outliers included) of the squared
     residual over the pixel's predicted variance (:class:`PixelNoise`), and their ``count``
-    (k,)."""
+    (k,); ``quantum`` the grey-level step of its pixels (0: continuous data)."""
 
     coef: np.ndarray
     cov: np.ndarray
@@ -246,6 +246,7 @@ class _Level:
     mean: float
     r2_var: np.ndarray
     count: np.ndarray
+    quantum: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -273,18 +274,23 @@ def _level_chi2(levels: list[_Level]) -> tuple[np.ndarray, np.ndarray]:
     return sum(lv.r2_var for lv in levels) / dof, dof
 
 
-def noise_index(black: float, var_black: float, white: float, var_white: float) -> float:
+def noise_index(black: float, var_black: float, white: float, var_white: float,
+                quantum_black: float = 0.0, quantum_white: float = 0.0) -> float:
     """How the pixel noise grows with the signal between the black and the white level:
-    ``ln(var_white / var_black) / ln(white / black)`` (grey levels and their variances).
-    On a linear sensor the variance is read noise plus shot noise (proportional to the
-    signal) plus PRNU (to its square): the index is about 1 when shot noise dominates at the
-    black print, between 0 and 1 when read noise does, above 1 with PRNU. A display gamma
-    ``g`` makes the output grow as ``signal^(1/g)`` and its variance as
-    ``signal^(2/g - 1)``: the index falls to about ``2 - g`` (2.2: -0.2). NaN when the
-    levels are too close (white below 1.5 black) or not positive."""
-    if not (black > 0 and white > 1.5 * black and var_black > 0 and var_white > 0):
+    ``ln(var_white / var_black) / ln(white / black)`` (grey levels and their variances,
+    less the rounding variance ``quantum^2 / 12`` of each one's grey-level step). On a linear
+    sensor the variance is read noise plus shot noise (proportional to the signal) plus
+    PRNU (to its square): the index is about 1 when shot noise dominates at the black
+    print, between 0 and 1 when read noise does, above 1 with PRNU. A display gamma ``g``
+    makes the output grow as ``signal^(1/g)`` and its variance as ``signal^(2/g - 1)``: the
+    index falls to about ``2 - g`` (2.2: -0.2). NaN (no verdict) when the levels are too
+    close (white below 1.5 black) or not positive, or when the black's noise is below the
+    rounding's (a noise-free render)."""
+    qb, qw = quantum_black**2 / 12.0, quantum_white**2 / 12.0
+    vb, vw = var_black - qb, var_white - qw
+    if not (black > 0 and white > 1.5 * black and vb > qb and vw > 0):
         return float("nan")
-    return float(np.log(var_white / var_black) / np.log(white / black))
+    return float(np.log(vw / vb) / np.log(white / black))
 
 
 def _quantum(v: np.ndarray) -> float:
@@ -337,7 +343,7 @@ def _fit_levels(wins: list[_Window], centre, scale) -> tuple[list[_Level], Pixel
         var = float(r @ r) / max(len(r) - 6, 1)
         fit = A @ coef
         levels.append(_Level(coef, var * np.linalg.inv(N), var, float(fit[keep].mean()),
-                             np.zeros(len(count)), count))
+                             np.zeros(len(count)), count, _quantum(v)))
         fitted.append((v, fit))
     black, white = levels
     gain = (white.var - black.var) / (white.mean - black.mean) if white.mean > black.mean else 0.0
@@ -583,5 +589,6 @@ def _result(camera, lines, fits, levels, passes) -> EdgeCorners:
         level_chi2_dof=level_chi2,
         chi2_n_dof=np.array([max(f.n - 2, 1) for f in fits], float),
         level_n_dof=level_dof,
-        noise_index=noise_index(levels[0].mean, levels[0].var, levels[1].mean, levels[1].var),
+        noise_index=noise_index(levels[0].mean, levels[0].var, levels[1].mean, levels[1].var,
+                                levels[0].quantum, levels[1].quantum),
     )
