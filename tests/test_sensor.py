@@ -142,13 +142,12 @@ def gamma_frame():
 def test_gamma_without_its_response_is_not_an_ok_edge_pose(gamma_frame):
     """Gamma 2.2 moves the edge corners by ~0.6 px (0.4 mm of depth at 400 mm on the full
     camera; benchmarks/bench_sensor.py) while the other gate figures look clean: the noise
-    index (about -0.05 measured here, 1 on a linear sensor) refuses the edge route; with
-    the response in camera.json the frame takes the edge route at a sub-pixel-clean depth."""
+    index (about -0.05 measured, 1 on a linear sensor) refuses the edge route, and the
+    marker is dropped (AprilTag corners are as biased: no fallback); with the response in
+    camera.json the frame takes the edge route at a clean depth."""
     cam, T, s, img = gamma_frame
-    ob = MarkerDetector(cam, MK).detect(img).observations.get(1)
-    assert ob is None or ob.route != "edge"
-    if ob is not None:
-        assert "noise index" in ob.fallback_reason and ob.gate.noise_index < 0.3
+    fd = MarkerDetector(cam, MK).detect(img)
+    assert 1 not in fd.observations and "noise index" in fd.failed[1]
     cam_r = replace(cam, response=sensor_response(s))
     ob = MarkerDetector(cam_r, MK).detect(img).observations[1]
     assert ob.route == "edge" and ob.gate.noise_index > 0.8

@@ -16,7 +16,10 @@
    fit fails, falls back to ``CORNER_REFINE_APRILTAG`` on a crop with the measured bias
    correction (:func:`apriltag_corrected`) and its larger corner sigma
    (``APRILTAG_SIGMA_PX``), route ``apriltag-fallback``; when that fails too it is
-   dropped (``failed``, with both reasons).
+   dropped (``failed``, with both reasons). A marker whose pixel noise does not grow with
+   the signal as on a linear sensor (the gate's noise index: a gamma-encoded frame) is
+   dropped without a fallback: no corner method is right there. With a ``response`` in
+   camera.json (vision/response.py) the edge fit sees the linearised frame.
 
 ``refine`` selects the refinement: ``"edges"`` (default, unbiased), ``"subpix"`` (OpenCV's
 ``CORNER_REFINE_SUBPIX`` run on a full-resolution crop around the marker: the plain
@@ -271,6 +274,8 @@ class MarkerDetector:
             if g.ok:
                 obs[i] = MarkerObservation(i, r.corners_px, r.corners_ideal, r.cov_ideal, c,
                                            float(np.mean(r.sigma_px)), "edges", gate=g)
+            elif g.nonlinear:  # no corner method is right on this frame: no fallback
+                failed[i] = f"gate: {g.reason}; not refined by any other method"
             else:
                 why[i] = (c, f"gate: {g.reason}", g)
         for i, (c, reason, g) in why.items():

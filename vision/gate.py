@@ -26,10 +26,13 @@ marker. Per marker and frame (:func:`edge_gate`):
   benchmarks/bench_sensor.py). A frame linearised with camera.json's ``response``
   (vision/response.py) passes.
 
-A marker whose values pass every limit keeps its edge corners (route ``edge``); otherwise
-the detector falls back to OpenCV's ``CORNER_REFINE_APRILTAG`` on a crop around the marker
-with a measured bias correction and a larger corner sigma (route ``apriltag-fallback``), or
-drops the marker with the reason when that fails too (vision/detect.py).
+A marker whose values pass every limit keeps its edge corners (route ``edge``). One that
+fails the noise index is dropped with the reason (``nonlinear``): the response bends every
+corner method, OpenCV's too (AprilTag corners on gamma-2.2 frames: 0.5-0.9 mm of depth
+off at 6 times their sigma). Otherwise the detector falls back to OpenCV's
+``CORNER_REFINE_APRILTAG`` on a crop around the marker with a measured bias correction
+and a larger corner sigma (route ``apriltag-fallback``), or drops the marker with the
+reason when that fails too (vision/detect.py).
 """
 
 from __future__ import annotations
@@ -78,6 +81,7 @@ class GateValues:
     reason: str = ""
     level_chi2_dof: float = float("nan")
     noise_index: float = float("nan")
+    nonlinear: bool = False  # the noise index failed: the response, not the marker
 
 
 def reference_blur(results: list[EdgeCorners], expected_blur_px: float | None = None) -> float:
@@ -110,4 +114,5 @@ def edge_gate(r: EdgeCorners, blur_ref_px: float, limits: GateLimits | None = No
         reasons.append(f"pixel noise index {nidx:.2f} < {lim.min_noise_index:g} (the noise does "
                        "not grow with the signal as on a linear sensor: a gamma or other "
                        "non-linear output? give camera.json its 'response')")
-    return GateValues(chi2, blur_ratio, coverage, not reasons, "; ".join(reasons), level, nidx)
+    return GateValues(chi2, blur_ratio, coverage, not reasons, "; ".join(reasons), level, nidx,
+                      nidx < lim.min_noise_index)
