@@ -23,8 +23,10 @@ Rendering by inverse mapping (OpenCV pixel convention: pixel (u, v) covers
    the sum of two uniform variables). Only pixels that hold a cell corner (or several
    boundaries) are supersampled, on an 89-point Fibonacci lattice (no alignment with
    straight edges; coverage error below 1/89, in a few pixels per corner).
-4. Vignetting, Gaussian PSF (``cv2.GaussianBlur``, symmetric kernel), shot noise (Gaussian
-   approximation of Poisson) and read noise, quantised to 8 or 16 bits. The blur of an
+4. Vignetting, Gaussian PSF (``cv2.GaussianBlur``, symmetric kernel), then the sensor
+   (synthetic_images/sensor.py, the marker frames' one: fixed pattern, saturation knee,
+   shot noise as Gaussian approximation of Poisson and read noise, response, pedestal),
+   quantised to 8 or 16 bits. The blur of an
    area-sampled image is not the blur of the optical image for a PSF of about a pixel
    (the sampled image keeps sub-pixel structure that a discrete blur does not remove), so
    the squares about the inner chessboard corners -- what a calibration measures -- are

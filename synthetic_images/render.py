@@ -20,9 +20,13 @@ What a frame is made of (all in "irradiance" E = fraction of the sensor's full w
 3. Lens blur: Gaussian PSF of ``blur_sigma_px``, or a uniform disc with the same
    per-axis second moment (radius ``2 * blur_sigma_px``), applied to the marker regions
    (the background is smooth on the PSF's scale, so the rest of the frame is unchanged).
-4. Exposure: electrons ``e = E * full_well_e``; shot noise (Gaussian approximation of
-   Poisson, exact in mean and variance) and read noise, drawn independently per pixel and
-   frame; quantised to 8 bits (default) or 16 bits, rounding to nearest.
+4. Exposure through the settings' sensor (synthetic_images/sensor.py, shared with the
+   board renderer): fixed pattern (PRNU, DSNU), the well's soft saturation knee, shot
+   noise (Gaussian approximation of Poisson, exact in mean and variance) and read noise
+   drawn independently per pixel and frame, the response (integral non-linearity, optional
+   gamma), the pedestal; quantised to 8 bits (default) or 16 bits, rounding to nearest.
+   The default :class:`RenderSettings` sensor is linear (the clean world); the lab world's
+   is :func:`world_settings` ``("lab")``.
 
 Only the marker regions are rendered at full resolution; the frame is composed from the
 cached background, so a 5120 x 5120 frame costs about as much as its noise (see
