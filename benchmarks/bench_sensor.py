@@ -11,6 +11,7 @@ marker's depth from one square pose (um, + = farther), and the gate's verdict
     python benchmarks/bench_sensor.py            # 4 poses x 12 noisy 8-bit frames + noise-free
     python benchmarks/bench_sensor.py --quick    # 2 poses x 4 frames
     python benchmarks/bench_sensor.py --routes 6 --scale 0.5   # lab-world frames: routes
+    python benchmarks/bench_sensor.py --exposure  # full-frame exposure cost, linear vs lab
 
 Columns: ``corner`` mean radial corner error (px) and ``depth`` mean depth error (um) over
 the noise-free 16-bit renders of the poses (the systematic part alone: the fixed pattern
@@ -171,6 +172,40 @@ def routes(n_configs: int, scale: float, seed: int = 0) -> None:
     print("routes: " + ", ".join(f"{r} {n}" for r, n in sorted(counts.items())))
 
 
+def exposure_cost(rounds: int = 5) -> None:
+    """Wall time of :func:`synthetic_images.render.expose` for a full 5120 x 5120 frame
+    (two markers) with the linear and the lab sensor, alternated in one run (one OpenCV
+    thread, as a dataset worker), after each one's first frame (background and fixed
+    pattern cached)."""
+    import statistics
+    import time
+
+    import cv2
+
+    from synthetic_images.render import expose, render_scene
+
+    cv2.setNumThreads(1)
+    T = {1: _pose(30.0, 450.0, 0.35), 2: _pose(-20.0, 610.0, 0.1, -150.0, 90.0)}
+    kinds = {"linear": RenderSettings(), "lab": RenderSettings().with_sensor(lab_sensor())}
+    scenes = {k: render_scene(CAM, MK, T, st) for k, st in kinds.items()}
+    first, times = {}, {k: [] for k in kinds}
+    rng = np.random.default_rng(0)
+    for k, st in kinds.items():
+        t0 = time.perf_counter()
+        expose(CAM, scenes[k], rng, st)
+        first[k] = time.perf_counter() - t0
+    for _ in range(rounds):
+        for k, st in kinds.items():
+            t0 = time.perf_counter()
+            expose(CAM, scenes[k], rng, st)
+            times[k].append(time.perf_counter() - t0)
+    med = {k: statistics.median(v) for k, v in times.items()}
+    for k in kinds:
+        print(f"expose {k:<7} first frame {first[k]:6.2f} s, then median {med[k]:.3f} s "
+              f"({rounds} alternated)")
+    print(f"lab / linear: {med['lab'] / med['linear']:.2f}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
@@ -179,7 +214,12 @@ def main(argv=None) -> int:
     ap.add_argument("--routes", type=int, default=0, metavar="N",
                     help="only: N default lab-world frames through the detector (routes)")
     ap.add_argument("--scale", type=float, default=0.5, help="of the 5120 px, with --routes")
+    ap.add_argument("--exposure", action="store_true",
+                    help="only: full-frame exposure time, linear against lab sensor")
     args = ap.parse_args(argv)
+    if args.exposure:
+        exposure_cost()
+        return 0
     if args.routes:
         routes(args.routes, args.scale)
         return 0

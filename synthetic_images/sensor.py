@@ -161,20 +161,20 @@ def lab_sensor(**changes) -> SensorSettings:
 def well_fill(x: np.ndarray, knee_rel: float) -> np.ndarray:
     """Collected charge (fraction of full well) of a linear signal ``x`` (same shape):
     ``x`` below the knee, the exponential approach to the full well above it."""
-    x = np.asarray(x, np.float32)
-    if knee_rel >= 1:
-        return np.minimum(x, np.float32(1.0))
-    k = np.float32(knee_rel)
-    top = np.float32(1.0) - (np.float32(1.0) - k) * np.exp(-(x - k) / (np.float32(1.0) - k))
-    return np.where(x > k, top, x).astype(np.float32)
+    return _well(np.asarray(x, np.float32), knee_rel)[0]
 
 
-def _well_slope(x: np.ndarray, knee_rel: float) -> np.ndarray:
-    if knee_rel >= 1:
-        return (x < 1).astype(np.float32)
+def _well(x: np.ndarray, knee_rel: float):
+    """:func:`well_fill` of ``x`` (float32) and its slope (None where it is 1 everywhere:
+    no pixel above the knee, the common case, costs one pass)."""
     k = np.float32(knee_rel)
-    return np.where(x > k, np.exp(-(x - k) / (np.float32(1.0) - k)), np.float32(1.0)).astype(
-        np.float32)
+    if float(x.max(initial=0.0)) <= k:
+        return x, None
+    if knee_rel >= 1:
+        return np.minimum(x, np.float32(1.0)), (x < 1).astype(np.float32)
+    one = np.float32(1.0)
+    slope = np.exp(np.minimum(-(x - k) / (one - k), np.float32(0.0)))  # 1 below the knee
+    return np.where(x > k, one - (one - k) * slope, x).astype(np.float32), slope
 
 
 def response(x: np.ndarray, sensor: SensorSettings, slope: bool = False):
@@ -182,8 +182,8 @@ def response(x: np.ndarray, sensor: SensorSettings, slope: bool = False):
     (fraction of full well): the INL bow then the gamma; with ``slope`` also dy/dx."""
     x = np.clip(np.asarray(x, np.float32), 0.0, 1.0)
     a = np.float32(4.0 * sensor.inl_rel)
-    y = x + a * x * (np.float32(1.0) - x) if a else x
-    dy = np.float32(1.0) + a * (np.float32(1.0) - np.float32(2.0) * x) if a else None
+    y = x * ((np.float32(1.0) + a) - a * x) if a else x  # x + a x (1 - x)
+    dy = (np.float32(1.0) + a) - (np.float32(2.0) * a) * x if (a and slope) else None
     if sensor.gamma != 1:
         g = np.float32(1.0 / sensor.gamma)
         yg = np.power(np.maximum(y, np.float32(1e-6)), g)
@@ -230,7 +230,7 @@ def fixed_pattern(sensor: SensorSettings, width: int, height: int, u0: int = 0, 
     a sensor without a fixed pattern. The same for every frame and every region."""
     w = width - u0 if w is None else int(w)
     h = height - v0 if h is None else int(h)
-    if sensor.has_pattern and w * h * 4 > width * height:  # large regions: the cached frame
+    if sensor.has_pattern:  # slices of the whole sensor's pattern, computed once (cached)
         G, O = _full_pattern(sensor.prnu_rel, sensor.dsnu_e, sensor.full_well_e,
                              sensor.serial, width, height)
         return (G if np.ndim(G) == 0 else G[v0:v0 + h, u0:u0 + w],
@@ -287,7 +287,7 @@ def _signal(E: np.ndarray, sensor: SensorSettings, width: int, height: int, u0: 
         E = E * gain + offset
     if sensor.linear:
         return E, E, None
-    return E, well_fill(E, sensor.knee_rel), _well_slope(E, sensor.knee_rel)
+    return (E, *_well(np.asarray(E, np.float32), sensor.knee_rel))
 
 
 def mean_and_sigma_dn(E: np.ndarray, sensor: SensorSettings, width: int | None = None,
@@ -316,7 +316,9 @@ def mean_and_sigma_dn(E: np.ndarray, sensor: SensorSettings, width: int | None =
     if sensor.linear:
         var = x * np.float32(sensor.full_well_e)
     else:
-        var = np.maximum(photo, 0.0) * np.float32(sensor.full_well_e) * well_slope * well_slope
+        var = np.maximum(photo, 0.0) * np.float32(sensor.full_well_e)
+        if well_slope is not None:
+            var *= well_slope * well_slope
     var += np.float32(sensor.read_noise_e**2)
     sig = cv2.sqrt(var.astype(np.float32, copy=False))
     sig *= np.float32(sensor.max_dn / sensor.full_well_e)
