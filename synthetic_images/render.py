@@ -144,9 +144,6 @@ class RenderSettings:
         checks = [
             (self.blur_sigma_px >= 0, "blur_sigma_px must be >= 0"),
             (self.psf in ("gaussian", "disc"), "psf must be 'gaussian' or 'disc'"),
-            (self.full_well_e > 0, "full_well_e must be > 0"),
-            (self.read_noise_e >= 0, "read_noise_e must be >= 0"),
-            (self.bit_depth in (8, 16), "bit_depth must be 8 or 16"),
             (0 <= self.vignetting < 1, "vignetting must be in [0, 1)"),
             (self.jitter_pos_mm >= 0 and self.jitter_rot_rad >= 0, "jitter must be >= 0"),
             (self.supersampling >= 1, "supersampling must be >= 1"),
@@ -159,10 +156,9 @@ class RenderSettings:
             checks.append((0 <= v <= 1, f"{level} must be in [0, 1]"))
         for ok, msg in checks:
             if not (ok and all(math.isfinite(float(getattr(self, f))) for f in (
-                    "blur_sigma_px", "full_well_e", "read_noise_e", "vignetting",
-                    "jitter_pos_mm", "jitter_rot_rad"))):
+                    "blur_sigma_px", "vignetting", "jitter_pos_mm", "jitter_rot_rad"))):
                 raise InputError(f"render settings: {msg}")
-        self.sensor  # noqa: B018 -- validates the sensor fields
+        self.sensor  # noqa: B018 -- validates the sensor fields (full well, noise, bits, ...)
 
     @property
     def sensor(self) -> SensorSettings:

@@ -3,11 +3,13 @@
 With calibration images (``calibration/board.json`` and ``calibration/images/``,
 docs/DATASET.md) the camera is calibrated from them (vision/intrinsics.py: the board's
 corners one frame per task of the run's executor, then the bundle with covariance); the
-dataset's camera.json is only checked against their size and reported next to the result.
+dataset's camera.json is only checked against their size and reported next to the result
+(its ``response``, if any, is kept: the board pictures do not measure it).
 Without them the dataset's camera.json is used as it is, and the report says so."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +56,8 @@ def _run(ctx: StageContext, board_path, images, work: Path) -> tuple[dict, dict]
         atomic_write_json(work / "intrinsics.json", summary)
         return summary, {"camera": "camera.json", "summary": "intrinsics.json"}
     res = _calibrate(ctx, board_path, images, given)
+    if given.response is not None:  # the sensor's measured response is not in the images
+        res = replace(res, camera=replace(res.camera, response=given.response))
     res.save(work / "camera.json")
     res.plot(work / "calibration.png")
     atomic_write_json(work / "covariance.json", {
