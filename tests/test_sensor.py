@@ -153,3 +153,17 @@ def test_gamma_without_its_response_is_not_an_ok_edge_pose(gamma_frame):
     assert ob.route == "edge" and ob.gate.noise_index > 0.8
     dz = solve_square(cam, ob.corners_ideal, 50.0, ob.cov_ideal).best.T_c_m[2, 3] - T[2, 3]
     assert abs(dz) < 0.05, dz  # quarter scale: 4x the full camera's px, noise of one frame
+
+
+def test_camera_json_response_round_trip_and_bad_input():
+    from calib.errors import InputError
+    from vision.camera import Camera
+
+    d = {**CAM.to_dict(), "response": {"dn": [2.0, 130.0, 255.0], "signal": [0.0, 0.5, 1.0]}}
+    cam = Camera.from_dict(d)
+    assert cam.to_dict()["response"] == d["response"] and cam.scaled(0.5).response == cam.response
+    lin = cam.response.linearise(np.array([[2, 130, 255, 66]], np.uint8))
+    assert np.allclose(lin, [[2.0, 128.5, 255.0, 2.0 + 64 / 128 * 126.5]], atol=1e-4)
+    for bad in ({"dn": [2.0, 1.0], "signal": [0.0, 1.0]}, {"dn": [1.0, 2.0]}, [1, 2]):
+        with pytest.raises(InputError, match="response"):
+            Camera.from_dict({**CAM.to_dict(), "response": bad})
