@@ -300,17 +300,29 @@ def _render_tasks(world, fr: _Frames, images: Path, seed_render, jitter_ids) -> 
     return out
 
 
-def told_camera(world, camera):
+def told_camera(world, camera, settings: RenderSettings | None = None, seed: int = 0):
     """The camera.json of a dataset rendered with ``camera`` (the world's true camera, or a
-    reduced-scale copy): the camera the user is told (the datasheet in a lab world), at the
-    same scale."""
+    reduced-scale copy) through ``settings``' sensor: the camera the user is told (the
+    datasheet in a lab world), at the same scale. A lab world's non-linear sensor comes
+    with the response the lab measured by a flat-field sweep
+    (:func:`synthetic_images.sensor.measured_response`, exposures 0.05 % off, seeded by
+    ``seed``), which vision linearises with."""
+    from dataclasses import replace
+
+    from vision.response import Response
+
     from .render import scaled_camera
+    from .sensor import measured_response
 
     told = world.camera_told
     if told is world.camera:
-        return camera
-    return told if camera.width == world.camera.width else scaled_camera(
-        told, camera.width / world.camera.width)
+        told = camera
+    elif camera.width != world.camera.width:
+        told = scaled_camera(told, camera.width / world.camera.width)
+    if settings is not None and world.kind == "lab" and not settings.sensor.linear:
+        sweep = measured_response(settings.sensor, np.random.default_rng([seed, 1288]))
+        told = replace(told, response=Response.from_dict(sweep))
+    return told
 
 
 def _write_truth(tdir: Path, world, scene: _Scene, results, settings, camera, seed) -> None:
@@ -437,7 +449,8 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
     seed_render, seed_tracker = np.random.SeedSequence(seed).spawn(2)
     jitter_ids = [world.markers.by_role(r).id for r in jitter_roles]
     with output_directory(out_dir, "synth", replace=force) as tmp:
-        _write_user_files(tmp, world, told_camera(world, camera), configs, validation, setup,
+        _write_user_files(tmp, world, told_camera(world, camera, settings, seed), configs,
+                          validation, setup,
                           setup_file)
         calibration = None
         if calibration_frames:

@@ -56,6 +56,7 @@ from calib.errors import InputError
 
 __all__ = [
     "SensorSettings",
+    "measured_response",
     "expose_frame",
     "expose_roi",
     "fixed_pattern",
@@ -193,6 +194,23 @@ def response(x: np.ndarray, sensor: SensorSettings, slope: bool = False):
     if not slope:
         return y
     return y, (np.ones_like(x) if dy is None else dy.astype(np.float32))
+
+
+def measured_response(sensor: SensorSettings, rng, n_levels: int = 33,
+                      exposure_error_rel: float = 5e-4) -> dict:
+    """What a lab's flat-field sweep of ``sensor`` measures, as camera.json's
+    ``"response"`` (vision/response.py): the mean output (DN) at ``n_levels`` exposures
+    from dark to full well, the light ``signal`` being the exposure the lab set. Each
+    exposure is off by a random ``exposure_error_rel`` (1-sigma, relative: the shutter's
+    timing, the light's drift); the mean over a flat field of many pixels and frames
+    removes the temporal noise and averages the fixed pattern to its mean gain. Points on
+    the clipped top (equal DN) are dropped but the first."""
+    x = np.linspace(0.0, 1.0, int(n_levels))
+    actual = x * (1.0 + exposure_error_rel * rng.standard_normal(x.shape))
+    y = response(well_fill(actual.astype(np.float32), sensor.knee_rel), sensor)
+    dn = np.minimum((y.astype(float) + sensor.dark_offset_rel) * sensor.max_dn, sensor.max_dn)
+    keep = np.concatenate([[True], np.diff(dn) > 1e-9])
+    return {"dn": [round(float(v), 4) for v in dn[keep]], "signal": [float(v) for v in x[keep]]}
 
 
 # --------------------------------------------------------------------------- fixed pattern
