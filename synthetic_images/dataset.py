@@ -564,7 +564,9 @@ def synthesize(out_dir, configs: int = 60, frames: int = 5, loads_kg=(0.0,), val
     visible configurations per payload follow (rendered when ``render_validation``).
     ``hidden`` are HiddenEffect objects planted in the true arm; ``scale`` renders with
     that fraction of the 5120 pixels per side (fast runs); ``extra`` entries go into
-    dataset.json; ``setup_frames`` pictures per tracker set-up configuration. ``world_kind`` is
+    dataset.json (a reduced scale also shrinks the sensor's fixed pattern:
+    :func:`synthetic_images.sensor.at_scale`); ``setup_frames`` pictures per tracker set-up
+    configuration. ``world_kind`` is
     the kind of world (:func:`synthetic_images.world.default_world`: "lab" keeps from the
     user what a laboratory does not know, "clean" tells the truth); ``calibration_frames``
     board pictures for the camera calibration (default 20 in a lab world, where camera.json
@@ -572,6 +574,7 @@ def synthesize(out_dir, configs: int = 60, frames: int = 5, loads_kg=(0.0,), val
     what ``elastocal synth`` and ``elastocal demo`` run.
     """
     from .render import scaled_camera
+    from .sensor import at_scale
     from .visibility import design_configurations, visible_pool
     from .world import default_world
 
@@ -581,6 +584,8 @@ def synthesize(out_dir, configs: int = 60, frames: int = 5, loads_kg=(0.0,), val
     if calibration_frames is None:
         calibration_frames = DEFAULT_CALIBRATION_FRAMES if world.camera_datasheet else 0
     camera = world.camera if scale == 1 else scaled_camera(world.camera, scale)
+    settings = settings or world_settings(world.kind)
+    settings = settings.with_sensor(at_scale(settings.sensor, scale))  # binned fixed pattern
     rng = np.random.default_rng(seed)
     q, info = design_configurations(world, configs, rng, loads_kg=loads, method=design,
                                     progress=progress)

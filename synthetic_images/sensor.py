@@ -56,6 +56,7 @@ from calib.errors import InputError
 
 __all__ = [
     "SensorSettings",
+    "at_scale",
     "measured_response",
     "expose_frame",
     "expose_roi",
@@ -154,6 +155,17 @@ def lab_sensor(**changes) -> SensorSettings:
     knee from 90 % of the full well, PRNU 0.7 %, DSNU 2 e-, a pedestal of 1 % of full
     scale, no gamma. ``changes`` override fields (e.g. ``gamma=2.2``)."""
     return replace(SensorSettings(**LAB_SENSOR), **changes)
+
+
+def at_scale(sensor: SensorSettings, scale: float) -> SensorSettings:
+    """The sensor of a reduced-scale stand-in (``scale`` times the pixels per side): one
+    of its pixels stands for ``1 / scale^2`` pixels of the real sensor, whose fixed
+    patterns average, so PRNU and DSNU shrink by ``scale`` (the temporal noise and the
+    response stay per pixel). Without this a quarter-scale frame would carry 4x the real
+    camera's fixed-pattern error per marker edge, an error no averaging of frames removes."""
+    if scale >= 1 or not sensor.has_pattern:
+        return sensor
+    return replace(sensor, prnu_rel=sensor.prnu_rel * scale, dsnu_e=sensor.dsnu_e * scale)
 
 
 # --------------------------------------------------------------------------- response

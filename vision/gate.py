@@ -57,9 +57,10 @@ class GateLimits:
     ``max_blur_ratio`` 1.5; ``min_coverage`` 0.3 (short edges of small or steep markers
     lose lines near their acute corners: 0.5 is seen on clean 90 px markers at 55 deg;
     below 0.3 the line rests on a short piece of the edge, extrapolated to the corners);
-    ``min_noise_index`` 0.5 (linear renders of the lab sensor give 0.9-1.1 at the default
-    exposure and contrast 0.15-0.5, gamma 2.2 gives -0.35 to 0.0, gamma 1.8 about 0.3;
-    a linear sensor reaches 0.5 only when its read noise is several times the black
+    ``min_noise_index`` 0.5 (benchmarks/bench_sensor.py, 8-bit frames at the default
+    exposure: 0.92-1.18 on every linear variant of the world's sensor -- INL, knee, PRNU,
+    linearised gamma --, -0.30 to -0.02 with gamma 2.2; 2 - g predicts 0.2 for gamma 1.8;
+    a linear sensor falls to 0.5 only when its read noise is several times the black
     print's shot noise -- about 25 e- against 12 000 e- of full well at a white of 20 %)."""
 
     max_chi2_dof: float = 3.0
