@@ -105,18 +105,12 @@ def measure(settings: RenderSettings, T, rng, n_frames: int, linearise=None) -> 
 
 
 def _linearizer(sensor: SensorSettings):
+    """The frame mapping of the exact response of ``sensor`` (129-level sweep, no error)."""
+    from synthetic_images.sensor import measured_response
     from vision.response import Response
 
-    return Response.from_dict(sensor_response(sensor)).linearise
-
-
-def sensor_response(sensor: SensorSettings, n: int = 129) -> dict:
-    """The ``camera.json`` ``"response"`` a flat-field sweep of ``sensor`` would give."""
-    from synthetic_images.sensor import response, well_fill
-
-    x = np.linspace(0.0, 1.0, n)
-    y = response(well_fill(x, sensor.knee_rel), sensor) + sensor.dark_offset_rel
-    return {"dn": (np.minimum(y, 1.0) * sensor.max_dn).round(4).tolist(), "signal": x.tolist()}
+    sweep = measured_response(sensor, np.random.default_rng(0), 129, exposure_error_rel=0.0)
+    return Response.from_dict(sweep).linearise
 
 
 def routes(n_configs: int, scale: float, seed: int = 0) -> None:

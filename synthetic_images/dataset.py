@@ -307,10 +307,6 @@ def told_camera(world, camera, settings: RenderSettings | None = None, seed: int
     with the response the lab measured by a flat-field sweep
     (:func:`synthetic_images.sensor.measured_response`, exposures 0.05 % off, seeded by
     ``seed``), which vision linearises with."""
-    from dataclasses import replace
-
-    from vision.response import Response
-
     from .render import scaled_camera
     from .sensor import measured_response
 
@@ -321,7 +317,7 @@ def told_camera(world, camera, settings: RenderSettings | None = None, seed: int
         told = scaled_camera(told, camera.width / world.camera.width)
     if settings is not None and world.kind == "lab" and not settings.sensor.linear:
         sweep = measured_response(settings.sensor, np.random.default_rng([seed, 1288]))
-        told = replace(told, response=Response.from_dict(sweep))
+        told = type(told).from_dict({**told.to_dict(), "response": sweep})  # camera.json format
     return told
 
 
