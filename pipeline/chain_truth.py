@@ -45,11 +45,11 @@ def _stats_um(values_mm) -> dict:
 def projection_difference_px(est, true, n: int = 41) -> float:
     """Largest distance (px) over an ``n`` x ``n`` pixel grid between a true pixel and where
     the estimated camera projects the true camera's ray through it (the true rays from
-    synthetic_images.board_render's own lens inversion)."""
-    from synthetic_images.board_render import undistort
+    synthetic_images.lens's own lens inversion)."""
+    from synthetic_images.lens import undistort_pixels
 
     u, v = np.meshgrid(np.linspace(0, true.width - 1, n), np.linspace(0, true.height - 1, n))
-    x, y = undistort((u - true.cx) / true.fx, (v - true.cy) / true.fy, true.dist)
+    x, y = undistort_pixels(true, u, v)
     uv = est.project(np.stack([x, y, np.ones_like(x)], -1))
     return float(np.linalg.norm(uv - np.stack([u, v], -1), axis=-1).max())
 

@@ -1,7 +1,9 @@
 """Independent renderer of calibration boards (ChArUco, chessboard) for intrinsics tests.
 
 It shares no projection or board geometry with ``vision/`` (the code it validates): the
-lens model, its inversion, the board layout and the area sampling are written here.
+lens (synthetic_images/lens.py, shared with the marker renderer: OpenCV's model written
+apart, plus the lab lens's beyond-model field), the board layout and the area sampling
+are written here.
 ``vision.camera.Camera`` and ``vision.board.Board`` are read as *formats* only (numbers:
 fx, fy, cx, cy, the OpenCV-ordered coefficients; squares, sizes, dictionary); OpenCV gives
 the ArUco bit patterns only (``Dictionary.generateImageMarker``).
@@ -10,8 +12,9 @@ Rendering by inverse mapping (OpenCV pixel convention: pixel (u, v) covers
 ``[u-0.5, u+0.5] x [v-0.5, v+0.5]``):
 
 1. Every pixel *corner* gets its ray: distorted normalised coordinates are undistorted by
-   Newton's method on OpenCV's rational + tangential + thin-prism model (analytic 2 x 2
-   Jacobian, to 1e-14). The ray map depends on the camera only and is cached per process.
+   Newton's method on the lens of lens.py (OpenCV's rational + tangential + thin-prism
+   model and the camera's beyond-model field; analytic 2 x 2 Jacobian, to 1e-14). The
+   ray map depends on the camera only and is cached per process.
 2. The ray meets the board plane (the plane homography), giving board coordinates (mm).
    The board is a tensor grid of rectangular cells in board coordinates (squares, marker
    margins, marker bits), each of one grey level; a white border of half a square
@@ -47,6 +50,11 @@ import numpy as np
 
 from calib.errors import InputError
 from calib.fileio import atomic_write_json
+
+from .lens import camera_key as _camera_key
+from .lens import distort, lens_field, project_points, undistort
+from .lens import ray_map as _ray_map
+from .lens import ray_map32 as _ray_map32
 
 __all__ = [
     "BoardRenderSettings",
@@ -100,134 +108,6 @@ class BoardRenderSettings:
         if not (0 <= lo <= hi) or self.bit_depth not in (8, 16) or not 0 <= self.vignetting < 1:
             raise InputError("board render settings: need 0 <= blur min <= max, bit_depth 8 or "
                              "16, vignetting in [0, 1)")
-
-
-# --------------------------------------------------------------------------- lens
-
-
-def _coeffs(dist) -> np.ndarray:
-    d = np.zeros(12)
-    d[:len(dist)] = np.asarray(dist, float)[:12]
-    if len(dist) > 12 and np.any(np.asarray(dist[12:], float) != 0):
-        raise InputError("the board renderer has no tilted-sensor model (tx, ty must be 0)")
-    return d
-
-
-def distort(x: np.ndarray, y: np.ndarray, dist) -> tuple[np.ndarray, np.ndarray]:
-    """OpenCV's distortion of ideal normalised coordinates (k1, k2, p1, p2, k3, k4, k5, k6,
-    s1, s2, s3, s4; missing ones are 0): distorted normalised ``(xd, yd)``."""
-    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = _coeffs(dist)
-    r2 = x * x + y * y
-    r4 = r2 * r2
-    radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
-    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) + s1 * r2 + s2 * r4
-    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y + s3 * r2 + s4 * r4
-    return xd, yd
-
-
-def _distort_jacobian(x, y, dist):
-    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = _coeffs(dist)
-    r2 = x * x + y * y
-    num = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    den = 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
-    dnum = k1 + r2 * (2 * k2 + 3 * k3 * r2)
-    dden = k4 + r2 * (2 * k5 + 3 * k6 * r2)
-    R = num / den
-    dR = (dnum * den - num * dden) / (den * den)  # d radial / d r2
-    px = s1 + 2 * s2 * r2
-    py = s3 + 2 * s4 * r2
-    a = R + 2 * x * x * dR + 2 * p1 * y + 6 * p2 * x + 2 * x * px
-    b = 2 * x * y * dR + 2 * p1 * x + 2 * p2 * y + 2 * y * px
-    c = 2 * x * y * dR + 2 * p1 * x + 2 * p2 * y + 2 * x * py
-    d = R + 2 * y * y * dR + 6 * p1 * y + 2 * p2 * x + 2 * y * py
-    return a, b, c, d
-
-
-def undistort(xd: np.ndarray, yd: np.ndarray, dist, iterations: int = 30, tol: float = 1e-14,
-              start=None) -> tuple[np.ndarray, np.ndarray]:
-    """Ideal normalised coordinates whose distortion is ``(xd, yd)`` (Newton's method from
-    ``start`` = (x0, y0), default the distorted coordinates)."""
-    x, y = (np.array(xd, float), np.array(yd, float)) if start is None else (
-        np.array(start[0], float), np.array(start[1], float))
-    for _ in range(iterations):
-        fx, fy = distort(x, y, dist)
-        ex, ey = fx - xd, fy - yd
-        a, b, c, d = _distort_jacobian(x, y, dist)
-        det = a * d - b * c
-        dx = (d * ex - b * ey) / det
-        dy = (a * ey - c * ex) / det
-        x -= dx
-        y -= dy
-        if x.size == 0 or np.abs(dx).max() + np.abs(dy).max() < tol:
-            break
-    return x, y
-
-
-def project_points(camera, P_c: np.ndarray) -> np.ndarray:
-    """Distorted pixels (n, 2) of camera-frame points (n, 3) mm."""
-    P = np.asarray(P_c, float).reshape(-1, 3)
-    xd, yd = distort(P[:, 0] / P[:, 2], P[:, 1] / P[:, 2], camera.dist)
-    return np.column_stack([camera.fx * xd + camera.cx, camera.fy * yd + camera.cy])
-
-
-def _camera_key(camera) -> tuple:
-    return (int(camera.width), int(camera.height), float(camera.fx), float(camera.fy),
-            float(camera.cx), float(camera.cy), tuple(float(d) for d in camera.dist))
-
-
-def _ray_map_uncached(key: tuple) -> tuple[np.ndarray, np.ndarray]:
-    W, H, fx, fy, cx, cy, dist = key
-    u = (np.arange(W + 1) - 0.5 - cx) / fx
-    v = (np.arange(H + 1) - 0.5 - cy) / fy
-    step = 16  # exact on a coarse lattice, interpolated there as Newton's starting point
-    uc, vc = u[::step], v[::step]
-    xc, yc = undistort(*np.meshgrid(uc, vc), dist)
-    x = np.empty((H + 1, W + 1))
-    y = np.empty((H + 1, W + 1))
-    from scipy.interpolate import RectBivariateSpline
-
-    sx = RectBivariateSpline(vc, uc, xc, kx=min(3, len(vc) - 1), ky=min(3, len(uc) - 1))
-    sy = RectBivariateSpline(vc, uc, yc, kx=min(3, len(vc) - 1), ky=min(3, len(uc) - 1))
-    for r0 in range(0, H + 1, 256):
-        rows = v[r0:r0 + 256]
-        xd, yd = np.meshgrid(u, rows)
-        x0, y0 = sx(rows, u), sy(rows, u)
-        x[r0:r0 + len(rows)], y[r0:r0 + len(rows)] = undistort(xd, yd, dist, start=(x0, y0))
-    return x, y
-
-
-@functools.lru_cache(maxsize=2)
-def _ray_map(key: tuple) -> tuple[np.ndarray, np.ndarray]:
-    """Ideal normalised coordinates (H+1, W+1) of every pixel corner of the camera ``key``
-    (Newton to 1e-14 from a spline of an exact coarse lattice), cached per process and, for
-    large cameras, in the temporary folder (``elastocal-raymaps``)."""
-    import hashlib
-    import tempfile
-
-    W, H = key[0], key[1]
-    path = None
-    if W * H > 2_000_000:
-        name = hashlib.sha1(repr(key).encode()).hexdigest()[:16]
-        path = Path(tempfile.gettempdir()) / "elastocal-raymaps" / f"{name}.npy"
-        if path.is_file():
-            try:
-                xy = np.load(path)
-                if xy.shape == (2, H + 1, W + 1):
-                    return xy[0], xy[1]
-            except (OSError, ValueError):
-                pass
-    x, y = _ray_map_uncached(key)
-    if path is not None:
-        import contextlib
-        import os
-
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp.npy")
-        with contextlib.suppress(OSError):
-            np.save(tmp, np.stack([x, y]))
-            os.replace(tmp, path)
-    x.flags.writeable = y.flags.writeable = False
-    return x, y
 
 
 # --------------------------------------------------------------------------- board texture
@@ -410,14 +290,6 @@ def _levels(settings: BoardRenderSettings) -> np.ndarray:
     return np.array([settings.black_level, settings.white_level, settings.background_level])
 
 
-@functools.lru_cache(maxsize=2)
-def _ray_map32(key: tuple) -> tuple[np.ndarray, np.ndarray]:
-    """The ray map in float32 (1.5e-4 px at the paper camera's corner): the whole-frame
-    pass, which only needs to be good enough for detection; corner patches use float64."""
-    x, y = _ray_map(key)
-    return x.astype(np.float32), y.astype(np.float32)
-
-
 def _board_extent(board, T_c_b: np.ndarray, margin: float = 0.02):
     """Bounds (xmin, xmax, ymin, ymax) of the board (border included) in ideal normalised
     coordinates, or None when part of it is behind the camera."""
@@ -490,7 +362,8 @@ def _fine_patch(camera, tex: BoardTexture, shift_mm: float, T_c_p, settings, sig
     u = u0 - pad + np.arange(nu + 1) / k - 0.5
     v = v0 - pad + np.arange(nv + 1) / k - 0.5
     xd, yd = np.meshgrid((u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy)
-    x, y = undistort(xd, yd, camera.dist, start=_ray_map_bilinear(camera, u, v))
+    x, y = undistort(xd, yd, camera.dist, start=_ray_map_bilinear(camera, u, v),
+                     field=lens_field(camera))
     X, Y = _plane_coordinates(x, y, T_c_p, shift_mm)
     E = _pixel_values(tex, X, Y, _levels(settings)).astype(np.float32)
     if settings.vignetting:
@@ -797,7 +670,8 @@ def marker_view_pose(camera, view_deg: float, distance_mm: float, u_px: float, v
     from calib import se3
 
     xn, yn = undistort(np.array([(u_px - camera.cx) / camera.fx]),
-                       np.array([(v_px - camera.cy) / camera.fy]), camera.dist)
+                       np.array([(v_px - camera.cy) / camera.fy]), camera.dist,
+                       field=lens_field(camera))
     ray = np.array([xn[0], yn[0], 1.0])
     ray /= np.linalg.norm(ray)
     z = -ray  # the face looks at the camera

@@ -39,6 +39,8 @@ from .render import (
     RenderSettings,
     charuco_corners_px,
     expose,
+    exposure_motion,
+    is_jittering,
     jitter_pose,
     marker_corners_px,
     render_scene,
@@ -147,14 +149,20 @@ def _render_config(task):
     rng = np.random.default_rng(np.random.SeedSequence(task["seed"]))
     poses = {int(k): np.asarray(v, float) for k, v in task["poses"].items()}
     jitter_ids = set(task["jitter_ids"])
-    moving = bool(jitter_ids) and (settings.jitter_pos_mm > 0 or settings.jitter_rot_rad > 0)
+    moving = bool(jitter_ids) and is_jittering(settings)
     scene = None if moving else render_scene(camera, markers, poses, settings)
     width = task["name_width"]
     frames_T, frames_uv, nbytes = [], [], 0
     for f in range(task["frames"]):
-        T_f = {mid: (jitter_pose(T, rng, settings) if mid in jitter_ids and moving else T)
-               for mid, T in poses.items()}
-        sc = render_scene(camera, markers, T_f, settings) if moving else scene
+        T_f, motion = {}, {}
+        for mid, T in poses.items():
+            T_f[mid] = T
+            if mid in jitter_ids and moving:
+                T_f[mid] = jitter_pose(T, rng, settings)
+                d = exposure_motion(rng, settings)
+                if d is not None:
+                    motion[mid] = d
+        sc = render_scene(camera, markers, T_f, settings, motion) if moving else scene
         img = expose(camera, sc, rng, settings)
         path = folder / f"{f:0{width}d}.png"
         write_png(path, img, settings)

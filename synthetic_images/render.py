@@ -56,6 +56,15 @@ from calib.errors import InputError
 from vision.camera import Camera
 from vision.markers import MarkerDef, MarkerSet
 
+from .lens import lens_field, project_points, undistort_pixels, with_lens_field
+from .optics import (
+    blur_by_sigma_map,
+    defocus_sigma_px,
+    gaussian_blur,
+    motion_blur,
+    plane_depth_mm,
+)
+
 __all__ = [
     "MarkerTexture",
     "RenderSettings",
@@ -64,6 +73,8 @@ __all__ = [
     "charuco_corners_px",
     "encode_png",
     "expose",
+    "exposure_motion",
+    "is_jittering",
     "jitter_pose",
     "marker_corners_px",
     "marker_texture",
@@ -90,8 +101,19 @@ class RenderSettings:
     vignetting : relative irradiance loss at the image corner (0 = none); falls off as
         ``1 - vignetting * (rho / rho_corner)^2`` with rho the distance from (cx, cy)
         (default 0.3, about the cos^4 law of a 44 deg lens with some mechanical help).
-    jitter_pos_mm, jitter_rot_rad : per-frame vibration of a marker (1-sigma per axis,
-        body twist in the marker frame); 0 = static.
+    jitter_pos_mm, jitter_rot_rad : per-frame vibration of a marker, 1-sigma per axis:
+        a number is a body twist in the marker frame (isotropic); a triple
+        ``(x, y, z)`` gives the translation per *camera* axis (z = depth) instead, the
+        rotation staying a body rotation; 0 = static.
+    motion_mm : vibration *during* the exposure of a jittered marker: its displacement
+        between the start and the end of the exposure, 1-sigma per camera axis (mm),
+        drawn per frame and rendered as motion blur centred on the frame's pose; 0 = none.
+    focus_mm, f_number : thin-lens defocus (optics.py): the lens focused at ``focus_mm``
+        (object distance, mm) at ``f_number``; ``blur_sigma_px`` is then the floor
+        (diffraction, pixel) under the defocus, and the PSF sigma of every pixel follows the
+        depth of the plate it sees. 0 = no defocus (``blur_sigma_px`` everywhere).
+        Needs the camera's focal_length_mm and pixel_size_um.
+    defocus_levels : blur levels blended per pixel across a patch's depth range.
     bit_depth : 8 or 16. noise : False renders the noise-free expected image (rounded).
     quiet_zone_cells : white margin around an ArUco/AprilTag marker, in marker cells.
     supersampling : samples per axis in pixels larger than a marker cell (tiny renders).
@@ -109,8 +131,12 @@ class RenderSettings:
     background_texture: float = 0.04
     background_seed: int = 0
     vignetting: float = 0.3
-    jitter_pos_mm: float = 0.0
+    jitter_pos_mm: float | tuple = 0.0
     jitter_rot_rad: float = 0.0
+    motion_mm: float = 0.0
+    focus_mm: float = 0.0
+    f_number: float = 11.0
+    defocus_levels: int = 3
     bit_depth: int = 8
     noise: bool = True
     quiet_zone_cells: int = 1
@@ -118,6 +144,12 @@ class RenderSettings:
     png_compression: int = 1
 
     def __post_init__(self):
+        jp = self.jitter_pos_mm
+        if isinstance(jp, list | tuple | np.ndarray):
+            if len(jp) != 3:
+                raise InputError("render settings: jitter_pos_mm must be a number or 3 numbers")
+            object.__setattr__(self, "jitter_pos_mm", tuple(float(v) for v in jp))
+        jp_all = np.atleast_1d(np.asarray(self.jitter_pos_mm, float))
         checks = [
             (self.blur_sigma_px >= 0, "blur_sigma_px must be >= 0"),
             (self.psf in ("gaussian", "disc"), "psf must be 'gaussian' or 'disc'"),
@@ -125,7 +157,10 @@ class RenderSettings:
             (self.read_noise_e >= 0, "read_noise_e must be >= 0"),
             (self.bit_depth in (8, 16), "bit_depth must be 8 or 16"),
             (0 <= self.vignetting < 1, "vignetting must be in [0, 1)"),
-            (self.jitter_pos_mm >= 0 and self.jitter_rot_rad >= 0, "jitter must be >= 0"),
+            (bool(np.all(jp_all >= 0)) and np.all(np.isfinite(jp_all))
+             and self.jitter_rot_rad >= 0 and self.motion_mm >= 0, "jitter must be >= 0"),
+            (self.focus_mm >= 0 and self.f_number > 0, "focus_mm must be >= 0, f_number > 0"),
+            (self.defocus_levels >= 1, "defocus_levels must be >= 1"),
             (self.supersampling >= 1, "supersampling must be >= 1"),
             (self.quiet_zone_cells >= 0, "quiet_zone_cells must be >= 0"),
             (0 <= self.png_compression <= 9, "png_compression must be 0..9"),
@@ -137,7 +172,7 @@ class RenderSettings:
         for ok, msg in checks:
             if not (ok and all(math.isfinite(float(getattr(self, f))) for f in (
                     "blur_sigma_px", "full_well_e", "read_noise_e", "vignetting",
-                    "jitter_pos_mm", "jitter_rot_rad"))):
+                    "jitter_rot_rad", "motion_mm", "focus_mm", "f_number"))):
                 raise InputError(f"render settings: {msg}")
 
     @property
@@ -173,7 +208,7 @@ def scaled_camera(camera: Camera, factor: float) -> Camera:
     if w < 16 or h < 16:
         raise InputError(f"scale factor {factor} leaves a {w}x{h} image (need >= 16 px)")
     if hasattr(camera, "scaled"):
-        return camera.scaled(factor)
+        return with_lens_field(camera.scaled(factor), lens_field(camera))
     return Camera(
         w, h, camera.fx * w / camera.width, camera.fy * h / camera.height,
         (camera.cx + 0.5) * w / camera.width - 0.5, (camera.cy + 0.5) * h / camera.height - 0.5,
@@ -288,7 +323,7 @@ def marker_corners_px(camera: Camera, T_c_m: np.ndarray, size_mm: float) -> np.n
     h = size_mm / 2.0
     P = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
     T = np.asarray(T_c_m, dtype=float)
-    return camera.project(P @ T[:3, :3].T + T[:3, 3])
+    return project_points(camera, P @ T[:3, :3].T + T[:3, 3])
 
 
 def charuco_corners_mm(markers: MarkerSet, m: MarkerDef) -> np.ndarray:
@@ -305,17 +340,38 @@ def charuco_corners_px(camera: Camera, markers: MarkerSet, m: MarkerDef,
                        T_c_m: np.ndarray) -> np.ndarray:
     """Exact distorted pixel positions (n, 2) of a charuco board's inner corners."""
     T = np.asarray(T_c_m, dtype=float)
-    return camera.project(charuco_corners_mm(markers, m) @ T[:3, :3].T + T[:3, 3])
+    return project_points(camera, charuco_corners_mm(markers, m) @ T[:3, :3].T + T[:3, 3])
 
 
 def jitter_pose(T_c_m: np.ndarray, rng, settings: RenderSettings) -> np.ndarray:
-    """``T_c_m`` perturbed by a random body twist (vibration), see the module docstring."""
+    """``T_c_m`` perturbed by a random vibration (``settings.jitter_*``): a body twist, or
+    with a per-camera-axis ``jitter_pos_mm`` a camera-frame translation and a body
+    rotation; see the module docstring."""
     T = np.asarray(T_c_m, dtype=float)
-    if settings.jitter_pos_mm == 0 and settings.jitter_rot_rad == 0:
+    if not is_jittering(settings):
         return T.copy()
+    per_axis = isinstance(settings.jitter_pos_mm, tuple)
     v = rng.normal(scale=settings.jitter_pos_mm, size=3)
     w = rng.normal(scale=settings.jitter_rot_rad, size=3)
-    return T @ se3.make_T(se3.exp_so3(w), v)
+    if not per_axis:
+        return T @ se3.make_T(se3.exp_so3(w), v)
+    out = T @ se3.make_T(se3.exp_so3(w), np.zeros(3))
+    out[:3, 3] += v
+    return out
+
+
+def is_jittering(settings: RenderSettings) -> bool:
+    """Whether the settings move a vibrating marker between or during frames."""
+    return bool(np.any(np.asarray(settings.jitter_pos_mm) != 0) or settings.jitter_rot_rad != 0
+                or settings.motion_mm != 0)
+
+
+def exposure_motion(rng, settings: RenderSettings):
+    """A random displacement (3,) mm of a vibrating marker during one exposure (camera
+    frame, ``settings.motion_mm`` per axis), or None without motion (no draw then)."""
+    if settings.motion_mm == 0 or rng is None:
+        return None
+    return rng.normal(scale=settings.motion_mm, size=3)
 
 
 # --------------------------------------------------------------------------- background
@@ -447,7 +503,6 @@ def _plate_coverage(camera: Camera, tex: MarkerTexture, T_c_m: np.ndarray, u0: i
                     w: int, h: int, settings: RenderSettings):
     """Plate coverage ``alpha`` and premultiplied irradiance ``value`` (h, w) float32 over the
     pixel rectangle [u0, u0 + w) x [v0, v0 + h), before blur and vignetting."""
-    import cv2
 
     B = _BLOCK
     nbx, nby = -(-w // B), -(-h // B)
@@ -464,14 +519,9 @@ def _plate_coverage(camera: Camera, tex: MarkerTexture, T_c_m: np.ndarray, u0: i
     gu = u0 - 0.5 + B * np.arange(nbx + 1, dtype=float)
     gv = v0 - 0.5 + B * np.arange(nby + 1, dtype=float)
     GU, GV = np.meshgrid(gu, gv)
-    dist = np.asarray(camera.dist, dtype=float)
-    if np.any(dist != 0):
-        pts = np.stack([GU, GV], axis=-1).reshape(-1, 1, 2)
-        ideal = cv2.undistortPoints(
-            pts, camera.K, dist, None, camera.K,
-            criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12),
-        ).reshape(nby + 1, nbx + 1, 2)
-        DU, DV = ideal[..., 0] - GU, ideal[..., 1] - GV
+    if np.any(np.asarray(camera.dist, dtype=float) != 0) or lens_field(camera) is not None:
+        x, y = undistort_pixels(camera, GU, GV)  # the world's own lens (lens.py)
+        DU, DV = camera.fx * x + camera.cx - GU, camera.fy * y + camera.cy - GV
     else:
         DU = DV = np.zeros_like(GU)
     cx, cy = _apply_h(M, GU + DU, GV + DV)
@@ -598,7 +648,9 @@ class Scene:
     patches: tuple
 
 
-def _plate_rect(camera: Camera, tex: MarkerTexture, T_c_m, pad: int):
+def _plate_outline(camera: Camera, tex: MarkerTexture, T_c_m):
+    """The plate's outline in the camera frame (n, 3) mm and in pixels (n, 2), or None when
+    it is behind the camera, seen from the back or edge-on."""
     T = np.asarray(T_c_m, dtype=float)
     P = tex.outline_mm() @ T[:3, :3].T + T[:3, 3]
     if np.any(P[:, 2] <= 1.0):
@@ -606,7 +658,10 @@ def _plate_rect(camera: Camera, tex: MarkerTexture, T_c_m, pad: int):
     normal, to_cam = T[:3, 2], -T[:3, 3]
     if normal @ to_cam <= 0.02 * np.linalg.norm(to_cam):  # back side or edge-on
         return None
-    uv = camera.project(P)
+    return P, project_points(camera, P)
+
+
+def _plate_rect(camera: Camera, uv: np.ndarray, pad: int):
     u0 = max(0, int(np.floor(uv[:, 0].min())) - pad)
     v0 = max(0, int(np.floor(uv[:, 1].min())) - pad)
     u1 = min(camera.width, int(np.ceil(uv[:, 0].max())) + pad + 1)
@@ -616,8 +671,17 @@ def _plate_rect(camera: Camera, tex: MarkerTexture, T_c_m, pad: int):
     return [u0, v0, u1, v1]
 
 
-def _psf_pad(settings: RenderSettings) -> int:
-    return int(math.ceil(4.0 * settings.blur_sigma_px)) + 3
+def _sigma_of_depth(camera: Camera, settings: RenderSettings, z_mm) -> np.ndarray:
+    """PSF sigma (px) at object depths ``z_mm``: ``blur_sigma_px`` everywhere without
+    defocus (``focus_mm`` 0), else the thin-lens defocus over that floor (optics.py)."""
+    if settings.focus_mm <= 0:
+        return np.full(np.shape(z_mm), settings.blur_sigma_px, np.float32)
+    return defocus_sigma_px(z_mm, camera, settings.focus_mm, settings.f_number,
+                            settings.blur_sigma_px).astype(np.float32)
+
+
+def _psf_pad(sigma_max_px: float, motion_px: float = 0.0) -> int:
+    return int(math.ceil(4.0 * sigma_max_px + 0.5 * motion_px)) + 3
 
 
 def _blur(E: np.ndarray, settings: RenderSettings) -> np.ndarray:
@@ -627,8 +691,7 @@ def _blur(E: np.ndarray, settings: RenderSettings) -> np.ndarray:
     if s <= 0:
         return E
     if settings.psf == "gaussian":
-        k = 2 * int(math.ceil(4.0 * s)) + 1
-        return cv2.GaussianBlur(E, (k, k), s, borderType=cv2.BORDER_REPLICATE)
+        return gaussian_blur(E, s)
     R = 2.0 * s  # uniform disc with per-axis variance R^2 / 4 = s^2
     r = int(math.ceil(R)) + 1
     n = 8  # antialiased disc kernel
@@ -640,24 +703,46 @@ def _blur(E: np.ndarray, settings: RenderSettings) -> np.ndarray:
     return cv2.filter2D(E, -1, kern.astype(np.float32), borderType=cv2.BORDER_REPLICATE)
 
 
-def render_scene(camera: Camera, markers: MarkerSet, T_c_m: dict, settings: RenderSettings,
-                 ) -> Scene:
-    """Noise-free marker regions for marker poses ``T_c_m`` {marker id: 4x4 (mm)}.
+@dataclass
+class _Plate:
+    """One marker to draw: depth of its centre (mm), texture, pose, pixel rectangle
+    [u0, v0, u1, v1] and the projected motion (du, dv) px during the exposure."""
 
-    Markers behind the camera, seen from the back or outside the image are skipped;
-    overlapping markers are composited far to near.
-    """
-    pad = _psf_pad(settings)
+    depth_mm: float
+    tex: MarkerTexture
+    T: np.ndarray
+    rect: list
+    motion_px: tuple = (0.0, 0.0)
+
+
+def _plates(camera: Camera, markers: MarkerSet, T_c_m: dict, settings: RenderSettings,
+            motion_mm: dict) -> list:
+    """The plates in view with their rectangles (padded for the PSF and the motion)."""
     items = []
     for mid, T in T_c_m.items():
         tex = marker_texture(markers, int(mid), settings.quiet_zone_cells)
-        rect = _plate_rect(camera, tex, T, pad)
+        T = np.asarray(T, float)
+        seen = _plate_outline(camera, tex, T)
+        if seen is None:
+            continue
+        P, uv = seen
+        d = motion_mm.get(int(mid))
+        mot = (0.0, 0.0)
+        if d is not None and np.any(np.asarray(d) != 0):
+            ends = project_points(camera, np.array([T[:3, 3] - 0.5 * np.asarray(d),
+                                                    T[:3, 3] + 0.5 * np.asarray(d)]))
+            mot = tuple(float(x) for x in ends[1] - ends[0])
+        pad = _psf_pad(float(np.max(_sigma_of_depth(camera, settings, P[:, 2]))),
+                       math.hypot(*mot))
+        rect = _plate_rect(camera, uv, pad)
         if rect is not None:
-            items.append((float(np.asarray(T)[2, 3]), tex, np.asarray(T, float), rect))
-    # merge overlapping rectangles into groups
-    groups = []
-    for it in items:
-        groups.append([it[3][:], [it]])
+            items.append(_Plate(float(T[2, 3]), tex, T, rect, mot))
+    return items
+
+
+def _groups(items: list) -> list:
+    """Overlapping plate rectangles merged: [[rect, [plates]], ...]."""
+    groups = [[it.rect[:], [it]] for it in items]
     merged = True
     while merged:
         merged = False
@@ -672,21 +757,56 @@ def render_scene(camera: Camera, markers: MarkerSet, T_c_m: dict, settings: Rend
                     break
             if merged:
                 break
+    return groups
+
+
+def _render_group(camera: Camera, rect, members, bg, settings: RenderSettings) -> np.ndarray:
+    """Blurred irradiance of one group rectangle: background, plates composited far to near
+    (a moving plate's coverage and irradiance motion-blurred first), then the PSF (one
+    sigma, or per pixel from the depth of the plate in front with defocus on)."""
+    u0, v0, u1, v1 = rect
+    w, h = u1 - u0, v1 - v0
+    E = np.array(bg[v0:v1, u0:u1], dtype=np.float32)
+    vig = _vignetting_factor(camera.width, camera.height, camera.cx, camera.cy,
+                             settings.vignetting, u0, v0, w, h)
+    defocus = settings.focus_mm > 0
+    sigma = np.full((h, w), np.nan, np.float32) if defocus else None
+    for pl in sorted(members, key=lambda m: -m.depth_mm):
+        a0, b0, a1, b1 = pl.rect
+        alpha, value = _plate_coverage(camera, pl.tex, pl.T, a0, b0, a1 - a0, b1 - b0, settings)
+        if np.ndim(vig):
+            value *= vig[b0 - v0:b1 - v0, a0 - u0:a1 - u0]
+        if pl.motion_px != (0.0, 0.0):
+            alpha, value = (motion_blur(alpha, *pl.motion_px), motion_blur(value, *pl.motion_px))
+        rows, cols = slice(b0 - v0, b1 - v0), slice(a0 - u0, a1 - u0)
+        sub = E[rows, cols]
+        sub *= 1.0 - alpha
+        sub += value
+        if defocus:
+            s_pl = _sigma_of_depth(camera, settings,
+                                   plane_depth_mm(camera, pl.T, a0, b0, a1 - a0, b1 - b0))
+            s_sub = sigma[rows, cols]
+            take = np.isnan(s_sub) | (alpha > 0)
+            s_sub[take] = s_pl[take]
+    if not defocus:
+        return _blur(E, settings)
+    sigma[np.isnan(sigma)] = np.nanmedian(sigma)
+    return blur_by_sigma_map(E, sigma, settings.defocus_levels)
+
+
+def render_scene(camera: Camera, markers: MarkerSet, T_c_m: dict, settings: RenderSettings,
+                 motion_mm: dict | None = None) -> Scene:
+    """Noise-free marker regions for marker poses ``T_c_m`` {marker id: 4x4 (mm)}.
+
+    ``motion_mm`` {marker id: (3,) camera-frame displacement (mm) of the marker during the
+    exposure, centred on its pose} motion-blurs those markers (:func:`exposure_motion`).
+    Markers behind the camera, seen from the back or outside the image are skipped;
+    overlapping markers are composited far to near.
+    """
+    items = _plates(camera, markers, T_c_m, settings, motion_mm or {})
     bg = background_irradiance(camera, settings)
-    patches = []
-    for (u0, v0, u1, v1), members in groups:
-        w, h = u1 - u0, v1 - v0
-        E = np.array(bg[v0:v1, u0:u1], dtype=np.float32)
-        vig = _vignetting_factor(camera.width, camera.height, camera.cx, camera.cy,
-                                 settings.vignetting, u0, v0, w, h)
-        for _depth, tex, T, (a0, b0, a1, b1) in sorted(members, key=lambda m: -m[0]):
-            alpha, value = _plate_coverage(camera, tex, T, a0, b0, a1 - a0, b1 - b0, settings)
-            if np.ndim(vig):
-                value *= vig[b0 - v0:b1 - v0, a0 - u0:a1 - u0]
-            sub = E[b0 - v0:b1 - v0, a0 - u0:a1 - u0]
-            sub *= 1.0 - alpha
-            sub += value
-        patches.append((u0, v0, _blur(E, settings)))
+    patches = [(rect[0], rect[1], _render_group(camera, rect, members, bg, settings))
+               for rect, members in _groups(items)]
     return Scene(camera.width, camera.height, tuple(patches))
 
 
@@ -776,10 +896,17 @@ def expose(camera: Camera, scene: Scene, rng, settings: RenderSettings) -> np.nd
     return _quantise(frame, settings, clip_low=may_go_negative)
 
 
-def _poses(T_c_m: dict, rng, settings: RenderSettings, jitter: bool) -> dict:
+def _poses(T_c_m: dict, rng, settings: RenderSettings, jitter: bool) -> tuple[dict, dict]:
+    """Frame poses and in-exposure motions of every marker (jittered when ``jitter``)."""
     if not jitter or rng is None:
-        return {int(k): np.asarray(v, float) for k, v in T_c_m.items()}
-    return {int(k): jitter_pose(v, rng, settings) for k, v in T_c_m.items()}
+        return {int(k): np.asarray(v, float) for k, v in T_c_m.items()}, {}
+    poses, motion = {}, {}
+    for k, v in T_c_m.items():
+        poses[int(k)] = jitter_pose(v, rng, settings)
+        d = exposure_motion(rng, settings)
+        if d is not None:
+            motion[int(k)] = d
+    return poses, motion
 
 
 def render_frame(camera: Camera, markers: MarkerSet, T_c_m: dict, rng,
@@ -792,7 +919,8 @@ def render_frame(camera: Camera, markers: MarkerSet, T_c_m: dict, rng,
     """
     settings = settings or RenderSettings()
     rng = None if rng is None else np.random.default_rng(rng)
-    scene = render_scene(camera, markers, _poses(T_c_m, rng, settings, jitter), settings)
+    poses, motion = _poses(T_c_m, rng, settings, jitter)
+    scene = render_scene(camera, markers, poses, settings, motion)
     return expose(camera, scene, rng, settings)
 
 
@@ -808,7 +936,8 @@ def render_roi(camera: Camera, markers: MarkerSet, T_c_m: dict, rng,
 
     settings = settings or RenderSettings()
     rng = None if rng is None else np.random.default_rng(rng)
-    scene = render_scene(camera, markers, _poses(T_c_m, rng, settings, jitter), settings)
+    poses, motion = _poses(T_c_m, rng, settings, jitter)
+    scene = render_scene(camera, markers, poses, settings, motion)
     if not scene.patches:
         raise InputError("no marker is in view")
     m = int(margin_px)

@@ -1,0 +1,129 @@
+"""Optics of the synthetic world beyond the lens geometry: defocus that varies with depth
+and motion blur during the exposure (used by render.py).
+
+**Defocus** (thin lens). A lens of focal length ``f`` at f-number ``N`` focused at the
+object distance ``s`` images a point at distance ``z`` as a disc of diameter (on the
+sensor) ``c = f^2 |z - s| / (N (s - f) z)``. A uniform disc of diameter ``c`` has a
+per-axis standard deviation of ``c / 4``; with a floor ``sigma_0`` for what does not depend
+on the focus (diffraction -- about 0.42 lambda N, 1.0 px at f/11 and 2.5 um pixels for
+green light -- plus the pixel's own and the lens's aberrations) the blur sigma is
+``sqrt(sigma_0^2 + (c / 4 / pixel)^2)`` pixels, Gaussian (:func:`defocus_sigma_px`).
+A tilted plate gets its own sigma per pixel from the depth of its plane along that
+pixel's ray (:func:`plane_depth_mm`); the image is blurred at a few levels spanning the
+patch's sigmas and blended per pixel with hat weights (:func:`blur_by_sigma_map`; the
+blend of two Gaussians has the interpolated second moment to within the levels' spacing).
+
+**Motion blur**: a marker that moves by ``d`` during the exposure is the time average of
+its images along the path; for the sub-pixel paths of a vibrating arm it is the static
+image convolved with a line segment of the projected displacement (:func:`line_kernel`,
+unit sum, so flux is kept), applied to the plate's coverage and irradiance before they
+are composited over the (static) background.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from calib.errors import InputError
+
+from .lens import undistort_pixels
+
+__all__ = ["blur_by_sigma_map", "defocus_sigma_px", "gaussian_blur", "line_kernel",
+           "motion_blur", "plane_depth_mm"]
+
+
+def defocus_sigma_px(z_mm, camera, focus_mm: float, f_number: float,
+                     floor_px: float) -> np.ndarray:
+    """Blur sigma (px, Gaussian) of points at object distance ``z_mm`` (array) through
+    ``camera`` (needs ``focal_length_mm`` and ``pixel_size_um``) focused at ``focus_mm``
+    at f-number ``f_number``, with the floor ``floor_px`` (module docstring)."""
+    f = camera.focal_length_mm
+    pix_um = camera.pixel_size_um
+    if not f or not pix_um:
+        raise InputError("defocus needs the camera's focal_length_mm and pixel_size_um")
+    if not focus_mm > f:
+        raise InputError(f"focus distance {focus_mm} mm must exceed the focal length {f} mm")
+    z = np.asarray(z_mm, dtype=float)
+    c_mm = f * f * np.abs(z - focus_mm) / (f_number * (focus_mm - f) * np.maximum(z, 1e-9))
+    return np.sqrt(floor_px ** 2 + (c_mm * 1000.0 / pix_um / 4.0) ** 2)
+
+
+def plane_depth_mm(camera, T_c_m: np.ndarray, u0: int, v0: int, w: int, h: int,
+                   step: int = 16) -> np.ndarray:
+    """Depth (h, w) float32 (mm, camera z) where the rays of pixels u0..u0+w-1, v0..v0+h-1
+    meet the plane z = 0 of the frame ``T_c_m``: exact (lens.py's inversion) on a lattice of
+    ``step`` px, bilinear in between (depth is smooth); +inf where the ray misses it."""
+    T = np.asarray(T_c_m, float)
+    n, t = T[:3, 2], T[:3, 3]
+    gu = u0 + np.arange(0, w + step, step, dtype=float)
+    gv = v0 + np.arange(0, h + step, step, dtype=float)
+    x, y = undistort_pixels(camera, *np.meshgrid(gu, gv))
+    den = n[0] * x + n[1] * y + n[2]
+    with np.errstate(divide="ignore"):
+        z = np.where(den * (n @ t) > 0, (n @ t) / den, np.inf).astype(np.float32)
+    z = np.minimum(z, np.float32(1e7))
+    fu, fv = np.arange(w) / step, np.arange(h) / step
+    iu = np.minimum(fu.astype(int), len(gu) - 2)
+    iv = np.minimum(fv.astype(int), len(gv) - 2)
+    wu = (fu - iu).astype(np.float32)[None, :]
+    wv = (fv - iv).astype(np.float32)[:, None]
+    top = z[iv][:, iu] * (1 - wu) + z[iv][:, iu + 1] * wu
+    bot = z[iv + 1][:, iu] * (1 - wu) + z[iv + 1][:, iu + 1] * wu
+    return (top * (1 - wv) + bot * wv).astype(np.float32)
+
+
+def gaussian_blur(E: np.ndarray, sigma_px: float) -> np.ndarray:
+    """Gaussian blur of ``E`` (4-sigma kernel, replicated border); sigma 0 = unchanged."""
+    import cv2
+
+    if sigma_px <= 0:
+        return E
+    k = 2 * int(math.ceil(4.0 * sigma_px)) + 1
+    return cv2.GaussianBlur(E, (k, k), sigma_px, borderType=cv2.BORDER_REPLICATE)
+
+
+def blur_by_sigma_map(E: np.ndarray, sigma_px: np.ndarray, levels: int = 3,
+                      tol_px: float = 0.02) -> np.ndarray:
+    """``E`` blurred with a Gaussian whose sigma varies per pixel (``sigma_px``, same shape):
+    blurs at ``levels`` sigmas from the map's smallest to its largest, blended per pixel by
+    hat weights (one blur when the map spans less than ``tol_px``)."""
+    lo, hi = float(np.min(sigma_px)), float(np.max(sigma_px))
+    if hi - lo < tol_px or levels < 2:
+        return gaussian_blur(E, 0.5 * (lo + hi))
+    pos = (np.asarray(sigma_px, np.float32) - np.float32(lo)) * np.float32((levels - 1) / (hi - lo))
+    out = np.zeros(E.shape, np.float32)
+    for k, s in enumerate(np.linspace(lo, hi, levels)):
+        w = np.clip(1.0 - np.abs(pos - np.float32(k)), 0.0, 1.0)
+        if np.any(w > 0):
+            out += w * gaussian_blur(E, float(s))
+    return out
+
+
+def line_kernel(du_px: float, dv_px: float, oversampling: int = 16) -> np.ndarray:
+    """Unit-sum kernel (odd, odd) float32 of a uniform motion along the segment from
+    ``-(du, dv)/2`` to ``+(du, dv)/2`` px (centred), sampled ``oversampling`` times per
+    pixel of length and spread bilinearly onto the pixel grid."""
+    L = math.hypot(du_px, dv_px)
+    r = int(math.ceil(L / 2.0)) + 1
+    n = max(2, int(math.ceil(L * oversampling)) + 1)
+    s = (np.arange(n) + 0.5) / n - 0.5
+    pu, pv = s * du_px + r, s * dv_px + r
+    K = np.zeros((2 * r + 1, 2 * r + 1), np.float64)
+    iu, iv = np.floor(pu).astype(int), np.floor(pv).astype(int)
+    fu, fv = pu - iu, pv - iv
+    for dy, wy in ((0, 1 - fv), (1, fv)):
+        for dx, wx in ((0, 1 - fu), (1, fu)):
+            np.add.at(K, (iv + dy, iu + dx), wx * wy)
+    return (K / K.sum()).astype(np.float32)
+
+
+def motion_blur(E: np.ndarray, du_px: float, dv_px: float) -> np.ndarray:
+    """``E`` (float32) averaged along the motion (du, dv) px (:func:`line_kernel`; the
+    segment is symmetric, so correlation is convolution)."""
+    import cv2
+
+    if math.hypot(du_px, dv_px) < 1e-3:
+        return E
+    return cv2.filter2D(E, -1, line_kernel(du_px, dv_px), borderType=cv2.BORDER_REPLICATE)
