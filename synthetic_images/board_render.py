@@ -557,8 +557,10 @@ def render_board_views(camera, board, n_frames: int, out_dir, distances_mm=(250.
 
 def write_views_truth(path, camera, board, settings: BoardRenderSettings, views) -> None:
     """The truth of rendered views as JSON (see :func:`render_board_views`)."""
+    field = lens_field(camera)
     atomic_write_json(path, {
-        "camera": camera.to_dict(), "board": board.to_dict(), "settings": {
+        "camera": camera.to_dict(), "board": board.to_dict(),
+        "lens_field": None if field is None else field.to_dict(), "settings": {
             k: getattr(settings, k) for k in settings.__dataclass_fields__},
         "views": [{"name": v.name, "T_c_b": v.T_c_b, "blur_sigma_px": v.blur_sigma_px,
                    "corner_ids": v.corner_ids, "corners_px": v.corners_px} for v in views]})

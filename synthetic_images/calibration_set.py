@@ -4,7 +4,8 @@ A lab calibrates its camera from pictures of a board before the experiment; the 
 dataset ships them: ``calibration/board.json`` (vision/board.py format) and
 ``calibration/images/000.png ...`` of the board at 250-600 mm through the *true* camera,
 rendered by synthetic_images/board_render.py (its own lens model and geometry, independent
-of vision). ``elastocal run``'s ``intrinsics`` stage calibrates from them; the views' truth
+of vision; the true lens's beyond-model field included, synthetic_images/lens.py).
+``elastocal run``'s ``intrinsics`` stage calibrates from them; the views' truth
 (poses, exact corners) goes to ``truth/calibration_views.json``.
 
 Frames are rendered in parallel (one process per worker, each frame seeded on its own, so
@@ -29,6 +30,7 @@ from .board_render import (
     true_corners,
     write_views_truth,
 )
+from .lens import LensField, lens_field, with_lens_field
 
 __all__ = ["CALIBRATION_BOARD", "CalibrationSet", "write_calibration_set"]
 
@@ -65,7 +67,9 @@ def _render_frame(task) -> dict:
     from vision.camera import Camera
 
     cv2.setNumThreads(1)
-    camera, board = Camera.from_dict(task["camera"]), Board.from_dict(task["board"])
+    camera = with_lens_field(Camera.from_dict(task["camera"]),
+                             LensField.from_dict(task["lens_field"]))
+    board = Board.from_dict(task["board"])
     T = np.asarray(task["T_c_b"], float)
     rng = np.random.default_rng(np.random.SeedSequence(task["seed"]))
     settings = BoardRenderSettings(**task["settings"])
@@ -115,7 +119,10 @@ def write_calibration_set(dataset_dir, camera, n_frames: int = 20, seed: int = 0
     settings = render_settings(camera)
     seeds = np.random.SeedSequence([seed, 1999]).spawn(n_frames + 1)
     poses = board_poses(camera, board, n_frames, DISTANCES_MM, np.random.default_rng(seeds[0]))
-    tasks = [{"camera": camera.to_dict(), "board": board.to_dict(), "T_c_b": T.tolist(),
+    field = lens_field(camera)
+    field_d = None if field is None else field.to_dict()
+    tasks = [{"camera": camera.to_dict(), "lens_field": field_d, "board": board.to_dict(),
+              "T_c_b": T.tolist(),
               "seed": [int(x) for x in s.generate_state(4)], "path": str(images / f"{i:03d}.png"),
               "settings": {"corner_patch_px": settings.corner_patch_px}}
              for i, (T, s) in enumerate(zip(poses, seeds[1:]))]

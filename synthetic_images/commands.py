@@ -78,7 +78,7 @@ def cmd_synth(args) -> int:
     from calib.extras import require
     from calib.outputs import prepare_output_dir
 
-    from .dataset import synthesize
+    from .dataset import synthesize, world_render_defaults
     from .render import RenderSettings
 
     if args.hidden and "list" in args.hidden:
@@ -95,12 +95,17 @@ def cmd_synth(args) -> int:
 
         robot = load_robot(args.robot)
     hidden = [parse_hidden(h) for h in (args.hidden or [])]
-    settings = RenderSettings(
-        blur_sigma_px=args.blur_px, vignetting=args.vignetting,
-        jitter_pos_mm=args.jitter_um / 1000.0, jitter_rot_rad=args.jitter_urad * 1e-6,
-        bit_depth=args.bit_depth, png_compression=args.png_compression,
-        full_well_e=args.full_well_e, read_noise_e=args.read_noise_e,
-    )
+    settings = RenderSettings(**{
+        **world_render_defaults(args.world),
+        "blur_sigma_px": args.blur_px, "vignetting": args.vignetting,
+        "bit_depth": args.bit_depth, "png_compression": args.png_compression,
+        "full_well_e": args.full_well_e, "read_noise_e": args.read_noise_e,
+        **({} if args.jitter_um is None else {"jitter_pos_mm": args.jitter_um / 1000.0}),
+        **({} if args.jitter_urad is None else {"jitter_rot_rad": args.jitter_urad * 1e-6}),
+        **({} if args.motion_um is None else {"motion_mm": args.motion_um / 1000.0}),
+        **({} if args.focus_mm is None else {"focus_mm": args.focus_mm}),
+        **({} if args.f_number is None else {"f_number": args.f_number}),
+    })
     summary = synthesize(
         args.out, configs=args.configs, frames=args.frames, loads_kg=loads,
         validation=args.validation, seed=args.seed, robot=robot, marker_family=args.marker,
@@ -163,10 +168,20 @@ def register(sub) -> None:
     g.add_argument("--blur-px", type=nonnegative_float, default=1.0, help="Gaussian PSF sigma (px)")
     g.add_argument("--vignetting", type=nonnegative_float, default=0.3,
                    help="relative irradiance loss at the image corner")
-    g.add_argument("--jitter-um", type=nonnegative_float, default=0.0,
-                   help="per-frame vibration of marker-1, 1-sigma per axis (um)")
-    g.add_argument("--jitter-urad", type=nonnegative_float, default=0.0,
-                   help="per-frame vibration of marker-1, 1-sigma per axis (urad)")
+    g.add_argument("--jitter-um", type=nonnegative_float, default=None,
+                   help="per-frame vibration of marker-1, 1-sigma per axis (um; default: lab "
+                   "world 60 / 60 / 130 um per camera axis x, y, depth, clean world 0)")
+    g.add_argument("--jitter-urad", type=nonnegative_float, default=None,
+                   help="per-frame vibration of marker-1, 1-sigma per axis (urad; default: "
+                   "lab 100, clean 0)")
+    g.add_argument("--motion-um", type=nonnegative_float, default=None,
+                   help="marker-1's travel during an exposure, 1-sigma per camera axis (um; "
+                   "motion blur; default: lab 20, clean 0)")
+    g.add_argument("--focus-mm", type=nonnegative_float, default=None,
+                   help="thin-lens defocus: the lens focused at this distance, --blur-px "
+                   "the floor (0: no defocus; default: lab 450, clean 0)")
+    g.add_argument("--f-number", type=positive_float, default=None,
+                   help="f-number of the defocus (default 11)")
     g.add_argument("--bit-depth", type=int, choices=(8, 16), default=8, help="PNG bit depth")
     g.add_argument("--png-compression", type=int, default=1, choices=range(10), metavar="0-9",
                    help="zlib level 0-9 (0: stored, fastest, 2x larger)")

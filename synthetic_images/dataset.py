@@ -35,6 +35,7 @@ from calib.posetable import PoseTable, write_pose_table
 from calib.robot import robot_toml_text
 from calib.workers import WorkerPool
 
+from .lens import lens_field, model_fit_residual_px
 from .render import (
     RenderSettings,
     charuco_corners_px,
@@ -122,14 +123,16 @@ def _check_ids(tables: dict[str, PoseTable]):
 _WORKER = {}
 
 
-def _worker_init(camera_d, markers_d, settings_d):
+def _worker_init(camera_d, markers_d, settings_d, field_d=None):
     import cv2
 
     from vision.camera import Camera
     from vision.markers import MarkerSet
 
+    from .lens import LensField, with_lens_field
+
     cv2.setNumThreads(1)
-    _WORKER["camera"] = Camera.from_dict(camera_d)
+    _WORKER["camera"] = with_lens_field(Camera.from_dict(camera_d), LensField.from_dict(field_d))
     _WORKER["markers"] = MarkerSet.from_dict(markers_d)
     _WORKER["settings"] = RenderSettings.from_dict(settings_d)
 
@@ -320,6 +323,18 @@ def told_camera(world, camera):
         told, camera.width / world.camera.width)
 
 
+def lens_beyond_model(camera) -> dict | None:
+    """truth.json's ``lens_beyond_model``: the true lens's field beyond OpenCV's model
+    (synthetic_images/lens.py) and what the best fit of vision's Brown and full models
+    leaves of it (px), or None for a plain lens."""
+    field = lens_field(camera)
+    if field is None:
+        return None
+    return {**field.to_dict(), "fit_residual_px": {
+        name: model_fit_residual_px(camera, n) for name, n in (("brown", 5),
+                                                              ("rational+thin-prism", 12))}}
+
+
 def _write_truth(tdir: Path, world, scene: _Scene, results, settings, camera, seed) -> None:
     """truth/: true (and apparent) poses, per-frame marker poses and corners, visibility,
     the true camera and truth.json."""
@@ -340,6 +355,7 @@ def _write_truth(tdir: Path, world, scene: _Scene, results, settings, camera, se
         "truth": world.truth.to_dict(),
         "render_settings": settings.to_dict(),
         "render_camera": camera.to_dict(),
+        "lens_beyond_model": lens_beyond_model(camera),
         "seed": seed,
         "T_c_m2": world.T_c_m2(),
         "not_visible": scene.not_visible,
@@ -483,7 +499,9 @@ def _run(tasks, camera, markers, settings, workers, progress):
     """Render every task, in ``workers`` processes (1: in this one); config -> result."""
     from tqdm import tqdm
 
-    init = (camera.to_dict(), markers.to_dict(), settings.to_dict())
+    field = lens_field(camera)
+    init = (camera.to_dict(), markers.to_dict(), settings.to_dict(),
+            None if field is None else field.to_dict())
     results = {}
     bar = tqdm(total=sum(t["frames"] for t in tasks), unit="frame", desc="rendering",
                disable=not progress,
@@ -542,6 +560,15 @@ def _write_visibility(path: Path, rows):
     atomic_write_text(path, buf.getvalue())
 
 
+def world_render_defaults(world_kind: str) -> dict:
+    """RenderSettings fields a world changes from the renderer's defaults: the lab world's
+    optics (:data:`synthetic_images.imperfections.LAB_OPTICS`: defocus by depth, vibration
+    between and during exposures); none for the clean world."""
+    from .imperfections import LAB_OPTICS
+
+    return dict(LAB_OPTICS) if world_kind == "lab" else {}
+
+
 def synthesize(out_dir, configs: int = 60, frames: int = 5, loads_kg=(0.0,), validation: int = 20,
                seed: int = 0, robot=None, marker_family: str = "aruco", hidden=(),
                design: str = "detmax", scale: float = 1.0, settings: RenderSettings | None = None,
@@ -562,7 +589,8 @@ def synthesize(out_dir, configs: int = 60, frames: int = 5, loads_kg=(0.0,), val
     user what a laboratory does not know, "clean" tells the truth); ``calibration_frames``
     board pictures for the camera calibration (default 20 in a lab world, where camera.json
     is the datasheet, 0 in a clean one). The rest goes to :func:`write_dataset`. This is
-    what ``elastocal synth`` and ``elastocal demo`` run.
+    what ``elastocal synth`` and ``elastocal demo`` run. ``settings`` default: the
+    renderer's, with the world's optics (:func:`world_render_defaults`).
     """
     from .render import scaled_camera
     from .visibility import design_configurations, visible_pool
@@ -574,6 +602,8 @@ def synthesize(out_dir, configs: int = 60, frames: int = 5, loads_kg=(0.0,), val
     if calibration_frames is None:
         calibration_frames = DEFAULT_CALIBRATION_FRAMES if world.camera_datasheet else 0
     camera = world.camera if scale == 1 else scaled_camera(world.camera, scale)
+    if settings is None:
+        settings = RenderSettings(**world_render_defaults(world.kind))
     rng = np.random.default_rng(seed)
     q, info = design_configurations(world, configs, rng, loads_kg=loads, method=design,
                                     progress=progress)

@@ -9,7 +9,9 @@ The ``lab`` world keeps these from the user the way a laboratory does:
 - **Camera**: the user has the datasheet (15.96 mm lens, 2.5 um pixels, principal point at
   the centre, no distortion, :func:`datasheet_camera`); the true camera
   (:func:`lab_camera`) differs by what lenses and their mounting differ by, and must be
-  calibrated from board images.
+  calibrated from board images. Its lens also has a distortion outside every model vision
+  fits (:func:`lab_lens_field`, synthetic_images/lens.py), and the pictures have
+  depth-varying defocus, vibration between and during exposures (:data:`LAB_OPTICS`).
 - **T_m2_0** (base in marker-2's frame) is measured with the laser tracker, so it is known
   to the tracker's accuracy (:func:`tracker_measured`), and setup.json says how well.
 - **Markers** are printed with a print shop's scale tolerance and are not perfectly flat
@@ -41,7 +43,9 @@ __all__ = [
     "SetupTolerances",
     "datasheet_camera",
     "declared_markers",
+    "LAB_OPTICS",
     "lab_camera",
+    "lab_lens_field",
     "lab_physics",
     "marker_bows_mm",
     "printed_markers",
@@ -53,6 +57,21 @@ __all__ = [
 #: their zero-load value at 0, 0.5 and 1 kg (a joint that stiffens as it is loaded), so a
 #: straight line through 0 and 1 kg misses 0.5 kg by 0.075 of them
 PAYLOAD_CURVATURE_REL = -0.2
+
+#: render settings of the lab world's marker pictures (synthetic_images/render.py,
+#: optics.py; the clean world keeps the renderer's defaults):
+#: - defocus: the 15.96 mm lens focused at 450 mm at f/11 -- the blur sigma is 1.0 px (the
+#:   floor: diffraction at f/11 with 2.5 um pixels) at 450 mm and 2.0 / 1.7 / 2.1 px at
+#:   300 / 600 / 700 mm;
+#: - vibration of marker-1 (on the elastic arm) between frames: 0.06 / 0.06 / 0.13 mm per
+#:   camera axis (x, y, depth; 1-sigma) and 0.1 mrad per axis, so that the repeatability of
+#:   marker-1's pose that vision measures is the paper's (0.06 / 0.06 / 0.13 mm; measured
+#:   by benchmarks/bench_repeatability.py);
+#: - and during the exposure: 0.02 mm per camera axis between its start and end (an arm
+#:   vibrating at ~10 Hz with 0.1 mm amplitude during a ~3 ms exposure), about 0.3 px of
+#:   motion blur at 450 mm.
+LAB_OPTICS = {"focus_mm": 450.0, "f_number": 11.0, "jitter_pos_mm": (0.06, 0.06, 0.13),
+              "jitter_rot_rad": 1e-4, "motion_mm": 0.02}
 
 
 @dataclass(frozen=True)
@@ -70,6 +89,10 @@ class SetupTolerances:
         datasheet: principal distance (relative; focusing alone moves it by ~3 % at
         500 mm, so this is what is left after the datasheet's value is for the focus
         used), principal point (px per axis), radial distortion (relative)
+    trefoil : size |c| of the lens's distortion beyond OpenCV's model (lens.py's trefoil
+        ``c conj(z)^2``; not a 2-sigma bound but the size itself, at a random
+        orientation): 2.5e-5 is 0.053 px at the paper camera's image corners, of which
+        the best fit of vision's full model leaves 0.030 px (Brown: 0.044 px)
     """
 
     mpe_um: float = 15.0
@@ -80,6 +103,7 @@ class SetupTolerances:
     focal_tol: float = 6e-3
     principal_point_tol_px: float = 30.0
     distortion_tol_rel: float = 0.4
+    trefoil: float = 2.5e-5
 
     def sigma_T_m2_0(self, distance_mm: float) -> tuple[float, float]:
         """1-sigma (mm per axis, rad per axis) of a pose the tracker measured at
@@ -112,6 +136,15 @@ def lab_camera(rng, tol: SetupTolerances = SetupTolerances(),
     return Camera(sheet.width, sheet.height, float(f), float(fy), float(cx), float(cy),
                   (float(k1), float(k2), float(p1), float(p2), 0.0), sheet.pixel_size_um,
                   float(f * sheet.pixel_size_um / 1000.0) if sheet.pixel_size_um else None)
+
+
+def lab_lens_field(rng, tol: SetupTolerances = SetupTolerances()):
+    """The true lens's distortion beyond OpenCV's model: a trefoil of size ``tol.trefoil``
+    at an orientation drawn from ``rng`` (synthetic_images/lens.py)."""
+    from .lens import LensField
+
+    phase = float(np.random.default_rng(rng).uniform(0.0, 2.0 * np.pi))
+    return LensField((tol.trefoil * np.cos(phase), tol.trefoil * np.sin(phase)))
 
 
 # --------------------------------------------------------------------------- set-up

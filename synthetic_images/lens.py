@@ -263,3 +263,38 @@ def ray_map32(key: tuple) -> tuple[np.ndarray, np.ndarray]:
     passes that only need to be good enough for detection."""
     x, y = ray_map(key)
     return x.astype(np.float32), y.astype(np.float32)
+
+
+# --------------------------------------------------------------------------- fit check
+
+
+def model_fit_residual_px(camera, n_coeffs: int = 12, grid: int = 41) -> dict:
+    """How far the best fit of OpenCV's model with ``n_coeffs`` coefficients (5 Brown, 8
+    rational, 12 rational + thin prism; fx, fy, cx, cy free) stays from this camera's whole
+    lens: the true rays of a ``grid`` x ``grid`` lattice of pixels over the image are
+    projected by the fitted model (``cv2.projectPoints``, OpenCV's own code) in a least-
+    squares fit started at the camera's coefficients. Returns ``{"rms_px", "max_px",
+    "corner_px"}`` (RMS and largest pixel distance over the lattice; mean over the four
+    image corners)."""
+    import cv2
+    from scipy.optimize import least_squares
+
+    u, v = np.meshgrid(np.linspace(0, camera.width - 1, grid),
+                       np.linspace(0, camera.height - 1, grid))
+    x, y = undistort_pixels(camera, u, v)
+    rays = np.stack([x.ravel(), y.ravel(), np.ones(x.size)], axis=1)
+    uv = np.stack([u.ravel(), v.ravel()], axis=1)
+    d0 = np.zeros(n_coeffs)
+    d0[:min(n_coeffs, len(camera.dist))] = np.asarray(camera.dist, float)[:n_coeffs]
+    p0 = np.concatenate([[camera.fx, camera.fy, camera.cx, camera.cy], d0])
+    scale = np.concatenate([[camera.fx, camera.fx, camera.fx, camera.fx], np.ones(n_coeffs)])
+
+    def residual(p):
+        K = np.array([[p[0], 0, p[2]], [0, p[1], p[3]], [0, 0, 1.0]])
+        proj, _ = cv2.projectPoints(rays, np.zeros(3), np.zeros(3), K, p[4:])
+        return (proj.reshape(-1, 2) - uv).ravel()
+
+    fit = least_squares(residual, p0, x_scale=scale * 1e-3, method="lm")
+    e = np.linalg.norm(fit.fun.reshape(-1, 2), axis=1).reshape(grid, grid)
+    return {"rms_px": float(np.sqrt(np.mean(e ** 2))), "max_px": float(e.max()),
+            "corner_px": float(np.mean([e[0, 0], e[0, -1], e[-1, 0], e[-1, -1]]))}

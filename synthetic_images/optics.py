@@ -15,9 +15,13 @@ blend of two Gaussians has the interpolated second moment to within the levels' 
 
 **Motion blur**: a marker that moves by ``d`` during the exposure is the time average of
 its images along the path; for the sub-pixel paths of a vibrating arm it is the static
-image convolved with a line segment of the projected displacement (:func:`line_kernel`,
-unit sum, so flux is kept), applied to the plate's coverage and irradiance before they
-are composited over the (static) background.
+image convolved with a line segment of the projected displacement. The segment is folded
+into the PSF (:func:`psf_kernel`: the Gaussian averaged over points along the segment,
+evaluated at the pixel offsets, unit sum so flux is kept), so it adds exactly its own
+variance ``L^2 / 12`` along the motion -- a segment splatted onto the pixel grid by itself
+would add up to 1/4 px^2 of interpolation blur, more than a 0.3 px motion's 0.0075. The
+(static) background is smooth on the kernel's scale, so blurring the composited patch
+with it is blurring the moving plate alone.
 """
 
 from __future__ import annotations
@@ -30,8 +34,8 @@ from calib.errors import InputError
 
 from .lens import undistort_pixels
 
-__all__ = ["blur_by_sigma_map", "defocus_sigma_px", "gaussian_blur", "line_kernel",
-           "motion_blur", "plane_depth_mm"]
+__all__ = ["blur_by_sigma_map", "defocus_sigma_px", "gaussian_blur", "plane_depth_mm",
+           "psf_blur", "psf_kernel"]
 
 
 def defocus_sigma_px(z_mm, camera, focus_mm: float, f_number: float,
@@ -84,46 +88,52 @@ def gaussian_blur(E: np.ndarray, sigma_px: float) -> np.ndarray:
     return cv2.GaussianBlur(E, (k, k), sigma_px, borderType=cv2.BORDER_REPLICATE)
 
 
+def psf_kernel(sigma_px: float, du_px: float, dv_px: float, samples_per_px: int = 8,
+               ) -> np.ndarray:
+    """Unit-sum kernel (odd, odd) float32: a Gaussian of ``sigma_px`` averaged over a uniform
+    motion along the segment from ``-(du, dv)/2`` to ``+(du, dv)/2`` px (centred), the
+    continuous functions evaluated at the integer pixel offsets (as a discrete Gaussian
+    blur samples its kernel)."""
+    L = math.hypot(du_px, dv_px)
+    r = int(math.ceil(4.0 * sigma_px + 0.5 * L)) + 1
+    n = max(8, int(math.ceil(L * samples_per_px)) + 1)
+    s = (np.arange(n) + 0.5) / n - 0.5
+    g = np.arange(-r, r + 1, dtype=float)
+    K = np.zeros((2 * r + 1, 2 * r + 1))
+    for si in s:
+        gx = np.exp(-0.5 * ((g - si * du_px) / sigma_px) ** 2)
+        gy = np.exp(-0.5 * ((g - si * dv_px) / sigma_px) ** 2)
+        K += gy[:, None] * gx[None, :]
+    return (K / K.sum()).astype(np.float32)
+
+
+def psf_blur(E: np.ndarray, sigma_px: float, motion_px=(0.0, 0.0)) -> np.ndarray:
+    """``E`` through the Gaussian PSF of ``sigma_px`` and the motion ``(du, dv)`` px during the
+    exposure (:func:`psf_kernel`; a separable Gaussian blur without motion). The segment is
+    symmetric, so correlation (cv2.filter2D) is convolution."""
+    import cv2
+
+    du, dv = motion_px
+    if math.hypot(du, dv) < 1e-3 or sigma_px <= 0:
+        if math.hypot(du, dv) >= 1e-3:
+            raise InputError("motion blur needs a PSF sigma > 0")
+        return gaussian_blur(E, sigma_px)
+    return cv2.filter2D(E, -1, psf_kernel(sigma_px, du, dv), borderType=cv2.BORDER_REPLICATE)
+
+
 def blur_by_sigma_map(E: np.ndarray, sigma_px: np.ndarray, levels: int = 3,
-                      tol_px: float = 0.02) -> np.ndarray:
-    """``E`` blurred with a Gaussian whose sigma varies per pixel (``sigma_px``, same shape):
-    blurs at ``levels`` sigmas from the map's smallest to its largest, blended per pixel by
-    hat weights (one blur when the map spans less than ``tol_px``)."""
+                      tol_px: float = 0.02, motion_px=(0.0, 0.0)) -> np.ndarray:
+    """``E`` blurred with a Gaussian whose sigma varies per pixel (``sigma_px``, same shape)
+    and the motion ``motion_px`` (:func:`psf_blur`): blurs at ``levels`` sigmas from the
+    map's smallest to its largest, blended per pixel by hat weights (one blur when the map
+    spans less than ``tol_px``)."""
     lo, hi = float(np.min(sigma_px)), float(np.max(sigma_px))
     if hi - lo < tol_px or levels < 2:
-        return gaussian_blur(E, 0.5 * (lo + hi))
+        return psf_blur(E, 0.5 * (lo + hi), motion_px)
     pos = (np.asarray(sigma_px, np.float32) - np.float32(lo)) * np.float32((levels - 1) / (hi - lo))
     out = np.zeros(E.shape, np.float32)
     for k, s in enumerate(np.linspace(lo, hi, levels)):
         w = np.clip(1.0 - np.abs(pos - np.float32(k)), 0.0, 1.0)
         if np.any(w > 0):
-            out += w * gaussian_blur(E, float(s))
+            out += w * psf_blur(E, float(s), motion_px)
     return out
-
-
-def line_kernel(du_px: float, dv_px: float, oversampling: int = 16) -> np.ndarray:
-    """Unit-sum kernel (odd, odd) float32 of a uniform motion along the segment from
-    ``-(du, dv)/2`` to ``+(du, dv)/2`` px (centred), sampled ``oversampling`` times per
-    pixel of length and spread bilinearly onto the pixel grid."""
-    L = math.hypot(du_px, dv_px)
-    r = int(math.ceil(L / 2.0)) + 1
-    n = max(2, int(math.ceil(L * oversampling)) + 1)
-    s = (np.arange(n) + 0.5) / n - 0.5
-    pu, pv = s * du_px + r, s * dv_px + r
-    K = np.zeros((2 * r + 1, 2 * r + 1), np.float64)
-    iu, iv = np.floor(pu).astype(int), np.floor(pv).astype(int)
-    fu, fv = pu - iu, pv - iv
-    for dy, wy in ((0, 1 - fv), (1, fv)):
-        for dx, wx in ((0, 1 - fu), (1, fu)):
-            np.add.at(K, (iv + dy, iu + dx), wx * wy)
-    return (K / K.sum()).astype(np.float32)
-
-
-def motion_blur(E: np.ndarray, du_px: float, dv_px: float) -> np.ndarray:
-    """``E`` (float32) averaged along the motion (du, dv) px (:func:`line_kernel`; the
-    segment is symmetric, so correlation is convolution)."""
-    import cv2
-
-    if math.hypot(du_px, dv_px) < 1e-3:
-        return E
-    return cv2.filter2D(E, -1, line_kernel(du_px, dv_px), borderType=cv2.BORDER_REPLICATE)

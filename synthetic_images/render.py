@@ -57,13 +57,7 @@ from vision.camera import Camera
 from vision.markers import MarkerDef, MarkerSet
 
 from .lens import lens_field, project_points, undistort_pixels, with_lens_field
-from .optics import (
-    blur_by_sigma_map,
-    defocus_sigma_px,
-    gaussian_blur,
-    motion_blur,
-    plane_depth_mm,
-)
+from .optics import blur_by_sigma_map, defocus_sigma_px, gaussian_blur, plane_depth_mm, psf_blur
 
 __all__ = [
     "MarkerTexture",
@@ -761,9 +755,10 @@ def _groups(items: list) -> list:
 
 
 def _render_group(camera: Camera, rect, members, bg, settings: RenderSettings) -> np.ndarray:
-    """Blurred irradiance of one group rectangle: background, plates composited far to near
-    (a moving plate's coverage and irradiance motion-blurred first), then the PSF (one
-    sigma, or per pixel from the depth of the plate in front with defocus on)."""
+    """Blurred irradiance of one group rectangle: background, plates composited far to near,
+    then the PSF (one sigma, or per pixel from the depth of the plate in front with defocus
+    on), with the motion of a moving plate folded in (optics.py; when two plates overlap,
+    the group gets the motion of the nearest moving one)."""
     u0, v0, u1, v1 = rect
     w, h = u1 - u0, v1 - v0
     E = np.array(bg[v0:v1, u0:u1], dtype=np.float32)
@@ -771,13 +766,14 @@ def _render_group(camera: Camera, rect, members, bg, settings: RenderSettings) -
                              settings.vignetting, u0, v0, w, h)
     defocus = settings.focus_mm > 0
     sigma = np.full((h, w), np.nan, np.float32) if defocus else None
+    motion = (0.0, 0.0)
     for pl in sorted(members, key=lambda m: -m.depth_mm):
         a0, b0, a1, b1 = pl.rect
         alpha, value = _plate_coverage(camera, pl.tex, pl.T, a0, b0, a1 - a0, b1 - b0, settings)
         if np.ndim(vig):
             value *= vig[b0 - v0:b1 - v0, a0 - u0:a1 - u0]
         if pl.motion_px != (0.0, 0.0):
-            alpha, value = (motion_blur(alpha, *pl.motion_px), motion_blur(value, *pl.motion_px))
+            motion = pl.motion_px
         rows, cols = slice(b0 - v0, b1 - v0), slice(a0 - u0, a1 - u0)
         sub = E[rows, cols]
         sub *= 1.0 - alpha
@@ -789,9 +785,13 @@ def _render_group(camera: Camera, rect, members, bg, settings: RenderSettings) -
             take = np.isnan(s_sub) | (alpha > 0)
             s_sub[take] = s_pl[take]
     if not defocus:
-        return _blur(E, settings)
+        if motion == (0.0, 0.0):
+            return _blur(E, settings)
+        if settings.psf != "gaussian":
+            raise InputError("render settings: motion blur needs psf='gaussian'")
+        return psf_blur(E, settings.blur_sigma_px, motion)
     sigma[np.isnan(sigma)] = np.nanmedian(sigma)
-    return blur_by_sigma_map(E, sigma, settings.defocus_levels)
+    return blur_by_sigma_map(E, sigma, settings.defocus_levels, motion_px=motion)
 
 
 def render_scene(camera: Camera, markers: MarkerSet, T_c_m: dict, settings: RenderSettings,

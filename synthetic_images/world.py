@@ -28,11 +28,13 @@ from .imperfections import (
     datasheet_camera,
     declared_markers,
     lab_camera,
+    lab_lens_field,
     lab_physics,
     marker_bows_mm,
     printed_markers,
     tracker_measured,
 )
+from .lens import project_points, with_lens_field
 from .truth import TrueRobot, random_truth
 
 MARKER_FAMILIES = ("aruco", "apriltag", "charuco")
@@ -180,7 +182,8 @@ class World:
         P = np.einsum("nij,cj->nci", T_c_m[:, :3, :3], corners) + T_c_m[:, None, :3, 3]
         depth = T_c_m[:, 2, 3]
         in_front = np.all(P[..., 2] > 50.0, axis=1)
-        uv = self.camera.project(np.where(in_front[:, None, None], P, 1.0 + 0 * P))
+        uv = project_points(self.camera, np.where(in_front[:, None, None], P, 1.0 + 0 * P)
+                            ).reshape(P.shape[:-1] + (2,))
         inside = np.all(
             (uv[..., 0] >= margin_px)
             & (uv[..., 0] <= self.camera.width - 1 - margin_px)
@@ -296,7 +299,9 @@ def default_world(
     sheet = None
     if lab:
         sheet = _datasheet_of(camera) if camera is not None else datasheet_camera()
-        camera = camera or lab_camera(rng_lab, tol, sheet)
+        if camera is None:  # the drawn lens also has its beyond-model field (own stream)
+            camera = with_lens_field(lab_camera(rng_lab, tol, sheet),
+                                     lab_lens_field([seed, 13, 3], tol))
     camera = camera or paper_camera()
     nominal = markers or marker_set(marker_family)
     markers, bows = nominal, {}
