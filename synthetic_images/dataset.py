@@ -39,6 +39,7 @@ from .lens import lens_field, model_fit_residual_px
 from .render import (
     RenderSettings,
     charuco_corners_px,
+    combine_scenes,
     expose,
     exposure_motion,
     is_jittering,
@@ -153,7 +154,9 @@ def _render_config(task):
     poses = {int(k): np.asarray(v, float) for k, v in task["poses"].items()}
     jitter_ids = set(task["jitter_ids"])
     moving = bool(jitter_ids) and is_jittering(settings)
-    scene = None if moving else render_scene(camera, markers, poses, settings)
+    # the markers that do not vibrate are rendered once per configuration
+    still = {mid: T for mid, T in poses.items() if not (moving and mid in jitter_ids)}
+    scene = render_scene(camera, markers, still, settings)
     width = task["name_width"]
     frames_T, frames_uv, nbytes = [], [], 0
     for f in range(task["frames"]):
@@ -165,7 +168,11 @@ def _render_config(task):
                 d = exposure_motion(rng, settings)
                 if d is not None:
                     motion[mid] = d
-        sc = render_scene(camera, markers, T_f, settings, motion) if moving else scene
+        sc = scene
+        if moving:
+            sc = combine_scenes(scene, render_scene(
+                camera, markers, {m: T for m, T in T_f.items() if m not in still}, settings,
+                motion)) or render_scene(camera, markers, T_f, settings, motion)
         img = expose(camera, sc, rng, settings)
         path = folder / f"{f:0{width}d}.png"
         write_png(path, img, settings)

@@ -55,10 +55,12 @@ def defocus_sigma_px(z_mm, camera, focus_mm: float, f_number: float,
 
 
 def plane_depth_mm(camera, T_c_m: np.ndarray, u0: int, v0: int, w: int, h: int,
-                   step: int = 16) -> np.ndarray:
+                   step: int = 16, of=None) -> np.ndarray:
     """Depth (h, w) float32 (mm, camera z) where the rays of pixels u0..u0+w-1, v0..v0+h-1
     meet the plane z = 0 of the frame ``T_c_m``: exact (lens.py's inversion) on a lattice of
-    ``step`` px, bilinear in between (depth is smooth); +inf where the ray misses it."""
+    ``step`` px, bilinear in between (depth is smooth); 1e7 where the ray misses it.
+    ``of``: a smooth function of depth to evaluate on the lattice and interpolate instead
+    (e.g. the blur sigma)."""
     T = np.asarray(T_c_m, float)
     n, t = T[:3, 2], T[:3, 3]
     gu = u0 + np.arange(0, w + step, step, dtype=float)
@@ -68,6 +70,8 @@ def plane_depth_mm(camera, T_c_m: np.ndarray, u0: int, v0: int, w: int, h: int,
     with np.errstate(divide="ignore"):
         z = np.where(den * (n @ t) > 0, (n @ t) / den, np.inf).astype(np.float32)
     z = np.minimum(z, np.float32(1e7))
+    if of is not None:
+        z = np.asarray(of(z), np.float32)
     fu, fv = np.arange(w) / step, np.arange(h) / step
     iu = np.minimum(fu.astype(int), len(gu) - 2)
     iv = np.minimum(fv.astype(int), len(gv) - 2)
@@ -126,13 +130,18 @@ def blur_by_sigma_map(E: np.ndarray, sigma_px: np.ndarray, levels: int = 3,
     """``E`` blurred with a Gaussian whose sigma varies per pixel (``sigma_px``, same shape)
     and the motion ``motion_px`` (:func:`psf_blur`): blurs at ``levels`` sigmas from the
     map's smallest to its largest, blended per pixel by hat weights (one blur when the map
-    spans less than ``tol_px``)."""
+    spans less than ``tol_px``). The levels are evenly spaced in sigma^2 and the weights
+    linear in sigma^2, so the blend's second moment is the map's exactly; ``levels`` is an
+    upper bound: a level per 0.25 px of the span (plus one) is used."""
     lo, hi = float(np.min(sigma_px)), float(np.max(sigma_px))
     if hi - lo < tol_px or levels < 2:
         return psf_blur(E, 0.5 * (lo + hi), motion_px)
-    pos = (np.asarray(sigma_px, np.float32) - np.float32(lo)) * np.float32((levels - 1) / (hi - lo))
+    levels = int(min(levels, 2 + math.floor((hi - lo) / 0.25)))
+    lo2, hi2 = lo * lo, hi * hi
+    pos = (np.square(sigma_px, dtype=np.float32) - np.float32(lo2)) * np.float32(
+        (levels - 1) / (hi2 - lo2))
     out = np.zeros(E.shape, np.float32)
-    for k, s in enumerate(np.linspace(lo, hi, levels)):
+    for k, s in enumerate(np.sqrt(np.linspace(lo2, hi2, levels))):
         w = np.clip(1.0 - np.abs(pos - np.float32(k)), 0.0, 1.0)
         if np.any(w > 0):
             out += w * psf_blur(E, float(s), motion_px)

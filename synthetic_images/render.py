@@ -5,9 +5,10 @@ What a frame is made of (all in "irradiance" E = fraction of the sensor's full w
 1. A smooth, slightly textured grey background (low-frequency random field, optional
    vignetting), computed once per camera and settings and cached.
 2. Each marker plate (the printed pattern plus a white quiet zone) is area-sampled through
-   the exact camera projection, distortion included. Every pixel (u, v) covers
-   ``[u-0.5, u+0.5] x [v-0.5, v+0.5]`` (OpenCV convention: integer = pixel centre). Pixel
-   corners are mapped back to the marker plane (exact iterative undistortion at a coarse
+   the world's own lens (synthetic_images/lens.py: OpenCV's model written apart plus the
+   camera's beyond-model field; vision's projection is not used here). Every pixel (u, v)
+   covers ``[u-0.5, u+0.5] x [v-0.5, v+0.5]`` (OpenCV convention: integer = pixel centre).
+   Pixel corners are mapped back to the marker plane (exact Newton undistortion at a coarse
    block lattice, bilinear interpolation of the smooth distortion displacement inside a
    block -- below 3e-4 px at the image corners of the paper's lens -- then the exact
    plane homography). Blocks and pixels whose four corners fall in the same texture cell
@@ -20,6 +21,9 @@ What a frame is made of (all in "irradiance" E = fraction of the sensor's full w
 3. Lens blur: Gaussian PSF of ``blur_sigma_px``, or a uniform disc with the same
    per-axis second moment (radius ``2 * blur_sigma_px``), applied to the marker regions
    (the background is smooth on the PSF's scale, so the rest of the frame is unchanged).
+   With ``focus_mm`` set, thin-lens defocus over that floor, per pixel from the depth of
+   the plate it sees (optics.py); a marker moving during the exposure (``motion_mm``) gets
+   its motion segment folded into the PSF.
 4. Exposure: electrons ``e = E * full_well_e``; shot noise (Gaussian approximation of
    Poisson, exact in mean and variance) and read noise, drawn independently per pixel and
    frame; quantised to 8 bits (default) or 16 bits, rounding to nearest.
@@ -29,10 +33,13 @@ cached background, so a 5120 x 5120 frame costs about as much as its noise (see
 ``benchmarks/bench_render.py``).
 
 Per-frame vibration: :func:`jitter_pose` perturbs a marker pose by a random body twist of
-``jitter_pos_mm`` (each axis, 1-sigma) and ``jitter_rot_rad`` (each axis, 1-sigma).
-:func:`render_frame` applies it to every marker unless told not to; the dataset writer
-jitters marker-1 only (the arm vibrates, the post of marker-2 does not) and records the
-jittered poses and corners as the per-frame truth.
+``jitter_pos_mm`` (each axis, 1-sigma; a triple: per camera axis x, y, depth) and
+``jitter_rot_rad`` (each axis, 1-sigma), and :func:`exposure_motion` draws its travel
+during the exposure (``motion_mm``), centred on that pose. :func:`render_frame` applies
+them to every marker unless told not to; the dataset writer moves marker-1 only (the arm
+vibrates, the post of marker-2 does not) and records the jittered poses (the middle of
+the exposure) and their corners as the per-frame truth. The lab world's values are
+``imperfections.LAB_OPTICS``.
 
 Markers: ``aruco`` and ``apriltag`` are one square marker of ``size_mm`` (black border
 included) with a white quiet zone of ``quiet_zone_cells`` cells; ``charuco`` is a small
@@ -65,6 +72,7 @@ __all__ = [
     "Scene",
     "background_irradiance",
     "charuco_corners_px",
+    "combine_scenes",
     "encode_png",
     "expose",
     "exposure_motion",
@@ -779,8 +787,8 @@ def _render_group(camera: Camera, rect, members, bg, settings: RenderSettings) -
         sub *= 1.0 - alpha
         sub += value
         if defocus:
-            s_pl = _sigma_of_depth(camera, settings,
-                                   plane_depth_mm(camera, pl.T, a0, b0, a1 - a0, b1 - b0))
+            s_pl = plane_depth_mm(camera, pl.T, a0, b0, a1 - a0, b1 - b0,
+                                  of=lambda z: _sigma_of_depth(camera, settings, z))
             s_sub = sigma[rows, cols]
             take = np.isnan(s_sub) | (alpha > 0)
             s_sub[take] = s_pl[take]
@@ -808,6 +816,18 @@ def render_scene(camera: Camera, markers: MarkerSet, T_c_m: dict, settings: Rend
     patches = [(rect[0], rect[1], _render_group(camera, rect, members, bg, settings))
                for rect, members in _groups(items)]
     return Scene(camera.width, camera.height, tuple(patches))
+
+
+def combine_scenes(a: Scene, b: Scene) -> Scene | None:
+    """One scene of the patches of ``a`` and ``b`` (e.g. the still markers rendered once and
+    a vibrating one per frame), or None when a patch of one overlaps a patch of the other
+    (then the markers must be rendered together: :func:`render_scene` composites them)."""
+    for ua, va, Ea in a.patches:
+        for ub, vb, Eb in b.patches:
+            if (ua < ub + Eb.shape[1] and ub < ua + Ea.shape[1]
+                    and va < vb + Eb.shape[0] and vb < va + Ea.shape[0]):
+                return None
+    return Scene(a.width, a.height, a.patches + b.patches)
 
 
 # --------------------------------------------------------------------------- exposure
