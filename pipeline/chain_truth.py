@@ -45,7 +45,8 @@ def _stats_um(values_mm) -> dict:
 def projection_difference_px(est, true, n: int = 41) -> float:
     """Largest distance (px) over an ``n`` x ``n`` pixel grid between a true pixel and where
     the estimated camera projects the true camera's ray through it (the true rays from
-    synthetic_images.lens's own lens inversion)."""
+    synthetic_images.lens's own lens inversion, the true lens's beyond-model field included
+    when ``true`` carries it: synthetic_images.dataset.load_true_camera)."""
     from synthetic_images.lens import undistort_pixels
 
     u, v = np.meshgrid(np.linspace(0, true.width - 1, n), np.linspace(0, true.height - 1, n))

@@ -51,7 +51,8 @@ from .render import (
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DatasetSummary", "config_ids", "estimate_bytes", "synthesize", "write_dataset"]
+__all__ = ["DatasetSummary", "config_ids", "estimate_bytes", "lens_beyond_model",
+           "load_true_camera", "synthesize", "world_render_defaults", "write_dataset"]
 
 FORMAT = "elastocal-dataset"
 #: board pictures of a lab-world dataset (its camera.json is only the datasheet)
@@ -340,6 +341,22 @@ def lens_beyond_model(camera) -> dict | None:
     return {**field.to_dict(), "fit_residual_px": {
         name: model_fit_residual_px(camera, n) for name, n in (("brown", 5),
                                                               ("rational+thin-prism", 12))}}
+
+
+def load_true_camera(dataset_dir):
+    """The true camera of a synthetic dataset: ``truth/camera.json`` with the lens field of
+    ``truth/truth.json``'s ``lens_beyond_model`` attached (synthetic_images/lens.py)."""
+    from calib.fileio import read_json
+    from vision.camera import Camera
+
+    from .lens import LensField, with_lens_field
+
+    tdir = Path(dataset_dir) / "truth"
+    cam = Camera.load(tdir / "camera.json")
+    tj = tdir / "truth.json"
+    field = LensField.from_dict(read_json(tj, "truth.json").get("lens_beyond_model")
+                                ) if tj.is_file() else None
+    return with_lens_field(cam, field)
 
 
 def _write_truth(tdir: Path, world, scene: _Scene, results, settings, camera, seed) -> None:

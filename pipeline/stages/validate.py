@@ -47,13 +47,13 @@ def _chain_vs_truth(ctx: StageContext, X) -> dict:
     """Every measuring stage against the truth (pipeline/chain_truth.py)."""
     from calib.posetable import read_pose_table
     from handeye.poses_cam import read_poses_cam
-    from vision.camera import Camera
+    from synthetic_images.dataset import load_true_camera
 
     truth = ctx.dataset / "truth"
     out = {}
     if (truth / "camera.json").is_file():
         std = ctx.summary("intrinsics").get("std")
-        out["intrinsics"] = intrinsics_vs_truth(ctx.camera(), Camera.load(truth / "camera.json"),
+        out["intrinsics"] = intrinsics_vs_truth(ctx.camera(), load_true_camera(ctx.dataset),
                                                 std)
     if (truth / "marker_poses_true.csv").is_file():
         out["vision"] = vision_vs_truth(read_poses_cam(ctx.output_path("vision", "poses_cam")),
