@@ -6,8 +6,9 @@
 For ``--configs`` visible configurations of ``default_world(0)`` (the lab world's true
 camera: Brown-Conrady + the beyond-model trefoil, synthetic_images/lens.py), ``--frames``
 pictures each are rendered with the world's optics (dataset.world_render_defaults: lab =
-defocus by depth, vibration between frames and during the exposure) exactly as the dataset
-writer does (marker-1 jittered, marker-2 still), and vision (MarkerDetector with the true
+defocus by depth) and the paper-sized vibration (imperfections.PAPER_VIBRATION: between
+frames and during the exposure; ``--still`` without) exactly as the dataset writer does
+(marker-1 jittered, marker-2 still), and vision (MarkerDetector with the true
 camera's Brown-Conrady part, then solve_square) measures every frame. Printed per
 configuration and as the median over configurations: the 1-sigma spread over the frames of
 marker-1's measured position (camera x, y, depth; the paper's camera: 0.06 / 0.06 /
@@ -16,8 +17,9 @@ the vibration), the depth and tilt, the fitted edge blur, and the corner routes 
 fallback) of both markers.
 
 ``--lens``: what the best fit of vision's models leaves of the true lens (px).
-``--timing``: render time per frame of this world's optics against the clean world's
-(alternated, same poses; ratio), at ``--scale``.
+``--timing``: render time per frame of the lab optics with the vibration against the clean
+world's (alternated, same poses, the scene rendered every frame in both; ratio), at
+``--scale``.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from calib.posetable import PoseTable  # noqa: E402
 from synthetic_images import render as R  # noqa: E402
 from synthetic_images.dataset import world_render_defaults  # noqa: E402
+from synthetic_images.imperfections import PAPER_VIBRATION  # noqa: E402
 from synthetic_images.lens import model_fit_residual_px  # noqa: E402
 from synthetic_images.visibility import visible_pool  # noqa: E402
 from synthetic_images.world import default_world  # noqa: E402
@@ -114,7 +117,7 @@ def report(rows, world_kind: str, scale: float, n_frames: int) -> None:
 def timing(cam, world, n: int) -> None:
     """Render time per frame (scene + exposure), this world's optics against the clean
     world's, alternated."""
-    lab = R.RenderSettings(**world_render_defaults("lab"))
+    lab = R.RenderSettings(**world_render_defaults("lab"), **PAPER_VIBRATION)
     clean = R.RenderSettings()
     m1 = world.markers.by_role("marker-1").id
     q = visible_pool(world, 1, rng=3)
@@ -143,6 +146,8 @@ def main(argv=None) -> None:
     ap.add_argument("--world", choices=("lab", "clean"), default="lab")
     ap.add_argument("--lens", action="store_true")
     ap.add_argument("--timing", action="store_true")
+    ap.add_argument("--still", action="store_true",
+                    help="without imperfections.PAPER_VIBRATION (vision's own spread only)")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
     world = default_world(0, kind=args.world)
@@ -155,7 +160,8 @@ def main(argv=None) -> None:
     if args.timing:
         timing(cam, world, args.frames)
         return
-    settings = R.RenderSettings(**world_render_defaults(args.world))
+    settings = R.RenderSettings(**world_render_defaults(args.world),
+                                **({} if args.still else PAPER_VIBRATION))
     report(measure(cam, world, settings, args.configs, args.frames), args.world, args.scale,
            args.frames)
 

@@ -100,7 +100,7 @@ def cmd_synth(args) -> int:
         "blur_sigma_px": args.blur_px, "vignetting": args.vignetting,
         "bit_depth": args.bit_depth, "png_compression": args.png_compression,
         "full_well_e": args.full_well_e, "read_noise_e": args.read_noise_e,
-        **({} if args.jitter_um is None else {"jitter_pos_mm": args.jitter_um / 1000.0}),
+        **({} if args.jitter_um is None else {"jitter_pos_mm": args.jitter_um}),
         **({} if args.jitter_urad is None else {"jitter_rot_rad": args.jitter_urad * 1e-6}),
         **({} if args.motion_um is None else {"motion_mm": args.motion_um / 1000.0}),
         **({} if args.focus_mm is None else {"focus_mm": args.focus_mm}),
@@ -120,6 +120,21 @@ def cmd_synth(args) -> int:
             print(f"{len(summary.not_visible)} configurations have a marker that is out of view, "
                   f"too tilted, too far or hidden by the arm (see truth/visibility.csv)")
     return 0
+
+
+def _jitter_mm(text: str):
+    """``--jitter-um``: one number (um) or three comma-separated ones, in mm."""
+    import argparse
+
+    parts = text.split(",")
+    if len(parts) not in (1, 3):
+        raise argparse.ArgumentTypeError(f"must be one number or three (X,Y,Z), got '{text}'")
+    try:
+        v = [nonnegative_float(p) / 1000.0 for p in parts]
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(
+            f"must be non-negative numbers, got '{text}'") from None
+    return v[0] if len(v) == 1 else tuple(v)
 
 
 def register(sub) -> None:
@@ -168,15 +183,15 @@ def register(sub) -> None:
     g.add_argument("--blur-px", type=nonnegative_float, default=1.0, help="Gaussian PSF sigma (px)")
     g.add_argument("--vignetting", type=nonnegative_float, default=0.3,
                    help="relative irradiance loss at the image corner")
-    g.add_argument("--jitter-um", type=nonnegative_float, default=None,
-                   help="per-frame vibration of marker-1, 1-sigma per axis (um; default: lab "
-                   "world 60 / 60 / 130 um per camera axis x, y, depth, clean world 0)")
+    g.add_argument("--jitter-um", type=_jitter_mm, default=None,
+                   help="per-frame vibration of marker-1, 1-sigma (um): one number per axis "
+                   "of a body twist, or X,Y,Z per camera axis (the paper's repeatability: "
+                   "60,60,130 with --jitter-urad 100 --motion-um 20; default 0)")
     g.add_argument("--jitter-urad", type=nonnegative_float, default=None,
-                   help="per-frame vibration of marker-1, 1-sigma per axis (urad; default: "
-                   "lab 100, clean 0)")
+                   help="per-frame vibration of marker-1, 1-sigma per axis (urad; default 0)")
     g.add_argument("--motion-um", type=nonnegative_float, default=None,
                    help="marker-1's travel during an exposure, 1-sigma per camera axis (um; "
-                   "motion blur; default: lab 20, clean 0)")
+                   "motion blur; default 0)")
     g.add_argument("--focus-mm", type=nonnegative_float, default=None,
                    help="thin-lens defocus: the lens focused at this distance, --blur-px "
                    "the floor (0: no defocus; default: lab 450, clean 0)")

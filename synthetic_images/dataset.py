@@ -586,8 +586,8 @@ def _write_visibility(path: Path, rows):
 
 def world_render_defaults(world_kind: str) -> dict:
     """RenderSettings fields a world changes from the renderer's defaults: the lab world's
-    optics (:data:`synthetic_images.imperfections.LAB_OPTICS`: defocus by depth, vibration
-    between and during exposures); none for the clean world."""
+    optics (:data:`synthetic_images.imperfections.LAB_OPTICS`: defocus by depth); none for
+    the clean world."""
     from .imperfections import LAB_OPTICS
 
     return dict(LAB_OPTICS) if world_kind == "lab" else {}

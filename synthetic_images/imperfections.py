@@ -11,7 +11,8 @@ The ``lab`` world keeps these from the user the way a laboratory does:
   (:func:`lab_camera`) differs by what lenses and their mounting differ by, and must be
   calibrated from board images. Its lens also has a distortion outside every model vision
   fits (:func:`lab_lens_field`, synthetic_images/lens.py), and the pictures have
-  depth-varying defocus, vibration between and during exposures (:data:`LAB_OPTICS`).
+  depth-varying defocus (:data:`LAB_OPTICS`). The vibration of the paper's repeatability
+  (:data:`PAPER_VIBRATION`) is an option, not yet a default (see there).
 - **T_m2_0** (base in marker-2's frame) is measured with the laser tracker, so it is known
   to the tracker's accuracy (:func:`tracker_measured`), and setup.json says how well.
 - **Markers** are printed with a print shop's scale tolerance and are not perfectly flat
@@ -44,6 +45,7 @@ __all__ = [
     "datasheet_camera",
     "declared_markers",
     "LAB_OPTICS",
+    "PAPER_VIBRATION",
     "lab_camera",
     "lab_lens_field",
     "lab_physics",
@@ -59,19 +61,24 @@ __all__ = [
 PAYLOAD_CURVATURE_REL = -0.2
 
 #: render settings of the lab world's marker pictures (synthetic_images/render.py,
-#: optics.py; the clean world keeps the renderer's defaults):
-#: - defocus: the 15.96 mm lens focused at 450 mm at f/11 -- the blur sigma is 1.0 px (the
-#:   floor: diffraction at f/11 with 2.5 um pixels) at 450 mm and 2.0 / 1.7 / 2.1 px at
-#:   300 / 600 / 700 mm;
-#: - vibration of marker-1 (on the elastic arm) between frames: 0.06 / 0.06 / 0.13 mm per
-#:   camera axis (x, y, depth; 1-sigma) and 0.1 mrad per axis, so that the repeatability of
-#:   marker-1's pose that vision measures is the paper's (0.06 / 0.06 / 0.13 mm; measured
-#:   by benchmarks/bench_repeatability.py);
-#: - and during the exposure: 0.02 mm per camera axis between its start and end (an arm
-#:   vibrating at ~10 Hz with 0.1 mm amplitude during a ~3 ms exposure), about 0.3 px of
-#:   motion blur at 450 mm.
-LAB_OPTICS = {"focus_mm": 450.0, "f_number": 11.0, "jitter_pos_mm": (0.06, 0.06, 0.13),
-              "jitter_rot_rad": 1e-4, "motion_mm": 0.02}
+#: optics.py; the clean world keeps the renderer's defaults): defocus -- the 15.96 mm lens
+#: focused at 450 mm at f/11: the blur sigma is 1.0 px (the floor: diffraction at f/11 with
+#: 2.5 um pixels) at 450 mm and 2.0 / 1.7 / 2.1 px at 300 / 600 / 700 mm
+LAB_OPTICS = {"focus_mm": 450.0, "f_number": 11.0}
+
+#: vibration of marker-1 (on the elastic arm) at the size of the paper's repeatability:
+#: between frames 0.06 / 0.06 / 0.13 mm per camera axis (x, y, depth; 1-sigma) and 0.1 mrad
+#: per axis, and during the exposure 0.02 mm per camera axis between its start and end (an
+#: arm vibrating at ~10 Hz with 0.1 mm amplitude during a ~3 ms exposure: ~0.3 px of motion
+#: blur at 450 mm). With it vision measures the paper's repeatability (0.046 / 0.063 /
+#: 0.135 mm median, benchmarks/bench_repeatability.py). Not in :data:`LAB_OPTICS` yet: the
+#: chain takes vision's per-configuration sigma (corner noise, or the scatter of 3-5 frames)
+#: as the whole error, and the hand-eye refuses such set-up poses (1 frame: scatter 4.8x,
+#: 3 frames: 1.6x what the sigmas explain, tests/test_pipeline.py's lab scenario); it needs a
+#: pooled repeatability first. ``synth --jitter-um 60,60,130 --jitter-urad 100
+#: --motion-um 20`` renders it.
+PAPER_VIBRATION = {"jitter_pos_mm": (0.06, 0.06, 0.13), "jitter_rot_rad": 1e-4,
+                   "motion_mm": 0.02}
 
 
 @dataclass(frozen=True)

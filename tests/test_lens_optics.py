@@ -13,7 +13,7 @@ import pytest
 
 from calib import se3
 from synthetic_images import render as R
-from synthetic_images.imperfections import LAB_OPTICS, lab_camera, lab_lens_field
+from synthetic_images.imperfections import PAPER_VIBRATION, lab_camera, lab_lens_field
 from synthetic_images.lens import (
     LensField,
     distort,
@@ -168,13 +168,13 @@ def test_motion_blur_keeps_the_flux_and_adds_the_segment_variance():
 
 
 def test_per_camera_axis_jitter_has_its_sigma():
-    """The lab world's vibration (0.06 / 0.06 / 0.13 mm per camera axis): 4000 draws give
+    """The paper-sized vibration (0.06 / 0.06 / 0.13 mm per camera axis): 4000 draws give
     each axis's sigma to 4 % (the chance spread of a sigma of 4000 draws is 1.1 %)."""
-    s = R.RenderSettings(jitter_pos_mm=LAB_OPTICS["jitter_pos_mm"], jitter_rot_rad=1e-4)
+    s = R.RenderSettings(jitter_pos_mm=PAPER_VIBRATION["jitter_pos_mm"], jitter_rot_rad=1e-4)
     T = se3.make_T(se3.exp_so3([0.3, -0.5, 0.2]), [10.0, -20.0, 450.0])
     rng = np.random.default_rng(3)
     P = np.array([R.jitter_pose(T, rng, s)[:3, 3] for _ in range(4000)])
-    assert P.std(axis=0) == pytest.approx(LAB_OPTICS["jitter_pos_mm"], rel=0.04)
+    assert P.std(axis=0) == pytest.approx(PAPER_VIBRATION["jitter_pos_mm"], rel=0.04)
     assert R.RenderSettings.from_dict(s.to_dict()) == s
 
 

@@ -106,21 +106,26 @@ def test_run_in_the_lab_world(lab_run):
     names the planted physics and brings the held-out error down."""
     out = lab_run
     intr = _json(out / "intrinsics" / "intrinsics.json")
-    assert intr["calibrated"] and intr["frames_used"] == 12
+    # 11 of the 12 frames: since the true lens has its beyond-model trefoil (0.030 px left
+    # at the image corners by the best fit), the intrinsics stage drops frame 010 as an
+    # outlier (reprojection RMS 0.017 px against the median 0.008 px); all 12 before it
+    assert intr["calibrated"] and intr["frames_used"] >= 11
     v = _json(out / "validate" / "validation.json")
-    # every intrinsic parameter within 3 of its own sigma of the true camera (measured 1.6)
+    # every intrinsic parameter within 3 of its own sigma of the true camera (measured 1.74;
+    # 1.6 before the trefoil)
     assert v["chain"]["intrinsics"]["worst_error_over_sigma"] < 3.0
     comp = v["compensated_true_arm"]["default"]
-    # the paper's model on the true arm: 7.75 -> 0.638 mm median (the clean world's
+    # the paper's model on the true arm: 7.75 -> 0.668 mm median (0.638 before the
+    # trefoil and the defocus) (the clean world's
     # 0.047-0.077 mm, see above): above 0.3 mm, and still far below uncalibrated
     assert comp["converged"]["pos_mm"]["median"] > 0.3
     assert comp["converged"]["pos_mm"]["median"] < comp["nominal"]["pos_mm"]["median"] / 5
-    # error budget: predicted 0.609 mm RMS against 0.779 mm measured (ratio 0.78)
+    # error budget: predicted 0.610 mm RMS against 0.778 mm measured (ratio 0.78)
     b = _json(out / "budget" / "budget.json")
     assert 0.5 < b["total"]["rms_mm"] / b["measured"]["rms_mm"] < 2.0
     assert {r["source"] for r in b["rows"]} >= {"intrinsics", "corner noise", "marker print",
                                                 "T_m2_0", "tracker fits"}
-    # the lab: 1.53 -> 0.152 mm held-out RMS (10x) naming backlash and gravity
+    # the lab: 1.52 -> 0.153 mm held-out RMS (10x) naming backlash and gravity
     lab = _json(out / "lab" / "lab.json")
     assert lab["final_heldout_rms_mm"] < 0.3 * lab["steps"][0]["heldout_rms_mm"]
     added = " ".join(lab["final_effects"])
