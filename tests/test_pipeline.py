@@ -115,9 +115,9 @@ def test_run_in_the_lab_world(lab_run):
     # 1.6 before the trefoil)
     assert v["chain"]["intrinsics"]["worst_error_over_sigma"] < 3.0
     comp = v["compensated_true_arm"]["default"]
-    # the paper's model on the true arm: 7.75 -> 0.668 mm median (0.638 before the
-    # trefoil and the defocus) (the clean world's
-    # 0.047-0.077 mm, see above): above 0.3 mm, and still far below uncalibrated
+    # the paper's model on the true arm: 7.75 -> 0.668 mm median (0.638 before the trefoil
+    # and the defocus; the clean world's 0.047-0.077 mm, see above): above 0.3 mm, and
+    # still far below uncalibrated
     assert comp["converged"]["pos_mm"]["median"] > 0.3
     assert comp["converged"]["pos_mm"]["median"] < comp["nominal"]["pos_mm"]["median"] / 5
     # error budget: predicted 0.610 mm RMS against 0.778 mm measured (ratio 0.78)
