@@ -207,3 +207,24 @@ def test_the_renderers_do_not_project_with_vision(module):
     found = _banned_calls(ROOT / "synthetic_images" / module,
                           allowed_functions=("model_fit_residual_px",))
     assert found == []
+
+
+def test_only_the_lab_world_has_the_field_and_truth_records_it(tmp_path):
+    """The lab world's true lens has the trefoil (size 2.5e-5), the clean world's does not;
+    truth.json's ``lens_beyond_model`` carries it with the fit residuals, and
+    load_true_camera puts it back on truth/camera.json (which stays the plain format)."""
+    from calib.fileio import atomic_write_json
+    from synthetic_images.dataset import lens_beyond_model, load_true_camera
+    from synthetic_images.world import default_world
+
+    lab, clean = default_world(0).camera, default_world(0, kind="clean").camera
+    assert np.hypot(*lens_field(lab).trefoil) == pytest.approx(2.5e-5)
+    assert lens_field(clean) is None and lens_beyond_model(clean) is None
+    cam = R.scaled_camera(lab, 0.25)
+    rec = lens_beyond_model(cam)
+    assert 0.025 < 4 * rec["fit_residual_px"]["rational+thin-prism"]["corner_px"] < 0.035
+    (tmp_path / "truth").mkdir()
+    cam.save(tmp_path / "truth" / "camera.json")
+    atomic_write_json(tmp_path / "truth" / "truth.json", {"lens_beyond_model": rec})
+    back = load_true_camera(tmp_path)
+    assert lens_field(back) == lens_field(cam) and back == cam
