@@ -71,7 +71,7 @@ LAB_OPTICS = {"focus_mm": 450.0, "f_number": 11.0}
 #: per axis, and during the exposure 0.02 mm per camera axis between its start and end (an
 #: arm vibrating at ~10 Hz with 0.1 mm amplitude during a ~3 ms exposure: ~0.3 px of motion
 #: blur at 450 mm). With it vision measures the paper's repeatability (0.046 / 0.063 /
-#: 0.135 mm median, benchmarks/bench_repeatability.py). Not in :data:`LAB_OPTICS` yet: the
+#: 0.134 mm median, benchmarks/bench_repeatability.py). Not in :data:`LAB_OPTICS` yet: the
 #: chain takes vision's per-configuration sigma (corner noise, or the scatter of 3-5 frames)
 #: as the whole error, and the hand-eye refuses such set-up poses (1 frame: scatter 4.8x,
 #: 3 frames: 1.6x what the sigmas explain, tests/test_pipeline.py's lab scenario); it needs a
