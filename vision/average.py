@@ -83,7 +83,7 @@ def _rot_angle(Ra: np.ndarray, Rb: np.ndarray) -> float:
     return float(np.linalg.norm(se3.log_so3(Ra @ Rb.T)))
 
 
-def _pose_deviation(T: np.ndarray, T_ref: np.ndarray) -> np.ndarray:
+def pose_deviation(T: np.ndarray, T_ref: np.ndarray) -> np.ndarray:
     """[dt, dw] (6,) with T = [exp(dw) R_ref, t_ref + dt] (camera-frame perturbation)."""
     return np.concatenate([T[:3, 3] - T_ref[:3, 3], se3.log_so3(T[:3, :3] @ T_ref[:3, :3].T)])
 
@@ -211,7 +211,7 @@ def _spread(Tf: np.ndarray, final, flags: list):
     pred_std = np.sqrt(np.diag(final.cov))
     N = Tf.shape[0]
     if N >= 3:
-        dev = np.array([_pose_deviation(T, final.T_c_m) for T in Tf])
+        dev = np.array([pose_deviation(T, final.T_c_m) for T in Tf])
         cov = np.cov(dev.T, ddof=1) / N
         # a scatter of a few frames can undershoot by chance (N = 5: -35 % often): never
         # report less than the corner noise alone implies
@@ -224,7 +224,7 @@ def _pose_mean_check(Tf: np.ndarray, final, std, pred_std, flags: list) -> np.nd
     """The pose-space mean of the per-frame poses; flags ``pose-mean-mismatch`` when it is
     more than 3 sigma from the corner-averaged pose."""
     T_pm = se3.make_T(se3.chordal_mean_rotation(Tf[:, :3, :3]), Tf[:, :3, 3].mean(axis=0))
-    dv = _pose_deviation(T_pm, final.T_c_m)
+    dv = pose_deviation(T_pm, final.T_c_m)
     tol = 3.0 * np.maximum(std, pred_std) + np.array([1e-6] * 3 + [1e-9] * 3)
     if np.any(np.abs(dv) > tol):
         flags.append("pose-mean-mismatch")

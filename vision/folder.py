@@ -15,7 +15,7 @@ from __future__ import annotations
 import csv
 import io
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +29,7 @@ from .camera import Camera
 from .detect import DetectorSettings, MarkerDetector
 from .gate import ROUTE_APRILTAG, ROUTE_EDGE
 from .markers import MarkerSet
+from .repeatability import pool_marker_spreads
 
 log = logging.getLogger(__name__)
 
@@ -271,6 +272,16 @@ class VisionResult:
 
     configs: list[ConfigResult]
     issues: list[Issue] = field(default_factory=list)
+    #: {marker id: PooledScatter} the pooled frame-to-frame repeatability per marker
+    #: (vision/repeatability.py); empty when no marker has enough repeated frames
+    repeatability: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_configs(cls, configs: list[ConfigResult], issues: list[Issue]) -> VisionResult:
+        """The result of processed configurations, each marker's spread taken from its
+        pooled repeatability (:func:`pool_spreads`)."""
+        pooled, pools = pool_spreads(configs)
+        return cls(pooled, list(issues), pools)
 
     def rows(self) -> list[dict]:
         return [m.row() for c in self.configs for m in c.markers]
@@ -302,6 +313,12 @@ class VisionResult:
         lines = [f"{n} configurations, {frames} frames; {n - len(bad)} with a marker pose"]
         if bad:
             lines.append(f"no usable frame in {len(bad)}: " + ", ".join(bad))
+        for mid, pool in sorted(self.repeatability.items()):
+            s = pool.std_per_frame
+            lines.append(f"marker {mid} repeatability of one frame (pooled over "
+                         f"{pool.n_configs} configurations, {pool.dof} dof): x {s[0]:.4f}, "
+                         f"y {s[1]:.4f}, z {s[2]:.4f} mm; rotation "
+                         f"{1e3 * float(np.sqrt(np.mean(s[3:] ** 2))):.4f} mrad")
         issues = self.all_issues()
         if issues:
             kinds: dict[str, int] = {}
@@ -361,7 +378,28 @@ def process_images(images_dir, camera: Camera, markers: MarkerSet, configs=None,
         with WorkerPool(int(workers)) as pool:
             pool.map(_process_task, tasks, done=done)
     bar.close()
-    return VisionResult([results[i] for i in range(len(tasks))], issues)
+    return VisionResult.from_configs([results[i] for i in range(len(tasks))], issues)
+
+
+def pool_spreads(configs: list[ConfigResult]) -> tuple[list[ConfigResult], dict]:
+    """The configurations with every marker's spread from its pooled frame-to-frame
+    scatter (vision/repeatability.py), and {marker id: PooledScatter}."""
+    by_marker: dict[int, list[tuple[int, int]]] = {}
+    for ci, c in enumerate(configs):
+        for mi, m in enumerate(c.markers):
+            by_marker.setdefault(m.marker_id, []).append((ci, mi))
+    new_markers = [list(c.markers) for c in configs]
+    pools = {}
+    for mid, where in by_marker.items():
+        poses, pool = pool_marker_spreads([configs[ci].markers[mi].pose for ci, mi in where])
+        if pool is None:
+            continue
+        pools[mid] = pool
+        for (ci, mi), pose in zip(where, poses):
+            old = configs[ci].markers[mi]
+            added = tuple(f for f in pose.flags if f not in old.pose.flags and f not in old.flags)
+            new_markers[ci][mi] = replace(old, pose=pose, flags=old.flags + added)
+    return [replace(c, markers=tuple(m)) for c, m in zip(configs, new_markers)], pools
 
 
 def _progress(total: int, enabled: bool):

@@ -6,6 +6,8 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+
 from calib.errors import InputError
 from calib.fileio import atomic_write_json
 
@@ -73,6 +75,13 @@ def _summary(vr) -> dict:
         "unusable": vr.unusable(),
         "issues": [str(i) for i in vr.all_issues()],
         "per_marker": per_marker,
+        "repeatability_per_frame": {
+            str(mid): {"n_configs": p.n_configs, "dof": p.dof,
+                       "std_x_mm": float(p.std_per_frame[0]),
+                       "std_y_mm": float(p.std_per_frame[1]),
+                       "std_z_mm": float(p.std_per_frame[2]),
+                       "std_rot_rad": float(np.sqrt(np.mean(p.std_per_frame[3:] ** 2)))}
+            for mid, p in sorted(vr.repeatability.items())},
     }
 
 
@@ -83,7 +92,7 @@ def _run(ctx: StageContext, inp, work: Path) -> tuple[dict, dict]:
     results = ctx.executor.map(process_config_task, tasks, desc="vision (configurations)")
     issues = [Issue("not-in-table", f, "image folder is in no configuration table")
               for f in extra]
-    vr = VisionResult(results, issues)
+    vr = VisionResult.from_configs(results, issues)
     vr.write(work / "poses_cam.csv")
     summary = _summary(vr)
     atomic_write_json(work / "vision.json", summary)
