@@ -6,6 +6,8 @@ reported sigmas with the errors of the averaged poses, which only a correct pool
 right.
 """
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -73,14 +75,18 @@ def test_a_configuration_that_vibrates_more_keeps_its_own_scatter():
     assert own <= 2  # 30 x 6 tests at p = 1e-3: 0.18 expected by chance
 
 
-def test_no_pool_below_its_minimum_dof_and_rows_without_frames_untouched():
+def test_no_pool_below_its_minimum_dof_and_single_frames_get_the_pool():
     rng = np.random.default_rng(5)
     few = [_config(rng, 3)[0] for _ in range(MIN_POOL_DOF // 2 - 1)]
     out, pool = pool_marker_spreads(few)
     assert pool is None and all(a is b for a, b in zip(out, few))
-    two = _config(rng, 2)[0]
-    out, pool = pool_marker_spreads([_config(rng, 3)[0] for _ in range(10)] + [two])
-    assert pool is not None and out[-1] is two
+    # a single frame: its corner-noise sigma misses the vibration; the pool's replaces it
+    one = replace(_config(rng, 1)[0], std=PRED.copy(), cov=np.diag(PRED**2))
+    out, pool = pool_marker_spreads([_config(rng, 3)[0] for _ in range(10)] + [one])
+    assert pool is not None and "spread-pooled" in out[-1].flags
+    np.testing.assert_allclose(out[-1].std, pool.std_per_frame)
+    # 20 dof: +/- 16 % per sigma; 50 % is 3 sigma
+    np.testing.assert_allclose(out[-1].std, SIGMA, rtol=0.5)
 
 
 def test_the_floor_is_the_corner_noise_prediction():

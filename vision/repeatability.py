@@ -14,8 +14,10 @@ prediction.
 A configuration that vibrates more than the pool explains keeps its own scatter: its
 per-axis variance is tested against the pooled one (``(N - 1) s^2 / c ~ chi2(N - 1)``, one
 test per axis at ``p = 1e-3``) and, when above, the larger of the two is kept (flag
-``spread-own``). Rows of fewer than 3 frames, and markers with fewer than
-:data:`MIN_POOL_DOF` degrees of freedom in the pool, keep their own spread.
+``spread-own``). Rows of 1-2 frames (set-up poses, say) have no scatter of their own
+and their corner-noise sigma does not see the vibration: they get ``pool / N`` too. Markers
+with fewer than :data:`MIN_POOL_DOF` degrees of freedom in the pool keep their own
+spreads.
 """
 
 from __future__ import annotations
@@ -73,11 +75,22 @@ def pooled_scatter(poses: list[AveragedPose]) -> PooledScatter | None:
     return PooledScatter(scatter / dof, dof, len(devs))
 
 
+def _pool_only(pose: AveragedPose, pool: PooledScatter) -> AveragedPose:
+    """A row of 1-2 frames: no scatter of its own, so the pool's (``pool / N``)."""
+    n = len(pose.frames_used)
+    if pose.T_c_m is None or n == 0 or pose.predicted_std is None:
+        return pose
+    cov = pool.cov_per_frame / n
+    std = np.maximum(np.sqrt(np.diag(cov)), pose.predicted_std)
+    flags = tuple(dict.fromkeys(list(pose.flags) + ["spread-pooled"]))
+    return replace(pose, std=std, cov=cov, flags=flags)
+
+
 def _pooled_pose(pose: AveragedPose, pool: PooledScatter) -> AveragedPose:
     """``pose`` with its spread from the pool (or its own where it vibrates more)."""
     dev = _frame_deviations(pose)
     if dev is None:
-        return pose
+        return _pool_only(pose, pool)
     n = len(dev)
     own_var = np.sum(dev**2, axis=0) / (n - 1)
     pooled_var = np.diag(pool.cov_per_frame)
