@@ -30,7 +30,7 @@ def _config(rng, n_frames: int, scale: float = 1.0) -> tuple[AveragedPose, np.nd
     T_mean = se3.make_T(se3.chordal_mean_rotation(frames[:, :3, :3]), frames[:, :3, 3].mean(0))
     dev = np.array([np.r_[T[:3, 3] - T_mean[:3, 3], se3.log_so3(T[:3, :3] @ T_mean[:3, :3].T)]
                     for T in frames])
-    cov = np.cov(dev.T, ddof=1) / n_frames
+    cov = (np.cov(dev.T, ddof=1) / n_frames if n_frames > 1 else np.diag(PRED**2))
     std = np.maximum(np.sqrt(np.diag(cov)), PRED)
     return AveragedPose(T_mean, std, PRED.copy(), cov, frames_used=tuple(range(n_frames)),
                         flags=(), frame_poses=frames), T_true
