@@ -114,14 +114,16 @@ def _linearizer(sensor: SensorSettings):
 
 
 def routes(n_configs: int, scale: float, seed: int = 0) -> None:
-    """Default lab-world frames (world, camera, markers, render settings of
-    ``default_world(kind="lab")``; ``scale`` of the 5120 px) through vision's detector with
-    the true camera: the route and depth error of every marker, next to the depth error on
-    the same frame rendered with the linear sensor (same noise seed)."""
+    """Default lab-world frames (world, camera, markers of ``default_world(kind="lab")``,
+    its render settings ``world_render_defaults("lab")``; ``scale`` of the 5120 px) through
+    vision's detector with the true camera: the route and depth error of every marker,
+    next to the depth error on the same frame rendered with the linear sensor (same noise
+    seed)."""
     import time
 
     from calib.posetable import PoseTable
-    from synthetic_images.render import render_frame, scaled_camera, world_settings
+    from synthetic_images.dataset import world_render_defaults
+    from synthetic_images.render import render_frame, scaled_camera
     from synthetic_images.visibility import visible_pool
     from synthetic_images.world import default_world
     from vision.detect import MarkerDetector
@@ -131,7 +133,7 @@ def routes(n_configs: int, scale: float, seed: int = 0) -> None:
     q = visible_pool(world, n_configs, np.random.default_rng(seed))
     poses = world.marker_poses(PoseTable([f"c{i}" for i in range(len(q))], np.arange(len(q)), q))
     det = MarkerDetector(cam, world.markers)
-    settings = world_settings("lab")
+    settings = RenderSettings(**world_render_defaults("lab"))
     rng = np.random.default_rng(seed)
     counts: dict = {}
     print(f"lab world seed {seed}, {cam.width} x {cam.height} px, {len(q)} configurations "

@@ -78,9 +78,9 @@ def cmd_synth(args) -> int:
     from calib.extras import require
     from calib.outputs import prepare_output_dir
 
-    from .dataset import synthesize
+    from .dataset import synthesize, world_render_defaults
     from .render import RenderSettings
-    from .sensor import SensorSettings, lab_sensor
+    from .sensor import LAB_SENSOR
 
     if args.hidden and "list" in args.hidden:
         print(hidden_effects_text())
@@ -96,15 +96,21 @@ def cmd_synth(args) -> int:
 
         robot = load_robot(args.robot)
     hidden = [parse_hidden(h) for h in (args.hidden or [])]
-    kind = args.sensor or ("lab" if args.world == "lab" else "linear")
-    sensor = (lab_sensor if kind == "lab" else SensorSettings)(
-        full_well_e=args.full_well_e, read_noise_e=args.read_noise_e, bit_depth=args.bit_depth,
-        gamma=args.gamma)
-    settings = RenderSettings(
-        blur_sigma_px=args.blur_px, vignetting=args.vignetting,
-        jitter_pos_mm=args.jitter_um / 1000.0, jitter_rot_rad=args.jitter_urad * 1e-6,
-        png_compression=args.png_compression,
-    ).with_sensor(sensor)
+    defaults = world_render_defaults(args.world)
+    if args.sensor is not None:  # the world's sensor replaced by the one asked for
+        defaults = {k: v for k, v in defaults.items() if k not in LAB_SENSOR}
+        defaults.update(LAB_SENSOR if args.sensor == "lab" else {})
+    settings = RenderSettings(**{
+        **defaults,
+        "blur_sigma_px": args.blur_px, "vignetting": args.vignetting,
+        "bit_depth": args.bit_depth, "png_compression": args.png_compression,
+        "full_well_e": args.full_well_e, "read_noise_e": args.read_noise_e, "gamma": args.gamma,
+        **({} if args.jitter_um is None else {"jitter_pos_mm": args.jitter_um}),
+        **({} if args.jitter_urad is None else {"jitter_rot_rad": args.jitter_urad * 1e-6}),
+        **({} if args.motion_um is None else {"motion_mm": args.motion_um / 1000.0}),
+        **({} if args.focus_mm is None else {"focus_mm": args.focus_mm}),
+        **({} if args.f_number is None else {"f_number": args.f_number}),
+    })
     summary = synthesize(
         args.out, configs=args.configs, frames=args.frames, loads_kg=loads,
         validation=args.validation, seed=args.seed, robot=robot, marker_family=args.marker,
@@ -119,6 +125,21 @@ def cmd_synth(args) -> int:
             print(f"{len(summary.not_visible)} configurations have a marker that is out of view, "
                   f"too tilted, too far or hidden by the arm (see truth/visibility.csv)")
     return 0
+
+
+def _jitter_mm(text: str):
+    """``--jitter-um``: one number (um) or three comma-separated ones, in mm."""
+    import argparse
+
+    parts = text.split(",")
+    if len(parts) not in (1, 3):
+        raise argparse.ArgumentTypeError(f"must be one number or three (X,Y,Z), got '{text}'")
+    try:
+        v = [nonnegative_float(p) / 1000.0 for p in parts]
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(
+            f"must be non-negative numbers, got '{text}'") from None
+    return v[0] if len(v) == 1 else tuple(v)
 
 
 def register(sub) -> None:
@@ -167,10 +188,20 @@ def register(sub) -> None:
     g.add_argument("--blur-px", type=nonnegative_float, default=1.0, help="Gaussian PSF sigma (px)")
     g.add_argument("--vignetting", type=nonnegative_float, default=0.3,
                    help="relative irradiance loss at the image corner")
-    g.add_argument("--jitter-um", type=nonnegative_float, default=0.0,
-                   help="per-frame vibration of marker-1, 1-sigma per axis (um)")
-    g.add_argument("--jitter-urad", type=nonnegative_float, default=0.0,
-                   help="per-frame vibration of marker-1, 1-sigma per axis (urad)")
+    g.add_argument("--jitter-um", type=_jitter_mm, default=None,
+                   help="per-frame vibration of marker-1, 1-sigma (um): one number per axis "
+                   "of a body twist, or X,Y,Z per camera axis (the paper's repeatability: "
+                   "60,60,130 with --jitter-urad 100 --motion-um 20; default 0)")
+    g.add_argument("--jitter-urad", type=nonnegative_float, default=None,
+                   help="per-frame vibration of marker-1, 1-sigma per axis (urad; default 0)")
+    g.add_argument("--motion-um", type=nonnegative_float, default=None,
+                   help="marker-1's travel during an exposure, 1-sigma per camera axis (um; "
+                   "motion blur; default 0)")
+    g.add_argument("--focus-mm", type=nonnegative_float, default=None,
+                   help="thin-lens defocus: the lens focused at this distance, --blur-px "
+                   "the floor (0: no defocus; default: lab 450, clean 0)")
+    g.add_argument("--f-number", type=positive_float, default=None,
+                   help="f-number of the defocus (default 11)")
     g.add_argument("--bit-depth", type=int, choices=(8, 16), default=8, help="PNG bit depth")
     g.add_argument("--png-compression", type=int, default=1, choices=range(10), metavar="0-9",
                    help="zlib level 0-9 (0: stored, fastest, 2x larger)")

@@ -35,20 +35,24 @@ from calib.posetable import PoseTable, write_pose_table
 from calib.robot import robot_toml_text
 from calib.workers import WorkerPool
 
+from .lens import lens_field, model_fit_residual_px
 from .render import (
     RenderSettings,
     charuco_corners_px,
+    combine_scenes,
     expose,
+    exposure_motion,
+    is_jittering,
     jitter_pose,
     marker_corners_px,
     render_scene,
-    world_settings,
     write_png,
 )
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DatasetSummary", "config_ids", "estimate_bytes", "synthesize", "write_dataset"]
+__all__ = ["DatasetSummary", "config_ids", "estimate_bytes", "lens_beyond_model",
+           "load_true_camera", "synthesize", "world_render_defaults", "write_dataset"]
 
 FORMAT = "elastocal-dataset"
 #: board pictures of a lab-world dataset (its camera.json is only the datasheet)
@@ -121,14 +125,16 @@ def _check_ids(tables: dict[str, PoseTable]):
 _WORKER = {}
 
 
-def _worker_init(camera_d, markers_d, settings_d):
+def _worker_init(camera_d, markers_d, settings_d, field_d=None):
     import cv2
 
     from vision.camera import Camera
     from vision.markers import MarkerSet
 
+    from .lens import LensField, with_lens_field
+
     cv2.setNumThreads(1)
-    _WORKER["camera"] = Camera.from_dict(camera_d)
+    _WORKER["camera"] = with_lens_field(Camera.from_dict(camera_d), LensField.from_dict(field_d))
     _WORKER["markers"] = MarkerSet.from_dict(markers_d)
     _WORKER["settings"] = RenderSettings.from_dict(settings_d)
 
@@ -148,14 +154,26 @@ def _render_config(task):
     rng = np.random.default_rng(np.random.SeedSequence(task["seed"]))
     poses = {int(k): np.asarray(v, float) for k, v in task["poses"].items()}
     jitter_ids = set(task["jitter_ids"])
-    moving = bool(jitter_ids) and (settings.jitter_pos_mm > 0 or settings.jitter_rot_rad > 0)
-    scene = None if moving else render_scene(camera, markers, poses, settings)
+    moving = bool(jitter_ids) and is_jittering(settings)
+    # the markers that do not vibrate are rendered once per configuration
+    still = {mid: T for mid, T in poses.items() if not (moving and mid in jitter_ids)}
+    scene = render_scene(camera, markers, still, settings)
     width = task["name_width"]
     frames_T, frames_uv, nbytes = [], [], 0
     for f in range(task["frames"]):
-        T_f = {mid: (jitter_pose(T, rng, settings) if mid in jitter_ids and moving else T)
-               for mid, T in poses.items()}
-        sc = render_scene(camera, markers, T_f, settings) if moving else scene
+        T_f, motion = {}, {}
+        for mid, T in poses.items():
+            T_f[mid] = T
+            if mid in jitter_ids and moving:
+                T_f[mid] = jitter_pose(T, rng, settings)
+                d = exposure_motion(rng, settings)
+                if d is not None:
+                    motion[mid] = d
+        sc = scene
+        if moving:
+            sc = combine_scenes(scene, render_scene(
+                camera, markers, {m: T for m, T in T_f.items() if m not in still}, settings,
+                motion)) or render_scene(camera, markers, T_f, settings, motion)
         img = expose(camera, sc, rng, settings)
         path = folder / f"{f:0{width}d}.png"
         write_png(path, img, settings)
@@ -321,6 +339,34 @@ def told_camera(world, camera, settings: RenderSettings | None = None, seed: int
     return told
 
 
+def lens_beyond_model(camera) -> dict | None:
+    """truth.json's ``lens_beyond_model``: the true lens's field beyond OpenCV's model
+    (synthetic_images/lens.py) and what the best fit of vision's Brown and full models
+    leaves of it (px), or None for a plain lens."""
+    field = lens_field(camera)
+    if field is None:
+        return None
+    return {**field.to_dict(), "fit_residual_px": {
+        name: model_fit_residual_px(camera, n) for name, n in (("brown", 5),
+                                                              ("rational+thin-prism", 12))}}
+
+
+def load_true_camera(dataset_dir):
+    """The true camera of a synthetic dataset: ``truth/camera.json`` with the lens field of
+    ``truth/truth.json``'s ``lens_beyond_model`` attached (synthetic_images/lens.py)."""
+    from calib.fileio import read_json
+    from vision.camera import Camera
+
+    from .lens import LensField, with_lens_field
+
+    tdir = Path(dataset_dir) / "truth"
+    cam = Camera.load(tdir / "camera.json")
+    tj = tdir / "truth.json"
+    field = LensField.from_dict(read_json(tj, "truth.json").get("lens_beyond_model")
+                                ) if tj.is_file() else None
+    return with_lens_field(cam, field)
+
+
 def _write_truth(tdir: Path, world, scene: _Scene, results, settings, camera, seed) -> None:
     """truth/: true (and apparent) poses, per-frame marker poses and corners, visibility,
     the true camera and truth.json."""
@@ -341,6 +387,7 @@ def _write_truth(tdir: Path, world, scene: _Scene, results, settings, camera, se
         "truth": world.truth.to_dict(),
         "render_settings": settings.to_dict(),
         "render_camera": camera.to_dict(),
+        "lens_beyond_model": lens_beyond_model(camera),
         "seed": seed,
         "T_c_m2": world.T_c_m2(),
         "not_visible": scene.not_visible,
@@ -406,8 +453,8 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
         calibration, held-out and set-up configurations (set-up ones get images but no row
         in configs.csv; they are listed in dataset.json)
     frames : pictures per configuration (>= 1)
-    settings : render settings (default the world's, :func:`render.world_settings`: the
-        lab sensor in a lab world, the linear one in a clean one); camera : the camera that
+    settings : render settings (default the world's, :func:`world_render_defaults`: the
+        lab optics and sensor in a lab world, none in a clean one); camera : the camera that
         takes the pictures (default ``world.camera``; a reduced-scale copy for fast runs)
     seed : all noise and jitter come from it (same seed, same dataset, any ``workers``)
     workers : processes rendering configurations in parallel (1 = in this process)
@@ -428,7 +475,7 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
     out_dir = Path(out_dir)
     frames = int(frames)
     _check_arguments(world, configs, validation, setup, frames, workers)
-    settings = settings or world_settings(world.kind)
+    settings = settings or RenderSettings(**world_render_defaults(world.kind))
     camera = camera or world.camera
     prepare_output_dir(out_dir, "synth", replace=force)
     tracker_mod, plan, setup, setup_file, tracker_note = _tracker_job(world, tracker, setup)
@@ -486,7 +533,9 @@ def _run(tasks, camera, markers, settings, workers, progress):
     """Render every task, in ``workers`` processes (1: in this one); config -> result."""
     from tqdm import tqdm
 
-    init = (camera.to_dict(), markers.to_dict(), settings.to_dict())
+    field = lens_field(camera)
+    init = (camera.to_dict(), markers.to_dict(), settings.to_dict(),
+            None if field is None else field.to_dict())
     results = {}
     bar = tqdm(total=sum(t["frames"] for t in tasks), unit="frame", desc="rendering",
                disable=not progress,
@@ -545,6 +594,17 @@ def _write_visibility(path: Path, rows):
     atomic_write_text(path, buf.getvalue())
 
 
+def world_render_defaults(world_kind: str) -> dict:
+    """RenderSettings fields a world changes from the renderer's defaults: the lab world's
+    optics (:data:`synthetic_images.imperfections.LAB_OPTICS`: defocus by depth) and sensor
+    (:data:`synthetic_images.sensor.LAB_SENSOR`: INL, saturation knee, PRNU, DSNU,
+    pedestal); none for the clean world (linear sensor)."""
+    from .imperfections import LAB_OPTICS
+    from .sensor import LAB_SENSOR
+
+    return {**LAB_OPTICS, **LAB_SENSOR} if world_kind == "lab" else {}
+
+
 def synthesize(out_dir, configs: int = 60, frames: int = 5, loads_kg=(0.0,), validation: int = 20,
                seed: int = 0, robot=None, marker_family: str = "aruco", hidden=(),
                design: str = "detmax", scale: float = 1.0, settings: RenderSettings | None = None,
@@ -567,7 +627,8 @@ def synthesize(out_dir, configs: int = 60, frames: int = 5, loads_kg=(0.0,), val
     user what a laboratory does not know, "clean" tells the truth); ``calibration_frames``
     board pictures for the camera calibration (default 20 in a lab world, where camera.json
     is the datasheet, 0 in a clean one). The rest goes to :func:`write_dataset`. This is
-    what ``elastocal synth`` and ``elastocal demo`` run.
+    what ``elastocal synth`` and ``elastocal demo`` run. ``settings`` default: the
+    renderer's, with the world's optics (:func:`world_render_defaults`).
     """
     from .render import scaled_camera
     from .sensor import at_scale
@@ -580,7 +641,8 @@ def synthesize(out_dir, configs: int = 60, frames: int = 5, loads_kg=(0.0,), val
     if calibration_frames is None:
         calibration_frames = DEFAULT_CALIBRATION_FRAMES if world.camera_datasheet else 0
     camera = world.camera if scale == 1 else scaled_camera(world.camera, scale)
-    settings = settings or world_settings(world.kind)
+    if settings is None:
+        settings = RenderSettings(**world_render_defaults(world.kind))
     settings = settings.with_sensor(at_scale(settings.sensor, scale))  # binned fixed pattern
     rng = np.random.default_rng(seed)
     q, info = design_configurations(world, configs, rng, loads_kg=loads, method=design,
