@@ -117,8 +117,8 @@ def routes(n_configs: int, scale: float, seed: int = 0) -> None:
     """Default lab-world frames (world, camera, markers of ``default_world(kind="lab")``,
     its render settings ``world_render_defaults("lab")``; ``scale`` of the 5120 px) through
     vision's detector with the true camera: the route and depth error of every marker,
-    next to the depth error on the same frame rendered with the linear sensor (same noise
-    seed)."""
+    next to the depth error on the same frame rendered with the linear sensor (same optics
+    and noise seed)."""
     import time
 
     from calib.posetable import PoseTable
@@ -147,7 +147,8 @@ def routes(n_configs: int, scale: float, seed: int = 0) -> None:
         fd = det.detect(img)
         dt = time.perf_counter() - t0
         ref = det.detect(render_frame(cam, world.markers, T, np.random.default_rng(seed_k),
-                                      RenderSettings(), jitter=False)).observations
+                                      settings.with_sensor(SensorSettings()),
+                                      jitter=False)).observations
         parts = []
         for mid, Tm in T.items():
             ob = fd.observations.get(mid)
