@@ -117,7 +117,7 @@ def report(rows, world_kind: str, scale: float, n_frames: int) -> None:
 def timing(cam, world, n: int) -> None:
     """Render time per frame (scene + exposure), this world's optics against the clean
     world's, alternated."""
-    lab = R.RenderSettings(**world_render_defaults("lab"), **PAPER_VIBRATION)
+    lab = R.RenderSettings(**{**world_render_defaults("lab"), **PAPER_VIBRATION})
     clean = R.RenderSettings()
     m1 = world.markers.by_role("marker-1").id
     q = visible_pool(world, 1, rng=3)
@@ -160,8 +160,9 @@ def main(argv=None) -> None:
     if args.timing:
         timing(cam, world, args.frames)
         return
-    settings = R.RenderSettings(**world_render_defaults(args.world),
-                                **({} if args.still else PAPER_VIBRATION))
+    still = {"jitter_pos_mm": 0.0, "jitter_rot_rad": 0.0, "motion_mm": 0.0}
+    settings = R.RenderSettings(**{**world_render_defaults(args.world),
+                                   **(still if args.still else PAPER_VIBRATION)})
     report(measure(cam, world, settings, args.configs, args.frames), args.world, args.scale,
            args.frames)
 

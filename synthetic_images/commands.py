@@ -191,12 +191,14 @@ def register(sub) -> None:
     g.add_argument("--jitter-um", type=_jitter_mm, default=None,
                    help="per-frame vibration of marker-1, 1-sigma (um): one number per axis "
                    "of a body twist, or X,Y,Z per camera axis (the paper's repeatability: "
-                   "60,60,130 with --jitter-urad 100 --motion-um 20; default 0)")
+                   "60,60,130 with --jitter-urad 100 --motion-um 20, the lab world's default; "
+                   "0 in the clean world)")
     g.add_argument("--jitter-urad", type=nonnegative_float, default=None,
-                   help="per-frame vibration of marker-1, 1-sigma per axis (urad; default 0)")
+                   help="per-frame vibration of marker-1, 1-sigma per axis (urad; lab world "
+                   "100, clean 0)")
     g.add_argument("--motion-um", type=nonnegative_float, default=None,
                    help="marker-1's travel during an exposure, 1-sigma per camera axis (um; "
-                   "motion blur; default 0)")
+                   "motion blur; lab world 20, clean 0)")
     g.add_argument("--focus-mm", type=nonnegative_float, default=None,
                    help="thin-lens defocus: the lens focused at this distance, --blur-px "
                    "the floor (0: no defocus; default: lab 450, clean 0)")

@@ -596,13 +596,14 @@ def _write_visibility(path: Path, rows):
 
 def world_render_defaults(world_kind: str) -> dict:
     """RenderSettings fields a world changes from the renderer's defaults: the lab world's
-    optics (:data:`synthetic_images.imperfections.LAB_OPTICS`: defocus by depth) and sensor
-    (:data:`synthetic_images.sensor.LAB_SENSOR`: INL, saturation knee, PRNU, DSNU,
-    pedestal); none for the clean world (linear sensor)."""
-    from .imperfections import LAB_OPTICS
+    optics (:data:`synthetic_images.imperfections.LAB_OPTICS`: defocus by depth), the
+    vibration of marker-1 (:data:`~synthetic_images.imperfections.PAPER_VIBRATION`) and the
+    sensor (:data:`synthetic_images.sensor.LAB_SENSOR`: INL, saturation knee, PRNU, DSNU,
+    pedestal); none for the clean world (still, linear sensor)."""
+    from .imperfections import LAB_OPTICS, PAPER_VIBRATION
     from .sensor import LAB_SENSOR
 
-    return {**LAB_OPTICS, **LAB_SENSOR} if world_kind == "lab" else {}
+    return {**LAB_OPTICS, **PAPER_VIBRATION, **LAB_SENSOR} if world_kind == "lab" else {}
 
 
 def synthesize(out_dir, configs: int = 60, frames: int = 5, loads_kg=(0.0,), validation: int = 20,

@@ -11,8 +11,8 @@ The ``lab`` world keeps these from the user the way a laboratory does:
   (:func:`lab_camera`) differs by what lenses and their mounting differ by, and must be
   calibrated from board images. Its lens also has a distortion outside every model vision
   fits (:func:`lab_lens_field`, synthetic_images/lens.py), and the pictures have
-  depth-varying defocus (:data:`LAB_OPTICS`). The vibration of the paper's repeatability
-  (:data:`PAPER_VIBRATION`) is an option, not yet a default (see there).
+  depth-varying defocus (:data:`LAB_OPTICS`) and marker-1 vibrates between and during the
+  exposures at the size of the paper's repeatability (:data:`PAPER_VIBRATION`).
 - **T_m2_0** (base in marker-2's frame) is measured with the laser tracker, so it is known
   to the tracker's accuracy (:func:`tracker_measured`), and setup.json says how well.
 - **Markers** are printed with a print shop's scale tolerance and are not perfectly flat
@@ -71,12 +71,12 @@ LAB_OPTICS = {"focus_mm": 450.0, "f_number": 11.0}
 #: per axis, and during the exposure 0.02 mm per camera axis between its start and end (an
 #: arm vibrating at ~10 Hz with 0.1 mm amplitude during a ~3 ms exposure: ~0.3 px of motion
 #: blur at 450 mm). With it vision measures the paper's repeatability (0.046 / 0.063 /
-#: 0.134 mm median, benchmarks/bench_repeatability.py). Not in :data:`LAB_OPTICS` yet: the
-#: chain takes vision's per-configuration sigma (corner noise, or the scatter of 3-5 frames)
-#: as the whole error, and the hand-eye refuses such set-up poses (1 frame: scatter 4.8x,
-#: 3 frames: 1.6x what the sigmas explain, tests/test_pipeline.py's lab scenario); it needs a
-#: pooled repeatability first. ``synth --jitter-um 60,60,130 --jitter-urad 100
-#: --motion-um 20`` renders it.
+#: 0.134 mm median over 8 configurations x 10 frames, benchmarks/bench_repeatability.py;
+#: pooled over a quarter-scale lab dataset's 192 configurations: 0.060 / 0.061 / 0.153 mm).
+#: A default of the lab world (dataset.world_render_defaults). A single frame per
+#: configuration cannot tell the vibration from the pose: vision pools the frame-to-frame
+#: scatter over all configurations (vision/repeatability.py), so a lab dataset needs at least
+#: 2 frames per configuration for the hand-eye to trust its set-up poses.
 PAPER_VIBRATION = {"jitter_pos_mm": (0.06, 0.06, 0.13), "jitter_rot_rad": 1e-4,
                    "motion_mm": 0.02}
 

@@ -88,11 +88,13 @@ def test_run_calibrates_and_validates_on_the_true_arm(first_run):
 def lab_run(tmp_path_factory):
     """The default (lab) world at quarter scale: datasheet camera.json and 12 board
     pictures, T_m2_0 to the tracker's MPE, printed markers, gravity/backlash/friction and a
-    payload curvature in the arm; 60 configurations x 3 payloads, 1 frame, the lab on."""
+    payload curvature in the arm, marker-1 vibrating at the paper's repeatability; 60
+    configurations x 3 payloads, 2 frames (one frame cannot tell the vibration from the
+    pose: vision pools the frame-to-frame scatter), the lab on."""
     from synthetic_images.dataset import synthesize
 
     d = tmp_path_factory.mktemp("lab") / "ds"
-    synthesize(d, configs=60, frames=1, loads_kg=LOADS, validation=6, scale=0.25, seed=5,
+    synthesize(d, configs=60, frames=2, loads_kg=LOADS, validation=6, scale=0.25, seed=5,
                progress=False, workers=2, calibration_frames=12)
     out = d.parent / "run"
     run_pipeline(d, out, RunOptions(scheduler="serial", quiet=True, compare_methods=()))

@@ -14,8 +14,9 @@ prediction.
 A configuration that vibrates more than the pool explains keeps its own scatter: its
 per-axis variance is tested against the pooled one (``(N - 1) s^2 / c ~ chi2(N - 1)``, one
 test per axis at ``p = 1e-3``) and, when above, the larger of the two is kept (flag
-``spread-own``). Rows of 1-2 frames (set-up poses, say) have no scatter of their own
-and their corner-noise sigma does not see the vibration: they get ``pool / N`` too. Markers
+``spread-own``). Rows of 2 frames add one degree of freedom each to the pool; rows of one
+frame (set-up poses, say) have no scatter of their own and their corner-noise sigma does
+not see the vibration: they get the pool's too. Markers
 with fewer than :data:`MIN_POOL_DOF` degrees of freedom in the pool keep their own
 spreads.
 """
@@ -55,9 +56,9 @@ class PooledScatter:
 
 
 def _frame_deviations(pose: AveragedPose) -> np.ndarray | None:
-    """Per-frame deviations (N, 6) about their mean, or None for fewer than 3 frames."""
+    """Per-frame deviations (N, 6) about their mean, or None for fewer than 2 frames."""
     Tf = pose.frame_poses
-    if pose.T_c_m is None or Tf is None or len(Tf) < 3:
+    if pose.T_c_m is None or Tf is None or len(Tf) < 2:
         return None
     dev = np.array([pose_deviation(T, pose.T_c_m) for T in Tf])
     return dev - dev.mean(axis=0)
@@ -76,7 +77,7 @@ def pooled_scatter(poses: list[AveragedPose]) -> PooledScatter | None:
 
 
 def _pool_only(pose: AveragedPose, pool: PooledScatter) -> AveragedPose:
-    """A row of 1-2 frames: no scatter of its own, so the pool's (``pool / N``)."""
+    """A row of one frame: no scatter of its own, so the pool's (``pool / 1``)."""
     n = len(pose.frames_used)
     if pose.T_c_m is None or n == 0 or pose.predicted_std is None:
         return pose
