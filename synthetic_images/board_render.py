@@ -589,12 +589,18 @@ def _rot(axis: int, a: float) -> np.ndarray:
     return R
 
 
+#: image corners (fractions of the image: u, v) that the corner frames reach into, in turn
+_IMAGE_CORNERS = ((0, 0), (1, 1), (1, 0), (0, 1))
+#: corner frames in a set (each image corner twice, with different tilts and depths); the
+#: rest aim the board centre at the edges, the image centre and random points
+_N_CORNER_FRAMES = 8
+
+
 def _anchor_targets(camera, n: int, rng) -> np.ndarray:
-    """Image points (n, 2) to aim the board centre at: the four corners and edge midpoints
-    (inset 15%) first, then the centre, then random points."""
+    """Image points (n, 2) to aim the board centre at (frames that are not corner frames):
+    the edge midpoints (inset 12%) and the centre first, then random points."""
     W, H = camera.width, camera.height
-    f = np.array([[0.15, 0.15], [0.85, 0.85], [0.85, 0.15], [0.15, 0.85], [0.5, 0.5],
-                  [0.5, 0.12], [0.88, 0.5], [0.5, 0.88], [0.12, 0.5]])
+    f = np.array([[0.5, 0.5], [0.5, 0.12], [0.88, 0.5], [0.5, 0.88], [0.12, 0.5]])
     extra = rng.uniform(0.1, 0.9, size=(max(0, n - len(f)), 2))
     return np.vstack([f, extra])[:n] * [W - 1, H - 1]
 
@@ -606,28 +612,115 @@ def _visible_corners(camera, board, T_c_b: np.ndarray, margin_px: float) -> np.n
             & (uv[:, 1] > margin_px) & (uv[:, 1] < camera.height - 1 - margin_px) & (P[:, 2] > 0))
 
 
+def _random_rotation(rng, max_tilt_deg: float) -> np.ndarray:
+    """Roll +-20 deg, tilts about y and x uniform in +-``max_tilt_deg``."""
+    return (_rot(2, np.radians(rng.uniform(-20, 20))) @ _rot(1, np.radians(
+        rng.uniform(-max_tilt_deg, max_tilt_deg))) @ _rot(0, np.radians(
+            rng.uniform(-max_tilt_deg, max_tilt_deg))))
+
+
+def _aimed_pose(camera, R: np.ndarray, P_b: np.ndarray, q_px, depth_mm: float,
+                ctr_b: np.ndarray) -> np.ndarray:
+    """Pose with rotation ``R`` that puts the board point ``P_b`` (3,) on the ray of the
+    distorted pixel ``q_px`` and the board centre ``ctr_b`` at ``depth_mm``."""
+    xn, yn = undistort(np.array([(q_px[0] - camera.cx) / camera.fx]),
+                       np.array([(q_px[1] - camera.cy) / camera.fy]), camera.dist)
+    lam = depth_mm - (R @ (ctr_b - P_b))[2]
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = lam * np.array([xn[0], yn[0], 1.0]) - R @ P_b
+    return T
+
+
+def _corner_region_mm(board, corner: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """The board's inner corner nearest to its corner ``corner`` (fractions (0|1, 0|1) of
+    the board along x, y) and what must be in view for a detector to find it (board frame,
+    mm): the corners (8, 3) of the two markers beside it with a 1.5 mm margin (ChArUco), or
+    of the 2 x 2 squares about it (chessboard)."""
+    s = float(board.square_mm)
+    i = 1 if corner[0] == 0 else board.squares_x - 1
+    j = 1 if corner[1] == 0 else board.squares_y - 1
+    shift = _origin_shift(board)
+    if board.type == "charuco":
+        m = (s - float(board.marker_mm)) / 2.0 - 1.5
+        boxes = [(c, r) for r in (j - 1, j) for c in (i - 1, i) if (r + c) % 2 == 1]
+        pts = [(c * s + dx, r * s + dy) for c, r in boxes for dx in (m, s - m) for dy in (m, s - m)]
+    else:
+        pts = [((i + dx) * s, (j + dy) * s) for dx in (-1, 1) for dy in (-1, 1)]
+    P = np.array([(x - shift, y - shift, 0.0) for x, y in pts])
+    return np.array([i * s - shift, j * s - shift, 0.0]), P
+
+
+def _corner_frame(camera, board, corner: tuple, depth_mm: float, R: np.ndarray,
+                  ctr_b: np.ndarray, margin_px: float = 10.0) -> np.ndarray | None:
+    """A pose that puts the board's inner corner nearest to its ``corner`` as close to the
+    image corner ``corner`` (fractions of the image) as it can while the 2 x 2 squares about
+    it (so the markers that identify it) stay ``margin_px`` inside the image: bisection on
+    the inset of the aimed pixel along the image diagonal. None if no inset fits."""
+    W, H = camera.width - 1, camera.height - 1
+    q0 = np.array([corner[0] * W, corner[1] * H], float)
+    inward = np.array([1.0 if corner[0] == 0 else -1.0, 1.0 if corner[1] == 0 else -1.0])
+    P_c, ring = _corner_region_mm(board, corner)
+
+    def pose_at(inset_px):
+        return _aimed_pose(camera, R, P_c, q0 + inset_px * inward, depth_mm, ctr_b)
+
+    def fits(T):
+        P = ring @ T[:3, :3].T + T[:3, 3]
+        if np.any(P[:, 2] <= 0):
+            return False
+        uv = project_points(camera, P)
+        return bool(np.all((uv > margin_px) & (uv < [W - margin_px, H - margin_px])))
+
+    lo, hi = 0.0, 0.45 * min(W, H)
+    if not fits(pose_at(hi)):
+        return None
+    for _ in range(14):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if fits(pose_at(mid)) else (mid, hi)
+    return pose_at(hi)
+
+
 def board_poses(camera, board, n_frames: int, distances_mm=(250.0, 600.0), rng=None,
                 max_tilt_deg: float = 40.0, min_visible: float = 0.3) -> list[np.ndarray]:
-    """Board poses ``T_c_b`` (4x4, mm) for a calibration set: the board centre at a depth
-    drawn uniformly in ``distances_mm`` and aimed at image corners, edges, the centre and
-    random points in turn; tilts about x and y uniform in +-``max_tilt_deg``, a roll of
-    +-20 deg; a pose is redrawn until ``min_visible`` of the inner corners are in view."""
+    """Board poses ``T_c_b`` (4x4, mm) for a calibration set, the board centre at a depth in
+    ``distances_mm`` and tilted about x and y by up to +-``max_tilt_deg`` (roll +-20 deg).
+
+    The first ``min(n_frames, 8)`` are *corner frames*: each image corner in turn (twice),
+    the board's nearest inner corner as close to it as the markers that identify it allow
+    (:func:`_corner_frame`), the centre in the far quarter of the depth range and the board
+    tilted so that its corner recedes (where a square is smallest, so the corner gets
+    closest). Without them the corners nearest to the image
+    corners were 420-940 px away over 20 seeds, and the distortion fitted from the inside
+    was extrapolated there: the worst seeds' projection error (0.06 px) sat at an image
+    corner. The others aim the board centre at the edge midpoints, the image centre and
+    random points, at a depth drawn uniformly; each pose is redrawn until ``min_visible``
+    of the inner corners are in view."""
     rng = np.random.default_rng(rng)
-    targets = _anchor_targets(camera, n_frames, rng)
+    n_corner = min(n_frames, _N_CORNER_FRAMES)
     ctr = np.array([board.squares_x, board.squares_y, 0.0]) * board.square_mm / 2
     ctr[:2] -= _origin_shift(board)
+    near, far = distances_mm
     poses = []
-    for q in targets:
+    for k in range(n_corner):
+        corner = _IMAGE_CORNERS[k % 4]
+        T = None
         for _ in range(200):
-            z = rng.uniform(*distances_mm)
-            R = (_rot(2, np.radians(rng.uniform(-20, 20))) @ _rot(1, np.radians(
-                rng.uniform(-max_tilt_deg, max_tilt_deg))) @ _rot(0, np.radians(
-                    rng.uniform(-max_tilt_deg, max_tilt_deg))))
-            xn, yn = undistort(np.array([(q[0] - camera.cx) / camera.fx]),
-                               np.array([(q[1] - camera.cy) / camera.fy]), camera.dist)
-            T = np.eye(4)
-            T[:3, :3] = R
-            T[:3, 3] = z * np.array([xn[0], yn[0], 1.0]) - R @ ctr
+            z = rng.uniform(near + 0.75 * (far - near), far)
+            R = _random_rotation(rng, max_tilt_deg)
+            if (R @ (_corner_region_mm(board, corner)[0] - ctr))[2] < 0:
+                continue  # the board's corner must recede (smaller squares there)
+            T = _corner_frame(camera, board, corner, z, R, ctr)
+            if T is not None and _visible_corners(camera, board, T, 8.0).mean() >= min_visible:
+                break
+        else:  # no corner frame fits (a board too large for the view): aim it inside
+            q = (0.15 + 0.7 * np.array(corner)) * [camera.width - 1, camera.height - 1]
+            T = _aimed_pose(camera, _random_rotation(rng, max_tilt_deg), ctr, q, far, ctr)
+        poses.append(T)
+    for q in _anchor_targets(camera, n_frames - n_corner, rng):
+        for _ in range(200):
+            T = _aimed_pose(camera, _random_rotation(rng, max_tilt_deg), ctr, q,
+                            rng.uniform(*distances_mm), ctr)
             if _visible_corners(camera, board, T, 8.0).mean() >= min_visible:
                 break
         poses.append(T)
