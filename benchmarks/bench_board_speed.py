@@ -135,9 +135,10 @@ def main(argv=None) -> int:
     if "baseline" in med:
         b, t = med["baseline"], med["this tree"]
         tot = lambda m: m["render_cpu_s"] + m["stage_cpu_s"]
+        wall = lambda m: m["render_wall_s"] + m["stage_wall_s"]
         print(f"  ratio this/baseline: pictures CPU {t['render_cpu_s'] / b['render_cpu_s']:.2f}, "
               f"stage CPU {t['stage_cpu_s'] / b['stage_cpu_s']:.2f}, total CPU "
-              f"{tot(t) / tot(b):.2f}, total wall {(t['render_wall_s'] + t['stage_wall_s']) / (b['render_wall_s'] + b['stage_wall_s']):.2f}")
+              f"{tot(t) / tot(b):.2f}, total wall {wall(t) / wall(b):.2f}")
     return 0
 
 

@@ -245,8 +245,9 @@ class BoardTexture:
 
     def cell(self, X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Cell indices (ix, iy) of board points (mm)."""
-        ix = np.searchsorted(self.edges_x, X, side="right") - 1
-        iy = np.searchsorted(self.edges_y, Y, side="right") - 1
+        # edges in the points' precision (no float64 copy of a float32 frame)
+        ix = np.searchsorted(self.edges_x.astype(X.dtype), X, side="right") - 1
+        iy = np.searchsorted(self.edges_y.astype(Y.dtype), Y, side="right") - 1
         return (np.clip(ix, 0, len(self.edges_x) - 2), np.clip(iy, 0, len(self.edges_y) - 2))
 
     def value(self, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
@@ -406,16 +407,67 @@ def _vignetting(camera, u, v, settings: BoardRenderSettings):
     return 1 - settings.vignetting * rho2 / (camera.cx ** 2 + camera.cy ** 2)
 
 
+def _vignetting_map(camera, u: np.ndarray, v: np.ndarray, settings: BoardRenderSettings):
+    """:func:`_vignetting` (len(v), len(u)) float32 on the grid of columns ``u`` and rows
+    ``v`` (px), from one row and one column (rho^2 is a sum of the two)."""
+    k = np.float32(settings.vignetting / (camera.cx ** 2 + camera.cy ** 2))
+    du2 = ((np.asarray(u, np.float32) - np.float32(camera.cx)) ** 2 * k)[None, :]
+    dv2 = ((np.asarray(v, np.float32) - np.float32(camera.cy)) ** 2 * k)[:, None]
+    return (np.float32(1) - dv2) - du2
+
+
 def _levels(settings: BoardRenderSettings) -> np.ndarray:
     return np.array([settings.black_level, settings.white_level, settings.background_level])
 
 
-@functools.lru_cache(maxsize=2)
-def _ray_map32(key: tuple) -> tuple[np.ndarray, np.ndarray]:
-    """The ray map in float32 (1.5e-4 px at the paper camera's corner): the whole-frame
-    pass, which only needs to be good enough for detection; corner patches use float64."""
-    x, y = _ray_map(key)
-    return x.astype(np.float32), y.astype(np.float32)
+#: pixel-corner spacing (px) of the exact ray lattice that the frame's rays interpolate
+_LATTICE_STEP = 4
+
+
+@functools.lru_cache(maxsize=4)
+def _ray_lattice(key: tuple, step: int = _LATTICE_STEP) -> tuple[np.ndarray, np.ndarray]:
+    """Ideal normalised coordinates (float64, (ceil(H/step)+2, ceil(W/step)+2)) of the pixel
+    corners ``(step i - 0.5, step j - 0.5)`` of the camera ``key``, exact (Newton to 1e-14,
+    started from the bilinear interpolation of a 16-times coarser lattice); a sixteenth of
+    the full-frame ray map's points, cached per process."""
+    W, H, fx, fy, cx, cy, dist = key
+    n_u, n_v = -(-W // step) + 2, -(-H // step) + 2
+    u = np.arange(n_u) * step - 0.5
+    v = np.arange(n_v) * step - 0.5
+    start = None if step >= 64 else _interpolated(_ray_lattice(key, 16 * step), 16 * step, u, v)
+    x, y = undistort(*np.meshgrid((u - cx) / fx, (v - cy) / fy), dist, start=start)
+    x.flags.writeable = y.flags.writeable = False
+    return x, y
+
+
+def _lattice_rays(camera, u: np.ndarray, v: np.ndarray, dtype=np.float64):
+    """Rays (len(v), len(u)) at pixel positions ``u`` (columns) and ``v`` (rows) inside
+    ``[-0.5, W - 0.5] x [-0.5, H - 0.5]``, bilinear in the exact lattice of
+    :func:`_ray_lattice`. The lens maps pixels to rays smoothly: the interpolation error is
+    ``step^2 / 8`` times the second derivative, 8e-5 px at the paper camera's corner
+    (k1 = -0.075) for the 4-px lattice -- below the float32 rounding (1.5e-4 px) of the
+    whole-frame pass that uses it; corner patches refine it by Newton's method."""
+    return _interpolated(_ray_lattice(_camera_key(camera)), _LATTICE_STEP, u, v, dtype)
+
+
+def _interpolated(lattice: tuple, step: int, u, v, dtype=np.float64):
+    """Bilinear interpolation (len(v), len(u)) of a ray lattice of pixel spacing ``step``
+    (:func:`_ray_lattice`) at pixel positions ``u``, ``v`` (separable: rows, then columns;
+    linear extrapolation outside)."""
+    xl, yl = lattice
+    fu = (np.asarray(u, float) + 0.5) / step
+    fv = (np.asarray(v, float) + 0.5) / step
+    iu = np.clip(np.floor(fu).astype(int), 0, xl.shape[1] - 2)
+    iv = np.clip(np.floor(fv).astype(int), 0, xl.shape[0] - 2)
+    wu, wv = (fu - iu).astype(dtype)[None, :], (fv - iv).astype(dtype)[:, None]
+    cols = np.arange(iu.min(), iu.max() + 2)
+
+    def interp(L):
+        band = L[np.ix_(np.r_[iv, iv + 1], cols)].astype(dtype)  # the lattice rows needed
+        rows = band[:len(iv)] * (1 - wv) + band[len(iv):] * wv
+        return rows[:, iu - cols[0]] * (1 - wu) + rows[:, iu - cols[0] + 1] * wu
+
+    return interp(xl), interp(yl)
 
 
 def _board_extent(board, T_c_b: np.ndarray, margin: float = 0.02):
@@ -436,29 +488,31 @@ def _board_extent(board, T_c_b: np.ndarray, margin: float = 0.02):
 def _irradiance(camera, board, T_c_b: np.ndarray, settings: BoardRenderSettings) -> np.ndarray:
     """Area-sampled irradiance (H, W) of the whole frame, vignetting included, unblurred;
     only the columns of each band of rows that can see the board are computed (the map
-    from pixels to rays is monotonic for lenses that do not fold the image)."""
+    from pixels to rays is monotonic for lenses that do not fold the image), from rays
+    interpolated in float32 (:func:`_lattice_rays`; adequate for finding the board: the
+    corners' neighbourhoods are rendered again, exactly, by :func:`_corner_patch`)."""
     tex = board_texture_cached(board)
-    x, y = _ray_map32(_camera_key(camera))
     levels = _levels(settings)
     E = np.full((camera.height, camera.width), levels[_BG], np.float32)
     ext = _board_extent(board, T_c_b)
+    corners_u = np.arange(camera.width + 1) - 0.5
     for r0 in range(0, camera.height, 256):
         r1 = min(camera.height, r0 + 256)
         c0, c1 = 0, camera.width
         if ext is not None:
-            rows = [r0, (r0 + r1) // 2, r1]
-            inx = (x[rows] >= ext[0]) & (x[rows] <= ext[1])
-            if (y[rows].max() < ext[2]) or (y[rows].min() > ext[3]) or not inx.any():
+            x, y = _lattice_rays(camera, corners_u, np.array([r0, (r0 + r1) // 2, r1]) - 0.5,
+                                 np.float32)
+            inx = (x >= ext[0]) & (x <= ext[1])
+            if (y.max() < ext[2]) or (y.min() > ext[3]) or not inx.any():
                 continue
             cols = np.nonzero(inx.any(axis=0))[0]
             c0, c1 = max(0, cols[0] - 2), min(camera.width, cols[-1] + 2)
-        X, Y = _plane_coordinates(x[r0:r1 + 1, c0:c1 + 1], y[r0:r1 + 1, c0:c1 + 1], T_c_b,
-                                  _origin_shift(board))
+        x, y = _lattice_rays(camera, corners_u[c0:c1 + 1], np.arange(r0, r1 + 1) - 0.5,
+                             np.float32)
+        X, Y = _plane_coordinates(x, y, T_c_b, _origin_shift(board))
         E[r0:r1, c0:c1] = _pixel_values(tex, X, Y, levels)
     if settings.vignetting:
-        u = np.arange(camera.width, dtype=np.float32)[None, :]
-        v = np.arange(camera.height, dtype=np.float32)[:, None]
-        E *= _vignetting(camera, u, v, settings).astype(np.float32)
+        E *= _vignetting_map(camera, np.arange(camera.width), np.arange(camera.height), settings)
     return E
 
 
@@ -483,21 +537,48 @@ def _fine_patch(camera, tex: BoardTexture, shift_mm: float, T_c_p, settings, sig
     """Physically blurred irradiance (v1 - v0, u1 - u0) of the pixels ``u0 <= u < u1``,
     ``v0 <= v < v1`` (``roi``) of a planar texture at pose ``T_c_p``: area sampling on a
     k-times finer grid, the blur there, then k x k binning (the PSF acts before the pixels
-    integrate). Rays come from :func:`undistort` on this grid (no full-frame ray map)."""
+    integrate). Rays: :func:`undistort` at the patch's pixel corners (from the lattice's
+    interpolation), bilinear on the finer grid (:func:`_subdivided_rays`)."""
     u0, v0, u1, v1 = roi
     pad = math.ceil(4 * sigma_px) + 1
     nu, nv = (u1 - u0 + 2 * pad) * k, (v1 - v0 + 2 * pad) * k
-    u = u0 - pad + np.arange(nu + 1) / k - 0.5
-    v = v0 - pad + np.arange(nv + 1) / k - 0.5
-    xd, yd = np.meshgrid((u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy)
-    x, y = undistort(xd, yd, camera.dist, start=_ray_map_bilinear(camera, u, v))
+    x, y = _subdivided_rays(camera, u0 - pad, v0 - pad, u1 - u0 + 2 * pad, v1 - v0 + 2 * pad, k)
     X, Y = _plane_coordinates(x, y, T_c_p, shift_mm)
     E = _pixel_values(tex, X, Y, _levels(settings)).astype(np.float32)
     if settings.vignetting:
-        uc, vc = np.meshgrid(0.5 * (u[1:] + u[:-1]), 0.5 * (v[1:] + v[:-1]))
-        E *= _vignetting(camera, uc, vc, settings).astype(np.float32)
+        u = u0 - pad + (np.arange(nu) + 0.5) / k - 0.5
+        v = v0 - pad + (np.arange(nv) + 0.5) / k - 0.5
+        E *= _vignetting_map(camera, u, v, settings)
     E = _blur(E, sigma_px * k)[pad * k:nv - pad * k, pad * k:nu - pad * k]
     return E.reshape(v1 - v0, k, u1 - u0, k).mean(axis=(1, 3))
+
+
+def _subdivided_rays(camera, u0: int, v0: int, n_u: int, n_v: int, k: int):
+    """Rays (n_v k + 1, n_u k + 1) at the corners of a k-times finer grid over the pixels
+    ``u0 .. u0 + n_u - 1``, ``v0 .. v0 + n_v - 1``: exact (Newton to 1e-14) at the pixel
+    corners, bilinear between them. The error is 1/8 of the map's second derivative over a
+    pixel, 5e-6 px at the paper camera's corner (k1 = -0.075; 1e-5 px in
+    tests/test_intrinsics_corners.py), against Newton on every fine point at 16x the cost."""
+    u = u0 - 0.5 + np.arange(n_u + 1)
+    v = v0 - 0.5 + np.arange(n_v + 1)
+    xd, yd = np.meshgrid((u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy)
+    x, y = undistort(xd, yd, camera.dist, start=_lattice_rays(camera, u, v))
+    t = np.arange(k) / k
+    return _subdivide(x, t), _subdivide(y, t)
+
+
+def _subdivide(M: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Bilinear refinement of a grid (n + 1, m + 1) at the fractions ``t`` (k,) of every
+    cell along both axes: (n k + 1, m k + 1)."""
+    k = len(t)
+
+    def along_last(A):
+        a, b = A[..., :-1, None], A[..., 1:, None]
+        fine = (a * (1 - t) + b * t).reshape(*A.shape[:-1], -1)
+        return np.concatenate([fine, A[..., -1:]], axis=-1)
+
+    rows = along_last(M)
+    return along_last(rows.T).T if k > 1 else rows
 
 
 def _ray_map_bilinear(camera, u: np.ndarray, v: np.ndarray):

@@ -57,6 +57,16 @@ def render_settings(camera) -> BoardRenderSettings:
     return BoardRenderSettings(corner_patch_px=int(np.clip(round(30 * camera.width / 5120), 8, 30)))
 
 
+def _png_params() -> list:
+    """PNG encoding as the marker pictures' default (synthetic_images/render.py): zlib level
+    1, SUB filter, Huffman only (on a noisy 5120 x 5120 frame 20 % faster and 17 % smaller
+    than level 1 alone)."""
+    import cv2
+
+    return [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB,
+            cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY]
+
+
 def _render_frame(task) -> dict:
     """One board frame (runs in a worker): render, write the PNG, return its truth."""
     import cv2
@@ -71,7 +81,7 @@ def _render_frame(task) -> dict:
     settings = BoardRenderSettings(**task["settings"])
     sigma = float(rng.uniform(*settings.blur_sigma_px))
     img = render_board_image(camera, board, T, rng, settings, sigma)
-    ok, png = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    ok, png = cv2.imencode(".png", img, _png_params())
     if not ok:
         raise RuntimeError("PNG encoding of a calibration frame failed")
     atomic_write_bytes(task["path"], png.tobytes())

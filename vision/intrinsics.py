@@ -70,8 +70,8 @@ def list_images(images_dir) -> list[Path]:
     return files
 
 
-def read_grey(path) -> np.ndarray:
-    """Grey image (H, W) as float32 grey levels of its own bit depth (8 or 16 bit)."""
+def read_frame(path) -> np.ndarray:
+    """Grey image (H, W) in its own type (uint8 or uint16; colour is converted to grey)."""
     import cv2
 
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
@@ -84,7 +84,12 @@ def read_grey(path) -> np.ndarray:
             img = img[:, :, :3]
         log.info("%s: colour image converted to grey", Path(path).name)
         img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-    return img.astype(np.float32)
+    return img
+
+
+def read_grey(path) -> np.ndarray:
+    """Grey image (H, W) as float32 grey levels of its own bit depth (8 or 16 bit)."""
+    return read_frame(path).astype(np.float32)
 
 
 def _to_uint8(img: np.ndarray) -> np.ndarray:
@@ -154,12 +159,15 @@ def refine_subpix(image: np.ndarray, uv: np.ndarray, A: np.ndarray, board: Board
     win = int(np.clip(np.floor(0.7 * quiet_px), 2, 10))
     pts = uv.astype(np.float32).reshape(-1, 1, 2).copy()
     crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
-    cv2.cornerSubPix(np.ascontiguousarray(image, np.float32), pts, (win, win), (-1, -1), crit)
+    img = image if image.dtype in (np.uint8, np.float32) else image.astype(np.float32)
+    cv2.cornerSubPix(np.ascontiguousarray(img), pts, (win, win), (-1, -1), crit)
     return pts.reshape(-1, 2).astype(float)
 
 
 def frame_corners(name: str, image: np.ndarray, board: Board) -> FrameCorners | None:
-    """Detection, cornerSubPix and the X-corner fit of one frame (None: board not found)."""
+    """Detection, cornerSubPix and the X-corner fit of one frame (None: board not found).
+    ``image`` (H, W) grey levels, any type; an 8-bit one is used as it is (no full-frame
+    conversion: only the corners' windows are read)."""
     ids, uv0 = detect_board(image, board)
     if len(ids) < MIN_CORNERS:
         return None
@@ -324,7 +332,7 @@ def calibrate_intrinsics(images_dir, board, model: str = "brown") -> IntrinsicsR
     if model not in MODELS:
         raise InputError(f"unknown --model {model!r} (one of {', '.join(MODELS)})")
     files = list_images(images_dir)
-    return calibrate_frames(((p.name, read_grey(p)) for p in files), board, model)
+    return calibrate_frames(((p.name, read_frame(p)) for p in files), board, model)
 
 
 # --------------------------------------------------------------------------- plot

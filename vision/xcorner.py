@@ -205,7 +205,7 @@ def fit_xcorners(image: np.ndarray, uv0: np.ndarray, A: np.ndarray, half_extent_
                      np.zeros(n, int), np.zeros(n, bool))
     if not inside.any():
         return out
-    fit = _fit(np.asarray(image, float), uv0[inside], A[inside], half[inside], radius_px, sigma0_px,
+    fit = _fit(np.asarray(image), uv0[inside], A[inside], half[inside], radius_px, sigma0_px,
                rounds, iterations, max_shift_px, min_weight)
     for name in ("uv", "cov", "sigma_px", "rms", "n_pixels", "ok"):
         getattr(out, name)[inside] = getattr(fit, name)

@@ -27,10 +27,10 @@ def corner_task(args):
     """Board corners of one frame (picklable, for the executor): ``(name, FrameCorners or
     None, (width, height))``."""
     from vision.board import Board
-    from vision.intrinsics import frame_corners, read_grey
+    from vision.intrinsics import frame_corners, read_frame
 
     name, path, board_d = args
-    img = read_grey(path)
+    img = read_frame(path)
     return name, frame_corners(name, img, Board.from_dict(board_d)), (img.shape[1], img.shape[0])
 
 
