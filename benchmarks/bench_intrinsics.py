@@ -132,7 +132,6 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     cam = true_camera(a.scale)
     t0 = time.perf_counter()
-    br._ray_map(br._camera_key(cam))  # once, cached on disk for the workers
     jobs = [(s, a.scale, a.frames, a.cache) for s in range(a.seeds)]
     with mp.get_context("fork").Pool(a.workers) as pool:
         data = pool.map(seed_corners, jobs, chunksize=1)

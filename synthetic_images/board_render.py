@@ -334,23 +334,24 @@ def _fibonacci_lattice() -> tuple[np.ndarray, np.ndarray]:
 
 
 def _pixel_values(tex: BoardTexture, X: np.ndarray, Y: np.ndarray, levels: np.ndarray) -> np.ndarray:
-    """Mean irradiance of each pixel from board coordinates of its corners X, Y (h+1, w+1)."""
+    """Mean irradiance of each pixel from board coordinates of its corners X, Y (h+1, w+1),
+    or of a stack of such grids (..., h+1, w+1)."""
     ix, iy = tex.cell(X, Y)
-    c = [(slice(None, -1), slice(None, -1)), (slice(None, -1), slice(1, None)),
-         (slice(1, None), slice(None, -1)), (slice(1, None), slice(1, None))]
+    c = [(..., slice(None, -1), slice(None, -1)), (..., slice(None, -1), slice(1, None)),
+         (..., slice(1, None), slice(None, -1)), (..., slice(1, None), slice(1, None))]
     E = levels[tex.values[iy[c[0]], ix[c[0]]]].astype(np.float32)
     uniform = np.ones(E.shape, bool)
     for k in (1, 2, 3):
         uniform &= (ix[c[k]] == ix[c[0]]) & (iy[c[k]] == iy[c[0]])
-    r, q = np.nonzero(~uniform)  # the few pixels crossed by cell boundaries
-    if r.size == 0:
+    idx = np.nonzero(~uniform)  # the few pixels crossed by cell boundaries
+    if idx[0].size == 0:
         return E
-    rr = [r, r, r + 1, r + 1]
-    qq = [q, q + 1, q, q + 1]
-    IX = [ix[a, b] for a, b in zip(rr, qq)]  # corners 00, 01 (right), 10 (down), 11
-    IY = [iy[a, b] for a, b in zip(rr, qq)]
-    XC = [X[a, b] for a, b in zip(rr, qq)]
-    YC = [Y[a, b] for a, b in zip(rr, qq)]
+    lead, r, q = idx[:-2], idx[-2], idx[-1]
+    at = [(*lead, a, b) for a, b in ((r, q), (r, q + 1), (r + 1, q), (r + 1, q + 1))]
+    IX = [ix[a] for a in at]  # corners 00, 01 (right), 10 (down), 11
+    IY = [iy[a] for a in at]
+    XC = [X[a] for a in at]
+    YC = [Y[a] for a in at]
     same_x = (IX[0] == IX[1]) & (IX[0] == IX[2]) & (IX[0] == IX[3])
     same_y = (IY[0] == IY[1]) & (IY[0] == IY[2]) & (IY[0] == IY[3])
     lo_x = np.minimum(np.minimum(IX[0], IX[1]), np.minimum(IX[2], IX[3]))
@@ -382,7 +383,7 @@ def _pixel_values(tex: BoardTexture, X: np.ndarray, Y: np.ndarray, levels: np.nd
         Xs = sum(w[None] * Zc[k][:, None] for w, Zc in zip(W4, XC))
         Ys = sum(w[None] * Zc[k][:, None] for w, Zc in zip(W4, YC))
         vals[k] = levels[tex.value(Xs, Ys)].mean(axis=1)
-    E[r, q] = vals
+    E[idx] = vals
     return E
 
 
@@ -485,35 +486,91 @@ def _board_extent(board, T_c_b: np.ndarray, margin: float = 0.02):
     return x.min() - margin, x.max() + margin, y.min() - margin, y.max() + margin
 
 
+#: block side (px) of the whole-frame pass: blocks inside one cell get its level at once
+_BLOCK = 2 * _LATTICE_STEP
+
+
 def _irradiance(camera, board, T_c_b: np.ndarray, settings: BoardRenderSettings) -> np.ndarray:
-    """Area-sampled irradiance (H, W) of the whole frame, vignetting included, unblurred;
-    only the columns of each band of rows that can see the board are computed (the map
-    from pixels to rays is monotonic for lenses that do not fold the image), from rays
-    interpolated in float32 (:func:`_lattice_rays`; adequate for finding the board: the
-    corners' neighbourhoods are rendered again, exactly, by :func:`_corner_patch`)."""
+    """Area-sampled irradiance (H, W) of the whole frame, vignetting included, unblurred,
+    in float32 (adequate for finding the board: the corners' neighbourhoods are rendered
+    again, exactly, by :func:`_corner_patch`).
+
+    The frame is cut in blocks of 8 x 8 pixels whose corners are points of the exact ray
+    lattice (:func:`_ray_lattice`). A block whose four corners lie in one cell lies in it
+    (cells are convex, and over 8 px the lens bends a block's sides by < 3e-4 px) and gets
+    the cell's level; the background counts as one cell, except in the blocks that hold a
+    corner of the board's outline. Only the other blocks (those crossed by a cell boundary,
+    about a third on a close board) are area-sampled pixel by pixel
+    (:func:`_block_pixels`)."""
     tex = board_texture_cached(board)
     levels = _levels(settings)
-    E = np.full((camera.height, camera.width), levels[_BG], np.float32)
-    ext = _board_extent(board, T_c_b)
-    corners_u = np.arange(camera.width + 1) - 0.5
-    for r0 in range(0, camera.height, 256):
-        r1 = min(camera.height, r0 + 256)
-        c0, c1 = 0, camera.width
-        if ext is not None:
-            x, y = _lattice_rays(camera, corners_u, np.array([r0, (r0 + r1) // 2, r1]) - 0.5,
-                                 np.float32)
-            inx = (x >= ext[0]) & (x <= ext[1])
-            if (y.max() < ext[2]) or (y.min() > ext[3]) or not inx.any():
-                continue
-            cols = np.nonzero(inx.any(axis=0))[0]
-            c0, c1 = max(0, cols[0] - 2), min(camera.width, cols[-1] + 2)
-        x, y = _lattice_rays(camera, corners_u[c0:c1 + 1], np.arange(r0, r1 + 1) - 0.5,
-                             np.float32)
-        X, Y = _plane_coordinates(x, y, T_c_b, _origin_shift(board))
-        E[r0:r1, c0:c1] = _pixel_values(tex, X, Y, levels)
+    xl, yl = _ray_lattice(_camera_key(camera))
+    n_v, n_u = -(-camera.height // _BLOCK), -(-camera.width // _BLOCK)
+    shift = _origin_shift(board)
+    X, Y = _plane_coordinates(xl[:2 * n_v + 1:2, :2 * n_u + 1:2].astype(np.float32),
+                              yl[:2 * n_v + 1:2, :2 * n_u + 1:2].astype(np.float32), T_c_b, shift)
+    ix, iy = tex.cell(X, Y)
+    key = np.where(tex.values[iy, ix] == _BG, -1, iy * tex.values.shape[1] + ix)
+    E = levels[tex.values[iy[:-1, :-1], ix[:-1, :-1]]].astype(np.float32)
+    mixed = ((key[:-1, :-1] != key[:-1, 1:]) | (key[:-1, :-1] != key[1:, :-1])
+             | (key[:-1, :-1] != key[1:, 1:]))
+    for uv in _outline_corners_px(camera, board, T_c_b):
+        bu, bv = int((uv[0] + 0.5) // _BLOCK), int((uv[1] + 0.5) // _BLOCK)
+        if 0 <= bu < n_u and 0 <= bv < n_v:
+            mixed[bv, bu] = True
+    blocks = np.empty((n_v, _BLOCK, n_u, _BLOCK), np.float32)
+    blocks[...] = E[:, None, :, None]
+    E = blocks.reshape(n_v * _BLOCK, n_u * _BLOCK)
+    bi, bj = np.nonzero(mixed)
+    for k in range(0, bi.size, 20000):  # bounded memory
+        sel = slice(k, k + 20000)
+        blocks[bi[sel], :, bj[sel], :] = _block_pixels(tex, (xl, yl), bi[sel], bj[sel], T_c_b,
+                                                       shift, levels)
+    E = E[:camera.height, :camera.width]
     if settings.vignetting:
         E *= _vignetting_map(camera, np.arange(camera.width), np.arange(camera.height), settings)
     return E
+
+
+def _block_pixels(tex: BoardTexture, lattice: tuple, bi: np.ndarray, bj: np.ndarray, T_c_b,
+                  shift_mm: float, levels: np.ndarray) -> np.ndarray:
+    """Area-sampled pixels (n, 8, 8) of the blocks (row ``bi``, column ``bj``): rays at
+    their pixel corners bilinear in the 3 x 3 lattice points about each block (one matrix
+    product), then :func:`_pixel_values` in float32."""
+    W2 = _block_weights()
+    rows = 2 * bi[:, None] + np.arange(3)[None, :]
+    cols = 2 * bj[:, None] + np.arange(3)[None, :]
+
+    def rays(L):
+        G = L[rows[:, :, None], cols[:, None, :]].reshape(len(bi), 9)
+        return (G @ W2.T).astype(np.float32).reshape(len(bi), _BLOCK + 1, _BLOCK + 1)
+
+    X, Y = _plane_coordinates(rays(lattice[0]), rays(lattice[1]), T_c_b, shift_mm)
+    return _pixel_values(tex, X, Y, levels)
+
+
+@functools.lru_cache(maxsize=1)
+def _block_weights() -> np.ndarray:
+    """Bilinear weights (81, 9): the 9 x 9 pixel corners of a block from the 3 x 3 lattice
+    points about it (spacing :data:`_LATTICE_STEP`)."""
+    f = np.arange(_BLOCK + 1) / _LATTICE_STEP
+    i = np.minimum(np.floor(f).astype(int), 1)
+    w1 = np.zeros((_BLOCK + 1, 3))
+    w1[np.arange(_BLOCK + 1), i] = 1 - (f - i)
+    w1[np.arange(_BLOCK + 1), i + 1] = f - i
+    return np.kron(w1, w1)
+
+
+def _outline_corners_px(camera, board, T_c_b: np.ndarray) -> np.ndarray:
+    """Distorted pixels (k, 2) of the corners of the board's outline (border included)
+    that are in front of the camera."""
+    s = float(board.square_mm)
+    lo = -s / 2 - _origin_shift(board)
+    hi_x = board.squares_x * s + s / 2 - _origin_shift(board)
+    hi_y = board.squares_y * s + s / 2 - _origin_shift(board)
+    P = np.array([[lo, lo, 0], [hi_x, lo, 0], [hi_x, hi_y, 0], [lo, hi_y, 0]]) @ T_c_b[:3, :3].T
+    P = P[P[:, 2] + T_c_b[2, 3] > 1e-6] + T_c_b[:3, 3]
+    return project_points(camera, P)
 
 
 def _blur(E: np.ndarray, sigma_px: float) -> np.ndarray:
