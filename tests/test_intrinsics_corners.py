@@ -116,3 +116,41 @@ def test_chessboard_detection_and_fit():
     if np.median(err) > 1.0:  # the 180-degree-symmetric board may be numbered from the far end
         err = np.linalg.norm(fc.uv - np.array([t[board.n_corners - 1 - i] for i in fc.ids]), axis=1)
     assert err.max() < 0.03
+
+
+def test_interpolated_rays_against_newton():
+    """Rays without the full-frame ray map: the whole-frame pass interpolates an exact 4-px
+    lattice (measured 2.4e-4 px off at worst on this camera, float32 2.9e-4: detection
+    only); corner patches take Newton at their pixel corners and interpolate the 4x grid
+    between them (measured 1.1e-5 px, here near all four image corners and the centre)."""
+    u, v = np.arange(CAM.width + 1) - 0.5, np.arange(CAM.height + 1) - 0.5
+    xe, ye = br.undistort(*np.meshgrid((u - CAM.cx) / CAM.fx, (v - CAM.cy) / CAM.fy), CAM.dist)
+    x, y = br._lattice_rays(CAM, u, v)
+    assert max(np.abs(x - xe).max() * CAM.fx, np.abs(y - ye).max() * CAM.fy) < 5e-4
+    worst = 0.0
+    for u0, v0 in [(0, 0), (1240, 980), (600, 500), (-7, 1000), (1250, -5)]:
+        xs, ys = br._subdivided_rays(CAM, u0, v0, 40, 40, 4)
+        uu, vv = u0 - 0.5 + np.arange(161) / 4, v0 - 0.5 + np.arange(161) / 4
+        xe, ye = br.undistort(*np.meshgrid((uu - CAM.cx) / CAM.fx, (vv - CAM.cy) / CAM.fy),
+                              CAM.dist)
+        worst = max(worst, np.abs(xs - xe).max() * CAM.fx, np.abs(ys - ye).max() * CAM.fy)
+    assert worst < 2.5e-5  # 2x the measured 1.1e-5 px
+
+
+def test_whole_frame_blocks_match_per_pixel_area_sampling():
+    """The whole-frame pass (8 x 8 blocks, uniform ones filled at once) against area
+    sampling of every pixel from exact rays: 99.99 % of pixels within 1e-3 of full scale
+    (measured 2.6e-4, the lattice's 3e-4 px); the rest are pixels holding a cell corner,
+    where one of the 89 lattice samples may flip (1/89 = 0.011; measured 58 of 1.3 M
+    pixels above 1e-3, at most 0.0083)."""
+    T = np.eye(4)
+    T[:3, :3] = br._rot(2, 0.2) @ br._rot(1, 0.5) @ br._rot(0, -0.3)
+    T[:3, 3] = [0.0, 0.0, 400.0] - T[:3, :3] @ [196.0, 140.0, 0.0]
+    s = br.BoardRenderSettings(vignetting=0.0)
+    E = br._irradiance(CAM, BOARD, T, s)
+    u, v = np.arange(CAM.width + 1) - 0.5, np.arange(CAM.height + 1) - 0.5
+    x, y = br.undistort(*np.meshgrid((u - CAM.cx) / CAM.fx, (v - CAM.cy) / CAM.fy), CAM.dist)
+    X, Y = br._plane_coordinates(x, y, T, 0.0)
+    d = np.abs(E - br._pixel_values(br.board_texture_cached(BOARD), X, Y, br._levels(s)))
+    assert np.quantile(d, 0.9999) < 1e-3
+    assert (d > 1e-3).mean() < 1e-4 and d.max() < 0.025
