@@ -11,14 +11,18 @@ Rendering by inverse mapping (OpenCV pixel convention: pixel (u, v) covers
 
 1. Every pixel *corner* gets its ray: distorted normalised coordinates are undistorted by
    Newton's method on OpenCV's rational + tangential + thin-prism model (analytic 2 x 2
-   Jacobian, to 1e-14). The ray map depends on the camera only and is cached per process.
+   Jacobian, to 1e-14) on a lattice of every 4th pixel corner (cached per process), and
+   bilinearly between (the map is smooth: ~1e-4 px, for the whole-frame pass that only has
+   to be good enough to find the board); the corner patches (step 4) take Newton at each of
+   their pixel corners and interpolate only their 4x finer grid (~1e-5 px).
 2. The ray meets the board plane (the plane homography), giving board coordinates (mm).
    The board is a tensor grid of rectangular cells in board coordinates (squares, marker
    margins, marker bits), each of one grey level; a white border of half a square
    surrounds the squares, the background lies beyond.
-3. A pixel whose four corners fall in one cell is uniform (cells are convex). A pixel whose
-   corners lie in two neighbouring cells of one row (or column) is crossed by exactly one
-   cell boundary: its covered fraction is exact in closed form (the pixel's preimage is a
+3. An 8 x 8 block of the frame whose four corners fall in one cell is uniform, and so is a
+   pixel (cells are convex). A pixel whose corners lie in two neighbouring cells of one
+   row (or column) is crossed by exactly one cell boundary: its covered fraction is exact
+   in closed form (the pixel's preimage is a
    parallelogram to ~1e-6 px, and the fraction of it on one side of a line is the CDF of
    the sum of two uniform variables). Only pixels that hold a cell corner (or several
    boundaries) are supersampled, on an 89-point Fibonacci lattice (no alignment with
@@ -28,7 +32,8 @@ Rendering by inverse mapping (OpenCV pixel convention: pixel (u, v) covers
    area-sampled image is not the blur of the optical image for a PSF of about a pixel
    (the sampled image keeps sub-pixel structure that a discrete blur does not remove), so
    the squares about the inner chessboard corners -- what a calibration measures -- are
-   rendered 4x finer, blurred, then binned (see ``_blurred_irradiance``).
+   rendered 4x finer, blurred, then binned (steps 1-3 again on that grid; see
+   ``_blurred_irradiance``).
 
 Board frame (as OpenCV's and vision/board.py's documentation): origin at the top-left
 corner of the squares, x right, y down on the print, z into the board. Non-legacy ChArUco
