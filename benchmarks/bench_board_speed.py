@@ -14,7 +14,8 @@ frame on a ``calib.workers.WorkerPool`` as ``elastocal run``'s local executor, t
 ``calibrate_from_corners``). Printed per tree: wall time and CPU seconds (this process's
 children: the measurement process and its workers) of both parts, CPU-s per picture, and
 the calibrated camera's maximum projection difference to the true camera over the image
-(so a speed-up that costs accuracy shows). The baseline is ``git archive``d to a temporary
+(so a speed-up that costs accuracy shows), its fx error, the worst parameter error over its
+sigma and the reprojection RMS. The baseline is ``git archive``d to a temporary
 folder. Ratios are of the medians over ``--rounds``.
 """
 
@@ -76,9 +77,13 @@ def child(scale: float, frames: int, workers: int, seed: int) -> dict:
     res = calibrate_from_corners([fc for _, fc, _ in found if fc is not None], board,
                                  (cam.width, cam.height), MODEL)
     c2, t2 = _child_cpu_s() + time.process_time(), time.perf_counter()
+    truth = dict(zip(res.bundle.names, [cam.fx, cam.fy, cam.cx, cam.cy, *cam.dist]))
+    z = [abs(float(p) - truth[k]) / res.std[k] for k, p in zip(res.bundle.names, res.bundle.params)]
     return {"render_wall_s": t1 - t0, "render_cpu_s": c1 - c0, "stage_wall_s": t2 - t1,
             "stage_cpu_s": c2 - c1, "frames_used": sum(f.status == "used" for f in res.frames),
-            "projection_diff_px": _projection_difference_px(res.camera, cam)}
+            "projection_diff_px": _projection_difference_px(res.camera, cam),
+            "fx_error_px": abs(res.camera.fx - cam.fx), "worst_error_sigma": max(z),
+            "reprojection_rms_px": res.reprojection_rms_px}
 
 
 def _measure(tree: Path, a) -> dict:
@@ -103,7 +108,9 @@ def _row(label: str, runs: list) -> dict:
     print(f"  {label:9s} pictures {med['render_wall_s']:6.1f} s wall {med['render_cpu_s']:7.1f} CPU-s"
           f" | stage {med['stage_wall_s']:6.1f} s wall {med['stage_cpu_s']:6.1f} CPU-s"
           f" | {(med['render_cpu_s'] + med['stage_cpu_s']) / max(n, 1):5.2f} CPU-s per picture"
-          f" | frames used {n:.0f}, projection diff {med['projection_diff_px']:.4f} px")
+          f" | frames used {n:.0f}, projection diff {med['projection_diff_px']:.4f} px, fx off "
+          f"{med['fx_error_px']:.3f} px, worst parameter {med['worst_error_sigma']:.2f} sigma, "
+          f"reprojection RMS {med['reprojection_rms_px']:.4f} px")
     return med
 
 
