@@ -476,21 +476,6 @@ def _interpolated(lattice: tuple, step: int, u, v, dtype=np.float64):
     return interp(xl), interp(yl)
 
 
-def _board_extent(board, T_c_b: np.ndarray, margin: float = 0.02):
-    """Bounds (xmin, xmax, ymin, ymax) of the board (border included) in ideal normalised
-    coordinates, or None when part of it is behind the camera."""
-    s = float(board.square_mm)
-    lo = -s / 2 - _origin_shift(board)
-    hi_x = board.squares_x * s + s / 2 - _origin_shift(board)
-    hi_y = board.squares_y * s + s / 2 - _origin_shift(board)
-    P = np.array([[lo, lo, 0], [hi_x, lo, 0], [hi_x, hi_y, 0], [lo, hi_y, 0]]) @ T_c_b[:3, :3].T
-    P += T_c_b[:3, 3]
-    if np.any(P[:, 2] <= 1e-6):
-        return None
-    x, y = P[:, 0] / P[:, 2], P[:, 1] / P[:, 2]
-    return x.min() - margin, x.max() + margin, y.min() - margin, y.max() + margin
-
-
 #: block side (px) of the whole-frame pass: blocks inside one cell get its level at once
 _BLOCK = 2 * _LATTICE_STEP
 
