@@ -66,7 +66,8 @@ def test_parameters_within_3_sigma_of_truth(calibrated):
 def test_projection_matches_truth_everywhere(calibrated):
     """The estimated camera projects every true ray within 3 predicted sigmas (worst
     direction, at that pixel) of the true pixel, and within 0.15 px anywhere (measured:
-    0.12 px max at an image corner, 16 frames on 10 um pixels)."""
+    0.135 px max, 2.7 sigma, 16 frames on 10 um pixels with the corner frames of
+    board_poses; 0.12 px with the earlier plan on this seed)."""
     _, res = calibrated
     d = _projection_difference_px(res.camera, TRUE, n=33)
     u, v, sigma = res.uncertainty
