@@ -1,7 +1,9 @@
 """Independent renderer of calibration boards (ChArUco, chessboard) for intrinsics tests.
 
 It shares no projection or board geometry with ``vision/`` (the code it validates): the
-lens model, its inversion, the board layout and the area sampling are written here.
+lens (synthetic_images/lens.py, shared with the marker renderer: OpenCV's model written
+apart, plus the lab lens's beyond-model field), the board layout and the area sampling
+are written here.
 ``vision.camera.Camera`` and ``vision.board.Board`` are read as *formats* only (numbers:
 fx, fy, cx, cy, the OpenCV-ordered coefficients; squares, sizes, dictionary); OpenCV gives
 the ArUco bit patterns only (``Dictionary.generateImageMarker``).
@@ -10,11 +12,12 @@ Rendering by inverse mapping (OpenCV pixel convention: pixel (u, v) covers
 ``[u-0.5, u+0.5] x [v-0.5, v+0.5]``):
 
 1. Every pixel *corner* gets its ray: distorted normalised coordinates are undistorted by
-   Newton's method on OpenCV's rational + tangential + thin-prism model (analytic 2 x 2
-   Jacobian, to 1e-14) on a lattice of every 4th pixel corner (cached per process), and
-   bilinearly between (the map is smooth: ~1e-4 px, for the whole-frame pass that only has
-   to be good enough to find the board); the corner patches (step 4) take Newton at each of
-   their pixel corners and interpolate only their 4x finer grid (~1e-5 px).
+   Newton's method on the lens of lens.py (OpenCV's rational + tangential + thin-prism
+   model and the camera's beyond-model field; analytic 2 x 2 Jacobian, to 1e-14) on a
+   lattice of every 4th pixel corner (cached per process), and bilinearly between (the
+   map is smooth: ~1e-4 px, for the whole-frame pass that only has to be good enough to
+   find the board); the corner patches (step 4) take Newton at each of their pixel
+   corners and interpolate only their 4x finer grid (~1e-5 px).
 2. The ray meets the board plane (the plane homography), giving board coordinates (mm).
    The board is a tensor grid of rectangular cells in board coordinates (squares, marker
    margins, marker bits), each of one grey level; a white border of half a square
@@ -27,8 +30,10 @@ Rendering by inverse mapping (OpenCV pixel convention: pixel (u, v) covers
    the sum of two uniform variables). Only pixels that hold a cell corner (or several
    boundaries) are supersampled, on an 89-point Fibonacci lattice (no alignment with
    straight edges; coverage error below 1/89, in a few pixels per corner).
-4. Vignetting, Gaussian PSF (``cv2.GaussianBlur``, symmetric kernel), shot noise (Gaussian
-   approximation of Poisson) and read noise, quantised to 8 or 16 bits. The blur of an
+4. Vignetting, Gaussian PSF (``cv2.GaussianBlur``, symmetric kernel), then the sensor
+   (synthetic_images/sensor.py, the marker frames' one: fixed pattern, saturation knee,
+   shot noise as Gaussian approximation of Poisson and read noise, response, pedestal),
+   quantised to 8 or 16 bits. The blur of an
    area-sampled image is not the blur of the optical image for a PSF of about a pixel
    (the sampled image keeps sub-pixel structure that a discrete blur does not remove), so
    the squares about the inner chessboard corners -- what a calibration measures -- are
@@ -45,13 +50,18 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from calib.errors import InputError
 from calib.fileio import atomic_write_json
+
+from .lens import LensField, distort, lens_field, project_points, undistort
+from .lens import camera_key as _camera_key
+from .lens import ray_map as _ray_map
+from .sensor import SensorSettings, expose_roi
 
 __all__ = [
     "BoardRenderSettings",
@@ -86,6 +96,10 @@ class BoardRenderSettings:
     corner_supersampling, corner_patch_px : the pixels within ``corner_patch_px`` (square
         half-width) of every inner corner are rendered on a grid this many times finer,
         blurred there and binned (1 or 0 turns it off; see ``_blurred_irradiance``).
+    sensor : the whole sensor (synthetic_images/sensor.py: response, saturation knee,
+        fixed pattern, noise); default the linear sensor of full_well_e, read_noise_e,
+        bit_depth and noise. When given, those four are taken from it (giving them too,
+        different from the sensor's, is an error).
     """
 
     blur_sigma_px: tuple = (0.6, 1.2)
@@ -99,140 +113,30 @@ class BoardRenderSettings:
     noise: bool = True
     corner_supersampling: int = 4
     corner_patch_px: int = 30
+    sensor: SensorSettings | None = None
 
     def __post_init__(self):
         lo, hi = self.blur_sigma_px
         if not (0 <= lo <= hi) or self.bit_depth not in (8, 16) or not 0 <= self.vignetting < 1:
             raise InputError("board render settings: need 0 <= blur min <= max, bit_depth 8 or "
                              "16, vignetting in [0, 1)")
+        legacy = ("full_well_e", "read_noise_e", "bit_depth", "noise")
+        if self.sensor is None:
+            object.__setattr__(self, "sensor", SensorSettings(
+                **{k: getattr(self, k) for k in legacy}))
+            return
+        for k in legacy:
+            mine, theirs = getattr(self, k), getattr(self.sensor, k)
+            if mine != theirs and mine != type(self).__dataclass_fields__[k].default:
+                raise InputError(f"board render settings: {k}={mine} contradicts the sensor's "
+                                 f"{theirs}")
+            object.__setattr__(self, k, theirs)
 
-
-# --------------------------------------------------------------------------- lens
-
-
-def _coeffs(dist) -> np.ndarray:
-    d = np.zeros(12)
-    d[:len(dist)] = np.asarray(dist, float)[:12]
-    if len(dist) > 12 and np.any(np.asarray(dist[12:], float) != 0):
-        raise InputError("the board renderer has no tilted-sensor model (tx, ty must be 0)")
-    return d
-
-
-def distort(x: np.ndarray, y: np.ndarray, dist) -> tuple[np.ndarray, np.ndarray]:
-    """OpenCV's distortion of ideal normalised coordinates (k1, k2, p1, p2, k3, k4, k5, k6,
-    s1, s2, s3, s4; missing ones are 0): distorted normalised ``(xd, yd)``."""
-    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = _coeffs(dist)
-    r2 = x * x + y * y
-    r4 = r2 * r2
-    radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
-    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) + s1 * r2 + s2 * r4
-    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y + s3 * r2 + s4 * r4
-    return xd, yd
-
-
-def _distort_jacobian(x, y, dist):
-    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = _coeffs(dist)
-    r2 = x * x + y * y
-    num = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    den = 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
-    dnum = k1 + r2 * (2 * k2 + 3 * k3 * r2)
-    dden = k4 + r2 * (2 * k5 + 3 * k6 * r2)
-    R = num / den
-    dR = (dnum * den - num * dden) / (den * den)  # d radial / d r2
-    px = s1 + 2 * s2 * r2
-    py = s3 + 2 * s4 * r2
-    a = R + 2 * x * x * dR + 2 * p1 * y + 6 * p2 * x + 2 * x * px
-    b = 2 * x * y * dR + 2 * p1 * x + 2 * p2 * y + 2 * y * px
-    c = 2 * x * y * dR + 2 * p1 * x + 2 * p2 * y + 2 * x * py
-    d = R + 2 * y * y * dR + 6 * p1 * y + 2 * p2 * x + 2 * y * py
-    return a, b, c, d
-
-
-def undistort(xd: np.ndarray, yd: np.ndarray, dist, iterations: int = 30, tol: float = 1e-14,
-              start=None) -> tuple[np.ndarray, np.ndarray]:
-    """Ideal normalised coordinates whose distortion is ``(xd, yd)`` (Newton's method from
-    ``start`` = (x0, y0), default the distorted coordinates)."""
-    x, y = (np.array(xd, float), np.array(yd, float)) if start is None else (
-        np.array(start[0], float), np.array(start[1], float))
-    for _ in range(iterations):
-        fx, fy = distort(x, y, dist)
-        ex, ey = fx - xd, fy - yd
-        a, b, c, d = _distort_jacobian(x, y, dist)
-        det = a * d - b * c
-        dx = (d * ex - b * ey) / det
-        dy = (a * ey - c * ex) / det
-        x -= dx
-        y -= dy
-        if x.size == 0 or np.abs(dx).max() + np.abs(dy).max() < tol:
-            break
-    return x, y
-
-
-def project_points(camera, P_c: np.ndarray) -> np.ndarray:
-    """Distorted pixels (n, 2) of camera-frame points (n, 3) mm."""
-    P = np.asarray(P_c, float).reshape(-1, 3)
-    xd, yd = distort(P[:, 0] / P[:, 2], P[:, 1] / P[:, 2], camera.dist)
-    return np.column_stack([camera.fx * xd + camera.cx, camera.fy * yd + camera.cy])
-
-
-def _camera_key(camera) -> tuple:
-    return (int(camera.width), int(camera.height), float(camera.fx), float(camera.fy),
-            float(camera.cx), float(camera.cy), tuple(float(d) for d in camera.dist))
-
-
-def _ray_map_uncached(key: tuple) -> tuple[np.ndarray, np.ndarray]:
-    W, H, fx, fy, cx, cy, dist = key
-    u = (np.arange(W + 1) - 0.5 - cx) / fx
-    v = (np.arange(H + 1) - 0.5 - cy) / fy
-    step = 16  # exact on a coarse lattice, interpolated there as Newton's starting point
-    uc, vc = u[::step], v[::step]
-    xc, yc = undistort(*np.meshgrid(uc, vc), dist)
-    x = np.empty((H + 1, W + 1))
-    y = np.empty((H + 1, W + 1))
-    from scipy.interpolate import RectBivariateSpline
-
-    sx = RectBivariateSpline(vc, uc, xc, kx=min(3, len(vc) - 1), ky=min(3, len(uc) - 1))
-    sy = RectBivariateSpline(vc, uc, yc, kx=min(3, len(vc) - 1), ky=min(3, len(uc) - 1))
-    for r0 in range(0, H + 1, 256):
-        rows = v[r0:r0 + 256]
-        xd, yd = np.meshgrid(u, rows)
-        x0, y0 = sx(rows, u), sy(rows, u)
-        x[r0:r0 + len(rows)], y[r0:r0 + len(rows)] = undistort(xd, yd, dist, start=(x0, y0))
-    return x, y
-
-
-@functools.lru_cache(maxsize=2)
-def _ray_map(key: tuple) -> tuple[np.ndarray, np.ndarray]:
-    """Ideal normalised coordinates (H+1, W+1) of every pixel corner of the camera ``key``
-    (Newton to 1e-14 from a spline of an exact coarse lattice), cached per process and, for
-    large cameras, in the temporary folder (``elastocal-raymaps``)."""
-    import hashlib
-    import tempfile
-
-    W, H = key[0], key[1]
-    path = None
-    if W * H > 2_000_000:
-        name = hashlib.sha1(repr(key).encode()).hexdigest()[:16]
-        path = Path(tempfile.gettempdir()) / "elastocal-raymaps" / f"{name}.npy"
-        if path.is_file():
-            try:
-                xy = np.load(path)
-                if xy.shape == (2, H + 1, W + 1):
-                    return xy[0], xy[1]
-            except (OSError, ValueError):
-                pass
-    x, y = _ray_map_uncached(key)
-    if path is not None:
-        import contextlib
-        import os
-
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp.npy")
-        with contextlib.suppress(OSError):
-            np.save(tmp, np.stack([x, y]))
-            os.replace(tmp, path)
-    x.flags.writeable = y.flags.writeable = False
-    return x, y
+    def to_dict(self) -> dict:
+        """JSON-ready fields (the sensor as its own dict)."""
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        d["sensor"] = self.sensor.to_dict()
+        return d
 
 
 # --------------------------------------------------------------------------- board texture
@@ -436,12 +340,14 @@ def _ray_lattice(key: tuple, step: int = _LATTICE_STEP) -> tuple[np.ndarray, np.
     corners ``(step i - 0.5, step j - 0.5)`` of the camera ``key``, exact (Newton to 1e-14,
     started from the bilinear interpolation of a 16-times coarser lattice); a sixteenth of
     the full-frame ray map's points, cached per process."""
-    W, H, fx, fy, cx, cy, dist = key
+    W, H, fx, fy, cx, cy, dist, trefoil = key
+    field = None if trefoil is None else LensField(trefoil)
     n_u, n_v = -(-W // step) + 2, -(-H // step) + 2
     u = np.arange(n_u) * step - 0.5
     v = np.arange(n_v) * step - 0.5
     start = None if step >= 64 else _interpolated(_ray_lattice(key, 16 * step), 16 * step, u, v)
-    x, y = undistort(*np.meshgrid((u - cx) / fx, (v - cy) / fy), dist, start=start)
+    x, y = undistort(*np.meshgrid((u - cx) / fx, (v - cy) / fy), dist, start=start,
+                     field=field)
     x.flags.writeable = y.flags.writeable = False
     return x, y
 
@@ -609,7 +515,8 @@ def _subdivided_rays(camera, u0: int, v0: int, n_u: int, n_v: int, k: int):
     u = u0 - 0.5 + np.arange(n_u + 1)
     v = v0 - 0.5 + np.arange(n_v + 1)
     xd, yd = np.meshgrid((u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy)
-    x, y = undistort(xd, yd, camera.dist, start=_lattice_rays(camera, u, v))
+    x, y = undistort(xd, yd, camera.dist, start=_lattice_rays(camera, u, v),
+                     field=lens_field(camera))
     t = np.arange(k) / k
     return _subdivide(x, t), _subdivide(y, t)
 
@@ -690,19 +597,14 @@ def render_board_image(camera, board, T_c_b: np.ndarray, rng, settings=None,
     if blur_sigma_px is None:
         blur_sigma_px = float(rng.uniform(*settings.blur_sigma_px))
     E = _blurred_irradiance(camera, board, np.asarray(T_c_b, float), settings, blur_sigma_px)
-    return _expose(E, rng, settings)
+    return _expose(E, rng, settings, camera)
 
 
-def _expose(E: np.ndarray, rng, settings: BoardRenderSettings) -> np.ndarray:
-    """Digital numbers of an irradiance image: shot + read noise, quantised."""
-    e = E.astype(np.float32) * np.float32(settings.full_well_e)
-    if settings.noise:  # shot (Gaussian approximation of Poisson) and read noise in one draw
-        sd = np.sqrt(np.maximum(e, 0) + np.float32(settings.read_noise_e ** 2))
-        e += sd * rng.standard_normal(e.shape, dtype=np.float32)
-    max_dn = (1 << settings.bit_depth) - 1
-    e *= np.float32(max_dn / settings.full_well_e)
-    np.clip(e, 0, max_dn, out=e)
-    return np.rint(e, out=e).astype(np.uint8 if settings.bit_depth == 8 else np.uint16)
+def _expose(E: np.ndarray, rng, settings: BoardRenderSettings, camera,
+            u0: int = 0, v0: int = 0) -> np.ndarray:
+    """Digital numbers of the irradiance of pixels from (u0, v0): the settings' sensor
+    (synthetic_images/sensor.py: fixed pattern, well, shot + read noise, response)."""
+    return expose_roi(E, rng, settings.sensor, camera.width, camera.height, u0, v0)
 
 
 # --------------------------------------------------------------------------- poses and views
@@ -905,9 +807,10 @@ def render_board_views(camera, board, n_frames: int, out_dir, distances_mm=(250.
 
 def write_views_truth(path, camera, board, settings: BoardRenderSettings, views) -> None:
     """The truth of rendered views as JSON (see :func:`render_board_views`)."""
+    field = lens_field(camera)
     atomic_write_json(path, {
-        "camera": camera.to_dict(), "board": board.to_dict(), "settings": {
-            k: getattr(settings, k) for k in settings.__dataclass_fields__},
+        "camera": camera.to_dict(), "board": board.to_dict(),
+        "lens_field": None if field is None else field.to_dict(), "settings": settings.to_dict(),
         "views": [{"name": v.name, "T_c_b": v.T_c_b, "blur_sigma_px": v.blur_sigma_px,
                    "corner_ids": v.corner_ids, "corners_px": v.corners_px} for v in views]})
 
@@ -974,7 +877,7 @@ def render_planar_roi(camera, tex: BoardTexture, T_c_p: np.ndarray, roi: tuple, 
     settings = settings or BoardRenderSettings()
     E = _fine_patch(camera, tex, 0.0, np.asarray(T_c_p, float), settings, blur_sigma_px,
                     tuple(int(r) for r in roi), max(int(supersampling), 1))
-    return _expose(E, rng, settings)
+    return _expose(E, rng, settings, camera, int(roi[0]), int(roi[1]))
 
 
 def render_marker_frame(camera, dictionary: str, marker_id: int, size_mm: float,
@@ -1000,9 +903,8 @@ def render_marker_frame(camera, dictionary: str, marker_id: int, size_mm: float,
                                                   v.astype(np.float32), settings)
           if settings.vignetting else np.full((camera.height, camera.width),
                                               settings.background_level, np.float32))
-    max_dn = (1 << settings.bit_depth) - 1
-    img = np.clip(np.rint(bg * max_dn), 0, max_dn).astype(
-        np.uint8 if settings.bit_depth == 8 else np.uint16)
+    flat = replace(settings.sensor, noise=False, prnu_rel=0.0, dsnu_e=0.0)
+    img = expose_roi(bg, None, flat)
     img[roi[1]:roi[3], roi[0]:roi[2]] = render_planar_roi(
         camera, tex, T_c_p, roi, rng, settings, blur_sigma_px, supersampling)
     return img, roi
@@ -1018,7 +920,8 @@ def marker_view_pose(camera, view_deg: float, distance_mm: float, u_px: float, v
     from calib import se3
 
     xn, yn = undistort(np.array([(u_px - camera.cx) / camera.fx]),
-                       np.array([(v_px - camera.cy) / camera.fy]), camera.dist)
+                       np.array([(v_px - camera.cy) / camera.fy]), camera.dist,
+                       field=lens_field(camera))
     ray = np.array([xn[0], yn[0], 1.0])
     ray /= np.linalg.norm(ray)
     z = -ray  # the face looks at the camera

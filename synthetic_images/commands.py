@@ -78,8 +78,9 @@ def cmd_synth(args) -> int:
     from calib.extras import require
     from calib.outputs import prepare_output_dir
 
-    from .dataset import synthesize
+    from .dataset import synthesize, world_render_defaults
     from .render import RenderSettings
+    from .sensor import LAB_SENSOR
 
     if args.hidden and "list" in args.hidden:
         print(hidden_effects_text())
@@ -95,12 +96,21 @@ def cmd_synth(args) -> int:
 
         robot = load_robot(args.robot)
     hidden = [parse_hidden(h) for h in (args.hidden or [])]
-    settings = RenderSettings(
-        blur_sigma_px=args.blur_px, vignetting=args.vignetting,
-        jitter_pos_mm=args.jitter_um / 1000.0, jitter_rot_rad=args.jitter_urad * 1e-6,
-        bit_depth=args.bit_depth, png_compression=args.png_compression,
-        full_well_e=args.full_well_e, read_noise_e=args.read_noise_e,
-    )
+    defaults = world_render_defaults(args.world)
+    if args.sensor is not None:  # the world's sensor replaced by the one asked for
+        defaults = {k: v for k, v in defaults.items() if k not in LAB_SENSOR}
+        defaults.update(LAB_SENSOR if args.sensor == "lab" else {})
+    settings = RenderSettings(**{
+        **defaults,
+        "blur_sigma_px": args.blur_px, "vignetting": args.vignetting,
+        "bit_depth": args.bit_depth, "png_compression": args.png_compression,
+        "full_well_e": args.full_well_e, "read_noise_e": args.read_noise_e, "gamma": args.gamma,
+        **({} if args.jitter_um is None else {"jitter_pos_mm": args.jitter_um}),
+        **({} if args.jitter_urad is None else {"jitter_rot_rad": args.jitter_urad * 1e-6}),
+        **({} if args.motion_um is None else {"motion_mm": args.motion_um / 1000.0}),
+        **({} if args.focus_mm is None else {"focus_mm": args.focus_mm}),
+        **({} if args.f_number is None else {"f_number": args.f_number}),
+    })
     summary = synthesize(
         args.out, configs=args.configs, frames=args.frames, loads_kg=loads,
         validation=args.validation, seed=args.seed, robot=robot, marker_family=args.marker,
@@ -115,6 +125,21 @@ def cmd_synth(args) -> int:
             print(f"{len(summary.not_visible)} configurations have a marker that is out of view, "
                   f"too tilted, too far or hidden by the arm (see truth/visibility.csv)")
     return 0
+
+
+def _jitter_mm(text: str):
+    """``--jitter-um``: one number (um) or three comma-separated ones, in mm."""
+    import argparse
+
+    parts = text.split(",")
+    if len(parts) not in (1, 3):
+        raise argparse.ArgumentTypeError(f"must be one number or three (X,Y,Z), got '{text}'")
+    try:
+        v = [nonnegative_float(p) / 1000.0 for p in parts]
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(
+            f"must be non-negative numbers, got '{text}'") from None
+    return v[0] if len(v) == 1 else tuple(v)
 
 
 def register(sub) -> None:
@@ -163,16 +188,36 @@ def register(sub) -> None:
     g.add_argument("--blur-px", type=nonnegative_float, default=1.0, help="Gaussian PSF sigma (px)")
     g.add_argument("--vignetting", type=nonnegative_float, default=0.3,
                    help="relative irradiance loss at the image corner")
-    g.add_argument("--jitter-um", type=nonnegative_float, default=0.0,
-                   help="per-frame vibration of marker-1, 1-sigma per axis (um)")
-    g.add_argument("--jitter-urad", type=nonnegative_float, default=0.0,
-                   help="per-frame vibration of marker-1, 1-sigma per axis (urad)")
+    g.add_argument("--jitter-um", type=_jitter_mm, default=None,
+                   help="per-frame vibration of marker-1, 1-sigma (um): one number per axis "
+                   "of a body twist, or X,Y,Z per camera axis (the paper's repeatability: "
+                   "60,60,130 with --jitter-urad 100 --motion-um 20, the lab world's default; "
+                   "0 in the clean world)")
+    g.add_argument("--jitter-urad", type=nonnegative_float, default=None,
+                   help="per-frame vibration of marker-1, 1-sigma per axis (urad; lab world "
+                   "100, clean 0)")
+    g.add_argument("--motion-um", type=nonnegative_float, default=None,
+                   help="marker-1's travel during an exposure, 1-sigma per camera axis (um; "
+                   "motion blur; lab world 20, clean 0)")
+    g.add_argument("--focus-mm", type=nonnegative_float, default=None,
+                   help="thin-lens defocus: the lens focused at this distance, --blur-px "
+                   "the floor (0: no defocus; default: lab 450, clean 0)")
+    g.add_argument("--f-number", type=positive_float, default=None,
+                   help="f-number of the defocus (default 11)")
     g.add_argument("--bit-depth", type=int, choices=(8, 16), default=8, help="PNG bit depth")
     g.add_argument("--png-compression", type=int, default=1, choices=range(10), metavar="0-9",
                    help="zlib level 0-9 (0: stored, fastest, 2x larger)")
     g.add_argument("--full-well-e", type=positive_float, default=12000.0,
                    help="electrons at the top code value (shot noise)")
     g.add_argument("--read-noise-e", type=nonnegative_float, default=8.0, help="read noise (electrons)")
+    g.add_argument("--sensor", choices=("lab", "linear"), default=None,
+                   help="lab: a machine-vision sensor as its datasheet gives it (INL 0.6 %%, "
+                   "soft saturation knee, PRNU 0.7 %%, DSNU, pedestal); linear: the ideal "
+                   "sensor (default: lab in the lab world, linear in the clean one; "
+                   "synthetic_images/sensor.py)")
+    g.add_argument("--gamma", type=positive_float, default=1.0,
+                   help="display gamma of the camera's output (1 = off, as machine-vision "
+                   "cameras in linear mode; 2.2 = 'gamma on')")
     g.add_argument("--seconds-per-config", type=nonnegative_float, default=8.0,
                    help="time between configurations written to time_s")
     p.set_defaults(func=cmd_synth)

@@ -39,7 +39,9 @@ Method (per marker, at full resolution, only in thin windows along the edges):
    noise is independent per pixel).
 5. Self-consistency figures for the gate (vision/gate.py): per edge, the chi-square of the
    edge points about their line against their variance predicted from the pixel noise
-   (the level fits' residual variance), the same for the level-tail pixels, the coverage.
+   (the level fits' residual variance), the same for the level-tail pixels, the coverage,
+   and how the noise grows from the black to the white level (:func:`noise_index`: a
+   linear sensor's shot noise against a gamma).
 """
 
 from __future__ import annotations
@@ -69,7 +71,9 @@ class EdgeCorners:
     fitted level surfaces over the pixel noise (about 1; a shadow, cable or smudge beside
     an edge raises it far above); ``chi2_n_dof`` and ``level_n_dof`` (4,) their degrees of
     freedom (edge points less 2; tail pixels less their share of the 12 level
-    coefficients), for the gate's chi-square quantiles."""
+    coefficients), for the gate's chi-square quantiles; ``noise_index`` how the pixel variance
+    grows from the black to the white level (:func:`noise_index`: about 1 on a linear,
+    shot-noise-limited sensor, ``2 - g`` with a display gamma ``g``)."""
 
     corners_ideal: np.ndarray
     corners_px: np.ndarray
@@ -85,6 +89,7 @@ class EdgeCorners:
     level_chi2_dof: np.ndarray | None = None
     chi2_n_dof: np.ndarray | None = None
     level_n_dof: np.ndarray | None = None
+    noise_index: float = float("nan")
 
 
 class RefinementError(ValueError):
@@ -233,7 +238,7 @@ class _Level:
     surface's ``mean`` level (grey levels, over the pixels used), and per window (edge)
     ``r2_var`` (k,): the sum over all its tail pixels (outliers included) of the squared
     residual over the pixel's predicted variance (:class:`PixelNoise`), and their ``count``
-    (k,)."""
+    (k,); ``quantum`` the grey-level step of its pixels (0: continuous data)."""
 
     coef: np.ndarray
     cov: np.ndarray
@@ -241,6 +246,7 @@ class _Level:
     mean: float
     r2_var: np.ndarray
     count: np.ndarray
+    quantum: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -266,6 +272,25 @@ def _level_chi2(levels: list[_Level]) -> tuple[np.ndarray, np.ndarray]:
     count = sum(lv.count for lv in levels).astype(float)
     dof = np.maximum(count * (1.0 - 12.0 / max(count.sum(), 13.0)), 1.0)
     return sum(lv.r2_var for lv in levels) / dof, dof
+
+
+def noise_index(black: float, var_black: float, white: float, var_white: float,
+                quantum_black: float = 0.0, quantum_white: float = 0.0) -> float:
+    """How the pixel noise grows with the signal between the black and the white level:
+    ``ln(var_white / var_black) / ln(white / black)`` (grey levels and their variances,
+    less the rounding variance ``quantum^2 / 12`` of each one's grey-level step). On a linear
+    sensor the variance is read noise plus shot noise (proportional to the signal) plus
+    PRNU (to its square): the index is about 1 when shot noise dominates at the black
+    print, between 0 and 1 when read noise does, above 1 with PRNU. A display gamma ``g``
+    makes the output grow as ``signal^(1/g)`` and its variance as ``signal^(2/g - 1)``: the
+    index falls to about ``2 - g`` (2.2: -0.2). NaN (no verdict) when the levels are too
+    close (white below 1.5 black) or not positive, or when the black's noise is below the
+    rounding's (a noise-free render)."""
+    qb, qw = quantum_black**2 / 12.0, quantum_white**2 / 12.0
+    vb, vw = var_black - qb, var_white - qw
+    if not (black > 0 and white > 1.5 * black and vb > qb and vw > 0):
+        return float("nan")
+    return float(np.log(vw / vb) / np.log(white / black))
 
 
 def _quantum(v: np.ndarray) -> float:
@@ -318,7 +343,7 @@ def _fit_levels(wins: list[_Window], centre, scale) -> tuple[list[_Level], Pixel
         var = float(r @ r) / max(len(r) - 6, 1)
         fit = A @ coef
         levels.append(_Level(coef, var * np.linalg.inv(N), var, float(fit[keep].mean()),
-                             np.zeros(len(count)), count))
+                             np.zeros(len(count)), count, _quantum(v)))
         fitted.append((v, fit))
     black, white = levels
     gain = (white.var - black.var) / (white.mean - black.mean) if white.mean > black.mean else 0.0
@@ -411,6 +436,7 @@ def _measure(w: _Window, levels, noise: PixelNoise, centre, scale) -> _EdgeFit:
     chi2_dof = float(np.sum(r * r / var_pt[keep]) / max(n - 2, 1))
     return _EdgeFit(theta, rho, cov, H, sig, float(np.mean(C)), n,
                     float(np.sqrt(np.mean(r * r))), chi2_dof, n / max(w.n_lines, 1))
+
 
 
 def _initial_lines(a: np.ndarray) -> list[np.ndarray]:
@@ -563,4 +589,6 @@ def _result(camera, lines, fits, levels, passes) -> EdgeCorners:
         level_chi2_dof=level_chi2,
         chi2_n_dof=np.array([max(f.n - 2, 1) for f in fits], float),
         level_n_dof=level_dof,
+        noise_index=noise_index(levels[0].mean, levels[0].var, levels[1].mean, levels[1].var,
+                                levels[0].quantum, levels[1].quantum),
     )
