@@ -13,15 +13,19 @@ Rendering by inverse mapping (OpenCV pixel convention: pixel (u, v) covers
 
 1. Every pixel *corner* gets its ray: distorted normalised coordinates are undistorted by
    Newton's method on the lens of lens.py (OpenCV's rational + tangential + thin-prism
-   model and the camera's beyond-model field; analytic 2 x 2 Jacobian, to 1e-14). The
-   ray map depends on the camera only and is cached per process.
+   model and the camera's beyond-model field; analytic 2 x 2 Jacobian, to 1e-14) on a
+   lattice of every 4th pixel corner (cached per process), and bilinearly between (the
+   map is smooth: ~1e-4 px, for the whole-frame pass that only has to be good enough to
+   find the board); the corner patches (step 4) take Newton at each of their pixel
+   corners and interpolate only their 4x finer grid (~1e-5 px).
 2. The ray meets the board plane (the plane homography), giving board coordinates (mm).
    The board is a tensor grid of rectangular cells in board coordinates (squares, marker
    margins, marker bits), each of one grey level; a white border of half a square
    surrounds the squares, the background lies beyond.
-3. A pixel whose four corners fall in one cell is uniform (cells are convex). A pixel whose
-   corners lie in two neighbouring cells of one row (or column) is crossed by exactly one
-   cell boundary: its covered fraction is exact in closed form (the pixel's preimage is a
+3. An 8 x 8 block of the frame whose four corners fall in one cell is uniform, and so is a
+   pixel (cells are convex). A pixel whose corners lie in two neighbouring cells of one
+   row (or column) is crossed by exactly one cell boundary: its covered fraction is exact
+   in closed form (the pixel's preimage is a
    parallelogram to ~1e-6 px, and the fraction of it on one side of a line is the CDF of
    the sum of two uniform variables). Only pixels that hold a cell corner (or several
    boundaries) are supersampled, on an 89-point Fibonacci lattice (no alignment with
@@ -33,7 +37,8 @@ Rendering by inverse mapping (OpenCV pixel convention: pixel (u, v) covers
    area-sampled image is not the blur of the optical image for a PSF of about a pixel
    (the sampled image keeps sub-pixel structure that a discrete blur does not remove), so
    the squares about the inner chessboard corners -- what a calibration measures -- are
-   rendered 4x finer, blurred, then binned (see ``_blurred_irradiance``).
+   rendered 4x finer, blurred, then binned (steps 1-3 again on that grid; see
+   ``_blurred_irradiance``).
 
 Board frame (as OpenCV's and vision/board.py's documentation): origin at the top-left
 corner of the squares, x right, y down on the print, z into the board. Non-legacy ChArUco
@@ -53,10 +58,9 @@ import numpy as np
 from calib.errors import InputError
 from calib.fileio import atomic_write_json
 
+from .lens import LensField, distort, lens_field, project_points, undistort
 from .lens import camera_key as _camera_key
-from .lens import distort, lens_field, project_points, undistort
 from .lens import ray_map as _ray_map
-from .lens import ray_map32 as _ray_map32
 from .sensor import SensorSettings, expose_roi
 
 __all__ = [
@@ -150,8 +154,9 @@ class BoardTexture:
 
     def cell(self, X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Cell indices (ix, iy) of board points (mm)."""
-        ix = np.searchsorted(self.edges_x, X, side="right") - 1
-        iy = np.searchsorted(self.edges_y, Y, side="right") - 1
+        # edges in the points' precision (no float64 copy of a float32 frame)
+        ix = np.searchsorted(self.edges_x.astype(X.dtype), X, side="right") - 1
+        iy = np.searchsorted(self.edges_y.astype(Y.dtype), Y, side="right") - 1
         return (np.clip(ix, 0, len(self.edges_x) - 2), np.clip(iy, 0, len(self.edges_y) - 2))
 
     def value(self, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
@@ -238,23 +243,24 @@ def _fibonacci_lattice() -> tuple[np.ndarray, np.ndarray]:
 
 
 def _pixel_values(tex: BoardTexture, X: np.ndarray, Y: np.ndarray, levels: np.ndarray) -> np.ndarray:
-    """Mean irradiance of each pixel from board coordinates of its corners X, Y (h+1, w+1)."""
+    """Mean irradiance of each pixel from board coordinates of its corners X, Y (h+1, w+1),
+    or of a stack of such grids (..., h+1, w+1)."""
     ix, iy = tex.cell(X, Y)
-    c = [(slice(None, -1), slice(None, -1)), (slice(None, -1), slice(1, None)),
-         (slice(1, None), slice(None, -1)), (slice(1, None), slice(1, None))]
+    c = [(..., slice(None, -1), slice(None, -1)), (..., slice(None, -1), slice(1, None)),
+         (..., slice(1, None), slice(None, -1)), (..., slice(1, None), slice(1, None))]
     E = levels[tex.values[iy[c[0]], ix[c[0]]]].astype(np.float32)
     uniform = np.ones(E.shape, bool)
     for k in (1, 2, 3):
         uniform &= (ix[c[k]] == ix[c[0]]) & (iy[c[k]] == iy[c[0]])
-    r, q = np.nonzero(~uniform)  # the few pixels crossed by cell boundaries
-    if r.size == 0:
+    idx = np.nonzero(~uniform)  # the few pixels crossed by cell boundaries
+    if idx[0].size == 0:
         return E
-    rr = [r, r, r + 1, r + 1]
-    qq = [q, q + 1, q, q + 1]
-    IX = [ix[a, b] for a, b in zip(rr, qq)]  # corners 00, 01 (right), 10 (down), 11
-    IY = [iy[a, b] for a, b in zip(rr, qq)]
-    XC = [X[a, b] for a, b in zip(rr, qq)]
-    YC = [Y[a, b] for a, b in zip(rr, qq)]
+    lead, r, q = idx[:-2], idx[-2], idx[-1]
+    at = [(*lead, a, b) for a, b in ((r, q), (r, q + 1), (r + 1, q), (r + 1, q + 1))]
+    IX = [ix[a] for a in at]  # corners 00, 01 (right), 10 (down), 11
+    IY = [iy[a] for a in at]
+    XC = [X[a] for a in at]
+    YC = [Y[a] for a in at]
     same_x = (IX[0] == IX[1]) & (IX[0] == IX[2]) & (IX[0] == IX[3])
     same_y = (IY[0] == IY[1]) & (IY[0] == IY[2]) & (IY[0] == IY[3])
     lo_x = np.minimum(np.minimum(IX[0], IX[1]), np.minimum(IX[2], IX[3]))
@@ -286,7 +292,7 @@ def _pixel_values(tex: BoardTexture, X: np.ndarray, Y: np.ndarray, levels: np.nd
         Xs = sum(w[None] * Zc[k][:, None] for w, Zc in zip(W4, XC))
         Ys = sum(w[None] * Zc[k][:, None] for w, Zc in zip(W4, YC))
         vals[k] = levels[tex.value(Xs, Ys)].mean(axis=1)
-    E[r, q] = vals
+    E[idx] = vals
     return E
 
 
@@ -311,52 +317,156 @@ def _vignetting(camera, u, v, settings: BoardRenderSettings):
     return 1 - settings.vignetting * rho2 / (camera.cx ** 2 + camera.cy ** 2)
 
 
+def _vignetting_map(camera, u: np.ndarray, v: np.ndarray, settings: BoardRenderSettings):
+    """:func:`_vignetting` (len(v), len(u)) float32 on the grid of columns ``u`` and rows
+    ``v`` (px), from one row and one column (rho^2 is a sum of the two)."""
+    k = np.float32(settings.vignetting / (camera.cx ** 2 + camera.cy ** 2))
+    du2 = ((np.asarray(u, np.float32) - np.float32(camera.cx)) ** 2 * k)[None, :]
+    dv2 = ((np.asarray(v, np.float32) - np.float32(camera.cy)) ** 2 * k)[:, None]
+    return (np.float32(1) - dv2) - du2
+
+
 def _levels(settings: BoardRenderSettings) -> np.ndarray:
     return np.array([settings.black_level, settings.white_level, settings.background_level])
 
 
-def _board_extent(board, T_c_b: np.ndarray, margin: float = 0.02):
-    """Bounds (xmin, xmax, ymin, ymax) of the board (border included) in ideal normalised
-    coordinates, or None when part of it is behind the camera."""
+#: pixel-corner spacing (px) of the exact ray lattice that the frame's rays interpolate
+_LATTICE_STEP = 4
+
+
+@functools.lru_cache(maxsize=4)
+def _ray_lattice(key: tuple, step: int = _LATTICE_STEP) -> tuple[np.ndarray, np.ndarray]:
+    """Ideal normalised coordinates (float64, (ceil(H/step)+2, ceil(W/step)+2)) of the pixel
+    corners ``(step i - 0.5, step j - 0.5)`` of the camera ``key``, exact (Newton to 1e-14,
+    started from the bilinear interpolation of a 16-times coarser lattice); a sixteenth of
+    the full-frame ray map's points, cached per process."""
+    W, H, fx, fy, cx, cy, dist, trefoil = key
+    field = None if trefoil is None else LensField(trefoil)
+    n_u, n_v = -(-W // step) + 2, -(-H // step) + 2
+    u = np.arange(n_u) * step - 0.5
+    v = np.arange(n_v) * step - 0.5
+    start = None if step >= 64 else _interpolated(_ray_lattice(key, 16 * step), 16 * step, u, v)
+    x, y = undistort(*np.meshgrid((u - cx) / fx, (v - cy) / fy), dist, start=start,
+                     field=field)
+    x.flags.writeable = y.flags.writeable = False
+    return x, y
+
+
+def _lattice_rays(camera, u: np.ndarray, v: np.ndarray, dtype=np.float64):
+    """Rays (len(v), len(u)) at pixel positions ``u`` (columns) and ``v`` (rows) inside
+    ``[-0.5, W - 0.5] x [-0.5, H - 0.5]``, bilinear in the exact lattice of
+    :func:`_ray_lattice`. The lens maps pixels to rays smoothly: the interpolation error is
+    ``step^2 / 8`` times the second derivative, 8e-5 px at the paper camera's corner
+    (k1 = -0.075) for the 4-px lattice -- below the float32 rounding (1.5e-4 px) of the
+    whole-frame pass that uses it; corner patches refine it by Newton's method."""
+    return _interpolated(_ray_lattice(_camera_key(camera)), _LATTICE_STEP, u, v, dtype)
+
+
+def _interpolated(lattice: tuple, step: int, u, v, dtype=np.float64):
+    """Bilinear interpolation (len(v), len(u)) of a ray lattice of pixel spacing ``step``
+    (:func:`_ray_lattice`) at pixel positions ``u``, ``v`` (separable: rows, then columns;
+    linear extrapolation outside)."""
+    xl, yl = lattice
+    fu = (np.asarray(u, float) + 0.5) / step
+    fv = (np.asarray(v, float) + 0.5) / step
+    iu = np.clip(np.floor(fu).astype(int), 0, xl.shape[1] - 2)
+    iv = np.clip(np.floor(fv).astype(int), 0, xl.shape[0] - 2)
+    wu, wv = (fu - iu).astype(dtype)[None, :], (fv - iv).astype(dtype)[:, None]
+    cols = np.arange(iu.min(), iu.max() + 2)
+
+    def interp(L):
+        band = L[np.ix_(np.r_[iv, iv + 1], cols)].astype(dtype)  # the lattice rows needed
+        rows = band[:len(iv)] * (1 - wv) + band[len(iv):] * wv
+        return rows[:, iu - cols[0]] * (1 - wu) + rows[:, iu - cols[0] + 1] * wu
+
+    return interp(xl), interp(yl)
+
+
+#: block side (px) of the whole-frame pass: blocks inside one cell get its level at once
+_BLOCK = 2 * _LATTICE_STEP
+
+
+def _irradiance(camera, board, T_c_b: np.ndarray, settings: BoardRenderSettings) -> np.ndarray:
+    """Area-sampled irradiance (H, W) of the whole frame, vignetting included, unblurred,
+    in float32 (adequate for finding the board: the corners' neighbourhoods are rendered
+    again, exactly, by :func:`_corner_patch`).
+
+    The frame is cut in blocks of 8 x 8 pixels whose corners are points of the exact ray
+    lattice (:func:`_ray_lattice`). A block whose four corners lie in one cell lies in it
+    (cells are convex, and over 8 px the lens bends a block's sides by < 3e-4 px) and gets
+    the cell's level; the background counts as one cell, except in the blocks that hold a
+    corner of the board's outline. Only the other blocks (those crossed by a cell boundary,
+    about a third on a close board) are area-sampled pixel by pixel
+    (:func:`_block_pixels`)."""
+    tex = board_texture_cached(board)
+    levels = _levels(settings)
+    xl, yl = _ray_lattice(_camera_key(camera))
+    n_v, n_u = -(-camera.height // _BLOCK), -(-camera.width // _BLOCK)
+    shift = _origin_shift(board)
+    X, Y = _plane_coordinates(xl[:2 * n_v + 1:2, :2 * n_u + 1:2].astype(np.float32),
+                              yl[:2 * n_v + 1:2, :2 * n_u + 1:2].astype(np.float32), T_c_b, shift)
+    ix, iy = tex.cell(X, Y)
+    key = np.where(tex.values[iy, ix] == _BG, -1, iy * tex.values.shape[1] + ix)
+    E = levels[tex.values[iy[:-1, :-1], ix[:-1, :-1]]].astype(np.float32)
+    mixed = ((key[:-1, :-1] != key[:-1, 1:]) | (key[:-1, :-1] != key[1:, :-1])
+             | (key[:-1, :-1] != key[1:, 1:]))
+    for uv in _outline_corners_px(camera, board, T_c_b):
+        bu, bv = int((uv[0] + 0.5) // _BLOCK), int((uv[1] + 0.5) // _BLOCK)
+        if 0 <= bu < n_u and 0 <= bv < n_v:
+            mixed[bv, bu] = True
+    blocks = np.empty((n_v, _BLOCK, n_u, _BLOCK), np.float32)
+    blocks[...] = E[:, None, :, None]
+    E = blocks.reshape(n_v * _BLOCK, n_u * _BLOCK)
+    bi, bj = np.nonzero(mixed)
+    for k in range(0, bi.size, 20000):  # bounded memory
+        sel = slice(k, k + 20000)
+        blocks[bi[sel], :, bj[sel], :] = _block_pixels(tex, (xl, yl), bi[sel], bj[sel], T_c_b,
+                                                       shift, levels)
+    E = E[:camera.height, :camera.width]
+    if settings.vignetting:
+        E *= _vignetting_map(camera, np.arange(camera.width), np.arange(camera.height), settings)
+    return E
+
+
+def _block_pixels(tex: BoardTexture, lattice: tuple, bi: np.ndarray, bj: np.ndarray, T_c_b,
+                  shift_mm: float, levels: np.ndarray) -> np.ndarray:
+    """Area-sampled pixels (n, 8, 8) of the blocks (row ``bi``, column ``bj``): rays at
+    their pixel corners bilinear in the 3 x 3 lattice points about each block (one matrix
+    product), then :func:`_pixel_values` in float32."""
+    W2 = _block_weights()
+    rows = 2 * bi[:, None] + np.arange(3)[None, :]
+    cols = 2 * bj[:, None] + np.arange(3)[None, :]
+
+    def rays(L):
+        G = L[rows[:, :, None], cols[:, None, :]].reshape(len(bi), 9)
+        return (G @ W2.T).astype(np.float32).reshape(len(bi), _BLOCK + 1, _BLOCK + 1)
+
+    X, Y = _plane_coordinates(rays(lattice[0]), rays(lattice[1]), T_c_b, shift_mm)
+    return _pixel_values(tex, X, Y, levels)
+
+
+@functools.lru_cache(maxsize=1)
+def _block_weights() -> np.ndarray:
+    """Bilinear weights (81, 9): the 9 x 9 pixel corners of a block from the 3 x 3 lattice
+    points about it (spacing :data:`_LATTICE_STEP`)."""
+    f = np.arange(_BLOCK + 1) / _LATTICE_STEP
+    i = np.minimum(np.floor(f).astype(int), 1)
+    w1 = np.zeros((_BLOCK + 1, 3))
+    w1[np.arange(_BLOCK + 1), i] = 1 - (f - i)
+    w1[np.arange(_BLOCK + 1), i + 1] = f - i
+    return np.kron(w1, w1)
+
+
+def _outline_corners_px(camera, board, T_c_b: np.ndarray) -> np.ndarray:
+    """Distorted pixels (k, 2) of the corners of the board's outline (border included)
+    that are in front of the camera."""
     s = float(board.square_mm)
     lo = -s / 2 - _origin_shift(board)
     hi_x = board.squares_x * s + s / 2 - _origin_shift(board)
     hi_y = board.squares_y * s + s / 2 - _origin_shift(board)
     P = np.array([[lo, lo, 0], [hi_x, lo, 0], [hi_x, hi_y, 0], [lo, hi_y, 0]]) @ T_c_b[:3, :3].T
-    P += T_c_b[:3, 3]
-    if np.any(P[:, 2] <= 1e-6):
-        return None
-    x, y = P[:, 0] / P[:, 2], P[:, 1] / P[:, 2]
-    return x.min() - margin, x.max() + margin, y.min() - margin, y.max() + margin
-
-
-def _irradiance(camera, board, T_c_b: np.ndarray, settings: BoardRenderSettings) -> np.ndarray:
-    """Area-sampled irradiance (H, W) of the whole frame, vignetting included, unblurred;
-    only the columns of each band of rows that can see the board are computed (the map
-    from pixels to rays is monotonic for lenses that do not fold the image)."""
-    tex = board_texture_cached(board)
-    x, y = _ray_map32(_camera_key(camera))
-    levels = _levels(settings)
-    E = np.full((camera.height, camera.width), levels[_BG], np.float32)
-    ext = _board_extent(board, T_c_b)
-    for r0 in range(0, camera.height, 256):
-        r1 = min(camera.height, r0 + 256)
-        c0, c1 = 0, camera.width
-        if ext is not None:
-            rows = [r0, (r0 + r1) // 2, r1]
-            inx = (x[rows] >= ext[0]) & (x[rows] <= ext[1])
-            if (y[rows].max() < ext[2]) or (y[rows].min() > ext[3]) or not inx.any():
-                continue
-            cols = np.nonzero(inx.any(axis=0))[0]
-            c0, c1 = max(0, cols[0] - 2), min(camera.width, cols[-1] + 2)
-        X, Y = _plane_coordinates(x[r0:r1 + 1, c0:c1 + 1], y[r0:r1 + 1, c0:c1 + 1], T_c_b,
-                                  _origin_shift(board))
-        E[r0:r1, c0:c1] = _pixel_values(tex, X, Y, levels)
-    if settings.vignetting:
-        u = np.arange(camera.width, dtype=np.float32)[None, :]
-        v = np.arange(camera.height, dtype=np.float32)[:, None]
-        E *= _vignetting(camera, u, v, settings).astype(np.float32)
-    return E
+    P = P[P[:, 2] + T_c_b[2, 3] > 1e-6] + T_c_b[:3, 3]
+    return project_points(camera, P)
 
 
 def _blur(E: np.ndarray, sigma_px: float) -> np.ndarray:
@@ -380,22 +490,49 @@ def _fine_patch(camera, tex: BoardTexture, shift_mm: float, T_c_p, settings, sig
     """Physically blurred irradiance (v1 - v0, u1 - u0) of the pixels ``u0 <= u < u1``,
     ``v0 <= v < v1`` (``roi``) of a planar texture at pose ``T_c_p``: area sampling on a
     k-times finer grid, the blur there, then k x k binning (the PSF acts before the pixels
-    integrate). Rays come from :func:`undistort` on this grid (no full-frame ray map)."""
+    integrate). Rays: :func:`undistort` at the patch's pixel corners (from the lattice's
+    interpolation), bilinear on the finer grid (:func:`_subdivided_rays`)."""
     u0, v0, u1, v1 = roi
     pad = math.ceil(4 * sigma_px) + 1
     nu, nv = (u1 - u0 + 2 * pad) * k, (v1 - v0 + 2 * pad) * k
-    u = u0 - pad + np.arange(nu + 1) / k - 0.5
-    v = v0 - pad + np.arange(nv + 1) / k - 0.5
-    xd, yd = np.meshgrid((u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy)
-    x, y = undistort(xd, yd, camera.dist, start=_ray_map_bilinear(camera, u, v),
-                     field=lens_field(camera))
+    x, y = _subdivided_rays(camera, u0 - pad, v0 - pad, u1 - u0 + 2 * pad, v1 - v0 + 2 * pad, k)
     X, Y = _plane_coordinates(x, y, T_c_p, shift_mm)
     E = _pixel_values(tex, X, Y, _levels(settings)).astype(np.float32)
     if settings.vignetting:
-        uc, vc = np.meshgrid(0.5 * (u[1:] + u[:-1]), 0.5 * (v[1:] + v[:-1]))
-        E *= _vignetting(camera, uc, vc, settings).astype(np.float32)
+        u = u0 - pad + (np.arange(nu) + 0.5) / k - 0.5
+        v = v0 - pad + (np.arange(nv) + 0.5) / k - 0.5
+        E *= _vignetting_map(camera, u, v, settings)
     E = _blur(E, sigma_px * k)[pad * k:nv - pad * k, pad * k:nu - pad * k]
     return E.reshape(v1 - v0, k, u1 - u0, k).mean(axis=(1, 3))
+
+
+def _subdivided_rays(camera, u0: int, v0: int, n_u: int, n_v: int, k: int):
+    """Rays (n_v k + 1, n_u k + 1) at the corners of a k-times finer grid over the pixels
+    ``u0 .. u0 + n_u - 1``, ``v0 .. v0 + n_v - 1``: exact (Newton to 1e-14) at the pixel
+    corners, bilinear between them. The error is 1/8 of the map's second derivative over a
+    pixel, 5e-6 px at the paper camera's corner (k1 = -0.075; 1e-5 px in
+    tests/test_intrinsics_corners.py), against Newton on every fine point at 16x the cost."""
+    u = u0 - 0.5 + np.arange(n_u + 1)
+    v = v0 - 0.5 + np.arange(n_v + 1)
+    xd, yd = np.meshgrid((u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy)
+    x, y = undistort(xd, yd, camera.dist, start=_lattice_rays(camera, u, v),
+                     field=lens_field(camera))
+    t = np.arange(k) / k
+    return _subdivide(x, t), _subdivide(y, t)
+
+
+def _subdivide(M: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Bilinear refinement of a grid (n + 1, m + 1) at the fractions ``t`` (k,) of every
+    cell along both axes: (n k + 1, m k + 1)."""
+    k = len(t)
+
+    def along_last(A):
+        a, b = A[..., :-1, None], A[..., 1:, None]
+        fine = (a * (1 - t) + b * t).reshape(*A.shape[:-1], -1)
+        return np.concatenate([fine, A[..., -1:]], axis=-1)
+
+    rows = along_last(M)
+    return along_last(rows.T).T if k > 1 else rows
 
 
 def _ray_map_bilinear(camera, u: np.ndarray, v: np.ndarray):
@@ -482,12 +619,18 @@ def _rot(axis: int, a: float) -> np.ndarray:
     return R
 
 
+#: image corners (fractions of the image: u, v) that the corner frames reach into, in turn
+_IMAGE_CORNERS = ((0, 0), (1, 1), (1, 0), (0, 1))
+#: corner frames in a set (each image corner twice, with different tilts and depths); the
+#: rest aim the board centre at the edges, the image centre and random points
+_N_CORNER_FRAMES = 8
+
+
 def _anchor_targets(camera, n: int, rng) -> np.ndarray:
-    """Image points (n, 2) to aim the board centre at: the four corners and edge midpoints
-    (inset 15%) first, then the centre, then random points."""
+    """Image points (n, 2) to aim the board centre at (frames that are not corner frames):
+    the edge midpoints (inset 12%) and the centre first, then random points."""
     W, H = camera.width, camera.height
-    f = np.array([[0.15, 0.15], [0.85, 0.85], [0.85, 0.15], [0.15, 0.85], [0.5, 0.5],
-                  [0.5, 0.12], [0.88, 0.5], [0.5, 0.88], [0.12, 0.5]])
+    f = np.array([[0.5, 0.5], [0.5, 0.12], [0.88, 0.5], [0.5, 0.88], [0.12, 0.5]])
     extra = rng.uniform(0.1, 0.9, size=(max(0, n - len(f)), 2))
     return np.vstack([f, extra])[:n] * [W - 1, H - 1]
 
@@ -499,28 +642,115 @@ def _visible_corners(camera, board, T_c_b: np.ndarray, margin_px: float) -> np.n
             & (uv[:, 1] > margin_px) & (uv[:, 1] < camera.height - 1 - margin_px) & (P[:, 2] > 0))
 
 
+def _random_rotation(rng, max_tilt_deg: float) -> np.ndarray:
+    """Roll +-20 deg, tilts about y and x uniform in +-``max_tilt_deg``."""
+    return (_rot(2, np.radians(rng.uniform(-20, 20))) @ _rot(1, np.radians(
+        rng.uniform(-max_tilt_deg, max_tilt_deg))) @ _rot(0, np.radians(
+            rng.uniform(-max_tilt_deg, max_tilt_deg))))
+
+
+def _aimed_pose(camera, R: np.ndarray, P_b: np.ndarray, q_px, depth_mm: float,
+                ctr_b: np.ndarray) -> np.ndarray:
+    """Pose with rotation ``R`` that puts the board point ``P_b`` (3,) on the ray of the
+    distorted pixel ``q_px`` and the board centre ``ctr_b`` at ``depth_mm``."""
+    xn, yn = undistort(np.array([(q_px[0] - camera.cx) / camera.fx]),
+                       np.array([(q_px[1] - camera.cy) / camera.fy]), camera.dist)
+    lam = depth_mm - (R @ (ctr_b - P_b))[2]
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = lam * np.array([xn[0], yn[0], 1.0]) - R @ P_b
+    return T
+
+
+def _corner_region_mm(board, corner: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """The board's inner corner nearest to its corner ``corner`` (fractions (0|1, 0|1) of
+    the board along x, y) and what must be in view for a detector to find it (board frame,
+    mm): the corners (8, 3) of the two markers beside it with a 1.5 mm margin (ChArUco), or
+    of the 2 x 2 squares about it (chessboard)."""
+    s = float(board.square_mm)
+    i = 1 if corner[0] == 0 else board.squares_x - 1
+    j = 1 if corner[1] == 0 else board.squares_y - 1
+    shift = _origin_shift(board)
+    if board.type == "charuco":
+        m = (s - float(board.marker_mm)) / 2.0 - 1.5
+        boxes = [(c, r) for r in (j - 1, j) for c in (i - 1, i) if (r + c) % 2 == 1]
+        pts = [(c * s + dx, r * s + dy) for c, r in boxes for dx in (m, s - m) for dy in (m, s - m)]
+    else:
+        pts = [((i + dx) * s, (j + dy) * s) for dx in (-1, 1) for dy in (-1, 1)]
+    P = np.array([(x - shift, y - shift, 0.0) for x, y in pts])
+    return np.array([i * s - shift, j * s - shift, 0.0]), P
+
+
+def _corner_frame(camera, board, corner: tuple, depth_mm: float, R: np.ndarray,
+                  ctr_b: np.ndarray, margin_px: float = 10.0) -> np.ndarray | None:
+    """A pose that puts the board's inner corner nearest to its ``corner`` as close to the
+    image corner ``corner`` (fractions of the image) as it can while the 2 x 2 squares about
+    it (so the markers that identify it) stay ``margin_px`` inside the image: bisection on
+    the inset of the aimed pixel along the image diagonal. None if no inset fits."""
+    W, H = camera.width - 1, camera.height - 1
+    q0 = np.array([corner[0] * W, corner[1] * H], float)
+    inward = np.array([1.0 if corner[0] == 0 else -1.0, 1.0 if corner[1] == 0 else -1.0])
+    P_c, ring = _corner_region_mm(board, corner)
+
+    def pose_at(inset_px):
+        return _aimed_pose(camera, R, P_c, q0 + inset_px * inward, depth_mm, ctr_b)
+
+    def fits(T):
+        P = ring @ T[:3, :3].T + T[:3, 3]
+        if np.any(P[:, 2] <= 0):
+            return False
+        uv = project_points(camera, P)
+        return bool(np.all((uv > margin_px) & (uv < [W - margin_px, H - margin_px])))
+
+    lo, hi = 0.0, 0.45 * min(W, H)
+    if not fits(pose_at(hi)):
+        return None
+    for _ in range(14):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if fits(pose_at(mid)) else (mid, hi)
+    return pose_at(hi)
+
+
 def board_poses(camera, board, n_frames: int, distances_mm=(250.0, 600.0), rng=None,
                 max_tilt_deg: float = 40.0, min_visible: float = 0.3) -> list[np.ndarray]:
-    """Board poses ``T_c_b`` (4x4, mm) for a calibration set: the board centre at a depth
-    drawn uniformly in ``distances_mm`` and aimed at image corners, edges, the centre and
-    random points in turn; tilts about x and y uniform in +-``max_tilt_deg``, a roll of
-    +-20 deg; a pose is redrawn until ``min_visible`` of the inner corners are in view."""
+    """Board poses ``T_c_b`` (4x4, mm) for a calibration set, the board centre at a depth in
+    ``distances_mm`` and tilted about x and y by up to +-``max_tilt_deg`` (roll +-20 deg).
+
+    The first ``min(n_frames, 8)`` are *corner frames*: each image corner in turn (twice),
+    the board's nearest inner corner as close to it as the markers that identify it allow
+    (:func:`_corner_frame`), the centre in the far quarter of the depth range and the board
+    tilted so that its corner recedes (where a square is smallest, so the corner gets
+    closest). Without them the corners nearest to the image
+    corners were 420-940 px away over 20 seeds, and the distortion fitted from the inside
+    was extrapolated there: the worst seeds' projection error (0.06 px) sat at an image
+    corner. The others aim the board centre at the edge midpoints, the image centre and
+    random points, at a depth drawn uniformly; each pose is redrawn until ``min_visible``
+    of the inner corners are in view."""
     rng = np.random.default_rng(rng)
-    targets = _anchor_targets(camera, n_frames, rng)
+    n_corner = min(n_frames, _N_CORNER_FRAMES)
     ctr = np.array([board.squares_x, board.squares_y, 0.0]) * board.square_mm / 2
     ctr[:2] -= _origin_shift(board)
+    near, far = distances_mm
     poses = []
-    for q in targets:
+    for k in range(n_corner):
+        corner = _IMAGE_CORNERS[k % 4]
+        T = None
         for _ in range(200):
-            z = rng.uniform(*distances_mm)
-            R = (_rot(2, np.radians(rng.uniform(-20, 20))) @ _rot(1, np.radians(
-                rng.uniform(-max_tilt_deg, max_tilt_deg))) @ _rot(0, np.radians(
-                    rng.uniform(-max_tilt_deg, max_tilt_deg))))
-            xn, yn = undistort(np.array([(q[0] - camera.cx) / camera.fx]),
-                               np.array([(q[1] - camera.cy) / camera.fy]), camera.dist)
-            T = np.eye(4)
-            T[:3, :3] = R
-            T[:3, 3] = z * np.array([xn[0], yn[0], 1.0]) - R @ ctr
+            z = rng.uniform(near + 0.75 * (far - near), far)
+            R = _random_rotation(rng, max_tilt_deg)
+            if (R @ (_corner_region_mm(board, corner)[0] - ctr))[2] < 0:
+                continue  # the board's corner must recede (smaller squares there)
+            T = _corner_frame(camera, board, corner, z, R, ctr)
+            if T is not None and _visible_corners(camera, board, T, 8.0).mean() >= min_visible:
+                break
+        else:  # no corner frame fits (a board too large for the view): aim it inside
+            q = (0.15 + 0.7 * np.array(corner)) * [camera.width - 1, camera.height - 1]
+            T = _aimed_pose(camera, _random_rotation(rng, max_tilt_deg), ctr, q, far, ctr)
+        poses.append(T)
+    for q in _anchor_targets(camera, n_frames - n_corner, rng):
+        for _ in range(200):
+            T = _aimed_pose(camera, _random_rotation(rng, max_tilt_deg), ctr, q,
+                            rng.uniform(*distances_mm), ctr)
             if _visible_corners(camera, board, T, 8.0).mean() >= min_visible:
                 break
         poses.append(T)
