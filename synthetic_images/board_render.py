@@ -60,7 +60,6 @@ from calib.fileio import atomic_write_json
 
 from .lens import LensField, distort, lens_field, project_points, undistort
 from .lens import camera_key as _camera_key
-from .lens import ray_map as _ray_map
 from .sensor import SensorSettings, expose_roi
 
 __all__ = [
@@ -533,25 +532,6 @@ def _subdivide(M: np.ndarray, t: np.ndarray) -> np.ndarray:
 
     rows = along_last(M)
     return along_last(rows.T).T if k > 1 else rows
-
-
-def _ray_map_bilinear(camera, u: np.ndarray, v: np.ndarray):
-    """Rays at pixel positions (u columns, v rows) interpolated from the ray map (a starting
-    point for Newton's method, ~1e-9 off)."""
-    x, y = _ray_map(_camera_key(camera))
-    fu = np.clip(u + 0.5, 0, camera.width - 1e-9)
-    fv = np.clip(v + 0.5, 0, camera.height - 1e-9)
-    iu, iv = fu.astype(int), fv.astype(int)
-    wu, wv = (fu - iu)[None, :], (fv - iv)[:, None]
-
-    def bil(M):
-        a = M[np.ix_(iv, iu)]
-        b = M[np.ix_(iv, iu + 1)]
-        c = M[np.ix_(iv + 1, iu)]
-        d = M[np.ix_(iv + 1, iu + 1)]
-        return (1 - wv) * ((1 - wu) * a + wu * b) + wv * ((1 - wu) * c + wu * d)
-
-    return bil(x), bil(y)
 
 
 def _blurred_irradiance(camera, board, T_c_b, settings: BoardRenderSettings, sigma_px: float):

@@ -43,7 +43,6 @@ __all__ = [
     "lens_field",
     "project_points",
     "ray_map",
-    "ray_map32",
     "undistort",
     "undistort_pixels",
     "with_lens_field",
@@ -255,14 +254,6 @@ def ray_map(key: tuple) -> tuple[np.ndarray, np.ndarray]:
             os.replace(tmp, path)
     x.flags.writeable = y.flags.writeable = False
     return x, y
-
-
-@functools.lru_cache(maxsize=2)
-def ray_map32(key: tuple) -> tuple[np.ndarray, np.ndarray]:
-    """The ray map in float32 (1.5e-4 px at the paper camera's corner): for whole-frame
-    passes that only need to be good enough for detection."""
-    x, y = ray_map(key)
-    return x.astype(np.float32), y.astype(np.float32)
 
 
 # --------------------------------------------------------------------------- fit check

@@ -80,6 +80,11 @@ def test_outlier_frame_is_flagged_and_dropped(calibrated):
     _, res = calibrated
     status = {f.name: f.status for f in res.frames}
     assert status["moved.png"] == "outlier"
+    # the rule flags 3x the median RMS (vision/bundle.py); the moved frame must be far
+    # beyond it for the rule to mean anything
+    rms = {f.name: f.rms_px for f in res.frames if f.rms_px is not None}
+    med = float(np.median(list(rms.values())))
+    assert rms["moved.png"] > 10 * med, (rms["moved.png"], med)
     assert sum(s == "used" for s in status.values()) >= N_GOOD - 1
     assert any("moved.png" in n for n in res.notes)
 

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from synthetic_images import board_render as br
+from synthetic_images import lens
 from vision.board import Board
 from vision.camera import Camera
 from vision.intrinsics import local_board_maps, refine_subpix
@@ -42,7 +43,7 @@ def test_edge_pixels_have_exact_area_coverage():
     T = _pose(35, -20, 10, 400)
     tex = br.board_texture_cached(BOARD)
     levels = np.array([0.0, 1.0, 0.5])
-    x, y = br._ray_map(br._camera_key(CAM))
+    x, y = lens.ray_map(lens.camera_key(CAM))
     X, Y = br._plane_coordinates(x[300:341], y[300:341], T, 0.0)
     E = br._pixel_values(tex, X, Y, levels)
     s = (np.arange(400) + 0.5) / 400 - 0.5

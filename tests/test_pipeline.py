@@ -108,9 +108,9 @@ def test_run_in_the_lab_world(lab_run):
     names the planted physics and brings the held-out error down."""
     out = lab_run
     intr = _json(out / "intrinsics" / "intrinsics.json")
-    # 11 of the 12 frames: since the true lens has its beyond-model trefoil (0.030 px left
-    # at the image corners by the best fit), the intrinsics stage drops frame 010 as an
-    # outlier (reprojection RMS 0.017 px against the median 0.008 px); all 12 before it
+    # 11 or 12 of the 12 frames: with the true lens's beyond-model trefoil (0.030 px left
+    # at the image corners by the best fit) frame 010's RMS is 0.017 px against the median
+    # 0.008 px; the old 1.5x-median rule dropped it, the 3x rule (vision/bundle.py) keeps it
     assert intr["calibrated"] and intr["frames_used"] >= 11
     v = _json(out / "validate" / "validation.json")
     # every intrinsic parameter within 3 of its own sigma of the true camera (measured 1.74;

@@ -218,9 +218,15 @@ def bundle_adjust(obs: Observations, image_size: tuple, model: str = "brown",
 
 
 def flag_outlier_frames(frame_rms_px: np.ndarray, n_mad: float = 5.0,
-                        min_ratio: float = 1.5) -> np.ndarray:
+                        min_ratio: float = 3.0) -> np.ndarray:
     """Frames whose reprojection RMS is above ``median + n_mad * 1.4826 MAD`` and above
-    ``min_ratio`` times the median (bool, per frame)."""
+    ``min_ratio`` times the median (bool, per frame).
+
+    ``min_ratio`` 3: a lens with distortion beyond the fitted model leaves the frames that
+    reach the image corners -- the ones that pin the distortion down -- at about twice the
+    median RMS (0.017 against 0.008 px on the lab world's trefoil lens, 0.030 px left at the
+    corners); 1.5 dropped them. A moved board, a wrong detection or motion blur leaves
+    10-100x (the rolling-shutter frame of tests/test_intrinsics.py)."""
     r = np.asarray(frame_rms_px, float)
     med = np.median(r)
     mad = 1.4826 * np.median(np.abs(r - med))
