@@ -42,17 +42,41 @@ def _stats_um(values_mm) -> dict:
 
 
 # --------------------------------------------------------------------------- intrinsics
-def projection_difference_px(est, true, n: int = 41) -> float:
-    """Largest distance (px) over an ``n`` x ``n`` pixel grid between a true pixel and where
-    the estimated camera projects the true camera's ray through it (the true rays from
-    synthetic_images.lens's own lens inversion, the true lens's beyond-model field included
+def _true_rays_and_pixels(true, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rays (n*n, 3) of the true camera through an ``n`` x ``n`` pixel grid, and the pixels
+    (n*n, 2) (synthetic_images.lens's own lens inversion, the beyond-model field included
     when ``true`` carries it: synthetic_images.dataset.load_true_camera)."""
     from synthetic_images.lens import undistort_pixels
 
     u, v = np.meshgrid(np.linspace(0, true.width - 1, n), np.linspace(0, true.height - 1, n))
     x, y = undistort_pixels(true, u, v)
-    uv = est.project(np.stack([x, y, np.ones_like(x)], -1))
-    return float(np.linalg.norm(uv - np.stack([u, v], -1), axis=-1).max())
+    return np.stack([x, y, np.ones_like(x)], -1).reshape(-1, 3), np.stack([u, v], -1).reshape(-1, 2)
+
+
+def projection_difference_px(est, true, n: int = 41) -> float:
+    """Largest distance (px) over an ``n`` x ``n`` pixel grid between a true pixel and where
+    the estimated camera projects the true camera's ray through it."""
+    rays, px = _true_rays_and_pixels(true, n)
+    return float(np.linalg.norm(est.project(rays) - px, axis=-1).max())
+
+
+def projection_difference_rotation_free(est, true, n: int = 41) -> tuple[float, float]:
+    """As :func:`projection_difference_px`, after the rotation of the camera frame that
+    best aligns the two cameras (as mrcal's projection diff fits an implied transform): a
+    uniform turn of every ray (a principal point traded against the camera's attitude, a
+    nearly flat direction of any calibration) that the hand-eye's ``^cT_0`` absorbs and no
+    downstream stage sees. Returns (largest difference px, that rotation rad)."""
+    from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
+
+    rays, px = _true_rays_and_pixels(true, n)
+
+    def residual(w):
+        return (est.project(rays @ Rotation.from_rotvec(w).as_matrix().T) - px).ravel()
+
+    fit = least_squares(residual, np.zeros(3), x_scale=1e-5)
+    d = np.linalg.norm(residual(fit.x).reshape(-1, 2), axis=-1)
+    return float(d.max()), float(np.linalg.norm(fit.x))
 
 
 def intrinsics_vs_truth(est, true, std: dict | None = None) -> dict:
@@ -66,6 +90,8 @@ def intrinsics_vs_truth(est, true, std: dict | None = None) -> dict:
     err.update({k: d_est[i] - d_true[i] for i, k in enumerate(names)})
     out = {"errors": {k: float(v) for k, v in err.items()},
            "max_projection_difference_px": projection_difference_px(est, true),
+           **dict(zip(("max_projection_difference_rotation_free_px", "implied_rotation_rad"),
+                      projection_difference_rotation_free(est, true))),
            "focal_error_rel": float(0.5 * (est.fx + est.fy) / (0.5 * (true.fx + true.fy)) - 1.0)}
     if std:
         ratios = {k: abs(v) / std[k] for k, v in err.items() if std.get(k, 0) > 0}

@@ -383,7 +383,11 @@ def _chain_section(rep, ctx):
     intr = chain.get("intrinsics")
     if intr:
         rows.append(("intrinsics", "largest projection difference over the image",
-                     f"{intr['max_projection_difference_px']:.3f} px",
+                     f"{intr['max_projection_difference_px']:.3f} px"
+                     + (f" ({intr['max_projection_difference_rotation_free_px']:.3f} px after "
+                        f"the camera-frame turn of {1e6 * intr['implied_rotation_rad']:.1f} urad "
+                        "that the hand-eye absorbs)"
+                        if "implied_rotation_rad" in intr else ""),
                      f"focal length {1e2 * intr['focal_error_rel']:+.4f} %, worst parameter "
                      f"{intr.get('worst_error_over_sigma') or float('nan'):.2f} sigma"))
     for role, r in (chain.get("vision") or {}).items():
