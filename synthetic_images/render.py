@@ -43,7 +43,8 @@ during the exposure (``motion_mm``), centred on that pose. :func:`render_frame` 
 them to every marker unless told not to; the dataset writer moves marker-1 only (the arm
 vibrates, the post of marker-2 does not) and records the jittered poses (the middle of
 the exposure) and their corners as the per-frame truth. The paper-sized values are
-``imperfections.PAPER_VIBRATION`` (not a default).
+``imperfections.PAPER_VIBRATION`` (the lab world's default, ``dataset.world_render_defaults``;
+the renderer's own default is still).
 
 Markers: ``aruco`` and ``apriltag`` are one square marker of ``size_mm`` (black border
 included) with a white quiet zone of ``quiet_zone_cells`` cells; ``charuco`` is a small
