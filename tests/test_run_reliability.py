@@ -40,6 +40,15 @@ from pipeline.runlock import LOCK_NAME, RunLock
 REPO = Path(__file__).resolve().parents[1]
 #: generous bounds for a loaded machine (the runs take ~15 s of CPU each)
 PAUSE_TIMEOUT_S, EXIT_TIMEOUT_S = 600, 120
+
+
+def as_terminal_job() -> None:
+    """``preexec_fn`` of the commands under test: Ctrl-C as a terminal's foreground job has
+    it. A shell starts a background job (``pytest ... &``, a CI runner) with SIGINT
+    ignored, the ignored disposition is inherited through exec, and Python then never
+    raises KeyboardInterrupt -- the command would be right to go on, and the test wrong."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGQUIT, signal.SIG_DFL)
 #: options of every run here: only the result method, two local workers
 CLI_OPTIONS = ["--compare", "", "--workers", "2"]
 OPTIONS = RunOptions(compare_methods=(), workers=2, quiet=True)
@@ -139,7 +148,8 @@ class Run:
             self.proc = subprocess.Popen(
                 [sys.executable, "-m", "elastocal", "-q", "run", "--dataset", str(dataset),
                  "--out", str(out), *CLI_OPTIONS, *args],
-                stdout=subprocess.DEVNULL, stderr=err, env=env, start_new_session=True)
+                stdout=subprocess.DEVNULL, stderr=err, env=env, start_new_session=True,
+                preexec_fn=as_terminal_job)
 
     def wait_paused(self) -> None:
         deadline = time.monotonic() + PAUSE_TIMEOUT_S
@@ -434,7 +444,8 @@ def test_ctrl_c_on_synth_prints_one_line_and_leaves_no_worker_or_temporary(tmp_p
         p = subprocess.Popen(
             [sys.executable, "-m", "elastocal", "-q", "synth", "--out", str(out), "--configs",
              "30", "--frames", "2", "--scale", "0.25", "--validation", "0", "--workers", "2"],
-            stdout=subprocess.DEVNULL, stderr=err, env=env, start_new_session=True)
+            stdout=subprocess.DEVNULL, stderr=err, env=env, start_new_session=True,
+            preexec_fn=as_terminal_job)
     try:
         deadline = time.monotonic() + PAUSE_TIMEOUT_S
         # the spawned renderers (the resource tracker is a child too): signal them while
