@@ -40,24 +40,10 @@ def _child_cpu_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def _projection_difference_px(est, true, n: int = 41) -> float:
-    """Max over an n x n pixel grid of |estimated projection of the true ray - pixel|
-    (the true rays by the renderer's own lens inversion)."""
-    import numpy as np
-
-    try:
-        from synthetic_images.lens import undistort
-    except ImportError:
-        from synthetic_images.board_render import undistort
-    u, v = np.meshgrid(np.linspace(0, true.width - 1, n), np.linspace(0, true.height - 1, n))
-    x, y = undistort((u - true.cx) / true.fx, (v - true.cy) / true.fy, true.dist)
-    uv = est.project(np.stack([x, y, np.ones_like(x)], -1))
-    return float(np.linalg.norm(uv - np.stack([u, v], -1), axis=-1).max())
-
-
 def child(scale: float, frames: int, workers: int, seed: int) -> dict:
     """One measurement in this process (run with PYTHONPATH = the tree under test)."""
     from calib.workers import WorkerPool
+    from pipeline.chain_truth import projection_difference_px
     from pipeline.stages.intrinsics import MODEL, corner_task
     from synthetic_images.calibration_set import write_calibration_set
     from synthetic_images.world import default_world
@@ -81,7 +67,9 @@ def child(scale: float, frames: int, workers: int, seed: int) -> dict:
     z = [abs(float(p) - truth[k]) / res.std[k] for k, p in zip(res.bundle.names, res.bundle.params)]
     return {"render_wall_s": t1 - t0, "render_cpu_s": c1 - c0, "stage_wall_s": t2 - t1,
             "stage_cpu_s": c2 - c1, "frames_used": sum(f.status == "used" for f in res.frames),
-            "projection_diff_px": _projection_difference_px(res.camera, cam),
+            # against the whole true lens (its beyond-model field included where the tree
+            # under test has one): the validate stage's own measure
+            "projection_diff_px": projection_difference_px(res.camera, cam),
             "fx_error_px": abs(res.camera.fx - cam.fx), "worst_error_sigma": max(z),
             "reprojection_rms_px": res.reprojection_rms_px}
 
