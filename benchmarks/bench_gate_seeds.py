@@ -1,4 +1,4 @@
-"""Vision's gate over noise realisations: every view of tests/test_vision_envelope.py's
+"""Vision's gate over noise realisations: every view of tests/vision/test_vision_envelope.py's
 tilt scan (0-70 deg, 300-720 mm, its independent planar-texture renderer) rendered with 8
 further noise seeds. Prints per view the route of each frame (edge / apri = AprilTag
 fallback / none) and the largest |pose error / own 1-sigma| over the 6 pose components.
@@ -18,11 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import test_vision_envelope as scan  # noqa: E402
-
+import elastocal.worlds.marker_views as scan  # noqa: E402
 from vision.detect import MarkerDetector  # noqa: E402
 
 
@@ -33,17 +31,17 @@ def main() -> int:
     n_edge = n_all = 0
     for view, dist, u, v, axis, roll in scan.TILT_SCAN:
         T = scan.marker_view_pose(scan.CAM, view, dist, u, v, axis, roll)
-        det = MarkerDetector(scan.CAM, scan._markers())
+        det = MarkerDetector(scan.CAM, scan.markers())
         routes, worst = [], []
         for seed in range(args.seeds):
-            ob = det.detect(scan._render(T, 1000 + seed)).observations.get(1)
+            ob = det.detect(scan.render(T, 1000 + seed)).observations.get(1)
             n_all += 1
             if ob is None:
                 routes.append("none")
                 continue
             routes.append(ob.route[:4])
             n_edge += ob.route == "edge"
-            d, std = scan._sigma_error(ob, T)
+            d, std = scan.sigma_error(ob, T)
             worst.append(float(np.abs(d / std).max()))
         print(f"{view:4.0f} deg {dist:5.0f} mm  routes {' '.join(routes)}  "
               f"max |err/sigma| {' '.join(f'{w:.1f}' for w in worst)}")

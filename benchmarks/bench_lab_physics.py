@@ -1,6 +1,6 @@
 """The model lab on physics written independently of the project (issue 11).
 
-Data sets from benchmarks/physics_world.py (its own chain, static gravity recursion, time
+Data sets from elastocal/worlds/physics.py (its own chain, static gravity recursion, time
 laws; see there): gravity sag of the whole arm, friction growing with the joint load,
 thermal growth of one link, gravity + a drifting joint zero, gravity + load friction, on
 the paper's 8- and 12-joint arms and a 7-axis arm, 200 configurations, payloads 0/1/2 kg,
@@ -28,59 +28,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from benchmarks.physics_world import ARMS, planted_case  # noqa: E402
-from calib import calibrate  # noqa: E402
-from calib.diagnose import diagnose  # noqa: E402
-from calib.lab import run_lab  # noqa: E402
-
-#: signature of the gravity sag per seed (mm RMS at the measured frame)
-GRAVITY_MM = (0.3, 1.0, 3.0, 0.12)
-#: signature of the one-joint effects (alone, or next to gravity: at seed 3 the second
-#: effect is the larger, so that the lab meets the two in the other order)
-SECOND_MM = (0.08, 0.15, 0.3, 0.3)
-PLANTED_KINDS = ("gravity", "load-friction", "thermal", "gravity+drift", "gravity+load-friction")
-RATIO_MAX = 1.3
-
-
-def expected(case) -> dict:
-    """Library name -> joints that must be among the added term's (empty: any)."""
-    return {name: ([] if name == "gravity" else js) for name, js in case.joints.items()}
-
-
-def named_right(case, added_specs: list[str], final_effects) -> tuple[bool, str]:
-    """Whether every planted effect is in the final model (on its joint), and what is missing."""
-    missing = []
-    for name, js in expected(case).items():
-        terms = [e for e in final_effects if e.name == name]
-        ok = bool(terms) and (not js or any(set(js) <= set(t.joints_of(case.robot)) for t in terms))
-        if not ok:
-            missing.append(name + (f" j{js[0]}" if js else ""))
-    return not missing, ", ".join(missing)
-
-
-def run_case(kind, arm, seed, max_steps):
-    size = GRAVITY_MM[seed % len(GRAVITY_MM)]
-    second = SECOND_MM[seed % len(SECOND_MM)]
-    case = planted_case(kind, arm, seed, signature_mm=size, second_mm=second)
-    t0 = time.perf_counter()
-    lab = run_lab(case.robot, case.poses, sigma_pos_mm=case.sigma_pos_mm, sigma_rot_rad=case.sigma_rot_rad,
-                  max_steps=max_steps)
-    last = lab.steps[-1]
-    ratio = last.heldout_rms_mm / last.noise_floor_mm
-    ok_name, missing = named_right(case, lab.added, lab.final.model.effects)
-    return {"kind": kind, "arm": arm, "seed": seed, "ratio": ratio, "named": ok_name, "missing": missing,
-            "pass": ok_name and ratio <= RATIO_MAX, "added": lab.added, "start_ratio":
-            lab.steps[0].heldout_rms_mm / lab.steps[0].noise_floor_mm, "time_s": time.perf_counter() - t0,
-            "planted": case.joints, "stop": lab.stop_reason}
-
-
-def clean_case(arm, seed):
-    case = planted_case("none", arm, seed)
-    cal = calibrate(case.robot, case.poses, sigma_pos_mm=case.sigma_pos_mm, sigma_rot_rad=case.sigma_rot_rad)
-    d = diagnose(cal, case.poses, sigma_pos_mm=case.sigma_pos_mm, sigma_rot_rad=case.sigma_rot_rad)
-    return {"arm": arm, "seed": seed, "alarm": bool(d.suggestions),
-            "top": d.suggestions[0].spec if d.suggestions else "-",
-            "ratio": d.heldout_rms_mm / d.noise_floor_mm}
+from elastocal.worlds.physics import ARMS  # noqa: E402
+from elastocal.worlds.physics_cases import (  # noqa: E402,F401
+    GRAVITY_MM,
+    PLANTED_KINDS,
+    RATIO_MAX,
+    SECOND_MM,
+    clean_case,
+    run_case,
+)
 
 
 def _short(spec: str) -> str:

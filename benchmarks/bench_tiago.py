@@ -12,7 +12,7 @@ marker body (BL still scored). The lab rows: "training only" is ``elastocal lab`
 with ``--loss linear``; "chosen on 11-26" is ``elastocal
 lab --validate`` with the 11-26 session choosing the geometry level and the effects, so its
 11-26 figure is optimistic (the two kept-back sessions give the honest one). Printed
-figures, not a timed test (tests/test_tiago.py checks them).
+figures, not a timed test (tests/calib/lab/test_tiago.py checks them).
 """
 
 from __future__ import annotations
@@ -23,30 +23,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from calib.importers import read_figaroh  # noqa: E402
-from calib.lab import run_lab  # noqa: E402
-from calib.measurement import fit_points, norm_rmse_mm, only_points, point_errors_mm  # noqa: E402
-from calib.urdf import read_urdf  # noqa: E402
-from calib.urdf_convert import robot_from_urdf  # noqa: E402
-
-DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "tiago"
-TRAIN = DATA / "qualisys_2021-11-30_static_postures.csv"
-VALIDATION = DATA / "qualisys_2021-11-26_static_postures.csv"
-#: FIGAROH's published figures (norm RMSE of point BL, mm): training, 11-26
-#: the geometry rows are plain least squares, as FIGAROH fits (the default Huber loss leaves
-#: out the postures that show the missing effects: 2.52 / 3.74 mm for full, 4 points)
-PLAIN = "linear"
-FIGAROH = {"registration": (9, 3.37, 4.87), "offsets": (14, 2.88, 4.23), "full": (31, 1.64, 3.07)}
-
-
-def load():
-    urdf = read_urdf(DATA / "tiago_arm.urdf")
-    robot = robot_from_urdf(urdf.chain("base_footprint", "wrist_ft_tool_link"))
-    return robot, read_figaroh(TRAIN, urdf), read_figaroh(VALIDATION, urdf)
-
-
-def score(cal, train, validation) -> tuple[float, float]:
-    return tuple(norm_rmse_mm(point_errors_mm(cal, t, point="1")) for t in (train, validation))
+from calib.lab.loop import run_lab  # noqa: E402
+from calib.measurement import fit_points, only_points  # noqa: E402
+from elastocal.worlds.tiago import FIGAROH, PLAIN, TRAIN, VALIDATION, load, score  # noqa: E402,F401
 
 
 def rows(robot, train, validation):

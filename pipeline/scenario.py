@@ -52,8 +52,8 @@ class Scenario:
 def write_scenario(out_dir, sc: Scenario = Scenario(), force: bool = False,
                    progress: bool = True):
     """Render the scenario's dataset into ``out_dir``; returns the DatasetSummary."""
-    from synthetic_images.commands import parse_hidden
     from synthetic_images.dataset import synthesize
+    from synthetic_images.hidden_spec import parse_hidden
 
     hidden = [parse_hidden(h) for h in sc.hidden]
     return synthesize(

@@ -1,0 +1,21 @@
+"""The model lab: compare the model with the measurements, name the missing effect, add it.
+
+Modules:
+
+- ``loop``: the lab loop (identify, diagnose, add the best supported effect, re-identify;
+  :func:`run_lab`);
+- ``select``: model selection on a second session;
+- ``diagnose/``: the diagnosis (residual views, candidate ranking, noise floor, verdict).
+
+Names are imported on first use (see :mod:`calib.utils.lazy`).
+"""
+
+from calib.utils.lazy import attach
+
+__getattr__, __dir__, __all__ = attach(__name__, {
+    "LabResult": ".loop",
+    "LabStep": ".loop",
+    "run_lab": ".loop",
+    "select_on_validation": ".select",
+    "ValidationSelection": ".select",
+})
