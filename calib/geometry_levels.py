@@ -4,3 +4,21 @@
 #: registration: the measuring frame and tool points only; offsets: plus the joint zero
 #: offsets; full: every identifiable placement error of every joint
 GEOMETRY_LEVELS = ("registration", "offsets", "full")
+
+
+def default_geometry(real_robot_set: bool, validation: bool = False) -> str | None:
+    """The starting rigid-geometry level when the user names none.
+
+    ``real_robot_set`` (:func:`calib.tables.robot_tables.is_real_robot_set`: a point table,
+    or a URDF robot): ``"full"``, every identifiable placement error, since the paper's
+    ``d_alpha, d_a, d_d`` per joint assumes MDH joints that a URDF chain need not have.
+    Otherwise None, the paper's level. With a ``validation`` session the model lab chooses
+    the level there, so None as well.
+    """
+    return "full" if real_robot_set and not validation else None
+
+
+def default_chebyshev(real_robot_set: bool) -> bool:
+    """Whether the model lab starts with the paper's Chebyshev term: not on a real-robot set
+    (a flexible fit that small real sets cannot support), yes on the paper's arms."""
+    return not real_robot_set

@@ -1,8 +1,7 @@
 """The ``elastocal`` command: one subcommand per job, each with ``--help``.
 
-The libraries contribute the subcommands that need only themselves (and calib) from a
-``commands`` module with a ``register(subparsers)`` function; the commands that chain
-packages live here, in the app package. Command functions only parse arguments and call
+Every subcommand is a module of :mod:`elastocal.commands` with a ``register(subparsers)``
+function; :data:`COMMANDS` maps the command names to them. Command functions only parse arguments and call
 the public API. User errors (:class:`calib.utils.errors.ElastocalError`) print one line and exit
 2; so does a missing optional dependency (:mod:`calib.utils.extras`); anything else is a bug and
 prints one line plus a hint (``--debug`` shows the traceback). Ctrl-C prints one line and
@@ -27,18 +26,26 @@ from calib.utils.errors import ElastocalError, describe_os_error
 from calib.utils.extras import as_missing_extra
 from calib.utils.workers import Terminated, sigterm_raises
 
-#: modules that register subcommands, in the order they appear in --help
-COMMAND_MODULES = (
-    "elastocal.commands.calibrate",
-    "elastocal.commands.paper_sim",
-    "elastocal.commands.design",
-    "elastocal.commands.synth",
-    "elastocal.commands.vision",
-    "elastocal.commands.handeye",
-    "elastocal.commands.lab",
-    "elastocal.commands.points",
-    "elastocal.commands.run",
-)
+#: command name -> the module that defines it (``register(subparsers)``), in --help order
+COMMANDS = {
+    "calibrate": "elastocal.commands.calibrate",
+    "predict": "elastocal.commands.predict",
+    "paper-sim": "elastocal.commands.paper_sim",
+    "design": "elastocal.commands.design",
+    "multiload": "elastocal.commands.multiload",
+    "compensate": "elastocal.commands.compensate",
+    "synth": "elastocal.commands.synth",
+    "intrinsics": "elastocal.commands.intrinsics",
+    "vision": "elastocal.commands.vision",
+    "handeye": "elastocal.commands.handeye",
+    "poses": "elastocal.commands.poses",
+    "diagnose": "elastocal.commands.diagnose",
+    "lab": "elastocal.commands.lab",
+    "import-points": "elastocal.commands.import_points",
+    "export-urdf": "elastocal.commands.export_urdf",
+    "run": "elastocal.commands.run",
+    "demo": "elastocal.commands.demo",
+}
 
 
 class UsageError(Exception):
@@ -62,8 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars or info")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND",
                                 parser_class=OneLineErrorParser)
-    for name in COMMAND_MODULES:
-        importlib.import_module(name).register(sub)
+    for module in COMMANDS.values():
+        importlib.import_module(module).register(sub)
     return parser
 
 

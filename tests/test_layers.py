@@ -111,7 +111,7 @@ def test_the_import_walk_sees_hidden_imports(tmp_path, monkeypatch):
                    "    importlib.import_module('pipeline.run')\n")
     monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
     names = [n for _, n in _imports(src)]
-    assert names == ["vision.folder.process_dataset", "calib.lab.loop.run_lab", "pipeline.run"]
+    assert names == ["vision.folder.process_dataset", "calib.lab.run_lab", "pipeline.run"]
     assert not _allowed("calib", names[0]) and _allowed("calib", names[1])
     assert not _allowed("calib", names[2])
 

@@ -756,3 +756,25 @@ def random_design(model, candidates_q, n: int, rng=None, p=None, sigma_pos_mm=No
         method="random", n_candidates=int(pool.size), converged=True,
         message="uniform random choice", elapsed_s=el, sigma_pos_mm=sp, sigma_rot_rad=sr,
     )
+
+
+def design_model(robot, effects=None, order: int | None = 2, candidates_q_rad=None):
+    """The model a design is made for: :func:`calib.calibration.build_model` of ``robot``
+    with ``effects`` and Chebyshev ``order``; for a URDF robot reduced to the parameters
+    that pose measurements at the candidate configurations ``candidates_q_rad`` (n, k, rad)
+    can determine (a URDF chain's MDH parameters include directions no pose table
+    separates, e.g. a prismatic joint's offset against the next joint's ``d``), judged on
+    poses of the nominal robot there."""
+    from calib.calibration import build_model
+    from calib.identify.reduce import reduce_model
+    from calib.robot.kinematics import forward_kinematics
+    from calib.tables.robot_tables import uses_urdf_tables
+
+    model = build_model(robot, effects, order=order)
+    if candidates_q_rad is None or not uses_urdf_tables(robot):
+        return model
+    n = len(candidates_q_rad)
+    table = PoseTable(config=tuple(f"c{i}" for i in range(n)), seq=np.arange(1, n + 1),
+                      q_rad=candidates_q_rad, load_kg=np.zeros(n), source="<candidates>",
+                      T_0_K=forward_kinematics(robot, candidates_q_rad))
+    return reduce_model(model, table)[0]

@@ -6,6 +6,7 @@ Modules:
   :func:`write_pose_table`, :class:`PoseTable`), the format of docs/DATASET.md;
 - ``pointtable``: point tables (tool points from a motion-capture system or a tracker);
 - ``importers``: common exports (FIGAROH's wide CSV, ...) into the point-table format;
+- ``robot_tables``: the tables of one robot: which reader and writer fit it;
 - ``cells``: CSV cells to numbers, with errors that name the file, row and column.
 
 Names are imported on first use (see :mod:`calib.utils.lazy`).
@@ -21,4 +22,6 @@ __getattr__, __dir__, __all__ = attach(__name__, {
     "write_point_table": ".pointtable",
     "read_figaroh": ".importers",
     "read_wide": ".importers",
+    "read_measurements": ".robot_tables",
+    "write_configurations": ".robot_tables",
 })

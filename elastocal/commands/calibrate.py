@@ -1,139 +1,25 @@
-"""Subcommands of the calibration package: calibrate, predict.
+"""``elastocal calibrate``: identify the model from a pose or point table.
 
-Command functions only parse arguments and call the public API; heavy modules are imported
-inside them so that ``elastocal --help`` and each command start fast.
+The command only parses arguments and calls the public API; heavy modules are imported
+inside the functions, so that ``elastocal --help`` starts fast.
 """
 
 from __future__ import annotations
 
-import argparse
-import math
-import sys
 from pathlib import Path
 
 from calib.geometry_levels import GEOMETRY_LEVELS
-from elastocal.commands.argtypes import nonnegative_int, positive_float, positive_int
+from elastocal.commands.argtypes import nonnegative_int, positive_int
 from elastocal.commands.inputs import add_measurement_options, add_robot_options
-
-
-def print_unless_quiet(args, text: str) -> None:
-    """Print ``text`` unless the command runs with ``-q``."""
-    if not getattr(args, "quiet", False):
-        print(text)
-
-
-def add_sigma_options(p: argparse.ArgumentParser, known: bool = False) -> None:
-    """``--sigma-pos-mm``/``--sigma-rot-rad``; ``known``: the model lab's reading (given
-    sigmas are independent noise, estimated when absent) instead of the fit's weights."""
-    what = "known measurement" if known else "measurement"
-    pos, rot = ("estimated", "estimated") if known else ("0.05", "1e-4")
-    p.add_argument("--sigma-pos-mm", type=positive_float, default=None, metavar="MM",
-                   help=f"{what} 1-sigma of each position component (default: {pos})")
-    p.add_argument("--sigma-rot-rad", type=positive_float, default=None, metavar="RAD",
-                   help=f"{what} 1-sigma of each rotation component (default: {rot})")
-
-
-def add_robust_options(p: argparse.ArgumentParser) -> None:
-    """``--loss`` and ``--outlier-threshold`` (calib.identify.robust)."""
-    p.add_argument("--loss", choices=("huber", "cauchy", "linear"), default="huber",
-                   help="how rows the model fitted to the others cannot explain are weighted: "
-                   "huber (default), cauchy, or linear (plain least squares, outliers only "
-                   "reported)")
-    p.add_argument("--outlier-threshold", type=positive_float, default=5.0, metavar="SIGMA",
-                   help="a row beyond this score (a normal deviate as unlikely as its "
-                   "chi-square against the fit to the other rows) is left out and reported "
-                   "(default 5)")
-
-
-def add_unconverged_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--allow-unconverged", action="store_true",
-                   help="exit 0 with a fit that did not converge (default: exit status 4)")
-
-
-def check_converged(args, cal, where: str) -> None:
-    """NotConvergedError (exit 4) for a fit that did not converge, unless
-    ``--allow-unconverged`` (then a warning on stderr)."""
-    from calib.utils.errors import NotConvergedError
-
-    if cal.converged:
-        return
-    text = f"method '{cal.method}' did not converge ({cal.message}); {where}"
-    if not args.allow_unconverged:
-        raise NotConvergedError(f"{text}; --allow-unconverged accepts it")
-    print(f"warning: {text}", file=sys.stderr)
-
-
-def warn_outside_limits(robot, table, what: str, consequence: str) -> None:
-    """One warning line (stderr) when rows of ``table`` (a PoseTable read from ``what``)
-    command joints outside the limits of ``robot``: how many, and the worst joint."""
-    import numpy as np
-
-    q = table.q_rad
-    beyond = np.maximum(robot.min_rad - q, q - robot.max_rad)  # (n, k) rad, > 0 outside
-    outside = ~robot.within_limits(q)
-    if not outside.any():
-        return
-    r, j = np.unravel_index(int(np.argmax(beyond)), beyond.shape)
-    if robot.joint_types[j] == "prismatic":  # its value and limits are in mm
-        unit, show = "mm", (lambda v: v)
-    else:
-        unit, show = "deg", np.degrees
-    print(f"warning: {what}: {int(outside.sum())} of {table.n} row(s) outside the joint "
-          f"limits (worst: row {r + 1}, joint {j + 1} at {show(q[r, j]):.6g} {unit}, "
-          f"{show(beyond[r, j]):.3g} {unit} beyond [{show(robot.min_rad[j]):.6g}, "
-          f"{show(robot.max_rad[j]):.6g}]); {consequence}", file=sys.stderr)
-
-
-def recommended_configurations(n_params: int, dof_per_pose: int = 6) -> int:
-    """Fewest configurations for a model of ``n_params`` parameters that we recommend:
-    twice as many pose components as parameters (6n >= 2P). With fewer, the fit follows
-    the noise (at 6n = P it interpolates it) and the residual says nothing about it."""
-    return math.ceil(2 * n_params / dof_per_pose)
-
-
-def warn_few_configurations(n_configs: int, n_params: int, dof_per_config: float = 6) -> None:
-    """One warning line (stderr) when ``n_configs`` is below :func:`recommended_configurations`
-    (``dof_per_config``: measured components per configuration, 6 for a pose, 3 per point)."""
-    need = recommended_configurations(n_params, dof_per_config)
-    if n_configs < need:
-        print(f"warning: {n_configs} configurations for {n_params} parameters: at least {need} "
-              f"are recommended ({_components(dof_per_config)} per configuration, twice the "
-              "parameters); the fit will follow the noise", file=sys.stderr)
-
-
-def _components(dof: float) -> str:
-    return "6 pose components" if dof == 6 else f"{dof:g} measured components"
-
-
-def _parse_value(text: str):
-    """Method option value: int, float, comma-separated floats, true/false, or text."""
-    t = text.strip()
-    if t.lower() in ("true", "false"):
-        return t.lower() == "true"
-    for conv in (int, float):
-        try:
-            return conv(t)
-        except ValueError:
-            pass
-    if "," in t:
-        try:
-            return tuple(float(x) for x in t.split(","))
-        except ValueError:
-            pass
-    return t
-
-
-def parse_options(items) -> dict:
-    """``["key=value", ...]`` -> dict of method options."""
-    from calib.utils.errors import InputError
-
-    out = {}
-    for item in items or ():
-        key, sep, val = item.partition("=")
-        if not sep or not key.strip():
-            raise InputError(f"--option '{item}': expected KEY=VALUE (for example preset=experiment)")
-        out[key.strip()] = _parse_value(val)
-    return out
+from elastocal.commands.options import (
+    add_robust_options,
+    add_sigma_options,
+    add_unconverged_option,
+    check_converged,
+    print_unless_quiet,
+    warn_few_configurations,
+    warn_outside_limits,
+)
 
 
 def register(sub) -> None:
@@ -172,16 +58,36 @@ def register(sub) -> None:
     add_unconverged_option(p)
     p.set_defaults(func=cmd_calibrate)
 
-    p = sub.add_parser("predict", help="predict poses of configurations with a model",
-                       description="Write the predicted pose of the measured frame for every "
-                       "row of a configurations table (configuration columns kept).")
-    p.add_argument("--model", required=True, type=Path, help="model.json from calibrate")
-    p.add_argument("--configs", required=True, type=Path,
-                   help="configurations table, or a point table (CSV)")
-    p.add_argument("--out", required=True, type=Path,
-                   help="predictions (CSV): a pose table, or for a model with tool points one "
-                   "row per configuration and point (config, point, x_mm, y_mm, z_mm)")
-    p.set_defaults(func=cmd_predict)
+
+def _parse_value(text: str):
+    """Method option value: int, float, comma-separated floats, true/false, or text."""
+    t = text.strip()
+    if t.lower() in ("true", "false"):
+        return t.lower() == "true"
+    for conv in (int, float):
+        try:
+            return conv(t)
+        except ValueError:
+            pass
+    if "," in t:
+        try:
+            return tuple(float(x) for x in t.split(","))
+        except ValueError:
+            pass
+    return t
+
+
+def parse_options(items) -> dict:
+    """``["key=value", ...]`` -> dict of method options."""
+    from calib.utils.errors import InputError
+
+    out = {}
+    for item in items or ():
+        key, sep, val = item.partition("=")
+        if not sep or not key.strip():
+            raise InputError(f"--option '{item}': expected KEY=VALUE (for example preset=experiment)")
+        out[key.strip()] = _parse_value(val)
+    return out
 
 
 def _identifiability_hint(poses) -> str:
@@ -213,11 +119,13 @@ def _check_method_options(name, solver, opts) -> None:
 
 def cmd_calibrate(args) -> int:
     from calib.calibration import build_model, calibrate
+    from calib.geometry_levels import default_geometry
     from calib.identify import get_method
+    from calib.tables.robot_tables import is_real_robot_set, read_measurements
     from calib.utils.errors import IdentifiabilityError
     from calib.utils.fileio import atomic_write_json
     from calib.utils.outputs import output_directory, prepare_output_dir
-    from elastocal.commands.inputs import read_measurements, robot_from_args, uses_urdf_tables
+    from elastocal.commands.inputs import robot_from_args
 
     inputs = (args.robot, args.poses, args.points)
     prepare_output_dir(args.out, "calibrate", inputs=inputs)
@@ -232,7 +140,7 @@ def cmd_calibrate(args) -> int:
     warn_outside_limits(robot, table, str(args.points or args.poses),
                         "the model extrapolates there" if args.no_chebyshev
                         else "the Chebyshev terms extrapolate there")
-    geometry = args.geometry or ("full" if args.points or uses_urdf_tables(robot) else None)
+    geometry = args.geometry or default_geometry(is_real_robot_set(robot, table))
     model = build_model(robot, args.effects, order=args.order, chebyshev=not args.no_chebyshev,
                         geometry=geometry, data=table)
     try:
@@ -286,35 +194,3 @@ def _terms_in_short(model) -> str:
         spec = e.spec()
         out.append(spec if len(spec) <= 40 else f"{e.label} ({s.stop - s.start})")
     return ", ".join(out)
-
-
-def cmd_predict(args) -> int:
-    from calib.calibration import Calibration
-    from calib.measurement import expand_to_points, predicted_points_text
-    from calib.tables.posetable import write_pose_table
-    from calib.utils.errors import InputError
-    from calib.utils.fileio import atomic_write_text
-    from calib.utils.outputs import check_output_file
-    from elastocal.commands.inputs import read_measurements
-
-    check_output_file(args.out, (args.model, args.configs))
-    cal = Calibration.load(args.model)
-    configs = read_measurements(cal.robot, configs=args.configs, require=False)
-    warn_outside_limits(cal.robot, configs, str(args.configs),
-                        "the model extrapolates there (its Chebyshev terms were fitted inside)")
-    tool = [e for e in cal.model.effects if e.name in ("tool-points", "tool-body")]
-    if not tool:
-        T = cal.predict(configs)
-        write_pose_table(args.out, configs.with_poses(T))
-        print_unless_quiet(args, f"predicted {configs.n} poses with {args.model}; wrote {args.out}")
-        return 0
-    rows, other = expand_to_points(configs, tool[0])
-    if rows.n == 0:
-        raise InputError(f"none of the table's points ({', '.join(other)}) is a tool point of "
-                         "the model", path=args.configs)
-    T = cal.predict(rows.with_poses(None))
-    atomic_write_text(args.out, predicted_points_text(rows, T[:, :3, 3]))
-    print_unless_quiet(args, f"predicted {rows.n} points ({rows.n_configurations} configurations) with "
-                 f"{args.model}; wrote {args.out}"
-                 + (f" (points {', '.join(other)} are not in the model: left out)" if other else ""))
-    return 0

@@ -1,4 +1,8 @@
-"""Subcommands of the model lab: diagnose, lab."""
+"""``elastocal lab``: identify, diagnose, add the best effect, repeat.
+
+The command only parses arguments and calls the public API; heavy modules are imported
+inside the functions, so that ``elastocal --help`` starts fast.
+"""
 
 from __future__ import annotations
 
@@ -7,46 +11,19 @@ from pathlib import Path
 
 from calib.geometry_levels import GEOMETRY_LEVELS
 from elastocal.commands.argtypes import nonnegative_int
-from elastocal.commands.calibrate import (
-    add_robust_options,
-    add_sigma_options,
+from elastocal.commands.inputs import add_measurement_options, add_robot_options
+from elastocal.commands.options import (
+    add_lab_options,
     add_unconverged_option,
     check_converged,
+    lab_camera,
+    lab_options,
     print_unless_quiet,
+    warn_few_configurations,
 )
-from elastocal.commands.inputs import add_measurement_options, add_robot_options
-
-
-def _common(p: argparse.ArgumentParser) -> None:
-    add_sigma_options(p, known=True)
-    p.add_argument("--camera", type=Path, default=None, metavar="T_c_0.json",
-                   help="JSON file with the camera pose T_c_0 (4x4, mm), for camera-scale "
-                        "(default: the camera axis is estimated from the residuals)")
-    p.add_argument("--effects-tried", default=None, metavar="NAMES",
-                   help="comma-separated effect names to try (default: the whole library and "
-                        "registered plugins)")
-    p.add_argument("--fdr", type=float, default=0.01, metavar="Q",
-                   help="false-discovery rate over all candidates (default 0.01)")
-    p.add_argument("--folds", type=int, default=5, metavar="K", help="cross-validation folds (default 5)")
-    add_robust_options(p)
 
 
 def register(sub) -> None:
-    p = sub.add_parser(
-        "diagnose", help="find the physical effect the model misses",
-        description="Compare a calibrated model with measurements: rank every effect of the "
-        "library on every joint by held-out evidence, say which one explains the structure "
-        "left in the residuals, or that what is left is noise.")
-    p.add_argument("--model", required=True, type=Path, metavar="DIR/model.json",
-                   help="model.json from calibrate")
-    add_measurement_options(p)
-    p.add_argument("--json", type=Path, default=None, metavar="OUT.json",
-                   help="write noise_floor_mm, heldout_rms_mm and suggestions to this JSON file")
-    p.add_argument("--report", type=Path, default=None, metavar="DIR",
-                   help="folder for the residual plots (PNG), diagnosis.md and diagnosis.json")
-    _common(p)
-    p.set_defaults(func=cmd_diagnose)
-
     p = sub.add_parser(
         "lab", help="identify, diagnose, add the best effect, repeat",
         description="Run the model lab loop while a candidate helps and the held-out error is "
@@ -75,85 +52,19 @@ def register(sub) -> None:
     p.add_argument("--method", default="default", help="identification method of every step")
     p.add_argument("--max-steps", type=nonnegative_int, default=6,
                    help="at most this many effects are added")
-    _common(p)
+    add_lab_options(p)
     add_unconverged_option(p)
     p.set_defaults(func=cmd_lab)
 
 
-def _camera(path):
-    if path is None:
-        return None
-    import numpy as np
-
-    from calib.utils.errors import InputError
-    from calib.utils.fileio import read_json
-
-    d = read_json(path, "camera pose file")
-    T = d.get("T_c_0") if isinstance(d, dict) else d
-    try:
-        T = np.asarray(T, dtype=float)
-    except (TypeError, ValueError):
-        T = None
-    if T is None or T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        raise InputError("expected a 4x4 matrix (or {\"T_c_0\": [[...], ...]})", path=path)
-    return T
-
-
-def _options(args) -> dict:
-    from calib.utils.errors import InputError
-
-    if not 0 < args.fdr < 1:
-        raise InputError(f"--fdr must be in (0, 1), got {args.fdr}")
-    if args.folds < 2:
-        raise InputError(f"--folds must be at least 2, got {args.folds}")
-    opts = {"fdr": args.fdr, "n_folds": args.folds, "loss": args.loss,
-            "outlier_threshold": args.outlier_threshold}
-    if args.effects_tried:
-        opts["effects"] = [s.strip() for s in args.effects_tried.split(",") if s.strip()]
-    return opts
-
-
-def cmd_diagnose(args) -> int:
-    from calib.calibration import Calibration
-    from calib.lab.diagnose import diagnose
-    from calib.lab.diagnose.views import write_report
-    from calib.utils.errors import InputError
-    from calib.utils.fileio import atomic_write_json
-    from calib.utils.outputs import check_output_file, prepare_output_dir
-    from elastocal.commands.inputs import read_measurements
-
-    opts = _options(args)
-    inputs = (args.model, args.poses, args.points, args.camera)
-    if args.json is not None:
-        check_output_file(args.json, inputs, option="--json")
-    if args.report is not None:
-        prepare_output_dir(args.report, "diagnose", inputs=inputs, option="--report")
-        if args.json is not None and args.json.resolve().is_relative_to(args.report.resolve()):
-            raise InputError("--json must not be inside the --report folder (the report "
-                             "holds diagnosis.json already)", path=args.json)
-    cal = Calibration.load(args.model)
-    poses = read_measurements(cal.robot, poses=args.poses, points=args.points,
-                              point_ids=args.point_ids)
-    d = diagnose(cal, poses, sigma_pos_mm=args.sigma_pos_mm, sigma_rot_rad=args.sigma_rot_rad,
-                 camera_T_c_0=_camera(args.camera), **opts)
-    print_unless_quiet(args, d.table())
-    if args.json is not None:
-        atomic_write_json(args.json, d.to_json_dict())
-        print_unless_quiet(args, f"wrote {args.json}")
-    if args.report is not None:
-        write_report(d, args.report)
-        print_unless_quiet(args, f"wrote the residual views to {args.report}/")
-    print_unless_quiet(args, f"({d.timings['total_s']:.1f} s)")
-    return 0
-
-
 def cmd_lab(args) -> int:
+    from calib.geometry_levels import default_chebyshev, default_geometry
     from calib.lab.loop import run_lab
+    from calib.tables.robot_tables import is_real_robot_set, read_measurements
     from calib.utils.outputs import prepare_output_dir
-    from elastocal.commands.calibrate import warn_few_configurations
-    from elastocal.commands.inputs import read_measurements, robot_from_args, uses_urdf_tables
+    from elastocal.commands.inputs import robot_from_args
 
-    opts = _options(args)
+    opts = lab_options(args)
     prepare_output_dir(args.out, "lab", inputs=(args.robot, args.poses, args.points, args.validate,
                                                 args.camera))
     robot = robot_from_args(args)
@@ -163,13 +74,13 @@ def cmd_lab(args) -> int:
     if args.validate is not None:
         kind = {"points": args.validate} if args.points else {"poses": args.validate}
         validation = read_measurements(robot, point_ids=args.point_ids, **kind)
-    real = bool(args.points) or uses_urdf_tables(robot)
+    real = is_real_robot_set(robot, poses)
     # with --validate the level is chosen on the other session unless --geometry fixes it
-    geometry = args.geometry or ("full" if real and validation is None else None)
-    chebyshev = args.chebyshev if args.chebyshev is not None else not real
+    geometry = args.geometry or default_geometry(real, validation=validation is not None)
+    chebyshev = args.chebyshev if args.chebyshev is not None else default_chebyshev(real)
     lab = run_lab(robot, poses, effects=args.effects, order=args.order, max_steps=args.max_steps,
                   method=args.method, sigma_pos_mm=args.sigma_pos_mm, sigma_rot_rad=args.sigma_rot_rad,
-                  camera_T_c_0=_camera(args.camera), progress=not args.quiet, diagnose_options=opts,
+                  camera_T_c_0=lab_camera(args.camera), progress=not args.quiet, diagnose_options=opts,
                   geometry=geometry, chebyshev=chebyshev, validation=validation,
                   choose_on_validation=validation is not None)
     warn_few_configurations(poses.n_configurations, lab.steps[0].n_params,

@@ -1,11 +1,15 @@
-"""``elastocal paper-sim``: the paper's simulation study (:mod:`elastocal.papersim`)."""
+"""``elastocal paper-sim``: reproduce the paper's simulation study (Section 5).
+
+The command only parses arguments and calls the public API; heavy modules are imported
+inside the functions, so that ``elastocal --help`` starts fast.
+"""
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
 
-from elastocal.commands.calibrate import print_unless_quiet
+from elastocal.commands.options import print_unless_quiet
 
 
 def register(sub) -> None:

@@ -1,7 +1,7 @@
-"""``elastocal synth``: render a synthetic dataset folder (docs/DATASET.md).
+"""``elastocal synth``: render a synthetic dataset (images, camera, markers, configurations, truth).
 
-Command functions only parse arguments and call the API (``synthetic_images.dataset``);
-heavy modules are imported inside them.
+The command only parses arguments and calls the public API; heavy modules are imported
+inside the functions, so that ``elastocal --help`` starts fast.
 """
 
 from __future__ import annotations

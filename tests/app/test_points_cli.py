@@ -204,7 +204,7 @@ def test_design_on_a_urdf_chain(tmp_path, capsys):
     log det is finite; the table names the URDF joints (mm for the torso) and reads back
     as the configurations of a point table."""
     from calib.robot.urdf_convert import load_robot_description
-    from elastocal.commands.inputs import read_measurements
+    from calib.tables.robot_tables import read_measurements
 
     out = tmp_path / "design.csv"
     rc, text, _ = run(["design", *CHAIN, "--n", "60", "--pool", "800", "--random-trials", "2",
