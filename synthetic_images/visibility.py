@@ -355,7 +355,7 @@ def design_configurations(world, n: int, rng=None, loads_kg=(0.0,), method: str 
     order. ``method="detmax"`` picks them D-optimally (``calib.design.detmax`` on the
     nominal paper model) from a visible random pool of ``pool_size`` (default
     ``max(20 n, 1000)``); ``"random"`` takes random visible ones (also the fallback when
-    calib.design.detmax is not installed). Returns ``(q_rad, info)`` with info a dict for reports.
+    calib.design is not installed). Returns ``(q_rad, info)`` with info a dict for reports.
     """
     rng = np.random.default_rng(rng)
     if method not in ("detmax", "random"):
@@ -364,7 +364,7 @@ def design_configurations(world, n: int, rng=None, loads_kg=(0.0,), method: str 
             "loads_kg": [float(x) for x in loads_kg]}
     if method == "detmax":
         try:
-            from calib.design.detmax import detmax as design
+            from calib.design import detmax as design
         except ImportError:
             design = None
             info["method"] = "random"

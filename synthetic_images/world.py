@@ -286,6 +286,35 @@ def default_world(
     rng = np.random.default_rng(seed)
     rng_lab = np.random.default_rng([seed, 13])  # the lab's draws leave the arm's alone
     robot = robot or paper8_robot()
+    truth = _world_truth(robot, truth, rng, lab, hidden, elastic_per_kg_rel)
+    camera, sheet = _world_camera(camera, lab, tol, seed, rng_lab)
+    nominal = markers or marker_set(marker_family)
+    markers, bows = nominal, {}
+    if lab:
+        markers = printed_markers(nominal, {m.id: rng_lab.normal() * tol.print_scale_tol / 2.0
+                                            for m in nominal.markers})
+        bows = marker_bows_mm(nominal, tol, rng_lab)
+    setup = _world_setup(rng, rng_lab, lab, tol, m2_known_error)
+    return World(
+        truth=truth,
+        camera=camera,
+        markers=markers,
+        **{k: v for k, v in setup.items() if k not in ("eye", "m2_sigma")},
+        settings={"seed": seed, "camera_eye_mm": setup["eye"].tolist(),
+                  "camera_target_mm": [300.0, 0.0, 0.0], "elastic_per_kg_rel": elastic_per_kg_rel,
+                  "kind": kind},
+        kind=kind,
+        camera_datasheet=sheet,
+        markers_nominal=declared_markers(nominal, tol) if lab else None,
+        marker_bow_mm=bows,
+        T_m2_0_sigma=tuple(float(x) for x in setup["m2_sigma"]),
+    )
+
+
+def _world_truth(robot, truth, rng, lab: bool, hidden, elastic_per_kg_rel: float) -> TrueRobot:
+    """The true arm: drawn from ``rng`` (with the lab world's physics and the ``hidden``
+    effects planted; elastic coefficients growing with the payload), or ``truth`` given
+    (``hidden`` added to its own)."""
     if truth is None:
         planted = (lab_physics(robot.k) if lab else []) + list(hidden)
         truth = random_truth(robot, rng, hidden=planted)
@@ -295,29 +324,32 @@ def default_world(
                 truth.elastic_per_kg2 = PAYLOAD_CURVATURE_REL * truth.elastic_rad
     elif hidden:
         truth.hidden = list(truth.hidden) + list(hidden)
+    return truth
+
+
+def _world_camera(camera, lab: bool, tol, seed: int, rng_lab) -> tuple[Camera, Camera | None]:
+    """(true camera, datasheet the user gets or None): in the lab world the true camera is
+    drawn about the datasheet, with its beyond-model lens field (own stream)."""
     sheet = None
     if lab:
         sheet = _datasheet_of(camera) if camera is not None else datasheet_camera()
-        if camera is None:  # the drawn lens also has its beyond-model field (own stream)
+        if camera is None:
             camera = with_lens_field(lab_camera(rng_lab, tol, sheet),
                                      lab_lens_field([seed, 13, 3], tol))
-    camera = camera or paper_camera()
-    nominal = markers or marker_set(marker_family)
-    markers, bows = nominal, {}
-    if lab:
-        markers = printed_markers(nominal, {m.id: rng_lab.normal() * tol.print_scale_tol / 2.0
-                                            for m in nominal.markers})
-        bows = marker_bows_mm(nominal, tol, rng_lab)
+    return camera or paper_camera(), sheet
+
+
+def _world_setup(rng, rng_lab, lab: bool, tol, m2_known_error) -> dict:
+    """The set-up geometry (mm): camera, marker-1 on the last link, marker-2 beside the
+    base, the tracker; and the ``T_m2_0`` the user is told (with its sigma)."""
     eye = np.array([760.0, 0.0, 240.0])
     T_0_c = look_at(eye, [300.0, 0.0, 0.0])
-    T_c_0 = se3.inv(T_0_c)
     # marker-1 on the side of the last link: 30 mm along x8, 25 mm along y8, its face
     # looking along +y8 (the mounting that sees the camera most often, ~20 % of the space)
     R_8_m1 = se3.rot_x(-np.pi / 2)
     T_K_m1_nominal = se3.make_T(R_8_m1, [30.0, 25.0, 0.0])
     dT = se3.make_T(se3.exp_so3(rng.normal(scale=np.radians(1.0) / np.sqrt(3), size=3)),
                     rng.normal(scale=1.0 / np.sqrt(3), size=3))
-    T_K_m1 = T_K_m1_nominal @ dT
     # marker-2 on a post beside the base, turned towards the camera
     T_0_m2 = facing(se3.make_T(p=[230.0, -150.0, -60.0]), eye)
     # tracker 1.5 m away to the side, turned arbitrarily
@@ -330,25 +362,9 @@ def default_world(
     if lab and m2_known_error is None:  # measured with the tracker at the installation
         m2_sigma = tol.sigma_T_m2_0(float(np.linalg.norm((T_L_0 @ T_0_m2)[:3, 3])))
         T_m2_0_known = tracker_measured(se3.inv(T_0_m2), *m2_sigma, rng_lab)
-    return World(
-        truth=truth,
-        camera=camera,
-        markers=markers,
-        T_c_0=T_c_0,
-        T_K_m1=T_K_m1,
-        T_K_m1_nominal=T_K_m1_nominal,
-        T_0_m2=T_0_m2,
-        T_m2_0_known=T_m2_0_known,
-        T_L_0=T_L_0,
-        settings={"seed": seed, "camera_eye_mm": eye.tolist(),
-                  "camera_target_mm": [300.0, 0.0, 0.0], "elastic_per_kg_rel": elastic_per_kg_rel,
-                  "kind": kind},
-        kind=kind,
-        camera_datasheet=sheet,
-        markers_nominal=declared_markers(nominal, tol) if lab else None,
-        marker_bow_mm=bows,
-        T_m2_0_sigma=tuple(float(x) for x in m2_sigma),
-    )
+    return {"eye": eye, "T_c_0": se3.inv(T_0_c), "T_K_m1": T_K_m1_nominal @ dT,
+            "T_K_m1_nominal": T_K_m1_nominal, "T_0_m2": T_0_m2, "T_m2_0_known": T_m2_0_known,
+            "T_L_0": T_L_0, "m2_sigma": m2_sigma}
 
 
 def _datasheet_of(camera: Camera) -> Camera:

@@ -160,20 +160,45 @@ def process_config(config: str, folder, camera: Camera, markers: MarkerSet,
     folder = Path(folder)
     issues: list[Issue] = []
     cfg_flags: list[str] = [] if in_table else ["not-in-table"]
-    frames: list[Path] = []
+    frames = _config_frames(config, folder, issues, cfg_flags)
+    seen = _detect_frames(config, frames, camera, markers, settings, issues, cfg_flags)
+    rows = [_marker_row(config, m, camera, markers, seen, len(frames), issues, cfg_flags)
+            for m in markers.markers]
+    for m, r in zip(markers.markers, rows):
+        for fr, why in r.pose.rejected_reasons.items():
+            issues.append(Issue("rejected-frame", f"{config}/{fr}", f"marker {m.id}: {why}"))
+    return ConfigResult(config, str(folder), len(frames), tuple(rows), tuple(issues))
+
+
+def _config_frames(config: str, folder: Path, issues: list, cfg_flags: list) -> list[Path]:
+    """The image files of one configuration's folder (a missing or empty folder is an issue
+    and a flag)."""
     if not folder.is_dir():
         issues.append(Issue("missing-folder", config, f"no image folder {folder}"))
         cfg_flags.append("missing-folder")
-    else:
-        frames = list_frames(folder)
-        if not frames:
-            issues.append(Issue("empty-folder", config, f"no image files in {folder}"))
-            cfg_flags.append("empty-folder")
+        return []
+    frames = list_frames(folder)
+    if not frames:
+        issues.append(Issue("empty-folder", config, f"no image files in {folder}"))
+        cfg_flags.append("empty-folder")
+    return frames
+
+
+@dataclass
+class _Seen:
+    """What the frames of one configuration showed, per marker id."""
+
+    corners: dict  # id -> [FrameCorners]
+    observations: dict  # id -> [observation]
+    failed_refine: dict  # id -> frames where refinement failed
+    n_read: int = 0
+
+
+def _detect_frames(config, frames, camera, markers, settings, issues, cfg_flags) -> _Seen:
+    """Read and detect every frame; unreadable frames and detection problems become issues."""
     det = MarkerDetector(camera, markers, settings) if frames else None
-    per_marker: dict[int, list[FrameCorners]] = {m.id: [] for m in markers.markers}
-    per_route: dict[int, list] = {m.id: [] for m in markers.markers}
-    failed_refine: dict[int, int] = {m.id: 0 for m in markers.markers}
-    n_read = 0
+    seen = _Seen({m.id: [] for m in markers.markers}, {m.id: [] for m in markers.markers},
+                 {m.id: 0 for m in markers.markers})
     for path in frames:
         name = f"{config}/{path.name}"
         try:
@@ -186,7 +211,7 @@ def process_config(config: str, folder, camera: Camera, markers: MarkerSet,
             issues.append(Issue("unreadable-image", name, str(e)))
             cfg_flags.append("unreadable-image")
             continue
-        n_read += 1
+        seen.n_read += 1
         fd = det.detect(img)
         if fd.unknown_ids:
             issues.append(Issue("wrong-id", name, "marker id(s) not in markers.json: "
@@ -198,48 +223,48 @@ def process_config(config: str, folder, camera: Camera, markers: MarkerSet,
             cfg_flags.append("duplicate-id")
         for mid, why in fd.failed.items():
             issues.append(Issue("refine-failed", name, f"marker {mid}: {why}"))
-            failed_refine[mid] += 1
+            seen.failed_refine[mid] += 1
         if not fd.observations and not fd.failed:
             issues.append(Issue("no-marker", name, "no known marker in the frame"))
         for mid, ob in fd.observations.items():
-            per_marker[mid].append(FrameCorners(path.name, ob.corners_ideal, ob.cov_ideal,
-                                                ob.point_ids))
-            per_route[mid].append(ob)
-    rows = []
-    for m in markers.markers:
-        obs, route, gate, gate_failed = select_route(per_marker[m.id], per_route[m.id])
-        for fr, why in gate_failed.items():
-            issues.append(Issue("gate-failed", f"{config}/{fr}", f"marker {m.id}: {why}"))
-        if markers.family == "charuco":
-            X = dict(enumerate(markers.points_mm(m)))
-            pose = average_target(camera, X, obs)
-        else:
-            pose = average_marker(camera, m.size_mm, obs)
-        flags = list(pose.flags)
-        if not obs:
-            if "no-marker" not in flags:
-                flags.insert(0, "no-marker")
-            if n_read == 0 and frames:
-                flags.append("no-readable-frame")
-        elif len(per_marker[m.id]) < n_read:
-            flags.append("partial")
-        if failed_refine[m.id]:
-            flags.append("refine-failed")
-        if gate_failed:
-            flags.append("gate-failed")
-        if route == ROUTE_APRILTAG:
-            flags.append("corners-fallback")
-        flags += [f for f in dict.fromkeys(cfg_flags) if f not in flags]
-        if pose.T_c_m is not None and not flags:
-            flags = ["ok"]
-        elif pose.T_c_m is not None:
-            flags.insert(0, "ok")
-        rows.append(MarkerResult(config, m.id, m.role, len(per_marker[m.id]), pose, tuple(flags),
-                                 route, gate))
-    for m, r in zip(markers.markers, rows):
-        for fr, why in r.pose.rejected_reasons.items():
-            issues.append(Issue("rejected-frame", f"{config}/{fr}", f"marker {m.id}: {why}"))
-    return ConfigResult(config, str(folder), len(frames), tuple(rows), tuple(issues))
+            seen.corners[mid].append(FrameCorners(path.name, ob.corners_ideal, ob.cov_ideal,
+                                                  ob.point_ids))
+            seen.observations[mid].append(ob)
+    return seen
+
+
+def _marker_row(config, m, camera, markers, seen: _Seen, n_frames: int, issues,
+                cfg_flags) -> MarkerResult:
+    """One marker's averaged pose over the configuration's frames, with its flags."""
+    obs, route, gate, gate_failed = select_route(seen.corners[m.id], seen.observations[m.id])
+    for fr, why in gate_failed.items():
+        issues.append(Issue("gate-failed", f"{config}/{fr}", f"marker {m.id}: {why}"))
+    if markers.family == "charuco":
+        X = dict(enumerate(markers.points_mm(m)))
+        pose = average_target(camera, X, obs)
+    else:
+        pose = average_marker(camera, m.size_mm, obs)
+    flags = list(pose.flags)
+    if not obs:
+        if "no-marker" not in flags:
+            flags.insert(0, "no-marker")
+        if seen.n_read == 0 and n_frames:
+            flags.append("no-readable-frame")
+    elif len(seen.corners[m.id]) < seen.n_read:
+        flags.append("partial")
+    if seen.failed_refine[m.id]:
+        flags.append("refine-failed")
+    if gate_failed:
+        flags.append("gate-failed")
+    if route == ROUTE_APRILTAG:
+        flags.append("corners-fallback")
+    flags += [f for f in dict.fromkeys(cfg_flags) if f not in flags]
+    if pose.T_c_m is not None and not flags:
+        flags = ["ok"]
+    elif pose.T_c_m is not None:
+        flags.insert(0, "ok")
+    return MarkerResult(config, m.id, m.role, len(seen.corners[m.id]), pose, tuple(flags),
+                        route, gate)
 
 
 def select_route(frames: list[FrameCorners], observations: list) -> tuple:

@@ -171,7 +171,10 @@ def test_axis_sign_right_hand_rule_and_labels():
     assert np.allclose(ax2.direction, -R0[:, 2], atol=1e-9)
     assert ax.angle_scale == pytest.approx(1.0, abs=1e-9)
     swapped = P[[0, 1, 3, 2, 4]]  # two configurations' touches swapped
-    with pytest.raises(InputError, match="labelled"):
+    # refused, and the message points at the labels; which of the two label checks fires
+    # first (the arc's angle scale lands at 0.900, on the edge of its 0.9-1.1 band, or the
+    # angle residual) depends on the last digits of the fit, so either may
+    with pytest.raises(InputError, match="label"):
         joint_axis(8, [swapped], q)
     with pytest.raises(InputError, match="degrees"):
         joint_axis(8, [P], q / 2)  # angles that do not match the arc

@@ -1,0 +1,106 @@
+"""The layout rules of docs/architecture.md, checked on the code:
+
+- no function of the project is 80 lines or longer (tests and benchmarks aside);
+- the library packages (calib, vision, handeye, synthetic_images) never call ``print``;
+- argparse is imported only by the app package (``elastocal``);
+- every package folder has an ``__init__`` whose docstring is its index;
+- every command is one module of ``elastocal/commands/`` that registers exactly the
+  command :data:`elastocal.cli.COMMANDS` maps to it, and every such module is in the map.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import importlib
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+LIBRARIES = ("calib", "vision", "handeye", "synthetic_images")
+PACKAGES = LIBRARIES + ("pipeline", "elastocal")
+MAX_FUNCTION_LINES = 80
+
+
+def _files(packages):
+    return [p for pkg in packages for p in sorted((ROOT / pkg).rglob("*.py"))]
+
+
+def test_no_function_is_80_lines_or_longer():
+    long = []
+    for path in _files(PACKAGES):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                n = node.end_lineno - node.lineno + 1
+                if n > MAX_FUNCTION_LINES:
+                    long.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name} {n} lines")
+    assert long == []
+
+
+def test_the_rule_sees_a_long_function(tmp_path):
+    # the walk above must count a long function (else it passes on anything)
+    body = "\n".join(f"    x{i} = {i}" for i in range(MAX_FUNCTION_LINES))
+    tree = ast.parse(f"def f():\n{body}\n")
+    (fn,) = [n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)]
+    assert fn.end_lineno - fn.lineno + 1 > MAX_FUNCTION_LINES
+
+
+def test_libraries_never_print_nor_parse_arguments():
+    bad = []
+    for path in _files(LIBRARIES):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Call) and getattr(node.func, "id", "") == "print":
+                bad.append(f"{path.relative_to(ROOT)}:{node.lineno} print")
+            if isinstance(node, ast.Import | ast.ImportFrom):
+                names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module]
+                if "argparse" in names:
+                    bad.append(f"{path.relative_to(ROOT)}:{node.lineno} argparse")
+    assert bad == []
+
+
+def test_every_package_folder_has_an_index():
+    missing = []
+    for pkg in PACKAGES:
+        for folder in [ROOT / pkg, *sorted(p for p in (ROOT / pkg).rglob("*") if p.is_dir())]:
+            if folder.name == "__pycache__" or not list(folder.glob("*.py")):
+                continue
+            init = folder / "__init__.py"
+            doc = ast.get_docstring(ast.parse(init.read_text())) if init.exists() else None
+            if not doc:
+                missing.append(str(folder.relative_to(ROOT)))
+    assert missing == []
+
+
+class _Recorder:
+    """A stand-in for argparse's subparsers action: records the commands registered."""
+
+    def __init__(self):
+        self.names = []
+        self._real = argparse.ArgumentParser().add_subparsers()
+
+    def add_parser(self, name, **kw):
+        self.names.append(name)
+        return self._real.add_parser(name, **kw)
+
+
+def test_one_module_per_command_and_the_map_is_complete():
+    from elastocal.cli import COMMANDS
+
+    shared = {"__init__", "options", "inputs", "argtypes"}
+    modules = {p.stem for p in (ROOT / "elastocal" / "commands").glob("*.py")} - shared
+    assert {m.rsplit(".", 1)[1] for m in COMMANDS.values()} == modules
+    for name, module in COMMANDS.items():
+        rec = _Recorder()
+        importlib.import_module(module).register(rec)
+        assert rec.names == [name], (module, rec.names)
+
+
+@pytest.mark.parametrize("question,path", [
+    ("a pose table is read", "calib/tables/posetable.py"),
+    ("the calibrate command", "elastocal/commands/calibrate.py"),
+])
+def test_architecture_page_answers_in_one_hop(question, path):
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    assert path in text, question
+    assert (ROOT / path).exists()
