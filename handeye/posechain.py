@@ -1,4 +1,4 @@
-"""Camera poses to the base-frame pose table (DESIGN.md format).
+"""Camera poses to the base-frame pose table (the format of docs/formats.md).
 
 Per configuration: ``T_0_K = inv(T_c_0) @ T_c_m1 @ inv(T_K_m1)`` and the measured frame of
 the pose table ``T_0_K @ T_K_tool`` (the robot's ``[tool]``; identity when there is none).

@@ -1,6 +1,6 @@
 """Layers point down, and no package has import cycles.
 
-Three views of the same rule (README, "Layout and design decisions"):
+Three views of the same rule (docs/architecture.md, "Layers"):
 
 - a fresh interpreter imports every module of a package and lists the top-level packages
   that got loaded (module-level imports, as Python really runs them);

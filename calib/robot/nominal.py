@@ -1,6 +1,6 @@
 """The nominal robot: MDH parameters, joint limits and tool, read from / written to robot.toml.
 
-``robot.toml`` (format fixed by DESIGN.md) has one ``[[joint]]`` table per joint, base
+``robot.toml`` (format of docs/formats.md) has one ``[[joint]]`` table per joint, base
 first, with ``alpha_deg``, ``a_mm``, ``theta_deg`` (offset added to the command), ``d_mm``,
 ``min_deg``, ``max_deg`` and an optional ``name``; an optional top-level ``name`` and an
 optional ``[tool]`` table (``x_mm y_mm z_mm rx_deg ry_deg rz_deg``, fixed-axis roll-pitch-yaw

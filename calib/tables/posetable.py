@@ -1,4 +1,4 @@
-"""Pose tables and configuration tables (CSV), in the format fixed by DESIGN.md.
+"""Pose tables and configuration tables (CSV), in the format of docs/formats.md.
 
 Columns, one row per configuration:
 ``config`` (text id), ``seq`` (integer measurement order), optional ``time_s`` and

@@ -57,7 +57,7 @@ __all__ = ["Case", "ElasticArm", "Outcome", "SimTruth", "coverage_rows", "outcom
            "run_case", "write_dataset"]
 
 K = 8
-GOALS = {"T_c_0": (0.1, 0.2), "T_K_m1": (0.05, 0.2)}  # mm, mrad (README "Measurement chain")
+GOALS = {"T_c_0": (0.1, 0.2), "T_K_m1": (0.05, 0.2)}  # mm, mrad (docs/results.md, "Measurement chain")
 SWEEP_K_DEG = (-52.5, -37.5, -22.5, -7.5, 0.0, 7.5, 22.5, 37.5, 52.5)
 SWEEP_K1_DEG = (-45.0, -30.0, -15.0, 0.0, 15.0, 30.0, 45.0)
 

@@ -27,14 +27,14 @@ def test_noise_free_acceptance(quick):
         r = res["methods"][m]
         assert r["converged"], (m, r["message"])
         # converged to rounding: worst parameter error (eq. 30) 4e-11 to 3.7e-10 % and test
-        # median 2e-13 to 1.3e-12 mm over seeds 1-3 (README: 5e-11 to 3e-10 %); bounds 5x
+        # median 2e-13 to 1.3e-12 mm over seeds 1-3 (docs/results.md: 5e-11 to 3e-10 %); bounds 5x
         # and 8x above the worst, for rounding. One iteration short leaves >= 4e-6 mm.
         assert r["accuracy_converged_max_pct"] < 2e-9, m
         assert r["test_converged_mm"]["median"] < 1e-11, m
         # one linear step leaves large errors (paper: 1e3-9e3 % for some parameters; ours
-        # 131-343 % over seeds 1-3, 261-285 % in README): bound 1.3x below the smallest
+        # 131-343 % over seeds 1-3, 261-285 % in docs/results.md): bound 1.3x below the smallest
         assert r["accuracy_first_step_max_pct"] > 100.0, m
-        # one-step median 1.17-2.00 mm over seeds 1-3 (README: 1.275-1.644 mm); bounds 2x
+        # one-step median 1.17-2.00 mm over seeds 1-3 (docs/results.md: 1.275-1.644 mm); bounds 2x
         # outside that range
         assert 0.6 < r["test_first_step_mm"]["median"] < 4.0, m
         h = r["history"]

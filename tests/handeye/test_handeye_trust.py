@@ -35,7 +35,7 @@ def test_good_data_is_trusted_and_covered(good):
         assert o.trusted, o.reasons
         for name in ("T_c_0", "T_K_m1"):
             assert max(o.z[name]) <= 3.0, (o.seed, name, o.err[name], o.sigma[name])
-        # the README goals, with a factor 2 to spare at the data sheet's noise (T_K_m1
+        # the goals of docs/results.md, with a factor 2 to spare at the data sheet's noise (T_K_m1
         # rotation: 0.06-0.09 mrad of 0.2)
         assert o.err["T_c_0"][0] < 0.05 and o.err["T_c_0"][1] < 0.1
         assert o.err["T_K_m1"][0] < 0.025 and o.err["T_K_m1"][1] < 0.2

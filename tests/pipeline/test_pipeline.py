@@ -52,7 +52,7 @@ def _json(p):
 def test_run_calibrates_and_validates_on_the_true_arm(first_run):
     """The figures this scenario reaches (quarter-scale images, 2 frames, 34 configurations
     x 3 payloads, 6 validation targets per payload), measured over dataset seeds 2-8 (the
-    test uses seed 2); README's 0.0152 mm is the full-resolution, 5-frame, 60-configuration
+    test uses seed 2); docs/results.md's 0.0152 mm is the full-resolution, 5-frame, 60-configuration
     run. Bounds are 1.5-2x outside the measured range."""
     out, res = first_run
     assert res.report.is_file()

@@ -36,7 +36,7 @@ from calib.utils import se3
 from synthetic_images.truth import random_truth
 
 
-# -- a user's own effect, written as the README shows, registered in this module ----------
+# -- a user's own effect, written as docs/model_lab.md shows, registered in this module ----------
 @register_effect
 class SagPerKgTest(Effect):
     """Test effect: joint angle error proportional to payload times the cosine of the
