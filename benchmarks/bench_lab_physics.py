@@ -1,6 +1,6 @@
 """The model lab on physics written independently of the project (issue 11).
 
-Data sets from elastocal/worlds/physics.py (its own chain, static gravity recursion, time
+Data sets from elastocal/worlds/physics_world.py (its own chain, static gravity recursion, time
 laws; see there): gravity sag of the whole arm, friction growing with the joint load,
 thermal growth of one link, gravity + a drifting joint zero, gravity + load friction, on
 the paper's 8- and 12-joint arms and a 7-axis arm, 200 configurations, payloads 0/1/2 kg,
@@ -28,7 +28,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from elastocal.worlds.physics import ARMS  # noqa: E402
 from elastocal.worlds.physics_cases import (  # noqa: E402,F401
     GRAVITY_MM,
     PLANTED_KINDS,
@@ -37,6 +36,7 @@ from elastocal.worlds.physics_cases import (  # noqa: E402,F401
     clean_case,
     run_case,
 )
+from elastocal.worlds.physics_world import ARMS  # noqa: E402
 
 
 def _short(spec: str) -> str:

@@ -3,9 +3,9 @@
 Each world is written apart from the code it checks (its own kinematics or its own noise),
 and returns tables in the project's formats with the truth beside them.
 
-- ``floor``: pose tables with a known noise floor (an elastic arm and its true sigmas);
-- ``outliers``: the floor world plus gross errors of known rows (flipped, offset, swapped);
-- ``physics``: arms with point-mass gravity, load-dependent friction and thermal growth,
+- ``floor_world``: pose tables with a known noise floor (an elastic arm and its true sigmas);
+- ``outlier_world``: the floor world plus gross errors of known rows (flipped, offset, swapped);
+- ``physics_world``: arms with point-mass gravity, load-dependent friction and thermal growth,
   written apart from the library's effects;
-- ``tracker_sim``: a laser-tracker set-up (joint-axis circles, two-marker hand-eye).
+- ``tracker_world``: a laser-tracker set-up (joint-axis circles, two-marker hand-eye).
 """

@@ -13,7 +13,7 @@ import time
 from calib import calibrate
 from calib.lab.diagnose import diagnose
 from calib.lab.loop import run_lab
-from elastocal.worlds.physics import planted_case
+from elastocal.worlds.physics_world import planted_case
 
 #: signature of the gravity sag per seed (mm RMS at the measured frame)
 GRAVITY_MM = (0.3, 1.0, 3.0, 0.12)

@@ -1,7 +1,7 @@
 """The physics effects of issue 11 (gravity, load-friction, thermal) against independent code.
 
 Gravity torques are checked against the backward static recursion of
-elastocal/worlds/physics.py (written separately: its own chain, force and moment carried
+elastocal/worlds/physics_world.py (written separately: its own chain, force and moment carried
 from the flange to the base); the inertial shape columns the model lab fits with, the
 shared-compliance and explicit-inertial variants against finite differences of the model's
 prediction; specs with fitted inertials round-trip and calibrate.
@@ -18,7 +18,7 @@ from calib.effects.gravity import gravity_regressor, link_vectors_mm, regressor_
 from calib.effects.gravity import static_torques as calib_static_torques
 from calib.effects.thermal import link_lengths
 from calib.utils import se3
-from elastocal.worlds.physics import Arm, Inertials, static_torques
+from elastocal.worlds.physics_world import Arm, Inertials, static_torques
 from synthetic_images.truth import random_truth
 
 
@@ -40,7 +40,7 @@ def test_gravity_torques_match_an_independent_static_recursion(make_robot):
     q = robot.random_configurations(40, rng)
     load = rng.uniform(0.0, 3.0, 40)
     theirs = static_torques(_nominal_arm(robot), inert, q, np.zeros_like(q), load)
-    # elastocal.worlds.physics uses g = 9.81 m/s^2, calib 9.80665 (standard gravity): scale it out.
+    # elastocal.worlds.physics_world uses g = 9.81 m/s^2, calib 9.80665 (standard gravity): scale it out.
     # Both sum the same physics in double precision: agreement to rounding (~1e-13 of the
     # largest torque); a wrong lever (frame i vs i+1) or sign is off by tens of percent.
     # calib has two routes, the regressor the lab fits inertials with and the direct sums

@@ -1,6 +1,7 @@
 """Robust identification (issue 10, item 2): one bad measurement must not ruin the model.
 
-Data: elastocal/worlds/outliers.py (elastocal.worlds.floor's independent arm, corruptions in closed form): the
+Data: elastocal/worlds/outlier_world.py (the independent arm of elastocal/worlds/floor_world.py,
+corruptions in closed form): the
 paper's 8-joint arm, 60 configurations, 160 parameters, noise 0.02 mm / 5e-5 rad, held-out
 truth on 300 other configurations. benchmarks/bench_outliers.py runs the same over 10
 seeds per case and 100 clean seeds (figures in docs/identification.md, "Outliers").
@@ -20,7 +21,7 @@ from calib.identify.rowstats import row_statistics
 from calib.lab.diagnose import diagnose
 from calib.utils.errors import InputError
 from elastocal.cli import main
-from elastocal.worlds.outliers import KINDS, corrupt, heldout_median_mm, make_case
+from elastocal.worlds.outlier_world import KINDS, corrupt, heldout_median_mm, make_case
 
 ROBOT = paper8_robot()
 

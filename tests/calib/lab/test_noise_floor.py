@@ -1,7 +1,7 @@
 """The honest noise floor: where the noise comes from, what the verdict may claim, the
 lens-distortion candidate, and the specs diagnose prints.
 
-Data come from elastocal/worlds/floor.py (its own MDH forward kinematics, effects in closed
+Data come from elastocal/worlds/floor_world.py (its own MDH forward kinematics, effects in closed
 form, a real pose solve for the lens), not from calib's formulas; the all-specs test also
 uses synthetic_images/planted.py for every library effect.
 """
@@ -18,7 +18,7 @@ from calib.effects import Lookup
 from calib.lab.diagnose import diagnose
 from calib.lab.diagnose.noise import pooled_dof, repeat_scatter
 from calib.utils.errors import IdentifiabilityError, InputError
-from elastocal.worlds.floor import make_case
+from elastocal.worlds.floor_world import make_case
 from synthetic_images.planted import LIBRARY_PLANTS, planted_dataset
 
 ROBOT8 = paper8_robot()
