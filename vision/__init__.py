@@ -1,6 +1,35 @@
-"""elastocal.vision: image folders to marker poses (camera model, marker detection,
-unbiased edge-based corners, PnP, multi-frame averaging, folder processing; intrinsic
-calibration from board images)."""
+"""elastocal.vision: image folders to marker poses, and camera calibration from board images.
+
+Modules:
+
+- ``average``: Multi-frame averaging of one marker in one configuration;
+- ``board``: Calibration boards (``board.json``): ChArUco and plain chessboards;
+- ``bundle``: Intrinsic calibration from planar-board observations: OpenCV start, own
+  bundle refinement with covariance, outlier frames, projection uncertainty;
+- ``camera``: Pinhole camera with Brown-Conrady distortion, stored as ``camera.json``;
+- ``corners``: Unbiased marker corners from the four edges of the black square (partial-
+  area method);
+- ``detect``: Coarse-to-fine marker detection on full frames;
+- ``folder``: Image folders to marker poses: one configuration (:func:`process_config`, a
+  pure function of picklable arguments, usable from a process pool or Dask) and a whole
+  dataset (:func:`process_dataset` / :func:`process_images`, parallel over
+  configurations);
+- ``gate``: Self-consistency gate of the edge corners, and the corner route it selects;
+- ``intrinsics``: Camera intrinsics from a folder of board images (``elastocal
+  intrinsics``);
+- ``markers``: Marker definitions (``markers.json``) and the marker frame convention;
+- ``pose``: Marker pose from its four corners: IPPE_SQUARE (both planar solutions) +
+  Gauss-Newton refinement in ideal pixels, flip detection, covariance from the corner
+  covariance, and pycolmap's absolute pose as an independent second backend;
+- ``repeatability``: Pooled repeatability: one frame-to-frame scatter per marker, from all
+  configurations;
+- ``response``: The camera's measured response: digital numbers against light, to
+  linearise frames;
+- ``xcorner``: Unbiased chessboard (X-) corners: least-squares fit of a blurred two-line
+  corner model.
+
+Names are imported on first use (see :mod:`calib.utils.lazy`).
+"""
 
 from calib.utils.lazy import attach
 

@@ -1,5 +1,31 @@
 """Identification: methods selectable by name, and the identifiability report.
 
+Modules:
+
+- ``default``: The default identification method: scaled, rank-revealing Gauss-Newton with
+  adaptive Levenberg-Marquardt damping;
+- ``identifiability``: Identifiability of a model on a data set: rank, conditioning,
+  inseparable combinations, and parameter standard deviations, from the column-scaled
+  Jacobian;
+- ``iteration``: What the identification methods' iterations share: the run log and the
+  stopping tests;
+- ``linalg``: Column-scaled, rank-revealing solves of the linearised least-squares
+  problem;
+- ``methods``: Registry of identification methods, selectable by name;
+- ``outliers``: The flagged rows of a robust identification, in words and in model.json;
+- ``paper_methods``: The paper's identification methods and their baselines, selectable by
+  name;
+- ``preliminary``: The robust preliminary fit: which rows are grossly inconsistent with
+  the others?;
+- ``problem``: The weighted least-squares problem every identification method solves;
+- ``reduce``: The identifiable reduction: leave out what the data cannot separate, in a
+  stated order;
+- ``result``: Result records of identification methods (frozen dataclasses, documented
+  fields);
+- ``robust``: Robust identification: one bad measurement must not ruin the model;
+- ``rowstats``: Is a measurement row consistent with the model fitted to the other rows?
+  Per-row statistics of a (weighted) fit, for the robust identification.
+
 The imports of :mod:`.default` and :mod:`.paper_methods` register the built-in methods.
 """
 
