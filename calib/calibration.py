@@ -331,13 +331,20 @@ def calibrate(
     outcome = robust_solve(problem, solver, x_start,
                            robust_settings(poses, sigma_pos_mm, sigma_rot_rad, loss,
                                            outlier_threshold, suspect), **method_options)
-    res = outcome.result
-    if not np.all(np.isfinite(res.params)):
+    if not np.all(np.isfinite(outcome.result.params)):
         raise IdentifiabilityError(f"method '{method}' diverged (non-finite parameters)")
+    return _calibration_of(outcome, problem, model, method, gauge, noise_known, before, t0,
+                           _settings(poses, order, model, method_options, outcome.result.extra))
+
+
+def _calibration_of(outcome, problem, model, method, gauge, noise_known, before, t0,
+                    settings) -> Calibration:
+    """The :class:`Calibration` of a robust solve: the result, the flagged rows, the
+    identifiability and the residuals with the final row weights."""
+    res = outcome.result
     report = outlier_report(outcome, problem)
     problem = problem.with_row_weights(outcome.weights)
     ident = replace(_identifiability(problem, res.params, noise_known), gauge=gauge.dropped)
-    after = problem.summary(res.params)
     return Calibration(
         model=model,
         params=res.params,
@@ -349,11 +356,11 @@ def calibrate(
         elapsed_s=time.perf_counter() - t0,
         identifiability=ident,
         residuals_before=before,
-        residuals_after=after,
+        residuals_after=problem.summary(res.params),
         sigma_pos_mm=problem.sigma_pos_mm,
         sigma_rot_rad=problem.sigma_rot_rad,
         first_step=res.first_step,
-        settings=_settings(poses, order, model, method_options, res.extra),
+        settings=settings,
         outliers=report,
     )
 
