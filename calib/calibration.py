@@ -44,9 +44,10 @@ def build_model(robot, effects=None, order: int | None = 2, chebyshev: bool = Tr
     :class:`~calib.effects.Geometry`); with ``offsets``/``full`` and no Chebyshev term the
     offsets come from an order-0 Chebyshev term. When ``data`` has point rows, the
     ``registration`` of the measuring frame and the ``tool-points`` (or, if given among the
-    effects, the rigid ``tool-body``) are added.
+    effects, the rigid ``tool-body``) are added; when it has pose rows in a measuring frame,
+    the ``registration`` and the 6D ``tool-frame``.
     """
-    from .effects import Geometry, Registration, ToolPoints
+    from .effects import Geometry, Registration, ToolFrame, ToolPoints
     from .effects.point_frames import point_ids
 
     if effects is None:
@@ -74,6 +75,14 @@ def build_model(robot, effects=None, order: int | None = 2, chebyshev: bool = Tr
         names = {e.name for e in extra}
         extra += [] if "registration" in names else [Registration()]
         extra += [] if names & {"tool-points", "tool-body"} else [ToolPoints(points=ids)]
+    if data is not None and np.any(data.is_measuring_pose):
+        # pose rows in a measuring frame: a 6D tool frame, then the registration (which acts
+        # on the pose in the measuring frame, for its optional scale)
+        names = {e.name for e in extra}
+        extra += [] if "registration" in names else [Registration()]
+        if "tool-frame" not in names:
+            at = [e.name for e in extra].index("registration")
+            extra.insert(at, ToolFrame())
     terms += extra
     geom = {None: None, "registration": Geometry(fixed=True), "offsets": Geometry(fixed=True),
             "full": Geometry(full=True)}[geometry]

@@ -16,8 +16,13 @@ One row per configuration and measured point (documented in docs/points.md):
 
 Pose rows may be mixed in: a row with an empty ``point`` and the pose columns
 ``qw, qx, qy, qz`` filled is a pose of the measured frame in the *base* frame, as in a pose
-table (optional ``sigma_pos_mm``, ``sigma_rot_rad``). A table without ``x_mm`` etc. is a
-configurations table. Any other column is an error.
+table (optional ``sigma_pos_mm``, ``sigma_rot_rad``). With the optional column ``frame``, a
+pose row whose ``frame`` is ``measuring`` is instead the pose of a *tool frame* (an unknown
+rigid transform from frame K) in the *measuring frame* (an unknown rigid transform from the
+base): a camera's pose in the board frame, a motion-capture body in another body's frame;
+``base`` or empty keeps the base-frame meaning. A point row leaves ``frame`` empty or says
+``measuring``. A table without ``x_mm`` etc. is a configurations table. Any other column is
+an error.
 """
 
 from __future__ import annotations
@@ -38,6 +43,8 @@ from .tablecells import parse_number
 XYZ = ("x_mm", "y_mm", "z_mm")
 QUAT = ("qw", "qx", "qy", "qz")
 OPTIONAL = ("time_s", "load_kg", "sigma_mm", "sigma_pos_mm", "sigma_rot_rad", "sigma_dof")
+#: values of the optional ``frame`` column: where a pose row is measured
+FRAMES = ("base", "measuring")
 
 
 def joint_column_names(robot) -> list[str]:
@@ -86,10 +93,11 @@ def _check_header(header, joint_cols, path) -> None:
             raise InputError("missing column", path=path, row=0, column=miss)
     if any(c in header for c in QUAT) and "x_mm" not in header:
         raise InputError("pose columns qw..qz need x_mm, y_mm, z_mm", path=path, row=0)
-    known = {"config", "seq", "point", *XYZ, *QUAT, *OPTIONAL, *(c for c, _ in joint_cols)}
+    known = {"config", "seq", "point", "frame", *XYZ, *QUAT, *OPTIONAL,
+             *(c for c, _ in joint_cols)}
     extra = [h for h in header if h not in known]
     if extra:
-        raise InputError(f"unknown column (known: config, seq, point, x_mm, y_mm, z_mm, "
+        raise InputError(f"unknown column (known: config, seq, point, frame, x_mm, y_mm, z_mm, "
                          f"qw..qz, joint columns, {', '.join(OPTIONAL)})",
                          path=path, row=0, column=extra[0])
 
@@ -149,7 +157,15 @@ def _parse_row(line, col, joint_cols, r: int, path, width: int) -> dict:
     if opt.get("load_kg", 0.0) < 0:
         raise InputError("negative load", path=path, row=r, column="load_kg")
     point = _cell(line, col, "point")
-    row = {"config": cid, "seq": seq, "q": q, "opt": opt, "point": point, "kind": None}
+    frame = _cell(line, col, "frame") or ("measuring" if point else "base")
+    if frame not in FRAMES:
+        raise InputError(f"frame '{frame}': expected {' or '.join(FRAMES)} (or empty)",
+                         path=path, row=r, column="frame")
+    if point and frame != "measuring":
+        raise InputError("a point row is measured in the measuring frame: leave frame empty",
+                         path=path, row=r, column="frame")
+    row = {"config": cid, "seq": seq, "q": q, "opt": opt, "point": point, "kind": None,
+           "frame": frame}
     if "x_mm" not in col:
         return row
     quat_given = any(_cell(line, col, c) for c in QUAT)
@@ -240,7 +256,14 @@ def _table(rows, measured: bool, path) -> PoseTable:
         source=str(path),
         point=tuple(row["point"] if row["kind"] == "point" or not measured else ""
                     for row in rows),
+        measuring_frame=_measuring_frame(rows, measured),
     )
+
+
+def _measuring_frame(rows, measured: bool):
+    """(n,) bool of the pose rows in the measuring frame, or None when there are none."""
+    m = [measured and row["kind"] == "pose" and row["frame"] == "measuring" for row in rows]
+    return np.array(m) if any(m) else None
 
 
 def _row_sigmas(rows, path):
@@ -265,10 +288,14 @@ def point_table_text(table: PoseTable, robot, with_measurements: bool | None = N
     header = ["config", "seq", "load_kg"] + (["time_s"] if table.time_s is not None else [])
     header += joint_column_names(robot) + ["point"]
     poses = measured and bool(np.any(~table.is_point))
+    meas = measured and bool(np.any(table.is_measuring_pose))
     if measured:
-        header += list(XYZ) + (list(QUAT) if poses else [])
+        header += list(XYZ) + (list(QUAT) if poses else []) + (["frame"] if meas else [])
+        has_pts = bool(np.any(table.is_point))
         if table.sigma_pos_mm is not None:
-            header.append("sigma_mm")
+            header += (["sigma_mm"] if has_pts else []) + (["sigma_pos_mm"] if poses else [])
+        if table.sigma_rot_rad is not None and poses:
+            header.append("sigma_rot_rad")
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
@@ -285,8 +312,14 @@ def point_table_text(table: PoseTable, robot, with_measurements: bool | None = N
             if poses:
                 quat = se3.quat_wxyz_from_matrix(table.T_0_K[i, :3, :3])
                 row += [""] * 4 if points[i] else [f"{v:.12f}" for v in quat]
+            if meas:
+                row.append("measuring" if table.is_measuring_pose[i] else "")
             if table.sigma_pos_mm is not None:
-                row.append(f"{table.sigma_pos_mm[i]:.6g}")
+                v = f"{table.sigma_pos_mm[i]:.6g}"
+                row += ([v if points[i] else ""] if has_pts else []) + (
+                    ["" if points[i] else v] if poses else [])
+            if table.sigma_rot_rad is not None and poses:
+                row.append("" if points[i] else f"{table.sigma_rot_rad[i]:.6g}")
         w.writerow(row)
     return buf.getvalue()
 

@@ -63,6 +63,10 @@ class PoseTable:
         of the tool point each row measures ("" for a pose row). A point row's ``T_0_K``
         holds the measured point (translation, in the measuring frame) and no rotation; its
         rotation error is not observed. Rows of one configuration share ``seq``.
+    measuring_frame : ndarray (n,) bool or None: pose rows measured in the *measuring*
+        frame (the pose of a tool frame, unknown 6D transform from frame K, in a measuring
+        frame, unknown 6D transform from the base: ``T_M_C = T_M_base T_base_K T_K_C``);
+        None or False: pose rows of frame K in the base frame. Ignored for point rows.
 
     ``q_rad`` holds rad for revolute joints and mm for prismatic ones.
     """
@@ -79,6 +83,7 @@ class PoseTable:
     extra: dict = field(default_factory=dict)
     sigma_dof: np.ndarray | None = None
     point: tuple[str, ...] | None = None
+    measuring_frame: np.ndarray | None = None
 
     def __post_init__(self):
         q = np.atleast_2d(np.asarray(self.q_rad, dtype=float))
@@ -100,6 +105,9 @@ class PoseTable:
             object.__setattr__(self, "point", tuple(str(c) for c in self.point))
             if len(self.point) != n:
                 raise ValueError(f"{len(self.point)} point ids for {n} rows")
+        if self.measuring_frame is not None:
+            m = np.broadcast_to(np.asarray(self.measuring_frame, dtype=bool), (n,)).copy()
+            object.__setattr__(self, "measuring_frame", m)
 
     @property
     def n(self) -> int:
@@ -121,6 +129,13 @@ class PoseTable:
         if self.point is None:
             return np.zeros(self.n, dtype=bool)
         return np.array([p != "" for p in self.point])
+
+    @property
+    def is_measuring_pose(self) -> np.ndarray:
+        """Boolean (n,): pose rows measured in the measuring frame (``measuring_frame``)."""
+        if self.measuring_frame is None:
+            return np.zeros(self.n, dtype=bool)
+        return self.measuring_frame & ~self.is_point
 
     @property
     def observed(self) -> np.ndarray:
@@ -173,6 +188,7 @@ class PoseTable:
             sigma_dof=pick(self.sigma_dof),
             extra={key: np.asarray(v)[idx] for key, v in self.extra.items()},
             point=None if self.point is None else tuple(self.point[i] for i in idx),
+            measuring_frame=pick(self.measuring_frame),
         )
 
     def with_poses(self, T_0_K: np.ndarray | None) -> PoseTable:

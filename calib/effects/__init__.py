@@ -43,6 +43,7 @@ from .registry import (
     register_effect,
 )
 from .thermal import Thermal
+from .tool_frame import ToolFrame
 from .tool_points import ToolBody, ToolPoints
 
 #: the physical effects of the model lab (names fixed by the project)
@@ -73,6 +74,7 @@ __all__ = [
     "Thermal",
     "Registration",
     "ToolBody",
+    "ToolFrame",
     "ToolPoints",
     "available_effects",
     "chebyshev_basis",

@@ -30,7 +30,7 @@ from .problem import Problem
 #: a column whose component outside the span of the kept ones is below this fraction of
 #: its norm (column-scaled) is not identifiable
 REDUCE_RTOL = 1e-6
-MEASUREMENT_FRAMES = ("registration", "tool-points", "tool-body")
+MEASUREMENT_FRAMES = ("registration", "tool-points", "tool-body", "tool-frame")
 
 
 @dataclass(frozen=True)

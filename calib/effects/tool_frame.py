@@ -1,0 +1,100 @@
+"""Tool frame: the unknown pose of the measured tool frame C on the last link, for pose rows
+measured in a measuring frame (a camera on the flange, a motion-capture body on the hand)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import se3
+from ..errors import InputError
+from .pose_frames import initial_pose_frames, rotvec_xyz
+from .registry import register_effect
+from .rigid import RigidError, dofs_list
+
+
+@register_effect
+class ToolFrame(RigidError):
+    """Pose ``T_K_C`` of the tool frame C in the measured frame K, for the pose rows measured
+    in the measuring frame (``data.is_measuring_pose``): ``T_M_C = T_M_base T_base_K T_K_C``,
+    with ``T_K_C = T0 E``: ``T0`` the closed-form start fixed by ``bind`` (``initial``:
+    x, y, z mm and a rotation vector, rad; :mod:`calib.effects.pose_frames`) and ``E`` a
+    rigid correction in frame C axes (``tool-frame.tx_mm ... tool-frame.rz_rad``). The
+    ``registration`` is the other side. Other rows are not moved.
+
+    A rotation of the last joint about its own axis and a translation along it are absorbed
+    by it (the identifiable reduction drops those joint parameters).
+    """
+
+    name = "tool-frame"
+    explanation = (
+        "The measured frame (a camera, a motion-capture body) sits at an unknown pose on the "
+        "hand, estimated with the robot."
+    )
+    _frame_words = "of the tool frame on the hand (tool-frame axes)"
+
+    def __init__(self, dofs=None, initial=None):
+        self.dofs = dofs
+        self.initial = initial
+
+    def check_data(self, data) -> None:
+        if not np.any(data.is_measuring_pose):
+            raise InputError(f"effect '{self.name}' needs pose rows in the measuring frame "
+                             "(a point table with frame=measuring)", path=data.source)
+
+    def bind(self, robot, data):
+        if self.initial is not None:
+            return self
+        self.check_data(data)
+        _, Y = initial_pose_frames(robot, data)
+        return type(self)(dofs=self.dofs, initial=rotvec_xyz(Y))
+
+    def initial_transform(self) -> np.ndarray:
+        """``T0`` (4, 4), mm (identity before ``bind``)."""
+        if self.initial is None:
+            return np.eye(4)
+        v = np.asarray(self.initial, dtype=float)
+        if v.shape != (6,) or not np.all(np.isfinite(v)):
+            raise ValueError(f"initial must be 6 numbers (x, y, z mm, rotation vector rad), "
+                             f"got {self.initial!r}")
+        return se3.make_T(se3.exp_so3(v[3:]), v[:3])
+
+    def T_K_C(self, p) -> np.ndarray:
+        """The tool frame ``T_K_C`` (4, 4) at parameters ``p``."""
+        return self.initial_transform() @ self.transform(p)
+
+    def map_pose(self, robot, data, p, T):
+        out = np.array(T, dtype=float, copy=True)
+        rows = data.is_measuring_pose
+        out[rows] = T[rows] @ self.T_K_C(p)
+        return out
+
+    def map_pose_jacobian(self, robot, data, p, T):
+        E = self.transform(p)
+        C = self._unit_twists(p)
+        Ad = se3.adjoint(se3.inv(E))
+        J = np.zeros((T.shape[0], 6, C.shape[1]))
+        rows = data.is_measuring_pose
+        for c, d in enumerate(dofs_list(self.dofs)):
+            J[rows, :, c] = Ad @ C[:, c] if d[0] == "t" else C[:, c]
+        return J
+
+    def map_twist(self, robot, data, p, T, J):
+        out = np.array(J, dtype=float, copy=True)
+        rows = data.is_measuring_pose
+        Ad = se3.adjoint(se3.inv(self.T_K_C(p)))
+        out[rows] = np.einsum("ab,nbm->nam", Ad, J[rows])
+        return out
+
+    @classmethod
+    def candidates(cls, robot, data):
+        return []
+
+    def restrict(self, robot, keep):
+        ds = [d for d in dofs_list(self.dofs) if f"{d}_{'mm' if d[0] == 't' else 'rad'}" in keep]
+        if not ds:
+            return None
+        return type(self)(dofs=None if len(ds) == 6 else ds[0] if len(ds) == 1 else tuple(ds),
+                          initial=self.initial)
+
+    def merge(self, other):
+        raise ValueError("the tool frame appears once")
