@@ -5,8 +5,9 @@ Two layouts, both "wide" (one row per configuration, every point's coordinates i
 - ``figaroh``: FIGAROH's calibration files as they are: points ``x1,y1,z1 .. xN,yN,zN``
   in metres become point ids ``1..N`` in mm; every column named after a joint of the URDF
   is a joint value in FIGAROH's units (m for prismatic joints, rad for revolute ones) and
-  keeps its name; ``t_start_robot`` becomes ``time_s``; ``t_end_robot``, ``shipped_row`` and
-  ``marker_std_mm`` are FIGAROH's bookkeeping and are left out; row order is ``seq``.
+  keeps its name; ``t_start_robot`` becomes ``time_s``; ``t_end_robot`` and ``shipped_row``
+  are FIGAROH's bookkeeping and are left out, ``marker_std_mm`` too unless
+  ``sigma_from_spread`` makes it each row's sigma; row order is ``seq``.
 - ``wide``: any such CSV, with the point and joint columns and their units named by the
   caller (:class:`WideLayout`).
 
@@ -36,6 +37,7 @@ LENGTH_UNITS = {"m": 1000.0, "mm": 1.0}
 ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
 FIGAROH_IGNORED = ("t_end_robot", "shipped_row", "marker_std_mm")
 FIGAROH_TIME = "t_start_robot"
+FIGAROH_SPREAD = "marker_std_mm"
 _FIGAROH_POINT = re.compile(r"^([xyz])(\d+)$")
 #: a point cloud smaller than this (mm) or larger than MAX_CLOUD_MM is 1000x off
 MIN_CLOUD_MM, MAX_CLOUD_MM = 5.0, 1e5
@@ -51,6 +53,9 @@ class WideLayout:
     point_unit : "m" or "mm"
     joints : ``[(joint name, column, unit), ...]`` with unit m, mm (prismatic) or rad, deg
     config_column, time_column : optional column names (default: the row number; no time)
+    spread_column : optional column with each row's measured spread (mm, 1-sigma of one
+        sample over the static plateau), count_column: optional column with the number of
+        samples behind it; they give each row its ``sigma_pos_mm`` (:func:`plateau_sigma_mm`)
     ignored : columns present in the file that are deliberately not read
     """
 
@@ -60,6 +65,8 @@ class WideLayout:
     config_column: str | None = None
     time_column: str | None = None
     ignored: tuple = field(default_factory=tuple)
+    spread_column: str | None = None
+    count_column: str | None = None
 
     @property
     def joint_types(self) -> tuple[str, ...]:
@@ -70,8 +77,23 @@ class WideLayout:
         return tuple(n for n, _, _ in self.joints)
 
 
-def figaroh_layout(path, urdf_model) -> WideLayout:
-    """The layout of a FIGAROH calibration file, its joints typed by the URDF's joints."""
+def plateau_sigma_mm(std_mm, n=None) -> tuple[np.ndarray, np.ndarray | None]:
+    """``(sigma_mm, sigma_dof)`` (n,) of static-plateau means from the spread ``std_mm`` of
+    the samples and their count ``n``: the standard error ``std / sqrt(n)`` with
+    ``3 (n - 1)`` degrees of freedom (three coordinates) when ``n`` is given; without ``n``
+    the spread itself (the error of one sample: an upper bound on the mean's random error
+    for independent samples) with unknown degrees of freedom (None). Neither contains the
+    measuring system's systematic error (its calibration, the marker-body model)."""
+    std = np.asarray(std_mm, dtype=float)
+    if n is None:
+        return std.copy(), None
+    n = np.asarray(n, dtype=float)
+    return std / np.sqrt(n), 3.0 * (n - 1.0)
+
+
+def figaroh_layout(path, urdf_model, sigma_from_spread: bool = False) -> WideLayout:
+    """The layout of a FIGAROH calibration file, its joints typed by the URDF's joints;
+    ``sigma_from_spread`` reads ``marker_std_mm`` as each row's sigma."""
     header, _ = read_csv_rows(path, "FIGAROH file")
     joints_by_name = urdf_model.joints
     points: dict = {}
@@ -99,9 +121,13 @@ def figaroh_layout(path, urdf_model) -> WideLayout:
         if missing:
             raise InputError("missing column", path=path, row=0, column=f"{missing[0]}{pid}")
         out.append((pid, (cols["x"], cols["y"], cols["z"])))
+    spread = FIGAROH_SPREAD if sigma_from_spread and FIGAROH_SPREAD in header else None
+    if sigma_from_spread and spread is None:
+        raise InputError(f"no column {FIGAROH_SPREAD} for the rows' sigmas", path=path, row=0)
     return WideLayout(points=tuple(out), point_unit="m", joints=tuple(joints),
                       time_column=FIGAROH_TIME if FIGAROH_TIME in header else None,
-                      ignored=tuple(h for h in ignored if h != FIGAROH_TIME))
+                      ignored=tuple(h for h in ignored if h not in (FIGAROH_TIME, spread)),
+                      spread_column=spread)
 
 
 def _check_layout(layout: WideLayout, header, path) -> None:
@@ -113,7 +139,10 @@ def _check_layout(layout: WideLayout, header, path) -> None:
         if unit not in LENGTH_UNITS and unit not in ANGLE_UNITS:
             raise InputError(f"joint '{name}': unit must be m, mm, rad or deg, got {unit!r}")
     wanted = [c for _, cols in layout.points for c in cols] + [c for _, c, _ in layout.joints]
-    wanted += [c for c in (layout.config_column, layout.time_column) if c]
+    wanted += [c for c in (layout.config_column, layout.time_column, layout.spread_column,
+                           layout.count_column) if c]
+    if layout.count_column and not layout.spread_column:
+        raise InputError("a sample-count column needs the spread column too")
     for c in wanted:
         if c not in header:
             raise InputError("missing column", path=path, row=0, column=c)
@@ -135,6 +164,7 @@ def read_wide(path, layout: WideLayout, skip_nan: bool = False, limits=None):
         raise InputError("no data rows", path=path)
     col = {h: i for i, h in enumerate(header)}
     numeric = [c for _, cols in layout.points for c in cols] + [c for _, c, _ in layout.joints]
+    numeric += [c for c in (layout.spread_column, layout.count_column) if c]
     numeric += [layout.time_column] if layout.time_column else []
     values, kept = [], []
     for r, line in enumerate(data, start=1):
@@ -183,11 +213,33 @@ def _points_table(path, layout, V, kept, lines, col) -> PoseTable:
         raise InputError("duplicate config id", path=path, column=layout.config_column)
     time_s = V[:, -1] if layout.time_column else None
     idx = np.repeat(np.arange(len(kept)), n_pts)
+    sigma, dof = _spread_sigmas(path, layout, V, kept)
     return PoseTable(
         config=[ids[i] for i in idx], seq=np.array(kept)[idx], q_rad=q[idx],
         time_s=None if time_s is None else time_s[idx],
         T_0_K=se3.make_T(None, xyz.reshape(-1, 3)), source=str(path),
-        point=tuple(pid for _ in kept for pid, _ in layout.points))
+        point=tuple(pid for _ in kept for pid, _ in layout.points),
+        sigma_pos_mm=None if sigma is None else sigma[idx],
+        sigma_dof=None if dof is None else dof[idx])
+
+
+def _spread_sigmas(path, layout, V, kept):
+    """``(sigma_mm, sigma_dof)`` per kept row from the spread and count columns (or None)."""
+    if not layout.spread_column:
+        return None, None
+    c = 3 * len(layout.points) + len(layout.joints)
+    std = V[:, c]
+    n = V[:, c + 1] if layout.count_column else None
+    bad = np.flatnonzero(~(std > 0))
+    if bad.size:
+        raise InputError("spread must be positive", path=path, row=kept[bad[0]],
+                         column=layout.spread_column)
+    if n is not None:
+        bad = np.flatnonzero((n < 2) | (n != np.round(n)))
+        if bad.size:
+            raise InputError("sample count must be an integer of at least 2", path=path,
+                             row=kept[bad[0]], column=layout.count_column)
+    return plateau_sigma_mm(std, n)
 
 
 def _check_units(path, layout, V, limits) -> None:
@@ -246,8 +298,11 @@ def parse_joint_columns(items) -> tuple:
     return tuple(out)
 
 
-def read_figaroh(path, urdf_model, skip_nan: bool = False) -> PoseTable:
-    """A FIGAROH calibration file as a point table (see the module docstring)."""
-    return read_wide(path, figaroh_layout(path, urdf_model), skip_nan=skip_nan,
+def read_figaroh(path, urdf_model, skip_nan: bool = False,
+                 sigma_from_spread: bool = False) -> PoseTable:
+    """A FIGAROH calibration file as a point table (see the module docstring);
+    ``sigma_from_spread``: each row's sigma from ``marker_std_mm`` (:func:`plateau_sigma_mm`)."""
+    return read_wide(path, figaroh_layout(path, urdf_model, sigma_from_spread),
+                     skip_nan=skip_nan,
                      limits={j.name: (j.lower, j.upper) for j in urdf_model.joints.values()
                              if j.moving})[0]

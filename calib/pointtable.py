@@ -296,6 +296,11 @@ def point_table_text(table: PoseTable, robot, with_measurements: bool | None = N
             header += (["sigma_mm"] if has_pts else []) + (["sigma_pos_mm"] if poses else [])
         if table.sigma_rot_rad is not None and poses:
             header.append("sigma_rot_rad")
+        dof = table.sigma_dof if table.sigma_pos_mm is not None else None
+        if dof is not None and np.all(np.isfinite(dof)):
+            header.append("sigma_dof")
+        else:
+            dof = None
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
@@ -320,6 +325,8 @@ def point_table_text(table: PoseTable, robot, with_measurements: bool | None = N
                     ["" if points[i] else v] if poses else [])
             if table.sigma_rot_rad is not None and poses:
                 row.append("" if points[i] else f"{table.sigma_rot_rad[i]:.6g}")
+            if dof is not None:
+                row.append(f"{dof[i]:.6g}")
         w.writerow(row)
     return buf.getvalue()
 
