@@ -1,5 +1,5 @@
 """UR10 eye-in-hand (real data, ../shared/data/ur10_handeye): the camera's pose in the board
-frame as pose rows in a measuring frame (registration = board in base, 6D; tool frame =
+frame (copied to tests/data/ur10_handeye) as pose rows in a measuring frame (registration = board in base, 6D; tool frame =
 camera on the flange, 6D), 5 row folds within the session (seed 0), pooled held-out
 position RMS (mm) and rotation RMS (deg), against FIGAROH's published figures.
 
@@ -25,7 +25,7 @@ from calib.calibration import build_model, calibrate  # noqa: E402
 from calib.pose_import import read_figaroh_poses  # noqa: E402
 from calib.urdf_convert import load_robot_description  # noqa: E402
 
-DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "ur10_handeye"
+DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "ur10_handeye"
 FIGAROH = {"registration": (4.125, 0.570), "offsets": (4.090, 0.598), "full": (4.152, 0.402)}
 FIGAROH_MAP = (3.975, 0.414)
 
