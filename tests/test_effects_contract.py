@@ -103,19 +103,28 @@ T_MEAS_BASE = se3.make_T(se3.exp_so3([0.3, -0.2, 2.0]), [900.0, -400.0, 150.0])
 TOOL_MM = {"1": [60.0, 0.0, 20.0], "2": [0.0, 55.0, 30.0], "B": [-40.0, -40.0, 45.0]}
 
 
+#: the tool frame of the pose rows measured in the measuring frame
+T_K_C = se3.make_T(se3.exp_so3([0.4, 0.1, -0.3]), [20.0, -50.0, 70.0])
+
+
 def _points(table, poses=None):
     """A point table: every configuration of ``table`` measured at the three tool points
-    (exactly at the true poses when ``poses`` is given)."""
-    idx = np.repeat(np.arange(table.n), len(TOOL_MM))
+    and as the pose of the tool frame in the measuring frame (exactly at the true poses
+    when ``poses`` is given)."""
+    n_pts = len(TOOL_MM) + 1
+    idx = np.repeat(np.arange(table.n), n_pts)
     rows = table.subset(idx)
-    ids = tuple(list(TOOL_MM) * table.n)
+    ids = tuple((list(TOOL_MM) + [""]) * table.n)
     T = None
     if poses is not None:
-        t = np.array([TOOL_MM[i] + [1.0] for i in ids])
+        t = np.array([TOOL_MM[i] + [1.0] if i else [0.0, 0.0, 0.0, 1.0] for i in ids])
         y = np.einsum("ij,njk,nk->ni", T_MEAS_BASE, poses.T_0_K[idx], t)[:, :3]
         T = se3.make_T(None, y)
+        pose = np.array([i == "" for i in ids])
+        T[pose] = T_MEAS_BASE @ poses.T_0_K[idx[pose]] @ T_K_C
     return PoseTable(config=rows.config, seq=rows.seq, q_rad=rows.q_rad, load_kg=rows.load_kg,
-                     time_s=rows.time_s, T_0_K=T, extra=rows.extra, point=ids)
+                     time_s=rows.time_s, T_0_K=T, extra=rows.extra, point=ids,
+                     measuring_frame=np.array([i == "" for i in ids]))
 
 
 POINT_POSES = _points(DATA, POSES)
@@ -268,7 +277,7 @@ def test_neutral_at_zero(cls, i):
     _, b = _bound(cls, i)
     if b.name in ("mdh", "chebyshev"):
         pytest.skip("always part of the model")
-    if b.name in ("registration", "tool-points", "tool-body"):
+    if b.name in ("registration", "tool-points", "tool-body", "tool-frame"):
         pytest.skip("measurement frames: not neutral at zero (they start at their bound value)")
     base = Model(ROBOT, [Chebyshev(order=1)])
     rng = np.random.default_rng(5)

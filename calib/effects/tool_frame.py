@@ -31,6 +31,7 @@ class ToolFrame(RigidError):
         "hand, estimated with the robot."
     )
     _frame_words = "of the tool frame on the hand (tool-frame axes)"
+    needs = ("point",)  # pose rows in the measuring frame come in point tables
 
     def __init__(self, dofs=None, initial=None):
         self.dofs = dofs
