@@ -13,13 +13,20 @@ from .posetable import PoseTable
 
 
 def frames_summary(model, params) -> list[str]:
-    """Lines naming the identified registration and tool points (none for pose data)."""
+    """Lines naming the identified registration, tool points and tool frame (none for pose
+    rows in the base frame)."""
     lines = []
     for e in model.effects:
         p = params[model.slice_of(e.label)]
         if e.name == "registration":
             xyz, rpy = se3.xyz_rpy_from_transform(e.T_meas_base(p))
-            lines.append("registration T_meas_base: xyz " + " ".join(f"{v:.3f}" for v in xyz)
+            line = ("registration T_meas_base: xyz " + " ".join(f"{v:.3f}" for v in xyz)
+                    + " mm, rpy " + " ".join(f"{v:.4f}" for v in np.degrees(rpy)) + " deg")
+            f = e.scale_factor(p)
+            lines.append(line + ("" if f == 1.0 else f", length scale {f - 1.0:+.3e}"))
+        elif e.name == "tool-frame":
+            xyz, rpy = se3.xyz_rpy_from_transform(e.T_K_C(p))
+            lines.append("tool frame T_K_C: xyz " + " ".join(f"{v:.3f}" for v in xyz)
                          + " mm, rpy " + " ".join(f"{v:.4f}" for v in np.degrees(rpy)) + " deg")
         elif e.name == "tool-points":
             pts = "; ".join(f"{i}: " + " ".join(f"{v:.3f}" for v in t)
