@@ -51,6 +51,7 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_import_points)
 
     _register_import_mocap(sub)
+    _register_import_poses(sub)
 
     p = sub.add_parser(
         "export-urdf", help="write the calibrated geometry into a copy of the URDF",
@@ -95,6 +96,44 @@ def _register_import_mocap(sub) -> None:
     p.add_argument("--skip-nan", action="store_true",
                    help="leave rows where a body is missing out (default: an error)")
     p.set_defaults(func=cmd_import_mocap)
+
+
+def _register_import_poses(sub) -> None:
+    p = sub.add_parser(
+        "import-poses", help="convert FIGAROH's eye-in-hand poses into pose rows in a measuring "
+        "frame",
+        description="Convert FIGAROH's eye-in-hand calibration file (x1, y1, z1 in m and phix1, "
+        "phiy1, phiz1 in rad, R = Rz Ry Rx: the camera's pose in the board frame; one column per "
+        "joint of the chain) into a point table of pose rows with frame=measuring "
+        "(docs/points.md): calibrate then estimates the board in the base and the camera on "
+        "the tip link (6D each) with the robot.")
+    p.add_argument("file", type=Path, metavar="FILE", help="the FIGAROH file (CSV)")
+    p.add_argument("--out", required=True, type=Path, metavar="points.csv",
+                   help="point table to write")
+    p.add_argument("--robot", required=True, type=Path, metavar="arm.urdf", help="the URDF")
+    p.add_argument("--base", default=None, metavar="LINK", help="base link of the chain")
+    p.add_argument("--tip", default=None, metavar="LINK",
+                   help="tip link of the chain (the link the camera is on)")
+    p.set_defaults(func=cmd_import_poses)
+
+
+def cmd_import_poses(args) -> int:
+    from .errors import InputError
+    from .fileio import atomic_write_text
+    from .pointtable import point_table_text
+    from .pose_import import read_figaroh_poses
+    from .urdf_convert import load_robot_description
+
+    if args.out.exists() and args.out.resolve() == args.file.resolve():
+        raise InputError("--out is the input file; give another name", path=args.out)
+    if args.robot.suffix.lower() not in (".urdf", ".xml"):
+        raise InputError("--robot must be a URDF (.urdf)", path=args.robot)
+    robot = load_robot_description(args.robot, args.base, args.tip)
+    table = read_figaroh_poses(args.file, robot)
+    atomic_write_text(args.out, point_table_text(table, robot))
+    print_unless_quiet(args, f"{table.n} pose rows in the measuring frame, {robot.k} joints; "
+                             f"wrote {args.out}")
+    return 0
 
 
 def cmd_import_mocap(args) -> int:

@@ -121,3 +121,26 @@ def test_ur10_registration_only_reproduces_figaroh(ur10):
     assert abs(cv["pos_mm"] - 4.125) < 0.05
     assert abs(cv["rot_deg"] - 0.570) < 0.01
     assert set(cv["n_params"]) == {12}
+
+
+def test_cli_import_poses_and_calibrate(ur10, tmp_path, capsys):
+    from elastocal.cli import main
+
+    robot, table = ur10
+    out = tmp_path / "poses.csv"
+    urdf = UR10 / "ur10_robot.urdf"
+    assert main(["-q", "import-poses", str(UR10 / "calibration.csv"), "--robot", str(urdf),
+                 "--tip", "wrist_3_link", "--out", str(out)]) == 0
+    assert main(["calibrate", "--robot", str(urdf), "--tip", "wrist_3_link", "--points", str(out),
+                 "--geometry", "registration", "--no-chebyshev", "--loss", "linear",
+                 "--out", str(tmp_path / "cal")]) == 0
+    text = capsys.readouterr().out
+    assert "tool-frame (6), registration (6)" in text and "tool frame T_K_C" in text
+    # the same fit as the library's on the same rows: 3.637 mm training RMS (to the table's
+    # 9 written decimals)
+    cal = bench_ur10.fit(robot, table, "registration")
+    rms = np.sqrt(np.mean(np.sum(cal.residuals(table)[:, :3] ** 2, axis=1)))
+    assert f"-> {rms:.3f} mm" in text
+    assert main(["import-poses", str(UR10 / "README.md"), "--robot", str(urdf), "--tip",
+                 "wrist_3_link", "--out", str(tmp_path / "x.csv")]) != 0
+    assert "Traceback" not in capsys.readouterr().err
