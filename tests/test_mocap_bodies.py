@@ -151,8 +151,9 @@ def test_frames_recovered_and_sigmas_match_the_scatter(world):
     e, v = p["registration"]
     T_M_base = e.T_meas_base(v)
     T_true = truth["T_L7_ee"]
-    # the plateau noise is 0.01-0.07 mm and 0.1-0.7 mrad per row; 39 rows place each frame
-    # to about 0.05 mm / 0.1 mrad: thresholds 0.2 mm and 0.5 mrad (4x margin)
+    # the plateau noise is 0.01-0.07 mm and 0.1-0.7 mrad per row; measured: the tool frame
+    # within 0.042 mm / 0.15 mrad, the registration 0.056 mm / 0.11 mrad; thresholds
+    # 0.2 mm and 0.5 mrad (about 4x margin)
     assert np.linalg.norm(T_K_C[:3, 3] - 1000 * T_true[:3, 3]) < 0.2
     dR = Rotation.from_matrix(T_K_C[:3, :3].T @ T_true[:3, :3]).magnitude()
     assert dR < 5e-4
@@ -160,13 +161,14 @@ def test_frames_recovered_and_sigmas_match_the_scatter(world):
     assert np.linalg.norm(T_M_base[:3, 3] - 1000 * T_true_M[:3, 3]) < 0.2
     assert Rotation.from_matrix(T_M_base[:3, :3].T @ T_true_M[:3, :3]).magnitude() < 5e-4
     # the rows' sigmas (std/sqrt(n), orientation over the 100 mm radius, the waist's lever
-    # arm) describe the scatter: normalised chi-square per dof within 0.6..1.6 (for 39 x 6
-    # - 12 = 222 dof its 2-sigma band is 0.81..1.19; wider for the lever-arm averaging)
+    # arm) describe the scatter: normalised chi-square per dof 1.14 measured, held within
+    # 0.75..1.45 (for 39 x 6 - 12 = 222 dof its 2-sigma band is 0.81..1.19; a little wider
+    # for the lever-arm term averaged over the components)
     err = cal.residuals(table)
     sig = np.column_stack([np.repeat(table.sigma_pos_mm[:, None], 3, 1),
                            np.repeat(table.sigma_rot_rad[:, None], 3, 1)])
     chi2 = float(np.sum((err / sig) ** 2)) / (err.size - cal.model.n_params)
-    assert 0.6 < chi2 < 1.6, chi2
+    assert 0.75 < chi2 < 1.45, chi2
 
 
 def test_cli_import_and_calibrate(world, tmp_path, capsys):
