@@ -17,7 +17,7 @@ to its tip link (unknown 6D tool frame).
 
 Row sigmas (when the spread columns are there): each body's plateau standard error
 ``se = std / sqrt(n)`` (the spread itself without ``n``, see
-:func:`calib.importers.plateau_sigma_mm`); its orientation error ``se / body_radius_mm``
+:func:`calib.tables.importers.plateau_sigma_mm`); its orientation error ``se / body_radius_mm``
 (a body whose markers spread over that radius; the export gives no orientation spread).
 Per row: ``sigma_rot = sqrt(r_m^2 + r_in^2)`` and per position component
 ``sigma_pos = sqrt(se_m^2 + se_in^2 + 2/3 L^2 r_in^2)``, with ``L`` the distance between the
@@ -42,12 +42,12 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from . import se3
-from .errors import InputError
-from .fileio import read_csv_rows
-from .importers import plateau_sigma_mm
-from .posetable import PoseTable
-from .tablecells import parse_number
+from calib.utils import se3
+from calib.utils.errors import InputError
+from calib.utils.fileio import read_csv_rows
+from calib.tables.importers import plateau_sigma_mm
+from calib.tables.posetable import PoseTable
+from calib.tables.cells import parse_number
 
 POSE_FIELDS = ("x", "y", "z", "qx", "qy", "qz", "qw")
 BOOKKEEPING = ("plateau", "t_start_robot", "t_end_robot")

@@ -1,14 +1,14 @@
 """Subcommands for URDF robots and point measurements: import-points, export-urdf.
 
 (``calibrate``, ``predict``, ``diagnose`` and ``lab`` accept URDF robots and point tables
-through their ``--robot``/``--points`` options, see :mod:`calib.cli_inputs`.)
+through their ``--robot``/``--points`` options, see :mod:`elastocal.commands.inputs`.)
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from .commands import print_unless_quiet
+from elastocal.commands.calibrate import print_unless_quiet
 
 
 def register(sub) -> None:
@@ -118,11 +118,11 @@ def _register_import_poses(sub) -> None:
 
 
 def cmd_import_poses(args) -> int:
-    from .errors import InputError
-    from .fileio import atomic_write_text
-    from .pointtable import point_table_text
-    from .pose_import import read_figaroh_poses
-    from .urdf_convert import load_robot_description
+    from calib.utils.errors import InputError
+    from calib.utils.fileio import atomic_write_text
+    from calib.tables.pointtable import point_table_text
+    from calib.pose_import import read_figaroh_poses
+    from calib.robot.urdf_convert import load_robot_description
 
     if args.out.exists() and args.out.resolve() == args.file.resolve():
         raise InputError("--out is the input file; give another name", path=args.out)
@@ -139,12 +139,12 @@ def cmd_import_poses(args) -> int:
 def cmd_import_mocap(args) -> int:
     import numpy as np
 
-    from .errors import InputError
-    from .fileio import atomic_write_text
-    from .mocap_import import BODY_RADIUS_MM, floor_text, read_mocap_bodies
-    from .pointtable import point_table_text
-    from .urdf import read_urdf
-    from .urdf_convert import robot_from_urdf
+    from calib.utils.errors import InputError
+    from calib.utils.fileio import atomic_write_text
+    from calib.mocap_import import BODY_RADIUS_MM, floor_text, read_mocap_bodies
+    from calib.tables.pointtable import point_table_text
+    from calib.robot.urdf import read_urdf
+    from calib.robot.urdf_convert import robot_from_urdf
 
     if args.out.exists() and args.out.resolve() == args.file.resolve():
         raise InputError("--out is the input file; give another name", path=args.out)
@@ -189,8 +189,8 @@ def cmd_import_mocap(args) -> int:
 
 def _joint_limits(path) -> dict:
     """Joint name -> (lower, upper) in rad / mm of every moving joint of a URDF or robot.toml."""
-    from .robot import load_robot
-    from .urdf import read_urdf
+    from calib.robot.nominal import load_robot
+    from calib.robot.urdf import read_urdf
 
     if path.suffix.lower() in (".urdf", ".xml"):
         return {j.name: (j.lower, j.upper) for j in read_urdf(path).joints.values() if j.moving}
@@ -200,11 +200,11 @@ def _joint_limits(path) -> dict:
 
 
 def cmd_import_points(args) -> int:
-    from .errors import InputError
-    from .fileio import atomic_write_text
-    from .importers import WideLayout, figaroh_layout, parse_joint_columns, parse_point_columns, read_wide
-    from .pointtable import point_table_text
-    from .urdf import read_urdf
+    from calib.utils.errors import InputError
+    from calib.utils.fileio import atomic_write_text
+    from calib.tables.importers import WideLayout, figaroh_layout, parse_joint_columns, parse_point_columns, read_wide
+    from calib.tables.pointtable import point_table_text
+    from calib.robot.urdf import read_urdf
 
     if args.out.exists() and args.out.resolve() == args.file.resolve():
         raise InputError("--out is the input file; give another name", path=args.out)
@@ -242,17 +242,17 @@ def cmd_import_points(args) -> int:
 
 def noise_floor_line(sigma_mm, counted) -> str:
     """The console line on the row sigmas from plateau spreads and what they leave out."""
-    from .mocap_import import floor_text
+    from calib.mocap_import import floor_text
 
     rule = "spread / sqrt(n)" if counted else "the spread itself (no sample count)"
     return f"row sigmas from the plateau spreads ({rule}), " + floor_text(sigma_mm)
 
 
 def cmd_export_urdf(args) -> int:
-    from .calibration import Calibration
-    from .errors import InputError
-    from .fileio import atomic_write_text
-    from .urdf_export import export_urdf
+    from calib.calibration import Calibration
+    from calib.utils.errors import InputError
+    from calib.utils.fileio import atomic_write_text
+    from calib.robot.urdf_export import export_urdf
 
     if args.out.is_dir():
         raise InputError("--out is a folder; give the URDF file to write", path=args.out)

@@ -19,11 +19,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from calib import se3
-from calib.posetable import PoseTable
-from calib.robot import Robot, paper8_robot, paper12_robot
+from calib.utils import se3
+from calib.tables.posetable import PoseTable
+from calib.robot.nominal import Robot, paper8_robot, paper12_robot
 
-from .truth import HiddenEffect, SimContext, random_truth, register_hidden
+from synthetic_images.truth import HiddenEffect, SimContext, random_truth, register_hidden
 
 __all__ = [
     "LIBRARY_PLANTS",

@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib import Calibration, Model, PoseTable, build_model, calibrate, paper8_robot, se3
+from calib import Calibration, Model, PoseTable, build_model, calibrate, paper8_robot
+from calib.utils import se3
 from calib.effects import (
     LIBRARY,
     Backlash,
@@ -396,7 +397,7 @@ def test_user_effect_registered_and_usable():
 
 
 def test_duplicate_and_bad_options_are_clear():
-    from calib.errors import InputError
+    from calib.utils.errors import InputError
 
     with pytest.raises(InputError, match="unknown option 'joint'"):
         parse_spec("backlash:joint=3")

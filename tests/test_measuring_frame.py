@@ -11,10 +11,10 @@ from scipy.spatial.transform import Rotation
 
 from calib.calibration import build_model, calibrate
 from calib.effects.pose_frames import solve_ax_zb
-from calib.errors import InputError
-from calib.pointtable import point_table_text, read_point_table
-from calib.posetable import PoseTable
-from calib.urdf import read_urdf
+from calib.utils.errors import InputError
+from calib.tables.pointtable import point_table_text, read_point_table
+from calib.tables.posetable import PoseTable
+from calib.robot.urdf import read_urdf
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -56,7 +56,7 @@ def _world(robot, n=20, seed=0, scale=0.0, noise_mm=0.0, noise_rad=0.0):
 def test_closed_form_start_is_exact_on_exact_data(ur10):
     robot, _ = ur10
     table, X, Y = _world(robot)
-    from calib.kinematics import forward_kinematics
+    from calib.robot.kinematics import forward_kinematics
 
     Xe, Ye = solve_ax_zb(table.T_0_K, forward_kinematics(robot, table.q_rad))
     assert np.abs(Xe - X).max() < 1e-6 and np.abs(Ye - Y).max() < 1e-6

@@ -18,8 +18,8 @@ from scipy.spatial.transform import Rotation
 
 from calib.calibration import build_model, calibrate
 from calib.mocap_import import read_mocap_bodies
-from calib.urdf import read_urdf
-from calib.urdf_convert import robot_from_urdf
+from calib.robot.urdf import read_urdf
+from calib.robot.urdf_convert import robot_from_urdf
 from elastocal.cli import main
 
 URDF = Path(__file__).resolve().parents[2] / "shared" / "data" / "talos" / "talos_torso_arms.urdf"

@@ -23,11 +23,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..threads import blas_threads_for_size
-from .linalg import RANK_RTOL, decompose
-from .methods import get_method
-from .problem import Linearisation
-from .rowstats import (
+from calib.utils.threads import blas_threads_for_size
+from calib.identify.linalg import RANK_RTOL, decompose
+from calib.identify.methods import get_method
+from calib.identify.problem import Linearisation
+from calib.identify.rowstats import (
     SCALE_FLOOR,
     deletion_statistics,
     loss_weights,
