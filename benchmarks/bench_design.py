@@ -20,11 +20,11 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from calib import build_model, calibrate, paper8_robot, paper12_robot, position_errors_mm
-from calib.utils import se3
 from calib.design.detmax import detmax, predict_accuracy, random_design
 from calib.robot.ik import solve_ik
-from calib.tables.posetable import PoseTable
 from calib.robot.nominal import Robot
+from calib.tables.posetable import PoseTable
+from calib.utils import se3
 
 
 def arm(k: int, limit_deg: float = 90.0) -> Robot:

@@ -38,9 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
+from calib.tables.posetable import PoseTable
 from calib.utils import se3
 from calib.utils.fileio import read_json
-from calib.tables.posetable import PoseTable
 from handeye import (
     HandEyeOptions,
     classic_hand_eye,

@@ -35,8 +35,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from handeye import HandEyeOptions, compute_handeye  # noqa: E402
 from elastocal.worlds.tracker_world import GOALS, Case, coverage_rows, outcome_of, write_dataset  # noqa: E402
+from handeye import HandEyeOptions, compute_handeye  # noqa: E402
 
 CASES = (Case(nests=True, noise_scale=1.0), Case(nests=True, noise_scale=2.0),
          Case(nests=True, noise_scale=3.0),

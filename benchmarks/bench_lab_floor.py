@@ -20,10 +20,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from elastocal.worlds.floor_world import make_case  # noqa: E402
-
 from calib import calibrate, paper8_robot, paper12_robot  # noqa: E402
 from calib.lab.diagnose import diagnose  # noqa: E402
+from elastocal.worlds.floor_world import make_case  # noqa: E402
 
 #: (label, arm, case options, how the noise is made known)
 CASES = [

@@ -28,10 +28,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from elastocal.worlds.physics_world import ARMS, planted_case  # noqa: E402
 from calib import calibrate  # noqa: E402
 from calib.lab.diagnose import diagnose  # noqa: E402
 from calib.lab.loop import run_lab  # noqa: E402
+from elastocal.worlds.physics_world import ARMS, planted_case  # noqa: E402
 
 #: signature of the gravity sag per seed (mm RMS at the measured frame)
 GRAVITY_MM = (0.3, 1.0, 3.0, 0.12)

@@ -28,9 +28,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from elastocal.worlds.outlier_world import KINDS, heldout_median_mm, make_case  # noqa: E402
-
 from calib import calibrate, paper8_robot  # noqa: E402
+from elastocal.worlds.outlier_world import KINDS, heldout_median_mm, make_case  # noqa: E402
 
 ROBOT = paper8_robot()
 COUNTS = (1, 3, 6)

@@ -23,11 +23,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from calib.tables.importers import read_figaroh  # noqa: E402
 from calib.lab.loop import run_lab  # noqa: E402
 from calib.measurement import fit_points, norm_rmse_mm, only_points, point_errors_mm  # noqa: E402
 from calib.robot.urdf import read_urdf  # noqa: E402
 from calib.robot.urdf_convert import robot_from_urdf  # noqa: E402
+from calib.tables.importers import read_figaroh  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "tiago"
 TRAIN = DATA / "qualisys_2021-11-30_static_postures.csv"

@@ -28,10 +28,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from calib.utils import se3  # noqa: E402
 from calib.calibration import build_model, calibrate  # noqa: E402
 from calib.pose_import import read_figaroh_poses  # noqa: E402
 from calib.robot.urdf_convert import load_robot_description  # noqa: E402
+from calib.utils import se3  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "ur10_handeye"
 FIGAROH = {"registration": (4.125, 0.570), "offsets": (4.090, 0.598), "full": (4.152, 0.402)}

@@ -13,11 +13,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from calib.utils import se3
 from calib.effects import Chebyshev, Effect
 from calib.effects.registry import parse_effects
-from calib.utils.errors import IdentifiabilityError, InputError
-from calib.utils.fileio import atomic_write_json, read_json
 from calib.geometry_levels import GEOMETRY_LEVELS
 from calib.identify import Identifiability, Iteration, Problem, get_method
 from calib.identify.identifiability import analyse_linearisation
@@ -25,6 +22,9 @@ from calib.identify.outliers import OutlierReport, outlier_report
 from calib.identify.reduce import Gauge, reduce_model
 from calib.identify.robust import DEFAULT_LOSS, DEFAULT_THRESHOLD_SIGMA, robust_settings, robust_solve
 from calib.model import Model
+from calib.utils import se3
+from calib.utils.errors import IdentifiabilityError, InputError
+from calib.utils.fileio import atomic_write_json, read_json
 from calib.utils.threads import blas_threads_for_size
 
 MODEL_FORMAT = "elastocal-model"

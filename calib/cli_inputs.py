@@ -52,9 +52,9 @@ def read_measurements(robot, poses=None, points=None, point_ids=None, require: b
     """
     import numpy as np
 
-    from calib.utils.errors import InputError
     from calib.tables.pointtable import read_point_table
     from calib.tables.posetable import read_pose_table
+    from calib.utils.errors import InputError
 
     path = points or poses or configs
     if points is not None or uses_urdf_tables(robot):

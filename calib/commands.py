@@ -11,9 +11,9 @@ import math
 import sys
 from pathlib import Path
 
+from calib.geometry_levels import GEOMETRY_LEVELS
 from elastocal.commands.argtypes import nonnegative_int, positive_float, positive_int
 from elastocal.commands.inputs import add_measurement_options, add_robot_options
-from calib.geometry_levels import GEOMETRY_LEVELS
 
 
 def print_unless_quiet(args, text: str) -> None:
@@ -213,11 +213,11 @@ def _check_method_options(name, solver, opts) -> None:
 
 def cmd_calibrate(args) -> int:
     from calib.calibration import build_model, calibrate
-    from elastocal.commands.inputs import read_measurements, robot_from_args, uses_urdf_tables
+    from calib.identify import get_method
     from calib.utils.errors import IdentifiabilityError
     from calib.utils.fileio import atomic_write_json
-    from calib.identify import get_method
     from calib.utils.outputs import output_directory, prepare_output_dir
+    from elastocal.commands.inputs import read_measurements, robot_from_args, uses_urdf_tables
 
     inputs = (args.robot, args.poses, args.points)
     prepare_output_dir(args.out, "calibrate", inputs=inputs)
@@ -290,12 +290,12 @@ def _terms_in_short(model) -> str:
 
 def cmd_predict(args) -> int:
     from calib.calibration import Calibration
-    from elastocal.commands.inputs import read_measurements
+    from calib.measurement import expand_to_points, predicted_points_text
+    from calib.tables.posetable import write_pose_table
     from calib.utils.errors import InputError
     from calib.utils.fileio import atomic_write_text
-    from calib.measurement import expand_to_points, predicted_points_text
     from calib.utils.outputs import check_output_file
-    from calib.tables.posetable import write_pose_table
+    from elastocal.commands.inputs import read_measurements
 
     check_output_file(args.out, (args.model, args.configs))
     cal = Calibration.load(args.model)

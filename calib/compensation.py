@@ -35,10 +35,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from calib.utils import se3
-from calib.utils.errors import InputError
 from calib.robot.ik import IKResult, chain_kinematics, model_kinematics, solve_ik
 from calib.tables.posetable import PoseTable
+from calib.utils import se3
+from calib.utils.errors import InputError
 
 log = logging.getLogger(__name__)
 

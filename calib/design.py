@@ -35,9 +35,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve, solve_triangular
 
-from calib.utils.errors import InputError
 from calib.identify.problem import DEFAULT_SIGMA_POS_MM, DEFAULT_SIGMA_ROT_RAD
 from calib.tables.posetable import PoseTable
+from calib.utils.errors import InputError
 from calib.utils.threads import blas_threads
 
 log = logging.getLogger(__name__)

@@ -6,8 +6,8 @@ import sys
 from pathlib import Path
 
 from elastocal.commands.argtypes import nonnegative_float, nonnegative_int, positive_int
-from elastocal.commands.inputs import add_robot_options, read_measurements, robot_from_args, uses_urdf_tables
 from elastocal.commands.calibrate import print_unless_quiet
+from elastocal.commands.inputs import add_robot_options, read_measurements, robot_from_args, uses_urdf_tables
 
 
 def _identifiable_on(model, robot, q_rad):
@@ -106,12 +106,12 @@ def cmd_design(args) -> int:
     import numpy as np
 
     from calib.calibration import build_model
-    from elastocal.commands.calibrate import warn_few_configurations
     from calib.design.detmax import detmax, random_design
-    from calib.utils.errors import InputError
-    from calib.utils.outputs import check_output_file
     from calib.tables.pointtable import write_point_table
     from calib.tables.posetable import write_pose_table
+    from calib.utils.errors import InputError
+    from calib.utils.outputs import check_output_file
+    from elastocal.commands.calibrate import warn_few_configurations
 
     if not 0.0 <= args.margin < 0.5:
         raise InputError(f"--margin must be in [0, 0.5), got {args.margin}")
@@ -174,8 +174,8 @@ def cmd_design(args) -> int:
 
 def cmd_multiload(args) -> int:
     from calib.calibration import Calibration
-    from calib.utils.errors import InputError
     from calib.design.multiload import MultiLoadCalibration
+    from calib.utils.errors import InputError
     from calib.utils.outputs import check_output_file
 
     if len(args.models) < 2:
@@ -197,11 +197,11 @@ def cmd_compensate(args) -> int:
 
     from calib.calibration import Calibration
     from calib.design.compensation import compensate
+    from calib.design.multiload import MultiLoadCalibration
+    from calib.tables.posetable import read_pose_table
     from calib.utils.errors import InputError
     from calib.utils.fileio import atomic_write_text
-    from calib.design.multiload import MultiLoadCalibration
     from calib.utils.outputs import check_distinct, check_output_file
-    from calib.tables.posetable import read_pose_table
 
     if (args.model is None) == (args.multiload is None):
         raise InputError("give exactly one of --model and --multiload")

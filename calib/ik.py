@@ -33,8 +33,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from calib.utils import se3
 from calib.robot.kinematics import frames_and_jacobian
+from calib.utils import se3
 
 __all__ = ["IKResult", "chain_kinematics", "model_kinematics", "solve_ik"]
 

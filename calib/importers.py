@@ -27,10 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
+from calib.tables.posetable import PoseTable
 from calib.utils import se3
 from calib.utils.errors import InputError
 from calib.utils.fileio import read_csv_rows
-from calib.tables.posetable import PoseTable
 
 FORMATS = ("figaroh", "wide")
 LENGTH_UNITS = {"m": 1000.0, "mm": 1.0}

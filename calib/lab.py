@@ -28,12 +28,12 @@ from pathlib import Path
 import numpy as np
 
 from calib.calibration import Calibration, build_model, calibrate
-from calib.lab.diagnose import diagnose
 from calib.effects.registry import parse_effects
+from calib.geometry_levels import GEOMETRY_LEVELS
+from calib.lab.diagnose import diagnose
+from calib.lab.select import ValidationSelection, default_candidates, select_on_validation
 from calib.utils.errors import ElastocalError
 from calib.utils.fileio import atomic_write_bytes, atomic_write_text, to_json
-from calib.geometry_levels import GEOMETRY_LEVELS
-from calib.lab.select import ValidationSelection, default_candidates, select_on_validation
 from calib.utils.outputs import output_directory
 from calib.utils.threads import blas_threads
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from calib.geometry_levels import GEOMETRY_LEVELS
 from elastocal.commands.argtypes import nonnegative_int
-from elastocal.commands.inputs import add_measurement_options, add_robot_options
 from elastocal.commands.calibrate import (
     add_robust_options,
     add_sigma_options,
@@ -14,7 +14,7 @@ from elastocal.commands.calibrate import (
     check_converged,
     print_unless_quiet,
 )
-from calib.geometry_levels import GEOMETRY_LEVELS
+from elastocal.commands.inputs import add_measurement_options, add_robot_options
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -115,12 +115,12 @@ def _options(args) -> dict:
 
 def cmd_diagnose(args) -> int:
     from calib.calibration import Calibration
-    from elastocal.commands.inputs import read_measurements
     from calib.lab.diagnose import diagnose
     from calib.lab.diagnose.views import write_report
     from calib.utils.errors import InputError
     from calib.utils.fileio import atomic_write_json
     from calib.utils.outputs import check_output_file, prepare_output_dir
+    from elastocal.commands.inputs import read_measurements
 
     opts = _options(args)
     inputs = (args.model, args.poses, args.points, args.camera)
@@ -148,10 +148,10 @@ def cmd_diagnose(args) -> int:
 
 
 def cmd_lab(args) -> int:
-    from elastocal.commands.inputs import read_measurements, robot_from_args, uses_urdf_tables
-    from elastocal.commands.calibrate import warn_few_configurations
     from calib.lab.loop import run_lab
     from calib.utils.outputs import prepare_output_dir
+    from elastocal.commands.calibrate import warn_few_configurations
+    from elastocal.commands.inputs import read_measurements, robot_from_args, uses_urdf_tables
 
     opts = _options(args)
     prepare_output_dir(args.out, "lab", inputs=(args.robot, args.poses, args.points, args.validate,

@@ -33,8 +33,8 @@ import numpy as np
 from scipy.stats import wilcoxon
 
 from calib.calibration import Calibration, build_model, calibrate
-from calib.utils.errors import ElastocalError
 from calib.geometry_levels import GEOMETRY_LEVELS
+from calib.utils.errors import ElastocalError
 
 log = logging.getLogger(__name__)
 

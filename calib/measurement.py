@@ -8,8 +8,8 @@ import io
 
 import numpy as np
 
-from calib.utils import se3
 from calib.tables.posetable import PoseTable
+from calib.utils import se3
 
 
 def frames_summary(model, params) -> list[str]:

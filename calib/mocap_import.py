@@ -42,12 +42,12 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from calib.tables.cells import parse_number
+from calib.tables.importers import plateau_sigma_mm
+from calib.tables.posetable import PoseTable
 from calib.utils import se3
 from calib.utils.errors import InputError
 from calib.utils.fileio import read_csv_rows
-from calib.tables.importers import plateau_sigma_mm
-from calib.tables.posetable import PoseTable
-from calib.tables.cells import parse_number
 
 POSE_FIELDS = ("x", "y", "z", "qx", "qy", "qz", "qw")
 BOOKKEEPING = ("plateau", "t_start_robot", "t_end_robot")

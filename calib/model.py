@@ -16,12 +16,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.utils import se3
 from calib.effects import Chebyshev, Effect, EffectSum, Geometry, Param
 from calib.effects.registry import effect_from_dict, effect_to_dict, parse_effects
-from calib.utils.errors import InputError
 from calib.robot.kinematics import N_OFFSETS, frames_and_jacobian, frames_of
 from calib.robot.nominal import Robot
+from calib.utils import se3
+from calib.utils.errors import InputError
 
 
 @dataclass(frozen=True)

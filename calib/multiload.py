@@ -22,9 +22,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from calib.model import Model
 from calib.utils.errors import InputError
 from calib.utils.fileio import atomic_write_json, read_json
-from calib.model import Model
 
 log = logging.getLogger(__name__)
 

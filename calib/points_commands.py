@@ -118,11 +118,11 @@ def _register_import_poses(sub) -> None:
 
 
 def cmd_import_poses(args) -> int:
-    from calib.utils.errors import InputError
-    from calib.utils.fileio import atomic_write_text
-    from calib.tables.pointtable import point_table_text
     from calib.pose_import import read_figaroh_poses
     from calib.robot.urdf_convert import load_robot_description
+    from calib.tables.pointtable import point_table_text
+    from calib.utils.errors import InputError
+    from calib.utils.fileio import atomic_write_text
 
     if args.out.exists() and args.out.resolve() == args.file.resolve():
         raise InputError("--out is the input file; give another name", path=args.out)
@@ -139,12 +139,12 @@ def cmd_import_poses(args) -> int:
 def cmd_import_mocap(args) -> int:
     import numpy as np
 
-    from calib.utils.errors import InputError
-    from calib.utils.fileio import atomic_write_text
     from calib.mocap_import import BODY_RADIUS_MM, floor_text, read_mocap_bodies
-    from calib.tables.pointtable import point_table_text
     from calib.robot.urdf import read_urdf
     from calib.robot.urdf_convert import robot_from_urdf
+    from calib.tables.pointtable import point_table_text
+    from calib.utils.errors import InputError
+    from calib.utils.fileio import atomic_write_text
 
     if args.out.exists() and args.out.resolve() == args.file.resolve():
         raise InputError("--out is the input file; give another name", path=args.out)
@@ -200,11 +200,17 @@ def _joint_limits(path) -> dict:
 
 
 def cmd_import_points(args) -> int:
+    from calib.robot.urdf import read_urdf
+    from calib.tables.importers import (
+        WideLayout,
+        figaroh_layout,
+        parse_joint_columns,
+        parse_point_columns,
+        read_wide,
+    )
+    from calib.tables.pointtable import point_table_text
     from calib.utils.errors import InputError
     from calib.utils.fileio import atomic_write_text
-    from calib.tables.importers import WideLayout, figaroh_layout, parse_joint_columns, parse_point_columns, read_wide
-    from calib.tables.pointtable import point_table_text
-    from calib.robot.urdf import read_urdf
 
     if args.out.exists() and args.out.resolve() == args.file.resolve():
         raise InputError("--out is the input file; give another name", path=args.out)
@@ -250,9 +256,9 @@ def noise_floor_line(sigma_mm, counted) -> str:
 
 def cmd_export_urdf(args) -> int:
     from calib.calibration import Calibration
+    from calib.robot.urdf_export import export_urdf
     from calib.utils.errors import InputError
     from calib.utils.fileio import atomic_write_text
-    from calib.robot.urdf_export import export_urdf
 
     if args.out.is_dir():
         raise InputError("--out is a folder; give the URDF file to write", path=args.out)

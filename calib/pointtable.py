@@ -34,11 +34,11 @@ from pathlib import Path
 
 import numpy as np
 
+from calib.tables.cells import parse_number
+from calib.tables.posetable import QUAT_NORM_TOL, PoseTable
 from calib.utils import se3
 from calib.utils.errors import InputError
 from calib.utils.fileio import atomic_write_text, read_csv_rows
-from calib.tables.posetable import QUAT_NORM_TOL, PoseTable
-from calib.tables.cells import parse_number
 
 XYZ = ("x_mm", "y_mm", "z_mm")
 QUAT = ("qw", "qx", "qy", "qz")

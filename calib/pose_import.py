@@ -18,11 +18,11 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from calib.tables.cells import parse_number
+from calib.tables.posetable import PoseTable
 from calib.utils import se3
 from calib.utils.errors import InputError
 from calib.utils.fileio import read_csv_rows
-from calib.tables.posetable import PoseTable
-from calib.tables.cells import parse_number
 
 FIGAROH_POSE = ("x1", "y1", "z1", "phix1", "phiy1", "phiz1")
 

@@ -22,9 +22,6 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.utils import se3
-from calib.utils.errors import InputError
-from calib.utils.fileio import atomic_write_text, read_csv_rows
 from calib.tables.cells import (
     check_width,
     parse_integer,
@@ -32,6 +29,9 @@ from calib.tables.cells import (
     parse_numbers,
     require_columns,
 )
+from calib.utils import se3
+from calib.utils.errors import InputError
+from calib.utils.fileio import atomic_write_text, read_csv_rows
 
 POSE_COLUMNS = ("x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz")
 OPTIONAL_COLUMNS = ("time_s", "load_kg", "sigma_pos_mm", "sigma_rot_rad", "sigma_dof")

@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
+from calib.tables.cells import plausible_limit
 from calib.utils import se3
 from calib.utils.errors import InputError
 from calib.utils.fileio import atomic_write_text
-from calib.tables.cells import plausible_limit
 
 JOINT_KEYS = ("alpha_deg", "a_mm", "theta_deg", "d_mm", "min_deg", "max_deg")
 TOOL_KEYS = ("x_mm", "y_mm", "z_mm", "rx_deg", "ry_deg", "rz_deg")

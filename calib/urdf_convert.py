@@ -28,11 +28,11 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.utils import se3
-from calib.utils.errors import InputError
 from calib.robot.kinematics import chain as mdh_chain
 from calib.robot.nominal import Robot, load_robot
 from calib.robot.urdf import UrdfChain, read_urdf
+from calib.utils import se3
+from calib.utils.errors import InputError
 
 #: consecutive axes with |sin(angle)| below this are treated with Hayati's parameters
 PARALLEL_SIN = 1e-2

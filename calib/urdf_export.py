@@ -18,11 +18,11 @@ import re
 
 import numpy as np
 
-from calib.utils import se3
-from calib.utils.errors import InputError
 from calib.robot.kinematics import N_OFFSETS, chain, link_parameters
 from calib.robot.urdf import M_TO_MM, parse_urdf
 from calib.robot.urdf_convert import link_in_mdh_frames, robot_from_urdf
+from calib.utils import se3
+from calib.utils.errors import InputError
 
 #: the model's nominal robot must equal its embedded URDF's conversion to this (mm, rad)
 NOMINAL_TOL = 1e-9

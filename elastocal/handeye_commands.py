@@ -156,9 +156,9 @@ def cmd_handeye(args) -> int:
 
 
 def cmd_poses(args) -> int:
-    from calib.utils.errors import InputError
-    from calib.tables.posetable import read_pose_table, write_pose_table
     from calib.robot.nominal import load_robot
+    from calib.tables.posetable import read_pose_table, write_pose_table
+    from calib.utils.errors import InputError
     from handeye.chain import compute_handeye, dataset_files
     from handeye.posechain import pose_table
     from handeye.poses_cam import read_poses_cam

@@ -25,8 +25,8 @@ import numpy as np
 
 if TYPE_CHECKING:
     from calib.model import Model
-    from calib.tables.posetable import PoseTable
     from calib.robot.nominal import Robot
+    from calib.tables.posetable import PoseTable
     from synthetic_images.truth import TrueRobot
 
 #: the paper's reported figures (Section 5, MATLAB R2023b, 2.10 GHz CPU)
@@ -163,8 +163,8 @@ class _Study:
 
 
 def _check_methods(cfg: PaperSimConfig) -> None:
-    from calib.utils.errors import InputError
     from calib.identify import available_methods
+    from calib.utils.errors import InputError
 
     unknown = [m for m in (*cfg.methods, *cfg.noisy_methods) if m not in available_methods()]
     if unknown:

@@ -49,7 +49,6 @@ def _positive_list(text: str, what: str, n: int | None = None, integer: bool = F
 
 def _paper_sim_config(args):
     from calib.utils.errors import InputError
-
     from elastocal.papersim import PaperSimConfig
 
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
@@ -74,7 +73,6 @@ def _paper_sim_config(args):
 
 def cmd_paper_sim(args) -> int:
     from calib.utils.outputs import prepare_output_dir
-
     from elastocal.papersim import format_table, run_paper_sim, write_outputs
 
     prepare_output_dir(args.out, "paper-sim")

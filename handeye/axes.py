@@ -33,7 +33,6 @@ import numpy as np
 
 from calib.utils import se3
 from calib.utils.errors import InputError
-
 from handeye.geometry import AxisFit, DegenerateFitError, common_normal, fit_coaxial_circles, fit_rigid
 
 __all__ = [

@@ -19,7 +19,6 @@ import numpy as np
 
 from calib.utils import se3
 from calib.utils.errors import InputError
-
 from handeye.axes import MIN_ARC_DEG
 from handeye.checks import angle_check, arc_check, dual_scatter_check, marker_fit_checks, route_check
 from handeye.markerframe import fit_marker_frame
@@ -716,7 +715,6 @@ def _frame_check(robot, tracker, base, meas, issues, options) -> dict:
 
 def _run_classic(robot, configs, cam1):
     from calib.robot.kinematics import frames_of
-
     from handeye.classic import classic_hand_eye
 
     ids = [c for c in configs.config if c in cam1]
@@ -747,8 +745,8 @@ def compute_handeye(dataset_dir, poses_cam=None, options: HandEyeOptions | None 
     the classic solvers). Raises InputError for bad or untrustworthy input (unless
     ``options.force``).
     """
-    from calib.tables.posetable import read_pose_table
     from calib.robot.nominal import load_robot
+    from calib.tables.posetable import read_pose_table
 
     options = options or HandEyeOptions()
     f = dataset_files(dataset_dir)

@@ -32,7 +32,6 @@ from dataclasses import replace
 import numpy as np
 
 from calib.utils import se3
-
 from handeye.trust import Check, TrustPolicy, judge, quadratic_form
 from handeye.uncertainty import angle_deviations, dual_deviations
 

@@ -26,7 +26,6 @@ import numpy as np
 
 from calib.utils import se3
 from calib.utils.errors import InputError
-
 from handeye.geometry import DegenerateFitError, fit_plane
 
 __all__ = ["FEATURES", "EDGE_FEATURES", "MarkerFrameFit", "fit_marker_frame", "feature_offsets"]

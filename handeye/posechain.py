@@ -19,10 +19,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from calib.tables.posetable import PoseTable
 from calib.utils import se3
 from calib.utils.errors import InputError
-from calib.tables.posetable import PoseTable
-
 from handeye.poses_cam import PosesCam
 from handeye.result import HandEyeTransforms
 

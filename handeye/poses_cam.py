@@ -20,11 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
+from calib.tables.cells import check_width, parse_integer, parse_number, require_columns
+from calib.tables.posetable import QUAT_NORM_TOL
 from calib.utils import se3
 from calib.utils.errors import InputError
 from calib.utils.fileio import read_csv_rows
-from calib.tables.posetable import QUAT_NORM_TOL
-from calib.tables.cells import check_width, parse_integer, parse_number, require_columns
 
 __all__ = ["CamPose", "PosesCam", "read_poses_cam", "write_poses_cam"]
 

@@ -19,11 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
+from calib.tables.cells import check_width, parse_number, require_columns
+from calib.tables.posetable import PoseTable, read_pose_table
 from calib.utils.errors import InputError
 from calib.utils.fileio import read_csv_rows, read_json
-from calib.tables.posetable import PoseTable, read_pose_table
-from calib.tables.cells import check_width, parse_number, require_columns
-
 from handeye.markerframe import FEATURES
 
 __all__ = [

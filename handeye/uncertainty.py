@@ -26,7 +26,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from calib.utils import se3
-
 from handeye.axes import JointAxis, freeze_transforms, joint_axis, mdh_last_frame
 from handeye.trackerfile import TrackerData
 

@@ -24,7 +24,6 @@ import numpy as np
 
 from calib.utils import se3
 from calib.utils.fileio import read_json
-
 from pipeline.validation import summary_stats
 
 __all__ = ["handeye_vs_truth", "intrinsics_vs_truth", "pose_table_vs_truth", "vision_vs_truth"]

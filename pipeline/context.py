@@ -39,7 +39,6 @@ from functools import cached_property
 from pathlib import Path
 
 from calib.utils.fileio import read_json
-
 from pipeline import cache, rundir
 from pipeline.handeye_file import read_transforms
 from pipeline.options import RunOptions

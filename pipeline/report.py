@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 
 from calib.utils.fileio import read_json
-
 from pipeline.context import StageContext
 from pipeline.html import HtmlReport
 

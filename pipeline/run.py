@@ -44,7 +44,6 @@ from pathlib import Path
 from calib.utils.errors import InputError
 from calib.utils.fileio import atomic_write_json, atomic_write_text
 from calib.utils.outputs import prepare_output_dir
-
 from pipeline import cache, rundir
 from pipeline.context import StageContext
 from pipeline.options import PAPER_METHODS, STAGES, RunOptions

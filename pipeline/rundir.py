@@ -39,7 +39,6 @@ import shutil
 from pathlib import Path
 
 from calib.utils.fileio import atomic_write_bytes
-
 from pipeline import cache
 from pipeline.options import STAGES
 

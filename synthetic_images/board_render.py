@@ -57,7 +57,6 @@ import numpy as np
 
 from calib.utils.errors import InputError
 from calib.utils.fileio import atomic_write_json
-
 from synthetic_images.lens import LensField, distort, lens_field, project_points, undistort
 from synthetic_images.lens import camera_key as _camera_key
 from synthetic_images.sensor import SensorSettings, expose_roi

@@ -21,7 +21,6 @@ import numpy as np
 
 from calib.utils.fileio import atomic_write_bytes
 from calib.utils.workers import WorkerPool
-
 from synthetic_images.board_render import (
     BoardRenderSettings,
     BoardView,

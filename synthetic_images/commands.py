@@ -43,7 +43,6 @@ def parse_hidden(spec: str):
     """``name`` or ``name:key=value:key=value`` (lists joined by ``+``) -> a HiddenEffect."""
     from calib.effects.registry import parse_value
     from calib.utils.errors import InputError
-
     from synthetic_images.truth import HIDDEN_EFFECTS
 
     try:  # the model lab's planted effects register themselves on import
@@ -77,7 +76,6 @@ def cmd_synth(args) -> int:
     from calib.utils.errors import InputError
     from calib.utils.extras import require
     from calib.utils.outputs import prepare_output_dir
-
     from synthetic_images.dataset import synthesize, world_render_defaults
     from synthetic_images.render import RenderSettings
     from synthetic_images.sensor import LAB_SENSOR

@@ -27,14 +27,13 @@ from pathlib import Path
 
 import numpy as np
 
+from calib.robot.nominal import robot_toml_text
+from calib.tables.posetable import PoseTable, write_pose_table
 from calib.utils import se3
 from calib.utils.errors import InputError
 from calib.utils.fileio import atomic_write_json, atomic_write_text
 from calib.utils.outputs import output_directory, prepare_output_dir
-from calib.tables.posetable import PoseTable, write_pose_table
-from calib.robot.nominal import robot_toml_text
 from calib.utils.workers import WorkerPool
-
 from synthetic_images.lens import lens_field, model_fit_residual_px
 from synthetic_images.render import (
     RenderSettings,
@@ -128,10 +127,9 @@ _WORKER = {}
 def _worker_init(camera_d, markers_d, settings_d, field_d=None):
     import cv2
 
+    from synthetic_images.lens import LensField, with_lens_field
     from vision.camera import Camera
     from vision.markers import MarkerSet
-
-    from synthetic_images.lens import LensField, with_lens_field
 
     cv2.setNumThreads(1)
     _WORKER["camera"] = with_lens_field(Camera.from_dict(camera_d), LensField.from_dict(field_d))
@@ -355,9 +353,8 @@ def load_true_camera(dataset_dir):
     """The true camera of a synthetic dataset: ``truth/camera.json`` with the lens field of
     ``truth/truth.json``'s ``lens_beyond_model`` attached (synthetic_images/lens.py)."""
     from calib.utils.fileio import read_json
-    from vision.camera import Camera
-
     from synthetic_images.lens import LensField, with_lens_field
+    from vision.camera import Camera
 
     tdir = Path(dataset_dir) / "truth"
     cam = Camera.load(tdir / "camera.json")

@@ -31,7 +31,6 @@ import math
 import numpy as np
 
 from calib.utils.errors import InputError
-
 from synthetic_images.lens import undistort_pixels
 
 __all__ = ["blur_by_sigma_map", "defocus_sigma_px", "gaussian_blur", "plane_depth_mm",

@@ -19,10 +19,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from calib.utils import se3
-from calib.tables.posetable import PoseTable
 from calib.robot.nominal import Robot, paper8_robot, paper12_robot
-
+from calib.tables.posetable import PoseTable
+from calib.utils import se3
 from synthetic_images.truth import HiddenEffect, SimContext, random_truth, register_hidden
 
 __all__ = [

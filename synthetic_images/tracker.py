@@ -39,9 +39,9 @@ from pathlib import Path
 
 import numpy as np
 
+from calib.tables.posetable import PoseTable
 from calib.utils import se3
 from calib.utils.fileio import atomic_write_json, atomic_write_text, read_json
-from calib.tables.posetable import PoseTable
 
 log = logging.getLogger(__name__)
 
@@ -485,9 +485,8 @@ def _render_missing(world, out_dir: Path, camera_table: PoseTable, rng) -> list[
     if not missing:
         return []
     try:
-        from vision.camera import Camera
-
         from synthetic_images.render import RenderSettings, expose, render_scene, write_png
+        from vision.camera import Camera
     except ImportError as e:
         log.warning("tracker set-up images not rendered (%s)", e)
         return []
@@ -606,8 +605,8 @@ def write_handeye_dataset(world, out_dir, configs: PoseTable, rng=None,
     camera.json, markers.json, setup.json, configs.csv, dataset.json, tracker/, truth/ and a
     simulated ``poses_cam.csv`` (:func:`simulate_poses_cam`) for the calibration and the
     photographed tracker configurations."""
-    from calib.tables.posetable import write_pose_table
     from calib.robot.nominal import robot_toml_text
+    from calib.tables.posetable import write_pose_table
     from handeye.poses_cam import write_poses_cam
 
     rng = np.random.default_rng(rng)

@@ -18,8 +18,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from calib.utils import se3
 from calib.robot.nominal import Robot
+from calib.utils import se3
 
 __all__ = [
     "HIDDEN_EFFECTS",

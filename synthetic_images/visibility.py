@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.utils.errors import InputError
 from calib.tables.posetable import PoseTable
+from calib.utils.errors import InputError
 
 log = logging.getLogger(__name__)
 

@@ -17,11 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from calib.utils import se3
 from calib.robot.nominal import Robot, paper8_robot
-from vision.camera import Camera, paper_camera
-from vision.markers import MarkerDef, MarkerSet, default_markers
-
+from calib.utils import se3
 from synthetic_images.imperfections import (
     PAYLOAD_CURVATURE_REL,
     SetupTolerances,
@@ -36,6 +33,8 @@ from synthetic_images.imperfections import (
 )
 from synthetic_images.lens import project_points, with_lens_field
 from synthetic_images.truth import TrueRobot, random_truth
+from vision.camera import Camera, paper_camera
+from vision.markers import MarkerDef, MarkerSet, default_markers
 
 MARKER_FAMILIES = ("aruco", "apriltag", "charuco")
 #: the worlds :func:`default_world` builds: ``lab`` (what a laboratory gets wrong is kept

@@ -21,10 +21,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from elastocal.worlds.floor_world import World, noisy
 from scipy.spatial.transform import Rotation
 
 from calib import PoseTable
+from elastocal.worlds.floor_world import World, noisy
 
 KINDS = ("5mm", "20mm", "5deg", "flip")
 

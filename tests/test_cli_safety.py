@@ -25,10 +25,10 @@ import numpy as np
 import pytest
 
 from calib.calibration import Calibration, calibrate
+from calib.robot.nominal import load_robot
+from calib.tables.posetable import read_pose_table
 from calib.utils.fileio import read_csv_rows
 from calib.utils.outputs import MARKER_NAME, output_directory
-from calib.tables.posetable import read_pose_table
-from calib.robot.nominal import load_robot
 from elastocal.cli import main
 
 

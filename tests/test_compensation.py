@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from calib import Model, calibrate, paper12_robot
-from calib.utils import se3
 from calib.design.compensation import compensate, split_parameters
 from calib.effects import Chebyshev, Effect, Param
-from calib.tables.posetable import PoseTable, read_pose_table, write_pose_table
 from calib.robot.nominal import save_robot
+from calib.tables.posetable import PoseTable, read_pose_table, write_pose_table
+from calib.utils import se3
 from elastocal.cli import main
 from synthetic_images.truth import paper12_truth, random_truth
 

@@ -18,9 +18,9 @@ from calib.design.detmax import (
     measuring_order,
     random_design,
 )
-from calib.utils.errors import InputError
-from calib.tables.posetable import PoseTable, read_pose_table
 from calib.robot.nominal import Robot
+from calib.tables.posetable import PoseTable, read_pose_table
+from calib.utils.errors import InputError
 from synthetic_images.truth import random_truth
 
 

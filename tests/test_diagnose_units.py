@@ -8,13 +8,13 @@ import pytest
 from scipy import stats
 
 from calib import Model, PoseTable, calibrate, paper8_robot
+from calib.effects import Backlash, CameraScale, Chebyshev, Coupling, HandEye, Marker
 from calib.lab.diagnose.candidates import make_candidate, term_for
 from calib.lab.diagnose.columns import ColumnFactory
 from calib.lab.diagnose.crossval import linear_cv, make_folds
 from calib.lab.diagnose.linalg import Projector, fit, whitened
 from calib.lab.diagnose.noise import estimate_sigmas, sigma_table
 from calib.lab.diagnose.scoring import benjamini_hochberg, f_log10_sf, score_block
-from calib.effects import Backlash, CameraScale, Chebyshev, Coupling, HandEye, Marker
 from synthetic_images.planted import planted_dataset
 from synthetic_images.truth import random_truth
 

@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 
 from calib import Calibration, Model, PoseTable, build_model, calibrate, paper8_robot
-from calib.utils import se3
 from calib.effects import (
     LIBRARY,
     Backlash,
@@ -33,6 +32,7 @@ from calib.effects import (
     register_effect,
 )
 from calib.effects import registry as registry_mod
+from calib.utils import se3
 from synthetic_images.truth import random_truth
 
 sys.path.insert(0, str(Path(__file__).parent))

@@ -12,13 +12,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from elastocal.worlds.physics_world import Arm, Inertials, static_torques
 from calib import Model, PoseTable, calibrate, paper8_robot, paper12_robot
-from calib.utils import se3
 from calib.effects import Chebyshev, Gravity, LoadFriction, Thermal, parse_spec
 from calib.effects.gravity import gravity_regressor, link_vectors_mm, regressor_torques
 from calib.effects.gravity import static_torques as calib_static_torques
 from calib.effects.thermal import link_lengths
+from calib.utils import se3
+from elastocal.worlds.physics_world import Arm, Inertials, static_torques
 from synthetic_images.truth import random_truth
 
 

@@ -10,10 +10,10 @@ import shutil
 import numpy as np
 import pytest
 
+from calib.tables.posetable import PoseTable
 from calib.utils import se3
 from calib.utils.errors import InputError
 from calib.utils.fileio import read_json
-from calib.tables.posetable import PoseTable
 from handeye import (
     HandEyeOptions,
     compute_handeye,

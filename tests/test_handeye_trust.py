@@ -14,9 +14,9 @@ import pytest
 from scipy.stats import chi2
 
 from calib.utils.errors import InputError
+from elastocal.worlds.tracker_world import Case, outcome_of, run_case, write_dataset
 from handeye import HandEyeOptions, compute_handeye
 from handeye.trust import TrustPolicy, judge, quadratic_form
-from elastocal.worlds.tracker_world import Case, outcome_of, run_case, write_dataset
 
 OPTS = HandEyeOptions(classic=False, force=True)
 

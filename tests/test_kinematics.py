@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from calib import Model, PoseTable, paper8_robot, paper12_robot
-from calib.utils import se3
 from calib.effects import Chebyshev, Geometry
 from calib.robot.kinematics import chain
+from calib.utils import se3
 
 
 def table3_params(model):

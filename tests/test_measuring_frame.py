@@ -11,10 +11,10 @@ from scipy.spatial.transform import Rotation
 
 from calib.calibration import build_model, calibrate
 from calib.effects.pose_frames import solve_ax_zb
-from calib.utils.errors import InputError
+from calib.robot.urdf import read_urdf
 from calib.tables.pointtable import point_table_text, read_point_table
 from calib.tables.posetable import PoseTable
-from calib.robot.urdf import read_urdf
+from calib.utils.errors import InputError
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 sys.path.insert(0, str(Path(__file__).resolve().parent))

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from calib import calibrate, position_errors_mm
-from calib.utils.errors import InputError
 from calib.design.multiload import MultiLoadCalibration, calibrate_multiload, group_by_load
-from calib.tables.posetable import PoseTable
 from calib.robot.nominal import paper8_robot
+from calib.tables.posetable import PoseTable
+from calib.utils.errors import InputError
 from elastocal.cli import main
 from synthetic_images.truth import random_truth
 

@@ -12,15 +12,15 @@ import json
 
 import numpy as np
 import pytest
-from elastocal.worlds.outlier_world import KINDS, corrupt, heldout_median_mm, make_case
 
 from calib import Calibration, calibrate, paper8_robot, write_pose_table
 from calib.calibration import build_model
-from calib.lab.diagnose import diagnose
-from calib.utils.errors import InputError
 from calib.identify import Problem
 from calib.identify.rowstats import row_statistics
+from calib.lab.diagnose import diagnose
+from calib.utils.errors import InputError
 from elastocal.cli import main
+from elastocal.worlds.outlier_world import KINDS, corrupt, heldout_median_mm, make_case
 
 ROBOT = paper8_robot()
 

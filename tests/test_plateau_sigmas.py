@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.tables.importers import plateau_sigma_mm
-from calib.tables.pointtable import read_point_table
 from calib.robot.urdf import read_urdf
 from calib.robot.urdf_convert import robot_from_urdf
+from calib.tables.importers import plateau_sigma_mm
+from calib.tables.pointtable import read_point_table
 from elastocal.cli import main
 
 DATA = Path(__file__).parent / "data" / "tiago"

@@ -15,13 +15,13 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from calib import calibrate
-from calib.utils import se3
 from calib.calibration import build_model
-from calib.utils.errors import InputError
 from calib.measurement import norm_rmse_mm, point_errors_mm
+from calib.robot.urdf_convert import load_robot_description
 from calib.tables.pointtable import point_table_text, read_point_table
 from calib.tables.posetable import PoseTable
-from calib.robot.urdf_convert import load_robot_description
+from calib.utils import se3
+from calib.utils.errors import InputError
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_urdf import reference_fk, urdf_q_units  # noqa: E402

@@ -206,8 +206,8 @@ def test_design_on_a_urdf_chain(tmp_path, capsys):
     candidates determine (the torso's offset and the next joint's d are one direction), so
     log det is finite; the table names the URDF joints (mm for the torso) and reads back
     as the configurations of a point table."""
-    from elastocal.commands.inputs import read_measurements
     from calib.robot.urdf_convert import load_robot_description
+    from elastocal.commands.inputs import read_measurements
 
     out = tmp_path / "design.csv"
     rc, text, _ = run(["design", *CHAIN, "--n", "60", "--pool", "800", "--random-trials", "2",

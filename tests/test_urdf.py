@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from calib.utils.errors import InputError
 from calib.robot.urdf import parse_urdf, read_urdf
 from calib.robot.urdf_convert import load_robot_description, robot_from_urdf
+from calib.utils.errors import InputError
 
 TIAGO = Path(__file__).parent / "data" / "tiago" / "tiago_arm.urdf"
 #: FK parity of the issue: 1e-9 mm (the conversion reaches ~1e-12 mm)

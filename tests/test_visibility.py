@@ -7,9 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
+from calib.tables.posetable import PoseTable
 from calib.utils import se3
 from calib.utils.errors import InputError
-from calib.tables.posetable import PoseTable
 from synthetic_images import visibility as V
 from synthetic_images.world import default_world, facing, look_at
 

@@ -31,7 +31,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from calib.utils import se3
-
 from vision.camera import Camera
 from vision.pose import SquarePose, solve_planar
 

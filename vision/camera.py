@@ -25,7 +25,6 @@ import numpy as np
 
 from calib.utils.errors import InputError
 from calib.utils.fileio import atomic_write_json, read_json
-
 from vision.response import Response
 
 CAMERA_MODEL = "opencv-brown-conrady"

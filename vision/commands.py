@@ -104,7 +104,6 @@ def run(args) -> int:
     from calib.utils.errors import InputError
     from calib.utils.extras import require
     from calib.utils.outputs import check_output_file, dataset_parts
-
     from vision.camera import Camera
     from vision.detect import DetectorSettings
     from vision.folder import process_dataset, process_images

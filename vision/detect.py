@@ -34,7 +34,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from calib.utils.errors import InputError
-
 from vision.camera import Camera
 from vision.corners import RefinementError, local_widths, refine_corners
 from vision.gate import ROUTE_APRILTAG, ROUTE_EDGE, GateLimits, GateValues, edge_gate, reference_blur

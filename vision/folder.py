@@ -23,7 +23,6 @@ import numpy as np
 from calib.utils import se3
 from calib.utils.errors import InputError
 from calib.utils.fileio import atomic_write_text, read_json
-
 from vision.average import AveragedPose, FrameCorners, average_marker, average_target
 from vision.camera import Camera
 from vision.detect import DetectorSettings, MarkerDetector

@@ -24,7 +24,6 @@ import numpy as np
 
 from calib.utils.errors import InputError
 from calib.utils.fileio import atomic_write_bytes, atomic_write_json
-
 from vision.board import Board
 from vision.bundle import (
     MODELS,

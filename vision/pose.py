@@ -19,7 +19,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from calib.utils import se3
-
 from vision.camera import Camera
 
 #: two planar solutions whose chi-square (with the corner covariance) differs by less than

@@ -43,18 +43,24 @@ import numpy as np
 from calib.effects import available_effects
 from calib.effects.base import Effect
 from calib.effects.lookup import DROPS, variable_words
-from calib.utils.errors import InputError
-from calib.model import Model
-from calib.utils.threads import blas_threads
 from calib.lab.diagnose.candidates import Candidate, library_candidates, make_candidate, probe_candidates
 from calib.lab.diagnose.crossval import HeldOut, linear_cv, make_folds, paired_improvement
 from calib.lab.diagnose.expand import expanded_candidates
 from calib.lab.diagnose.floor import FloorCheck, check_floor
 from calib.lab.diagnose.linalg import Fit, Projector, col_norms, fit, standard_errors
-from calib.lab.diagnose.noise import NoiseEstimate, estimate_sigmas, independent_noise, residual_noise, sigma_table
+from calib.lab.diagnose.noise import (
+    NoiseEstimate,
+    estimate_sigmas,
+    independent_noise,
+    residual_noise,
+    sigma_table,
+)
 from calib.lab.diagnose.scoring import RANK_TOL, Score, Scorer, benjamini_hochberg, f_log10_sf, score_block
 from calib.lab.diagnose.screen import screen_outliers
 from calib.lab.diagnose.text import diagnosis_text, suggestion_dict
+from calib.model import Model
+from calib.utils.errors import InputError
+from calib.utils.threads import blas_threads
 
 log = logging.getLogger(__name__)
 

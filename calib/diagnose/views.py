@@ -18,13 +18,13 @@ from pathlib import Path
 import numpy as np
 
 from calib.effects.camera_scale import camera_from_T_c_0
-from calib.utils.fileio import atomic_write_bytes, atomic_write_text, to_json
-from calib.robot.kinematics import frames_and_jacobian
-from calib.utils.outputs import output_directory
-from calib.utils.threads import blas_threads
 from calib.lab.diagnose.linalg import fit
 from calib.lab.diagnose.scoring import Scorer
 from calib.lab.diagnose.text import diagnosis_text, format_p, full_dict, ordered_results
+from calib.robot.kinematics import frames_and_jacobian
+from calib.utils.fileio import atomic_write_bytes, atomic_write_text, to_json
+from calib.utils.outputs import output_directory
+from calib.utils.threads import blas_threads
 
 #: colours of the approach direction (moving down, still, moving up)
 DIR_COLOURS = {-1: "tab:blue", 0: "tab:gray", 1: "tab:orange"}

@@ -32,9 +32,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from calib.utils.errors import InputError
 from calib.effects.spec_text import format_spec
 from calib.effects.support import as_tuple, joint_list, joints_value
+from calib.utils.errors import InputError
 
 __all__ = ["Effect", "EffectSum", "Param"]
 

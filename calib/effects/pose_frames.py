@@ -17,9 +17,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from calib.robot.kinematics import forward_kinematics
 from calib.utils import se3
 from calib.utils.errors import IdentifiabilityError
-from calib.robot.kinematics import forward_kinematics
 
 
 def _project_so3(M: np.ndarray) -> np.ndarray:

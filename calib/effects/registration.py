@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from calib.utils import se3
-from calib.utils.errors import InputError
 from calib.effects.base import Param
 from calib.effects.handeye import HandEye
 from calib.effects.point_frames import initial_point_frames
 from calib.effects.pose_frames import initial_pose_frames
 from calib.effects.registry import register_effect
 from calib.effects.rigid import dofs_list
+from calib.utils import se3
+from calib.utils.errors import InputError
 
 
 @register_effect

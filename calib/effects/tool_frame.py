@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from calib.utils import se3
-from calib.utils.errors import InputError
 from calib.effects.pose_frames import initial_pose_frames, rotvec_xyz
 from calib.effects.registry import register_effect
 from calib.effects.rigid import RigidError, dofs_list
+from calib.utils import se3
+from calib.utils.errors import InputError
 
 
 @register_effect

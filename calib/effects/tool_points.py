@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from calib.utils import se3
-from calib.utils.errors import InputError
 from calib.effects.base import Effect, Param
 from calib.effects.point_frames import initial_point_frames, point_ids
 from calib.effects.registry import register_effect
 from calib.effects.support import as_tuple
+from calib.utils import se3
+from calib.utils.errors import InputError
 
 
 def _check_id(pid: str) -> str:

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from calib.utils.threads import blas_threads_for_size
 from calib.identify.linalg import RANK_RTOL, decompose
 from calib.identify.methods import get_method
 from calib.identify.problem import Linearisation
@@ -35,6 +34,7 @@ from calib.identify.rowstats import (
     robust_scale,
     row_statistics,
 )
+from calib.utils.threads import blas_threads_for_size
 
 MAX_LINEARISATIONS = 8
 #: weight iterations on the first linearisation (from the start model) and on later ones

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.utils.errors import IdentifiabilityError
 from calib.identify.problem import Problem
+from calib.utils.errors import IdentifiabilityError
 
 #: a column whose component outside the span of the kept ones is below this fraction of
 #: its norm (column-scaled) is not identifiable

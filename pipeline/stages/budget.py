@@ -10,7 +10,6 @@ import numpy as np
 
 from calib.utils import se3
 from calib.utils.fileio import atomic_write_json, read_json
-
 from pipeline import cache
 from pipeline.budget import (
     SOURCES,

@@ -11,7 +11,6 @@ import numpy as np
 
 from calib.utils.errors import IdentifiabilityError, InputError, NotConvergedError
 from calib.utils.fileio import atomic_write_json
-
 from pipeline.context import StageContext, StagePlan
 
 #: the marker-on-flange error the identification adds when there are no tracker files
@@ -33,8 +32,8 @@ def fit_task(task: dict) -> dict:
     """One identification (picklable, for the executor): the model.json it wrote and its
     figures, or an error message."""
     from calib.calibration import calibrate
-    from calib.tables.posetable import read_pose_table
     from calib.robot.nominal import load_robot
+    from calib.tables.posetable import read_pose_table
 
     robot = load_robot(task["robot"])
     poses = read_pose_table(task["poses"], k=robot.k)

@@ -8,7 +8,6 @@ from pathlib import Path
 
 from calib.utils.errors import InputError
 from calib.utils.fileio import atomic_write_json
-
 from pipeline import cache
 from pipeline.context import StageContext, StagePlan
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 from pathlib import Path
 
 from calib.utils.fileio import atomic_write_json
-
 from pipeline import cache
 from pipeline.chain_truth import (
     handeye_vs_truth,

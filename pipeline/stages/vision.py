@@ -10,7 +10,6 @@ import numpy as np
 
 from calib.utils.errors import InputError
 from calib.utils.fileio import atomic_write_json
-
 from pipeline import cache
 from pipeline.context import StageContext, StagePlan
 
