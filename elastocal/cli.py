@@ -42,6 +42,8 @@ COMMANDS = {
     "diagnose": "elastocal.commands.diagnose",
     "lab": "elastocal.commands.lab",
     "import-points": "elastocal.commands.import_points",
+    "import-mocap": "elastocal.commands.import_mocap",
+    "import-poses": "elastocal.commands.import_poses",
     "export-urdf": "elastocal.commands.export_urdf",
     "run": "elastocal.commands.run",
     "demo": "elastocal.commands.demo",

@@ -355,7 +355,7 @@ def design_configurations(world, n: int, rng=None, loads_kg=(0.0,), method: str 
     order. ``method="detmax"`` picks them D-optimally (``calib.design.detmax`` on the
     nominal paper model) from a visible random pool of ``pool_size`` (default
     ``max(20 n, 1000)``); ``"random"`` takes random visible ones (also the fallback when
-    calib.design is not installed). Returns ``(q_rad, info)`` with info a dict for reports.
+    calib.design.detmax is not installed). Returns ``(q_rad, info)`` with info a dict for reports.
     """
     rng = np.random.default_rng(rng)
     if method not in ("detmax", "random"):

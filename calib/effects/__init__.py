@@ -43,6 +43,7 @@ from calib.effects.registry import (
     register_effect,
 )
 from calib.effects.thermal import Thermal
+from calib.effects.tool_frame import ToolFrame
 from calib.effects.tool_points import ToolBody, ToolPoints
 
 #: the physical effects of the model lab (names fixed by the project)
@@ -73,6 +74,7 @@ __all__ = [
     "Thermal",
     "Registration",
     "ToolBody",
+    "ToolFrame",
     "ToolPoints",
     "available_effects",
     "chebyshev_basis",

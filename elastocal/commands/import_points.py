@@ -40,6 +40,14 @@ def register(sub) -> None:
                    help="wide: column with the measurement time in s (becomes time_s)")
     p.add_argument("--skip-nan", action="store_true",
                    help="leave rows with a NaN or empty value out (default: an error)")
+    p.add_argument("--sigma-from-spread", action="store_true",
+                   help="figaroh: each row's sigma_mm from its marker_std_mm (the spread over "
+                   "the static plateau; no sample count: the spread itself)")
+    p.add_argument("--spread-column", default=None, metavar="COLUMN",
+                   help="wide: column with each row's spread over its static plateau (mm): "
+                   "its sigma_mm, std/sqrt(n) with --count-column")
+    p.add_argument("--count-column", default=None, metavar="COLUMN",
+                   help="wide: column with the number of samples behind the spread")
     p.set_defaults(func=cmd_import_points)
 
 
@@ -75,13 +83,18 @@ def cmd_import_points(args) -> int:
         if args.robot is None or args.robot.suffix.lower() not in (".urdf", ".xml"):
             raise InputError("--format figaroh needs --robot arm.urdf (it types the joint "
                              "columns: m for prismatic joints, rad for revolute ones)")
-        if args.point or args.joint or args.config_column or args.time_column:
-            raise InputError("--point/--joint/--config-column/--time-column are for --format wide")
-        layout = figaroh_layout(args.file, read_urdf(args.robot))
+        if (args.point or args.joint or args.config_column or args.time_column
+                or args.spread_column or args.count_column):
+            raise InputError("--point/--joint/--config-column/--time-column/--spread-column/"
+                             "--count-column are for --format wide")
+        layout = figaroh_layout(args.file, read_urdf(args.robot), args.sigma_from_spread)
     else:
+        if args.sigma_from_spread:
+            raise InputError("--sigma-from-spread is for --format figaroh (wide: --spread-column)")
         layout = WideLayout(points=parse_point_columns(args.point), point_unit=args.point_unit,
                             joints=parse_joint_columns(args.joint),
-                            config_column=args.config_column, time_column=args.time_column)
+                            config_column=args.config_column, time_column=args.time_column,
+                            spread_column=args.spread_column, count_column=args.count_column)
     table, layout, skipped = read_wide(args.file, layout, skip_nan=args.skip_nan, limits=limits)
     atomic_write_text(args.out, point_table_text(table, layout))
     msg = (f"{table.n_configurations} configurations x {len(layout.points)} points "
@@ -92,4 +105,14 @@ def cmd_import_points(args) -> int:
     if layout.ignored:
         msg += f"; not read: {', '.join(layout.ignored)}"
     print_unless_quiet(args, msg)
+    if table.sigma_pos_mm is not None:
+        print_unless_quiet(args, noise_floor_line(table.sigma_pos_mm, layout.count_column))
     return 0
+
+
+def noise_floor_line(sigma_mm, counted) -> str:
+    """The console line on the row sigmas from plateau spreads and what they leave out."""
+    from calib.tables.mocap import floor_text
+
+    rule = "spread / sqrt(n)" if counted else "the spread itself (no sample count)"
+    return f"row sigmas from the plateau spreads ({rule}), " + floor_text(sigma_mm)
