@@ -40,6 +40,64 @@ def model_parameter_names(model: str) -> tuple[str, ...]:
 
 
 @dataclass(frozen=True)
+class Constraints:
+    """The calibration flags users know from OpenCV. ``aspect_ratio`` fx / fy held fixed
+    (``CALIB_FIX_ASPECT_RATIO``; None: free); ``principal_point`` (cx, cy) px held fixed
+    (``CALIB_FIX_PRINCIPAL_POINT``; None: free; OpenCV holds the image centre
+    ((w - 1) / 2, (h - 1) / 2)); ``zero_tangential`` p1 = p2 = 0 (``CALIB_ZERO_TANGENT_DIST``).
+    """
+
+    aspect_ratio: float | None = None
+    principal_point: tuple | None = None
+    zero_tangential: bool = False
+
+    @property
+    def active(self) -> bool:
+        return (self.aspect_ratio is not None or self.principal_point is not None
+                or self.zero_tangential)
+
+    def fixed_names(self, model: str) -> tuple[str, ...]:
+        """Parameters that are not free: fy (a function of fx), cx, cy, p1, p2."""
+        out = ("fy",) if self.aspect_ratio is not None else ()
+        out += ("cx", "cy") if self.principal_point is not None else ()
+        if self.zero_tangential and MODELS[model] >= 4:
+            out += ("p1", "p2")
+        return out
+
+    def to_dict(self) -> dict:
+        return {"fix_aspect_ratio": self.aspect_ratio,
+                "fix_principal_point": None if self.principal_point is None
+                else [float(v) for v in self.principal_point],
+                "zero_tangent_dist": bool(self.zero_tangential)}
+
+    def cv_flags(self) -> int:
+        import cv2
+
+        return ((cv2.CALIB_FIX_ASPECT_RATIO if self.aspect_ratio is not None else 0)
+                | (cv2.CALIB_FIX_PRINCIPAL_POINT if self.principal_point is not None else 0)
+                | (cv2.CALIB_ZERO_TANGENT_DIST if self.zero_tangential else 0))
+
+    def linear_map(self, model: str) -> tuple[np.ndarray, np.ndarray]:
+        """``theta = E @ phi + c``: the model's parameters (p,) from the free ones (q,);
+        ``E`` (p, q), ``c`` (p,). Fixed principal point and tangential terms are constants,
+        a fixed aspect ratio makes fy = fx / aspect_ratio."""
+        p = 4 + MODELS[model]
+        E, c = np.eye(p), np.zeros(p)
+        drop = []
+        if self.aspect_ratio is not None:
+            E[1, 0], drop = 1.0 / float(self.aspect_ratio), drop + [1]
+        if self.principal_point is not None:
+            c[2:4], drop = np.asarray(self.principal_point, float), drop + [2, 3]
+        if self.zero_tangential and MODELS[model] >= 4:
+            drop += [6, 7]
+        keep = [j for j in range(p) if j not in drop]
+        return E[:, keep], c
+
+
+NO_CONSTRAINTS = Constraints()
+
+
+@dataclass(frozen=True)
 class Observations:
     """Board corners seen in the frames: per frame ``obj_mm`` (k, 3) board points and
     ``uv_px`` (k, 2) measured pixels, and the frame ``names``."""
@@ -98,10 +156,24 @@ def _cv_flags(model: str) -> int:
     return flags[model]
 
 
-def opencv_calibrate(obs: Observations, image_size: tuple, model: str):
+def opencv_calibrate(obs: Observations, image_size: tuple, model: str,
+                     constraints: Constraints = NO_CONSTRAINTS):
     """``cv2.calibrateCameraExtended``: (rms, K, dist (12,), rvecs (F, 3), tvecs (F, 3),
     std (p,) in :func:`model_parameter_names` order)."""
     import cv2
+
+    c = constraints
+    K0 = np.eye(3)
+    if c.aspect_ratio is not None:  # OpenCV reads the ratio from the start K
+        K0[0, 0] = float(c.aspect_ratio)
+    if c.principal_point is not None:
+        K0[0, 2], K0[1, 2] = c.principal_point
+    flags = _cv_flags(model) | c.cv_flags()
+    if c.principal_point is not None and tuple(c.principal_point) != default_principal_point(image_size):
+        flags |= cv2.CALIB_USE_INTRINSIC_GUESS
+        K0[0, 0] = K0[1, 1] = float(max(image_size))
+        if c.aspect_ratio is not None:
+            K0[0, 0] *= float(c.aspect_ratio)
 
     if model not in MODELS:
         raise InputError(f"unknown camera model {model!r} (one of {list(MODELS)})")
@@ -109,13 +181,17 @@ def opencv_calibrate(obs: Observations, image_size: tuple, model: str):
     img = [np.asarray(u, np.float32).reshape(-1, 1, 2) for u in obs.uv_px]
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
     rms, K, dist, rv, tv, std_in, _, _ = cv2.calibrateCameraExtended(
-        obj, img, tuple(int(s) for s in image_size), None, None, flags=_cv_flags(model),
-        criteria=crit)
+        obj, img, tuple(int(s) for s in image_size), K0, None, flags=flags, criteria=crit)
     d = np.zeros(12)
     d[:min(12, dist.size)] = dist.ravel()[:12]
     std_in = std_in.ravel()
     std = np.concatenate([std_in[:4], std_in[4:4 + MODELS[model]]])
     return (float(rms), K, d, np.array(rv).reshape(-1, 3), np.array(tv).reshape(-1, 3), std)
+
+
+def default_principal_point(image_size: tuple) -> tuple[float, float]:
+    """The image centre (px, OpenCV convention) that ``CALIB_FIX_PRINCIPAL_POINT`` holds."""
+    return ((float(image_size[0]) - 1.0) / 2.0, (float(image_size[1]) - 1.0) / 2.0)
 
 
 def _project(theta, model, obj, rvec, tvec, jac=False):
@@ -135,14 +211,20 @@ def _project(theta, model, obj, rvec, tvec, jac=False):
 class _Problem:
     """Stacked residuals and Jacobian of all frames: x = [theta (p), rvec_f, tvec_f ...]."""
 
-    def __init__(self, obs: Observations, model: str, masks):
+    def __init__(self, obs: Observations, model: str, masks, E=None, c=None):
         self.obs, self.model, self.masks = obs, model, masks
-        self.p = 4 + MODELS[model]
+        self.n_theta = 4 + MODELS[model]
+        self.E = np.eye(self.n_theta) if E is None else E
+        self.c = np.zeros(self.n_theta) if c is None else c
+        self.p = self.E.shape[1]
         self.sizes = [int(m.sum()) for m in masks]
         self.offsets = np.concatenate([[0], np.cumsum(self.sizes)]) * 2
 
+    def theta(self, x):
+        return self.E @ x[:self.p] + self.c
+
     def residuals(self, x):
-        th = x[:self.p]
+        th = self.theta(x)
         out = []
         for f, m in enumerate(self.masks):
             pose = x[self.p + 6 * f:self.p + 6 * f + 6]
@@ -151,23 +233,25 @@ class _Problem:
         return np.concatenate(out)
 
     def jacobian(self, x):
-        th = x[:self.p]
+        th = self.theta(x)
         nd = MODELS[self.model]
         J = np.zeros((self.offsets[-1], self.p + 6 * len(self.masks)))
+        Jt = np.zeros((self.offsets[-1], self.n_theta))
         for f, m in enumerate(self.masks):
             pose = x[self.p + 6 * f:self.p + 6 * f + 6]
             _, Jf = _project(th, self.model, self.obs.obj_mm[f][m], pose[:3], pose[3:], jac=True)
             rows = slice(self.offsets[f], self.offsets[f + 1])
-            J[rows, :4] = Jf[:, 6:10]
-            J[rows, 4:self.p] = Jf[:, 10:10 + nd]
+            Jt[rows, :4] = Jf[:, 6:10]
+            Jt[rows, 4:] = Jf[:, 10:10 + nd]
             J[rows, self.p + 6 * f:self.p + 6 * f + 6] = Jf[:, :6]
+        J[:, :self.p] = Jt @ self.E
         return J
 
 
-def _solve(obs, model, masks, x0, loss: str, f_scale: float):
+def _solve(obs, model, masks, x0, loss: str, f_scale: float, E=None, c=None):
     from scipy.optimize import least_squares
 
-    prob = _Problem(obs, model, masks)
+    prob = _Problem(obs, model, masks, E, c)
     res = least_squares(prob.residuals, x0, jac=prob.jacobian, method="trf", loss=loss,
                         f_scale=f_scale, x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12,
                         max_nfev=200)
@@ -175,19 +259,23 @@ def _solve(obs, model, masks, x0, loss: str, f_scale: float):
 
 
 def bundle_adjust(obs: Observations, image_size: tuple, model: str = "brown",
-                  point_outlier_sigma: float = 5.0) -> BundleResult:
+                  point_outlier_sigma: float = 5.0,
+                  constraints: Constraints = NO_CONSTRAINTS) -> BundleResult:
     """Intrinsics and board poses from board observations: OpenCV's calibration as the
     start, a robust (``soft_l1``) bundle to find points off by more than
     ``point_outlier_sigma`` robust sigmas, then a plain least-squares bundle on the rest,
-    whose Jacobian gives the covariance."""
-    _, K, d, rv, tv, _ = opencv_calibrate(obs, image_size, model)
-    p = 4 + MODELS[model]
+    whose Jacobian gives the covariance. ``constraints``: parameters held fixed (their
+    rows and columns of ``cov`` are 0, fy's follows fx's with a fixed aspect ratio)."""
+    _, K, d, rv, tv, _ = opencv_calibrate(obs, image_size, model, constraints)
+    E, c = constraints.linear_map(model)
+    p = E.shape[1]
     theta0 = np.concatenate([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]], d[:MODELS[model]]])
-    x0 = np.concatenate([theta0, np.column_stack([rv, tv]).ravel()])
+    phi0 = np.linalg.lstsq(E, theta0 - c, rcond=None)[0]
+    x0 = np.concatenate([phi0, np.column_stack([rv, tv]).ravel()])
     masks = [np.ones(len(u), bool) for u in obs.uv_px]
-    r0 = _Problem(obs, model, masks).residuals(x0)
+    r0 = _Problem(obs, model, masks, E, c).residuals(x0)
     sigma0 = 1.4826 * np.median(np.abs(r0)) + 1e-9
-    prob, res = _solve(obs, model, masks, x0, "soft_l1", 3.0 * sigma0)
+    prob, res = _solve(obs, model, masks, x0, "soft_l1", 3.0 * sigma0, E, c)
     r = res.fun.reshape(-1, 2)
     sigma_r = 1.4826 * np.median(np.abs(r)) + 1e-9
     bad = np.linalg.norm(r, axis=1) > point_outlier_sigma * sigma_r * np.sqrt(2)
@@ -196,22 +284,23 @@ def bundle_adjust(obs: Observations, image_size: tuple, model: str = "brown",
         n = int(m.sum())
         new_masks.append(~bad[k:k + n])
         k += n
-    prob, res = _solve(obs, model, new_masks, res.x, "linear", 1.0)
+    prob, res = _solve(obs, model, new_masks, res.x, "linear", 1.0, E, c)
     m_res = res.fun.size
     dof = max(m_res - res.x.size, 1)
     s2 = float(res.fun @ res.fun) / dof
     J = res.jac
     cov_all = np.linalg.pinv(J.T @ J) * s2
+    theta = prob.theta(res.x)
     resid = []
     for f in range(len(new_masks)):
         pose = res.x[p + 6 * f:p + 6 * f + 6]
-        uv, _ = _project(res.x[:p], model, obs.obj_mm[f], pose[:3], pose[3:])
+        uv, _ = _project(theta, model, obs.obj_mm[f], pose[:3], pose[3:])
         resid.append(uv - obs.uv_px[f])
     dist = np.zeros(12)
-    dist[:MODELS[model]] = res.x[4:p]
+    dist[:MODELS[model]] = theta[4:]
     poses = res.x[p:].reshape(-1, 6)
     n_pts = int(sum(m.sum() for m in new_masks))
-    return BundleResult(model, res.x[:p].copy(), cov_all[:p, :p], model_parameter_names(model),
+    return BundleResult(model, theta, E @ cov_all[:p, :p] @ E.T, model_parameter_names(model),
                         dist, poses[:, :3], poses[:, 3:], tuple(resid),
                         float(np.sqrt(2 * (res.fun @ res.fun) / m_res)), float(np.sqrt(s2)),
                         n_pts, int(bad.sum()))

@@ -32,7 +32,31 @@ def register_intrinsics(sub) -> None:
                    choices=["pinhole", "brown", "rational", "rational+thin-prism"],
                    help="distortion model")
     p.add_argument("--plot", help="PNG of the uncertainty map and per-frame RMS to write")
+    f = p.add_argument_group("OpenCV's calibration flags")
+    f.add_argument("--fix-aspect-ratio", nargs="?", const=1.0, type=positive_float, default=None,
+                   metavar="FX/FY", help="hold fx / fy fixed (CALIB_FIX_ASPECT_RATIO; "
+                   "without a value: 1)")
+    f.add_argument("--fix-principal-point", nargs="?", const="centre", default=None,
+                   metavar="CX,CY", help="hold the principal point fixed "
+                   "(CALIB_FIX_PRINCIPAL_POINT; without a value: the image centre)")
+    f.add_argument("--zero-tangent-dist", action="store_true",
+                   help="p1 = p2 = 0 (CALIB_ZERO_TANGENT_DIST)")
     p.set_defaults(func=run_intrinsics)
+
+
+def _principal_point(text):
+    """``--fix-principal-point`` value: True (image centre) or (cx, cy) px."""
+    from calib.errors import InputError
+
+    if text is None:
+        return None
+    if text == "centre":
+        return True
+    try:
+        cx, cy = (float(v) for v in text.split(","))
+    except ValueError:
+        raise InputError(f"--fix-principal-point expects CX,CY in px, got {text!r}") from None
+    return (cx, cy)
 
 
 def run_intrinsics(args) -> int:
@@ -41,7 +65,10 @@ def run_intrinsics(args) -> int:
     require("cv2")
     from .intrinsics import calibrate_intrinsics
 
-    res = calibrate_intrinsics(args.images, args.board, model=args.model)
+    res = calibrate_intrinsics(args.images, args.board, model=args.model,
+                               fix_aspect_ratio=args.fix_aspect_ratio,
+                               fix_principal_point=_principal_point(args.fix_principal_point),
+                               zero_tangent_dist=args.zero_tangent_dist)
     res.save(args.out)
     if args.plot:
         res.plot(args.plot)

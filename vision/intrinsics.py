@@ -28,9 +28,12 @@ from calib.fileio import atomic_write_bytes, atomic_write_json
 from .board import Board
 from .bundle import (
     MODELS,
+    NO_CONSTRAINTS,
     BundleResult,
+    Constraints,
     Observations,
     bundle_adjust,
+    default_principal_point,
     flag_outlier_frames,
     projection_uncertainty,
 )
@@ -111,6 +114,26 @@ def _reduced(img8: np.ndarray):
     return small, float(f), float(f)
 
 
+def find_chessboard(img8: np.ndarray, board: Board) -> np.ndarray | None:
+    """Inner corners (n, 2) px of a chessboard, row by row, or None: ``cv2.findChessboardCornersSB``
+    first, then the classic ``cv2.findChessboardCorners`` (quad-based: it finds boards the
+    SB detector misses, e.g. OpenCV's own samples left04 and left05 under strong
+    distortion); its corners are coarse, :func:`frame_corners` refines both the same way."""
+    import cv2
+
+    size = (board.inner_x, board.inner_y)
+    ok, cc = cv2.findChessboardCornersSB(img8, size,
+                                         cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE)
+    if not ok:
+        ok, cc = cv2.findChessboardCorners(img8, size, cv2.CALIB_CB_ADAPTIVE_THRESH
+                                           | cv2.CALIB_CB_NORMALIZE_IMAGE)
+        if ok:
+            log.debug("chessboard found by cv2.findChessboardCorners (the SB detector missed it)")
+    if not ok or cc is None or len(cc) != board.n_corners:
+        return None
+    return cc.reshape(-1, 2).astype(float)
+
+
 def detect_board(image: np.ndarray, board: Board) -> tuple[np.ndarray, np.ndarray]:
     """Coarse inner corners of the board: ids (k,) and pixels (k, 2) (full resolution,
     OpenCV convention); empty arrays when the board is not found."""
@@ -125,11 +148,10 @@ def detect_board(image: np.ndarray, board: Board) -> tuple[np.ndarray, np.ndarra
             return np.zeros(0, int), np.zeros((0, 2))
         ids, uv = ci.ravel().astype(int), cc.reshape(-1, 2).astype(float)
     else:
-        ok, cc = cv2.findChessboardCornersSB(small, (board.inner_x, board.inner_y),
-                                             cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE)
-        if not ok:
+        cc = find_chessboard(small, board)
+        if cc is None:
             return np.zeros(0, int), np.zeros((0, 2))
-        uv = cc.reshape(-1, 2).astype(float)
+        uv = cc
         ids = np.arange(len(uv))
     uv = (uv + 0.5) * [fx, fy] - 0.5
     return ids, uv
@@ -213,6 +235,7 @@ class IntrinsicsResult:
     refinement: dict
     board: Board
     notes: tuple = field(default_factory=tuple)
+    constraints: Constraints = NO_CONSTRAINTS
 
     @property
     def reprojection_rms_px(self) -> float:
@@ -238,6 +261,8 @@ class IntrinsicsResult:
             "projection_uncertainty": self.uncertainty_summary(),
             "corner_refinement": self.refinement,
             "board": self.board.to_dict(),
+            "flags": self.constraints.to_dict(),
+            "fixed_parameters": list(self.constraints.fixed_names(self.model)),
         })
         return d
 
@@ -262,15 +287,41 @@ def _observations(frames, board: Board, use_subpix: bool = False) -> Observation
                         tuple(f.uv_subpix if use_subpix else f.uv for f in frames))
 
 
+def make_constraints(image_size: tuple, fix_aspect_ratio=None, fix_principal_point=None,
+                     zero_tangent_dist: bool = False) -> Constraints:
+    """OpenCV's flags as :class:`vision.bundle.Constraints`. ``fix_aspect_ratio``: None/False
+    (free), True (fx / fy = 1, as OpenCV's sample) or the ratio fx / fy; ``fix_principal_point``:
+    None/False, True (the image centre, as OpenCV) or (cx, cy) px; ``zero_tangent_dist``:
+    p1 = p2 = 0."""
+    a = None
+    if fix_aspect_ratio is not None and fix_aspect_ratio is not False:
+        a = 1.0 if fix_aspect_ratio is True else float(fix_aspect_ratio)
+        if not (np.isfinite(a) and 0.2 < a < 5.0):
+            raise InputError(f"--fix-aspect-ratio must be a ratio fx/fy in (0.2, 5), got {a}")
+    pp = None
+    if fix_principal_point is not None and fix_principal_point is not False:
+        pp = (default_principal_point(image_size) if fix_principal_point is True
+              else tuple(float(v) for v in fix_principal_point))
+        w, h = image_size
+        if len(pp) != 2 or not all(np.isfinite(pp)) or not (0 <= pp[0] <= w - 1 and 0 <= pp[1] <= h - 1):
+            raise InputError(f"--fix-principal-point {pp} is not inside the {w}x{h} image")
+    return Constraints(a, pp, bool(zero_tangent_dist))
+
+
 def calibrate_from_corners(frames: list[FrameCorners], board: Board, image_size: tuple,
-                           model: str = "brown", missing=()) -> IntrinsicsResult:
+                           model: str = "brown", missing=(), fix_aspect_ratio=None,
+                           fix_principal_point=None, zero_tangent_dist: bool = False
+                           ) -> IntrinsicsResult:
     """Calibration from refined corners (see :func:`calibrate_intrinsics`)."""
     if model not in MODELS:
         raise InputError(f"unknown --model {model!r} (one of {', '.join(MODELS)})")
+    cons = make_constraints(image_size, fix_aspect_ratio, fix_principal_point, zero_tangent_dist)
+    if cons.zero_tangential and MODELS[model] < 4:
+        cons = Constraints(cons.aspect_ratio, cons.principal_point, False)  # pinhole: none
     if len(frames) < MIN_FRAMES:
         raise InputError(f"only {len(frames)} frame(s) with a detected board (need {MIN_FRAMES})")
     frames = list(frames)
-    bundle = bundle_adjust(_observations(frames, board), image_size, model)
+    bundle = bundle_adjust(_observations(frames, board), image_size, model, constraints=cons)
     rms = bundle.frame_rms_px()
     flagged = flag_outlier_frames(rms)
     notes = []
@@ -283,13 +334,14 @@ def calibrate_from_corners(frames: list[FrameCorners], board: Board, image_size:
         kept = [f for f, b in zip(frames, flagged) if not b]
         if len(kept) < MIN_FRAMES:
             raise InputError(f"only {len(kept)} frame(s) left after dropping outliers")
-        bundle = bundle_adjust(_observations(kept, board), image_size, model)
+        bundle = bundle_adjust(_observations(kept, board), image_size, model, constraints=cons)
     kept = [f for f, b in zip(frames, flagged) if not b]
     rms[~flagged] = bundle.frame_rms_px()  # kept frames: RMS in the final bundle
     reports = [FrameReport(f.name, len(f.ids), float(r), "outlier" if b else "used")
                for f, r, b in zip(frames, rms, flagged)]
     reports += [FrameReport(n, 0, None, "no board") for n in missing]
-    sub = bundle_adjust(_observations(kept, board, use_subpix=True), image_size, model)
+    sub = bundle_adjust(_observations(kept, board, use_subpix=True), image_size, model,
+                        constraints=cons)
     shift = np.concatenate([np.linalg.norm(f.uv - f.uv_subpix, axis=1) for f in kept])
     refinement = {"method": "x-corner fit (vision/xcorner.py) after cv2.cornerSubPix",
                   "reprojection_rms_px": bundle.rms_px, "subpix_reprojection_rms_px": sub.rms_px,
@@ -298,12 +350,14 @@ def calibrate_from_corners(frames: list[FrameCorners], board: Board, image_size:
     cam = _camera_from(bundle, *image_size)
     return IntrinsicsResult(cam, model, bundle.std, bundle, tuple(sorted(reports, key=lambda r: r.name)),
                             projection_uncertainty(bundle, *image_size), refinement, board,
-                            tuple(notes))
+                            tuple(notes), cons)
 
 
-def calibrate_frames(images, board: Board, model: str = "brown") -> IntrinsicsResult:
+def calibrate_frames(images, board: Board, model: str = "brown", **flags) -> IntrinsicsResult:
     """Calibrate from ``images``: an iterable of ``(name, image)`` with grey (H, W) arrays of
-    one size (frames are processed one at a time; nothing is kept but their corners)."""
+    one size (frames are processed one at a time; nothing is kept but their corners).
+    ``flags``: ``fix_aspect_ratio``, ``fix_principal_point``, ``zero_tangent_dist`` of
+    :func:`calibrate_intrinsics`."""
     frames, missing, size, first = [], [], None, None
     for name, img in images:
         if size is None:
@@ -320,19 +374,27 @@ def calibrate_frames(images, board: Board, model: str = "brown") -> IntrinsicsRe
         raise InputError("no images")
     if missing:
         log.warning("intrinsics: no board found in %d frame(s): %s", len(missing), ", ".join(missing))
-    return calibrate_from_corners(frames, board, size, model, missing)
+    return calibrate_from_corners(frames, board, size, model, missing, **flags)
 
 
-def calibrate_intrinsics(images_dir, board, model: str = "brown") -> IntrinsicsResult:
+def calibrate_intrinsics(images_dir, board, model: str = "brown", fix_aspect_ratio=None,
+                         fix_principal_point=None, zero_tangent_dist: bool = False
+                         ) -> IntrinsicsResult:
     """Calibrate a camera from a folder of board images. ``board``: a :class:`Board` or a
-    board.json path. Returns an :class:`IntrinsicsResult` (``.camera``, ``.std``,
-    ``.save(path)``, ``.plot(path)``)."""
+    board.json path. OpenCV's flags: ``fix_aspect_ratio`` True (fx = fy) or a ratio fx / fy
+    (``CALIB_FIX_ASPECT_RATIO``), ``fix_principal_point`` True (the image centre) or (cx, cy)
+    px (``CALIB_FIX_PRINCIPAL_POINT``), ``zero_tangent_dist`` (``CALIB_ZERO_TANGENT_DIST``).
+    Returns an :class:`IntrinsicsResult` (``.camera``, ``.std``, ``.save(path)``,
+    ``.plot(path)``)."""
     if not isinstance(board, Board):
         board = Board.load(board)
     if model not in MODELS:
         raise InputError(f"unknown --model {model!r} (one of {', '.join(MODELS)})")
     files = list_images(images_dir)
-    return calibrate_frames(((p.name, read_frame(p)) for p in files), board, model)
+    return calibrate_frames(((p.name, read_frame(p)) for p in files), board, model,
+                            fix_aspect_ratio=fix_aspect_ratio,
+                            fix_principal_point=fix_principal_point,
+                            zero_tangent_dist=zero_tangent_dist)
 
 
 # --------------------------------------------------------------------------- plot
