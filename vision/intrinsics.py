@@ -38,6 +38,7 @@ from .bundle import (
     projection_uncertainty,
 )
 from .camera import Camera
+from .misfit import Misfit, assess_misfit, misfit_projection_map
 from .xcorner import fit_xcorners
 
 log = logging.getLogger(__name__)
@@ -221,10 +222,14 @@ class FrameReport:
 @dataclass(frozen=True)
 class IntrinsicsResult:
     """Calibrated camera and its quality. ``camera`` (vision Camera), ``std`` {name: 1-sigma}
-    (px for fx..cy, unitless for distortion), ``cov`` (p, p), ``bundle``
-    (:class:`vision.bundle.BundleResult`), ``frames`` (per input frame), ``uncertainty``
-    (u, v, worst-direction px map), ``refinement`` (the same calibration on the
-    cornerSubPix corners, and the corner shift), ``board``."""
+    (px for fx..cy, unitless for distortion; the lens's misfit to the model included, see
+    vision/misfit.py), ``cov`` (p, p) the same covariance, ``bundle``
+    (:class:`vision.bundle.BundleResult`, whose ``cov`` is the noise-only one), ``frames``
+    (per input frame), ``uncertainty`` (u, v, worst-direction px map, misfit included),
+    ``refinement`` (the same calibration on the cornerSubPix corners, and the corner
+    shift), ``board``, ``constraints`` (OpenCV's flags), ``misfit``
+    (:class:`vision.misfit.Misfit` or None when not assessed), ``noise_uncertainty`` (the
+    noise-only map)."""
 
     camera: Camera
     model: str
@@ -236,6 +241,9 @@ class IntrinsicsResult:
     board: Board
     notes: tuple = field(default_factory=tuple)
     constraints: Constraints = NO_CONSTRAINTS
+    cov: np.ndarray | None = None
+    misfit: Misfit | None = None
+    noise_uncertainty: tuple | None = None
 
     @property
     def reprojection_rms_px(self) -> float:
@@ -243,9 +251,21 @@ class IntrinsicsResult:
 
     def uncertainty_summary(self) -> dict:
         u, v, s = self.uncertainty
-        return {"max_px": float(s.max()), "centre_px": float(s[len(v) // 2, len(u) // 2]),
-                "corners_px": [float(s[0, 0]), float(s[0, -1]), float(s[-1, -1]), float(s[-1, 0])],
-                "grid": len(u), "direction": "worst"}
+        out = {"max_px": float(s.max()), "centre_px": float(s[len(v) // 2, len(u) // 2]),
+               "corners_px": [float(s[0, 0]), float(s[0, -1]), float(s[-1, -1]), float(s[-1, 0])],
+               "grid": len(u), "direction": "worst",
+               "includes_misfit": bool(self.misfit is not None and self.misfit.significant)}
+        if self.noise_uncertainty is not None:
+            out["noise_only_max_px"] = float(self.noise_uncertainty[2].max())
+        return out
+
+    def uncertainty_map(self) -> dict:
+        """The projection 1-sigma map (px, worst direction) on its grid, for camera.json."""
+        u, v, s = self.uncertainty
+        return {"u_px": [round(float(x), 3) for x in u], "v_px": [round(float(x), 3) for x in v],
+                "sigma_px": [[round(float(x), 5) for x in row] for row in s],
+                "indexing": "sigma_px[i][j] at (u_px[j], v_px[i]); the ray through the pixel "
+                            "held fixed in the camera frame"}
 
     def to_dict(self) -> dict:
         d = self.camera.to_dict()
@@ -259,6 +279,8 @@ class IntrinsicsResult:
             "frames_flagged": {f.name: f.status for f in self.frames if f.status != "used"},
             "frame_rms_px": {f.name: f.rms_px for f in self.frames if f.rms_px is not None},
             "projection_uncertainty": self.uncertainty_summary(),
+            "projection_uncertainty_map": self.uncertainty_map(),
+            "model_misfit": None if self.misfit is None else self.misfit.to_dict(self.bundle.names),
             "corner_refinement": self.refinement,
             "board": self.board.to_dict(),
             "flags": self.constraints.to_dict(),
@@ -310,9 +332,11 @@ def make_constraints(image_size: tuple, fix_aspect_ratio=None, fix_principal_poi
 
 def calibrate_from_corners(frames: list[FrameCorners], board: Board, image_size: tuple,
                            model: str = "brown", missing=(), fix_aspect_ratio=None,
-                           fix_principal_point=None, zero_tangent_dist: bool = False
-                           ) -> IntrinsicsResult:
-    """Calibration from refined corners (see :func:`calibrate_intrinsics`)."""
+                           fix_principal_point=None, zero_tangent_dist: bool = False,
+                           misfit: bool = True) -> IntrinsicsResult:
+    """Calibration from refined corners (see :func:`calibrate_intrinsics`). ``misfit``:
+    assess the lens's misfit to the model and carry it in the sigmas and the map
+    (vision/misfit.py; False: the noise-only covariance, as before)."""
     if model not in MODELS:
         raise InputError(f"unknown --model {model!r} (one of {', '.join(MODELS)})")
     cons = make_constraints(image_size, fix_aspect_ratio, fix_principal_point, zero_tangent_dist)
@@ -348,9 +372,19 @@ def calibrate_from_corners(frames: list[FrameCorners], board: Board, image_size:
                   "median_shift_px": float(np.median(shift)), "max_shift_px": float(shift.max()),
                   "subpix_params": dict(zip(sub.names, map(float, sub.params)))}
     cam = _camera_from(bundle, *image_size)
-    return IntrinsicsResult(cam, model, bundle.std, bundle, tuple(sorted(reports, key=lambda r: r.name)),
-                            projection_uncertainty(bundle, *image_size), refinement, board,
-                            tuple(notes), cons)
+    noise_map = projection_uncertainty(bundle, *image_size)
+    cov, unc, mf = bundle.cov, noise_map, None
+    if misfit:
+        mf = assess_misfit(_observations(kept, board), bundle, cons)
+        if mf.significant:
+            cov = mf.cov
+            unc = (noise_map[0], noise_map[1], misfit_projection_map(bundle, mf, *noise_map[:2]))
+            notes.append(f"the lens departs from the {model} model (a richer model lowers the "
+                         f"reprojection RMS from {mf.rms_px:.4f} to {mf.rich_rms_px:.4f} px, p = "
+                         f"{mf.p_value:.1g}): sigmas and the projection map include the misfit")
+    std = dict(zip(bundle.names, np.sqrt(np.clip(np.diag(cov), 0, None))))
+    return IntrinsicsResult(cam, model, std, bundle, tuple(sorted(reports, key=lambda r: r.name)),
+                            unc, refinement, board, tuple(notes), cons, cov, mf, noise_map)
 
 
 def calibrate_frames(images, board: Board, model: str = "brown", **flags) -> IntrinsicsResult:
@@ -414,7 +448,9 @@ def plot_result(result: IntrinsicsResult, path) -> None:
     cs = a1.contour(u, v, s, colors="w", linewidths=0.6)
     a1.clabel(cs, fmt="%.3f", fontsize=7)
     fig.colorbar(im, ax=a1, label="projection 1-sigma, worst direction (px)")
-    a1.set_title(f"projection uncertainty ({result.model})")
+    with_misfit = result.misfit is not None and result.misfit.significant
+    a1.set_title(f"projection uncertainty ({result.model}"
+                 f"{', model misfit included' if with_misfit else ''})")
     a1.set_xlabel("u (px)")
     a1.set_ylabel("v (px)")
     fr = [f for f in result.frames if f.rms_px is not None]
