@@ -4,14 +4,17 @@ calibrateCameraExtended) on the same images.
     python benchmarks/bench_intrinsics.py               # 20 seeds x 20 frames, 5120 x 5120
     python benchmarks/bench_intrinsics.py --seeds 3     # fewer seeds
     python benchmarks/bench_intrinsics.py --scale 0.25  # 1280 x 1280 stand-in (fast)
+    python benchmarks/bench_intrinsics.py --scale 0.25 --trefoil 2e-5,4e-5  # a lens beyond the model
 
 Per seed: 20 frames of a 14 x 10 ChArUco board (28 mm squares, 20 mm DICT_5X5_100
 markers) at 250-600 mm, tilts up to 40 deg, blur sigma 0.6-1.2 px, 8-bit with shot and
 read noise, rendered by synthetic_images/board_render.py (its own lens inversion and
 geometry) through a true Brown-Conrady camera. Printed: per parameter, error / predicted
 sigma (max over seeds, and whether all are within 3 sigma) and the Monte Carlo spread over
-seeds / mean predicted sigma (target within 1.5x); the maximum over the image of the
-projection difference to the true camera (target < 0.05 px) for ours and OpenCV; and corner
+seeds / mean predicted sigma (target within 1.5x), with the reported sigmas (the lens's
+misfit to the model included when vision/misfit.py finds one) and the noise-only ones; the
+maximum over the image of the projection difference to the true camera (target < 0.05 px)
+for ours and OpenCV, and ours over the reported projection map; and corner
 errors against the renderer's exact corners (ours, our cv2.cornerSubPix stage, OpenCV's
 CharucoDetector). Corners of each seed are cached in --cache (frames are not kept).
 """
@@ -30,6 +33,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from synthetic_images import board_render as br  # noqa: E402
+from synthetic_images.lens import LensField, undistort_pixels, with_lens_field  # noqa: E402
 from vision.board import Board  # noqa: E402
 from vision.bundle import MODELS  # noqa: E402
 from vision.camera import Camera  # noqa: E402
@@ -38,11 +42,13 @@ BOARD = Board.from_dict({"type": "charuco", "squares_x": 14, "squares_y": 10, "s
                          "marker_mm": 20.0, "dictionary": "DICT_5X5_100"})
 
 
-def true_camera(scale: float) -> Camera:
-    """The paper's sensor and lens with a realistic decentred Brown-Conrady distortion."""
+def true_camera(scale: float, trefoil=(0.0, 0.0)) -> Camera:
+    """The paper's sensor and lens with a realistic decentred Brown-Conrady distortion, and
+    optionally the lab world's beyond-model trefoil (synthetic_images/lens.py)."""
     cam = Camera(5120, 5120, 6384.0, 6386.0, 2562.7, 2554.9,
                  (-0.075, 0.045, 0.0002, -0.00015, 0.0), 2.5, 15.96)
-    return cam if scale == 1.0 else cam.scaled(scale)
+    cam = cam if scale == 1.0 else cam.scaled(scale)
+    return with_lens_field(cam, LensField(tuple(trefoil))) if any(trefoil) else cam
 
 
 def seed_corners(args) -> dict:
@@ -51,11 +57,12 @@ def seed_corners(args) -> dict:
 
     from vision.intrinsics import frame_corners
 
-    seed, scale, n_frames, cache = args
-    path = Path(cache) / f"seed{seed:03d}_s{scale:g}_n{n_frames}.npz"
+    seed, scale, n_frames, cache, trefoil = args
+    tag = "" if not any(trefoil) else f"_t{trefoil[0]:g},{trefoil[1]:g}"
+    path = Path(cache) / f"seed{seed:03d}_s{scale:g}_n{n_frames}{tag}.npz"
     if path.is_file():
         return dict(np.load(path, allow_pickle=True))["d"].item()
-    cam = true_camera(scale)
+    cam = true_camera(scale, trefoil)
     rng = np.random.default_rng(seed)
     det = cv2.aruco.CharucoDetector(BOARD.cv_board())
     frames = []
@@ -84,12 +91,18 @@ def seed_corners(args) -> dict:
     return d
 
 
+def projection_difference_map(est: Camera, true: Camera, n: int = 41) -> np.ndarray:
+    """|estimated projection of the true ray - pixel| (n, n) px over an n x n pixel grid
+    (the true lens's own inversion, its beyond-model field included)."""
+    u, v = np.meshgrid(np.linspace(0, true.width - 1, n), np.linspace(0, true.height - 1, n))
+    x, y = undistort_pixels(true, u, v)
+    uv = est.project(np.stack([x, y, np.ones_like(x)], -1))
+    return np.linalg.norm(uv - np.stack([u, v], -1), axis=-1)
+
+
 def projection_difference_px(est: Camera, true: Camera, n: int = 41) -> float:
     """Max over an n x n pixel grid of |estimated projection of the true ray - pixel|."""
-    u, v = np.meshgrid(np.linspace(0, true.width - 1, n), np.linspace(0, true.height - 1, n))
-    x, y = br.undistort((u - true.cx) / true.fx, (v - true.cy) / true.fy, true.dist)
-    uv = est.project(np.stack([x, y, np.ones_like(x)], -1))
-    return float(np.linalg.norm(uv - np.stack([u, v], -1), axis=-1).max())
+    return float(projection_difference_map(est, true, n).max())
 
 
 def calibrate_seed(d: dict, cam: Camera, model: str):
@@ -129,37 +142,48 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--model", default="brown", choices=list(MODELS))
     ap.add_argument("--cache", default="/tmp/elastocal-bench-intrinsics")
+    ap.add_argument("--trefoil", default="0,0", help="the true lens's beyond-model trefoil a,b "
+                    "(synthetic_images/lens.py; the lab world's is about 1e-5,2e-5)")
     a = ap.parse_args(argv)
-    cam = true_camera(a.scale)
+    trefoil = tuple(float(v) for v in a.trefoil.split(","))
+    cam = true_camera(a.scale, trefoil)
     t0 = time.perf_counter()
-    jobs = [(s, a.scale, a.frames, a.cache) for s in range(a.seeds)]
+    jobs = [(s, a.scale, a.frames, a.cache, trefoil) for s in range(a.seeds)]
     with mp.get_context("fork").Pool(a.workers) as pool:
         data = pool.map(seed_corners, jobs, chunksize=1)
     t_corners = time.perf_counter() - t0
     truth = np.array([cam.fx, cam.fy, cam.cx, cam.cy, *cam.dist][:4 + MODELS[a.model]])
-    est, sig, diff_ours, diff_cv = [], [], [], []
+    est, sig, sig_noise, diff_ours, diff_cv, ratio, n_misfit = [], [], [], [], [], [], 0
     for d in data:
         ours, cv_cam = calibrate_seed(d, cam, a.model)
         est.append(ours.bundle.params)
-        sig.append(np.sqrt(np.diag(ours.bundle.cov)))
-        diff_ours.append(projection_difference_px(ours.camera, cam))
+        sig.append([ours.std[k] for k in ours.bundle.names])
+        sig_noise.append(np.sqrt(np.diag(ours.bundle.cov)))
+        dm = projection_difference_map(ours.camera, cam, len(ours.uncertainty[0]))
+        diff_ours.append(float(dm.max()))
+        ratio.append(float((dm / ours.uncertainty[2]).max()))
+        n_misfit += bool(ours.misfit is not None and ours.misfit.significant)
         diff_cv.append(projection_difference_px(cv_cam, cam))
-    est, sig = np.array(est), np.array(sig)
+    est, sig, sig_noise = np.array(est), np.array(sig), np.array(sig_noise)
     names = ours.bundle.names
     print(f"{a.seeds} seeds x {a.frames} frames, {cam.width} x {cam.height}, model {a.model}; "
           f"rendering + corners {t_corners:.0f} s ({a.workers} workers)")
     times = np.array([d["times"] for d in data]).sum(axis=0) / (a.seeds * a.frames)
     print(f"per frame: render {times[0]:.2f} s, ours (detect + subpix + X-corner) {times[1]:.2f} s, "
           f"OpenCV detectBoard {times[2]:.2f} s")
+    print(f"model misfit declared (vision/misfit.py) in {n_misfit} of {a.seeds} seeds; "
+          f"trefoil {trefoil}")
     print(f"\n{'param':6s} {'truth':>12s} {'max|err|/sig':>13s} {'within 3 sig':>13s} "
-          f"{'MC spread/sig':>14s}")
+          f"{'MC spread/sig':>14s} {'noise-only: max|err|/sig':>25s}")
     for k, n in enumerate(names):
         z = (est[:, k] - truth[k]) / sig[:, k]
+        z0 = (est[:, k] - truth[k]) / sig_noise[:, k]
         spread = est[:, k].std(ddof=1) / sig[:, k].mean() if a.seeds > 2 else float("nan")
         print(f"{n:6s} {truth[k]:12.6g} {np.abs(z).max():13.2f} {str(bool(np.all(np.abs(z) < 3))):>13s} "
-              f"{spread:14.2f}")
+              f"{spread:14.2f} {np.abs(z0).max():25.2f}")
     print("\nmax projection difference over the image vs the true camera (px):")
-    print(f"  ours:   median {np.median(diff_ours):.4f}, max {np.max(diff_ours):.4f}")
+    print(f"  ours:   median {np.median(diff_ours):.4f}, max {np.max(diff_ours):.4f}; over the "
+          f"reported projection map: max {np.max(ratio):.2f} (target < 2)")
     print(f"  OpenCV: median {np.median(diff_cv):.4f}, max {np.max(diff_cv):.4f}")
     print("\ncorner error vs the renderer's exact corners (px): mean x, mean y, RMS per axis, n")
     for label, ki, ku in (("ours (X-corner fit)", "ids", "uv"), ("our cv2.cornerSubPix", "ids", "uv_subpix"),
