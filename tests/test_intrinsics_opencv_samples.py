@@ -88,12 +88,13 @@ def _opencv_reference_corners(window: int):
 
 def test_fixed_aspect_ratio_against_opencv(chess_frames):
     """left_intrinsics.yml is OpenCV's sample with flags 2 (CALIB_FIX_ASPECT_RATIO, k3 free:
-    our brown model). cx agrees within 3 of our sigmas (measured 0.3); fx and cy do not
-    (533.3 vs 535.9, 234.1 vs 235.6) because OpenCV's 23 px cornerSubPix window reaches
-    past the quiet area of these 33-45 px squares: its own chain gives 536.1 with that
-    window and 532.4-533.1 px with 7-19 px windows; its reprojection RMS doubles (0.41 vs
-    0.16-0.20 px). Asserted: that explanation, and agreement with OpenCV's chain on
-    windows that fit the squares (15 px: fx 532.9, cy 233.8; measured 1.1 and 0.7 sigma)."""
+    our brown model). cx and cy agree within 3 of our sigmas (the lens's misfit included;
+    measured 0.2 and 1.3), fx does not (533.33 +/- 0.54 vs 535.92, 4.8 sigma) because
+    OpenCV's 23 px cornerSubPix window reaches past the quiet area of these 33-45 px
+    squares: its own chain gives 536.1 with that window and 532.4-533.1 px with 7-19 px
+    windows; its reprojection RMS doubles (0.41 vs 0.16-0.20 px). Asserted: that
+    explanation, and agreement with OpenCV's chain on windows that fit the squares (15 px:
+    fx 532.9, cx 342.3, cy 233.8; measured 0.7, 0.2, 0.3 sigma)."""
     board, frames = chess_frames
     ref = _yml(CHESS / "left_intrinsics.yml")
     assert ref["flags"] == cv2.CALIB_FIX_ASPECT_RATIO
@@ -101,7 +102,7 @@ def test_fixed_aspect_ratio_against_opencv(chess_frames):
     cam, s = res.camera, res.std
     assert sum(f.status == "used" for f in res.frames) == 13
     assert cam.fx == pytest.approx(cam.fy, abs=1e-9) and "fy" in res.to_dict()["fixed_parameters"]
-    assert abs(cam.cx - ref["K"][0, 2]) < 3 * s["cx"]
+    assert abs(cam.cx - ref["K"][0, 2]) < 3 * s["cx"] and abs(cam.cy - ref["K"][1, 2]) < 3 * s["cy"]
     rms_big, K_big = _opencv_reference_corners(11)
     assert abs(K_big[0, 0] - ref["K"][0, 0]) < 0.5 and abs(K_big[1, 2] - ref["K"][1, 2]) < 0.3
     assert rms_big > 2 * res.reprojection_rms_px
