@@ -375,8 +375,12 @@ def calibrate_from_corners(frames: list[FrameCorners], board: Board, image_size:
     noise_map = projection_uncertainty(bundle, *image_size)
     cov, unc, mf = bundle.cov, noise_map, None
     if misfit:
-        mf = assess_misfit(_observations(kept, board), bundle, cons)
-        if mf.significant:
+        try:
+            mf = assess_misfit(_observations(kept, board), bundle, cons)
+        except (ValueError, np.linalg.LinAlgError) as e:  # too few points for the richer fit
+            log.warning("intrinsics: the model misfit could not be assessed (%s)", e)
+            notes.append("model misfit not assessed: sigmas are noise-only")
+        if mf is not None and mf.significant:
             cov = mf.cov
             unc = (noise_map[0], noise_map[1], misfit_projection_map(bundle, mf, *noise_map[:2]))
             notes.append(f"the lens departs from the {model} model (a richer model lowers the "
