@@ -3,7 +3,8 @@
 Steps per frame (any names and order; 8/16-bit grey or colour, colour is converted to grey):
 
 1. Detection with OpenCV on a reduced copy for large frames: ``cv2.aruco.CharucoDetector``
-   (ChArUco) or ``cv2.findChessboardCornersSB`` (chessboard), corners scaled back.
+   (ChArUco) or ``cv2.findChessboardCornersSB`` (chessboard; where it fails, the classic
+   ``cv2.findChessboardCorners``), corners scaled back.
 2. ``cv2.cornerSubPix`` at full resolution (a window inside the corner's quiet square).
 3. Our unbiased X-corner fit (vision/xcorner.py) from there; corners it cannot fit are
    dropped. Both corner sets are kept: the calibration is also run on the cornerSubPix
@@ -11,7 +12,11 @@ Steps per frame (any names and order; 8/16-bit grey or colour, colour is convert
 
 Then :func:`vision.bundle.bundle_adjust` (OpenCV start, robust + plain bundle, covariance);
 frames whose reprojection RMS is an outlier (median/MAD) are dropped with a warning and
-the bundle is run again; the projection uncertainty map comes from the covariance.
+the bundle is run again; the projection uncertainty map comes from the covariance. OpenCV's
+flags (fixed aspect ratio, fixed principal point, zero tangential distortion) hold in the
+start and the bundle (:class:`vision.bundle.Constraints`). The lens's misfit to the model
+(vision/misfit.py: the difference to a richer model) is carried into the reported sigmas
+and the map when it is significant.
 """
 
 from __future__ import annotations
