@@ -27,11 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.errors import InputError
-from calib.fileio import atomic_write_bytes, atomic_write_json
-
-from .board import Board
-from .bundle import (
+from calib.utils.errors import InputError
+from calib.utils.fileio import atomic_write_bytes, atomic_write_json
+from vision.board import Board
+from vision.bundle import (
     MODELS,
     NO_CONSTRAINTS,
     BundleResult,
@@ -42,9 +41,9 @@ from .bundle import (
     flag_outlier_frames,
     projection_uncertainty,
 )
-from .camera import Camera
-from .misfit import Misfit, assess_misfit, misfit_projection_map
-from .xcorner import fit_xcorners
+from vision.camera import Camera
+from vision.misfit import Misfit, assess_misfit, misfit_projection_map
+from vision.xcorner import fit_xcorners
 
 log = logging.getLogger(__name__)
 

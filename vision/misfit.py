@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .bundle import MODELS, NO_CONSTRAINTS, BundleResult, Constraints, Observations
+from vision.bundle import MODELS, NO_CONSTRAINTS, BundleResult, Constraints, Observations
 
 ALPHA = 1e-3  # significance of the richer model's residual drop that declares a misfit
 # (complex function g, dg/dz, dg/dconj(z), real parts used: 2 = full complex coefficient)
