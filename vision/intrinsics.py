@@ -3,7 +3,8 @@
 Steps per frame (any names and order; 8/16-bit grey or colour, colour is converted to grey):
 
 1. Detection with OpenCV on a reduced copy for large frames: ``cv2.aruco.CharucoDetector``
-   (ChArUco) or ``cv2.findChessboardCornersSB`` (chessboard), corners scaled back.
+   (ChArUco) or ``cv2.findChessboardCornersSB`` (chessboard; where it fails, the classic
+   ``cv2.findChessboardCorners``), corners scaled back.
 2. ``cv2.cornerSubPix`` at full resolution (a window inside the corner's quiet square).
 3. Our unbiased X-corner fit (vision/xcorner.py) from there; corners it cannot fit are
    dropped. Both corner sets are kept: the calibration is also run on the cornerSubPix
@@ -11,7 +12,11 @@ Steps per frame (any names and order; 8/16-bit grey or colour, colour is convert
 
 Then :func:`vision.bundle.bundle_adjust` (OpenCV start, robust + plain bundle, covariance);
 frames whose reprojection RMS is an outlier (median/MAD) are dropped with a warning and
-the bundle is run again; the projection uncertainty map comes from the covariance.
+the bundle is run again; the projection uncertainty map comes from the covariance. OpenCV's
+flags (fixed aspect ratio, fixed principal point, zero tangential distortion) hold in the
+start and the bundle (:class:`vision.bundle.Constraints`). The lens's misfit to the model
+(vision/misfit.py: the difference to a richer model) is carried into the reported sigmas
+and the map when it is significant.
 """
 
 from __future__ import annotations
@@ -27,13 +32,17 @@ from calib.utils.fileio import atomic_write_bytes, atomic_write_json
 from vision.board import Board
 from vision.bundle import (
     MODELS,
+    NO_CONSTRAINTS,
     BundleResult,
+    Constraints,
     Observations,
     bundle_adjust,
+    default_principal_point,
     flag_outlier_frames,
     projection_uncertainty,
 )
 from vision.camera import Camera
+from vision.misfit import Misfit, assess_misfit, misfit_projection_map
 from vision.xcorner import fit_xcorners
 
 log = logging.getLogger(__name__)
@@ -110,6 +119,26 @@ def _reduced(img8: np.ndarray):
     return small, float(f), float(f)
 
 
+def find_chessboard(img8: np.ndarray, board: Board) -> np.ndarray | None:
+    """Inner corners (n, 2) px of a chessboard, row by row, or None: ``cv2.findChessboardCornersSB``
+    first, then the classic ``cv2.findChessboardCorners`` (quad-based: it finds boards the
+    SB detector misses, e.g. OpenCV's own samples left04 and left05 under strong
+    distortion); its corners are coarse, :func:`frame_corners` refines both the same way."""
+    import cv2
+
+    size = (board.inner_x, board.inner_y)
+    ok, cc = cv2.findChessboardCornersSB(img8, size,
+                                         cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE)
+    if not ok:
+        ok, cc = cv2.findChessboardCorners(img8, size, cv2.CALIB_CB_ADAPTIVE_THRESH
+                                           | cv2.CALIB_CB_NORMALIZE_IMAGE)
+        if ok:
+            log.debug("chessboard found by cv2.findChessboardCorners (the SB detector missed it)")
+    if not ok or cc is None or len(cc) != board.n_corners:
+        return None
+    return cc.reshape(-1, 2).astype(float)
+
+
 def detect_board(image: np.ndarray, board: Board) -> tuple[np.ndarray, np.ndarray]:
     """Coarse inner corners of the board: ids (k,) and pixels (k, 2) (full resolution,
     OpenCV convention); empty arrays when the board is not found."""
@@ -124,11 +153,10 @@ def detect_board(image: np.ndarray, board: Board) -> tuple[np.ndarray, np.ndarra
             return np.zeros(0, int), np.zeros((0, 2))
         ids, uv = ci.ravel().astype(int), cc.reshape(-1, 2).astype(float)
     else:
-        ok, cc = cv2.findChessboardCornersSB(small, (board.inner_x, board.inner_y),
-                                             cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE)
-        if not ok:
+        cc = find_chessboard(small, board)
+        if cc is None:
             return np.zeros(0, int), np.zeros((0, 2))
-        uv = cc.reshape(-1, 2).astype(float)
+        uv = cc
         ids = np.arange(len(uv))
     uv = (uv + 0.5) * [fx, fy] - 0.5
     return ids, uv
@@ -198,10 +226,14 @@ class FrameReport:
 @dataclass(frozen=True)
 class IntrinsicsResult:
     """Calibrated camera and its quality. ``camera`` (vision Camera), ``std`` {name: 1-sigma}
-    (px for fx..cy, unitless for distortion), ``cov`` (p, p), ``bundle``
-    (:class:`vision.bundle.BundleResult`), ``frames`` (per input frame), ``uncertainty``
-    (u, v, worst-direction px map), ``refinement`` (the same calibration on the
-    cornerSubPix corners, and the corner shift), ``board``."""
+    (px for fx..cy, unitless for distortion; the lens's misfit to the model included, see
+    vision/misfit.py), ``cov`` (p, p) the same covariance, ``bundle``
+    (:class:`vision.bundle.BundleResult`, whose ``cov`` is the noise-only one), ``frames``
+    (per input frame), ``uncertainty`` (u, v, worst-direction px map, misfit included),
+    ``refinement`` (the same calibration on the cornerSubPix corners, and the corner
+    shift), ``board``, ``constraints`` (OpenCV's flags), ``misfit``
+    (:class:`vision.misfit.Misfit` or None when not assessed), ``noise_uncertainty`` (the
+    noise-only map)."""
 
     camera: Camera
     model: str
@@ -212,6 +244,10 @@ class IntrinsicsResult:
     refinement: dict
     board: Board
     notes: tuple = field(default_factory=tuple)
+    constraints: Constraints = NO_CONSTRAINTS
+    cov: np.ndarray | None = None
+    misfit: Misfit | None = None
+    noise_uncertainty: tuple | None = None
 
     @property
     def reprojection_rms_px(self) -> float:
@@ -219,9 +255,21 @@ class IntrinsicsResult:
 
     def uncertainty_summary(self) -> dict:
         u, v, s = self.uncertainty
-        return {"max_px": float(s.max()), "centre_px": float(s[len(v) // 2, len(u) // 2]),
-                "corners_px": [float(s[0, 0]), float(s[0, -1]), float(s[-1, -1]), float(s[-1, 0])],
-                "grid": len(u), "direction": "worst"}
+        out = {"max_px": float(s.max()), "centre_px": float(s[len(v) // 2, len(u) // 2]),
+               "corners_px": [float(s[0, 0]), float(s[0, -1]), float(s[-1, -1]), float(s[-1, 0])],
+               "grid": len(u), "direction": "worst",
+               "includes_misfit": bool(self.misfit is not None and self.misfit.significant)}
+        if self.noise_uncertainty is not None:
+            out["noise_only_max_px"] = float(self.noise_uncertainty[2].max())
+        return out
+
+    def uncertainty_map(self) -> dict:
+        """The projection 1-sigma map (px, worst direction) on its grid, for camera.json."""
+        u, v, s = self.uncertainty
+        return {"u_px": [round(float(x), 3) for x in u], "v_px": [round(float(x), 3) for x in v],
+                "sigma_px": [[round(float(x), 5) for x in row] for row in s],
+                "indexing": "sigma_px[i][j] at (u_px[j], v_px[i]); the ray through the pixel "
+                            "held fixed in the camera frame"}
 
     def to_dict(self) -> dict:
         d = self.camera.to_dict()
@@ -235,8 +283,12 @@ class IntrinsicsResult:
             "frames_flagged": {f.name: f.status for f in self.frames if f.status != "used"},
             "frame_rms_px": {f.name: f.rms_px for f in self.frames if f.rms_px is not None},
             "projection_uncertainty": self.uncertainty_summary(),
+            "projection_uncertainty_map": self.uncertainty_map(),
+            "model_misfit": None if self.misfit is None else self.misfit.to_dict(self.bundle.names),
             "corner_refinement": self.refinement,
             "board": self.board.to_dict(),
+            "flags": self.constraints.to_dict(),
+            "fixed_parameters": list(self.constraints.fixed_names(self.model)),
         })
         return d
 
@@ -261,15 +313,43 @@ def _observations(frames, board: Board, use_subpix: bool = False) -> Observation
                         tuple(f.uv_subpix if use_subpix else f.uv for f in frames))
 
 
+def make_constraints(image_size: tuple, fix_aspect_ratio=None, fix_principal_point=None,
+                     zero_tangent_dist: bool = False) -> Constraints:
+    """OpenCV's flags as :class:`vision.bundle.Constraints`. ``fix_aspect_ratio``: None/False
+    (free), True (fx / fy = 1, as OpenCV's sample) or the ratio fx / fy; ``fix_principal_point``:
+    None/False, True (the image centre, as OpenCV) or (cx, cy) px; ``zero_tangent_dist``:
+    p1 = p2 = 0."""
+    a = None
+    if fix_aspect_ratio is not None and fix_aspect_ratio is not False:
+        a = 1.0 if fix_aspect_ratio is True else float(fix_aspect_ratio)
+        if not (np.isfinite(a) and 0.2 < a < 5.0):
+            raise InputError(f"--fix-aspect-ratio must be a ratio fx/fy in (0.2, 5), got {a}")
+    pp = None
+    if fix_principal_point is not None and fix_principal_point is not False:
+        pp = (default_principal_point(image_size) if fix_principal_point is True
+              else tuple(float(v) for v in fix_principal_point))
+        w, h = image_size
+        if len(pp) != 2 or not all(np.isfinite(pp)) or not (0 <= pp[0] <= w - 1 and 0 <= pp[1] <= h - 1):
+            raise InputError(f"--fix-principal-point {pp} is not inside the {w}x{h} image")
+    return Constraints(a, pp, bool(zero_tangent_dist))
+
+
 def calibrate_from_corners(frames: list[FrameCorners], board: Board, image_size: tuple,
-                           model: str = "brown", missing=()) -> IntrinsicsResult:
-    """Calibration from refined corners (see :func:`calibrate_intrinsics`)."""
+                           model: str = "brown", missing=(), fix_aspect_ratio=None,
+                           fix_principal_point=None, zero_tangent_dist: bool = False,
+                           misfit: bool = True) -> IntrinsicsResult:
+    """Calibration from refined corners (see :func:`calibrate_intrinsics`). ``misfit``:
+    assess the lens's misfit to the model and carry it in the sigmas and the map
+    (vision/misfit.py; False: the noise-only covariance, as before)."""
     if model not in MODELS:
         raise InputError(f"unknown --model {model!r} (one of {', '.join(MODELS)})")
+    cons = make_constraints(image_size, fix_aspect_ratio, fix_principal_point, zero_tangent_dist)
+    if cons.zero_tangential and MODELS[model] < 4:
+        cons = Constraints(cons.aspect_ratio, cons.principal_point, False)  # pinhole: none
     if len(frames) < MIN_FRAMES:
         raise InputError(f"only {len(frames)} frame(s) with a detected board (need {MIN_FRAMES})")
     frames = list(frames)
-    bundle = bundle_adjust(_observations(frames, board), image_size, model)
+    bundle = bundle_adjust(_observations(frames, board), image_size, model, constraints=cons)
     rms = bundle.frame_rms_px()
     flagged = flag_outlier_frames(rms)
     notes = []
@@ -282,27 +362,44 @@ def calibrate_from_corners(frames: list[FrameCorners], board: Board, image_size:
         kept = [f for f, b in zip(frames, flagged) if not b]
         if len(kept) < MIN_FRAMES:
             raise InputError(f"only {len(kept)} frame(s) left after dropping outliers")
-        bundle = bundle_adjust(_observations(kept, board), image_size, model)
+        bundle = bundle_adjust(_observations(kept, board), image_size, model, constraints=cons)
     kept = [f for f, b in zip(frames, flagged) if not b]
     rms[~flagged] = bundle.frame_rms_px()  # kept frames: RMS in the final bundle
     reports = [FrameReport(f.name, len(f.ids), float(r), "outlier" if b else "used")
                for f, r, b in zip(frames, rms, flagged)]
     reports += [FrameReport(n, 0, None, "no board") for n in missing]
-    sub = bundle_adjust(_observations(kept, board, use_subpix=True), image_size, model)
+    sub = bundle_adjust(_observations(kept, board, use_subpix=True), image_size, model,
+                        constraints=cons)
     shift = np.concatenate([np.linalg.norm(f.uv - f.uv_subpix, axis=1) for f in kept])
     refinement = {"method": "x-corner fit (vision/xcorner.py) after cv2.cornerSubPix",
                   "reprojection_rms_px": bundle.rms_px, "subpix_reprojection_rms_px": sub.rms_px,
                   "median_shift_px": float(np.median(shift)), "max_shift_px": float(shift.max()),
                   "subpix_params": dict(zip(sub.names, map(float, sub.params)))}
     cam = _camera_from(bundle, *image_size)
-    return IntrinsicsResult(cam, model, bundle.std, bundle, tuple(sorted(reports, key=lambda r: r.name)),
-                            projection_uncertainty(bundle, *image_size), refinement, board,
-                            tuple(notes))
+    noise_map = projection_uncertainty(bundle, *image_size)
+    cov, unc, mf = bundle.cov, noise_map, None
+    if misfit:
+        try:
+            mf = assess_misfit(_observations(kept, board), bundle, cons)
+        except (ValueError, np.linalg.LinAlgError) as e:  # too few points for the richer fit
+            log.warning("intrinsics: the model misfit could not be assessed (%s)", e)
+            notes.append("model misfit not assessed: sigmas are noise-only")
+        if mf is not None and mf.significant:
+            cov = mf.cov
+            unc = (noise_map[0], noise_map[1], misfit_projection_map(bundle, mf, *noise_map[:2]))
+            notes.append(f"the lens departs from the {model} model (a richer model lowers the "
+                         f"reprojection RMS from {mf.rms_px:.4f} to {mf.rich_rms_px:.4f} px, p = "
+                         f"{mf.p_value:.1g}): sigmas and the projection map include the misfit")
+    std = dict(zip(bundle.names, np.sqrt(np.clip(np.diag(cov), 0, None))))
+    return IntrinsicsResult(cam, model, std, bundle, tuple(sorted(reports, key=lambda r: r.name)),
+                            unc, refinement, board, tuple(notes), cons, cov, mf, noise_map)
 
 
-def calibrate_frames(images, board: Board, model: str = "brown") -> IntrinsicsResult:
+def calibrate_frames(images, board: Board, model: str = "brown", **flags) -> IntrinsicsResult:
     """Calibrate from ``images``: an iterable of ``(name, image)`` with grey (H, W) arrays of
-    one size (frames are processed one at a time; nothing is kept but their corners)."""
+    one size (frames are processed one at a time; nothing is kept but their corners).
+    ``flags``: ``fix_aspect_ratio``, ``fix_principal_point``, ``zero_tangent_dist`` of
+    :func:`calibrate_intrinsics`."""
     frames, missing, size, first = [], [], None, None
     for name, img in images:
         if size is None:
@@ -319,19 +416,27 @@ def calibrate_frames(images, board: Board, model: str = "brown") -> IntrinsicsRe
         raise InputError("no images")
     if missing:
         log.warning("intrinsics: no board found in %d frame(s): %s", len(missing), ", ".join(missing))
-    return calibrate_from_corners(frames, board, size, model, missing)
+    return calibrate_from_corners(frames, board, size, model, missing, **flags)
 
 
-def calibrate_intrinsics(images_dir, board, model: str = "brown") -> IntrinsicsResult:
+def calibrate_intrinsics(images_dir, board, model: str = "brown", fix_aspect_ratio=None,
+                         fix_principal_point=None, zero_tangent_dist: bool = False
+                         ) -> IntrinsicsResult:
     """Calibrate a camera from a folder of board images. ``board``: a :class:`Board` or a
-    board.json path. Returns an :class:`IntrinsicsResult` (``.camera``, ``.std``,
-    ``.save(path)``, ``.plot(path)``)."""
+    board.json path. OpenCV's flags: ``fix_aspect_ratio`` True (fx = fy) or a ratio fx / fy
+    (``CALIB_FIX_ASPECT_RATIO``), ``fix_principal_point`` True (the image centre) or (cx, cy)
+    px (``CALIB_FIX_PRINCIPAL_POINT``), ``zero_tangent_dist`` (``CALIB_ZERO_TANGENT_DIST``).
+    Returns an :class:`IntrinsicsResult` (``.camera``, ``.std``, ``.save(path)``,
+    ``.plot(path)``)."""
     if not isinstance(board, Board):
         board = Board.load(board)
     if model not in MODELS:
         raise InputError(f"unknown --model {model!r} (one of {', '.join(MODELS)})")
     files = list_images(images_dir)
-    return calibrate_frames(((p.name, read_frame(p)) for p in files), board, model)
+    return calibrate_frames(((p.name, read_frame(p)) for p in files), board, model,
+                            fix_aspect_ratio=fix_aspect_ratio,
+                            fix_principal_point=fix_principal_point,
+                            zero_tangent_dist=zero_tangent_dist)
 
 
 # --------------------------------------------------------------------------- plot
@@ -351,7 +456,9 @@ def plot_result(result: IntrinsicsResult, path) -> None:
     cs = a1.contour(u, v, s, colors="w", linewidths=0.6)
     a1.clabel(cs, fmt="%.3f", fontsize=7)
     fig.colorbar(im, ax=a1, label="projection 1-sigma, worst direction (px)")
-    a1.set_title(f"projection uncertainty ({result.model})")
+    with_misfit = result.misfit is not None and result.misfit.significant
+    a1.set_title(f"projection uncertainty ({result.model}"
+                 f"{', model misfit included' if with_misfit else ''})")
     a1.set_xlabel("u (px)")
     a1.set_ylabel("v (px)")
     fr = [f for f in result.frames if f.rms_px is not None]
