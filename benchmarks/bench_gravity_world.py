@@ -1,0 +1,77 @@
+"""The model lab on the second gravity world (synthetic_images/gravity_world.py, issue 18):
+point masses of 0.25 kg at every MDH frame origin of the paper's 8- and 12-joint arms, the
+payload at the flange (0/1/2 kg), every joint yielding in proportion to its gravity torque,
+with and without a drifting joint zero; and TALOS's 9-joint left chain with its URDF
+inertials, a soft torso and motion-capture noise (56 postures, one payload).
+
+Per case: what the lab added, held-out RMS over the noise floor of the true sigmas at the
+start and at the end, and for TALOS the fitted inertials against their priors.
+
+    python benchmarks/bench_gravity_world.py             # 8/12 joints x drift x 3 seeds + TALOS x 3
+    python benchmarks/bench_gravity_world.py --quick     # one seed each
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+from calib.lab import run_lab  # noqa: E402
+from synthetic_images.gravity_world import point_mass_case, talos_case  # noqa: E402
+
+RATIO_MAX = 1.3
+SAG_MM = (1.0, 0.3, 3.0)
+
+
+def lab_case(case, max_steps: int = 4) -> dict:
+    """Run the lab with the true sigmas; the final held-out / floor and the gravity term."""
+    t0 = time.perf_counter()
+    lab = run_lab(case.robot, case.poses, sigma_pos_mm=case.sigma_pos_mm, sigma_rot_rad=case.sigma_rot_rad,
+                  max_steps=max_steps)
+    first, last = lab.steps[0], lab.steps[-1]
+    grav = [e for e in lab.final.model.effects if e.name == "gravity"]
+    return {"start": first.heldout_rms_mm / first.noise_floor_mm, "ratio": last.heldout_rms_mm / last.noise_floor_mm,
+            "added": [a.split(":")[0] for a in lab.added], "gravity": grav[0] if grav else None,
+            "time_s": time.perf_counter() - t0, "lab": lab}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--only", choices=("arms", "talos"), default=None)
+    args = ap.parse_args(argv)
+    seeds = 1 if args.quick else len(SAG_MM)
+    rows = []
+    print(f"{'case':<28} {'start':>6} {'final':>6}  {'pass':<4} added")
+    cases = []
+    if args.only != "talos":
+        cases += [(f"{k} joints{' + drift' if d else ''} seed {s}",
+                   lambda k=k, d=d, s=s: point_mass_case(k, s, sag_mm=SAG_MM[s], drift_mm=0.15 if d else 0.0))
+                  for k in (8, 12) for d in (False, True) for s in range(seeds)]
+    if args.only != "arms":
+        cases += [(f"TALOS seed {s}", lambda s=s: talos_case(s)) for s in range(seeds)]
+    for label, make in cases:
+        case = make()
+        r = lab_case(case)
+        named = r["gravity"] is not None and (case.drift is None or "drift" in r["added"])
+        r["pass"] = named and r["ratio"] <= RATIO_MAX
+        rows.append(r)
+        print(f"{label:<28} {r['start']:>6.2f} {r['ratio']:>6.2f}  {'ok' if r['pass'] else 'FAIL':<4} "
+              f"{' + '.join(r['added']) or '-'}  [{r['time_s']:.0f} s]", flush=True)
+        if label.startswith("TALOS") and r["gravity"] is not None:
+            from calib.effects.gravity import inertial_prior
+            prior = inertial_prior(r["gravity"], case.robot)
+            print(f"    inside priors: {prior.inside(*r['gravity'].inertials(case.robot))}")
+    print(f"\ncases passing (gravity named, drift named when planted, <= {RATIO_MAX}x the true floor): "
+          f"{100 * np.mean([r['pass'] for r in rows]):.0f} % of {len(rows)} (target >= 90 %)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
