@@ -36,7 +36,8 @@ def lab_case(case, max_steps: int = 4) -> dict:
                   max_steps=max_steps)
     first, last = lab.steps[0], lab.steps[-1]
     grav = [e for e in lab.final.model.effects if e.name == "gravity"]
-    return {"start": first.heldout_rms_mm / first.noise_floor_mm, "ratio": last.heldout_rms_mm / last.noise_floor_mm,
+    return {"start": first.heldout_rms_mm / first.noise_floor_mm,
+            "ratio": last.heldout_rms_mm / last.noise_floor_mm,
             "added": [a.split(":")[0] for a in lab.added], "gravity": grav[0] if grav else None,
             "time_s": time.perf_counter() - t0, "lab": lab}
 

@@ -152,7 +152,8 @@ def _rms_mm(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def point_mass_case(joints: int = 8, seed: int = 0, n: int = 200, sag_mm: float = 1.0, drift_mm: float = 0.0,
-                    loads=(0.0, 1.0, 2.0), sigma_pos_mm: float = 0.02, sigma_rot_rad: float = 5e-5) -> GravityCase:
+                    loads=(0.0, 1.0, 2.0), sigma_pos_mm: float = 0.02,
+                    sigma_rot_rad: float = 5e-5) -> GravityCase:
     """The issue's point-mass world on the paper's 8- or 12-joint arm.
 
     sag_mm : RMS move (mm) of the measured frame the gravity sag makes; drift_mm : RMS move
@@ -185,7 +186,8 @@ def point_mass_case(joints: int = 8, seed: int = 0, n: int = 200, sag_mm: float 
         dq = dq + ramp * rate * t_s.max()
         drift = (j + 1, rate)
     T = _measure(tool, q + dq, rng, sigma_pos_mm, sigma_rot_rad)
-    poses = PoseTable(config=[f"p{i:04d}" for i in range(n)], seq=seq, q_rad=q, load_kg=load, time_s=t_s, T_0_K=T)
+    poses = PoseTable(config=[f"p{i:04d}" for i in range(n)], seq=seq, q_rad=q, load_kg=load, time_s=t_s,
+                      T_0_K=T)
     return GravityCase(robot, poses, sigma_pos_mm, sigma_rot_rad, c, _rms_mm(tool(q + dq), T0), drift,
                        {"point_kg": POINT_KG})
 
@@ -262,14 +264,15 @@ class UrdfArm:
                 kg.append(inert.mass_kg * scale_kg.get(name, 1.0))
                 owner.append(i)
         carried = np.arange(F.shape[1])[:, None] <= np.array(owner)[None, :]
-        axes = np.stack([F[:, i, :3, :3] @ np.asarray(j.axis, float) for i, j in enumerate(self.moving)], axis=1)
+        axes = np.stack([F[:, i, :3, :3] @ np.asarray(j.axis, float) for i, j in enumerate(self.moving)],
+                        axis=1)
         return weight_torques(F[:, :, :3, 3], axes, np.stack(pts, axis=1), np.array(kg), carried)
 
     def tool(self, q: np.ndarray) -> np.ndarray:
         return self.frames(q)[0][:, -1]
 
 
-def talos_case(seed: int = 0, n: int = 56, torso_mrad_per_Nm: float = 0.05, arm_mrad_per_Nm: float = 0.005,
+def talos_case(seed: int = 0, n: int = 56, torso_mrad_per_Nm: float = 0.2, arm_mrad_per_Nm: float = 0.01,
                sigma_pos_mm: float = 0.3, sigma_rot_rad: float = 1e-3, path=TALOS_URDF) -> GravityCase:
     """TALOS's left chain (torso_1 .. arm_left_7) under gravity from its URDF inertials.
 

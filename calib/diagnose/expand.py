@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..effects import Effect
+from ..effects.gravity import inertial_prior
 from .candidates import Candidate, make_candidate
 from .linalg import col_norms
 from .scoring import RANK_TOL, score_block
@@ -89,7 +90,8 @@ def reestimated_shapes(model, data, scorer) -> list[Candidate]:
         if S is None:
             continue
         A, _ = scorer.factory.whitened([S])
-        step, _ = damped_solve(scorer.proj.perp(A), scorer.r_perp)
+        Ap, r = with_prior(scorer.proj.perp(A), scorer.r_perp, t, robot, slice(0, A.shape[1]))
+        step, _ = damped_solve(Ap, r)
         try:
             term = t.shape_step(robot, step).bind(robot, data)
         except ValueError as e:
@@ -174,6 +176,7 @@ def fit_shape(model, data, scorer, cand: Candidate, score):
         return None
     final = make_candidate(model, data, cur.effect, cur.kind, extra_dof=used)
     (s, C), = scorer.score([final])
+    attach_posterior(scorer, final, robot, s.coef)
     return final, s, C
 
 
@@ -186,8 +189,43 @@ def _shape_step(scorer, cand: Candidate, sc, robot):
         return None, 0
     A, (sl_c, sl_s) = scorer.factory.whitened([cand.effect, S])
     Ap = scorer.proj.perp(A)
-    x, used = damped_solve(Ap, scorer.r_perp - Ap[:, sl_c] @ sc.coef)
+    Aa, ra = with_prior(Ap, scorer.r_perp - Ap[:, sl_c] @ sc.coef, cand.effect, robot, sl_s)
+    x, used = damped_solve(Aa, ra)
     return x[sl_s], max(used - sc.q, 0)
+
+
+def with_prior(A: np.ndarray, r: np.ndarray, term, robot, sl: slice) -> tuple[np.ndarray, np.ndarray]:
+    """``A`` and ``r`` with the prior rows of ``term``'s shape options (columns ``sl``) below
+    them, when the term has a prior (:meth:`calib.effects.gravity.InertialModel.shape_prior`:
+    the MAP step keeps masses and centres of mass near their description)."""
+    prior = getattr(term, "shape_prior", None)
+    if prior is None:
+        return A, r
+    P, t = prior(robot)
+    rows = np.zeros((P.shape[0], A.shape[1]))
+    rows[:, sl] = P
+    return np.vstack([A, rows]), np.concatenate([r, t])
+
+
+def attach_posterior(scorer, cand: Candidate, robot, coef) -> None:
+    """Store on ``cand``'s effect and term (``.posterior``) the inertials of a gravity-driven
+    candidate with their 1-sigma from the posterior covariance of its shape options and its
+    parameters (estimates ``coef``) together (data off the model's columns, and the prior),
+    for the report."""
+    e = cand.effect
+    if getattr(e, "shape_prior", None) is None:
+        return
+    S = e.shape_columns(robot, np.asarray(coef, dtype=float))
+    if S is None:
+        return
+    A, (sl_c, sl_s) = scorer.factory.whitened([e, S])
+    Aa, _ = with_prior(scorer.proj.perp(A), np.zeros(A.shape[0]), e, robot, sl_s)
+    cov = np.linalg.pinv(Aa.T @ Aa)[sl_s, sl_s]
+    m, com = e.inertials(robot)
+    s_m, s_c = inertial_prior(e, robot).sigmas(cov, m, com)
+    post = {"mass_kg": m, "mass_sigma_kg": s_m, "com_mm": com, "com_sigma_mm": s_c}
+    for obj in (e, cand.term):
+        obj.posterior = post
 
 
 def damped_solve(A: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, int]:

@@ -30,10 +30,20 @@ from .support import as_tuple, joint_list, joints_value, theta_offsets, unit
 G_MPS2 = 9.80665
 #: mass of every link (kg) when neither the robot nor the options give one
 DEFAULT_LINK_KG = 1.0
-#: a fitted link mass stays above this share of its start (or of the default mass)
-MIN_MASS_SHARE = 0.1
 #: joints whose torque varies by less than this (N*m or N) over the joint ranges see none
 NO_TORQUE = 1e-9
+#: a link mass from the robot description (URDF) lies within this factor of its value:
+#: log-normal prior with 1-sigma ln(factor) / 2, and hard bounds at the factor
+URDF_MASS_FACTOR = 2.0
+#: the same without a description, around :data:`DEFAULT_LINK_KG`
+FREE_MASS_FACTOR = 10.0
+#: a centre of mass lies within its link's extent plus this margin (mm): the ball around the
+#: link's middle (half-way to the next joint) reaching both of its ends and the
+#: description's centre, plus the margin; Gaussian prior of 1-sigma half that radius
+COM_MARGIN_MM = 100.0
+#: the payload's centre of mass lies within this distance of the measured frame (mm);
+#: Gaussian prior of 1-sigma half of it
+PAYLOAD_RADIUS_MM = 200.0
 
 
 def prismatic_joints(robot) -> np.ndarray:
@@ -143,6 +153,102 @@ def regressor_torques(reg: GravityRegressor, mass_kg, com_mm, payload_com_mm=(0.
             + reg.payload + np.einsum("nja,a->nj", reg.d_payload_com, np.asarray(payload_com_mm, float)))
 
 
+@dataclass(frozen=True)
+class InertialPrior:
+    """The prior of the link inertials of a gravity-driven term (MAP estimates, bounds).
+
+    mass_kg (k,): prior masses (the description's, else :data:`DEFAULT_LINK_KG`);
+    log_sigma (k,): 1-sigma of ``ln m``; mass_lo / mass_hi (k,) kg: hard bounds;
+    com_mm (k, 3): prior centres (joint frames); middle_mm (k, 3) and radius_mm (k,): the
+    ball the centre must stay in; com_sigma_mm (k,): 1-sigma per component;
+    payload_sigma_mm / payload_radius_mm: the same for the payload's centre (measured frame,
+    around its origin). ``from_urdf``: whether the masses came from the description."""
+
+    mass_kg: np.ndarray
+    log_sigma: np.ndarray
+    mass_lo: np.ndarray
+    mass_hi: np.ndarray
+    com_mm: np.ndarray
+    middle_mm: np.ndarray
+    radius_mm: np.ndarray
+    com_sigma_mm: np.ndarray
+    payload_sigma_mm: float
+    payload_radius_mm: float
+    from_urdf: bool
+
+    def project(self, m, com, pay) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Masses (k,) kg, centres (k, 3) mm and payload centre (3,) mm moved into the bounds."""
+        m = np.clip(m, self.mass_lo, self.mass_hi)
+        rel = np.asarray(com, float) - self.middle_mm
+        dist = np.linalg.norm(rel, axis=1)
+        shrink = np.minimum(1.0, self.radius_mm / np.maximum(dist, 1e-12))
+        pay = np.asarray(pay, float)
+        pay = pay * min(1.0, self.payload_radius_mm / max(float(np.linalg.norm(pay)), 1e-12))
+        return m, self.middle_mm + rel * shrink[:, None], pay
+
+    def inside(self, m, com, pay=(0.0, 0.0, 0.0), tol: float = 1e-6) -> bool:
+        """Whether masses, centres and payload centre are within the bounds."""
+        m2, c2, p2 = self.project(m, com, pay)
+        return bool(np.allclose(m2, m, rtol=tol, atol=0) and np.allclose(c2, com, atol=1e-3)
+                    and np.allclose(p2, pay, atol=1e-3))
+
+    def rows(self, m, com, pay) -> tuple[np.ndarray, np.ndarray]:
+        """Linearised prior residuals as least-squares rows ``P x ~= t`` in the parameters of
+        :class:`InertialStep` (``x``: mass, first-moment and payload-centre changes), in
+        units of their sigmas: ``(ln m - ln m0) / s``, ``(c - c0) / s_c`` (``c = h / m``,
+        ``dc = (dh - c dm) / m``), ``pay / s_p``."""
+        m, com, pay = np.asarray(m, float), np.asarray(com, float), np.asarray(pay, float)
+        k = m.size
+        P = np.zeros((4 * k + 3, 4 * k + 3))
+        t = np.zeros(4 * k + 3)
+        idx = np.arange(k)
+        P[idx, idx] = 1.0 / (m * self.log_sigma)
+        t[:k] = -(np.log(m) - np.log(self.mass_kg)) / self.log_sigma
+        for a in range(3):
+            r = k + 3 * idx + a
+            P[r, k + 3 * idx + a] = 1.0 / (m * self.com_sigma_mm)
+            P[r, idx] = -com[:, a] / (m * self.com_sigma_mm)
+            t[r] = -(com[:, a] - self.com_mm[:, a]) / self.com_sigma_mm
+        r = 4 * k + np.arange(3)
+        P[r, r] = 1.0 / self.payload_sigma_mm
+        t[r] = -pay / self.payload_sigma_mm
+        return P, t
+
+    def sigmas(self, cov: np.ndarray, m, com) -> tuple[np.ndarray, np.ndarray]:
+        """1-sigma of the masses (k,) kg and centres (k, 3) mm from the covariance ``cov``
+        (4k+3 square) of the :class:`InertialStep` parameters at ``m``, ``com``."""
+        m, com = np.asarray(m, float), np.asarray(com, float)
+        k = m.size
+        s_m = np.sqrt(np.maximum(np.diag(cov)[:k], 0.0))
+        s_c = np.empty((k, 3))
+        for i in range(k):
+            for a in range(3):
+                g = np.zeros(4 * k + 3)
+                g[k + 3 * i + a], g[i] = 1.0 / m[i], -com[i, a] / m[i]
+                s_c[i, a] = math.sqrt(max(float(g @ cov @ g), 0.0))
+        return s_m, s_c
+
+
+def inertial_prior(term, robot) -> InertialPrior:
+    """:class:`InertialPrior` of ``term`` (an :class:`InertialModel`) on ``robot``: around
+    the description's inertials when the robot has them (URDF), else around
+    :data:`DEFAULT_LINK_KG` half-way along each link."""
+    L = link_vectors_mm(robot)
+    middle = 0.5 * L
+    k = robot.k
+    if robot.link_mass_kg is not None:
+        m0 = np.maximum(np.asarray(robot.link_mass_kg, float), 1e-3)
+        c0 = np.asarray(robot.link_com_mm, float).reshape(k, 3)
+        factor, urdf = URDF_MASS_FACTOR, True
+    else:
+        m0, c0 = np.full(k, DEFAULT_LINK_KG), middle.copy()
+        factor, urdf = FREE_MASS_FACTOR, False
+    reach = np.maximum(0.5 * np.linalg.norm(L, axis=1), np.linalg.norm(c0 - middle, axis=1))
+    radius = reach + COM_MARGIN_MM
+    return InertialPrior(m0, np.full(k, math.log(factor) / 2.0), m0 / factor, m0 * factor, c0, middle, radius,
+                         radius / 2.0, PAYLOAD_RADIUS_MM / 2.0, PAYLOAD_RADIUS_MM, urdf)
+
+
 def _numbers(v, what: str, size: int | None = None) -> tuple:
     t = as_tuple(v)
     if any(isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x) for x in t):
@@ -222,12 +328,21 @@ class InertialModel:
         k = robot.k
         m, com = self.inertials(robot)
         h = m[:, None] * com + delta[k:4 * k].reshape(k, 3)
-        # a mass the data cannot tell stays positive (its first moment carries the torque)
-        m2 = np.maximum(m + delta[:k], MIN_MASS_SHARE * np.maximum(m, DEFAULT_LINK_KG))
+        prior = inertial_prior(self, robot)
+        # a step is taken in the first moments; the new masses and centres are then kept
+        # physical: masses within their prior's factor, centres within their link's ball
+        m2 = np.clip(m + delta[:k], prior.mass_lo, prior.mass_hi)
         com2 = h / m2[:, None]
         pay = np.asarray(self.payload_com_mm, dtype=float) + delta[4 * k:4 * k + 3]
+        m2, com2, pay = prior.project(m2, com2, pay)
         return self._with(link_kg=_rounded(m2, 4), com_mm=_rounded(com2.ravel(), 1), centre=0.5,
                           payload_com_mm=_rounded(pay, 1))
+
+    def shape_prior(self, robot) -> tuple[np.ndarray, np.ndarray]:
+        """Prior rows ``P x ~= t`` (see :meth:`InertialPrior.rows`) at this term's inertials,
+        for a MAP step of :class:`InertialStep`'s parameters."""
+        m, com = self.inertials(robot)
+        return inertial_prior(self, robot).rows(m, com, self.payload_com_mm)
 
     def torque_weights(self, robot, data, p) -> tuple[np.ndarray, np.ndarray]:
         """0-based joints (m,) and how much each row's joint deflection changes per N*m of
@@ -368,17 +483,36 @@ class Gravity(InertialModel, Effect):
         return js, np.broadcast_to(c, (data.n, js.size))
 
     def describe(self, robot, values: dict, stderr: dict) -> str:
-        """The compliances in words, largest deflections first."""
+        """The compliances in words with their 1-sigma, by joint name ("torso_2 yields 0.4
+        +/- 0.02 mrad per N*m"; a compliance more than 2 sigma below zero is marked as not
+        physical), then the heaviest links' masses (kg) with their 1-sigma when the fit
+        estimated them (``.posterior``, see :func:`calib.diagnose.expand.attach_posterior`)."""
         parts = []
         for name, v in values.items():
             local = name.split(".", 1)[1]
-            j = local.split(".")[0][1:] if "." in local else None
+            j = int(local.split(".")[0][1:]) if "." in local else None
             se = stderr.get(name)
             pm = f" +/- {_scaled(se, local)}" if se is not None and np.isfinite(se) else ""
-            who = f"joint {j}" if j else "every joint"
+            who = _joint_name(robot, j) if j else "every joint"
             per = "per N" if local.endswith("mm_per_N") else "per N*m"
-            parts.append(f"{who} sags {_scaled(v, local)}{pm} {per}")
-        return "; ".join(parts) + " of gravity torque"
+            bad = " (negative: not physical)" if se is not None and v < -2 * se else ""
+            parts.append(f"{who} yields {_scaled(v, local)}{pm} {per}{bad}")
+        text = "; ".join(parts) + " of gravity torque"
+        post = getattr(self, "posterior", None)
+        if post is not None:
+            m, sm = post["mass_kg"], post["mass_sigma_kg"]
+            top = np.argsort(-m)[:3]
+            text += "; masses " + ", ".join(f"{_joint_name(robot, i + 1)} link {m[i]:.3g} +/- {sm[i]:.2g} kg"
+                                            for i in top)
+        return text
+
+
+def _joint_name(robot, j: int) -> str:
+    """Joint j's (1-based) name without a ``_joint`` suffix, or "joint j"."""
+    name = robot.joint_names[j - 1] if robot.joint_names else ""
+    if not name or name == f"joint{j}":
+        return f"joint {j}"
+    return name[:-6] if name.endswith("_joint") else name
 
 
 def _scaled(x: float, local: str) -> str:
