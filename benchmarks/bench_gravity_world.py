@@ -2,7 +2,8 @@
 point masses of 0.25 kg at every MDH frame origin of the paper's 8- and 12-joint arms, the
 payload at the flange (0/1/2 kg), every joint yielding in proportion to its gravity torque,
 with and without a drifting joint zero; and TALOS's 9-joint left chain with its URDF
-inertials, a soft torso and motion-capture noise (56 postures, one payload).
+inertials, a soft torso and motion-capture noise (56 postures, one payload, 0.3 mm /
+1 mrad; the lab starts from full geometry without the Chebyshev term there).
 
 Per case: what the lab added, held-out RMS over the noise floor of the true sigmas at the
 start and at the end, and for TALOS the fitted inertials against their priors.
@@ -22,6 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
+from calib.effects.gravity import inertial_prior  # noqa: E402
 from calib.lab import run_lab  # noqa: E402
 from synthetic_images.gravity_world import point_mass_case, talos_case  # noqa: E402
 
@@ -29,11 +31,14 @@ RATIO_MAX = 1.3
 SAG_MM = (1.0, 0.3, 3.0)
 
 
-def lab_case(case, max_steps: int = 4) -> dict:
-    """Run the lab with the true sigmas; the final held-out / floor and the gravity term."""
+def lab_case(case, max_steps: int = 4, chebyshev: bool = True) -> dict:
+    """Run the lab with the true sigmas; the final held-out / floor and the gravity term.
+    ``chebyshev=False`` starts from geometry alone (TALOS: 56 postures cannot carry the
+    171 parameters of a second-order Chebyshev term on 9 joints, which also takes up most of
+    the sag)."""
     t0 = time.perf_counter()
     lab = run_lab(case.robot, case.poses, sigma_pos_mm=case.sigma_pos_mm, sigma_rot_rad=case.sigma_rot_rad,
-                  max_steps=max_steps)
+                  max_steps=max_steps, chebyshev=chebyshev)
     first, last = lab.steps[0], lab.steps[-1]
     grav = [e for e in lab.final.model.effects if e.name == "gravity"]
     return {"start": first.heldout_rms_mm / first.noise_floor_mm,
@@ -59,17 +64,23 @@ def main(argv=None) -> int:
         cases += [(f"TALOS seed {s}", lambda s=s: talos_case(s)) for s in range(seeds)]
     for label, make in cases:
         case = make()
-        r = lab_case(case)
+        r = lab_case(case, chebyshev=not label.startswith("TALOS"))
         named = r["gravity"] is not None and (case.drift is None or "drift" in r["added"])
         r["pass"] = named and r["ratio"] <= RATIO_MAX
         rows.append(r)
         print(f"{label:<28} {r['start']:>6.2f} {r['ratio']:>6.2f}  {'ok' if r['pass'] else 'FAIL':<4} "
               f"{' + '.join(r['added']) or '-'}  [{r['time_s']:.0f} s]", flush=True)
-        if label.startswith("TALOS") and r["gravity"] is not None:
-            from calib.effects.gravity import inertial_prior
-            prior = inertial_prior(r["gravity"], case.robot)
-            print(f"    inside priors: {prior.inside(*r['gravity'].inertials(case.robot))}")
-    print(f"\ncases passing (gravity named, drift named when planted, <= {RATIO_MAX}x the true floor): "
+        g = r["gravity"]
+        if g is not None:
+            prior = inertial_prior(g, case.robot)
+            m, com = g.inertials(case.robot)
+            r["inside"] = prior.inside(m, com, g.payload_com_mm)
+            r["pass"] = r["pass"] and r["inside"]
+            far = np.max(np.linalg.norm(com - prior.middle_mm, axis=1) / prior.radius_mm)
+            print(f"    inertials inside their priors: {r['inside']} (masses {m.min():.3g}-{m.max():.3g} kg; "
+                  f"centres at most {far:.2f} of their ball's radius)", flush=True)
+    print(f"\ncases passing (gravity named, inertials inside priors, drift named when planted, "
+          f"<= {RATIO_MAX}x the true floor): "
           f"{100 * np.mean([r['pass'] for r in rows]):.0f} % of {len(rows)} (target >= 90 %)")
     return 0
 
