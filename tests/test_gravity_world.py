@@ -76,11 +76,11 @@ def _lab(case, chebyshev=True, max_steps=2):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed,drift_mm,sag_mm,bound", [(0, 0.0, 1.0, 1.15), (2, 0.15, 3.0, 1.15)])
+@pytest.mark.parametrize("seed,drift_mm,sag_mm,bound", [(0, 0.0, 1.0, 1.15), (1, 0.0, 0.3, 1.25)])
 def test_point_mass_world_reaches_the_floor_with_physical_inertials(seed, drift_mm, sag_mm, bound):
-    """8 joints: measured 0.97 (gravity alone, 29 s) and 0.99 (3 mm sag and a drifting joint
-    zero, 37 s); 15 % margin. The 12-joint arm (0.98-1.22, 26-91 s a case) is held by
-    benchmarks/bench_gravity_world.py: a case takes longer than a test may."""
+    """8 joints: measured 0.97 (1 mm sag) and 1.07 (0.3 mm sag); about 15 % margin. The
+    12-joint arm (0.98-1.22) and the drifting zero (0.99-1.05) are held by
+    benchmarks/bench_gravity_world.py: a case there takes longer than a test may (26-91 s)."""
     case = point_mass_case(8, seed, sag_mm=sag_mm, drift_mm=drift_mm)
     lab = _lab(case, max_steps=3 if drift_mm else 2)
     first, last = lab.steps[0], lab.steps[-1]
