@@ -254,6 +254,8 @@ def _verdict(d) -> str:
         if part:
             lines.append(f"  (closest library effect, {part[0].name} on {_who(part[0], d)}: --effects "
                          f"{d.effects_spec(part[0])}; {part[0].note})")
+            if part[0].name == "gravity":  # its physics in values (compliances, masses), not a spec
+                lines.append(f"  (its fit: {describe_fit(part[0])})")
         if fc is not None and fc.independent:
             lines.append(f"  {_ratio_words(d)[0].upper()}{_ratio_words(d)[1:]}.")
         return "\n".join(lines)
