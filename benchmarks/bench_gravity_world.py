@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 
 from calib.effects.gravity import inertial_prior  # noqa: E402
-from calib.lab import run_lab  # noqa: E402
+from calib.lab.loop import run_lab  # noqa: E402
 from synthetic_images.gravity_world import point_mass_case, talos_case  # noqa: E402
 
 RATIO_MAX = 1.3

@@ -1,5 +1,5 @@
 """A second physics world for the model lab's gravity, written apart from ``calib``'s and
-from ``benchmarks/physics_world.py`` (issue 18, item 6).
+from ``elastocal/worlds/physics_world.py`` (issue 18, item 6).
 
 What it plants, from the issue's description only:
 
@@ -33,9 +33,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from calib.posetable import PoseTable
-from calib.robot import Robot, paper8_robot, paper12_robot
-from calib.urdf import read_urdf
+from calib.robot.nominal import Robot, paper8_robot, paper12_robot
+from calib.robot.urdf import read_urdf
+from calib.tables.posetable import PoseTable
 
 #: m/s^2, along -z of the base
 GRAVITY_MPS2 = 9.80665
@@ -282,7 +282,7 @@ def talos_case(seed: int = 0, n: int = 56, torso_mrad_per_Nm: float = 0.2, arm_m
     joint origins (0.3 mm, 1 mrad), ``n`` postures within the joint limits, motion-capture
     noise ``sigma_pos_mm`` / ``sigma_rot_rad``. The lab gets the robot converted from the
     same URDF (with its inertials)."""
-    from calib.urdf_convert import load_robot_description  # the user's robot, not the truth's
+    from calib.robot.urdf_convert import load_robot_description  # the user's robot, not the truth's
 
     robot = load_robot_description(path, tip="arm_left_7_link")
     arm = UrdfArm(path, "base_link", "arm_left_7_link")

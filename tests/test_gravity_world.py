@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from calib.effects.gravity import Gravity, inertial_prior, static_torques
-from calib.lab import run_lab
+from calib.lab.loop import run_lab
 from synthetic_images.gravity_world import TALOS_URDF, UrdfArm, point_mass_case, talos_case
 
 

@@ -22,10 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..kinematics import frames_of
-from .base import Effect, Param
-from .registry import register_effect
-from .support import as_tuple, joint_list, joints_value, theta_offsets, unit
+from calib.effects.base import Effect, Param
+from calib.effects.registry import register_effect
+from calib.effects.support import as_tuple, joint_list, joints_value, theta_offsets, unit
+from calib.robot.kinematics import frames_of
 
 G_MPS2 = 9.80665
 #: mass of every link (kg) when neither the robot nor the options give one
@@ -486,7 +486,7 @@ class Gravity(InertialModel, Effect):
         """The compliances in words with their 1-sigma, by joint name ("torso_2 yields 0.4
         +/- 0.02 mrad per N*m"; a compliance more than 2 sigma below zero is marked as not
         physical), then the heaviest links' masses (kg) with their 1-sigma when the fit
-        estimated them (``.posterior``, see :func:`calib.diagnose.expand.attach_posterior`)."""
+        estimated them (``.posterior``, see :func:`calib.lab.diagnose.expand.attach_posterior`)."""
         parts = []
         for name, v in values.items():
             local = name.split(".", 1)[1]
