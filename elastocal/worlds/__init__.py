@@ -7,5 +7,7 @@ and returns tables in the project's formats with the truth beside them.
 - ``outlier_world``: the floor world plus gross errors of known rows (flipped, offset, swapped);
 - ``physics_world``: arms with point-mass gravity, load-dependent friction and thermal growth,
   written apart from the library's effects;
+- ``gravity_world``: point masses at every MDH frame origin and the TALOS chain with URDF
+  inertials, gravity torques of its own (issue 18);
 - ``tracker_world``: a laser-tracker set-up (joint-axis circles, two-marker hand-eye).
 """
