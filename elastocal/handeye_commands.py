@@ -19,8 +19,10 @@ from calib.commands import print_unless_quiet
 log = logging.getLogger(__name__)
 
 
-def _common(p) -> None:
-    p.add_argument("--dataset", required=True, type=Path, help="dataset folder (docs/DATASET.md)")
+def _common(p, dataset_required: bool = True) -> None:
+    p.add_argument("--dataset", required=dataset_required, type=Path,
+                   help="dataset folder (docs/DATASET.md)"
+                   + ("" if dataset_required else "; the tracker set-up only"))
     p.add_argument("--poses-cam", type=Path, default=None,
                    help="camera marker poses (elastocal vision); default: process the images")
     p.add_argument("--force", action="store_true",
@@ -37,8 +39,10 @@ def register(sub) -> None:
         description="Fit the tracker touches (docs/TRACKER.md), find the joint axes, F_K and "
         "T_K_m1, and T_c_0 by the dual-target transfer, directly from marker-2 and combined; "
         "compare with the classic AX=XB / AX=ZB solvers. Writes a JSON file and prints a "
-        "summary. Nothing is written when a transform cannot be trusted (unless --force).")
-    _common(p)
+        "summary. Nothing is written when a transform cannot be trusted (unless --force). "
+        "With --setup eye-in-hand / eye-to-hand: the everyday hand-eye from camera-to-board "
+        "poses and flange poses (or joints and a URDF), docs/handeye.md.")
+    _common(p, dataset_required=False)
     p.add_argument("--out", required=True, type=Path, help="output file (handeye.json)")
     p.add_argument("--method", default="combined", choices=("combined", "dual-target", "direct"),
                    help="T_c_0 used downstream (default combined)")
@@ -51,6 +55,7 @@ def register(sub) -> None:
     p.add_argument("--plot", type=Path, default=None,
                    help="also write a PNG of the fits and checks (arcs, per-angle T_K_m1, "
                    "per-configuration T_c_0, classic solvers)")
+    _everyday_options(p)
     p.set_defaults(func=cmd_handeye)
 
     p = sub.add_parser(
@@ -132,8 +137,19 @@ def _markers(files):
 
 
 def cmd_handeye(args) -> int:
+    from calib.errors import InputError
     from calib.extras import require
     from handeye.chain import compute_handeye, dataset_files
+
+    if args.setup != "tracker":
+        return cmd_everyday(args)
+    if args.dataset is None:
+        raise InputError("the tracker set-up needs --dataset (or give --setup eye-in-hand / "
+                         "eye-to-hand with --camera-poses and --robot-poses or --joints)")
+    given = [o for o in _EVERYDAY_ONLY if getattr(args, o, None) is not None]
+    if given:
+        raise InputError(f"--{given[0].replace('_', '-')} belongs to --setup eye-in-hand / "
+                         "eye-to-hand, not the tracker set-up")
 
     if not args.no_classic:
         require("cv2", what="elastocal handeye without --no-classic")
@@ -192,4 +208,121 @@ def cmd_poses(args) -> int:
     if out.excluded:
         print(f"warning: {len(out.excluded)} configuration(s) without a marker-1 pose left out: "
               + ", ".join(out.excluded), file=sys.stderr)
+    return 0
+
+
+# ---- the everyday hand-eye: eye-in-hand / eye-to-hand (handeye.everyday) ----------------
+
+_EVERYDAY_ONLY = ("camera_poses", "robot_poses", "joints", "robot", "base", "tip",
+                  "camera_sigma", "robot_sigma")
+
+
+def _everyday_options(p) -> None:
+    from calib.cli_inputs import add_robot_options
+
+    g = p.add_argument_group("eye-in-hand / eye-to-hand (--setup; docs/handeye.md)")
+    g.add_argument("--setup", default="tracker", choices=("tracker", "eye-in-hand", "eye-to-hand"),
+                   help="tracker: the paper's laser-tracker route (default); eye-in-hand: camera "
+                   "on the flange, board fixed; eye-to-hand: camera fixed, board on the flange")
+    g.add_argument("--camera-poses", type=Path, default=None, metavar="camera.csv",
+                   help="board poses from the calibrated camera, one row per robot pose")
+    g.add_argument("--camera-pose-direction", default="board-in-camera",
+                   choices=("board-in-camera", "camera-in-board"),
+                   help="what the camera rows are: T_cam_board (default) or T_board_cam")
+    r = g.add_mutually_exclusive_group()
+    r.add_argument("--robot-poses", type=Path, default=None, metavar="flange.csv",
+                   help="flange poses in the base frame from the controller")
+    r.add_argument("--joints", type=Path, default=None, metavar="joints.csv",
+                   help="joint values per pose; the flange poses from --robot (--base, --tip)")
+    add_robot_options(g, required=False)
+    g.add_argument("--camera-sigma", nargs=2, type=positive_float, default=None,
+                   metavar=("MM", "MRAD"), help="1-sigma of every camera pose when the file "
+                   "gives none (default 0.1 mm, 0.5 mrad)")
+    g.add_argument("--robot-sigma", nargs=2, type=positive_float, default=None,
+                   metavar=("MM", "MRAD"), help="1-sigma of every flange pose when the file "
+                   "gives none (default 0.1 mm, 0.2 mrad; a nominal URDF is often mm off)")
+
+
+def _pair(cam, rob):
+    """Indices of the poses on both sides (camera order) and the unpaired ids."""
+    ri = {pid: i for i, pid in enumerate(rob.ids)}
+    both = [(i, ri[pid]) for i, pid in enumerate(cam.ids) if pid in ri]
+    unpaired = {"camera_only": [p for p in cam.ids if p not in ri],
+                "robot_only": [p for p in rob.ids if p not in set(cam.ids)]}
+    return both, unpaired
+
+
+def _everyday_inputs(args):
+    """(camera rows, robot rows) of the arguments."""
+    from calib.cli_inputs import robot_from_args
+    from calib.errors import InputError
+    from handeye.everyday_io import (
+        DEFAULT_CAMERA_SIGMA,
+        DEFAULT_ROBOT_SIGMA,
+        read_camera_poses,
+        read_joint_poses,
+        read_robot_poses,
+    )
+
+    if args.dataset is not None or args.poses_cam is not None:
+        raise InputError(f"--dataset / --poses-cam belong to the tracker set-up, not --setup "
+                         f"{args.setup} (give --camera-poses)")
+    if args.camera_poses is None:
+        raise InputError(f"--setup {args.setup} needs --camera-poses")
+    if args.robot_poses is None and args.joints is None:
+        raise InputError(f"--setup {args.setup} needs --robot-poses or --joints with --robot")
+    if args.joints is not None and args.robot is None:
+        raise InputError("--joints needs --robot (robot.toml or arm.urdf with --base/--tip)")
+    if args.robot is not None and args.joints is None:
+        raise InputError("--robot is used with --joints only (--robot-poses are flange poses)")
+    cam = read_camera_poses(args.camera_poses, args.camera_pose_direction,
+                            tuple(args.camera_sigma or DEFAULT_CAMERA_SIGMA))
+    rsig = tuple(args.robot_sigma or DEFAULT_ROBOT_SIGMA)
+    if args.joints is not None:
+        rob, _ = read_joint_poses(args.joints, robot_from_args(args), rsig)
+    else:
+        rob = read_robot_poses(args.robot_poses, rsig)
+    return cam, rob
+
+
+def cmd_everyday(args) -> int:
+    """``elastocal handeye --setup eye-in-hand|eye-to-hand``: solve, write the JSON, print
+    the summary; nothing is written when the result cannot be trusted (unless --force)."""
+    import json
+
+    from calib.errors import InputError
+    from calib.extras import require
+    from calib.fileio import atomic_write_text
+    from calib.outputs import check_output_file
+    from handeye.everyday import solve_everyday
+
+    require("cv2", what=f"elastocal handeye --setup {args.setup} (the OpenCV starts)")
+    inputs = (args.camera_poses, args.robot_poses, args.joints, args.robot)
+    check_output_file(args.out, inputs, option="--out")
+    cam, rob = _everyday_inputs(args)
+    both, unpaired = _pair(cam, rob)
+    if len(both) < 4:
+        raise InputError(f"only {len(both)} pose ids are in both {cam.path} and {rob.path} "
+                         "(need at least 4; the rows are paired by the 'pose' column)")
+    ic, ir = (list(v) for v in zip(*both))
+    noise = {"camera": f"{cam.sigma_source}, along the camera axes",
+             "robot": f"{rob.sigma_source}, along the flange axes",
+             "camera_file": cam.path, "robot_file": rob.path,
+             "robot_from": "joints + robot" if args.joints is not None else "flange poses"}
+    res = solve_everyday(args.setup, [cam.ids[i] for i in ic], rob.T[ir], rob.cov[ir],
+                         cam.T[ic], cam.cov[ic], noise=noise, unpaired=unpaired)
+    print_unless_quiet(args, res.summary())
+    for side, ids in unpaired.items():
+        if ids:
+            print(f"warning: {len(ids)} pose id(s) {side.replace('_', ' ')} left out: "
+                  + ", ".join(ids)[:100], file=sys.stderr)
+    if not res.trusted and not args.force:
+        raise InputError("the result cannot be trusted: " + "; ".join(res.untrusted_reasons)
+                         + f" -- nothing written (--force writes {args.out} marked untrusted)")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(args.out, json.dumps(res.to_json(), indent=1) + "\n")
+    print_unless_quiet(args, f"wrote {args.out}")
+    if not res.trusted:
+        print(f"warning: {args.out} was written with --force although: "
+              + "; ".join(res.untrusted_reasons), file=sys.stderr)
     return 0

@@ -103,6 +103,8 @@ def _starts(A, B):
                                         method=getattr(cv2, f"CALIB_HAND_EYE_{m}"))
         except cv2.error:
             continue
+        if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
+            continue
         X = _project(se3.make_T(R, np.ravel(t)))
         M = A @ X[None] @ B
         Z = se3.make_T(se3.chordal_mean_rotation(M[:, :3, :3]), M[:, :3, 3].mean(axis=0))
@@ -117,6 +119,8 @@ def _starts(A, B):
                 list(Ainv[:, :3, :3]), list(Ainv[:, :3, 3:]),
                 method=getattr(cv2, f"CALIB_ROBOT_WORLD_HAND_EYE_{m}"))
         except cv2.error:
+            continue
+        if not all(np.all(np.isfinite(v)) for v in (R_bw, t_bw, R_gc, t_gc)):
             continue
         Zi = _project(se3.make_T(R_bw, np.ravel(t_bw)))   # base2world: T_world_base = Z^-1
         Xi = _project(se3.make_T(R_gc, np.ravel(t_gc)))   # gripper2cam: X^-1
@@ -389,7 +393,10 @@ def solve_everyday(setup, ids, T_base_flange, cov_robot, T_cam_board, cov_camera
         checks.append(Check("covariance", "X, Z", math.nan, 0, math.nan, math.nan, "refuse",
                             (), "the fit's normal matrix is singular (degenerate motion)"))
     factor = max([c.factor for c in checks if "X" in c.inflates] or [1.0])
-    c2, r = _pose_chi2(X, Z, A, B, SA, SB)
+    c2, _ = _pose_chi2(X, Z, A, B, SA, SB)
+    # reported residual: the moving frame (camera / board) as the robot side puts it
+    # (A X) against the camera side (Z inv(B)), in the moving frame's axes
+    r = se3.pose_error(A @ X[None], Z[None] @ se3.inv(B))
     poses = [{"pose": str(ids[i]), "pos_mm": float(np.linalg.norm(r[i, :3])),
               "rot_mrad": 1e3 * float(np.linalg.norm(r[i, 3:])),
               "residual_mm_mrad": (r[i] * [1, 1, 1, 1e3, 1e3, 1e3]).tolist(),
