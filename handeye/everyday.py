@@ -153,7 +153,7 @@ def _fit(X, Z, A, B, SA, SB, loss="linear", f_scale=3.0, passes=2):
     for _ in range(passes):
         W = _whitener(_residual_cov(X, B, SA, SB))
         sol = least_squares(_residuals, np.zeros(12), args=(X, Z, A, B, W), loss=loss,
-                            f_scale=f_scale, method="trf", x_scale="jac")
+                            f_scale=f_scale, method="trf", x_scale="jac", max_nfev=50)
         X, Z = _retract(X, sol.x[:6]), _retract(Z, sol.x[6:])
     return X, Z, sol
 
@@ -196,9 +196,12 @@ def _robust_solution(A, B, SA, SB, opts):
     X, Z, _ = _fit(best[1], best[2], A, B, SA, SB, loss="soft_l1", f_scale=opts.f_scale)
     kept = np.ones(len(A), bool)
     scale = 1.0
-    for _ in range(len(A)):
+    for _ in range(6):  # the outlier set settles in 1-2 rounds on data the model fits
         out, scale = _outliers(X, Z, A, B, SA, SB, opts.p_outlier)
-        if np.array_equal(~out, kept) or np.sum(~out) < 3:
+        if np.array_equal(~out, kept) or np.sum(~out) < 4 or scale > 100.0:
+            break  # scale > 100: the model does not fit at all (refused by "pose fit")
+        if np.mean(out) > 2 * opts.max_outlier_fraction:  # refused anyway: keep all
+            kept = ~out
             break
         kept = ~out
         X, Z, _ = _fit(X, Z, A[kept], B[kept], SA[kept], SB[kept], loss="soft_l1",
@@ -233,11 +236,12 @@ def _fit_check(chi2, dof, policy, robot_src, cam_src) -> Check:
     return Check("pose fit", "kept poses", chi2, dof, p, R, level, ("X", "Z"), msg)
 
 
-def _halves_check(X, Z, A, B, SA, SB, kept, policy) -> Check:
+def _halves_check(X, Z, A, B, SA, SB, kept, policy, fit_ratio) -> Check:
     idx = np.flatnonzero(kept)
-    if len(idx) < 8:
+    if len(idx) < 8 or fit_ratio > 30:
+        why = "fewer than 8 kept poses" if len(idx) < 8 else "the pose fit does not fit at all"
         return Check("halves", "even/odd poses", math.nan, 0, math.nan, math.nan, "ok", (),
-                     "fewer than 8 kept poses: no split-half check")
+                     f"{why}: no split-half check")
     fits = []
     for part in (idx[0::2], idx[1::2]):
         Xh, _, sol = _fit(X, Z, A[part], B[part], SA[part], SB[part], passes=1)
@@ -385,9 +389,8 @@ def solve_everyday(setup, ids, T_base_flange, cov_robot, T_cam_board, cov_camera
     cov = _covariance(sol.jac)
     chi2_tot, dof = float(np.sum(sol.fun ** 2)), 6 * int(kept.sum()) - 12
     noise = noise or {}
-    checks = [_fit_check(chi2_tot, dof, opts.policy, noise.get("robot", "?"),
-                         noise.get("camera", "?")),
-              _halves_check(X, Z, A, B, SA, SB, kept, opts.policy),
+    fit = _fit_check(chi2_tot, dof, opts.policy, noise.get("robot", "?"), noise.get("camera", "?"))
+    checks = [fit, _halves_check(X, Z, A, B, SA, SB, kept, opts.policy, fit.ratio),
               _motion_check(A, kept), _outlier_check(list(ids), kept, opts.policy, opts)]
     if not np.all(np.isfinite(cov)):
         checks.append(Check("covariance", "X, Z", math.nan, 0, math.nan, math.nan, "refuse",

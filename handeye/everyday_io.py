@@ -58,7 +58,8 @@ class PoseRows:
     """Poses of one side, in file order.
 
     ids : list of str; T : ndarray (n, 4, 4), mm; cov : ndarray (n, 6, 6), body-twist
-    covariance ``[v mm, w rad]``; sigma_source : "file" or "default (x mm, y mrad)";
+    covariance ``[v mm, w rad]``; sigma_source : "file" or "not in the file: assumed x mm,
+    y mrad" (the stated default or the user's value);
     path : the file read."""
 
     ids: list
@@ -139,7 +140,8 @@ def _read(path, what, default, extra=()):
         given.append(g)
     if any(given) and not all(given):
         raise InputError("sigma cells are given on some rows only", path=path)
-    source = "file" if all(given) else f"default ({default[0]:g} mm, {default[1]:g} mrad)"
+    source = ("file" if all(given)
+              else f"not in the file: assumed {default[0]:g} mm, {default[1]:g} mrad")
     return ids, data, col, np.array(sig), source
 
 

@@ -16,7 +16,7 @@ board-pose measurement has (the board origin's position along the camera axes, l
 sigma growing with the distance and the depth sigma larger; rotation about the camera
 axes, tilt worse than roll), and the flange pose with a body-frame sigma (the robot's).
 Both files carry the true sigmas per row. ``corrupt`` pose pairs get a gross error (a robot
-pose off by 3-30 mm and 0.5-5 deg, as a wrong row or a mis-synchronised capture).
+pose off by 3-30 mm and 0.5-5 deg by default, as a wrong row or a mis-synchronised capture).
 """
 
 from __future__ import annotations
@@ -106,7 +106,8 @@ class EyeInHandWorld:
     tilt_deg : largest angle of the viewing ray from the board normal;
     cam_lateral_mm, cam_depth_mm : position 1-sigma at 400 mm (scaled with distance, depth
     with its square); cam_tilt_mrad, cam_roll_mrad : rotation 1-sigma about the camera's
-    x/y and z axes; robot_mm, robot_mrad : flange pose 1-sigma per axis."""
+    x/y and z axes; robot_mm, robot_mrad : flange pose 1-sigma per axis; corrupt_mm,
+    corrupt_deg : (min, max) size of a corrupted pair's robot-pose error."""
 
     X: np.ndarray
     Z: np.ndarray
@@ -119,6 +120,8 @@ class EyeInHandWorld:
     cam_roll_mrad: float = 0.08
     robot_mm: float = 0.05
     robot_mrad: float = 0.1
+    corrupt_mm: tuple = (3.0, 30.0)
+    corrupt_deg: tuple = (0.5, 5.0)
 
     def true_poses(self, n: int, rng) -> tuple[np.ndarray, np.ndarray]:
         """True T_base_flange and T_cam_board (n, 4, 4) of n random views."""
@@ -143,9 +146,13 @@ class EyeInHandWorld:
         return np.c_[lat, lat, dep, np.full((len(d), 2), self.cam_tilt_mrad) * d[:, None],
                      np.full(len(d), self.cam_roll_mrad)]
 
-    def sample(self, n: int, rng, corrupt: int = 0, noise: bool = True) -> EyeInHandSample:
-        """n measured pose pairs (``corrupt`` of them with a gross robot-pose error)."""
-        A, C = self.true_poses(n, rng)
+    def sample(self, n: int, rng, corrupt: int = 0, noise: bool = True,
+               poses=None) -> EyeInHandSample:
+        """n measured pose pairs (``corrupt`` of them with a gross robot-pose error);
+        ``poses``: the true (T_base_flange, T_cam_board) to measure (default: n new views)."""
+        A, C = (np.array(poses[0]), np.array(poses[1])) if poses is not None \
+            else self.true_poses(n, rng)
+        n = len(A)
         sc = self.camera_sigma(C)
         sr = np.tile([self.robot_mm] * 3 + [self.robot_mrad] * 3, (n, 1))
         if noise:
@@ -159,8 +166,8 @@ class EyeInHandWorld:
         for i in bad:
             u = rng.standard_normal(3)
             w = rng.standard_normal(3)
-            dp = u / np.linalg.norm(u) * rng.uniform(3.0, 30.0)
-            dw = w / np.linalg.norm(w) * np.radians(rng.uniform(0.5, 5.0))
+            dp = u / np.linalg.norm(u) * rng.uniform(*self.corrupt_mm)
+            dw = w / np.linalg.norm(w) * np.radians(rng.uniform(*self.corrupt_deg))
             A[i] = _T(Rotation.from_rotvec(dw).as_matrix(), dp) @ A[i]
         return EyeInHandSample(ids, A, C, sr, sc, [ids[i] for i in bad], self.X, self.Z,
                                self.setup)
