@@ -179,8 +179,8 @@ def _outliers(X, Z, A, B, SA, SB, p_outlier):
 
 
 def _robust_solution(A, B, SA, SB, opts):
-    """Best start, robust refinement, outlier rejection. Returns (X, Z, kept mask,
-    starts table, robust scale)."""
+    """Best start, robust refinement, outlier rejection. Returns (X, Z, kept mask (n,),
+    starts table, name of the best start, robust scale)."""
     starts = _starts(A, B)
     if not starts:
         raise InputError("every OpenCV hand-eye start failed (degenerate motion?)")
