@@ -213,8 +213,8 @@ def cmd_poses(args) -> int:
 
 # ---- the everyday hand-eye: eye-in-hand / eye-to-hand (handeye.everyday) ----------------
 
-_EVERYDAY_ONLY = ("camera_poses", "robot_poses", "joints", "robot", "base", "tip",
-                  "camera_sigma", "robot_sigma")
+_EVERYDAY_ONLY = ("camera_poses", "camera_images", "camera", "board", "robot_poses", "joints",
+                  "robot", "base", "tip", "camera_sigma", "robot_sigma")
 
 
 def _everyday_options(p) -> None:
@@ -224,8 +224,19 @@ def _everyday_options(p) -> None:
     g.add_argument("--setup", default="tracker", choices=("tracker", "eye-in-hand", "eye-to-hand"),
                    help="tracker: the paper's laser-tracker route (default); eye-in-hand: camera "
                    "on the flange, board fixed; eye-to-hand: camera fixed, board on the flange")
-    g.add_argument("--camera-poses", type=Path, default=None, metavar="camera.csv",
+    c = g.add_mutually_exclusive_group()
+    c.add_argument("--camera-poses", type=Path, default=None, metavar="camera.csv",
                    help="board poses from the calibrated camera, one row per robot pose")
+    c.add_argument("--camera-images", type=Path, default=None, metavar="DIR",
+                   help="one board image per robot pose, named <pose id>.png; the board poses "
+                   "from --camera and --board (vision)")
+    g.add_argument("--camera", type=Path, default=None, metavar="camera.json",
+                   help="the calibrated camera (elastocal intrinsics) for --camera-images")
+    g.add_argument("--board", type=Path, default=None, metavar="board.json",
+                   help="the board (vision format) for --camera-images")
+    g.add_argument("--corner-floor-px", type=positive_float, default=0.05,
+                   help="--camera-images: smallest 1-sigma of a corner (px) for the pose "
+                   "covariance (default 0.05)")
     g.add_argument("--camera-pose-direction", default="board-in-camera",
                    choices=("board-in-camera", "camera-in-board"),
                    help="what the camera rows are: T_cam_board (default) or T_board_cam")
@@ -267,22 +278,72 @@ def _everyday_inputs(args):
     if args.dataset is not None or args.poses_cam is not None:
         raise InputError(f"--dataset / --poses-cam belong to the tracker set-up, not --setup "
                          f"{args.setup} (give --camera-poses)")
-    if args.camera_poses is None:
-        raise InputError(f"--setup {args.setup} needs --camera-poses")
+    if args.camera_poses is None and args.camera_images is None:
+        raise InputError(f"--setup {args.setup} needs --camera-poses or --camera-images")
+    if (args.camera_images is None) != (args.camera is None and args.board is None):
+        raise InputError("--camera-images goes with --camera and --board (and they with it)")
     if args.robot_poses is None and args.joints is None:
         raise InputError(f"--setup {args.setup} needs --robot-poses or --joints with --robot")
     if args.joints is not None and args.robot is None:
         raise InputError("--joints needs --robot (robot.toml or arm.urdf with --base/--tip)")
     if args.robot is not None and args.joints is None:
         raise InputError("--robot is used with --joints only (--robot-poses are flange poses)")
-    cam = read_camera_poses(args.camera_poses, args.camera_pose_direction,
-                            tuple(args.camera_sigma or DEFAULT_CAMERA_SIGMA))
+    if args.camera_images is not None:
+        if args.camera is None or args.board is None:
+            raise InputError("--camera-images needs both --camera and --board")
+        cam = _board_poses_from_images(args.camera_images, args.camera, args.board,
+                                       args.corner_floor_px)
+    else:
+        cam = read_camera_poses(args.camera_poses, args.camera_pose_direction,
+                                tuple(args.camera_sigma or DEFAULT_CAMERA_SIGMA))
     rsig = tuple(args.robot_sigma or DEFAULT_ROBOT_SIGMA)
     if args.joints is not None:
         rob, _ = read_joint_poses(args.joints, robot_from_args(args), rsig)
     else:
         rob = read_robot_poses(args.robot_poses, rsig)
     return cam, rob
+
+
+def _board_poses_from_images(folder, camera_file, board_file, floor_px):
+    """PoseRows of the board in every image of ``folder`` (pose id = file stem): vision's
+    corner detection and X-corner fit, the planar pose (IPPE + Gauss-Newton) in ideal
+    pixels, its covariance s^2 (J^T J)^-1 from the frame's own corner residual s (>= the
+    floor). Images without the board are named in a warning and left out."""
+    import numpy as np
+
+    from calib.errors import InputError
+    from handeye.everyday_io import camera_rows
+    from vision.board import Board
+    from vision.camera import Camera
+    from vision.intrinsics import frame_corners, list_images, read_grey
+    from vision.pose import ideal_corners, solve_planar
+
+    camera, board = Camera.load(camera_file), Board.load(board_file)
+    ids, T, cov, missed = [], [], [], []
+    for path in list_images(folder):
+        img = read_grey(path)
+        if img.shape != (camera.height, camera.width):
+            raise InputError(f"image is {img.shape[1]} x {img.shape[0]} px, the camera "
+                             f"{camera.width} x {camera.height}", path=path)
+        fc = frame_corners(path.stem, img, board)
+        if fc is None:
+            missed.append(path.name)
+            continue
+        X = board.corners_mm()[fc.ids]
+        sol = solve_planar(camera, X, ideal_corners(camera, fc.uv)).best
+        s2 = max(float(sol.residuals_px @ sol.residuals_px) / max(2 * len(X) - 6, 1),
+                 floor_px ** 2)
+        ids.append(path.stem)
+        T.append(sol.T_c_m)
+        cov.append(s2 * np.linalg.inv(sol.J.T @ sol.J))
+    if missed:
+        print(f"warning: no board found in {len(missed)} image(s), left out: "
+              + ", ".join(missed)[:110], file=sys.stderr)
+    if not ids:
+        raise InputError("no board found in any image", path=folder)
+    return camera_rows(ids, np.array(T), np.array(cov),
+                       f"from the images' corner residuals (floor {floor_px:g} px; the "
+                       "intrinsics' own uncertainty is not included)", folder)
 
 
 def cmd_everyday(args) -> int:
@@ -297,7 +358,8 @@ def cmd_everyday(args) -> int:
     from handeye.everyday import solve_everyday
 
     require("cv2", what=f"elastocal handeye --setup {args.setup} (the OpenCV starts)")
-    inputs = (args.camera_poses, args.robot_poses, args.joints, args.robot)
+    inputs = (args.camera_poses, args.camera_images, args.camera, args.board, args.robot_poses,
+              args.joints, args.robot)
     check_output_file(args.out, inputs, option="--out")
     cam, rob = _everyday_inputs(args)
     both, unpaired = _pair(cam, rob)

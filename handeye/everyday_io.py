@@ -35,7 +35,7 @@ from calib.errors import InputError
 from calib.fileio import read_csv_rows
 from calib.tablecells import parse_number
 
-__all__ = ["PoseRows", "read_camera_poses", "read_joint_poses", "read_robot_poses",
+__all__ = ["PoseRows", "camera_rows", "read_camera_poses", "read_joint_poses", "read_robot_poses",
            "write_pose_rows", "DEFAULT_CAMERA_SIGMA", "DEFAULT_ROBOT_SIGMA"]
 
 #: default 1-sigma (mm, mrad) when a file gives none: a board pose from a calibrated camera
@@ -184,12 +184,18 @@ def read_camera_poses(path, direction: str = "board-in-camera",
     T = _poses(data, col, Path(path))
     if direction == "camera-in-board":
         T = se3.inv(T)
-    # sigmas along camera axes (dp of the board origin, R' = exp(dw) R): body twist
-    # v = R^T dp, w = R^T dw
+    return camera_rows(ids, T, _diag_cov(sig), source, path)
+
+
+def camera_rows(ids, T_cam_board, cov_camera_axes, source: str, path) -> PoseRows:
+    """PoseRows of board poses ``T_cam_board`` (n, 4, 4) mm whose covariance (n, 6, 6) is
+    given along/about the camera axes (``p + dp``, ``exp(dw) R``; mm, rad), as a board-pose
+    solver reports it: turned into the body-twist covariance (``v = R^T dp, w = R^T dw``)."""
+    T = np.asarray(T_cam_board, float)
     Rt = np.zeros((len(ids), 6, 6))
     Rt[:, :3, :3] = Rt[:, 3:, 3:] = np.swapaxes(T[:, :3, :3], 1, 2)
-    cov = Rt @ _diag_cov(sig) @ np.swapaxes(Rt, 1, 2)
-    return PoseRows(ids, T, cov, source, str(path))
+    cov = Rt @ np.asarray(cov_camera_axes, float) @ np.swapaxes(Rt, 1, 2)
+    return PoseRows(list(ids), T, cov, source, str(path))
 
 
 def read_robot_poses(path, default=DEFAULT_ROBOT_SIGMA) -> PoseRows:

@@ -3,8 +3,9 @@
 Written apart from the solver (handeye.everyday): its own pose algebra (scipy's Rotation
 and plain 4x4 products, nothing from calib.se3), its own camera placement and its own noise.
 
-- Eye-in-hand: a camera on the flange (``X = T_flange_cam``) looks at a board lying on a
-  table (``Z = T_base_board``). Each pose puts the camera on a cap above the board,
+- Eye-in-hand: a camera on the flange (``X = T_flange_cam``) looks at a board lying face up
+  on a table (``Z = T_base_board``, its z axis into the table as OpenCV's board frames have
+  it). Each pose puts the camera on a cap over the board's printed face,
   ``distance_mm`` away, looking at a point near the board centre, tilted up to ``tilt_deg``
   from the board normal, rolled at random; the flange follows as
   ``T_base_flange = Z T_board_cam inv(X)``.
@@ -129,8 +130,9 @@ class EyeInHandWorld:
         tilt = np.radians(self.tilt_deg) * np.sqrt(rng.uniform(0.05, 1.0, n))
         az = rng.uniform(0, 2 * np.pi, n)
         target = np.c_[rng.uniform(-40, 40, (n, 2)), np.zeros(n)] + [120.0, 90.0, 0.0]
+        # the camera on the board's -z side (the printed face: OpenCV's board z points away)
         eye = target + d[:, None] * np.c_[np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az),
-                                          np.cos(tilt)]
+                                          -np.cos(tilt)]
         T_board_cam = _look_at(eye, target, rng.uniform(-np.pi, np.pi, n))
         T_cam_board = _inverse(T_board_cam)
         if self.setup == "eye-in-hand":
@@ -182,8 +184,9 @@ def default_eye_in_hand_world(seed: int = 0, setup: str = "eye-in-hand", **kw) -
     if setup == "eye-in-hand":
         X = _T(rot, rng.uniform(-1, 1, 3) * [40, 40, 20] + [0, 0, 90])
         ang = rng.uniform(-math.pi, math.pi)
-        Z = _T(Rotation.from_euler("z", ang).as_matrix(), [800 + rng.uniform(-100, 100),
-                                                          rng.uniform(-200, 200), -50])
+        # face up: the board's z axis points down into the table
+        Z = _T(Rotation.from_euler("xz", [math.pi, ang]).as_matrix(),
+               [800 + rng.uniform(-100, 100), rng.uniform(-200, 200), -50])
     else:
         X = _T(rot, rng.uniform(-1, 1, 3) * [30, 30, 20] + [0, 0, 70])
         Z = _T(Rotation.from_euler("xz", [math.pi, rng.uniform(-math.pi, math.pi)]).as_matrix(),
