@@ -64,10 +64,12 @@ def _stats(errs, sigmas, maha):
     e = np.array(errs)
     pos, rot = np.linalg.norm(e[:, :3], axis=1), 1e3 * np.linalg.norm(e[:, 3:], axis=1)
     ratio = e.std(axis=0) / np.mean(sigmas, axis=0) * np.array([1, 1, 1, 1e3, 1e3, 1e3])
-    return (f"X error RMS {math.sqrt(np.mean(pos ** 2)):.4f} mm / "
+    comp = np.sqrt(np.mean(e ** 2, axis=0)) * [1, 1, 1, 1e3, 1e3, 1e3]
+    return (f"X error RMS (norm) {math.sqrt(np.mean(pos ** 2)):.4f} mm / "
             f"{math.sqrt(np.mean(rot ** 2)):.4f} mrad, 95% {np.percentile(pos, 95):.4f} mm / "
             f"{np.percentile(rot, 95):.4f} mrad; within the reported covariance (99%) "
-            f"{np.mean(np.array(maha) < COVER):.1%}"), ratio
+            f"{np.mean(np.array(maha) < COVER):.1%}\n  X error RMS per component (x y z mm, "
+            f"rx ry rz mrad): " + " ".join(f"{v:.4f}" for v in comp)), ratio
 
 
 def monte_carlo(seeds, setup="eye-in-hand"):

@@ -217,3 +217,44 @@ def test_ur10_real_set_through_joints_and_urdf(tmp_path, capsys):
     rms = float(np.sqrt(np.mean(np.square(kept))))
     assert 3.0 < rms < 4.5 and d["trusted"] is False
     assert len(d["outliers"]) <= 4
+
+
+@pytest.mark.slow
+def test_cli_from_board_images(tmp_path, capsys):
+    """The folder route: 8 views of a ChArUco board rendered by synthetic_images'
+    renderer at the world's true camera poses (robot poses with the world's noise), one
+    image per pose id plus one without the board; X is within its covariance (chi2_6 <
+    22.5) and the empty image is named and left out."""
+    import cv2
+
+    from synthetic_images import board_render as br
+    from vision.board import Board
+    from vision.camera import Camera
+
+    cam = Camera(640, 480, 720.0, 720.0, 321.0, 239.0, (-0.05, 0.02, 0.0, 0.0, 0.0))
+    spec = {"type": "charuco", "squares_x": 8, "squares_y": 6, "square_mm": 30.0,
+            "marker_mm": 15.0, "dictionary": "DICT_5X5_100"}
+    board = Board.from_dict(spec)
+    (tmp_path / "camera.json").write_text(json.dumps(cam.to_dict()))
+    (tmp_path / "board.json").write_text(json.dumps(spec))
+    world = default_eye_in_hand_world(0)
+    A, C = world.true_poses(8, np.random.default_rng(1))
+    s = world.sample(8, np.random.default_rng(2), poses=(A, C))
+    img_dir = tmp_path / "img"
+    img_dir.mkdir()
+    for i, pid in enumerate(s.ids):
+        img = br.render_board_image(cam, board, C[i], np.random.default_rng(100 + i),
+                                    blur_sigma_px=0.8)
+        assert cv2.imwrite(str(img_dir / f"{pid}.png"), img)
+    assert cv2.imwrite(str(img_dir / "empty.png"), np.full((480, 640), 90, np.uint8))
+    p = s.write(tmp_path)
+    out = tmp_path / "he.json"
+    assert main(["handeye", "--setup", "eye-in-hand", "--camera-images", str(img_dir),
+                 "--camera", str(tmp_path / "camera.json"), "--board", str(tmp_path / "board.json"),
+                 "--robot-poses", str(p["robot"]), "--out", str(out)]) == 0
+    assert "empty.png" in capsys.readouterr().err
+    d = json.loads(out.read_text())
+    assert d["trusted"] and len(d["poses"]) == 8
+    e = _error(np.array(d["X"]["T"]), s.X_true)
+    cov = np.array(d["X"]["cov_mm_mrad"]) / np.outer(*(2 * [[1, 1, 1, 1e3, 1e3, 1e3]]))
+    assert float(e @ np.linalg.solve(cov, e)) < WRONG
