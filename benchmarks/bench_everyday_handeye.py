@@ -11,7 +11,8 @@ Prints, for 20 poses per data set:
 3. 1 of 20 pose pairs (5 %) corrupted, gross (3-30 mm, 0.5-5 deg) and subtle (0.05-1 mm,
    0.01-0.2 deg, i.e. 1-20 robot sigmas): how many corrupted pairs are named as outliers, good pairs wrongly
    named, and how many results are trusted while wrong (X's error beyond the reported
-   covariance at p 1e-3, chi-square 6 > 22.5);
+   covariance at p 1e-3, chi-square 6 > 22.5, which clean data reach once in 1000 runs by
+   chance; and at p 1e-4, > 27.9);
 4. eye-to-hand, the same Monte Carlo on fewer seeds;
 5. the UR10 set of /work/shared/data/ur10_handeye (camera in the board frame, joints,
    URDF to wrist_3_link) with the default sigmas and with 1 mm / 1 mrad and 3 mm / 6 mrad
@@ -40,6 +41,7 @@ from synthetic_images.eye_in_hand import default_eye_in_hand_world
 
 UR10 = Path("/work/shared/data/ur10_handeye")
 WRONG = chi2_dist.isf(1e-3, 6)
+WRONG_4 = chi2_dist.isf(1e-4, 6)
 COVER = chi2_dist.isf(0.01, 6)
 
 
@@ -112,7 +114,7 @@ def random_geometries(seeds):
 
 
 def corrupted(seeds, label, mm, deg):
-    named = false = trusted = wrong_trusted = 0
+    named = false = trusted = wrong_trusted = wrong_4 = 0
     worst = 0.0
     for seed in range(seeds):
         world = default_eye_in_hand_world(2000 + seed, corrupt_mm=mm, corrupt_deg=deg)
@@ -123,11 +125,13 @@ def corrupted(seeds, label, mm, deg):
         false += len(set(res.outliers) - set(s.corrupted))
         trusted += res.trusted
         wrong_trusted += res.trusted and m > WRONG
+        wrong_4 += res.trusted and m > WRONG_4
         if res.trusted:
             worst = max(worst, m)
     print(f"[1 of 20 pairs corrupted, {label}, {seeds} seeds] corrupted pair named {named}/{seeds}, "
           f"good pairs named {false}, trusted {trusted}, trusted while wrong {wrong_trusted} "
-          f"(largest chi2_6 of X's error among the trusted {worst:.1f}, wrong > {WRONG:.1f})")
+          f"at p 1e-3 (chi2_6 > {WRONG:.1f}; clean data give {seeds * 1e-3:.2f} by chance), "
+          f"{wrong_4} at p 1e-4 (> {WRONG_4:.1f}); largest chi2_6 of a trusted X {worst:.1f}")
 
 
 def _ur10_files(folder):
@@ -174,13 +178,21 @@ def ur10():
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, default=200)
+    ap.add_argument("--parts", default="mc,random,corrupted,eye-to-hand,ur10",
+                    help="comma-separated parts to run (default all)")
     a = ap.parse_args()
-    monte_carlo(a.seeds)
-    random_geometries(a.seeds // 2)
-    corrupted(a.seeds // 2, "gross", (3.0, 30.0), (0.5, 5.0))
-    corrupted(a.seeds // 2, "subtle", (0.05, 1.0), (0.01, 0.2))
-    monte_carlo(max(a.seeds // 4, 10), setup="eye-to-hand")
-    ur10()
+    parts = set(a.parts.split(","))
+    if "mc" in parts:
+        monte_carlo(a.seeds)
+    if "random" in parts:
+        random_geometries(a.seeds // 2)
+    if "corrupted" in parts:
+        corrupted(a.seeds // 2, "gross", (3.0, 30.0), (0.5, 5.0))
+        corrupted(a.seeds // 2, "subtle", (0.05, 1.0), (0.01, 0.2))
+    if "eye-to-hand" in parts:
+        monte_carlo(max(a.seeds // 4, 10), setup="eye-to-hand")
+    if "ur10" in parts:
+        ur10()
 
 
 if __name__ == "__main__":
