@@ -33,8 +33,8 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import chi2 as chi2_dist
 
-from calib import se3
-from calib.urdf_convert import load_robot_description
+from calib.robot.urdf_convert import load_robot_description
+from calib.utils import se3
 from handeye.everyday import solve_everyday
 from handeye.everyday_io import read_camera_poses, read_joint_poses, read_robot_poses
 from synthetic_images.eye_in_hand import default_eye_in_hand_world

@@ -13,8 +13,8 @@ import os
 import sys
 from pathlib import Path
 
-from calib.argtypes import nonnegative_float, positive_float
-from calib.commands import print_unless_quiet
+from elastocal.commands.argtypes import nonnegative_float, positive_float
+from elastocal.commands.calibrate import print_unless_quiet
 
 log = logging.getLogger(__name__)
 
@@ -78,8 +78,8 @@ def register(sub) -> None:
 def _camera_poses(args, out: Path):
     """Yield the poses_cam path: --poses-cam, or the images processed by vision into a
     temporary file next to ``out`` (renamed to poses_cam.csv there on success)."""
-    from calib.errors import InputError
-    from calib.extras import require
+    from calib.utils.errors import InputError
+    from calib.utils.extras import require
 
     if args.poses_cam is not None:
         yield args.poses_cam
@@ -108,8 +108,8 @@ def _camera_poses(args, out: Path):
 
 def _check_outputs(args, *extra_inputs, plot=None) -> None:
     """Refuse outputs that are inputs (the dataset's parts, --poses-cam, ...) or the same
-    file twice, before any work (calib.outputs)."""
-    from calib.outputs import check_distinct, check_output_file, dataset_parts
+    file twice, before any work (calib.utils.outputs)."""
+    from calib.utils.outputs import check_distinct, check_output_file, dataset_parts
 
     inputs = (*dataset_parts(args.dataset), args.poses_cam, *extra_inputs)
     outputs = {"--out": args.out, "--plot": plot}
@@ -137,8 +137,8 @@ def _markers(files):
 
 
 def cmd_handeye(args) -> int:
-    from calib.errors import InputError
-    from calib.extras import require
+    from calib.utils.errors import InputError
+    from calib.utils.extras import require
     from handeye.chain import compute_handeye, dataset_files
 
     if args.setup != "tracker":
@@ -172,9 +172,9 @@ def cmd_handeye(args) -> int:
 
 
 def cmd_poses(args) -> int:
-    from calib.errors import InputError
-    from calib.posetable import read_pose_table, write_pose_table
-    from calib.robot import load_robot
+    from calib.robot.nominal import load_robot
+    from calib.tables.posetable import read_pose_table, write_pose_table
+    from calib.utils.errors import InputError
     from handeye.chain import compute_handeye, dataset_files
     from handeye.posechain import pose_table
     from handeye.poses_cam import read_poses_cam
@@ -218,7 +218,7 @@ _EVERYDAY_ONLY = ("camera_poses", "camera_images", "camera", "board", "robot_pos
 
 
 def _everyday_options(p) -> None:
-    from calib.cli_inputs import add_robot_options
+    from elastocal.commands.inputs import add_robot_options
 
     g = p.add_argument_group("eye-in-hand / eye-to-hand (--setup; docs/handeye.md)")
     g.add_argument("--setup", default="tracker", choices=("tracker", "eye-in-hand", "eye-to-hand"),
@@ -265,8 +265,8 @@ def _pair(cam, rob):
 
 def _everyday_inputs(args):
     """(camera rows, robot rows) of the arguments."""
-    from calib.cli_inputs import robot_from_args
-    from calib.errors import InputError
+    from calib.utils.errors import InputError
+    from elastocal.commands.inputs import robot_from_args
     from handeye.everyday_io import (
         DEFAULT_CAMERA_SIGMA,
         DEFAULT_ROBOT_SIGMA,
@@ -311,7 +311,7 @@ def _board_poses_from_images(folder, camera_file, board_file, floor_px):
     floor). Images without the board are named in a warning and left out."""
     import numpy as np
 
-    from calib.errors import InputError
+    from calib.utils.errors import InputError
     from handeye.everyday_io import camera_rows
     from vision.board import Board
     from vision.camera import Camera
@@ -351,10 +351,10 @@ def cmd_everyday(args) -> int:
     the summary; nothing is written when the result cannot be trusted (unless --force)."""
     import json
 
-    from calib.errors import InputError
-    from calib.extras import require
-    from calib.fileio import atomic_write_text
-    from calib.outputs import check_output_file
+    from calib.utils.errors import InputError
+    from calib.utils.extras import require
+    from calib.utils.fileio import atomic_write_text
+    from calib.utils.outputs import check_output_file
     from handeye.everyday import solve_everyday
 
     require("cv2", what=f"elastocal handeye --setup {args.setup} (the OpenCV starts)")

@@ -38,8 +38,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from calib import se3
-from calib.errors import InputError
+from calib.utils import se3
+from calib.utils.errors import InputError
 from handeye.trust import Check, TrustPolicy, judge, quadratic_form
 
 __all__ = ["EverydayOptions", "EverydayResult", "SETUPS", "solve_everyday"]

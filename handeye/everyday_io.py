@@ -30,10 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
-from calib import se3
-from calib.errors import InputError
-from calib.fileio import read_csv_rows
-from calib.tablecells import parse_number
+from calib.tables.cells import parse_number
+from calib.utils import se3
+from calib.utils.errors import InputError
+from calib.utils.fileio import read_csv_rows
 
 __all__ = ["PoseRows", "camera_rows", "read_camera_poses", "read_joint_poses", "read_robot_poses",
            "write_pose_rows", "DEFAULT_CAMERA_SIGMA", "DEFAULT_ROBOT_SIGMA"]
@@ -237,7 +237,7 @@ def read_joint_poses(path, robot, default=DEFAULT_ROBOT_SIGMA) -> tuple[PoseRows
 def write_pose_rows(path, ids, T, sigma=None) -> None:
     """Write poses ``T`` (n, 4, 4) mm with ids in the format above (x_mm.., qw..qz), with
     per-row ``sigma`` (n, 6) ``[sx, sy, sz mm, srx, sry, srz mrad]`` when given."""
-    from calib.fileio import atomic_write_text
+    from calib.utils.fileio import atomic_write_text
 
     head = ["pose", "x_mm", "y_mm", "z_mm", *_QUAT]
     if sigma is not None:

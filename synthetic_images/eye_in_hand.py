@@ -1,7 +1,7 @@
 """An eye-in-hand (and eye-to-hand) world with truth, for the everyday hand-eye.
 
 Written apart from the solver (handeye.everyday): its own pose algebra (scipy's Rotation
-and plain 4x4 products, nothing from calib.se3), its own camera placement and its own noise.
+and plain 4x4 products, nothing from calib.utils.se3), its own camera placement and its own noise.
 
 - Eye-in-hand: a camera on the flange (``X = T_flange_cam``) looks at a board lying face up
   on a table (``Z = T_base_board``, its z axis into the table as OpenCV's board frames have

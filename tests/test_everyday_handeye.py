@@ -11,7 +11,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 from scipy.stats import chi2 as chi2_dist
 
-from calib.errors import InputError
+from calib.utils.errors import InputError
 from elastocal.cli import main
 from handeye.everyday import solve_everyday
 from handeye.everyday_io import read_camera_poses, read_robot_poses
