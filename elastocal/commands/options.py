@@ -199,8 +199,10 @@ def camera_poses_from_args(args, out: Path):
     log.info("camera poses written to %s", final)
 
 
-def add_handeye_options(p) -> None:
-    p.add_argument("--dataset", required=True, type=Path, help="dataset folder (docs/DATASET.md)")
+def add_handeye_options(p, dataset_required: bool = True) -> None:
+    p.add_argument("--dataset", required=dataset_required, type=Path,
+                   help="dataset folder (docs/DATASET.md)"
+                   + ("" if dataset_required else "; the tracker set-up only"))
     p.add_argument("--poses-cam", type=Path, default=None,
                    help="camera marker poses (elastocal vision); default: process the images")
     p.add_argument("--force", action="store_true",

@@ -3,6 +3,8 @@
 Each world is written apart from the code it checks (its own kinematics or its own noise),
 and returns tables in the project's formats with the truth beside them.
 
+- ``eye_in_hand_world``: a camera on a flange (or a board on it) with truth, noise in the
+  camera frame as a board pose is measured, corrupted pairs (issue 19);
 - ``floor_world``: pose tables with a known noise floor (an elastic arm and its true sigmas);
 - ``outlier_world``: the floor world plus gross errors of known rows (flipped, offset, swapped);
 - ``physics_world``: arms with point-mass gravity, load-dependent friction and thermal growth,
