@@ -9,7 +9,10 @@ Python API (for the pipeline):
 - :func:`pose_table` ``(configs, poses_cam, transforms, robot) -> PoseTableResult``.
 - :func:`read_tracker`, :func:`read_poses_cam`, the fits in :mod:`handeye.geometry`,
   :func:`fit_marker_frame`, :func:`classic_hand_eye`.
-- the trust checks (:class:`Check`, :class:`TrustPolicy`; docs/handeye.md, "Trust")."""
+- the trust checks (:class:`Check`, :class:`TrustPolicy`; docs/handeye.md, "Trust").
+- the everyday hand-eye (eye-in-hand / eye-to-hand, AX = ZB with covariances):
+  :func:`solve_everyday` (:mod:`handeye.everyday`), its pose files in
+  :mod:`handeye.everyday_io`."""
 
 from calib.utils.lazy import attach
 
@@ -38,6 +41,7 @@ __getattr__, __dir__, __all__ = attach(__name__, {
     "classic_hand_eye": ".classic",
     "common_normal": ".geometry",
     "compute_handeye": ".chain",
+    "solve_everyday": ".everyday",
     "fit_circle": ".geometry",
     "fit_coaxial_circles": ".geometry",
     "fit_line": ".geometry",

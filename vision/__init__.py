@@ -4,6 +4,8 @@ Modules:
 
 - ``average``: Multi-frame averaging of one marker in one configuration;
 - ``board``: Calibration boards (``board.json``): ChArUco and plain chessboards;
+- ``board_poses``: Board poses from a folder of images with a calibrated camera, with
+  covariance (the everyday hand-eye);
 - ``bundle``: Intrinsic calibration from planar-board observations: OpenCV start, own
   bundle refinement with covariance, outlier frames, projection uncertainty;
 - ``camera``: Pinhole camera with Brown-Conrady distortion, stored as ``camera.json``;
@@ -18,6 +20,8 @@ Modules:
 - ``intrinsics``: Camera intrinsics from a folder of board images (``elastocal
   intrinsics``);
 - ``markers``: Marker definitions (``markers.json``) and the marker frame convention;
+- ``misfit``: the intrinsics' model misfit: the difference to a richer model, in the
+  covariance and the projection-uncertainty map;
 - ``pose``: Marker pose from its four corners: IPPE_SQUARE (both planar solutions) +
   Gauss-Newton refinement in ideal pixels, flip detection, covariance from the corner
   covariance, and pycolmap's absolute pose as an independent second backend;
