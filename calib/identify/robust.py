@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
+from .misfit import MisfitStats, misfit_statistics
 from .preliminary import preliminary_fit
 from .result import SolverResult
 from .rowstats import LOSSES, RowStats, loss_weights, observed, row_statistics
@@ -172,13 +173,29 @@ def _capped(out: np.ndarray, z: np.ndarray, problem) -> np.ndarray:
     return keep
 
 
-def _beyond(stats: RowStats, settings: RobustSettings) -> np.ndarray:
-    """(n,) bool: rows beyond the threshold (vision-flagged rows: beyond the suspect one)."""
-    z = np.nan_to_num(stats.z, nan=0.0)
-    out = z > settings.threshold_sigma
+def _beyond_z(z, settings: RobustSettings, fraction: float = 1.0) -> np.ndarray:
+    """(n,) bool: scores ``z`` beyond ``fraction`` of the threshold (vision-flagged rows:
+    of the suspect one)."""
+    z = np.nan_to_num(np.asarray(z, float), nan=0.0)
+    out = z > fraction * settings.threshold_sigma
     for i in settings.suspect:
-        out[i] |= z[i] > SUSPECT_THRESHOLD_SIGMA
+        out[i] |= z[i] > fraction * SUSPECT_THRESHOLD_SIGMA
     return out
+
+
+def _beyond(stats: RowStats, settings: RobustSettings, mis: MisfitStats | None = None,
+            fraction: float = 1.0) -> np.ndarray:
+    """(n,) bool: rows beyond the threshold against the model fitted to the other rows
+    and (where tested) against the model plus the smooth misfit of the other rows."""
+    out = _beyond_z(stats.z, settings, fraction)
+    if mis is not None:
+        out &= _beyond_z(mis.z, settings, fraction)
+    return out
+
+
+def _misfit(problem, stats: RowStats, settings: RobustSettings, locked) -> MisfitStats | None:
+    return misfit_statistics(problem, stats.deletion_err, np.isfinite(stats.z), locked,
+                             settings.threshold_sigma, settings.known)
 
 
 def _main_weights(stats: RowStats, settings: RobustSettings, locked: np.ndarray, problem,
@@ -196,7 +213,8 @@ def _settled(w_old: np.ndarray, w_new: np.ndarray) -> bool:
 
 
 def _main_loop(problem, solver, x0, options, settings, w, locked):
-    """Step 4: ``(results, weights used by the last fit, its stats, settled)``."""
+    """Step 3: ``(results, weights used by the last fit, its stats, settled)``. Not settled
+    after MAX_ROUNDS: the last fit, with the weights it used, stands (frozen)."""
     results = []
     x_start = x0
     for _ in range(MAX_ROUNDS):
@@ -210,12 +228,30 @@ def _main_loop(problem, solver, x0, options, settings, w, locked):
     return results, w, stats, False
 
 
+def _misfit_review(problem, solver, options, settings, results, w, stats, locked):
+    """Step 4: the rows left out are tested against the model plus the smooth misfit of
+    the rows used (:mod:`.misfit`); those it explains come back, and one fit with the
+    loss's weights of that test (rows still out: 0) is the result. ``(results, weights,
+    stats, misfit stats, rows that came back)``."""
+    mis = _misfit(problem, stats, settings, locked)
+    out = w == 0
+    if mis is None or not (out & ~locked).any():
+        return results, w, stats, mis, np.zeros(w.size, bool)
+    back = out & ~locked & ~_beyond_z(mis.z, settings)
+    if not back.any():
+        return results, w, stats, mis, back
+    w_new = loss_weights(settings.loss, mis.chi2, stats.dof)
+    w_new[out & ~back] = 0.0
+    res = solver(problem.with_row_weights(w_new), results[-1].params, **options)
+    stats = settings.stats(problem, res.params, w_new)
+    return [*results, res], w_new, stats, _misfit(problem, stats, settings, locked), back
+
+
 def _merged(results: list[SolverResult], settled: bool, extra: dict) -> SolverResult:
     last = results[-1]
     converged, message = last.converged, last.message
     if not settled:
-        converged = False
-        message = f"robust weights still changing after {MAX_ROUNDS} rounds; last fit: {message}"
+        message = f"{message} (robust weights frozen after {MAX_ROUNDS} rounds)"
     return SolverResult(
         params=last.params,
         history=tuple(h for r in results for h in r.history),
@@ -226,6 +262,16 @@ def _merged(results: list[SolverResult], settled: bool, extra: dict) -> SolverRe
         first_step=results[0].first_step,
         extra={**last.extra, "robust": extra},
     )
+
+
+def _misfit_words(mis: MisfitStats | None, i: int) -> str:
+    if mis is None or not np.isfinite(mis.z[i]):
+        return ""
+    return f" and against the smooth misfit of its neighbours ({z_words(mis.z[i])})"
+
+
+def _summary(mis: MisfitStats | None) -> dict:
+    return mis.summary() if mis is not None else {"tested": False}
 
 
 def robust_solve(problem, solver, x0, settings: RobustSettings | None = None,
@@ -241,12 +287,14 @@ def robust_solve(problem, solver, x0, settings: RobustSettings | None = None,
     if settings.loss == "linear":
         res = solver(problem, x0, **options)
         stats = settings.stats(problem, res.params, np.ones(n))
-        reasons = {int(i): ("kept", "beyond the threshold against the fit to the other rows; loss linear")
-                   for i in np.flatnonzero(_beyond(stats, settings))}
+        mis = _misfit(problem, stats, settings, np.zeros(n, bool))
+        reasons = {int(i): ("kept", f"beyond the threshold against the fit to the other rows"
+                            f"{_misfit_words(mis, i)}; loss linear")
+                   for i in np.flatnonzero(_beyond(stats, settings, mis))}
         # a flip ruins a least-squares fit so that no row stands out: say so anyway
         reasons.update({i: ("kept", f"{why}; loss linear")
                         for i, why in rotation_screen(problem, x0).items()})
-        merged = _merged([res], True, {"loss": "linear", "rounds": 1})
+        merged = _merged([res], True, {"loss": "linear", "rounds": 1, "misfit": _summary(mis)})
         return RobustOutcome(merged, np.ones(n), stats, reasons, settings, rounds=1)
     flips = rotation_screen(problem, x0)
     locked = np.zeros(n, bool)
@@ -259,14 +307,17 @@ def robust_solve(problem, solver, x0, settings: RobustSettings | None = None,
         screened[int(i)] = f"beyond the threshold in the robust preliminary fit ({z_words(pre.z[i])})"
     w_start = np.where(out | locked, 0.0, 1.0)
     results, w, stats, settled = _main_loop(problem, solver, x0, options, settings, w_start, locked)
+    results, w, stats, mis, back = _misfit_review(problem, solver, options, settings, results, w, stats,
+                                                  locked)
     reasons = {}
     for i in np.flatnonzero(w == 0):
         i = int(i)
-        why = screened.get(i) or "beyond the threshold against the fit to the other rows"
+        why = (screened.get(i) or "beyond the threshold against the fit to the other rows") + (
+            "" if i in flips else _misfit_words(mis, i))
         if i in settings.suspect:
             why = f"{why}; flagged upstream: {settings.suspect[i]}"
         reasons[i] = ("screened" if i in screened else "rejected", why)
     extra = {"loss": settings.loss, "rounds": len(results), "preliminary_rounds": pre_rounds,
-             "settled": settled}
+             "settled": settled, "misfit": {**_summary(mis), "n_returned": int(back.sum())}}
     return RobustOutcome(_merged(results, settled, extra), w, stats, reasons, settings,
                          rounds=len(results), preliminary_rounds=pre_rounds)
