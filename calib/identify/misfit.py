@@ -110,8 +110,8 @@ def _select(K, train, y, obs):
             for g in GROUPS:
                 m = obs[train][:, g].all(axis=1)
                 if m.any():
-                    crit += np.median(np.sum(e[m, g] ** 2, axis=1)) / max(np.median(np.sum(y[train][m][:, g] ** 2,
-                                                                                           axis=1)), 1e-300)
+                    ref = np.median(np.sum(y[train][m][:, g] ** 2, axis=1))
+                    crit += np.median(np.sum(e[m, g] ** 2, axis=1)) / max(ref, 1e-300)
             if crit < best - 1e-12:
                 best, arg = crit, (li, ridge)
     return arg

@@ -62,6 +62,8 @@ WEIGHT_TOL = 0.02
 #: a row left out comes back only below this fraction of the threshold (hysteresis: a row
 #: near the threshold does not flip in and out from round to round)
 RETURN_FRACTION = 0.9
+#: reviews of the rows left out against the model plus the smooth misfit, at most
+REVIEWS = 3
 #: at most this share of the rows is left out (more would mean the model, not the rows,
 #: is wrong); the rows with the highest scores go first
 MAX_FLAGGED_FRACTION = 0.25
@@ -307,8 +309,13 @@ def robust_solve(problem, solver, x0, settings: RobustSettings | None = None,
         screened[int(i)] = f"beyond the threshold in the robust preliminary fit ({z_words(pre.z[i])})"
     w_start = np.where(out | locked, 0.0, 1.0)
     results, w, stats, settled = _main_loop(problem, solver, x0, options, settings, w_start, locked)
-    results, w, stats, mis, back = _misfit_review(problem, solver, options, settings, results, w, stats,
-                                                  locked)
+    back = np.zeros(n, bool)
+    for _ in range(REVIEWS):
+        results, w, stats, mis, more = _misfit_review(problem, solver, options, settings, results, w, stats,
+                                                      locked)
+        back |= more
+        if not more.any():
+            break
     reasons = {}
     for i in np.flatnonzero(w == 0):
         i = int(i)
