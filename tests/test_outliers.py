@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from outlierworld import KINDS, corrupt, heldout_median_mm, make_case
 
-from calib import Calibration, calibrate, paper8_robot, write_pose_table
+from calib import Calibration, PoseTable, calibrate, paper8_robot, write_pose_table
 from calib.calibration import build_model
 from calib.diagnose import diagnose
 from calib.errors import InputError
@@ -278,3 +278,44 @@ def test_a_bad_point_row_is_flagged_alone():
     out = calibrate(TIAGO_ARM, bad, model=model, reduce=True).outliers
     assert out.configs == ["c010/2"] and out.rows[0].dof == 3
     assert out.rows[0].pos_mm == pytest.approx(5.0, abs=0.3)
+
+
+@pytest.mark.slow
+def test_misfit_is_not_an_outlier():
+    """A planted harmonic (joint 3, 1 mm signature, 200 configurations): the model misses
+    it, and the rows where it is largest are not gross errors. Before the misfit-aware
+    review the default fit left out 25 rows and its weights never settled; now 7
+    (benchmarks/bench_misfit.py), converged; threshold 8 (one row of margin)."""
+    from synthetic_images.planted import planted_dataset
+
+    ds = planted_dataset("harmonic", k=8, joints=3, seed=0, signature_mm=1.0)
+    cal = calibrate(ds.robot, ds.poses)
+    assert cal.converged
+    assert len(cal.outliers.excluded) <= 8
+
+
+@pytest.mark.slow
+def test_gross_rows_on_top_of_a_missing_effect_are_caught():
+    """The same harmonic, plus 2 flipped markers and 2 rows 20 mm off: every one flagged,
+    and the fit as good as without them (measured 1.000 of the oracle; 2 %)."""
+    from synthetic_images.planted import planted_dataset
+
+    ds = planted_dataset("harmonic", k=8, joints=3, seed=0, signature_mm=1.0)
+    rng = np.random.default_rng([0, 18])
+    bad = np.sort(rng.choice(ds.poses.n, 4, replace=False))
+    T = ds.poses.T_0_K.copy()
+    for j, i in enumerate(bad):
+        T[i] = corrupt(T[i], ("flip", "20mm")[j % 2], rng)
+    cal = calibrate(ds.robot, ds.poses.with_poses(T))
+    assert cal.converged and set(bad.tolist()) <= set(cal.outliers.excluded)
+    keep = np.ones(ds.poses.n, bool)
+    keep[bad] = False
+    oracle = calibrate(ds.robot, ds.poses.subset(keep))
+    q = ds.robot.random_configurations(200, np.random.default_rng(5))
+    test = PoseTable(config=[f"t{i}" for i in range(200)], seq=np.arange(200), q_rad=q)
+    truth = ds.truth.measured_poses(test)[:, :3, 3]
+
+    def err(c):
+        return float(np.sqrt(np.mean(np.sum((c.predict(test)[:, :3, 3] - truth) ** 2, axis=1))))
+
+    assert err(cal) / err(oracle) < 1.02
