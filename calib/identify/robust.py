@@ -27,6 +27,14 @@ other rows cannot explain of it, chi-square in noise units) and its normal-equiv
    fit explains within 0.9 of the threshold comes back (rotation-screened rows never do). Rows the
    vision stage flagged (``suspect``) are left out from :data:`SUSPECT_THRESHOLD_SIGMA`.
 
+   Not settled after MAX_ROUNDS, the last fit and its weights stand (deterministic; the
+   result is converged when the method converged).
+4. **Misfit review** (:mod:`.misfit`): a row left out is a gross error only when it also
+   disagrees with the model plus the smooth misfit of the other rows (a leave-one-out
+   Gaussian process over the joint angles, on the misfit's own scale). The rows that test
+   puts within the threshold come back and the result is refitted with the loss's
+   weights of that test (at most :data:`REVIEWS` times).
+
 So a flagged row has weight 0 in the result: it is beyond the threshold against the model
 fitted to the other rows. Huber's down-weighting of rows between its corner and the
 threshold is the mild part for moderate errors (a row there is not called an outlier).
