@@ -73,7 +73,11 @@ def main(argv=None) -> int:
     print("| --- | ---: | ---: | ---: | --- |")
     worst, fails, cases = 0, 0, matrix(args.quick)
     for eff, j, s in cases:
-        ds = planted_dataset(eff, k=8, joints=j, seed=0, signature_mm=s)
+        try:
+            ds = planted_dataset(eff, k=8, joints=j, seed=0, signature_mm=s)
+        except ValueError as e:  # the effect does not reach the measured poses there
+            print(f"| {eff} | {j} | {s} | skipped: {e} | - |")
+            continue
         cal = calibrate(ds.robot, ds.poses)
         k = len(cal.outliers.excluded)
         worst, fails = max(worst, k), fails + (not cal.converged)
