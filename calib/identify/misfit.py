@@ -21,8 +21,15 @@ off) disagrees with both. So a row is tested against the model *plus a smooth mi
   own tails, which a median would cut off, count; rows that far beyond the rest, the gross
   ones, do not); where the sigmas are
   independent noise, the noise part ``tau^2 lambda`` is never below it (1 in noise units);
-- ``D_i = sum_g |y_i,g - mu_-i,g|^2 / var_i,g`` (chi-square with the row's dof) and its
-  normal deviate ``z_i``.
+- ``D_i = sum_g |y_i,g - mu_-i,g|^2 / var_i,g`` and its normal deviate ``z_i``. The
+  misfit's own errors are not normal: where the model misses an effect, the smoother's
+  leave-one-out errors have heavy tails (rows 3 to 6 times the misfit's per-component
+  scale, where a normal tail ends near 2), while a gross error is 50 to 5000 times it.
+  So ``D_i / d_i`` is taken as ``F(d_i, TAIL_DOF)`` (a multivariate Student-t row error
+  with :data:`TAIL_DOF` degrees of freedom), not ``chi2(d_i) / d_i``: at the default
+  5 sigma a row must be about 19 times the misfit's scale (RMS per component) to be a
+  gross error. ``z_normal`` keeps the chi-square deviate (for rows an upstream check
+  flagged, whose flag is evidence of its own).
 
 Gross rows must not teach the smoother: three passes, each training it on the rows the
 previous one did not find beyond the threshold (a fixed number of passes: deterministic).
@@ -48,6 +55,9 @@ PASSES = 3
 SCALE_ITERATIONS = 20
 #: a row counts in the misfit's scale unless its error is this many times the scale (RMS)
 SCALE_GAP = 10.0
+#: degrees of freedom of the misfit's heavy tail (module docstring): at 5 sigma the threshold is
+#: 19.8 (3 dof) / 18.0 (6 dof) times the misfit's scale per component
+TAIL_DOF = 6
 #: the test is made up to this many rows (eigen-decompositions of n x n kernels)
 MAX_ROWS = 1500
 
@@ -56,7 +66,8 @@ MAX_ROWS = 1500
 class MisfitStats:
     """The misfit-aware test of every row.
 
-    chi2 : (n,) ``D_i`` (NaN: not testable); z : (n,) its normal deviate (sigma)
+    chi2 : (n,) ``D_i`` (NaN: not testable); z : (n,) its normal deviate (sigma) with the
+    heavy tail (``F(d_i, TAIL_DOF)``); z_normal : (n,) the chi-square one
     tau : (2,) the misfit's signal scale (positions, rotations; noise units)
     length2, ridge : the chosen length scale squared (standardised joint units) and lambda
     trained : (n,) bool rows the last pass trained on
@@ -64,6 +75,7 @@ class MisfitStats:
 
     chi2: np.ndarray
     z: np.ndarray
+    z_normal: np.ndarray
     tau: np.ndarray
     length2: float
     ridge: float
@@ -187,9 +199,10 @@ def misfit_statistics(problem, deletion_err, testable, locked, threshold_sigma, 
         used = train
         li, ridge = _select(Ks, used, y, obs)
         D, tau = _pass(Ks[li], ridge, used, testable & ~locked, y, obs, known)
-        z = z_scores(np.where(testable, D, np.nan), dof)
+        z = z_scores(np.where(testable, D, np.nan), dof, np.full(n, float(TAIL_DOF)))
         train = testable & ~locked & ~(np.nan_to_num(z) > threshold_sigma)
         if train.sum() < 3 or np.array_equal(train, used):
             break
-    return MisfitStats(chi2=np.where(testable, D, np.nan), z=z, tau=tau,
+    chi2 = np.where(testable, D, np.nan)
+    return MisfitStats(chi2=chi2, z=z, z_normal=z_scores(chi2, dof), tau=tau,
                        length2=float(LENGTH2_GRID[li] * scale), ridge=float(ridge), trained=used)

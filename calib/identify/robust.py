@@ -54,7 +54,7 @@ from ..errors import InputError
 from .misfit import MisfitStats, misfit_statistics
 from .preliminary import preliminary_fit
 from .result import SolverResult
-from .rowstats import LOSSES, RowStats, loss_weights, observed, row_statistics
+from .rowstats import LOSSES, RowStats, loss_weights, observed, row_statistics, threshold_chi2
 
 DEFAULT_LOSS = "huber"
 #: a row is an outlier when its deletion statistic is as unlikely as this normal deviate
@@ -199,8 +199,26 @@ def _beyond(stats: RowStats, settings: RobustSettings, mis: MisfitStats | None =
     and (where tested) against the model plus the smooth misfit of the other rows."""
     out = _beyond_z(stats.z, settings, fraction)
     if mis is not None:
-        out &= _beyond_z(mis.z, settings, fraction)
+        out &= _misfit_beyond(mis, settings, fraction)
     return out
+
+
+def _misfit_beyond(mis: MisfitStats, settings: RobustSettings, fraction: float = 1.0) -> np.ndarray:
+    """(n,) bool: rows beyond the threshold against the model plus the smooth misfit, with
+    the misfit's heavy tail (:mod:`.misfit`); a row flagged upstream without it (its flag
+    is evidence of its own), from SUSPECT_THRESHOLD_SIGMA."""
+    out = np.nan_to_num(mis.z, nan=0.0) > fraction * settings.threshold_sigma
+    for i in settings.suspect:
+        out[i] = np.nan_to_num(mis.z_normal[i], nan=0.0) > fraction * SUSPECT_THRESHOLD_SIGMA
+    return out
+
+
+def _misfit_weights(mis: MisfitStats, settings: RobustSettings, dof) -> np.ndarray:
+    """(n,) the loss's weights at the chi-square value as unlikely as each row's misfit
+    score (heavy tail): a row in the misfit's tail keeps most of its weight."""
+    z = np.asarray(mis.z, float)
+    chi2 = np.where(np.isfinite(z), threshold_chi2(np.nan_to_num(z), dof), np.nan)
+    return loss_weights(settings.loss, chi2, dof)
 
 
 def _misfit(problem, stats: RowStats, settings: RobustSettings, locked) -> MisfitStats | None:
@@ -247,10 +265,10 @@ def _misfit_review(problem, solver, options, settings, results, w, stats, locked
     out = w == 0
     if mis is None or not (out & ~locked).any():
         return results, w, stats, mis, np.zeros(w.size, bool)
-    back = out & ~locked & ~_beyond_z(mis.z, settings)
+    back = out & ~locked & ~_misfit_beyond(mis, settings)
     if not back.any():
         return results, w, stats, mis, back
-    w_new = loss_weights(settings.loss, mis.chi2, stats.dof)
+    w_new = _misfit_weights(mis, settings, stats.dof)
     w_new[out & ~back] = 0.0
     res = solver(problem.with_row_weights(w_new), results[-1].params, **options)
     stats = settings.stats(problem, res.params, w_new)
