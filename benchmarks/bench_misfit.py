@@ -6,6 +6,8 @@ configurations, noise 0.02 mm / 5e-5 rad, signature 0.3 or 1.0 mm): rows the def
 Then the same data with 4 gross rows (2 flipped markers, 2 rows 20 mm off,
 tests/outlierworld.py's corruptions): every gross row flagged, and the held-out position
 error (RMS, mm, against the true arm) over the oracle's (the fit without the gross rows).
+The misfit's tail (rows used) and the smallest gross row, both over the misfit's scale
+(RMS per component), show the gap the decision is in.
 
     python benchmarks/bench_misfit.py                 # the matrix (several minutes)
     python benchmarks/bench_misfit.py --quick         # the issue's five cases
@@ -37,7 +39,7 @@ def matrix(quick: bool) -> list:
         return [(e, j, 1.0) for e, j in ISSUE]
     cases = [(e, j, s) for e, j in ISSUE for s in (0.3, 1.0)]
     for eff in LIBRARY_PLANTS:
-        joints = (None,) if eff in MEASUREMENT_SIDE else ((3, 5, 7) if eff != "friction" else (4, 6, 8))
+        joints = (None,) if eff in MEASUREMENT_SIDE else ((2, 3, 5, 7) if eff != "friction" else (2, 4, 6, 8))
         for j in joints:
             for s in (0.3, 1.0):
                 cases.append((eff, j, s))
@@ -69,9 +71,10 @@ def main(argv=None) -> int:
     ap.add_argument("--gross", type=int, default=5, help="cases also run with gross rows")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
-    print("| effect | joint | signature (mm) | rows left out (of 200) | converged |")
-    print("| --- | ---: | ---: | ---: | --- |")
-    worst, fails, cases = 0, 0, matrix(args.quick)
+    print("| effect | joint | signature (mm) | rows left out (of 200) | converged "
+          "| largest used row / misfit scale | its misfit score (sigma) |")
+    print("| --- | ---: | ---: | ---: | --- | ---: | ---: |")
+    worst, fails, cases, tails = 0, 0, matrix(args.quick), []
     for eff, j, s in cases:
         try:
             ds = planted_dataset(eff, k=8, joints=j, seed=0, signature_mm=s)
@@ -80,12 +83,17 @@ def main(argv=None) -> int:
             continue
         cal = calibrate(ds.robot, ds.poses)
         k = len(cal.outliers.excluded)
+        tail = cal.settings["robust"]["misfit"]
         worst, fails = max(worst, k), fails + (not cal.converged)
-        print(f"| {eff} | {j} | {s} | {k} | {cal.converged} |", flush=True)
-    print(f"\n{len(cases)} cases: at most {worst} rows left out, {fails} not converged\n")
+        tails.append(tail.get("ratio_used", np.nan))
+        print(f"| {eff} | {j} | {s} | {k} | {cal.converged} | {tail.get('ratio_used', np.nan):.1f} "
+              f"| {tail.get('z_used', np.nan):.1f} |", flush=True)
+    print(f"\n{len(tails)} cases run: at most {worst} rows left out, {fails} not converged; the misfit's "
+          f"largest used row {np.nanmax(tails):.1f} x its scale\n")
     print("| effect + 2 flips + 2 x 20 mm | every gross row flagged | clean rows flagged "
-          "| held-out / oracle |")
-    print("| --- | --- | ---: | ---: |")
+          "| held-out / oracle | smallest row left out / misfit scale | its score (sigma) "
+          "| largest used row / misfit scale |")
+    print("| --- | --- | ---: | ---: | ---: | ---: | ---: |")
     for eff, j in ISSUE[:args.gross]:
         ds = planted_dataset(eff, k=8, joints=j, seed=0, signature_mm=1.0)
         table, bad = with_gross(ds, 0)
@@ -94,8 +102,11 @@ def main(argv=None) -> int:
         keep[bad] = False
         oracle = calibrate(ds.robot, ds.poses.subset(keep))
         flagged = set(cal.outliers.excluded)
+        tail = cal.settings["robust"]["misfit"]
+        ratio = heldout_rms_mm(cal, ds) / heldout_rms_mm(oracle, ds)
         print(f"| {eff} j{j} | {set(bad.tolist()) <= flagged} | {len(flagged - set(bad.tolist()))} | "
-              f"{heldout_rms_mm(cal, ds) / heldout_rms_mm(oracle, ds):.3f} |", flush=True)
+              f"{ratio:.3f} | {tail.get('ratio_out', np.nan):.1f} "
+              f"| {tail.get('z_out', np.nan):.1f} | {tail.get('ratio_used', np.nan):.1f} |", flush=True)
     print(f"\n({time.perf_counter() - t0:.0f} s)")
     return 0
 

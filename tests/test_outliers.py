@@ -281,17 +281,19 @@ def test_a_bad_point_row_is_flagged_alone():
 
 
 @pytest.mark.slow
-def test_misfit_is_not_an_outlier():
-    """A planted harmonic (joint 3, 1 mm signature, 200 configurations): the model misses
-    it, and the rows where it is largest are not gross errors. Before the misfit-aware
-    review the default fit left out 25 rows and its weights never settled; now 7
-    (benchmarks/bench_misfit.py), converged; threshold 8 (one row of margin)."""
+@pytest.mark.parametrize("effect, joint", [("harmonic", 3), ("coupling", 2)])
+def test_misfit_is_not_an_outlier(effect, joint):
+    """A planted missing effect (1 mm signature, 200 configurations): the model misses it,
+    and the rows where it is largest are not gross errors. Before the misfit-aware review
+    the default fit left out 25 (harmonic) / 11 (coupling) rows and its weights never
+    settled; now none, converged (benchmarks/bench_misfit.py: 0 in every case of its
+    matrix); threshold the acceptance's 1 row in 200."""
     from synthetic_images.planted import planted_dataset
 
-    ds = planted_dataset("harmonic", k=8, joints=3, seed=0, signature_mm=1.0)
+    ds = planted_dataset(effect, k=8, joints=joint, seed=0, signature_mm=1.0)
     cal = calibrate(ds.robot, ds.poses)
     assert cal.converged
-    assert len(cal.outliers.excluded) <= 8
+    assert len(cal.outliers.excluded) <= 1
 
 
 @pytest.mark.slow

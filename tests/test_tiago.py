@@ -49,12 +49,13 @@ def test_full_geometry(sessions):
     fit4, held_out4 = score(cal4, train, validation)
     assert fit4 < 1.88 and held_out4 < 3.69
     # the default robust fit: with no stated noise its scale is the residual's (the 2 mm
-    # misfit), and at 5 sigma it leaves out 8 point rows (postures 003, 007, 011): 3.736 mm
-    # held out, worse than least squares -- a known limit (docs/identification.md,
-    # "Outliers"), held here so that a change to it shows; 2 % margin
+    # misfit); posture 007 is 13-20 mm off the fit to the other rows (z 10-15 sigma against
+    # the model alone), but 5.8 times the smooth misfit's scale at most, where a gross row
+    # is 14 (docs/identification.md, "Outliers"): no row left out, and the fit is the least
+    # squares one within the acceptance's 0.05 mm (measured 1.831 / 3.571 mm, 0.04 below)
     robust4 = fit_points(robot, train, "full")
-    assert len(robust4.outliers.rows) <= 8
-    assert score(robust4, train, validation)[1] < 3.81
+    assert robust4.outliers.rows == ()
+    assert abs(score(robust4, train, validation)[1] - held_out4) < 0.05
     gauge = dict(cal4.identifiability.gauge)
     assert "chebyshev.j1.z0_mm" in gauge  # the torso's zero: the registration's z
 

@@ -27,7 +27,7 @@ off) disagrees with both. So a row is tested against the model *plus a smooth mi
   scale, where a normal tail ends near 2), while a gross error is 50 to 5000 times it.
   So ``D_i / d_i`` is taken as ``F(d_i, TAIL_DOF)`` (a multivariate Student-t row error
   with :data:`TAIL_DOF` degrees of freedom), not ``chi2(d_i) / d_i``: at the default
-  5 sigma a row must be about 19 times the misfit's scale (RMS per component) to be a
+  5 sigma a row must be about 14 times the misfit's scale (RMS per component) to be a
   gross error. ``z_normal`` keeps the chi-square deviate (for rows an upstream check
   flagged, whose flag is evidence of its own).
 
@@ -56,8 +56,9 @@ SCALE_ITERATIONS = 20
 #: a row counts in the misfit's scale unless its error is this many times the scale (RMS)
 SCALE_GAP = 10.0
 #: degrees of freedom of the misfit's heavy tail (module docstring): at 5 sigma the threshold is
-#: 19.8 (3 dof) / 18.0 (6 dof) times the misfit's scale per component
-TAIL_DOF = 6
+#: 14.7 (3 dof) / 13.2 (6 dof) times the misfit's scale per component; measured, the misfit's
+#: own rows reach 5.8 and a row 20 mm off on a 1 mm misfit is 29 or more (docs/identification.md)
+TAIL_DOF = 7
 #: the test is made up to this many rows (eigen-decompositions of n x n kernels)
 MAX_ROWS = 1500
 

@@ -298,6 +298,22 @@ def _misfit_words(mis: MisfitStats | None, i: int) -> str:
     return f" and against the smooth misfit of its neighbours ({z_words(mis.z[i])})"
 
 
+def _tail(mis: MisfitStats | None, w, dof) -> dict:
+    """The misfit's tail among the rows used (the largest heavy-tailed score, sigma, and
+    error over the misfit's scale, RMS per component) and the same smallest among the rows
+    left out: the gap the decision falls in, for reports and benchmarks."""
+    if mis is None:
+        return {}
+    ratio = np.sqrt(mis.chi2 / np.maximum(dof, 1))
+    out = {}
+    for name, rows, pick in (("used", w > 0, np.max), ("out", w == 0, np.min)):
+        rows = rows & np.isfinite(mis.z)
+        if rows.any():
+            out[f"z_{name}"] = float(pick(mis.z[rows]))
+            out[f"ratio_{name}"] = float(pick(ratio[rows]))
+    return out
+
+
 def _summary(mis: MisfitStats | None) -> dict:
     return mis.summary() if mis is not None else {"tested": False}
 
@@ -351,6 +367,7 @@ def robust_solve(problem, solver, x0, settings: RobustSettings | None = None,
             why = f"{why}; flagged upstream: {settings.suspect[i]}"
         reasons[i] = ("screened" if i in screened else "rejected", why)
     extra = {"loss": settings.loss, "rounds": len(results), "preliminary_rounds": pre_rounds,
-             "settled": settled, "misfit": {**_summary(mis), "n_returned": int(back.sum())}}
+             "settled": settled, "misfit": {**_summary(mis), "n_returned": int(back.sum()),
+                                            **_tail(mis, w, stats.dof)}}
     return RobustOutcome(_merged(results, settled, extra), w, stats, reasons, settings,
                          rounds=len(results), preliminary_rounds=pre_rounds)
