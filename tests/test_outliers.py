@@ -299,7 +299,7 @@ def test_misfit_is_not_an_outlier(effect, joint):
 @pytest.mark.slow
 def test_gross_rows_on_top_of_a_missing_effect_are_caught():
     """The same harmonic, plus 2 flipped markers and 2 rows 20 mm off: every one flagged,
-    and the fit as good as without them (measured 1.000 of the oracle; 2 %)."""
+    no other, and the fit as good as without them (measured 1.000 of the oracle; 2 %)."""
     from synthetic_images.planted import planted_dataset
 
     ds = planted_dataset("harmonic", k=8, joints=3, seed=0, signature_mm=1.0)
@@ -309,7 +309,12 @@ def test_gross_rows_on_top_of_a_missing_effect_are_caught():
     for j, i in enumerate(bad):
         T[i] = corrupt(T[i], ("flip", "20mm")[j % 2], rng)
     cal = calibrate(ds.robot, ds.poses.with_poses(T))
-    assert cal.converged and set(bad.tolist()) <= set(cal.outliers.excluded)
+    assert cal.converged and set(cal.outliers.excluded) == set(bad.tolist())
+    # the gap the misfit test decides in (its threshold: 13.2 times the misfit's scale):
+    # the rows used reach 4.6 times it, the 20 mm rows 68 (benchmarks/bench_misfit.py);
+    # thresholds 20 % beyond
+    gap = cal.settings["robust"]["misfit"]
+    assert gap["ratio_used"] < 5.5 and gap["ratio_out"] > 55
     keep = np.ones(ds.poses.n, bool)
     keep[bad] = False
     oracle = calibrate(ds.robot, ds.poses.subset(keep))

@@ -31,9 +31,10 @@ other rows cannot explain of it, chi-square in noise units) and its normal-equiv
    result is converged when the method converged).
 4. **Misfit review** (:mod:`.misfit`): a row left out is a gross error only when it also
    disagrees with the model plus the smooth misfit of the other rows (a leave-one-out
-   Gaussian process over the joint angles, on the misfit's own scale). The rows that test
-   puts within the threshold come back and the result is refitted with the loss's
-   weights of that test (at most :data:`REVIEWS` times).
+   Gaussian process over the joint angles, on the misfit's own scale, with its heavy
+   tail: about 14 times that scale per component at 5 sigma). The rows that test puts
+   within the threshold come back and the result is refitted with the loss's weights at
+   the chi-square value as unlikely as that test's score (at most :data:`REVIEWS` times).
 
 So a flagged row has weight 0 in the result: it is beyond the threshold against the model
 fitted to the other rows. Huber's down-weighting of rows between its corner and the
