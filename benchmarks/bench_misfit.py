@@ -4,7 +4,7 @@ Per planted single library effect (synthetic_images.planted, the paper's 8-joint
 configurations, noise 0.02 mm / 5e-5 rad, signature 0.3 or 1.0 mm): rows the default
 ``calibrate`` leaves out (acceptance: at most 1 of 200) and whether it converged (exit 0).
 Then the same data with 4 gross rows (2 flipped markers, 2 rows 20 mm off,
-tests/outlierworld.py's corruptions): every gross row flagged, and the held-out position
+elastocal/worlds/outlier_world.py's corruptions): every gross row flagged, and the held-out position
 error (RMS, mm, against the true arm) over the oracle's (the fit without the gross rows).
 The misfit's tail (rows used) and the smallest gross row, both over the misfit's scale
 (RMS per component), show the gap the decision is in.
@@ -26,9 +26,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from outlierworld import corrupt  # noqa: E402
-
 from calib import calibrate  # noqa: E402
+from elastocal.worlds.outlier_world import corrupt  # noqa: E402
 from synthetic_images.planted import LIBRARY_PLANTS, MEASUREMENT_SIDE, planted_dataset  # noqa: E402
 
 ISSUE = [("harmonic", 1), ("harmonic", 3), ("harmonic", 4), ("coupling", 2), ("backlash", 1)]

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-from .rowstats import GROUPS, z_scores
+from calib.identify.rowstats import GROUPS, z_scores
 
 #: length scales squared, as fractions of the median squared distance between rows
 LENGTH2_GRID = (0.03, 0.1, 0.3, 1.0, 3.0)
