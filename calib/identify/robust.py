@@ -27,6 +27,15 @@ other rows cannot explain of it, chi-square in noise units) and its normal-equiv
    fit explains within 0.9 of the threshold comes back (rotation-screened rows never do). Rows the
    vision stage flagged (``suspect``) are left out from :data:`SUSPECT_THRESHOLD_SIGMA`.
 
+   Not settled after MAX_ROUNDS, the last fit and its weights stand (deterministic; the
+   result is converged when the method converged).
+4. **Misfit review** (:mod:`.misfit`): a row left out is a gross error only when it also
+   disagrees with the model plus the smooth misfit of the other rows (a leave-one-out
+   Gaussian process over the joint angles, on the misfit's own scale, with its heavy
+   tail: about 14 times that scale per component at 5 sigma). The rows that test puts
+   within the threshold come back and the result is refitted with the loss's weights at
+   the chi-square value as unlikely as that test's score (at most :data:`REVIEWS` times).
+
 So a flagged row has weight 0 in the result: it is beyond the threshold against the model
 fitted to the other rows. Huber's down-weighting of rows between its corner and the
 threshold is the mild part for moderate errors (a row there is not called an outlier).
@@ -42,9 +51,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from calib.identify.misfit import MisfitStats, misfit_statistics
 from calib.identify.preliminary import preliminary_fit
 from calib.identify.result import SolverResult
-from calib.identify.rowstats import LOSSES, RowStats, loss_weights, observed, row_statistics
+from calib.identify.rowstats import LOSSES, RowStats, loss_weights, observed, row_statistics, threshold_chi2
 from calib.utils.errors import InputError
 
 DEFAULT_LOSS = "huber"
@@ -61,6 +71,8 @@ WEIGHT_TOL = 0.02
 #: a row left out comes back only below this fraction of the threshold (hysteresis: a row
 #: near the threshold does not flip in and out from round to round)
 RETURN_FRACTION = 0.9
+#: reviews of the rows left out against the model plus the smooth misfit, at most
+REVIEWS = 3
 #: at most this share of the rows is left out (more would mean the model, not the rows,
 #: is wrong); the rows with the highest scores go first
 MAX_FLAGGED_FRACTION = 0.25
@@ -172,13 +184,47 @@ def _capped(out: np.ndarray, z: np.ndarray, problem) -> np.ndarray:
     return keep
 
 
-def _beyond(stats: RowStats, settings: RobustSettings) -> np.ndarray:
-    """(n,) bool: rows beyond the threshold (vision-flagged rows: beyond the suspect one)."""
-    z = np.nan_to_num(stats.z, nan=0.0)
-    out = z > settings.threshold_sigma
+def _beyond_z(z, settings: RobustSettings, fraction: float = 1.0) -> np.ndarray:
+    """(n,) bool: scores ``z`` beyond ``fraction`` of the threshold (vision-flagged rows:
+    of the suspect one)."""
+    z = np.nan_to_num(np.asarray(z, float), nan=0.0)
+    out = z > fraction * settings.threshold_sigma
     for i in settings.suspect:
-        out[i] |= z[i] > SUSPECT_THRESHOLD_SIGMA
+        out[i] |= z[i] > fraction * SUSPECT_THRESHOLD_SIGMA
     return out
+
+
+def _beyond(stats: RowStats, settings: RobustSettings, mis: MisfitStats | None = None,
+            fraction: float = 1.0) -> np.ndarray:
+    """(n,) bool: rows beyond the threshold against the model fitted to the other rows
+    and (where tested) against the model plus the smooth misfit of the other rows."""
+    out = _beyond_z(stats.z, settings, fraction)
+    if mis is not None:
+        out &= _misfit_beyond(mis, settings, fraction)
+    return out
+
+
+def _misfit_beyond(mis: MisfitStats, settings: RobustSettings, fraction: float = 1.0) -> np.ndarray:
+    """(n,) bool: rows beyond the threshold against the model plus the smooth misfit, with
+    the misfit's heavy tail (:mod:`.misfit`); a row flagged upstream without it (its flag
+    is evidence of its own), from SUSPECT_THRESHOLD_SIGMA."""
+    out = np.nan_to_num(mis.z, nan=0.0) > fraction * settings.threshold_sigma
+    for i in settings.suspect:
+        out[i] = np.nan_to_num(mis.z_normal[i], nan=0.0) > fraction * SUSPECT_THRESHOLD_SIGMA
+    return out
+
+
+def _misfit_weights(mis: MisfitStats, settings: RobustSettings, dof) -> np.ndarray:
+    """(n,) the loss's weights at the chi-square value as unlikely as each row's misfit
+    score (heavy tail): a row in the misfit's tail keeps most of its weight."""
+    z = np.asarray(mis.z, float)
+    chi2 = np.where(np.isfinite(z), threshold_chi2(np.nan_to_num(z), dof), np.nan)
+    return loss_weights(settings.loss, chi2, dof)
+
+
+def _misfit(problem, stats: RowStats, settings: RobustSettings, locked) -> MisfitStats | None:
+    return misfit_statistics(problem, stats.deletion_err, np.isfinite(stats.z), locked,
+                             settings.threshold_sigma, settings.known)
 
 
 def _main_weights(stats: RowStats, settings: RobustSettings, locked: np.ndarray, problem,
@@ -196,7 +242,8 @@ def _settled(w_old: np.ndarray, w_new: np.ndarray) -> bool:
 
 
 def _main_loop(problem, solver, x0, options, settings, w, locked):
-    """Step 4: ``(results, weights used by the last fit, its stats, settled)``."""
+    """Step 3: ``(results, weights used by the last fit, its stats, settled)``. Not settled
+    after MAX_ROUNDS: the last fit, with the weights it used, stands (frozen)."""
     results = []
     x_start = x0
     for _ in range(MAX_ROUNDS):
@@ -210,12 +257,30 @@ def _main_loop(problem, solver, x0, options, settings, w, locked):
     return results, w, stats, False
 
 
+def _misfit_review(problem, solver, options, settings, results, w, stats, locked):
+    """Step 4: the rows left out are tested against the model plus the smooth misfit of
+    the rows used (:mod:`.misfit`); those it explains come back, and one fit with the
+    loss's weights of that test (rows still out: 0) is the result. ``(results, weights,
+    stats, misfit stats, rows that came back)``."""
+    mis = _misfit(problem, stats, settings, locked)
+    out = w == 0
+    if mis is None or not (out & ~locked).any():
+        return results, w, stats, mis, np.zeros(w.size, bool)
+    back = out & ~locked & ~_misfit_beyond(mis, settings)
+    if not back.any():
+        return results, w, stats, mis, back
+    w_new = _misfit_weights(mis, settings, stats.dof)
+    w_new[out & ~back] = 0.0
+    res = solver(problem.with_row_weights(w_new), results[-1].params, **options)
+    stats = settings.stats(problem, res.params, w_new)
+    return [*results, res], w_new, stats, _misfit(problem, stats, settings, locked), back
+
+
 def _merged(results: list[SolverResult], settled: bool, extra: dict) -> SolverResult:
     last = results[-1]
     converged, message = last.converged, last.message
     if not settled:
-        converged = False
-        message = f"robust weights still changing after {MAX_ROUNDS} rounds; last fit: {message}"
+        message = f"{message} (robust weights frozen after {MAX_ROUNDS} rounds)"
     return SolverResult(
         params=last.params,
         history=tuple(h for r in results for h in r.history),
@@ -226,6 +291,32 @@ def _merged(results: list[SolverResult], settled: bool, extra: dict) -> SolverRe
         first_step=results[0].first_step,
         extra={**last.extra, "robust": extra},
     )
+
+
+def _misfit_words(mis: MisfitStats | None, i: int) -> str:
+    if mis is None or not np.isfinite(mis.z[i]):
+        return ""
+    return f" and against the smooth misfit of its neighbours ({z_words(mis.z[i])})"
+
+
+def _tail(mis: MisfitStats | None, w, dof) -> dict:
+    """The misfit's tail among the rows used (the largest heavy-tailed score, sigma, and
+    error over the misfit's scale, RMS per component) and the same smallest among the rows
+    left out: the gap the decision falls in, for reports and benchmarks."""
+    if mis is None:
+        return {}
+    ratio = np.sqrt(mis.chi2 / np.maximum(dof, 1))
+    out = {}
+    for name, rows, pick in (("used", w > 0, np.max), ("out", w == 0, np.min)):
+        rows = rows & np.isfinite(mis.z)
+        if rows.any():
+            out[f"z_{name}"] = float(pick(mis.z[rows]))
+            out[f"ratio_{name}"] = float(pick(ratio[rows]))
+    return out
+
+
+def _summary(mis: MisfitStats | None) -> dict:
+    return mis.summary() if mis is not None else {"tested": False}
 
 
 def robust_solve(problem, solver, x0, settings: RobustSettings | None = None,
@@ -241,12 +332,14 @@ def robust_solve(problem, solver, x0, settings: RobustSettings | None = None,
     if settings.loss == "linear":
         res = solver(problem, x0, **options)
         stats = settings.stats(problem, res.params, np.ones(n))
-        reasons = {int(i): ("kept", "beyond the threshold against the fit to the other rows; loss linear")
-                   for i in np.flatnonzero(_beyond(stats, settings))}
+        mis = _misfit(problem, stats, settings, np.zeros(n, bool))
+        reasons = {int(i): ("kept", f"beyond the threshold against the fit to the other rows"
+                            f"{_misfit_words(mis, i)}; loss linear")
+                   for i in np.flatnonzero(_beyond(stats, settings, mis))}
         # a flip ruins a least-squares fit so that no row stands out: say so anyway
         reasons.update({i: ("kept", f"{why}; loss linear")
                         for i, why in rotation_screen(problem, x0).items()})
-        merged = _merged([res], True, {"loss": "linear", "rounds": 1})
+        merged = _merged([res], True, {"loss": "linear", "rounds": 1, "misfit": _summary(mis)})
         return RobustOutcome(merged, np.ones(n), stats, reasons, settings, rounds=1)
     flips = rotation_screen(problem, x0)
     locked = np.zeros(n, bool)
@@ -259,14 +352,23 @@ def robust_solve(problem, solver, x0, settings: RobustSettings | None = None,
         screened[int(i)] = f"beyond the threshold in the robust preliminary fit ({z_words(pre.z[i])})"
     w_start = np.where(out | locked, 0.0, 1.0)
     results, w, stats, settled = _main_loop(problem, solver, x0, options, settings, w_start, locked)
+    back = np.zeros(n, bool)
+    for _ in range(REVIEWS):
+        results, w, stats, mis, more = _misfit_review(problem, solver, options, settings, results, w, stats,
+                                                      locked)
+        back |= more
+        if not more.any():
+            break
     reasons = {}
     for i in np.flatnonzero(w == 0):
         i = int(i)
-        why = screened.get(i) or "beyond the threshold against the fit to the other rows"
+        why = (screened.get(i) or "beyond the threshold against the fit to the other rows") + (
+            "" if i in flips else _misfit_words(mis, i))
         if i in settings.suspect:
             why = f"{why}; flagged upstream: {settings.suspect[i]}"
         reasons[i] = ("screened" if i in screened else "rejected", why)
     extra = {"loss": settings.loss, "rounds": len(results), "preliminary_rounds": pre_rounds,
-             "settled": settled}
+             "settled": settled, "misfit": {**_summary(mis), "n_returned": int(back.sum()),
+                                            **_tail(mis, w, stats.dof)}}
     return RobustOutcome(_merged(results, settled, extra), w, stats, reasons, settings,
                          rounds=len(results), preliminary_rounds=pre_rounds)

@@ -63,13 +63,14 @@ def test_calibrate_predict_diagnose_export(points, tmp_path, capsys):
     rc, text, _ = run(["diagnose", "--model", str(out / "model.json"), "--points", str(points),
                        "--folds", "3"], capsys)
     # the diagnosis screens outliers first (docs/identification.md, "Outliers"): on this
-    # real session, with no stated noise, the 5-sigma screen leaves out the point rows of
-    # the postures the fit to the others cannot explain; every row is accounted for
+    # real session, with no stated noise, a row is left out only when the model plus its
+    # smooth misfit cannot explain it (none here, issue 18); every row is accounted for, and
+    # the outlier line is printed only when a row is flagged
     assert rc == 0
     used = re.search(r"(\d+) configurations \((\d+) rows\)", text)
     flagged = re.search(r"outliers: (\d+|none) of 148 rows", text)
-    assert used and flagged, text[:400]
-    n_flagged = 0 if flagged[1] == "none" else int(flagged[1])
+    assert used, text[:400]
+    n_flagged = 0 if flagged is None or flagged[1] == "none" else int(flagged[1])
     assert int(used[2]) + n_flagged == 148 and n_flagged <= 0.1 * 148
     # export: the calibrated URDF's own FK is the model's rigid FK
     urdf_out = tmp_path / "calibrated.urdf"

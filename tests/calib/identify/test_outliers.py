@@ -14,7 +14,7 @@ import json
 import numpy as np
 import pytest
 
-from calib import Calibration, calibrate, paper8_robot, write_pose_table
+from calib import Calibration, PoseTable, calibrate, paper8_robot, write_pose_table
 from calib.calibration import build_model
 from calib.identify import Problem
 from calib.identify.rowstats import row_statistics
@@ -279,3 +279,51 @@ def test_a_bad_point_row_is_flagged_alone():
     out = calibrate(TIAGO_ARM, bad, model=model, reduce=True).outliers
     assert out.configs == ["c010/2"] and out.rows[0].dof == 3
     assert out.rows[0].pos_mm == pytest.approx(5.0, abs=0.3)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("effect, joint", [("harmonic", 3), ("coupling", 2)])
+def test_misfit_is_not_an_outlier(effect, joint):
+    """A planted missing effect (1 mm signature, 200 configurations): the model misses it,
+    and the rows where it is largest are not gross errors. Before the misfit-aware review
+    the default fit left out 25 (harmonic) / 11 (coupling) rows and its weights never
+    settled; now none, converged (benchmarks/bench_misfit.py: 0 in every case of its
+    matrix); threshold the acceptance's 1 row in 200."""
+    from synthetic_images.planted import planted_dataset
+
+    ds = planted_dataset(effect, k=8, joints=joint, seed=0, signature_mm=1.0)
+    cal = calibrate(ds.robot, ds.poses)
+    assert cal.converged
+    assert len(cal.outliers.excluded) <= 1
+
+
+@pytest.mark.slow
+def test_gross_rows_on_top_of_a_missing_effect_are_caught():
+    """The same harmonic, plus 2 flipped markers and 2 rows 20 mm off: every one flagged,
+    no other, and the fit as good as without them (measured 1.000 of the oracle; 2 %)."""
+    from synthetic_images.planted import planted_dataset
+
+    ds = planted_dataset("harmonic", k=8, joints=3, seed=0, signature_mm=1.0)
+    rng = np.random.default_rng([0, 18])
+    bad = np.sort(rng.choice(ds.poses.n, 4, replace=False))
+    T = ds.poses.T_0_K.copy()
+    for j, i in enumerate(bad):
+        T[i] = corrupt(T[i], ("flip", "20mm")[j % 2], rng)
+    cal = calibrate(ds.robot, ds.poses.with_poses(T))
+    assert cal.converged and set(cal.outliers.excluded) == set(bad.tolist())
+    # the gap the misfit test decides in (its threshold: 13.2 times the misfit's scale):
+    # the rows used reach 4.6 times it, the 20 mm rows 68 (benchmarks/bench_misfit.py);
+    # thresholds 20 % beyond
+    gap = cal.settings["robust"]["misfit"]
+    assert gap["ratio_used"] < 5.5 and gap["ratio_out"] > 55
+    keep = np.ones(ds.poses.n, bool)
+    keep[bad] = False
+    oracle = calibrate(ds.robot, ds.poses.subset(keep))
+    q = ds.robot.random_configurations(200, np.random.default_rng(5))
+    test = PoseTable(config=[f"t{i}" for i in range(200)], seq=np.arange(200), q_rad=q)
+    truth = ds.truth.measured_poses(test)[:, :3, 3]
+
+    def err(c):
+        return float(np.sqrt(np.mean(np.sum((c.predict(test)[:, :3, 3] - truth) ** 2, axis=1))))
+
+    assert err(cal) / err(oracle) < 1.02
