@@ -107,11 +107,11 @@ def test_the_import_walk_sees_hidden_imports(tmp_path, monkeypatch):
     src = tmp_path / "calib" / "sub" / "mod.py"
     src.parent.mkdir(parents=True)
     src.write_text("def f():\n    from vision.folder import process_dataset\n"
-                   "    from ..lab import run_lab\n"
+                   "    from ..identify import get_method\n"
                    "    importlib.import_module('pipeline.run')\n")
     monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
     names = [n for _, n in _imports(src)]
-    assert names == ["vision.folder.process_dataset", "calib.lab.loop.run_lab", "pipeline.run"]
+    assert names == ["vision.folder.process_dataset", "calib.identify.get_method", "pipeline.run"]
     assert not _allowed("calib", names[0]) and _allowed("calib", names[1])
     assert not _allowed("calib", names[2])
 
