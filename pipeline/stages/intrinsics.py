@@ -59,10 +59,15 @@ def _run(ctx: StageContext, board_path, images, work: Path) -> tuple[dict, dict]
         res = replace(res, camera=replace(res.camera, response=given.response))
     res.save(work / "camera.json")
     res.plot(work / "calibration.png")
+    misfit = res.cov is not None and res.misfit is not None
     atomic_write_json(work / "covariance.json", {
-        "names": list(res.bundle.names), "matrix": np.asarray(res.bundle.cov),
+        "names": list(res.bundle.names),
+        "matrix": np.asarray(res.cov if res.cov is not None else res.bundle.cov),
+        "noise_only_matrix": np.asarray(res.bundle.cov),
         "note": "covariance of the calibrated intrinsics (px^2 for fx, fy, cx, cy; "
-                "distortion unitless), s^2 (J^T J)^-1 of the bundle"})
+                "distortion unitless): s^2 (J^T J)^-1 of the bundle"
+                + (", plus the model misfit (the difference to a richer model, vision/misfit.py)"
+                   if misfit else "")})
     summary = _summary(res, given)
     atomic_write_json(work / "intrinsics.json", summary)
     return summary, {"camera": "camera.json", "summary": "intrinsics.json",
