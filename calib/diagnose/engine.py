@@ -50,6 +50,7 @@ from .candidates import Candidate, library_candidates, make_candidate, probe_can
 from .crossval import HeldOut, linear_cv, make_folds, paired_improvement
 from .expand import expanded_candidates
 from .floor import FloorCheck, check_floor
+from .harmonic import harmonic_stderr
 from .linalg import Fit, Projector, col_norms, fit, standard_errors
 from .noise import NoiseEstimate, estimate_sigmas, independent_noise, residual_noise, sigma_table
 from .scoring import RANK_TOL, Score, Scorer, benjamini_hochberg, f_log10_sf, score_block
@@ -86,6 +87,8 @@ class Result:
         over the configurations (mm)
     shape_range : (option, lo, hi) values of the effect's reported shape option that the
         data support as well as the chosen one (95 %, likelihood ratio), or None
+    shape_stderr : standard errors of a harmonic term's fitted numbers (cycles per
+        revolution, one per number; :mod:`calib.diagnose.harmonic`), or None
     """
 
     cand: Candidate
@@ -104,6 +107,7 @@ class Result:
     heldout_errors_mm: np.ndarray | None = None
     refit: Fit | None = None
     shape_range: tuple | None = None
+    shape_stderr: tuple | None = None
 
     @property
     def name(self) -> str:
@@ -786,6 +790,8 @@ def _evaluate(r: Result, model, data, f: Fit, sigma, folds, before, scorer, cols
     r.units = {m2.param_names[i]: m2.params[i].unit for i in new}
     r.stderr = dict(zip((m2.param_names[i] for i in new), standard_errors(f2.J, new)))
     r.tool_shift_mm = _tool_shift_mm(m2, f2.p, data, new)
+    term = next(t for t in m2.terms if t.label == cand.term.label)
+    r.shape_stderr = harmonic_stderr(term, m2, f2, scorer.factory)
     r.refit = f2
     if kind == "library":
         # the gate uses the whole held-out pose error in noise units (positions and

@@ -8,6 +8,7 @@ import numpy as np
 
 from ..effects import available_effects
 from ..effects.lookup import variable_words
+from .harmonic import harmonic_words
 from .screen import outlier_words
 
 #: effects acting on the measurement, not on the arm ("measurement side" in the verdict)
@@ -40,6 +41,18 @@ def _harmonic_range(res, h: float) -> str:
     return (f"; the data do not fix the number of cycles: {rng[1]:g} to {rng[2]:g} per revolution "
             "fit as well (over the joint's range the Chebyshev term takes most of a low harmonic, "
             "and what it leaves looks alike), so the amplitude is that of the part left")
+
+
+def _harmonic_stderr(res, h: float) -> float | None:
+    """Standard error (cycles per revolution) of the fitted harmonic number ``h`` of the
+    result's term, or None."""
+    se = getattr(res, "shape_stderr", None)
+    hs = getattr(res.cand.term, "harmonics", None)
+    if se is None or hs is None:
+        return None
+    hs = list(hs) if isinstance(hs, tuple | list) else [hs]
+    near = [i for i, x in enumerate(hs) if abs(float(x) - h) < 1e-9]
+    return se[near[0]] if near and near[0] < len(se) else None
 
 
 def describe_fit(res) -> str:
@@ -75,7 +88,7 @@ def _describe(res) -> str:
             for (j, h), a2 in sorted(amps.items()):
                 hh = float(h[1:].replace("p", "."))
                 out.append(f"joint {j[1:]} has a periodic error of amplitude {_deg(math.sqrt(a2))}, "
-                           f"{hh:g} cycles per revolution (period {360.0 / hh:.1f} deg)"
+                           f"{harmonic_words(hh, _harmonic_stderr(res, hh))} (period {360.0 / hh:.1f} deg)"
                            + _harmonic_range(res, hh))
             return "; ".join(out)
         if name == "friction":
@@ -180,6 +193,8 @@ def suggestion_dict(d, s) -> dict:
         "parameters": {n: {"value": x, "unit": s.units.get(n, "")} for n, x in s.values.items()},
         "explanation": cls.explanation if cls is not None else "",
         "description": describe_fit(s),
+        **({"harmonics_stderr_cycles_per_rev": list(s.shape_stderr)}
+           if getattr(s, "shape_stderr", None) else {}),
     }
 
 

@@ -10,6 +10,8 @@ from .support import JointAngleTerm, as_tuple, fmt_num, joint_list, joints_value
 
 #: harmonic numbers (cycles per joint revolution) the model lab scans on every joint
 SCAN_HARMONICS = tuple(range(1, 33))
+#: decimals a fitted harmonic number keeps in the spec (0.001 cycles per revolution)
+CYCLES_DECIMALS = 3
 
 
 @register_effect
@@ -84,6 +86,34 @@ class Harmonic(JointAngleTerm, Effect):
         return [type(self)(joints=self.joints, harmonics=round(h + d, 4))
                 for d in (-0.5, -0.25, -0.125, 0.125, 0.25, 0.5) if h + d > 0]
 
+    def shape_columns(self, robot, p):
+        """The harmonic numbers as shape options: an effect whose parameters are changes of
+        each harmonic number (cycles per revolution), with the joint-angle change they cause
+        at this term's amplitudes ``p`` (rad). The model lab fits the numbers by
+        Gauss-Newton jointly with the amplitudes, from the best value of its grid."""
+        return HarmonicRate(self, np.asarray(p, dtype=float))
+
+    def shape_step(self, robot, delta):
+        """This effect with its harmonic numbers moved by ``delta`` (cycles per revolution,
+        one per harmonic), rounded to :data:`CYCLES_DECIMALS` for the spec; ValueError when
+        a number would not stay positive."""
+        h = np.round(self._h() + np.asarray(delta, dtype=float).reshape(-1), CYCLES_DECIMALS)
+        if np.any(h <= 0):
+            raise ValueError(f"harmonic numbers must stay positive, got {h.tolist()}")
+        hs = tuple(float(x) for x in h)
+        return type(self)(joints=self.joints, harmonics=hs[0] if len(hs) == 1 else hs)
+
+    def rate_basis(self, robot, data, p) -> tuple[np.ndarray, np.ndarray]:
+        """0-based joints (m,) and the derivative (n, m, H) of each joint's angle error (rad)
+        with respect to each harmonic number (cycles per revolution) at amplitudes ``p``:
+        ``d/dh [a sin(h q) + b cos(h q)] = q (a cos(h q) - b sin(h q))``."""
+        js = np.array(joint_list(self.joints, robot.k)) - 1
+        h = self._h()
+        ab = np.asarray(p, dtype=float).reshape(js.size, h.size, 2)
+        q = data.q_rad[:, js, None]  # (n, m, 1)
+        hq = q * h[None, None, :]
+        return js, q * (ab[None, :, :, 0] * np.cos(hq) - ab[None, :, :, 1] * np.sin(hq))
+
     def merge(self, other):
         if type(other) is not type(self):
             raise ValueError(f"cannot merge '{self.spec()}' with '{other.spec()}'")
@@ -92,3 +122,34 @@ class Harmonic(JointAngleTerm, Effect):
             js = joints_value(as_tuple(self.joints) + as_tuple(other.joints))
         hs = tuple(sorted(set(as_tuple(self.harmonics)) | set(as_tuple(other.harmonics))))
         return type(self)(joints=js, harmonics=hs[0] if len(hs) == 1 else hs)
+
+
+class HarmonicRate(Effect):
+    """Changes of a harmonic term's numbers (not a model term: the model lab's shape fit
+    uses its columns). One parameter per harmonic number, ``h<h>_cycles`` (cycles per
+    revolution; shared by every joint of the term); the joint-angle change it causes is
+    :meth:`Harmonic.rate_basis` at the term's amplitudes."""
+
+    name = "harmonic-rate"
+    explanation = "Changes of the number of cycles per revolution of a harmonic term."
+
+    def __init__(self, term, p, target=None):
+        self.term, self.p, self.target = term, p, target
+
+    def get_params(self):
+        return {}
+
+    def retarget(self, target) -> HarmonicRate:
+        """The same columns, standing for ``target`` (the term with the moved numbers)."""
+        return HarmonicRate(self.term, self.p, target)
+
+    def spec(self) -> str:
+        return self.target.spec() if self.target is not None else self.name
+
+    def parameters(self, robot):
+        return [Param(f"h{fmt_num(h)}_cycles", "cycles/rev", group="theta",
+                      description=f"change of the harmonic number {h:g}") for h in self.term._h()]
+
+    def pose_jacobian(self, robot, data, p, J_mdh):
+        js, D = self.term.rate_basis(robot, data, self.p)  # (n, m, H)
+        return np.einsum("nrm,nmh->nrh", J_mdh[:, :, js, 2], D)
