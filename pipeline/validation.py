@@ -28,6 +28,11 @@ from calib.errors import ElastocalError
 log = logging.getLogger(__name__)
 
 STAGE_LABELS = ("nominal", "one step", "converged")
+#: files of a synthetic dataset's ``truth/`` folder the validation reads (stage fingerprints)
+TRUTH_FILES = ("truth.json", "validation_poses_true.csv", "camera.json", "poses_true.csv",
+               "marker_poses_true.csv", "tracker_truth.json")
+#: the lab's final model in the validation blocks (``lab/validation.json``)
+LAB_METHOD = "lab"
 INTERPOLATION = "per-load interpolation (eq. 26)"
 JOINT_FIT = "joint fit (payload effect)"
 
@@ -155,6 +160,38 @@ def compensated_on_true_arm(per_method, targets, true_robot, result_method: str,
             if block is not None:
                 res[label] = block
         out[method] = res
+    return out
+
+
+def true_arm_targets(dataset, robot, X):
+    """(true robot, held-out targets in the measured-frame convention ``T_true @ X``) of a
+    synthetic dataset folder, or (None, None) without its truth."""
+    from calib.posetable import read_pose_table
+
+    from .truthio import has_truth, load_true_robot
+
+    tpath = dataset / "truth" / "validation_poses_true.csv"
+    if not (has_truth(dataset) and tpath.is_file()):
+        return None, None
+    targets = read_pose_table(tpath, k=robot.k)
+    return load_true_robot(dataset), targets.with_poses(targets.T_0_K @ X)
+
+
+def validate_one_model(cal, val, loads, targets, true_robot, X, label: str = LAB_METHOD) -> dict:
+    """The validate stage's figures for one Calibration fitted on every payload together
+    (the model lab's): ``measured`` (held-out poses ``val``) and ``compensated_true_arm``
+    (classified compensation and full-model IK on the true arm), in the blocks of
+    :func:`measured_holdout` and :func:`compensated_on_true_arm` under ``label``."""
+    out = {}
+    every = set(float(m) for m in loads)
+    for t in (val, targets):
+        if t is not None:
+            every |= {float(np.round(m, 9)) for m in t.load_kg}
+    per_load = {label: {m: cal for m in sorted(every)}}
+    if val is not None and val.n:
+        out["measured"] = measured_holdout(per_load, val, sorted(every))
+    if true_robot is not None and targets is not None:
+        out["compensated_true_arm"] = compensated_on_true_arm(per_load, targets, true_robot, label, X)
     return out
 
 

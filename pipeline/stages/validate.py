@@ -15,8 +15,14 @@ from ..chain_truth import (
     vision_vs_truth,
 )
 from ..context import StageContext, StagePlan
-from ..truthio import has_truth, load_true_robot, measured_frame_convention
-from ..validation import compensated_on_true_arm, heldout_loads, measured_holdout
+from ..truthio import has_truth, measured_frame_convention
+from ..validation import (
+    TRUTH_FILES,
+    compensated_on_true_arm,
+    heldout_loads,
+    measured_holdout,
+    true_arm_targets,
+)
 
 
 def plan(ctx: StageContext) -> StagePlan:
@@ -25,22 +31,8 @@ def plan(ctx: StageContext) -> StagePlan:
     fp = {"identify": ctx.digest_of_stage("identify"), "poses": ctx.digest_of_stage("poses"),
           **{s: ctx.digest_of_stage(s) for s in ("intrinsics", "vision", "handeye")},
           "method": o.method, "order": o.order,
-          **{f: cache.file_digest(truth / f) for f in (
-              "truth.json", "validation_poses_true.csv", "camera.json", "poses_true.csv",
-              "marker_poses_true.csv", "tracker_truth.json")}}
+          **{f: cache.file_digest(truth / f) for f in TRUTH_FILES}}
     return StagePlan(fp, lambda work: _run(ctx, work))
-
-
-def _true_arm_targets(ctx: StageContext, X):
-    """(true robot, held-out targets in the measured-frame convention) of a synthetic
-    dataset, or (None, None)."""
-    from calib.posetable import read_pose_table
-
-    tpath = ctx.dataset / "truth" / "validation_poses_true.csv"
-    if not (has_truth(ctx.dataset) and tpath.is_file()):
-        return None, None
-    targets = read_pose_table(tpath, k=ctx.robot.k)
-    return load_true_robot(ctx.dataset), targets.with_poses(targets.T_0_K @ X)
 
 
 def _chain_vs_truth(ctx: StageContext, X) -> dict:
@@ -88,7 +80,7 @@ def _run(ctx: StageContext, work: Path) -> tuple[dict, dict]:
         out["measured"] = measured_holdout(fits, val, loads)
         out["n_measured"] = val.n
     X = measured_frame_convention(ctx.dataset)
-    true_robot, targets = _true_arm_targets(ctx, X)
+    true_robot, targets = true_arm_targets(ctx.dataset, ctx.robot, X)
     if true_robot is not None:
         out["compensated_true_arm"] = compensated_on_true_arm(fits, targets, true_robot,
                                                               o.method, X)
