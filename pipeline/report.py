@@ -492,9 +492,50 @@ def _lab_section(rep, ctx):
             rep.figure(png, f"Apparent joint-angle error against every joint angle, {when}, "
                             "coloured by approach direction (all views and partial-residual "
                             f"plots: {d / sub})")
+    _lab_validation(rep, ctx)
     rep.paragraph("<pre>" + _escape(last["verdict"]) + "</pre>", raw=True)
     rep.paragraph(f"The lab's final model is {d / 'model.json'}; add its effects to a "
                   "calibration with 'elastocal calibrate --effects ...'.")
+
+
+def _lab_validation(rep, ctx):
+    """The lab's final model on the held-out configurations, beside the result method's
+    (lab/validation.json: the validate stage's checks of the lab's model)."""
+    if not ctx.has_output("lab", "validation"):
+        return
+    v = _read(ctx.output_path("lab", "validation"))
+    if not v:
+        return
+    paper = _read(ctx.output_path("validate", "validation")) if ctx.has_output(
+        "validate", "validation") else None
+    rows = _lab_validation_rows(v, paper or {}, v.get("result_method", ctx.options.method))
+    if not rows:
+        return
+    if v.get("headline"):
+        rep.paragraph("The lab's final model on the held-out configurations: " + v["headline"] + ".")
+    rep.table(["evaluated on", "model", "compensation", "n", "median (mm)", "Q3 (mm)", "95 % (mm)"],
+              rows, left_cols=3,
+              caption="The lab's final model through the same validation as the identified models: "
+                      "the true arm's held-out configurations (synthetic data) and the measured "
+                      "held-out poses, next to the result method's model of the validation section")
+
+
+#: (validation block, words) and (stage label, compensation words) of the lab's table
+_LAB_BLOCKS = (("compensated_true_arm", "true arm, compensated"), ("measured", "measured held-out"))
+_LAB_STAGES = (("converged", "classified"), ("converged (full-model IK)", "full-model IK"))
+
+
+def _lab_validation_rows(v: dict, paper: dict, method: str) -> list[tuple]:
+    rows = []
+    for key, what in _LAB_BLOCKS:
+        for who, res in (("model lab", (v.get(key) or {}).get(v["method"]) or {}),
+                         (_label(method), (paper.get(key) or {}).get(method) or {})):
+            for stage, how in _LAB_STAGES:
+                st = (res.get(stage) or {}).get("pos_mm")
+                if st and st.get("n"):
+                    rows.append((what, who, how if key != "measured" else "(prediction)", st["n"],
+                                 st["median"], st["q3"], st["p95"]))
+    return rows
 
 
 def build_report(ctx: StageContext) -> HtmlReport:
