@@ -79,8 +79,9 @@ def main(argv=None) -> int:
                       f"{r['ratio']:>14.3f}  {r['top'][:60]}", flush=True)
     found = [r for r in rows if np.isfinite(r["h"])]
     fixed = [r for r in found if r["se"] <= 0.025]
+    worst = max(r["ratio"] for r in rows)
     print(f"\nharmonic named on the right joint in {len(found)} of {len(rows)} cases; held-out <= 1.05x the "
-          f"floor in {sum(r['ratio'] <= 1.05 for r in rows)} of {len(rows)} (worst {max(r['ratio'] for r in rows):.3f})")
+          f"floor in {sum(r['ratio'] <= 1.05 for r in rows)} of {len(rows)} (worst {worst:.3f})")
     if fixed:
         err = [abs(r["h"] - r["cycles"]) for r in fixed]
         print(f"where the data fix the number (standard error <= 0.025): {len(fixed)} cases, "
