@@ -78,13 +78,13 @@ def main(argv=None) -> int:
                 print(f"{world:<9} {j:>5} {h:>5g} {r['h']:>7.3f} {r['se']:>7.3f} {abs(r['h'] - h):>8.3f} "
                       f"{r['ratio']:>14.3f}  {r['top'][:60]}", flush=True)
     found = [r for r in rows if np.isfinite(r["h"])]
-    fixed = [r for r in found if r["se"] <= 0.025]
+    fixed = [r for r in found if r["se"] <= 0.05]
     worst = max(r["ratio"] for r in rows)
     print(f"\nharmonic named on the right joint in {len(found)} of {len(rows)} cases; held-out <= 1.05x the "
           f"floor in {sum(r['ratio'] <= 1.05 for r in rows)} of {len(rows)} (worst {worst:.3f})")
     if fixed:
         err = [abs(r["h"] - r["cycles"]) for r in fixed]
-        print(f"where the data fix the number (standard error <= 0.025): {len(fixed)} cases, "
+        print(f"where the data fix the number (standard error <= 0.05): {len(fixed)} cases, "
               f"within 0.05 cycles/rev in {sum(e <= 0.05 for e in err)}, worst error {max(err):.3f}")
     z = [abs(r["h"] - r["cycles"]) / r["se"] for r in found if r["se"] > 0]
     if z:
