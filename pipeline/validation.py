@@ -33,6 +33,8 @@ TRUTH_FILES = ("truth.json", "validation_poses_true.csv", "camera.json", "poses_
                "marker_poses_true.csv", "tracker_truth.json")
 #: the lab's final model in the validation blocks (``lab/validation.json``)
 LAB_METHOD = "lab"
+#: the stage labels of the lab's model in its validation blocks
+LAB_STAGES = ("nominal", "converged", "converged (full-model IK)")
 INTERPOLATION = "per-load interpolation (eq. 26)"
 JOINT_FIT = "joint fit (payload effect)"
 
@@ -180,8 +182,10 @@ def true_arm_targets(dataset, robot, X):
 def validate_one_model(cal, val, loads, targets, true_robot, X, label: str = LAB_METHOD) -> dict:
     """The validate stage's figures for one Calibration fitted on every payload together
     (the model lab's): ``measured`` (held-out poses ``val``) and ``compensated_true_arm``
-    (classified compensation and full-model IK on the true arm), in the blocks of
-    :func:`measured_holdout` and :func:`compensated_on_true_arm` under ``label``."""
+    (the true arm with the full-model IK: the classified compensation ignores every effect
+    but the geometry and the Chebyshev term), in the blocks of :func:`measured_holdout` and
+    :func:`compensated_on_true_arm` under ``label``; stages :data:`LAB_STAGES` (a lab step
+    is warm-started, so its first iteration is no "one step" fit)."""
     out = {}
     every = set(float(m) for m in loads)
     for t in (val, targets):
@@ -189,9 +193,11 @@ def validate_one_model(cal, val, loads, targets, true_robot, X, label: str = LAB
             every |= {float(np.round(m, 9)) for m in t.load_kg}
     per_load = {label: {m: cal for m in sorted(every)}}
     if val is not None and val.n:
-        out["measured"] = measured_holdout(per_load, val, sorted(every))
+        res = measured_holdout(per_load, val, sorted(every))[label]
+        out["measured"] = {label: {k: v for k, v in res.items() if k in LAB_STAGES}}
     if true_robot is not None and targets is not None:
-        out["compensated_true_arm"] = compensated_on_true_arm(per_load, targets, true_robot, label, X)
+        res = compensated_on_true_arm(per_load, targets, true_robot, label, X)[label]
+        out["compensated_true_arm"] = {label: {k: v for k, v in res.items() if k in LAB_STAGES}}
     return out
 
 

@@ -98,13 +98,16 @@ def true_arm_comparison(lab_val: dict, paper_val: dict, method: str) -> dict:
 
 
 def _headline(true_arm: dict, method: str) -> str:
-    """The lab's true-arm median beside the result method's (the classified compensation of
-    the validate stage's headline, else the full-model IK), or ""."""
-    kind = "classified" if LAB_METHOD in true_arm.get("classified", {}) else "full-model IK"
-    row = true_arm.get(kind, {})
+    """The lab's true-arm median beside the result method's, both with the full-model IK
+    (the result method's classified figure, the validate stage's headline, in brackets),
+    or ""."""
+    row = true_arm.get("full-model IK", {})
     if LAB_METHOD not in row:
         return ""
-    text = f"true-arm median error {row[LAB_METHOD]:.3g} mm with the lab's model"
+    text = f"true-arm median error (full-model IK) {row[LAB_METHOD]:.3g} mm with the lab's model"
     if method in row:
-        text += f" ({row[method]:.3g} mm with the {method} model)"
-    return text + f", {kind} compensation"
+        text += f", {row[method]:.3g} mm with the {method} model"
+        classified = true_arm.get("classified", {}).get(method)
+        if classified is not None:
+            text += f" ({classified:.3g} mm classified)"
+    return text
