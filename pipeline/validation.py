@@ -33,8 +33,9 @@ TRUTH_FILES = ("truth.json", "validation_poses_true.csv", "camera.json", "poses_
                "marker_poses_true.csv", "tracker_truth.json")
 #: the lab's final model in the validation blocks (``lab/validation.json``)
 LAB_METHOD = "lab"
-#: the stage labels of the lab's model in its validation blocks
-LAB_STAGES = ("nominal", "converged", "converged (full-model IK)")
+#: the stage labels of the lab's model in its validation blocks (measured, true arm)
+LAB_STAGES = {"measured": ("nominal", "converged"),
+              "compensated_true_arm": ("nominal", "converged (full-model IK)")}
 INTERPOLATION = "per-load interpolation (eq. 26)"
 JOINT_FIT = "joint fit (payload effect)"
 
@@ -194,10 +195,11 @@ def validate_one_model(cal, val, loads, targets, true_robot, X, label: str = LAB
     per_load = {label: {m: cal for m in sorted(every)}}
     if val is not None and val.n:
         res = measured_holdout(per_load, val, sorted(every))[label]
-        out["measured"] = {label: {k: v for k, v in res.items() if k in LAB_STAGES}}
+        out["measured"] = {label: {k: v for k, v in res.items() if k in LAB_STAGES["measured"]}}
     if true_robot is not None and targets is not None:
         res = compensated_on_true_arm(per_load, targets, true_robot, label, X)[label]
-        out["compensated_true_arm"] = {label: {k: v for k, v in res.items() if k in LAB_STAGES}}
+        keep = LAB_STAGES["compensated_true_arm"]
+        out["compensated_true_arm"] = {label: {k: v for k, v in res.items() if k in keep}}
     return out
 
 

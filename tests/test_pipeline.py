@@ -8,6 +8,7 @@ against the code itself.
 from __future__ import annotations
 
 import csv
+import html
 import os
 import shutil
 import subprocess
@@ -132,6 +133,31 @@ def test_run_in_the_lab_world(lab_run):
     assert lab["final_heldout_rms_mm"] < 0.3 * lab["steps"][0]["heldout_rms_mm"]
     added = " ".join(lab["final_effects"])
     assert "backlash" in added and "gravity" in added
+
+
+def test_lab_model_is_validated_like_the_others(lab_run):
+    """Issue 18, item 8: the lab's final model goes through the validate stage's checks on
+    the same held-out targets (same nominal error, the same true arm) and its true-arm
+    error stands next to the paper's model in lab/validation.json, the lab's headline and
+    the report. The lab's model, with the gravity and backlash it names, must beat the
+    paper's model on the true arm (full-model IK for both): the demo at quarter scale
+    measured 0.481 mm against 1.07 mm (0.45x); the bound 0.8x leaves room for the seed."""
+    out = lab_run
+    lv = _json(out / "lab" / "validation.json")
+    lab = lv["compensated_true_arm"]["lab"]
+    paper = _json(out / "validate" / "validation.json")["compensated_true_arm"]["default"]
+    assert lab["nominal"]["pos_mm"]["n"] == paper["nominal"]["pos_mm"]["n"] == lv["n_targets"]
+    assert lab["nominal"]["pos_mm"]["median"] == pytest.approx(paper["nominal"]["pos_mm"]["median"],
+                                                               rel=1e-9)
+    lab_mm = lab["converged (full-model IK)"]["pos_mm"]["median"]
+    paper_mm = paper["converged (full-model IK)"]["pos_mm"]["median"]
+    assert lab_mm < 0.8 * paper_mm, (lab_mm, paper_mm)
+    assert lv["true_arm"]["full-model IK"] == pytest.approx({"lab": lab_mm, "default": paper_mm})
+    assert "measured" in lv and lv["measured"]["lab"]["converged"]["pos_mm"]["n"] > 0
+    headline = _json(out / "lab" / "stage.json")["summary"]["headline"]
+    words = f"true arm {lab_mm:.3g} mm with the lab's model (default model {paper_mm:.3g} mm"
+    assert words in headline
+    assert words in html.unescape((out / "report.html").read_text())
 
 
 def test_stages_are_cached_and_from_stage_reruns(first_run, dataset, capsys):

@@ -48,10 +48,10 @@ def _run(ctx: StageContext, work: Path) -> tuple[dict, dict]:
     val = _validation(ctx, lab.final)
     atomic_write_json(work / "validation.json", val)
     first, last = lab.steps[0], lab.steps[-1]
-    headline = (f"held-out RMS {first.heldout_rms_mm:.4g} -> {last.heldout_rms_mm:.4g} mm "
-                f"with {len(lab.added)} added effect(s) "
-                f"({', '.join(lab.added) or 'none'}); "
-                + (f"{val['headline']}; " if val.get("headline") else "") + lab.stop_reason)
+    headline = (f"held-out RMS {first.heldout_rms_mm:.4g} -> {last.heldout_rms_mm:.4g} mm; "
+                + (f"{val['headline']}; " if val.get("headline") else "")
+                + f"{len(lab.added)} added effect(s) ({', '.join(lab.added) or 'none'}); "
+                + lab.stop_reason)
     return {"headline": headline, "added": lab.added, "stop_reason": lab.stop_reason,
             "true_arm": val.get("true_arm", {})}, {
         "lab": "lab.json", "log": "lab.md", "chart": "error_fall.png", "model": "model.json",
@@ -98,16 +98,11 @@ def true_arm_comparison(lab_val: dict, paper_val: dict, method: str) -> dict:
 
 
 def _headline(true_arm: dict, method: str) -> str:
-    """The lab's true-arm median beside the result method's, both with the full-model IK
-    (the result method's classified figure, the validate stage's headline, in brackets),
-    or ""."""
+    """``true arm 0.48 mm with the lab's model (default model 1.07 mm; full-model IK)``:
+    the true-arm medians of the lab's and the result method's models, both with the
+    full-model IK, or ""."""
     row = true_arm.get("full-model IK", {})
     if LAB_METHOD not in row:
         return ""
-    text = f"true-arm median error (full-model IK) {row[LAB_METHOD]:.3g} mm with the lab's model"
-    if method in row:
-        text += f", {row[method]:.3g} mm with the {method} model"
-        classified = true_arm.get("classified", {}).get(method)
-        if classified is not None:
-            text += f" ({classified:.3g} mm classified)"
-    return text
+    other = f"{method} model {row[method]:.3g} mm; " if method in row else ""
+    return f"true arm {row[LAB_METHOD]:.3g} mm with the lab's model ({other}full-model IK)"
