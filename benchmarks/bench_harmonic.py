@@ -1,7 +1,7 @@
 """The fitted harmonic number: how close to the truth, how sure, and the fit it gives.
 
 A gear harmonic is planted on joints 1, 3 and 4 with 1, 2 and 3 cycles per revolution, on
-two worlds: the independent test world (tests/floorworld.py: its own geometry code, the
+two worlds: the independent test world (elastocal/worlds/floor_world.py: its own geometry code, the
 paper's 8-joint arm with +/-60 deg joints and the 12-joint arm with +/-90 deg; amplitude
 2e-3 rad) and the planted-effect world of the lab benchmarks (synthetic_images.planted,
 8 joints, RMS signature 0.3 mm); 200 configurations, noise 0.02 mm / 5e-5 rad (given).
@@ -25,10 +25,10 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
 import numpy as np  # noqa: E402
-from floorworld import make_case  # noqa: E402
 
 from calib import calibrate, paper8_robot, paper12_robot  # noqa: E402
-from calib.diagnose import diagnose  # noqa: E402
+from calib.lab.diagnose import diagnose  # noqa: E402
+from elastocal.worlds.floor_world import make_case  # noqa: E402
 from synthetic_images.planted import planted_dataset  # noqa: E402
 
 SIGMA = {"sigma_pos_mm": 0.02, "sigma_rot_rad": 5e-5}

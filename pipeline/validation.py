@@ -23,7 +23,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from calib.errors import ElastocalError
+from calib.utils.errors import ElastocalError
 
 log = logging.getLogger(__name__)
 
@@ -60,7 +60,7 @@ def position_errors_mm(T_a, T_b) -> np.ndarray:
 
 def rotation_errors_rad(T_a, T_b) -> np.ndarray:
     """Angle (n,) rad of the relative rotation of two pose stacks (n, 4, 4)."""
-    from calib import se3
+    from calib.utils import se3
 
     return np.linalg.norm(se3.pose_error(T_a, T_b)[:, 3:], axis=1)
 
@@ -112,7 +112,7 @@ def measured_holdout(per_method, val, loads) -> dict:
 def _compensated(cal, params, sub, comp: str, true_robot, X) -> tuple[np.ndarray, int]:
     """True-arm poses (n, 4, 4) for the compensated commands of targets ``sub``, and the
     number of targets the inverse kinematics did not reach."""
-    from calib.compensation import compensate
+    from calib.design.compensation import compensate
 
     cr = compensate((cal.model, params), sub, method=comp)
     cmds = replace(sub, q_rad=cr.q_cmd_rad, T_0_K=None)
@@ -169,9 +169,8 @@ def compensated_on_true_arm(per_method, targets, true_robot, result_method: str,
 def true_arm_targets(dataset, robot, X):
     """(true robot, held-out targets in the measured-frame convention ``T_true @ X``) of a
     synthetic dataset folder, or (None, None) without its truth."""
-    from calib.posetable import read_pose_table
-
-    from .truthio import has_truth, load_true_robot
+    from calib.tables.posetable import read_pose_table
+    from pipeline.truthio import has_truth, load_true_robot
 
     tpath = dataset / "truth" / "validation_poses_true.csv"
     if not (has_truth(dataset) and tpath.is_file()):
@@ -217,7 +216,7 @@ def _heldout_measured(routes, poses, val, m_out) -> dict:
 
 def _heldout_true_arm(routes, targets, true_robot, m_out, X) -> dict:
     """The same (full-model) compensation for every route, so that only the route differs."""
-    from calib.compensation import compensate
+    from calib.design.compensation import compensate
 
     tg = targets.subset(np.isclose(targets.load_kg, m_out))
     if not tg.n:
@@ -236,7 +235,7 @@ def heldout_loads(robot, per_load, poses, val, targets, true_robot, order, effec
     out: per-load interpolation (eq. 26) vs one joint fit on the other loads, checked on
     the measured poses (``poses``, ``val``) and, with ``true_robot``, on the true arm."""
     from calib.calibration import calibrate
-    from calib.multiload import MultiLoadCalibration
+    from calib.design.multiload import MultiLoadCalibration
 
     X = np.eye(4) if X is None else X
     loads = sorted(per_load)

@@ -1,6 +1,6 @@
 """The harmonic number as a fitted option (issue 18, item 4): its analytic Jacobian, the
 step that moves it, and the fitted number with its standard error on a world written apart
-(tests/floorworld.py)."""
+(elastocal/worlds/floor_world.py)."""
 
 from __future__ import annotations
 
@@ -10,9 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib import Model, PoseTable, paper8_robot, se3
+from calib import Model, PoseTable, paper8_robot
 from calib.effects import Chebyshev, Harmonic
 from calib.effects.harmonic import HarmonicRate
+from calib.utils import se3
 
 sys.path.insert(0, str(Path(__file__).parent))
 
@@ -74,15 +75,14 @@ def test_shape_step_moves_rounds_and_stays_positive():
 
 @pytest.mark.slow
 def test_fitted_harmonic_number_on_a_world_written_apart():
-    """3 cycles per revolution on joint 1 of the 12-joint +/-90 deg arm (floorworld,
+    """3 cycles per revolution on joint 1 of the 12-joint +/-90 deg arm (elastocal.worlds.floor_world,
     amplitude 2e-3 rad, 200 configurations, sigmas given): the grid has 3 and 3.125 nearby;
     the fitted number is within 0.05 cycles/rev of the truth and within 3 of its standard
     errors, and the held-out error with it is within 1.05x the floor. Measured (seed 1):
     3.037 +/- 0.024, 0.975x the floor; margins 0.013 cycles/rev and 0.075 on the ratio."""
-    from floorworld import make_case
-
     from calib import calibrate, paper12_robot
-    from calib.diagnose import diagnose
+    from calib.lab.diagnose import diagnose
+    from elastocal.worlds.floor_world import make_case
 
     c = make_case(paper12_robot(), case="harmonic", seed=1, joint=1, cycles=3.0, harmonic_rad=2e-3)
     sig = {"sigma_pos_mm": c.sigma_pos_mm, "sigma_rot_rad": c.sigma_rot_rad}

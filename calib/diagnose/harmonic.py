@@ -2,7 +2,7 @@
 
 The model lab fits a harmonic term's number of cycles per revolution by Gauss-Newton on the
 residual, jointly with its amplitudes (:meth:`calib.effects.Harmonic.shape_columns`, the
-fitted shapes of :mod:`calib.diagnose.expand`), from the best value of its grid. Its
+fitted shapes of :mod:`calib.lab.diagnose.expand`), from the best value of its grid. Its
 uncertainty is that of a parameter of the refit: the whitened Jacobian of the model with the
 term, at the refitted parameters, with the term's harmonic-number columns appended; the
 standard error is the square root of the diagonal of ``(J^T J)^-1`` (the sigmas of the fit
@@ -13,14 +13,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..effects.harmonic import Harmonic
-from .linalg import standard_errors
+from calib.effects.harmonic import Harmonic
+from calib.lab.diagnose.linalg import standard_errors
 
 
 def harmonic_stderr(term, model, f2, factory) -> tuple[float, ...] | None:
     """Standard errors (cycles per revolution, one per harmonic number of ``term``) of a
     harmonic term's numbers in the refit ``f2`` of ``model`` (the model with ``term``;
-    ``f2.J`` whitened); ``factory`` (:class:`~calib.diagnose.columns.ColumnFactory`) makes
+    ``f2.J`` whitened); ``factory`` (:class:`~calib.lab.diagnose.columns.ColumnFactory`) makes
     the whitened columns. None when ``term`` is not a harmonic term."""
     if not isinstance(term, Harmonic):
         return None

@@ -1,6 +1,6 @@
 """Stage 6, lab: what physical effect is the calibrated model missing?
 
-Runs :func:`calib.lab.run_lab` on the measured pose table (every payload together, so a
+Runs :func:`calib.lab.loop.run_lab` on the measured pose table (every payload together, so a
 payload-dependent elasticity is one of the things it can find), with the camera pose from
 the hand-eye stage for the ``camera-scale`` candidate; writes ``lab/`` and the residual
 views before and after the lab's additions. The lab's final model then goes through the
@@ -13,12 +13,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from calib.fileio import atomic_write_json
-
-from .. import cache
-from ..context import StageContext, StagePlan
-from ..truthio import measured_frame_convention
-from ..validation import LAB_METHOD, TRUTH_FILES, true_arm_targets, validate_one_model
+from calib.utils.fileio import atomic_write_json
+from pipeline import cache
+from pipeline.context import StageContext, StagePlan
+from pipeline.truthio import measured_frame_convention
+from pipeline.validation import LAB_METHOD, TRUTH_FILES, true_arm_targets, validate_one_model
 
 
 def plan(ctx: StageContext) -> StagePlan | None:
@@ -34,8 +33,8 @@ def plan(ctx: StageContext) -> StagePlan | None:
 
 
 def _run(ctx: StageContext, work: Path) -> tuple[dict, dict]:
-    from calib.diagnose.views import write_report_files
-    from calib.lab import run_lab
+    from calib.lab.diagnose.views import write_report_files
+    from calib.lab.loop import run_lab
 
     o = ctx.options
     lab = run_lab(ctx.robot, ctx.pose_table(), effects=ctx.summary("identify").get("effects"),
