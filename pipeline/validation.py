@@ -28,6 +28,14 @@ from calib.utils.errors import ElastocalError
 log = logging.getLogger(__name__)
 
 STAGE_LABELS = ("nominal", "one step", "converged")
+#: files of a synthetic dataset's ``truth/`` folder the validation reads (stage fingerprints)
+TRUTH_FILES = ("truth.json", "validation_poses_true.csv", "camera.json", "poses_true.csv",
+               "marker_poses_true.csv", "tracker_truth.json")
+#: the lab's final model in the validation blocks (``lab/validation.json``)
+LAB_METHOD = "lab"
+#: the stage labels of the lab's model in its validation blocks (measured, true arm)
+LAB_STAGES = {"measured": ("nominal", "converged"),
+              "compensated_true_arm": ("nominal", "converged (full-model IK)")}
 INTERPOLATION = "per-load interpolation (eq. 26)"
 JOINT_FIT = "joint fit (payload effect)"
 
@@ -155,6 +163,42 @@ def compensated_on_true_arm(per_method, targets, true_robot, result_method: str,
             if block is not None:
                 res[label] = block
         out[method] = res
+    return out
+
+
+def true_arm_targets(dataset, robot, X):
+    """(true robot, held-out targets in the measured-frame convention ``T_true @ X``) of a
+    synthetic dataset folder, or (None, None) without its truth."""
+    from calib.tables.posetable import read_pose_table
+    from pipeline.truthio import has_truth, load_true_robot
+
+    tpath = dataset / "truth" / "validation_poses_true.csv"
+    if not (has_truth(dataset) and tpath.is_file()):
+        return None, None
+    targets = read_pose_table(tpath, k=robot.k)
+    return load_true_robot(dataset), targets.with_poses(targets.T_0_K @ X)
+
+
+def validate_one_model(cal, val, loads, targets, true_robot, X, label: str = LAB_METHOD) -> dict:
+    """The validate stage's figures for one Calibration fitted on every payload together
+    (the model lab's): ``measured`` (held-out poses ``val``) and ``compensated_true_arm``
+    (the true arm with the full-model IK: the classified compensation ignores every effect
+    but the geometry and the Chebyshev term), in the blocks of :func:`measured_holdout` and
+    :func:`compensated_on_true_arm` under ``label``; stages :data:`LAB_STAGES` (a lab step
+    is warm-started, so its first iteration is no "one step" fit)."""
+    out = {}
+    every = set(float(m) for m in loads)
+    for t in (val, targets):
+        if t is not None:
+            every |= {float(np.round(m, 9)) for m in t.load_kg}
+    per_load = {label: {m: cal for m in sorted(every)}}
+    if val is not None and val.n:
+        res = measured_holdout(per_load, val, sorted(every))[label]
+        out["measured"] = {label: {k: v for k, v in res.items() if k in LAB_STAGES["measured"]}}
+    if true_robot is not None and targets is not None:
+        res = compensated_on_true_arm(per_load, targets, true_robot, label, X)[label]
+        keep = LAB_STAGES["compensated_true_arm"]
+        out["compensated_true_arm"] = {label: {k: v for k, v in res.items() if k in keep}}
     return out
 
 

@@ -47,6 +47,7 @@ from calib.lab.diagnose.candidates import Candidate, library_candidates, make_ca
 from calib.lab.diagnose.crossval import HeldOut, linear_cv, make_folds, paired_improvement
 from calib.lab.diagnose.expand import expanded_candidates
 from calib.lab.diagnose.floor import FloorCheck, check_floor
+from calib.lab.diagnose.harmonic import harmonic_stderr
 from calib.lab.diagnose.linalg import Fit, Projector, col_norms, fit, standard_errors
 from calib.lab.diagnose.noise import (
     NoiseEstimate,
@@ -92,6 +93,8 @@ class Result:
         over the configurations (mm)
     shape_range : (option, lo, hi) values of the effect's reported shape option that the
         data support as well as the chosen one (95 %, likelihood ratio), or None
+    shape_stderr : standard errors of a harmonic term's fitted numbers (cycles per
+        revolution, one per number; :mod:`calib.lab.diagnose.harmonic`), or None
     """
 
     cand: Candidate
@@ -110,6 +113,7 @@ class Result:
     heldout_errors_mm: np.ndarray | None = None
     refit: Fit | None = None
     shape_range: tuple | None = None
+    shape_stderr: tuple | None = None
 
     @property
     def name(self) -> str:
@@ -792,6 +796,8 @@ def _evaluate(r: Result, model, data, f: Fit, sigma, folds, before, scorer, cols
     r.units = {m2.param_names[i]: m2.params[i].unit for i in new}
     r.stderr = dict(zip((m2.param_names[i] for i in new), standard_errors(f2.J, new)))
     r.tool_shift_mm = _tool_shift_mm(m2, f2.p, data, new)
+    term = next(t for t in m2.terms if t.label == cand.term.label)
+    r.shape_stderr = harmonic_stderr(term, m2, f2, scorer.factory)
     r.refit = f2
     if kind == "library":
         # the gate uses the whole held-out pose error in noise units (positions and
