@@ -141,13 +141,15 @@ def gamma_frame():
 
 def test_gamma_without_its_response_is_not_an_ok_edge_pose(gamma_frame):
     """Gamma 2.2 moves the edge corners by ~0.6 px (0.4 mm of depth at 400 mm on the full
-    camera; benchmarks/bench_sensor.py) while the other gate figures look clean: the noise
-    index (about -0.05 measured, 1 on a linear sensor) refuses the edge route, and the
-    marker is dropped (AprilTag corners are as biased: no fallback); with the response in
-    camera.json the frame takes the edge route at a clean depth."""
+    camera; benchmarks/bench_sensor.py) while the other gate figures look clean: the edge
+    profiles' asymmetry (+0.048 +- 0.008 px measured on this quarter-scale frame, 0 on a
+    linear sensor, refused above 0.01 + 3 sigma) refuses the edge route, and the marker is
+    dropped with what helps (AprilTag corners are as biased: no fallback); with the
+    response in camera.json the frame takes the edge route at a clean depth."""
     cam, T, s, img = gamma_frame
     fd = MarkerDetector(cam, MK).detect(img)
-    assert 1 not in fd.observations and "noise index" in fd.failed[1]
+    assert 1 not in fd.observations and "asymmetric" in fd.failed[1]
+    assert "gamma" in fd.failed[1] and '"response"' in fd.failed[1]
     cam_r = replace(cam, response=sensor_response(s))
     ob = MarkerDetector(cam_r, MK).detect(img).observations[1]
     assert ob.route == "edge" and ob.gate.noise_index > 0.8

@@ -90,6 +90,8 @@ class EdgeCorners:
     chi2_n_dof: np.ndarray | None = None
     level_n_dof: np.ndarray | None = None
     noise_index: float = float("nan")
+    asymmetry_px: np.ndarray | None = None
+    asymmetry_se_px: np.ndarray | None = None
 
 
 class RefinementError(ValueError):
@@ -367,6 +369,8 @@ class _EdgeFit:
     rms: float
     chi2_dof: float
     coverage: float
+    asym: float = float("nan")
+    asym_se: float = float("nan")
 
 
 def _line_fit(P: np.ndarray, n_hint: np.ndarray, D: np.ndarray):
@@ -434,8 +438,37 @@ def _measure(w: _Window, levels, noise: PixelNoise, centre, scale) -> _EdgeFit:
         theta, rho, cov, H, r = _line_fit(P[keep], w.n_out, D[keep])
     n = int(keep.sum())
     chi2_dof = float(np.sum(r * r / var_pt[keep]) / max(n - 2, 1))
+    asym, asym_se = profile_asymmetry(f[keep], S[keep], noise(black + fc * C)[keep] / (C * C)[keep])
+    jm = float(np.mean(jn[keep]))  # window px -> px normal to the edge
     return _EdgeFit(theta, rho, cov, H, sig, float(np.mean(C)), n,
-                    float(np.sqrt(np.mean(r * r))), chi2_dof, n / max(w.n_lines, 1))
+                    float(np.sqrt(np.mean(r * r))), chi2_dof, n / max(w.n_lines, 1),
+                    asym * jm, asym_se * jm)
+
+
+def profile_asymmetry(f: np.ndarray, S: np.ndarray, var_f: np.ndarray) -> tuple[float, float]:
+    """Asymmetry of one edge's blurred profiles about their mid-level (px along the
+    windows, + towards white) and its standard error: the centroid of the transition weight
+    ``f (1 - f)`` less the partial-area edge position, pooled over the pixel lines as a
+    ratio of sums. ``f`` (n, m) normalised grey levels of the inner windows ordered
+    black -> white, ``S`` (n,) their sums, ``var_f`` (n, m) the predicted variance of each
+    ``f`` (pixel noise over the contrast squared).
+
+    A linear response with a point-symmetric blur makes each profile point-symmetric about
+    its edge, so the weight (even about it) has its centroid there: 0 whatever the noise
+    (the noise's bias of the weight, ``-var_f``, and of its product with the noisy edge
+    position, ``sum var_f (1 - 2 f)`` per line, are taken out). A compressive response
+    (gamma > 1, a bowed ADC) steepens the dark side and moves the weight towards black:
+    +0.045 px at gamma 2.2, +0.019 at 1.4 (blur 1 px). Sampling leaves up to +0.01 px on an
+    edge parallel to the pixel grid at 0.7 px blur (every line at one phase)."""
+    m = f.shape[1]
+    j = np.arange(m, dtype=float)
+    wgt = f * (1.0 - f) + var_f
+    edge = m - 0.5 - S
+    num = wgt @ j - edge * wgt.sum(axis=1) - np.sum(var_f * (1.0 - 2.0 * np.clip(f, 0, 1)), axis=1)
+    den = wgt.sum(axis=1)
+    a = float(num.sum() / den.sum())
+    se = float(np.sqrt(np.sum((num - a * den) ** 2)) / den.sum())
+    return a, se
 
 
 
@@ -591,4 +624,6 @@ def _result(camera, lines, fits, levels, passes) -> EdgeCorners:
         level_n_dof=level_dof,
         noise_index=noise_index(levels[0].mean, levels[0].var, levels[1].mean, levels[1].var,
                                 levels[0].quantum, levels[1].quantum),
+        asymmetry_px=np.array([f.asym for f in fits]),
+        asymmetry_se_px=np.array([f.asym_se for f in fits]),
     )

@@ -16,10 +16,12 @@
    fit fails, falls back to ``CORNER_REFINE_APRILTAG`` on a crop with the measured bias
    correction (:func:`apriltag_corrected`) and its larger corner sigma
    (``APRILTAG_SIGMA_PX``), route ``apriltag-fallback``; when that fails too it is
-   dropped (``failed``, with both reasons). A marker whose pixel noise does not grow with
-   the signal as on a linear sensor (the gate's noise index: a gamma-encoded frame) is
-   dropped without a fallback: no corner method is right there. With a ``response`` in
-   camera.json (vision/response.py) the edge fit sees the linearised frame.
+   dropped (``failed``, with both reasons). A marker whose edge profiles show a
+   non-linear response (the gate's linearity rule: a gamma-encoded frame) is dropped
+   without a fallback: no corner method is right there; one whose linearity the evidence
+   cannot settle keeps its edge corners with a widened covariance (``gate.linearity``
+   ``unverified``, row flag ``noise-unverified``). With a ``response`` in camera.json
+   (vision/response.py) the edge fit sees the linearised frame and the rule trusts it.
 
 ``refine`` selects the refinement: ``"edges"`` (default, unbiased), ``"subpix"`` (OpenCV's
 ``CORNER_REFINE_SUBPIX`` run on a full-resolution crop around the marker: the plain
@@ -37,7 +39,15 @@ from calib.errors import InputError
 
 from .camera import Camera
 from .corners import RefinementError, local_widths, refine_corners
-from .gate import ROUTE_APRILTAG, ROUTE_EDGE, GateLimits, GateValues, edge_gate, reference_blur
+from .gate import (
+    ROUTE_APRILTAG,
+    ROUTE_EDGE,
+    GateLimits,
+    GateValues,
+    edge_gate,
+    reference_blur,
+    widened_cov,
+)
 from .markers import MarkerSet
 
 REFINE_METHODS = ("edges", "subpix", "apriltag", "none")
@@ -269,10 +279,12 @@ class MarkerDetector:
         if fits:
             blur = reference_blur([r for _, r in fits.values()], self.settings.expected_blur_px)
         obs, failed = {}, {}
+        declared = self.camera.response is not None
         for i, (c, r) in fits.items():
-            g = edge_gate(r, blur, self.settings.gate)
-            if g.ok:
-                obs[i] = MarkerObservation(i, r.corners_px, r.corners_ideal, r.cov_ideal, c,
+            g = edge_gate(r, blur, self.settings.gate, declared)
+            if g.ok:  # inconclusive linearity: kept, its covariance widened (vision/gate.py)
+                cov = widened_cov(r, g.widen_px) if g.unverified else r.cov_ideal
+                obs[i] = MarkerObservation(i, r.corners_px, r.corners_ideal, cov, c,
                                            float(np.mean(r.sigma_px)), "edges", gate=g)
             elif g.nonlinear:  # no corner method is right on this frame: no fallback
                 failed[i] = f"gate: {g.reason}; not refined by any other method"

@@ -27,7 +27,7 @@ from calib.fileio import atomic_write_text, read_json
 from .average import AveragedPose, FrameCorners, average_marker, average_target
 from .camera import Camera
 from .detect import DetectorSettings, MarkerDetector
-from .gate import ROUTE_APRILTAG, ROUTE_EDGE
+from .gate import FLAG_UNVERIFIED, ROUTE_APRILTAG, ROUTE_EDGE, unverified_summary
 from .markers import MarkerSet
 from .repeatability import pool_marker_spreads
 
@@ -230,6 +230,10 @@ def process_config(config: str, folder, camera: Camera, markers: MarkerSet,
             flags.append("gate-failed")
         if route == ROUTE_APRILTAG:
             flags.append("corners-fallback")
+        note = unverified_summary(per_route[m.id], route)
+        if note:
+            issues.append(Issue(FLAG_UNVERIFIED, config, f"marker {m.id}: {note}"))
+            flags.append(FLAG_UNVERIFIED)
         flags += [f for f in dict.fromkeys(cfg_flags) if f not in flags]
         if pose.T_c_m is not None and not flags:
             flags = ["ok"]

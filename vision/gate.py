@@ -20,19 +20,37 @@ marker. Per marker and frame (:func:`edge_gate`):
   (the rest fell near a corner, the image border, or were rejected as outliers);
 - ``noise_index``: how the pixel variance grows from the black to the white level
   (vision/corners.py ``noise_index``): about 1 on a linear sensor limited by shot noise,
-  ``2 - g`` with a display gamma ``g``. The partial-area sum is exact only for a linear
-  response; a gamma-encoded frame moves the corners inwards by about 0.6 px (gamma 2.2,
-  0.4 mm of depth at 400 mm) while every other figure here looks clean (measured in
-  benchmarks/bench_sensor.py). A frame linearised with camera.json's ``response``
-  (vision/response.py) passes.
+  ``2 - g`` with a display gamma ``g`` -- but also about 0 on a linear sensor limited by
+  read noise (high gain, binning, denoising): alone it cannot tell the two apart;
+- ``asymmetry_px``: the asymmetry of the edges' blurred profiles about their mid-level
+  (vision/corners.py ``profile_asymmetry``, mean of the four edges, + towards white) and
+  its standard error: 0 on a linear response whatever the noise, positive with a
+  compressive one (gamma 2.2: +0.045 px; 1.4: +0.019 px). This is the evidence that tells
+  a gamma from read noise.
 
-A marker whose values pass every limit keeps its edge corners (route ``edge``). One that
-fails the noise index is dropped with the reason (``nonlinear``): the response bends every
-corner method, OpenCV's too (AprilTag corners on gamma-2.2 frames: 0.5-0.9 mm of depth
-off at 6 times their sigma). Otherwise the detector falls back to OpenCV's
-``CORNER_REFINE_APRILTAG`` on a crop around the marker with a measured bias correction
-and a larger corner sigma (route ``apriltag-fallback``), or drops the marker with the
-reason when that fails too (vision/detect.py).
+The partial-area sum is exact only for a linear response; a gamma-encoded frame moves the
+corners inwards by about 13-19 times the asymmetry (gamma 2.2: 0.6 px, 0.4 mm of depth at
+400 mm) while the other figures look clean (benchmarks/bench_sensor.py). The response
+rule (:func:`linearity_verdict`, docs/vision.md "Linear response"):
+
+1. a ``response`` declared in camera.json wins (the frame is linearised with it,
+   vision/response.py; a declared linear response ``{"dn": [0, 255], "signal": [0, 255]}``
+   says "trust linearity"): the noise index is not used;
+2. else an asymmetry above ``max_asymmetry_px`` by more than ``asymmetry_z`` standard
+   errors is evidence of a non-linear response: the marker is dropped (``nonlinear``, no
+   fallback: the response bends every corner method, OpenCV's too -- AprilTag corners on
+   gamma-2.2 frames are 0.5-0.9 mm of depth off at 6 times their sigma);
+3. else a noise index at or above ``min_noise_index`` (the noise grows as shot noise
+   does) confirms a linear response;
+4. else the evidence is inconclusive: the marker keeps its edge corners with the quality
+   flag ``noise-unverified`` and a corner covariance widened along the radial direction
+   by the bias the measured asymmetry cannot exclude (:func:`unverified_bias_px`).
+
+A marker whose values pass every limit keeps its edge corners (route ``edge``). Otherwise
+the detector falls back to OpenCV's ``CORNER_REFINE_APRILTAG`` on a crop around the
+marker with a measured bias correction and a larger corner sigma (route
+``apriltag-fallback``), or drops the marker with the reason when that fails too
+(vision/detect.py).
 """
 
 from __future__ import annotations
@@ -45,6 +63,18 @@ from .corners import EdgeCorners
 
 ROUTE_EDGE = "edge"
 ROUTE_APRILTAG = "apriltag-fallback"
+
+
+LINEARITY = ("declared", "linear", "nonlinear", "unverified")
+#: the quality flag of a marker kept on inconclusive linearity evidence (step 4)
+FLAG_UNVERIFIED = "noise-unverified"
+#: what helps, in the messages of steps 2 and 4
+_HELP_LINEAR = ("if the camera's output is linear (gamma off, no LUT), say so in camera.json: "
+                "\"response\": {\"dn\": [0, 255], \"signal\": [0, 255]} (the code range of the "
+                "images), or give the measured response (docs/vision.md)")
+_HELP_GAMMA = ("switch the camera's gamma / LUT off (linear output) and take the frames again, "
+               "or measure its response (flat fields at several exposure times) and give it "
+               "to camera.json as \"response\" (docs/vision.md)")
 
 
 @dataclass(frozen=True)
@@ -61,19 +91,33 @@ class GateLimits:
     exposure: 0.92-1.18 on every linear variant of the world's sensor -- INL, knee, PRNU,
     linearised gamma --, -0.30 to -0.02 with gamma 2.2; 2 - g predicts 0.2 for gamma 1.8;
     a linear sensor falls to 0.5 only when its read noise is several times the black
-    print's shot noise -- about 25 e- against 12 000 e- of full well at a white of 20 %)."""
+    print's shot noise -- about 25 e- against 12 000 e- of full well at a white of 20 %;
+    a read-noise-limited one gives 0.0);
+    ``max_asymmetry_px`` 0.01 and ``asymmetry_z`` 3: evidence of a non-linear response is
+    an edge-profile asymmetry above 0.01 px (the sampling floor of a linear sensor: up to
+    +0.01 px on a view square to the pixel grid at 0.7 px blur, 0.000 +- 0.002 on tilted
+    views) by more than 3 standard errors (about 0.004 px for one frame of a 50 mm marker
+    at 400 mm on the paper's camera; gamma 2.2 gives +0.045, 1.4 +0.019);
+    ``bias_per_asymmetry`` 19: the inward corner shift per px of asymmetry, the largest
+    ratio measured for gammas 1.1-2.2 and a bowed ADC at blur 0.7-1.5 px (12.6-19;
+    bench_sensor.py ``--linearity``)."""
 
     max_chi2_dof: float = 3.0
     max_level_chi2_dof: float = 2.0
     max_blur_ratio: float = 1.5
     min_coverage: float = 0.3
     min_noise_index: float = 0.5
+    max_asymmetry_px: float = 0.01
+    asymmetry_z: float = 3.0
+    bias_per_asymmetry: float = 19.0
 
 
 @dataclass(frozen=True)
 class GateValues:
     """What the gate saw for one marker in one frame (see the module docstring) and its
-    verdict; ``reason`` names the failed test ('' when ``ok``)."""
+    verdict; ``reason`` names the failed test ('' when ``ok``). ``linearity``: one of
+    ``LINEARITY`` (the response rule's step); ``widen_px`` the radial corner sigma added
+    to an ``unverified`` marker (0 otherwise) and ``note`` why, with what helps."""
 
     chi2_dof: float
     blur_ratio: float
@@ -82,7 +126,84 @@ class GateValues:
     reason: str = ""
     level_chi2_dof: float = float("nan")
     noise_index: float = float("nan")
-    nonlinear: bool = False  # the noise index failed: the response, not the marker
+    nonlinear: bool = False  # evidence of a non-linear response: the response, not the marker
+    asymmetry_px: float = float("nan")
+    asymmetry_se_px: float = float("nan")
+    linearity: str = "linear"
+    widen_px: float = 0.0
+    note: str = ""
+
+    @property
+    def unverified(self) -> bool:
+        return self.linearity == "unverified"
+
+
+def marker_asymmetry(r: EdgeCorners) -> tuple[float, float]:
+    """The marker's edge-profile asymmetry (px, mean over its four edges) and its standard
+    error (px); NaN when the edge fit did not give it."""
+    a, se = r.asymmetry_px, r.asymmetry_se_px
+    if a is None or se is None or not np.all(np.isfinite(a)):
+        return float("nan"), float("nan")
+    return float(np.mean(a)), float(np.sqrt(np.sum(np.square(se))) / len(se))
+
+
+def unverified_bias_px(asym_px: float, se_px: float, lim: GateLimits) -> float:
+    """The inward corner bias (px) a response consistent with the measured asymmetry could
+    still cause: ``bias_per_asymmetry`` times its one-sided 97.7 % bound
+    ``max(asym, 0) + 2 se`` (the response's bias and the asymmetry scale together)."""
+    if not np.isfinite(asym_px):
+        return float("nan")
+    return lim.bias_per_asymmetry * (max(asym_px, 0.0) + 2.0 * se_px)
+
+
+def linearity_verdict(r: EdgeCorners, lim: GateLimits,
+                      response_declared: bool) -> tuple[str, str, float]:
+    """The response rule (module docstring): (linearity, message, widen_px). ``message``
+    is the refusal reason (``nonlinear``) or the flag's note (``unverified``), each with
+    what helps; ``widen_px`` the radial corner sigma to add (``unverified`` only)."""
+    if response_declared:
+        return "declared", "", 0.0
+    asym, se = marker_asymmetry(r)
+    nidx = float(r.noise_index)
+    if np.isfinite(asym) and asym - lim.max_asymmetry_px > lim.asymmetry_z * se:
+        bias = lim.bias_per_asymmetry * asym
+        return "nonlinear", (
+            f"edge profiles asymmetric about their mid-level by {asym:+.3f} +- {se:.3f} px "
+            f"(a linear response gives 0, at most {lim.max_asymmetry_px:g}; gamma 2.2 about "
+            f"+0.045): the output is not linear in light, which moves the corners inwards by "
+            f"about {bias:.2f} px; {_HELP_GAMMA}"), 0.0
+    if not nidx < lim.min_noise_index:  # NaN (levels too close to tell) passes
+        return "linear", "", 0.0
+    widen = unverified_bias_px(asym, se, lim)
+    if not np.isfinite(widen):
+        widen = lim.bias_per_asymmetry * 0.045  # no asymmetry: allow for a gamma-2.2 bias
+    return "unverified", (
+        f"{FLAG_UNVERIFIED}: the pixel noise does not grow with the signal (noise index "
+        f"{nidx:.2f} < {lim.min_noise_index:g}: read-noise limited, or a gamma) and the edge "
+        f"profiles ({asym:+.3f} +- {se:.3f} px) cannot rule out a response bias; kept with "
+        f"the corner sigma widened by {widen:.2f} px; {_HELP_LINEAR}"), float(widen)
+
+
+def unverified_summary(observations: list, route: str) -> str:
+    """One line for a marker's frames (``MarkerObservation`` s) on ``route`` whose
+    linearity stayed unverified: how many, the largest widening and the note of the
+    first ('' when none)."""
+    gates = [ob.gate for ob in observations if ob.route == route and ob.gate is not None]
+    unv = [g for g in gates if g.unverified]
+    if not unv:
+        return ""
+    worst = max(g.widen_px for g in unv)
+    return f"{len(unv)} of {len(gates)} frames, corner sigma widened by up to {worst:.2f} px; {unv[0].note}"
+
+
+def widened_cov(r: EdgeCorners, widen_px: float) -> np.ndarray:
+    """The corner covariance (8, 8) px^2 plus a common radial shift of sigma
+    ``widen_px`` (the four corners moving together towards or away from their centre, as a
+    response bias moves them)."""
+    c = np.asarray(r.corners_ideal, float)
+    d = c - c.mean(axis=0)
+    u = (d / np.linalg.norm(d, axis=1)[:, None]).ravel()
+    return np.asarray(r.cov_ideal, float) + widen_px**2 * np.outer(u, u)
 
 
 def reference_blur(results: list[EdgeCorners], expected_blur_px: float | None = None) -> float:
@@ -93,15 +214,17 @@ def reference_blur(results: list[EdgeCorners], expected_blur_px: float | None = 
     return float(np.median(np.concatenate([r.sigma_px for r in results])))
 
 
-def edge_gate(r: EdgeCorners, blur_ref_px: float, limits: GateLimits | None = None) -> GateValues:
-    """Gate values and verdict of one marker's edge corners against the frame's blur."""
+def edge_gate(r: EdgeCorners, blur_ref_px: float, limits: GateLimits | None = None,
+              response_declared: bool = False) -> GateValues:
+    """Gate values and verdict of one marker's edge corners against the frame's blur;
+    ``response_declared``: camera.json gives the response (the frame was linearised with
+    it), which the linearity rule then trusts."""
     lim = limits or GateLimits()
     chi2 = float(np.max(r.chi2_dof))
     ratio = np.asarray(r.sigma_px, float) / blur_ref_px
     blur_ratio = float(np.max(np.maximum(ratio, 1.0 / ratio)))
     coverage = float(np.min(r.coverage))
     level = float(np.max(r.level_chi2_dof))
-    nidx = float(r.noise_index)
     reasons = []
     if not chi2 <= lim.max_chi2_dof:
         reasons.append(f"edge-point chi2/dof {chi2:.1f} > {lim.max_chi2_dof:g}")
@@ -111,9 +234,10 @@ def edge_gate(r: EdgeCorners, blur_ref_px: float, limits: GateLimits | None = No
         reasons.append(f"edge blur {blur_ratio:.2f}x the frame's ({blur_ref_px:.2f} px)")
     if not coverage >= lim.min_coverage:
         reasons.append(f"edge coverage {coverage:.2f} < {lim.min_coverage:g}")
-    if nidx < lim.min_noise_index:  # NaN (levels too close to tell) passes
-        reasons.append(f"pixel noise index {nidx:.2f} < {lim.min_noise_index:g} (the noise does "
-                       "not grow with the signal as on a linear sensor: a gamma or other "
-                       "non-linear output? give camera.json its 'response')")
-    return GateValues(chi2, blur_ratio, coverage, not reasons, "; ".join(reasons), level, nidx,
-                      nidx < lim.min_noise_index)
+    linearity, message, widen = linearity_verdict(r, lim, response_declared)
+    if linearity == "nonlinear":
+        reasons.append(message)
+    asym, se = marker_asymmetry(r)
+    return GateValues(chi2, blur_ratio, coverage, not reasons, "; ".join(reasons), level,
+                      float(r.noise_index), linearity == "nonlinear", asym, se, linearity,
+                      widen, message if linearity == "unverified" else "")
