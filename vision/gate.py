@@ -37,7 +37,9 @@ rule (:func:`linearity_verdict`, docs/vision.md "Linear response"):
    vision/response.py; a declared linear response ``{"dn": [0, 255], "signal": [0, 255]}``
    says "trust linearity"): the noise index is not used;
 2. else an asymmetry above ``max_asymmetry_px`` by more than ``asymmetry_z`` standard
-   errors is evidence of a non-linear response: the marker is dropped (``nonlinear``, no
+   errors, or a noise index below ``min_linear_noise_index`` (the noise falls from black
+   to white: a gamma on a read-noise-limited sensor, or a saturated white), is evidence of
+   a non-linear response: the marker is dropped (``nonlinear``, no
    fallback: the response bends every corner method, OpenCV's too -- AprilTag corners on
    gamma-2.2 frames are 0.5-0.9 mm of depth off at 6 times their sigma);
 3. else a noise index at or above ``min_noise_index`` (the noise grows as shot noise
@@ -92,7 +94,10 @@ class GateLimits:
     linearised gamma --, -0.30 to -0.02 with gamma 2.2; 2 - g predicts 0.2 for gamma 1.8;
     a linear sensor falls to 0.5 only when its read noise is several times the black
     print's shot noise -- about 25 e- against 12 000 e- of full well at a white of 20 %;
-    a read-noise-limited one gives 0.0);
+    a read-noise-limited one gives 0.0); ``min_linear_noise_index`` -0.5: below it the
+    noise falls with the signal, evidence of a compressive response (no linear sensor below
+    its knee does that: 0.00 +- 0.02 when read-noise limited; gamma 2.2 on a
+    read-noise-limited sensor gives -2.4, on a shot-noise-limited one -0.3);
     ``max_asymmetry_px`` 0.01 and ``asymmetry_z`` 3: evidence of a non-linear response is
     an edge-profile asymmetry above 0.01 px (the sampling floor of a linear sensor: up to
     +0.01 px on a view square to the pixel grid at 0.7 px blur, 0.000 +- 0.002 on tilted
@@ -107,6 +112,7 @@ class GateLimits:
     max_blur_ratio: float = 1.5
     min_coverage: float = 0.3
     min_noise_index: float = 0.5
+    min_linear_noise_index: float = -0.5
     max_asymmetry_px: float = 0.01
     asymmetry_z: float = 3.0
     bias_per_asymmetry: float = 19.0
@@ -172,6 +178,13 @@ def linearity_verdict(r: EdgeCorners, lim: GateLimits,
             f"(a linear response gives 0, at most {lim.max_asymmetry_px:g}; gamma 2.2 about "
             f"+0.045): the output is not linear in light, which moves the corners inwards by "
             f"about {bias:.2f} px; {_HELP_GAMMA}"), 0.0
+    if nidx < lim.min_linear_noise_index:
+        return "nonlinear", (
+            f"pixel noise index {nidx:.2f} < {lim.min_linear_noise_index:g}: the noise falls from "
+            f"the black to the white level, which no linear sensor does (its variance is read "
+            f"noise plus shot noise); a gamma or LUT compresses the white, or the white print "
+            f"saturates; lower the exposure if the white is near the top code, else "
+            f"{_HELP_GAMMA}"), 0.0
     if not nidx < lim.min_noise_index:  # NaN (levels too close to tell) passes
         return "linear", "", 0.0
     widen = unverified_bias_px(asym, se, lim)

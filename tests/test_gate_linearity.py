@@ -1,0 +1,121 @@
+"""Vision's linear-response rule (vision/gate.py ``linearity_verdict``): a gamma is told
+from read noise by the edge profiles' asymmetry, a declared response wins, inconclusive
+evidence keeps the marker flagged ``noise-unverified`` with a widened sigma, and every
+refusal/flag says what helps. Worlds: analytic edge profiles (scipy's erf, pixel-box
+integrated) and synthetic_images renders (tests/linearityworld.py)."""
+
+from dataclasses import replace
+
+import cv2
+import linearityworld as W
+import numpy as np
+import pytest
+from scipy.special import erf
+
+from vision.corners import profile_asymmetry
+from vision.folder import process_config
+from vision.gate import FLAG_UNVERIFIED
+
+
+def _profiles(n, blur_px, gamma=1.0, black=0.05, white=0.8, noise=0.0, seed=0):
+    """``n`` pixel lines across a straight edge at random sub-pixel positions: the
+    pixel-box integral of a Gaussian-blurred step from ``black`` to ``white`` (light),
+    encoded ``light^(1 / gamma)``, plus Gaussian noise ``noise`` (normalised units);
+    returns f (n, 21) normalised to the encoded black/white, their sums, noise var."""
+    rng = np.random.default_rng(seed)
+    e = rng.uniform(-0.5, 0.5, n)[:, None]  # edge position about the window centre (px)
+    x = np.arange(-10, 11)[None, :] - e
+    s = blur_px * np.sqrt(2.0)
+
+    def cum(t):  # integral of the unit step blurred by the Gaussian
+        return 0.5 * (t * (1 + erf(t / s)) + s / np.sqrt(np.pi) * np.exp(-(t / s) ** 2))
+
+    step = cum(x + 0.5) - cum(x - 0.5)  # pixel-box average of the blurred step
+    light = black + (white - black) * step
+    lo, hi = black ** (1 / gamma), white ** (1 / gamma)
+    f = (light ** (1 / gamma) - lo) / (hi - lo) + rng.normal(scale=noise, size=light.shape)
+    return f, f.sum(axis=1), np.full(f.shape, noise**2)
+
+
+def test_asymmetry_zero_when_linear_positive_with_a_gamma():
+    """Noise-free: a linear edge gives |A| < 1e-3 px at 0.7-1.5 px blur (random phases),
+    gamma 2.2 gives +0.03 to +0.07 (the renders: +0.045 at 1 px), gamma 1.4 about
+    +0.02; the renders' values are within these bands."""
+    for blur in (0.7, 1.0, 1.5):
+        a_lin, _ = profile_asymmetry(*_profiles(400, blur))
+        a_g22, _ = profile_asymmetry(*_profiles(400, blur, gamma=2.2))
+        a_g14, _ = profile_asymmetry(*_profiles(400, blur, gamma=1.4))
+        assert abs(a_lin) < 1e-3, (blur, a_lin)
+        assert 0.03 < a_g22 < 0.075, (blur, a_g22)
+        assert 0.01 < a_g14 < 0.035 and a_g14 < a_g22, (blur, a_g14)
+
+
+def test_asymmetry_unbiased_under_noise_and_its_standard_error_calibrated():
+    """Read noise of 2 DN over a contrast of 190 DN (0.0105 normalised) on 300 lines:
+    over 200 edges the mean asymmetry is 0 within 3 standard errors of the mean and the
+    z-scores A / se spread as a standard normal (their sd in 0.8-1.25: 200 samples give
+    +- 0.05)."""
+    z, a = [], []
+    for k in range(200):
+        ak, se = profile_asymmetry(*_profiles(300, 1.0, noise=0.0105, seed=k))
+        a.append(ak)
+        z.append(ak / se)
+    a, z = np.array(a), np.array(z)
+    assert abs(a.mean()) < 3 * a.std() / np.sqrt(len(a)), a.mean()
+    assert 0.8 < z.std() < 1.25, z.std()
+
+
+@pytest.fixture(scope="module")
+def half():
+    """Half-scale camera, one pose at 420 mm / 30 deg, 3 frames per sensor."""
+    cam = W.camera(0.5)
+    T = W.poses(3, seed=2)[1]
+    rng = np.random.default_rng(7)
+    return cam, T, {k: W.render(cam, T, s, 3, rng) for k, s in W.SENSORS.items()}
+
+
+def test_read_noise_undeclared_is_kept_flagged_and_widened(half):
+    """Read-noise-limited linear frames: the noise index is about 0, the asymmetry shows
+    no gamma, so without a declared response every frame is kept as ``unverified`` with
+    a widened depth sigma (at least 10x the declared one: the widening is ~0.2 px radial
+    against ~0.01 px of noise), the same corners, a message naming what helps; declared
+    linear, the same frames are ``declared`` with the plain sigma."""
+    cam, T, frames = half
+    plain = W.measure(cam, T, frames["read-2DN"], W.LINEAR_RESPONSE)
+    loose = W.measure(cam, T, frames["read-2DN"])
+    assert plain.linearity == ("declared",) * 3 and loose.linearity == ("unverified",) * 3
+    assert loose.n_kept == plain.n_kept == 3 and loose.dz_um == pytest.approx(plain.dz_um)
+    assert loose.sigma_z_um > 10 * plain.sigma_z_um
+    assert abs(loose.dz_um) < 3 * loose.sigma_z_um
+    assert FLAG_UNVERIFIED in loose.reason and '"response": {"dn": [0, 255]' in loose.reason
+    shot = W.measure(cam, T, frames["shot"])
+    assert shot.linearity == ("linear",) * 3  # shot noise: the noise index confirms
+
+
+def test_gamma_refused_with_what_helps_even_when_read_noise_limited(half):
+    """Gamma 2.2: refused on the asymmetry (shot noise) or on a noise index below -0.5
+    (read noise: -2.4 measured) -- never an unflagged pose; the message says what helps."""
+    cam, T, frames = half
+    for key in ("gamma-2.2", "read-2DN+gamma-2.2"):
+        r = W.measure(cam, T, frames[key])
+        assert "linear" not in r.linearity and "declared" not in r.linearity, (key, r)
+        if r.n_kept:  # kept only as unverified: its widened sigma covers the bias
+            assert abs(r.dz_um) < 5 * r.sigma_z_um, (key, r)
+        assert "gamma" in r.reason and "camera.json" in r.reason, r.reason
+
+
+def test_folder_row_flag_and_issue(half, tmp_path):
+    """Through process_config (as `elastocal vision` runs it): the read-noise frames give
+    a row flagged ``ok;noise-unverified`` and one issue per marker with the help text;
+    declaring the linear response in the camera gives a plain ``ok`` row."""
+    cam, T, frames = half
+    for k, img in enumerate(frames["read-2DN"]):
+        cv2.imwrite(str(tmp_path / f"{k:03d}.png"), img)
+    res = process_config("c0", tmp_path, cam, W.MK)
+    row = next(m for m in res.markers if m.marker_id == 1)
+    assert row.flags[0] == "ok" and FLAG_UNVERIFIED in row.flags, row.flags
+    issue = [i for i in res.issues if i.kind == FLAG_UNVERIFIED]
+    assert len(issue) == 1 and "3 of 3 frames" in str(issue[0]) and "camera.json" in str(issue[0])
+    res = process_config("c0", tmp_path, replace(cam, response=W.LINEAR_RESPONSE), W.MK)
+    row = next(m for m in res.markers if m.marker_id == 1)
+    assert FLAG_UNVERIFIED not in row.flags and row.flags[0] == "ok", row.flags
