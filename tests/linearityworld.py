@@ -20,6 +20,7 @@ from vision.average import FrameCorners, average_marker
 from vision.camera import paper_camera
 from vision.detect import DetectorSettings, MarkerDetector
 from vision.markers import default_markers
+from vision.pose import solve_square
 from vision.response import Response
 
 MK = default_markers()
@@ -68,6 +69,7 @@ class ConfigResult:
     sigma_z_um: float
     linearity: tuple
     reason: str
+    frame_dz_um: tuple = ()  # depth error (um) of each kept frame's own square pose
 
 
 def render(cam, T: np.ndarray, sensor: SensorSettings, n_frames: int, rng) -> list[np.ndarray]:
@@ -91,7 +93,7 @@ def measure(cam, T: np.ndarray, images: list, declared: Response | None = None,
     det = MarkerDetector(replace(cam, response=declared), MK,
                          DetectorSettings(column_step=column_step))
     n_frames = len(images)
-    frames, verdicts, reason = [], [], ""
+    frames, verdicts, reason, frame_dz = [], [], "", []
     for k, img in enumerate(images):
         fd = det.detect(img)
         ob = fd.observations.get(1)
@@ -102,10 +104,12 @@ def measure(cam, T: np.ndarray, images: list, declared: Response | None = None,
         verdicts.append(ob.gate.linearity if ob.gate is not None else ob.route)
         reason = reason or (ob.gate.note if ob.gate is not None else "")
         frames.append(FrameCorners(f"{k:03d}", ob.corners_ideal, ob.cov_ideal))
+        one = solve_square(cam, ob.corners_ideal, SIZE_MM, ob.cov_ideal).best
+        frame_dz.append(float(one.T_c_m[2, 3] - T[2, 3]) * 1e3)
     if not frames:
         return ConfigResult(n_frames, 0, float("nan"), float("nan"), tuple(verdicts), reason)
     p = average_marker(cam, SIZE_MM, frames)
     if p.T_c_m is None:
         return ConfigResult(n_frames, len(frames), float("nan"), float("nan"), tuple(verdicts), reason)
     return ConfigResult(n_frames, len(frames), float(p.T_c_m[2, 3] - T[2, 3]) * 1e3,
-                        float(p.std[2]) * 1e3, tuple(verdicts), reason)
+                        float(p.std[2]) * 1e3, tuple(verdicts), reason, tuple(frame_dz))

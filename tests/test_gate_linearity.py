@@ -93,8 +93,10 @@ def test_read_noise_undeclared_is_kept_flagged_and_widened(half):
 
 
 def test_gamma_refused_with_what_helps_even_when_read_noise_limited(half):
-    """Gamma 2.2: refused on the asymmetry (shot noise) or on a noise index below -0.5
-    (read noise: -2.4 measured) -- never an unflagged pose; the message says what helps."""
+    """Gamma 2.2: refused on the asymmetry (+0.046 +- 0.005 px with shot noise, +0.077 +-
+    0.017 with read noise, measured) or on a noise index below -0.5 (read noise: -2.4) --
+    never an unflagged pose; the message says what helps. Declared linear, a gamma-2.2
+    camera is still refused on the asymmetry."""
     cam, T, frames = half
     for key in ("gamma-2.2", "read-2DN+gamma-2.2"):
         r = W.measure(cam, T, frames[key])
@@ -102,6 +104,9 @@ def test_gamma_refused_with_what_helps_even_when_read_noise_limited(half):
         if r.n_kept:  # kept only as unverified: its widened sigma covers the bias
             assert abs(r.dz_um) < 5 * r.sigma_z_um, (key, r)
         assert "gamma" in r.reason and "camera.json" in r.reason, r.reason
+    # a gamma camera declared linear: the declaration does not hide the asymmetry
+    r = W.measure(cam, T, frames["gamma-2.2"], W.LINEAR_RESPONSE)
+    assert r.n_kept == 0 and "declared 'response'" in r.reason, r
 
 
 def test_folder_row_flag_and_issue(half, tmp_path):

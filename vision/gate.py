@@ -33,18 +33,21 @@ corners inwards by about 13-19 times the asymmetry (gamma 2.2: 0.6 px, 0.4 mm of
 400 mm) while the other figures look clean (benchmarks/bench_sensor.py). The response
 rule (:func:`linearity_verdict`, docs/vision.md "Linear response"):
 
-1. a ``response`` declared in camera.json wins (the frame is linearised with it,
-   vision/response.py; a declared linear response ``{"dn": [0, 255], "signal": [0, 255]}``
-   says "trust linearity"): the noise index is not used;
-2. else an asymmetry above ``max_asymmetry_px`` by more than ``asymmetry_z`` standard
-   errors, or a noise index below ``min_linear_noise_index`` (the noise falls from black
-   to white: a gamma on a read-noise-limited sensor, or a saturated white), is evidence of
-   a non-linear response: the marker is dropped (``nonlinear``, no
+1. an asymmetry above ``max_asymmetry_px`` by more than ``asymmetry_z`` standard errors
+   is evidence of a non-linear response: the marker is dropped (``nonlinear``, no
    fallback: the response bends every corner method, OpenCV's too -- AprilTag corners on
-   gamma-2.2 frames are 0.5-0.9 mm of depth off at 6 times their sigma);
-3. else a noise index at or above ``min_noise_index`` (the noise grows as shot noise
+   gamma-2.2 frames are 0.5-0.9 mm of depth off at 6 times their sigma). With a declared
+   response this says that it does not linearise the frames (a gamma camera declared
+   linear); a right one leaves 0 asymmetry;
+2. a ``response`` declared in camera.json wins otherwise (the frame is linearised with
+   it, vision/response.py; a declared linear response ``{"dn": [0, 255], "signal": [0,
+   255]}`` says "trust linearity"): the noise index is not used;
+3. else a noise index below ``min_linear_noise_index`` (the noise falls from black to
+   white: a gamma on a read-noise-limited sensor, or a saturated white) is evidence of a
+   non-linear response too: dropped as in 1;
+4. else a noise index at or above ``min_noise_index`` (the noise grows as shot noise
    does) confirms a linear response;
-4. else the evidence is inconclusive: the marker keeps its edge corners with the quality
+5. else the evidence is inconclusive: the marker keeps its edge corners with the quality
    flag ``noise-unverified`` and a corner covariance widened along the radial direction
    by the bias the measured asymmetry cannot exclude (:func:`unverified_bias_px`).
 
@@ -167,17 +170,19 @@ def linearity_verdict(r: EdgeCorners, lim: GateLimits,
     """The response rule (module docstring): (linearity, message, widen_px). ``message``
     is the refusal reason (``nonlinear``) or the flag's note (``unverified``), each with
     what helps; ``widen_px`` the radial corner sigma to add (``unverified`` only)."""
-    if response_declared:
-        return "declared", "", 0.0
     asym, se = marker_asymmetry(r)
     nidx = float(r.noise_index)
     if np.isfinite(asym) and asym - lim.max_asymmetry_px > lim.asymmetry_z * se:
         bias = lim.bias_per_asymmetry * asym
+        what = ("the declared 'response' of camera.json does not linearise these frames"
+                if response_declared else "the output is not linear in light")
         return "nonlinear", (
             f"edge profiles asymmetric about their mid-level by {asym:+.3f} +- {se:.3f} px "
             f"(a linear response gives 0, at most {lim.max_asymmetry_px:g}; gamma 2.2 about "
-            f"+0.045): the output is not linear in light, which moves the corners inwards by "
-            f"about {bias:.2f} px; {_HELP_GAMMA}"), 0.0
+            f"+0.045): {what}, which moves the corners inwards by about {bias:.2f} px; "
+            f"{_HELP_GAMMA}"), 0.0
+    if response_declared:  # trusted: the noise index is not used
+        return "declared", "", 0.0
     if nidx < lim.min_linear_noise_index:
         return "nonlinear", (
             f"pixel noise index {nidx:.2f} < {lim.min_linear_noise_index:g}: the noise falls from "
