@@ -12,6 +12,7 @@ marker's depth from one square pose (um, + = farther), and the gate's verdict
     python benchmarks/bench_sensor.py --quick    # 2 poses x 4 frames
     python benchmarks/bench_sensor.py --routes 6 --scale 0.5   # lab-world frames: routes
     python benchmarks/bench_sensor.py --exposure  # full-frame exposure cost, linear vs lab
+    python benchmarks/bench_sensor.py --linearity # edge asymmetry against corner bias
 
 Columns: ``corner`` mean radial corner error (px) and ``depth`` mean depth error (um) over
 the noise-free 16-bit renders of the poses (the systematic part alone: the fixed pattern
@@ -169,6 +170,37 @@ def routes(n_configs: int, scale: float, seed: int = 0) -> None:
     print("routes: " + ", ".join(f"{r} {n}" for r, n in sorted(counts.items())))
 
 
+def linearity_ratio() -> None:
+    """The gate's linearity evidence (vision/gate.py): per response and blur, the marker's
+    edge-profile asymmetry (px) and its radial corner bias (px, + outward) on noise-free
+    16-bit renders of the 4 poses, and their ratio (the gate's ``bias_per_asymmetry``
+    is the largest |ratio| of the tilted poses; the view square to the pixel grid carries
+    the sampling floor of the asymmetry, up to +0.01 px)."""
+    from vision.gate import marker_asymmetry
+
+    cases = [("linear", SensorSettings()), ("INL 1 %", SensorSettings(inl_rel=0.01))]
+    cases += [(f"gamma {g:g}", SensorSettings(gamma=g)) for g in (1.1, 1.2, 1.4, 1.8, 2.2)]
+    print(f"{'response':<10} {'blur':>4}  asymmetry px (4 poses)          radial bias px"
+          f"                      ratio")
+    for name, s in cases:
+        s16 = SensorSettings(**{**s.to_dict(), "bit_depth": 16, "noise": False})
+        for blur in (0.7, 1.0, 1.5):
+            st = RenderSettings(blur_sigma_px=blur).with_sensor(s16)
+            a, b = [], []
+            for p in POSES:
+                T = _pose(*p)
+                gt = marker_corners_px(CAM, T, 50.0)
+                coarse = gt + np.random.default_rng(0).normal(scale=1.5, size=gt.shape)
+                r = refine_corners(_frame(T, None, st), CAM, coarse)
+                a.append(marker_asymmetry(r)[0])
+                b.append(_radial(r.corners_px - gt, gt))
+            a, b = np.array(a), np.array(b)
+            ratio = np.where(np.abs(a) > 1e-3, b / np.where(a == 0, 1, a), np.nan)
+            print(f"{name:<10} {blur:>4.1f}  " + " ".join(f"{x:+.4f}" for x in a) + "  "
+                  + " ".join(f"{x:+.4f}" for x in b) + "  "
+                  + " ".join(f"{x:+6.1f}" for x in ratio))
+
+
 def exposure_cost(rounds: int = 5) -> None:
     """Wall time of :func:`synthetic_images.render.expose` for a full 5120 x 5120 frame
     (two markers) with the linear and the lab sensor, alternated in one run (one OpenCV
@@ -213,7 +245,12 @@ def main(argv=None) -> int:
     ap.add_argument("--scale", type=float, default=0.5, help="of the 5120 px, with --routes")
     ap.add_argument("--exposure", action="store_true",
                     help="only: full-frame exposure time, linear against lab sensor")
+    ap.add_argument("--linearity", action="store_true",
+                    help="only: edge-profile asymmetry against corner bias per response")
     args = ap.parse_args(argv)
+    if args.linearity:
+        linearity_ratio()
+        return 0
     if args.exposure:
         exposure_cost()
         return 0

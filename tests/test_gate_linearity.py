@@ -16,6 +16,13 @@ from vision.corners import profile_asymmetry
 from vision.folder import process_config
 from vision.gate import FLAG_UNVERIFIED
 
+#: the acceptance figure of issue 19 (shot noise gave 1.57 um on the issue's renderer).
+#: Measured on this world (benchmarks/bench_gate_linearity.py seed 0, column step 2):
+#: 1.81 um declared linear, 1.25 um with shot noise; the steadier single-frame RMS / sqrt(5)
+#: is 2.41 um (2 DN of read noise at the black print is 3.6x its shot noise), so the margin
+#: is thin: 10 % on this seed.
+RMS_DECLARED_UM = 2.0
+
 
 def _profiles(n, blur_px, gamma=1.0, black=0.05, white=0.8, noise=0.0, seed=0):
     """``n`` pixel lines across a straight edge at random sub-pixel positions: the
@@ -124,3 +131,47 @@ def test_folder_row_flag_and_issue(half, tmp_path):
     res = process_config("c0", tmp_path, replace(cam, response=W.LINEAR_RESPONSE), W.MK)
     row = next(m for m in res.markers if m.marker_id == 1)
     assert FLAG_UNVERIFIED not in row.flags and row.flags[0] == "ok", row.flags
+
+
+@pytest.fixture(scope="module")
+def read_noise_world():
+    """The issue's set: 6 configurations x 5 frames at 300-600 mm, tilt 0-50 deg, a linear
+    sensor with a constant 2 DN of noise, the full-resolution camera."""
+    cam = W.camera(1.0)
+    poses = W.poses(6, seed=0)
+    rng = np.random.default_rng(1000)
+    return cam, poses, [W.render(cam, T, W.SENSORS["read-2DN"], 5, rng) for T in poses]
+
+
+@pytest.mark.slow
+def test_read_noise_limited_declared_linear_every_marker_measured(read_noise_world):
+    """Declared linear: all 30 frames measured, none flagged; the depth RMS of the
+    averaged poses at most RMS_DECLARED_UM (benchmarks/bench_gate_linearity.py, see
+    the constant) and every pose within 4 sigma. (Without the declaration the frames
+    are kept, flagged and widened: test_read_noise_undeclared_is_kept_flagged_and_widened
+    at half scale; on this set the benchmark gives 30/30 unverified, median depth sigma
+    103 um.)"""
+    cam, poses, images = read_noise_world
+    plain = [W.measure(cam, T, ims, W.LINEAR_RESPONSE) for T, ims in zip(poses, images)]
+    assert sum(r.n_kept for r in plain) == 30
+    assert all(v == "declared" for r in plain for v in r.linearity)
+    dz = np.array([r.dz_um for r in plain])
+    sig = np.array([r.sigma_z_um for r in plain])
+    assert np.sqrt(np.mean(dz**2)) <= RMS_DECLARED_UM, dz
+    assert np.all(np.abs(dz) < 4 * sig), (dz, sig)
+
+
+@pytest.mark.slow
+def test_gamma_never_an_ok_pose_off_by_5_sigma():
+    """Gamma 2.2 (shot noise, and read noise), 3 configurations x 5 frames at half scale
+    (300, 450, 600 mm): no frame passes as linear; a frame kept as unverified gives a pose
+    within 5 sigma (measured: every frame refused; the benchmark: 0 of 30 kept at full
+    resolution, also when declared linear)."""
+    cam = W.camera(0.5)
+    poses = W.poses(3, seed=1)
+    rng = np.random.default_rng(2000)
+    for key in ("gamma-2.2", "read-2DN+gamma-2.2"):
+        for T in poses:
+            r = W.measure(cam, T, W.render(cam, T, W.SENSORS[key], 5, rng))
+            assert not {"linear", "declared"} & set(r.linearity), (key, r.linearity)
+            assert r.n_kept == 0 or abs(r.dz_um) < 5 * r.sigma_z_um, (key, r)

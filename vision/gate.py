@@ -71,9 +71,9 @@ ROUTE_APRILTAG = "apriltag-fallback"
 
 
 LINEARITY = ("declared", "linear", "nonlinear", "unverified")
-#: the quality flag of a marker kept on inconclusive linearity evidence (step 4)
+#: the quality flag of a marker kept on inconclusive linearity evidence (step 5)
 FLAG_UNVERIFIED = "noise-unverified"
-#: what helps, in the messages of steps 2 and 4
+#: what helps, in the messages of steps 1, 3 and 5
 _HELP_LINEAR = ("if the camera's output is linear (gamma off, no LUT), say so in camera.json: "
                 "\"response\": {\"dn\": [0, 255], \"signal\": [0, 255]} (the code range of the "
                 "images), or give the measured response (docs/vision.md)")
