@@ -19,7 +19,8 @@ the noise-free 16-bit renders of the poses (the systematic part alone: the fixed
 stays, the temporal noise goes); ``corner8``/``depth8`` the same over the noisy 8-bit
 frames (the dataset's images; +- their standard error); ``gate ok`` frames the gate passes
 / frames, the largest gate values seen (edge-point chi2/dof, level-tail chi2/dof, blur
-ratio) and the range of the noise index (vision/gate.py: passes at >= 0.5).
+ratio), the range of the noise index and of the edge-profile asymmetry (vision/gate.py:
+refused above 0.01 px + 3 standard errors).
 Variants marked ``+lin`` are the same images linearised with the sensor's response
 (``camera.json`` ``"response"``, docs/vision.md) before the edge fit.
 """
@@ -85,7 +86,7 @@ def measure(settings: RenderSettings, T, rng, n_frames: int, linearise=None) -> 
     one noise-free frame)."""
     gt = marker_corners_px(CAM, T, 50.0)
     out = {"corner": [], "depth": [], "ok": 0, "chi2": 0.0, "level": 0.0, "blur": 0.0, "n": 0,
-           "nidx": []}
+           "nidx": [], "asym": []}
     for _ in range(max(n_frames, 1)):
         img = _frame(T, rng, settings)
         if linearise is not None:
@@ -102,6 +103,7 @@ def measure(settings: RenderSettings, T, rng, n_frames: int, linearise=None) -> 
         out["level"] = max(out["level"], g.level_chi2_dof)
         out["blur"] = max(out["blur"], g.blur_ratio)
         out["nidx"].append(g.noise_index)
+        out["asym"].append(g.asymmetry_px)
     return out
 
 
@@ -262,7 +264,8 @@ def main(argv=None) -> int:
     print(f"{len(poses)} poses (tilt deg, distance mm): "
           + ", ".join(f"({p[0]:g}, {p[1]:g})" for p in poses) + f"; {n} noisy frames each")
     print(f"{'sensor':<22} {'corner px':>10} {'depth um':>9} {'corner8 px':>16} "
-          f"{'depth8 um':>14} {'gate ok':>8} {'chi2':>5} {'level':>6} {'blur':>5} {'noise index':>12}")
+          f"{'depth8 um':>14} {'gate ok':>8} {'chi2':>5} {'level':>6} {'blur':>5} {'noise index':>12} "
+          f"{'asymmetry px':>15}")
     rows = [(name, s, None) for name, s in variants()]
     if not args.no_linearise:
         try:
@@ -286,12 +289,13 @@ def main(argv=None) -> int:
         d8 = np.array([d for m in noisy for d in m["depth"]])
         ok = sum(m["ok"] for m in noisy)
         nidx = [x for m in noisy for x in m["nidx"]]
+        asym = [x for m in noisy for x in m["asym"]]
         tot = sum(m["n"] for m in noisy)
         print(f"{name:<22} {c16:>10.4f} {d16:>9.2f} {c8.mean():>8.4f}+-{c8.std() / np.sqrt(len(c8)):.4f} "
               f"{d8.mean():>7.2f}+-{d8.std() / np.sqrt(len(d8)):>5.2f} {ok:>4}/{tot:<3} "
               f"{max(m['chi2'] for m in noisy):>5.2f} {max(m['level'] for m in noisy):>6.2f} "
               f"{max(m['blur'] for m in noisy):>5.2f} "
-              f"{min(nidx):>5.2f}..{max(nidx):<5.2f}")
+              f"{min(nidx):>5.2f}..{max(nidx):<5.2f} {min(asym):>+7.3f}..{max(asym):<+7.3f}")
     return 0
 
 

@@ -29,7 +29,7 @@ marker. Per marker and frame (:func:`edge_gate`):
   a gamma from read noise.
 
 The partial-area sum is exact only for a linear response; a gamma-encoded frame moves the
-corners inwards by about 13-19 times the asymmetry (gamma 2.2: 0.6 px, 0.4 mm of depth at
+corners inwards by about 10-25 times the asymmetry (gamma 2.2: 0.6 px, 0.4 mm of depth at
 400 mm) while the other figures look clean (benchmarks/bench_sensor.py). The response
 rule (:func:`linearity_verdict`, docs/vision.md "Linear response"):
 
@@ -106,9 +106,10 @@ class GateLimits:
     +0.01 px on a view square to the pixel grid at 0.7 px blur, 0.000 +- 0.002 on tilted
     views) by more than 3 standard errors (about 0.004 px for one frame of a 50 mm marker
     at 400 mm on the paper's camera; gamma 2.2 gives +0.045, 1.4 +0.019);
-    ``bias_per_asymmetry`` 19: the inward corner shift per px of asymmetry, the largest
-    ratio measured for gammas 1.1-2.2 and a bowed ADC at blur 0.7-1.5 px (12.6-19;
-    bench_sensor.py ``--linearity``)."""
+    ``bias_per_asymmetry`` 25: the inward corner shift per px of asymmetry, the largest
+    ratio measured on tilted views for gammas 1.1-2.2 and a 1 % bowed ADC at blur 0.7-1.5 px
+    (10.5-24.8, largest for gamma 1.1 at 0.7 px; benchmarks/bench_sensor.py
+    ``--linearity``)."""
 
     max_chi2_dof: float = 3.0
     max_level_chi2_dof: float = 2.0
@@ -118,7 +119,7 @@ class GateLimits:
     min_linear_noise_index: float = -0.5
     max_asymmetry_px: float = 0.01
     asymmetry_z: float = 3.0
-    bias_per_asymmetry: float = 19.0
+    bias_per_asymmetry: float = 25.0
 
 
 @dataclass(frozen=True)
@@ -179,7 +180,7 @@ def linearity_verdict(r: EdgeCorners, lim: GateLimits,
         return "nonlinear", (
             f"edge profiles asymmetric about their mid-level by {asym:+.3f} +- {se:.3f} px "
             f"(a linear response gives 0, at most {lim.max_asymmetry_px:g}; gamma 2.2 about "
-            f"+0.045): {what}, which moves the corners inwards by about {bias:.2f} px; "
+            f"+0.045): {what}, which moves the corners inwards by up to {bias:.2f} px; "
             f"{_HELP_GAMMA}"), 0.0
     if response_declared:  # trusted: the noise index is not used
         return "declared", "", 0.0
