@@ -17,10 +17,12 @@ from vision.folder import process_config
 from vision.gate import FLAG_UNVERIFIED
 
 #: the acceptance figure of issue 19 (shot noise gave 1.57 um on the issue's renderer).
-#: Measured on this world (benchmarks/bench_gate_linearity.py seed 0, column step 2):
-#: 1.81 um declared linear, 1.25 um with shot noise; the steadier single-frame RMS / sqrt(5)
-#: is 2.41 um (2 DN of read noise at the black print is 3.6x its shot noise), so the margin
-#: is thin: 10 % on this seed.
+#: Measured on this world with the detector's column step 1 (every pixel line;
+#: benchmarks/bench_gate_linearity.py --column-step 1 --seeds 3): 1.05, 1.59, 1.83 um
+#: declared linear (seed 0 is this test's: margin 1.9x there, 9 % on the worst seed),
+#: 0.65-1.37 um with shot noise; the single-frame RMS / sqrt(5) 1.22-1.71 um. With the
+#: default step 2 it is 1.81-3.49 um (2 DN of read noise at the black print is 3.6x its
+#: shot noise there).
 RMS_DECLARED_UM = 2.0
 
 
@@ -145,19 +147,23 @@ def read_noise_world():
 
 @pytest.mark.slow
 def test_read_noise_limited_declared_linear_every_marker_measured(read_noise_world):
-    """Declared linear: all 30 frames measured, none flagged; the depth RMS of the
-    averaged poses at most RMS_DECLARED_UM (benchmarks/bench_gate_linearity.py, see
+    """Declared linear, the detector at column step 1: all 30 frames measured, none
+    flagged; the depth RMS of the averaged poses (and the single-frame RMS over sqrt(5))
+    at most RMS_DECLARED_UM (benchmarks/bench_gate_linearity.py, see
     the constant) and every pose within 4 sigma. (Without the declaration the frames
     are kept, flagged and widened: test_read_noise_undeclared_is_kept_flagged_and_widened
     at half scale; on this set the benchmark gives 30/30 unverified, median depth sigma
     103 um.)"""
     cam, poses, images = read_noise_world
-    plain = [W.measure(cam, T, ims, W.LINEAR_RESPONSE) for T, ims in zip(poses, images)]
+    plain = [W.measure(cam, T, ims, W.LINEAR_RESPONSE, column_step=1)
+             for T, ims in zip(poses, images)]
     assert sum(r.n_kept for r in plain) == 30
     assert all(v == "declared" for r in plain for v in r.linearity)
     dz = np.array([r.dz_um for r in plain])
     sig = np.array([r.sigma_z_um for r in plain])
     assert np.sqrt(np.mean(dz**2)) <= RMS_DECLARED_UM, dz
+    one = np.array([d for r in plain for d in r.frame_dz_um])
+    assert np.sqrt(np.mean(one**2) / 5) <= RMS_DECLARED_UM, one
     assert np.all(np.abs(dz) < 4 * sig), (dz, sig)
 
 
