@@ -153,7 +153,7 @@ def test_read_noise_limited_declared_linear_every_marker_measured(read_noise_wor
     the constant) and every pose within 4 sigma. (Without the declaration the frames
     are kept, flagged and widened: test_read_noise_undeclared_is_kept_flagged_and_widened
     at half scale; on this set the benchmark gives 30/30 unverified, median depth sigma
-    103 um.)"""
+    135 um.)"""
     cam, poses, images = read_noise_world
     plain = [W.measure(cam, T, ims, W.LINEAR_RESPONSE, column_step=1)
              for T, ims in zip(poses, images)]
