@@ -12,7 +12,7 @@ marker's depth from one square pose (um, + = farther), and the gate's verdict
     python benchmarks/bench_sensor.py --quick    # 2 poses x 4 frames
     python benchmarks/bench_sensor.py --routes 6 --scale 0.5   # lab-world frames: routes
     python benchmarks/bench_sensor.py --exposure  # full-frame exposure cost, linear vs lab
-    python benchmarks/bench_sensor.py --linearity # edge asymmetry against corner bias
+    python benchmarks/bench_sensor.py --linearity # edge asymmetry: corner bias, sampling floor
 
 Columns: ``corner`` mean radial corner error (px) and ``depth`` mean depth error (um) over
 the noise-free 16-bit renders of the poses (the systematic part alone: the fixed pattern
@@ -203,6 +203,30 @@ def linearity_ratio() -> None:
                   + " ".join(f"{x:+6.1f}" for x in ratio))
 
 
+def asymmetry_floor_sweep(n_phases: int = 10) -> None:
+    """The sampling floor of the edge asymmetry on a linear sensor (the gate's
+    ``asymmetry_floor_px``): a marker square to the pixel grid at 400 mm (every line of an
+    edge at one sub-pixel phase) moved through ``n_phases`` phases of a pixel, noise-free
+    16-bit renders; per blur the fitted blur and the largest |marker asymmetry|."""
+    from vision.gate import marker_asymmetry
+
+    px_mm = 400.0 / CAM.fx  # one pixel at 400 mm
+    s16 = SensorSettings(bit_depth=16, noise=False)
+    print("blur  fitted blur px  max |asymmetry| px over phases (view square to the grid)")
+    for blur in (0.4, 0.5, 0.6, 0.7, 1.0, 1.5):
+        st = RenderSettings(blur_sigma_px=blur).with_sensor(s16)
+        a, sig = [], []
+        for ph in np.linspace(0.0, 1.0, n_phases, endpoint=False):
+            dx, dy = ph * px_mm, (3.0 * ph % 1.0) * px_mm  # both edge directions, whole cycle
+            T = se3.make_T(se3.rot_x(np.pi), [25.0 + dx, -20.0 + dy, 400.0])
+            gt = marker_corners_px(CAM, T, 50.0)
+            coarse = gt + np.random.default_rng(0).normal(scale=1.5, size=gt.shape)
+            r = refine_corners(_frame(T, None, st), CAM, coarse)
+            a.append(marker_asymmetry(r)[0])
+            sig.append(float(np.mean(r.sigma_px)))
+        print(f"{blur:4.1f}  {np.mean(sig):14.3f}  {np.max(np.abs(a)):.4f}")
+
+
 def exposure_cost(rounds: int = 5) -> None:
     """Wall time of :func:`synthetic_images.render.expose` for a full 5120 x 5120 frame
     (two markers) with the linear and the lab sensor, alternated in one run (one OpenCV
@@ -252,6 +276,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.linearity:
         linearity_ratio()
+        asymmetry_floor_sweep()
         return 0
     if args.exposure:
         exposure_cost()

@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 from scipy.special import erf
 
+from calib import se3
+from synthetic_images.render import RenderSettings, render_roi
 from vision.corners import profile_asymmetry
 from vision.folder import process_config
 from vision.gate import FLAG_UNVERIFIED
@@ -26,13 +28,16 @@ from vision.gate import FLAG_UNVERIFIED
 RMS_DECLARED_UM = 2.0
 
 
-def _profiles(n, blur_px, gamma=1.0, black=0.05, white=0.8, noise=0.0, seed=0):
+def _profiles(n, blur_px, gamma=1.0, black=0.05, white=0.8, noise=0.0, seed=0, phase=None):
     """``n`` pixel lines across a straight edge at random sub-pixel positions: the
     pixel-box integral of a Gaussian-blurred step from ``black`` to ``white`` (light),
     encoded ``light^(1 / gamma)``, plus Gaussian noise ``noise`` (normalised units);
-    returns f (n, 21) normalised to the encoded black/white, their sums, noise var."""
+    ``phase``: every line's edge at this position (px) instead; returns f (n, 21)
+    normalised to the encoded black/white, their sums, noise var."""
     rng = np.random.default_rng(seed)
     e = rng.uniform(-0.5, 0.5, n)[:, None]  # edge position about the window centre (px)
+    if phase is not None:
+        e = np.full((n, 1), float(phase))
     x = np.arange(-10, 11)[None, :] - e
     s = blur_px * np.sqrt(2.0)
 
@@ -57,6 +62,35 @@ def test_asymmetry_zero_when_linear_positive_with_a_gamma():
         assert abs(a_lin) < 1e-3, (blur, a_lin)
         assert 0.03 < a_g22 < 0.075, (blur, a_g22)
         assert 0.01 < a_g14 < 0.035 and a_g14 < a_g22, (blur, a_g14)
+
+
+def test_asymmetry_sampling_small_for_a_smooth_psf():
+    """Every line at one sub-pixel phase (an edge square to the pixel grid), a smooth
+    Gaussian PSF over the pixel box: the sampled statistic's offset is at most 1e-4 px at
+    1 px of blur (measured 8e-6) and 3e-3 at 0.7 (1.3e-3); the renders' discrete blur
+    leaves 0.016 and 0.032 (the gate's floor, vision/gate.py)."""
+    for blur, lim in ((1.0, 1e-4), (0.7, 3e-3)):
+        worst = 0.0
+        for ph in np.linspace(-0.5, 0.5, 21):
+            worst = max(worst, abs(profile_asymmetry(*_profiles(50, blur, phase=ph))[0]))
+        assert worst < lim, (blur, worst)
+
+
+def test_linear_views_square_to_the_grid_are_not_refused():
+    """The worst case of the sampling floor on the renders: a marker square to the pixel
+    grid at 3 sub-pixel phases, 0.7 px blur, half-scale camera, 8-bit shot noise: never
+    refused (the floor holds), the noise index confirms linearity."""
+    cam = W.camera(0.5)
+    rng = np.random.default_rng(3)
+    px_mm = 400.0 / cam.fx
+    for ph in (0.0, 0.33, 0.67):
+        T = se3.make_T(se3.rot_x(np.pi), [20.0 + ph * px_mm, -15.0 + ph * px_mm, 400.0])
+        roi, (u0, v0) = render_roi(cam, W.MK, {1: T}, rng,
+                                   RenderSettings(blur_sigma_px=0.7).with_sensor(W.SENSORS["shot"]))
+        img = np.zeros((cam.height, cam.width), roi.dtype)
+        img[v0:v0 + roi.shape[0], u0:u0 + roi.shape[1]] = roi
+        r = W.measure(cam, T, [img])
+        assert r.linearity == ("linear",), (ph, r)
 
 
 def test_asymmetry_unbiased_under_noise_and_its_standard_error_calibrated():

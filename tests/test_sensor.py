@@ -143,7 +143,7 @@ def test_gamma_without_its_response_is_not_an_ok_edge_pose(gamma_frame):
     """Gamma 2.2 moves the edge corners by ~0.6 px (0.4 mm of depth at 400 mm on the full
     camera; benchmarks/bench_sensor.py) while the other gate figures look clean: the edge
     profiles' asymmetry (+0.048 +- 0.008 px measured on this quarter-scale frame, 0 on a
-    linear sensor, refused above 0.01 + 3 sigma) refuses the edge route, and the marker is
+    linear sensor, refused above its sampling floor + 3 sigma) refuses the edge route, and the marker is
     dropped with what helps (AprilTag corners are as biased: no fallback); with the
     response in camera.json the frame takes the edge route at a clean depth."""
     cam, T, s, img = gamma_frame

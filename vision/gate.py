@@ -33,7 +33,7 @@ corners inwards by about 10-25 times the asymmetry (gamma 2.2: 0.6 px, 0.4 mm of
 400 mm) while the other figures look clean (benchmarks/bench_sensor.py). The response
 rule (:func:`linearity_verdict`, docs/vision.md "Linear response"):
 
-1. an asymmetry above ``max_asymmetry_px`` by more than ``asymmetry_z`` standard errors
+1. an asymmetry above its sampling floor (``asymmetry_floor_px``) by more than ``asymmetry_z`` standard errors
    is evidence of a non-linear response: the marker is dropped (``nonlinear``, no
    fallback: the response bends every corner method, OpenCV's too -- AprilTag corners on
    gamma-2.2 frames are 0.5-0.9 mm of depth off at 6 times their sigma). With a declared
@@ -101,11 +101,21 @@ class GateLimits:
     noise falls with the signal, evidence of a compressive response (no linear sensor below
     its knee does that: 0.00 +- 0.02 when read-noise limited; gamma 2.2 on a
     read-noise-limited sensor gives -2.4, on a shot-noise-limited one -0.3);
-    ``max_asymmetry_px`` 0.01 and ``asymmetry_z`` 3: evidence of a non-linear response is
-    an edge-profile asymmetry above 0.01 px (the sampling floor of a linear sensor: up to
-    +0.01 px on a view square to the pixel grid at 0.7 px blur, 0.000 +- 0.002 on tilted
-    views) by more than 3 standard errors (about 0.004 px for one frame of a 50 mm marker
-    at 400 mm on the paper's camera; gamma 2.2 gives +0.045, 1.4 +0.019);
+    ``asymmetry_floor_px`` and ``asymmetry_z`` 3: evidence of a non-linear response is
+    an edge-profile asymmetry above the sampling floor of a linear sensor at the marker's
+    fitted blur by more than 3 standard errors. The floor: the asymmetry is a non-linear
+    statistic of the pixel samples, so an edge square to the pixel grid (every line at
+    one phase) carries a phase-dependent offset; its largest |marker mean| over 10 phases
+    of both edge directions on noise-free renders of a view square to the grid, times
+    1.2 (fitted blur 0.39, 0.53, 0.65, 0.76, 1.04, 1.53 px: 0.137, 0.073, 0.045, 0.032,
+    0.016, 0.007 px; benchmarks/bench_sensor.py ``--linearity``), interpolated in log,
+    held beyond the top, none below 0.39 px (no refusal on the asymmetry there). The
+    renderer blurs the area-sampled pixels with a discrete kernel, whose profile has
+    kinks: a smooth PSF over the pixel box leaves far less (1e-5 px at 1 px of blur,
+    tests/test_gate_linearity.py), so the floor is conservative. One frame's standard
+    error is about 0.004 px for a 50 mm marker at 400 mm on the paper's camera; gamma 2.2
+    gives +0.045 at 1 px of blur (refused), gamma 1.4 +0.019 (below the floor there: the
+    noise index decides);
     ``bias_per_asymmetry`` 25: the inward corner shift per px of asymmetry, the largest
     ratio measured on tilted views for gammas 1.1-2.2 and a 1 % bowed ADC at blur 0.7-1.5 px
     (10.5-24.8, largest for gamma 1.1 at 0.7 px; benchmarks/bench_sensor.py
@@ -117,7 +127,8 @@ class GateLimits:
     min_coverage: float = 0.3
     min_noise_index: float = 0.5
     min_linear_noise_index: float = -0.5
-    max_asymmetry_px: float = 0.01
+    asymmetry_floor_px: tuple = ((0.39, 0.164), (0.53, 0.088), (0.65, 0.054), (0.76, 0.0385),
+                                 (1.04, 0.019), (1.53, 0.0086))
     asymmetry_z: float = 3.0
     bias_per_asymmetry: float = 25.0
 
@@ -157,6 +168,15 @@ def marker_asymmetry(r: EdgeCorners) -> tuple[float, float]:
     return float(np.mean(a)), float(np.sqrt(np.sum(np.square(se))) / len(se))
 
 
+def asymmetry_floor(blur_px: float, lim: GateLimits) -> float:
+    """The sampling floor (px) of a linear sensor's edge asymmetry at the fitted blur
+    ``blur_px`` (:class:`GateLimits` ``asymmetry_floor_px``); inf below the table."""
+    b, a = np.array(lim.asymmetry_floor_px, float).T
+    if not blur_px >= b[0]:
+        return float("inf")
+    return float(np.exp(np.interp(blur_px, b, np.log(a))))
+
+
 def unverified_bias_px(asym_px: float, se_px: float, lim: GateLimits) -> float:
     """The inward corner bias (px) a response consistent with the measured asymmetry could
     still cause: ``bias_per_asymmetry`` times its one-sided 97.7 % bound
@@ -173,13 +193,14 @@ def linearity_verdict(r: EdgeCorners, lim: GateLimits,
     what helps; ``widen_px`` the radial corner sigma to add (``unverified`` only)."""
     asym, se = marker_asymmetry(r)
     nidx = float(r.noise_index)
-    if np.isfinite(asym) and asym - lim.max_asymmetry_px > lim.asymmetry_z * se:
+    floor = asymmetry_floor(float(np.mean(r.sigma_px)), lim)
+    if np.isfinite(asym) and asym - floor > lim.asymmetry_z * se:
         bias = lim.bias_per_asymmetry * asym
         what = ("the declared 'response' of camera.json does not linearise these frames"
                 if response_declared else "the output is not linear in light")
         return "nonlinear", (
             f"edge profiles asymmetric about their mid-level by {asym:+.3f} +- {se:.3f} px "
-            f"(a linear response gives 0, at most {lim.max_asymmetry_px:g}; gamma 2.2 about "
+            f"(a linear response gives 0, at most {floor:.3f} at this blur; gamma 2.2 about "
             f"+0.045): {what}, which moves the corners inwards by up to {bias:.2f} px; "
             f"{_HELP_GAMMA}"), 0.0
     if response_declared:  # trusted: the noise index is not used
