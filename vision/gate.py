@@ -33,21 +33,23 @@ corners inwards by about 10-25 times the asymmetry (gamma 2.2: 0.6 px, 0.4 mm of
 400 mm) while the other figures look clean (benchmarks/bench_sensor.py). The response
 rule (:func:`linearity_verdict`, docs/vision.md "Linear response"):
 
-1. an asymmetry above its sampling floor (``asymmetry_floor_px``) by more than ``asymmetry_z`` standard errors
-   is evidence of a non-linear response: the marker is dropped (``nonlinear``, no
-   fallback: the response bends every corner method, OpenCV's too -- AprilTag corners on
-   gamma-2.2 frames are 0.5-0.9 mm of depth off at 6 times their sigma). With a declared
-   response this says that it does not linearise the frames (a gamma camera declared
-   linear); a right one leaves 0 asymmetry;
-2. a ``response`` declared in camera.json wins otherwise (the frame is linearised with
+1. an asymmetry above its sampling floor (``asymmetry_floor_px``) by more than
+   ``asymmetry_z`` standard errors is evidence of a non-linear response: the marker is
+   dropped (``nonlinear``, no fallback: the response bends every corner method, OpenCV's
+   too -- AprilTag corners on gamma-2.2 frames are 0.5-0.9 mm of depth off at 6 times
+   their sigma). With a declared response this says that it does not linearise the
+   frames (a gamma camera declared linear); a right one leaves 0 asymmetry;
+2. without a declared response, a noise index below ``min_linear_noise_index`` (the
+   noise falls from black to white: a gamma on a read-noise-limited sensor, or a
+   saturated white) is evidence too: dropped as in 1;
+3. an asymmetry between ``suggest_z`` and ``asymmetry_z`` standard errors above the floor
+   is suggestive: kept as in 6, declared or not;
+4. a ``response`` declared in camera.json wins otherwise (the frame is linearised with
    it, vision/response.py; a declared linear response ``{"dn": [0, 255], "signal": [0,
    255]}`` says "trust linearity"): the noise index is not used;
-3. else a noise index below ``min_linear_noise_index`` (the noise falls from black to
-   white: a gamma on a read-noise-limited sensor, or a saturated white) is evidence of a
-   non-linear response too: dropped as in 1;
-4. else a noise index at or above ``min_noise_index`` (the noise grows as shot noise
+5. else a noise index at or above ``min_noise_index`` (the noise grows as shot noise
    does) confirms a linear response;
-5. else the evidence is inconclusive: the marker keeps its edge corners with the quality
+6. else the evidence is inconclusive: the marker keeps its edge corners with the quality
    flag ``noise-unverified`` and a corner covariance widened along the radial direction
    by the bias the measured asymmetry cannot exclude (:func:`unverified_bias_px`).
 
@@ -71,9 +73,9 @@ ROUTE_APRILTAG = "apriltag-fallback"
 
 
 LINEARITY = ("declared", "linear", "nonlinear", "unverified")
-#: the quality flag of a marker kept on inconclusive linearity evidence (step 5)
+#: the quality flag of a marker kept on inconclusive linearity evidence (steps 3, 6)
 FLAG_UNVERIFIED = "noise-unverified"
-#: what helps, in the messages of steps 1, 3 and 5
+#: what helps, in the messages of steps 1-3 and 6
 _HELP_LINEAR = ("if the camera's output is linear (gamma off, no LUT), say so in camera.json: "
                 "\"response\": {\"dn\": [0, 255], \"signal\": [0, 255]} (the code range of the "
                 "images), or give the measured response (docs/vision.md)")
@@ -115,7 +117,10 @@ class GateLimits:
     tests/test_gate_linearity.py), so the floor is conservative. One frame's standard
     error is about 0.004 px for a 50 mm marker at 400 mm on the paper's camera; gamma 2.2
     gives +0.045 at 1 px of blur (refused), gamma 1.4 +0.019 (below the floor there: the
-    noise index decides);
+    noise index decides); ``suggest_z`` 2: between 2 and 3 standard errors above the
+    floor the evidence is suggestive: the marker is kept as unverified and widened, even
+    with a declared response (a gamma camera declared linear, half-scale frames of 600 mm
+    views: 2 of 30 frames fall there);
     ``bias_per_asymmetry`` 25: the inward corner shift per px of asymmetry, the largest
     ratio measured on tilted views for gammas 1.1-2.2 and a 1 % bowed ADC at blur 0.7-1.5 px
     (10.5-24.8, largest for gamma 1.1 at 0.7 px; benchmarks/bench_sensor.py
@@ -130,6 +135,7 @@ class GateLimits:
     asymmetry_floor_px: tuple = ((0.39, 0.164), (0.53, 0.088), (0.65, 0.054), (0.76, 0.0385),
                                  (1.04, 0.019), (1.53, 0.0086))
     asymmetry_z: float = 3.0
+    suggest_z: float = 2.0
     bias_per_asymmetry: float = 25.0
 
 
@@ -203,15 +209,22 @@ def linearity_verdict(r: EdgeCorners, lim: GateLimits,
             f"(a linear response gives 0, at most {floor:.3f} at this blur; gamma 2.2 about "
             f"+0.045): {what}, which moves the corners inwards by up to {bias:.2f} px; "
             f"{_HELP_GAMMA}"), 0.0
-    if response_declared:  # trusted: the noise index is not used
-        return "declared", "", 0.0
-    if nidx < lim.min_linear_noise_index:
+    if not response_declared and nidx < lim.min_linear_noise_index:
         return "nonlinear", (
             f"pixel noise index {nidx:.2f} < {lim.min_linear_noise_index:g}: the noise falls from "
             f"the black to the white level, which no linear sensor does (its variance is read "
             f"noise plus shot noise); a gamma or LUT compresses the white, or the white print "
             f"saturates; lower the exposure if the white is near the top code, else "
             f"{_HELP_GAMMA}"), 0.0
+    if np.isfinite(asym) and asym - floor > lim.suggest_z * se:  # suggestive, not conclusive
+        widen = unverified_bias_px(asym, se, lim)
+        return "unverified", (
+            f"{FLAG_UNVERIFIED}: the edge profiles' asymmetry {asym:+.3f} +- {se:.3f} px lies "
+            f"{(asym - floor) / se:.1f} standard errors above a linear response's floor "
+            f"({floor:.3f} px): a non-linear response is likely but not proven; kept with the "
+            f"corner sigma widened by {widen:.2f} px; {_HELP_GAMMA}"), float(widen)
+    if response_declared:  # trusted: the noise index is not used
+        return "declared", "", 0.0
     if not nidx < lim.min_noise_index:  # NaN (levels too close to tell) passes
         return "linear", "", 0.0
     widen = unverified_bias_px(asym, se, lim)
