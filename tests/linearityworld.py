@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from calib import se3
+from calib.utils import se3
 from synthetic_images.render import RenderSettings, render_roi, scaled_camera
 from synthetic_images.sensor import SensorSettings
 from vision.average import FrameCorners, average_marker

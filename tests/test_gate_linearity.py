@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.special import erf
 
-from calib import se3
+from calib.utils import se3
 from synthetic_images.render import RenderSettings, render_roi
 from vision.corners import profile_asymmetry
 from vision.folder import process_config

@@ -35,11 +35,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from calib.errors import InputError
-
-from .camera import Camera
-from .corners import RefinementError, local_widths, refine_corners
-from .gate import (
+from calib.utils.errors import InputError
+from vision.camera import Camera
+from vision.corners import RefinementError, local_widths, refine_corners
+from vision.gate import (
     ROUTE_APRILTAG,
     ROUTE_EDGE,
     GateLimits,
@@ -48,7 +47,7 @@ from .gate import (
     reference_blur,
     widened_cov,
 )
-from .markers import MarkerSet
+from vision.markers import MarkerSet
 
 REFINE_METHODS = ("edges", "subpix", "apriltag", "none")
 FALLBACKS = ("apriltag", "none")
