@@ -12,13 +12,15 @@ marker's depth from one square pose (um, + = farther), and the gate's verdict
     python benchmarks/bench_sensor.py --quick    # 2 poses x 4 frames
     python benchmarks/bench_sensor.py --routes 6 --scale 0.5   # lab-world frames: routes
     python benchmarks/bench_sensor.py --exposure  # full-frame exposure cost, linear vs lab
+    python benchmarks/bench_sensor.py --linearity # edge asymmetry: corner bias, sampling floor
 
 Columns: ``corner`` mean radial corner error (px) and ``depth`` mean depth error (um) over
 the noise-free 16-bit renders of the poses (the systematic part alone: the fixed pattern
 stays, the temporal noise goes); ``corner8``/``depth8`` the same over the noisy 8-bit
 frames (the dataset's images; +- their standard error); ``gate ok`` frames the gate passes
 / frames, the largest gate values seen (edge-point chi2/dof, level-tail chi2/dof, blur
-ratio) and the range of the noise index (vision/gate.py: passes at >= 0.5).
+ratio), the range of the noise index and of the edge-profile asymmetry (vision/gate.py:
+refused above 0.01 px + 3 standard errors).
 Variants marked ``+lin`` are the same images linearised with the sensor's response
 (``camera.json`` ``"response"``, docs/vision.md) before the edge fit.
 """
@@ -84,7 +86,7 @@ def measure(settings: RenderSettings, T, rng, n_frames: int, linearise=None) -> 
     one noise-free frame)."""
     gt = marker_corners_px(CAM, T, 50.0)
     out = {"corner": [], "depth": [], "ok": 0, "chi2": 0.0, "level": 0.0, "blur": 0.0, "n": 0,
-           "nidx": []}
+           "nidx": [], "asym": []}
     for _ in range(max(n_frames, 1)):
         img = _frame(T, rng, settings)
         if linearise is not None:
@@ -101,6 +103,7 @@ def measure(settings: RenderSettings, T, rng, n_frames: int, linearise=None) -> 
         out["level"] = max(out["level"], g.level_chi2_dof)
         out["blur"] = max(out["blur"], g.blur_ratio)
         out["nidx"].append(g.noise_index)
+        out["asym"].append(g.asymmetry_px)
     return out
 
 
@@ -169,6 +172,61 @@ def routes(n_configs: int, scale: float, seed: int = 0) -> None:
     print("routes: " + ", ".join(f"{r} {n}" for r, n in sorted(counts.items())))
 
 
+def linearity_ratio() -> None:
+    """The gate's linearity evidence (vision/gate.py): per response and blur, the marker's
+    edge-profile asymmetry (px) and its radial corner bias (px, + outward) on noise-free
+    16-bit renders of the 4 poses, and their ratio (the gate's ``bias_per_asymmetry``
+    is the largest |ratio| of the tilted poses; the view square to the pixel grid carries
+    the sampling floor of the asymmetry, up to +0.01 px)."""
+    from vision.gate import marker_asymmetry
+
+    cases = [("linear", SensorSettings()), ("INL 1 %", SensorSettings(inl_rel=0.01))]
+    cases += [(f"gamma {g:g}", SensorSettings(gamma=g)) for g in (1.1, 1.2, 1.4, 1.8, 2.2)]
+    print(f"{'response':<10} {'blur':>4}  asymmetry px (4 poses)          radial bias px"
+          f"                      ratio")
+    for name, s in cases:
+        s16 = SensorSettings(**{**s.to_dict(), "bit_depth": 16, "noise": False})
+        for blur in (0.7, 1.0, 1.5):
+            st = RenderSettings(blur_sigma_px=blur).with_sensor(s16)
+            a, b = [], []
+            for p in POSES:
+                T = _pose(*p)
+                gt = marker_corners_px(CAM, T, 50.0)
+                coarse = gt + np.random.default_rng(0).normal(scale=1.5, size=gt.shape)
+                r = refine_corners(_frame(T, None, st), CAM, coarse)
+                a.append(marker_asymmetry(r)[0])
+                b.append(_radial(r.corners_px - gt, gt))
+            a, b = np.array(a), np.array(b)
+            ratio = np.where(np.abs(a) > 1e-3, b / np.where(a == 0, 1, a), np.nan)
+            print(f"{name:<10} {blur:>4.1f}  " + " ".join(f"{x:+.4f}" for x in a) + "  "
+                  + " ".join(f"{x:+.4f}" for x in b) + "  "
+                  + " ".join(f"{x:+6.1f}" for x in ratio))
+
+
+def asymmetry_floor_sweep(n_phases: int = 10) -> None:
+    """The sampling floor of the edge asymmetry on a linear sensor (the gate's
+    ``asymmetry_floor_px``): a marker square to the pixel grid at 400 mm (every line of an
+    edge at one sub-pixel phase) moved through ``n_phases`` phases of a pixel, noise-free
+    16-bit renders; per blur the fitted blur and the largest |marker asymmetry|."""
+    from vision.gate import marker_asymmetry
+
+    px_mm = 400.0 / CAM.fx  # one pixel at 400 mm
+    s16 = SensorSettings(bit_depth=16, noise=False)
+    print("blur  fitted blur px  max |asymmetry| px over phases (view square to the grid)")
+    for blur in (0.4, 0.5, 0.6, 0.7, 1.0, 1.5):
+        st = RenderSettings(blur_sigma_px=blur).with_sensor(s16)
+        a, sig = [], []
+        for ph in np.linspace(0.0, 1.0, n_phases, endpoint=False):
+            dx, dy = ph * px_mm, (3.0 * ph % 1.0) * px_mm  # both edge directions, whole cycle
+            T = se3.make_T(se3.rot_x(np.pi), [25.0 + dx, -20.0 + dy, 400.0])
+            gt = marker_corners_px(CAM, T, 50.0)
+            coarse = gt + np.random.default_rng(0).normal(scale=1.5, size=gt.shape)
+            r = refine_corners(_frame(T, None, st), CAM, coarse)
+            a.append(marker_asymmetry(r)[0])
+            sig.append(float(np.mean(r.sigma_px)))
+        print(f"{blur:4.1f}  {np.mean(sig):14.3f}  {np.max(np.abs(a)):.4f}")
+
+
 def exposure_cost(rounds: int = 5) -> None:
     """Wall time of :func:`synthetic_images.render.expose` for a full 5120 x 5120 frame
     (two markers) with the linear and the lab sensor, alternated in one run (one OpenCV
@@ -213,7 +271,13 @@ def main(argv=None) -> int:
     ap.add_argument("--scale", type=float, default=0.5, help="of the 5120 px, with --routes")
     ap.add_argument("--exposure", action="store_true",
                     help="only: full-frame exposure time, linear against lab sensor")
+    ap.add_argument("--linearity", action="store_true",
+                    help="only: edge-profile asymmetry against corner bias per response")
     args = ap.parse_args(argv)
+    if args.linearity:
+        linearity_ratio()
+        asymmetry_floor_sweep()
+        return 0
     if args.exposure:
         exposure_cost()
         return 0
@@ -225,7 +289,8 @@ def main(argv=None) -> int:
     print(f"{len(poses)} poses (tilt deg, distance mm): "
           + ", ".join(f"({p[0]:g}, {p[1]:g})" for p in poses) + f"; {n} noisy frames each")
     print(f"{'sensor':<22} {'corner px':>10} {'depth um':>9} {'corner8 px':>16} "
-          f"{'depth8 um':>14} {'gate ok':>8} {'chi2':>5} {'level':>6} {'blur':>5} {'noise index':>12}")
+          f"{'depth8 um':>14} {'gate ok':>8} {'chi2':>5} {'level':>6} {'blur':>5} {'noise index':>12} "
+          f"{'asymmetry px':>15}")
     rows = [(name, s, None) for name, s in variants()]
     if not args.no_linearise:
         try:
@@ -249,12 +314,13 @@ def main(argv=None) -> int:
         d8 = np.array([d for m in noisy for d in m["depth"]])
         ok = sum(m["ok"] for m in noisy)
         nidx = [x for m in noisy for x in m["nidx"]]
+        asym = [x for m in noisy for x in m["asym"]]
         tot = sum(m["n"] for m in noisy)
         print(f"{name:<22} {c16:>10.4f} {d16:>9.2f} {c8.mean():>8.4f}+-{c8.std() / np.sqrt(len(c8)):.4f} "
               f"{d8.mean():>7.2f}+-{d8.std() / np.sqrt(len(d8)):>5.2f} {ok:>4}/{tot:<3} "
               f"{max(m['chi2'] for m in noisy):>5.2f} {max(m['level'] for m in noisy):>6.2f} "
               f"{max(m['blur'] for m in noisy):>5.2f} "
-              f"{min(nidx):>5.2f}..{max(nidx):<5.2f}")
+              f"{min(nidx):>5.2f}..{max(nidx):<5.2f} {min(asym):>+7.3f}..{max(asym):<+7.3f}")
     return 0
 
 

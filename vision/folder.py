@@ -26,7 +26,7 @@ from calib.utils.fileio import atomic_write_text, read_json
 from vision.average import AveragedPose, FrameCorners, average_marker, average_target
 from vision.camera import Camera
 from vision.detect import DetectorSettings, MarkerDetector
-from vision.gate import ROUTE_APRILTAG, ROUTE_EDGE
+from vision.gate import FLAG_UNVERIFIED, ROUTE_APRILTAG, ROUTE_EDGE, unverified_summary
 from vision.markers import MarkerSet
 from vision.repeatability import pool_marker_spreads
 
@@ -258,6 +258,10 @@ def _marker_row(config, m, camera, markers, seen: _Seen, n_frames: int, issues,
         flags.append("gate-failed")
     if route == ROUTE_APRILTAG:
         flags.append("corners-fallback")
+    note = unverified_summary(seen.observations[m.id], route)
+    if note:
+        issues.append(Issue(FLAG_UNVERIFIED, config, f"marker {m.id}: {note}"))
+        flags.append(FLAG_UNVERIFIED)
     flags += [f for f in dict.fromkeys(cfg_flags) if f not in flags]
     if pose.T_c_m is not None and not flags:
         flags = ["ok"]
