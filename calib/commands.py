@@ -159,6 +159,10 @@ def register(sub) -> None:
     p.add_argument("--order", type=nonnegative_int, default=2, help="Chebyshev order (paper: 2)")
     p.add_argument("--effects", default=None,
                    help="extra effects, comma-separated specs (e.g. backlash:joints=6)")
+    p.add_argument("--effects-from", type=Path, default=None, metavar="lab.json",
+                   help="replay the model of a lab (lab.json: its effects, geometry level and "
+                   "Chebyshev term) or the first suggestion of a diagnosis (diagnosis.json); "
+                   "--effects/--geometry/--no-chebyshev given too take precedence")
     p.add_argument("--no-chebyshev", action="store_true",
                    help="leave the Chebyshev joint-angle term out (a purely geometric fit; "
                    "with --geometry offsets/full the zero offsets stay)")
@@ -219,8 +223,15 @@ def cmd_calibrate(args) -> int:
     from .identify import get_method
     from .outputs import output_directory, prepare_output_dir
 
-    inputs = (args.robot, args.poses, args.points)
+    inputs = (args.robot, args.poses, args.points, args.effects_from)
     prepare_output_dir(args.out, "calibrate", inputs=inputs)
+    if args.effects_from is not None:
+        from .effects_from import read_effects_from
+
+        effects, level, cheb = read_effects_from(args.effects_from)
+        args.effects = args.effects or effects
+        args.geometry = args.geometry or level
+        args.no_chebyshev = args.no_chebyshev or cheb is False
     solver = get_method(args.method)  # unknown names fail before any work
     opts = parse_options(args.option)
     if args.max_iter is not None:

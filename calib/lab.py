@@ -97,6 +97,11 @@ class LabResult:
     diagnoses: list = field(default_factory=list, repr=False)
     #: the choice made on a validation session (:mod:`calib.lab_select`), or None
     selection: ValidationSelection | None = None
+    #: the choice made by repeated cross-validation (:mod:`calib.lab_cv`), or None
+    cv_selection: object = None
+    #: the rigid level and Chebyshev term of the final model (for ``calibrate --effects-from``)
+    geometry: str | None = None
+    chebyshev: bool = True
 
     @property
     def added(self) -> list[str]:
@@ -110,7 +115,16 @@ class LabResult:
             "final_heldout_rms_mm": self.steps[-1].heldout_rms_mm,
             "final_noise_floor_mm": self.steps[-1].noise_floor_mm,
             **({"selection": self.selection.to_dict()} if self.selection else {}),
+            **({"cv_selection": self.cv_selection.to_dict()} if self.cv_selection else {}),
+            "replay": self.replay(),
         }
+
+    def replay(self) -> dict:
+        """What ``calibrate --effects-from lab.json`` uses: the final model's effect specs
+        (machine form: start values, knots), its geometry level and Chebyshev term."""
+        effects = [e for e in self.steps[-1].effects if not e.startswith(("mdh", "chebyshev"))]
+        return {"effects": effects, "geometry": self.geometry, "chebyshev": self.chebyshev,
+                "short": [_brief(e) for e in effects]}
 
     def to_markdown(self, chart: str | None = "error_fall.png") -> str:
         """The log of the steps as a markdown section (the report's "model lab" part)."""
@@ -133,6 +147,10 @@ class LabResult:
                 lines += ["", f"**Step {s.index}: {s.added}** -- {s.suggestion.get('description', '')}. "
                           f"{s.suggestion.get('explanation', '')} (p {s.suggestion.get('p_value', 0):.1e}, "
                           f"absorbed {100 * s.suggestion.get('absorption', 0):.0f} %)"]
+        if self.cv_selection is not None:
+            lines += ["", "Chosen by repeated cross-validation within the session (one-standard-error "
+                      "rule; every model refitted per fold):", "", "```", *self.cv_selection.lines(), "```",
+                      "", f"Chosen model: `{self.cv_selection.spec}`."]
         if self.selection is not None:
             lines += ["", "Chosen on the validation session (every model fitted on the training "
                       "table only; the validation error of the chosen model is optimistic, since "
@@ -201,13 +219,9 @@ def _floor_label(step: LabStep) -> str:
 
 def _brief(spec: str | None) -> str:
     """A spec with its shape options only (no start values, knots, drop lists)."""
-    if not spec:
-        return ""
-    parts = spec.split(":")
-    keep = [parts[0]] + [p for p in parts[1:] if p.split("=")[0] in ("joints", "pairs", "harmonics", "dofs",
-                                                                     "mu_per_rad", "order", "channel",
-                                                                     "full", "fixed")]
-    return ":".join(keep)
+    from .effects.spec_text import short_spec
+
+    return short_spec(spec, max_chars=80)
 
 
 def _short(spec: str | None) -> str:
@@ -218,7 +232,8 @@ def run_lab(robot, poses, *, effects=None, order: int = 2, max_steps: int = 6, m
             sigma_pos_mm: float | None = None, sigma_rot_rad: float | None = None,
             camera_T_c_0=None, progress: bool = False, diagnose_options: dict | None = None,
             geometry: str | None = None, chebyshev: bool = True, validation=None,
-            choose_on_validation: bool = False) -> LabResult:
+            choose_on_validation: bool = False, selection: str = "diagnose", cv_repeats: int = 3,
+            seed: int = 0) -> LabResult:
     """Run the model lab on a pose table (or a point table).
 
     Parameters
@@ -246,6 +261,13 @@ def run_lab(robot, poses, *, effects=None, order: int = 2, max_steps: int = 6, m
         instead of by within-session cross-validation; the
         chosen model is then diagnosed once (step 0: what is left) and
         ``LabResult.selection`` records the choice
+    selection : without a validation choice, how the effects are chosen: "diagnose" (the
+        loop: the diagnosis' best suggestion while it helps) or "cv" (for small sets:
+        :func:`calib.lab_cv.select_by_cv`, repeated grouped cross-validation of
+        ``cv_repeats`` x ``diagnose_options["n_folds"]`` (5) folds, seeded by ``seed``, with
+        the one-standard-error rule over the geometry levels (unless ``geometry`` is given)
+        and the few-parameter physical candidates; the chosen model is then diagnosed once
+        and ``LabResult.cv_selection`` records the choice)
 
     BLAS runs single-threaded meanwhile (``diagnose_options["threads"]`` overrides it),
     which is as fast on an idle machine and many times faster on a busy one.
@@ -255,6 +277,12 @@ def run_lab(robot, poses, *, effects=None, order: int = 2, max_steps: int = 6, m
             return _chosen_on_validation(robot, poses, validation, effects, max_steps, method, sigma_pos_mm,
                                          sigma_rot_rad, camera_T_c_0, diagnose_options, geometry,
                                          chebyshev, order)
+        if selection == "cv":
+            return _chosen_by_cv(robot, poses, effects, max_steps, method, sigma_pos_mm, sigma_rot_rad,
+                                 camera_T_c_0, diagnose_options, geometry, chebyshev, order, cv_repeats,
+                                 seed)
+        if selection != "diagnose":
+            raise ValueError(f"unknown selection {selection!r} (diagnose or cv)")
         return _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigma_rot_rad,
                         camera_T_c_0, progress, diagnose_options, geometry, chebyshev, validation)
 
@@ -322,7 +350,8 @@ def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigm
             break
     if bar is not None:
         bar.close()
-    return LabResult(steps=steps, final=cal, stop_reason=stop, diagnoses=diags)
+    return LabResult(steps=steps, final=cal, stop_reason=stop, diagnoses=diags, geometry=geometry,
+                     chebyshev=chebyshev)
 
 
 def _chosen_on_validation(robot, poses, validation, effects, max_steps, method, sigma_pos_mm,
@@ -348,7 +377,32 @@ def _chosen_on_validation(robot, poses, validation, effects, max_steps, method, 
                    sigma_rot_rad, camera_T_c_0, False, opts, geometry=chosen.geometry,
                    chebyshev=chebyshev, validation=validation)
     return LabResult(steps=lab.steps, final=lab.final, diagnoses=lab.diagnoses, selection=sel,
-                     stop_reason=f"chosen on the validation session; {sel.stop_reason}")
+                     stop_reason=f"chosen on the validation session; {sel.stop_reason}",
+                     geometry=chosen.geometry, chebyshev=chebyshev)
+
+
+def _chosen_by_cv(robot, poses, effects, max_steps, method, sigma_pos_mm, sigma_rot_rad, camera_T_c_0,
+                  diagnose_options, geometry, chebyshev, order, repeats, seed) -> LabResult:
+    """The lab with the choice made by repeated cross-validation (:mod:`calib.lab_cv`), then
+    the chosen model refitted with the user's loss and diagnosed once."""
+    from .lab_cv import select_by_cv
+
+    opts = dict(diagnose_options or {})
+    start = [e for e in (effects.split(",") if isinstance(effects, str) else effects or ()) if e]
+    tried = opts.get("effects")
+    candidates = [c for c in default_candidates(robot) if not tried or c.split(":")[0] in tried]
+    sel = select_by_cv(robot, poses, start_effects=start, max_steps=max_steps, candidates=candidates,
+                       repeats=repeats, n_folds=opts.get("n_folds", 5), seed=seed, method=method,
+                       sigma_pos_mm=sigma_pos_mm, sigma_rot_rad=sigma_rot_rad, chebyshev=chebyshev,
+                       order=order, geometry_levels=(geometry,) if geometry else GEOMETRY_LEVELS)
+    chosen = sel.chosen
+    lab = _run_lab(robot, poses, ",".join(chosen.effects) or None, order, 0, method, sigma_pos_mm,
+                   sigma_rot_rad, camera_T_c_0, False, opts, geometry=chosen.geometry, chebyshev=chebyshev)
+    st = sel.start
+    why = (f"chosen by repeated cross-validation: {chosen.label} ({chosen.cv_rms_mm:.3f} mm) against "
+           f"{st.label} ({st.cv_rms_mm:.3f} mm)")
+    return LabResult(steps=lab.steps, final=lab.final, diagnoses=lab.diagnoses, cv_selection=sel,
+                     stop_reason=why, geometry=chosen.geometry, chebyshev=chebyshev)
 
 
 def _extended(robot, spec_list, order, current, reduce, poses):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .argtypes import nonnegative_int
+from .argtypes import nonnegative_int, positive_int
 from .cli_inputs import add_measurement_options, add_robot_options
 from .commands import (
     add_robust_options,
@@ -71,6 +71,16 @@ def register(sub) -> None:
                    "chosen model is diagnosed once")
     p.add_argument("--effects", default=None, metavar="SPEC[,SPEC...]",
                    help="starting extra effects (specs, comma-separated)")
+    p.add_argument("--selection", choices=("auto", "cv", "diagnose"), default="auto",
+                   help="without --validate, how the model is chosen: cv (repeated grouped "
+                   "cross-validation with the one-standard-error rule over the geometry levels "
+                   "and the few-parameter physical effects; for small sets), diagnose (add the "
+                   "diagnosis' best suggestion while it helps); default auto: cv for URDF robots "
+                   "and point tables, else diagnose")
+    p.add_argument("--repeats", type=positive_int, default=3,
+                   help="repeats of the cross-validation of --selection cv (default 3)")
+    p.add_argument("--seed", type=nonnegative_int, default=0,
+                   help="seed of the cross-validation splits of --selection cv (default 0)")
     p.add_argument("--order", type=nonnegative_int, default=2, help="Chebyshev order (paper: 2)")
     p.add_argument("--method", default="default", help="identification method of every step")
     p.add_argument("--max-steps", type=nonnegative_int, default=6,
@@ -164,14 +174,17 @@ def cmd_lab(args) -> int:
         kind = {"points": args.validate} if args.points else {"poses": args.validate}
         validation = read_measurements(robot, point_ids=args.point_ids, **kind)
     real = bool(args.points) or uses_urdf_tables(robot)
-    # with --validate the level is chosen on the other session unless --geometry fixes it
-    geometry = args.geometry or ("full" if real and validation is None else None)
+    selection = args.selection if args.selection != "auto" else ("cv" if real else "diagnose")
+    # with --validate or --selection cv the level is chosen unless --geometry fixes it
+    chosen = validation is not None or selection == "cv"
+    geometry = args.geometry or ("full" if real and not chosen else None)
     chebyshev = args.chebyshev if args.chebyshev is not None else not real
     lab = run_lab(robot, poses, effects=args.effects, order=args.order, max_steps=args.max_steps,
                   method=args.method, sigma_pos_mm=args.sigma_pos_mm, sigma_rot_rad=args.sigma_rot_rad,
                   camera_T_c_0=_camera(args.camera), progress=not args.quiet, diagnose_options=opts,
                   geometry=geometry, chebyshev=chebyshev, validation=validation,
-                  choose_on_validation=validation is not None)
+                  choose_on_validation=validation is not None, selection=selection,
+                  cv_repeats=args.repeats, seed=args.seed)
     warn_few_configurations(poses.n_configurations, lab.steps[0].n_params,
                             poses.observed.sum() / poses.n_configurations)
     lab.save(args.out)
@@ -180,6 +193,13 @@ def cmd_lab(args) -> int:
             print_unless_quiet(args, line)
         print_unless_quiet(args, f"chosen on {args.validate}: {lab.selection.spec} (its error there "
                            "is optimistic: that session chose)")
+    if lab.cv_selection is not None:
+        for line in lab.cv_selection.lines():
+            print_unless_quiet(args, line)
+        top = list(lab.cv_selection.effect_frequencies().items())[:6]
+        freq = ", ".join(f"{k} {100 * v:.0f} %" for k, v in top)
+        print_unless_quiet(args, f"best change per fold (share of {lab.cv_selection.repeats} x "
+                           f"{lab.cv_selection.n_folds} folds): {freq}"[:160])
     for s in lab.steps:
         floor = "noise floor" if s.noise_source not in (None, "residual") else "residual-based floor"
         val = "" if s.validation_rms_mm is None else f", validation {s.validation_rms_mm:.4f} mm"
@@ -187,6 +207,7 @@ def cmd_lab(args) -> int:
                            f"({floor} {s.noise_floor_mm:.4f} mm, {s.n_params} parameters{val})")
     print_unless_quiet(args, f"stopped: {lab.stop_reason}")
     print_unless_quiet(args, lab.steps[-1].verdict)
-    print_unless_quiet(args, f"wrote {args.out}/model.json, lab.json, lab.md, error_fall.png")
+    print_unless_quiet(args, f"wrote {args.out}/model.json, lab.json, lab.md, error_fall.png; replay the "
+                       f"model: calibrate --effects-from {args.out}/lab.json")
     check_converged(args, lab.final, f"{args.out}/model.json holds it with \"converged\": false")
     return 0

@@ -8,6 +8,7 @@ import numpy as np
 
 from ..effects import available_effects
 from ..effects.lookup import variable_words
+from ..effects.spec_text import short_spec
 from .screen import outlier_words
 
 #: effects acting on the measurement, not on the arm ("measurement side" in the verdict)
@@ -158,6 +159,16 @@ def _who(res, d) -> str:
     return ("joint " if len(js) == 1 else "joints ") + "+".join(str(j) for j in js)
 
 
+#: where the machine form of a suggestion is (the console shows short names only)
+REPLAY = " (full spec: diagnosis.json; calibrate --effects-from FILE.json)"
+
+
+def short_effects(d, s) -> str:
+    """A suggestion by short name (``gravity``, ``harmonic:joints=3``), e.g.
+    ``+ harmonic:joints=3`` (the machine spec with start values and knots goes to the JSON)."""
+    return "+ " + short_spec(s.cand.term.spec())
+
+
 def suggestion_dict(d, s) -> dict:
     """JSON entry of one suggestion."""
     cls = available_effects().get(s.name)
@@ -165,6 +176,7 @@ def suggestion_dict(d, s) -> dict:
         "effect": s.name,
         "joints": [int(j) for j in s.joints],
         "spec": s.spec,
+        "short": short_spec(s.cand.term.spec()),
         "effects": d.effects_spec(s),
         "heldout_before_mm": s.heldout_before_mm,
         "heldout_after_mm": s.heldout_after_mm,
@@ -242,18 +254,18 @@ def _verdict(d) -> str:
     fc = d.floor_check
     if d.suggestions:
         s = d.suggestions[0]
-        return (f"Add {s.name} ({_who(s, d)}): --effects {d.effects_spec(s)}\n"
+        return (f"Add {s.name} ({_who(s, d)}): {short_effects(d, s)}{REPLAY}\n"
                 f"  held-out error {s.heldout_before_mm:.4f} -> {s.heldout_after_mm:.4f} mm "
                 f"({floor_words(d)}). {describe_fit(s)}.")
     if d.unexplained:
         lines = ["Structure beyond noise that no library effect explains:"]
         for x in d.unexplained[:3]:
             lines.append(f"  {_who(x, d)} (p {format_p(x.log10_p)}); absorb it empirically with "
-                         f"--effects {d.effects_spec(x)}")
+                         f"{short_effects(d, x)}")
         part = [r for r in d.results if r.status == "partial"]
         if part:
-            lines.append(f"  (closest library effect, {part[0].name} on {_who(part[0], d)}: --effects "
-                         f"{d.effects_spec(part[0])}; {part[0].note})")
+            lines.append(f"  (closest library effect, {part[0].name} on {_who(part[0], d)}: "
+                         f"{short_effects(d, part[0])}; {part[0].note})")
         if fc is not None and fc.independent:
             lines.append(f"  {_ratio_words(d)[0].upper()}{_ratio_words(d)[1:]}.")
         return "\n".join(lines)
@@ -291,7 +303,8 @@ def diagnosis_text(d, max_rows: int = 12) -> str:
     rows = f"{d.data.n_configurations} configurations"
     if d.data.n != d.data.n_configurations:
         rows += f" ({d.data.n} rows)"
-    terms = " + ".join(t.spec() if len(t.spec()) <= 60 else t.label for t in d.model.terms)
+    terms = " + ".join(short_spec(t.spec(), max_chars=40) for t in d.model.terms)
+    terms = terms if len(terms) <= 90 else terms[:87] + "..."
     lines.append(f"{rows}, {d.model.robot.k} joints, model: {terms} "
                  f"({d.model.n_params} parameters)")
     floor = ("noise floor" if d.noise is not None and d.noise.independent else

@@ -62,3 +62,28 @@ def _same(a, b) -> bool:
     if isinstance(a, tuple | list) and isinstance(b, tuple | list):
         return tuple(a) == tuple(b)
     return a == b
+
+
+#: options that say which effect it is (its shape); the others (start values, knots, fitted
+#: inertials, drop lists) are machine detail that model.json / lab.json / diagnosis.json keep
+SHAPE_OPTIONS = ("joints", "pairs", "variable", "harmonics", "dofs", "order", "channel", "full",
+                 "fixed", "mu_per_rad")
+
+
+def short_spec(spec: str | None, max_chars: int = 60) -> str:
+    """The readable name of a spec: the effect and its shape options only
+    (``harmonic:joints=3``, ``lookup:joints=1:variable=q5``), at most ``max_chars``
+    characters (a longer one ends in ``...``)."""
+    if not spec:
+        return ""
+    parts = spec.split(":")
+    keep = [parts[0]] + [p for p in parts[1:] if p.split("=")[0] in SHAPE_OPTIONS]
+    out = ":".join(keep)
+    return out if len(out) <= max_chars else out[: max_chars - 3] + "..."
+
+
+def short_specs(specs, max_chars: int = 120) -> str:
+    """Comma-joined :func:`short_spec` of several specs (a spec list or a comma string)."""
+    items = specs.split(",") if isinstance(specs, str) else list(specs)
+    out = ",".join(short_spec(s) for s in items if s)
+    return out if len(out) <= max_chars else out[: max_chars - 3] + "..."
