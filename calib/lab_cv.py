@@ -296,7 +296,7 @@ def _screen(robot, poses, cur, cal, candidates, shape, fit_options, keep: int):
     """Full-data fits of every candidate added to ``cur``; the ``keep`` best by the F-test
     p-value of their in-sample drop (position residual). Returns [(effects, cal)], {spec: p}."""
     rss0 = float(np.sum(cal.residuals(poses)[:, :3] ** 2))
-    n_obs = 3 * poses.n
+    n_obs = int(poses.observed.sum())  # a ranking only: position RSS, all measured components
     trials, pvals = [], {}
     for spec in candidates:
         effects = _with(cur.effects, spec)
@@ -309,8 +309,8 @@ def _screen(robot, poses, cur, cal, candidates, shape, fit_options, keep: int):
             continue
         q = c.model.n_params - cal.model.n_params
         rss1 = float(np.sum(c.residuals(poses)[:, :3] ** 2))
-        dof = n_obs - c.model.n_params
-        if q <= 0 or dof <= 0 or rss1 >= rss0:
+        dof = max(n_obs - c.model.n_params, 1)
+        if q <= 0 or rss1 >= rss0:
             continue
         p = float(stats.f.sf((rss0 - rss1) / q / (rss1 / dof), q, dof))
         pvals[spec] = p
@@ -355,6 +355,8 @@ def _move(cur: CVScore, scores: list[CVScore], keys) -> tuple[int | None, str]:
         i = min(simpler, key=lambda i: (scores[i].n_params, scores[i].cv_rms_mm))
         return i, (f"{keys[i]}: simpler, {scores[i].cv_rms_mm:.3f} mm within one SE of "
                    f"{cur.cv_rms_mm:.3f} mm")
+    if best.cv_rms_mm >= cur.cv_rms_mm:
+        return None, f"no change lowers the CV error (best: {keys[b]}, {best.cv_rms_mm:.3f} mm): kept"
     return None, (f"best change {keys[b]} {best.cv_rms_mm:.3f} mm is within one SE ({se:.3f} mm) "
                   f"of {cur.cv_rms_mm:.3f} mm: kept")
 

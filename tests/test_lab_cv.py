@@ -1,0 +1,130 @@
+"""The lab's choice on small sets (calib/lab_cv.py) and its readable console output.
+
+A planted backlash on joint 5 of the paper's 8-joint arm, 60 configurations (the small-set
+case): repeated grouped CV with the one-standard-error rule must add it, and nothing on a
+clean set; the choice is deterministic for a seed; the console lines of `lab` and
+`diagnose` are at most 160 characters and the lab's model replays in `calibrate
+--effects-from lab.json`.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from calib import Calibration, save_robot, write_pose_table
+from calib.effects.spec_text import short_spec
+from calib.lab_cv import config_folds, select_by_cv
+from elastocal.cli import main
+from synthetic_images.planted import planted_dataset
+
+MAX_LINE = 160
+
+
+@pytest.fixture(scope="module")
+def small():
+    return planted_dataset("backlash", k=8, joints=5, n=60, seed=3, signature_mm=0.2)
+
+
+def test_folds_group_configurations_and_are_seeded(small):
+    poses = small.poses
+    folds = config_folds(poses, 5, 2, seed=1)
+    assert len(folds) == 2 and all(len(r) == 5 for r in folds)
+    for split in folds:
+        rows = np.concatenate(split)
+        assert np.array_equal(np.sort(rows), np.arange(poses.n))  # a partition
+        assert max(map(len, split)) - min(map(len, split)) <= 1
+    assert not all(np.array_equal(a, b) for a, b in zip(folds[0], folds[1]))  # repeats differ
+    again = config_folds(poses, 5, 2, seed=1)
+    assert all(np.array_equal(a, b) for r, s in zip(folds, again) for a, b in zip(r, s))
+
+
+def test_cv_adds_the_planted_effect_and_not_more(small):
+    """Backlash of joint 5 among three candidates: added (won most folds), its CV error more
+    than one paired SE below the start's; a second step adds nothing (the data are at the
+    noise once it is there)."""
+    cands = ["backlash:joints=5", "backlash:joints=2", "gravity:joints=3"]
+    sel = select_by_cv(small.robot, small.poses, geometry_levels=("full",), candidates=cands,
+                       repeats=2, chebyshev=True, max_steps=3, loss="linear")
+    assert sel.chosen.effects == ("backlash:joints=5",)
+    assert sel.chosen.cv_rms_mm < 0.7 * sel.start.cv_rms_mm
+    step = sel.choices[1]
+    assert step.key(step.chosen) == "backlash:joints=5" and step.wins["backlash:joints=5"] >= 0.7
+    assert sel.effect_frequencies()["backlash:joints=5"] >= 0.7
+    d = sel.to_dict()
+    assert d["chosen"]["effects"] == ["backlash:joints=5"] and "one-standard-error" in d["method"]
+    # deterministic for the seed
+    again = select_by_cv(small.robot, small.poses, geometry_levels=("full",), candidates=cands,
+                         repeats=2, chebyshev=True, max_steps=3, loss="linear")
+    assert np.array_equal(again.chosen.fold_mse_mm2, sel.chosen.fold_mse_mm2)
+
+
+def test_cv_keeps_the_start_on_clean_data():
+    ds = planted_dataset("none", k=8, n=60, seed=5)
+    sel = select_by_cv(ds.robot, ds.poses, geometry_levels=("full",),
+                       candidates=["backlash:joints=5", "gravity:joints=3", "backlash:joints=2"],
+                       repeats=2, chebyshev=True, max_steps=2, loss="linear")
+    assert sel.chosen.effects == ()
+    assert sel.chosen.cv_rms_mm == sel.start.cv_rms_mm  # never worse than the start
+
+
+def test_short_spec():
+    long = "harmonic:joints=3:harmonics=2+:start=0.00012345678901"
+    assert short_spec(long) == "harmonic:joints=3:harmonics=2+"
+    assert short_spec("lookup:joints=1:variable=q5:knots=0.1234567+0.2+0.3") == "lookup:joints=1:variable=q5"
+    assert short_spec("gravity:masses_kg=1.2345678+3.3:com_mm=1+2+3") == "gravity"
+    assert len(short_spec("x:joints=" + "+".join(str(i) for i in range(80)))) == 60
+
+
+def _long_lines(text: str) -> list[str]:
+    return [ln for ln in text.splitlines() if len(ln) > MAX_LINE]
+
+
+@pytest.mark.slow
+def test_console_lines_and_replay(small, tmp_path, capsys):
+    """`lab --selection cv` and `diagnose` on the small case: every console line at most 160
+    characters, lab.json holds the machine specs, and `calibrate --effects-from lab.json`
+    gives the lab's model back (the same in-sample RMS within 1 %)."""
+    save_robot(tmp_path / "robot.toml", small.robot)
+    write_pose_table(tmp_path / "poses.csv", small.poses)
+    common = ["--robot", str(tmp_path / "robot.toml"), "--poses", str(tmp_path / "poses.csv")]
+    capsys.readouterr()
+    assert main(["lab", *common, "--out", str(tmp_path / "lab"), "--selection", "cv", "--repeats", "1",
+                 "--geometry", "full", "--effects-tried", "backlash", "--max-steps", "1",
+                 "--loss", "linear"]) == 0
+    out = capsys.readouterr()
+    assert not _long_lines(out.out), _long_lines(out.out)
+    assert "backlash:joints=5" in out.out and "effects-from" in out.out
+    lab = json.loads((tmp_path / "lab" / "lab.json").read_text())
+    assert lab["replay"]["short"] == ["backlash:joints=5"] and lab["replay"]["geometry"] == "full"
+    assert lab["cv_selection"]["chosen"]["effects"] == ["backlash:joints=5"]
+    assert main(["-q", "calibrate", *common, "--out", str(tmp_path / "cal"), "--loss", "linear",
+                 "--effects-from", str(tmp_path / "lab" / "lab.json")]) == 0
+    a = Calibration.load(tmp_path / "cal" / "model.json")
+    b = Calibration.load(tmp_path / "lab" / "model.json")
+    assert [e.spec() for e in a.model.effects] == [e.spec() for e in b.model.effects]
+    ra, rb = (float(c.residuals_after["pos_rms_mm"]) for c in (a, b))
+    assert ra == pytest.approx(rb, rel=0.01)
+    # diagnose the start model (full geometry, no backlash): a suggestion, printed short
+    assert main(["-q", "calibrate", *common, "--out", str(tmp_path / "cal0"), "--geometry", "full"]) == 0
+    capsys.readouterr()
+    assert main(["diagnose", "--model", str(tmp_path / "cal0" / "model.json"), "--poses",
+                 str(tmp_path / "poses.csv"), "--report", str(tmp_path / "rep")]) == 0
+    out = capsys.readouterr().out
+    assert not _long_lines(out), _long_lines(out)
+    assert "Add " in out and "diagnosis.json" in out
+
+
+def test_effects_from_bad_file(tmp_path, capsys):
+    bad = tmp_path / "x.json"
+    bad.write_text(json.dumps({"foo": 1}))
+    ds = planted_dataset("none", k=8, n=20, seed=1)
+    save_robot(tmp_path / "robot.toml", ds.robot)
+    write_pose_table(tmp_path / "poses.csv", ds.poses)
+    rc = main(["-q", "calibrate", "--robot", str(tmp_path / "robot.toml"), "--poses",
+               str(tmp_path / "poses.csv"), "--out", str(tmp_path / "cal"), "--effects-from", str(bad)])
+    err = capsys.readouterr().err
+    assert rc != 0 and "x.json" in err and "Traceback" not in err
+    assert not (tmp_path / "cal").exists()
