@@ -7,9 +7,12 @@ body, the URDF; README there). Every model is fitted on the training session onl
 registration of the mocap frame and the tool points included) and scored, without
 re-registration, by the norm RMSE of point BL (point 1), ``sqrt(mean |e|^2)`` in mm, as
 FIGAROH reports it. FIGAROH fits point BL only; "4 points" rows fit all four points of the
-marker body (BL still scored). The lab rows: "training only" is ``elastocal lab`` without
-``--validate`` (within-session cross-validation chooses), with the default Huber loss and
-with ``--loss linear``; "chosen on 11-26" is ``elastocal
+marker body (BL still scored). The lab rows: "lab loop, training only" is ``elastocal lab
+--selection diagnose --geometry full`` (the diagnosis' suggestions added while the
+single-split held-out error falls), with the default Huber loss and with ``--loss linear``;
+"training only, repeated CV" is ``elastocal lab`` (``--selection cv``, its default for URDF
+robots: repeated grouped cross-validation with the one-standard-error rule chooses the
+geometry level and the effects, calib/lab_cv.py); "chosen on 11-26" is ``elastocal
 lab --validate`` with the 11-26 session choosing the geometry level and the effects, so its
 11-26 figure is optimistic (the two kept-back sessions give the honest one). Printed
 figures, not a timed test (tests/test_tiago.py checks them).
@@ -36,6 +39,8 @@ VALIDATION = DATA / "qualisys_2021-11-26_static_postures.csv"
 #: the geometry rows are plain least squares, as FIGAROH fits (the default Huber loss leaves
 #: out the postures that show the missing effects: 2.52 / 3.74 mm for full, 4 points)
 PLAIN = "linear"
+#: repeats of the lab's within-session cross-validation (``elastocal lab --repeats``, default 3)
+CV_REPEATS = 3
 FIGAROH = {"registration": (9, 3.37, 4.87), "offsets": (14, 2.88, 4.23), "full": (31, 1.64, 3.07)}
 
 
@@ -68,15 +73,20 @@ def rows(robot, train, validation):
         t0 = time.perf_counter()
         lab = run_lab(robot, train, geometry="full", chebyshev=False, max_steps=4,
                       diagnose_options={"loss": loss})
-        out.append((f"lab, training only, {loss} ({len(lab.steps) - 1} added)",
+        out.append((f"lab loop, training only, {loss} ({len(lab.steps) - 1} added)",
                     lab.final.model.n_params, *score(lab.final, train, validation), None,
                     time.perf_counter() - t0))
+    t0 = time.perf_counter()
+    cv = run_lab(robot, train, chebyshev=False, max_steps=4, selection="cv", cv_repeats=CV_REPEATS)
+    out.append((f"lab, training only, repeated CV ({len(cv.cv_selection.chosen.effects)} added)",
+                cv.final.model.n_params, *score(cv.final, train, validation), None,
+                time.perf_counter() - t0))
     t0 = time.perf_counter()
     lab = run_lab(robot, train, chebyshev=False, validation=validation, choose_on_validation=True,
                   max_steps=4)
     out.append(("lab, chosen on 11-26 (optimistic)", lab.final.model.n_params,
                 *score(lab.final, train, validation), None, time.perf_counter() - t0))
-    return out, lab
+    return out, lab, cv
 
 
 def main() -> int:
@@ -85,12 +95,15 @@ def main() -> int:
           f"{train.n_configurations} postures, validation {validation.n_configurations} postures")
     print(f"{'model':<40s} {'params':>6s} {'train':>7s} {'11-26':>7s}   "
           f"{'FIGAROH':>7s} {'train':>6s} {'11-26':>6s} {'time':>7s}")
-    table, lab = rows(robot, train, validation)
+    table, lab, cv = rows(robot, train, validation)
     for label, n, tr, va, fig, dt in table:
         ref = f"{fig[0]:>7d} {fig[1]:6.2f} {fig[2]:6.2f}" if fig else f"{'':>7s} {'':>6s} {'':>6s}"
         print(f"{label:<40s} {n:6d} {tr:7.3f} {va:7.3f}   {ref} {dt:6.2f}s")
     print("norm RMSE of point BL (mm), fitted on 2021-11-30 only, scored on 2021-11-26 "
           "without re-registration")
+    print("the lab's choice on the training session alone (elastocal lab, the default for URDF robots):")
+    for line in cv.cv_selection.lines():
+        print("  " + line)
     print("the lab's choice on 11-26 (elastocal lab --validate), all four points:")
     for line in lab.selection.lines():
         print("  " + line)

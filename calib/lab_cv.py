@@ -64,7 +64,7 @@ class _SessionOrder(PoseTable):
         return self.extra["_previous_q"]
 
 
-def _keep_order(table: PoseTable) -> PoseTable:
+def keep_session_order(table: PoseTable) -> PoseTable:
     prev = table.previous_commands()
     kw = {f.name: getattr(table, f.name) for f in fields(table)}
     kw["extra"] = {**table.extra, "_previous_q": prev}
@@ -389,7 +389,7 @@ def select_by_cv(robot, poses, *, geometry_levels=GEOMETRY_LEVELS, candidates=No
 
     fit_options = {"loss": "linear", **fit_options}
     quick = {**fit_options, "max_iter": QUICK_ITER}
-    poses = _keep_order(poses)
+    poses = keep_session_order(poses)
     candidates = list(candidates) if candidates is not None else default_candidates(robot)
     shape = {"chebyshev": chebyshev, "order": order}
     folds = config_folds(poses, n_folds, repeats, seed)
