@@ -16,6 +16,25 @@ from .commands import (
 )
 from .geometry_levels import GEOMETRY_LEVELS
 
+#: console lines of the lab commands are at most this long (machine specs go to the JSON files)
+MAX_LINE = 160
+
+
+def _say(args, text: str) -> None:
+    """Print ``text`` (unless --quiet) with every line wrapped at :data:`MAX_LINE` characters
+    (continuations indented by two spaces more than the line; words are not broken)."""
+    import textwrap
+
+    out = []
+    for line in str(text).splitlines() or [""]:
+        if len(line) <= MAX_LINE:
+            out.append(line)
+            continue
+        indent = " " * (len(line) - len(line.lstrip()))
+        out += textwrap.wrap(line, MAX_LINE, subsequent_indent=indent + "  ", break_long_words=False,
+                             break_on_hyphens=False)
+    print_unless_quiet(args, "\n".join(out))
+
 
 def _common(p: argparse.ArgumentParser) -> None:
     add_sigma_options(p, known=True)
@@ -146,14 +165,14 @@ def cmd_diagnose(args) -> int:
                               point_ids=args.point_ids)
     d = diagnose(cal, poses, sigma_pos_mm=args.sigma_pos_mm, sigma_rot_rad=args.sigma_rot_rad,
                  camera_T_c_0=_camera(args.camera), **opts)
-    print_unless_quiet(args, d.table())
+    _say(args, d.table())
     if args.json is not None:
         atomic_write_json(args.json, d.to_json_dict())
-        print_unless_quiet(args, f"wrote {args.json}")
+        _say(args, f"wrote {args.json}")
     if args.report is not None:
         write_report(d, args.report)
-        print_unless_quiet(args, f"wrote the residual views to {args.report}/")
-    print_unless_quiet(args, f"({d.timings['total_s']:.1f} s)")
+        _say(args, f"wrote the residual views to {args.report}/")
+    _say(args, f"({d.timings['total_s']:.1f} s)")
     return 0
 
 
@@ -190,24 +209,24 @@ def cmd_lab(args) -> int:
     lab.save(args.out)
     if lab.selection is not None:
         for line in lab.selection.lines():
-            print_unless_quiet(args, line)
-        print_unless_quiet(args, f"chosen on {args.validate}: {lab.selection.spec} (its error there "
+            _say(args, line)
+        _say(args, f"chosen on {args.validate}: {lab.selection.spec} (its error there "
                            "is optimistic: that session chose)")
     if lab.cv_selection is not None:
         for line in lab.cv_selection.lines():
-            print_unless_quiet(args, line)
+            _say(args, line)
         top = list(lab.cv_selection.effect_frequencies().items())[:6]
         freq = ", ".join(f"{k} {100 * v:.0f} %" for k, v in top)
-        print_unless_quiet(args, f"best change per fold (share of {lab.cv_selection.repeats} x "
+        _say(args, f"best change per fold (share of {lab.cv_selection.repeats} x "
                            f"{lab.cv_selection.n_folds} folds): {freq}"[:160])
     for s in lab.steps:
         floor = "noise floor" if s.noise_source not in (None, "residual") else "residual-based floor"
         val = "" if s.validation_rms_mm is None else f", validation {s.validation_rms_mm:.4f} mm"
-        print_unless_quiet(args, f"step {s.index}: {s.label:<46.46s} held-out {s.heldout_rms_mm:.4f} mm "
+        _say(args, f"step {s.index}: {s.label:<46.46s} held-out {s.heldout_rms_mm:.4f} mm "
                            f"({floor} {s.noise_floor_mm:.4f} mm, {s.n_params} parameters{val})")
-    print_unless_quiet(args, f"stopped: {lab.stop_reason}")
-    print_unless_quiet(args, lab.steps[-1].verdict)
-    print_unless_quiet(args, f"wrote {args.out}/model.json, lab.json, lab.md, error_fall.png; replay the "
-                       f"model: calibrate --effects-from {args.out}/lab.json")
+    _say(args, f"stopped: {lab.stop_reason}")
+    _say(args, lab.steps[-1].verdict)
+    _say(args, f"wrote {args.out}/model.json, lab.json, lab.md, error_fall.png")
+    _say(args, f"replay the model: calibrate --effects-from {args.out}/lab.json")
     check_converged(args, lab.final, f"{args.out}/model.json holds it with \"converged\": false")
     return 0

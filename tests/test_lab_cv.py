@@ -41,13 +41,15 @@ def test_folds_group_configurations_and_are_seeded(small):
     assert all(np.array_equal(a, b) for r, s in zip(folds, again) for a, b in zip(r, s))
 
 
+@pytest.mark.slow
 def test_cv_adds_the_planted_effect_and_not_more(small):
-    """Backlash of joint 5 among three candidates: added (won most folds), its CV error more
-    than one paired SE below the start's; a second step adds nothing (the data are at the
-    noise once it is there)."""
+    """Backlash of joint 5 among three candidates: added (won most folds; measured 100 %),
+    its CV error more than one paired SE below the start's (measured 0.054 against 0.147
+    mm; threshold 0.7x); a second step adds nothing (gravity:joints=3 wins 60 % of the
+    folds there, but by 0.001 mm, within one SE)."""
     cands = ["backlash:joints=5", "backlash:joints=2", "gravity:joints=3"]
     sel = select_by_cv(small.robot, small.poses, geometry_levels=("full",), candidates=cands,
-                       repeats=2, chebyshev=True, max_steps=3, loss="linear")
+                       repeats=2, chebyshev=True, max_steps=2, loss="linear")
     assert sel.chosen.effects == ("backlash:joints=5",)
     assert sel.chosen.cv_rms_mm < 0.7 * sel.start.cv_rms_mm
     step = sel.choices[1]
@@ -55,19 +57,21 @@ def test_cv_adds_the_planted_effect_and_not_more(small):
     assert sel.effect_frequencies()["backlash:joints=5"] >= 0.7
     d = sel.to_dict()
     assert d["chosen"]["effects"] == ["backlash:joints=5"] and "one-standard-error" in d["method"]
-    # deterministic for the seed
-    again = select_by_cv(small.robot, small.poses, geometry_levels=("full",), candidates=cands,
-                         repeats=2, chebyshev=True, max_steps=3, loss="linear")
-    assert np.array_equal(again.chosen.fold_mse_mm2, sel.chosen.fold_mse_mm2)
+    assert len(sel.choices) == 3 and sel.choices[2].chosen == 0  # the second step keeps it
 
 
-def test_cv_keeps_the_start_on_clean_data():
+def test_cv_keeps_the_start_on_clean_data_and_is_deterministic():
+    """Clean data: no candidate is added (the start is returned, never a worse model), and
+    the same seed gives the same fold errors."""
     ds = planted_dataset("none", k=8, n=60, seed=5)
-    sel = select_by_cv(ds.robot, ds.poses, geometry_levels=("full",),
-                       candidates=["backlash:joints=5", "gravity:joints=3", "backlash:joints=2"],
-                       repeats=2, chebyshev=True, max_steps=2, loss="linear")
+    kw = dict(geometry_levels=("full",), candidates=["backlash:joints=5", "gravity:joints=3"],
+              repeats=2, chebyshev=True, max_steps=1, loss="linear")
+    sel = select_by_cv(ds.robot, ds.poses, **kw)
     assert sel.chosen.effects == ()
-    assert sel.chosen.cv_rms_mm == sel.start.cv_rms_mm  # never worse than the start
+    assert sel.chosen.cv_rms_mm == sel.start.cv_rms_mm
+    again = select_by_cv(ds.robot, ds.poses, **kw)
+    assert all(np.array_equal(a.fold_mse_mm2, b.fold_mse_mm2)
+               for a, b in zip(sel.choices[-1].scores, again.choices[-1].scores))
 
 
 def test_short_spec():

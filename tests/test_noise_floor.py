@@ -17,6 +17,7 @@ from floorworld import make_case
 from calib import PoseTable, calibrate, paper8_robot, paper12_robot, read_pose_table, write_pose_table
 from calib.diagnose import diagnose
 from calib.diagnose.noise import pooled_dof, repeat_scatter
+from calib.diagnose.text import full_dict
 from calib.effects import Lookup
 from calib.errors import IdentifiabilityError, InputError
 from synthetic_images.planted import LIBRARY_PLANTS, planted_dataset
@@ -123,10 +124,12 @@ def test_lookup_drop_makes_the_printed_table_identifiable():
 
 
 def _printed_specs(d) -> list[str]:
-    """Every --effects list the diagnosis prints or writes as something to run."""
+    """Every --effects list the diagnosis prints or writes as something to run (the console
+    names effects short; the machine lists are in the JSON: suggestions, unexplained)."""
     specs = re.findall(r"--effects (\S+)", d.table())
     js = d.to_json_dict()
     specs += [s["effects"] for s in js["suggestions"]]
+    specs += [u["effects"] for u in full_dict(d)["unexplained"]]
     return sorted(set(s.rstrip(";)") for s in specs))
 
 

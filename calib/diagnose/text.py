@@ -368,7 +368,8 @@ def full_dict(d) -> dict:
         "false_discovery_rate": d.fdr,
         "candidates": [result_dict(r) for r in d.results],
         "probes": [result_dict(r) for r in d.probes[:40]],
-        "unexplained": [result_dict(r) for r in d.unexplained],
+        "unexplained": [{**result_dict(r), "effects": d.effects_spec(r),
+                         "short": short_spec(r.cand.term.spec())} for r in d.unexplained],
         "timings_s": d.timings,
     })
     return out
