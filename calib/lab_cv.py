@@ -135,9 +135,9 @@ class CVScore:
 
 def model_label(geometry: str, effects) -> str:
     """``full + gravity + load-friction:joints=7``: short names only."""
-    from .lab import _brief
+    from .effects.spec_text import short_spec
 
-    return " + ".join([geometry] + [_brief(e) for e in effects])
+    return " + ".join([geometry] + [short_spec(e, max_chars=80) for e in effects])
 
 
 @dataclass(frozen=True)
