@@ -77,8 +77,9 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
     p.add_argument("--geometry", choices=GEOMETRY_LEVELS, default=None,
                    help="rigid geometry of the starting model (see calibrate --geometry; "
-                   "default: full for URDF robots and point tables, chosen on the other "
-                   "session with --validate)")
+                   "default: chosen, on the other session with --validate, else by repeated "
+                   "cross-validation with --selection cv; full with --selection diagnose for "
+                   "URDF robots and point tables)")
     p.add_argument("--chebyshev", action=argparse.BooleanOptionalAction, default=None,
                    help="start with (--chebyshev) or without (--no-chebyshev) the Chebyshev "
                    "joint-angle term (default: with it, except for URDF robots and point "

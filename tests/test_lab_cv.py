@@ -90,19 +90,23 @@ def _long_lines(text: str) -> list[str]:
 def test_console_lines_and_replay(small, tmp_path, capsys):
     """`lab --selection cv` and `diagnose` on the small case: every console line at most 160
     characters, lab.json holds the machine specs, and `calibrate --effects-from lab.json`
-    gives the lab's model back (the same in-sample RMS within 1 %)."""
+    gives the lab's model back (the same effects; in-sample RMS within 1 %: the same fit
+    from another start)."""
     save_robot(tmp_path / "robot.toml", small.robot)
     write_pose_table(tmp_path / "poses.csv", small.poses)
     common = ["--robot", str(tmp_path / "robot.toml"), "--poses", str(tmp_path / "poses.csv")]
     capsys.readouterr()
+    # without the Chebyshev term (40 parameters, not 162): fast; the misfit it leaves (the
+    # arm's compliance) is what a real arm shows too
     assert main(["lab", *common, "--out", str(tmp_path / "lab"), "--selection", "cv", "--repeats", "1",
-                 "--geometry", "full", "--effects-tried", "backlash", "--max-steps", "1",
-                 "--loss", "linear"]) == 0
+                 "--geometry", "full", "--no-chebyshev", "--effects-tried", "backlash",
+                 "--max-steps", "1", "--loss", "linear"]) == 0
     out = capsys.readouterr()
     assert not _long_lines(out.out), _long_lines(out.out)
     assert "backlash:joints=5" in out.out and "effects-from" in out.out
     lab = json.loads((tmp_path / "lab" / "lab.json").read_text())
     assert lab["replay"]["short"] == ["backlash:joints=5"] and lab["replay"]["geometry"] == "full"
+    assert lab["replay"]["chebyshev"] is False
     assert lab["cv_selection"]["chosen"]["effects"] == ["backlash:joints=5"]
     assert main(["-q", "calibrate", *common, "--out", str(tmp_path / "cal"), "--loss", "linear",
                  "--effects-from", str(tmp_path / "lab" / "lab.json")]) == 0
@@ -112,13 +116,15 @@ def test_console_lines_and_replay(small, tmp_path, capsys):
     ra, rb = (float(c.residuals_after["pos_rms_mm"]) for c in (a, b))
     assert ra == pytest.approx(rb, rel=0.01)
     # diagnose the start model (full geometry, no backlash): a suggestion, printed short
-    assert main(["-q", "calibrate", *common, "--out", str(tmp_path / "cal0"), "--geometry", "full"]) == 0
+    assert main(["-q", "calibrate", *common, "--out", str(tmp_path / "cal0"), "--geometry", "full",
+                 "--no-chebyshev"]) == 0
     capsys.readouterr()
     assert main(["diagnose", "--model", str(tmp_path / "cal0" / "model.json"), "--poses",
-                 str(tmp_path / "poses.csv"), "--report", str(tmp_path / "rep")]) == 0
+                 str(tmp_path / "poses.csv"), "--json", str(tmp_path / "d.json")]) == 0
     out = capsys.readouterr().out
     assert not _long_lines(out), _long_lines(out)
-    assert "Add " in out and "diagnosis.json" in out
+    assert "Add " in out and "diagnosis.json" in out  # a suggestion, by short name
+    assert "--effects " not in out
 
 
 def test_effects_from_bad_file(tmp_path, capsys):
