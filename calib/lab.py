@@ -33,6 +33,7 @@ from .effects.registry import parse_effects
 from .errors import ElastocalError
 from .fileio import atomic_write_bytes, atomic_write_text, to_json
 from .geometry_levels import GEOMETRY_LEVELS
+from .lab_cv import SMALL_SET
 from .lab_select import ValidationSelection, default_candidates, select_on_validation
 from .outputs import output_directory
 from .threads import blas_threads
@@ -306,6 +307,7 @@ def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigm
     t0 = time.perf_counter()
     start = build_model(robot, effects, order=order, chebyshev=chebyshev, geometry=geometry, data=poses)
     cal = calibrate(robot, poses, model=start, method=method, reduce=reduce, **sig, **robust)
+    start_cal = cal
     d = diagnose(cal, poses, camera_T_c_0=camera_T_c_0, **sig, **opts)
     steps.append(_step(0, None, cal, d, None, time.perf_counter() - t0, validation))
     diags.append(d)
@@ -350,8 +352,27 @@ def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigm
             break
     if bar is not None:
         bar.close()
+    if len(steps) > 1 and poses.n_configurations <= SMALL_SET:
+        cal, steps, diags, stop = _guarded(robot, poses, start_cal, cal, steps, diags, stop, method, sig)
     return LabResult(steps=steps, final=cal, stop_reason=stop, diagnoses=diags, geometry=geometry,
                      chebyshev=chebyshev)
+
+
+def _guarded(robot, poses, start_cal, cal, steps, diags, stop, method, sig):
+    """A small set: the loop's final model is kept only when its repeated-CV error is not
+    measurably (one paired SE) above the start's; else the lab returns the start."""
+    from .lab_cv import not_worse_than_start
+
+    try:
+        ok, a, b = not_worse_than_start(robot, poses, start_cal, cal, method=method, **sig)
+    except (ElastocalError, ValueError, np.linalg.LinAlgError) as e:
+        log.warning("could not cross-validate the lab's final model against its start: %s", e)
+        return cal, steps, diags, stop
+    if ok:
+        return cal, steps, diags, stop
+    why = (f"{stop}; but by repeated cross-validation the final model ({b.cv_rms_mm:.3f} mm) is "
+           f"measurably worse than the start ({a.cv_rms_mm:.3f} mm): the start is returned")
+    return start_cal, steps[:1], diags[:1], why
 
 
 def _chosen_on_validation(robot, poses, validation, effects, max_steps, method, sigma_pos_mm,

@@ -433,3 +433,21 @@ def select_by_cv(robot, poses, *, geometry_levels=GEOMETRY_LEVELS, candidates=No
     cal = calibrate(robot, poses, model=cal.model, x0=cal.params, **fit_options)
     return CVSelection(choices=choices, final=cal, repeats=repeats, n_folds=len(folds[0]), seed=seed,
                        chebyshev=chebyshev, screened=screened)
+
+
+#: sets of at most this many configurations are small: the lab's diagnosis loop checks its
+#: final model against its start by repeated cross-validation (:func:`not_worse_than_start`)
+SMALL_SET = 80
+
+
+def not_worse_than_start(robot, poses, start, final, *, repeats: int = 3, n_folds: int = 5, seed: int = 0,
+                         **fit_options) -> tuple[bool, CVScore, CVScore]:
+    """Whether calibration ``final`` is not measurably worse than ``start`` on ``poses``:
+    its repeated-CV error at most one paired standard error above the start's. Returns
+    (ok, start score, final score); both refitted per fold as in :func:`select_by_cv`."""
+    fit_options = {"loss": "linear", **fit_options, "max_iter": QUICK_ITER}
+    poses = keep_session_order(poses)
+    folds = config_folds(poses, n_folds, repeats, seed)
+    a = _score(robot, poses, start, "start", tuple(e.spec() for e in start.model.effects), folds, fit_options)
+    b = _score(robot, poses, final, "final", tuple(e.spec() for e in final.model.effects), folds, fit_options)
+    return b.cv_rms_mm <= a.cv_rms_mm + paired_se_mm(b, a), a, b

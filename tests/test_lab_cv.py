@@ -87,11 +87,13 @@ def _long_lines(text: str) -> list[str]:
 
 
 @pytest.mark.slow
-def test_console_lines_and_replay(small, tmp_path, capsys):
+def test_console_lines_and_replay(tmp_path, capsys):
     """`lab --selection cv` and `diagnose` on the small case: every console line at most 160
     characters, lab.json holds the machine specs, and `calibrate --effects-from lab.json`
     gives the lab's model back (the same effects; in-sample RMS within 1 %: the same fit
-    from another start)."""
+    from another start). The backlash is 1 mm in size here: the arm's compliance, which
+    this model leaves out, would hide a smaller one."""
+    small = planted_dataset("backlash", k=8, joints=5, n=60, seed=3, signature_mm=1.0)
     save_robot(tmp_path / "robot.toml", small.robot)
     write_pose_table(tmp_path / "poses.csv", small.poses)
     common = ["--robot", str(tmp_path / "robot.toml"), "--poses", str(tmp_path / "poses.csv")]
