@@ -11,8 +11,9 @@ geometry, plain least squares) are scored on the outer fold it never saw (positi
 all four points, mm) and on the other session, 2021-11-26 (point BL's norm RMSE, mm, as
 FIGAROH reports it). Printed: the model chosen on every outer fold, how often each change
 was chosen, the held-out means of the chosen and the starting model, and on how many folds
-the chosen one is worse. For time the candidates are the six of the TIAGo's physical
-effects that the full list ranks first (``CANDIDATES``; ``elastocal lab`` tries them all).
+the chosen one is worse. For time the candidates are four of the TIAGo's physical
+effects that the full list ranks first (``CANDIDATES``; ``elastocal lab`` tries them all),
+at most 3 added, and the inner CV has 1 repeat by default.
 """
 
 from __future__ import annotations
@@ -32,15 +33,14 @@ from bench_tiago import load, score  # noqa: E402
 
 from calib.lab_cv import _fit_full, config_folds, keep_session_order, select_by_cv  # noqa: E402
 
-CANDIDATES = ["load-friction:joints=7", "backlash:joints=7", "gravity", "gravity:joints=7",
-              "load-friction:joints=6", "backlash:joints=6"]
+CANDIDATES = ["load-friction:joints=7", "gravity:joints=7", "load-friction:joints=6", "gravity"]
 
 
 def rms_mm(cal, table) -> float:
     return float(np.sqrt(np.mean(np.sum(cal.residuals(table)[:, :3] ** 2, axis=1))))
 
 
-def run(outer_repeats: int, inner_repeats: int, seed: int = 100) -> list[dict]:
+def run(outer_repeats: int, inner_repeats: int, seed: int = 100, progress: bool = True) -> list[dict]:
     """One record per outer fold: chosen label and changes, held-out and 11-26 errors."""
     robot, train, validation = load()
     train = keep_session_order(train)
@@ -50,7 +50,8 @@ def run(outer_repeats: int, inner_repeats: int, seed: int = 100) -> list[dict]:
             fit_rows = train.subset(np.setdiff1d(np.arange(train.n), test))
             held = train.subset(test)
             t0 = time.perf_counter()
-            sel = select_by_cv(robot, fit_rows, candidates=CANDIDATES, repeats=inner_repeats, max_steps=3)
+            sel = select_by_cv(robot, fit_rows, candidates=CANDIDATES, repeats=inner_repeats, max_steps=3,
+                               screen=3)
             start = _fit_full(robot, fit_rows, "full", (), {"chebyshev": False, "order": 2},
                               {"loss": "linear"})
             changes = [c.key(c.chosen) for c in sel.choices if c.kind == "effect" and c.chosen]
@@ -60,13 +61,17 @@ def run(outer_repeats: int, inner_repeats: int, seed: int = 100) -> list[dict]:
                         "val_chosen": score(sel.final, fit_rows, validation)[1],
                         "val_start": score(start, fit_rows, validation)[1],
                         "seconds": time.perf_counter() - t0})
+            if progress:
+                x = out[-1]
+                print(f"  fold {x['fold']}: {x['chosen'][:70]}, held-out {x['held_chosen']:.3f} mm "
+                      f"(start {x['held_start']:.3f})", flush=True)
     return out
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--outer-repeats", type=int, default=1)
-    ap.add_argument("--inner-repeats", type=int, default=2)
+    ap.add_argument("--inner-repeats", type=int, default=1)
     a = ap.parse_args()
     recs = run(a.outer_repeats, a.inner_repeats)
     n = len(recs)
