@@ -142,3 +142,24 @@ def test_effects_from_bad_file(tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc != 0 and "x.json" in err and "Traceback" not in err
     assert not (tmp_path / "cal").exists()
+
+
+@pytest.mark.slow
+def test_tiago_training_only_choice():
+    """The real TIAGo session alone (37 postures; 11-26 never seen), full geometry, the two
+    candidates the whole list ends with (bench_tiago runs them all, 3 repeats): both added
+    (arm_6's load friction and gravity compliance), the CV error 2.40 against 4.40 mm
+    (threshold 0.6x), 11-26 point BL 2.189 mm (threshold 2.26, 3 % above; the acceptance:
+    2.5 mm; plain full geometry 4.17 mm)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from bench_tiago import load, score
+
+    robot, train, validation = load()
+    sel = select_by_cv(robot, train, geometry_levels=("full",), repeats=1, max_steps=2,
+                       candidates=["load-friction:joints=7", "gravity:joints=7"])
+    assert set(sel.chosen.effects) == {"load-friction:joints=7", "gravity:joints=7"}
+    assert sel.chosen.cv_rms_mm < 0.6 * sel.start.cv_rms_mm
+    assert score(sel.final, train, validation)[1] < 2.26
