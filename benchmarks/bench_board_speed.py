@@ -10,7 +10,7 @@ Each measurement runs in a fresh process (PYTHONPATH = the tree) with an empty t
 folder (TMPDIR), so the renderer's on-disk ray-map cache is cold as on a CI machine or a
 first demo, and does what the demo does: ``write_calibration_set`` of the lab world's true
 camera (20 frames, ``--workers`` processes), then the stage's steps (the corner task per
-frame on a ``calib.workers.WorkerPool`` as ``elastocal run``'s local executor, then
+frame on a ``calib.utils.workers.WorkerPool`` as ``elastocal run``'s local executor, then
 ``calibrate_from_corners``). Printed per tree: wall time and CPU seconds (this process's
 children: the measurement process and its workers) of both parts, CPU-s per picture, and
 the calibrated camera's maximum projection difference to the true camera over the image
@@ -42,7 +42,7 @@ def _child_cpu_s() -> float:
 
 def child(scale: float, frames: int, workers: int, seed: int) -> dict:
     """One measurement in this process (run with PYTHONPATH = the tree under test)."""
-    from calib.workers import WorkerPool
+    from calib.utils.workers import WorkerPool
     from pipeline.chain_truth import projection_difference_px
     from pipeline.stages.intrinsics import MODEL, corner_task
     from synthetic_images.calibration_set import write_calibration_set

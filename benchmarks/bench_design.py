@@ -19,11 +19,12 @@ import time
 import numpy as np
 from scipy.optimize import least_squares
 
-from calib import build_model, calibrate, paper8_robot, paper12_robot, position_errors_mm, se3
-from calib.design import detmax, predict_accuracy, random_design
-from calib.ik import solve_ik
-from calib.posetable import PoseTable
-from calib.robot import Robot
+from calib import build_model, calibrate, paper8_robot, paper12_robot, position_errors_mm
+from calib.design.detmax import detmax, predict_accuracy, random_design
+from calib.robot.ik import solve_ik
+from calib.robot.nominal import Robot
+from calib.tables.posetable import PoseTable
+from calib.utils import se3
 
 
 def arm(k: int, limit_deg: float = 90.0) -> Robot:
@@ -164,7 +165,7 @@ def study_design(n_noise: int = 5):
 
 
 def study_compensation(n_targets: int = 500):
-    from calib.compensation import compensate
+    from calib.design.compensation import compensate
     from synthetic_images.truth import paper12_truth, random_truth
 
     print(f"\n## Compensation on the simulator ({n_targets} targets = nominal poses at random "
@@ -202,7 +203,7 @@ def study_compensation(n_targets: int = 500):
 
 
 def study_multiload():
-    from calib.multiload import calibrate_multiload
+    from calib.design.multiload import calibrate_multiload
     from synthetic_images.truth import random_truth
 
     print("\n## Several loads (k=8, truth elasticity changing 0.003 rad/kg, loads 0, 0.5, 1, "

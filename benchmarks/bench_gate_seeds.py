@@ -1,4 +1,4 @@
-"""Vision's gate over noise realisations: every view of tests/test_vision_envelope.py's
+"""Vision's gate over noise realisations: every view of tests/vision/test_vision_envelope.py's
 tilt scan (0-70 deg, 300-720 mm, its independent planar-texture renderer) rendered with 8
 further noise seeds. Prints per view the route of each frame (edge / apri = AprilTag
 fallback / none) and the largest |pose error / own 1-sigma| over the 6 pose components.

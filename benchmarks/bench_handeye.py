@@ -38,9 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
-from calib import se3
-from calib.fileio import read_json
-from calib.posetable import PoseTable
+from calib.tables.posetable import PoseTable
+from calib.utils import se3
+from calib.utils.fileio import read_json
 from handeye import (
     HandEyeOptions,
     classic_hand_eye,
@@ -298,7 +298,7 @@ def classic_solvers(b: Bench, res, pc) -> None:
     ids = [c for c in configs.config if c in cam]
     sub = configs.subset(np.array([configs.config.index(c) for c in ids]))
     T_c_m1 = np.array([cam[c].T_c_m for c in ids])
-    from calib.kinematics import frames_of
+    from calib.robot.kinematics import frames_of
 
     T_nom = frames_of(world.robot, sub.q_rad)[:, -1]
     T_true = world.truth.frame_poses(sub)[:, -1]

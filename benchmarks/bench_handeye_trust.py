@@ -1,5 +1,5 @@
 """Does the hand-eye result deserve its ``trusted`` flag and its sigma? Coverage on an
-independent tracker simulation (tests/trackersim.py, written apart from
+independent tracker simulation (elastocal/worlds/tracker_world.py, written apart from
 synthetic_images/tracker.py).
 
     python benchmarks/bench_handeye_trust.py              # 20 seeds per case (~8 min here)
@@ -35,8 +35,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from elastocal.worlds.tracker_world import GOALS, Case, coverage_rows, outcome_of, write_dataset  # noqa: E402
 from handeye import HandEyeOptions, compute_handeye  # noqa: E402
-from tests.trackersim import GOALS, Case, coverage_rows, outcome_of, write_dataset  # noqa: E402
 
 CASES = (Case(nests=True, noise_scale=1.0), Case(nests=True, noise_scale=2.0),
          Case(nests=True, noise_scale=3.0),

@@ -1,4 +1,4 @@
-"""The honest noise floor on data the project did not write (tests/floorworld.py).
+"""The honest noise floor on data the project did not write (elastocal/worlds/floor_world.py).
 
 Per case: the floor the diagnosis claims over the true floor (the floor computed with the
 true sigmas), the held-out error over the true floor, the noise source, and the verdict;
@@ -20,10 +20,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from floorworld import make_case  # noqa: E402
-
 from calib import calibrate, paper8_robot, paper12_robot  # noqa: E402
-from calib.diagnose import diagnose  # noqa: E402
+from calib.lab.diagnose import diagnose  # noqa: E402
+from elastocal.worlds.floor_world import make_case  # noqa: E402
 
 #: (label, arm, case options, how the noise is made known)
 CASES = [

@@ -1,6 +1,6 @@
 """The model lab on physics written independently of the project (issue 11).
 
-Data sets from benchmarks/physics_world.py (its own chain, static gravity recursion, time
+Data sets from elastocal/worlds/physics_world.py (its own chain, static gravity recursion, time
 laws; see there): gravity sag of the whole arm, friction growing with the joint load,
 thermal growth of one link, gravity + a drifting joint zero, gravity + load friction, on
 the paper's 8- and 12-joint arms and a 7-axis arm, 200 configurations, payloads 0/1/2 kg,
@@ -28,10 +28,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from benchmarks.physics_world import ARMS, planted_case  # noqa: E402
 from calib import calibrate  # noqa: E402
-from calib.diagnose import diagnose  # noqa: E402
-from calib.lab import run_lab  # noqa: E402
+from calib.lab.diagnose import diagnose  # noqa: E402
+from calib.lab.loop import run_lab  # noqa: E402
+from elastocal.worlds.physics_world import ARMS, planted_case  # noqa: E402
 
 #: signature of the gravity sag per seed (mm RMS at the measured frame)
 GRAVITY_MM = (0.3, 1.0, 3.0, 0.12)

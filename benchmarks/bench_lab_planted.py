@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 
 from calib import calibrate  # noqa: E402
-from calib.diagnose import diagnose  # noqa: E402
+from calib.lab.diagnose import diagnose  # noqa: E402
 from synthetic_images.planted import (  # noqa: E402
     LIBRARY_PLANTS,
     MEASUREMENT_SIDE,

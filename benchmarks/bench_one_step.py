@@ -32,10 +32,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from calib.calibration import build_model, position_errors_mm  # noqa: E402
-from calib.design import detmax  # noqa: E402
+from calib.design.detmax import detmax  # noqa: E402
 from calib.identify import Problem, get_method  # noqa: E402
-from calib.posetable import PoseTable  # noqa: E402
-from calib.robot import paper12_robot  # noqa: E402
+from calib.robot.nominal import paper12_robot  # noqa: E402
+from calib.tables.posetable import PoseTable  # noqa: E402
 from synthetic_images.truth import paper12_truth  # noqa: E402
 
 #: (label, sigma_pos_mm, sigma_rot_rad) of the solves compared

@@ -1,4 +1,4 @@
-"""Robust identification on tables with gross rows (tests/outlierworld.py: an independent
+"""Robust identification on tables with gross rows (elastocal/worlds/outlier_world.py: an independent
 arm and corruptions in closed form; the paper's 8-joint arm, 60 configurations, 160
 parameters, noise 0.02 mm / 5e-5 rad).
 
@@ -28,9 +28,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from outlierworld import KINDS, heldout_median_mm, make_case  # noqa: E402
-
 from calib import calibrate, paper8_robot  # noqa: E402
+from elastocal.worlds.outlier_world import KINDS, heldout_median_mm, make_case  # noqa: E402
 
 ROBOT = paper8_robot()
 COUNTS = (1, 3, 6)

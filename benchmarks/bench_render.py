@@ -121,7 +121,7 @@ def print_stages(cam, n: int, t: dict, scene) -> None:
 
 def time_dataset(world, cam, n: int, tmp: Path) -> None:
     """write_dataset end to end, 4 configurations x n frames, with 1 and 2 workers."""
-    from calib.posetable import PoseTable
+    from calib.tables.posetable import PoseTable
     from synthetic_images.dataset import write_dataset
     from synthetic_images.visibility import visible_pool
 
@@ -148,7 +148,7 @@ def main(argv=None):
     world = default_world(0)
     cam = world.camera if args.scale == 1 else R.scaled_camera(world.camera, args.scale)
     # a visible configuration of the default world
-    from calib.posetable import PoseTable
+    from calib.tables.posetable import PoseTable
     from synthetic_images.visibility import visible_pool
 
     q = visible_pool(world, 1, rng=3)

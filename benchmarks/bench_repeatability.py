@@ -36,7 +36,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from calib.posetable import PoseTable  # noqa: E402
+from calib.tables.posetable import PoseTable  # noqa: E402
 from synthetic_images import render as R  # noqa: E402
 from synthetic_images.dataset import world_render_defaults  # noqa: E402
 from synthetic_images.imperfections import PAPER_VIBRATION  # noqa: E402

@@ -33,7 +33,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from calib import se3  # noqa: E402
+from calib.utils import se3  # noqa: E402
 from synthetic_images.render import RenderSettings, marker_corners_px, render_roi  # noqa: E402
 from synthetic_images.sensor import SensorSettings, lab_sensor  # noqa: E402
 from vision.camera import paper_camera  # noqa: E402
@@ -121,7 +121,7 @@ def routes(n_configs: int, scale: float, seed: int = 0) -> None:
     and noise seed)."""
     import time
 
-    from calib.posetable import PoseTable
+    from calib.tables.posetable import PoseTable
     from synthetic_images.dataset import world_render_defaults
     from synthetic_images.render import render_frame, scaled_camera
     from synthetic_images.visibility import visible_pool

@@ -15,7 +15,7 @@ robots: repeated grouped cross-validation with the one-standard-error rule choos
 geometry level and the effects, calib/lab_cv.py); "chosen on 11-26" is ``elastocal
 lab --validate`` with the 11-26 session choosing the geometry level and the effects, so its
 11-26 figure is optimistic (the two kept-back sessions give the honest one). Printed
-figures, not a timed test (tests/test_tiago.py checks them).
+figures, not a timed test (tests/calib/lab/test_tiago.py checks them).
 """
 
 from __future__ import annotations
@@ -26,11 +26,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from calib.importers import read_figaroh  # noqa: E402
-from calib.lab import run_lab  # noqa: E402
+from calib.lab.loop import run_lab  # noqa: E402
 from calib.measurement import fit_points, norm_rmse_mm, only_points, point_errors_mm  # noqa: E402
-from calib.urdf import read_urdf  # noqa: E402
-from calib.urdf_convert import robot_from_urdf  # noqa: E402
+from calib.robot.urdf import read_urdf  # noqa: E402
+from calib.robot.urdf_convert import robot_from_urdf  # noqa: E402
+from calib.tables.importers import read_figaroh  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "tiago"
 TRAIN = DATA / "qualisys_2021-11-30_static_postures.csv"

@@ -31,7 +31,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from calib import se3  # noqa: E402
+from calib.utils import se3  # noqa: E402
 from synthetic_images.render import RenderSettings, marker_corners_px, render_frame, render_roi  # noqa: E402
 from vision.average import FrameCorners, average_marker  # noqa: E402
 from vision.camera import paper_camera  # noqa: E402

@@ -29,7 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from calib import se3  # noqa: E402
+from calib.utils import se3  # noqa: E402
 from synthetic_images.board_render import (  # noqa: E402
     BoardRenderSettings,
     marker_corners_true,

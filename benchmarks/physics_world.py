@@ -37,8 +37,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from calib.posetable import PoseTable
-from calib.robot import Robot, paper8_robot, paper12_robot
+from calib.robot.nominal import Robot, paper8_robot, paper12_robot
+from calib.tables.posetable import PoseTable
 
 G_MPS2 = 9.81
 KINDS = ("gravity", "load-friction", "thermal", "gravity+drift", "gravity+load-friction", "none")

@@ -8,7 +8,7 @@ Names are imported on first use, so that ``elastocal --help`` and light commands
 without loading SciPy.
 """
 
-from .lazy import attach
+from calib.utils.lazy import attach
 
 __getattr__, __dir__, __all__ = attach(__name__, {
     "Calibration": ".calibration",

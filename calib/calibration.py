@@ -13,19 +13,19 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from . import se3
-from .effects import Chebyshev, Effect
-from .effects.registry import parse_effects
-from .errors import IdentifiabilityError, InputError
-from .fileio import atomic_write_json, read_json
-from .geometry_levels import GEOMETRY_LEVELS
-from .identify import Identifiability, Iteration, Problem, get_method
-from .identify.identifiability import analyse_linearisation
-from .identify.outliers import OutlierReport, outlier_report
-from .identify.reduce import Gauge, reduce_model
-from .identify.robust import DEFAULT_LOSS, DEFAULT_THRESHOLD_SIGMA, robust_settings, robust_solve
-from .model import Model
-from .threads import blas_threads_for_size
+from calib.effects import Chebyshev, Effect
+from calib.effects.registry import parse_effects
+from calib.geometry_levels import GEOMETRY_LEVELS
+from calib.identify import Identifiability, Iteration, Problem, get_method
+from calib.identify.identifiability import analyse_linearisation
+from calib.identify.outliers import OutlierReport, outlier_report
+from calib.identify.reduce import Gauge, reduce_model
+from calib.identify.robust import DEFAULT_LOSS, DEFAULT_THRESHOLD_SIGMA, robust_settings, robust_solve
+from calib.model import Model
+from calib.utils import se3
+from calib.utils.errors import IdentifiabilityError, InputError
+from calib.utils.fileio import atomic_write_json, read_json
+from calib.utils.threads import blas_threads_for_size
 
 MODEL_FORMAT = "elastocal-model"
 MODEL_VERSION = 1
@@ -46,8 +46,8 @@ def build_model(robot, effects=None, order: int | None = 2, chebyshev: bool = Tr
     ``registration`` of the measuring frame and the ``tool-points`` (or, if given among the
     effects, the rigid ``tool-body``) are added.
     """
-    from .effects import Geometry, Registration, ToolPoints
-    from .effects.point_frames import point_ids
+    from calib.effects import Geometry, Registration, ToolPoints
+    from calib.effects.point_frames import point_ids
 
     if effects is None:
         extra: list[Effect] = []

@@ -30,7 +30,7 @@ def add_measurement_options(p: argparse.ArgumentParser, required: bool = True) -
 
 def robot_from_args(args):
     """The robot of ``--robot`` (with ``--base``/``--tip`` for a URDF)."""
-    from .urdf_convert import load_robot_description
+    from calib.robot.urdf_convert import load_robot_description
 
     return load_robot_description(args.robot, getattr(args, "base", None),
                                   getattr(args, "tip", None))
@@ -38,7 +38,7 @@ def robot_from_args(args):
 
 def uses_urdf_tables(robot) -> bool:
     """Whether tables of ``robot`` name joints by the robot (URDF, prismatic joints) rather
-    than ``q<j>_deg`` only: then they are read by :mod:`calib.pointtable`."""
+    than ``q<j>_deg`` only: then they are read by :mod:`calib.tables.pointtable`."""
     return robot.source is not None or bool(robot.prismatic.any())
 
 
@@ -47,14 +47,14 @@ def read_measurements(robot, poses=None, points=None, point_ids=None, require: b
     """The table of ``--poses``, ``--points`` or ``--configs`` for ``robot``.
 
     Pose tables of robot.toml robots are read as DESIGN.md fixes them; tables of URDF
-    robots and point tables by :func:`calib.pointtable.read_point_table` (joint columns by
+    robots and point tables by :func:`calib.tables.pointtable.read_point_table` (joint columns by
     name or ``q<j>``). ``point_ids`` (comma-separated) keeps only those tool points.
     """
     import numpy as np
 
-    from .errors import InputError
-    from .pointtable import read_point_table
-    from .posetable import read_pose_table
+    from calib.tables.pointtable import read_point_table
+    from calib.tables.posetable import read_pose_table
+    from calib.utils.errors import InputError
 
     path = points or poses or configs
     if points is not None or uses_urdf_tables(robot):

@@ -11,9 +11,9 @@ import math
 import sys
 from pathlib import Path
 
-from .argtypes import nonnegative_int, positive_float, positive_int
-from .cli_inputs import add_measurement_options, add_robot_options
-from .geometry_levels import GEOMETRY_LEVELS
+from calib.geometry_levels import GEOMETRY_LEVELS
+from elastocal.commands.argtypes import nonnegative_int, positive_float, positive_int
+from elastocal.commands.inputs import add_measurement_options, add_robot_options
 
 
 def print_unless_quiet(args, text: str) -> None:
@@ -53,7 +53,7 @@ def add_unconverged_option(p: argparse.ArgumentParser) -> None:
 def check_converged(args, cal, where: str) -> None:
     """NotConvergedError (exit 4) for a fit that did not converge, unless
     ``--allow-unconverged`` (then a warning on stderr)."""
-    from .errors import NotConvergedError
+    from calib.utils.errors import NotConvergedError
 
     if cal.converged:
         return
@@ -125,7 +125,7 @@ def _parse_value(text: str):
 
 def parse_options(items) -> dict:
     """``["key=value", ...]`` -> dict of method options."""
-    from .errors import InputError
+    from calib.utils.errors import InputError
 
     out = {}
     for item in items or ():
@@ -204,7 +204,7 @@ def _identifiability_hint(poses) -> str:
 def _check_method_options(name, solver, opts) -> None:
     import inspect
 
-    from .errors import InputError
+    from calib.utils.errors import InputError
 
     params = inspect.signature(solver).parameters
     allowed = [k for k, v in params.items()
@@ -216,17 +216,17 @@ def _check_method_options(name, solver, opts) -> None:
 
 
 def cmd_calibrate(args) -> int:
-    from .calibration import build_model, calibrate
-    from .cli_inputs import read_measurements, robot_from_args, uses_urdf_tables
-    from .errors import IdentifiabilityError
-    from .fileio import atomic_write_json
-    from .identify import get_method
-    from .outputs import output_directory, prepare_output_dir
+    from calib.calibration import build_model, calibrate
+    from calib.identify import get_method
+    from calib.utils.errors import IdentifiabilityError
+    from calib.utils.fileio import atomic_write_json
+    from calib.utils.outputs import output_directory, prepare_output_dir
+    from elastocal.commands.inputs import read_measurements, robot_from_args, uses_urdf_tables
 
     inputs = (args.robot, args.poses, args.points, args.effects_from)
     prepare_output_dir(args.out, "calibrate", inputs=inputs)
     if args.effects_from is not None:
-        from .effects_from import read_effects_from
+        from calib.effects_from import read_effects_from
 
         effects, level, cheb = read_effects_from(args.effects_from)
         args.effects = args.effects or effects
@@ -266,7 +266,7 @@ def cmd_calibrate(args) -> int:
 
 def _calibration_summary(cal, table, geometry, out) -> str:
     """The lines ``calibrate`` prints."""
-    from .measurement import frames_summary
+    from calib.measurement import frames_summary
 
     robot, b, a, ident = cal.robot, cal.residuals_before, cal.residuals_after, cal.identifiability
     rows = f"{table.n_configurations} configurations"
@@ -300,13 +300,13 @@ def _terms_in_short(model) -> str:
 
 
 def cmd_predict(args) -> int:
-    from .calibration import Calibration
-    from .cli_inputs import read_measurements
-    from .errors import InputError
-    from .fileio import atomic_write_text
-    from .measurement import expand_to_points, predicted_points_text
-    from .outputs import check_output_file
-    from .posetable import write_pose_table
+    from calib.calibration import Calibration
+    from calib.measurement import expand_to_points, predicted_points_text
+    from calib.tables.posetable import write_pose_table
+    from calib.utils.errors import InputError
+    from calib.utils.fileio import atomic_write_text
+    from calib.utils.outputs import check_output_file
+    from elastocal.commands.inputs import read_measurements
 
     check_output_file(args.out, (args.model, args.configs))
     cal = Calibration.load(args.model)

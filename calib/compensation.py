@@ -21,7 +21,7 @@ Two methods:
 
 Both return per-target status; targets that cannot be reached inside the joint limits are
 flagged by row, never dropped. For several payloads pass a
-:class:`calib.multiload.MultiLoadCalibration`; rows are compensated with the parameters
+:class:`calib.design.multiload.MultiLoadCalibration`; rows are compensated with the parameters
 interpolated to their ``load_kg``.
 
     >>> res = compensate(cal, targets, method="full")      # doctest: +SKIP
@@ -35,10 +35,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from . import se3
-from .errors import InputError
-from .ik import IKResult, chain_kinematics, model_kinematics, solve_ik
-from .posetable import PoseTable
+from calib.robot.ik import IKResult, chain_kinematics, model_kinematics, solve_ik
+from calib.tables.posetable import PoseTable
+from calib.utils import se3
+from calib.utils.errors import InputError
 
 log = logging.getLogger(__name__)
 
@@ -212,8 +212,8 @@ def full_commands(model, p, targets: PoseTable, q_seed=None, **ik_options):
 
 def _params_for_loads(source, loads, outside):
     """[(rows, model, p, note)] grouping rows of equal load."""
-    from .calibration import Calibration
-    from .multiload import MultiLoadCalibration
+    from calib.calibration import Calibration
+    from calib.design.multiload import MultiLoadCalibration
 
     groups = []
     uniq = np.unique(np.round(loads, 9))
@@ -263,7 +263,7 @@ def compensate(source, targets: PoseTable, method: str = "classified", load_kg=N
         range: ``"error"``, ``"clamp"`` or ``"extrapolate"``
     nominal_ik : the q columns are only rough guesses: first solve the nominal robot's IK
         from them (with restarts) and use that as seed and rest posture
-    ik_options : passed to :func:`calib.ik.solve_ik`
+    ik_options : passed to :func:`calib.robot.ik.solve_ik`
     """
     if method not in METHODS:
         raise InputError(f"unknown compensation method '{method}' (choose from {', '.join(METHODS)})")

@@ -35,10 +35,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve, solve_triangular
 
-from .errors import InputError
-from .identify.problem import DEFAULT_SIGMA_POS_MM, DEFAULT_SIGMA_ROT_RAD
-from .posetable import PoseTable
-from .threads import blas_threads
+from calib.identify.problem import DEFAULT_SIGMA_POS_MM, DEFAULT_SIGMA_ROT_RAD
+from calib.tables.posetable import PoseTable
+from calib.utils.errors import InputError
+from calib.utils.threads import blas_threads
 
 log = logging.getLogger(__name__)
 
@@ -208,8 +208,8 @@ class _Prebound:
 def _resolve_model(model, p):
     """(Model or _Prebound, p) from a Model, a Calibration (its estimate is the default p)
     or a Robot. Pass the first item on to design_jacobian; use ``_plain`` for the Model."""
-    from .calibration import Calibration, build_model
-    from .robot import Robot
+    from calib.calibration import Calibration, build_model
+    from calib.robot.nominal import Robot
 
     if isinstance(model, _Prebound):
         pass

@@ -5,9 +5,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .argtypes import nonnegative_float, nonnegative_int, positive_int
-from .cli_inputs import add_robot_options, read_measurements, robot_from_args, uses_urdf_tables
-from .commands import print_unless_quiet
+from elastocal.commands.argtypes import nonnegative_float, nonnegative_int, positive_int
+from elastocal.commands.calibrate import print_unless_quiet
+from elastocal.commands.inputs import add_robot_options, read_measurements, robot_from_args, uses_urdf_tables
 
 
 def _identifiable_on(model, robot, q_rad):
@@ -17,9 +17,9 @@ def _identifiable_on(model, robot, q_rad):
     joint's ``d``): judged on poses of the nominal robot there."""
     import numpy as np
 
-    from .identify.reduce import reduce_model
-    from .kinematics import forward_kinematics
-    from .posetable import PoseTable
+    from calib.identify.reduce import reduce_model
+    from calib.robot.kinematics import forward_kinematics
+    from calib.tables.posetable import PoseTable
 
     n = len(q_rad)
     table = PoseTable(config=tuple(f"c{i}" for i in range(n)), seq=np.arange(1, n + 1),
@@ -29,7 +29,7 @@ def _identifiable_on(model, robot, q_rad):
 
 
 def register(sub) -> None:
-    from .commands import add_sigma_options
+    from elastocal.commands.calibrate import add_sigma_options
 
     p = sub.add_parser(
         "design", help="choose D-optimal calibration configurations (DETMAX)",
@@ -105,13 +105,13 @@ def register(sub) -> None:
 def cmd_design(args) -> int:
     import numpy as np
 
-    from .calibration import build_model
-    from .commands import warn_few_configurations
-    from .design import detmax, random_design
-    from .errors import InputError
-    from .outputs import check_output_file
-    from .pointtable import write_point_table
-    from .posetable import write_pose_table
+    from calib.calibration import build_model
+    from calib.design.detmax import detmax, random_design
+    from calib.tables.pointtable import write_point_table
+    from calib.tables.posetable import write_pose_table
+    from calib.utils.errors import InputError
+    from calib.utils.outputs import check_output_file
+    from elastocal.commands.calibrate import warn_few_configurations
 
     if not 0.0 <= args.margin < 0.5:
         raise InputError(f"--margin must be in [0, 0.5), got {args.margin}")
@@ -173,10 +173,10 @@ def cmd_design(args) -> int:
 
 
 def cmd_multiload(args) -> int:
-    from .calibration import Calibration
-    from .errors import InputError
-    from .multiload import MultiLoadCalibration
-    from .outputs import check_output_file
+    from calib.calibration import Calibration
+    from calib.design.multiload import MultiLoadCalibration
+    from calib.utils.errors import InputError
+    from calib.utils.outputs import check_output_file
 
     if len(args.models) < 2:
         raise InputError("--models: give at least two model.json files, one per payload (a "
@@ -195,13 +195,13 @@ def _status_path(out: Path) -> Path:
 
 def cmd_compensate(args) -> int:
 
-    from .calibration import Calibration
-    from .compensation import compensate
-    from .errors import InputError
-    from .fileio import atomic_write_text
-    from .multiload import MultiLoadCalibration
-    from .outputs import check_distinct, check_output_file
-    from .posetable import read_pose_table
+    from calib.calibration import Calibration
+    from calib.design.compensation import compensate
+    from calib.design.multiload import MultiLoadCalibration
+    from calib.tables.posetable import read_pose_table
+    from calib.utils.errors import InputError
+    from calib.utils.fileio import atomic_write_text
+    from calib.utils.outputs import check_distinct, check_output_file
 
     if (args.model is None) == (args.multiload is None):
         raise InputError("give exactly one of --model and --multiload")
@@ -226,7 +226,7 @@ def cmd_compensate(args) -> int:
             f"{res.model_pos_err_mm[r]:.3g} mm){more}; {bad.size} of {targets.n} targets failed "
             "(--allow-unreachable writes them flagged)",
             path=args.targets, row=r + 1)
-    from .posetable import write_pose_table
+    from calib.tables.posetable import write_pose_table
 
     write_pose_table(args.out, res.commands_table(targets))
     atomic_write_text(status_path, res.status_csv_text(targets))

@@ -14,8 +14,8 @@ specs (start values, knots, fitted values) are in the JSON files, and this reads
 
 from __future__ import annotations
 
-from .errors import InputError
-from .fileio import read_json
+from calib.utils.errors import InputError
+from calib.utils.fileio import read_json
 
 
 def read_effects_from(path) -> tuple[str | None, str | None, bool | None]:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import importlib.util
 
-from .errors import ElastocalError
+from calib.utils.errors import ElastocalError
 
 #: top-level module -> the extra of pyproject.toml that installs it
 EXTRA_OF_MODULE = {

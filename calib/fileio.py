@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from calib.utils.errors import InputError
 
 
 def atomic_write_text(path, text: str) -> Path:

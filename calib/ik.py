@@ -33,8 +33,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import se3
-from .kinematics import frames_and_jacobian
+from calib.robot.kinematics import frames_and_jacobian
+from calib.utils import se3
 
 __all__ = ["IKResult", "chain_kinematics", "model_kinematics", "solve_ik"]
 
@@ -88,7 +88,7 @@ class IKResult:
 def chain_kinematics(robot, mdh_offsets=None):
     """Kinematics callable of ``robot``'s MDH chain with fixed ``mdh_offsets`` (k, 4) or
     (k, 6) joint-channel offsets added (default none: the nominal robot; columns in
-    :mod:`calib.kinematics`)."""
+    :mod:`calib.robot.kinematics`)."""
     off = None
     if mdh_offsets is not None:
         off = np.asarray(mdh_offsets, dtype=float)

@@ -10,7 +10,7 @@ Two layouts, both "wide" (one row per configuration, every point's coordinates i
 - ``wide``: any such CSV, with the point and joint columns and their units named by the
   caller (:class:`WideLayout`).
 
-Every problem is one :class:`~calib.errors.InputError` naming the file, row and column: a
+Every problem is one :class:`~calib.utils.errors.InputError` naming the file, row and column: a
 missing or unknown column, a non-number or NaN (or, with ``skip_nan``, the row is left out
 and counted), and units that cannot be right -- angles beyond one turn (2 pi rad, 360 deg),
 joint values far outside the robot's limits, points 1000 times off (a cloud smaller than
@@ -26,10 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import se3
-from .errors import InputError
-from .fileio import read_csv_rows
-from .posetable import PoseTable
+from calib.tables.posetable import PoseTable
+from calib.utils import se3
+from calib.utils.errors import InputError
+from calib.utils.fileio import read_csv_rows
 
 FORMATS = ("figaroh", "wide")
 LENGTH_UNITS = {"m": 1000.0, "mm": 1.0}

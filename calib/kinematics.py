@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import se3
+from calib.utils import se3
 
 #: number of columns of the joint channel (see the module docstring)
 N_OFFSETS = 6

@@ -1,13 +1,13 @@
 """The model lab loop: identify, diagnose, add the best supported effect, re-identify.
 
-    >>> from calib.lab import run_lab
+    >>> from calib.lab.loop import run_lab
     >>> lab = run_lab(robot, poses, out="lab/")        # doctest: +SKIP
     >>> print(lab.to_markdown())
     >>> lab.final.save("model.json")
 
 It keeps going while a candidate helps and, when there is an independent noise estimate
 (the table's sigma columns, given sigmas, repeated configurations), while the held-out
-error is measurably above that floor (calib/diagnose/floor.py). It stops with the honest
+error is measurably above that floor (calib/lab/diagnose/floor.py). It stops with the honest
 reason: at the noise floor (only with an independent floor); so many times the floor with
 nothing significant left (unexplained structure remains); nothing significant left but no
 independent noise estimate to tell noise from structure; an effect that cannot be added
@@ -27,16 +27,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .calibration import Calibration, build_model, calibrate
-from .diagnose import diagnose
-from .effects.registry import parse_effects
-from .errors import ElastocalError
-from .fileio import atomic_write_bytes, atomic_write_text, to_json
-from .geometry_levels import GEOMETRY_LEVELS
-from .lab_cv import SMALL_SET
-from .lab_select import ValidationSelection, default_candidates, select_on_validation
-from .outputs import output_directory
-from .threads import blas_threads
+from calib.calibration import Calibration, build_model, calibrate
+from calib.effects.registry import parse_effects
+from calib.geometry_levels import GEOMETRY_LEVELS
+from calib.lab.diagnose import diagnose
+from calib.lab.select import ValidationSelection, default_candidates, select_on_validation
+from calib.lab_cv import SMALL_SET
+from calib.utils.errors import ElastocalError
+from calib.utils.fileio import atomic_write_bytes, atomic_write_text, to_json
+from calib.utils.outputs import output_directory
+from calib.utils.threads import blas_threads
 
 log = logging.getLogger(__name__)
 
@@ -96,7 +96,7 @@ class LabResult:
     final: Calibration
     stop_reason: str
     diagnoses: list = field(default_factory=list, repr=False)
-    #: the choice made on a validation session (:mod:`calib.lab_select`), or None
+    #: the choice made on a validation session (:mod:`calib.lab.select`), or None
     selection: ValidationSelection | None = None
     #: the choice made by repeated cross-validation (:mod:`calib.lab_cv`), or None
     cv_selection: object = None
@@ -189,7 +189,7 @@ class LabResult:
         return fig
 
     def error_fall_png(self) -> bytes:
-        from .diagnose.views import png_bytes
+        from calib.lab.diagnose.views import png_bytes
 
         return png_bytes(self.error_fall_figure())
 
@@ -204,7 +204,7 @@ class LabResult:
 
     def save(self, out) -> Path:
         """Write the lab's files (:meth:`write_files`) as the output folder ``out`` of
-        ``elastocal lab`` (:func:`calib.outputs.output_directory`: a new folder appears
+        ``elastocal lab`` (:func:`calib.utils.outputs.output_directory`: a new folder appears
         complete or not at all; a previous lab output gets its files replaced; any other
         non-empty folder is refused)."""
         out = Path(out)
@@ -220,7 +220,7 @@ def _floor_label(step: LabStep) -> str:
 
 def _brief(spec: str | None) -> str:
     """A spec with its shape options only (no start values, knots, drop lists)."""
-    from .effects.spec_text import short_spec
+    from calib.effects.spec_text import short_spec
 
     return short_spec(spec, max_chars=80)
 
@@ -247,7 +247,7 @@ def run_lab(robot, poses, *, effects=None, order: int = 2, max_steps: int = 6, m
     sigma_pos_mm, sigma_rot_rad : known measurement noise (else estimated by the diagnosis)
     camera_T_c_0 : camera pose ^cT_0 (4x4) for camera-scale, if known
     progress : show a progress bar
-    diagnose_options : passed to :func:`calib.diagnose.diagnose`; its ``loss`` and
+    diagnose_options : passed to :func:`calib.lab.diagnose.diagnose`; its ``loss`` and
         ``outlier_threshold`` also go to every identification (outliers are screened the
         same way in both)
     geometry, chebyshev : the starting model's rigid part and Chebyshev term, as in
@@ -257,7 +257,7 @@ def run_lab(robot, poses, *, effects=None, order: int = 2, max_steps: int = 6, m
         model is also scored on it (``LabStep.validation_rms_mm``)
     choose_on_validation : with ``validation``, choose the geometry level (unless
         ``geometry`` is given) and the added effects on it
-        (:func:`calib.lab_select.select_on_validation`, at most ``max_steps`` effects, the
+        (:func:`calib.lab.select.select_on_validation`, at most ``max_steps`` effects, the
         candidates of ``diagnose_options["effects"]`` if given)
         instead of by within-session cross-validation; the
         chosen model is then diagnosed once (step 0: what is left) and
@@ -340,7 +340,7 @@ def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigm
         cal = new_cal
         d_prev = d
         d = diagnose(cal, poses, camera_T_c_0=camera_T_c_0, **sig, **opts)
-        from .diagnose.text import suggestion_dict
+        from calib.lab.diagnose.text import suggestion_dict
 
         steps.append(_step(len(steps), used.cand.effect.spec(), cal, d, suggestion_dict(d_prev, used),
                            time.perf_counter() - t0, validation))
@@ -361,7 +361,7 @@ def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigm
 def _guarded(robot, poses, start_cal, cal, steps, diags, stop, method, sig):
     """A small set: the loop's final model is kept only when its repeated-CV error is not
     measurably (one paired SE) above the start's; else the lab returns the start."""
-    from .lab_cv import not_worse_than_start
+    from calib.lab_cv import not_worse_than_start
 
     try:
         ok, a, b = not_worse_than_start(robot, poses, start_cal, cal, method=method, **sig)
@@ -406,7 +406,7 @@ def _chosen_by_cv(robot, poses, effects, max_steps, method, sigma_pos_mm, sigma_
                   diagnose_options, geometry, chebyshev, order, repeats, seed) -> LabResult:
     """The lab with the choice made by repeated cross-validation (:mod:`calib.lab_cv`), then
     the chosen model refitted with the user's loss and diagnosed once."""
-    from .lab_cv import select_by_cv
+    from calib.lab_cv import select_by_cv
 
     opts = dict(diagnose_options or {})
     start = [e for e in (effects.split(",") if isinstance(effects, str) else effects or ()) if e]
@@ -429,8 +429,8 @@ def _chosen_by_cv(robot, poses, effects, max_steps, method, sigma_pos_mm, sigma_
 def _extended(robot, spec_list, order, current, reduce, poses):
     """The model of the next lab step: ``spec_list`` on the current rigid geometry term
     (reduced to what ``poses`` can determine when the lab reduces), bound to ``poses``."""
-    from .identify.reduce import reduce_model
-    from .model import Model
+    from calib.identify.reduce import reduce_model
+    from calib.model import Model
 
     if not reduce:
         return build_model(robot, spec_list, order=order).bind(poses)
@@ -465,7 +465,7 @@ def stop_reason(d) -> str:
 
 
 def _step(i, added, cal, d, suggestion, elapsed, validation=None) -> LabStep:
-    from .diagnose.text import verdict
+    from calib.lab.diagnose.text import verdict
 
     val = None
     if validation is not None:

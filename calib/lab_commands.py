@@ -5,16 +5,16 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .argtypes import nonnegative_int, positive_int
-from .cli_inputs import add_measurement_options, add_robot_options
-from .commands import (
+from calib.geometry_levels import GEOMETRY_LEVELS
+from elastocal.commands.argtypes import nonnegative_int, positive_int
+from elastocal.commands.calibrate import (
     add_robust_options,
     add_sigma_options,
     add_unconverged_option,
     check_converged,
     print_unless_quiet,
 )
-from .geometry_levels import GEOMETRY_LEVELS
+from elastocal.commands.inputs import add_measurement_options, add_robot_options
 
 #: console lines of the lab commands are at most this long (machine specs go to the JSON files)
 MAX_LINE = 160
@@ -115,8 +115,8 @@ def _camera(path):
         return None
     import numpy as np
 
-    from .errors import InputError
-    from .fileio import read_json
+    from calib.utils.errors import InputError
+    from calib.utils.fileio import read_json
 
     d = read_json(path, "camera pose file")
     T = d.get("T_c_0") if isinstance(d, dict) else d
@@ -130,7 +130,7 @@ def _camera(path):
 
 
 def _options(args) -> dict:
-    from .errors import InputError
+    from calib.utils.errors import InputError
 
     if not 0 < args.fdr < 1:
         raise InputError(f"--fdr must be in (0, 1), got {args.fdr}")
@@ -144,13 +144,13 @@ def _options(args) -> dict:
 
 
 def cmd_diagnose(args) -> int:
-    from .calibration import Calibration
-    from .cli_inputs import read_measurements
-    from .diagnose import diagnose
-    from .diagnose.views import write_report
-    from .errors import InputError
-    from .fileio import atomic_write_json
-    from .outputs import check_output_file, prepare_output_dir
+    from calib.calibration import Calibration
+    from calib.lab.diagnose import diagnose
+    from calib.lab.diagnose.views import write_report
+    from calib.utils.errors import InputError
+    from calib.utils.fileio import atomic_write_json
+    from calib.utils.outputs import check_output_file, prepare_output_dir
+    from elastocal.commands.inputs import read_measurements
 
     opts = _options(args)
     inputs = (args.model, args.poses, args.points, args.camera)
@@ -178,10 +178,10 @@ def cmd_diagnose(args) -> int:
 
 
 def cmd_lab(args) -> int:
-    from .cli_inputs import read_measurements, robot_from_args, uses_urdf_tables
-    from .commands import warn_few_configurations
-    from .lab import run_lab
-    from .outputs import prepare_output_dir
+    from calib.lab.loop import run_lab
+    from calib.utils.outputs import prepare_output_dir
+    from elastocal.commands.calibrate import warn_few_configurations
+    from elastocal.commands.inputs import read_measurements, robot_from_args, uses_urdf_tables
 
     opts = _options(args)
     prepare_output_dir(args.out, "lab", inputs=(args.robot, args.poses, args.points, args.validate,

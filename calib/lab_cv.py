@@ -43,10 +43,10 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 from scipy import stats
 
-from .calibration import build_model, calibrate
-from .errors import ElastocalError
-from .geometry_levels import GEOMETRY_LEVELS
-from .posetable import PoseTable
+from calib.calibration import build_model, calibrate
+from calib.geometry_levels import GEOMETRY_LEVELS
+from calib.tables.posetable import PoseTable
+from calib.utils.errors import ElastocalError
 
 log = logging.getLogger(__name__)
 
@@ -135,7 +135,7 @@ class CVScore:
 
 def model_label(geometry: str, effects) -> str:
     """``full + gravity + load-friction:joints=7``: short names only."""
-    from .effects.spec_text import short_spec
+    from calib.effects.spec_text import short_spec
 
     return " + ".join([geometry] + [short_spec(e, max_chars=80) for e in effects])
 
@@ -235,7 +235,7 @@ class CVSelection:
 
 def _fit_full(robot, poses, geometry, effects, shape, fit_options, prev=None):
     """Full-data fit (reduced to what the data determine), warm-started from ``prev``."""
-    from .identify.reduce import reduce_model
+    from calib.identify.reduce import reduce_model
 
     model = build_model(robot, ",".join(effects) or None, geometry=geometry, data=poses, **shape)
     model = reduce_model(model, poses)[0]
@@ -362,7 +362,7 @@ def _move(cur: CVScore, scores: list[CVScore], keys) -> tuple[int | None, str]:
 
 
 def _with(effects, spec):
-    from .lab_select import with_candidate
+    from calib.lab.select import with_candidate
 
     return with_candidate(tuple(effects), spec)
 
@@ -376,7 +376,7 @@ def select_by_cv(robot, poses, *, geometry_levels=GEOMETRY_LEVELS, candidates=No
     ----------
     robot : Robot; poses : PoseTable (points and/or poses)
     geometry_levels : rigid levels to choose from (one level: fixed)
-    candidates : effect specs to try (default :func:`calib.lab_select.default_candidates`)
+    candidates : effect specs to try (default :func:`calib.lab.select.default_candidates`)
     start_effects : specs every model has; max_steps : at most this many effects added
     repeats, n_folds, seed : the CV (deterministic for a fixed seed)
     screen : per step, only the ``screen`` candidates with the smallest in-sample F-test
@@ -385,7 +385,7 @@ def select_by_cv(robot, poses, *, geometry_levels=GEOMETRY_LEVELS, candidates=No
     fit_options : passed to :func:`calib.calibration.calibrate`; the default loss here is
         plain least squares (a robust loss would leave out different rows per model)
     """
-    from .lab_select import default_candidates
+    from calib.lab.select import default_candidates
 
     fit_options = {"loss": "linear", **fit_options}
     quick = {**fit_options, "max_iter": QUICK_ITER}

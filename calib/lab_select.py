@@ -1,6 +1,6 @@
 """Model selection on a second session: the lab's choice when within-session CV cannot judge.
 
-    >>> from calib.lab_select import select_on_validation
+    >>> from calib.lab.select import select_on_validation
     >>> sel = select_on_validation(robot, train, validation)      # doctest: +SKIP
     >>> print("\\n".join(sel.lines()))
 
@@ -32,9 +32,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.stats import wilcoxon
 
-from .calibration import Calibration, build_model, calibrate
-from .errors import ElastocalError
-from .geometry_levels import GEOMETRY_LEVELS
+from calib.calibration import Calibration, build_model, calibrate
+from calib.geometry_levels import GEOMETRY_LEVELS
+from calib.utils.errors import ElastocalError
 
 log = logging.getLogger(__name__)
 

@@ -8,8 +8,8 @@ import io
 
 import numpy as np
 
-from . import se3
-from .posetable import PoseTable
+from calib.tables.posetable import PoseTable
+from calib.utils import se3
 
 
 def frames_summary(model, params) -> list[str]:
@@ -76,7 +76,7 @@ def fit_points(robot, table: PoseTable, geometry: str, effects=None, chebyshev: 
                **options):
     """Calibrate ``robot`` on a point table at a ``geometry`` level (registration, offsets,
     full), reduced to its identifiable parameters; ``effects`` as in ``build_model``."""
-    from .calibration import build_model, calibrate
+    from calib.calibration import build_model, calibrate
 
     model = build_model(robot, effects, chebyshev=chebyshev, geometry=geometry, data=table)
     return calibrate(robot, table, model=model, reduce=True, **options)

@@ -16,12 +16,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import se3
-from .effects import Chebyshev, Effect, EffectSum, Geometry, Param
-from .effects.registry import effect_from_dict, effect_to_dict, parse_effects
-from .errors import InputError
-from .kinematics import N_OFFSETS, frames_and_jacobian, frames_of
-from .robot import Robot
+from calib.effects import Chebyshev, Effect, EffectSum, Geometry, Param
+from calib.effects.registry import effect_from_dict, effect_to_dict, parse_effects
+from calib.robot.kinematics import N_OFFSETS, frames_and_jacobian, frames_of
+from calib.robot.nominal import Robot
+from calib.utils import se3
+from calib.utils.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -193,7 +193,7 @@ class Model:
 
     def mdh_offsets(self, p: np.ndarray, data) -> np.ndarray:
         """Total joint-channel offsets (n, k, 6) from every term: ``[alpha, a, joint
-        variable, other z parameter, beta, b]`` (see :mod:`calib.kinematics`)."""
+        variable, other z parameter, beta, b]`` (see :mod:`calib.robot.kinematics`)."""
         p = self._check(p, data)
         off = np.zeros((data.n, self.robot.k, N_OFFSETS))
         for e, s in zip(self.terms, self._slices):
@@ -292,7 +292,7 @@ class Model:
     def from_saved(cls, d: dict, source: str) -> tuple[Model, list[dict]]:
         """The model of a saved file (``d["model"]``) and its ``d["parameters"]`` entries in
         the model's order; InputError naming ``source`` when one is missing."""
-        from .errors import InputError
+        from calib.utils.errors import InputError
 
         model = cls.from_dict(d["model"])
         by_name = {p["name"]: p for p in d["parameters"]}

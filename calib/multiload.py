@@ -22,9 +22,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import InputError
-from .fileio import atomic_write_json, read_json
-from .model import Model
+from calib.model import Model
+from calib.utils.errors import InputError
+from calib.utils.fileio import atomic_write_json, read_json
 
 log = logging.getLogger(__name__)
 
@@ -188,7 +188,7 @@ class MultiLoadCalibration:
 
     def calibration_at(self, load_kg: float, outside: str = "error"):
         """A :class:`calib.calibration.Calibration` with the parameters at ``load_kg``."""
-        from .calibration import Calibration
+        from calib.calibration import Calibration
 
         p, note = self.params_at(load_kg, outside=outside, return_note=True)
         return Calibration(
@@ -295,7 +295,7 @@ def calibrate_multiload(robot, poses, effects=None, *, progress: bool = False,
     ``poses`` is a PoseTable (rows grouped by ``load_kg``) or a list of PoseTables (one
     load each). ``calibrate_options`` go to :func:`calib.calibration.calibrate`.
     """
-    from .calibration import calibrate
+    from calib.calibration import calibrate
 
     tables = group_by_load(poses) if not isinstance(poses, list | tuple) else list(poses)
     groups = []

@@ -18,7 +18,7 @@ refusal costs nothing) and again when it writes:
 * Nothing is ever deleted that a marker does not list; nothing outside the output folder
   is touched.
 
-A refusal is an :class:`~calib.errors.InputError` (one line naming the path and the
+A refusal is an :class:`~calib.utils.errors.InputError` (one line naming the path and the
 option, exit status 2).
 
 The API: :func:`check_output_file` for files; :func:`prepare_output_dir` (check early)
@@ -36,8 +36,8 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import InputError
-from .fileio import atomic_write_json, create_temp_dir, make_parent_dirs
+from calib.utils.errors import InputError
+from calib.utils.fileio import atomic_write_json, create_temp_dir, make_parent_dirs
 
 __all__ = ["MARKER_NAME", "OutputDir", "check_distinct", "check_output_file", "dataset_parts",
            "output_directory", "prepare_output_dir", "read_marker"]

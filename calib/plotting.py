@@ -1,7 +1,7 @@
 """Figures of identification results (PNG bytes, matplotlib's Agg renderer, no pyplot state).
 
 Each function returns a :class:`matplotlib.figure.Figure`; :func:`png_bytes` renders it, so
-callers can write files atomically (:func:`calib.fileio.atomic_write_bytes`).
+callers can write files atomically (:func:`calib.utils.fileio.atomic_write_bytes`).
 
     >>> fig = convergence({"default": [9.7, 1.3, 0.05]}, "||dU_q||")   # doctest: +SKIP
     >>> atomic_write_bytes("fig7.png", png_bytes(fig))

@@ -1,14 +1,14 @@
 """Subcommands for URDF robots and point measurements: import-points, export-urdf.
 
 (``calibrate``, ``predict``, ``diagnose`` and ``lab`` accept URDF robots and point tables
-through their ``--robot``/``--points`` options, see :mod:`calib.cli_inputs`.)
+through their ``--robot``/``--points`` options, see :mod:`elastocal.commands.inputs`.)
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from .commands import print_unless_quiet
+from elastocal.commands.calibrate import print_unless_quiet
 
 
 def register(sub) -> None:
@@ -57,8 +57,8 @@ def register(sub) -> None:
 
 def _joint_limits(path) -> dict:
     """Joint name -> (lower, upper) in rad / mm of every moving joint of a URDF or robot.toml."""
-    from .robot import load_robot
-    from .urdf import read_urdf
+    from calib.robot.nominal import load_robot
+    from calib.robot.urdf import read_urdf
 
     if path.suffix.lower() in (".urdf", ".xml"):
         return {j.name: (j.lower, j.upper) for j in read_urdf(path).joints.values() if j.moving}
@@ -68,11 +68,17 @@ def _joint_limits(path) -> dict:
 
 
 def cmd_import_points(args) -> int:
-    from .errors import InputError
-    from .fileio import atomic_write_text
-    from .importers import WideLayout, figaroh_layout, parse_joint_columns, parse_point_columns, read_wide
-    from .pointtable import point_table_text
-    from .urdf import read_urdf
+    from calib.robot.urdf import read_urdf
+    from calib.tables.importers import (
+        WideLayout,
+        figaroh_layout,
+        parse_joint_columns,
+        parse_point_columns,
+        read_wide,
+    )
+    from calib.tables.pointtable import point_table_text
+    from calib.utils.errors import InputError
+    from calib.utils.fileio import atomic_write_text
 
     if args.out.exists() and args.out.resolve() == args.file.resolve():
         raise InputError("--out is the input file; give another name", path=args.out)
@@ -102,10 +108,10 @@ def cmd_import_points(args) -> int:
 
 
 def cmd_export_urdf(args) -> int:
-    from .calibration import Calibration
-    from .errors import InputError
-    from .fileio import atomic_write_text
-    from .urdf_export import export_urdf
+    from calib.calibration import Calibration
+    from calib.robot.urdf_export import export_urdf
+    from calib.utils.errors import InputError
+    from calib.utils.fileio import atomic_write_text
 
     if args.out.is_dir():
         raise InputError("--out is a folder; give the URDF file to write", path=args.out)

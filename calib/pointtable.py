@@ -29,11 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import se3
-from .errors import InputError
-from .fileio import atomic_write_text, read_csv_rows
-from .posetable import QUAT_NORM_TOL, PoseTable
-from .tablecells import parse_number
+from calib.tables.cells import parse_number
+from calib.tables.posetable import QUAT_NORM_TOL, PoseTable
+from calib.utils import se3
+from calib.utils.errors import InputError
+from calib.utils.fileio import atomic_write_text, read_csv_rows
 
 XYZ = ("x_mm", "y_mm", "z_mm")
 QUAT = ("qw", "qx", "qy", "qz")

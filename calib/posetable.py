@@ -22,16 +22,16 @@ from pathlib import Path
 
 import numpy as np
 
-from . import se3
-from .errors import InputError
-from .fileio import atomic_write_text, read_csv_rows
-from .tablecells import (
+from calib.tables.cells import (
     check_width,
     parse_integer,
     parse_number,
     parse_numbers,
     require_columns,
 )
+from calib.utils import se3
+from calib.utils.errors import InputError
+from calib.utils.fileio import atomic_write_text, read_csv_rows
 
 POSE_COLUMNS = ("x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz")
 OPTIONAL_COLUMNS = ("time_s", "load_kg", "sigma_pos_mm", "sigma_rot_rad", "sigma_dof")
@@ -59,7 +59,7 @@ class PoseTable:
     sigma_dof : ndarray (n,) or None, degrees of freedom of each row's estimated sigmas
         (None: not stated; the sigmas are then taken as exact)
     source : str, where the table came from (for messages)
-    point : tuple of str (n,) or None: for a point table (:mod:`calib.pointtable`) the id
+    point : tuple of str (n,) or None: for a point table (:mod:`calib.tables.pointtable`) the id
         of the tool point each row measures ("" for a pose row). A point row's ``T_0_K``
         holds the measured point (translation, in the measuring frame) and no rotation; its
         rotation error is not observed. Rows of one configuration share ``seq``.

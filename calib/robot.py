@@ -6,10 +6,10 @@ first, with ``alpha_deg``, ``a_mm``, ``theta_deg`` (offset added to the command)
 optional ``[tool]`` table (``x_mm y_mm z_mm rx_deg ry_deg rz_deg``, fixed-axis roll-pitch-yaw
 ``Rz(rz) Ry(ry) Rx(rx)``) giving the pose of the measured frame in the last joint frame.
 
-Robots converted from URDF (:mod:`calib.urdf`) need a few more keys, all optional, which
+Robots converted from URDF (:mod:`calib.robot.urdf`) need a few more keys, all optional, which
 model.json keeps: per joint ``type = "prismatic"`` (its command is added to ``d_mm``; its
 limits are ``min_mm``/``max_mm``), Hayati's ``beta_deg`` and ``b_mm`` (parallel axes, see
-:mod:`calib.kinematics`), the link inertial ``mass_kg`` and ``com_mm`` (centre of mass in
+:mod:`calib.robot.kinematics`), the link inertial ``mass_kg`` and ``com_mm`` (centre of mass in
 the joint's MDH frame); a top-level ``[base]`` table (pose of MDH frame 0 in the robot's
 base frame, same keys as ``[tool]``) and ``urdf`` (the source URDF, for export).
 """
@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import se3
-from .errors import InputError
-from .fileio import atomic_write_text
-from .tablecells import plausible_limit
+from calib.tables.cells import plausible_limit
+from calib.utils import se3
+from calib.utils.errors import InputError
+from calib.utils.fileio import atomic_write_text
 
 JOINT_KEYS = ("alpha_deg", "a_mm", "theta_deg", "d_mm", "min_deg", "max_deg")
 TOOL_KEYS = ("x_mm", "y_mm", "z_mm", "rx_deg", "ry_deg", "rz_deg")
@@ -149,7 +149,7 @@ class Robot:
 
     def fk(self, q_rad: np.ndarray) -> np.ndarray:
         """Nominal forward kinematics of the measured frame, (n, 4, 4), for q (n, k) rad."""
-        from .kinematics import forward_kinematics
+        from calib.robot.kinematics import forward_kinematics
 
         return forward_kinematics(self, q_rad)
 
@@ -236,7 +236,7 @@ def _pose_dict(T: np.ndarray) -> dict:
 
 def _number(v, what: str, source, key: str = "") -> float:
     """A finite number of plausible size for ``key`` (its unit suffix, see
-    :func:`calib.tablecells.plausible_limit`)."""
+    :func:`calib.tables.cells.plausible_limit`)."""
     if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
         raise InputError(f"{what} must be a finite number", path=source)
     if abs(v) > plausible_limit(key):

@@ -1,6 +1,6 @@
 """Cells of CSV tables read into numbers, with errors that name the file, row and column.
 
-Shared by the readers of pose tables (calib.posetable), tracker touches
+Shared by the readers of pose tables (calib.tables.posetable), tracker touches
 (handeye.trackerfile) and camera poses (handeye.poses_cam), so that a bad cell reads the
 same in every file: ``FILE, row R, column 'C': 'x' is not a number``. Row 0 is the header,
 data rows count from 1.
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 
-from .errors import InputError
+from calib.utils.errors import InputError
 
 __all__ = ["check_width", "parse_integer", "parse_number", "parse_numbers", "plausible_limit",
            "require_columns"]

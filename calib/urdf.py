@@ -5,8 +5,8 @@ joints of type revolute, continuous, prismatic and fixed with their ``origin`` (
 rpy as fixed-axis roll-pitch-yaw ``Rz(y) Ry(p) Rx(r)``), ``axis`` (default ``1 0 0``) and
 ``limit``. Lengths are converted from metres to mm; a prismatic joint's value is in mm, a
 revolute joint's in rad. :meth:`UrdfChain.fk` composes the origins and joint motions
-exactly as the URDF defines them; :mod:`calib.urdf_convert` turns the chain into the MDH
-:class:`~calib.robot.Robot` the model uses (and is tested against this FK).
+exactly as the URDF defines them; :mod:`calib.robot.urdf_convert` turns the chain into the MDH
+:class:`~calib.robot.nominal.Robot` the model uses (and is tested against this FK).
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import se3
-from .errors import InputError
+from calib.utils import se3
+from calib.utils.errors import InputError
 
 M_TO_MM = 1000.0
 SUPPORTED_TYPES = ("revolute", "continuous", "prismatic", "fixed")

@@ -28,11 +28,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import se3
-from .errors import InputError
-from .kinematics import chain as mdh_chain
-from .robot import Robot, load_robot
-from .urdf import UrdfChain, read_urdf
+from calib.robot.kinematics import chain as mdh_chain
+from calib.robot.nominal import Robot, load_robot
+from calib.robot.urdf import UrdfChain, read_urdf
+from calib.utils import se3
+from calib.utils.errors import InputError
 
 #: consecutive axes with |sin(angle)| below this are treated with Hayati's parameters
 PARALLEL_SIN = 1e-2
@@ -205,7 +205,7 @@ def _check_parity(robot: Robot, ch: UrdfChain) -> None:
 
 def load_robot_description(path, base: str | None = None, tip: str | None = None) -> Robot:
     """A robot from ``robot.toml`` or from a URDF file (``.urdf``/``.xml``, chain from
-    ``base`` to ``tip``; see :meth:`calib.urdf.UrdfModel.chain` for the defaults)."""
+    ``base`` to ``tip``; see :meth:`calib.robot.urdf.UrdfModel.chain` for the defaults)."""
     path = Path(path)
     if path.suffix.lower() in (".urdf", ".xml"):
         return robot_from_urdf(read_urdf(path).chain(base, tip))

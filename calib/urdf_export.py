@@ -3,7 +3,7 @@
 The calibrated *rigid* geometry is the geometry term (``mdh``: every placement error) plus
 each joint's constant zero offset (``chebyshev.j<i>.z0_*``). Each URDF link keeps its
 constant pose in the MDH frame of the joint that moves it
-(:func:`calib.urdf_convert.link_in_mdh_frames`), so the calibrated link poses at zero
+(:func:`calib.robot.urdf_convert.link_in_mdh_frames`), so the calibrated link poses at zero
 follow from the calibrated MDH frames, and each moving joint's ``<origin>`` becomes the
 pose of its child link (at zero) in its parent link. Fixed joints, axes, limits,
 inertials, meshes and comments are left as they are: the text of the file changes only
@@ -18,11 +18,11 @@ import re
 
 import numpy as np
 
-from . import se3
-from .errors import InputError
-from .kinematics import N_OFFSETS, chain, link_parameters
-from .urdf import M_TO_MM, parse_urdf
-from .urdf_convert import link_in_mdh_frames, robot_from_urdf
+from calib.robot.kinematics import N_OFFSETS, chain, link_parameters
+from calib.robot.urdf import M_TO_MM, parse_urdf
+from calib.robot.urdf_convert import link_in_mdh_frames, robot_from_urdf
+from calib.utils import se3
+from calib.utils.errors import InputError
 
 #: the model's nominal robot must equal its embedded URDF's conversion to this (mm, rad)
 NOMINAL_TOL = 1e-9

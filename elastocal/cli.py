@@ -3,12 +3,12 @@
 The libraries contribute the subcommands that need only themselves (and calib) from a
 ``commands`` module with a ``register(subparsers)`` function; the commands that chain
 packages live here, in the app package. Command functions only parse arguments and call
-the public API. User errors (:class:`calib.errors.ElastocalError`) print one line and exit
-2; so does a missing optional dependency (:mod:`calib.extras`); anything else is a bug and
+the public API. User errors (:class:`calib.utils.errors.ElastocalError`) print one line and exit
+2; so does a missing optional dependency (:mod:`calib.utils.extras`); anything else is a bug and
 prints one line plus a hint (``--debug`` shows the traceback). Ctrl-C prints one line and
 exits 130, SIGTERM one line and exit 143 (128 + the signal number, as a shell reports it);
 both unwind the command like an error, so its temporary files go and its worker processes
-(:mod:`calib.workers`) are stopped.
+(:mod:`calib.utils.workers`) are stopped.
 
 Environment errors (``OSError``: no permission, a full disk, a read-only file system, a
 file where a folder is expected) are not bugs either: one line naming the path, exit 2.
@@ -23,21 +23,21 @@ import importlib
 import logging
 import sys
 
-from calib.errors import ElastocalError, describe_os_error
-from calib.extras import as_missing_extra
-from calib.workers import Terminated, sigterm_raises
+from calib.utils.errors import ElastocalError, describe_os_error
+from calib.utils.extras import as_missing_extra
+from calib.utils.workers import Terminated, sigterm_raises
 
 #: modules that register subcommands, in the order they appear in --help
 COMMAND_MODULES = (
-    "calib.commands",
-    "elastocal.papersim_commands",
-    "calib.design_commands",
-    "synthetic_images.commands",
-    "vision.commands",
-    "elastocal.handeye_commands",
-    "calib.lab_commands",
-    "calib.points_commands",
-    "elastocal.pipeline_commands",
+    "elastocal.commands.calibrate",
+    "elastocal.commands.paper_sim",
+    "elastocal.commands.design",
+    "elastocal.commands.synth",
+    "elastocal.commands.vision",
+    "elastocal.commands.handeye",
+    "elastocal.commands.lab",
+    "elastocal.commands.points",
+    "elastocal.commands.run",
 )
 
 

@@ -13,8 +13,8 @@ import os
 import sys
 from pathlib import Path
 
-from calib.argtypes import nonnegative_float, positive_float
-from calib.commands import print_unless_quiet
+from elastocal.commands.argtypes import nonnegative_float, positive_float
+from elastocal.commands.calibrate import print_unless_quiet
 
 log = logging.getLogger(__name__)
 
@@ -73,8 +73,8 @@ def register(sub) -> None:
 def _camera_poses(args, out: Path):
     """Yield the poses_cam path: --poses-cam, or the images processed by vision into a
     temporary file next to ``out`` (renamed to poses_cam.csv there on success)."""
-    from calib.errors import InputError
-    from calib.extras import require
+    from calib.utils.errors import InputError
+    from calib.utils.extras import require
 
     if args.poses_cam is not None:
         yield args.poses_cam
@@ -103,8 +103,8 @@ def _camera_poses(args, out: Path):
 
 def _check_outputs(args, *extra_inputs, plot=None) -> None:
     """Refuse outputs that are inputs (the dataset's parts, --poses-cam, ...) or the same
-    file twice, before any work (calib.outputs)."""
-    from calib.outputs import check_distinct, check_output_file, dataset_parts
+    file twice, before any work (calib.utils.outputs)."""
+    from calib.utils.outputs import check_distinct, check_output_file, dataset_parts
 
     inputs = (*dataset_parts(args.dataset), args.poses_cam, *extra_inputs)
     outputs = {"--out": args.out, "--plot": plot}
@@ -132,7 +132,7 @@ def _markers(files):
 
 
 def cmd_handeye(args) -> int:
-    from calib.extras import require
+    from calib.utils.extras import require
     from handeye.chain import compute_handeye, dataset_files
 
     if not args.no_classic:
@@ -156,9 +156,9 @@ def cmd_handeye(args) -> int:
 
 
 def cmd_poses(args) -> int:
-    from calib.errors import InputError
-    from calib.posetable import read_pose_table, write_pose_table
-    from calib.robot import load_robot
+    from calib.robot.nominal import load_robot
+    from calib.tables.posetable import read_pose_table, write_pose_table
+    from calib.utils.errors import InputError
     from handeye.chain import compute_handeye, dataset_files
     from handeye.posechain import pose_table
     from handeye.poses_cam import read_poses_cam

@@ -25,8 +25,8 @@ import numpy as np
 
 if TYPE_CHECKING:
     from calib.model import Model
-    from calib.posetable import PoseTable
-    from calib.robot import Robot
+    from calib.robot.nominal import Robot
+    from calib.tables.posetable import PoseTable
     from synthetic_images.truth import TrueRobot
 
 #: the paper's reported figures (Section 5, MATLAB R2023b, 2.10 GHz CPU)
@@ -91,7 +91,7 @@ def _stats(e: np.ndarray) -> dict:
 
 
 def _table(prefix: str, q: np.ndarray):
-    from calib.posetable import PoseTable
+    from calib.tables.posetable import PoseTable
 
     n = q.shape[0]
     width = max(3, len(str(n)))
@@ -101,7 +101,7 @@ def _table(prefix: str, q: np.ndarray):
 
 def _choose(model, pool, n, rng, design, sigma_pos_mm=None, sigma_rot_rad=None, test_q=None):
     """(q (n, k), description dict) of the calibration configurations."""
-    from calib.design import detmax, predict_accuracy
+    from calib.design.detmax import detmax, predict_accuracy
 
     if design == "detmax":
         d = detmax(model, pool, n, rng=rng, sigma_pos_mm=sigma_pos_mm,
@@ -142,8 +142,8 @@ def run_paper_sim(cfg: PaperSimConfig | None = None, progress: bool = False) -> 
     """Run the study; returns a JSON-ready dict (see :func:`write_outputs`).
 
     Runs with single-threaded BLAS (every matrix of the study is small, and threads that
-    compete for shared cores only slow it down; see :mod:`calib.threads`)."""
-    from calib.threads import blas_threads
+    compete for shared cores only slow it down; see :mod:`calib.utils.threads`)."""
+    from calib.utils.threads import blas_threads
 
     with blas_threads(1):
         return _run(cfg or PaperSimConfig(), progress)
@@ -163,8 +163,8 @@ class _Study:
 
 
 def _check_methods(cfg: PaperSimConfig) -> None:
-    from calib.errors import InputError
     from calib.identify import available_methods
+    from calib.utils.errors import InputError
 
     unknown = [m for m in (*cfg.methods, *cfg.noisy_methods) if m not in available_methods()]
     if unknown:
@@ -174,7 +174,7 @@ def _check_methods(cfg: PaperSimConfig) -> None:
 
 def _study(cfg: PaperSimConfig, rng) -> _Study:
     from calib.calibration import build_model
-    from calib.robot import paper12_robot
+    from calib.robot.nominal import paper12_robot
     from synthetic_images.truth import paper12_truth
 
     robot = paper12_robot(cfg.limit_deg)
@@ -395,7 +395,7 @@ def format_table(res: dict) -> str:
 
 def figures(res: dict) -> dict:
     """File name -> matplotlib Figure of the study (paper Fig. 4, 6, 7, 8, noisy)."""
-    from calib import plotting
+    from calib.utils import plotting
 
     out = {}
     meths = res["methods"]
@@ -467,15 +467,15 @@ def figures_names(res: dict) -> list[str]:
 
 def write_outputs(res: dict, out_dir, command: str = "") -> list[Path]:
     """Write ``paper_sim.json``, ``summary.md`` and the PNG figures as the output folder
-    ``out_dir`` of ``elastocal paper-sim`` (:func:`calib.outputs.output_directory`: a new
+    ``out_dir`` of ``elastocal paper-sim`` (:func:`calib.utils.outputs.output_directory`: a new
     folder appears complete or not at all, a previous paper-sim output is replaced, any
     other non-empty folder is refused).
 
     Everything is rendered in memory first, so a failure leaves no half-written file.
     """
-    from calib import plotting
-    from calib.fileio import atomic_write_bytes, atomic_write_json, atomic_write_text
-    from calib.outputs import output_directory
+    from calib.utils import plotting
+    from calib.utils.fileio import atomic_write_bytes, atomic_write_json, atomic_write_text
+    from calib.utils.outputs import output_directory
 
     out_dir = Path(out_dir)
     pngs = {name: plotting.png_bytes(fig) for name, fig in figures(res).items()}

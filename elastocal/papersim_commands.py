@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from calib.commands import print_unless_quiet
+from elastocal.commands.calibrate import print_unless_quiet
 
 
 def register(sub) -> None:
@@ -35,7 +35,7 @@ def register(sub) -> None:
 
 
 def _positive_list(text: str, what: str, n: int | None = None, integer: bool = False):
-    from calib.errors import InputError
+    from calib.utils.errors import InputError
 
     try:
         vals = [int(x) if integer else float(x) for x in text.split(",") if x.strip()]
@@ -48,9 +48,8 @@ def _positive_list(text: str, what: str, n: int | None = None, integer: bool = F
 
 
 def _paper_sim_config(args):
-    from calib.errors import InputError
-
-    from .papersim import PaperSimConfig
+    from calib.utils.errors import InputError
+    from elastocal.papersim import PaperSimConfig
 
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
     if not methods:
@@ -73,9 +72,8 @@ def _paper_sim_config(args):
 
 
 def cmd_paper_sim(args) -> int:
-    from calib.outputs import prepare_output_dir
-
-    from .papersim import format_table, run_paper_sim, write_outputs
+    from calib.utils.outputs import prepare_output_dir
+    from elastocal.papersim import format_table, run_paper_sim, write_outputs
 
     prepare_output_dir(args.out, "paper-sim")
     cfg = _paper_sim_config(args)

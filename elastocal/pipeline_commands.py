@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from calib.argtypes import nonnegative_int, positive_float, positive_int
+from elastocal.commands.argtypes import nonnegative_int, positive_float, positive_int
 from pipeline.options import STAGES as STAGE_CHOICES
 
 
@@ -67,7 +67,7 @@ def register(sub) -> None:
 
 def _require_extras(args, synth: bool = False) -> None:
     """One clear line, before any work, when an optional dependency is missing."""
-    from calib.extras import require
+    from calib.utils.extras import require
 
     require("cv2", extra="synth" if synth else None)  # the renderer; vision reads the images
     if "://" in args.scheduler:
@@ -121,8 +121,8 @@ def register_demo(sub) -> None:
 def cmd_demo(args) -> int:
     import json
 
-    from calib.errors import InputError
-    from calib.outputs import prepare_output_dir
+    from calib.utils.errors import InputError
+    from calib.utils.outputs import prepare_output_dir
     from pipeline.run import run_pipeline
     from pipeline.scenario import Scenario, write_scenario
 

@@ -11,7 +11,7 @@ Python API (for the pipeline):
   :func:`fit_marker_frame`, :func:`classic_hand_eye`.
 - the trust checks (:class:`Check`, :class:`TrustPolicy`; docs/handeye.md, "Trust")."""
 
-from calib.lazy import attach
+from calib.utils.lazy import attach
 
 __getattr__, __dir__, __all__ = attach(__name__, {
     "AxisFit": ".geometry",

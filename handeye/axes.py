@@ -31,10 +31,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from calib import se3
-from calib.errors import InputError
-
-from .geometry import AxisFit, DegenerateFitError, common_normal, fit_coaxial_circles, fit_rigid
+from calib.utils import se3
+from calib.utils.errors import InputError
+from handeye.geometry import AxisFit, DegenerateFitError, common_normal, fit_coaxial_circles, fit_rigid
 
 __all__ = [
     "JointAxis",
@@ -210,7 +209,7 @@ class LastFrame:
 def mdh_last_frame(point_prev, z_prev, point_K, z_K, robot, q_K_rad: float) -> LastFrame:
     """F_K from the axes Z_{K-1} and Z_K (tracker frame) by the robot's MDH convention.
 
-    robot : calib.robot.Robot (nominal alpha_K, a_K, d_K, theta_K offset); q_K_rad : the
+    robot : calib.robot.nominal.Robot (nominal alpha_K, a_K, d_K, theta_K offset); q_K_rad : the
     commanded angle of joint K at the set-up configuration. See the module docstring.
     """
     K = robot.k

@@ -17,17 +17,16 @@ from pathlib import Path
 
 import numpy as np
 
-from calib import se3
-from calib.errors import InputError
-
-from .axes import MIN_ARC_DEG
-from .checks import angle_check, arc_check, dual_scatter_check, marker_fit_checks, route_check
-from .markerframe import fit_marker_frame
-from .poses_cam import PosesCam, read_poses_cam
-from .result import Estimate, HandEyeResult
-from .trackerfile import NEST_FEATURE, TrackerData, read_tracker
-from .trust import TrustPolicy, goals_verdict, inflation
-from .uncertainty import (
+from calib.utils import se3
+from calib.utils.errors import InputError
+from handeye.axes import MIN_ARC_DEG
+from handeye.checks import angle_check, arc_check, dual_scatter_check, marker_fit_checks, route_check
+from handeye.markerframe import fit_marker_frame
+from handeye.poses_cam import PosesCam, read_poses_cam
+from handeye.result import Estimate, HandEyeResult
+from handeye.trackerfile import NEST_FEATURE, TrackerData, read_tracker
+from handeye.trust import TrustPolicy, goals_verdict, inflation
+from handeye.uncertainty import (
     OUTPUT_SLICES,
     ChainContext,
     ChainInputs,
@@ -124,7 +123,7 @@ class DatasetFiles:
 
 def dataset_files(dataset_dir) -> DatasetFiles:
     """Paths of a dataset's files from its dataset.json (defaults of docs/DATASET.md)."""
-    from calib.fileio import read_json
+    from calib.utils.fileio import read_json
 
     root = Path(dataset_dir)
     if not root.is_dir():
@@ -164,7 +163,7 @@ def load_setup(path) -> dict:
     """Read setup.json: ``T_m2_0`` (required; base in the marker-2 frame, mm) and the
     optional ``T_K_m1_nominal`` and ``T_m2_0_sigma_mm`` /
     ``T_m2_0_sigma_rad``."""
-    from calib.fileio import read_json
+    from calib.utils.fileio import read_json
 
     d = read_json(path, "set-up file")
     if not isinstance(d, dict):
@@ -631,7 +630,7 @@ def solve_handeye(robot, tracker: TrackerData, poses_cam: PosesCam | None, T_m2_
                   T_m2_0_sigma=(None, None), size_sigma_rel=None) -> HandEyeResult:
     """The hand-eye computation on loaded inputs (see :func:`compute_handeye`).
 
-    robot : calib.robot.Robot; tracker : read_tracker(...); poses_cam : read_poses_cam(...)
+    robot : calib.robot.nominal.Robot; tracker : read_tracker(...); poses_cam : read_poses_cam(...)
     or None (no camera routes: T_c_0 cannot be computed and InputError is raised);
     T_m2_0 : (4, 4) known base pose in the marker-2 frame; configs : the calibration
     configurations (PoseTable) for the classic solvers (optional); size_sigma_rel
@@ -689,7 +688,7 @@ def _frame_check(robot, tracker, base, meas, issues, options) -> dict:
     """Compare the tracker axes with the nominal kinematics at the set-up configuration."""
     if meas.T_L_m2 is None:
         return {}
-    from calib.kinematics import frames_of
+    from calib.robot.kinematics import frames_of
 
     K = robot.k
     T_L_0 = meas.T_L_m2 @ meas.T_m2_0
@@ -715,9 +714,8 @@ def _frame_check(robot, tracker, base, meas, issues, options) -> dict:
 
 
 def _run_classic(robot, configs, cam1):
-    from calib.kinematics import frames_of
-
-    from .classic import classic_hand_eye
+    from calib.robot.kinematics import frames_of
+    from handeye.classic import classic_hand_eye
 
     ids = [c for c in configs.config if c in cam1]
     if len(ids) < 3:
@@ -747,8 +745,8 @@ def compute_handeye(dataset_dir, poses_cam=None, options: HandEyeOptions | None 
     the classic solvers). Raises InputError for bad or untrustworthy input (unless
     ``options.force``).
     """
-    from calib.posetable import read_pose_table
-    from calib.robot import load_robot
+    from calib.robot.nominal import load_robot
+    from calib.tables.posetable import read_pose_table
 
     options = options or HandEyeOptions()
     f = dataset_files(dataset_dir)

@@ -31,10 +31,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from calib import se3
-
-from .trust import Check, TrustPolicy, judge, quadratic_form
-from .uncertainty import angle_deviations, dual_deviations
+from calib.utils import se3
+from handeye.trust import Check, TrustPolicy, judge, quadratic_form
+from handeye.uncertainty import angle_deviations, dual_deviations
 
 __all__ = ["angle_check", "arc_check", "dual_scatter_check", "marker_fit_checks",
            "route_check"]

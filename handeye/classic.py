@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib import se3
-from calib.errors import InputError
+from calib.utils import se3
+from calib.utils.errors import InputError
 
 __all__ = ["ClassicResult", "classic_hand_eye", "HAND_EYE_METHODS", "ROBOT_WORLD_METHODS"]
 

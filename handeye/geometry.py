@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from calib import se3
-from calib.errors import InputError
+from calib.utils import se3
+from calib.utils.errors import InputError
 
 __all__ = [
     "AxisFit",

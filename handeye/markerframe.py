@@ -24,10 +24,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from calib import se3
-from calib.errors import InputError
-
-from .geometry import DegenerateFitError, fit_plane
+from calib.utils import se3
+from calib.utils.errors import InputError
+from handeye.geometry import DegenerateFitError, fit_plane
 
 __all__ = ["FEATURES", "EDGE_FEATURES", "MarkerFrameFit", "fit_marker_frame", "feature_offsets"]
 

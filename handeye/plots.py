@@ -13,8 +13,8 @@ import math
 
 import numpy as np
 
-from calib import se3
-from calib.fileio import atomic_write_bytes
+from calib.utils import se3
+from calib.utils.fileio import atomic_write_bytes
 
 __all__ = ["plot_handeye"]
 

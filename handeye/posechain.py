@@ -19,12 +19,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from calib import se3
-from calib.errors import InputError
-from calib.posetable import PoseTable
-
-from .poses_cam import PosesCam
-from .result import HandEyeTransforms
+from calib.tables.posetable import PoseTable
+from calib.utils import se3
+from calib.utils.errors import InputError
+from handeye.poses_cam import PosesCam
+from handeye.result import HandEyeTransforms
 
 __all__ = ["PoseTableResult", "pose_table"]
 
@@ -58,7 +57,7 @@ def pose_table(configs: PoseTable, poses_cam: PosesCam, handeye: HandEyeTransfor
 
     configs : configurations table (PoseTable, no poses needed); poses_cam : read_poses_cam
     handeye : HandEyeTransforms (``HandEyeResult.transforms()`` or ``load_handeye``)
-    robot : calib.robot.Robot (joint count and tool)
+    robot : calib.robot.nominal.Robot (joint count and tool)
     Configurations without a marker-1 pose are left out and listed in ``excluded`` with
     the flags of their row; InputError when none is left.
     """

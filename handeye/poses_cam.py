@@ -20,11 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from calib import se3
-from calib.errors import InputError
-from calib.fileio import read_csv_rows
-from calib.posetable import QUAT_NORM_TOL
-from calib.tablecells import check_width, parse_integer, parse_number, require_columns
+from calib.tables.cells import check_width, parse_integer, parse_number, require_columns
+from calib.tables.posetable import QUAT_NORM_TOL
+from calib.utils import se3
+from calib.utils.errors import InputError
+from calib.utils.fileio import read_csv_rows
 
 __all__ = ["CamPose", "PosesCam", "read_poses_cam", "write_poses_cam"]
 
@@ -178,7 +178,7 @@ def read_poses_cam(path, markers=None) -> PosesCam:
 def write_poses_cam(path, rows) -> Path:
     """Write rows (dicts with the COLUMNS keys; T_c_m as a 4x4 under 'T_c_m') atomically --
     for tests and simulations that stand in for 'elastocal vision'."""
-    from calib.fileio import atomic_write_text
+    from calib.utils.fileio import atomic_write_text
 
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")

@@ -15,9 +15,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from calib import se3
-from calib.errors import InputError
-from calib.fileio import atomic_write_text, read_json, to_json
+from calib.utils import se3
+from calib.utils.errors import InputError
+from calib.utils.fileio import atomic_write_text, read_json, to_json
 
 __all__ = ["Estimate", "HandEyeResult", "HandEyeTransforms", "load_handeye", "pose_json"]
 

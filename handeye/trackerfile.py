@@ -19,12 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.errors import InputError
-from calib.fileio import read_csv_rows, read_json
-from calib.posetable import PoseTable, read_pose_table
-from calib.tablecells import check_width, parse_number, require_columns
-
-from .markerframe import FEATURES
+from calib.tables.cells import check_width, parse_number, require_columns
+from calib.tables.posetable import PoseTable, read_pose_table
+from calib.utils.errors import InputError
+from calib.utils.fileio import read_csv_rows, read_json
+from handeye.markerframe import FEATURES
 
 __all__ = [
     "NEST_FEATURE",

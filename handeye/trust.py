@@ -25,7 +25,7 @@ Why 1e-3 / 1e-6: on good data every check's chi-square follows its distribution 
 expectations are the first-order covariances of the same Jacobian that gives the reported
 sigma, see :mod:`handeye.uncertainty`); a dataset has ~40 checks, so about 4 % of good
 datasets see one check below 1e-3 (a small, harmless inflation) and 4e-5 one below 1e-6.
-The independent simulation (tests/trackersim.py, benchmarks/bench_handeye_trust.py)
+The independent simulation (elastocal/worlds/tracker_world.py, benchmarks/bench_handeye_trust.py)
 confirms it: on 60 good-data runs (1-3x the data sheet's tracker noise) the counts below
 1e-3 match n x 1e-3 per check and the smallest p of a check refused by p was 3e-4; without
 nests on an elastic arm the angle check sees R = 3-30 (p ~ 0).

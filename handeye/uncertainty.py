@@ -25,10 +25,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from calib import se3
-
-from .axes import JointAxis, freeze_transforms, joint_axis, mdh_last_frame
-from .trackerfile import TrackerData
+from calib.utils import se3
+from handeye.axes import JointAxis, freeze_transforms, joint_axis, mdh_last_frame
+from handeye.trackerfile import TrackerData
 
 __all__ = ["ChainContext", "ChainInputs", "N_OUTPUTS", "OUTPUT_SLICES", "chain_jacobian",
            "chain_outputs", "joint_covariance", "mean_pose", "solve_chain", "stage_axis"]

@@ -4,7 +4,7 @@ It chains the four packages -- vision (images -> marker poses), handeye (tracker
 transforms), calib (pose table -> model) and, for synthetic datasets, synthetic_images --
 so that ``calib`` itself never needs to know about images."""
 
-from calib.lazy import attach
+from calib.utils.lazy import attach
 
 __getattr__, __dir__, __all__ = attach(__name__, {
     "RunOptions": ".options",

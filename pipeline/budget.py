@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib import se3
+from calib.utils import se3
 
 __all__ = ["BudgetRow", "Sensitivity", "identification_sensitivity", "pose_table_modes",
            "predicted_rms"]

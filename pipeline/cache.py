@@ -24,7 +24,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from calib.fileio import atomic_write_bytes, atomic_write_json, to_json
+from calib.utils.fileio import atomic_write_bytes, atomic_write_json, to_json
 
 log = logging.getLogger(__name__)
 

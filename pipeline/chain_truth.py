@@ -22,10 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from calib import se3
-from calib.fileio import read_json
-
-from .validation import summary_stats
+from calib.utils import se3
+from calib.utils.fileio import read_json
+from pipeline.validation import summary_stats
 
 __all__ = ["handeye_vs_truth", "intrinsics_vs_truth", "pose_table_vs_truth", "vision_vs_truth"]
 

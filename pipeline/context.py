@@ -38,12 +38,11 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 
-from calib.fileio import read_json
-
-from . import cache, rundir
-from .handeye_file import read_transforms
-from .options import RunOptions
-from .parallel import Executor
+from calib.utils.fileio import read_json
+from pipeline import cache, rundir
+from pipeline.handeye_file import read_transforms
+from pipeline.options import RunOptions
+from pipeline.parallel import Executor
 
 
 @dataclass(frozen=True)
@@ -122,7 +121,7 @@ class DatasetFiles:
 @dataclass(frozen=True)
 class ConfigurationTables:
     """The dataset's configuration tables: ``calibration`` (configs.csv) and ``validation``
-    (validation_configs.csv, or None); poses optional (:class:`calib.posetable.PoseTable`)."""
+    (validation_configs.csv, or None); poses optional (:class:`calib.tables.posetable.PoseTable`)."""
 
     calibration: object
     validation: object | None
@@ -168,14 +167,14 @@ class StageContext:
 
     @cached_property
     def robot(self):
-        """The nominal :class:`calib.robot.Robot` of the dataset."""
-        from calib.robot import load_robot
+        """The nominal :class:`calib.robot.nominal.Robot` of the dataset."""
+        from calib.robot.nominal import load_robot
 
         return load_robot(self.files.robot)
 
     @cached_property
     def configurations(self) -> ConfigurationTables:
-        from calib.posetable import read_pose_table
+        from calib.tables.posetable import read_pose_table
 
         k = self.robot.k
         cfg = read_pose_table(self.files.configs, k=k, require_poses=False)
@@ -286,14 +285,14 @@ class StageContext:
 
     def pose_table(self):
         """The measured calibration pose table of the poses stage."""
-        from calib.posetable import read_pose_table
+        from calib.tables.posetable import read_pose_table
 
         return self._load("poses", "poses", lambda: read_pose_table(
             self.output_path("poses", "poses"), k=self.robot.k))
 
     def validation_table(self):
         """The measured held-out pose table of the poses stage, or None."""
-        from calib.posetable import read_pose_table
+        from calib.tables.posetable import read_pose_table
 
         if not self.has_output("poses", "validation"):
             return None

@@ -8,15 +8,15 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.errors import InputError
-from calib.fileio import read_json
+from calib.utils.errors import InputError
+from calib.utils.fileio import read_json
 
 
 def fallback_handeye(setup_path: Path, poses_cam_path: Path) -> dict:
     """``T_c_0`` from the camera's view of marker-2 (chordal mean over configurations) and
     the design value of ``T_K_m1`` (both 4x4, mm), as the JSON-able dict of a fallback
     ``handeye.json``."""
-    from calib import se3
+    from calib.utils import se3
     from handeye.poses_cam import read_poses_cam
 
     setup = read_json(setup_path, "set-up file")

@@ -8,7 +8,7 @@ import html
 import io
 from pathlib import Path
 
-from calib.fileio import atomic_write_text
+from calib.utils.fileio import atomic_write_text
 
 _CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1100px;

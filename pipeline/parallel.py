@@ -15,9 +15,9 @@ import contextlib
 import os
 from collections.abc import Callable, Iterable
 
-from calib.errors import InputError
-from calib.extras import MissingExtraError
-from calib.workers import WorkerPool
+from calib.utils.errors import InputError
+from calib.utils.extras import MissingExtraError
+from calib.utils.workers import WorkerPool
 
 
 def _bar(total: int, desc: str, quiet: bool):
@@ -55,7 +55,7 @@ class Executor:
 
 
 class LocalPoolExecutor(Executor):
-    """A :class:`calib.workers.WorkerPool` of ``workers`` processes (default: CPU count, max
+    """A :class:`calib.utils.workers.WorkerPool` of ``workers`` processes (default: CPU count, max
     8), kept from the first parallel ``map`` to :meth:`close`. Its workers ignore Ctrl-C and
     die with this process; an interrupt or a task's error kills them (and a later ``map``
     starts a new pool)."""

@@ -13,10 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.fileio import read_json
-
-from .context import StageContext
-from .html import HtmlReport
+from calib.utils.fileio import read_json
+from pipeline.context import StageContext
+from pipeline.html import HtmlReport
 
 METHOD_LABELS = {"default": "default (ours)", "adaptive": "M1 adaptive (paper)",
                  "iterative": "M2 iterative", "lm": "M3 Levenberg-Marquardt", "gn": "plain GN"}

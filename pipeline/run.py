@@ -29,7 +29,7 @@ Test hook: with ``ELASTOCAL_TEST_PAUSE_AT=<stage>`` the driver pauses
 (:data:`TEST_PAUSE_S`) right after committing (or reusing) that stage, with
 ``<stage>:work`` after the stage wrote its files but before the commit; it first writes
 its pid into the file named by ``ELASTOCAL_TEST_PAUSE_FLAG``.
-tests/test_run_reliability.py signals it there.
+tests/pipeline/test_run_reliability.py signals it there.
 """
 
 from __future__ import annotations
@@ -41,16 +41,15 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from calib.errors import InputError
-from calib.fileio import atomic_write_json, atomic_write_text
-from calib.outputs import prepare_output_dir
-
-from . import cache, rundir
-from .context import StageContext
-from .options import PAPER_METHODS, STAGES, RunOptions
-from .parallel import Executor, make_executor
-from .runlock import RunLock
-from .stages import REGISTRY
+from calib.utils.errors import InputError
+from calib.utils.fileio import atomic_write_json, atomic_write_text
+from calib.utils.outputs import prepare_output_dir
+from pipeline import cache, rundir
+from pipeline.context import StageContext
+from pipeline.options import PAPER_METHODS, STAGES, RunOptions
+from pipeline.parallel import Executor, make_executor
+from pipeline.runlock import RunLock
+from pipeline.stages import REGISTRY
 
 log = logging.getLogger(__name__)
 

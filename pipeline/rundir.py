@@ -38,10 +38,9 @@ import secrets
 import shutil
 from pathlib import Path
 
-from calib.fileio import atomic_write_bytes
-
-from . import cache
-from .options import STAGES
+from calib.utils.fileio import atomic_write_bytes
+from pipeline import cache
+from pipeline.options import STAGES
 
 #: the run folder's own files (temporaries of their atomic writes are leftovers too)
 RUN_FILES = ("run.json", "report.html", cache.DIGESTS_NAME)
@@ -49,7 +48,7 @@ RUN_FILES = ("run.json", "report.html", cache.DIGESTS_NAME)
 _STAGE = "|".join(re.escape(s) for s in STAGES)
 _FILE = "|".join(re.escape(f.lstrip(".")) for f in RUN_FILES)
 #: names of what an interrupted run leaves in OUT: stage folders being written or deleted;
-#: temporaries of calib.fileio's atomic writes (``.<name>.<12 hex>[.tmp]``, the lab's
+#: temporaries of calib.utils.fileio's atomic writes (``.<name>.<12 hex>[.tmp]``, the lab's
 #: ``.lab.old``) of a stage folder or a run file
 LEFTOVER = re.compile(
     rf"^\.(?:(?:{_STAGE})\.(?:tmp|old)-\d+-[0-9a-f]+"

@@ -23,7 +23,7 @@ import socket
 import time
 from pathlib import Path
 
-from calib.errors import InputError
+from calib.utils.errors import InputError
 
 LOCK_NAME = ".elastocal-run.lock"
 
@@ -62,7 +62,7 @@ class RunLock:
         self._fd: int | None = None
 
     def acquire(self) -> RunLock:
-        """Take the lock, or raise :class:`calib.errors.InputError` (one line with the pid
+        """Take the lock, or raise :class:`calib.utils.errors.InputError` (one line with the pid
         of the run that holds it)."""
         fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
         try:

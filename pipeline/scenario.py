@@ -52,7 +52,7 @@ class Scenario:
 def write_scenario(out_dir, sc: Scenario = Scenario(), force: bool = False,
                    progress: bool = True):
     """Render the scenario's dataset into ``out_dir``; returns the DatasetSummary."""
-    from synthetic_images.commands import parse_hidden
+    from elastocal.commands.synth import parse_hidden
     from synthetic_images.dataset import synthesize
 
     hidden = [parse_hidden(h) for h in sc.hidden]

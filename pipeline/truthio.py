@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.errors import InputError
-from calib.fileio import read_json
+from calib.utils.errors import InputError
+from calib.utils.fileio import read_json
 
 
 def has_truth(dataset_dir) -> bool:
@@ -48,7 +48,7 @@ def measured_frame_convention(dataset_dir) -> np.ndarray:
     frame is the nominal one and the comparison carries the design error of ``T_K_m1``
     about and along Z_K that the identification put into ``z0_K`` and ``d_K``).
     """
-    from calib import se3
+    from calib.utils import se3
 
     d = Path(dataset_dir)
     tpath = d / "truth" / "tracker_truth.json"

@@ -23,7 +23,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from calib.errors import ElastocalError
+from calib.utils.errors import ElastocalError
 
 log = logging.getLogger(__name__)
 
@@ -52,7 +52,7 @@ def position_errors_mm(T_a, T_b) -> np.ndarray:
 
 def rotation_errors_rad(T_a, T_b) -> np.ndarray:
     """Angle (n,) rad of the relative rotation of two pose stacks (n, 4, 4)."""
-    from calib import se3
+    from calib.utils import se3
 
     return np.linalg.norm(se3.pose_error(T_a, T_b)[:, 3:], axis=1)
 
@@ -104,7 +104,7 @@ def measured_holdout(per_method, val, loads) -> dict:
 def _compensated(cal, params, sub, comp: str, true_robot, X) -> tuple[np.ndarray, int]:
     """True-arm poses (n, 4, 4) for the compensated commands of targets ``sub``, and the
     number of targets the inverse kinematics did not reach."""
-    from calib.compensation import compensate
+    from calib.design.compensation import compensate
 
     cr = compensate((cal.model, params), sub, method=comp)
     cmds = replace(sub, q_rad=cr.q_cmd_rad, T_0_K=None)
@@ -172,7 +172,7 @@ def _heldout_measured(routes, poses, val, m_out) -> dict:
 
 def _heldout_true_arm(routes, targets, true_robot, m_out, X) -> dict:
     """The same (full-model) compensation for every route, so that only the route differs."""
-    from calib.compensation import compensate
+    from calib.design.compensation import compensate
 
     tg = targets.subset(np.isclose(targets.load_kg, m_out))
     if not tg.n:
@@ -191,7 +191,7 @@ def heldout_loads(robot, per_load, poses, val, targets, true_robot, order, effec
     out: per-load interpolation (eq. 26) vs one joint fit on the other loads, checked on
     the measured poses (``poses``, ``val``) and, with ``true_robot``, on the true arm."""
     from calib.calibration import calibrate
-    from calib.multiload import MultiLoadCalibration
+    from calib.design.multiload import MultiLoadCalibration
 
     X = np.eye(4) if X is None else X
     loads = sorted(per_load)

@@ -55,12 +55,11 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.errors import InputError
-from calib.fileio import atomic_write_json
-
-from .lens import LensField, distort, lens_field, project_points, undistort
-from .lens import camera_key as _camera_key
-from .sensor import SensorSettings, expose_roi
+from calib.utils.errors import InputError
+from calib.utils.fileio import atomic_write_json
+from synthetic_images.lens import LensField, distort, lens_field, project_points, undistort
+from synthetic_images.lens import camera_key as _camera_key
+from synthetic_images.sensor import SensorSettings, expose_roi
 
 __all__ = [
     "BoardRenderSettings",
@@ -510,7 +509,7 @@ def _subdivided_rays(camera, u0: int, v0: int, n_u: int, n_v: int, k: int):
     ``u0 .. u0 + n_u - 1``, ``v0 .. v0 + n_v - 1``: exact (Newton to 1e-14) at the pixel
     corners, bilinear between them. The error is 1/8 of the map's second derivative over a
     pixel, 5e-6 px at the paper camera's corner (k1 = -0.075; 1e-5 px in
-    tests/test_intrinsics_corners.py), against Newton on every fine point at 16x the cost."""
+    tests/vision/test_intrinsics_corners.py), against Newton on every fine point at 16x the cost."""
     u = u0 - 0.5 + np.arange(n_u + 1)
     v = v0 - 0.5 + np.arange(n_v + 1)
     xd, yd = np.meshgrid((u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy)
@@ -540,7 +539,7 @@ def _blurred_irradiance(camera, board, T_c_b, settings: BoardRenderSettings, sig
     ``settings.corner_patch_px`` rendered physically (:func:`_corner_patch`). Blurring an
     area-sampled image is not the same as sampling a blurred one for a PSF of about a
     pixel: it leaves sub-pixel structure that moves fitted corners by ~0.01 px (measured
-    in tests/test_intrinsics_corners.py); 4x supersampling before the blur brings that
+    in tests/vision/test_intrinsics_corners.py); 4x supersampling before the blur brings that
     below 3e-4 px."""
     E = _blur(_irradiance(camera, board, T_c_b, settings), sigma_px)
     k, half = settings.corner_supersampling, settings.corner_patch_px
@@ -765,7 +764,7 @@ def render_board_views(camera, board, n_frames: int, out_dir, distances_mm=(250.
     board, settings, per view: pose, blur, exact corners). Returns the views' truth."""
     import cv2
 
-    from calib.fileio import atomic_write_bytes
+    from calib.utils.fileio import atomic_write_bytes
 
     settings = settings or BoardRenderSettings()
     rng = np.random.default_rng(seed)
@@ -897,7 +896,7 @@ def marker_view_pose(camera, view_deg: float, distance_mm: float, u_px: float, v
     face normal turned ``view_deg`` away from the line of sight (the view angle) about an
     axis in the face at ``axis_deg`` from the marker's x axis, the marker rolled
     ``roll_deg`` about its normal first."""
-    from calib import se3
+    from calib.utils import se3
 
     xn, yn = undistort(np.array([(u_px - camera.cx) / camera.fx]),
                        np.array([(v_px - camera.cy) / camera.fy]), camera.dist,

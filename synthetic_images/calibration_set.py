@@ -19,10 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.fileio import atomic_write_bytes
-from calib.workers import WorkerPool
-
-from .board_render import (
+from calib.utils.fileio import atomic_write_bytes
+from calib.utils.workers import WorkerPool
+from synthetic_images.board_render import (
     BoardRenderSettings,
     BoardView,
     board_poses,
@@ -30,8 +29,8 @@ from .board_render import (
     true_corners,
     write_views_truth,
 )
-from .lens import LensField, lens_field, with_lens_field
-from .sensor import SensorSettings
+from synthetic_images.lens import LensField, lens_field, with_lens_field
+from synthetic_images.sensor import SensorSettings
 
 __all__ = ["CALIBRATION_BOARD", "CalibrationSet", "write_calibration_set"]
 
@@ -99,7 +98,7 @@ def _render_frame(task) -> dict:
 
 
 def _map(fn, tasks: list, workers: int, progress: bool) -> list:
-    """``[fn(t) for t in tasks]`` in ``workers`` spawned processes (calib.workers'
+    """``[fn(t) for t in tasks]`` in ``workers`` spawned processes (calib.utils.workers'
     pool, as the marker pictures: a Ctrl-C leaves no worker and no traceback) or here."""
     from tqdm import tqdm
 

@@ -10,11 +10,11 @@ import argparse
 import inspect
 from pathlib import Path
 
-from calib.argtypes import nonnegative_float, nonnegative_int, positive_float, positive_int
+from elastocal.commands.argtypes import nonnegative_float, nonnegative_int, positive_float, positive_int
 
 
 def _parse_loads(text: str) -> list[float]:
-    from calib.errors import InputError
+    from calib.utils.errors import InputError
 
     try:
         vals = [float(x) for x in text.split(",") if x.strip()]
@@ -29,10 +29,10 @@ def _parse_loads(text: str) -> list[float]:
 
 def hidden_effects_text() -> str:
     """One line per registered hidden effect: name and description."""
-    from .truth import HIDDEN_EFFECTS
+    from synthetic_images.truth import HIDDEN_EFFECTS
 
     try:
-        from . import planted  # noqa: F401
+        from synthetic_images import planted  # noqa: F401
     except ImportError:
         pass
     lines = [f"  {n:<14s} {c.description}" for n, c in sorted(HIDDEN_EFFECTS.items())]
@@ -42,12 +42,11 @@ def hidden_effects_text() -> str:
 def parse_hidden(spec: str):
     """``name`` or ``name:key=value:key=value`` (lists joined by ``+``) -> a HiddenEffect."""
     from calib.effects.registry import parse_value
-    from calib.errors import InputError
-
-    from .truth import HIDDEN_EFFECTS
+    from calib.utils.errors import InputError
+    from synthetic_images.truth import HIDDEN_EFFECTS
 
     try:  # the model lab's planted effects register themselves on import
-        from . import planted  # noqa: F401
+        from synthetic_images import planted  # noqa: F401
     except ImportError:
         pass
     name, *opts = spec.split(":")
@@ -74,13 +73,12 @@ def parse_hidden(spec: str):
 
 
 def cmd_synth(args) -> int:
-    from calib.errors import InputError
-    from calib.extras import require
-    from calib.outputs import prepare_output_dir
-
-    from .dataset import synthesize, world_render_defaults
-    from .render import RenderSettings
-    from .sensor import LAB_SENSOR
+    from calib.utils.errors import InputError
+    from calib.utils.extras import require
+    from calib.utils.outputs import prepare_output_dir
+    from synthetic_images.dataset import synthesize, world_render_defaults
+    from synthetic_images.render import RenderSettings
+    from synthetic_images.sensor import LAB_SENSOR
 
     if args.hidden and "list" in args.hidden:
         print(hidden_effects_text())
@@ -92,7 +90,7 @@ def cmd_synth(args) -> int:
     loads = _parse_loads(args.loads)
     robot = None
     if args.robot is not None:
-        from calib.robot import load_robot
+        from calib.robot.nominal import load_robot
 
         robot = load_robot(args.robot)
     hidden = [parse_hidden(h) for h in (args.hidden or [])]

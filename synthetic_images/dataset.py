@@ -5,7 +5,7 @@ configurations, deterministic for a seed whatever the number of workers), writes
 files a real user would have (robot.toml, camera.json, markers.json, setup.json,
 configs.csv, validation_configs.csv, images/, tracker/) and the ground truth (truth/).
 The folder is written into a temporary folder and moved into place at the end
-(:func:`calib.outputs.output_directory`): an interrupted run leaves nothing half-written, a
+(:func:`calib.utils.outputs.output_directory`): an interrupted run leaves nothing half-written, a
 previous synthetic dataset is only replaced with ``force=True``, and any other non-empty
 folder is refused (files a user added to a previous dataset stay).
 
@@ -27,16 +27,15 @@ from pathlib import Path
 
 import numpy as np
 
-from calib import se3
-from calib.errors import InputError
-from calib.fileio import atomic_write_json, atomic_write_text
-from calib.outputs import output_directory, prepare_output_dir
-from calib.posetable import PoseTable, write_pose_table
-from calib.robot import robot_toml_text
-from calib.workers import WorkerPool
-
-from .lens import lens_field, model_fit_residual_px
-from .render import (
+from calib.robot.nominal import robot_toml_text
+from calib.tables.posetable import PoseTable, write_pose_table
+from calib.utils import se3
+from calib.utils.errors import InputError
+from calib.utils.fileio import atomic_write_json, atomic_write_text
+from calib.utils.outputs import output_directory, prepare_output_dir
+from calib.utils.workers import WorkerPool
+from synthetic_images.lens import lens_field, model_fit_residual_px
+from synthetic_images.render import (
     RenderSettings,
     charuco_corners_px,
     combine_scenes,
@@ -128,10 +127,9 @@ _WORKER = {}
 def _worker_init(camera_d, markers_d, settings_d, field_d=None):
     import cv2
 
+    from synthetic_images.lens import LensField, with_lens_field
     from vision.camera import Camera
     from vision.markers import MarkerSet
-
-    from .lens import LensField, with_lens_field
 
     cv2.setNumThreads(1)
     _WORKER["camera"] = with_lens_field(Camera.from_dict(camera_d), LensField.from_dict(field_d))
@@ -212,7 +210,7 @@ def _tracker_job(world, tracker: bool, setup: PoseTable | None):
     tracker_mod, plan, tracker_note = None, None, "tracker files not requested"
     if tracker:
         try:
-            from . import tracker as tracker_mod
+            from synthetic_images import tracker as tracker_mod
         except ImportError as e:
             tracker_note = f"synthetic_images.tracker not available ({e})"
     setup_file = "setup_configs.csv" if setup is not None and setup.n else None
@@ -277,7 +275,7 @@ class _Scene:
 def _render_tasks(world, fr: _Frames, images: Path, seed_render, jitter_ids) -> _Scene:
     """True poses (after any measurement-side hidden effect), visibility and one render
     task per configuration of the rendered tables (seeds fixed per row of every table)."""
-    from .visibility import visibility
+    from synthetic_images.visibility import visibility
 
     m1 = world.markers.by_role("marker-1")
     m2 = world.markers.by_role("marker-2")
@@ -325,8 +323,8 @@ def told_camera(world, camera, settings: RenderSettings | None = None, seed: int
     with the response the lab measured by a flat-field sweep
     (:func:`synthetic_images.sensor.measured_response`, exposures 0.05 % off, seeded by
     ``seed``), which vision linearises with."""
-    from .render import scaled_camera
-    from .sensor import measured_response
+    from synthetic_images.render import scaled_camera
+    from synthetic_images.sensor import measured_response
 
     told = world.camera_told
     if told is world.camera:
@@ -354,10 +352,9 @@ def lens_beyond_model(camera) -> dict | None:
 def load_true_camera(dataset_dir):
     """The true camera of a synthetic dataset: ``truth/camera.json`` with the lens field of
     ``truth/truth.json``'s ``lens_beyond_model`` attached (synthetic_images/lens.py)."""
-    from calib.fileio import read_json
+    from calib.utils.fileio import read_json
+    from synthetic_images.lens import LensField, with_lens_field
     from vision.camera import Camera
-
-    from .lens import LensField, with_lens_field
 
     tdir = Path(dataset_dir) / "truth"
     cam = Camera.load(tdir / "camera.json")
@@ -497,7 +494,7 @@ def write_dataset(world, configs: PoseTable, out_dir, frames: int = 5,
                           setup_file)
         calibration = None
         if calibration_frames:
-            from .calibration_set import write_calibration_set
+            from synthetic_images.calibration_set import write_calibration_set
 
             calibration = write_calibration_set(tmp, camera, int(calibration_frames), seed,
                                                 workers, progress, sensor=settings.sensor)
@@ -600,8 +597,8 @@ def world_render_defaults(world_kind: str) -> dict:
     vibration of marker-1 (:data:`~synthetic_images.imperfections.PAPER_VIBRATION`) and the
     sensor (:data:`synthetic_images.sensor.LAB_SENSOR`: INL, saturation knee, PRNU, DSNU,
     pedestal); none for the clean world (still, linear sensor)."""
-    from .imperfections import LAB_OPTICS, PAPER_VIBRATION
-    from .sensor import LAB_SENSOR
+    from synthetic_images.imperfections import LAB_OPTICS, PAPER_VIBRATION
+    from synthetic_images.sensor import LAB_SENSOR
 
     return {**LAB_OPTICS, **PAPER_VIBRATION, **LAB_SENSOR} if world_kind == "lab" else {}
 
@@ -631,10 +628,10 @@ def synthesize(out_dir, configs: int = 60, frames: int = 5, loads_kg=(0.0,), val
     what ``elastocal synth`` and ``elastocal demo`` run. ``settings`` default: the
     renderer's, with the world's optics (:func:`world_render_defaults`).
     """
-    from .render import scaled_camera
-    from .sensor import at_scale
-    from .visibility import design_configurations, visible_pool
-    from .world import default_world
+    from synthetic_images.render import scaled_camera
+    from synthetic_images.sensor import at_scale
+    from synthetic_images.visibility import design_configurations, visible_pool
+    from synthetic_images.world import default_world
 
     loads = [float(m) for m in loads_kg]
     world = default_world(seed, robot=robot, marker_family=marker_family, hidden=list(hidden),
@@ -656,7 +653,7 @@ def synthesize(out_dir, configs: int = 60, frames: int = 5, loads_kg=(0.0,), val
     if validation:
         qv = visible_pool(world, validation, rng, loads_kg=loads)
         try:
-            from calib.design import measuring_order
+            from calib.design.detmax import measuring_order
 
             qv = qv[measuring_order(qv)]
         except ImportError:

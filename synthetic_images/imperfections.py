@@ -35,7 +35,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from calib import se3
+from calib.utils import se3
 from vision.camera import Camera
 from vision.markers import MarkerDef, MarkerSet
 
@@ -148,7 +148,7 @@ def lab_camera(rng, tol: SetupTolerances = SetupTolerances(),
 def lab_lens_field(rng, tol: SetupTolerances = SetupTolerances()):
     """The true lens's distortion beyond OpenCV's model: a trefoil of size ``tol.trefoil``
     at an orientation drawn from ``rng`` (synthetic_images/lens.py)."""
-    from .lens import LensField
+    from synthetic_images.lens import LensField
 
     phase = float(np.random.default_rng(rng).uniform(0.0, 2.0 * np.pi))
     return LensField((tol.trefoil * np.cos(phase), tol.trefoil * np.sin(phase)))
@@ -201,7 +201,7 @@ def lab_physics(k: int) -> list:
     base to 0.6 kg at the end, stiffness 3e3 to 1e3 N m/rad), approach backlash on two
     joints (dead bands of 0.34 and 0.29 deg; joints 2 and 4 of 8) and capstan cable friction
     on two more (lags of about 1 mrad; joints 5 and 7 of 8)."""
-    from .planted import PlantedBacklash, PlantedFriction, PlantedGravity
+    from synthetic_images.planted import PlantedBacklash, PlantedFriction, PlantedGravity
 
     def joint(fraction: float) -> int:
         return int(min(max(round(fraction * k), 2), k))

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.errors import InputError
+from calib.utils.errors import InputError
 
 __all__ = [
     "LensField",

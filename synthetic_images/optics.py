@@ -30,9 +30,8 @@ import math
 
 import numpy as np
 
-from calib.errors import InputError
-
-from .lens import undistort_pixels
+from calib.utils.errors import InputError
+from synthetic_images.lens import undistort_pixels
 
 __all__ = ["blur_by_sigma_map", "defocus_sigma_px", "gaussian_blur", "plane_depth_mm",
            "psf_blur", "psf_kernel"]

@@ -19,11 +19,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from calib import se3
-from calib.posetable import PoseTable
-from calib.robot import Robot, paper8_robot, paper12_robot
-
-from .truth import HiddenEffect, SimContext, random_truth, register_hidden
+from calib.robot.nominal import Robot, paper8_robot, paper12_robot
+from calib.tables.posetable import PoseTable
+from calib.utils import se3
+from synthetic_images.truth import HiddenEffect, SimContext, random_truth, register_hidden
 
 __all__ = [
     "LIBRARY_PLANTS",

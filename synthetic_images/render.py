@@ -63,14 +63,19 @@ from pathlib import Path
 
 import numpy as np
 
-from calib import se3
-from calib.errors import InputError
+from calib.utils import se3
+from calib.utils.errors import InputError
+from synthetic_images.lens import lens_field, project_points, undistort_pixels, with_lens_field
+from synthetic_images.optics import (
+    blur_by_sigma_map,
+    defocus_sigma_px,
+    gaussian_blur,
+    plane_depth_mm,
+    psf_blur,
+)
+from synthetic_images.sensor import SensorSettings, expose_frame, expose_roi
 from vision.camera import Camera
 from vision.markers import MarkerDef, MarkerSet
-
-from .lens import lens_field, project_points, undistort_pixels, with_lens_field
-from .optics import blur_by_sigma_map, defocus_sigma_px, gaussian_blur, plane_depth_mm, psf_blur
-from .sensor import SensorSettings, expose_frame, expose_roi
 
 __all__ = [
     "MarkerTexture",

@@ -52,7 +52,7 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from calib.errors import InputError
+from calib.utils.errors import InputError
 
 __all__ = [
     "SensorSettings",

@@ -39,9 +39,9 @@ from pathlib import Path
 
 import numpy as np
 
-from calib import se3
-from calib.fileio import atomic_write_json, atomic_write_text, read_json
-from calib.posetable import PoseTable
+from calib.tables.posetable import PoseTable
+from calib.utils import se3
+from calib.utils.fileio import atomic_write_json, atomic_write_text, read_json
 
 log = logging.getLogger(__name__)
 
@@ -120,7 +120,7 @@ def plate_size_mm(markers, role: str) -> float:
     the renderer is not available."""
     m = markers.by_role(role)
     try:
-        from .render import marker_texture
+        from synthetic_images.render import marker_texture
 
         tex = marker_texture(markers, m.id, 1)
         ny, nx = tex.cells.shape
@@ -139,7 +139,7 @@ def _table(ids, q, seq=None, load=0.0) -> PoseTable:
 
 def _visible(world, q: np.ndarray) -> np.ndarray:
     try:
-        from .visibility import visible_mask
+        from synthetic_images.visibility import visible_mask
 
         return visible_mask(world, q, roles=("marker-1",))
     except ImportError:
@@ -186,7 +186,7 @@ def setup_configurations(world, settings: TrackerSettings | None = None, seed: i
         vis = _visible(world, q)
         q = q[vis][:300]
         if q.shape[0] == 0:
-            from calib.errors import InputError
+            from calib.utils.errors import InputError
 
             raise InputError("no tracker set-up configuration shows marker-1 to the camera "
                              "(is the camera looking at the workspace?)")
@@ -485,9 +485,8 @@ def _render_missing(world, out_dir: Path, camera_table: PoseTable, rng) -> list[
     if not missing:
         return []
     try:
+        from synthetic_images.render import RenderSettings, expose, render_scene, write_png
         from vision.camera import Camera
-
-        from .render import RenderSettings, expose, render_scene, write_png
     except ImportError as e:
         log.warning("tracker set-up images not rendered (%s)", e)
         return []
@@ -507,7 +506,7 @@ def _render_missing(world, out_dir: Path, camera_table: PoseTable, rng) -> list[
     m1 = world.markers.by_role("marker-1").id
     m2 = world.markers.by_role("marker-2").id
     try:
-        from .visibility import visibility
+        from synthetic_images.visibility import visibility
 
         rep = visibility(world, sub)
         occ1 = rep.occluded[:, rep.column("marker-1")]
@@ -570,7 +569,7 @@ def simulate_poses_cam(world, tables, rng=None, sigma_pos_mm=PAPER_CAMERA_SIGMA_
         vis1 = np.ones(t.n, bool)
         vis2 = np.ones(t.n, bool)
         try:
-            from .visibility import visibility
+            from synthetic_images.visibility import visibility
 
             rep = visibility(world, t)
             vis1 = rep.visible[:, rep.column("marker-1")]
@@ -606,8 +605,8 @@ def write_handeye_dataset(world, out_dir, configs: PoseTable, rng=None,
     camera.json, markers.json, setup.json, configs.csv, dataset.json, tracker/, truth/ and a
     simulated ``poses_cam.csv`` (:func:`simulate_poses_cam`) for the calibration and the
     photographed tracker configurations."""
-    from calib.posetable import write_pose_table
-    from calib.robot import robot_toml_text
+    from calib.robot.nominal import robot_toml_text
+    from calib.tables.posetable import write_pose_table
     from handeye.poses_cam import write_poses_cam
 
     rng = np.random.default_rng(rng)

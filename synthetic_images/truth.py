@@ -4,7 +4,7 @@ elasticity (scaled by the payload) + optional hidden effects.
 This is a separate implementation of the physics from ``calib.model``: joint angles, the
 Chebyshev series and the chain are evaluated here with explicit loops and formulas, so
 that the identifier is never tested only against itself. It shares only the SE(3)
-toolkit (``calib.se3``) and the robot description (``calib.robot.Robot``).
+toolkit (``calib.utils.se3``) and the robot description (``calib.robot.nominal.Robot``).
 
 Hidden effects (``HiddenEffect`` subclasses, registered by name) add physics the default
 model does not have: extra joint-angle errors, extra link-parameter errors, or a map of
@@ -18,8 +18,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from calib import se3
-from calib.robot import Robot
+from calib.robot.nominal import Robot
+from calib.utils import se3
 
 __all__ = [
     "HIDDEN_EFFECTS",
@@ -301,7 +301,7 @@ class TrueRobot:
 def paper12_truth(robot: Robot | None = None) -> TrueRobot:
     """The paper's simulation truth (Table 3): every d_alpha -0.01 rad, d_a and d_d -2 mm,
     z0 0.01 rad, every elastic coefficient 0.002 rad, on the arm of Table 2."""
-    from calib.robot import paper12_robot
+    from calib.robot.nominal import paper12_robot
 
     robot = robot or paper12_robot()
     k = robot.k

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.errors import InputError
-from calib.posetable import PoseTable
+from calib.tables.posetable import PoseTable
+from calib.utils.errors import InputError
 
 log = logging.getLogger(__name__)
 
@@ -277,7 +277,7 @@ def _trimesh_hits(origin, ends, A, B, rad):
     """Same test as the capsule one, by ray casting against capsule meshes (n, p, L)."""
     import trimesh
 
-    from calib import se3
+    from calib.utils import se3
 
     n, p = ends.shape[:2]
     L = A.shape[1]
@@ -355,7 +355,7 @@ def design_configurations(world, n: int, rng=None, loads_kg=(0.0,), method: str 
     order. ``method="detmax"`` picks them D-optimally (``calib.design.detmax`` on the
     nominal paper model) from a visible random pool of ``pool_size`` (default
     ``max(20 n, 1000)``); ``"random"`` takes random visible ones (also the fallback when
-    calib.design is not installed). Returns ``(q_rad, info)`` with info a dict for reports.
+    calib.design.detmax is not installed). Returns ``(q_rad, info)`` with info a dict for reports.
     """
     rng = np.random.default_rng(rng)
     if method not in ("detmax", "random"):
@@ -364,11 +364,11 @@ def design_configurations(world, n: int, rng=None, loads_kg=(0.0,), method: str 
             "loads_kg": [float(x) for x in loads_kg]}
     if method == "detmax":
         try:
-            from calib import design
+            from calib.design import detmax as design
         except ImportError:
             design = None
             info["method"] = "random"
-            info["note"] = "calib.design not available: random visible configurations"
+            info["note"] = "calib.design.detmax not available: random visible configurations"
         if design is not None:
             pool_size = int(pool_size or max(20 * n, 1000))
             pool = visible_pool(world, pool_size, rng, loads_kg, roles)
@@ -386,7 +386,7 @@ def design_configurations(world, n: int, rng=None, loads_kg=(0.0,), method: str 
                 return res.q_rad, info
     q = visible_pool(world, n, rng, loads_kg, roles)
     try:
-        from calib.design import measuring_order
+        from calib.design.detmax import measuring_order
 
         q = q[measuring_order(q)]
     except ImportError:

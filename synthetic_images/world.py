@@ -17,12 +17,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from calib import se3
-from calib.robot import Robot, paper8_robot
-from vision.camera import Camera, paper_camera
-from vision.markers import MarkerDef, MarkerSet, default_markers
-
-from .imperfections import (
+from calib.robot.nominal import Robot, paper8_robot
+from calib.utils import se3
+from synthetic_images.imperfections import (
     PAYLOAD_CURVATURE_REL,
     SetupTolerances,
     datasheet_camera,
@@ -34,8 +31,10 @@ from .imperfections import (
     printed_markers,
     tracker_measured,
 )
-from .lens import project_points, with_lens_field
-from .truth import TrueRobot, random_truth
+from synthetic_images.lens import project_points, with_lens_field
+from synthetic_images.truth import TrueRobot, random_truth
+from vision.camera import Camera, paper_camera
+from vision.markers import MarkerDef, MarkerSet, default_markers
 
 MARKER_FAMILIES = ("aruco", "apriltag", "charuco")
 #: the worlds :func:`default_world` builds: ``lab`` (what a laboratory gets wrong is kept
@@ -67,7 +66,7 @@ def marker_set(family: str = "aruco", size_mm: float = 50.0) -> MarkerSet:
             for role, bid in (("marker-1", 1), ("marker-2", 2))
         )
         return MarkerSet("charuco", "DICT_4X4_50", defs)
-    from calib.errors import InputError
+    from calib.utils.errors import InputError
 
     raise InputError(f"unknown marker family '{family}' (expected one of {MARKER_FAMILIES})")
 
@@ -278,7 +277,7 @@ def default_world(
     per kg (a payload adds gravity torque, so the joints bend more; 0.5 = +50 % per kg),
     and ``hidden`` effects are planted (after the lab world's own).
     """
-    from calib.errors import InputError
+    from calib.utils.errors import InputError
 
     if kind not in WORLD_KINDS:
         raise InputError(f"unknown world '{kind}' (expected one of {WORLD_KINDS})")

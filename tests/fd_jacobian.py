@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from calib import se3
+from calib.utils import se3
 
 
 def fd_pose_jacobian(model, p, data, h):

@@ -313,5 +313,5 @@ def make_case(robot, case="none", seed=0, n=200, sigma_pos_mm=0.02, sigma_rot_ra
     extra_cols = {} if frames <= 1 else {"sigma_dof": np.full(m, 3.0 * (frames - 1))}
     table = PoseTable(config=[f"c{i}" for i in range(m)], seq=seq, q_rad=q, load_kg=load,
                       time_s=10.0 * seq, T_0_K=meas, sigma_pos_mm=sp_cols, sigma_rot_rad=sr_cols,
-                      source=f"floorworld:{case}:{seed}", **extra_cols)
+                      source=f"elastocal.worlds.floor_world:{case}:{seed}", **extra_cols)
     return Case(robot, table, sigma_eff, sigma_rot_rad, T_c_0, signature, case)

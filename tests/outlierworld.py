@@ -1,6 +1,6 @@
-"""Pose tables with gross rows, for tests/test_outliers.py and benchmarks/bench_outliers.py.
+"""Pose tables with gross rows, for tests/calib/identify/test_outliers.py and benchmarks/bench_outliers.py.
 
-Independent of calib's model: the arm is tests/floorworld.py's ``World`` (its own MDH
+Independent of calib's model: the arm is elastocal/worlds/floor_world.py's ``World`` (its own MDH
 forward kinematics, random geometric and elastic errors the paper's model can represent,
 body-frame Gaussian noise). The corruptions are applied to measured poses here, in closed
 form (scipy rotations), to rows chosen at random:
@@ -21,10 +21,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from floorworld import World, noisy
 from scipy.spatial.transform import Rotation
 
 from calib import PoseTable
+from elastocal.worlds.floor_world import World, noisy
 
 KINDS = ("5mm", "20mm", "5deg", "flip")
 
@@ -101,7 +101,7 @@ def make_case(robot, kind: str = "none", n_bad: int = 0, seed: int = 0, n: int =
     else:
         T = noisy(world.pose(q), sigma_pos_mm, sigma_rot_rad, rng)
     clean = PoseTable(config=[f"c{i:02d}" for i in range(n)], seq=np.arange(n), q_rad=q, T_0_K=T,
-                      source=f"outlierworld:{seed}", **cols)
+                      source=f"elastocal.worlds.outlier_world:{seed}", **cols)
     crng = np.random.default_rng([seed, KINDS.index(kind) if kind in KINDS else 7, n_bad])
     bad = np.sort(crng.choice(n, n_bad, replace=False)) if n_bad else np.zeros(0, int)
     T_bad = T.copy()

@@ -95,7 +95,7 @@ def test_the_graph_sees_a_planted_cycle():
     assert unorderable({"a": {"b"}, "b": set()}) == []
     graph, _ = import_graph("calib")
     assert "calib.effects.base" in graph["calib.effects.backlash"]
-    assert "calib.effects" in graph["calib.diagnose.candidates"]  # package __init__ counts
+    assert "calib.effects" in graph["calib.lab.diagnose.candidates"]  # package __init__ counts
 
 
 def test_no_import_cycle_inside_calib():

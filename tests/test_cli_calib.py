@@ -12,7 +12,7 @@ import sys
 import numpy as np
 import pytest
 
-from calib.posetable import read_pose_table
+from calib.tables.posetable import read_pose_table
 from elastocal.cli import main
 
 

@@ -25,10 +25,10 @@ import numpy as np
 import pytest
 
 from calib.calibration import Calibration, calibrate
-from calib.fileio import read_csv_rows
-from calib.outputs import MARKER_NAME, output_directory
-from calib.posetable import read_pose_table
-from calib.robot import load_robot
+from calib.robot.nominal import load_robot
+from calib.tables.posetable import read_pose_table
+from calib.utils.fileio import read_csv_rows
+from calib.utils.outputs import MARKER_NAME, output_directory
 from elastocal.cli import main
 
 
@@ -341,7 +341,7 @@ def test_a_huge_value_is_named_by_row_and_column(ws, capsys, table, row, column,
 
 
 def test_a_huge_value_in_camera_poses_is_named(tmp_path):
-    from calib.errors import InputError
+    from calib.utils.errors import InputError
     from handeye.poses_cam import read_poses_cam
 
     p = tmp_path / "pc.csv"

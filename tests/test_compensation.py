@@ -9,11 +9,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from calib import Model, calibrate, paper12_robot, se3
-from calib.compensation import compensate, split_parameters
+from calib import Model, calibrate, paper12_robot
+from calib.design.compensation import compensate, split_parameters
 from calib.effects import Chebyshev, Effect, Param
-from calib.posetable import PoseTable, read_pose_table, write_pose_table
-from calib.robot import save_robot
+from calib.robot.nominal import save_robot
+from calib.tables.posetable import PoseTable, read_pose_table, write_pose_table
+from calib.utils import se3
 from elastocal.cli import main
 from synthetic_images.truth import paper12_truth, random_truth
 
@@ -78,7 +79,7 @@ def test_compensation_reaches_targets_on_the_true_robot(paper_world):
 
 
 def test_compensation_with_several_loads():
-    from calib.multiload import calibrate_multiload
+    from calib.design.multiload import calibrate_multiload
 
     robot = paper12_robot()
     truth = random_truth(robot, np.random.default_rng(4), elastic_per_kg=0.002)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from calib import build_model, calibrate, paper12_robot, position_errors_mm
-from calib.design import (
+from calib.design.detmax import (
     candidate_pool,
     design_jacobian,
     detmax,
@@ -18,9 +18,9 @@ from calib.design import (
     measuring_order,
     random_design,
 )
-from calib.errors import InputError
-from calib.posetable import PoseTable, read_pose_table
-from calib.robot import Robot
+from calib.robot.nominal import Robot
+from calib.tables.posetable import PoseTable, read_pose_table
+from calib.utils.errors import InputError
 from synthetic_images.truth import random_truth
 
 
@@ -167,7 +167,7 @@ def test_candidate_pool_filters():
 
 
 def test_design_table_round_trip(tmp_path, paper_design):
-    from calib.posetable import write_pose_table
+    from calib.tables.posetable import write_pose_table
 
     _, _, res = paper_design
     tab = res.configs_table(load_kg=0.5)
@@ -179,7 +179,7 @@ def test_design_table_round_trip(tmp_path, paper_design):
 
 # ------------------------------------------------------------------------------ CLI
 def test_cli_design_writes_a_configurations_table(tmp_path, capsys):
-    from calib.robot import save_robot
+    from calib.robot.nominal import save_robot
     from elastocal.cli import main
 
     robot = _robot6()
@@ -202,7 +202,7 @@ def test_cli_design_writes_a_configurations_table(tmp_path, capsys):
 
 
 def test_cli_design_bad_input(tmp_path, capsys):
-    from calib.robot import save_robot
+    from calib.robot.nominal import save_robot
     from elastocal.cli import main
 
     save_robot(tmp_path / "robot.toml", _robot6())
@@ -219,7 +219,7 @@ def test_cli_design_bad_input(tmp_path, capsys):
     robot = str(tmp_path / "robot.toml")
     assert "choose at least 16" in fails("--robot", robot, "--n", "5", "--pool", "100")
     q8 = PoseTable(config=["a", "b"], seq=[1, 2], q_rad=np.zeros((2, 8)))
-    from calib.posetable import write_pose_table
+    from calib.tables.posetable import write_pose_table
 
     write_pose_table(tmp_path / "c8.csv", q8)
     assert "8 joint columns" in fails("--robot", robot, "--candidates", str(tmp_path / "c8.csv"))

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from calib import Calibration, read_pose_table, save_robot, write_pose_table
-from calib.diagnose import diagnose
+from calib.lab.diagnose import diagnose
 from elastocal.cli import main
 from synthetic_images.planted import planted_dataset
 

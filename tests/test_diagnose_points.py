@@ -16,10 +16,10 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from bench_tiago import load  # noqa: E402
 
-from calib.diagnose import diagnose  # noqa: E402
-from calib.diagnose.columns import ColumnFactory  # noqa: E402
-from calib.diagnose.linalg import whitened  # noqa: E402
 from calib.effects.registry import parse_effects  # noqa: E402
+from calib.lab.diagnose import diagnose  # noqa: E402
+from calib.lab.diagnose.columns import ColumnFactory  # noqa: E402
+from calib.lab.diagnose.linalg import whitened  # noqa: E402
 from calib.measurement import fit_points  # noqa: E402
 
 

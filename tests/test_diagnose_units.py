@@ -8,13 +8,13 @@ import pytest
 from scipy import stats
 
 from calib import Model, PoseTable, calibrate, paper8_robot
-from calib.diagnose.candidates import make_candidate, term_for
-from calib.diagnose.columns import ColumnFactory
-from calib.diagnose.crossval import linear_cv, make_folds
-from calib.diagnose.linalg import Projector, fit, whitened
-from calib.diagnose.noise import estimate_sigmas, sigma_table
-from calib.diagnose.scoring import benjamini_hochberg, f_log10_sf, score_block
 from calib.effects import Backlash, CameraScale, Chebyshev, Coupling, HandEye, Marker
+from calib.lab.diagnose.candidates import make_candidate, term_for
+from calib.lab.diagnose.columns import ColumnFactory
+from calib.lab.diagnose.crossval import linear_cv, make_folds
+from calib.lab.diagnose.linalg import Projector, fit, whitened
+from calib.lab.diagnose.noise import estimate_sigmas, sigma_table
+from calib.lab.diagnose.scoring import benjamini_hochberg, f_log10_sf, score_block
 from synthetic_images.planted import planted_dataset
 from synthetic_images.truth import random_truth
 
@@ -171,6 +171,6 @@ def test_planted_effects_are_independent_of_calib_effects():
 
     src = open(planted.__file__, encoding="utf-8").read()
     assert "from calib.effects" not in src and "import calib.effects" not in src
-    assert "calib.diagnose" not in src
+    assert "calib.lab.diagnose" not in src
     truth = random_truth(ROBOT, 0)
     assert truth.hidden == []

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib import Calibration, Model, PoseTable, build_model, calibrate, paper8_robot, se3
+from calib import Calibration, Model, PoseTable, build_model, calibrate, paper8_robot
 from calib.effects import (
     LIBRARY,
     Backlash,
@@ -32,6 +32,7 @@ from calib.effects import (
     register_effect,
 )
 from calib.effects import registry as registry_mod
+from calib.utils import se3
 from synthetic_images.truth import random_truth
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -387,7 +388,7 @@ def test_user_effect_registered_and_usable():
 
 
 def test_duplicate_and_bad_options_are_clear():
-    from calib.errors import InputError
+    from calib.utils.errors import InputError
 
     with pytest.raises(InputError, match="unknown option 'joint'"):
         parse_spec("backlash:joint=3")

@@ -1,7 +1,7 @@
 """The physics effects of issue 11 (gravity, load-friction, thermal) against independent code.
 
 Gravity torques are checked against the backward static recursion of
-benchmarks/physics_world.py (written separately: its own chain, force and moment carried
+elastocal/worlds/physics_world.py (written separately: its own chain, force and moment carried
 from the flange to the base); the inertial shape columns the model lab fits with, the
 shared-compliance and explicit-inertial variants against finite differences of the model's
 prediction; specs with fitted inertials round-trip and calibrate.
@@ -12,12 +12,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from benchmarks.physics_world import Arm, Inertials, static_torques
-from calib import Model, PoseTable, calibrate, paper8_robot, paper12_robot, se3
+from calib import Model, PoseTable, calibrate, paper8_robot, paper12_robot
 from calib.effects import Chebyshev, Gravity, LoadFriction, Thermal, parse_spec
 from calib.effects.gravity import gravity_regressor, link_vectors_mm, regressor_torques
 from calib.effects.gravity import static_torques as calib_static_torques
 from calib.effects.thermal import link_lengths
+from calib.utils import se3
+from elastocal.worlds.physics_world import Arm, Inertials, static_torques
 from synthetic_images.truth import random_truth
 
 
@@ -54,7 +55,7 @@ def _potential_torques(robot, q, load, mass, com, payload_com, h=1e-6):
     """Generalised gravity forces by virtual work: ``tau_j = d/dq_j sum_i m_i g . c_i(q)``
     (the potential energy's slope, N*m per rad or N per mm), by central differences of the
     centres of mass placed with the forward kinematics -- no torque formula involved."""
-    from calib.kinematics import frames_of
+    from calib.robot.kinematics import frames_of
 
     g = np.array([0.0, 0.0, -9.80665])
 
@@ -99,7 +100,7 @@ def test_gravity_on_a_urdf_robot_uses_its_inertials_and_loads_a_prismatic_torso(
     the potential energy."""
     from pathlib import Path
 
-    from calib.urdf_convert import load_robot_description
+    from calib.robot.urdf_convert import load_robot_description
 
     robot = load_robot_description(
         Path(__file__).parent / "data" / "tiago" / "tiago_arm.urdf", "base_footprint", "wrist_ft_tool_link")
@@ -184,7 +185,7 @@ def test_inertial_shape_columns_are_the_derivative_of_the_sag():
         p[model.slice_of("gravity")] = c
         return model.predict(p, data)
 
-    from calib.kinematics import frames_of, mdh_twist_jacobian
+    from calib.robot.kinematics import frames_of, mdh_twist_jacobian
 
     base = Model(robot, [g])
     p = base.zeros()

@@ -8,10 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib import Model, PoseTable, se3
+from calib import Model, PoseTable
 from calib.effects import Chebyshev, Geometry, Marker, available_effects
-from calib.urdf import parse_urdf
-from calib.urdf_convert import load_robot_description, robot_from_urdf
+from calib.robot.urdf import parse_urdf
+from calib.robot.urdf_convert import load_robot_description, robot_from_urdf
+from calib.utils import se3
 
 sys.path.insert(0, str(Path(__file__).parent))
 from fd_jacobian import fd_pose_jacobian  # noqa: E402

@@ -66,7 +66,7 @@ def test_an_unchecked_import_is_one_line_too(hide, tmp_path, capsys, monkeypatch
     # line still turns it into the same one line (exit 2), not an internal error
     from vision.camera import paper_camera
 
-    monkeypatch.setattr("calib.extras.is_installed", lambda module: True)
+    monkeypatch.setattr("calib.utils.extras.is_installed", lambda module: True)
     hide("cv2")
     (tmp_path / "images" / "c01").mkdir(parents=True)
     (tmp_path / "images" / "c01" / "0001.png").write_bytes(b"not decoded")

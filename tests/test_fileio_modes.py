@@ -8,7 +8,7 @@ import stat
 
 import pytest
 
-from calib.fileio import atomic_directory, atomic_write_bytes, atomic_write_json, atomic_write_text
+from calib.utils.fileio import atomic_directory, atomic_write_bytes, atomic_write_json, atomic_write_text
 from pipeline.html import HtmlReport
 
 

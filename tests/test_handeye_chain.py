@@ -10,10 +10,10 @@ import shutil
 import numpy as np
 import pytest
 
-from calib import se3
-from calib.errors import InputError
-from calib.fileio import read_json
-from calib.posetable import PoseTable
+from calib.tables.posetable import PoseTable
+from calib.utils import se3
+from calib.utils.errors import InputError
+from calib.utils.fileio import read_json
 from handeye import (
     HandEyeOptions,
     compute_handeye,
@@ -253,7 +253,7 @@ def test_inconsistent_routes_are_not_trusted(world, ds, tmp_path):
             f[3] = f"{float(f[3]) + 0.3:.6f}"
         out.append(",".join(f))
     p.write_text("\n".join(out) + "\n")
-    # (without --force this raises: tests/test_handeye_cli.py checks that nothing is written)
+    # (without --force this raises: tests/app/test_handeye_cli.py checks that nothing is written)
     res = compute_handeye(tmp_path / "x", options=HandEyeOptions(classic=False, force=True))
     assert not res.trusted and res.T_c_0.method == "dual-target"
     assert "disagree" in res.untrusted_reasons[0] and not res.consistency["consistent"]

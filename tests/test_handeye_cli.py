@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from calib.posetable import PoseTable, read_pose_table
+from calib.tables.posetable import PoseTable, read_pose_table
 from elastocal.cli import main
 from handeye import load_handeye
 from synthetic_images.tracker import TrackerSettings, setup_configurations, write_handeye_dataset

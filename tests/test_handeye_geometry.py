@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from calib import se3
-from calib.errors import InputError
+from calib.utils import se3
+from calib.utils.errors import InputError
 from handeye.axes import ShortArcError, joint_axis, mdh_last_frame
 from handeye.geometry import (
     DegenerateFitError,
@@ -221,7 +221,7 @@ def test_common_normal_hand_case():
 
 def test_mdh_last_frame_matches_the_chain():
     """F_K built from two axis lines equals the MDH chain frame (hand-made link)."""
-    from calib.robot import paper8_robot
+    from calib.robot.nominal import paper8_robot
 
     robot = paper8_robot()
     T_L_7 = se3.make_T(se3.exp_so3([0.2, -0.5, 1.0]), [100.0, 200.0, -50.0])

@@ -1,4 +1,4 @@
-"""Hand-eye trust on an independent tracker simulation (tests/trackersim.py, written apart
+"""Hand-eye trust on an independent tracker simulation (elastocal/worlds/tracker_world.py, written apart
 from synthetic_images/tracker.py): the reported sigma covers the error on good data, the
 checks inflate it where the data scatter more than the noise explains and refuse what no
 sigma can carry, and the summary says whether the goals hold. The full coverage table (20
@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from calib.errors import InputError
+from calib.utils.errors import InputError
+from elastocal.worlds.tracker_world import Case, outcome_of, run_case, write_dataset
 from handeye import HandEyeOptions, compute_handeye
 from handeye.trust import TrustPolicy, judge, quadratic_form
-from tests.trackersim import Case, outcome_of, run_case, write_dataset
 
 OPTS = HandEyeOptions(classic=False, force=True)
 

@@ -10,8 +10,8 @@ from calib.calibration import build_model
 from calib.identify import Problem, available_methods, get_method
 from calib.identify.linalg import decompose
 from calib.identify.paper_methods import PRESETS, group_index
-from calib.posetable import PoseTable
-from calib.robot import paper8_robot, paper12_robot
+from calib.robot.nominal import paper8_robot, paper12_robot
+from calib.tables.posetable import PoseTable
 from synthetic_images.truth import paper12_truth, random_truth
 
 METHODS = ("default", "gn", "iterative", "lm", "adaptive")

@@ -8,12 +8,12 @@ import pytest
 from calib import calibrate
 from calib.calibration import build_model
 from calib.effects import Chebyshev, Effect, Param
-from calib.errors import IdentifiabilityError
 from calib.identify import Problem, analyse, get_method
 from calib.identify.identifiability import analyse_linearisation, parameter_covariance
 from calib.model import Model
-from calib.posetable import PoseTable
-from calib.robot import paper8_robot
+from calib.robot.nominal import paper8_robot
+from calib.tables.posetable import PoseTable
+from calib.utils.errors import IdentifiabilityError
 from synthetic_images.truth import random_truth
 
 

@@ -7,10 +7,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib import build_model, paper8_robot, paper12_robot, se3
-from calib.ik import chain_kinematics, model_kinematics, solve_ik
-from calib.posetable import PoseTable
-from calib.robot import Robot
+from calib import build_model, paper8_robot, paper12_robot
+from calib.robot.ik import chain_kinematics, model_kinematics, solve_ik
+from calib.robot.nominal import Robot
+from calib.tables.posetable import PoseTable
+from calib.utils import se3
 from synthetic_images.truth import TrueRobot, random_truth
 
 

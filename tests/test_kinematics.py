@@ -5,9 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from calib import Model, PoseTable, paper8_robot, paper12_robot, se3
+from calib import Model, PoseTable, paper8_robot, paper12_robot
 from calib.effects import Chebyshev, Geometry
-from calib.kinematics import chain
+from calib.robot.kinematics import chain
+from calib.utils import se3
 
 
 def table3_params(model):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from calib import Calibration, PoseTable, paper8_robot, save_robot, write_pose_table
-from calib.lab import run_lab
+from calib.lab.loop import run_lab
 from elastocal.cli import main
 from synthetic_images.planted import PlantedBacklash, PlantedHarmonic
 from synthetic_images.truth import random_truth

@@ -1,5 +1,5 @@
 """The model lab on independently written physics (a CI-sized subset of
-benchmarks/bench_lab_physics.py; the world is benchmarks/physics_world.py: its own chain,
+benchmarks/bench_lab_physics.py; the world is elastocal/worlds/physics_world.py: its own chain,
 static gravity recursion, friction and time laws).
 
 Each case runs the whole lab with the true sigmas; it must name every planted effect (on

@@ -13,7 +13,7 @@ from __future__ import annotations
 import pytest
 
 from calib import calibrate
-from calib.diagnose import diagnose
+from calib.lab.diagnose import diagnose
 from synthetic_images.planted import MEASUREMENT_SIDE, planted_dataset
 
 LIBRARY_CASES = [

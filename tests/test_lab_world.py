@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib import se3
-from calib.posetable import PoseTable
+from calib.tables.posetable import PoseTable
+from calib.utils import se3
 from synthetic_images.imperfections import PAYLOAD_CURVATURE_REL, SetupTolerances, lab_physics
 from synthetic_images.planted import PlantedCompliance, PlantedGravity
 from synthetic_images.world import default_world

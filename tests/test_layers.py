@@ -44,7 +44,7 @@ MAY_IMPORT = {
 #: the top-level packages each library may load when all of its modules are imported
 MAY_LOAD = {"calib": set(), "vision": {"calib"}, "handeye": {"calib"}}
 
-#: modules of the optional extras (calib.extras.EXTRA_OF_MODULE)
+#: modules of the optional extras (calib.utils.extras.EXTRA_OF_MODULE)
 OPTIONAL = ("cv2", "pycolmap", "trimesh", "rtree", "dask", "distributed")
 
 #: packages that still have import cycles on this branch (being removed in parallel work)
@@ -111,7 +111,7 @@ def test_the_import_walk_sees_hidden_imports(tmp_path, monkeypatch):
                    "    importlib.import_module('pipeline.run')\n")
     monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
     names = [n for _, n in _imports(src)]
-    assert names == ["vision.folder.process_dataset", "calib.lab.run_lab", "pipeline.run"]
+    assert names == ["vision.folder.process_dataset", "calib.lab.loop.run_lab", "pipeline.run"]
     assert not _allowed("calib", names[0]) and _allowed("calib", names[1])
     assert not _allowed("calib", names[2])
 
@@ -141,7 +141,7 @@ def test_a_fresh_interpreter_loads_only_lower_packages(package):
 
 def test_the_model_lab_needs_no_extra():
     # `import calib`, the model-lab path and then every calib module: none of the extras
-    first = _loaded(["calib", "calib.identify", "calib.diagnose", "calib.lab"])
+    first = _loaded(["calib", "calib.identify", "calib.lab.diagnose", "calib.lab.loop"])
     assert not first & set(OPTIONAL), sorted(first & set(OPTIONAL))
     every = _loaded(_all_modules("calib"))
     assert not every & set(OPTIONAL), sorted(every & set(OPTIONAL))

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib import se3
+from calib.utils import se3
 from synthetic_images import render as R
 from synthetic_images.imperfections import PAPER_VIBRATION, lab_camera, lab_lens_field
 from synthetic_images.lens import (
@@ -213,7 +213,7 @@ def test_only_the_lab_world_has_the_field_and_truth_records_it(tmp_path):
     """The lab world's true lens has the trefoil (size 2.5e-5), the clean world's does not;
     truth.json's ``lens_beyond_model`` carries it with the fit residuals, and
     load_true_camera puts it back on truth/camera.json (which stays the plain format)."""
-    from calib.fileio import atomic_write_json
+    from calib.utils.fileio import atomic_write_json
     from synthetic_images.dataset import lens_beyond_model, load_true_camera
     from synthetic_images.world import default_world
 

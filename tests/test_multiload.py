@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from calib import calibrate, position_errors_mm
-from calib.errors import InputError
-from calib.multiload import MultiLoadCalibration, calibrate_multiload, group_by_load
-from calib.posetable import PoseTable
-from calib.robot import paper8_robot
+from calib.design.multiload import MultiLoadCalibration, calibrate_multiload, group_by_load
+from calib.robot.nominal import paper8_robot
+from calib.tables.posetable import PoseTable
+from calib.utils.errors import InputError
 from elastocal.cli import main
 from synthetic_images.truth import random_truth
 
@@ -103,7 +103,7 @@ def test_mixed_load_calibration_is_refused(world):
 
 
 def test_cli_multiload_and_compensate_at_a_load(world, tmp_path, capsys):
-    from calib.posetable import read_pose_table, write_pose_table
+    from calib.tables.posetable import read_pose_table, write_pose_table
 
     robot, truth, poses, test_q = world
     paths = []

@@ -1,7 +1,7 @@
 """The honest noise floor: where the noise comes from, what the verdict may claim, the
 lens-distortion candidate, and the specs diagnose prints.
 
-Data come from tests/floorworld.py (its own MDH forward kinematics, effects in closed
+Data come from elastocal/worlds/floor_world.py (its own MDH forward kinematics, effects in closed
 form, a real pose solve for the lens), not from calib's formulas; the all-specs test also
 uses synthetic_images/planted.py for every library effect.
 """
@@ -12,14 +12,14 @@ import re
 
 import numpy as np
 import pytest
-from floorworld import make_case
 
 from calib import PoseTable, calibrate, paper8_robot, paper12_robot, read_pose_table, write_pose_table
-from calib.diagnose import diagnose
-from calib.diagnose.noise import pooled_dof, repeat_scatter
-from calib.diagnose.text import full_dict
 from calib.effects import Lookup
-from calib.errors import IdentifiabilityError, InputError
+from calib.lab.diagnose import diagnose
+from calib.lab.diagnose.noise import pooled_dof, repeat_scatter
+from calib.lab.diagnose.text import full_dict
+from calib.utils.errors import IdentifiabilityError, InputError
+from elastocal.worlds.floor_world import make_case
 from synthetic_images.planted import LIBRARY_PLANTS, planted_dataset
 
 ROBOT8 = paper8_robot()
@@ -178,8 +178,8 @@ def test_length_drift_is_described():
     """The thermal (link-length) drift has no joint: its sentence was blank."""
     from types import SimpleNamespace
 
-    from calib.diagnose.text import describe_fit
     from calib.effects import Drift
+    from calib.lab.diagnose.text import describe_fit
 
     res = SimpleNamespace(name="drift", values={"drift.length_T1": 1.5e-5}, units={},
                           cand=SimpleNamespace(term=Drift(channel="length")), spec="drift:channel=length",

@@ -1,6 +1,6 @@
 """Robust identification (issue 10, item 2): one bad measurement must not ruin the model.
 
-Data: tests/outlierworld.py (floorworld's independent arm, corruptions in closed form): the
+Data: elastocal/worlds/outlier_world.py (elastocal.worlds.floor_world's independent arm, corruptions in closed form): the
 paper's 8-joint arm, 60 configurations, 160 parameters, noise 0.02 mm / 5e-5 rad, held-out
 truth on 300 other configurations. benchmarks/bench_outliers.py runs the same over 10
 seeds per case and 100 clean seeds (figures in docs/identification.md, "Outliers").
@@ -12,15 +12,15 @@ import json
 
 import numpy as np
 import pytest
-from outlierworld import KINDS, corrupt, heldout_median_mm, make_case
 
 from calib import Calibration, calibrate, paper8_robot, write_pose_table
 from calib.calibration import build_model
-from calib.diagnose import diagnose
-from calib.errors import InputError
 from calib.identify import Problem
 from calib.identify.rowstats import row_statistics
+from calib.lab.diagnose import diagnose
+from calib.utils.errors import InputError
 from elastocal.cli import main
+from elastocal.worlds.outlier_world import KINDS, corrupt, heldout_median_mm, make_case
 
 ROBOT = paper8_robot()
 
@@ -230,7 +230,7 @@ def test_lab_command_not_converged_exits_4(tmp_path, exp8_robot, capsys):
 
 # -- the pipeline ------------------------------------------------------------------------------
 def test_pipeline_fails_on_an_unconverged_result_fit_only():
-    from calib.errors import NotConvergedError
+    from calib.utils.errors import NotConvergedError
     from pipeline.stages.identify import check_converged
 
     fits = [{"method": "default", "load_kg": 0.5, "converged": True, "message": "ok"},

@@ -1,4 +1,4 @@
-"""calib.outputs: an output folder replaces only what its marker lists; a crash leaves the
+"""calib.utils.outputs: an output folder replaces only what its marker lists; a crash leaves the
 previous output; refusals are InputErrors naming the folder."""
 
 from __future__ import annotations
@@ -7,8 +7,8 @@ import json
 
 import pytest
 
-from calib.errors import InputError
-from calib.outputs import (
+from calib.utils.errors import InputError
+from calib.utils.outputs import (
     MARKER_NAME,
     check_output_file,
     dataset_parts,

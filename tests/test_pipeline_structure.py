@@ -77,7 +77,7 @@ def test_every_function_is_shorter_than_80_lines():
 
 @pytest.mark.parametrize("module", sorted(MODULES))
 def test_library_modules_do_not_print(module):
-    # the command line (elastocal/pipeline_commands.py) prints; nothing in pipeline does
+    # the command line (elastocal/commands/run.py) prints; nothing in pipeline does
     tree = ast.parse(MODULES[module].read_text())
     calls = [n.lineno for n in ast.walk(tree) if isinstance(n, ast.Call)
              and getattr(n.func, "id", "") == "print"]

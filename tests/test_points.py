@@ -14,13 +14,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from calib import calibrate, se3
+from calib import calibrate
 from calib.calibration import build_model
-from calib.errors import InputError
 from calib.measurement import norm_rmse_mm, point_errors_mm
-from calib.pointtable import point_table_text, read_point_table
-from calib.posetable import PoseTable
-from calib.urdf_convert import load_robot_description
+from calib.robot.urdf_convert import load_robot_description
+from calib.tables.pointtable import point_table_text, read_point_table
+from calib.tables.posetable import PoseTable
+from calib.utils import se3
+from calib.utils.errors import InputError
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_urdf import reference_fk, urdf_q_units  # noqa: E402

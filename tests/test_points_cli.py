@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from calib.calibration import Calibration
-from calib.kinematics import forward_kinematics
-from calib.urdf_export import rigid_offsets
+from calib.robot.kinematics import forward_kinematics
+from calib.robot.urdf_export import rigid_offsets
 from elastocal.cli import main
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -206,8 +206,8 @@ def test_design_on_a_urdf_chain(tmp_path, capsys):
     candidates determine (the torso's offset and the next joint's d are one direction), so
     log det is finite; the table names the URDF joints (mm for the torso) and reads back
     as the configurations of a point table."""
-    from calib.cli_inputs import read_measurements
-    from calib.urdf_convert import load_robot_description
+    from calib.robot.urdf_convert import load_robot_description
+    from elastocal.commands.inputs import read_measurements
 
     out = tmp_path / "design.csv"
     rc, text, _ = run(["design", *CHAIN, "--n", "60", "--pool", "800", "--random-trials", "2",

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from calib import InputError, read_pose_table, write_pose_table
-from calib.robot import load_robot, robot_toml_text, save_robot
+from calib.robot.nominal import load_robot, robot_toml_text, save_robot
 
 HEADER = "config,seq,q1_deg,q2_deg,x_mm,y_mm,z_mm,qw,qx,qy,qz\n"
 GOOD = "a,0,10,20,1,2,3,1,0,0,0\nb,1,-10,5,1,2,3,0,1,0,0\n"

@@ -6,8 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from calib import se3
-from calib.errors import InputError
+from calib.utils import se3
+from calib.utils.errors import InputError
 from synthetic_images import render as R
 from synthetic_images.world import marker_set
 from vision.camera import Camera, paper_camera

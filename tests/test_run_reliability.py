@@ -30,7 +30,7 @@ from pathlib import Path
 import pytest
 from proctree import OUTLIVE_S, alive, children, cmdline, still_running
 
-from calib.errors import InputError
+from calib.utils.errors import InputError
 from elastocal.cli import main
 from pipeline import RunOptions, run_pipeline
 from pipeline.options import STAGES

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from calib import se3
+from calib.utils import se3
 
 
 def test_rotations_hand_computed():

@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from calib import se3
+from calib.utils import se3
 from synthetic_images.render import (
     RenderSettings,
     marker_corners_px,
@@ -156,7 +156,7 @@ def test_gamma_without_its_response_is_not_an_ok_edge_pose(gamma_frame):
 
 
 def test_camera_json_response_round_trip_and_bad_input():
-    from calib.errors import InputError
+    from calib.utils.errors import InputError
     from vision.camera import Camera
 
     d = {**CAM.to_dict(), "response": {"dn": [2.0, 130.0, 255.0], "signal": [0.0, 0.5, 1.0]}}

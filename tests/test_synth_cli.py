@@ -10,9 +10,9 @@ import cv2
 import numpy as np
 import pytest
 
-from calib.errors import InputError
-from calib.posetable import PoseTable, read_pose_table
-from calib.robot import load_robot, paper8_robot
+from calib.robot.nominal import load_robot, paper8_robot
+from calib.tables.posetable import PoseTable, read_pose_table
+from calib.utils.errors import InputError
 from elastocal import cli
 from synthetic_images import dataset as D
 from synthetic_images.truth import HIDDEN_EFFECTS, HiddenEffect, register_hidden

@@ -80,7 +80,7 @@ def test_lab_selects_on_validation(sessions):
     it must choose the full geometry, then arm_6's load friction first (its 11-26 gain is
     the largest), then gravity, and stop; with plain least squares the chosen model scores
     0.923 / 2.119 mm (BL); thresholds 3% above."""
-    from calib.lab_select import select_on_validation
+    from calib.lab.select import select_on_validation
 
     robot, train, validation = sessions
     sel = select_on_validation(robot, train, validation, loss="linear",
@@ -100,7 +100,7 @@ def test_lab_training_only(sessions):
     cross-validation chooses; 11-26 is not seen): it adds load-dependent friction and arm_6
     (joint 7) gravity compliance. Measured 0.790 / 2.113 mm (BL, 11-26 held out, FIGAROH
     3.07); thresholds 2% above."""
-    from calib.lab import run_lab
+    from calib.lab.loop import run_lab
 
     robot, train, validation = sessions
     lab = run_lab(robot, train, geometry="full", chebyshev=False, max_steps=4,

@@ -10,9 +10,9 @@ import shutil
 import numpy as np
 import pytest
 
-from calib import se3
-from calib.errors import InputError
-from calib.fileio import read_json
+from calib.utils import se3
+from calib.utils.errors import InputError
+from calib.utils.fileio import read_json
 from handeye.markerframe import fit_marker_frame
 from handeye.trackerfile import TrackerNoise, read_tracker
 from synthetic_images.tracker import setup_configurations, write_tracker_files

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from calib import se3
-from calib.posetable import PoseTable, read_pose_table
-from calib.robot import paper8_robot, paper12_robot
+from calib.robot.nominal import paper8_robot, paper12_robot
+from calib.tables.posetable import PoseTable, read_pose_table
+from calib.utils import se3
 from synthetic_images.truth import (
     HIDDEN_EFFECTS,
     HiddenEffect,

@@ -1,7 +1,7 @@
 """URDF robots: the converted MDH model's FK equals the URDF's own chain.
 
 The reference FK here is written from the XML directly (ElementTree + SciPy rotations, in
-metres), independently of calib.urdf and calib.urdf_convert.
+metres), independently of calib.robot.urdf and calib.robot.urdf_convert.
 """
 
 import xml.etree.ElementTree as ET
@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from calib.errors import InputError
-from calib.urdf import parse_urdf, read_urdf
-from calib.urdf_convert import load_robot_description, robot_from_urdf
+from calib.robot.urdf import parse_urdf, read_urdf
+from calib.robot.urdf_convert import load_robot_description, robot_from_urdf
+from calib.utils.errors import InputError
 
 TIAGO = Path(__file__).parent / "data" / "tiago" / "tiago_arm.urdf"
 #: FK parity of the issue: 1e-9 mm (the conversion reaches ~1e-12 mm)
@@ -87,7 +87,7 @@ def test_tiago_inertials_sum_the_links_moved_by_each_joint():
     assert robot.link_mass_kg[-1] == pytest.approx(0.234252 + 0.1 * 3 + 0.0001 + 0.63871
                                                   + 2 * 0.06286 + 2e-6 + 0.0001)
     # the centre of mass of torso_lift_link, seen from the base, is where the URDF says
-    robot_fk_frames = __import__("calib.kinematics", fromlist=["frames_of"]).frames_of
+    robot_fk_frames = __import__("calib.robot.kinematics", fromlist=["frames_of"]).frames_of
     F = robot_fk_frames(robot, np.zeros((1, 8)))[0]
     com_base = F[1, :3, :3] @ robot.link_com_mm[0] + F[1, :3, 3]
     # base_footprint -> base_link 98.5 -> torso_fixed (-62, 0, 193) -> lift 597 -> com

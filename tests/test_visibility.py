@@ -7,9 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from calib import se3
-from calib.errors import InputError
-from calib.posetable import PoseTable
+from calib.tables.posetable import PoseTable
+from calib.utils import se3
+from calib.utils.errors import InputError
 from synthetic_images import visibility as V
 from synthetic_images.world import default_world, facing, look_at
 
@@ -113,7 +113,7 @@ def test_occlusion_agrees_with_dense_sampling_and_trimesh(world):
 
 
 def test_marker_plate_hides_what_is_behind_it():
-    from calib import se3
+    from calib.utils import se3
 
     # a 40 mm (half-size) plate 100 mm in front of the camera, facing it
     T = se3.make_T(se3.rot_x(np.pi), [0.0, 0.0, 100.0])[None]

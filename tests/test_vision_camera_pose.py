@@ -6,8 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from calib import se3
-from calib.errors import InputError
+from calib.utils import se3
+from calib.utils.errors import InputError
 from vision.camera import Camera, paper_camera, pixels_colmap_to_opencv, pixels_opencv_to_colmap
 from vision.pose import ideal_corners, project_ideal, solve_pycolmap, solve_square
 

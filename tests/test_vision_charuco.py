@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from calib import se3
+from calib.utils import se3
 from synthetic_images.render import charuco_corners_px, render_frame
 from synthetic_images.world import marker_set
 from vision.average import FrameCorners, average_target

@@ -6,7 +6,7 @@ the coarse-to-fine detector."""
 import numpy as np
 import pytest
 
-from calib import se3
+from calib.utils import se3
 from synthetic_images.render import (
     RenderSettings,
     marker_corners_px,

@@ -9,7 +9,7 @@ frame where OpenCV finds the marker gets a pose or an explicit reason."""
 import numpy as np
 import pytest
 
-from calib import se3
+from calib.utils import se3
 from handeye.poses_cam import read_poses_cam
 from synthetic_images.board_render import (
     BoardRenderSettings,

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from calib import se3
+from calib.utils import se3
 from handeye.poses_cam import read_poses_cam  # the consumer's reader of the format
 from synthetic_images.render import RenderSettings, render_frame
 from vision.average import FrameCorners, average_marker

@@ -11,7 +11,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from calib import se3
+from calib.utils import se3
 from vision.average import AveragedPose
 from vision.repeatability import MIN_POOL_DOF, pool_marker_spreads
 

@@ -1,4 +1,4 @@
-"""calib.workers: a pool whose workers ignore Ctrl-C, die with their parent (also on
+"""calib.utils.workers: a pool whose workers ignore Ctrl-C, die with their parent (also on
 SIGKILL) and are killed when the parent stops early; SIGTERM as an exception."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from proctree import OUTLIVE_S, alive, still_running
 
-from calib.workers import Terminated, WorkerPool, sigterm_raises
+from calib.utils.workers import Terminated, WorkerPool, sigterm_raises
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -62,7 +62,7 @@ def test_sigterm_raises_terminated_and_the_old_handler_comes_back():
 
 PARENT = textwrap.dedent("""
     import sys, time
-    from calib.workers import WorkerPool
+    from calib.utils.workers import WorkerPool
 
     def nap(x):
         time.sleep(x)

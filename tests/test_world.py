@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib import se3
-from calib.errors import InputError
-from calib.posetable import PoseTable
+from calib.tables.posetable import PoseTable
+from calib.utils import se3
+from calib.utils.errors import InputError
 from synthetic_images.world import default_world, facing, look_at, marker_set
 
 

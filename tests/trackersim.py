@@ -176,12 +176,12 @@ class ElasticArm:
 
     def robot_toml(self) -> str:
         """robot.toml of the nominal arm (calib writes the format)."""
-        from calib.robot import Robot, robot_toml_text
+        from calib.robot.nominal import Robot, robot_toml_text
 
         n = self.nominal
         lim = np.full(K, math.radians(170.0))
         return robot_toml_text(Robot(n[:, 0], n[:, 1], n[:, 2], n[:, 3], -lim, lim,
-                                     name="trackersim elastic arm"))
+                                     name="elastocal.worlds.tracker_world elastic arm"))
 
 
 # ------------------------------------------------------------------------------ the job
@@ -414,12 +414,12 @@ def _tracker_json(case: Case, job: _Job) -> dict:
     for (link, name) in job.nests:
         targets[name] = {"kind": "nest", "link": link}
     return {"format": "elastocal-tracker", "version": 1, "smr_radius_mm": case.smr_radius_mm,
-            "instrument": {"model": "trackersim", "mpe_um": 15.0 * dec,
+            "instrument": {"model": "elastocal.worlds.tracker_world", "mpe_um": 15.0 * dec,
                            "mpe_um_per_m": 5.0 * dec},
             "configs": "tracker_configs.csv", "camera_configs": "setup_configs.csv",
             "points": "touches.csv", "setup_config": "setup",
             "sweeps": [{"joint": j, "configs": [c for c, _ in job.sweeps[j]]} for j in (K, K - 1)],
-            "targets": targets, "notes": "tests/trackersim.py"}
+            "targets": targets, "notes": "elastocal/worlds/tracker_world.py"}
 
 
 def _touches(case: Case, job: _Job) -> list:

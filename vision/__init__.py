@@ -2,7 +2,7 @@
 unbiased edge-based corners, PnP, multi-frame averaging, folder processing; intrinsic
 calibration from board images)."""
 
-from calib.lazy import attach
+from calib.utils.lazy import attach
 
 __getattr__, __dir__, __all__ = attach(__name__, {
     "AveragedPose": ".average",

@@ -30,10 +30,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from calib import se3
-
-from .camera import Camera
-from .pose import SquarePose, solve_planar
+from calib.utils import se3
+from vision.camera import Camera
+from vision.pose import SquarePose, solve_planar
 
 REJECT_CHI2 = 40.0
 REJECT_SCALE = 5.0

@@ -29,8 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.errors import InputError
-from calib.fileio import atomic_write_json, read_json
+from calib.utils.errors import InputError
+from calib.utils.fileio import atomic_write_json, read_json
 
 BOARD_TYPES = ("charuco", "chessboard")
 _KEYS = {

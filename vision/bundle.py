@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.errors import InputError
+from calib.utils.errors import InputError
 
 log = logging.getLogger(__name__)
 
@@ -226,7 +226,7 @@ def flag_outlier_frames(frame_rms_px: np.ndarray, n_mad: float = 5.0,
     reach the image corners -- the ones that pin the distortion down -- at about twice the
     median RMS (0.017 against 0.008 px on the lab world's trefoil lens, 0.030 px left at the
     corners); 1.5 dropped them. A moved board, a wrong detection or motion blur leaves
-    10-100x (the rolling-shutter frame of tests/test_intrinsics.py)."""
+    10-100x (the rolling-shutter frame of tests/vision/test_intrinsics.py)."""
     r = np.asarray(frame_rms_px, float)
     med = np.median(r)
     mad = 1.4826 * np.median(np.abs(r - med))

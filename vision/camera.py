@@ -23,10 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.errors import InputError
-from calib.fileio import atomic_write_json, read_json
-
-from .response import Response
+from calib.utils.errors import InputError
+from calib.utils.fileio import atomic_write_json, read_json
+from vision.response import Response
 
 CAMERA_MODEL = "opencv-brown-conrady"
 

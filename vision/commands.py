@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from calib.argtypes import positive_float, positive_int
+from elastocal.commands.argtypes import positive_float, positive_int
 
 
 def register(sub) -> None:
@@ -36,10 +36,10 @@ def register_intrinsics(sub) -> None:
 
 
 def run_intrinsics(args) -> int:
-    from calib.extras import require
+    from calib.utils.extras import require
 
     require("cv2")
-    from .intrinsics import calibrate_intrinsics
+    from vision.intrinsics import calibrate_intrinsics
 
     res = calibrate_intrinsics(args.images, args.board, model=args.model)
     res.save(args.out)
@@ -101,14 +101,13 @@ def register_vision(sub) -> None:
 
 
 def run(args) -> int:
-    from calib.errors import InputError
-    from calib.extras import require
-    from calib.outputs import check_output_file, dataset_parts
-
-    from .camera import Camera
-    from .detect import DetectorSettings
-    from .folder import process_dataset, process_images
-    from .markers import MarkerSet, default_markers
+    from calib.utils.errors import InputError
+    from calib.utils.extras import require
+    from calib.utils.outputs import check_output_file, dataset_parts
+    from vision.camera import Camera
+    from vision.detect import DetectorSettings
+    from vision.folder import process_dataset, process_images
+    from vision.markers import MarkerSet, default_markers
 
     require("cv2")
 
@@ -131,7 +130,7 @@ def run(args) -> int:
         mk = MarkerSet.load(args.markers) if args.markers else default_markers()
         configs = None
         if args.configs:
-            from calib.posetable import read_pose_table
+            from calib.tables.posetable import read_pose_table
 
             configs = read_pose_table(args.configs, require_poses=False).config
         res = process_images(args.images, cam, mk, configs, settings, args.workers, progress)

@@ -50,7 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .camera import Camera
+from vision.camera import Camera
 
 
 @dataclass(frozen=True)

@@ -33,12 +33,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from calib.errors import InputError
-
-from .camera import Camera
-from .corners import RefinementError, local_widths, refine_corners
-from .gate import ROUTE_APRILTAG, ROUTE_EDGE, GateLimits, GateValues, edge_gate, reference_blur
-from .markers import MarkerSet
+from calib.utils.errors import InputError
+from vision.camera import Camera
+from vision.corners import RefinementError, local_widths, refine_corners
+from vision.gate import ROUTE_APRILTAG, ROUTE_EDGE, GateLimits, GateValues, edge_gate, reference_blur
+from vision.markers import MarkerSet
 
 REFINE_METHODS = ("edges", "subpix", "apriltag", "none")
 FALLBACKS = ("apriltag", "none")

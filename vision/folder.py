@@ -20,16 +20,15 @@ from pathlib import Path
 
 import numpy as np
 
-from calib import se3
-from calib.errors import InputError
-from calib.fileio import atomic_write_text, read_json
-
-from .average import AveragedPose, FrameCorners, average_marker, average_target
-from .camera import Camera
-from .detect import DetectorSettings, MarkerDetector
-from .gate import ROUTE_APRILTAG, ROUTE_EDGE
-from .markers import MarkerSet
-from .repeatability import pool_marker_spreads
+from calib.utils import se3
+from calib.utils.errors import InputError
+from calib.utils.fileio import atomic_write_text, read_json
+from vision.average import AveragedPose, FrameCorners, average_marker, average_target
+from vision.camera import Camera
+from vision.detect import DetectorSettings, MarkerDetector
+from vision.gate import ROUTE_APRILTAG, ROUTE_EDGE
+from vision.markers import MarkerSet
+from vision.repeatability import pool_marker_spreads
 
 log = logging.getLogger(__name__)
 
@@ -369,7 +368,7 @@ def process_images(images_dir, camera: Camera, markers: MarkerSet, configs=None,
             results[i] = _process_task(t)
             bar.update(1)
     else:
-        from calib.workers import WorkerPool
+        from calib.utils.workers import WorkerPool
 
         def done(i, result):
             results[i] = result
@@ -422,7 +421,7 @@ def dataset_inputs(dataset_dir) -> DatasetInputs:
     """Camera, markers, images folder and configuration ids (configs.csv, then
     validation_configs.csv, then the tracker set-up configurations
     ``tracker/setup_configs.csv``) of a dataset folder (docs/DATASET.md)."""
-    from calib.posetable import read_pose_table
+    from calib.tables.posetable import read_pose_table
 
     d = Path(dataset_dir)
     if not d.is_dir():

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .corners import EdgeCorners
+from vision.corners import EdgeCorners
 
 ROUTE_EDGE = "edge"
 ROUTE_APRILTAG = "apriltag-fallback"

@@ -22,11 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.errors import InputError
-from calib.fileio import atomic_write_bytes, atomic_write_json
-
-from .board import Board
-from .bundle import (
+from calib.utils.errors import InputError
+from calib.utils.fileio import atomic_write_bytes, atomic_write_json
+from vision.board import Board
+from vision.bundle import (
     MODELS,
     BundleResult,
     Observations,
@@ -34,8 +33,8 @@ from .bundle import (
     flag_outlier_frames,
     projection_uncertainty,
 )
-from .camera import Camera
-from .xcorner import fit_xcorners
+from vision.camera import Camera
+from vision.xcorner import fit_xcorners
 
 log = logging.getLogger(__name__)
 

@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.errors import InputError
-from calib.fileio import atomic_write_json, read_json
+from calib.utils.errors import InputError
+from calib.utils.fileio import atomic_write_json, read_json
 
 FAMILIES = ("aruco", "apriltag", "charuco")
 

@@ -18,9 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib import se3
-
-from .camera import Camera
+from calib.utils import se3
+from vision.camera import Camera
 
 #: two planar solutions whose chi-square (with the corner covariance) differs by less than
 #: this are reported as ambiguous (a flip cannot be ruled out from this view alone)
@@ -193,7 +192,7 @@ def solve_pycolmap(camera: Camera, corners_px: np.ndarray, X_m: np.ndarray,
     """
     import pycolmap
 
-    from .camera import pixels_opencv_to_colmap
+    from vision.camera import pixels_opencv_to_colmap
 
     est = pycolmap.AbsolutePoseEstimationOptions()
     ref = pycolmap.AbsolutePoseRefinementOptions()

@@ -28,7 +28,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.stats import chi2
 
-from .average import AveragedPose, pose_deviation
+from vision.average import AveragedPose, pose_deviation
 
 __all__ = ["MIN_POOL_DOF", "PooledScatter", "pool_marker_spreads", "pooled_scatter"]
 

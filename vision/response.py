@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.errors import InputError
+from calib.utils.errors import InputError
 
 __all__ = ["Response"]
 

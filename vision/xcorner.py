@@ -28,7 +28,7 @@ misfit is confined to a few blur widths about ``c`` (along each edge far from th
 the model is the exact blurred edge), so the window's edges do not matter, and the lattice
 sum equals the integral up to terms of order ``exp(-2 pi^2 s^2)`` (Poisson summation; 1e-4
 for s = 0.7 px). Linear light gradients are odd terms that would bias the corner: they
-are fitted. Residual bias measured on exact renders: see tests/test_intrinsics_corners.py.
+are fitted. Residual bias measured on exact renders: see tests/vision/test_intrinsics_corners.py.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The model lab's diagnosis: residual views, candidate ranking, noise floor, verdict.
 
-    >>> from calib.diagnose import diagnose
+    >>> from calib.lab.diagnose import diagnose
     >>> d = diagnose(calibration, poses)      # doctest: +SKIP
     >>> print(d.table())
 
@@ -11,6 +11,6 @@ estimates), crossval (grouped folds, linear cross-validation, noise floor), cand
 views (residual plots for the report folder).
 """
 
-from .engine import Diagnosis, Result, diagnose, extend_model
+from calib.lab.diagnose.engine import Diagnosis, Result, diagnose, extend_model
 
 __all__ = ["Diagnosis", "Result", "diagnose", "extend_model"]

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..effects import LIBRARY, Effect, Lookup, available_effects
-from ..effects.gravity import InertialModel
-from ..errors import InputError
+from calib.effects import LIBRARY, Effect, Lookup, available_effects
+from calib.effects.gravity import InertialModel
+from calib.utils.errors import InputError
 
 log = logging.getLogger(__name__)
 

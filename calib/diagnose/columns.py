@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kinematics import frames_and_jacobian
-from ..model import error_derivative
+from calib.model import error_derivative
+from calib.robot.kinematics import frames_and_jacobian
 
 
 class ColumnFactory:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .linalg import cholesky_solver, col_norms
+from calib.lab.diagnose.linalg import cholesky_solver, col_norms
 
 
 def make_folds(data, n_folds: int = 5, kind: str = "configuration", seed: int = 0) -> list[np.ndarray]:

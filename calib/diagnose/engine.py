@@ -40,21 +40,27 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..effects import available_effects
-from ..effects.base import Effect
-from ..effects.lookup import DROPS, variable_words
-from ..errors import InputError
-from ..model import Model
-from ..threads import blas_threads
-from .candidates import Candidate, library_candidates, make_candidate, probe_candidates
-from .crossval import HeldOut, linear_cv, make_folds, paired_improvement
-from .expand import expanded_candidates
-from .floor import FloorCheck, check_floor
-from .linalg import Fit, Projector, col_norms, fit, standard_errors
-from .noise import NoiseEstimate, estimate_sigmas, independent_noise, residual_noise, sigma_table
-from .scoring import RANK_TOL, Score, Scorer, benjamini_hochberg, f_log10_sf, score_block
-from .screen import screen_outliers
-from .text import diagnosis_text, suggestion_dict
+from calib.effects import available_effects
+from calib.effects.base import Effect
+from calib.effects.lookup import DROPS, variable_words
+from calib.lab.diagnose.candidates import Candidate, library_candidates, make_candidate, probe_candidates
+from calib.lab.diagnose.crossval import HeldOut, linear_cv, make_folds, paired_improvement
+from calib.lab.diagnose.expand import expanded_candidates
+from calib.lab.diagnose.floor import FloorCheck, check_floor
+from calib.lab.diagnose.linalg import Fit, Projector, col_norms, fit, standard_errors
+from calib.lab.diagnose.noise import (
+    NoiseEstimate,
+    estimate_sigmas,
+    independent_noise,
+    residual_noise,
+    sigma_table,
+)
+from calib.lab.diagnose.scoring import RANK_TOL, Score, Scorer, benjamini_hochberg, f_log10_sf, score_block
+from calib.lab.diagnose.screen import screen_outliers
+from calib.lab.diagnose.text import diagnosis_text, suggestion_dict
+from calib.model import Model
+from calib.utils.errors import InputError
+from calib.utils.threads import blas_threads
 
 log = logging.getLogger(__name__)
 
@@ -277,7 +283,7 @@ def diagnose(cal, poses, *, params=None, effects=None, sigma_pos_mm=None, sigma_
     fdr : false-discovery rate over all candidates (Benjamini-Hochberg)
     n_folds : cross-validation folds; top : candidates refitted for held-out figures
     camera_T_c_0 : camera pose ``^cT_0`` (4x4), for camera-scale (else its axis is estimated)
-    threads : BLAS threads while diagnosing (1 is fastest for these sizes, see calib.threads;
+    threads : BLAS threads while diagnosing (1 is fastest for these sizes, see calib.utils.threads;
         None leaves the setting alone)
     loss, outlier_threshold : how outliers are screened before anything else (screen.py;
         as in :func:`calib.calibrate`); the flagged rows are left out (``loss="linear"``:

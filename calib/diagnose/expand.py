@@ -25,10 +25,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..effects import Effect
-from .candidates import Candidate, make_candidate
-from .linalg import col_norms
-from .scoring import RANK_TOL, score_block
+from calib.effects import Effect
+from calib.lab.diagnose.candidates import Candidate, make_candidate
+from calib.lab.diagnose.linalg import col_norms
+from calib.lab.diagnose.scoring import RANK_TOL, score_block
 
 log = logging.getLogger(__name__)
 

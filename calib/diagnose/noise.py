@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import se3
+from calib.utils import se3
 
 #: the provenance kinds, independent ones first
 SOURCES = ("table", "given", "repeats", "residual")

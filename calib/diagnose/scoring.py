@@ -18,9 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import special, stats
 
-from .candidates import Candidate
-from .columns import ColumnFactory
-from .linalg import Projector, col_norms
+from calib.lab.diagnose.candidates import Candidate
+from calib.lab.diagnose.columns import ColumnFactory
+from calib.lab.diagnose.linalg import Projector, col_norms
 
 #: a direction of a candidate counts as present when more than this fraction of it (in
 #: amplitude) is not mimicked by the model
@@ -117,9 +117,9 @@ def benjamini_hochberg(log10_p: np.ndarray) -> np.ndarray:
 
 
 class Scorer:
-    """Score tests of any number of candidates against one fit ``f`` (:class:`~calib.diagnose.linalg.Fit`):
+    """Score tests of any number of candidates against one fit ``f`` (:class:`~calib.lab.diagnose.linalg.Fit`):
     the projector off the model's columns, the projected residual and its degrees of freedom,
-    and the candidates' whitened columns (:class:`~calib.diagnose.columns.ColumnFactory`)."""
+    and the candidates' whitened columns (:class:`~calib.lab.diagnose.columns.ColumnFactory`)."""
 
     def __init__(self, f):
         self.fit = f

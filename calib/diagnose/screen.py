@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..identify import Problem, get_method
-from ..identify.outliers import OutlierReport, outlier_report
-from ..identify.robust import robust_settings, robust_solve
-from .noise import independent_noise
+from calib.identify import Problem, get_method
+from calib.identify.outliers import OutlierReport, outlier_report
+from calib.identify.robust import robust_settings, robust_solve
+from calib.lab.diagnose.noise import independent_noise
 
 
 def screen_outliers(model, data, p0, sigma_pos_mm=None, sigma_rot_rad=None, calobj=None,

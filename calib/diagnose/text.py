@@ -6,10 +6,10 @@ import math
 
 import numpy as np
 
-from ..effects import available_effects
-from ..effects.lookup import variable_words
-from ..effects.spec_text import short_spec
-from .screen import outlier_words
+from calib.effects import available_effects
+from calib.effects.lookup import variable_words
+from calib.effects.spec_text import short_spec
+from calib.lab.diagnose.screen import outlier_words
 
 #: effects acting on the measurement, not on the arm ("measurement side" in the verdict)
 MEASUREMENT_SIDE = ("camera-scale", "lens-distortion", "handeye", "marker")

@@ -17,14 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..effects.camera_scale import camera_from_T_c_0
-from ..fileio import atomic_write_bytes, atomic_write_text, to_json
-from ..kinematics import frames_and_jacobian
-from ..outputs import output_directory
-from ..threads import blas_threads
-from .linalg import fit
-from .scoring import Scorer
-from .text import diagnosis_text, format_p, full_dict, ordered_results
+from calib.effects.camera_scale import camera_from_T_c_0
+from calib.lab.diagnose.linalg import fit
+from calib.lab.diagnose.scoring import Scorer
+from calib.lab.diagnose.text import diagnosis_text, format_p, full_dict, ordered_results
+from calib.robot.kinematics import frames_and_jacobian
+from calib.utils.fileio import atomic_write_bytes, atomic_write_text, to_json
+from calib.utils.outputs import output_directory
+from calib.utils.threads import blas_threads
 
 #: colours of the approach direction (moving down, still, moving up)
 DIR_COLOURS = {-1: "tab:blue", 0: "tab:gray", 1: "tab:orange"}
@@ -206,7 +206,7 @@ def fig_partial(d, res):
 
 def write_report(d, folder, max_partial: int = 6, threads: int | None = 1) -> list[Path]:
     """Write the views, the table and the full diagnosis JSON as the output folder
-    ``folder`` of ``elastocal diagnose --report`` (:func:`calib.outputs.output_directory`:
+    ``folder`` of ``elastocal diagnose --report`` (:func:`calib.utils.outputs.output_directory`:
     a new folder appears complete or not at all, a previous report is replaced, any other
     non-empty folder is refused). Returns the files written."""
     folder = Path(folder)

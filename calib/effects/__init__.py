@@ -14,25 +14,25 @@ module, whose class is decorated with :func:`register_effect` (the registry itse
 no effect). A new built-in effect is one module and one import line here.
 """
 
-from .backlash import Backlash
-from .base import Effect, EffectSum, Param
-from .camera_scale import CameraScale
-from .chebyshev import Chebyshev, chebyshev_basis
-from .compliance import Compliance, gravity_torques
-from .coupling import Coupling
-from .drift import Drift
-from .friction import Friction
-from .geometry import Geometry
-from .gravity import Gravity
-from .handeye import HandEye
-from .harmonic import Harmonic
-from .lens_distortion import LensDistortion
-from .load_friction import LoadFriction
-from .lookup import Lookup
-from .marker import Marker
-from .payload import Payload
-from .registration import Registration
-from .registry import (
+from calib.effects.backlash import Backlash
+from calib.effects.base import Effect, EffectSum, Param
+from calib.effects.camera_scale import CameraScale
+from calib.effects.chebyshev import Chebyshev, chebyshev_basis
+from calib.effects.compliance import Compliance, gravity_torques
+from calib.effects.coupling import Coupling
+from calib.effects.drift import Drift
+from calib.effects.friction import Friction
+from calib.effects.geometry import Geometry
+from calib.effects.gravity import Gravity
+from calib.effects.handeye import HandEye
+from calib.effects.harmonic import Harmonic
+from calib.effects.lens_distortion import LensDistortion
+from calib.effects.load_friction import LoadFriction
+from calib.effects.lookup import Lookup
+from calib.effects.marker import Marker
+from calib.effects.payload import Payload
+from calib.effects.registration import Registration
+from calib.effects.registry import (
     available_effects,
     effect_from_dict,
     effect_to_dict,
@@ -42,8 +42,8 @@ from .registry import (
     parse_spec,
     register_effect,
 )
-from .thermal import Thermal
-from .tool_points import ToolBody, ToolPoints
+from calib.effects.thermal import Thermal
+from calib.effects.tool_points import ToolBody, ToolPoints
 
 #: the physical effects of the model lab (names fixed by the project)
 LIBRARY = ("harmonic", "backlash", "friction", "load-friction", "coupling", "compliance", "gravity",

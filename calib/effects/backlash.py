@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Effect, Param
-from .registry import register_effect
-from .support import JointAngleTerm, approach_direction, joint_list, joints_value
+from calib.effects.base import Effect, Param
+from calib.effects.registry import register_effect
+from calib.effects.support import JointAngleTerm, approach_direction, joint_list, joints_value
 
 
 @register_effect

@@ -9,7 +9,7 @@ of two channels:
    backlash, compliance... live here. The third column is the *joint variable*: theta of a
    revolute joint, d (mm) of a prismatic one (the fourth is then its fixed theta); two
    optional further columns are Hayati's ``beta`` (rad) and ``b`` (mm), see
-   :mod:`calib.kinematics`. A joint-angle effect therefore works on prismatic joints too;
+   :mod:`calib.robot.kinematics`. A joint-angle effect therefore works on prismatic joints too;
    its parameter units follow ``robot.joint_unit(j)``.
 2. **pose channel** -- a map applied to the predicted pose of the measured frame after the
    forward kinematics (``map_pose``), e.g. a residual hand-eye error or a camera scale, with
@@ -20,7 +20,7 @@ Subclasses write a few methods; the shared base does naming, composition, valida
 serialisation. The constructor only stores its arguments (scikit-learn style); anything
 learned from data goes through :meth:`Effect.bind`, which returns a new effect.
 
-Twist convention: body twists ``[v (mm), w (rad)]`` of the measured frame (see calib.se3).
+Twist convention: body twists ``[v (mm), w (rad)]`` of the measured frame (see calib.utils.se3).
 """
 
 from __future__ import annotations
@@ -32,9 +32,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..errors import InputError
-from .spec_text import format_spec
-from .support import as_tuple, joint_list, joints_value
+from calib.effects.spec_text import format_spec
+from calib.effects.support import as_tuple, joint_list, joints_value
+from calib.utils.errors import InputError
 
 __all__ = ["Effect", "EffectSum", "Param"]
 
@@ -124,7 +124,7 @@ class Effect:
         return self
 
     def check_data(self, data) -> None:
-        """Raise :class:`calib.errors.InputError` if ``data`` lacks what the effect needs."""
+        """Raise :class:`calib.utils.errors.InputError` if ``data`` lacks what the effect needs."""
         for need in self.needs:
             if need == "time_s" and data.time_s is None:
                 raise InputError(
@@ -146,7 +146,7 @@ class Effect:
         """Twist Jacobian (n, 6, P) of the measured frame w.r.t. this effect's parameters.
 
         ``J_mdh`` (n, 6, k, 6) is the twist Jacobian w.r.t. every joint's joint-channel
-        columns (:func:`calib.kinematics.mdh_twist_jacobian`).
+        columns (:func:`calib.robot.kinematics.mdh_twist_jacobian`).
         """
         D = self.mdh_jacobian(robot, data, p)
         if D is None:

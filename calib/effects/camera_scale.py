@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import se3
-from ..errors import InputError
-from .base import Effect, Param
-from .registry import register_effect
-from .support import check_camera_mm, unit
+from calib.effects.base import Effect, Param
+from calib.effects.registry import register_effect
+from calib.effects.support import check_camera_mm, unit
+from calib.utils import se3
+from calib.utils.errors import InputError
 
 MODES = ("depth", "range")
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Effect, Param
-from .registry import register_effect
-from .support import DroppableTerm, joint_list
+from calib.effects.base import Effect, Param
+from calib.effects.registry import register_effect
+from calib.effects.support import DroppableTerm, joint_list
 
 
 def chebyshev_basis(x: np.ndarray, order: int) -> np.ndarray:

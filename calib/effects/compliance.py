@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Effect, Param
-from .gravity import G_MPS2, link_vectors_mm, static_torques
-from .registry import register_effect
-from .support import as_tuple, joint_list, joints_value, theta_columns, theta_offsets, unit
+from calib.effects.base import Effect, Param
+from calib.effects.gravity import G_MPS2, link_vectors_mm, static_torques
+from calib.effects.registry import register_effect
+from calib.effects.support import as_tuple, joint_list, joints_value, theta_columns, theta_offsets, unit
 
 __all__ = ["G_MPS2", "Compliance", "gravity_torques"]
 

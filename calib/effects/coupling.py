@@ -6,9 +6,9 @@ import re
 
 import numpy as np
 
-from .base import Effect, Param
-from .registry import register_effect
-from .support import as_tuple
+from calib.effects.base import Effect, Param
+from calib.effects.registry import register_effect
+from calib.effects.support import as_tuple
 
 _PAIR = re.compile(r"^\s*(\d+)\s*x\s*(\d+)\s*$")
 

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Effect, Param
-from .chebyshev import chebyshev_basis
-from .registry import register_effect
-from .session import SessionClock, session_varies
-from .support import JointAngleTerm, as_tuple, joint_list, joints_value
+from calib.effects.base import Effect, Param
+from calib.effects.chebyshev import chebyshev_basis
+from calib.effects.registry import register_effect
+from calib.effects.session import SessionClock, session_varies
+from calib.effects.support import JointAngleTerm, as_tuple, joint_list, joints_value
 
 
 @register_effect

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Effect, Param
-from .registry import register_effect
-from .support import JointAngleTerm, approach_direction, as_tuple, joint_list, joints_value
+from calib.effects.base import Effect, Param
+from calib.effects.registry import register_effect
+from calib.effects.support import JointAngleTerm, approach_direction, as_tuple, joint_list, joints_value
 
 #: capstan coefficients (1/rad) the model lab tries
 SCAN_MU = (0.0, 0.15, 0.3, 0.6)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Effect, Param
-from .registry import register_effect
-from .support import DroppableTerm, joint_list
+from calib.effects.base import Effect, Param
+from calib.effects.registry import register_effect
+from calib.effects.support import DroppableTerm, joint_list
 
 #: (local name stem, joint-channel column, unit, adaptive-method group)
 _PLACEMENT = {

@@ -22,10 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..kinematics import frames_of
-from .base import Effect, Param
-from .registry import register_effect
-from .support import as_tuple, joint_list, joints_value, theta_offsets, unit
+from calib.effects.base import Effect, Param
+from calib.effects.registry import register_effect
+from calib.effects.support import as_tuple, joint_list, joints_value, theta_offsets, unit
+from calib.robot.kinematics import frames_of
 
 G_MPS2 = 9.80665
 #: mass of every link (kg) when neither the robot nor the options give one

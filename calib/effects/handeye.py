@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import se3
-from .registry import register_effect
-from .rigid import RigidError, dofs_list
+from calib.effects.registry import register_effect
+from calib.effects.rigid import RigidError, dofs_list
+from calib.utils import se3
 
 
 @register_effect

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Effect, Param
-from .camera_scale import camera_from_T_c_0, camera_of_data
-from .registry import register_effect
-from .support import check_camera_mm, unit
+from calib.effects.base import Effect, Param
+from calib.effects.camera_scale import camera_from_T_c_0, camera_of_data
+from calib.effects.registry import register_effect
+from calib.effects.support import check_camera_mm, unit
 
 
 @register_effect

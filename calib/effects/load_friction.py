@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Effect, Param
-from .gravity import InertialModel, compliance_unit, prismatic_joints
-from .registry import register_effect
-from .support import JointAngleTerm, approach_direction, as_tuple, joint_list, joints_value
+from calib.effects.base import Effect, Param
+from calib.effects.gravity import InertialModel, compliance_unit, prismatic_joints
+from calib.effects.registry import register_effect
+from calib.effects.support import JointAngleTerm, approach_direction, as_tuple, joint_list, joints_value
 
 VARIABLES = ("torque", "payload")
 

@@ -6,9 +6,9 @@ import re
 
 import numpy as np
 
-from .base import Effect, Param
-from .registry import register_effect
-from .support import JointAngleTerm, as_tuple, joint_list, joints_value, previous_angles
+from calib.effects.base import Effect, Param
+from calib.effects.registry import register_effect
+from calib.effects.support import JointAngleTerm, as_tuple, joint_list, joints_value, previous_angles
 
 _VAR = re.compile(r"^(q|dq)(\d+)$|^(time|load)$")
 #: what a table may leave out (see :class:`Lookup`), least first

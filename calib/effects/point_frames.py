@@ -14,9 +14,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .. import se3
-from ..errors import IdentifiabilityError
-from ..kinematics import forward_kinematics
+from calib.robot.kinematics import forward_kinematics
+from calib.utils import se3
+from calib.utils.errors import IdentifiabilityError
 
 MAX_ITER = 200
 TOL_MM = 1e-9

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import se3
-from ..errors import InputError
-from .handeye import HandEye
-from .point_frames import initial_point_frames
-from .registry import register_effect
-from .rigid import dofs_list
+from calib.effects.handeye import HandEye
+from calib.effects.point_frames import initial_point_frames
+from calib.effects.registry import register_effect
+from calib.effects.rigid import dofs_list
+from calib.utils import se3
+from calib.utils.errors import InputError
 
 
 @register_effect

@@ -16,9 +16,9 @@ import inspect
 import logging
 from importlib.metadata import entry_points
 
-from ..errors import InputError
-from .base import Effect
-from .spec_text import format_spec, parse_value
+from calib.effects.base import Effect
+from calib.effects.spec_text import format_spec, parse_value
+from calib.utils.errors import InputError
 
 __all__ = ["available_effects", "effect_from_dict", "effect_to_dict", "format_spec",
            "get_effect_class", "parse_effects", "parse_spec", "parse_value", "register_effect"]

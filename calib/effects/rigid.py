@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import se3
-from .base import Effect, Param
-from .support import as_tuple, right_jacobian_so3
+from calib.effects.base import Effect, Param
+from calib.effects.support import as_tuple, right_jacobian_so3
+from calib.utils import se3
 
 DOFS = ("tx", "ty", "tz", "rx", "ry", "rz")
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
+from calib.utils.errors import InputError
 
 CLOCKS = ("auto", "time_s", "seq")
 

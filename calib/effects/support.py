@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import se3
+from calib.utils import se3
 
 
 def as_tuple(v) -> tuple:

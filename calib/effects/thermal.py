@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Effect, Param
-from .chebyshev import chebyshev_basis
-from .gravity import prismatic_joints
-from .registry import register_effect
-from .session import SessionClock, session_varies
-from .support import as_tuple, joint_list, joints_value
+from calib.effects.base import Effect, Param
+from calib.effects.chebyshev import chebyshev_basis
+from calib.effects.gravity import prismatic_joints
+from calib.effects.registry import register_effect
+from calib.effects.session import SessionClock, session_varies
+from calib.effects.support import as_tuple, joint_list, joints_value
 
 #: links shorter than this (mm) have no length to grow
 MIN_LENGTH_MM = 1.0

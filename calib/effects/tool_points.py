@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import se3
-from ..errors import InputError
-from .base import Effect, Param
-from .point_frames import initial_point_frames, point_ids
-from .registry import register_effect
-from .support import as_tuple
+from calib.effects.base import Effect, Param
+from calib.effects.point_frames import initial_point_frames, point_ids
+from calib.effects.registry import register_effect
+from calib.effects.support import as_tuple
+from calib.utils import se3
+from calib.utils.errors import InputError
 
 
 def _check_id(pid: str) -> str:
@@ -205,7 +205,7 @@ class ToolBody(ToolPoints):
         return {i: t[k] for k, i in enumerate(self._ids())}
 
     def map_pose_jacobian(self, robot, data, p, T):
-        from .support import right_jacobian_so3
+        from calib.effects.support import right_jacobian_so3
 
         rows, which = self._rows(data)
         t = np.array(list(self.positions_mm(p).values()))

@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .iteration import RunLog, relative_stop
-from .linalg import RANK_RTOL, decompose
-from .methods import register_method
-from .problem import CHUNK_MB
+from calib.identify.iteration import RunLog, relative_stop
+from calib.identify.linalg import RANK_RTOL, decompose
+from calib.identify.methods import register_method
+from calib.identify.problem import CHUNK_MB
 
 
 @register_method("default", summary="scaled rank-revealing Gauss-Newton with adaptive damping")

@@ -7,9 +7,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..threads import blas_threads_for_size
-from .linalg import RANK_RTOL, column_scale, decompose
-from .problem import Linearisation
+from calib.identify.linalg import RANK_RTOL, column_scale, decompose
+from calib.identify.problem import Linearisation
+from calib.utils.threads import blas_threads_for_size
 
 __all__ = [
     "RANK_RTOL",

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from .result import Iteration, SolverResult
+from calib.identify.result import Iteration, SolverResult
 
 
 class RunLog:

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import functools
 
-from ..errors import InputError
-from ..threads import blas_threads_for_size
+from calib.utils.errors import InputError
+from calib.utils.threads import blas_threads_for_size
 
 _METHODS: dict = {}
 _SUMMARIES: dict = {}
@@ -21,7 +21,7 @@ def register_method(name: str, summary: str = ""):
     """Register ``solve(problem, x0, **options)`` under ``name``.
 
     The registered callable runs the method with single-threaded BLAS on small problems
-    (see :mod:`calib.threads`); the function itself is returned unchanged.
+    (see :mod:`calib.utils.threads`); the function itself is returned unchanged.
     """
     def deco(fn):
         @functools.wraps(fn)

@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..threads import blas_threads_for_size
-from .robust import RobustOutcome, z_words
-from .rowstats import parameter_cov
+from calib.identify.robust import RobustOutcome, z_words
+from calib.identify.rowstats import parameter_cov
+from calib.utils.threads import blas_threads_for_size
 
 
 @dataclass(frozen=True)

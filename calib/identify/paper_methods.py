@@ -20,10 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
-from .iteration import RunLog, relative_stop
-from .linalg import RANK_RTOL, decompose
-from .methods import register_method
+from calib.identify.iteration import RunLog, relative_stop
+from calib.identify.linalg import RANK_RTOL, decompose
+from calib.identify.methods import register_method
+from calib.utils.errors import InputError
 
 #: the weight groups of M1 in the order (w1, w2, w3)
 WEIGHT_GROUPS = ("alpha", "theta", "length")

@@ -23,11 +23,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..threads import blas_threads_for_size
-from .linalg import RANK_RTOL, decompose
-from .methods import get_method
-from .problem import Linearisation
-from .rowstats import (
+from calib.identify.linalg import RANK_RTOL, decompose
+from calib.identify.methods import get_method
+from calib.identify.problem import Linearisation
+from calib.identify.rowstats import (
     SCALE_FLOOR,
     deletion_statistics,
     loss_weights,
@@ -35,6 +34,7 @@ from .rowstats import (
     robust_scale,
     row_statistics,
 )
+from calib.utils.threads import blas_threads_for_size
 
 MAX_LINEARISATIONS = 8
 #: weight iterations on the first linearisation (from the start model) and on later ones

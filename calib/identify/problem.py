@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import se3
-from ..errors import IdentifiabilityError
+from calib.utils import se3
+from calib.utils.errors import IdentifiabilityError
 
 #: default 1-sigma of a measured pose when the table gives none (the paper's camera class)
 DEFAULT_SIGMA_POS_MM = 0.05

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import IdentifiabilityError
-from .problem import Problem
+from calib.identify.problem import Problem
+from calib.utils.errors import IdentifiabilityError
 
 #: a column whose component outside the span of the kept ones is below this fraction of
 #: its norm (column-scaled) is not identifiable
@@ -114,7 +114,7 @@ def _absorbers(J, kept, c, names, max_terms=4) -> tuple:
 def reduce_model(model, data, sigma_pos_mm=None, sigma_rot_rad=None, rtol: float = REDUCE_RTOL):
     """``(reduced model, Gauge)``: ``model`` without the parameters ``data`` cannot
     determine (judged at the bound start), each effect restricted to what it keeps."""
-    from ..model import Model
+    from calib.model import Model
 
     bound = model.bind(data)
     problem = Problem(bound, data, sigma_pos_mm, sigma_rot_rad)

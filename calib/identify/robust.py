@@ -42,10 +42,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InputError
-from .preliminary import preliminary_fit
-from .result import SolverResult
-from .rowstats import LOSSES, RowStats, loss_weights, observed, row_statistics
+from calib.identify.preliminary import preliminary_fit
+from calib.identify.result import SolverResult
+from calib.identify.rowstats import LOSSES, RowStats, loss_weights, observed, row_statistics
+from calib.utils.errors import InputError
 
 DEFAULT_LOSS = "huber"
 #: a row is an outlier when its deletion statistic is as unlikely as this normal deviate

@@ -34,9 +34,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import special, stats
 
-from ..threads import blas_threads_for_size
-from .linalg import RANK_RTOL, decompose
-from .problem import CHUNK_MB, Linearisation
+from calib.identify.linalg import RANK_RTOL, decompose
+from calib.identify.problem import CHUNK_MB, Linearisation
+from calib.utils.threads import blas_threads_for_size
 
 #: the components of the two groups of a row: positions (mm), rotations (rad)
 GROUPS = (slice(0, 3), slice(3, 6))

@@ -7,7 +7,7 @@ through the :class:`~pipeline.context.StageContext`, never through another stage
 
 from __future__ import annotations
 
-from . import budget, handeye, identify, intrinsics, lab, poses, report, validate, vision
+from pipeline.stages import budget, handeye, identify, intrinsics, lab, poses, report, validate, vision
 
 #: stage name -> plan function, in the order of ``pipeline.options.STAGES``
 REGISTRY = {

@@ -8,11 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from calib import se3
-from calib.fileio import atomic_write_json, read_json
-
-from .. import cache
-from ..budget import (
+from calib.utils import se3
+from calib.utils.fileio import atomic_write_json, read_json
+from pipeline import cache
+from pipeline.budget import (
     SOURCES,
     BudgetRow,
     camera_rows,
@@ -22,7 +21,7 @@ from ..budget import (
     modes_of,
     predicted_rms,
 )
-from ..context import StageContext, StagePlan
+from pipeline.context import StageContext, StagePlan
 
 READS = ("intrinsics", "vision", "handeye", "poses", "identify", "validate")
 

@@ -6,12 +6,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from calib.errors import InputError
-from calib.fileio import atomic_write_json
-
-from .. import cache
-from ..context import StageContext, StagePlan
-from ..handeye_file import fallback_handeye
+from calib.utils.errors import InputError
+from calib.utils.fileio import atomic_write_json
+from pipeline import cache
+from pipeline.context import StageContext, StagePlan
+from pipeline.handeye_file import fallback_handeye
 
 FALLBACK_HEADLINE = ("NO TRACKER DATA: T_c_0 from the camera's view of marker-2, T_K_m1 from "
                      "its design value (its error is identified with the 'marker' effect)")

@@ -9,10 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.errors import IdentifiabilityError, InputError, NotConvergedError
-from calib.fileio import atomic_write_json
-
-from ..context import StageContext, StagePlan
+from calib.utils.errors import IdentifiabilityError, InputError, NotConvergedError
+from calib.utils.fileio import atomic_write_json
+from pipeline.context import StageContext, StagePlan
 
 #: the marker-on-flange error the identification adds when there are no tracker files
 #: (translation along / rotation about the last axis are already d_K and z0_K)
@@ -33,8 +32,8 @@ def fit_task(task: dict) -> dict:
     """One identification (picklable, for the executor): the model.json it wrote and its
     figures, or an error message."""
     from calib.calibration import calibrate
-    from calib.posetable import read_pose_table
-    from calib.robot import load_robot
+    from calib.robot.nominal import load_robot
+    from calib.tables.posetable import read_pose_table
 
     robot = load_robot(task["robot"])
     poses = read_pose_table(task["poses"], k=robot.k)
@@ -113,7 +112,7 @@ def _multiload(methods, loads, fits: list[dict], work: Path) -> dict[str, str]:
     """Per method with a fit at every payload: the multi-load interpolation (eq. 26),
     saved as ``<method>/multiload.json``; returns method -> path relative to ``work``."""
     from calib.calibration import Calibration
-    from calib.multiload import MultiLoadCalibration
+    from calib.design.multiload import MultiLoadCalibration
 
     multi = {}
     for method in methods:

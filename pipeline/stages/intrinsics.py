@@ -14,11 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.errors import InputError
-from calib.fileio import atomic_write_json
-
-from .. import cache
-from ..context import StageContext, StagePlan
+from calib.utils.errors import InputError
+from calib.utils.fileio import atomic_write_json
+from pipeline import cache
+from pipeline.context import StageContext, StagePlan
 
 #: the distortion model of the calibration (vision/bundle.py MODELS)
 MODEL = "brown"

@@ -1,6 +1,6 @@
 """Stage 6, lab: what physical effect is the calibrated model missing?
 
-Runs :func:`calib.lab.run_lab` on the measured pose table (every payload together, so a
+Runs :func:`calib.lab.loop.run_lab` on the measured pose table (every payload together, so a
 payload-dependent elasticity is one of the things it can find), with the camera pose from
 the hand-eye stage for the ``camera-scale`` candidate; writes ``lab/`` and the residual
 views before and after the lab's additions."""
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..context import StageContext, StagePlan
+from pipeline.context import StageContext, StagePlan
 
 
 def plan(ctx: StageContext) -> StagePlan | None:
@@ -23,8 +23,8 @@ def plan(ctx: StageContext) -> StagePlan | None:
 
 
 def _run(ctx: StageContext, work: Path) -> tuple[dict, dict]:
-    from calib.diagnose.views import write_report_files
-    from calib.lab import run_lab
+    from calib.lab.diagnose.views import write_report_files
+    from calib.lab.loop import run_lab
 
     o = ctx.options
     lab = run_lab(ctx.robot, ctx.pose_table(), effects=ctx.summary("identify").get("effects"),

@@ -6,11 +6,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from calib.errors import InputError
-from calib.fileio import atomic_write_json
-
-from .. import cache
-from ..context import StageContext, StagePlan
+from calib.utils.errors import InputError
+from calib.utils.fileio import atomic_write_json
+from pipeline import cache
+from pipeline.context import StageContext, StagePlan
 
 #: vision flags of a measured row that make it suspect: the identification leaves such a
 #: row out from 3 sigma (calib.identify.robust.SUSPECT_THRESHOLD_SIGMA) instead of 5
@@ -36,7 +35,7 @@ def plan(ctx: StageContext) -> StagePlan:
 
 
 def _run(ctx: StageContext, work: Path) -> tuple[dict, dict]:
-    from calib.posetable import write_pose_table
+    from calib.tables.posetable import write_pose_table
     from handeye.posechain import pose_table
     from handeye.poses_cam import read_poses_cam
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .. import cache
-from ..context import StageContext, StagePlan
-from ..report import build_report
+from pipeline import cache
+from pipeline.context import StageContext, StagePlan
+from pipeline.report import build_report
 
 #: the stages whose outputs the report shows
 SHOWN = ("intrinsics", "vision", "handeye", "poses", "identify", "validate", "budget", "lab")

@@ -5,18 +5,17 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from calib.fileio import atomic_write_json
-
-from .. import cache
-from ..chain_truth import (
+from calib.utils.fileio import atomic_write_json
+from pipeline import cache
+from pipeline.chain_truth import (
     handeye_vs_truth,
     intrinsics_vs_truth,
     pose_table_vs_truth,
     vision_vs_truth,
 )
-from ..context import StageContext, StagePlan
-from ..truthio import has_truth, load_true_robot, measured_frame_convention
-from ..validation import compensated_on_true_arm, heldout_loads, measured_holdout
+from pipeline.context import StageContext, StagePlan
+from pipeline.truthio import has_truth, load_true_robot, measured_frame_convention
+from pipeline.validation import compensated_on_true_arm, heldout_loads, measured_holdout
 
 
 def plan(ctx: StageContext) -> StagePlan:
@@ -34,7 +33,7 @@ def plan(ctx: StageContext) -> StagePlan:
 def _true_arm_targets(ctx: StageContext, X):
     """(true robot, held-out targets in the measured-frame convention) of a synthetic
     dataset, or (None, None)."""
-    from calib.posetable import read_pose_table
+    from calib.tables.posetable import read_pose_table
 
     tpath = ctx.dataset / "truth" / "validation_poses_true.csv"
     if not (has_truth(ctx.dataset) and tpath.is_file()):
@@ -45,7 +44,7 @@ def _true_arm_targets(ctx: StageContext, X):
 
 def _chain_vs_truth(ctx: StageContext, X) -> dict:
     """Every measuring stage against the truth (pipeline/chain_truth.py)."""
-    from calib.posetable import read_pose_table
+    from calib.tables.posetable import read_pose_table
     from handeye.poses_cam import read_poses_cam
     from synthetic_images.dataset import load_true_camera
 

@@ -8,11 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.errors import InputError
-from calib.fileio import atomic_write_json
-
-from .. import cache
-from ..context import StageContext, StagePlan
+from calib.utils.errors import InputError
+from calib.utils.fileio import atomic_write_json
+from pipeline import cache
+from pipeline.context import StageContext, StagePlan
 
 #: the columns of poses_cam.csv the summary keeps per marker and configuration
 SUMMARY_COLUMNS = ("config", "role", "frames_found", "frames_used", "frames_rejected",
