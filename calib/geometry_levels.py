@@ -6,16 +6,24 @@
 GEOMETRY_LEVELS = ("registration", "offsets", "full")
 
 
-def default_geometry(real_robot_set: bool, validation: bool = False) -> str | None:
+def default_geometry(real_robot_set: bool, validation: bool = False,
+                     chosen: bool = False) -> str | None:
     """The starting rigid-geometry level when the user names none.
 
     ``real_robot_set`` (:func:`calib.tables.robot_tables.is_real_robot_set`: a point table,
     or a URDF robot): ``"full"``, every identifiable placement error, since the paper's
     ``d_alpha, d_a, d_d`` per joint assumes MDH joints that a URDF chain need not have.
-    Otherwise None, the paper's level. With a ``validation`` session the model lab chooses
-    the level there, so None as well.
+    Otherwise None, the paper's level. When the model lab chooses the level (on a
+    ``validation`` session, or ``chosen`` by cross-validation) None as well.
     """
-    return "full" if real_robot_set and not validation else None
+    return "full" if real_robot_set and not (validation or chosen) else None
+
+
+def default_selection(real_robot_set: bool) -> str:
+    """How the model lab chooses without a validation session: ``"cv"`` (repeated grouped
+    cross-validation with the one-standard-error rule, for the small sets of real robots),
+    else ``"diagnose"`` (add the diagnosis' best suggestion while it helps)."""
+    return "cv" if real_robot_set else "diagnose"
 
 
 def default_chebyshev(real_robot_set: bool) -> bool:

@@ -5,6 +5,10 @@ Modules:
 - ``loop``: the lab loop (identify, diagnose, add the best supported effect, re-identify;
   :func:`run_lab`);
 - ``select``: model selection on a second session;
+- ``cv``: selection on small sets by repeated grouped cross-validation with the
+  one-standard-error rule (geometry level and effects);
+- ``replay``: the model of a lab.json or a diagnosis.json, to replay in ``calibrate``
+  (``--effects-from``);
 - ``diagnose/``: the diagnosis (residual views, candidate ranking, noise floor, verdict).
 
 Names are imported on first use (see :mod:`calib.utils.lazy`).

@@ -13,7 +13,7 @@ from elastocal.commands.options import (
     add_lab_options,
     lab_camera,
     lab_options,
-    print_unless_quiet,
+    say,
 )
 
 
@@ -57,12 +57,12 @@ def cmd_diagnose(args) -> int:
                               point_ids=args.point_ids)
     d = diagnose(cal, poses, sigma_pos_mm=args.sigma_pos_mm, sigma_rot_rad=args.sigma_rot_rad,
                  camera_T_c_0=lab_camera(args.camera), **opts)
-    print_unless_quiet(args, d.table())
+    say(args, d.table())
     if args.json is not None:
         atomic_write_json(args.json, d.to_json_dict())
-        print_unless_quiet(args, f"wrote {args.json}")
+        say(args, f"wrote {args.json}")
     if args.report is not None:
         write_report(d, args.report)
-        print_unless_quiet(args, f"wrote the residual views to {args.report}/")
-    print_unless_quiet(args, f"({d.timings['total_s']:.1f} s)")
+        say(args, f"wrote the residual views to {args.report}/")
+    say(args, f"({d.timings['total_s']:.1f} s)")
     return 0

@@ -10,7 +10,7 @@ import argparse
 from pathlib import Path
 
 from calib.geometry_levels import GEOMETRY_LEVELS
-from elastocal.commands.argtypes import nonnegative_int
+from elastocal.commands.argtypes import nonnegative_int, positive_int
 from elastocal.commands.inputs import add_measurement_options, add_robot_options
 from elastocal.commands.options import (
     add_lab_options,
@@ -18,7 +18,7 @@ from elastocal.commands.options import (
     check_converged,
     lab_camera,
     lab_options,
-    print_unless_quiet,
+    say,
     warn_few_configurations,
 )
 
@@ -35,8 +35,9 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
     p.add_argument("--geometry", choices=GEOMETRY_LEVELS, default=None,
                    help="rigid geometry of the starting model (see calibrate --geometry; "
-                   "default: full for URDF robots and point tables, chosen on the other "
-                   "session with --validate)")
+                   "default: chosen, on the other session with --validate, else by repeated "
+                   "cross-validation with --selection cv; full with --selection diagnose for "
+                   "URDF robots and point tables)")
     p.add_argument("--chebyshev", action=argparse.BooleanOptionalAction, default=None,
                    help="start with (--chebyshev) or without (--no-chebyshev) the Chebyshev "
                    "joint-angle term (default: with it, except for URDF robots and point "
@@ -48,6 +49,16 @@ def register(sub) -> None:
                    "chosen model is diagnosed once")
     p.add_argument("--effects", default=None, metavar="SPEC[,SPEC...]",
                    help="starting extra effects (specs, comma-separated)")
+    p.add_argument("--selection", choices=("auto", "cv", "diagnose"), default="auto",
+                   help="without --validate, how the model is chosen: cv (repeated grouped "
+                   "cross-validation with the one-standard-error rule over the geometry levels "
+                   "and the few-parameter physical effects; for small sets), diagnose (add the "
+                   "diagnosis' best suggestion while it helps); default auto: cv for URDF robots "
+                   "and point tables, else diagnose")
+    p.add_argument("--repeats", type=positive_int, default=3,
+                   help="repeats of the cross-validation of --selection cv (default 3)")
+    p.add_argument("--seed", type=nonnegative_int, default=0,
+                   help="seed of the cross-validation splits of --selection cv (default 0)")
     p.add_argument("--order", type=nonnegative_int, default=2, help="Chebyshev order (paper: 2)")
     p.add_argument("--method", default="default", help="identification method of every step")
     p.add_argument("--max-steps", type=nonnegative_int, default=6,
@@ -58,7 +69,7 @@ def register(sub) -> None:
 
 
 def cmd_lab(args) -> int:
-    from calib.geometry_levels import default_chebyshev, default_geometry
+    from calib.geometry_levels import default_chebyshev, default_geometry, default_selection
     from calib.lab.loop import run_lab
     from calib.tables.robot_tables import is_real_robot_set, read_measurements
     from calib.utils.outputs import prepare_output_dir
@@ -75,29 +86,45 @@ def cmd_lab(args) -> int:
         kind = {"points": args.validate} if args.points else {"poses": args.validate}
         validation = read_measurements(robot, point_ids=args.point_ids, **kind)
     real = is_real_robot_set(robot, poses)
-    # with --validate the level is chosen on the other session unless --geometry fixes it
-    geometry = args.geometry or default_geometry(real, validation=validation is not None)
+    selection = args.selection if args.selection != "auto" else default_selection(real)
+    # with --validate or --selection cv the level is chosen unless --geometry fixes it
+    geometry = args.geometry or default_geometry(real, validation=validation is not None,
+                                                 chosen=selection == "cv")
     chebyshev = args.chebyshev if args.chebyshev is not None else default_chebyshev(real)
     lab = run_lab(robot, poses, effects=args.effects, order=args.order, max_steps=args.max_steps,
                   method=args.method, sigma_pos_mm=args.sigma_pos_mm, sigma_rot_rad=args.sigma_rot_rad,
                   camera_T_c_0=lab_camera(args.camera), progress=not args.quiet, diagnose_options=opts,
                   geometry=geometry, chebyshev=chebyshev, validation=validation,
-                  choose_on_validation=validation is not None)
+                  choose_on_validation=validation is not None, selection=selection,
+                  cv_repeats=args.repeats, seed=args.seed)
     warn_few_configurations(poses.n_configurations, lab.steps[0].n_params,
                             poses.observed.sum() / poses.n_configurations)
     lab.save(args.out)
+    _print_lab(args, lab)
+    check_converged(args, lab.final, f"{args.out}/model.json holds it with \"converged\": false")
+    return 0
+
+
+def _print_lab(args, lab) -> None:
+    """The console summary of a lab run: the choice, the steps, the stop, the verdict."""
     if lab.selection is not None:
         for line in lab.selection.lines():
-            print_unless_quiet(args, line)
-        print_unless_quiet(args, f"chosen on {args.validate}: {lab.selection.spec} (its error there "
-                           "is optimistic: that session chose)")
+            say(args, line)
+        say(args, f"chosen on {args.validate}: {lab.selection.spec} (its error there "
+                  "is optimistic: that session chose)")
+    if lab.cv_selection is not None:
+        for line in lab.cv_selection.lines():
+            say(args, line)
+        top = list(lab.cv_selection.effect_frequencies().items())[:6]
+        freq = ", ".join(f"{k} {100 * v:.0f} %" for k, v in top)
+        say(args, f"best change per fold (share of {lab.cv_selection.repeats} x "
+                  f"{lab.cv_selection.n_folds} folds): {freq}"[:160])
     for s in lab.steps:
         floor = "noise floor" if s.noise_source not in (None, "residual") else "residual-based floor"
         val = "" if s.validation_rms_mm is None else f", validation {s.validation_rms_mm:.4f} mm"
-        print_unless_quiet(args, f"step {s.index}: {s.label:<46.46s} held-out {s.heldout_rms_mm:.4f} mm "
-                           f"({floor} {s.noise_floor_mm:.4f} mm, {s.n_params} parameters{val})")
-    print_unless_quiet(args, f"stopped: {lab.stop_reason}")
-    print_unless_quiet(args, lab.steps[-1].verdict)
-    print_unless_quiet(args, f"wrote {args.out}/model.json, lab.json, lab.md, error_fall.png")
-    check_converged(args, lab.final, f"{args.out}/model.json holds it with \"converged\": false")
-    return 0
+        say(args, f"step {s.index}: {s.label:<46.46s} held-out {s.heldout_rms_mm:.4f} mm "
+                  f"({floor} {s.noise_floor_mm:.4f} mm, {s.n_params} parameters{val})")
+    say(args, f"stopped: {lab.stop_reason}")
+    say(args, lab.steps[-1].verdict)
+    say(args, f"wrote {args.out}/model.json, lab.json, lab.md, error_fall.png")
+    say(args, f"replay the model: calibrate --effects-from {args.out}/lab.json")

@@ -275,3 +275,23 @@ def progress_callback(args):
 
 def print_progress(event) -> None:
     print(event.message(), flush=True)
+
+
+#: console lines of the lab commands are at most this long (machine specs go to the JSON files)
+MAX_LINE = 160
+
+
+def say(args, text: str) -> None:
+    """Print ``text`` (unless --quiet) with every line wrapped at :data:`MAX_LINE` characters
+    (continuations indented by two spaces more than the line; words are not broken)."""
+    import textwrap
+
+    out = []
+    for line in str(text).splitlines() or [""]:
+        if len(line) <= MAX_LINE:
+            out.append(line)
+            continue
+        indent = " " * (len(line) - len(line.lstrip()))
+        out += textwrap.wrap(line, MAX_LINE, subsequent_indent=indent + "  ", break_long_words=False,
+                             break_on_hyphens=False)
+    print_unless_quiet(args, "\n".join(out))
