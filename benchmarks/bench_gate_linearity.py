@@ -13,8 +13,9 @@ frames each, rendered by synthetic_images; measured with ``MarkerDetector`` and
 Columns per case: frames kept / frames, the linearity verdicts of the frames (declared,
 linear, unverified, nonlinear = dropped), ``rms dz`` the RMS depth error (um) of the
 configurations' averaged poses, ``rms1/sqrt(n)`` the RMS of the single-frame depth errors
-over sqrt(frames) (the same figure, steadier), the median depth sigma (um), the largest
-|dz| / sigma of a kept pose, and ``bad`` the kept poses off by more than 5 sigma.
+over sqrt(frames) (the same figure, steadier), the median depth sigma (um) of the poses'
+``std`` and of their ``cov``, the largest |dz| / sigma of a kept pose, ``bad`` the kept
+poses off by more than 5 sigma, and the detector's median time per frame (ms).
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ CASES = [
 ]
 
 
-def run(scale: float, n_configs: int, n_frames: int, seed: int, column_step: int) -> list:
+def run(scale: float, n_configs: int, n_frames: int, seed: int, column_step: int | None) -> list:
     """Rows (label, [ConfigResult]) of every case on one world seed (the images of a
     sensor rendered once, measured by each case that uses it)."""
     cam = W.camera(scale)
@@ -66,13 +67,16 @@ def line(label: str, res: list) -> str:
     ok = [r for r in res if r.n_kept]
     dz = np.array([r.dz_um for r in ok])
     sig = np.array([r.sigma_z_um for r in ok])
+    sig_cov = np.array([r.cov_sigma_z_um for r in ok])
+    ms = 1e3 * np.median([r.detect_s for r in res])
     one = np.array([d for r in ok for d in r.frame_dz_um])
     n = max(np.mean([r.n_kept for r in ok]), 1) if ok else 1
     figs = (f"{np.sqrt(np.mean(dz**2)):9.2f} {np.sqrt(np.mean(one**2) / n):9.2f} "
-            f"{np.median(sig):9.1f} {np.max(np.abs(dz / sig)):6.1f} {int(np.sum(np.abs(dz) > 5 * sig)):4d}"
-            if ok else f"{'-':>9} {'-':>9} {'-':>9} {'-':>6} {0:4d}")
+            f"{np.median(sig):9.1f} {np.median(sig_cov):9.1f} {np.max(np.abs(dz / sig)):6.1f} "
+            f"{int(np.sum(np.abs(dz) > 5 * sig)):4d}"
+            if ok else f"{'-':>9} {'-':>9} {'-':>9} {'-':>9} {'-':>6} {0:4d}")
     v = ", ".join(f"{k} {c}" for k, c in sorted(verdicts.items()))
-    return f"{label:<28} {kept:>3}/{total:<3} {figs}  {v}"
+    return f"{label:<28} {kept:>3}/{total:<3} {figs} {ms:6.0f}  {v}"
 
 
 def main(argv=None) -> int:
@@ -81,15 +85,17 @@ def main(argv=None) -> int:
     ap.add_argument("--configs", type=int, default=6)
     ap.add_argument("--frames", type=int, default=5)
     ap.add_argument("--seeds", type=int, default=1)
-    ap.add_argument("--column-step", type=int, default=2)
+    ap.add_argument("--column-step", type=int, default=None,
+                    help="the detector's column step (default: DetectorSettings')")
     args = ap.parse_args(argv)
     for seed in range(args.seeds):
         t0 = time.perf_counter()
         rows = run(args.scale, args.configs, args.frames, seed, args.column_step)
+        step = args.column_step or W.DetectorSettings().column_step
         print(f"seed {seed}: {args.configs} configurations x {args.frames} frames, scale "
-              f"{args.scale:g}, column step {args.column_step}")
+              f"{args.scale:g}, column step {step}")
         print(f"{'case':<28} {'kept':>7} {'rms dz um':>9} {'rms1/vn':>9} {'sigma um':>9} "
-              f"{'max|z|':>6} {'bad':>4}  verdicts")
+              f"{'cov sig':>9} {'max|z|':>6} {'bad':>4} {'ms/fr':>6}  verdicts")
         for label, res in rows:
             print(line(label, res))
         print(f"({time.perf_counter() - t0:.0f} s)")

@@ -58,7 +58,10 @@ class AveragedPose:
     averaged pose (camera frame); ``predicted_std`` (6,) the same from the corner noise
     alone; ``cov`` (6, 6) (scatter-based when N >= 3); ``frames_used``/``frames_rejected``
     names; ``reproj_rms_px`` mean per-frame reprojection RMS (ideal px); ``T_c_m_pose_mean``
-    pose-space mean; ``frame_poses`` (N, 4, 4) per-frame poses of the frames used."""
+    pose-space mean; ``frame_poses`` (N, 4, 4) per-frame poses of the frames used;
+    ``cov_bias`` (6, 6) or None: a bias common to the frames that averaging cannot reduce
+    (a ``noise-unverified`` marker's response bias, vision/unverified.py), already in
+    ``cov`` and ``std`` and added again whenever they are recomputed (vision/repeatability.py)."""
 
     T_c_m: np.ndarray | None
     std: np.ndarray | None
@@ -71,6 +74,7 @@ class AveragedPose:
     T_c_m_pose_mean: np.ndarray | None = None
     frame_poses: np.ndarray | None = None
     rejected_reasons: dict = field(default_factory=dict)
+    cov_bias: np.ndarray | None = None
 
     @property
     def std_rot_rad(self) -> float:

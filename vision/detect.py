@@ -69,9 +69,12 @@ APRILTAG_SIGMA_PX = 0.15
 class DetectorSettings:
     """``downscale``: integer reduction for the coarse pass (None = automatic);
     ``refine``: one of ``REFINE_METHODS``; ``column_step``: use every n-th pixel line along
-    the edges in the edge fit (1 = all; larger is faster and noisier, not biased; the
-    default 2 halves the cost for a 1.4x larger single-frame spread, about 1.3 um of depth
-    at 400 mm for the paper's camera, far below anything else in the chain);
+    the edges in the edge fit (1 = all, the default; larger is faster and noisier, not
+    biased: 2 saves about a fifth of the edge fit's time -- 5 of 24 ms per marker on the
+    paper's camera, a tenth of the detection's time per frame -- for a 1.4x larger
+    single-frame spread, which a read-noise-limited camera cannot afford: 2.4 um of depth
+    RMS over 5 frames at 300-600 mm against 1.7 um with every line,
+    benchmarks/bench_gate_linearity.py, docs/vision.md "Linear response");
     ``crop_margin_px``: margin of the full-resolution crop for the subpix/apriltag baselines;
     ``fallback``: what a marker that fails the gate gets (``apriltag``: the corrected
     ``CORNER_REFINE_APRILTAG`` corners; ``none``: it is dropped); ``expected_blur_px``: the
@@ -81,7 +84,7 @@ class DetectorSettings:
 
     downscale: int | None = None
     refine: str = "edges"
-    column_step: int = 2
+    column_step: int = 1
     crop_margin_px: int = 40
     fallback: str = "apriltag"
     expected_blur_px: float | None = None

@@ -29,6 +29,7 @@ from vision.detect import DetectorSettings, MarkerDetector
 from vision.gate import FLAG_UNVERIFIED, ROUTE_APRILTAG, ROUTE_EDGE, unverified_summary
 from vision.markers import MarkerSet
 from vision.repeatability import pool_marker_spreads
+from vision.unverified import pool_route_frames, with_radial_bias
 
 log = logging.getLogger(__name__)
 
@@ -237,6 +238,7 @@ def _marker_row(config, m, camera, markers, seen: _Seen, n_frames: int, issues,
                 cfg_flags) -> MarkerResult:
     """One marker's averaged pose over the configuration's frames, with its flags."""
     obs, route, gate, gate_failed = select_route(seen.corners[m.id], seen.observations[m.id])
+    obs, pooled = pool_route_frames(obs, seen.observations[m.id], route, gate_failed)
     for fr, why in gate_failed.items():
         issues.append(Issue("gate-failed", f"{config}/{fr}", f"marker {m.id}: {why}"))
     if markers.family == "charuco":
@@ -244,6 +246,8 @@ def _marker_row(config, m, camera, markers, seen: _Seen, n_frames: int, issues,
         pose = average_target(camera, X, obs)
     else:
         pose = average_marker(camera, m.size_mm, obs)
+        if pooled is not None and not pooled.nonlinear:  # the response bias, common to all
+            pose = with_radial_bias(pose, camera, m.size_mm, pooled.widen_px)
     flags = list(pose.flags)
     if not obs:
         if "no-marker" not in flags:
@@ -259,7 +263,9 @@ def _marker_row(config, m, camera, markers, seen: _Seen, n_frames: int, issues,
     if route == ROUTE_APRILTAG:
         flags.append("corners-fallback")
     note = unverified_summary(seen.observations[m.id], route)
-    if note:
+    if note and pooled is not None and not pooled.nonlinear:
+        n_route = sum(ob.route == route for ob in seen.observations[m.id])
+        note = f"{pooled.note(n_route)}; {note.split('; ', 1)[1]}"
         issues.append(Issue(FLAG_UNVERIFIED, config, f"marker {m.id}: {note}"))
         flags.append(FLAG_UNVERIFIED)
     flags += [f for f in dict.fromkeys(cfg_flags) if f not in flags]

@@ -81,10 +81,18 @@ def _pool_only(pose: AveragedPose, pool: PooledScatter) -> AveragedPose:
     n = len(pose.frames_used)
     if pose.T_c_m is None or n == 0 or pose.predicted_std is None:
         return pose
-    cov = pool.cov_per_frame / n
-    std = np.maximum(np.sqrt(np.diag(cov)), pose.predicted_std)
+    cov, std = _with_bias(pose, pool.cov_per_frame / n)
     flags = tuple(dict.fromkeys(list(pose.flags) + ["spread-pooled"]))
     return replace(pose, std=std, cov=cov, flags=flags)
+
+
+def _with_bias(pose: AveragedPose, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The covariance (6, 6) and 1-sigma (6,) of ``pose`` from the frame scatter ``cov``
+    (never below the corner-noise prediction) plus its common bias ``cov_bias`` if any."""
+    var = np.maximum(np.diag(cov), pose.predicted_std**2)
+    if pose.cov_bias is None:
+        return cov, np.sqrt(var)
+    return cov + pose.cov_bias, np.sqrt(var + np.diag(pose.cov_bias))
 
 
 def _pooled_pose(pose: AveragedPose, pool: PooledScatter) -> AveragedPose:
@@ -105,7 +113,7 @@ def _pooled_pose(pose: AveragedPose, pool: PooledScatter) -> AveragedPose:
         flags.append("spread-own")
     else:
         flags.append("spread-pooled")
-    std = np.maximum(np.sqrt(np.diag(cov)), pose.predicted_std)
+    cov, std = _with_bias(pose, cov)
     return replace(pose, std=std, cov=cov, flags=tuple(dict.fromkeys(flags)))
 
 

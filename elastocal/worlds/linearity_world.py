@@ -3,12 +3,14 @@ marker seen at 300-600 mm and up to 50 deg of tilt by the paper's camera (option
 scaled), rendered by synthetic_images (its own projection and sensor model:
 synthetic_images/render.py, sensor.py) through one of several sensors -- shot-noise
 limited, read-noise limited (constant 2 DN), gamma 2.2 -- then measured as a user would:
-``MarkerDetector`` on each frame, ``average_marker`` over the frames of a configuration.
+``MarkerDetector`` on each frame, ``average_marker`` over the frames of a configuration
+with the folder's pooling of unverified evidence (vision/unverified.py).
 
 Used by tests/test_gate_linearity.py and benchmarks/bench_gate_linearity.py."""
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -19,9 +21,11 @@ from synthetic_images.sensor import SensorSettings
 from vision.average import FrameCorners, average_marker
 from vision.camera import paper_camera
 from vision.detect import DetectorSettings, MarkerDetector
+from vision.gate import ROUTE_EDGE
 from vision.markers import default_markers
 from vision.pose import solve_square
 from vision.response import Response
+from vision.unverified import pool_route_frames, with_radial_bias
 
 MK = default_markers()
 SIZE_MM = 50.0
@@ -61,7 +65,8 @@ def poses(n: int, seed: int = 0) -> list[np.ndarray]:
 @dataclass(frozen=True)
 class ConfigResult:
     """One configuration: frames seen/kept, the averaged pose's depth error (um) and 1-sigma
-    (um), the linearity verdicts of its frames, and the first refusal reason / note."""
+    (um, of its ``std``), the linearity verdicts of its frames (``dropped``: refused, pooled
+    evidence included), and the first refusal reason / note."""
 
     n_frames: int
     n_kept: int
@@ -70,6 +75,8 @@ class ConfigResult:
     linearity: tuple
     reason: str
     frame_dz_um: tuple = ()  # depth error (um) of each kept frame's own square pose
+    detect_s: float = float("nan")  # the detector's mean time per frame (s)
+    cov_sigma_z_um: float = float("nan")  # the depth 1-sigma (um) of the pose's ``cov``
 
 
 def render(cam, T: np.ndarray, sensor: SensorSettings, n_frames: int, rng) -> list[np.ndarray]:
@@ -86,16 +93,18 @@ def render(cam, T: np.ndarray, sensor: SensorSettings, n_frames: int, rng) -> li
 
 
 def measure(cam, T: np.ndarray, images: list, declared: Response | None = None,
-            column_step: int = 2) -> ConfigResult:
+            column_step: int | None = None) -> ConfigResult:
     """Measure the frames ``images`` of marker 1 (true pose ``T``) with the camera ``cam``
     (``declared``: the response given in its camera.json; ``column_step`` the detector's,
-    vision/detect.py ``DetectorSettings``)."""
-    det = MarkerDetector(replace(cam, response=declared), MK,
-                         DetectorSettings(column_step=column_step))
+    vision/detect.py ``DetectorSettings``; None: its default)."""
+    st = DetectorSettings() if column_step is None else DetectorSettings(column_step=column_step)
+    det = MarkerDetector(replace(cam, response=declared), MK, st)
     n_frames = len(images)
-    frames, verdicts, reason, frame_dz = [], [], "", []
-    for k, img in enumerate(images):
-        fd = det.detect(img)
+    frames, obs, verdicts, reason, frame_dz = [], [], [], "", []
+    t0 = time.perf_counter()
+    detections = [det.detect(img) for img in images]
+    detect_s = (time.perf_counter() - t0) / max(len(images), 1)
+    for k, fd in enumerate(detections):
         ob = fd.observations.get(1)
         if ob is None:
             verdicts.append("dropped")
@@ -104,12 +113,29 @@ def measure(cam, T: np.ndarray, images: list, declared: Response | None = None,
         verdicts.append(ob.gate.linearity if ob.gate is not None else ob.route)
         reason = reason or (ob.gate.note if ob.gate is not None else "")
         frames.append(FrameCorners(f"{k:03d}", ob.corners_ideal, ob.cov_ideal))
+        obs.append(ob)
         one = solve_square(cam, ob.corners_ideal, SIZE_MM, ob.cov_ideal).best
         frame_dz.append(float(one.T_c_m[2, 3] - T[2, 3]) * 1e3)
-    if not frames:
-        return ConfigResult(n_frames, 0, float("nan"), float("nan"), tuple(verdicts), reason)
-    p = average_marker(cam, SIZE_MM, frames)
+    # the folder's rule (vision/folder.py): one route, the unverified evidence pooled
+    on = [k for k, ob in enumerate(obs) if ob.route == ROUTE_EDGE] or list(range(len(obs)))
+    dropped: dict = {}
+    route_frames, pooled = pool_route_frames([frames[k] for k in on], [obs[k] for k in on],
+                                             obs[on[0]].route if obs else ROUTE_EDGE, dropped)
+    kept = [k for k in on if frames[k].frame not in dropped]
+    for k in on:
+        if frames[k].frame in dropped:
+            verdicts[int(frames[k].frame)] = "dropped"
+            reason = dropped[frames[k].frame]
+    if not route_frames:
+        return ConfigResult(n_frames, 0, float("nan"), float("nan"), tuple(verdicts), reason,
+                            detect_s=detect_s)
+    p = average_marker(cam, SIZE_MM, route_frames)
     if p.T_c_m is None:
-        return ConfigResult(n_frames, len(frames), float("nan"), float("nan"), tuple(verdicts), reason)
-    return ConfigResult(n_frames, len(frames), float(p.T_c_m[2, 3] - T[2, 3]) * 1e3,
-                        float(p.std[2]) * 1e3, tuple(verdicts), reason, tuple(frame_dz))
+        return ConfigResult(n_frames, len(kept), float("nan"), float("nan"), tuple(verdicts), reason,
+                            detect_s=detect_s)
+    if pooled is not None and not pooled.nonlinear:
+        p = with_radial_bias(p, cam, SIZE_MM, pooled.widen_px)
+    return ConfigResult(n_frames, len(kept), float(p.T_c_m[2, 3] - T[2, 3]) * 1e3,
+                        float(p.std[2]) * 1e3, tuple(verdicts), reason,
+                        tuple(frame_dz[k] for k in kept), detect_s,
+                        float(np.sqrt(p.cov[2, 2])) * 1e3)

@@ -19,12 +19,11 @@ from vision.folder import process_config
 from vision.gate import FLAG_UNVERIFIED
 
 #: the acceptance figure of issue 19 (shot noise gave 1.57 um on the issue's renderer).
-#: Measured on this world with the detector's column step 1 (every pixel line;
-#: benchmarks/bench_gate_linearity.py --column-step 1 --seeds 3): 1.05, 1.59, 1.83 um
-#: declared linear (seed 0 is this test's: margin 1.9x there, 9 % on the worst seed),
-#: 0.65-1.37 um with shot noise; the single-frame RMS / sqrt(5) 1.22-1.71 um. With the
-#: default step 2 it is 1.81-3.49 um (2 DN of read noise at the black print is 3.6x its
-#: shot noise there).
+#: Measured on this world with the detector's default column step 1 (every pixel line;
+#: benchmarks/bench_gate_linearity.py --seeds 3): 1.05, 1.59, 1.83 um declared linear
+#: (seed 0 is this test's: margin 1.9x there, 9 % on the worst seed), 0.65-1.37 um with
+#: shot noise; the single-frame RMS / sqrt(5) 1.22-1.71 um. With step 2 it is 1.81-3.49
+#: um (2 DN of read noise at the black print is 3.6x its shot noise there).
 RMS_DECLARED_UM = 2.0
 
 
@@ -130,6 +129,8 @@ def test_read_noise_undeclared_is_kept_flagged_and_widened(half):
     assert loose.n_kept == plain.n_kept == 3 and loose.dz_um == pytest.approx(plain.dz_um)
     assert loose.sigma_z_um > 10 * plain.sigma_z_um
     assert abs(loose.dz_um) < 3 * loose.sigma_z_um
+    # the widening reaches cov and std alike (vision/unverified.py; they agree to 5 %)
+    assert loose.cov_sigma_z_um == pytest.approx(loose.sigma_z_um, rel=0.05), loose
     assert FLAG_UNVERIFIED in loose.reason and '"response": {"dn": [0, 255]' in loose.reason
     shot = W.measure(cam, T, frames["shot"])
     assert shot.linearity == ("linear",) * 3  # shot noise: the noise index confirms
@@ -164,6 +165,8 @@ def test_folder_row_flag_and_issue(half, tmp_path):
     assert row.flags[0] == "ok" and FLAG_UNVERIFIED in row.flags, row.flags
     issue = [i for i in res.issues if i.kind == FLAG_UNVERIFIED]
     assert len(issue) == 1 and "3 of 3 frames" in str(issue[0]) and "camera.json" in str(issue[0])
+    p = row.pose  # the pooled bias in cov and std alike, kept for the pooled repeatability
+    assert p.cov_bias is not None and np.sqrt(p.cov[2, 2]) == pytest.approx(p.std[2], rel=0.05)
     res = process_config("c0", tmp_path, replace(cam, response=W.LINEAR_RESPONSE), W.MK)
     row = next(m for m in res.markers if m.marker_id == 1)
     assert FLAG_UNVERIFIED not in row.flags and row.flags[0] == "ok", row.flags
@@ -181,7 +184,7 @@ def read_noise_world():
 
 @pytest.mark.slow
 def test_read_noise_limited_declared_linear_every_marker_measured(read_noise_world):
-    """Declared linear, the detector at column step 1: all 30 frames measured, none
+    """Declared linear, the detector's default settings: all 30 frames measured, none
     flagged; the depth RMS of the averaged poses (and the single-frame RMS over sqrt(5))
     at most RMS_DECLARED_UM (benchmarks/bench_gate_linearity.py, see
     the constant) and every pose within 4 sigma. (Without the declaration the frames
@@ -189,7 +192,7 @@ def test_read_noise_limited_declared_linear_every_marker_measured(read_noise_wor
     at half scale; on this set the benchmark gives 30/30 unverified, median depth sigma
     135 um.)"""
     cam, poses, images = read_noise_world
-    plain = [W.measure(cam, T, ims, W.LINEAR_RESPONSE, column_step=1)
+    plain = [W.measure(cam, T, ims, W.LINEAR_RESPONSE)
              for T, ims in zip(poses, images)]
     assert sum(r.n_kept for r in plain) == 30
     assert all(v == "declared" for r in plain for v in r.linearity)
@@ -215,3 +218,31 @@ def test_gamma_never_an_ok_pose_off_by_5_sigma():
             r = W.measure(cam, T, W.render(cam, T, W.SENSORS[key], 5, rng))
             assert not {"linear", "declared"} & set(r.linearity), (key, r.linearity)
             assert r.n_kept == 0 or abs(r.dz_um) < 5 * r.sigma_z_um, (key, r)
+
+
+def _obs(asym_px, se_px, blur_px=1.0):
+    """A stand-in for a MarkerObservation kept as unverified (what pool_unverified reads)."""
+    from types import SimpleNamespace
+
+    from vision.gate import ROUTE_EDGE, GateValues
+    g = GateValues(1.0, 1.0, 1.0, True, asymmetry_px=asym_px, asymmetry_se_px=se_px,
+                   linearity="unverified", widen_px=1.0)
+    return SimpleNamespace(route=ROUTE_EDGE, gate=g, blur_px=blur_px)
+
+
+def test_pooled_evidence_narrows_the_widening_and_adds_up_to_a_refusal():
+    """Five frames with no asymmetry (0 +- 0.004 px, read noise at 400 mm): the pooled
+    widening is 25 x 2 x 0.004 / sqrt(5) = 0.089 px, sqrt(5) narrower than one frame's;
+    five frames each 2.5 standard errors above the floor (suggestive only) are together
+    5.6 above it: refused as nonlinear with what helps."""
+    from vision.gate import GateLimits, asymmetry_floor, unverified_bias_px
+    from vision.unverified import pool_unverified
+
+    lim = GateLimits()
+    one = unverified_bias_px(0.0, 0.004, lim)
+    p = pool_unverified([_obs(0.0, 0.004)] * 5, lim)
+    assert not p.nonlinear and p.widen_px == pytest.approx(one / np.sqrt(5), rel=1e-9)
+    floor = asymmetry_floor(1.0, lim)
+    p = pool_unverified([_obs(floor + 2.5 * 0.004, 0.004)] * 5, lim)
+    assert p.nonlinear and p.widen_px == 0 and "gamma" in p.reason and "camera.json" in p.reason
+    assert pool_unverified([_obs(floor + 2.5 * 0.004, 0.004)], lim).nonlinear is False
