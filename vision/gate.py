@@ -51,7 +51,9 @@ rule (:func:`linearity_verdict`, docs/vision.md "Linear response"):
    does) confirms a linear response;
 6. else the evidence is inconclusive: the marker keeps its edge corners with the quality
    flag ``noise-unverified`` and a corner covariance widened along the radial direction
-   by the bias the measured asymmetry cannot exclude (:func:`unverified_bias_px`).
+   by the bias the measured asymmetry cannot exclude (:func:`unverified_bias_px`). Over a
+   configuration's frames the evidence is pooled and the bias added once to the averaged
+   pose (vision/unverified.py).
 
 A marker whose values pass every limit keeps its edge corners (route ``edge``). Otherwise
 the detector falls back to OpenCV's ``CORNER_REFINE_APRILTAG`` on a crop around the
