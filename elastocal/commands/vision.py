@@ -39,9 +39,9 @@ def register(sub) -> None:
                    help="corner refinement (edges: unbiased; subpix: plain cv2.aruco, biased)")
     p.add_argument("--downscale", type=positive_int, default=None,
                    help="reduction of the coarse detection pass (default: automatic)")
-    p.add_argument("--column-step", type=positive_int, default=None,
-                   help="use every n-th pixel line along the edges (default: all; 2 is faster "
-                   "and noisier)")
+    p.add_argument("--column-step", type=positive_int, default=1,
+                   help="use every n-th pixel line along the edges (1: all, vision.detect's "
+                   "DetectorSettings default; 2 is faster and noisier)")
     p.add_argument("--fallback", default="apriltag", choices=["apriltag", "none"],
                    help="markers whose edge corners fail the self-consistency gate: corrected "
                    "CORNER_REFINE_APRILTAG corners, or dropped")
@@ -68,8 +68,7 @@ def run(args) -> int:
     require("cv2")
 
     settings = DetectorSettings(downscale=args.downscale, refine=args.refine,
-                                column_step=args.column_step or DetectorSettings().column_step,
-                                fallback=args.fallback,
+                                column_step=args.column_step, fallback=args.fallback,
                                 expected_blur_px=args.expected_blur_px,
                                 allow_colour=args.allow_colour)
     inputs = (dataset_parts(args.dataset) if args.dataset
