@@ -121,3 +121,33 @@ def test_vision_result_pools_per_marker(n_configs):
     rows = vr.rows()
     assert sum("spread-pooled" in r["flags"] for r in rows) >= len(rows) - 2
     assert "repeatability of one frame" in vr.summary()
+
+
+def test_a_common_bias_stays_in_cov_and_std_after_pooling():
+    """A bias common to a configuration's frames (a noise-unverified marker's response
+    bias, vision/unverified.py: drawn once per configuration, 0.4 mm of depth, 7x the
+    5-frame vibration) is invisible to the frame scatter; kept as ``cov_bias`` it stays in
+    the pooled ``cov`` and ``std`` alike: the depth errors over their sigma have an RMS
+    in 0.7-1.35 (40 configurations: +- 0.11 at 1 sigma; measured 1.03), against 7.1
+    without it."""
+    rng = np.random.default_rng(11)
+    B = np.diag([0.0, 0.0, 0.4**2, 0.0, 0.0, 0.0])
+    poses, truths = [], []
+    for _ in range(40):
+        p, T = _config(rng, 5)
+        b = np.array([0.0, 0.0, rng.normal(0.0, 0.4)])
+        Tf = p.frame_poses.copy()
+        Tf[:, :3, 3] += b
+        Tm = p.T_c_m.copy()
+        Tm[:3, 3] += b
+        poses.append(replace(p, T_c_m=Tm, frame_poses=Tf, cov=p.cov + B, cov_bias=B,
+                             std=np.sqrt(p.std**2 + np.diag(B))))
+        truths.append(T)
+    pooled, pool = pool_marker_spreads(poses)
+    assert pool is not None
+    z = _normalised_errors(pooled, truths)[:, 2]
+    assert 0.7 < np.sqrt(np.mean(z**2)) < 1.35, z
+    for p in pooled:
+        assert p.cov[2, 2] == pytest.approx(p.std[2] ** 2, rel=1e-9)
+    plain, _ = pool_marker_spreads([replace(p, cov_bias=None) for p in poses])
+    assert np.sqrt(np.mean(_normalised_errors(plain, truths)[:, 2] ** 2)) > 3.0
