@@ -29,6 +29,8 @@ Modules:
   configurations;
 - ``response``: The camera's measured response: digital numbers against light, to
   linearise frames;
+- ``unverified``: ``noise-unverified`` markers over a configuration's frames: pooled
+  asymmetry evidence, the response bias added once to the averaged pose;
 - ``xcorner``: Unbiased chessboard (X-) corners: least-squares fit of a blurred two-line
   corner model.
 
