@@ -15,6 +15,7 @@ from __future__ import annotations
 import csv
 import io
 import logging
+import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -265,7 +266,8 @@ def _marker_row(config, m, camera, markers, seen: _Seen, n_frames: int, issues,
     note = unverified_summary(seen.observations[m.id], route)
     if note and pooled is not None and not pooled.nonlinear:
         n_route = sum(ob.route == route for ob in seen.observations[m.id])
-        note = f"{pooled.note(n_route)}; {note.split('; ', 1)[1]}"
+        why = re.sub(r"kept with the corner sigma widened by [0-9.]+ px; ", "", note.split("; ", 1)[1])
+        note = f"{pooled.note(n_route)}; {why}"
         issues.append(Issue(FLAG_UNVERIFIED, config, f"marker {m.id}: {note}"))
         flags.append(FLAG_UNVERIFIED)
     flags += [f for f in dict.fromkeys(cfg_flags) if f not in flags]
