@@ -71,7 +71,7 @@ class DetectorSettings:
     ``refine``: one of ``REFINE_METHODS``; ``column_step``: use every n-th pixel line along
     the edges in the edge fit (1 = all, the default; larger is faster and noisier, not
     biased: 2 saves about a fifth of the edge fit's time -- 5 of 24 ms per marker on the
-    paper's camera, a tenth of the detection's time per frame -- for a 1.4x larger
+    paper's camera, far less than reading the frame -- for a 1.4x larger
     single-frame spread, which a read-noise-limited camera cannot afford: 2.4 um of depth
     RMS over 5 frames at 300-600 mm against 1.7 um with every line,
     benchmarks/bench_gate_linearity.py, docs/vision.md "Linear response");
