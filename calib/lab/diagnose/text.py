@@ -223,6 +223,16 @@ def floor_words(d) -> str:
     return f"noise floor {d.noise_floor_mm:.4f} mm from {_source_words(noise.source)}"
 
 
+def _systematic_words(d) -> str:
+    """What a floor from the table's or the given sigmas does not contain: the measuring
+    system's own systematic error (a motion capture's or a camera's calibration)."""
+    if d.noise is None or d.noise.source not in ("table", "given"):
+        return ""
+    return (", or the measuring system has a systematic error (its own calibration: the motion "
+            "capture's, the camera's) that this floor, the scatter of the measurements, does not "
+            "contain")
+
+
 def _source_words(source: str) -> str:
     return {"table": "the table's sigma columns", "given": "the given sigmas",
             "repeats": "repeated configurations"}.get(source, source)
@@ -296,7 +306,8 @@ def _verdict(d) -> str:
     if fc.kind == "above floor":
         return (f"{fc.ratio:.2f} times the floor: unexplained structure remains. Nothing significant "
                 f"to add, but {_ratio_words(d)}; {where_words(d)}. Either something is missing "
-                "that no candidate describes, or the measurements are noisier than stated.")
+                "that no candidate describes, or the measurements are noisier than stated"
+                + _systematic_words(d) + ".")
     return (f"Nothing significant to add, but {_ratio_words(d)}: the stated noise is larger than the "
             "scatter the model leaves (it may include systematic parts), so this floor cannot tell "
             "whether structure remains below it.")
