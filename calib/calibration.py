@@ -292,6 +292,8 @@ def calibrate(
     loss: str = DEFAULT_LOSS,
     outlier_threshold: float = DEFAULT_THRESHOLD_SIGMA,
     suspect: dict | None = None,
+    pose_pivot_mm=None,
+    pose_noise=None,
     **method_options,
 ) -> Calibration:
     """Identify the elasto-geometric model of ``robot`` from a pose table.
@@ -316,6 +318,11 @@ def calibrate(
         reported in ``Calibration.outliers`` (with "linear" only reported)
     suspect : configuration id -> reason, rows an upstream check flagged (vision): left
         out from 3 sigma already
+    pose_pivot_mm : correlated pose noise (:mod:`calib.identify.pose_noise`): the pose
+        rows' errors turn about this point (3,) mm of the measured frame, weighed at it with
+        ``sigma_pos_mm`` and by the rotation with ``sigma_rot_rad``; ``"estimate"``: the
+        point and both sigmas from the residuals of a first fit with independent noise
+    pose_noise : a noise model with ``mixing`` instead (``PivotNoise``, ``CovarianceNoise``)
     method_options : passed to the method (for example ``max_iter``)
     """
     if poses.k != robot.k:
@@ -324,11 +331,23 @@ def calibrate(
         )
     if model is None:
         model = build_model(robot, effects, order=order, chebyshev=chebyshev, data=poses)
+    if isinstance(pose_pivot_mm, str) and pose_pivot_mm == "estimate":
+        args = dict(method=method, order=order, model=model, sigma_pos_mm=sigma_pos_mm,
+                    sigma_rot_rad=sigma_rot_rad, noise_known=noise_known, x0=x0,
+                    require_full_rank=require_full_rank, reduce=reduce, loss=loss,
+                    outlier_threshold=outlier_threshold, suspect=suspect, **method_options)
+        return _calibrate_at_estimated_pivot(robot, poses, args)
+    if pose_pivot_mm is not None:
+        if pose_noise is not None:
+            raise InputError("give pose_pivot_mm or pose_noise, not both")
+        from calib.identify.pose_noise import PivotNoise
+
+        pose_noise = PivotNoise(pose_pivot_mm)
     gauge = Gauge()
     if reduce:
         model, gauge = reduce_model(model, poses, sigma_pos_mm, sigma_rot_rad)
     model = model.bind(poses)
-    problem = Problem(model, poses, sigma_pos_mm, sigma_rot_rad)
+    problem = Problem(model, poses, sigma_pos_mm, sigma_rot_rad, pose_noise)
     solver = get_method(method)
     x_start = model.zeros() if x0 is None else np.asarray(x0, dtype=float)
     t0 = time.perf_counter()
@@ -342,8 +361,51 @@ def calibrate(
                                            outlier_threshold, suspect), **method_options)
     if not np.all(np.isfinite(outcome.result.params)):
         raise IdentifiabilityError(f"method '{method}' diverged (non-finite parameters)")
-    return _calibration_of(outcome, problem, model, method, gauge, noise_known, before, t0,
-                           _settings(poses, order, model, method_options, outcome.result.extra))
+    settings = _settings(poses, order, model, method_options, outcome.result.extra)
+    cal = _calibration_of(outcome, problem, model, method, gauge, noise_known, before, t0,
+                          settings)
+    return _with_pose_noise(cal, poses, pose_noise)
+
+
+def _with_pose_noise(cal: Calibration, poses, pose_noise, first: dict | None = None):
+    """``cal`` with ``settings["pose_noise"]``: the noise model used (None: independent),
+    the pivot its residuals turn about (``finding``, with the pose rows it was taken from)
+    and, for an estimated pivot, the first fit's estimate."""
+    from calib.identify.pose_noise import estimate_pivot, finding_dict
+
+    pose = ~np.asarray(poses.is_point, bool)
+    used = pose & _used_rows(cal, poses)
+    entry = {"model": None if pose_noise is None else pose_noise.to_dict(), "finding": None}
+    if used.sum() >= 3 and poses.observed[used, 3:].all():
+        entry["finding"] = finding_dict(estimate_pivot(cal.residuals(poses), used))
+    if first is not None:
+        entry["first_fit"] = first
+    return replace(cal, settings={**cal.settings, "pose_noise": entry})
+
+
+def _used_rows(cal: Calibration, poses) -> np.ndarray:
+    """(n,) bool: the rows the robust identification kept."""
+    used = np.ones(poses.n, bool)
+    if cal.outliers is not None:
+        used[[r.row for r in cal.outliers.rows if r.reason != "kept"]] = False
+    return used
+
+
+def _calibrate_at_estimated_pivot(robot, poses, args: dict) -> Calibration:
+    """A fit with independent noise, the pivot and the sigmas of its residuals
+    (:func:`calib.identify.pose_noise.estimate_pivot`), and the fit with that pivot noise."""
+    from calib.identify.pose_noise import PivotNoise, estimate_pivot, finding_dict
+
+    first = calibrate(robot, poses, **args)
+    pose = ~np.asarray(poses.is_point, bool) & _used_rows(first, poses)
+    if pose.sum() < 3 or not poses.observed[pose, 3:].all():
+        raise InputError("an estimated pose pivot needs at least 3 pose rows (with rotation)",
+                         path=poses.source)
+    est = estimate_pivot(first.residuals(poses), pose)
+    noise = PivotNoise(est["pivot_mm"], est["sigma_pos_mm"], est["sigma_turn_rad"],
+                       estimated=True)
+    cal = calibrate(robot, poses, **{**args, "x0": first.params}, pose_noise=noise)
+    return _with_pose_noise(cal, poses, noise, finding_dict(est))
 
 
 def _calibration_of(outcome, problem, model, method, gauge, noise_known, before, t0,

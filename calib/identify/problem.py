@@ -8,6 +8,13 @@ carry no information); ``n_obs`` counts the measured components. A problem may c
 weights (:meth:`Problem.with_row_weights`, the robust identification's IRLS weights): row
 ``i`` then enters residual and Jacobian times ``sqrt(w_i)``, and a row of weight 0 is left
 out of the fit and of the residual statistics.
+
+Correlated pose noise (:mod:`calib.identify.pose_noise`): a row's error may be ``e = A n``
+with ``n`` independent of 1-sigma ``sigma`` (a unit-triangular mixing ``A`` (6, 6) per row,
+which any full 6x6 covariance has, or the pivot model: a rotation about a point of the tool
+frame). The whitened residual is then ``A^-1 e / sigma``, and ``A^-1 e`` (the error at the
+pivot) is what ``r * sigma`` gives back; without a mixing (``decorrelate`` None) the path is
+the plain per-component division.
 """
 
 from __future__ import annotations
@@ -54,9 +61,12 @@ class Problem:
     model : calib.model.Model (already bound to ``data``)
     data : PoseTable with measured poses
     sigma_pos_mm, sigma_rot_rad : float, used where the table has no per-row value
+    pose_noise : None (independent components) or an object with ``mixing(data)`` returning
+        ``(A_inv (n, 6, 6), sigma (n, 6) or None)``: the decorrelating transform of each row's
+        error and, when not None, its 1-sigma in place of the table's and the defaults
     """
 
-    def __init__(self, model, data, sigma_pos_mm=None, sigma_rot_rad=None):
+    def __init__(self, model, data, sigma_pos_mm=None, sigma_rot_rad=None, pose_noise=None):
         if not data.has_poses:
             raise IdentifiabilityError(f"{data.source}: the table has no measured poses")
         self.model = model
@@ -69,6 +79,12 @@ class Problem:
         rot = data.sigma_rot_rad if data.sigma_rot_rad is not None else np.full(data.n, sr)
         self.sigma = np.column_stack([pos, pos, pos, rot, rot, rot])  # (n, 6)
         self.sigma_pos_mm, self.sigma_rot_rad = sp, sr
+        self.pose_noise = pose_noise
+        self.decorrelate: np.ndarray | None = None  # (n, 6, 6) A^-1 per row, or None
+        if pose_noise is not None:
+            self.decorrelate, sig = pose_noise.mixing(data, self.sigma)
+            if sig is not None:
+                self.sigma = np.asarray(sig, dtype=float)
         self.observed = data.observed
         self.n_obs = int(self.observed.sum())
         self.n_params = model.n_params
@@ -112,6 +128,23 @@ class Problem:
         sw = np.sqrt(self.row_weight[rows])
         return r * sw[:, None], None if J is None else J * sw[:, None, None]
 
+    def whiten(self, err, J=None, rows=slice(None)):
+        """Whitened errors ``A^-1 e / sigma`` (k, 6) of ``rows`` and, when ``J`` (k, 6, P) is
+        given, the Jacobian transformed alike (else None); unweighted."""
+        sig = self.sigma[rows]
+        if self.decorrelate is not None:
+            D = self.decorrelate[rows]
+            err = np.einsum("kab,kb->ka", D, err)
+            J = None if J is None else np.einsum("kab,kbp->kap", D, J)
+        return err / sig, None if J is None else J / sig[:, :, None]
+
+    def unwhiten(self, r, rows=slice(None)) -> np.ndarray:
+        """Pose errors (k, 6) mm/rad of whitened residual rows ``r`` (k, 6)."""
+        e = np.asarray(r, dtype=float) * self.sigma[rows]
+        if self.decorrelate is None:
+            return e
+        return np.linalg.solve(self.decorrelate[rows], e[..., None])[..., 0]
+
     def errors(self, p) -> np.ndarray:
         """Unweighted pose errors (n, 6), mm and rad."""
         self.n_evals += 1
@@ -119,7 +152,7 @@ class Problem:
 
     def residual(self, p) -> np.ndarray:
         """Whitened (and weighted) residual vector (6n,)."""
-        return self._weigh(self.errors(p) / self.sigma, None)[0].ravel()
+        return self._weigh(self.whiten(self.errors(p))[0], None)[0].ravel()
 
     def residual_and_jacobian(self, p, exact: bool = True):
         """Whitened residual (6n,) and the Jacobian (6n, P) of the *model prediction*.
@@ -135,7 +168,7 @@ class Problem:
         else:
             T, J = self.model.predict_with_jacobian(p, self.data)
             err = se3.pose_error(T, self.data.T_0_K)
-        r, J = self._weigh(err / self.sigma, J / self.sigma[:, :, None])
+        r, J = self._weigh(*self.whiten(err, J))
         return r.ravel(), J.reshape(6 * self.data.n, self.n_params)
 
     @property
@@ -190,8 +223,8 @@ class Problem:
             idx = np.arange(start, min(start + step, self.data.n))
             sub = self.data if idx.size == self.data.n else self.data.subset(idx)
             err, dE = self.model.residuals_and_jacobian(p, sub)
-            sig = self.sigma[idx]
-            yield idx, err, err / sig, -dE / sig[:, :, None]
+            r, J = self.whiten(err, -dE, idx)
+            yield idx, err, r, J
 
     def triangular_factor(self, p, chunk_mb: float = CHUNK_MB):
         """``(R, c)`` with ``|J x - r|^2 = |R x - c|^2 + const`` from a QR of ``[J r]``
@@ -213,11 +246,11 @@ class Problem:
 
     def summary_from_residual(self, r) -> dict:
         """:meth:`summary` from a whitened (weighted) residual vector (no model evaluation)."""
-        e = np.asarray(r).reshape(-1, 6) * self.sigma
+        r = np.asarray(r).reshape(-1, 6)
         if self.row_weight is not None:
             w = self.row_weight
-            e = e / np.sqrt(np.where(w > 0, w, 1.0))[:, None]
-        return self._stats(e)
+            r = r / np.sqrt(np.where(w > 0, w, 1.0))[:, None]
+        return self._stats(self.unwhiten(r))
 
     def summary(self, p) -> dict:
         """Residual statistics of ``p`` over the rows used (weight > 0): RMS and median of
@@ -238,5 +271,5 @@ class Problem:
             "pos_median_mm": float(np.median(pos)),
             "pos_max_mm": float(pos.max()),
             "rot_rms_rad": float(np.sqrt(np.mean(rot**2))) if rot.size else 0.0,
-            "cost": float(0.5 * np.sum(w[:, None] * (e / self.sigma) ** 2)),
+            "cost": float(0.5 * np.sum(w[:, None] * self.whiten(e)[0] ** 2)),
         }
