@@ -405,6 +405,7 @@ def _calibrate_at_estimated_pivot(robot, poses, args: dict) -> Calibration:
     noise = PivotNoise(est["pivot_mm"], est["sigma_pos_mm"], est["sigma_turn_rad"],
                        estimated=True)
     cal = calibrate(robot, poses, **{**args, "x0": first.params}, pose_noise=noise)
+    cal = replace(cal, residuals_before=first.residuals_before)  # before: the first start
     return _with_pose_noise(cal, poses, noise, finding_dict(est))
 
 

@@ -163,7 +163,7 @@ def describe_pivot(est: dict) -> str:
     return (f"pose errors turn about a point {est['distance_mm']:.0f} +/- "
             f"{est['distance_std_mm']:.0f} mm from the tool frame{where} (at "
             f"{', '.join(f'{v:.0f}' for v in c)} mm): orientation noise "
-            f"~{1e3 * np.sqrt(3) * est['sigma_turn_rad']:.1f} mrad; position errors "
+            f"~{1e3 * np.sqrt(3) * est['sigma_turn_rad']:.1f} mrad RMS; position errors "
             f"{est['rms_tool_mm']:.2f} mm at the tool frame, {est['rms_pivot_mm']:.2f} mm at "
             f"that point (training rows)")
 

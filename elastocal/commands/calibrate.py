@@ -54,9 +54,49 @@ def register(sub) -> None:
                    help="take the sigmas as the true noise in the parameter 1-sigma (default: "
                    "scale them by the fit's residual)")
     add_sigma_options(p)
+    p.add_argument("--pose-pivot-mm", type=pivot_arg, default=None, metavar="X,Y,Z|estimate",
+                   help="correlated pose noise (docs/pose_noise.md): the pose rows' errors turn "
+                   "about this point (mm, in the measured frame: the camera's for pose rows in a "
+                   "measuring frame) and are weighed there with --sigma-pos-mm, the rotation "
+                   "with --sigma-rot-rad; 'estimate': the point and both sigmas from the "
+                   "residuals of a first fit; a model.json: the pivot it used or found")
     add_robust_options(p)
     add_unconverged_option(p)
     p.set_defaults(func=cmd_calibrate)
+
+
+def pivot_arg(text: str):
+    """``--pose-pivot-mm``: ``"estimate"``, a model.json path, or three numbers (mm)."""
+    import argparse
+    import math
+
+    t = text.strip()
+    if t.lower() == "estimate" or t.lower().endswith(".json"):
+        return t if t.lower() != "estimate" else "estimate"
+    try:
+        xyz = tuple(float(v) for v in t.split(","))
+    except ValueError:
+        xyz = ()
+    if len(xyz) != 3 or not all(math.isfinite(v) for v in xyz):
+        raise argparse.ArgumentTypeError(f"expected X,Y,Z in mm, 'estimate' or a model.json, "
+                                         f"got {text!r}")
+    return xyz
+
+
+def _pivot_of(value):
+    """The pivot (3,) mm of ``--pose-pivot-mm``: as given, or read from a model.json
+    (the pose noise model's pivot, else the pivot its residuals turned about)."""
+    if value is None or not isinstance(value, str) or value == "estimate":
+        return value
+    from calib.utils.errors import InputError
+    from calib.utils.fileio import read_json
+
+    entry = (read_json(value, "model file").get("settings") or {}).get("pose_noise") or {}
+    for key in ("model", "finding"):
+        pivot = (entry.get(key) or {}).get("pivot_mm")
+        if pivot is not None:
+            return tuple(float(v) for v in pivot)
+    raise InputError("the model file has no pose pivot (settings.pose_noise)", path=value)
 
 
 def _parse_value(text: str):
@@ -147,7 +187,8 @@ def cmd_calibrate(args) -> int:
         cal = calibrate(robot, table, model=model, method=args.method, order=args.order,
                         sigma_pos_mm=args.sigma_pos_mm, sigma_rot_rad=args.sigma_rot_rad,
                         noise_known=args.noise_known, reduce=geometry is not None,
-                        loss=args.loss, outlier_threshold=args.outlier_threshold, **opts)
+                        loss=args.loss, outlier_threshold=args.outlier_threshold,
+                        pose_pivot_mm=_pivot_of(args.pose_pivot_mm), **opts)
     except IdentifiabilityError as e:
         raise IdentifiabilityError(f"{e}{_identifiability_hint(table)}") from e
     warn_few_configurations(table.n_configurations, cal.model.n_params,
@@ -181,8 +222,33 @@ def _calibration_summary(cal, table, geometry, out) -> str:
     ]
     lines += frames_summary(cal.model, cal.params)
     lines += cal.outliers.lines()
+    lines += _pose_noise_lines(cal)
     lines += [f"identifiability: {ident.describe(3)}", f"wrote {out}"]
     return "\n".join(lines)
+
+
+def _pose_noise_lines(cal) -> list[str]:
+    """The pose noise model used and the measuring-side effect its residuals show."""
+    import numpy as np
+
+    from calib.identify.pose_noise import describe_pivot, pivot_finding
+
+    entry = cal.settings.get("pose_noise") or {}
+    model, found = entry.get("model"), entry.get("finding")
+    lines = []
+    if model and model.get("model") == "pivot":
+        how = "estimated from a first fit" if model["estimated"] else "given"
+        sig = (f", {model['sigma_pos_mm']:.3g} mm at it, {1e3 * model['sigma_turn_rad']:.3g} "
+               "mrad per axis" if model["sigma_pos_mm"] else "")
+        xyz = ", ".join(f"{v:.0f}" for v in model["pivot_mm"])
+        lines.append(f"pose noise: turning about the pivot {xyz} mm ({how}{sig})")
+    if found:
+        est = {**found, "pivot_mm": np.asarray(found["pivot_mm"])}
+        text = describe_pivot(est) if model else pivot_finding(est)
+        if text:
+            hint = "" if model else "; --pose-pivot-mm estimate weighs the rows there"
+            lines.append(f"measuring side: {text}{hint}")
+    return lines
 
 
 def _terms_in_short(model) -> str:
