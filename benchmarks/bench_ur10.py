@@ -32,6 +32,7 @@ from elastocal.worlds.ur10 import (  # noqa: E402
     FIGAROH,
     FIGAROH_MAP,
     cross_validate,
+    fold_plan,
     load,
     pivot_mm,
 )
@@ -46,6 +47,8 @@ ROWS = (  # label, geometry, effects, sigma_rot_rad (None: 1e-4), at the pivot
     ("registration, at the pivot", "registration", None, None, True),
     ("full geometry, at the pivot", "full", None, None, True),
     ("full, at the pivot, rotation 1e-5", "full", None, 1e-5, True),
+    ("registration, pivot noise", "registration", None, None, "noise"),
+    ("full geometry, pivot noise", "full", None, None, "noise"),
 )
 
 
@@ -60,6 +63,7 @@ def main(argv=None) -> int:
           "pooled held-out RMS")
     print(f"{'model':<36s} {'params':>7s} {'train mm':>9s} {'held-out mm':>12s} {'deg':>7s}"
           f"   FIGAROH mm / deg")
+    noise_rows = []
     for label, geometry, effects, sigma_rot, at_pivot in ROWS:
         cv = cross_validate(robot, table, geometry, effects, args.folds, args.seed, sigma_rot,
                             at_pivot)
@@ -68,10 +72,12 @@ def main(argv=None) -> int:
         ref_s = f"{ref[0]:.3f} / {ref[1]:.3f}" if ref else ""
         print(f"{label:<36s} {min(cv['n_params']):>3d}-{max(cv['n_params']):<3d} "
               f"{cv['train_mm']:>9.3f} {cv['pos_mm']:>12.3f} {cv['rot_deg']:>7.3f}   {ref_s}")
-        if at_pivot and geometry == "full" and sigma_rot is None:
+        if at_pivot is True and geometry == "full" and sigma_rot is None:
             piv = np.array(cv["pivots"])
         if label == "full geometry":
             full_err = cv["errors"]
+        if at_pivot == "noise":
+            noise_rows.append((label, cv))
     print(f"FIGAROH full MAP (48 parameters): {FIGAROH_MAP[0]:.3f} mm / {FIGAROH_MAP[1]:.3f} deg")
     c = pivot_mm(full_err)
     explained = full_err[:, :3] + np.cross(full_err[:, 3:], c)
@@ -84,7 +90,24 @@ def main(argv=None) -> int:
           f"{1e3 * rms(full_err[:, 3:]):.1f} mrad times the lever to c (about the board, as a "
           "pose from a board reads)")
     print("  board scale: no gain (the fitted scale is absorbed or insignificant)")
+    for label, cv in noise_rows:
+        print(_split_line(label, cv, rms))
     return 0
+
+
+def _split_line(label, cv, rms) -> str:
+    """A pivot-noise row's held-out errors split at its folds' pivots: the part at the
+    pivot and the camera's turn about it (the measuring side's share)."""
+    plan = fold_plan(cv["errors"].shape[0], len(cv["pivots"]))
+    at, turn = np.empty((cv["errors"].shape[0], 3)), np.empty((cv["errors"].shape[0], 3))
+    for test, c in zip(plan, cv["pivots"]):
+        e = cv["errors"][test]
+        turn[test] = -np.cross(e[:, 3:], c)
+        at[test] = e[:, :3] - turn[test]
+    d = [np.linalg.norm(c) for c in cv["pivots"]]
+    return (f"  {label} (estimated pivot): held-out {cv['pos_mm']:.2f} mm at the camera: "
+            f"{rms(at):.2f} mm at the pivot, {rms(turn):.2f} mm from the turn about it ({1e3 * np.radians(cv['rot_deg']):.1f} "
+            f"mrad x {min(d):.0f}-{max(d):.0f} mm)")
 
 
 if __name__ == "__main__":

@@ -37,11 +37,12 @@ def fold_plan(n: int, folds: int = 5, seed: int = 0) -> list[np.ndarray]:
     return np.array_split(np.random.default_rng(seed).permutation(n), folds)
 
 
-def fit(robot, table, geometry: str, effects=None, sigma_rot_rad=None):
-    """Plain least-squares fit at a geometry level (reduced to its identifiable part)."""
+def fit(robot, table, geometry: str, effects=None, sigma_rot_rad=None, pose_pivot_mm=None):
+    """Plain least-squares fit at a geometry level (reduced to its identifiable part);
+    ``pose_pivot_mm``: the pivot noise model of :func:`calib.calibration.calibrate`."""
     model = build_model(robot, effects, chebyshev=False, geometry=geometry, data=table)
     return calibrate(robot, table, model=model, reduce=True, loss="linear",
-                     sigma_rot_rad=sigma_rot_rad)
+                     sigma_rot_rad=sigma_rot_rad, pose_pivot_mm=pose_pivot_mm)
 
 
 def pivot_mm(errors) -> np.ndarray:
@@ -58,12 +59,16 @@ def shifted(table, c_mm):
 
 def _fold_errors(robot, train, test, geometry, effects, sigma_rot_rad, at_pivot):
     """Held-out pose errors (m, 6) at the camera and the training RMS (mm) of one fold;
-    ``at_pivot``: refit with the poses moved to the training residuals' pivot point."""
-    cal = fit(robot, train, geometry, effects, sigma_rot_rad)
-    if not at_pivot:
+    ``at_pivot``: refit with the poses moved to the training residuals' pivot point;
+    ``"noise"``: weigh the rows with the pivot noise model (the pivot estimated from the
+    training rows, ``calibrate(pose_pivot_mm="estimate")``)."""
+    noise = at_pivot == "noise"
+    cal = fit(robot, train, geometry, effects, sigma_rot_rad, "estimate" if noise else None)
+    if not at_pivot or noise:
         e_tr = cal.residuals(train)
+        c = np.array(cal.settings["pose_noise"]["model"]["pivot_mm"]) if noise else None
         return cal.residuals(test), float(np.sqrt(np.mean(np.sum(e_tr[:, :3] ** 2, axis=1)))), \
-            cal.model.n_params, None
+            cal.model.n_params, c
     c = pivot_mm(cal.residuals(train))
     cal = fit(robot, shifted(train, c), geometry, effects, sigma_rot_rad)
     back = se3.inv(se3.make_T(None, c))
@@ -76,7 +81,7 @@ def cross_validate(robot, table, geometry: str, effects=None, folds=5, seed=0,
                    sigma_rot_rad=None, at_pivot=False) -> dict:
     """Pooled held-out errors of 5 row folds: position RMS (mm), rotation RMS (deg), the
     per-row held-out errors (n, 6), the mean training RMS, the parameter counts and (with
-    ``at_pivot``) the pivot point of each fold."""
+    ``at_pivot``: True or "noise", :func:`_fold_errors`) the pivot point of each fold."""
     err = np.full((table.n, 6), np.nan)
     train_rms, n_params, pivots = [], [], []
     for test in fold_plan(table.n, folds, seed):
