@@ -146,7 +146,7 @@ def estimate_pivot(errors, rows=None) -> dict:
             "rms_tool_mm": rms(e[:, :3]), "rms_pivot_mm": rms(at), "rows": int(e.shape[0])}
 
 
-def pivot_finding(est: dict) -> str | None:
+def pivot_finding(est: dict) -> list[str] | None:
     """The measuring-side effect in words when the pivot explains the position errors
     (RMS at the pivot below ``FINDING_RATIO`` of the one at the tool frame, the pivot
     ``FINDING_Z`` standard errors away from it), else None."""
@@ -156,16 +156,30 @@ def pivot_finding(est: dict) -> str | None:
     return describe_pivot(est)
 
 
-def describe_pivot(est: dict) -> str:
-    """``pose errors turn about a point 494 +/- 30 mm from the tool frame ...``."""
+def describe_pivot(est: dict) -> list[str]:
+    """``pose errors turn about a point 431 +/- 38 mm from the tool frame ...``: where, the
+    orientation noise (RMS of the rotation error's norm, with its chi-square standard
+    error), the position errors at the tool frame and at the pivot, and the floor that
+    noise puts on a held-out position at the tool frame (:func:`noise_floor_mm`)."""
     c = est["pivot_mm"]
     where = " ahead of it (+z)" if c[2] > 0.8 * est["distance_mm"] else ""
-    return (f"pose errors turn about a point {est['distance_mm']:.0f} +/- "
+    turn = 1e3 * np.sqrt(3) * est["sigma_turn_rad"]
+    turn_se = turn / np.sqrt(2 * 3 * est["rows"])
+    return [f"pose errors turn about a point {est['distance_mm']:.0f} +/- "
             f"{est['distance_std_mm']:.0f} mm from the tool frame{where} (at "
-            f"{', '.join(f'{v:.0f}' for v in c)} mm): orientation noise "
-            f"~{1e3 * np.sqrt(3) * est['sigma_turn_rad']:.1f} mrad RMS; position errors "
-            f"{est['rms_tool_mm']:.2f} mm at the tool frame, {est['rms_pivot_mm']:.2f} mm at "
-            f"that point (training rows)")
+            f"{', '.join(f'{v:.0f}' for v in c)} mm): orientation noise {turn:.1f} +/- "
+            f"{turn_se:.1f} mrad RMS",
+            f"position errors {est['rms_tool_mm']:.2f} mm at the tool frame, "
+            f"{est['rms_pivot_mm']:.2f} mm at that point (training rows); as measurement noise "
+            f"they alone put {noise_floor_mm(est):.2f} mm on every held-out tool position"]
+
+
+def noise_floor_mm(est: dict) -> float:
+    """RMS (mm) of the tool frame's position error that the pivot noise alone gives:
+    ``sqrt(2 sigma_turn^2 |c|^2 + 3 sigma_pos^2)`` (an isotropic turn ``w`` about ``c``
+    moves the tool frame by ``c x w``)."""
+    return float(np.sqrt(2 * (est["sigma_turn_rad"] * est["distance_mm"]) ** 2
+                         + 3 * est["sigma_pos_mm"] ** 2))
 
 
 def finding_dict(est: dict) -> dict:

@@ -246,8 +246,8 @@ def _pose_noise_lines(cal) -> list[str]:
         est = {**found, "pivot_mm": np.asarray(found["pivot_mm"])}
         text = describe_pivot(est) if model else pivot_finding(est)
         if text:
-            hint = "" if model else "; --pose-pivot-mm estimate weighs the rows there"
-            lines.append(f"measuring side: {text}{hint}")
+            hint = [] if model else ["  --pose-pivot-mm estimate weighs the rows there"]
+            lines += [f"measuring side: {text[0]}", *[f"  {t}" for t in text[1:]], *hint]
     return lines
 
 

@@ -31,7 +31,7 @@ def _true_error_mm(cal, truth) -> float:
 def test_pivot_recovered_and_weighting_lowers_the_error(ur10):
     """30 noisy postures per draw, 200 noiseless held-out ones. Measured (6 draws): the
     pivot within 48 mm of the true one (|c| = 451 mm), the pivot weighting's held-out error
-    against the true poses 0.58x the independent weighting's on average."""
+    against the true poses 0.55x the independent weighting's on average."""
     robot, _ = ur10
     plain, pivot = [], []
     for seed in range(6):
@@ -43,7 +43,7 @@ def test_pivot_recovered_and_weighting_lowers_the_error(ur10):
         assert np.linalg.norm(c - world.pivot_mm) < 70.0  # margin ~20 mm over the worst draw
         plain.append(_true_error_mm(a, truth))
         pivot.append(_true_error_mm(b, truth))
-    assert np.mean(pivot) < 0.75 * np.mean(plain)  # measured 0.58 (margin 0.17)
+    assert np.mean(pivot) < 0.75 * np.mean(plain)  # measured 0.55 (margin 0.20)
 
 
 def test_covariance_and_pivot_models_weigh_alike(ur10):
