@@ -318,36 +318,25 @@ def calibrate(
         reported in ``Calibration.outliers`` (with "linear" only reported)
     suspect : configuration id -> reason, rows an upstream check flagged (vision): left
         out from 3 sigma already
-    pose_pivot_mm : correlated pose noise (:mod:`calib.identify.pose_noise`): the pose
-        rows' errors turn about this point (3,) mm of the measured frame, weighed at it with
-        ``sigma_pos_mm`` and by the rotation with ``sigma_rot_rad``; ``"estimate"``: the
-        point and both sigmas from the residuals of a first fit with independent noise
-    pose_noise : a noise model with ``mixing`` instead (``PivotNoise``, ``CovarianceNoise``)
+    pose_pivot_mm : (3,) mm of the measured frame about which the pose rows' errors turn
+        (:mod:`calib.identify.pose_noise`), or "estimate" (it and the sigmas from a first fit)
+    pose_noise : a noise model instead (``PivotNoise``, ``CovarianceNoise``)
     method_options : passed to the method (for example ``max_iter``)
     """
     if poses.k != robot.k:
         raise InputError(
             f"table has {poses.k} joints but the robot has {robot.k}", path=poses.source
         )
+    if isinstance(pose_pivot_mm, str):  # "estimate": a first fit, then one at its pivot
+        return _calibrate_at_estimated_pivot(dict(locals()))
     if model is None:
         model = build_model(robot, effects, order=order, chebyshev=chebyshev, data=poses)
-    if isinstance(pose_pivot_mm, str) and pose_pivot_mm == "estimate":
-        args = dict(method=method, order=order, model=model, sigma_pos_mm=sigma_pos_mm,
-                    sigma_rot_rad=sigma_rot_rad, noise_known=noise_known, x0=x0,
-                    require_full_rank=require_full_rank, reduce=reduce, loss=loss,
-                    outlier_threshold=outlier_threshold, suspect=suspect, **method_options)
-        return _calibrate_at_estimated_pivot(robot, poses, args)
-    if pose_pivot_mm is not None:
-        if pose_noise is not None:
-            raise InputError("give pose_pivot_mm or pose_noise, not both")
-        from calib.identify.pose_noise import PivotNoise
-
-        pose_noise = PivotNoise(pose_pivot_mm)
     gauge = Gauge()
     if reduce:
         model, gauge = reduce_model(model, poses, sigma_pos_mm, sigma_rot_rad)
     model = model.bind(poses)
-    problem = Problem(model, poses, sigma_pos_mm, sigma_rot_rad, pose_noise)
+    problem = Problem(model, poses, sigma_pos_mm, sigma_rot_rad,
+                      _pose_noise_of(pose_pivot_mm, pose_noise))
     solver = get_method(method)
     x_start = model.zeros() if x0 is None else np.asarray(x0, dtype=float)
     t0 = time.perf_counter()
@@ -364,7 +353,7 @@ def calibrate(
     settings = _settings(poses, order, model, method_options, outcome.result.extra)
     cal = _calibration_of(outcome, problem, model, method, gauge, noise_known, before, t0,
                           settings)
-    return _with_pose_noise(cal, poses, pose_noise)
+    return _with_pose_noise(cal, poses, problem.pose_noise)
 
 
 def _with_pose_noise(cal: Calibration, poses, pose_noise, first: dict | None = None):
@@ -391,11 +380,28 @@ def _used_rows(cal: Calibration, poses) -> np.ndarray:
     return used
 
 
-def _calibrate_at_estimated_pivot(robot, poses, args: dict) -> Calibration:
+def _pose_noise_of(pose_pivot_mm, pose_noise):
+    """The noise model of :func:`calibrate`'s ``pose_pivot_mm`` (3,) or ``pose_noise``."""
+    if pose_pivot_mm is None:
+        return pose_noise
+    if pose_noise is not None:
+        raise InputError("give pose_pivot_mm or pose_noise, not both")
+    from calib.identify.pose_noise import PivotNoise
+
+    return PivotNoise(pose_pivot_mm)
+
+
+def _calibrate_at_estimated_pivot(args: dict) -> Calibration:
     """A fit with independent noise, the pivot and the sigmas of its residuals
-    (:func:`calib.identify.pose_noise.estimate_pivot`), and the fit with that pivot noise."""
+    (:func:`calib.identify.pose_noise.estimate_pivot`), and the fit with that pivot noise;
+    ``args``: :func:`calibrate`'s arguments."""
     from calib.identify.pose_noise import PivotNoise, estimate_pivot, finding_dict
 
+    robot, poses = args.pop("robot"), args.pop("poses")
+    if args.pop("pose_pivot_mm") != "estimate" or args.pop("pose_noise") is not None:
+        raise InputError("pose_pivot_mm must be 3 numbers (mm) or 'estimate' (without pose_noise)")
+    options = args.pop("method_options")
+    args = {**args, **options}
     first = calibrate(robot, poses, **args)
     pose = ~np.asarray(poses.is_point, bool) & _used_rows(first, poses)
     if pose.sum() < 3 or not poses.observed[pose, 3:].all():
