@@ -9,6 +9,10 @@ which the pose errors turn (``e_pos ~= c x e_rot``); the training poses are move
 refitted, so that the position errors weighed are those of c, and the held-out errors are
 taken back at the camera, as the other rows.
 
+"Pivot noise": the library's weighting of the same (``calibrate(pose_pivot_mm="estimate")``,
+docs/pose_noise.md): a first fit, the pivot and the sigmas of its residuals, the fit with the
+rows' errors weighed at the pivot; the held-out errors are then split at each fold's pivot.
+
     python benchmarks/bench_ur10.py [--data DIR] [--folds 5] [--seed 0]
 
 Every model is fitted by plain weighted least squares (``loss="linear"``, as FIGAROH fits)
@@ -32,6 +36,7 @@ from elastocal.worlds.ur10 import (  # noqa: E402
     FIGAROH,
     FIGAROH_MAP,
     cross_validate,
+    fit,
     fold_plan,
     load,
     pivot_mm,
@@ -77,7 +82,7 @@ def main(argv=None) -> int:
         if label == "full geometry":
             full_err = cv["errors"]
         if at_pivot == "noise":
-            noise_rows.append((label, cv))
+            noise_rows.append((label, geometry, cv))
     print(f"FIGAROH full MAP (48 parameters): {FIGAROH_MAP[0]:.3f} mm / {FIGAROH_MAP[1]:.3f} deg")
     c = pivot_mm(full_err)
     explained = full_err[:, :3] + np.cross(full_err[:, 3:], c)
@@ -90,9 +95,21 @@ def main(argv=None) -> int:
           f"{1e3 * rms(full_err[:, 3:]):.1f} mrad times the lever to c (about the board, as a "
           "pose from a board reads)")
     print("  board scale: no gain (the fitted scale is absorbed or insignificant)")
-    for label, cv in noise_rows:
+    for label, geometry, cv in noise_rows:
         print(_split_line(label, cv, rms))
+        print(f"    rotation RMS {_train_rot_mrad(robot, table, geometry, args.folds, args.seed):.1f} "
+              f"mrad in the training rows, {1e3 * np.radians(cv['rot_deg']):.1f} mrad held out")
     return 0
+
+
+def _train_rot_mrad(robot, table, geometry, folds, seed) -> float:
+    """Mean over the folds of the training rows' rotation RMS (mrad) of the pivot-noise fit."""
+    out = []
+    for test in fold_plan(table.n, folds, seed):
+        train = table.subset(np.setdiff1d(np.arange(table.n), test))
+        e = fit(robot, train, geometry, pose_pivot_mm="estimate").residuals(train)
+        out.append(1e3 * np.sqrt(np.mean(np.sum(e[:, 3:] ** 2, axis=1))))
+    return float(np.mean(out))
 
 
 def _split_line(label, cv, rms) -> str:
@@ -106,8 +123,8 @@ def _split_line(label, cv, rms) -> str:
         at[test] = e[:, :3] - turn[test]
     d = [np.linalg.norm(c) for c in cv["pivots"]]
     return (f"  {label} (estimated pivot): held-out {cv['pos_mm']:.2f} mm at the camera: "
-            f"{rms(at):.2f} mm at the pivot, {rms(turn):.2f} mm from the turn about it ({1e3 * np.radians(cv['rot_deg']):.1f} "
-            f"mrad x {min(d):.0f}-{max(d):.0f} mm)")
+            f"{rms(at):.2f} mm at the pivot, {rms(turn):.2f} mm from the turn about it "
+            f"({1e3 * np.radians(cv['rot_deg']):.1f} mrad x {min(d):.0f}-{max(d):.0f} mm)")
 
 
 if __name__ == "__main__":
