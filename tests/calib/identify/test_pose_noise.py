@@ -98,3 +98,20 @@ def _rows_with_pivots(n, pivots):
     for test, c in zip(fold_plan(n, len(pivots)), pivots):
         for i in test:
             yield i, c
+
+
+def test_finding_named_only_when_the_errors_turn_about_a_point(ur10):
+    """The summary's finding: named for readings that turn about the board (450 mm ahead),
+    not for independent rotation and position noise (a pivot at the camera itself).
+    Measured (3 draws): turning, RMS at the pivot 0.13-0.31 of the one at the camera (the
+    threshold is 0.8); independent, 0.96-1.00, with the pivot 0.8-2.8 standard errors away
+    (threshold 3)."""
+    from calib.identify.pose_noise import pivot_finding
+
+    robot, _ = ur10
+    for seed in range(3):
+        turning = _fit(robot, make_world(30, seed).table).settings["pose_noise"]["finding"]
+        plain = _fit(robot, make_world(30, seed, sigma_pos_mm=1.0, pivot_mm=(0, 0, 0)).table)
+        found = plain.settings["pose_noise"]["finding"]
+        assert pivot_finding({**turning, "pivot_mm": np.array(turning["pivot_mm"])})
+        assert pivot_finding({**found, "pivot_mm": np.array(found["pivot_mm"])}) is None
