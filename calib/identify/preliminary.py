@@ -95,7 +95,7 @@ def _accepted_step(problem, x, dx, w, r0) -> np.ndarray:
     """``x + dx``, halved while the weighted cost of the model rises (at most 5 times)."""
     cost0 = float(np.sum(w[:, None] * r0**2))
     for _ in range(5):
-        r = problem.errors(x + dx) / problem.sigma
+        r = problem.whiten(problem.errors(x + dx))[0]
         if np.all(np.isfinite(r)) and float(np.sum(w[:, None] * r**2)) <= cost0:
             return x + dx
         dx = dx / 2.0

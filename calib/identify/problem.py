@@ -61,7 +61,7 @@ class Problem:
     model : calib.model.Model (already bound to ``data``)
     data : PoseTable with measured poses
     sigma_pos_mm, sigma_rot_rad : float, used where the table has no per-row value
-    pose_noise : None (independent components) or an object with ``mixing(data)`` returning
+    pose_noise : None (independent components) or an object with ``mixing(data, sigma)`` giving
         ``(A_inv (n, 6, 6), sigma (n, 6) or None)``: the decorrelating transform of each row's
         error and, when not None, its 1-sigma in place of the table's and the defaults
     """
