@@ -292,6 +292,8 @@ def calibrate(
     loss: str = DEFAULT_LOSS,
     outlier_threshold: float = DEFAULT_THRESHOLD_SIGMA,
     suspect: dict | None = None,
+    pose_pivot_mm=None,
+    pose_noise=None,
     **method_options,
 ) -> Calibration:
     """Identify the elasto-geometric model of ``robot`` from a pose table.
@@ -316,19 +318,25 @@ def calibrate(
         reported in ``Calibration.outliers`` (with "linear" only reported)
     suspect : configuration id -> reason, rows an upstream check flagged (vision): left
         out from 3 sigma already
+    pose_pivot_mm : (3,) mm of the measured frame about which the pose rows' errors turn
+        (:mod:`calib.identify.pose_noise`), or "estimate" (it and the sigmas from a first fit)
+    pose_noise : a noise model instead (``PivotNoise``, ``CovarianceNoise``)
     method_options : passed to the method (for example ``max_iter``)
     """
     if poses.k != robot.k:
         raise InputError(
             f"table has {poses.k} joints but the robot has {robot.k}", path=poses.source
         )
+    if isinstance(pose_pivot_mm, str):  # "estimate": a first fit, then one at its pivot
+        return _calibrate_at_estimated_pivot(dict(locals()))
     if model is None:
         model = build_model(robot, effects, order=order, chebyshev=chebyshev, data=poses)
     gauge = Gauge()
     if reduce:
         model, gauge = reduce_model(model, poses, sigma_pos_mm, sigma_rot_rad)
     model = model.bind(poses)
-    problem = Problem(model, poses, sigma_pos_mm, sigma_rot_rad)
+    problem = Problem(model, poses, sigma_pos_mm, sigma_rot_rad,
+                      _pose_noise_of(pose_pivot_mm, pose_noise))
     solver = get_method(method)
     x_start = model.zeros() if x0 is None else np.asarray(x0, dtype=float)
     t0 = time.perf_counter()
@@ -342,8 +350,69 @@ def calibrate(
                                            outlier_threshold, suspect), **method_options)
     if not np.all(np.isfinite(outcome.result.params)):
         raise IdentifiabilityError(f"method '{method}' diverged (non-finite parameters)")
-    return _calibration_of(outcome, problem, model, method, gauge, noise_known, before, t0,
-                           _settings(poses, order, model, method_options, outcome.result.extra))
+    settings = _settings(poses, order, model, method_options, outcome.result.extra)
+    cal = _calibration_of(outcome, problem, model, method, gauge, noise_known, before, t0,
+                          settings)
+    return _with_pose_noise(cal, poses, problem.pose_noise)
+
+
+def _with_pose_noise(cal: Calibration, poses, pose_noise, first: dict | None = None):
+    """``cal`` with ``settings["pose_noise"]``: the noise model used (None: independent),
+    the pivot its residuals turn about (``finding``, with the pose rows it was taken from)
+    and, for an estimated pivot, the first fit's estimate."""
+    from calib.identify.pose_noise import estimate_pivot, finding_dict
+
+    pose = ~np.asarray(poses.is_point, bool)
+    used = pose & _used_rows(cal, poses)
+    entry = {"model": None if pose_noise is None else pose_noise.to_dict(), "finding": None}
+    if used.sum() >= 3 and poses.observed[used, 3:].all():
+        entry["finding"] = finding_dict(estimate_pivot(cal.residuals(poses), used))
+    if first is not None:
+        entry["first_fit"] = first
+    return replace(cal, settings={**cal.settings, "pose_noise": entry})
+
+
+def _used_rows(cal: Calibration, poses) -> np.ndarray:
+    """(n,) bool: the rows the robust identification kept."""
+    used = np.ones(poses.n, bool)
+    if cal.outliers is not None:
+        used[[r.row for r in cal.outliers.rows if r.reason != "kept"]] = False
+    return used
+
+
+def _pose_noise_of(pose_pivot_mm, pose_noise):
+    """The noise model of :func:`calibrate`'s ``pose_pivot_mm`` (3,) or ``pose_noise``."""
+    if pose_pivot_mm is None:
+        return pose_noise
+    if pose_noise is not None:
+        raise InputError("give pose_pivot_mm or pose_noise, not both")
+    from calib.identify.pose_noise import PivotNoise
+
+    return PivotNoise(pose_pivot_mm)
+
+
+def _calibrate_at_estimated_pivot(args: dict) -> Calibration:
+    """A fit with independent noise, the pivot and the sigmas of its residuals
+    (:func:`calib.identify.pose_noise.estimate_pivot`), and the fit with that pivot noise;
+    ``args``: :func:`calibrate`'s arguments."""
+    from calib.identify.pose_noise import PivotNoise, estimate_pivot, finding_dict
+
+    robot, poses = args.pop("robot"), args.pop("poses")
+    if args.pop("pose_pivot_mm") != "estimate" or args.pop("pose_noise") is not None:
+        raise InputError("pose_pivot_mm must be 3 numbers (mm) or 'estimate' (without pose_noise)")
+    options = args.pop("method_options")
+    args = {**args, **options}
+    first = calibrate(robot, poses, **args)
+    pose = ~np.asarray(poses.is_point, bool) & _used_rows(first, poses)
+    if pose.sum() < 3 or not poses.observed[pose, 3:].all():
+        raise InputError("an estimated pose pivot needs at least 3 pose rows (with rotation)",
+                         path=poses.source)
+    est = estimate_pivot(first.residuals(poses), pose)
+    noise = PivotNoise(est["pivot_mm"], est["sigma_pos_mm"], est["sigma_turn_rad"],
+                       estimated=True)
+    cal = calibrate(robot, poses, **{**args, "x0": first.params}, pose_noise=noise)
+    cal = replace(cal, residuals_before=first.residuals_before)  # before: the first start
+    return _with_pose_noise(cal, poses, noise, finding_dict(est))
 
 
 def _calibration_of(outcome, problem, model, method, gauge, noise_known, before, t0,
