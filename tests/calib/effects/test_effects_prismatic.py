@@ -58,7 +58,7 @@ def _instances(cls):
 
 
 CASES = [pytest.param(cls, id=name) for name, cls in available_effects().items()
-         if name not in ("mdh", "chebyshev", "registration", "tool-points", "tool-body")]
+         if name not in ("mdh", "chebyshev", "registration", "tool-points", "tool-body", "tool-frame")]
 
 
 @pytest.mark.parametrize("cls", CASES)
