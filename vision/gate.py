@@ -42,8 +42,11 @@ rule (:func:`linearity_verdict`, docs/vision.md "Linear response"):
 2. without a declared response, a noise index below ``min_linear_noise_index`` (the
    noise falls from black to white: a gamma on a read-noise-limited sensor, or a
    saturated white) is evidence too: dropped as in 1;
-3. an asymmetry between ``suggest_z`` and ``asymmetry_z`` standard errors above the floor
-   is suggestive: kept as in 6, declared or not;
+3. without a declared response, an asymmetry between ``suggest_z`` and ``asymmetry_z``
+   standard errors above the floor is suggestive: kept as in 6 (a declared response wins
+   over anything short of the evidence of 1: a measured response has its own calibration,
+   and on the lab world's linearised frames 2 of 366 markers fell in this band by chance,
+   each widened by 1.3 px at a quarter of the resolution);
 4. a ``response`` declared in camera.json wins otherwise (the frame is linearised with
    it, vision/response.py; a declared linear response ``{"dn": [0, 255], "signal": [0,
    255]}`` says "trust linearity"): the noise index is not used;
@@ -218,7 +221,9 @@ def linearity_verdict(r: EdgeCorners, lim: GateLimits,
             f"noise plus shot noise); a gamma or LUT compresses the white, or the white print "
             f"saturates; lower the exposure if the white is near the top code, else "
             f"{_HELP_GAMMA}"), 0.0
-    if np.isfinite(asym) and asym - floor > lim.suggest_z * se:  # suggestive, not conclusive
+    # suggestive, not conclusive: flagged and widened, unless camera.json declares the
+    # response (a declared response wins over anything short of evidence)
+    if not response_declared and np.isfinite(asym) and asym - floor > lim.suggest_z * se:
         widen = unverified_bias_px(asym, se, lim)
         return "unverified", (
             f"{FLAG_UNVERIFIED}: the edge profiles' asymmetry {asym:+.3f} +- {se:.3f} px lies "
