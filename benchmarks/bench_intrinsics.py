@@ -5,6 +5,7 @@ calibrateCameraExtended) on the same images.
     python benchmarks/bench_intrinsics.py --seeds 3     # fewer seeds
     python benchmarks/bench_intrinsics.py --scale 0.25  # 1280 x 1280 stand-in (fast)
     python benchmarks/bench_intrinsics.py --scale 0.25 --trefoil 2e-5,4e-5  # a lens beyond the model
+    python benchmarks/bench_intrinsics.py --reach-corners --seeds 4 --scale 0.25  # issue 19.5's renders
 
 Per seed: 20 frames of a 14 x 10 ChArUco board (28 mm squares, 20 mm DICT_5X5_100
 markers) at 250-600 mm, tilts up to 40 deg, blur sigma 0.6-1.2 px, 8-bit with shot and
@@ -17,6 +18,15 @@ maximum over the image of the projection difference to the true camera (target <
 for ours and OpenCV, and ours over the reported projection map; and corner
 errors against the renderer's exact corners (ours, our cv2.cornerSubPix stage, OpenCV's
 CharucoDetector). Corners of each seed are cached in --cache (frames are not kept).
+
+``--reach-corners``: the pose plan of issue 19.5's independent renders -- 8 corner frames
+whose nearest detected-to-be inner corner comes within 50-130 px (x scale) of an image
+corner (each image corner twice: board 450-800 mm away, tilted up to 60 deg so the board's
+corner recedes, rolled up to 50 deg; the two markers that identify the corner in view),
+the others as the default plan. Printed besides: the distance of the nearest *detected*
+corner to each image corner, the projection difference after the best rotation (the
+rotation of the rays that minimises the RMS difference over the grid, as mrcal's
+comparison), and OpenCV's error over our projection map.
 """
 
 from __future__ import annotations
@@ -51,14 +61,49 @@ def true_camera(scale: float, trefoil=(0.0, 0.0)) -> Camera:
     return with_lens_field(cam, LensField(tuple(trefoil))) if any(trefoil) else cam
 
 
+REACH_PX = (50.0, 130.0)  # the issue's renders: nearest inner corners 52-126 px from the image corners
+
+
+def reach_corner_poses(cam: Camera, n_frames: int, rng) -> list:
+    """Board poses (4x4, mm): 8 corner frames whose nearest inner corner lies ``REACH_PX`` x
+    scale from an image corner (each corner twice; see the module docstring), then the
+    default plan's other frames (synthetic_images/board_render.py)."""
+    lo, hi = np.array(REACH_PX) * cam.width / 5120
+    ctr = np.array([BOARD.squares_x, BOARD.squares_y, 0.0]) * BOARD.square_mm / 2
+    ctr[:2] -= br._origin_shift(BOARD)
+    poses = []
+    for k in range(min(n_frames, 8)):
+        corner = br._IMAGE_CORNERS[k % 4]
+        q = np.array(corner) * [cam.width - 1, cam.height - 1]
+        target = rng.uniform(lo, hi)
+        best = (np.inf, None)
+        for _ in range(400):
+            a = np.radians(rng.uniform([-50, -60, -60], [50, 60, 60]))
+            R = br._rot(2, a[0]) @ br._rot(1, a[1]) @ br._rot(0, a[2])
+            if (R @ (br._corner_region_mm(BOARD, corner)[0] - ctr))[2] < 0:
+                continue
+            T = br._corner_frame(cam, BOARD, corner, rng.uniform(450.0, 800.0), R, ctr, margin_px=3.0)
+            if T is None:
+                continue
+            d = np.linalg.norm(br.true_corners(cam, BOARD, T)[1] - q, axis=1).min()
+            if lo <= d <= hi and abs(d - target) < best[0]:
+                best = (abs(d - target), T)
+                if best[0] < 0.1 * (hi - lo):
+                    break
+        poses.append(best[1] if best[1] is not None else
+                     br.board_poses(cam, BOARD, 1, (250.0, 600.0), rng)[0])
+    rest = br.board_poses(cam, BOARD, n_frames, (250.0, 600.0), rng)[8:]
+    return poses + rest
+
+
 def seed_corners(args) -> dict:
     """Render one seed's frames and detect/refine their corners (ours and OpenCV's)."""
     import cv2
 
     from vision.intrinsics import frame_corners
 
-    seed, scale, n_frames, cache, trefoil = args
-    tag = "" if not any(trefoil) else f"_t{trefoil[0]:g},{trefoil[1]:g}"
+    seed, scale, n_frames, cache, trefoil, reach = args
+    tag = ("" if not any(trefoil) else f"_t{trefoil[0]:g},{trefoil[1]:g}") + ("_reach" if reach else "")
     path = Path(cache) / f"seed{seed:03d}_s{scale:g}_n{n_frames}{tag}.npz"
     if path.is_file():
         return dict(np.load(path, allow_pickle=True))["d"].item()
@@ -67,7 +112,9 @@ def seed_corners(args) -> dict:
     det = cv2.aruco.CharucoDetector(BOARD.cv_board())
     frames = []
     t_render = t_ours = t_cv = 0.0
-    for i, T in enumerate(br.board_poses(cam, BOARD, n_frames, (250.0, 600.0), rng)):
+    poses = (reach_corner_poses(cam, n_frames, rng) if reach
+             else br.board_poses(cam, BOARD, n_frames, (250.0, 600.0), rng))
+    for i, T in enumerate(poses):
         t = time.perf_counter()
         img = br.render_board_image(cam, BOARD, T, rng)
         t_render += time.perf_counter() - t
@@ -98,6 +145,40 @@ def projection_difference_map(est: Camera, true: Camera, n: int = 41) -> np.ndar
     x, y = undistort_pixels(true, u, v)
     uv = est.project(np.stack([x, y, np.ones_like(x)], -1))
     return np.linalg.norm(uv - np.stack([u, v], -1), axis=-1)
+
+
+def rotated_difference_map(est: Camera, true: Camera, n: int = 41) -> np.ndarray:
+    """As :func:`projection_difference_map` after the rotation of the true rays that
+    minimises the RMS difference over the grid (a small camera rotation absorbs that part
+    of an intrinsics error, as in mrcal's comparison of two models)."""
+    from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
+
+    u, v = np.meshgrid(np.linspace(0, true.width - 1, n), np.linspace(0, true.height - 1, n))
+    x, y = undistort_pixels(true, u, v)
+    P = np.stack([x, y, np.ones_like(x)], -1).reshape(-1, 3)
+    uv0 = np.stack([u, v], -1).reshape(-1, 2)
+
+    def diff(r):
+        return (est.project(P @ Rotation.from_rotvec(r).as_matrix().T) - uv0).ravel()
+
+    r = least_squares(diff, np.zeros(3), x_scale=1e-5).x
+    return np.linalg.norm(diff(r).reshape(-1, 2), axis=1).reshape(u.shape)
+
+
+def nearest_to_image_corners(frames, cam: Camera, key_ids="ids") -> np.ndarray:
+    """Per image corner (4,) px: the distance of the nearest corner that the detector kept
+    (the renderer's exact position of that corner), over all frames."""
+    q = np.array(br._IMAGE_CORNERS, float) * [cam.width - 1, cam.height - 1]
+    best = np.full(4, np.inf)
+    for f in frames:
+        if f[key_ids] is None:
+            continue
+        t = dict(zip(f["true_ids"], f["true_uv"]))
+        uv = np.array([t[i] for i in f[key_ids] if i in t]).reshape(-1, 2)
+        if len(uv):
+            best = np.minimum(best, np.linalg.norm(uv[None] - q[:, None], axis=2).min(axis=1))
+    return best
 
 
 def projection_difference_px(est: Camera, true: Camera, n: int = 41) -> float:
@@ -142,28 +223,35 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--model", default="brown", choices=list(MODELS))
     ap.add_argument("--cache", default="/tmp/elastocal-bench-intrinsics")
+    ap.add_argument("--reach-corners", action="store_true", help="the pose plan of issue 19.5's "
+                    "renders: 8 frames with an inner corner 50-130 px (x scale) from an image corner")
     ap.add_argument("--trefoil", default="0,0", help="the true lens's beyond-model trefoil a,b "
                     "(synthetic_images/lens.py; the lab world's is about 1e-5,2e-5)")
     a = ap.parse_args(argv)
     trefoil = tuple(float(v) for v in a.trefoil.split(","))
     cam = true_camera(a.scale, trefoil)
     t0 = time.perf_counter()
-    jobs = [(s, a.scale, a.frames, a.cache, trefoil) for s in range(a.seeds)]
+    jobs = [(s, a.scale, a.frames, a.cache, trefoil, a.reach_corners) for s in range(a.seeds)]
     with mp.get_context("fork").Pool(a.workers) as pool:
         data = pool.map(seed_corners, jobs, chunksize=1)
     t_corners = time.perf_counter() - t0
     truth = np.array([cam.fx, cam.fy, cam.cx, cam.cy, *cam.dist][:4 + MODELS[a.model]])
-    est, sig, sig_noise, diff_ours, diff_cv, ratio, n_misfit = [], [], [], [], [], [], 0
+    est, sig, sig_noise, n_misfit = [], [], [], 0
+    fig = {k: [] for k in ("ours", "ours_rot", "ours_ratio", "cv", "cv_rot", "cv_ratio", "near", "cv_near")}
     for d in data:
         ours, cv_cam = calibrate_seed(d, cam, a.model)
         est.append(ours.bundle.params)
         sig.append([ours.std[k] for k in ours.bundle.names])
         sig_noise.append(np.sqrt(np.diag(ours.bundle.cov)))
-        dm = projection_difference_map(ours.camera, cam, len(ours.uncertainty[0]))
-        diff_ours.append(float(dm.max()))
-        ratio.append(float((dm / ours.uncertainty[2]).max()))
+        n = len(ours.uncertainty[0])
+        for key, c in (("ours", ours.camera), ("cv", cv_cam)):
+            dm = projection_difference_map(c, cam, n)
+            fig[key].append(float(dm.max()))
+            fig[key + "_rot"].append(float(rotated_difference_map(c, cam, n).max()))
+            fig[key + "_ratio"].append(float((dm / ours.uncertainty[2]).max()))
+        fig["near"].append(nearest_to_image_corners(d["frames"], cam))
+        fig["cv_near"].append(nearest_to_image_corners(d["frames"], cam, "cv_ids"))
         n_misfit += bool(ours.misfit is not None and ours.misfit.significant)
-        diff_cv.append(projection_difference_px(cv_cam, cam))
     est, sig, sig_noise = np.array(est), np.array(sig), np.array(sig_noise)
     names = ours.bundle.names
     print(f"{a.seeds} seeds x {a.frames} frames, {cam.width} x {cam.height}, model {a.model}; "
@@ -181,10 +269,17 @@ def main(argv=None) -> int:
         spread = est[:, k].std(ddof=1) / sig[:, k].mean() if a.seeds > 2 else float("nan")
         print(f"{n:6s} {truth[k]:12.6g} {np.abs(z).max():13.2f} {str(bool(np.all(np.abs(z) < 3))):>13s} "
               f"{spread:14.2f} {np.abs(z0).max():25.2f}")
-    print("\nmax projection difference over the image vs the true camera (px):")
-    print(f"  ours:   median {np.median(diff_ours):.4f}, max {np.max(diff_ours):.4f}; over the "
-          f"reported projection map: max {np.max(ratio):.2f} (target < 2)")
-    print(f"  OpenCV: median {np.median(diff_cv):.4f}, max {np.max(diff_cv):.4f}")
+    near, cv_near = np.array(fig["near"]) * 5120 / cam.width, np.array(fig["cv_near"]) * 5120 / cam.width
+    print(f"\nnearest detected inner corner to the image corners (full-res px, per image corner "
+          f"min..max over seeds): ours {near.min(0).round(0)}..{near.max(0).round(0)}, "
+          f"OpenCV {cv_near.min(0).round(0)}..{cv_near.max(0).round(0)}")
+    print("\nmax projection difference over the image vs the true camera (px); raw, after the best "
+          "rotation, and over our reported projection map (max over the grid of |err| / sigma):")
+    for label, k in (("ours", "ours"), ("OpenCV", "cv")):
+        print(f"  {label:7s} raw median {np.median(fig[k]):.4f} max {np.max(fig[k]):.4f} (target <= 0.05); "
+              f"rotated median {np.median(fig[k + '_rot']):.4f} max {np.max(fig[k + '_rot']):.4f}; "
+              f"over our map median {np.median(fig[k + '_ratio']):.2f} max {np.max(fig[k + '_ratio']):.2f}"
+              + (" (target < 2)" if k == "ours" else ""))
     print("\ncorner error vs the renderer's exact corners (px): mean x, mean y, RMS per axis, n")
     for label, ki, ku in (("ours (X-corner fit)", "ids", "uv"), ("our cv2.cornerSubPix", "ids", "uv_subpix"),
                           ("OpenCV CharucoDetector", "cv_ids", "cv_uv")):
