@@ -64,36 +64,39 @@ def true_camera(scale: float, trefoil=(0.0, 0.0)) -> Camera:
 REACH_PX = (50.0, 130.0)  # the issue's renders: nearest inner corners 52-126 px from the image corners
 
 
+def _reach_corner_id(corner: tuple) -> tuple[int, np.ndarray]:
+    """The inner corner (id, board-frame mm (3,)) to aim at the image corner ``corner``
+    (fractions (0|1, 0|1)): the outermost one whose inward diagonal square holds a marker,
+    so one marker beside it is in view while the board runs past the image corner."""
+    nx, ny = BOARD.squares_x, BOARD.squares_y
+    best = None
+    for i in ((1, 2) if corner[0] == 0 else (nx - 1, nx - 2)):
+        for j in ((1, 2) if corner[1] == 0 else (ny - 1, ny - 2)):
+            c, r = (i if corner[0] == 0 else i - 1), (j if corner[1] == 0 else j - 1)
+            off = abs(i - (1 if corner[0] == 0 else nx - 1)) + abs(j - (1 if corner[1] == 0 else ny - 1))
+            if (r + c) % 2 == 1 and (best is None or off < best[0]):
+                best = (off, i, j)
+    _, i, j = best
+    return (i - 1) + (j - 1) * (nx - 1), BOARD.corners_mm()[(i - 1) + (j - 1) * (nx - 1)]
+
+
 def reach_corner_poses(cam: Camera, n_frames: int, rng) -> list:
-    """Board poses (4x4, mm): 8 corner frames whose nearest inner corner lies ``REACH_PX`` x
-    scale from an image corner (each corner twice; see the module docstring), then the
-    default plan's other frames (synthetic_images/board_render.py)."""
-    lo, hi = np.array(REACH_PX) * cam.width / 5120
+    """Board poses (4x4, mm): 8 corner frames, each with an inner corner aimed at
+    ``REACH_PX`` x scale from an image corner (each corner twice; the board runs past the
+    image corner: depth 300-600 mm, tilts up to 30 deg, roll up to 10 deg), then the default
+    plan's other frames (synthetic_images/board_render.py)."""
+    lo, hi = np.array(REACH_PX) * cam.width / 5120 / np.sqrt(2)
     ctr = np.array([BOARD.squares_x, BOARD.squares_y, 0.0]) * BOARD.square_mm / 2
     ctr[:2] -= br._origin_shift(BOARD)
     poses = []
     for k in range(min(n_frames, 8)):
         corner = br._IMAGE_CORNERS[k % 4]
-        q = np.array(corner) * [cam.width - 1, cam.height - 1]
-        target = rng.uniform(lo, hi)
-        best = (np.inf, None)
-        for _ in range(400):
-            a = np.radians(rng.uniform([-50, -60, -60], [50, 60, 60]))
-            R = br._rot(2, a[0]) @ br._rot(1, a[1]) @ br._rot(0, a[2])
-            if (R @ (br._corner_region_mm(BOARD, corner)[0] - ctr))[2] < 0:
-                continue
-            T = br._corner_frame(cam, BOARD, corner, rng.uniform(450.0, 800.0), R, ctr, margin_px=3.0)
-            if T is None:
-                continue
-            d = np.linalg.norm(br.true_corners(cam, BOARD, T)[1] - q, axis=1).min()
-            if lo <= d <= hi and abs(d - target) < best[0]:
-                best = (abs(d - target), T)
-                if best[0] < 0.1 * (hi - lo):
-                    break
-        poses.append(best[1] if best[1] is not None else
-                     br.board_poses(cam, BOARD, 1, (250.0, 600.0), rng)[0])
-    rest = br.board_poses(cam, BOARD, n_frames, (250.0, 600.0), rng)[8:]
-    return poses + rest
+        inward = np.array([1.0 if corner[0] == 0 else -1.0, 1.0 if corner[1] == 0 else -1.0])
+        q = np.array(corner) * [cam.width - 1, cam.height - 1] + rng.uniform(lo, hi, 2) * inward
+        a = np.radians(rng.uniform([-10, -30, -30], [10, 30, 30]))
+        R = br._rot(2, a[0]) @ br._rot(1, a[1]) @ br._rot(0, a[2])
+        poses.append(br._aimed_pose(cam, R, _reach_corner_id(corner)[1], q, rng.uniform(300, 600), ctr))
+    return poses + br.board_poses(cam, BOARD, n_frames, (250.0, 600.0), rng)[8:]
 
 
 def seed_corners(args) -> dict:

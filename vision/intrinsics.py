@@ -4,7 +4,13 @@ Steps per frame (any names and order; 8/16-bit grey or colour, colour is convert
 
 1. Detection with OpenCV on a reduced copy for large frames: ``cv2.aruco.CharucoDetector``
    (ChArUco) or ``cv2.findChessboardCornersSB`` (chessboard; where it fails, the classic
-   ``cv2.findChessboardCorners``), corners scaled back.
+   ``cv2.findChessboardCorners``), corners scaled back. A ChArUco corner needs one of its two
+   markers in view (``CHARUCO_MIN_MARKERS``; OpenCV's default wants both): the two are
+   diagonally opposite across the corner, so with both required no corner within about
+   1.2 marker sizes of an image corner can be found -- on issue 19.5's renders the nearest
+   detected corners stayed 350-800 px from the image corners of a 5120-px frame although
+   the board reached 50-130 px from them, and the distortion was extrapolated there
+   (benchmarks/bench_intrinsics.py --reach-corners). Steps 2-3 check every corner.
 2. ``cv2.cornerSubPix`` at full resolution (a window inside the corner's quiet square).
 3. Our unbiased X-corner fit (vision/xcorner.py) from there; corners it cannot fit are
    dropped. Both corner sets are kept: the calibration is also run on the cornerSubPix
@@ -51,6 +57,7 @@ IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp", ".pgm", ".pp
 MIN_FRAMES = 4
 MIN_CORNERS = 8
 DETECT_MAX_SIDE = 1800  # px: frames larger than this are detected on a reduced copy
+CHARUCO_MIN_MARKERS = 1  # markers beside a ChArUco corner that must be found (OpenCV: 2)
 
 
 @dataclass(frozen=True)
@@ -147,7 +154,9 @@ def detect_board(image: np.ndarray, board: Board) -> tuple[np.ndarray, np.ndarra
     img8 = _to_uint8(image) if image.dtype != np.uint8 else image
     small, fx, fy = _reduced(img8)
     if board.type == "charuco":
-        det = cv2.aruco.CharucoDetector(board.cv_board())
+        params = cv2.aruco.CharucoParameters()
+        params.minMarkers = CHARUCO_MIN_MARKERS
+        det = cv2.aruco.CharucoDetector(board.cv_board(), params)
         cc, ci, _, _ = det.detectBoard(small)
         if ci is None or len(ci) == 0:
             return np.zeros(0, int), np.zeros((0, 2))
