@@ -19,14 +19,12 @@ for ours and OpenCV, and ours over the reported projection map; and corner
 errors against the renderer's exact corners (ours, our cv2.cornerSubPix stage, OpenCV's
 CharucoDetector). Corners of each seed are cached in --cache (frames are not kept).
 
-``--reach-corners``: the pose plan of issue 19.5's independent renders -- 8 corner frames
-whose nearest detected-to-be inner corner comes within 50-130 px (x scale) of an image
-corner (each image corner twice: board 450-800 mm away, tilted up to 60 deg so the board's
-corner recedes, rolled up to 50 deg; the two markers that identify the corner in view),
-the others as the default plan. Printed besides: the distance of the nearest *detected*
-corner to each image corner, the projection difference after the best rotation (the
-rotation of the rays that minimises the RMS difference over the grid, as mrcal's
-comparison), and OpenCV's error over our projection map.
+``--reach-corners``: the pose plan of issue 19.5's independent renders -- 8 corner frames,
+each with an inner corner 50-130 px (x scale) from an image corner and the board running
+past it (elastocal/worlds/reach_corners_world.py), the others as the default plan.
+Printed besides: the distance of the nearest *detected* corner to each image corner, the
+projection difference after the best rotation (the rotation of the rays that minimises the
+RMS difference over the grid, as mrcal's comparison), and OpenCV's error over our map.
 """
 
 from __future__ import annotations
@@ -42,6 +40,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from elastocal.worlds.reach_corners_world import IMAGE_CORNERS, reach_corner_poses  # noqa: E402
 from synthetic_images import board_render as br  # noqa: E402
 from synthetic_images.lens import LensField, undistort_pixels, with_lens_field  # noqa: E402
 from vision.board import Board  # noqa: E402
@@ -61,44 +60,6 @@ def true_camera(scale: float, trefoil=(0.0, 0.0)) -> Camera:
     return with_lens_field(cam, LensField(tuple(trefoil))) if any(trefoil) else cam
 
 
-REACH_PX = (50.0, 130.0)  # the issue's renders: nearest inner corners 52-126 px from the image corners
-
-
-def _reach_corner_id(corner: tuple) -> tuple[int, np.ndarray]:
-    """The inner corner (id, board-frame mm (3,)) to aim at the image corner ``corner``
-    (fractions (0|1, 0|1)): the outermost one whose inward diagonal square holds a marker,
-    so one marker beside it is in view while the board runs past the image corner."""
-    nx, ny = BOARD.squares_x, BOARD.squares_y
-    best = None
-    for i in ((1, 2) if corner[0] == 0 else (nx - 1, nx - 2)):
-        for j in ((1, 2) if corner[1] == 0 else (ny - 1, ny - 2)):
-            c, r = (i if corner[0] == 0 else i - 1), (j if corner[1] == 0 else j - 1)
-            off = abs(i - (1 if corner[0] == 0 else nx - 1)) + abs(j - (1 if corner[1] == 0 else ny - 1))
-            if (r + c) % 2 == 1 and (best is None or off < best[0]):
-                best = (off, i, j)
-    _, i, j = best
-    return (i - 1) + (j - 1) * (nx - 1), BOARD.corners_mm()[(i - 1) + (j - 1) * (nx - 1)]
-
-
-def reach_corner_poses(cam: Camera, n_frames: int, rng) -> list:
-    """Board poses (4x4, mm): 8 corner frames, each with an inner corner aimed at
-    ``REACH_PX`` x scale from an image corner (each corner twice; the board runs past the
-    image corner: depth 300-600 mm, tilts up to 30 deg, roll up to 10 deg), then the default
-    plan's other frames (synthetic_images/board_render.py)."""
-    lo, hi = np.array(REACH_PX) * cam.width / 5120 / np.sqrt(2)
-    ctr = np.array([BOARD.squares_x, BOARD.squares_y, 0.0]) * BOARD.square_mm / 2
-    ctr[:2] -= br._origin_shift(BOARD)
-    poses = []
-    for k in range(min(n_frames, 8)):
-        corner = br._IMAGE_CORNERS[k % 4]
-        inward = np.array([1.0 if corner[0] == 0 else -1.0, 1.0 if corner[1] == 0 else -1.0])
-        q = np.array(corner) * [cam.width - 1, cam.height - 1] + rng.uniform(lo, hi, 2) * inward
-        a = np.radians(rng.uniform([-10, -30, -30], [10, 30, 30]))
-        R = br._rot(2, a[0]) @ br._rot(1, a[1]) @ br._rot(0, a[2])
-        poses.append(br._aimed_pose(cam, R, _reach_corner_id(corner)[1], q, rng.uniform(300, 600), ctr))
-    return poses + br.board_poses(cam, BOARD, n_frames, (250.0, 600.0), rng)[8:]
-
-
 def seed_corners(args) -> dict:
     """Render one seed's frames and detect/refine their corners (ours and OpenCV's)."""
     import cv2
@@ -115,7 +76,7 @@ def seed_corners(args) -> dict:
     det = cv2.aruco.CharucoDetector(BOARD.cv_board())
     frames = []
     t_render = t_ours = t_cv = 0.0
-    poses = (reach_corner_poses(cam, n_frames, rng) if reach
+    poses = (reach_corner_poses(cam, BOARD, n_frames, rng) if reach
              else br.board_poses(cam, BOARD, n_frames, (250.0, 600.0), rng))
     for i, T in enumerate(poses):
         t = time.perf_counter()
@@ -172,7 +133,7 @@ def rotated_difference_map(est: Camera, true: Camera, n: int = 41) -> np.ndarray
 def nearest_to_image_corners(frames, cam: Camera, key_ids="ids") -> np.ndarray:
     """Per image corner (4,) px: the distance of the nearest corner that the detector kept
     (the renderer's exact position of that corner), over all frames."""
-    q = np.array(br._IMAGE_CORNERS, float) * [cam.width - 1, cam.height - 1]
+    q = np.array(IMAGE_CORNERS, float) * [cam.width - 1, cam.height - 1]
     best = np.full(4, np.inf)
     for f in frames:
         if f[key_ids] is None:
