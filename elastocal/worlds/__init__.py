@@ -14,6 +14,10 @@ and returns tables in the project's formats with the truth beside them.
   written apart from the library's effects;
 - ``gravity_world``: point masses at every MDH frame origin and the TALOS chain with URDF
   inertials, gravity torques of its own (issue 18);
+- ``pivot_world``: camera poses of a board whose errors turn about a pivot (the UR10
+  finding), with the UR10's own kinematics;
+- ``reach_corners_world``: a ChArUco pose plan whose inner corners come within 50-130 px
+  of the four image corners;
 - ``tracker_world``: a laser-tracker set-up (joint-axis circles, two-marker hand-eye);
 - ``physics_cases``: planted physics cases run through the lab;
 - ``tiago``: the real TIAGo sessions and FIGAROH's score;
