@@ -9,7 +9,7 @@ from calib.effects.handeye import HandEye
 from calib.effects.point_frames import initial_point_frames
 from calib.effects.pose_frames import initial_pose_frames
 from calib.effects.registry import register_effect
-from calib.effects.rigid import dofs_list
+from calib.effects.rigid import dofs_list, initial_transform_of
 from calib.utils import se3
 from calib.utils.errors import InputError
 
@@ -86,13 +86,7 @@ class Registration(HandEye):
 
     def initial_transform(self) -> np.ndarray:
         """``T0`` (4, 4), mm (identity before ``bind``)."""
-        if self.initial is None:
-            return np.eye(4)
-        v = np.asarray(self.initial, dtype=float)
-        if v.shape != (6,) or not np.all(np.isfinite(v)):
-            raise ValueError(f"initial must be 6 numbers (x, y, z mm, rotation vector rad), "
-                             f"got {self.initial!r}")
-        return se3.make_T(se3.exp_so3(v[3:]), v[:3])
+        return initial_transform_of(self.initial)
 
     def T_meas_base(self, p) -> np.ndarray:
         """The rigid registration ``T_meas_base`` (4, 4) at parameters ``p`` (without the

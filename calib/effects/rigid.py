@@ -76,3 +76,15 @@ class RigidError(Effect):
         if type(other) is not type(self):
             raise ValueError(f"cannot merge '{self.spec()}' with '{other.spec()}'")
         return type(self)(dofs=_dofs_value(set(dofs_list(self.dofs)) | set(dofs_list(other.dofs))))
+
+
+def initial_transform_of(initial) -> np.ndarray:
+    """The start transform ``T0`` (4, 4), mm, of a rigid effect's ``initial`` (x, y, z mm,
+    rotation vector rad; identity when None, before ``bind``)."""
+    if initial is None:
+        return np.eye(4)
+    v = np.asarray(initial, dtype=float)
+    if v.shape != (6,) or not np.all(np.isfinite(v)):
+        raise ValueError(f"initial must be 6 numbers (x, y, z mm, rotation vector rad), "
+                         f"got {initial!r}")
+    return se3.make_T(se3.exp_so3(v[3:]), v[:3])

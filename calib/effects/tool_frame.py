@@ -7,7 +7,7 @@ import numpy as np
 
 from calib.effects.pose_frames import initial_pose_frames, rotvec_xyz
 from calib.effects.registry import register_effect
-from calib.effects.rigid import RigidError, dofs_list
+from calib.effects.rigid import RigidError, dofs_list, initial_transform_of
 from calib.utils import se3
 from calib.utils.errors import InputError
 
@@ -51,13 +51,7 @@ class ToolFrame(RigidError):
 
     def initial_transform(self) -> np.ndarray:
         """``T0`` (4, 4), mm (identity before ``bind``)."""
-        if self.initial is None:
-            return np.eye(4)
-        v = np.asarray(self.initial, dtype=float)
-        if v.shape != (6,) or not np.all(np.isfinite(v)):
-            raise ValueError(f"initial must be 6 numbers (x, y, z mm, rotation vector rad), "
-                             f"got {self.initial!r}")
-        return se3.make_T(se3.exp_so3(v[3:]), v[:3])
+        return initial_transform_of(self.initial)
 
     def T_K_C(self, p) -> np.ndarray:
         """The tool frame ``T_K_C`` (4, 4) at parameters ``p``."""
