@@ -93,17 +93,29 @@ def test_lab_selects_on_validation(sessions):
 
 
 def test_lab_training_only(sessions):
-    """`elastocal lab --loss linear` on the training session alone (within-session
-    cross-validation chooses; 11-26 is not seen): it adds load-dependent friction and arm_6
-    (joint 7) gravity compliance. Measured 0.790 / 2.113 mm (BL, 11-26 held out, FIGAROH
-    3.07); thresholds 2% above."""
+    """`elastocal lab --selection diagnose --loss linear` on the training session alone
+    (within-session cross-validation chooses; 11-26 is not seen): it adds load-dependent
+    friction and gravity compliance, both on arm_6 (joint 7) among others. Measured on the
+    merged main of issue 18 (misfit-aware screen): load-friction:joints=3+4+6+7 and
+    gravity:joints=3+4+5+6+7+8, 0.753 / 1.985 mm (BL, 11-26 held out, FIGAROH 3.07; 2.113
+    before); thresholds 2% above."""
     from calib.lab.loop import run_lab
 
     robot, train, validation = sessions
     lab = run_lab(robot, train, geometry="full", chebyshev=False, max_steps=4,
                   diagnose_options={"loss": PLAIN})
-    added = " ".join(lab.added)
-    assert "load-friction" in added and "joints=7" in added
+    joints = {spec.split(":")[0]: _joints(spec) for spec in lab.added}
+    assert 7 in joints.get("load-friction", ()), lab.added
+    assert 7 in joints.get("gravity", ()) or 7 in joints.get("compliance", ()), lab.added
     fit, held_out = score(lab.final, train, validation)
-    assert fit < 0.81
-    assert held_out < 2.16
+    assert fit < 0.77
+    assert held_out < 2.03
+
+
+def _joints(spec: str) -> set[int]:
+    """The joints of an effect spec (``name:joints=3+4:...``), empty when it names none."""
+    for part in spec.split(":")[1:]:
+        key, _, val = part.partition("=")
+        if key == "joints":
+            return {int(j) for j in val.split("+")}
+    return set()
