@@ -16,6 +16,7 @@ from elastocal.commands.options import (
     add_sigma_options,
     add_unconverged_option,
     check_converged,
+    pose_noise_lines,
     print_unless_quiet,
     warn_few_configurations,
     warn_outside_limits,
@@ -233,33 +234,9 @@ def _calibration_summary(cal, table, geometry, out) -> str:
     ]
     lines += frames_summary(cal.model, cal.params)
     lines += cal.outliers.lines()
-    lines += _pose_noise_lines(cal)
+    lines += pose_noise_lines(cal)
     lines += [f"identifiability: {ident.describe(3)}", f"wrote {out}"]
     return "\n".join(lines)
-
-
-def _pose_noise_lines(cal) -> list[str]:
-    """The pose noise model used and the measuring-side effect its residuals show."""
-    import numpy as np
-
-    from calib.identify.pose_noise import describe_pivot, pivot_finding
-
-    entry = cal.settings.get("pose_noise") or {}
-    model, found = entry.get("model"), entry.get("finding")
-    lines = []
-    if model and model.get("model") == "pivot":
-        how = "estimated from a first fit" if model["estimated"] else "given"
-        sig = (f", {model['sigma_pos_mm']:.3g} mm at it, {1e3 * model['sigma_turn_rad']:.3g} "
-               "mrad per axis" if model["sigma_pos_mm"] else "")
-        xyz = ", ".join(f"{v:.0f}" for v in model["pivot_mm"])
-        lines.append(f"pose noise: turning about the pivot {xyz} mm ({how}{sig})")
-    if found:
-        est = {**found, "pivot_mm": np.asarray(found["pivot_mm"])}
-        text = describe_pivot(est) if model else pivot_finding(est)
-        if text:
-            hint = [] if model else ["  --pose-pivot-mm estimate weighs the rows there"]
-            lines += [f"measuring side: {text[0]}", *[f"  {t}" for t in text[1:]], *hint]
-    return lines
 
 
 def _terms_in_short(model) -> str:

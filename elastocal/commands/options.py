@@ -295,3 +295,27 @@ def say(args, text: str) -> None:
         out += textwrap.wrap(line, MAX_LINE, subsequent_indent=indent + "  ", break_long_words=False,
                              break_on_hyphens=False)
     print_unless_quiet(args, "\n".join(out))
+
+
+def pose_noise_lines(cal) -> list[str]:
+    """The pose noise model used and the measuring-side effect its residuals show."""
+    import numpy as np
+
+    from calib.identify.pose_noise import describe_pivot, pivot_finding
+
+    entry = cal.settings.get("pose_noise") or {}
+    model, found = entry.get("model"), entry.get("finding")
+    lines = []
+    if model and model.get("model") == "pivot":
+        how = "estimated from a first fit" if model["estimated"] else "given"
+        sig = (f", {model['sigma_pos_mm']:.3g} mm at it, {1e3 * model['sigma_turn_rad']:.3g} "
+               "mrad per axis" if model["sigma_pos_mm"] else "")
+        xyz = ", ".join(f"{v:.0f}" for v in model["pivot_mm"])
+        lines.append(f"pose noise: turning about the pivot {xyz} mm ({how}{sig})")
+    if found:
+        est = {**found, "pivot_mm": np.asarray(found["pivot_mm"])}
+        text = describe_pivot(est) if model else pivot_finding(est)
+        if text:
+            hint = [] if model else ["  --pose-pivot-mm estimate weighs the rows there"]
+            lines += [f"measuring side: {text[0]}", *[f"  {t}" for t in text[1:]], *hint]
+    return lines
