@@ -9,7 +9,7 @@ from calib.effects.handeye import HandEye
 from calib.effects.point_frames import initial_point_frames
 from calib.effects.pose_frames import initial_pose_frames
 from calib.effects.registry import register_effect
-from calib.effects.rigid import dofs_list, initial_transform_of
+from calib.effects.rigid import dofs_list, initial_transform_of, restricted_dofs
 from calib.utils import se3
 from calib.utils.errors import InputError
 
@@ -131,11 +131,11 @@ class Registration(HandEye):
         return []
 
     def restrict(self, robot, keep):
-        ds = [d for d in dofs_list(self.dofs) if f"{d}_{'mm' if d[0] == 't' else 'rad'}" in keep]
-        if not ds:
+        ds = restricted_dofs(self.dofs, keep)
+        if ds is False:
             return None
-        return type(self)(dofs=None if len(ds) == 6 else ds[0] if len(ds) == 1 else tuple(ds),
-                          initial=self.initial, scale=self._scaled() and "scale" in keep)
+        return type(self)(dofs=ds, initial=self.initial,
+                          scale=self._scaled() and "scale" in keep)
 
     def merge(self, other):
         raise ValueError("the registration appears once")

@@ -88,3 +88,13 @@ def initial_transform_of(initial) -> np.ndarray:
         raise ValueError(f"initial must be 6 numbers (x, y, z mm, rotation vector rad), "
                          f"got {initial!r}")
     return se3.make_T(se3.exp_so3(v[3:]), v[:3])
+
+
+def restricted_dofs(dofs, keep):
+    """The ``dofs`` value of a rigid effect restricted to the parameter names in ``keep``
+    (``t<axis>_mm``, ``r<axis>_rad``): None for all six, a name for one, a tuple for
+    several; ``False`` when none is kept."""
+    ds = [d for d in dofs_list(dofs) if f"{d}_{'mm' if d[0] == 't' else 'rad'}" in keep]
+    if not ds:
+        return False
+    return None if len(ds) == 6 else ds[0] if len(ds) == 1 else tuple(ds)

@@ -7,7 +7,7 @@ import numpy as np
 
 from calib.effects.pose_frames import initial_pose_frames, rotvec_xyz
 from calib.effects.registry import register_effect
-from calib.effects.rigid import RigidError, dofs_list, initial_transform_of
+from calib.effects.rigid import RigidError, dofs_list, initial_transform_of, restricted_dofs
 from calib.utils import se3
 from calib.utils.errors import InputError
 
@@ -85,11 +85,8 @@ class ToolFrame(RigidError):
         return []
 
     def restrict(self, robot, keep):
-        ds = [d for d in dofs_list(self.dofs) if f"{d}_{'mm' if d[0] == 't' else 'rad'}" in keep]
-        if not ds:
-            return None
-        return type(self)(dofs=None if len(ds) == 6 else ds[0] if len(ds) == 1 else tuple(ds),
-                          initial=self.initial)
+        ds = restricted_dofs(self.dofs, keep)
+        return None if ds is False else type(self)(dofs=ds, initial=self.initial)
 
     def merge(self, other):
         raise ValueError("the tool frame appears once")
