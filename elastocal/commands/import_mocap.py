@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from elastocal.commands.options import print_unless_quiet
+from elastocal.commands.options import check_urdf_import, print_unless_quiet
 
 
 def register(sub) -> None:
@@ -54,10 +54,7 @@ def cmd_import_mocap(args) -> int:
     from calib.utils.errors import InputError
     from calib.utils.fileio import atomic_write_text
 
-    if args.out.exists() and args.out.resolve() == args.file.resolve():
-        raise InputError("--out is the input file; give another name", path=args.out)
-    if args.robot.suffix.lower() not in (".urdf", ".xml"):
-        raise InputError("--robot must be a URDF (.urdf)", path=args.robot)
+    check_urdf_import(args)
     radius = BODY_RADIUS_MM if args.body_radius_mm is None else args.body_radius_mm
     if not radius > 0:
         raise InputError(f"--body-radius-mm must be positive, got {radius}")

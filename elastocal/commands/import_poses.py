@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from elastocal.commands.options import print_unless_quiet
+from elastocal.commands.options import check_urdf_import, print_unless_quiet
 
 
 def register(sub) -> None:
@@ -34,13 +34,9 @@ def cmd_import_poses(args) -> int:
     from calib.robot.urdf_convert import load_robot_description
     from calib.tables.figaroh_poses import read_figaroh_poses
     from calib.tables.pointtable import point_table_text
-    from calib.utils.errors import InputError
     from calib.utils.fileio import atomic_write_text
 
-    if args.out.exists() and args.out.resolve() == args.file.resolve():
-        raise InputError("--out is the input file; give another name", path=args.out)
-    if args.robot.suffix.lower() not in (".urdf", ".xml"):
-        raise InputError("--robot must be a URDF (.urdf)", path=args.robot)
+    check_urdf_import(args)
     robot = load_robot_description(args.robot, args.base, args.tip)
     table = read_figaroh_poses(args.file, robot)
     atomic_write_text(args.out, point_table_text(table, robot))

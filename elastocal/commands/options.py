@@ -319,3 +319,14 @@ def pose_noise_lines(cal) -> list[str]:
             hint = [] if model else ["  --pose-pivot-mm estimate weighs the rows there"]
             lines += [f"measuring side: {text[0]}", *[f"  {t}" for t in text[1:]], *hint]
     return lines
+
+
+def check_urdf_import(args) -> None:
+    """The inputs of the URDF importers (``import-mocap``, ``import-poses``): ``--out`` is
+    not the input file, ``--robot`` is a URDF."""
+    from calib.utils.errors import InputError
+
+    if args.out.exists() and args.out.resolve() == args.file.resolve():
+        raise InputError("--out is the input file; give another name", path=args.out)
+    if args.robot.suffix.lower() not in (".urdf", ".xml"):
+        raise InputError("--robot must be a URDF (.urdf)", path=args.robot)
