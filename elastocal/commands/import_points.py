@@ -75,9 +75,9 @@ def cmd_import_points(args) -> int:
     from calib.tables.pointtable import point_table_text
     from calib.utils.errors import InputError
     from calib.utils.fileio import atomic_write_text
+    from calib.utils.outputs import check_output_file
 
-    if args.out.exists() and args.out.resolve() == args.file.resolve():
-        raise InputError("--out is the input file; give another name", path=args.out)
+    check_output_file(args.out, (args.file, args.robot))
     limits = None if args.robot is None else _joint_limits(args.robot)
     if args.format == "figaroh":
         if args.robot is None or args.robot.suffix.lower() not in (".urdf", ".xml"):

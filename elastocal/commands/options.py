@@ -322,11 +322,11 @@ def pose_noise_lines(cal) -> list[str]:
 
 
 def check_urdf_import(args) -> None:
-    """The inputs of the URDF importers (``import-mocap``, ``import-poses``): ``--out`` is
-    not the input file, ``--robot`` is a URDF."""
+    """The inputs of the URDF importers (``import-mocap``, ``import-poses``): ``--out`` may
+    be written (not an input, by device and inode, nor inside one), ``--robot`` is a URDF."""
     from calib.utils.errors import InputError
+    from calib.utils.outputs import check_output_file
 
-    if args.out.exists() and args.out.resolve() == args.file.resolve():
-        raise InputError("--out is the input file; give another name", path=args.out)
+    check_output_file(args.out, (args.file, args.robot))
     if args.robot.suffix.lower() not in (".urdf", ".xml"):
         raise InputError("--robot must be a URDF (.urdf)", path=args.robot)

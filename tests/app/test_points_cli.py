@@ -2,6 +2,7 @@
 calibrate, predict, diagnose, export-urdf and its round trip."""
 
 import json
+import os
 import re
 from pathlib import Path
 
@@ -216,3 +217,20 @@ def test_design_on_a_urdf_chain(tmp_path, capsys):
     robot = load_robot_description(URDF, "base_footprint", "wrist_ft_tool_link")
     table = read_measurements(robot, configs=out, require=False)
     assert table.n == 60 and np.all(robot.within_limits(table.q_rad, tol_rad=1e-6))
+
+
+@pytest.mark.parametrize("command", ["import-points", "import-poses"])
+def test_importers_never_write_over_their_input_through_a_hard_link(tmp_path, capsys, command):
+    # the importers use the project's output rule (same file by device and inode), not a
+    # path comparison: a hard link to the input is refused and the input stays as it was
+    src = Path(__file__).resolve().parents[1] / "data" / "ur10_handeye"
+    inp = tmp_path / "in.csv"
+    inp.write_bytes((src / "calibration.csv").read_bytes())
+    os.link(inp, tmp_path / "hard.csv")
+    args = [command, str(inp), "--robot", str(src / "ur10_robot.urdf"), "--out",
+            str(tmp_path / "hard.csv")]
+    if command == "import-points":
+        args += ["--format", "wide"]
+    rc, _, err = run(args, capsys)
+    assert rc == 2 and "same file as the input" in err
+    assert inp.read_bytes() == (src / "calibration.csv").read_bytes()
