@@ -13,6 +13,7 @@ from calib.geometry_levels import GEOMETRY_LEVELS
 from elastocal.commands.argtypes import nonnegative_int, positive_int
 from elastocal.commands.inputs import add_measurement_options, add_robot_options
 from elastocal.commands.options import (
+    MAX_LINE,
     add_lab_options,
     add_unconverged_option,
     check_converged,
@@ -116,10 +117,14 @@ def _print_lab(args, lab) -> None:
     if lab.cv_selection is not None:
         for line in lab.cv_selection.lines():
             say(args, line)
-        top = list(lab.cv_selection.effect_frequencies().items())[:6]
-        freq = ", ".join(f"{k} {100 * v:.0f} %" for k, v in top)
-        say(args, f"best change per fold (share of {lab.cv_selection.repeats} x "
-                  f"{lab.cv_selection.n_folds} folds): {freq}"[:160])
+        head = (f"best change per fold (share of {lab.cv_selection.repeats} x "
+                f"{lab.cv_selection.n_folds} folds, all in lab.json): ")
+        shown = []
+        for k, v in list(lab.cv_selection.effect_frequencies().items())[:6]:
+            if len(head) + len(", ".join(shown + [f"{k} {100 * v:.0f} %"])) > MAX_LINE:
+                break  # whole entries only: the rest is in lab.json
+            shown.append(f"{k} {100 * v:.0f} %")
+        say(args, head + ", ".join(shown))
     for s in lab.steps:
         floor = "noise floor" if s.noise_source not in (None, "residual") else "residual-based floor"
         val = "" if s.validation_rms_mm is None else f", validation {s.validation_rms_mm:.4f} mm"
