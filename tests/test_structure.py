@@ -27,23 +27,28 @@ def _files(packages):
     return [p for pkg in packages for p in sorted((ROOT / pkg).rglob("*.py"))]
 
 
-def test_no_function_is_80_lines_or_longer():
+def _long_functions(paths) -> list[str]:
+    """``file:line name n lines`` of every function longer than MAX_FUNCTION_LINES."""
     long = []
-    for path in _files(PACKAGES):
+    for path in paths:
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
                 n = node.end_lineno - node.lineno + 1
                 if n > MAX_FUNCTION_LINES:
-                    long.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name} {n} lines")
-    assert long == []
+                    long.append(f"{path.name}:{node.lineno} {node.name} {n} lines")
+    return long
+
+
+def test_no_function_is_80_lines_or_longer():
+    assert _long_functions(_files(PACKAGES)) == []
 
 
 def test_the_rule_sees_a_long_function(tmp_path):
-    # the walk above must count a long function (else it passes on anything)
-    body = "\n".join(f"    x{i} = {i}" for i in range(MAX_FUNCTION_LINES))
-    tree = ast.parse(f"def f():\n{body}\n")
-    (fn,) = [n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)]
-    assert fn.end_lineno - fn.lineno + 1 > MAX_FUNCTION_LINES
+    # the scan above must find a long method inside a class (else it passes on anything)
+    body = "\n".join(f"        x{i} = {i}" for i in range(MAX_FUNCTION_LINES))
+    f = tmp_path / "mod.py"
+    f.write_text(f"class A:\n    def f(self):\n{body}\n\n\ndef g():\n    return 1\n")
+    assert _long_functions([f]) == [f"mod.py:2 f {MAX_FUNCTION_LINES + 1} lines"]
 
 
 def test_libraries_never_print_nor_parse_arguments():
