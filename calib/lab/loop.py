@@ -103,6 +103,9 @@ class LabResult:
     #: the rigid level and Chebyshev term of the final model (for ``calibrate --effects-from``)
     geometry: str | None = None
     chebyshev: bool = True
+    #: the test for pose errors turning about a pivot (a measuring-side error), on the
+    #: richest model tried (:mod:`calib.lab.pose_noise_check`), or None
+    pose_noise: dict | None = None
 
     @property
     def added(self) -> list[str]:
@@ -118,6 +121,7 @@ class LabResult:
             **({"selection": self.selection.to_dict()} if self.selection else {}),
             **({"cv_selection": self.cv_selection.to_dict()} if self.cv_selection else {}),
             "replay": self.replay(),
+            "pose_noise": self.pose_noise,
         }
 
     def replay(self) -> dict:
@@ -161,6 +165,10 @@ class LabResult:
         if out is not None and out.rows:
             lines += ["", "Outliers of the final identification (left out of every step's fit and "
                       "diagnosis):", "", "```", *out.lines(), "```"]
+        from calib.lab.pose_noise_check import finding_lines
+
+        if finding_lines(self.pose_noise):
+            lines += ["", "The measuring side:", "", "```", *finding_lines(self.pose_noise), "```"]
         if chart:
             lines += ["", f"![held-out error per step]({chart})"]
         lines += ["", "Final diagnosis:", "", "```", self.steps[-1].verdict, "```"]
@@ -275,17 +283,23 @@ def run_lab(robot, poses, *, effects=None, order: int = 2, max_steps: int = 6, m
     """
     with blas_threads((diagnose_options or {}).get("threads", 1)):
         if choose_on_validation and validation is not None:
-            return _chosen_on_validation(robot, poses, validation, effects, max_steps, method, sigma_pos_mm,
-                                         sigma_rot_rad, camera_T_c_0, diagnose_options, geometry,
-                                         chebyshev, order)
-        if selection == "cv":
-            return _chosen_by_cv(robot, poses, effects, max_steps, method, sigma_pos_mm, sigma_rot_rad,
-                                 camera_T_c_0, diagnose_options, geometry, chebyshev, order, cv_repeats,
-                                 seed)
-        if selection != "diagnose":
+            lab = _chosen_on_validation(robot, poses, validation, effects, max_steps, method, sigma_pos_mm,
+                                        sigma_rot_rad, camera_T_c_0, diagnose_options, geometry,
+                                        chebyshev, order)
+        elif selection == "cv":
+            lab = _chosen_by_cv(robot, poses, effects, max_steps, method, sigma_pos_mm, sigma_rot_rad,
+                                camera_T_c_0, diagnose_options, geometry, chebyshev, order, cv_repeats,
+                                seed)
+        elif selection != "diagnose":
             raise ValueError(f"unknown selection {selection!r} (diagnose or cv)")
-        return _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigma_rot_rad,
-                        camera_T_c_0, progress, diagnose_options, geometry, chebyshev, validation)
+        else:
+            lab = _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigma_rot_rad,
+                           camera_T_c_0, progress, diagnose_options, geometry, chebyshev, validation)
+        from calib.lab.pose_noise_check import lab_pivot_check
+
+        lab.pose_noise = lab_pivot_check(robot, poses, lab, sigma_pos_mm=sigma_pos_mm,
+                                         sigma_rot_rad=sigma_rot_rad, order=order, seed=seed)
+        return lab
 
 
 def _run_lab(robot, poses, effects, order, max_steps, method, sigma_pos_mm, sigma_rot_rad, camera_T_c_0,

@@ -19,7 +19,6 @@ from elastocal.commands.options import (
     check_converged,
     lab_camera,
     lab_options,
-    pose_noise_lines,
     say,
     warn_few_configurations,
 )
@@ -132,7 +131,9 @@ def _print_lab(args, lab) -> None:
                   f"({floor} {s.noise_floor_mm:.4f} mm, {s.n_params} parameters{val})")
     say(args, f"stopped: {lab.stop_reason}")
     say(args, lab.steps[-1].verdict)
-    for line in pose_noise_lines(lab.final):  # a measuring-side effect no robot model removes
+    from calib.lab.pose_noise_check import finding_lines
+
+    for line in finding_lines(lab.pose_noise):  # a measuring-side error no robot model removes
         say(args, line)
     say(args, f"wrote {args.out}/model.json, lab.json, lab.md, error_fall.png")
     say(args, f"replay the model: calibrate --effects-from {args.out}/lab.json")
