@@ -91,3 +91,23 @@ def make_world(n: int, seed: int, sigma_turn_rad=4e-3, sigma_pos_mm=0.2,
                       q_rad=q, T_0_K=T_meas, source=f"pivot world (seed {seed})",
                       point=("",) * n, measuring_frame=np.ones(n, bool))
     return PivotWorld(table, T_true, T_M_base, T_K_C, c)
+
+
+def make_independent_world(n: int, seed: int, sigma_pos_mm=(1.0, 1.0, 3.0),
+                           sigma_rot_rad=(4e-3, 4e-3, 1e-3), joint_offsets_rad=None) -> PivotWorld:
+    """The null of the pivot test: the same camera with position and rotation noise drawn
+    independently (``sigma_pos_mm`` (3,) mm, ``sigma_rot_rad`` (3,) rad, along and about the
+    camera axes: depth and tilt worse than roll, as a board reading has), no turn about a
+    point. ``joint_offsets_rad`` (6,): the true robot's joint zeros differ from the URDF's
+    by that much (robot structure a registration-only model lacks); ``pivot_mm`` is zero."""
+    w = make_world(n, seed, noise=False)
+    rng = np.random.default_rng(10_000 + seed)
+    T_true = w.T_true
+    if joint_offsets_rad is not None:
+        T_true = w.T_M_base @ forward(w.table.q_rad + np.asarray(joint_offsets_rad)) @ w.T_K_C
+    R = Rotation.from_rotvec(rng.normal(0, 1, (n, 3)) * np.asarray(sigma_rot_rad)).as_matrix()
+    T_meas = T_true @ _T(R, rng.normal(0, 1, (n, 3)) * np.asarray(sigma_pos_mm))
+    table = PoseTable(config=w.table.config, seq=w.table.seq, q_rad=w.table.q_rad, T_0_K=T_meas,
+                      source=f"independent-noise world (seed {seed})", point=w.table.point,
+                      measuring_frame=w.table.measuring_frame)
+    return PivotWorld(table, T_true, w.T_M_base, w.T_K_C, np.zeros(3))
