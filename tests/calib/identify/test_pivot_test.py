@@ -24,7 +24,7 @@ def test_silent_without_a_turn(ur10):
     (1, 1, 3 mm; 4, 4, 1 mrad along / about the camera axes), half of them with 3 mrad joint
     offsets in the true robot. Measured: fired 0 of 30 (0 of 100 per setting over more
     seeds, 0 of 300 with isotropic noise); the p-values spread as a proper test's do (mean
-    0.47 here; over 100 seeds 10 % below 0.05, 26 % below 0.2)."""
+    0.45 here, smallest 0.04; over 100 seeds 10 % below 0.05, 26 % below 0.2)."""
     robot, _ = ur10
     p = []
     for seed in range(30):
