@@ -18,8 +18,9 @@ def _lab(table):
 
 @pytest.mark.slow
 def test_lab_silent_without_a_turn():
-    """Independent noise (1, 1, 3 mm; 4, 4, 1 mrad): measured p 0.37 on the richest
-    model tried; the threshold is 1e-3."""
+    """Independent noise (1, 1, 3 mm; 4, 4, 1 mrad): measured p 0.21 on the richest model
+    tried (full + gravity:joints=4, 31 parameters; the lab keeps the registration); the
+    threshold is 1e-3, the test allows 0.01."""
     lab = _lab(make_independent_world(23, 3).table)
     assert lab.pose_noise is not None and not lab.pose_noise["named"]
     assert lab.pose_noise["p_value"] > 0.01
@@ -28,7 +29,9 @@ def test_lab_silent_without_a_turn():
 
 @pytest.mark.slow
 def test_lab_names_a_planted_turn():
-    """3.4 mrad per axis about (20, -30, 450) mm, 1 mm at the point (the UR10's size)."""
+    """3.4 mrad per axis about (20, -30, 450) mm, 1 mm at the point (the UR10's size).
+    Measured: tested on the full geometry (30 parameters), p 2.5e-4 (no null draw as high),
+    the point 360 mm away (the full geometry pulls it towards the camera)."""
     lab = _lab(make_world(23, 3, sigma_turn_rad=3.4e-3, sigma_pos_mm=1.0).table)
     check = lab.pose_noise
     assert check["named"] and check["n_params"] >= max(s.n_params for s in lab.steps)
