@@ -20,7 +20,7 @@ import logging
 import numpy as np
 
 from calib.calibration import build_model, calibrate
-from calib.identify.pivot_test import P_THRESHOLD, pivot_test
+from calib.identify.pivot_test import MIN_ROWS, P_THRESHOLD, pivot_test
 from calib.utils.errors import ElastocalError
 
 log = logging.getLogger(__name__)
@@ -45,6 +45,8 @@ def lab_pivot_check(robot, poses, lab, *, sigma_pos_mm=None, sigma_rot_rad=None,
     Returns the test's figures plus ``model`` (its label), ``n_params``, ``named`` (the
     finding passes, p below ``P_THRESHOLD``) and the lab's final held-out RMS (mm).
     """
+    if int(np.asarray(poses.observed, bool).all(axis=1).sum()) < MIN_ROWS:
+        return None  # point rows (no rotation): nothing to turn, no extra fit
     richest = richest_tried(lab)
     fit = {"loss": "linear", "sigma_pos_mm": sigma_pos_mm, "sigma_rot_rad": sigma_rot_rad}
     try:
