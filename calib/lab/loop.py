@@ -278,6 +278,10 @@ def run_lab(robot, poses, *, effects=None, order: int = 2, max_steps: int = 6, m
         and the few-parameter physical candidates; the chosen model is then diagnosed once
         and ``LabResult.cv_selection`` records the choice)
 
+    Every run then tests the pose errors of the richest model tried for a turn about a
+    pivot, a measuring-side error (:func:`calib.lab.pose_noise_check.lab_pivot_check`,
+    ``LabResult.pose_noise``; None for point tables).
+
     BLAS runs single-threaded meanwhile (``diagnose_options["threads"]`` overrides it),
     which is as fast on an idle machine and many times faster on a busy one.
     """
