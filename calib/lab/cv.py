@@ -54,6 +54,10 @@ log = logging.getLogger(__name__)
 #: current model's, the new parameters at zero) a few Gauss-Newton steps reach the optimum
 QUICK_ITER = 4
 
+#: the widest model label of a score line (the rest of the line takes 55 characters, so a
+#: line stays within 160); a longer label ends in "..." and its whole spec is in lab.json
+LABEL_COLUMN = 100
+
 
 @dataclass(frozen=True)
 class _SessionOrder(PoseTable):
@@ -220,17 +224,23 @@ class CVSelection:
                "one-standard-error rule"]
         for c in self.choices:
             cur = c.scores[c.chosen]
-            out.append(f"{c.kind} step: kept {cur.label[:60]} ({c.reason})")
+            out.append(f"{c.kind} step: kept {_cut(cur.label, 70)} ({c.reason})")
             order = sorted(range(len(c.scores)), key=lambda i: c.scores[i].cv_rms_mm)[:6]
+            width = min(LABEL_COLUMN, max(len(c.scores[i].label) for i in order))
             for i in order:
                 s, share = c.scores[i], c.wins.get(c.key(i), 0.0)
                 mark = "*" if i == c.chosen else " "
-                out.append(f"  {mark} {s.label[:58]:<58s} {s.n_params:3d} par  CV {s.cv_rms_mm:7.3f} "
-                           f"+- {s.se_mm:.3f} mm  best in {100 * share:3.0f} % of folds")
+                out.append(f"  {mark} {_cut(s.label, width):<{width}s} {s.n_params:3d} par  CV "
+                           f"{s.cv_rms_mm:7.3f} +- {s.se_mm:.3f} mm  best in {100 * share:3.0f} % of folds")
         ch, st = self.chosen, self.start
-        out.append(f"chosen: {ch.label[:80]}; CV {ch.cv_rms_mm:.3f} mm against {st.cv_rms_mm:.3f} mm "
+        out.append(f"chosen: {_cut(ch.label, 90)}; CV {ch.cv_rms_mm:.3f} mm against {st.cv_rms_mm:.3f} mm "
                    "for the starting model")
         return out
+
+
+def _cut(text: str, width: int) -> str:
+    """``text``, or its first ``width - 3`` characters and "..." when it is longer."""
+    return text if len(text) <= width else text[: width - 3] + "..."
 
 
 def _fit_full(robot, poses, geometry, effects, shape, fit_options, prev=None):

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -70,9 +70,14 @@ class LabStep:
     noise_source: str | None = None
     floor_ratio: float | None = None
     validation_rms_mm: float | None = None
+    #: what the step is, when it is neither a start nor an addition (the model chosen by
+    #: repeated cross-validation, diagnosed once)
+    title: str | None = None
 
     @property
     def label(self) -> str:
+        if self.title is not None:
+            return self.title
         if self.added is not None:
             return "+ " + self.added
         return "start: " + (" + ".join(_brief(e) for e in self.effects) or "mdh")
@@ -84,7 +89,7 @@ class LabStep:
             "noise_floor_mm": self.noise_floor_mm, "fit_rms_mm": self.fit_rms_mm,
             "verdict": self.verdict, "suggestion": self.suggestion, "elapsed_s": self.elapsed_s,
             "noise_source": self.noise_source, "floor_ratio": self.floor_ratio,
-            "validation_rms_mm": self.validation_rms_mm,
+            "validation_rms_mm": self.validation_rms_mm, "title": self.title,
         }
 
 
@@ -130,11 +135,7 @@ class LabResult:
     def to_markdown(self, chart: str | None = "error_fall.png") -> str:
         """The log of the steps as a markdown section (the report's "model lab" part)."""
         lines = ["## Model lab", ""]
-        first, last = self.steps[0], self.steps[-1]
-        lines.append(
-            f"Held-out position error {first.heldout_rms_mm:.4f} mm with the starting model, "
-            f"{last.heldout_rms_mm:.4f} mm after {len(self.steps) - 1} added effect(s); "
-            f"{_floor_label(last)} {last.noise_floor_mm:.4f} mm. Stopped: {self.stop_reason}.")
+        lines.append(self._headline())
         val = any(s.validation_rms_mm is not None for s in self.steps)
         lines += ["", "| step | model change | parameters | held-out RMS (mm) | noise floor (mm) |"
                   + (" validation RMS (mm) |" if val else ""),
@@ -165,6 +166,20 @@ class LabResult:
             lines += ["", f"![held-out error per step]({chart})"]
         lines += ["", "Final diagnosis:", "", "```", self.steps[-1].verdict, "```"]
         return "\n".join(lines) + "\n"
+
+    def _headline(self) -> str:
+        """The report's first sentence: where the lab started, where it ended, and why."""
+        first, last = self.steps[0], self.steps[-1]
+        floor = f"{_floor_label(last)} {last.noise_floor_mm:.4f} mm"
+        sel = self.cv_selection
+        if sel is not None:
+            ch, st = sel.chosen, sel.start
+            return (f"Chosen by repeated cross-validation: {ch.label}, CV {ch.cv_rms_mm:.3f} mm "
+                    f"against {st.cv_rms_mm:.3f} mm for the starting model ({st.label}); the chosen "
+                    f"model's held-out error in the diagnosis' folds {last.heldout_rms_mm:.4f} mm, {floor}.")
+        return (f"Held-out position error {first.heldout_rms_mm:.4f} mm with the starting model, "
+                f"{last.heldout_rms_mm:.4f} mm after {len(self.steps) - 1} added effect(s); "
+                f"{floor}. Stopped: {self.stop_reason}.")
 
     def error_fall_figure(self):
         """Matplotlib figure: held-out RMS per step, each added effect named."""
@@ -422,7 +437,8 @@ def _chosen_by_cv(robot, poses, effects, max_steps, method, sigma_pos_mm, sigma_
     st = sel.start
     why = (f"chosen by repeated cross-validation: {chosen.label} ({chosen.cv_rms_mm:.3f} mm) against "
            f"{st.label} ({st.cv_rms_mm:.3f} mm)")
-    return LabResult(steps=lab.steps, final=lab.final, diagnoses=lab.diagnoses, cv_selection=sel,
+    steps = [replace(lab.steps[0], title=f"chosen by CV: {chosen.label}"), *lab.steps[1:]]
+    return LabResult(steps=steps, final=lab.final, diagnoses=lab.diagnoses, cv_selection=sel,
                      stop_reason=why, geometry=chosen.geometry, chebyshev=chebyshev)
 
 

@@ -128,8 +128,12 @@ def _print_lab(args, lab) -> None:
     for s in lab.steps:
         floor = "noise floor" if s.noise_source not in (None, "residual") else "residual-based floor"
         val = "" if s.validation_rms_mm is None else f", validation {s.validation_rms_mm:.4f} mm"
-        say(args, f"step {s.index}: {s.label:<46.46s} held-out {s.heldout_rms_mm:.4f} mm "
-                  f"({floor} {s.noise_floor_mm:.4f} mm, {s.n_params} parameters{val})")
+        tail = (f" held-out {s.heldout_rms_mm:.4f} mm ({floor} {s.noise_floor_mm:.4f} mm, "
+                f"{s.n_params} parameters{val})")
+        head = f"step {s.index}: "
+        room = MAX_LINE - len(head) - len(tail)
+        label = s.label if len(s.label) <= room else s.label[: room - 3] + "..."
+        say(args, head + label + tail)
     say(args, f"stopped: {lab.stop_reason}")
     say(args, lab.steps[-1].verdict)
     for line in pose_noise_lines(lab.final):  # a measuring-side effect no robot model removes

@@ -107,6 +107,10 @@ def test_console_lines_and_replay(tmp_path, capsys):
     out = capsys.readouterr()
     assert not _long_lines(out.out), _long_lines(out.out)
     assert "backlash:joints=" in out.out and "effects-from" in out.out
+    # the diagnosed model is named as the CV's choice, not as a "start" of internal terms
+    assert "step 0: chosen by CV: full + backlash:joints=" in out.out and "chebyshev:order" not in out.out
+    report = (tmp_path / "lab" / "lab.md").read_text()
+    assert "Chosen by repeated cross-validation: full + backlash" in report
     lab = json.loads((tmp_path / "lab" / "lab.json").read_text())
     short = lab["replay"]["short"]
     assert short == lab["cv_selection"]["chosen"]["effects"]  # the starting effect, maybe merged
@@ -159,3 +163,20 @@ def test_tiago_training_only_choice():
     assert set(sel.chosen.effects) == {"load-friction:joints=7", "gravity:joints=7"}
     assert sel.chosen.cv_rms_mm < 0.6 * sel.start.cv_rms_mm
     assert score(sel.final, train, validation)[1] < 2.26
+
+
+def test_cv_lines_keep_long_labels_apart_within_160_characters():
+    """Two models whose labels share their first 58 characters (the old fixed cut) are told
+    apart in the printed lines, and no line exceeds 160 characters."""
+    from calib.lab.cv import CVChoice, CVScore, CVSelection
+
+    base = ("load-friction:joints=7", "gravity:joints=7")
+    a = CVScore("full", base + ("backlash:joints=5",), 46, np.full((3, 5), 4.1), 1.0)
+    b = CVScore("full", base + ("backlash:joints=6",), 46, np.full((3, 5), 4.4), 1.0)
+    assert a.label[:58] == b.label[:58]
+    huge = CVScore("full", base + ("lookup:joints=4:variable=q7",) * 6, 90, np.full((3, 5), 5.0), 1.0)
+    choice = CVChoice("effect", (a, b, huge), 0, {}, "kept", ("a", "b", "huge"))
+    lines = CVSelection([choice], None, 3, 5, 0).lines()
+    assert max(len(x) for x in lines) <= 160
+    assert any(a.label in x for x in lines) and any(b.label in x for x in lines)
+    assert any("..." in x for x in lines)  # the too-long label is cut, visibly
