@@ -164,6 +164,23 @@ class Calibration:
             lines.append(f"{p.name:<34s} {v:14.6g} {std[i]:12.3g}  {p.unit}")
         return "\n".join(lines)
 
+    def effect_sentences(self) -> list[str]:
+        """The fitted effects that say what they found in words, one sentence each with the
+        effect's short name (``gravity:joints=7: arm_6 yields 27 +/- 1.5 mrad per N*m ...``):
+        each effect's :meth:`~calib.effects.Effect.describe` with its values and 1-sigma."""
+        from calib.effects.spec_text import short_spec
+
+        names, robot = self.model.param_names, self.robot
+        std = self.identifiability.std if self.identifiability else np.full(self.params.size, np.nan)
+        out = []
+        for e, s in zip(self.model.terms, self.model._slices):
+            values = {names[i]: float(self.params[i]) for i in range(s.start, s.stop)}
+            stderr = {names[i]: float(std[i]) for i in range(s.start, s.stop)}
+            text = e.describe(robot, values, stderr) if values else None
+            if text:
+                out.append(f"{short_spec(e.spec())}: {text}")
+        return out
+
     # -- persistence -----------------------------------------------------------------
     def to_dict(self) -> dict:
         ident = self.identifiability

@@ -7,7 +7,14 @@ import numpy as np
 from calib.effects.base import Effect, Param
 from calib.effects.gravity import InertialModel, compliance_unit, prismatic_joints
 from calib.effects.registry import register_effect
-from calib.effects.support import JointAngleTerm, approach_direction, as_tuple, joint_list, joints_value
+from calib.effects.support import (
+    JointAngleTerm,
+    approach_direction,
+    as_tuple,
+    joint_label,
+    joint_list,
+    joints_value,
+)
 
 VARIABLES = ("torque", "payload")
 
@@ -131,11 +138,14 @@ class LoadFriction(JointAngleTerm, InertialModel, Effect):
             suffix = self._growth_name(robot, j)[0]
             f = values.get(f"load-friction.j{j}.{suffix}", 0.0)
             se = stderr.get(f"load-friction.j{j}.{suffix}")
+            se_c = stderr.get(f"load-friction.j{j}.coulomb_{u}")
             scale, shown = (1000.0, "mrad") if u == "rad" else (1000.0, "um")
             pm = f" +/- {scale * se:.3g}" if se is not None and np.isfinite(se) else ""
+            pm_c = f" +/- {scale * se_c:.3g}" if se_c is not None and np.isfinite(se_c) else ""
             per = {"torque": "per N*m of gravity torque" if u == "rad" else "per N of axial force",
                    "payload": "per kg of payload"}[self.variable]
-            base = f"joint {j} lags against its motion by {scale * abs(c):.3g} {shown}" if c is not None \
-                else f"joint {j} lags against its motion"
+            who = joint_label(robot, j)
+            base = f"{who} lags against its motion by {scale * abs(c):.3g}{pm_c} {shown}" if c is not None \
+                else f"{who} lags against its motion"
             parts.append(f"{base}, growing by {scale * abs(f):.3g}{pm} {shown} {per}")
         return "; ".join(parts)

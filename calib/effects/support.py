@@ -149,3 +149,13 @@ class DroppableTerm:
         if len(drop) == len(names):
             return None
         return type(self)(**{**self.get_params(), "drop": drop or None})
+
+
+def joint_label(robot, j: int) -> str:
+    """Joint ``j``'s (1-based) name for sentences: the robot's joint name without a
+    ``_joint`` suffix (``arm_6``), or "joint j" when the robot names none."""
+    names = getattr(robot, "joint_names", None) or ()
+    name = names[j - 1] if j - 1 < len(names) else ""
+    if not name or name == f"joint{j}":
+        return f"joint {j}"
+    return name[:-6] if name.endswith("_joint") else name

@@ -158,6 +158,10 @@ class LabResult:
                       "table only; the validation error of the chosen model is optimistic, since "
                       "it chose):", "", "```", *self.selection.lines(), "```",
                       "", f"Chosen model: `{self.selection.spec}`."]
+        found = self.final.effect_sentences()
+        if found:
+            lines += ["", "What the final model's effects found (value +/- 1-sigma):", ""]
+            lines += [f"- {x}" for x in found]
         out = self.final.outliers
         if out is not None and out.rows:
             lines += ["", "Outliers of the final identification (left out of every step's fit and "

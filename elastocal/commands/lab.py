@@ -135,6 +135,8 @@ def _print_lab(args, lab) -> None:
         label = s.label if len(s.label) <= room else s.label[: room - 3] + "..."
         say(args, head + label + tail)
     say(args, f"stopped: {lab.stop_reason}")
+    for line in lab.final.effect_sentences():  # what the model found, in physical units
+        say(args, f"  {line}")
     say(args, lab.steps[-1].verdict)
     for line in pose_noise_lines(lab.final):  # a measuring-side effect no robot model removes
         say(args, line)

@@ -226,3 +226,26 @@ def test_paper_sim_bad_options(tmp_path, capsys):
         assert rc == 2
         assert word in _one_error_line(capsys)
         assert not out.exists()
+
+
+def test_calibrate_says_what_a_physical_effect_found(tmp_path, capsys):
+    """A planted compliance of joint 3, fitted with ``--effects gravity:joints=3``: the
+    summary gives it in physical units with its 1-sigma (not only in model.json), clearly
+    positive. (Its size is not compared with the plant's: the plant's link masses are not the
+    default 1 kg links of the fit, so only the product of compliance and torque is shared.)"""
+    import re
+
+    from calib import save_robot, write_pose_table
+    from synthetic_images.planted import planted_dataset
+
+    ds = planted_dataset("compliance", k=8, joints=3, n=80, seed=2, signature_mm=0.5)
+    save_robot(tmp_path / "robot.toml", ds.robot)
+    write_pose_table(tmp_path / "poses.csv", ds.poses)
+    capsys.readouterr()
+    assert main(["calibrate", "--robot", str(tmp_path / "robot.toml"), "--poses", str(tmp_path / "poses.csv"),
+                 "--geometry", "full", "--no-chebyshev", "--effects", "gravity:joints=3",
+                 "--out", str(tmp_path / "cal")]) == 0
+    out = capsys.readouterr().out
+    m = re.search(r"gravity:joints=3: joint 3 yields ([-0-9.e]+) mrad \+/- ([0-9.e]+) mrad per N\*m", out)
+    assert m, out
+    assert float(m.group(1)) > 3 * float(m.group(2))  # a clear, positive compliance
