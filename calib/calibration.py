@@ -17,6 +17,7 @@ from calib.effects import Chebyshev, Effect
 from calib.effects.registry import parse_effects
 from calib.geometry_levels import GEOMETRY_LEVELS
 from calib.identify import Identifiability, Iteration, Problem, get_method
+from calib.identify.bounds import AtBound, at_bound_records, with_bounds
 from calib.identify.identifiability import analyse_linearisation
 from calib.identify.outliers import OutlierReport, outlier_report
 from calib.identify.reduce import Gauge, reduce_model
@@ -153,21 +154,42 @@ class Calibration:
         p = self.params if params is None else params
         return self.model.residuals(p, poses)
 
+    def _std(self) -> np.ndarray:
+        return self.identifiability.std if self.identifiability else np.full(self.params.size, np.nan)
+
+    def at_bound(self) -> list[AtBound]:
+        """The parameters the identification held at their physical bound (the data prefer
+        a value below it, :mod:`calib.identify.bounds`): bound, preferred value, one-sided
+        upper limit. Their 1-sigma is not a normal sigma."""
+        held = (self.settings.get("bounds") or {}).get("held") or []
+        return at_bound_records(held, self.model.param_names, self.model.param_units, self._std())
+
+    def bound_lines(self) -> list[str]:
+        """One line per parameter held at its bound (for the printed summary)."""
+        return [f"at bound: {b.words()}" for b in self.at_bound()]
+
     def parameter_table(self, max_rows: int | None = None) -> str:
-        """Named parameters with units and 1-sigma, as text."""
-        std = self.identifiability.std if self.identifiability else np.full(self.params.size, np.nan)
+        """Named parameters with units and 1-sigma, as text (a parameter held at its bound
+        shows its one-sided 95 % upper limit instead of a sigma)."""
+        std = self._std()
+        held = {b.name: b for b in self.at_bound()}
         lines = [f"{'parameter':<34s} {'value':>14s} {'1-sigma':>12s}  unit"]
         for i, (p, v) in enumerate(zip(self.model.params, self.params)):
             if max_rows is not None and i >= max_rows:
                 lines.append(f"... {self.params.size - max_rows} more in model.json")
                 break
+            if p.name in held:
+                lines.append(f"{p.name:<34s} {v:14.6g} {'(at bound)':>12s}  {p.unit}; "
+                             f"below {held[p.name].upper_95:.3g} at 95 % (one-sided)")
+                continue
             lines.append(f"{p.name:<34s} {v:14.6g} {std[i]:12.3g}  {p.unit}")
         return "\n".join(lines)
 
     # -- persistence -----------------------------------------------------------------
     def to_dict(self) -> dict:
         ident = self.identifiability
-        std = ident.std if ident is not None else np.full(self.params.size, np.nan)
+        std = self._std()
+        held = {b.name: b for b in self.at_bound()}
         return {
             "format": MODEL_FORMAT,
             "version": MODEL_VERSION,
@@ -189,9 +211,13 @@ class Calibration:
                     "effect": p.effect,
                     "group": p.group,
                     "load_dependent": p.load_dependent,
+                    **({} if p.lower is None else {"lower": p.lower, "at_bound": p.name in held}),
+                    **({"std_is": "not a normal sigma: held at its bound",
+                        "upper_95": held[p.name].upper_95} if p.name in held else {}),
                 }
                 for p, v, s in zip(self.model.params, self.params, std)
             ],
+            "at_bound": [b.to_dict() for b in held.values()],
             "first_step": None if self.first_step is None else self.first_step.tolist(),
             "history": [{k: v for k, v in h.to_dict().items() if k != "elapsed_s"}
                         for h in self.history],
@@ -337,7 +363,7 @@ def calibrate(
     model = model.bind(poses)
     problem = Problem(model, poses, sigma_pos_mm, sigma_rot_rad,
                       _pose_noise_of(pose_pivot_mm, pose_noise))
-    solver = get_method(method)
+    solver = with_bounds(get_method(method), model.lower_bounds())  # Param.lower: active set
     x_start = model.zeros() if x0 is None else np.asarray(x0, dtype=float)
     t0 = time.perf_counter()
     before = problem.summary(x_start)

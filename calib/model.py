@@ -34,6 +34,7 @@ class ParamInfo:
     group: str
     load_dependent: bool
     description: str = ""
+    lower: float | None = None
 
 
 def _as_effects(effects) -> list[Effect]:
@@ -102,6 +103,7 @@ class Model:
                         prm.group,
                         prm.load_dependent,
                         prm.description,
+                        prm.lower,
                     )
                 )
             slices.append(slice(start, start + len(params)))
@@ -143,6 +145,10 @@ class Model:
             if e.label == effect_label:
                 return s
         raise KeyError(f"no effect '{effect_label}' in the model")
+
+    def lower_bounds(self) -> np.ndarray:
+        """Physical lower bounds (P,) of the parameters (``Param.lower``; -inf where none)."""
+        return np.array([-np.inf if p.lower is None else float(p.lower) for p in self.params])
 
     def zeros(self) -> np.ndarray:
         """Parameter vector of the nominal robot (all errors zero)."""

@@ -47,6 +47,9 @@ class Param:
     (``"chebyshev.j3.z0_rad"``). ``unit`` is a human unit string. ``group`` tells the paper's
     adaptive method which weight it gets (``"alpha"``, ``"theta"``, ``"length"``).
     ``load_dependent`` marks elastic terms that change with the payload (paper Step 5).
+    ``lower`` is a physical lower bound (same unit) or None: a compliance (1 / stiffness)
+    cannot be negative, so the identification and the model lab hold an estimate that the
+    data would put below it at the bound and say so (:mod:`calib.identify.bounds`).
     """
 
     name: str
@@ -54,6 +57,7 @@ class Param:
     group: str = "theta"
     load_dependent: bool = False
     description: str = ""
+    lower: float | None = None
 
 
 class Effect:

@@ -75,7 +75,8 @@ class Compliance(Effect):
 
     def parameters(self, robot):
         return [Param(_local_name(robot, j), "mm/N" if robot.prismatic[j - 1] else "rad/(N*m)",
-                      group="theta", load_dependent=False, description=f"compliance of joint {j}")
+                      group="theta", load_dependent=False, description=f"compliance of joint {j}",
+                      lower=0.0)
                 for j in self._check(robot)]
 
     def torques(self, robot, data) -> np.ndarray:

@@ -424,9 +424,9 @@ class Gravity(InertialModel, Effect):
         js = self._joints(robot)
         if self.shared:
             return [Param("rad_per_Nm", "rad/(N*m)", group="theta",
-                          description="compliance of every joint (1 / stiffness)")]
+                          description="compliance of every joint (1 / stiffness)", lower=0.0)]
         return [Param(f"j{j}.{compliance_unit(robot, j)[0]}", compliance_unit(robot, j)[1], group="theta",
-                      description=f"compliance of joint {j} (1 / stiffness)") for j in js]
+                      description=f"compliance of joint {j} (1 / stiffness)", lower=0.0) for j in js]
 
     def joints_of(self, robot):
         return self._joints(robot)
@@ -484,19 +484,17 @@ class Gravity(InertialModel, Effect):
 
     def describe(self, robot, values: dict, stderr: dict) -> str:
         """The compliances in words with their 1-sigma, by joint name ("torso_2 yields 0.4
-        +/- 0.02 mrad per N*m"; a compliance more than 2 sigma below zero is marked as not
-        physical), then the heaviest links' masses (kg) with their 1-sigma when the fit
-        estimated them (``.posterior``, see :func:`calib.lab.diagnose.expand.attach_posterior`)."""
+        +/- 0.02 mrad per N*m"; a compliance at its bound 0, where the fit holds one the
+        data would make negative, is said so with a one-sided upper limit instead: never a
+        negative value), then the heaviest links' masses (kg) with their 1-sigma when the
+        fit estimated them (``.posterior``, see
+        :func:`calib.lab.diagnose.expand.attach_posterior`)."""
         parts = []
         for name, v in values.items():
             local = name.split(".", 1)[1]
             j = int(local.split(".")[0][1:]) if "." in local else None
-            se = stderr.get(name)
-            pm = f" +/- {_scaled(se, local)}" if se is not None and np.isfinite(se) else ""
-            who = _joint_name(robot, j) if j else "every joint"
-            per = "per N" if local.endswith("mm_per_N") else "per N*m"
-            bad = " (negative: not physical)" if se is not None and v < -2 * se else ""
-            parts.append(f"{who} yields {_scaled(v, local)}{pm} {per}{bad}")
+            parts.append(compliance_words(_joint_name(robot, j) if j else "every joint", local, v,
+                                          stderr.get(name)))
         text = "; ".join(parts) + " of gravity torque"
         post = getattr(self, "posterior", None)
         if post is not None:
@@ -505,6 +503,19 @@ class Gravity(InertialModel, Effect):
             text += "; masses " + ", ".join(f"{_joint_name(robot, i + 1)} link {m[i]:.3g} +/- {sm[i]:.2g} kg"
                                             for i in top)
         return text
+
+
+def compliance_words(who: str, local: str, v: float, se: float | None) -> str:
+    """``who`` yields ``v`` (+/- ``se``) per N*m (per N for ``mm_per_N``); a compliance at
+    or below its bound 0 (held there by the fit) as "compliance at 0 (bound)", with the
+    one-sided 95 % upper limit ``1.645 se`` (se: its sigma as if free), never negative."""
+    per = "per N" if local.endswith("mm_per_N") else "per N*m"
+    finite = se is not None and np.isfinite(se)
+    if v <= 0.0:
+        limit = f" (below {_scaled(1.645 * se, local)} {per} at 95 %, one-sided)" if finite else ""
+        return f"{who}: compliance at 0 (bound): the data prefer a negative value, not physical{limit}"
+    pm = f" +/- {_scaled(se, local)}" if finite else ""
+    return f"{who} yields {_scaled(v, local)}{pm} {per}"
 
 
 def _joint_name(robot, j: int) -> str:

@@ -233,6 +233,7 @@ def _calibration_summary(cal, table, geometry, out) -> str:
         f"(median {b['pos_median_mm']:.4g} -> {a['pos_median_mm']:.4g} mm){rot}",
     ]
     lines += frames_summary(cal.model, cal.params)
+    lines += cal.bound_lines()
     lines += cal.outliers.lines()
     lines += pose_noise_lines(cal)
     lines += [f"identifiability: {ident.describe(3)}", f"wrote {out}"]

@@ -153,12 +153,15 @@ def _rms_mm(a: np.ndarray, b: np.ndarray) -> float:
 
 def point_mass_case(joints: int = 8, seed: int = 0, n: int = 200, sag_mm: float = 1.0, drift_mm: float = 0.0,
                     loads=(0.0, 1.0, 2.0), sigma_pos_mm: float = 0.02,
-                    sigma_rot_rad: float = 5e-5) -> GravityCase:
+                    sigma_rot_rad: float = 5e-5, rigid_joints=(), reversed_joints=()) -> GravityCase:
     """The issue's point-mass world on the paper's 8- or 12-joint arm.
 
     sag_mm : RMS move (mm) of the measured frame the gravity sag makes; drift_mm : RMS move
     of a linear drift of one joint's zero over the session (0: none); loads : payloads
-    (kg), cycled over the rows; noise 1-sigma ``sigma_pos_mm`` / ``sigma_rot_rad``."""
+    (kg), cycled over the rows; noise 1-sigma ``sigma_pos_mm`` / ``sigma_rot_rad``;
+    rigid_joints : 1-based joints with zero compliance (the others as before, same draws);
+    reversed_joints : 1-based joints that give way *against* their gravity torque (a
+    negative compliance: not physical, a planted misfit that looks like one)."""
     robot = {8: paper8_robot, 12: paper12_robot}[joints]()
     k = robot.k
     rng = np.random.default_rng([18, joints, seed, int(drift_mm > 0)])
@@ -175,6 +178,8 @@ def point_mass_case(joints: int = 8, seed: int = 0, n: int = 200, sag_mm: float 
     T0 = tool(q)
     unit = _rms_mm(tool(q + _point_torques(true, q, load) * shape), T0)
     c = shape * sag_mm / unit
+    c[np.asarray(rigid_joints, dtype=int) - 1] = 0.0
+    c[np.asarray(reversed_joints, dtype=int) - 1] *= -1.0
     dq = _sagged(lambda qq: _point_torques(true, qq, load), q, c)
     drift = None
     if drift_mm > 0:

@@ -56,7 +56,15 @@ from calib.lab.diagnose.noise import (
     residual_noise,
     sigma_table,
 )
-from calib.lab.diagnose.scoring import RANK_TOL, Score, Scorer, benjamini_hochberg, f_log10_sf, score_block
+from calib.lab.diagnose.scoring import (
+    RANK_TOL,
+    Score,
+    Scorer,
+    benjamini_hochberg,
+    coef_lower,
+    f_log10_sf,
+    score_block,
+)
 from calib.lab.diagnose.screen import screen_outliers
 from calib.lab.diagnose.text import diagnosis_text, suggestion_dict
 from calib.model import Model
@@ -703,8 +711,10 @@ class _Selection:
 
     def _scores(self, idx):
         rss = float(self.r_perp @ self.r_perp)
+        robot = self.scorer.fit.model.robot
         return [score_block(self.C[i], self.Cp[i], self.r_perp, rss, self.dof,
-                            self.pool[i].cand.extra_dof) for i in idx]
+                            self.pool[i].cand.extra_dof, coef_lower(self.pool[i].cand.effect, robot))
+                for i in idx]
 
     def _simplest(self, i, s, others):
         """Occam's razor for nested candidates: if a simpler candidate lies inside the chosen

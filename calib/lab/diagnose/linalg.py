@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
+from calib.identify.bounds import active_set, profiled
+
 #: eigenvalues of the column-scaled Gram matrix below this fraction of the largest count
 #: as zero (singular values below ~1e-6 of the largest)
 GRAM_RTOL = 1e-12
@@ -79,6 +81,8 @@ class Fit:
     r: np.ndarray
     J: np.ndarray
     n_iter: int
+    #: (P,) bool: parameters held at their physical lower bound (None: no bounded parameter)
+    held: np.ndarray | None = None
 
     @property
     def m(self) -> int:
@@ -99,21 +103,57 @@ def _solve_scaled(J, r, lam=0.0):
 
 def fit(model, data, p0, sigma, max_iter: int = 12, xtol: float = 1e-10) -> Fit:
     """Warm-started Gauss-Newton with Levenberg-Marquardt safeguarding (column-scaled,
-    truncated) from ``p0``; returns the :class:`Fit` at the solution."""
+    truncated) from ``p0``; returns the :class:`Fit` at the solution. Parameters with a
+    physical lower bound (``Param.lower``, a compliance) are held at it when the data would
+    put them below (the active set of :mod:`calib.identify.bounds`); ``Fit.held`` names
+    them."""
+    lower = model.lower_bounds()
+    if not np.isfinite(lower).any():
+        return _fit_held(model, data, p0, sigma, max_iter, xtol, None)
+    last: list[Fit] = []
+
+    def run(x, held):
+        last.append(_fit_held(model, data, x, sigma, max_iter, xtol, held if held.any() else None))
+        return last[-1].p
+
+    def kkt(x, held):
+        f = last[-1]
+        return profiled(f.J.T @ f.J, f.J.T @ f.r, held)[0]
+
+    p, held, _ = active_set(run, p0, lower, kkt)
+    f = last[-1]
+    if not np.array_equal(p, f.p):  # rounding put one a hair below its bound: re-evaluate there
+        err, r, J = whitened(model, p, data, sigma)
+        f = Fit(model, data, p, sigma, err, r, J, f.n_iter)
+    f.held = held
+    return f
+
+
+def _fit_held(model, data, p0, sigma, max_iter, xtol, held) -> Fit:
+    """:func:`fit` with the parameters ``held`` (P,) bool (or None) kept at their start."""
     p = np.array(p0, dtype=float)
     err, r, J = whitened(model, p, data, sigma)
+    free = slice(None) if held is None else ~held
+
+    def step(J, r, lam=0.0):
+        if held is None:
+            return _solve_scaled(J, r, lam)
+        dp = np.zeros(p.size)
+        dp[free], wmax = _solve_scaled(J[:, free], r, lam)
+        return dp, wmax
+
     cost = float(r @ r)
     lam = 0.0
     it = 0
     for it in range(1, max_iter + 1):  # noqa: B007
-        dp, wmax = _solve_scaled(J, r, lam)
+        dp, wmax = step(J, r, lam)
         p_new = p + dp
         err_n, r_n, J_n = whitened(model, p_new, data, sigma)
         cost_n = float(r_n @ r_n)
         tries = 0
         while not (np.isfinite(cost_n) and cost_n <= cost * (1 + 1e-12)) and tries < 8:
             lam = max(10 * lam, 1e-6 * wmax)
-            dp, _ = _solve_scaled(J, r, lam)
+            dp, _ = step(J, r, lam)
             p_new = p + dp
             err_n, r_n, J_n = whitened(model, p_new, data, sigma)
             cost_n = float(r_n @ r_n)

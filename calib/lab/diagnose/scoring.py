@@ -9,6 +9,12 @@ With ``q`` separable directions and ``RSS = |r_perp|^2`` on ``dof`` degrees of f
 candidate is absent (whatever the true noise level: it cancels). Absorption is how much
 of the candidate the model already mimics: ``1 - |C_perp b|^2 / |C b|^2`` for the fitted
 direction ``b``, 1 for a candidate the model fully contains.
+
+Sign-constrained parameters (``Param.lower``, a compliance): when the fitted direction
+would put one below its bound, the candidate is fitted with it held there (the active set
+of :mod:`calib.identify.bounds` on the projected columns), so a candidate is never credited
+with what only a non-physical value explains; ``q`` stays that of the free fit (the test
+is then conservative).
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import special, stats
 
+from calib.identify.bounds import active_set, profiled
 from calib.lab.diagnose.candidates import Candidate
 from calib.lab.diagnose.columns import ColumnFactory
 from calib.lab.diagnose.linalg import Projector, col_norms
@@ -55,11 +62,13 @@ class Score:
         return float(10.0**self.log10_p)
 
 
-def score_block(C, C_perp, r_perp, rss, dof_res, extra_dof: int = 0) -> Score:
+def score_block(C, C_perp, r_perp, rss, dof_res, extra_dof: int = 0, lower=None) -> Score:
     """Score test of whitened columns ``C`` (m, q) with projections ``C_perp``.
 
     ``extra_dof`` adds degrees of freedom for shape options that were searched on this
-    residual (e.g. an estimated camera axis), keeping the p-value honest.
+    residual (e.g. an estimated camera axis), keeping the p-value honest. ``lower`` (q,)
+    or None: lower bounds of the coefficients (param units, -inf where none; see the
+    module docstring).
     """
     D = col_norms(C)
     Cn, Cpn = C / D, C_perp / D
@@ -75,6 +84,10 @@ def score_block(C, C_perp, r_perp, rss, dof_res, extra_dof: int = 0) -> Score:
     b = U[:, keep].T @ r_perp
     ss = float(b @ b)
     beta = Vt[keep].T @ (b / s[keep])  # normalised-column coefficients
+    if lower is not None and np.any(beta < np.asarray(lower, float) * D):
+        beta = bounded_coefficients(Cpn, r_perp, np.asarray(lower, float) * D, beta)
+        left = r_perp - Cpn @ beta
+        ss = max(float(r_perp @ r_perp - left @ left), 0.0)
     fitted = Cn @ beta
     full = float(fitted @ fitted)
     absorption = 1.0 - ss / full if full > 0 else 1.0
@@ -85,6 +98,40 @@ def score_block(C, C_perp, r_perp, rss, dof_res, extra_dof: int = 0) -> Score:
     log10_p = f_log10_sf(f, q_test, den_dof)
     return Score(q, dof_res, ss, float(f), log10_p, float(np.clip(absorption, 0.0, 1.0)),
                  float(np.clip(1.0 - s[0] ** 2, 0.0, 1.0)), col_free, beta / D)
+
+
+def bounded_coefficients(A: np.ndarray, r: np.ndarray, lower: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """Least squares ``A x ~= r`` (m, q) with ``x >= lower`` (-inf where none) by the active
+    set of :mod:`calib.identify.bounds` from the free solution ``start``; free
+    coefficients by a truncated solve (singular values below :data:`RANK_TOL`)."""
+    def fit(x, held):
+        out = np.where(held, x, 0.0)
+        free = ~held
+        if free.any():
+            U, s, Vt = np.linalg.svd(A[:, free], full_matrices=False)
+            k = s > RANK_TOL
+            out[free] = Vt[k].T @ ((U[:, k].T @ (r - A[:, held] @ x[held])) / s[k])
+        return out
+
+    def kkt(x, held):
+        return profiled(A.T @ A, A.T @ (r - A @ x), held)[0]
+
+    first = {"done": False}
+
+    def fit_first(x, held):  # the free solution is known: the first round reuses it
+        if not first["done"] and not held.any():
+            first["done"] = True
+            return start
+        return fit(x, held)
+
+    return active_set(fit_first, np.zeros(A.shape[1]), lower, kkt)[0]
+
+
+def coef_lower(effect, robot) -> np.ndarray | None:
+    """Lower bounds (q,) of a candidate's coefficients (its parameters start at zero: the
+    bounds themselves), or None when it has no bounded parameter."""
+    lo = np.array([-np.inf if p.lower is None else float(p.lower) for p in effect.parameters(robot)])
+    return lo if np.isfinite(lo).any() else None
 
 
 def f_log10_sf(f: float, d1: float, d2: float) -> float:
@@ -145,8 +192,10 @@ class Scorer:
                 j += 1
             A, slices = self.columns(cands[i:j])
             Ap = self.proj.perp(A)
+            robot = self.fit.model.robot
             for c, s in zip(cands[i:j], slices):
-                sc = score_block(A[:, s], Ap[:, s], self.r_perp, self.rss, self.dof, c.extra_dof)
+                sc = score_block(A[:, s], Ap[:, s], self.r_perp, self.rss, self.dof, c.extra_dof,
+                                 coef_lower(c.effect, robot))
                 out.append((sc, A[:, s].copy()))  # a copy: the chunk itself is freed
             i = j
         return out

@@ -107,9 +107,7 @@ def _describe(res) -> str:
             return "; ".join(f"{n.split('.')[1].replace('xq', ' x q')} moves joint {n.split('.')[2][1:-4]} "
                              f"by {_deg(abs(x))} at the joint limits" for n, x in v.items())
         if name == "compliance":
-            return "; ".join(f"joint {j} gives {_deg(abs(x[0]))} per N*m of gravity torque "
-                             f"(stiffness {1.0 / abs(x[0]):.3g} N*m/rad)" if x[0] else f"joint {j}: zero"
-                             for j, x in sorted(_by_joint(v, "rad_per_Nm").items()))
+            return _compliance_words(v, getattr(res, "stderr", {}))
         if name == "payload":
             return "; ".join(f"joint {j}'s elastic error changes by up to {_deg(float(np.sum(np.abs(x))))} "
                              "per kg of payload" for j, x in sorted(_by_joint(v, "rad_per_kg").items()))
@@ -137,6 +135,27 @@ def _describe(res) -> str:
     except (KeyError, ValueError, IndexError, ZeroDivisionError):
         pass
     return _parameter_words(res)
+
+
+def _compliance_words(values: dict, stderr: dict) -> str:
+    """The compliance effect's joints in words: deflection per N*m (per N) of gravity torque
+    and stiffness; a compliance at its bound 0 (the fit holds one the data would make
+    negative) as such, never a negative value."""
+    parts = []
+    for n, x in values.items():
+        j = n.split(".")[1][1:]
+        unit, per = ("mm", "N") if n.endswith("mm_per_N") else ("rad", "N*m")
+        if x <= 0.0:
+            se = stderr.get(n)
+            limit = (f" (below {1.645 * se:.3g} {unit} per {per} at 95 %, one-sided)"
+                     if se is not None and np.isfinite(se) else "")
+            parts.append(f"joint {j}: compliance at 0 (bound): the data prefer a negative value, "
+                         f"not physical{limit}")
+            continue
+        amount = _deg(x) if unit == "rad" else f"{1000 * x:.3g} um"
+        parts.append(f"joint {j} gives {amount} per {per} of gravity torque "
+                     f"(stiffness {1.0 / x:.3g} {per}/{unit})")
+    return "; ".join(parts)
 
 
 def _describe_drift(v: dict) -> str:
