@@ -121,4 +121,7 @@ def test_describe_uses_joint_names_and_flags_negative_compliance():
     text = g.describe(case.robot, {"gravity.j2.rad_per_Nm": 4e-4, "gravity.j9.rad_per_Nm": -1e-3},
                       {"gravity.j2.rad_per_Nm": 2e-5, "gravity.j9.rad_per_Nm": 1e-4})
     assert "torso_2 yields 0.4 mrad +/- 0.02 mrad per N*m" in text
-    assert "arm_left_7 yields -1 mrad" in text and "not physical" in text
+    # a negative compliance (only an older fit gives one: fits now hold it at 0) is never
+    # printed as a value: the bound is, flagged as the data's non-physical preference
+    assert "arm_left_7: compliance at 0 (bound)" in text and "not physical" in text
+    assert "-1 mrad" not in text
