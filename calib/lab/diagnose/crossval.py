@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from calib.lab.diagnose.linalg import cholesky_solver, col_norms
+from calib.lab.diagnose.noise import noise_rows, row_sigma_pos
 
 
 def make_folds(data, n_folds: int = 5, kind: str = "configuration", seed: int = 0) -> list[np.ndarray]:
@@ -50,7 +51,9 @@ class HeldOut:
 
     errors_mm : (n,) held-out position error of every row (mm)
     rms_mm : RMS of errors_mm
-    floor_mm : expected held-out RMS if only measurement noise were left (sigmas as given)
+    floor_mm : expected held-out RMS if only measurement noise were left (sigmas as given),
+        over the rows whose sigma counts as noise (a sigma far above the median is a bound:
+        :func:`calib.lab.diagnose.noise.noise_rows`)
     floor_noise_mm : its measurement part alone (sqrt of the mean sum of position variances)
     chi2_rows : (n,) held-out squared error of every row over all six components, in noise
         units (orientation counts too: an effect of the last joints may show only there)
@@ -92,8 +95,9 @@ def linear_cv(J: np.ndarray, r: np.ndarray, sigma: np.ndarray, folds, C: np.ndar
         lev_var[idx] = np.sum(H[:, :3] * sigma[idx, :3] ** 2, axis=1)
     errs = np.linalg.norm(err_pos, axis=1)
     noise_var = np.sum(sigma[:, :3] ** 2, axis=1)
-    return HeldOut(errs, float(np.sqrt(np.mean(errs**2))),
-                   float(np.sqrt(np.mean(noise_var + lev_var))), float(np.sqrt(np.mean(noise_var))), chi2)
+    keep = noise_rows(row_sigma_pos(sigma))  # a row whose sigma is a bound is no noise (noise.py)
+    floor, noise = np.sqrt(np.mean((noise_var + lev_var)[keep])), np.sqrt(np.mean(noise_var[keep]))
+    return HeldOut(errs, float(np.sqrt(np.mean(errs**2))), float(floor), float(noise), chi2)
 
 
 def paired_improvement(before: np.ndarray, after: np.ndarray) -> float:

@@ -16,6 +16,12 @@ counts every misfit as noise. In order of preference (:func:`independent_noise`)
    of freedom per component. Measured from different sides or at different times, the
    scatter also holds backlash or drift: an upper bound of the noise then.
 
+A row whose stated position sigma is more than :data:`BOUND_SIGMA_FACTOR` times the
+median is taken as a *bound* (a row the measuring side could not pin down), not as noise:
+it keeps its sigma as the weight of its row, but the floor and the pooled degrees of
+freedom come from the other rows (:func:`noise_rows`), so that three such rows in a hundred
+do not raise the floor of all. Without such rows nothing changes.
+
 The residual estimate (:func:`estimate_sigmas`) stays as the fallback that whitens the fit
 when none of these exists; it is labelled ``residual`` and the verdict never calls a
 residual-based floor "the noise floor".
@@ -39,6 +45,25 @@ from calib.utils import se3
 SOURCES = ("table", "given", "repeats", "residual")
 #: fewest pooled degrees of freedom (position components) repeats must give to be used
 MIN_REPEAT_DOF = 6
+#: a row whose position sigma exceeds this multiple of the median sigma is a bound, not
+#: noise: the floor leaves it out (module docstring)
+BOUND_SIGMA_FACTOR = 10.0
+
+
+def noise_rows(sigma_pos_mm) -> np.ndarray:
+    """(n,) bool: the rows whose position 1-sigma (n,) mm counts as noise for the floor,
+    those at most :data:`BOUND_SIGMA_FACTOR` times the median (all rows when the median
+    is not positive)."""
+    s = np.asarray(sigma_pos_mm, dtype=float)
+    med = float(np.median(s)) if s.size else 0.0
+    if not med > 0:
+        return np.ones(s.shape, bool)
+    return s <= BOUND_SIGMA_FACTOR * med
+
+
+def row_sigma_pos(sigma: np.ndarray) -> np.ndarray:
+    """(n,) RMS position 1-sigma (mm) of each row of a sigma table (n, 6)."""
+    return np.sqrt(np.mean(np.asarray(sigma, float)[:, :3] ** 2, axis=1))
 
 
 @dataclass(frozen=True)
@@ -65,8 +90,9 @@ class NoiseEstimate:
 
     @property
     def sigma_pos_mm(self) -> float:
-        """RMS position sigma over the rows (mm)."""
-        return float(np.sqrt(np.mean(self.sigma[:, :3] ** 2)))
+        """RMS position sigma over the rows that count as noise (mm, :func:`noise_rows`)."""
+        keep = noise_rows(row_sigma_pos(self.sigma))
+        return float(np.sqrt(np.mean(self.sigma[keep, :3] ** 2)))
 
     @property
     def sigma_rot_rad(self) -> float:
@@ -153,8 +179,9 @@ def independent_noise(data, sigma_pos_mm=None, sigma_rot_rad=None) -> NoiseEstim
     if data.sigma_pos_mm is not None:
         sp = np.asarray(data.sigma_pos_mm, float)
         if data.sigma_dof is not None:
-            dof = pooled_dof(sp**2, data.sigma_dof)
-            how = (f"pooled over {data.n} rows (their own dof {_fmt_dof(np.median(data.sigma_dof))} "
+            keep = noise_rows(sp)
+            dof = pooled_dof(sp[keep] ** 2, np.asarray(data.sigma_dof, float)[keep])
+            how = (f"pooled over {int(keep.sum())} rows (their own dof {_fmt_dof(np.median(data.sigma_dof))} "
                    f"each, {dof:.0f} together)")
         else:
             dof, how = math.inf, "taken as exact (the table states no sigma_dof)"
