@@ -204,6 +204,7 @@ def short_effects(d, s) -> str:
 def suggestion_dict(d, s) -> dict:
     """JSON entry of one suggestion."""
     cls = available_effects().get(s.name)
+    held = _held_names(s)
     return {
         "effect": s.name,
         "joints": [int(j) for j in s.joints],
@@ -221,12 +222,22 @@ def suggestion_dict(d, s) -> dict:
         "absorption": s.score.absorption,
         "improvement_z": s.improvement_z,
         "folds": getattr(s.cand.effect, "cv_groups", "configuration"),
-        "parameters": {n: {"value": x, "unit": s.units.get(n, "")} for n, x in s.values.items()},
+        "parameters": {n: {"value": x, "unit": s.units.get(n, ""), **({"at_bound": True} if n in held else {})
+                           } for n, x in s.values.items()},  # at_bound: held at 0, not a normal estimate
         "explanation": cls.explanation if cls is not None else "",
         "description": describe_fit(s),
         **({"harmonics_stderr_cycles_per_rev": list(s.shape_stderr)}
            if getattr(s, "shape_stderr", None) else {}),
     }
+
+
+def _held_names(s) -> set:
+    """Parameters of a suggestion's refit held at their physical bound (a compliance the
+    data would make negative, :mod:`calib.identify.bounds`)."""
+    f = getattr(s, "refit", None)
+    if f is None or getattr(f, "held", None) is None:
+        return set()
+    return {n for n, h in zip(f.model.param_names, f.held) if h}
 
 
 def format_p(lp: float) -> str:

@@ -20,7 +20,7 @@ from calib.lab.diagnose.candidates import make_candidate
 from calib.lab.diagnose.linalg import fit
 from calib.lab.diagnose.noise import sigma_table
 from calib.lab.diagnose.scoring import Scorer, score_block
-from calib.lab.diagnose.text import _compliance_words, describe_fit
+from calib.lab.diagnose.text import _compliance_words, describe_fit, suggestion_dict
 from calib.robot.nominal import paper8_robot
 from elastocal.worlds.gravity_world import point_mass_case
 
@@ -80,6 +80,9 @@ def test_the_lab_holds_a_reversed_joint_at_zero():
     grav = [s for s in d.suggestions if s.name == "gravity"]
     assert grav and grav[0].values["gravity.j3.rad_per_Nm"] == 0.0
     assert "joint 3: compliance at 0 (bound)" in describe_fit(grav[0])
+    entry = suggestion_dict(d, grav[0])["parameters"]
+    assert entry["gravity.j3.rad_per_Nm"].get("at_bound")
+    assert not entry["gravity.j2.rad_per_Nm"].get("at_bound")
     for s in d.suggestions + [r for r in d.results if r.values]:
         if s.name in ("gravity", "compliance"):
             assert min(s.values.values()) >= 0.0, s.spec
