@@ -234,6 +234,7 @@ def _calibration_summary(cal, table, geometry, out) -> str:
     ]
     lines += frames_summary(cal.model, cal.params)
     lines += [f"  {line}" for line in cal.effect_sentences()]
+    lines += cal.bound_lines()
     lines += cal.outliers.lines()
     lines += pose_noise_lines(cal)
     lines += [f"identifiability: {ident.describe(3)}", f"wrote {out}"]

@@ -107,9 +107,7 @@ def _describe(res) -> str:
             return "; ".join(f"{n.split('.')[1].replace('xq', ' x q')} moves joint {n.split('.')[2][1:-4]} "
                              f"by {_deg(abs(x))} at the joint limits" for n, x in v.items())
         if name == "compliance":
-            return "; ".join(f"joint {j} gives {_deg(abs(x[0]))} per N*m of gravity torque "
-                             f"(stiffness {1.0 / abs(x[0]):.3g} N*m/rad)" if x[0] else f"joint {j}: zero"
-                             for j, x in sorted(_by_joint(v, "rad_per_Nm").items()))
+            return _compliance_words(v, getattr(res, "stderr", {}))
         if name == "payload":
             return "; ".join(f"joint {j}'s elastic error changes by up to {_deg(float(np.sum(np.abs(x))))} "
                              "per kg of payload" for j, x in sorted(_by_joint(v, "rad_per_kg").items()))
@@ -137,6 +135,27 @@ def _describe(res) -> str:
     except (KeyError, ValueError, IndexError, ZeroDivisionError):
         pass
     return _parameter_words(res)
+
+
+def _compliance_words(values: dict, stderr: dict) -> str:
+    """The compliance effect's joints in words: deflection per N*m (per N) of gravity torque
+    and stiffness; a compliance at its bound 0 (the fit holds one the data would make
+    negative) as such, never a negative value."""
+    parts = []
+    for n, x in values.items():
+        j = n.split(".")[1][1:]
+        unit, per = ("mm", "N") if n.endswith("mm_per_N") else ("rad", "N*m")
+        if x <= 0.0:
+            se = stderr.get(n)
+            limit = (f" (below {1.645 * se:.3g} {unit} per {per} at 95 %, one-sided)"
+                     if se is not None and np.isfinite(se) else "")
+            parts.append(f"joint {j}: compliance at 0 (bound): the data prefer a negative value, "
+                         f"not physical{limit}")
+            continue
+        amount = _deg(x) if unit == "rad" else f"{1000 * x:.3g} um"
+        parts.append(f"joint {j} gives {amount} per {per} of gravity torque "
+                     f"(stiffness {1.0 / x:.3g} {per}/{unit})")
+    return "; ".join(parts)
 
 
 def _describe_drift(v: dict) -> str:
@@ -185,6 +204,7 @@ def short_effects(d, s) -> str:
 def suggestion_dict(d, s) -> dict:
     """JSON entry of one suggestion."""
     cls = available_effects().get(s.name)
+    held = _held_names(s)
     return {
         "effect": s.name,
         "joints": [int(j) for j in s.joints],
@@ -202,12 +222,22 @@ def suggestion_dict(d, s) -> dict:
         "absorption": s.score.absorption,
         "improvement_z": s.improvement_z,
         "folds": getattr(s.cand.effect, "cv_groups", "configuration"),
-        "parameters": {n: {"value": x, "unit": s.units.get(n, "")} for n, x in s.values.items()},
+        "parameters": {n: {"value": x, "unit": s.units.get(n, ""), **({"at_bound": True} if n in held else {})
+                           } for n, x in s.values.items()},  # at_bound: held at 0, not a normal estimate
         "explanation": cls.explanation if cls is not None else "",
         "description": describe_fit(s),
         **({"harmonics_stderr_cycles_per_rev": list(s.shape_stderr)}
            if getattr(s, "shape_stderr", None) else {}),
     }
+
+
+def _held_names(s) -> set:
+    """Parameters of a suggestion's refit held at their physical bound (a compliance the
+    data would make negative, :mod:`calib.identify.bounds`)."""
+    f = getattr(s, "refit", None)
+    if f is None or getattr(f, "held", None) is None:
+        return set()
+    return {n for n, h in zip(f.model.param_names, f.held) if h}
 
 
 def format_p(lp: float) -> str:
