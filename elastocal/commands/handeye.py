@@ -122,6 +122,10 @@ def _everyday_options(p) -> None:
     g.add_argument("--robot-sigma", nargs=2, type=positive_float, default=None,
                    metavar=("MM", "MRAD"), help="1-sigma of every flange pose when the file "
                    "gives none (default 0.1 mm, 0.2 mrad; a nominal URDF is often mm off)")
+    g.add_argument("--pose-table", type=Path, default=None, metavar="points.csv",
+                   help="with --joints: also write the camera poses as pose rows in a measuring "
+                   "frame (docs/points.md), for 'calibrate --points points.csv --robot ... "
+                   "--geometry full': the robot's kinematic errors with the board and the camera")
 
 
 def _pair(cam, rob):
@@ -158,6 +162,8 @@ def _everyday_inputs(args):
         raise InputError("--joints needs --robot (robot.toml or arm.urdf with --base/--tip)")
     if args.robot is not None and args.joints is None:
         raise InputError("--robot is used with --joints only (--robot-poses are flange poses)")
+    if args.pose_table is not None and args.joints is None:
+        raise InputError("--pose-table needs --joints with --robot (the rows hold joint values)")
     if args.camera_images is not None:
         if args.camera is None or args.board is None:
             raise InputError("--camera-images needs both --camera and --board")
@@ -168,10 +174,10 @@ def _everyday_inputs(args):
                                 tuple(args.camera_sigma or DEFAULT_CAMERA_SIGMA))
     rsig = tuple(args.robot_sigma or DEFAULT_ROBOT_SIGMA)
     if args.joints is not None:
-        rob, _ = read_joint_poses(args.joints, robot_from_args(args), rsig)
-    else:
-        rob = read_robot_poses(args.robot_poses, rsig)
-    return cam, rob
+        robot = robot_from_args(args)
+        rob, q = read_joint_poses(args.joints, robot, rsig)
+        return cam, rob, (robot, q)
+    return cam, read_robot_poses(args.robot_poses, rsig), None
 
 
 def _board_poses_from_images(folder, camera_file, board_file, floor_px):
@@ -204,7 +210,9 @@ def cmd_everyday(args) -> int:
     inputs = (args.camera_poses, args.camera_images, args.camera, args.board, args.robot_poses,
               args.joints, args.robot)
     check_output_file(args.out, inputs, option="--out")
-    cam, rob = _everyday_inputs(args)
+    if args.pose_table is not None:
+        check_output_file(args.pose_table, (*inputs, args.out), option="--pose-table")
+    cam, rob, joints = _everyday_inputs(args)
     both, unpaired = _pair(cam, rob)
     if len(both) < 4:
         raise InputError(f"only {len(both)} pose ids are in both {cam.path} and {rob.path} "
@@ -227,7 +235,27 @@ def cmd_everyday(args) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out, json.dumps(res.to_json(), indent=1) + "\n")
     print_unless_quiet(args, f"wrote {args.out}")
+    if args.pose_table is not None:
+        _write_pose_table(args, joints, [cam.ids[i] for i in ic], joints[1][ir], cam.T[ic], cam.cov[ic])
     if not res.trusted:
         print(f"warning: {args.out} was written with --force although: "
               + "; ".join(res.untrusted_reasons), file=sys.stderr)
     return 0
+
+
+def _write_pose_table(args, joints, ids, q_rad, T_cam_board, cov_camera) -> None:
+    """``--pose-table``: the paired camera poses as measuring-frame pose rows."""
+    from calib.tables.pointtable import point_table_text
+    from calib.utils.fileio import atomic_write_text
+    from handeye.pose_rows import measuring_frame_rows
+
+    robot = joints[0]
+    source = str(args.camera_poses or args.camera_images)
+    table = measuring_frame_rows(args.setup, ids, q_rad, T_cam_board, cov_camera, source=source)
+    args.pose_table.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(args.pose_table, point_table_text(table, robot))
+    tool, frame = ("camera", "board") if args.setup == "eye-in-hand" else ("board", "camera")
+    print_unless_quiet(args, f"wrote {args.pose_table}: {table.n} pose rows of the {tool} in the {frame} "
+                             f"frame; 'calibrate --points {args.pose_table} --robot {args.robot} ... "
+                             "--geometry full' estimates the robot's kinematic errors with both frames "
+                             "(6D each)")
