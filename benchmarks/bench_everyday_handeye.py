@@ -8,11 +8,15 @@ Prints, for 20 poses per data set:
    spread of the estimates over the mean reported 1-sigma (1 = the uncertainty is right);
 2. random geometries (a new world and new views per seed): the same error figures and the
    share of results whose error is within the reported covariance (chi-square 6 at 99 %);
-3. 1 of 20 pose pairs (5 %) corrupted, gross (3-30 mm, 0.5-5 deg) and subtle (0.05-1 mm,
-   0.01-0.2 deg, i.e. 1-20 robot sigmas): how many corrupted pairs are named as outliers, good pairs wrongly
-   named, and how many results are trusted while wrong (X's error beyond the reported
-   covariance at p 1e-3, chi-square 6 > 22.5, which clean data reach once in 1000 runs by
-   chance; and at p 1e-4, > 27.9);
+3. 1 of 20 pose pairs (5 %) corrupted, gross (3-30 mm, 0.5-5 deg), subtle (0.05-1 mm,
+   0.01-0.2 deg, i.e. 1-20 robot sigmas) and near the detection limit (0.05-0.3 mm,
+   0.005-0.03 deg: mostly not detectable), each against the same world and noise without the
+   corruption (the clean twin): how many corrupted pairs are named as outliers, good pairs
+   wrongly named, the mean inflation of X's sigma, and whether the reported covariance is
+   honest: the share of trusted results whose X error is beyond it at p 0.05 and 0.01 and
+   the mean chi-square 6 (0.05, 0.01, 6 when it is right), and the count trusted while
+   wrong (beyond p 1e-3, chi-square 6 > 22.5, and p 1e-4, > 27.9) with the count an honest
+   covariance gives by chance (n x 1e-3);
 4. eye-to-hand, the same Monte Carlo on fewer seeds;
 5. the UR10 set of tests/data/ur10_handeye (camera in the board frame, joints,
    URDF to wrist_3_link) with the default sigmas and with 1 mm / 1 mrad and 3 mm / 6 mrad
@@ -113,25 +117,36 @@ def random_geometries(seeds):
           + " ".join(f"{v:.3f}" for v in np.sqrt(np.mean(z ** 2, axis=0))))
 
 
-def corrupted(seeds, label, mm, deg):
-    named = false = trusted = wrong_trusted = wrong_4 = 0
-    worst = 0.0
+def _tails(m, t):
+    """Shares of the trusted results (m: chi2_6 of X's error, t: trusted) beyond p 0.05 / 0.01,
+    their mean (6 when the covariance is right) and the counts beyond p 1e-3 / 1e-4."""
+    mt = m[t] if np.any(t) else np.array([np.nan])
+    return (f"beyond p 0.05 {np.mean(mt > chi2_dist.isf(0.05, 6)):.3f}, 0.01 "
+            f"{np.mean(mt > chi2_dist.isf(0.01, 6)):.3f}, mean chi2_6 {np.mean(mt):.2f}; trusted "
+            f"while wrong {int(np.sum(t & (m > WRONG)))} at p 1e-3 (chance {t.sum() * 1e-3:.2f}), "
+            f"{int(np.sum(t & (m > WRONG_4)))} at p 1e-4; largest chi2_6 of a trusted X {np.max(mt):.1f}")
+
+
+def corrupted(seeds, classes):
+    """Per seed one world, solved clean and with 1 of 20 pairs corrupted by each class
+    (label, mm range, deg range); prints one line per class and the clean twin's."""
+    rows = {lab: [] for lab in ["clean"] + [c[0] for c in classes]}
     for seed in range(seeds):
-        world = default_eye_in_hand_world(2000 + seed, corrupt_mm=mm, corrupt_deg=deg)
-        res, s = run_once(world, np.random.default_rng(seed), corrupt=1)
-        e = _error(res.X, s.X_true)
-        m = float(e @ np.linalg.solve(res.cov[:6, :6], e))
-        named += set(s.corrupted) <= set(res.outliers)
-        false += len(set(res.outliers) - set(s.corrupted))
-        trusted += res.trusted
-        wrong_trusted += res.trusted and m > WRONG
-        wrong_4 += res.trusted and m > WRONG_4
-        if res.trusted:
-            worst = max(worst, m)
-    print(f"[1 of 20 pairs corrupted, {label}, {seeds} seeds] corrupted pair named {named}/{seeds}, "
-          f"good pairs named {false}, trusted {trusted}, trusted while wrong {wrong_trusted} "
-          f"at p 1e-3 (chi2_6 > {WRONG:.1f}; clean data give {seeds * 1e-3:.2f} by chance), "
-          f"{wrong_4} at p 1e-4 (> {WRONG_4:.1f}); largest chi2_6 of a trusted X {worst:.1f}")
+        for lab, mm, deg in [("clean", (3.0, 30.0), (0.5, 5.0))] + list(classes):
+            world = default_eye_in_hand_world(2000 + seed, corrupt_mm=mm, corrupt_deg=deg)
+            res, s = run_once(world, np.random.default_rng(seed), corrupt=int(lab != "clean"))
+            e = _error(res.X, s.X_true)
+            rows[lab].append((float(e @ np.linalg.solve(res.cov[:6, :6], e)), res.trusted,
+                              set(s.corrupted) <= set(res.outliers),
+                              len(set(res.outliers) - set(s.corrupted)), res.factor))
+    for lab, (_, mm, deg) in zip(rows, [("clean", None, None)] + list(classes)):
+        m, t, named, false, f = (np.array(v) for v in zip(*rows[lab]))
+        what = "clean twins" if lab == "clean" else f"1 of 20 pairs off by {mm[0]:g}-{mm[1]:g} mm, "\
+            f"{deg[0]:g}-{deg[1]:g} deg"
+        print(f"[{lab}: {what}, {seeds} seeds] corrupted pair named {int(named.sum())}/{seeds}, "
+              f"good pairs named {int(false.sum())}, trusted {int(t.sum())}, X sigma inflated "
+              f"x{np.mean(f):.3f} on average")
+        print("  " + _tails(m, t.astype(bool)))
 
 
 def _ur10_files(folder):
@@ -187,8 +202,9 @@ def main():
     if "random" in parts:
         random_geometries(a.seeds // 2)
     if "corrupted" in parts:
-        corrupted(a.seeds // 2, "gross", (3.0, 30.0), (0.5, 5.0))
-        corrupted(a.seeds // 2, "subtle", (0.05, 1.0), (0.01, 0.2))
+        corrupted(a.seeds // 2, [("gross", (3.0, 30.0), (0.5, 5.0)),
+                                 ("subtle", (0.05, 1.0), (0.01, 0.2)),
+                                 ("near the detection limit", (0.05, 0.3), (0.005, 0.03))])
     if "eye-to-hand" in parts:
         monte_carlo(max(a.seeds // 4, 10), setup="eye-to-hand")
     if "ur10" in parts:

@@ -167,13 +167,40 @@ def _covariance(J):
         return np.full((12, 12), np.nan)
 
 
-def _outliers(X, Z, A, B, SA, SB, p_outlier):
-    """Boolean (n,) of the poses whose chi-square (6 dof) is beyond the family-wise
-    ``p_outlier`` after the robust scale (median chi-square over its expectation, >= 1),
-    and that scale."""
+def _jacobian(X, Z, A, B, SA, SB, step=1e-6):
+    """Whitened residuals f (n, 6) at (X, Z) and their Jacobian J (n, 6, 12) per chart
+    step [dX, dZ] (mm, rad; central differences of ``step``)."""
+    W = _whitener(_residual_cov(X, B, SA, SB))
+    f = _residuals(np.zeros(12), X, Z, A, B, W)
+    J = np.empty((f.size, 12))
+    for k in range(12):
+        d = np.zeros(12)
+        d[k] = step
+        J[:, k] = (_residuals(d, X, Z, A, B, W) - _residuals(-d, X, Z, A, B, W)) / (2 * step)
+    return f.reshape(-1, 6), J.reshape(-1, 6, 12)
+
+
+def _studentized(X, Z, A, B, SA, SB, kept):
+    """(n,) chi-square (6 dof) of each pose's whitened residual against its own covariance
+    under the linearised fit on the ``kept`` poses: ``I - H_ii`` for a kept pose (its
+    leverage hides part of its error), ``I + J_i C J_i^T`` for a left-out one (predicted)."""
+    f, J = _jacobian(X, Z, A, B, SA, SB)
+    Jk = J[kept].reshape(-1, 12)
+    C = _covariance(Jk)
+    P = np.einsum("nik,kl,njl->nij", J, C, J)
+    S = np.eye(6) + np.where(kept[:, None, None], -P, P)
+    return np.einsum("ni,ni->n", f, np.linalg.solve(S, f[..., None])[..., 0])
+
+
+def _outliers(X, Z, A, B, SA, SB, p_outlier, kept):
+    """Boolean (n,) of the poses whose studentised chi-square (6 dof, :func:`_studentized`
+    against the fit on ``kept``) is beyond the family-wise ``p_outlier`` after the robust
+    scale (median chi-square over its expectation, >= 1), and that scale."""
     from scipy.stats import chi2 as chi2_dist
 
-    c2, _ = _pose_chi2(X, Z, A, B, SA, SB)
+    c2 = _studentized(X, Z, A, B, SA, SB, kept)
+    if not np.all(np.isfinite(c2)):  # singular fit: the plain chi-square
+        c2, _ = _pose_chi2(X, Z, A, B, SA, SB)
     scale = max(1.0, float(np.median(c2)) / chi2_dist.median(6))
     return c2 > scale * chi2_dist.isf(p_outlier / len(c2), 6), scale
 
@@ -197,7 +224,7 @@ def _robust_solution(A, B, SA, SB, opts):
     kept = np.ones(len(A), bool)
     scale = 1.0
     for _ in range(6):  # the outlier set settles in 1-2 rounds on data the model fits
-        out, scale = _outliers(X, Z, A, B, SA, SB, opts.p_outlier)
+        out, scale = _outliers(X, Z, A, B, SA, SB, opts.p_outlier, kept)
         if np.array_equal(~out, kept) or np.sum(~out) < 4 or scale > 100.0:
             break  # scale > 100: the model does not fit at all (refused by "pose fit")
         if np.mean(out) > 2 * opts.max_outlier_fraction:  # refused anyway: keep all
@@ -255,6 +282,59 @@ def _halves_check(X, Z, A, B, SA, SB, kept, policy, fit_ratio) -> Check:
                  {"dX_mm": (1e0 * d[:3]).tolist(), "dX_mrad": (1e3 * d[3:]).tolist()})
 
 
+def _jackknife(X, Z, A, B, SA, SB):
+    """Leave-one-pose-out spread of X and of Z against their covariance, on the fitted poses.
+
+    The linearised step of leaving pose i out, made unbiased (HC2), is
+    ``d_i = C J_i^T (I - H_ii)^-1/2 f_i`` (f whitened residuals (m, 6), J their Jacobian,
+    C = (J^T J)^-1, H the hat matrix); on good data ``sum_i d_i d_i^T`` has the expectation
+    C. Per block b (X, Z): ``q = tr(C_b^-1 sum_i d_ib d_ib^T)``, a quadratic form of the
+    residuals whose null law has the eigenvalues of ``(I - H) K (I - H)`` (mean 6); its p is
+    Satterthwaite's scaled chi-square. A pose whose error the fit absorbed (high leverage,
+    small residual) still moves X when left out: q carries it. Returns {"X": (q, mean, p),
+    "Z": ...}, nan on a singular fit."""
+    from scipy.linalg import block_diag
+    from scipy.stats import chi2 as chi2_dist
+
+    f, J = _jacobian(X, Z, A, B, SA, SB)
+    m = len(f)
+    C = _covariance(J.reshape(-1, 12))
+    if not np.all(np.isfinite(C)):
+        return {b: (math.nan, 6.0, math.nan) for b in ("X", "Z")}
+    H = np.einsum("nik,kl,mjl->nimj", J, C, J).reshape(6 * m, 6 * m)
+    w, V = np.linalg.eigh(np.eye(6) - np.einsum("nik,kl,njl->nij", J, C, J))   # I - H_ii
+    Mh = V / np.sqrt(np.clip(w, 1e-12, None))[:, None, :] @ np.swapaxes(V, 1, 2)
+    G = C @ np.swapaxes(J, 1, 2)                                   # (m, 12, 6)
+    P = np.eye(6 * m) - H
+    out = {}
+    for b, sl in (("X", slice(0, 6)), ("Z", slice(6, 12))):
+        Gb = G[:, sl] @ Mh                                          # (m, 6, 6)
+        K = np.swapaxes(Gb, 1, 2) @ np.linalg.solve(C[sl, sl], Gb)  # (m, 6, 6)
+        q = float(np.einsum("ni,nij,nj->", f, K, f))
+        lam = np.linalg.eigvalsh(P @ block_diag(*K) @ P)
+        mean, var = float(lam.sum()), 2.0 * float(np.sum(lam ** 2))
+        g, dof = var / (2 * mean), 2 * mean ** 2 / var
+        out[b] = (q, mean, float(chi2_dist.sf(q / g, dof)))
+    return out
+
+
+def _jackknife_check(jk, policy) -> Check:
+    """Level of the leave-one-pose-out spread of X (the Z one is in the detail)."""
+    q, mean, p = jk["X"]
+    ratio = math.sqrt(q / mean) if math.isfinite(q) else math.nan
+    if not math.isfinite(p):
+        level = "ok"
+    else:
+        refuse = p < policy.p_refuse or ratio >= policy.ratio_refuse
+        level = "refuse" if refuse else ("inflate" if p < policy.p_warn else "ok")
+    msg = (f"X left one pose out at a time spreads {ratio:.2f}x its 1-sigma (q {q:.1f}, "
+           f"expected {mean:.1f}, p {p:.2g})")
+    if level != "ok":
+        msg += "; some pose moves X more than its noise explains: look at the poses' residuals"
+    return Check("jackknife", "kept poses", q, 6, p, ratio, level, ("X", "Z"), msg,
+                 {"ratio_Z": math.sqrt(jk["Z"][0] / jk["Z"][1]), "p_Z": jk["Z"][2]})
+
+
 def _outlier_check(ids, kept, policy, opts) -> Check:
     n_out = int(np.sum(~kept))
     frac = n_out / len(kept)
@@ -274,7 +354,8 @@ class EverydayResult:
 
     setup : "eye-in-hand" or "eye-to-hand"; names : (name of X, name of Z)
     X, Z : ndarray (4, 4), mm; cov : ndarray (12, 12) of [dX, dZ] (mm, rad; the module's
-        convention), already multiplied by ``factor ** 2``; factor : the 1-sigma inflation
+        convention), already inflated; factor : the 1-sigma inflation of X; factors : of X
+        and Z ({"X": f, "Z": f}: the checks' factor or the leave-one-pose-out spread's)
     checks : list of Check; poses : per pose dicts (residuals, chi2, outlier);
     starts : the OpenCV starts; noise : where the sigmas came from; unpaired : ids of one
     side only
@@ -292,6 +373,7 @@ class EverydayResult:
     best_start: str
     noise: dict
     unpaired: dict
+    factors: dict = field(default_factory=dict)
 
     @property
     def trusted(self) -> bool:
@@ -330,7 +412,7 @@ class EverydayResult:
                 "parent frame's axes (X: flange, Z: base)",
                 "trusted": self.trusted, "untrusted_reasons": self.untrusted_reasons,
                 "X": self._transform_json("X"), "Z": self._transform_json("Z"),
-                "sigma_factor": self.factor, "noise": self.noise,
+                "sigma_factor": self.factor, "sigma_factors": self.factors, "noise": self.noise,
                 "outliers": self.outliers, "unpaired": self.unpaired,
                 "checks": [c.to_json() for c in self.checks], "best_start": self.best_start,
                 "starts": self.starts, "poses": self.poses}
@@ -355,7 +437,8 @@ class EverydayResult:
             if c.level != "ok":
                 lines.append(f"{c.level}: {c.name}: {c.text()}"[:160])
         lines.append(f"verdict: {'trusted' if self.trusted else 'NOT trusted'}"
-                     + (f" (1-sigma inflated x{self.factor:.2f})" if self.factor > 1 else ""))
+                     + (f" (1-sigma of X inflated x{self.factor:.2f}, of Z "
+                        f"x{self.factors.get('Z', self.factor):.2f})" if self.factor > 1 else ""))
         return "\n".join(lines)
 
 
@@ -390,12 +473,19 @@ def solve_everyday(setup, ids, T_base_flange, cov_robot, T_cam_board, cov_camera
     chi2_tot, dof = float(np.sum(sol.fun ** 2)), 6 * int(kept.sum()) - 12
     noise = noise or {}
     fit = _fit_check(chi2_tot, dof, opts.policy, noise.get("robot", "?"), noise.get("camera", "?"))
+    jk = _jackknife(X, Z, A[kept], B[kept], SA[kept], SB[kept])
     checks = [fit, _halves_check(X, Z, A, B, SA, SB, kept, opts.policy, fit.ratio),
-              _motion_check(A, kept), _outlier_check(list(ids), kept, opts.policy, opts)]
+              _motion_check(A, kept), _outlier_check(list(ids), kept, opts.policy, opts),
+              _jackknife_check(jk, opts.policy)]
     if not np.all(np.isfinite(cov)):
         checks.append(Check("covariance", "X, Z", math.nan, 0, math.nan, math.nan, "refuse",
                             (), "the fit's normal matrix is singular (degenerate motion)"))
     factor = max([c.factor for c in checks if "X" in c.inflates] or [1.0])
+    # the 1-sigma of X (Z) is at least the leave-one-pose-out spread's: an error the fit
+    # absorbed is carried even when no check sees it
+    factors = {b: max(factor, math.sqrt(max(1.0, q / mean)) if math.isfinite(q) else factor)
+               for b, (q, mean, _) in jk.items()}
+    D = np.repeat([factors["X"], factors["Z"]], 6)
     c2, _ = _pose_chi2(X, Z, A, B, SA, SB)
     # reported residual: the moving frame (camera / board) as the robot side puts it
     # (A X) against the camera side (Z inv(B)), in the moving frame's axes
@@ -406,5 +496,5 @@ def solve_everyday(setup, ids, T_base_flange, cov_robot, T_cam_board, cov_camera
               "chi2": float(c2[i]), "p_value": float(chi2_dist.sf(c2[i], 6)),
               "outlier": bool(not kept[i])} for i in range(n)]
     noise = {**noise, "robust_scale": scale}
-    return EverydayResult(setup, SETUPS[setup], X, Z, cov * factor ** 2, factor, checks,
-                          poses, starts, best, noise, unpaired or {})
+    return EverydayResult(setup, SETUPS[setup], X, Z, cov * np.outer(D, D), factors["X"],
+                          checks, poses, starts, best, noise, unpaired or {}, factors)

@@ -80,6 +80,36 @@ def test_corrupted_pair_is_named_and_no_result_is_trusted_while_wrong(tmp_path):
         assert res.trusted  # one outlier of 20 is within what the checks allow
 
 
+@pytest.mark.slow
+def test_reported_covariance_carries_an_undetected_small_corruption(tmp_path):
+    """12 poses, 1 pair's robot pose off by 0.1-0.4 mm / 0.01-0.04 deg (2-8 robot sigmas,
+    near the outlier test's limit: about 2 in 3 are not named), 60 seeds. With few poses the
+    fit absorbs much of such an error (high leverage) and X moves by more than its model
+    covariance admits; the leave-one-pose-out (jackknife) spread carries it. X's chi2_6
+    against the reported covariance must look like an honest covariance's (mean 6, 5 %
+    beyond p 0.05): measured mean 5.44 and 3 of 60 beyond p 0.05 (0.05); the code before
+    the jackknife inflation gave 6.94 and 9 of 60 (0.15), failing both bounds. Bounds:
+    mean <= 6.4 (honest 6 + 0.9 of its standard error 0.45 at 60 seeds) and at most 6 of 60
+    beyond p 0.05 (honest 3 +/- 1.7). The price on good data: on 20 clean twins the 1-sigma
+    of X is inflated by 1.061 on average (12 poses; 1.03 at 20), bound 1.10."""
+    maha, infl = [], []
+    for seed in range(60):
+        world = default_eye_in_hand_world(300 + seed, corrupt_mm=(0.1, 0.4),
+                                          corrupt_deg=(0.01, 0.04))
+        s = world.sample(12, np.random.default_rng(seed), corrupt=1)
+        res = _solve(s, tmp_path / f"u{seed}")
+        if res.trusted:
+            maha.append(_mahalanobis(res, s))
+        if seed < 20:
+            clean = _solve(world.sample(12, np.random.default_rng(seed)), tmp_path / f"c{seed}")
+            infl.append(clean.factor)
+    maha = np.array(maha)
+    assert len(maha) >= 55
+    assert maha.mean() <= 6.4, maha.mean()
+    assert np.sum(maha > chi2_dist.isf(0.05, 6)) <= 6
+    assert 1.0 <= np.mean(infl) <= 1.10, np.mean(infl)
+
+
 def test_eye_to_hand_world_is_solved_within_its_covariance(tmp_path):
     world = default_eye_in_hand_world(5, setup="eye-to-hand")
     s = world.sample(20, np.random.default_rng(1), corrupt=1)
