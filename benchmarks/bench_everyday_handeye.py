@@ -31,11 +31,15 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 from scipy.stats import chi2 as chi2_dist
+
+# this checkout's packages, not an installed copy's (as the other benchmarks)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from calib.robot.urdf_convert import load_robot_description
 from calib.utils import se3
@@ -78,6 +82,27 @@ def _stats(errs, sigmas, maha):
             f"rx ry rz mrad): " + " ".join(f"{v:.4f}" for v in comp)), ratio
 
 
+def cramer_rao(world, poses, setup):
+    """The bound (norm of X's position / rotation 1-sigma, mm / mrad) of the world's noise at
+    its true poses: the inverse Fisher information of the pose equations, whitened by the
+    true covariances (the solver's first-order model, evaluated at the truth)."""
+    from handeye.everyday import _jacobian
+    from handeye.everyday_io import camera_rows
+
+    s = world.sample(len(poses[0]), np.random.default_rng(0), poses=poses, noise=False)
+    u = np.array([1, 1, 1, 1e-3, 1e-3, 1e-3])
+    cam = camera_rows(s.ids, s.T_cam_board, np.einsum("ni,ij->nij", (s.sigma_camera * u) ** 2,
+                                                        np.eye(6)), "", "")
+    SA = np.einsum("ni,ij->nij", (s.sigma_robot * u) ** 2, np.eye(6))
+    B, SB = cam.T, cam.cov
+    if setup == "eye-to-hand":
+        B, Ad = se3.inv(cam.T), se3.adjoint(cam.T)
+        SB = Ad @ cam.cov @ np.swapaxes(Ad, 1, 2)
+    _, J = _jacobian(world.X, world.Z, s.T_base_flange, B, SA, SB)
+    C = np.linalg.inv(np.einsum("nik,nil->kl", J, J))
+    return math.sqrt(np.trace(C[:3, :3])), 1e3 * math.sqrt(np.trace(C[3:6, 3:6]))
+
+
 def monte_carlo(seeds, setup="eye-in-hand"):
     world = default_eye_in_hand_world(0, setup=setup)
     poses = world.true_poses(20, np.random.default_rng(12345))
@@ -94,6 +119,12 @@ def monte_carlo(seeds, setup="eye-in-hand"):
     text, ratio = _stats(errs, sig, maha)
     _, ratio_z = _stats(errs_z, sig_z, maha)
     print(f"[{setup}, fixed geometry, {seeds} noise seeds] {text}; trusted {trusted}/{seeds}")
+    sg = np.array(sig)
+    crb_mm, crb_mrad = cramer_rao(world, poses, setup)
+    norm = np.sqrt(np.mean(np.sum(sg[:, :3] ** 2, 1))), np.sqrt(np.mean(np.sum(sg[:, 3:] ** 2, 1)))
+    print(f"  reported 1-sigma as a norm (RMS over the seeds) {norm[0]:.4f} mm / {norm[1]:.4f} "
+          "mrad; Cramer-Rao bound at the truth "
+          f"{crb_mm:.4f} mm / {crb_mrad:.4f} mrad")
     print("  MC spread / reported sigma, X (x y z rx ry rz): "
           + " ".join(f"{v:.3f}" for v in ratio) + "; Z: " + " ".join(f"{v:.3f}" for v in ratio_z))
     print(f"  largest deviation from 1: X {np.max(np.abs(ratio - 1)):.1%}, "
