@@ -13,19 +13,26 @@ Horaud, Andreff, Daniilidis; Z then the chordal mean) and ``calibrateRobotWorldH
 (AX=ZB: Shah, Li), the one with the smallest robust (median) whitened misfit wins. Then one
 joint refinement of X and Z (``scipy.optimize.least_squares``, soft-L1 loss) of the pose
 residuals ``r_i = err(Z, A_i X B_i)`` whitened by their first-order covariance
-``Ad(inv(X B_i)) S_A Ad^T + S_B`` (robot and camera covariances). Poses whose residual is
-beyond what the noise explains (p < ``p_outlier`` / n of chi-square 6 after the robust scale)
-are named and left out; the final fit (plain least squares on the rest) gives X, Z and their
-covariance ``(J^T J)^-1``, scaled by the checks (:mod:`handeye.trust`):
+``Ad(inv(X B_i)) S_A Ad^T + S_B`` (robot and camera covariances). Poses whose studentised
+residual (against its own covariance under the fit: ``I - H_ii`` for a kept pose, whose
+leverage hides part of its error, ``I + J_i C J_i^T`` for a left-out one) is beyond what the
+noise explains (p < ``p_outlier`` / n of chi-square 6 after the robust scale) are named and
+left out; the final fit (plain least squares on the rest) gives X, Z and their covariance
+``(J^T J)^-1``, scaled by the checks (:mod:`handeye.trust`):
 
 - "pose fit": chi-square of all kept residuals against 6 m - 12 dof (a noise-level check:
   refused at a Birge ratio >= 3, inflated by R^2 below);
-- "pose": each kept pose's standardised residual (its 6x6 block of the residual
-  covariance ``I - H``), p < p_refuse / m refuses;
 - "halves": X from the even against the odd poses, chi-square 6 against the sum of the two
   covariances;
 - "motion": the relative rotations must turn about at least two distinct axes;
-- "outliers": more than ``max_outlier_fraction`` of the poses left out refuses.
+- "outliers": more than ``max_outlier_fraction`` of the poses left out refuses;
+- "jackknife": X left one pose out at a time (linearised, HC2) spreads as its covariance
+  says: ``q = tr(C_X^-1 sum_i d_i d_i^T)`` with its exact null mean (6) and a scaled
+  chi-square p (inflates at p < 1e-3, refuses at p < 1e-6). Its ratio ``sqrt(q / 6)``, when
+  above 1, also scales X's 1-sigma (and Z's by its own ratio) on every result: an error that
+  the fit absorbed (a high-leverage pose a little off, not detectable as an outlier) moves X
+  when that pose is left out, and the reported covariance carries it (about +3 % on good
+  data with 20 poses).
 
 Covariance convention (reported): ``X = (p + dp, exp(dw) R)``: dp (mm) along the parent
 frame's axes (the flange for X, the base for Z), dw (rad) about the parent axes.
