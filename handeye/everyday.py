@@ -310,6 +310,8 @@ def _jackknife(X, Z, A, B, SA, SB):
         return {b: (math.nan, 6.0, math.nan) for b in ("X", "Z")}
     H = np.einsum("nik,kl,mjl->nimj", J, C, J).reshape(6 * m, 6 * m)
     w, V = np.linalg.eigh(np.eye(6) - np.einsum("nik,kl,njl->nij", J, C, J))   # I - H_ii
+    if np.min(w) < 1e-6:  # a pose of leverage 1: the fit cannot check it, nor the jackknife
+        return {b: (math.nan, 6.0, math.nan) for b in ("X", "Z")}
     Mh = V / np.sqrt(np.clip(w, 1e-12, None))[:, None, :] @ np.swapaxes(V, 1, 2)
     G = C @ np.swapaxes(J, 1, 2)                                   # (m, 12, 6)
     P = np.eye(6 * m) - H
@@ -336,10 +338,12 @@ def _jackknife_check(jk, policy) -> Check:
         level = "refuse" if refuse else ("inflate" if p < policy.p_warn else "ok")
     msg = (f"X left one pose out at a time spreads {ratio:.2f}x its 1-sigma (q {q:.1f}, "
            f"expected {mean:.1f}, p {p:.2g})")
-    if level != "ok":
+    if not math.isfinite(q):
+        msg = "no leave-one-pose-out check (a singular fit, or a pose of leverage 1)"
+    elif level != "ok":
         msg += "; some pose moves X more than its noise explains: look at the poses' residuals"
     return Check("jackknife", "kept poses", q, 6, p, ratio, level, ("X", "Z"), msg,
-                 {"ratio_Z": math.sqrt(jk["Z"][0] / jk["Z"][1]), "p_Z": jk["Z"][2]})
+                 {"ratio_Z": math.sqrt(max(jk["Z"][0], 0.0) / jk["Z"][1]), "p_Z": jk["Z"][2]})
 
 
 def _outlier_check(ids, kept, policy, opts) -> Check:
