@@ -42,12 +42,14 @@ import numpy as np
 
 from calib.effects import available_effects
 from calib.effects.base import Effect
+from calib.effects.harmonic import CYCLES_DECIMALS, Harmonic
 from calib.effects.lookup import DROPS, variable_words
 from calib.lab.diagnose.candidates import Candidate, library_candidates, make_candidate, probe_candidates
+from calib.lab.diagnose.columns import ColumnFactory
 from calib.lab.diagnose.crossval import HeldOut, linear_cv, make_folds, paired_improvement
 from calib.lab.diagnose.expand import expanded_candidates
 from calib.lab.diagnose.floor import FloorCheck, check_floor
-from calib.lab.diagnose.harmonic import harmonic_stderr
+from calib.lab.diagnose.harmonic import harmonic_profile, harmonic_stderr, reweighted_scorer
 from calib.lab.diagnose.linalg import Fit, Projector, col_norms, fit, standard_errors
 from calib.lab.diagnose.noise import (
     NoiseEstimate,
@@ -95,6 +97,8 @@ class Result:
         data support as well as the chosen one (95 %, likelihood ratio), or None
     shape_stderr : standard errors of a harmonic term's fitted numbers (cycles per
         revolution, one per number; :mod:`calib.lab.diagnose.harmonic`), or None
+    shape_profile : a single harmonic's profile of the cost over its number
+        (:class:`~calib.lab.diagnose.harmonic.HarmonicProfile`: interval, other minima), or None
     """
 
     cand: Candidate
@@ -114,6 +118,7 @@ class Result:
     refit: Fit | None = None
     shape_range: tuple | None = None
     shape_stderr: tuple | None = None
+    shape_profile: object | None = None
 
     @property
     def name(self) -> str:
@@ -312,9 +317,12 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
     watch.lap("fit_s")
     scorer = Scorer(f)
     results, cols = _score_library(model, data, scorer, effects)  # 2.
+    profiles = _profile_harmonics(model, data, scorer, results, cols, known, fdr)
     watch.lap("score_s")
-    results += _refine(_best_per_key(results)[: 3 * top], model, data, scorer, cols, refine_rounds)
-    for c, s, C in expanded_candidates(model, data, scorer, _best_per_key(results),
+    start = [r for r in _best_per_key(results) if r.shape_profile is None]
+    results += _refine(start[: 3 * top], model, data, scorer, cols, refine_rounds)
+    for c, s, C in expanded_candidates(model, data, scorer,
+                                       [r for r in _best_per_key(results) if r.shape_profile is None],
                                        np.log10(fdr / max(len(results), 1))):
         results.append(Result(c, s))  # joint sets, fitted inertials (expand.py)
         cols[id(c)] = C
@@ -341,7 +349,7 @@ def _diagnose(cal, poses, params, effects, sigma_pos_mm, sigma_rot_rad, fdr, n_f
     _label_explained(sel, pool)
     suggestions = [r for r, _ in sel.chosen if r.cand.kind == "library" and r.status == "suggested"]
     for r in suggestions + [x for x in results if x.status == "partial"]:
-        r.shape_range = _shape_range(r, model, data, scorer)
+        r.shape_range = _shape_range(r, model, data, scorer, profiles)
     _linear_heldout(results, f, sigma, folds, before, cols)
     watch.lap("refit_s")
     sigma_floor, floor = _noise_floor(sel, suggestions, f, data, sigma, known, folds)  # 7.
@@ -433,6 +441,46 @@ def _score_library(model, data, scorer: Scorer, effects):
         results.append(Result(c, s))
         cols[id(c)] = C
     return results, cols
+
+
+def _profile_harmonics(model, data, scorer: Scorer, results: list, cols: dict, known: bool,
+                       fdr: float) -> dict:
+    """Step 2, harmonic numbers: on every joint whose best single harmonic is significant,
+    the profile of the cost over the number (:func:`~calib.lab.diagnose.harmonic.harmonic_profile`:
+    every other term refitted linearly at each grid value, the best refined) and a candidate
+    at its global optimum, appended to ``results`` (its searched number counted in its test).
+    Returns joint -> profile."""
+    thr = np.log10(fdr / max(len(results), 1))
+    best: dict = {}
+    for r in results:
+        if r.name == "harmonic" and len(r.joints) == 1 and np.size(r.cand.effect.harmonics) == 1 \
+                and r.score.q > 0 and r.log10_p <= thr:
+            j = r.joints[0]
+            best[j] = r if j not in best or r.log10_p < best[j].log10_p else best[j]
+    profiles = {}
+    for j in sorted(best):
+        prof = harmonic_profile(scorer, model, data, j, known)
+        if not known:  # once more, weighted by the noise left with the harmonic in
+            prof = harmonic_profile(reweighted_scorer(scorer, model, data, prof), model, data, j, known)
+        c = make_candidate(model, data, Harmonic(joints=j, harmonics=round(prof.best, CYCLES_DECIMALS)))
+        if c is None:
+            continue
+        profiles[j] = prof
+        (s, C), = scorer.score([c])
+        # the profile's optimum stands for the grid's single harmonics of the joint (its
+        # searched number is counted in its test); the refinements leave it alone
+        results[:] = [r for r in results if r.shape_profile is not None or not _profiled(r, profiles)]
+        r = Result(c, s)
+        r.shape_profile = prof
+        results.append(r)
+        cols[id(c)] = C
+    return profiles
+
+
+def _profiled(r: Result, profiles: dict) -> bool:
+    """A single harmonic on a joint whose number the profile fixed."""
+    return (r.name == "harmonic" and len(r.joints) == 1 and r.joints[0] in profiles
+            and np.size(r.cand.effect.harmonics) == 1)
 
 
 def _searched_candidates(model, data, scorer: Scorer, effects) -> list[Candidate]:
@@ -547,9 +595,14 @@ def _identifiable_probe(r: Result, model, data, scorer: Scorer) -> Result:
 SHAPE_LR = 3.84
 
 
-def _shape_range(r: Result, model, data, scorer: Scorer) -> tuple | None:
+def _shape_range(r: Result, model, data, scorer: Scorer, profiles: dict) -> tuple | None:
     """(option, lo, hi): the range of the effect's shape option (``Effect.shape_scan``) that
-    explains the residual as well as the best value, within :data:`SHAPE_LR`."""
+    explains the residual as well as the best value, within :data:`SHAPE_LR`; for a single
+    harmonic with a profile (``profiles``: joint -> HarmonicProfile), its 95 % interval."""
+    prof = profiles.get(r.joints[0]) if _profiled(r, profiles) else None
+    if prof is not None:
+        r.shape_profile = prof
+        return "harmonics", prof.interval[0], prof.interval[1]
     scan = r.cand.effect.shape_scan(model.robot, data)
     if not scan:
         return None
@@ -606,6 +659,11 @@ def _noise_floor(sel, suggestions: list[Result], f: Fit, data, sigma, known: boo
         fl = folds[_fold_kind(s.cand.effect, folds)]
         if not known:
             s.refit = fit(s.refit.model, data, s.refit.p, sigma_floor, max_iter=3)
+            if s.shape_stderr is not None:  # at the noise left once the term is in
+                f2 = s.refit
+                term = next(t for t in f2.model.terms if t.label == s.cand.term.label)
+                s.shape_stderr = harmonic_stderr(term, f2.model, f2,
+                                                 ColumnFactory(f2.model, f2.p, data, f2.err, f2.sigma))
         h = linear_cv(s.refit.J, s.refit.r, sigma_floor, fl)
         s.heldout_after_mm, s.floor_after_mm, s.heldout_errors_mm = h.rms_mm, h.floor_mm, h.errors_mm
     best = suggestions[0].refit if suggestions else f
