@@ -35,7 +35,19 @@ def _by_joint(values: dict, suffix: str) -> dict:
 
 
 def _harmonic_range(res, h: float) -> str:
-    """Words on how well the data fix the harmonic number (the diagnosis' shape range)."""
+    """Words on how well the data fix the harmonic number: the profile's 95 % interval and
+    the other numbers it cannot exclude, or the diagnosis' shape range."""
+    prof = getattr(res, "shape_profile", None)
+    if prof is not None:
+        lo, hi = prof.interval
+        text = f"; 95 % interval {lo:.3g} to {hi:.3g} (profile of the fit over the number)"
+        if prof.others:
+            alt = ", ".join(f"{x:.3g} (chi-square +{d:.1f})" for x, d in prof.others)
+            text += f"; the data cannot exclude another minimum: {alt}"
+        if hi - lo > 1.0:
+            text += (" (over the joint's range the Chebyshev term takes most of a low harmonic, "
+                     "and what it leaves looks alike; the amplitude is that of the part left)")
+        return text
     rng = getattr(res, "shape_range", None)
     if not rng or rng[0] != "harmonics" or rng[2] - rng[1] <= 0.25:
         return ""
@@ -207,7 +219,15 @@ def suggestion_dict(d, s) -> dict:
         "description": describe_fit(s),
         **({"harmonics_stderr_cycles_per_rev": list(s.shape_stderr)}
            if getattr(s, "shape_stderr", None) else {}),
+        **(_profile_dict(s.shape_profile) if getattr(s, "shape_profile", None) is not None else {}),
     }
+
+
+def _profile_dict(prof) -> dict:
+    """The harmonic number's profile for diagnosis.json / lab.json."""
+    return {"harmonics_interval_95_cycles_per_rev": [prof.interval[0], prof.interval[1]],
+            "harmonics_other_minima": [{"cycles_per_rev": h, "delta_chi2": d} for h, d in prof.others],
+            "harmonics_profile_optimum_cycles_per_rev": prof.best}
 
 
 def format_p(lp: float) -> str:
