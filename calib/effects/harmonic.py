@@ -28,6 +28,11 @@ class Harmonic(JointAngleTerm, Effect):
     """
 
     search_dof = 1
+    #: the model lab takes a harmonic whose fit its model mimics up to this share (the
+    #: default is 0.99): a low harmonic over a limited range is mostly the joint's
+    #: Chebyshev term, and the part left can still be what brings the fit to the floor
+    #: (the held-out check decides; the amplitude is that of the part left)
+    max_absorption = 0.999
     name = "harmonic"
     explanation = (
         "A periodic error in the joint's own angle, repeating a whole number of times per "

@@ -80,6 +80,13 @@ REFINE_MIN_GAIN = 4.0
 NESTED_LOG10_P = -3.0
 
 
+def max_absorption(cand: Candidate) -> float:
+    """The largest share of a candidate the model may mimic for it to be taken: its
+    effect's ``max_absorption`` (a harmonic's: the Chebyshev term takes most of a low one),
+    else :data:`MAX_ABSORPTION`."""
+    return float(getattr(cand.effect, "max_absorption", MAX_ABSORPTION))
+
+
 @dataclass
 class Result:
     """One candidate (or probe) and what the diagnosis found about it.
@@ -138,7 +145,7 @@ class Result:
 
     @property
     def separable(self) -> bool:
-        return self.score.q > 0 and self.score.absorption < MAX_ABSORPTION
+        return self.score.q > 0 and self.score.absorption < max_absorption(self.cand)
 
 
 @dataclass
@@ -796,7 +803,7 @@ class _Selection:
                 break
             sc = self._scores(alive)
             ok = [(s.log10_p, i, s) for i, s in zip(alive, sc)
-                  if s.q > 0 and s.absorption < MAX_ABSORPTION]
+                  if s.q > 0 and s.absorption < max_absorption(self.pool[i].cand)]
             thr = np.log10(self.fdr * step / self.n)
             loose = np.log10(self.fdr * max_steps / self.n)
             still = {i for lp, i, _ in ok if lp <= loose}
