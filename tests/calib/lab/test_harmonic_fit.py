@@ -74,7 +74,8 @@ def test_fitted_harmonic_number_on_a_world_written_apart():
     amplitude 2e-3 rad, 200 configurations, sigmas given): the grid has 3 and 3.125 nearby;
     the fitted number is within 0.05 cycles/rev of the truth and within 3 of its standard
     errors, and the held-out error with it is within 1.05x the floor. Measured (seed 1):
-    3.037 +/- 0.024, 0.975x the floor; margins 0.013 cycles/rev and 0.075 on the ratio."""
+    3.008 +/- 0.009 (profile of the fit over the number; 3.037 +/- 0.024 with the old grid
+    hill-climb), 0.984x the floor; margins 0.042 cycles/rev and 0.066 on the ratio."""
     from calib import calibrate, paper12_robot
     from calib.lab.diagnose import diagnose
     from elastocal.worlds.floor_world import make_case
