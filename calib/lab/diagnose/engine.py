@@ -460,8 +460,7 @@ def _profile_harmonics(model, data, scorer: Scorer, results: list, cols: dict, k
     thr = np.log10(fdr / max(len(results), 1))
     best: dict = {}
     for r in results:
-        if r.name == "harmonic" and len(r.joints) == 1 and np.size(r.cand.effect.harmonics) == 1 \
-                and r.score.q > 0 and r.log10_p <= thr:
+        if _single_harmonic(r) and r.score.q > 0 and r.log10_p <= thr:
             j = r.joints[0]
             best[j] = r if j not in best or r.log10_p < best[j].log10_p else best[j]
     profiles = {}
@@ -484,10 +483,15 @@ def _profile_harmonics(model, data, scorer: Scorer, results: list, cols: dict, k
     return profiles
 
 
+def _single_harmonic(r: Result) -> bool:
+    """A new harmonic of one number on one joint (not the re-estimate of a model's term)."""
+    e = r.cand.effect
+    return isinstance(e, Harmonic) and len(r.joints) == 1 and np.size(e.harmonics) == 1
+
+
 def _profiled(r: Result, profiles: dict) -> bool:
     """A single harmonic on a joint whose number the profile fixed."""
-    return (r.name == "harmonic" and len(r.joints) == 1 and r.joints[0] in profiles
-            and np.size(r.cand.effect.harmonics) == 1)
+    return _single_harmonic(r) and r.joints[0] in profiles
 
 
 def _searched_candidates(model, data, scorer: Scorer, effects) -> list[Candidate]:

@@ -63,3 +63,18 @@ def test_issue_case_number_within_0p05_with_an_honest_uncertainty(given):
     assert option == "harmonics" and lo < 2.0 < hi and hi - lo < 0.7, (lo, hi)
     assert top.heldout_after_mm / d.noise_floor_mm < 1.04
     assert "95 % interval" in d.table()
+
+
+@pytest.mark.slow
+def test_a_model_with_the_harmonic_at_a_wrong_number_is_moved_towards_the_truth():
+    """The issue's case with the model already holding the harmonic at 2.75 (the issue's
+    report): the diagnosis (its re-estimate of the term's number, next to the profile of a
+    new harmonic) runs and suggests the number moved towards 2. Measured: 2.15 (one
+    damped Gauss-Newton step), 1.00x the floor; threshold 0.3 cycles/rev from 2."""
+    ds = planted_dataset("harmonic", k=8, joints=3, seed=0, signature_mm=1.0, harmonic=2.0)
+    cal = calibrate(ds.robot, ds.poses, "chebyshev,harmonic:joints=3:harmonics=2.75", **SIG)
+    d = diagnose(cal, ds.poses, **SIG)
+    moved = [s for s in d.suggestions if s.name == "harmonic" and s.joints == [3]]
+    assert moved, [s.spec for s in d.suggestions]
+    h = np.atleast_1d(moved[0].cand.term.harmonics)
+    assert h.size == 1 and abs(float(h[0]) - 2.0) < 0.3, h
