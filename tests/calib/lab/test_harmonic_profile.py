@@ -78,3 +78,24 @@ def test_a_model_with_the_harmonic_at_a_wrong_number_is_moved_towards_the_truth(
     assert moved, [s.spec for s in d.suggestions]
     h = np.atleast_1d(moved[0].cand.term.harmonics)
     assert h.size == 1 and abs(float(h[0]) - 2.0) < 0.3, h
+
+
+def test_interval_is_asymmetric_and_names_a_second_minimum_within_the_noise():
+    """On a made-up profile (a cost of two wells: the deeper at 2.0, curvature 1/0.1^2 on the
+    left and 1/0.2^2 on the right; a second at 4.0, 2.5 above the best): the 95 % interval
+    ends where the cost is 3.84 above the best (2.0 - 0.196, 2.0 + 0.392; the linear
+    interpolation on a 0.05 grid is within 0.01), and the second minimum is named with its
+    chi-square; with a noise variance 20x larger (scale 20) the wells merge into one interval."""
+    from calib.lab.diagnose.harmonic import _interval
+
+    grid = np.round(np.arange(0.25, 8.0 + 1e-9, 0.05), 6)
+    left = np.where(grid < 2.0, ((grid - 2.0) / 0.1) ** 2, ((grid - 2.0) / 0.2) ** 2)
+    cost = np.minimum(left, 2.5 + ((grid - 4.0) / 0.2) ** 2)
+    ss = 100.0 - cost
+    i = int(np.argmax(ss))
+    lo, hi, others = _interval(grid, ss, 100.0, 1.0, i)
+    assert lo == pytest.approx(2.0 - 0.1 * np.sqrt(3.84), abs=0.01)
+    assert hi == pytest.approx(2.0 + 0.2 * np.sqrt(3.84), abs=0.01)
+    assert len(others) == 1 and others[0][0] == pytest.approx(4.0) and others[0][1] == pytest.approx(2.5)
+    lo4, hi4, others4 = _interval(grid, ss, 100.0, 20.0, i)
+    assert lo4 < lo and hi4 > 4.0 and others4 == ()
