@@ -24,7 +24,7 @@ import numpy as np
 
 from calib.effects.base import Effect, Param
 from calib.effects.registry import register_effect
-from calib.effects.support import as_tuple, joint_list, joints_value, theta_offsets, unit
+from calib.effects.support import as_tuple, joint_label, joint_list, joints_value, theta_offsets, unit
 from calib.robot.kinematics import frames_of
 
 G_MPS2 = 9.80665
@@ -493,14 +493,14 @@ class Gravity(InertialModel, Effect):
         for name, v in values.items():
             local = name.split(".", 1)[1]
             j = int(local.split(".")[0][1:]) if "." in local else None
-            parts.append(compliance_words(_joint_name(robot, j) if j else "every joint", local, v,
+            parts.append(compliance_words(joint_label(robot, j) if j else "every joint", local, v,
                                           stderr.get(name)))
         text = "; ".join(parts) + " of gravity torque"
         post = getattr(self, "posterior", None)
         if post is not None:
             m, sm = post["mass_kg"], post["mass_sigma_kg"]
             top = np.argsort(-m)[:3]
-            text += "; masses " + ", ".join(f"{_joint_name(robot, i + 1)} link {m[i]:.3g} +/- {sm[i]:.2g} kg"
+            text += "; masses " + ", ".join(f"{joint_label(robot, i + 1)} link {m[i]:.3g} +/- {sm[i]:.2g} kg"
                                             for i in top)
         return text
 
@@ -516,14 +516,6 @@ def compliance_words(who: str, local: str, v: float, se: float | None) -> str:
         return f"{who}: compliance at 0 (bound): the data prefer a negative value, not physical{limit}"
     pm = f" +/- {_scaled(se, local)}" if finite else ""
     return f"{who} yields {_scaled(v, local)}{pm} {per}"
-
-
-def _joint_name(robot, j: int) -> str:
-    """Joint j's (1-based) name without a ``_joint`` suffix, or "joint j"."""
-    name = robot.joint_names[j - 1] if robot.joint_names else ""
-    if not name or name == f"joint{j}":
-        return f"joint {j}"
-    return name[:-6] if name.endswith("_joint") else name
 
 
 def _scaled(x: float, local: str) -> str:
