@@ -12,7 +12,10 @@ Python API (for the pipeline):
 - the trust checks (:class:`Check`, :class:`TrustPolicy`; docs/handeye.md, "Trust").
 - the everyday hand-eye (eye-in-hand / eye-to-hand, AX = ZB with covariances):
   :func:`solve_everyday` (:mod:`handeye.everyday`), its pose files in
-  :mod:`handeye.everyday_io`."""
+  :mod:`handeye.everyday_io`, its camera poses as measuring-frame pose rows for
+  ``calibrate`` in :mod:`handeye.pose_rows`.
+- :mod:`handeye.uncertainty` (the chain's uncertainty from its independent inputs),
+  :mod:`handeye.plots` (the trust figure)."""
 
 from calib.utils.lazy import attach
 

@@ -2,6 +2,8 @@
 
 Modules:
 
+- ``bounds``: Sign-constrained parameters: an estimate the data would put below its
+  physical bound is held there (active set);
 - ``default``: The default identification method: scaled, rank-revealing Gauss-Newton with
   adaptive Levenberg-Marquardt damping;
 - ``identifiability``: Identifiability of a model on a data set: rank, conditioning,
@@ -12,9 +14,13 @@ Modules:
 - ``linalg``: Column-scaled, rank-revealing solves of the linearised least-squares
   problem;
 - ``methods``: Registry of identification methods, selectable by name;
+- ``misfit``: Is a row a gross error, or part of a smooth misfit the model does not have?;
 - ``outliers``: The flagged rows of a robust identification, in words and in model.json;
 - ``paper_methods``: The paper's identification methods and their baselines, selectable by
   name;
+- ``pivot_test``: A significance test for pose errors that turn about a pivot, on a fitted
+  model;
+- ``pose_noise``: Correlated pose noise: the measured pose's error turns about a pivot point;
 - ``preliminary``: The robust preliminary fit: which rows are grossly inconsistent with
   the others?;
 - ``problem``: The weighted least-squares problem every identification method solves;

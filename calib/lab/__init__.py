@@ -7,6 +7,8 @@ Modules:
 - ``select``: model selection on a second session;
 - ``cv``: selection on small sets by repeated grouped cross-validation with the
   one-standard-error rule (geometry level and effects);
+- ``pose_noise_check``: the lab's check for a measuring-side error (pose errors that turn
+  about a pivot), on the richest model it tried;
 - ``replay``: the model of a lab.json or a diagnosis.json, to replay in ``calibrate``
   (``--effects-from``);
 - ``diagnose/``: the diagnosis (residual views, candidate ranking, noise floor, verdict).

@@ -6,6 +6,8 @@ Modules:
   :func:`write_pose_table`, :class:`PoseTable`), the format of docs/DATASET.md;
 - ``pointtable``: point tables (tool points from a motion-capture system or a tracker);
 - ``importers``: common exports (FIGAROH's wide CSV, ...) into the point-table format;
+- ``figaroh_poses``: FIGAROH's eye-in-hand files as pose rows in a measuring frame;
+- ``mocap``: motion-capture body poses: one tracked body in another body's frame;
 - ``robot_tables``: the tables of one robot: which reader and writer fit it;
 - ``cells``: CSV cells to numbers, with errors that name the file, row and column.
 
