@@ -3,7 +3,8 @@
 - no function of the project is 80 lines or longer (tests and benchmarks aside);
 - the library packages (calib, vision, handeye, synthetic_images) never call ``print``;
 - argparse is imported only by the app package (``elastocal``);
-- every package folder has an ``__init__`` whose docstring is its index;
+- every package folder has an ``__init__`` whose docstring is its index, and an index
+  that lists its modules ("Modules") names every one of them;
 - every command is one module of ``elastocal/commands/`` that registers exactly the
   command :data:`elastocal.cli.COMMANDS` maps to it, and every such module is in the map.
 """
@@ -13,6 +14,7 @@ from __future__ import annotations
 import argparse
 import ast
 import importlib
+import sys
 from pathlib import Path
 
 import pytest
@@ -75,6 +77,36 @@ def test_every_package_folder_has_an_index():
             if not doc:
                 missing.append(str(folder.relative_to(ROOT)))
     assert missing == []
+
+
+def _unlisted_modules(folder: Path) -> list[str]:
+    """Modules of ``folder`` its index does not name, when the index lists modules."""
+    import re
+
+    doc = ast.get_docstring(ast.parse((folder / "__init__.py").read_text())) or ""
+    if "Modules" not in doc:
+        return []
+    words = set(re.findall(r"[A-Za-z_][A-Za-z0-9_]*", doc))
+    return [f"{folder.relative_to(ROOT)}/{p.name}" for p in sorted(folder.glob("*.py"))
+            if p.stem != "__init__" and p.stem not in words]
+
+
+def test_a_module_index_names_every_module():
+    missing = []
+    for pkg in PACKAGES:
+        for init in sorted((ROOT / pkg).rglob("__init__.py")):
+            missing += _unlisted_modules(init.parent)
+    assert missing == []
+
+
+def test_unlisted_module_is_found(tmp_path, monkeypatch):
+    """The check itself: a module the index does not name is reported."""
+    monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
+    (tmp_path / "pkg").mkdir()
+    (tmp_path / "pkg" / "__init__.py").write_text('"""Index.\n\nModules:\n\n- ``alpha``: one.\n"""\n')
+    for name in ("alpha", "beta"):
+        (tmp_path / "pkg" / f"{name}.py").write_text('"""A module."""\n')
+    assert _unlisted_modules(tmp_path / "pkg") == ["pkg/beta.py"]
 
 
 class _Recorder:
