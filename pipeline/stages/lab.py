@@ -13,11 +13,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from calib.effects.spec_text import short_spec
 from calib.utils.fileio import atomic_write_json
 from pipeline import cache
 from pipeline.context import StageContext, StagePlan
 from pipeline.truthio import measured_frame_convention
 from pipeline.validation import LAB_METHOD, TRUTH_FILES, true_arm_targets, validate_one_model
+
+#: the stop reason in the stage's one-line headline is cut here (lab.md has it whole)
+STOP_CHARS = 120
 
 
 def plan(ctx: StageContext) -> StagePlan | None:
@@ -47,10 +51,12 @@ def _run(ctx: StageContext, work: Path) -> tuple[dict, dict]:
     val = _validation(ctx, lab.final)
     atomic_write_json(work / "validation.json", val)
     first, last = lab.steps[0], lab.steps[-1]
+    added = ", ".join(short_spec(a) for a in lab.added) or "none"
+    stop = lab.stop_reason if len(lab.stop_reason) <= STOP_CHARS else \
+        lab.stop_reason[: STOP_CHARS - 20].rstrip() + "... (all in lab.md)"
     headline = (f"held-out RMS {first.heldout_rms_mm:.4g} -> {last.heldout_rms_mm:.4g} mm; "
                 + (f"{val['headline']}; " if val.get("headline") else "")
-                + f"{len(lab.added)} added effect(s) ({', '.join(lab.added) or 'none'}); "
-                + lab.stop_reason)
+                + f"{len(lab.added)} added effect(s) ({added}); " + stop)
     return {"headline": headline, "added": lab.added, "stop_reason": lab.stop_reason,
             "true_arm": val.get("true_arm", {})}, {
         "lab": "lab.json", "log": "lab.md", "chart": "error_fall.png", "model": "model.json",
