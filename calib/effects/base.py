@@ -267,6 +267,26 @@ def _params_equal(a: dict, b: dict) -> bool:
     return True
 
 
+class ShapeStep(Effect):
+    """Columns that move a term's shape options (not a model term: the model lab's shape
+    fit uses them): built from the ``term`` at its parameters ``p``; ``target`` is the term
+    with the moved options, whose spec this step stands for. Subclasses give
+    :meth:`parameters` and :meth:`pose_jacobian`."""
+
+    def __init__(self, term, p, target=None):
+        self.term, self.p, self.target = term, p, target
+
+    def get_params(self):
+        return {}
+
+    def retarget(self, target) -> ShapeStep:
+        """The same columns, standing for ``target``: its spec is the target's."""
+        return type(self)(self.term, self.p, target)
+
+    def spec(self) -> str:
+        return self.target.spec() if self.target is not None else self.name
+
+
 class EffectSum:
     """A flat, duplicate-free sequence of effects (``a + b + c`` has three terms)."""
 

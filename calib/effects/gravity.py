@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.effects.base import Effect, Param
+from calib.effects.base import Effect, Param, ShapeStep
 from calib.effects.registry import register_effect
 from calib.effects.support import as_tuple, joint_label, joint_list, joints_value, theta_offsets, unit
 from calib.robot.kinematics import frames_of
@@ -533,7 +533,7 @@ def _rounded(v, decimals: int) -> tuple:
     return tuple(round(float(x), decimals) + 0.0 for x in np.ravel(v))
 
 
-class InertialStep(Effect):
+class InertialStep(ShapeStep):
     """Linearised inertials of a term driven by gravity torques (not a model term: the
     model lab's shape fit uses its columns). Parameters: ``k`` mass changes (kg), ``3 k``
     first-moment changes (kg*mm, joint frames), 3 payload-centre changes (mm, measured
@@ -542,20 +542,6 @@ class InertialStep(Effect):
 
     name = "gravity-inertials"
     explanation = "Changes of the link masses and centres of mass behind a gravity-driven term."
-
-    def __init__(self, term, p, target=None):
-        self.term, self.p, self.target = term, p, target
-
-    def get_params(self):
-        return {}
-
-    def retarget(self, target) -> InertialStep:
-        """The same columns, standing for ``target`` (the term with the moved inertials):
-        its spec is the target's."""
-        return InertialStep(self.term, self.p, target)
-
-    def spec(self) -> str:
-        return self.target.spec() if self.target is not None else self.name
 
     def parameters(self, robot):
         k = robot.k

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from calib.effects.base import Effect, Param
+from calib.effects.base import Effect, Param, ShapeStep
 from calib.effects.registry import register_effect
 from calib.effects.support import JointAngleTerm, as_tuple, fmt_num, joint_list, joints_value
 
@@ -129,7 +129,7 @@ class Harmonic(JointAngleTerm, Effect):
         return type(self)(joints=js, harmonics=hs[0] if len(hs) == 1 else hs)
 
 
-class HarmonicRate(Effect):
+class HarmonicRate(ShapeStep):
     """Changes of a harmonic term's numbers (not a model term: the model lab's shape fit
     uses its columns). One parameter per harmonic number, ``h<h>_cycles`` (cycles per
     revolution; shared by every joint of the term); the joint-angle change it causes is
@@ -137,19 +137,6 @@ class HarmonicRate(Effect):
 
     name = "harmonic-rate"
     explanation = "Changes of the number of cycles per revolution of a harmonic term."
-
-    def __init__(self, term, p, target=None):
-        self.term, self.p, self.target = term, p, target
-
-    def get_params(self):
-        return {}
-
-    def retarget(self, target) -> HarmonicRate:
-        """The same columns, standing for ``target`` (the term with the moved numbers)."""
-        return HarmonicRate(self.term, self.p, target)
-
-    def spec(self) -> str:
-        return self.target.spec() if self.target is not None else self.name
 
     def parameters(self, robot):
         return [Param(f"h{fmt_num(h)}_cycles", "cycles/rev", group="theta",
