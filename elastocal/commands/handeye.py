@@ -203,7 +203,7 @@ def cmd_everyday(args) -> int:
     from calib.utils.errors import InputError
     from calib.utils.extras import require
     from calib.utils.fileio import atomic_write_text
-    from calib.utils.outputs import check_output_file
+    from calib.utils.outputs import check_distinct, check_output_file
     from handeye.everyday import solve_everyday
 
     require("cv2", what=f"elastocal handeye --setup {args.setup} (the OpenCV starts)")
@@ -211,7 +211,8 @@ def cmd_everyday(args) -> int:
               args.joints, args.robot)
     check_output_file(args.out, inputs, option="--out")
     if args.pose_table is not None:
-        check_output_file(args.pose_table, (*inputs, args.out), option="--pose-table")
+        check_output_file(args.pose_table, inputs, option="--pose-table")
+        check_distinct({"--out": args.out, "--pose-table": args.pose_table})
     cam, rob, joints = _everyday_inputs(args)
     both, unpaired = _pair(cam, rob)
     if len(both) < 4:

@@ -97,3 +97,15 @@ def test_pose_table_needs_joints(tmp_path, capsys):
                  "--out", str(tmp_path / "o.json"), "--pose-table", str(tmp_path / "rows.csv")]) == 2
     assert "--pose-table needs --joints" in capsys.readouterr().err
     assert not (tmp_path / "rows.csv").exists()
+
+
+def test_pose_table_is_not_the_result_file(tmp_path, capsys):
+    """--pose-table naming the same (not yet existing) file as --out: refused before
+    anything is written (an inode check alone cannot see it)."""
+    cam, jt, _ = _world(tmp_path, n=6)
+    same = tmp_path / "out.csv"
+    assert main(["handeye", "--setup", "eye-in-hand", "--camera-poses", str(cam), "--joints", str(jt),
+                 "--robot", str(UR10), "--tip", "wrist_3_link", "--out", str(same),
+                 "--pose-table", str(same)]) == 2
+    assert "--pose-table" in capsys.readouterr().err and not same.exists()
+
