@@ -23,8 +23,9 @@ import numpy as np
 
 from calib.tables.posetable import PoseTable
 from calib.utils import se3
+from handeye.everyday import SETUPS as EVERYDAY_SETUPS
 
-SETUPS = ("eye-in-hand", "eye-to-hand")
+SETUPS = tuple(EVERYDAY_SETUPS)
 
 
 def row_sigmas(setup: str, T_cam_board: np.ndarray, cov_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -39,6 +39,11 @@ from calib.utils.errors import InputError
 __all__ = ["Effect", "EffectSum", "Param"]
 
 
+#: the one-sided 95 % normal quantile: a parameter held at its bound (``Param.lower``) is
+#: reported with the upper limit bound + this many of its sigmas as if free
+ONE_SIDED_Z95 = 1.645
+
+
 @dataclass(frozen=True)
 class Param:
     """One named parameter of an effect.

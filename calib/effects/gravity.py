@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.effects.base import Effect, Param, ShapeStep
+from calib.effects.base import ONE_SIDED_Z95, Effect, Param, ShapeStep
 from calib.effects.registry import register_effect
 from calib.effects.support import as_tuple, joint_label, joint_list, joints_value, theta_offsets, unit
 from calib.robot.kinematics import frames_of
@@ -512,7 +512,7 @@ def compliance_words(who: str, local: str, v: float, se: float | None) -> str:
     per = "per N" if local.endswith("mm_per_N") else "per N*m"
     finite = se is not None and np.isfinite(se)
     if v <= 0.0:
-        limit = f" (below {_scaled(1.645 * se, local)} {per} at 95 %, one-sided)" if finite else ""
+        limit = f" (below {_scaled(ONE_SIDED_Z95 * se, local)} {per} at 95 %, one-sided)" if finite else ""
         return f"{who}: compliance at 0 (bound): the data prefer a negative value, not physical{limit}"
     pm = f" +/- {_scaled(se, local)}" if finite else ""
     return f"{who} yields {_scaled(v, local)}{pm} {per}"

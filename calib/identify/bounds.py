@@ -14,7 +14,7 @@ stiffness, is not negative). The identification honours it with an *active set*:
 
 Deterministic, a few rounds (at most :func:`max_rounds`); a set of held parameters seen
 before ends the loop. Held parameters are not normal estimates: the result names them
-(:func:`at_bound_entries`), with the value the data prefer (the linearised unconstrained
+(:func:`held_entries`), with the value the data prefer (the linearised unconstrained
 optimum, below the bound) and a one-sided upper limit instead of a sigma.
 
 :func:`active_set` is the rule alone (any fit that can hold parameters), shared by the
@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from calib.effects.base import ONE_SIDED_Z95
 from calib.identify.problem import Linearisation
 from calib.identify.result import SolverResult
 
@@ -35,8 +36,6 @@ from calib.identify.result import SolverResult
 #: own standard deviations (profiled): below it, holding it costs nothing measurable and
 #: rounding cannot make the set cycle
 RELEASE_Z = 1e-3
-#: normal quantile of the one-sided 95 % upper limit of a parameter held at its bound
-ONE_SIDED_Z95 = 1.645
 
 
 def max_rounds(n_bounded: int) -> int:

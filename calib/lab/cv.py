@@ -224,21 +224,21 @@ class CVSelection:
                "one-standard-error rule"]
         for c in self.choices:
             cur = c.scores[c.chosen]
-            out.append(f"{c.kind} step: kept {_cut(cur.label, 70)} ({c.reason})")
+            out.append(f"{c.kind} step: kept {cut_label(cur.label, 70)} ({c.reason})")
             order = sorted(range(len(c.scores)), key=lambda i: c.scores[i].cv_rms_mm)[:6]
             width = min(LABEL_COLUMN, max(len(c.scores[i].label) for i in order))
             for i in order:
                 s, share = c.scores[i], c.wins.get(c.key(i), 0.0)
                 mark = "*" if i == c.chosen else " "
-                out.append(f"  {mark} {_cut(s.label, width):<{width}s} {s.n_params:3d} par  CV "
+                out.append(f"  {mark} {cut_label(s.label, width):<{width}s} {s.n_params:3d} par  CV "
                            f"{s.cv_rms_mm:7.3f} +- {s.se_mm:.3f} mm  best in {100 * share:3.0f} % of folds")
         ch, st = self.chosen, self.start
-        out.append(f"chosen: {_cut(ch.label, 90)}; CV {ch.cv_rms_mm:.3f} mm against {st.cv_rms_mm:.3f} mm "
-                   "for the starting model")
+        out.append(f"chosen: {cut_label(ch.label, 90)}; CV {ch.cv_rms_mm:.3f} mm against "
+                   f"{st.cv_rms_mm:.3f} mm for the starting model")
         return out
 
 
-def _cut(text: str, width: int) -> str:
+def cut_label(text: str, width: int) -> str:
     """``text``, or its first ``width - 3`` characters and "..." when it is longer."""
     return text if len(text) <= width else text[: width - 3] + "..."
 

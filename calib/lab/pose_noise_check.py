@@ -21,6 +21,7 @@ import numpy as np
 
 from calib.calibration import build_model, calibrate
 from calib.identify.pivot_test import MIN_ROWS, P_THRESHOLD, pivot_test
+from calib.lab.cv import cut_label
 from calib.utils.errors import ElastocalError
 
 log = logging.getLogger(__name__)
@@ -85,11 +86,13 @@ def finding_lines(check: dict | None) -> list[str]:
         f"measuring side: pose errors turn about a point {check['distance_mm']:.0f} +/- "
         f"{check['distance_std_mm']:.0f} mm from the tool frame{ahead} (at "
         f"{', '.join(f'{v:.0f}' for v in c)} mm), {p_txt} against independent noise",
-        f"  tested on the residuals of {check['model'][:50]} ({check['n_params']} parameters, the "
-        f"richest tried): the turn explains {100 * check['share']:.0f} % of the position errors' "
-        f"squares (chance: {100 * check['null_share_p99']:.0f} % at p 0.01)",
+        f"  tested on the residuals of {cut_label(check['model'], 90)} ({check['n_params']} parameters, "
+        "the richest tried):",
+        f"  the turn explains {100 * check['share']:.0f} % of the position errors' squares (chance: "
+        f"{100 * check['null_share_p99']:.0f} % at p 0.01)",
         f"  orientation noise {turn:.1f} +/- {turn_se:.1f} mrad RMS about it puts "
         f"{check['turn_mm']:.2f} mm on every held-out tool position ({check['floor_mm']:.2f} mm if what "
         "is left at the point is noise too):",
         "  a measuring-side error no robot model removes (calibrate --pose-pivot-mm estimate "
         "weighs the rows there)"]
+

@@ -17,7 +17,7 @@ from elastocal.commands.options import (
     add_unconverged_option,
     check_converged,
     pose_noise_lines,
-    print_unless_quiet,
+    say,
     warn_few_configurations,
     warn_outside_limits,
 )
@@ -209,7 +209,7 @@ def cmd_calibrate(args) -> int:
         cal.save(tmp / "model.json")
         atomic_write_json(tmp / "timing.json", cal.timing())
     out = args.out / "model.json"
-    print_unless_quiet(args, _calibration_summary(cal, table, geometry, out))
+    say(args, _calibration_summary(cal, table, geometry, out))
     check_converged(args, cal, f"{out} holds it with \"converged\": false")
     return 0
 

@@ -246,17 +246,15 @@ def cmd_everyday(args) -> int:
 
 def _write_pose_table(args, joints, ids, q_rad, T_cam_board, cov_camera) -> None:
     """``--pose-table``: the paired camera poses as measuring-frame pose rows."""
-    from calib.tables.pointtable import point_table_text
-    from calib.utils.fileio import atomic_write_text
+    from calib.tables.pointtable import write_point_table
     from handeye.pose_rows import measuring_frame_rows
 
     robot = joints[0]
     source = str(args.camera_poses or args.camera_images)
     table = measuring_frame_rows(args.setup, ids, q_rad, T_cam_board, cov_camera, source=source)
     args.pose_table.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(args.pose_table, point_table_text(table, robot))
+    write_point_table(args.pose_table, table, robot)
     tool, frame = ("camera", "board") if args.setup == "eye-in-hand" else ("board", "camera")
-    print_unless_quiet(args, f"wrote {args.pose_table}: {table.n} pose rows of the {tool} in the {frame} "
-                             f"frame; 'calibrate --points {args.pose_table} --robot {args.robot} ... "
-                             "--geometry full' estimates the robot's kinematic errors with both frames "
-                             "(6D each)")
+    print_unless_quiet(args, f"wrote {args.pose_table}: {table.n} pose rows of the {tool} in the "
+                             f"{frame} frame\n  calibrate --points it --robot the same robot --geometry "
+                             "offsets|full estimates the robot's kinematic errors with both frames (6D each)")

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from calib.effects.spec_text import short_spec
+from calib.effects.spec_text import short_specs
 from calib.utils.fileio import atomic_write_json
 from pipeline import cache
 from pipeline.context import StageContext, StagePlan
@@ -51,7 +51,7 @@ def _run(ctx: StageContext, work: Path) -> tuple[dict, dict]:
     val = _validation(ctx, lab.final)
     atomic_write_json(work / "validation.json", val)
     first, last = lab.steps[0], lab.steps[-1]
-    added = ", ".join(short_spec(a) for a in lab.added) or "none"
+    added = short_specs(lab.added, max_chars=80) or "none"
     stop = lab.stop_reason if len(lab.stop_reason) <= STOP_CHARS else \
         lab.stop_reason[: STOP_CHARS - 20].rstrip() + "... (all in lab.md)"
     headline = (f"held-out RMS {first.heldout_rms_mm:.4g} -> {last.heldout_rms_mm:.4g} mm; "

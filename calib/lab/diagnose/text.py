@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from calib.effects import available_effects
+from calib.effects.gravity import compliance_words
 from calib.effects.lookup import variable_words
 from calib.effects.spec_text import short_spec
 from calib.lab.diagnose.harmonic import harmonic_words
@@ -157,12 +158,8 @@ def _compliance_words(values: dict, stderr: dict) -> str:
     for n, x in values.items():
         j = n.split(".")[1][1:]
         unit, per = ("mm", "N") if n.endswith("mm_per_N") else ("rad", "N*m")
-        if x <= 0.0:
-            se = stderr.get(n)
-            limit = (f" (below {1.645 * se:.3g} {unit} per {per} at 95 %, one-sided)"
-                     if se is not None and np.isfinite(se) else "")
-            parts.append(f"joint {j}: compliance at 0 (bound): the data prefer a negative value, "
-                         f"not physical{limit}")
+        if x <= 0.0:  # held at its bound: the one sentence gravity's terms use
+            parts.append(compliance_words(f"joint {j}", n.split(".", 1)[1], x, stderr.get(n)))
             continue
         amount = _deg(x) if unit == "rad" else f"{1000 * x:.3g} um"
         parts.append(f"joint {j} gives {amount} per {per} of gravity torque "

@@ -39,3 +39,17 @@ def test_lab_names_a_planted_turn():
     assert lines and all(len(line) <= 160 for line in lines)
     assert "no robot model removes" in " ".join(lines)
     assert 250 < check["distance_mm"] < 550
+
+
+def test_finding_lines_stay_within_160_characters_with_a_long_model_label():
+    """The finding's lines with the longest model label the lab prints (cut at 90): every
+    line <= 160 characters (a 50-character label made a 196-character line before)."""
+    from calib.lab.pose_noise_check import finding_lines
+
+    check = {"named": True, "pivot_mm": [29.0, -18.0, 430.0], "distance_mm": 431.0, "distance_std_mm": 38.0,
+             "p_value": 2.5e-4, "draws": 4000, "sigma_turn_noise_rad": 3.7e-3, "rows": 23,
+             "model": "full + load-friction:joints=6+7 + gravity:joints=4+7 + backlash:joints=1+2+3 "
+                      "+ harmonic:joints=3",
+             "n_params": 130, "share": 0.66, "null_share_p99": 0.17, "turn_mm": 2.28, "floor_mm": 3.02}
+    lines = finding_lines(check)
+    assert lines and max(len(x) for x in lines) <= 160, [len(x) for x in lines]
