@@ -446,10 +446,11 @@ class EverydayResult:
             lines.append(f"outliers left out: {', '.join(self.outliers)}"[:160])
         for c in self.checks:
             if c.level != "ok":
-                lines.append(f"{c.level}: {c.name}: {c.text()}"[:160])
+                lines.append(f"{c.level}: {c.name}: {c.text()}")  # whole: the command wraps it
         lines.append(f"verdict: {'trusted' if self.trusted else 'NOT trusted'}"
                      + (f" (1-sigma of X inflated x{self.factor:.2f}, of Z "
-                        f"x{self.factors.get('Z', self.factor):.2f})" if self.factor > 1 else ""))
+                        f"x{self.factors.get('Z', self.factor):.2f})"
+                        if max(self.factor, *self.factors.values()) > 1 else ""))
         return "\n".join(lines)
 
 

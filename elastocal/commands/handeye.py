@@ -17,6 +17,7 @@ from elastocal.commands.options import (
     handeye_options,
     marker_files,
     print_unless_quiet,
+    say,
 )
 
 
@@ -225,7 +226,7 @@ def cmd_everyday(args) -> int:
              "robot_from": "joints + robot" if args.joints is not None else "flange poses"}
     res = solve_everyday(args.setup, [cam.ids[i] for i in ic], rob.T[ir], rob.cov[ir],
                          cam.T[ic], cam.cov[ic], noise=noise, unpaired=unpaired)
-    print_unless_quiet(args, res.summary())
+    say(args, res.summary())
     for side, ids in unpaired.items():
         if ids:
             print(f"warning: {len(ids)} pose id(s) {side.replace('_', ' ')} left out: "
