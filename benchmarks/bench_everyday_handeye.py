@@ -174,7 +174,9 @@ def corrupted(seeds, classes):
         m, t, named, false, f = (np.array(v) for v in zip(*rows[lab]))
         what = "clean twins" if lab == "clean" else f"1 of 20 pairs off by {mm[0]:g}-{mm[1]:g} mm, "\
             f"{deg[0]:g}-{deg[1]:g} deg"
-        print(f"[{lab}: {what}, {seeds} seeds] corrupted pair named {int(named.sum())}/{seeds}, "
+        named_txt = ("no corrupted pair" if lab == "clean"
+                     else f"corrupted pair named {int(named.sum())}/{seeds}")
+        print(f"[{lab}: {what}, {seeds} seeds] {named_txt}, "
               f"good pairs named {int(false.sum())}, trusted {int(t.sum())}, X sigma inflated "
               f"x{np.mean(f):.3f} on average")
         print("  " + _tails(m, t.astype(bool)))
